@@ -1,0 +1,190 @@
+"""The ``sgdt`` command line. Each command imports what it needs when it runs, so
+``sgdt --help`` and ``sgdt validate`` never pay for torch, pybullet or llama.cpp."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="sgdt: a symbolically-guided decision transformer for two-arm tasks.")
+
+
+class Task(str, Enum):
+    sandwich = "sandwich"
+    grocery = "grocery"
+
+
+class Format(str, Enum):
+    verbs = "verbs"
+    pddl = "pddl"
+
+
+def _out(text: str) -> None:
+    sys.stdout.write(text if text.endswith("\n") else text + "\n")
+
+
+def _err(text: str) -> None:
+    sys.stderr.write(f"sgdt: {text}\n")
+
+
+@app.command()
+def problem(
+    task: Task = typer.Argument(..., help="sandwich or grocery"),
+    items: int = typer.Option(6, "--items", help="Recipe length for sandwich: 5, 6 or 8."),
+    recipe: Optional[str] = typer.Option(None, help="bacon, vegetarian, beef_patty, ham, full."),
+    change: int = typer.Option(0, help="Replace this many middle items with foods not in the "
+                                       "recipe (0-3)."),
+    seed: int = typer.Option(0, help="Seed for the layout and the shuffle."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Write here, not stdout."),
+) -> None:
+    """Generate a PDDL problem for a sandwich or grocery episode."""
+    from sgdt.problems import generate
+
+    kwargs = {"seed": seed}
+    if task == Task.sandwich:
+        kwargs.update(items=items, recipe=recipe, change=change)
+    text = generate(task.value, **kwargs).to_pddl()
+    if output:
+        from sgdt.io import atomic_write_text
+
+        atomic_write_text(output, text)
+    else:
+        _out(text)
+
+
+@app.command()
+def validate(
+    domain: str = typer.Argument(..., help="PDDL domain file ('-' for stdin)."),
+    problem: str = typer.Argument(..., help="PDDL problem file ('-' for stdin)."),
+    plan: str = typer.Argument(..., help="Plan file, IPC '(a x y)' or verb 'A x y' lines "
+                                         "('-' for stdin)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    optimal: bool = typer.Option(False, "--optimal", help="Also compare with Fast Downward's "
+                                                          "optimal length."),
+    timeout: float = typer.Option(60.0, help="Seconds for the optimal planner."),
+) -> None:
+    """Validate a plan. Exit 0 valid, 1 invalid, 2 unreadable input."""
+    from sgdt.pddl import load_task, read_text
+    from sgdt.validate import validate as run
+
+    if [domain, problem, plan].count("-") > 1:
+        raise SgdtError("only one of DOMAIN, PROBLEM, PLAN can be '-' (standard input)")
+    task = load_task(domain, problem)
+    plan_text, plan_src = read_text(plan if plan == "-" else Path(plan), "plan")
+    verdict = run(task, plan_text, plan_src)
+    if optimal:
+        from sgdt.solve import optimal_length
+
+        verdict.optimal_length = optimal_length(task, timeout)
+        verdict.optimal = verdict.valid and verdict.plan_length == verdict.optimal_length
+    _out(json.dumps(verdict.to_dict()) if as_json else verdict.explain())
+    raise typer.Exit(EXIT_OK if verdict.valid else EXIT_INVALID)
+
+
+class Planner(str, Enum):
+    fd = "fast-downward"
+    fd_opt = "fast-downward-opt"
+    llm = "llm"
+
+
+class Decoding(str, Enum):
+    free = "free"
+    grammar = "grammar"
+    state = "state"
+
+
+@app.command()
+def plan(
+    domain: str = typer.Argument(..., help="PDDL domain file."),
+    problem: str = typer.Argument(..., help="PDDL problem file."),
+    planner: Planner = typer.Option(Planner.fd_opt, help="fast-downward, fast-downward-opt or "
+                                                         "llm."),
+    timeout: float = typer.Option(60.0, help="Seconds for Fast Downward."),
+    fmt: Format = typer.Option(Format.verbs, "--format", help="verbs or pddl."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    decoding: Decoding = typer.Option(Decoding.state, help="LLM decoding: free, grammar, state."),
+    model: Optional[str] = typer.Option(None, help="GGUF file (default: $SGDT_MODEL or the "
+                                                   "embedded Gemma 3 270M)."),
+    guidance: Optional[str] = typer.Option(None, help="Operator guidance added to the task "
+                                                      "context."),
+    max_replans: int = typer.Option(5, help="Replans after the first LLM attempt."),
+    interactive: bool = typer.Option(False, help="Ask the operator for guidance after each "
+                                                 "failed attempt."),
+    seed: int = typer.Option(0, help="LLM sampling seed."),
+) -> None:
+    """Plan a problem with Fast Downward or the LLM planner. Exit 0 solved, 3 unsolvable,
+    4 timed out, 5 unsupported."""
+    from sgdt.pddl import load_task
+    from sgdt.plan import format_plan
+
+    task = load_task(domain, problem)
+    if planner == Planner.llm:
+        from sgdt.planner import PlannerConfig, plan_with_llm
+
+        config = PlannerConfig(decoding=decoding.value, model=model, max_replans=max_replans,
+                               seed=seed, timeout=timeout)
+        ask = _ask_operator if interactive else None
+        result = plan_with_llm(task, config, guidance=guidance, ask_guidance=ask)
+        if as_json:
+            _out(json.dumps(result.to_dict()))
+        else:
+            _out(format_plan(result.steps, fmt.value))
+            _err(result.summary())
+        return
+    from sgdt.solve import solve
+
+    solution = solve(task, planner.value, timeout)
+    if as_json:
+        _out(json.dumps({"plan": [s.verb() for s in solution.plan], "length": solution.length,
+                         "optimal": solution.optimal, "status": solution.status,
+                         "planner": solution.planner, "seconds": round(solution.seconds, 3)}))
+    else:
+        _out(format_plan(solution.plan, fmt.value))
+
+
+def _ask_operator(attempt: int, reason: str) -> str | None:
+    _err(f"attempt {attempt} failed: {reason}")
+    try:
+        return input("guidance for the next attempt (empty to keep going): ").strip() or None
+    except EOFError:
+        return None
+
+
+def main(argv: List[str] | None = None) -> int:
+    """Entry point: run the app, turn every error into one line and an exit status."""
+    try:
+        code = app(args=argv, prog_name="sgdt", standalone_mode=False)
+        return code if isinstance(code, int) else EXIT_OK
+    except typer.Exit as stop:
+        return stop.exit_code
+    except SgdtError as exc:
+        _err(str(exc))
+        return exc.exit_code
+    except KeyboardInterrupt:
+        _err("interrupted")
+        return 130
+    except Exception as exc:  # click usage errors and anything unexpected
+        import click
+
+        if isinstance(exc, click.exceptions.ClickException):
+            exc.show()
+            return exc.exit_code
+        if isinstance(exc, click.exceptions.Abort):
+            return 130
+        if os.environ.get("SGDT_DEBUG"):
+            raise
+        _err(f"internal error: {type(exc).__name__}: {exc} (set SGDT_DEBUG=1 for details)")
+        return 70
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,286 @@
+"""Loading PDDL domains and problems into unified-planning, with errors that name file and line.
+
+Only the PDDL reader is imported here (not ``unified_planning.shortcuts``, which pulls
+every engine in), so ``sgdt validate`` stays cheap to start.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Union
+
+from sgdt.errors import InputError, UnsupportedError
+
+if TYPE_CHECKING:
+    import unified_planning.model as upm
+
+TextOrPath = Union[str, Path]
+
+
+def quiet_up() -> None:
+    """Silence unified-planning's engine credits, once per process."""
+    from unified_planning.environment import get_environment
+
+    get_environment().credits_stream = None
+
+
+def read_text(source: TextOrPath, what: str = "file") -> tuple[str, str]:
+    """Return ``(text, name)`` for a path, ``-`` (standard input) or literal PDDL text.
+
+    A string containing ``(define`` or a newline is taken as text, anything else as a path.
+    """
+    if isinstance(source, str) and source == "-":
+        data = sys.stdin.buffer.read()
+        return _decode(data, "<stdin>"), "<stdin>"
+    if isinstance(source, str) and ("(define" in source.lower() or "\n" in source):
+        return source, f"<{what} text>"
+    path = Path(source)
+    if not path.exists():
+        raise InputError(f"{what} not found", source=str(path))
+    if path.is_dir():
+        raise InputError(f"{what} is a directory, expected a file", source=str(path))
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read {what}: {exc.strerror}", source=str(path)) from None
+    return _decode(data, str(path)), str(path)
+
+
+def _decode(data: bytes, name: str) -> str:
+    if b"\x00" in data:
+        raise InputError("binary data (NUL bytes), expected a text file", source=name)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise InputError(f"bytes that are not UTF-8 text at byte {exc.start}", source=name,
+                         line=line) from None
+
+
+@dataclass
+class Task:
+    """A parsed planning task: the unified-planning problem plus the texts it came from."""
+
+    problem: "upm.Problem"
+    domain_text: str
+    problem_text: str
+    domain_source: str = "<domain>"
+    problem_source: str = "<problem>"
+    _names: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def name(self) -> str:
+        return self.problem.name
+
+    def action(self, name: str):
+        """The action called ``name`` (case-insensitive), or None."""
+        return self._lookup("actions", name)
+
+    def object(self, name: str):
+        """The object called ``name`` (case-insensitive), or None."""
+        return self._lookup("objects", name)
+
+    def _lookup(self, kind: str, name: str):
+        if kind not in self._names:
+            items = self.problem.actions if kind == "actions" else self.problem.all_objects
+            self._names[kind] = {item.name.lower(): item for item in items}
+        return self._names[kind].get(name.lower())
+
+
+_DOMAIN_NAME = re.compile(r"\(\s*:domain\s+([^\s()]+)\s*\)", re.IGNORECASE)
+
+
+def problem_domain_name(problem_text: str) -> str | None:
+    """The ``(:domain NAME)`` a problem text declares, lower-cased, or None."""
+    match = _DOMAIN_NAME.search(problem_text)
+    return match.group(1).lower() if match else None
+
+
+def load_task(domain: TextOrPath | None, problem: TextOrPath) -> Task:
+    """Parse a domain and a problem (paths, ``-`` or PDDL text) into a :class:`Task`.
+
+    With ``domain=None`` the domain is the shipped one named by the problem's ``(:domain ...)``.
+    """
+    problem_text, problem_src = read_text(problem, "problem")
+    if domain is None:
+        from sgdt.data import domain_path
+
+        name = problem_domain_name(problem_text)
+        if name is None:
+            raise InputError("problem has no (:domain NAME); pass the domain explicitly",
+                             source=problem_src)
+        domain = domain_path(name)
+    domain_text, domain_src = read_text(domain, "domain")
+    return parse_task(domain_text, problem_text, domain_src, problem_src)
+
+
+def parse_task(domain_text: str, problem_text: str, domain_src: str = "<domain>",
+               problem_src: str = "<problem>") -> Task:
+    """Parse PDDL texts; every failure becomes an :class:`InputError` naming file and line."""
+    from unified_planning.io.pddl_reader import PDDLReader
+
+    quiet_up()
+    _check_balance(domain_text, domain_src)
+    _check_balance(problem_text, problem_src)
+    _check_init_ground(problem_text, problem_src)
+    reader = PDDLReader()
+    try:
+        problem = reader.parse_problem_string(domain_text, problem_text)
+    except InputError:
+        raise
+    except Exception as exc:  # UP raises many kinds; each becomes a located message
+        raise _locate(exc, domain_text, problem_text, domain_src, problem_src) from None
+    task = Task(problem, domain_text, problem_text, domain_src, problem_src)
+    check_problem_names(task)
+    return task
+
+
+def _check_init_ground(text: str, source: str) -> None:
+    """A variable in :init makes UP fail with a bare AssertionError; name it instead."""
+    from sgdt import sexpr
+
+    for form in sexpr.parse(text):
+        init = sexpr.section(form, ":init") if isinstance(form, sexpr.SList) else None
+        stack = list(init.items[1:]) if init else []
+        while stack:
+            node = stack.pop()
+            if isinstance(node, sexpr.SList):
+                stack.extend(node.items)
+            elif node.text.startswith("?"):
+                raise InputError(f"variable {node.text} in :init; the initial state must be "
+                                 "ground", source=source, line=node.line)
+
+
+def _check_balance(text: str, source: str) -> None:
+    """Catch truncated files early: UP's message for them names no line."""
+    depth, opened_at = 0, []
+    for lineno, line in enumerate(text.splitlines(), 1):
+        code = line.split(";", 1)[0]
+        for ch in code:
+            if ch == "(":
+                depth += 1
+                opened_at.append(lineno)
+            elif ch == ")":
+                depth -= 1
+                if depth < 0:
+                    raise InputError("unexpected ')' with no matching '('", source=source,
+                                     line=lineno)
+                opened_at.pop()
+    if depth > 0:
+        raise InputError(f"unexpected end of file: {depth} '(' not closed (the outermost "
+                         f"opened at line {opened_at[0]}); is the file truncated?",
+                         source=source, line=opened_at[-1])
+    if not re.search(r"\(\s*define", text, re.IGNORECASE):
+        raise InputError("not a PDDL file: no (define ...) found", source=source)
+
+
+def _locate(exc: Exception, domain_text: str, problem_text: str, domain_src: str,
+            problem_src: str) -> InputError:
+    message = str(exc).strip() or type(exc).__name__
+    lineno = getattr(exc, "lineno", None)
+    if lineno is not None and hasattr(exc, "pstr"):  # pyparsing: knows which text it parsed
+        source = problem_src if exc.pstr == problem_text else domain_src
+        return InputError(f"PDDL syntax error: {getattr(exc, 'msg', message)}", source=source,
+                          line=lineno)
+    kind = type(exc).__name__
+    if kind in ("UPUnsupportedProblemTypeError", "NotImplementedError"):
+        return UnsupportedError(f"unsupported PDDL: {message}", source=domain_src)
+    # Unknown names: find the first quoted or bare name UP mentions in one of the texts.
+    for token in re.findall(r"[A-Za-z_][\w\-]*", message):
+        for text, src in ((problem_text, problem_src), (domain_text, domain_src)):
+            line = _line_of(text, token)
+            if line and token.lower() not in _COMMON_WORDS:
+                return InputError(f"{message}", source=src, line=line)
+    return InputError(f"cannot read PDDL ({kind}): {message}", source=problem_src)
+
+
+_COMMON_WORDS = {"the", "is", "not", "in", "of", "a", "an", "and", "or", "for", "object",
+                 "type", "fluent", "name", "defined", "undefined", "found", "problem",
+                 "domain", "with", "to", "parameter", "parameters", "action", "expected"}
+
+
+def _line_of(text: str, token: str) -> int | None:
+    pattern = re.compile(rf"(?<![\w\-?]){re.escape(token)}(?![\w\-])", re.IGNORECASE)
+    for lineno, line in enumerate(text.splitlines(), 1):
+        if pattern.search(line.split(";", 1)[0]):
+            return lineno
+    return None
+
+
+def check_problem_names(task: Task) -> None:
+    """Check every atom of ``:init`` and ``:goal`` against the domain: predicate, arity, objects
+    and types. unified-planning's reader drops atoms it cannot resolve without a word, which
+    would make a validator judge a different problem from the one written.
+    """
+    from sgdt import sexpr
+
+    problem = task.problem
+    src = task.problem_source
+    fluents = {f.name.lower(): f for f in problem.fluents}
+    objects = {o.name.lower(): o for o in problem.all_objects}
+    forms = [f for f in sexpr.parse(task.problem_text) if isinstance(f, sexpr.SList)]
+    if not forms:
+        raise InputError("no (define (problem ...)) found", source=src)
+    define = forms[0]
+    for key in (":init", ":goal"):
+        part = sexpr.section(define, key)
+        if part is None:
+            raise InputError(f"problem has no ({key} ...) section", source=src, line=define.line)
+        for node in part.items[1:]:
+            _check_formula(node, fluents, objects, {}, src, key)
+
+
+_CONNECTIVES = {"and", "or", "not", "imply"}
+_QUANTIFIERS = {"exists", "forall"}
+
+
+def _check_formula(node, fluents, objects, variables, src, key) -> None:
+    from sgdt import sexpr
+
+    if isinstance(node, sexpr.Atom):
+        raise InputError(f"in {key}: expected a '(predicate args)' form, found {node.text!r}",
+                         source=src, line=node.line)
+    head = node.head()
+    if head in _CONNECTIVES:
+        for child in node.items[1:]:
+            _check_formula(child, fluents, objects, variables, src, key)
+        return
+    if head in _QUANTIFIERS and len(node.items) == 3 and isinstance(node.items[1], sexpr.SList):
+        bound = dict(variables)
+        for tok in node.items[1].items:
+            if isinstance(tok, sexpr.Atom) and tok.text.startswith("?"):
+                bound[tok.text.lower()] = None
+        _check_formula(node.items[2], fluents, objects, bound, src, key)
+        return
+    if head == "=" or head.startswith(("<", ">")) or head in ("at", "over"):
+        return  # numeric / equality / temporal forms: left to the reader
+    if not head:
+        raise InputError(f"in {key}: expected a predicate name", source=src, line=node.line)
+    fluent = fluents.get(head)
+    if fluent is None:
+        raise InputError(f"in {key}: unknown predicate {head!r} (the domain declares: "
+                         f"{', '.join(sorted(fluents)) or 'none'})", source=src, line=node.line)
+    args = node.items[1:]
+    if len(args) != fluent.arity:
+        raise InputError(f"in {key}: predicate {head!r} takes {fluent.arity} argument(s), "
+                         f"given {len(args)}", source=src, line=node.line)
+    for arg, param in zip(args, fluent.signature):
+        if not isinstance(arg, sexpr.Atom):
+            continue  # function terms: left to the reader
+        name = arg.text.lower()
+        if name.startswith("?"):
+            if name not in variables:
+                raise InputError(f"in {key}: variable {arg.text} is not bound by a quantifier",
+                                 source=src, line=arg.line)
+            continue
+        obj = objects.get(name)
+        if obj is None:
+            raise InputError(f"in {key}: unknown object {arg.text!r} in ({head} ...); it is not "
+                             f"declared in :objects or as a domain constant", source=src,
+                             line=arg.line)
+        if not param.type.is_compatible(obj.type):
+            raise InputError(f"in {key}: object {arg.text!r} has type {obj.type}, but "
+                             f"{head!r} expects {param.type} there", source=src, line=arg.line)

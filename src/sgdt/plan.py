@@ -1,0 +1,115 @@
+"""Plans as text: reading IPC-style ``(action arg ...)`` lines and the planner's verb style
+(``PICK dave bread_slice1``), and writing them back.
+
+Reading is strict (for ``sgdt validate``): every non-blank, non-comment line must be one
+step, naming a known action and objects of the right number and types. Each problem is
+reported with its line. The tolerant reader for LLM output lives in :mod:`sgdt.llm.parse`.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from sgdt.errors import InputError
+
+if TYPE_CHECKING:
+    from sgdt.pddl import Task
+
+
+@dataclass(frozen=True)
+class Step:
+    """One grounded plan step: action name and object names as the domain spells them."""
+
+    action: str
+    args: tuple[str, ...]
+    line: int = 0
+
+    def verb(self) -> str:
+        """Verb style, as the planner prints it: ``PICK dave bread_slice1``."""
+        return " ".join((self.action.upper(), *self.args))
+
+    def pddl(self) -> str:
+        """IPC style: ``(pick dave bread_slice1)``."""
+        return "(" + " ".join((self.action, *self.args)) + ")"
+
+
+_IPC = re.compile(r"^\(\s*([^\s()]+)((?:\s+[^\s()]+)*)\s*\)$")
+
+
+def split_line(line: str) -> list[str] | None:
+    """Tokens of one plan line in either style, or None for a blank or comment line."""
+    code = line.split(";", 1)[0].strip()
+    if not code:
+        return None
+    match = _IPC.match(code)
+    if match:
+        return [match.group(1), *match.group(2).split()]
+    if "(" in code or ")" in code:
+        return []  # malformed: caller reports it
+    return code.split()
+
+
+def parse_plan(text: str, task: "Task", source: str = "<plan>") -> list[Step]:
+    """Read a whole plan text; raise :class:`InputError` naming the line of the first bad step."""
+    steps = []
+    for lineno, line in enumerate(text.splitlines(), 1):
+        tokens = split_line(line)
+        if tokens is None:
+            continue
+        if not tokens:
+            raise InputError(f"cannot read step {line.strip()!r}: expected '(action arg ...)' "
+                             "or 'ACTION arg ...'", source=source, line=lineno)
+        steps.append(ground_step(tokens, task, source, lineno))
+    return steps
+
+
+def ground_step(tokens: list[str], task: "Task", source: str = "<plan>", line: int = 0) -> Step:
+    """Check one step's action, arity and objects against the task; return it as a Step."""
+    name, args = tokens[0], tokens[1:]
+    action = task.action(name)
+    if action is None:
+        known = ", ".join(sorted(a.name for a in task.problem.actions))
+        raise InputError(f"unknown action {name!r} (the domain has: {known})", source=source,
+                         line=line)
+    params = action.parameters
+    if len(args) != len(params):
+        signature = " ".join(f"{p.name} - {p.type}" for p in params)
+        raise InputError(f"action {action.name!r} takes {len(params)} argument(s) ({signature}),"
+                         f" given {len(args)}", source=source, line=line)
+    names = []
+    for arg, param in zip(args, params):
+        obj = task.object(arg)
+        if obj is None:
+            raise InputError(f"unknown object {arg!r} in step {' '.join(tokens)!r}",
+                             source=source, line=line)
+        if not param.type.is_compatible(obj.type):
+            raise InputError(f"object {obj.name!r} has type {obj.type}, but {action.name!r} "
+                             f"expects {param.type} for {param.name}", source=source, line=line)
+        names.append(obj.name)
+    return Step(action.name, tuple(names), line)
+
+
+def to_up_plan(steps: list[Step], task: "Task"):
+    """The steps as a unified-planning SequentialPlan."""
+    from unified_planning.plans import ActionInstance, SequentialPlan
+
+    em = task.problem.environment.expression_manager
+    return SequentialPlan([
+        ActionInstance(task.action(s.action), [em.ObjectExp(task.object(a)) for a in s.args])
+        for s in steps
+    ])
+
+
+def from_up_plan(plan) -> list[Step]:
+    """Steps of a unified-planning SequentialPlan."""
+    return [Step(ai.action.name, tuple(str(p) for p in ai.actual_parameters))
+            for ai in plan.actions]
+
+
+def format_plan(steps: list[Step], style: str = "verbs") -> str:
+    """Plan text in ``verbs`` or ``pddl`` style, one step a line."""
+    if style not in ("verbs", "pddl"):
+        raise ValueError(f"unknown plan format {style!r}")
+    return "\n".join(s.verb() if style == "verbs" else s.pddl() for s in steps)

@@ -1,0 +1,259 @@
+"""Problem generator for the two RoCoBench tasks, as PDDL the shipped domains read.
+
+A :class:`TaskSpec` is the single description of an episode: the simulator builds its
+scene from the same spec, so the PDDL problem and the scene always agree. The layout is
+also written into the PDDL as ``; sgdt-layout`` comments, so a problem file alone is
+enough to rebuild its scene.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sgdt.errors import InputError
+
+FOODS = ("bread_slice1", "bread_slice2", "bacon", "cheese", "tomato", "cucumber", "ham",
+         "beef_patty")
+RECIPES = {
+    "bacon": ("bread_slice1", "bacon", "cheese", "tomato", "bread_slice2"),
+    "vegetarian": ("bread_slice1", "cheese", "tomato", "cucumber", "bread_slice2"),
+    "beef_patty": ("bread_slice1", "beef_patty", "cheese", "tomato", "bread_slice2"),
+    "ham": ("bread_slice1", "ham", "cheese", "tomato", "cucumber", "bread_slice2"),
+    "full": ("bread_slice1", "bacon", "cheese", "tomato", "cucumber", "ham", "beef_patty",
+             "bread_slice2"),
+}
+RECIPES_BY_SIZE = {5: ("bacon", "vegetarian", "beef_patty"), 6: ("ham",), 8: ("full",)}
+# RoCoBench panels (z = 0.2): Dave reaches the left (x < 0), Chad the right (x > 0).
+LEFT_PANELS = tuple((x, y) for x in (-0.8, -0.6, -0.4) for y in (0.4, 0.6))
+RIGHT_PANELS = tuple((x, y) for x in (0.4, 0.6, 0.8, 1.0) for y in (0.4, 0.6))
+SANDWICH_ROBOTS = ("chad", "dave")  # chad: right side, dave: left side
+
+GROCERIES = ("apple", "banana", "milk", "soda_can", "bread", "cereal")
+GROCERY_CELLS = tuple((x, y) for x in (-0.05, -0.25, -0.5, -0.75) for y in (0.4, 0.6))
+GROCERY_ROBOTS = ("alice", "bob")
+ROBOT_BASES = {"chad": (-0.1, -0.2, 0.1), "dave": (0.2, 1.06, 0.17),
+               "alice": (-0.2, -0.07, 0.15), "bob": (-0.2, 1.05, 0.1)}
+BIN_SLOTS = ("bin_front_left", "bin_front_middle", "bin_front_right", "bin_back_left",
+             "bin_back_middle", "bin_back_right")
+JITTER = 0.025
+
+
+@dataclass
+class TaskSpec:
+    """One episode of a task: which objects, where they lie, who handles what, in what order."""
+
+    task: str  # "sandwich" or "grocery"
+    order: tuple[str, ...]  # recipe bottom-to-top, or packing order
+    owners: dict[str, str]  # object -> robot that handles it
+    positions: dict[str, tuple[float, float]]  # object -> table xy
+    seed: int = 0
+    recipe: str | None = None
+    changed: int = 0
+    yaw: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def items(self) -> int:
+        return len(self.order)
+
+    @property
+    def domain(self) -> str:
+        return "sandwich-making" if self.task == "sandwich" else "grocery-packing"
+
+    @property
+    def robots(self) -> tuple[str, str]:
+        return SANDWICH_ROBOTS if self.task == "sandwich" else GROCERY_ROBOTS
+
+    @property
+    def objects(self) -> tuple[str, ...]:
+        return FOODS if self.task == "sandwich" else GROCERIES
+
+    @property
+    def optimal_length(self) -> int:
+        return 2 * len(self.order)
+
+    @property
+    def name(self) -> str:
+        if self.task == "sandwich":
+            return f"sandwich-{self.recipe}-{self.items}-c{self.changed}-s{self.seed}"
+        return f"grocery-s{self.seed}"
+
+    def to_pddl(self) -> str:
+        return sandwich_pddl(self) if self.task == "sandwich" else grocery_pddl(self)
+
+
+def _rng(seed: int) -> np.random.Generator:
+    return np.random.default_rng(seed)
+
+
+def sandwich(items: int = 6, recipe: str | None = None, change: int = 0, seed: int = 0
+             ) -> TaskSpec:
+    """A sandwich episode: recipe of ``items`` foods, middle shuffled, ``change`` swapped out."""
+    rng = _rng(seed)
+    if recipe is None:
+        if items not in RECIPES_BY_SIZE:
+            raise InputError(f"sandwich recipes have 5, 6 or 8 items, not {items}")
+        choices = RECIPES_BY_SIZE[items]
+        recipe = choices[int(rng.integers(len(choices)))]
+    if recipe not in RECIPES:
+        raise InputError(f"unknown recipe {recipe!r}; known: {', '.join(RECIPES)}")
+    base = RECIPES[recipe]
+    if len(base) != items:
+        raise InputError(f"recipe {recipe!r} has {len(base)} items, not {items}")
+    middle = list(base[1:-1])
+    outside = [f for f in FOODS if f not in base]
+    if not 0 <= change <= min(len(middle), len(outside)):
+        raise InputError(f"--change {change}: recipe {recipe!r} has {len(middle)} middle items "
+                         f"and {len(outside)} foods outside it, so at most "
+                         f"{min(len(middle), len(outside))} can change")
+    if change:
+        swap_out = rng.choice(len(middle), size=change, replace=False)
+        swap_in = rng.choice(len(outside), size=change, replace=False)
+        for i, j in zip(swap_out, swap_in):
+            middle[int(i)] = outside[int(j)]
+    rng.shuffle(middle)
+    order = (base[0], *middle, base[-1])
+    # Four foods on each side, each within JITTER of a panel drawn without replacement.
+    left = [LEFT_PANELS[int(i)] for i in rng.choice(len(LEFT_PANELS), 4, replace=False)]
+    right = [RIGHT_PANELS[int(i)] for i in rng.choice(len(RIGHT_PANELS), 4, replace=False)]
+    foods = list(FOODS)
+    rng.shuffle(foods)
+    positions, owners = {}, {}
+    for food, (x, y), side in zip(foods, left + right, ["dave"] * 4 + ["chad"] * 4):
+        dx, dy = rng.uniform(-JITTER, JITTER, 2)
+        positions[food] = (round(x + dx, 4), round(y + dy, 4))
+        owners[food] = side
+    return TaskSpec("sandwich", order, owners, positions, seed, recipe, change)
+
+
+def grocery(seed: int = 0) -> TaskSpec:
+    """A grocery episode: six items on grid cells; alternate turns, closest item first."""
+    rng = _rng(seed)
+    cells = [GROCERY_CELLS[int(i)] for i in rng.choice(len(GROCERY_CELLS), 6, replace=False)]
+    positions, yaw = {}, {}
+    for item, (x, y) in zip(GROCERIES, cells):
+        dx, dy = rng.uniform(-JITTER, JITTER, 2)
+        positions[item] = (round(x + dx, 4), round(y + dy, 4))
+        yaw[item] = round(float(rng.uniform(-math.pi, math.pi)), 4)
+    order, owners = closest_first(positions)
+    return TaskSpec("grocery", order, owners, positions, seed, yaw=yaw)
+
+
+def closest_first(positions: dict[str, tuple[float, float]]) -> tuple[tuple[str, ...], dict]:
+    """The paper's grocery rule: Alice and Bob alternate, Alice first, each taking the item
+    closest (in xy) to its own base among those left."""
+    left, order, owners = dict(positions), [], {}
+    for turn in range(len(positions)):
+        robot = GROCERY_ROBOTS[turn % 2]
+        bx, by, _ = ROBOT_BASES[robot]
+        item = min(sorted(left), key=lambda k: math.hypot(left[k][0] - bx, left[k][1] - by))
+        order.append(item)
+        owners[item] = robot
+        del left[item]
+    return tuple(order), owners
+
+
+def generate(task: str, **kwargs) -> TaskSpec:
+    """``generate("sandwich", items=8, seed=3)`` or ``generate("grocery", seed=3)``."""
+    if task == "sandwich":
+        return sandwich(**kwargs)
+    if task == "grocery":
+        return grocery(**{k: v for k, v in kwargs.items() if k == "seed"})
+    raise InputError(f"unknown task {task!r}; expected 'sandwich' or 'grocery'")
+
+
+def _layout_lines(spec: TaskSpec) -> list[str]:
+    head = (f"; sgdt-spec task={spec.task} seed={spec.seed} recipe={spec.recipe} "
+            f"changed={spec.changed} order={','.join(spec.order)}")
+    lines = [head]
+    for obj in spec.objects:
+        x, y = spec.positions[obj]
+        lines.append(f"; sgdt-layout {obj} {x} {y} {spec.yaw.get(obj, 0.0)}")
+    return lines
+
+
+def sandwich_pddl(spec: TaskSpec) -> str:
+    chain = [("bread_slice1" if i == 0 else spec.order[i], "cutting_board" if i == 0
+              else spec.order[i - 1]) for i in range(len(spec.order))]
+    init = ["(gripper-free chad)", "(gripper-free dave)", "(top cutting_board)"]
+    init += [f"(on-table {f})" for f in FOODS]
+    init += [f"(belongs-to {f} {spec.owners[f]})" for f in FOODS]
+    init += [f"(next-item {f} {s})" for f, s in chain]
+    goal = [f"(on {f} {s})" for f, s in chain]
+    recipe = " -> ".join(spec.order)
+    return "\n".join([
+        f"; Sandwich recipe (bottom to top): {recipe}",
+        *_layout_lines(spec),
+        f"(define (problem {spec.name})",
+        "  (:domain sandwich-making)",
+        "  (:objects",
+        "    chad dave - robot",
+        "    cutting_board - location",
+        f"    {' '.join(FOODS)} - food)",
+        "  (:init",
+        *[f"    {a}" for a in init],
+        "  )",
+        "  (:goal (and",
+        *[f"    {g}" for g in goal],
+        "  )))",
+        "",
+    ])
+
+
+def grocery_pddl(spec: TaskSpec) -> str:
+    init = ["(gripper-free alice)", "(gripper-free bob)", "(packed bin)"]
+    init += [f"(slot-free {s})" for s in BIN_SLOTS]
+    init += [f"(on-table {i})" for i in GROCERIES]
+    init += [f"(belongs-to {i} {spec.owners[i]})" for i in GROCERIES]
+    init += [f"(after {i} {'bin' if k == 0 else spec.order[k - 1]})"
+             for k, i in enumerate(spec.order)]
+    turns = ", ".join(f"{spec.owners[i]}: {i}" for i in spec.order)
+    return "\n".join([
+        f"; Packing order (alternate turns, closest item first): {turns}",
+        *_layout_lines(spec),
+        f"(define (problem {spec.name})",
+        "  (:domain grocery-packing)",
+        "  (:objects",
+        "    alice bob - robot",
+        "    bin - container",
+        f"    {' '.join(BIN_SLOTS)} - slot",
+        f"    {' '.join(GROCERIES)} - item)",
+        "  (:init",
+        *[f"    {a}" for a in init],
+        "  )",
+        "  (:goal (and",
+        *[f"    (packed {i})" for i in GROCERIES],
+        "  )))",
+        "",
+    ])
+
+
+_SPEC = re.compile(r"^;\s*sgdt-spec\s+(.*)$", re.MULTILINE)
+_LAYOUT = re.compile(r"^;\s*sgdt-layout\s+(\S+)\s+(\S+)\s+(\S+)(?:\s+(\S+))?\s*$", re.MULTILINE)
+
+
+def spec_from_pddl(text: str, source: str = "<problem>") -> TaskSpec:
+    """Rebuild the TaskSpec of a generated problem from its ``sgdt-`` comments."""
+    head = _SPEC.search(text)
+    if not head:
+        raise InputError("the problem carries no '; sgdt-spec' layout line, so its scene is "
+                         "unknown; generate it with 'sgdt problem'", source=source)
+    fields = dict(kv.split("=", 1) for kv in head.group(1).split())
+    positions, yaw = {}, {}
+    for name, x, y, w in _LAYOUT.findall(text):
+        positions[name] = (float(x), float(y))
+        yaw[name] = float(w or 0.0)
+    task = fields.get("task")
+    order = tuple(fields.get("order", "").split(","))
+    if task == "sandwich":
+        owners = {f: ("dave" if positions[f][0] < 0 else "chad") for f in positions}
+    elif task == "grocery":
+        _, owners = closest_first(positions)
+    else:
+        raise InputError(f"unknown task {task!r} in sgdt-spec", source=source)
+    return TaskSpec(task, order, owners, positions, int(fields.get("seed", 0)),
+                    None if fields.get("recipe") == "None" else fields.get("recipe"),
+                    int(fields.get("changed", 0)), yaw)

@@ -1,0 +1,89 @@
+"""Classical planning with Fast Downward through unified-planning.
+
+``fast-downward-opt`` (A* with an admissible heuristic) is the optimal yardstick and the
+fallback of the LLM planner; the problem gets a plan-length metric so the engine can
+report SOLVED_OPTIMALLY. ``fast-downward`` is the satisficing configuration.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from sgdt.errors import PlanningTimeout, UnsolvableError, UnsupportedError
+from sgdt.plan import Step, from_up_plan
+
+if TYPE_CHECKING:
+    from sgdt.pddl import Task
+
+PLANNERS = ("fast-downward", "fast-downward-opt")
+
+
+@dataclass
+class Solution:
+    """A classical planner's plan and how it was found."""
+
+    plan: list[Step]
+    planner: str
+    optimal: bool
+    status: str
+    seconds: float
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def length(self) -> int:
+        return len(self.plan)
+
+
+def solve(task: "Task", planner: str = "fast-downward-opt", timeout: float | None = 60.0
+          ) -> Solution:
+    """Solve ``task``; raise UnsolvableError, PlanningTimeout or UnsupportedError otherwise."""
+    from unified_planning.engines import PlanGenerationResultStatus as Status
+    from unified_planning.engines.factory import Factory  # noqa: F401 (registers engines)
+    from unified_planning.model.metrics import MinimizeSequentialPlanLength
+    from unified_planning.shortcuts import OneshotPlanner
+
+    from sgdt.pddl import quiet_up
+
+    if planner not in PLANNERS:
+        raise UnsupportedError(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
+    quiet_up()
+    problem = task.problem.clone()
+    problem.clear_quality_metrics()
+    problem.add_quality_metric(MinimizeSequentialPlanLength())
+    start = time.perf_counter()
+    try:
+        with OneshotPlanner(name=planner) as engine:
+            if not engine.supports(problem.kind):
+                raise UnsupportedError(f"{planner} does not support this problem's features: "
+                                       f"{', '.join(sorted(problem.kind.features))}")
+            result = engine.solve(problem, timeout=timeout)
+    except UnsupportedError:
+        raise
+    except Exception as exc:
+        raise UnsupportedError(f"{planner} failed: {exc}") from None
+    seconds = time.perf_counter() - start
+    status = result.status
+    if status in (Status.SOLVED_OPTIMALLY, Status.SOLVED_SATISFICING) and result.plan is not None:
+        return Solution(from_up_plan(result.plan), planner, status == Status.SOLVED_OPTIMALLY,
+                        status.name, seconds)
+    if status in (Status.UNSOLVABLE_PROVEN, Status.UNSOLVABLE_INCOMPLETELY):
+        raise UnsolvableError(f"{task.name}: no plan exists ({planner}: {status.name}, "
+                              f"{seconds:.2f} s)", source=task.problem_source)
+    if status == Status.TIMEOUT:
+        raise PlanningTimeout(f"{task.name}: {planner} found no plan within {timeout} s",
+                              source=task.problem_source)
+    if status == Status.UNSUPPORTED_PROBLEM:
+        raise UnsupportedError(f"{task.name}: {planner} does not support this problem")
+    logs = "; ".join(str(m.message)[-300:] for m in (result.log_messages or []))
+    raise UnsupportedError(f"{task.name}: {planner} stopped with {status.name} {logs}")
+
+
+def optimal_length(task: "Task", timeout: float | None = 60.0) -> int:
+    """The length of an optimal plan (Fast Downward, A*)."""
+    solution = solve(task, "fast-downward-opt", timeout)
+    if not solution.optimal:
+        raise UnsupportedError(f"{task.name}: fast-downward-opt did not prove optimality "
+                               f"({solution.status})")
+    return solution.length

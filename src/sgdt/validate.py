@@ -1,0 +1,120 @@
+"""Plan validation by simulation: which step fails, which grounded preconditions are false,
+which goals are unmet. Uses unified-planning's sequential simulator (PDDL semantics).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, Sequence
+
+from sgdt.plan import Step, parse_plan
+
+if TYPE_CHECKING:
+    from sgdt.pddl import Task
+
+
+@dataclass
+class Verdict:
+    """The validator's answer; the JSON of ``sgdt validate --json`` is ``asdict`` of it."""
+
+    valid: bool
+    plan_length: int
+    failed_step: int | None  # 1-based, None when every step applies
+    reason: str
+    unsatisfied: list[str] = field(default_factory=list)
+    failed_action: str | None = None
+    optimal_length: int | None = None
+    optimal: bool | None = None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def explain(self) -> str:
+        """Plain-language report for people, several lines."""
+        head = "VALID" if self.valid else "INVALID"
+        lines = [f"{head}: {self.reason}"]
+        lines += [f"  - {u}" for u in self.unsatisfied]
+        if self.optimal_length is not None:
+            verdict = "optimal" if self.optimal else "not optimal"
+            lines.append(f"plan length {self.plan_length}, optimal length {self.optimal_length}:"
+                         f" {verdict}")
+        return "\n".join(lines)
+
+
+def to_pddl(node) -> str:
+    """A unified-planning expression written back as PDDL."""
+    if node.is_fluent_exp():
+        args = " ".join(to_pddl(a) for a in node.args)
+        return f"({node.fluent().name}{' ' + args if args else ''})"
+    if node.is_object_exp():
+        return node.object().name
+    if node.is_parameter_exp() or node.is_variable_exp():
+        return "?" + (node.parameter().name if node.is_parameter_exp() else node.variable().name)
+    if node.is_not():
+        return f"(not {to_pddl(node.arg(0))})"
+    if node.is_and() or node.is_or():
+        op = "and" if node.is_and() else "or"
+        return f"({op} {' '.join(to_pddl(a) for a in node.args)})"
+    if node.is_exists() or node.is_forall():
+        op = "exists" if node.is_exists() else "forall"
+        vs = " ".join(f"?{v.name} - {v.type}" for v in node.variables())
+        return f"({op} ({vs}) {to_pddl(node.arg(0))})"
+    if node.is_equals():
+        return f"(= {to_pddl(node.arg(0))} {to_pddl(node.arg(1))})"
+    return str(node)
+
+
+def _plain(node, holds: bool) -> str:
+    """A false condition in plain words, e.g. '(on-table ham) is false'."""
+    if node.is_not():
+        return f"{to_pddl(node)} is false: {to_pddl(node.arg(0))} holds"
+    return f"{to_pddl(node)} is {'true' if holds else 'false'}"
+
+
+def simulator(task: "Task"):
+    """unified-planning's sequential simulator for the task (checks skipped: we pre-check)."""
+    from unified_planning.engines.sequential_simulator import UPSequentialSimulator
+
+    return UPSequentialSimulator(task.problem, error_on_failed_checks=False)
+
+
+def _conjuncts(node) -> list:
+    return [c for a in node.args for c in _conjuncts(a)] if node.is_and() else [node]
+
+
+def unmet_goals(task: "Task", state) -> list:
+    """The goal conjuncts that do not hold in ``state``, each on its own."""
+    from unified_planning.model.walkers import StateEvaluator
+
+    evaluator = StateEvaluator(task.problem)
+    goals = [c for g in task.problem.goals for c in _conjuncts(g)]
+    return [g for g in goals if not evaluator.evaluate(g, state).bool_constant_value()]
+
+
+def validate_steps(task: "Task", steps: Sequence[Step], sim=None) -> Verdict:
+    """Simulate ``steps`` from the initial state; stop at the first inapplicable step."""
+    from sgdt.plan import to_up_plan
+
+    sim = sim or simulator(task)
+    state = sim.get_initial_state()
+    plan = to_up_plan(list(steps), task)
+    for index, (step, ai) in enumerate(zip(steps, plan.actions), 1):
+        false, _ = sim.get_unsatisfied_conditions(state, ai)
+        if false or not sim.is_applicable(state, ai):
+            words = [_plain(c, False) for c in false] or ["its preconditions do not hold"]
+            return Verdict(False, len(steps), index,
+                           f"step {index} ({step.verb()}) is not applicable: "
+                           f"{len(words)} precondition(s) false", words, step.verb())
+        state = sim.apply(state, ai)
+    unmet = unmet_goals(task, state)
+    if unmet:
+        words = [f"goal {to_pddl(g)} is not reached" for g in unmet]
+        return Verdict(False, len(steps), None,
+                       f"every step applies, but {len(unmet)} goal(s) are unmet at the end",
+                       words)
+    return Verdict(True, len(steps), None, f"all {len(steps)} step(s) apply and every goal holds")
+
+
+def validate(task: "Task", plan_text: str, source: str = "<plan>") -> Verdict:
+    """Parse ``plan_text`` strictly (raises InputError on unreadable steps) and validate it."""
+    return validate_steps(task, parse_plan(plan_text, task, source))
