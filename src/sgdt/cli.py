@@ -151,6 +151,32 @@ def plan(
         _out(format_plan(solution.plan, fmt.value))
 
 
+@app.command()
+def demo(
+    items: int = typer.Option(6, help="Sandwich size: 5, 6 or 8."),
+    seed: int = typer.Option(0, help="Problem seed."),
+) -> None:
+    """The main job: generate a sandwich problem, plan it optimally, validate, report."""
+    from sgdt.data import domain_path
+    from sgdt.pddl import parse_task
+    from sgdt.problems import generate
+    from sgdt.solve import solve
+    from sgdt.validate import validate_steps
+
+    spec = generate("sandwich", items=items, seed=seed)
+    task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl(),
+                      str(domain_path(spec.domain)), f"<generated {spec.name}>")
+    _out(f"problem  {spec.name}: recipe {' -> '.join(spec.order)}")
+    solution = solve(task)
+    _out(f"plan     {solution.length} steps from {solution.planner} ({solution.status}, "
+         f"{solution.seconds:.2f} s)")
+    for k, step in enumerate(solution.plan, 1):
+        _out(f"  {k:>2}. {step.verb()}")
+    verdict = validate_steps(task, solution.plan)
+    _out(f"verdict  {verdict.explain()}")
+    raise typer.Exit(EXIT_OK if verdict.valid else EXIT_INVALID)
+
+
 def _ask_operator(attempt: int, reason: str) -> str | None:
     _err(f"attempt {attempt} failed: {reason}")
     try:
@@ -172,14 +198,12 @@ def main(argv: List[str] | None = None) -> int:
     except KeyboardInterrupt:
         _err("interrupted")
         return 130
-    except Exception as exc:  # click usage errors and anything unexpected
-        import click
-
-        if isinstance(exc, click.exceptions.ClickException):
+    except typer.Abort:
+        return 130
+    except Exception as exc:  # click's usage errors (typer vendors click) and the unexpected
+        if hasattr(exc, "show") and isinstance(getattr(exc, "exit_code", None), int):
             exc.show()
             return exc.exit_code
-        if isinstance(exc, click.exceptions.Abort):
-            return 130
         if os.environ.get("SGDT_DEBUG"):
             raise
         _err(f"internal error: {type(exc).__name__}: {exc} (set SGDT_DEBUG=1 for details)")

@@ -132,10 +132,46 @@ def parse_task(domain_text: str, problem_text: str, domain_src: str = "<domain>"
     except InputError:
         raise
     except Exception as exc:  # UP raises many kinds; each becomes a located message
+        _explain_problem_failure(reader, domain_text, problem_text, problem_src)
         raise _locate(exc, domain_text, problem_text, domain_src, problem_src) from None
     task = Task(problem, domain_text, problem_text, domain_src, problem_src)
-    check_problem_names(task)
+    check_problem_names(problem, problem_text, problem_src)
     return task
+
+
+def _explain_problem_failure(reader, domain_text: str, problem_text: str, src: str) -> None:
+    """When UP rejects a problem, try to say why in our words (raises InputError if we can)."""
+    from sgdt import sexpr
+
+    try:
+        domain = reader.parse_problem_string(domain_text)
+    except Exception:
+        return  # the domain itself is broken: UP's located message is the best we have
+    forms = [f for f in sexpr.parse(problem_text) if isinstance(f, sexpr.SList)]
+    objects_part = sexpr.section(forms[0], ":objects") if forms else None
+    declared = {}
+    if objects_part is not None:
+        pending = []
+        items = iter(objects_part.items[1:])
+        for tok in items:
+            if not isinstance(tok, sexpr.Atom):
+                raise InputError("in :objects: expected object names and '- type', found a "
+                                 "parenthesised list", source=src, line=tok.line)
+            if tok.text == "-":
+                type_tok = next(items, None)
+                type_name = type_tok.text if isinstance(type_tok, sexpr.Atom) else ""
+                if not domain.has_type(type_name):
+                    raise InputError(f"in :objects: unknown type {type_name!r}", source=src,
+                                     line=tok.line)
+                for name in pending:
+                    declared[name.lower()] = domain.user_type(type_name)
+                pending = []
+            else:
+                pending.append(tok.text)
+        for name in pending:
+            declared[name.lower()] = None  # untyped: 'object'
+    declared.update({o.name.lower(): o.type for o in domain.all_objects})
+    check_problem_names(domain, problem_text, src, declared)
 
 
 def _check_init_ground(text: str, source: str) -> None:
@@ -210,18 +246,17 @@ def _line_of(text: str, token: str) -> int | None:
     return None
 
 
-def check_problem_names(task: Task) -> None:
+def check_problem_names(problem: "upm.Problem", problem_text: str, src: str,
+                        objects: dict | None = None) -> None:
     """Check every atom of ``:init`` and ``:goal`` against the domain: predicate, arity, objects
-    and types. unified-planning's reader drops atoms it cannot resolve without a word, which
-    would make a validator judge a different problem from the one written.
+    and types, with line numbers. ``objects`` maps name to type (default: the parsed problem's).
     """
     from sgdt import sexpr
 
-    problem = task.problem
-    src = task.problem_source
     fluents = {f.name.lower(): f for f in problem.fluents}
-    objects = {o.name.lower(): o for o in problem.all_objects}
-    forms = [f for f in sexpr.parse(task.problem_text) if isinstance(f, sexpr.SList)]
+    if objects is None:
+        objects = {o.name.lower(): o.type for o in problem.all_objects}
+    forms = [f for f in sexpr.parse(problem_text) if isinstance(f, sexpr.SList)]
     if not forms:
         raise InputError("no (define (problem ...)) found", source=src)
     define = forms[0]
@@ -276,11 +311,11 @@ def _check_formula(node, fluents, objects, variables, src, key) -> None:
                 raise InputError(f"in {key}: variable {arg.text} is not bound by a quantifier",
                                  source=src, line=arg.line)
             continue
-        obj = objects.get(name)
-        if obj is None:
+        if name not in objects:
             raise InputError(f"in {key}: unknown object {arg.text!r} in ({head} ...); it is not "
                              f"declared in :objects or as a domain constant", source=src,
                              line=arg.line)
-        if not param.type.is_compatible(obj.type):
-            raise InputError(f"in {key}: object {arg.text!r} has type {obj.type}, but "
+        obj_type = objects[name]
+        if obj_type is not None and not param.type.is_compatible(obj_type):
+            raise InputError(f"in {key}: object {arg.text!r} has type {obj_type}, but "
                              f"{head!r} expects {param.type} there", source=src, line=arg.line)

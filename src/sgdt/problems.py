@@ -126,7 +126,8 @@ def sandwich(items: int = 6, recipe: str | None = None, change: int = 0, seed: i
         dx, dy = rng.uniform(-JITTER, JITTER, 2)
         positions[food] = (round(x + dx, 4), round(y + dy, 4))
         owners[food] = side
-    return TaskSpec("sandwich", order, owners, positions, seed, recipe, change)
+    return TaskSpec("sandwich", order, owners, positions, seed, recipe, change,
+                    {f: 0.0 for f in FOODS})
 
 
 def grocery(seed: int = 0) -> TaskSpec:
@@ -257,3 +258,22 @@ def spec_from_pddl(text: str, source: str = "<problem>") -> TaskSpec:
     return TaskSpec(task, order, owners, positions, int(fields.get("seed", 0)),
                     None if fields.get("recipe") == "None" else fields.get("recipe"),
                     int(fields.get("changed", 0)), yaw)
+
+
+def canonical_plan(spec: TaskSpec) -> list[str]:
+    """The spec's natural optimal plan in verb style: each item in order, picked and put by
+    its owner (sandwich: onto the previous item; grocery: into the slots front to back)."""
+    lines = []
+    for k, obj in enumerate(spec.order):
+        robot = spec.owners[obj]
+        if spec.task == "sandwich":
+            target = "cutting_board" if k == 0 else spec.order[k - 1]
+        else:
+            target = GROCERY_SLOT_ORDER[k]
+        lines += [f"PICK {robot} {obj}", f"PUT {robot} {obj} {target}"]
+    return lines
+
+
+# Slots filled front row first, left to right (bin-relative x -0.2, 0, 0.2).
+GROCERY_SLOT_ORDER = ("bin_front_left", "bin_front_middle", "bin_front_right",
+                      "bin_back_left", "bin_back_middle", "bin_back_right")

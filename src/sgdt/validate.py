@@ -82,31 +82,63 @@ def _conjuncts(node) -> list:
     return [c for a in node.args for c in _conjuncts(a)] if node.is_and() else [node]
 
 
+class Checker:
+    """Evaluates grounded preconditions and goals of one task in simulator states."""
+
+    def __init__(self, task: "Task"):
+        from unified_planning.model.walkers import StateEvaluator
+
+        self.task = task
+        self.sim = simulator(task)
+        self.env = task.problem.environment
+        self.evaluator = StateEvaluator(task.problem)
+        self.goals = [c for g in task.problem.goals for c in _conjuncts(g)]
+
+    def _holds(self, node, state) -> bool:
+        return self.evaluator.evaluate(node, state).bool_constant_value()
+
+    def false_preconditions(self, state, ai) -> list:
+        """Grounded precondition conjuncts of ``ai`` that do not hold in ``state``.
+
+        Evaluated here rather than by the simulator, which refuses a grounding whose
+        static preconditions are false instead of saying which ones are.
+        """
+        em = self.env.expression_manager
+        binding = {em.ParameterExp(p): v for p, v in
+                   zip(ai.action.parameters, ai.actual_parameters)}
+        out = []
+        for pre in ai.action.preconditions:
+            for conjunct in _conjuncts(self.env.substituter.substitute(pre, binding)):
+                if not self._holds(conjunct, state):
+                    out.append(conjunct)
+        return out
+
+    def unmet_goals(self, state) -> list:
+        return [g for g in self.goals if not self._holds(g, state)]
+
+
 def unmet_goals(task: "Task", state) -> list:
     """The goal conjuncts that do not hold in ``state``, each on its own."""
-    from unified_planning.model.walkers import StateEvaluator
-
-    evaluator = StateEvaluator(task.problem)
-    goals = [c for g in task.problem.goals for c in _conjuncts(g)]
-    return [g for g in goals if not evaluator.evaluate(g, state).bool_constant_value()]
+    return Checker(task).unmet_goals(state)
 
 
-def validate_steps(task: "Task", steps: Sequence[Step], sim=None) -> Verdict:
+def validate_steps(task: "Task", steps: Sequence[Step], checker: Checker | None = None
+                   ) -> Verdict:
     """Simulate ``steps`` from the initial state; stop at the first inapplicable step."""
     from sgdt.plan import to_up_plan
 
-    sim = sim or simulator(task)
-    state = sim.get_initial_state()
+    checker = checker or Checker(task)
+    state = checker.sim.get_initial_state()
     plan = to_up_plan(list(steps), task)
     for index, (step, ai) in enumerate(zip(steps, plan.actions), 1):
-        false, _ = sim.get_unsatisfied_conditions(state, ai)
-        if false or not sim.is_applicable(state, ai):
-            words = [_plain(c, False) for c in false] or ["its preconditions do not hold"]
+        false = checker.false_preconditions(state, ai)
+        if false:
+            words = [_plain(c, False) for c in false]
             return Verdict(False, len(steps), index,
                            f"step {index} ({step.verb()}) is not applicable: "
                            f"{len(words)} precondition(s) false", words, step.verb())
-        state = sim.apply(state, ai)
-    unmet = unmet_goals(task, state)
+        state = checker.sim.apply(state, ai)
+    unmet = checker.unmet_goals(state)
     if unmet:
         words = [f"goal {to_pddl(g)} is not reached" for g in unmet]
         return Verdict(False, len(steps), None,

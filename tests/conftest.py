@@ -1,0 +1,43 @@
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCHMARKS = ROOT.parent / "shared" / "pddl-benchmarks"
+if not BENCHMARKS.is_dir():  # CI lays shared/ beside the clone; allow an override
+    BENCHMARKS = Path(os.environ.get("SGDT_PDDL_BENCHMARKS", BENCHMARKS))
+IPC_DOMAINS = ("blocks", "gripper", "logistics", "depots", "satellite", "rovers")
+IPC_OPTIMAL = {"blocks": (6, 10, 6), "gripper": (11, 17, 23), "logistics": (20, 19, 15),
+               "depots": (10, 15, 27), "satellite": (9, 13, 11), "rovers": (10, 8, 11)}
+
+
+def ipc_instances():
+    return [(d, i) for d in IPC_DOMAINS for i in (1, 2, 3)]
+
+
+@pytest.fixture
+def ipc_paths():
+    if not BENCHMARKS.is_dir():
+        pytest.skip("shared/pddl-benchmarks not found beside the checkout")
+
+    def paths(domain: str, instance: int) -> tuple[Path, Path]:
+        return BENCHMARKS / domain / "domain.pddl", BENCHMARKS / domain / f"instance-{instance}.pddl"
+
+    return paths
+
+
+def run_sgdt(*args: str, stdin: str | bytes | None = None, timeout: float = 300
+             ) -> subprocess.CompletedProcess:
+    """Run the installed CLI as a user would; bytes in, text out."""
+    exe = Path(sys.executable).parent / "sgdt"
+    data = stdin.encode() if isinstance(stdin, str) else stdin
+    proc = subprocess.run([str(exe), *args], input=data, capture_output=True, timeout=timeout)
+    proc.stdout = proc.stdout.decode("utf-8", "replace")
+    proc.stderr = proc.stderr.decode("utf-8", "replace")
+    assert "Traceback" not in proc.stderr, proc.stderr
+    return proc

@@ -1,0 +1,120 @@
+"""The CLI as a user runs it: exit statuses, JSON fields, the two plan formats."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from conftest import run_sgdt
+from sgdt.data import domain_path
+
+SANDWICH = str(domain_path("sandwich-making"))
+GROCERY = str(domain_path("grocery-packing"))
+
+
+@pytest.fixture
+def eight(tmp_path):
+    path = tmp_path / "s8.pddl"
+    proc = run_sgdt("problem", "sandwich", "--items", "8", "--seed", "5", "-o", str(path))
+    assert proc.returncode == 0 and path.read_text().startswith("; Sandwich recipe")
+    return path
+
+
+def test_plan_validate_roundtrip_both_formats(tmp_path, eight):
+    for fmt in ("verbs", "pddl"):
+        proc = run_sgdt("plan", SANDWICH, str(eight), "--format", fmt)
+        assert proc.returncode == 0, proc.stderr
+        lines = proc.stdout.strip().splitlines()
+        assert len(lines) == 16
+        assert lines[0].startswith("(pick" if fmt == "pddl" else "PICK ")
+        plan = tmp_path / f"plan.{fmt}"
+        plan.write_text(proc.stdout)
+        check = run_sgdt("validate", SANDWICH, str(eight), str(plan), "--json", "--optimal")
+        assert check.returncode == 0, check.stderr
+        verdict = json.loads(check.stdout)
+        assert verdict["valid"] and verdict["optimal"] and verdict["optimal_length"] == 16
+        assert verdict["plan_length"] == 16 and verdict["failed_step"] is None
+
+
+def test_invalid_plan_exit_1_names_step_and_precondition(tmp_path, eight):
+    from reference_strips import judge
+
+    plan = run_sgdt("plan", SANDWICH, str(eight)).stdout.strip().splitlines()
+    first_put = next(i for i, line in enumerate(plan) if line.startswith("PUT"))
+    swapped = plan[:first_put] + plan[first_put + 1:]  # the board never gets its bread
+    steps = [(line.split()[0].lower(), line.split()[1:]) for line in swapped]
+    _, expected = judge(open(SANDWICH).read(), eight.read_text(), steps)
+    assert expected is not None
+    proc = run_sgdt("validate", SANDWICH, str(eight), "-", stdin="\n".join(swapped))
+    assert proc.returncode == 1
+    assert proc.stdout.startswith(f"INVALID: step {expected} ")
+    assert "is false" in proc.stdout
+    data = json.loads(run_sgdt("validate", SANDWICH, str(eight), "-", "--json",
+                               stdin="\n".join(swapped)).stdout)
+    assert data["failed_step"] == expected and data["valid"] is False and data["unsatisfied"]
+    assert set(data) >= {"valid", "plan_length", "failed_step", "reason", "unsatisfied"}
+
+
+def test_longer_valid_plan_reported_not_optimal(tmp_path):
+    path = tmp_path / "s5.pddl"
+    run_sgdt("problem", "sandwich", "--items", "5", "--seed", "2", "-o", str(path))
+    plan = run_sgdt("plan", SANDWICH, str(path), "--json")
+    data = json.loads(plan.stdout)
+    assert data["optimal"] and data["length"] == 10 and data["status"] == "SOLVED_OPTIMALLY"
+    from sgdt.problems import FOODS, spec_from_pddl
+
+    spec = spec_from_pddl(path.read_text())
+    spare = next(f for f in FOODS if f not in spec.order)
+    steps = data["plan"]
+    # An extra pick of a food outside the recipe by its owner, once that arm is free at the
+    # end: valid (goals still hold) but 11 steps.
+    steps = steps + [f"PICK {spec.owners[spare]} {spare}"]
+    proc = run_sgdt("validate", SANDWICH, str(path), "-", "--json", "--optimal",
+                    stdin="\n".join(steps))
+    out = json.loads(proc.stdout)
+    assert proc.returncode == 0 and out["valid"] and out["optimal"] is False
+    assert out["plan_length"] == 11 and out["optimal_length"] == 10
+
+
+def test_unsolvable_problem_exit_3(tmp_path):
+    path = tmp_path / "s.pddl"
+    run_sgdt("problem", "sandwich", "--items", "5", "--seed", "1", "-o", str(path))
+    text = path.read_text()
+    # nobody may pick the top bread: no plan exists
+    import re
+
+    text = re.sub(r"\s*\(belongs-to bread_slice2 \w+\)", "", text)
+    path.write_text(text)
+    proc = run_sgdt("plan", SANDWICH, str(path))
+    assert proc.returncode == 3 and "no plan exists" in proc.stderr
+
+
+def test_grocery_plan_alternates_and_follows_closest_first(tmp_path):
+    path = tmp_path / "g.pddl"
+    run_sgdt("problem", "grocery", "--seed", "9", "-o", str(path))
+    data = json.loads(run_sgdt("plan", GROCERY, str(path), "--json").stdout)
+    from sgdt.problems import spec_from_pddl
+
+    spec = spec_from_pddl(path.read_text())
+    picks = [line.split() for line in data["plan"] if line.startswith("PICK")]
+    assert [p[2] for p in picks] == list(spec.order)
+    assert [p[1] for p in picks] == ["alice", "bob"] * 3
+
+
+def test_usage_errors_and_help():
+    assert run_sgdt("--help").returncode == 0
+    proc = run_sgdt("validate", SANDWICH)
+    assert proc.returncode == 2 and "Missing argument" in proc.stderr
+    proc = run_sgdt("problem", "sandwich", "--items", "7")
+    assert proc.returncode == 2 and "5, 6 or 8" in proc.stderr
+    proc = run_sgdt("problem", "sandwich", "--items", "6", "--change", "3")
+    assert proc.returncode == 2 and "at most 2" in proc.stderr
+
+
+def test_problem_written_atomically_and_to_stdout(tmp_path):
+    out = run_sgdt("problem", "grocery", "--seed", "3")
+    target = tmp_path / "deep" / "g.pddl"
+    run_sgdt("problem", "grocery", "--seed", "3", "-o", str(target))
+    assert target.read_text() == out.stdout
+    assert [p.name for p in target.parent.iterdir()] == ["g.pddl"]
