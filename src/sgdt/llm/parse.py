@@ -1,0 +1,70 @@
+"""Reading plans out of an LLM's text, tolerantly: any case, numbering, bullets, markdown,
+parentheses, commas and stray words around the actions. What cannot be read becomes a
+reason (which triggers a replan), never an exception."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from sgdt.plan import Step
+
+if TYPE_CHECKING:
+    from sgdt.pddl import Task
+
+_PREFIX = re.compile(r"^\s*(?:(?:step\s*)?\d+\s*[\.\):\-]|[-*•>]|#+)\s*", re.IGNORECASE)
+_TOKEN = re.compile(r"[A-Za-z_][\w\-]*")
+
+
+@dataclass
+class ParsedPlan:
+    steps: list[Step] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.steps) and not self.problems
+
+    def reason(self) -> str:
+        if not self.steps and not self.problems:
+            return "the output contains no action of the domain"
+        shown = "; ".join(self.problems[:3])
+        more = f" (and {len(self.problems) - 3} more)" if len(self.problems) > 3 else ""
+        return f"cannot read the plan: {shown}{more}"
+
+
+def parse_llm_plan(text: str, task: "Task") -> ParsedPlan:
+    """Every action found in ``text``, in order, with the problems met on the way."""
+    out = ParsedPlan()
+    for lineno, raw in enumerate(text.splitlines(), 1):
+        line = _PREFIX.sub("", raw.replace("`", " "))
+        tokens = _TOKEN.findall(line)
+        i = 0
+        while i < len(tokens):
+            action = task.action(tokens[i])
+            if action is None:
+                i += 1
+                continue
+            arity = len(action.parameters)
+            args = tokens[i + 1:i + 1 + arity]
+            objects = [task.object(a) for a in args]
+            if len(args) < arity:
+                out.problems.append(f"line {lineno}: {action.name.upper()} needs {arity} "
+                                    f"argument(s), found {len(args)} in {raw.strip()!r}")
+                break
+            unknown = [a for a, o in zip(args, objects) if o is None]
+            if unknown:
+                out.problems.append(f"line {lineno}: unknown object {unknown[0]!r} in "
+                                    f"{raw.strip()!r}")
+                break
+            wrong = [(a, o, p) for a, o, p in zip(args, objects, action.parameters)
+                     if not p.type.is_compatible(o.type)]
+            if wrong:
+                a, o, p = wrong[0]
+                out.problems.append(f"line {lineno}: {a!r} is a {o.type}, but "
+                                    f"{action.name.upper()} needs a {p.type} there")
+                break
+            out.steps.append(Step(action.name, tuple(o.name for o in objects), lineno))
+            i += 1 + arity
+    return out

@@ -1,0 +1,269 @@
+"""The neuro-symbolic planner: an LLM drafts the plan, the validator judges it, a failed or
+non-optimal draft goes back with the validator's reason (up to ``max_replans`` times), and
+Fast Downward's optimal plan is the fallback and the yardstick.
+
+Decoding modes:
+  free     plain generation, parsed tolerantly;
+  grammar  a GBNF grammar from the grounded problem: only the domain's actions, with the
+           right arity, over declared objects of the right types;
+  state    one action at a time, choosing only among the actions applicable in the current
+           symbolic state (unified-planning's simulator), so every draft is executable.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, Callable, Optional
+
+from sgdt.errors import InputError
+from sgdt.plan import Step
+
+if TYPE_CHECKING:
+    from sgdt.pddl import Task
+
+DECODINGS = ("free", "grammar", "state")
+# A hook that judges a valid plan beyond PDDL (e.g. reachability): a reason, or None if fine.
+FeasibilityCheck = Callable[[list[Step]], Optional[str]]
+AskGuidance = Callable[[int, str], Optional[str]]
+
+
+@dataclass
+class PlannerConfig:
+    """Settings of the LLM planner; each field's docstring is its help text."""
+
+    decoding: str = "state"
+    """free, grammar or state (see the module docstring)."""
+    model: Optional[str] = None
+    """GGUF path; default $SGDT_MODEL, else the embedded Gemma 3 270M."""
+    max_replans: int = 5
+    """Replans after the first attempt; the paper allows five."""
+    seed: int = 0
+    """Sampling seed: with temperature 0, runs repeat exactly."""
+    temperature: float = 0.0
+    """0 is greedy decoding."""
+    n_ctx: int = 8192
+    """llama.cpp context length in tokens."""
+    length_factor: float = 2.0
+    """A draft may have at most this many times the optimal length (dead-end guard)."""
+    timeout: float = 60.0
+    """Seconds for Fast Downward (the yardstick and the fallback)."""
+
+
+@dataclass
+class Attempt:
+    text: str
+    valid: bool
+    reason: str
+    seconds: float
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    plan_length: Optional[int] = None
+    guidance: Optional[str] = None
+
+
+@dataclass
+class PlanResult:
+    """What the planner returns; ``to_dict`` is the JSON of ``sgdt plan --planner llm``."""
+
+    steps: list[Step]
+    valid: bool
+    optimal_length: int
+    source: str  # "llm" or "fallback"
+    replans: int
+    attempts: list[Attempt]
+    seconds: float
+    model: str = ""
+    decoding: str = "state"
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def plan(self) -> list[str]:
+        return [s.verb() for s in self.steps]
+
+    @property
+    def tokens_per_second(self) -> float:
+        toks = sum(a.completion_tokens for a in self.attempts)
+        secs = sum(a.seconds for a in self.attempts)
+        return toks / secs if secs > 0 else 0.0
+
+    @property
+    def first_attempt_correct(self) -> bool:
+        return bool(self.attempts) and self.attempts[0].valid
+
+    def to_dict(self) -> dict:
+        return {"plan": self.plan, "valid": self.valid, "optimal_length": self.optimal_length,
+                "plan_length": len(self.steps), "source": self.source, "replans": self.replans,
+                "attempts": [asdict(a) for a in self.attempts], "seconds": round(self.seconds, 3),
+                "model": self.model, "decoding": self.decoding,
+                "tokens_per_second": round(self.tokens_per_second, 2), **self.extra}
+
+    def summary(self) -> str:
+        how = ("LLM plan" if self.source == "llm" else
+               "all LLM attempts failed; using Fast Downward's optimal plan")
+        return (f"{how}: {len(self.steps)} steps (optimal {self.optimal_length}), "
+                f"{len(self.attempts)} attempt(s), {self.replans} replan(s), "
+                f"{self.seconds:.1f} s, model {self.model}, decoding {self.decoding}")
+
+
+class Drafter:
+    """Writes one draft for a conversation; the three decoding modes share the loop."""
+
+    def __init__(self, llm, task: "Task", config: PlannerConfig, optimal_length: int):
+        from sgdt.llm.grammar import plan_grammar
+
+        self.llm, self.task, self.config = llm, task, config
+        self.max_steps = max(2, int(optimal_length * config.length_factor))
+        self.grammar = plan_grammar(task, self.max_steps) if config.decoding == "grammar" else None
+
+    def draft(self, prompt: str) -> tuple[str, int, int, Optional[str]]:
+        """(text, prompt tokens, completion tokens, failure reason or None)."""
+        if self.config.decoding == "state":
+            return self._draft_state(prompt)
+        out = self.llm.complete(prompt, max_tokens=14 * self.max_steps + 8, grammar=self.grammar,
+                                stop=["\n\n", "PDDL", "VALIDATOR"],
+                                temperature=self.config.temperature, seed=self.config.seed)
+        return out.text, out.prompt_tokens, out.completion_tokens, None
+
+    def _draft_state(self, prompt: str) -> tuple[str, int, int, Optional[str]]:
+        """Depth-first over applicable actions, the model choosing at each state.
+
+        A dead end (no applicable action into an unvisited state, or the length cap) pops
+        the last action and asks the model again without it; visited states are closed for
+        the whole draft, so loops cannot happen. The model is asked at most ``budget`` times.
+        """
+        from sgdt.llm.grammar import choice_grammar
+        from sgdt.validate import simulator
+
+        sim = simulator(self.task)
+        root = sim.get_initial_state()
+        closed = {_state_key(root, self.task)}
+        stack = [(root, None)]  # (state, verb line that led here)
+        refused: dict[int, set] = {}  # depth -> options already tried and abandoned there
+        budget, calls, backtracks = 4 * self.max_steps, 0, 0
+        p_tok = c_tok = 0
+        self.last_backtracks = 0
+        while True:
+            state = stack[-1][0]
+            lines = [line for _, line in stack[1:]]
+            if sim.is_goal(state):
+                self.last_backtracks = backtracks
+                return "\n".join(lines), p_tok, c_tok, None
+            options = {}
+            if len(lines) < self.max_steps:
+                for action, params in sim.get_applicable_actions(state):
+                    nxt = sim.apply(state, action, params)
+                    verb = Step(action.name, tuple(str(p) for p in params)).verb()
+                    if nxt is None or verb in refused.get(len(lines), ()):
+                        continue
+                    if _state_key(nxt, self.task) not in closed:
+                        options[verb] = nxt
+            if not options:
+                if len(stack) == 1:
+                    return "", p_tok, c_tok, ("dead end: no sequence of applicable actions "
+                                              "reaches the goal within the length cap")
+                _, line = stack.pop()
+                refused.pop(len(lines), None)
+                refused.setdefault(len(lines) - 1, set()).add(line)
+                backtracks += 1
+                continue
+            if calls >= budget:
+                return "\n".join(lines), p_tok, c_tok, (
+                    f"gave up after {calls} choices and {backtracks} backtracks from dead ends "
+                    f"without reaching the goal")
+            text = prompt + "".join(line + "\n" for line in lines)
+            if len(options) == 1:
+                choice = next(iter(options))
+            else:
+                out = self.llm.complete(text, max_tokens=32,
+                                        grammar=choice_grammar(sorted(options)),
+                                        temperature=self.config.temperature,
+                                        seed=self.config.seed)
+                calls += 1
+                p_tok, c_tok = p_tok + out.prompt_tokens, c_tok + out.completion_tokens
+                choice = out.text.strip()
+                if choice not in options:  # only a cut-off generation can do this
+                    return "\n".join(lines), p_tok, c_tok, (
+                        f"the model wrote {choice!r}, not one of the applicable actions")
+            closed.add(_state_key(options[choice], self.task))
+            stack.append((options[choice], choice))
+
+
+def _state_key(state, task: "Task") -> frozenset:
+    """The set of true ground atoms: a hashable identity of a symbolic state."""
+    values = {}
+    current = state
+    while current is not None:  # UP states are chained dicts of changes
+        for k, v in current._values.items():  # noqa: SLF001
+            values.setdefault(k, v)
+        current = current._father  # noqa: SLF001
+    return frozenset(k for k, v in values.items() if v.is_true())
+
+
+def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
+                  guidance: str | None = None, ask_guidance: AskGuidance | None = None,
+                  feasibility: FeasibilityCheck | None = None, llm=None) -> PlanResult:
+    """Plan ``task`` with the LLM; replan with the validator's reason; fall back to FD.
+
+    ``llm`` may be any object with ``render``, ``complete`` and ``name`` (tests pass a
+    scripted stand-in); by default the configured GGUF is loaded once per process.
+    """
+    from sgdt.llm.parse import parse_llm_plan
+    from sgdt.prompts import planning_messages, replan_message
+    from sgdt.solve import solve
+    from sgdt.validate import validate_steps
+
+    config = config or PlannerConfig()
+    if config.decoding not in DECODINGS:
+        raise InputError(f"unknown decoding {config.decoding!r}; choose one of "
+                         f"{', '.join(DECODINGS)}")
+    start = time.perf_counter()
+    optimum = solve(task, "fast-downward-opt", config.timeout)  # raises if unsolvable
+    if llm is None:
+        from sgdt.llm.backend import load_llm
+
+        llm = load_llm(config.model, n_ctx=config.n_ctx, seed=config.seed)
+    system, first = planning_messages(task, guidance)
+    turns = [first]
+    drafter = Drafter(llm, task, config, optimum.length)
+    attempts: list[Attempt] = []
+    current_guidance = guidance
+    for number in range(config.max_replans + 1):
+        t0 = time.perf_counter()
+        text, p_tok, c_tok, failure = drafter.draft(llm.render(system, turns))
+        attempt = Attempt(text, False, "", 0.0, p_tok, c_tok, guidance=current_guidance)
+        parsed = parse_llm_plan(text, task)
+        if failure:
+            attempt.reason = failure
+        elif not parsed.ok:
+            attempt.reason = parsed.reason()
+        else:
+            verdict = validate_steps(task, parsed.steps)
+            attempt.plan_length = len(parsed.steps)
+            if not verdict.valid:
+                attempt.reason = verdict.reason + (": " + "; ".join(verdict.unsatisfied[:4])
+                                                   if verdict.unsatisfied else "")
+            elif len(parsed.steps) > optimum.length:
+                attempt.reason = (f"the plan is valid but has {len(parsed.steps)} actions; the "
+                                  f"optimal plan has {optimum.length}. Write a shorter plan.")
+            else:
+                extra = feasibility(parsed.steps) if feasibility else None
+                attempt.valid = extra is None
+                attempt.reason = extra or "valid and optimal"
+        attempt.seconds = time.perf_counter() - t0
+        attempts.append(attempt)
+        if attempt.valid:
+            return PlanResult(parsed.steps, True, optimum.length, "llm", number, attempts,
+                              time.perf_counter() - start, llm.name, config.decoding)
+        if number == config.max_replans:
+            break
+        if ask_guidance is not None:
+            current_guidance = ask_guidance(number + 1, attempt.reason) or current_guidance
+        turns = [first, text.strip() or "(no plan)",
+                 replan_message(attempt.reason, current_guidance)]
+    fallback = optimum.plan
+    if feasibility is not None and (why := feasibility(fallback)):
+        raise InputError(f"no feasible plan: even the optimal plan fails the feasibility check:"
+                         f" {why}")
+    return PlanResult(fallback, True, optimum.length, "fallback", config.max_replans, attempts,
+                      time.perf_counter() - start, llm.name, config.decoding)
