@@ -23,6 +23,8 @@ def ipc_instances():
 @pytest.fixture
 def ipc_paths():
     if not BENCHMARKS.is_dir():
+        if os.environ.get("CI"):  # CI lays shared/ beside the clone: missing is a failure
+            pytest.fail(f"shared/pddl-benchmarks not found at {BENCHMARKS}")
         pytest.skip("shared/pddl-benchmarks not found beside the checkout")
 
     def paths(domain: str, instance: int) -> tuple[Path, Path]:

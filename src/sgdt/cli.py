@@ -177,6 +177,47 @@ def demo(
     raise typer.Exit(EXIT_OK if verdict.valid else EXIT_INVALID)
 
 
+@app.command("evaluate-planner")
+def evaluate_planner(
+    tasks: str = typer.Option("sandwich-5,sandwich-6,sandwich-8,grocery",
+                              help="Comma-separated: sandwich-5, sandwich-6, sandwich-8, grocery."),
+    problems: int = typer.Option(10, help="Problems per task."),
+    seed: int = typer.Option(1000, help="First problem seed (seeds seed..seed+N-1)."),
+    decoding: str = typer.Option("free,grammar,state", help="Comma-separated decoding modes."),
+    model: Optional[str] = typer.Option(None, help="GGUF file (default: embedded model)."),
+    max_replans: int = typer.Option(5, help="Replans after the first attempt."),
+    out: Path = typer.Option(Path("runs/planner"), help="Folder for the report files."),
+) -> None:
+    """Table 1: accuracy, replans, fallback rate and speed of the LLM planner per task."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
+        TimeElapsedColumn
+
+    from sgdt.planner import DECODINGS
+    from sgdt.report_planner import TASKS, evaluate_planner as run, write_report
+
+    task_list = [t.strip() for t in tasks.split(",") if t.strip()]
+    modes = [d.strip() for d in decoding.split(",") if d.strip()]
+    for name in task_list:
+        if name not in TASKS:
+            raise SgdtError(f"unknown task {name!r}; choose from {', '.join(TASKS)}")
+    for mode in modes:
+        if mode not in DECODINGS:
+            raise SgdtError(f"unknown decoding {mode!r}; choose from {', '.join(DECODINGS)}")
+    if problems < 1:
+        raise SgdtError("--problems must be at least 1")
+    total = len(task_list) * len(modes) * problems
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), transient=False) as bar:
+        job = bar.add_task("planning", total=total)
+
+        def step(message: str) -> None:
+            bar.update(job, advance=1, description=message[:60])
+
+        report = run(task_list, problems, seed, modes, model, max_replans, progress=step)
+    js, md = write_report(report, out)
+    _out(f"wrote {js} and {md}")
+
+
 def _ask_operator(attempt: int, reason: str) -> str | None:
     _err(f"attempt {attempt} failed: {reason}")
     try:

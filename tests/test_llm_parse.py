@@ -1,0 +1,60 @@
+"""Tolerant reading of an LLM's plan text, and the grammar generated from a problem."""
+
+from __future__ import annotations
+
+import pytest
+
+from sgdt.data import domain_path
+from sgdt.llm.grammar import choice_grammar, plan_grammar
+from sgdt.llm.parse import parse_llm_plan
+from sgdt.pddl import parse_task
+from sgdt.problems import canonical_plan, generate
+
+
+@pytest.fixture(scope="module")
+def task():
+    spec = generate("sandwich", items=5, seed=0)
+    return parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+
+
+def test_numbering_bullets_case_and_stray_words(task):
+    text = """Here is the plan:
+```
+1. PICK Dave bread_slice1
+2) put dave bread_slice1 cutting_board.
+- Pick(chad, bacon)
+* Step 4: PUT chad bacon bread_slice1 -- done
+```
+That's all!"""
+    parsed = parse_llm_plan(text, task)
+    assert parsed.ok, parsed.problems
+    assert [s.verb() for s in parsed.steps] == [
+        "PICK dave bread_slice1", "PUT dave bread_slice1 cutting_board", "PICK chad bacon",
+        "PUT chad bacon bread_slice1"]
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("", "no action"), ("asdf qwer zxcv\n!!!", "no action"),
+    ("PICK dave pickle", "unknown object 'pickle'"), ("PUT dave ham", "needs 3 argument"),
+    ("PICK cutting_board ham", "is a location"),
+])
+def test_unreadable_output_gives_a_reason(task, text, needle):
+    parsed = parse_llm_plan(text, task)
+    assert not parsed.ok and needle in parsed.reason()
+
+
+def test_plan_grammar_lists_typed_objects(task):
+    g = plan_grammar(task, 10)
+    assert 'a-pick ::= "PICK" " " t-robot " " t-food' in g
+    assert 't-robot ::= "chad" | "dave"' in g
+    assert '"cutting_board"' in g.split("t-surface ::=")[1]
+    assert "{0,9}" in g
+    assert choice_grammar(["PICK a b", 'X "q"']) == 'root ::= ("PICK a b" | "X \\"q\\"") "\\n"\n'
+
+
+def test_grammar_compiles_in_llama_cpp(task):
+    from llama_cpp import LlamaGrammar
+
+    LlamaGrammar.from_string(plan_grammar(task, 10), verbose=False)
+    LlamaGrammar.from_string(choice_grammar(canonical_plan(generate("grocery"))[:3]),
+                             verbose=False)

@@ -1,0 +1,136 @@
+"""The replan loop, driven by a scripted stand-in for the LLM (unit tests of the loop only;
+tests/test_llm_real.py runs the real model)."""
+
+from __future__ import annotations
+
+import pytest
+
+from sgdt.data import domain_path
+from sgdt.errors import UnsolvableError
+from sgdt.llm.backend import Completion
+from sgdt.pddl import parse_task
+from sgdt.planner import PlannerConfig, plan_with_llm
+from sgdt.problems import canonical_plan, generate
+
+
+class ScriptedLLM:
+    """Answers each completion with the next scripted text; records every prompt."""
+
+    name = "scripted"
+
+    def __init__(self, answers):
+        self.answers = list(answers)
+        self.prompts = []
+
+    def render(self, system, turns, answer_prefix="PLAN:\n"):
+        return system + "\n" + "\n".join(turns) + "\n" + answer_prefix
+
+    def complete(self, prompt, **kwargs):
+        self.prompts.append(prompt)
+        text = self.answers.pop(0) if self.answers else ""
+        return Completion(text, len(prompt.split()), len(text.split()), 0.01)
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return generate("sandwich", items=5, seed=2)
+
+
+@pytest.fixture(scope="module")
+def task(spec):
+    return parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+
+
+def test_replans_until_valid_and_optimal(task, spec):
+    good = canonical_plan(spec)
+    longer = good[:2] + [f"PICK {spec.owners[spec.order[2]]} {spec.order[2]}"] + good[2:]
+    llm = ScriptedLLM(["", "gibberish !!", "\n".join(good[2:]), "\n".join(longer),
+                       "\n".join(good)])
+    result = plan_with_llm(task, PlannerConfig(decoding="free"), llm=llm)
+    assert result.source == "llm" and result.valid and result.replans == 4
+    assert result.plan == good and len(result.attempts) == 5
+    reasons = [a.reason for a in result.attempts]
+    assert "no action" in reasons[0] and "no action" in reasons[1]
+    assert "not applicable" in reasons[2]
+    # the longer plan may be invalid (double pick) or non-optimal: either way it is refused
+    assert not result.attempts[3].valid
+    assert reasons[4] == "valid and optimal"
+    # every replan prompt carries the previous draft and the validator's reason
+    assert "VALIDATOR: " + reasons[2] in llm.prompts[3]
+    assert "\n".join(good[2:]) in llm.prompts[3]
+
+
+def test_valid_but_longer_is_sent_back_with_that_reason(task, spec):
+    good = canonical_plan(spec)
+    spare = next(f for f in spec.owners if f not in spec.order)
+    longer = good + [f"PICK {spec.owners[spare]} {spare}"]
+    llm = ScriptedLLM(["\n".join(longer), "\n".join(good)])
+    result = plan_with_llm(task, PlannerConfig(decoding="free"), llm=llm)
+    assert result.replans == 1 and result.source == "llm"
+    assert "valid but has 11 actions; the optimal plan has 10" in result.attempts[0].reason
+
+
+def test_fallback_after_max_replans(task, spec):
+    llm = ScriptedLLM(["nothing useful"] * 10)
+    result = plan_with_llm(task, PlannerConfig(decoding="free", max_replans=2), llm=llm)
+    assert result.source == "fallback" and result.replans == 2 and len(result.attempts) == 3
+    assert result.valid and len(result.plan) == 10 and len(llm.prompts) == 3
+    assert "using Fast Downward" in result.summary()
+
+
+def test_guidance_reaches_the_prompts(task, spec):
+    llm = ScriptedLLM(["x", "\n".join(canonical_plan(spec))])
+    asked = []
+
+    def operator(attempt, reason):
+        asked.append((attempt, reason))
+        return "start with bread_slice1"
+
+    result = plan_with_llm(task, PlannerConfig(decoding="free"), guidance="be careful",
+                           ask_guidance=operator, llm=llm)
+    assert "OPERATOR GUIDANCE: be careful" in llm.prompts[0]
+    assert "OPERATOR GUIDANCE: start with bread_slice1" in llm.prompts[1]
+    assert asked == [(1, result.attempts[0].reason)]
+    assert result.attempts[1].guidance == "start with bread_slice1"
+
+
+def test_feasibility_reason_triggers_a_replan(task, spec):
+    good = canonical_plan(spec)
+    calls = []
+
+    def reach(steps):
+        calls.append(len(steps))
+        return "unreachable: chad cannot reach (1.9, 0.4, 0.2)" if len(calls) == 1 else None
+
+    llm = ScriptedLLM(["\n".join(good), "\n".join(good)])
+    result = plan_with_llm(task, PlannerConfig(decoding="free"), feasibility=reach, llm=llm)
+    assert result.replans == 1 and result.attempts[0].reason.startswith("unreachable")
+    assert "VALIDATOR: unreachable" in llm.prompts[1]
+
+
+def test_state_decoding_only_offers_applicable_actions(task, spec):
+    from sgdt.validate import validate
+
+    class Chooser(ScriptedLLM):
+        def complete(self, prompt, grammar=None, **kwargs):
+            self.prompts.append(grammar)
+            options = grammar.split("(", 1)[1].rsplit(")", 1)[0].split(" | ")
+            return Completion(options[-1].strip('"') + "\n", 1, 1, 0.0)
+
+    llm = Chooser([])
+    result = plan_with_llm(task, PlannerConfig(decoding="state", max_replans=0), llm=llm)
+    # whatever it chose, each attempt that produced a plan is executable (valid prefix)
+    for attempt in result.attempts:
+        if attempt.plan_length:
+            verdict = validate(task, attempt.text)
+            assert verdict.failed_step is None
+    assert llm.prompts and all(g.startswith("root ::= (") for g in llm.prompts)
+
+
+def test_unsolvable_problem_reports_without_calling_the_llm(task):
+    text = task.problem_text.replace("(belongs-to bread_slice2 ", "(belongs-to bread_slice1 ")
+    broken = parse_task(task.domain_text, text)
+    llm = ScriptedLLM(["PICK"])
+    with pytest.raises(UnsolvableError, match="no plan exists"):
+        plan_with_llm(broken, PlannerConfig(decoding="free"), llm=llm)
+    assert llm.prompts == []
