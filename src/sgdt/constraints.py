@@ -1,0 +1,145 @@
+"""The rule-based constraint checker: every action passes it before the simulator runs it.
+
+Rules live in ``validators/<task>.toml`` (one readable file per task). Each rule that changes
+an action says so; the env reports the list in ``info["constraints"]``. Order: finite
+numbers, workspace box, minimum height, maximum step, minimum distance between the arms,
+IK feasibility.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from sgdt.errors import InputError
+
+RULE_KEYS = {"max_step": float, "min_height": float, "min_arm_distance": float, "ik": bool}
+
+
+@dataclass
+class Rules:
+    task: str
+    max_step: float
+    min_height: float
+    min_arm_distance: float
+    ik: bool
+    workspace: dict[str, np.ndarray]  # robot -> (3, 2) lows and highs
+    source: str = ""
+
+
+def rules_path(task: str) -> Path:
+    from sgdt.data import data_dir
+
+    return data_dir("validators") / f"{task}.toml"
+
+
+def load_rules(task: str, path: str | Path | None = None, robots: tuple[str, ...] = ()) -> Rules:
+    """Read and check a rule file; any problem is an InputError naming the file and key."""
+    path = Path(path) if path else rules_path(task)
+    src = str(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError("constraint rule file not found", source=src) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the rule file: {exc}", source=src) from None
+    except tomllib.TOMLDecodeError as exc:
+        line = getattr(exc, "lineno", None)
+        raise InputError(f"not valid TOML: {exc}", source=src, line=line) from None
+    if data.get("task") != task:
+        raise InputError(f"task = {data.get('task')!r}, expected {task!r}", source=src)
+    rules = data.get("rules")
+    if not isinstance(rules, dict):
+        raise InputError("missing [rules] table", source=src)
+    unknown = set(rules) - set(RULE_KEYS)
+    if unknown:
+        raise InputError(f"unknown rule(s) {', '.join(sorted(unknown))}; known: "
+                         f"{', '.join(RULE_KEYS)}", source=src)
+    values = {}
+    for key, kind in RULE_KEYS.items():
+        if key not in rules:
+            raise InputError(f"rule {key!r} is missing from [rules]", source=src)
+        value = rules[key]
+        if kind is float and (isinstance(value, bool) or not isinstance(value, (int, float))
+                              or not math.isfinite(value) or value < 0):
+            raise InputError(f"rule {key!r} must be a non-negative number, got {value!r}",
+                             source=src)
+        if kind is bool and not isinstance(value, bool):
+            raise InputError(f"rule {key!r} must be true or false, got {value!r}", source=src)
+        values[key] = float(value) if kind is float else value
+    boxes = {}
+    spaces = data.get("workspace", {})
+    for robot in robots or tuple(spaces):
+        box = spaces.get(robot)
+        if not isinstance(box, dict):
+            raise InputError(f"missing [workspace.{robot}]", source=src)
+        rows = []
+        for axis in "xyz":
+            pair = box.get(axis)
+            if (not isinstance(pair, list) or len(pair) != 2
+                    or not all(isinstance(v, (int, float)) for v in pair) or pair[0] >= pair[1]):
+                raise InputError(f"workspace.{robot}.{axis} must be [low, high] with low < high,"
+                                 f" got {pair!r}", source=src)
+            rows.append(pair)
+        boxes[robot] = np.array(rows, float)
+    return Rules(task, values["max_step"], values["min_height"], values["min_arm_distance"],
+                 values["ik"], boxes, src)
+
+
+IKCheck = Callable[[int, np.ndarray], bool]
+
+
+class ConstraintChecker:
+    """Vets an action (both tools' next targets, shape (6,)) given where the tools are."""
+
+    def __init__(self, rules: Rules, robots: tuple[str, str], ik_check: Optional[IKCheck] = None):
+        self.rules, self.robots, self.ik_check = rules, robots, ik_check
+
+    def check(self, action, tools: np.ndarray, acting: int | None = None
+              ) -> tuple[np.ndarray, list[str]]:
+        r = self.rules
+        current = np.asarray(tools, float).reshape(2, 3)
+        raw = np.asarray(action, float).reshape(-1)
+        changes: list[str] = []
+        if raw.shape != (6,):
+            raise InputError(f"an action has 6 numbers (two tools' xyz), got {raw.size}")
+        target = raw.reshape(2, 3).copy()
+        bad = ~np.isfinite(target)
+        if bad.any():
+            target[bad] = current[bad]
+            changes.append(f"nonfinite: {int(bad.sum())} value(s) replaced by the current "
+                           "position")
+        for i, robot in enumerate(self.robots):
+            box = r.workspace[robot]
+            clipped = np.clip(target[i], box[:, 0], box[:, 1])
+            if not np.allclose(clipped, target[i]):
+                changes.append(f"workspace: {robot} target projected into its box")
+                target[i] = clipped
+            if target[i, 2] < r.min_height:
+                changes.append(f"min_height: {robot} raised to {r.min_height}")
+                target[i, 2] = r.min_height
+            step = target[i] - current[i]
+            length = float(np.linalg.norm(step))
+            if length > r.max_step:
+                target[i] = current[i] + step * (r.max_step / length)
+                changes.append(f"max_step: {robot} step {length:.3f} cut to {r.max_step}")
+        if np.linalg.norm(target[0] - target[1]) < r.min_arm_distance:
+            yielder = 1 - acting if acting is not None else 1
+            target[yielder] = current[yielder]
+            changes.append(f"min_arm_distance: {self.robots[yielder]} holds its position")
+            mover = 1 - yielder
+            if np.linalg.norm(target[mover] - target[yielder]) < r.min_arm_distance:
+                if np.linalg.norm(current[mover] - current[yielder]) >= r.min_arm_distance:
+                    target[mover] = current[mover]
+                    changes.append(f"min_arm_distance: {self.robots[mover]} holds too")
+        if r.ik and self.ik_check is not None:
+            for i, robot in enumerate(self.robots):
+                if not self.ik_check(i, target[i]):
+                    target[i] = current[i]
+                    changes.append(f"ik: no joint solution for {robot}; it holds its position")
+        return target.reshape(-1), changes

@@ -1,0 +1,240 @@
+"""Gymnasium environments ``sgdt/SandwichMaking-v0`` and ``sgdt/GroceryPacking-v0``.
+
+An episode executes one symbolic plan. Observation: the numeric state s_t of
+:mod:`sgdt.encoder` (13 float32). Action: both tools' next target xyz (6 float32), vetted
+by the constraint checker. A subgoal completes when the acting tool is within ``tol`` of
+its grasp or place point and d_t (both arms against g_t) is within the paper's 0.1; a PICK
+then grasps, a PUT releases. The episode ends after the last subgoal or at h·L steps.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Optional
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from sgdt.encoder import (ACTION_DIM, STATE_DIM, arm_names, distance, encode_plan,
+                          numeric_state, rest_poses)
+from sgdt.errors import InputError
+from sgdt.problems import TaskSpec, canonical_plan, generate, spec_from_pddl
+
+PAPER_THRESHOLD = 0.1
+LOW = np.array([-1.6, -0.5, 0.0], np.float32)
+HIGH = np.array([1.6, 1.6, 1.2], np.float32)
+
+
+class CollabEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 6}
+
+    def __init__(self, task: str = "sandwich", items: int = 6, recipe: str | None = None,
+                 change: int = 0, problem: TaskSpec | str | Path | None = None,
+                 plan: list[str] | None = None, seed: int | None = None,
+                 render_mode: str | None = None, rules: str | Path | None = None,
+                 h: int = 20, tol: float = 0.02, check_plan: bool = True):
+        from sgdt.constraints import ConstraintChecker, load_rules
+
+        if task not in ("sandwich", "grocery"):
+            raise InputError(f"unknown task {task!r}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise InputError(f"render_mode must be one of {self.metadata['render_modes']}")
+        self.task, self.items, self.recipe, self.change = task, items, recipe, change
+        self.fixed_spec = self._spec_from(problem) if problem is not None else None
+        if self.fixed_spec is not None and self.fixed_spec.task != task:
+            raise InputError(f"the problem is a {self.fixed_spec.task} problem, not {task}")
+        self.fixed_plan, self.check_plan = plan, check_plan
+        self.render_mode, self.h, self.tol = render_mode, h, tol
+        self.robots = arm_names(task)
+        self.rest = rest_poses(task)
+        self.rules = load_rules(task, rules, self.robots)
+        self._joints: dict[int, np.ndarray] = {}
+        self.checker = ConstraintChecker(self.rules, self.robots, self._ik_check)
+        self.observation_space = spaces.Box(-2.0, 2.0, (STATE_DIM,), np.float32)
+        self.action_space = spaces.Box(np.tile(LOW, 2), np.tile(HIGH, 2), (ACTION_DIM,),
+                                       np.float32)
+        self.scene = None
+        self._seed = seed
+        self.spec: TaskSpec | None = None
+
+    @staticmethod
+    def _spec_from(problem) -> TaskSpec:
+        if isinstance(problem, TaskSpec):
+            return problem
+        from sgdt.pddl import read_text
+
+        text, src = read_text(problem, "problem")
+        return spec_from_pddl(text, src)
+
+    # -- episode ------------------------------------------------------------------------------
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        super().reset(seed=seed if seed is not None else self._seed)
+        self._seed = None
+        options = options or {}
+        from sgdt.scene import Scene
+
+        if self.fixed_spec is not None:
+            spec = self.fixed_spec
+        else:
+            pseed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
+            spec = generate(self.task, items=self.items, recipe=self.recipe, change=self.change,
+                            seed=pseed) if self.task == "sandwich" else generate(self.task,
+                                                                                  seed=pseed)
+        plan = options.get("plan", self.fixed_plan) or canonical_plan(spec)
+        if (options.get("plan") or self.fixed_plan) and self.check_plan:
+            self._check_plan(spec, plan)
+        self.spec, self.plan = spec, list(plan)
+        self.subgoals = encode_plan(spec, self.plan)
+        if self.scene is not None:
+            self.scene.close()
+        self.scene = Scene(spec, gui=self.render_mode == "human",
+                           seed=int(self.np_random.integers(2**31 - 1)))
+        self.k, self.t, self.flag = 0, 0, False
+        self.min_d = [np.inf] * len(self.subgoals)
+        self.completed_at: list[int] = []
+        self.frames: list[np.ndarray] = []
+        obs = self._obs()
+        return obs, self._info([], self._d())
+
+    def _check_plan(self, spec: TaskSpec, plan: list[str]) -> None:
+        from sgdt.data import domain_path
+        from sgdt.pddl import parse_task
+        from sgdt.validate import validate
+
+        task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+        verdict = validate(task, "\n".join(plan), "<plan>")
+        if not verdict.valid:
+            raise InputError(f"the plan does not fit this scene's problem: {verdict.reason}: "
+                             + "; ".join(verdict.unsatisfied[:3]))
+
+    @property
+    def subgoal(self):
+        return self.subgoals[min(self.k, len(self.subgoals) - 1)]
+
+    def tools(self) -> np.ndarray:
+        return np.stack([self.scene.tool(r) for r in self.robots])
+
+    def positions(self) -> dict[str, np.ndarray]:
+        sg = self.subgoal
+        out = {sg.obj: self.scene.top(sg.obj)}
+        if sg.target:
+            out[sg.target] = self.scene.top(sg.target)
+        return out
+
+    def _obs(self) -> np.ndarray:
+        return numeric_state(self.tools(), self.subgoal, self.positions(), self.flag)
+
+    def _d(self) -> float:
+        return distance(self.tools(), self.subgoal)
+
+    def _ik_check(self, i: int, target: np.ndarray) -> bool:
+        path, ok = self.scene.solve(self.robots[i], target)
+        if ok:
+            self._joints[i] = path
+        return ok
+
+    def step(self, action):
+        if self.scene is None:
+            raise RuntimeError("call reset() before step()")
+        sg = self.subgoal
+        tools = self.tools()
+        self._joints = {}
+        safe, changes = self.checker.check(action, tools, sg.arm_index)
+        joints = {}
+        for i, robot in enumerate(self.robots):
+            path = self._joints.get(i)
+            if path is None:  # IK rule off, or the rule made the arm hold: solve what is left
+                path, _ = self.scene.solve(robot, safe[3 * i:3 * i + 3])
+            joints[robot] = path
+        self.scene.drive(joints)
+        self.t += 1
+        tools = self.tools()
+        d = distance(tools, sg)
+        self.min_d[self.k] = min(self.min_d[self.k], d)
+        acting_error = float(np.linalg.norm(tools[sg.arm_index] - sg.point))
+        reward, self.flag = 0.0, False
+        if acting_error <= self.tol and d <= PAPER_THRESHOLD:
+            if sg.verb == "PICK":
+                self.scene.attach(sg.robot, sg.obj)
+            else:
+                self.scene.release(sg.robot, square=self.task == "grocery")
+                self.scene.settle(16)
+            self.completed_at.append(self.t)
+            self.k += 1
+            self.flag, reward = True, 1.0
+        terminated = self.k >= len(self.subgoals)
+        truncated = not terminated and self.t >= self.h * len(self.subgoals)
+        if terminated:
+            self.scene.settle(60)
+        info = self._info(changes, d)
+        if terminated or truncated:
+            info.update(self.report())
+        if self.render_mode == "rgb_array" and getattr(self, "record", False):
+            self.frames.append(self.render())
+        return self._obs(), reward, terminated, truncated, info
+
+    def _info(self, changes: list[str], d: float) -> dict[str, Any]:
+        sg = self.subgoal
+        return {"subgoal_index": min(self.k, len(self.subgoals) - 1), "subgoal": sg.text,
+                "g": sg.g.astype(np.float32), "d": d, "constraints": changes, "t": self.t}
+
+    # -- judging ------------------------------------------------------------------------------
+    def physical_success(self) -> bool:
+        """RoCo's checks: the stack in recipe order on the board, or every item in the bin."""
+        from sgdt.scene import BIN_CENTER, BIN_HALF
+
+        s = self.scene
+        if any(s.holding(r) for r in self.robots):
+            return False
+        if self.spec.task == "sandwich":
+            order = self.spec.order
+            if not s.touching(order[0], "cutting_board"):
+                return False
+            if not all(s.touching(order[i], order[i - 1]) for i in range(1, len(order))):
+                return False
+            others = [f for f in self.spec.objects if f not in order]
+            return not any(s.touching(f, "cutting_board") for f in others)
+        for item in self.spec.objects:
+            x, y, z = s.position(item)
+            if not (abs(x - BIN_CENTER[0]) <= BIN_HALF[0] and abs(y - BIN_CENTER[1]) <= BIN_HALF[1]
+                    and z > BIN_CENTER[2]):
+                return False
+        return True
+
+    def report(self) -> dict[str, Any]:
+        reached = sum(1 for m in self.min_d if m <= PAPER_THRESHOLD)
+        return {"success": self.physical_success(), "subgoal_rate": reached / len(self.subgoals),
+                "subgoals_completed": self.k, "subgoals": len(self.subgoals), "steps": self.t}
+
+    def render(self):
+        if self.render_mode == "rgb_array" and self.scene is not None:
+            return self.scene.render()
+        return None
+
+    def close(self):
+        if self.scene is not None:
+            self.scene.close()
+            self.scene = None
+
+
+class SandwichMakingEnv(CollabEnv):
+    def __init__(self, **kwargs):
+        super().__init__(task="sandwich", **kwargs)
+
+
+class GroceryPackingEnv(CollabEnv):
+    def __init__(self, **kwargs):
+        kwargs.pop("items", None)
+        super().__init__(task="grocery", items=6, **kwargs)
+
+
+def register() -> None:
+    """Register both environments with Gymnasium (idempotent)."""
+    for env_id, entry in (("sgdt/SandwichMaking-v0", "sgdt.env:SandwichMakingEnv"),
+                          ("sgdt/GroceryPacking-v0", "sgdt.env:GroceryPackingEnv")):
+        if env_id not in gym.registry:
+            gym.register(env_id, entry_point=entry)
+
+
+register()

@@ -1,0 +1,81 @@
+"""The scripted expert: turns the env's current subgoal into waypoint actions.
+
+The acting tool rises to a hover height, crosses over, then descends onto the grasp or
+place point; the other tool goes to its rest pose. Each action stays within the
+constraint checker's maximum step, so the expert's own actions pass unchanged. With
+``noise`` and ``detour`` it also produces the perturbed, non-optimal demonstrations that
+data collection wants.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+HOVER = {"sandwich": 0.30, "grocery": 0.55}
+
+
+class Expert:
+    def __init__(self, env, noise: float = 0.0, detour: float = 0.0, seed: int = 0):
+        self.env, self.noise, self.detour = env, noise, detour
+        self.rng = np.random.default_rng(seed)
+        self._detour_for: dict[int, np.ndarray] = {}
+
+    def waypoint(self, tool: np.ndarray, point: np.ndarray, hover: float) -> np.ndarray:
+        flat = np.linalg.norm(tool[:2] - point[:2])
+        if flat <= 0.01:
+            return point.copy()  # straight down (or up) onto the point
+        if tool[2] < hover - 0.02 and flat > 0.03:
+            return np.array([tool[0], tool[1], hover])  # rise first
+        return np.array([point[0], point[1], hover])  # cross over at hover height
+
+    def act(self) -> np.ndarray:
+        env = self.env
+        sg = env.subgoal
+        tools = env.tools()
+        hover = max(HOVER[env.task], sg.point[2] + 0.05)
+        step = env.rules.max_step * 0.98
+        action = np.empty(6)
+        for i in range(2):
+            if i == sg.arm_index:
+                goal = self.waypoint(tools[i], sg.point, hover)
+                if self.detour and sg.index not in self._detour_for:
+                    self._detour_for[sg.index] = (self.rng.normal(0, 0.08, 3) if
+                                                  self.rng.random() < self.detour else np.zeros(3))
+                bump = self._detour_for.get(sg.index)
+                if bump is not None and np.linalg.norm(goal - sg.point) > 0.1:
+                    goal = goal + bump * np.array([1, 1, 0.5])
+            else:
+                goal = env.rest[i]
+            delta = goal - tools[i]
+            length = np.linalg.norm(delta)
+            if length > step:
+                delta *= step / length
+            target = tools[i] + delta
+            if self.noise:
+                target = target + self.rng.normal(0, self.noise, 3)
+            action[3 * i:3 * i + 3] = target
+        return action.astype(np.float32)
+
+
+def run_episode(env, expert: Expert | None = None, seed: int | None = None,
+                record: bool = False) -> dict:
+    """Run one episode with the expert; return the env's report plus timings."""
+    import time
+
+    start = time.perf_counter()
+    env.record = record
+    obs, info = env.reset(seed=seed)
+    expert = expert or Expert(env)
+    expert.env = env
+    expert._detour_for = {}
+    frames = [env.render()] if record else []
+    while True:
+        obs, reward, terminated, truncated, info = env.step(expert.act())
+        if terminated or truncated:
+            break
+    report = env.report()
+    report.update(seconds=time.perf_counter() - start, spec=env.spec.name,
+                  frames=env.frames if record else [])
+    if record:
+        report["frames"] = frames + env.frames
+    return report

@@ -1,0 +1,347 @@
+"""PyBullet scenes of the two tasks, built from a TaskSpec so scene and PDDL always agree.
+
+Geometry from RoCoBench (shared/roco-facts.md), metres. Each scene owns its own
+BulletClient (several can run in one process), headless by default. The arms are moved
+kinematically (IK, then joint positions interpolated over the physics substeps) and do
+not collide: RoCo plans collision-free arm motions with RRT, here the constraint checker
+keeps the two tools apart instead. Items collide with the table, the board, the bin and
+each other, and rest physically where they are released. A grasp is a JOINT_FIXED
+constraint between the tool and the item.
+"""
+
+from __future__ import annotations
+
+import math
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+
+from sgdt.problems import TaskSpec
+from sgdt.robots import TOOL_LINK, ArmSpec, ik_for, urdf_path
+
+TABLE_TOP = 0.15
+BOARD_CENTER = (0.0, 0.5, 0.16)
+BOARD_HALF = (0.17, 0.25, 0.02)
+BIN_CENTER = (0.45, 0.5, 0.16)
+BIN_HALF = (0.35, 0.2, 0.02)
+BIN_WALL = 0.12
+SLOT_OFFSETS = {"bin_front_left": (-0.2, -0.085), "bin_front_middle": (0.0, -0.085),
+                "bin_front_right": (0.2, -0.085), "bin_back_left": (-0.2, 0.085),
+                "bin_back_middle": (0.0, 0.085), "bin_back_right": (0.2, 0.085)}
+
+# half extents (x, y, z) of boxes; ("sphere", r) and ("cylinder", r, half height) otherwise
+SHAPES = {
+    "bread_slice1": (0.07, 0.07, 0.015), "bread_slice2": (0.07, 0.07, 0.015),
+    "cheese": (0.07, 0.07, 0.005), "bacon": (0.06, 0.035, 0.005),
+    "tomato": (0.06, 0.06, 0.005), "cucumber": (0.06, 0.06, 0.005),
+    "ham": (0.06, 0.06, 0.005), "beef_patty": (0.06, 0.06, 0.005),
+    "apple": ("sphere", 0.04), "banana": (0.07, 0.02, 0.02), "milk": (0.035, 0.035, 0.09),
+    "soda_can": ("cylinder", 0.037, 0.06), "bread": (0.044, 0.058, 0.042),
+    "cereal": (0.06, 0.022, 0.09),
+}
+COLORS = {
+    "bread_slice1": (0.87, 0.72, 0.45), "bread_slice2": (0.80, 0.62, 0.35),
+    "cheese": (1.0, 0.85, 0.1), "bacon": (0.8, 0.25, 0.2), "tomato": (0.95, 0.1, 0.1),
+    "cucumber": (0.2, 0.7, 0.2), "ham": (1.0, 0.6, 0.7), "beef_patty": (0.4, 0.2, 0.1),
+    "apple": (0.85, 0.1, 0.1), "banana": (1.0, 0.9, 0.2), "milk": (0.95, 0.95, 0.95),
+    "soda_can": (0.2, 0.4, 0.9), "bread": (0.75, 0.55, 0.3), "cereal": (0.9, 0.5, 0.1),
+}
+
+ARMS = {
+    "sandwich": (
+        ArmSpec("chad", "ur5e", (0.0, -0.12, TABLE_TOP), 0.0, (-0.2, 1.0), (0.45, 0.12, 0.45),
+                ((-0.1, 1.3), (-0.2, 0.7), (0.155, 1.0))),
+        ArmSpec("dave", "ur5e", (0.0, 1.12, TABLE_TOP), math.pi, (-0.2, 1.0),
+                (-0.45, 0.88, 0.45), ((-1.4, 0.1), (0.3, 1.5), (0.155, 1.0))),
+    ),
+    "grocery": (
+        ArmSpec("alice", "ur5e", (0.0, -0.07, TABLE_TOP), 0.0, (-0.9, 0.9), (-0.1, 0.15, 0.55),
+                ((-1.0, 1.0), (-0.2, 1.2), (0.155, 1.0))),
+        ArmSpec("bob", "panda", (0.0, 1.05, TABLE_TOP), math.pi, (-0.9, 0.9), (-0.1, 0.85, 0.55),
+                ((-1.0, 1.0), (-0.2, 1.2), (0.155, 1.0))),
+    ),
+}
+
+
+def half_height(name: str) -> float:
+    shape = SHAPES[name]
+    if shape[0] == "sphere":
+        return shape[1]
+    if shape[0] == "cylinder":
+        return shape[2]
+    return shape[2]
+
+
+def slot_position(slot: str) -> tuple[float, float, float]:
+    dx, dy = SLOT_OFFSETS[slot]
+    return (BIN_CENTER[0] + dx, BIN_CENTER[1] + dy, BIN_CENTER[2] + BIN_HALF[2])
+
+
+@contextmanager
+def quiet_native_output():
+    """Silence what PyBullet's C++ prints straight to the file descriptors (argv[0]=, b3Warning)."""
+    import os
+    import sys
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, null):
+            os.close(fd)
+
+
+@dataclass
+class Arm:
+    spec: ArmSpec
+    body: int
+    pb_joints: list  # pybullet joint index for each Pinocchio joint, in q order
+    tool: int  # pybullet link index of the tool
+    q: np.ndarray
+
+
+class Scene:
+    """One episode's physical world."""
+
+    substeps = 24  # physics steps (240 Hz) per control step: 0.1 s, so tools move <= 2.5 m/s
+
+    def __init__(self, spec: TaskSpec, gui: bool = False, seed: int = 0):
+        import pybullet as p
+        from pybullet_utils.bullet_client import BulletClient
+
+        self.p = p
+        self.spec = spec
+        with quiet_native_output():
+            self.client = BulletClient(connection_mode=p.GUI if gui else p.DIRECT)
+        c = self.client
+        c.setGravity(0, 0, -9.81)
+        c.setPhysicsEngineParameter(numSolverIterations=50)
+        self.rng = np.random.default_rng(seed)
+        self.bodies: dict[str, int] = {}
+        self.statics: dict[str, int] = {}
+        self._box("table", (0.0, 0.5, 0.1), (1.6, 0.4, 0.05), (0.55, 0.42, 0.3), static=True)
+        if spec.task == "sandwich":
+            self._box("cutting_board", BOARD_CENTER, BOARD_HALF, (0.6, 0.45, 0.3), static=True)
+        else:
+            self._bin()
+        for name in spec.objects:
+            x, y = spec.positions[name]
+            z = TABLE_TOP + half_height(name) + 0.002
+            self._item(name, (x, y, z), spec.yaw.get(name, 0.0))
+        with quiet_native_output():
+            self.arms: dict[str, Arm] = {a.name: self._arm(a) for a in ARMS[spec.task]}
+        self.grasps: dict[str, tuple[str, int]] = {}  # arm -> (item, constraint id)
+        for _ in range(60):  # let the dropped items settle
+            c.stepSimulation()
+
+    # -- building -------------------------------------------------------------------------
+    def _box(self, name, center, half, rgb, static=False, yaw=0.0, mass=0.1):
+        c = self.client
+        col = c.createCollisionShape(self.p.GEOM_BOX, halfExtents=half)
+        vis = c.createVisualShape(self.p.GEOM_BOX, halfExtents=half, rgbaColor=(*rgb, 1))
+        body = c.createMultiBody(0 if static else mass, col, vis, center,
+                                 c.getQuaternionFromEuler((0, 0, yaw)))
+        (self.statics if static else self.bodies)[name] = body
+        c.changeDynamics(body, -1, lateralFriction=0.9, restitution=0.0, spinningFriction=0.01)
+        return body
+
+    def _item(self, name, center, yaw):
+        shape = SHAPES[name]
+        c, p = self.client, self.p
+        rgba = (*COLORS[name], 1)
+        if shape[0] == "sphere":
+            col = c.createCollisionShape(p.GEOM_SPHERE, radius=shape[1])
+            vis = c.createVisualShape(p.GEOM_SPHERE, radius=shape[1], rgbaColor=rgba)
+        elif shape[0] == "cylinder":
+            col = c.createCollisionShape(p.GEOM_CYLINDER, radius=shape[1], height=2 * shape[2])
+            vis = c.createVisualShape(p.GEOM_CYLINDER, radius=shape[1], length=2 * shape[2],
+                                      rgbaColor=rgba)
+        else:
+            return self._box(name, center, shape, COLORS[name], yaw=yaw)
+        body = c.createMultiBody(0.1, col, vis, center, c.getQuaternionFromEuler((0, 0, yaw)))
+        c.changeDynamics(body, -1, lateralFriction=0.9, rollingFriction=0.01,
+                         spinningFriction=0.01, restitution=0.0)
+        self.bodies[name] = body
+        return body
+
+    def _bin(self):
+        cx, cy, cz = BIN_CENTER
+        hx, hy, hz = BIN_HALF
+        grey = (0.35, 0.35, 0.4)
+        self._box("bin", BIN_CENTER, BIN_HALF, grey, static=True)
+        top = cz + hz
+        wall_z = top + BIN_WALL / 2
+        t = 0.01
+        self._box("bin_wall_front", (cx, cy - hy - t, wall_z), (hx + 2 * t, t, BIN_WALL / 2), grey,
+                  static=True)
+        self._box("bin_wall_back", (cx, cy + hy + t, wall_z), (hx + 2 * t, t, BIN_WALL / 2), grey,
+                  static=True)
+        self._box("bin_wall_left", (cx - hx - t, cy, wall_z), (t, hy, BIN_WALL / 2), grey,
+                  static=True)
+        self._box("bin_wall_right", (cx + hx + t, cy, wall_z), (t, hy, BIN_WALL / 2), grey,
+                  static=True)
+
+    def _arm(self, spec: ArmSpec) -> Arm:
+        c = self.client
+        body = c.loadURDF(str(urdf_path(spec.kind, spec.rail)), spec.base,
+                          c.getQuaternionFromEuler((0, 0, spec.yaw)), useFixedBase=True)
+        by_name, tool = {}, -1
+        for j in range(c.getNumJoints(body)):
+            info = c.getJointInfo(body, j)
+            by_name[info[1].decode()] = j
+            if info[12].decode() == TOOL_LINK:
+                tool = j
+            c.setCollisionFilterGroupMask(body, j, 0, 0)
+        c.setCollisionFilterGroupMask(body, -1, 0, 0)
+        ik = ik_for(spec)
+        arm = Arm(spec, body, [by_name[n] for n in ik.joint_names], tool, ik.q_home.copy())
+        self._set_q(arm, arm.q)
+        return arm
+
+    # -- state ----------------------------------------------------------------------------
+    def _set_q(self, arm: Arm, q: np.ndarray) -> None:
+        for value, j in zip(q, arm.pb_joints):
+            self.client.resetJointState(arm.body, j, float(value))
+        arm.q = q
+
+    def tool(self, arm: str) -> np.ndarray:
+        a = self.arms[arm]
+        return np.array(self.client.getLinkState(a.body, a.tool, computeForwardKinematics=True)[4])
+
+    def position(self, name: str) -> np.ndarray:
+        body = self.bodies.get(name, self.statics.get(name))
+        return np.array(self.client.getBasePositionAndOrientation(body)[0])
+
+    def top(self, name: str) -> np.ndarray:
+        """The centre of the top face of an item, the board or a bin slot."""
+        if name in SLOT_OFFSETS:
+            return np.array(slot_position(name))
+        if name == "cutting_board":
+            return np.array([BOARD_CENTER[0], BOARD_CENTER[1], BOARD_CENTER[2] + BOARD_HALF[2]])
+        return self.position(name) + np.array([0, 0, half_height(name)])
+
+    def touching(self, a: str, b: str) -> bool:
+        ia = self.bodies.get(a, self.statics.get(a))
+        ib = self.bodies.get(b, self.statics.get(b))
+        return len(self.client.getContactPoints(ia, ib)) > 0 or \
+            len(self.client.getClosestPoints(ia, ib, 0.002)) > 0
+
+    # -- acting ---------------------------------------------------------------------------
+    pieces = 4  # Cartesian sub-waypoints per control step
+
+    def solve(self, arm: str, target) -> tuple[list[np.ndarray], bool]:
+        """Joint waypoints that carry ``arm``'s tool along the straight segment to ``target``.
+
+        IK runs at ``pieces`` points of the segment, each warm-started from the previous
+        one, so every solution stays on the arm's current branch: the tool (and whatever
+        it holds) follows the segment instead of sweeping through joint space. On failure,
+        the waypoints stop at the last reachable point and ``ok`` is False.
+        """
+        a = self.arms[arm]
+        ik = ik_for(a.spec)
+        start = self.tool(arm)
+        goal = np.asarray(target, float)
+        q, out = a.q, []
+        for j in range(1, self.pieces + 1):
+            q_next, ok, _ = ik.solve(start + (goal - start) * (j / self.pieces), q, restarts=0,
+                                     iters=40)
+            if not ok:
+                return out or [a.q.copy()], False
+            out.append(q_next)
+            q = q_next
+        return out, True
+
+    def move(self, targets: dict[str, np.ndarray]) -> dict[str, bool]:
+        """Drive each arm's tool toward its target over one control step; returns, per arm,
+        whether the whole segment was reachable."""
+        joints, reached = {}, {}
+        for name, target in targets.items():
+            joints[name], reached[name] = self.solve(name, target)
+        self.drive(joints)
+        return reached
+
+    def drive(self, joints: dict[str, list[np.ndarray]]) -> None:
+        """Follow each arm's joint waypoints over the substeps of one control step."""
+        per = self.substeps // self.pieces
+        paths = {}
+        for name, waypoints in joints.items():
+            seq = [self.arms[name].q.copy(), *waypoints]
+            seq += [seq[-1]] * (self.pieces + 1 - len(seq))
+            paths[name] = seq
+        for piece in range(self.pieces):
+            for k in range(1, per + 1):
+                w = k / per
+                for name, seq in paths.items():
+                    self._set_q(self.arms[name], (1 - w) * seq[piece] + w * seq[piece + 1])
+                self.client.stepSimulation()
+
+    def settle(self, steps: int = 8) -> None:
+        for _ in range(steps):
+            self.client.stepSimulation()
+
+    def attach(self, arm: str, item: str) -> None:
+        """Grasp: a fixed constraint from the tool to ``item`` at their current relative pose."""
+        c, a = self.client, self.arms[arm]
+        body = self.bodies[item]
+        ls = c.getLinkState(a.body, a.tool, computeForwardKinematics=True)
+        pos, orn = c.getBasePositionAndOrientation(body)
+        inv_p, inv_o = c.invertTransform(ls[4], ls[5])
+        rel_p, rel_o = c.multiplyTransforms(inv_p, inv_o, pos, orn)
+        cid = c.createConstraint(a.body, a.tool, body, -1, self.p.JOINT_FIXED, (0, 0, 0), rel_p,
+                                 (0, 0, 0), rel_o)
+        c.changeConstraint(cid, maxForce=5000)
+        self.grasps[arm] = (item, cid, rel_p)
+
+    def release(self, arm: str, square: bool = False) -> str | None:
+        """Let go of the held item. First hold still for a few substeps so the item catches
+        up with the tool; with ``square`` the wrist also turns the item to yaw 0 (the bin's
+        axes) while it is still held."""
+        if arm not in self.grasps:
+            return None
+        c, a = self.client, self.arms[arm]
+        item, cid, rel_p = self.grasps[arm]
+        if square:
+            tool_orn = c.getLinkState(a.body, a.tool, computeForwardKinematics=True)[5]
+            _, inv_o = c.invertTransform((0, 0, 0), tool_orn)
+            _, orn = c.multiplyTransforms((0, 0, 0), inv_o, (0, 0, 0), (0, 0, 0, 1))
+            c.removeConstraint(cid)
+            cid = c.createConstraint(a.body, a.tool, self.bodies[item], -1, self.p.JOINT_FIXED,
+                                     (0, 0, 0), rel_p, (0, 0, 0), orn)
+            c.changeConstraint(cid, maxForce=5000)
+        self.settle(12)
+        self.grasps.pop(arm)
+        self.client.removeConstraint(cid)
+        body = self.bodies[item]
+        self.client.resetBaseVelocity(body, (0, 0, 0), (0, 0, 0))
+        return item
+
+    def holding(self, arm: str) -> str | None:
+        grasp = self.grasps.get(arm)
+        return grasp[0] if grasp else None
+
+    def render(self, width: int = 320, height: int = 240) -> np.ndarray:
+        c = self.client
+        target = (0.0, 0.5, 0.2) if self.spec.task == "sandwich" else (0.1, 0.5, 0.2)
+        view = c.computeViewMatrixFromYawPitchRoll(target, 2.0, 0, -50, 0, 2)
+        proj = c.computeProjectionMatrixFOV(55, width / height, 0.05, 5)
+        img = c.getCameraImage(width, height, view, proj, renderer=self.p.ER_TINY_RENDERER)
+        return np.reshape(np.asarray(img[2], dtype=np.uint8), (height, width, 4))[:, :, :3]
+
+    def close(self) -> None:
+        if getattr(self, "client", None) is not None:
+            try:
+                self.client.disconnect()
+            except Exception:
+                pass
+            self.client = None
+
+    def __del__(self):
+        self.close()
