@@ -218,6 +218,84 @@ def evaluate_planner(
     _out(f"wrote {js} and {md}")
 
 
+@app.command("check-reach")
+def check_reach(
+    problem: str = typer.Argument(..., help="A generated PDDL problem (carries its layout)."),
+    plan: str = typer.Argument(..., help="Plan file ('-' for stdin)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Check that every subgoal of a plan is reachable (workspace and Pinocchio IK).
+    Exit 0 all reachable, 1 some unreachable, 2 unreadable input."""
+    from sgdt.pddl import load_task, read_text
+    from sgdt.plan import parse_plan
+    from sgdt.problems import spec_from_pddl
+    from sgdt.reach import check_reach as run, to_dicts
+
+    task = load_task(None, problem)
+    spec = spec_from_pddl(task.problem_text, task.problem_source)
+    plan_text, plan_src = read_text(plan if plan == "-" else Path(plan), "plan")
+    steps = [s.verb() for s in parse_plan(plan_text, task, plan_src)]
+    problems = run(spec, steps)
+    if as_json:
+        _out(json.dumps({"reachable": not problems, "subgoals": len(steps),
+                         "unreachable": to_dicts(problems)}))
+    else:
+        _out(f"all {len(steps)} subgoals reachable" if not problems else
+             "\n".join(["UNREACHABLE:"] + [f"  - {p.sentence()}" for p in problems]))
+    raise typer.Exit(EXIT_OK if not problems else EXIT_INVALID)
+
+
+@app.command()
+def simulate(
+    task: Task = typer.Argument(..., help="sandwich or grocery"),
+    items: int = typer.Option(6, help="Sandwich size: 5, 6 or 8."),
+    seed: int = typer.Option(0, help="Seed of the first episode (then seed+1, ...)."),
+    episodes: int = typer.Option(1, help="Number of episodes."),
+    expert: bool = typer.Option(True, "--expert/--no-expert", help="Run the scripted expert."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    gif: Optional[Path] = typer.Option(None, help="Write the first episode as a GIF."),
+) -> None:
+    """Run the scripted expert in the PyBullet simulator and report success."""
+    import statistics
+    import time
+
+    from sgdt.env import CollabEnv
+    from sgdt.expert import run_episode
+
+    if not expert:
+        raise SgdtError("only --expert is available here; run a trained model with 'sgdt run' "
+                        "or 'sgdt evaluate'")
+    if episodes < 1:
+        raise SgdtError("--episodes must be at least 1")
+    start = time.perf_counter()
+    env = CollabEnv(task=task.value, items=items, render_mode="rgb_array" if gif else None)
+    runs = []
+    for k in range(episodes):
+        report = run_episode(env, seed=seed + k, record=bool(gif) and k == 0)
+        if gif and k == 0:
+            from sgdt.gif import write_gif
+
+            write_gif(gif, report["frames"])
+        report.pop("frames", None)
+        runs.append(report)
+    env.close()
+    summary = {"task": task.value, "items": items if task == Task.sandwich else 6,
+               "episodes": episodes,
+               "success_rate": sum(r["success"] for r in runs) / episodes,
+               "subgoal_rate": statistics.fmean(r["subgoal_rate"] for r in runs),
+               "mean_steps": statistics.fmean(r["steps"] for r in runs),
+               "seconds": round(time.perf_counter() - start, 3),
+               "failed_seeds": [seed + k for k, r in enumerate(runs) if not r["success"]]}
+    if gif:
+        summary["gif"] = str(gif)
+    if as_json:
+        _out(json.dumps(summary))
+    else:
+        _out(f"{task.value}: {episodes} episode(s), physical success {summary['success_rate']:.0%},"
+             f" subgoals reached {summary['subgoal_rate']:.1%}, mean {summary['mean_steps']:.1f} "
+             f"steps, {summary['seconds']:.1f} s")
+
+
 def _ask_operator(attempt: int, reason: str) -> str | None:
     _err(f"attempt {attempt} failed: {reason}")
     try:

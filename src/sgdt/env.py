@@ -26,8 +26,15 @@ LOW = np.array([-1.6, -0.5, 0.0], np.float32)
 HIGH = np.array([1.6, 1.6, 1.2], np.float32)
 
 
+def _render_modes() -> list[str]:
+    import os
+
+    # PyBullet's GUI exits the process when there is no display: offer it only with one
+    return ["rgb_array", "human"] if os.environ.get("DISPLAY") else ["rgb_array"]
+
+
 class CollabEnv(gym.Env):
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 6}
+    metadata = {"render_modes": _render_modes(), "render_fps": 6}
 
     def __init__(self, task: str = "sandwich", items: int = 6, recipe: str | None = None,
                  change: int = 0, problem: TaskSpec | str | Path | None = None,
@@ -56,7 +63,7 @@ class CollabEnv(gym.Env):
                                        np.float32)
         self.scene = None
         self._seed = seed
-        self.spec: TaskSpec | None = None
+        self.task_spec: TaskSpec | None = None
 
     @staticmethod
     def _spec_from(problem) -> TaskSpec:
@@ -84,7 +91,7 @@ class CollabEnv(gym.Env):
         plan = options.get("plan", self.fixed_plan) or canonical_plan(spec)
         if (options.get("plan") or self.fixed_plan) and self.check_plan:
             self._check_plan(spec, plan)
-        self.spec, self.plan = spec, list(plan)
+        self.task_spec, self.plan = spec, list(plan)
         self.subgoals = encode_plan(spec, self.plan)
         if self.scene is not None:
             self.scene.close()
@@ -122,8 +129,9 @@ class CollabEnv(gym.Env):
             out[sg.target] = self.scene.top(sg.target)
         return out
 
-    def _obs(self) -> np.ndarray:
-        return numeric_state(self.tools(), self.subgoal, self.positions(), self.flag)
+    def _obs(self, tools: np.ndarray | None = None) -> np.ndarray:
+        tools = self.tools() if tools is None else tools
+        return numeric_state(tools, self.subgoal, self.positions(), self.flag)
 
     def _d(self) -> float:
         return distance(self.tools(), self.subgoal)
@@ -137,6 +145,8 @@ class CollabEnv(gym.Env):
     def step(self, action):
         if self.scene is None:
             raise RuntimeError("call reset() before step()")
+        if self.k >= len(self.subgoals):  # stepping a finished episode changes nothing
+            return self._obs(), 0.0, True, False, {**self._info([], self._d()), **self.report()}
         sg = self.subgoal
         tools = self.tools()
         self._joints = {}
@@ -172,7 +182,7 @@ class CollabEnv(gym.Env):
             info.update(self.report())
         if self.render_mode == "rgb_array" and getattr(self, "record", False):
             self.frames.append(self.render())
-        return self._obs(), reward, terminated, truncated, info
+        return self._obs(None if self.flag else tools), reward, terminated, truncated, info
 
     def _info(self, changes: list[str], d: float) -> dict[str, Any]:
         sg = self.subgoal
@@ -187,15 +197,15 @@ class CollabEnv(gym.Env):
         s = self.scene
         if any(s.holding(r) for r in self.robots):
             return False
-        if self.spec.task == "sandwich":
-            order = self.spec.order
+        if self.task_spec.task == "sandwich":
+            order = self.task_spec.order
             if not s.touching(order[0], "cutting_board"):
                 return False
             if not all(s.touching(order[i], order[i - 1]) for i in range(1, len(order))):
                 return False
-            others = [f for f in self.spec.objects if f not in order]
+            others = [f for f in self.task_spec.objects if f not in order]
             return not any(s.touching(f, "cutting_board") for f in others)
-        for item in self.spec.objects:
+        for item in self.task_spec.objects:
             x, y, z = s.position(item)
             if not (abs(x - BIN_CENTER[0]) <= BIN_HALF[0] and abs(y - BIN_CENTER[1]) <= BIN_HALF[1]
                     and z > BIN_CENTER[2]):

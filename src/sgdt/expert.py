@@ -42,7 +42,8 @@ class Expert:
                     self._detour_for[sg.index] = (self.rng.normal(0, 0.08, 3) if
                                                   self.rng.random() < self.detour else np.zeros(3))
                 bump = self._detour_for.get(sg.index)
-                if bump is not None and np.linalg.norm(goal - sg.point) > 0.1:
+                # detour only while crossing, far from the point: the approach stays clean
+                if bump is not None and np.linalg.norm(tools[i][:2] - sg.point[:2]) > 0.2:
                     goal = goal + bump * np.array([1, 1, 0.5])
             else:
                 goal = env.rest[i]
@@ -74,7 +75,7 @@ def run_episode(env, expert: Expert | None = None, seed: int | None = None,
         if terminated or truncated:
             break
     report = env.report()
-    report.update(seconds=time.perf_counter() - start, spec=env.spec.name,
+    report.update(seconds=time.perf_counter() - start, spec=env.task_spec.name,
                   frames=env.frames if record else [])
     if record:
         report["frames"] = frames + env.frames

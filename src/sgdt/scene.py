@@ -84,6 +84,9 @@ def quiet_native_output():
     import os
     import sys
 
+    if os.environ.get("SGDT_DEBUG"):
+        yield
+        return
     sys.stdout.flush()
     sys.stderr.flush()
     saved = os.dup(1), os.dup(2)
@@ -114,8 +117,16 @@ class Scene:
     substeps = 24  # physics steps (240 Hz) per control step: 0.1 s, so tools move <= 2.5 m/s
 
     def __init__(self, spec: TaskSpec, gui: bool = False, seed: int = 0):
-        import pybullet as p
-        from pybullet_utils.bullet_client import BulletClient
+        import os
+
+        from sgdt.errors import InputError
+
+        if gui and not os.environ.get("DISPLAY"):
+            raise InputError("the PyBullet GUI needs a display (DISPLAY is not set); use "
+                             "render_mode='rgb_array' or --gif on a headless machine")
+        with quiet_native_output():  # pybullet prints its build time on import
+            import pybullet as p
+            from pybullet_utils.bullet_client import BulletClient
 
         self.p = p
         self.spec = spec
@@ -208,8 +219,8 @@ class Scene:
 
     # -- state ----------------------------------------------------------------------------
     def _set_q(self, arm: Arm, q: np.ndarray) -> None:
-        for value, j in zip(q, arm.pb_joints):
-            self.client.resetJointState(arm.body, j, float(value))
+        self.client.resetJointStatesMultiDof(arm.body, arm.pb_joints,
+                                             [[float(v)] for v in q])
         arm.q = q
 
     def tool(self, arm: str) -> np.ndarray:
@@ -249,6 +260,8 @@ class Scene:
         ik = ik_for(a.spec)
         start = self.tool(arm)
         goal = np.asarray(target, float)
+        if np.linalg.norm(goal - start) < 1e-4:  # staying put (an idle arm at rest)
+            return [a.q.copy()], True
         q, out = a.q, []
         for j in range(1, self.pieces + 1):
             q_next, ok, _ = ik.solve(start + (goal - start) * (j / self.pieces), q, restarts=0,

@@ -1,0 +1,68 @@
+"""Reachability of a plan before it runs: every numeric subgoal's grasp or place point must
+lie in the acting robot's workspace box and have a Pinocchio IK solution (tool pointing
+down, within joint limits, several starts). Reasons are plain sentences the LLM planner
+can take as a replan reason."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from sgdt.problems import TaskSpec
+
+
+@dataclass
+class Unreachable:
+    step: int  # 1-based plan step
+    robot: str
+    obj: str
+    point: tuple[float, float, float]
+    reason: str
+
+    def sentence(self) -> str:
+        x, y, z = self.point
+        return (f"step {self.step}: {self.robot} cannot reach {self.obj} at ({x:.2f}, {y:.2f}, "
+                f"{z:.2f}): {self.reason}")
+
+
+def check_reach(spec: TaskSpec, plan: list[str], restarts: int = 6) -> list[Unreachable]:
+    """Every subgoal of ``plan`` that the acting arm cannot reach."""
+    from sgdt.constraints import load_rules
+    from sgdt.encoder import arm_names, encode_plan
+    from sgdt.robots import ik_for
+    from sgdt.scene import ARMS
+
+    robots = arm_names(spec.task)
+    rules = load_rules(spec.task, None, robots)
+    arms = {a.name: a for a in ARMS[spec.task]}
+    out = []
+    for sg in encode_plan(spec, plan):
+        box = rules.workspace[sg.robot]
+        point = tuple(float(v) for v in sg.point)
+        outside = [f"{axis}={v:.2f} not in [{lo:g}, {hi:g}]"
+                   for axis, v, (lo, hi) in zip("xyz", point, box) if not lo <= v <= hi]
+        if outside:
+            out.append(Unreachable(sg.index + 1, sg.robot, sg.obj, point,
+                                   f"outside its workspace ({'; '.join(outside)})"))
+            continue
+        _, ok, err = ik_for(arms[sg.robot]).solve(np.array(point), None, restarts=restarts)
+        if not ok:
+            out.append(Unreachable(sg.index + 1, sg.robot, sg.obj, point,
+                                   f"no IK solution within joint limits (best error {err:.3f} m)"))
+    return out
+
+
+def feasibility_check(spec: TaskSpec):
+    """A hook for the LLM planner: a replan reason for an unreachable plan, else None."""
+    def check(steps) -> str | None:
+        problems = check_reach(spec, [s.verb() for s in steps])
+        if not problems:
+            return None
+        return "the plan is valid but not reachable: " + "; ".join(
+            p.sentence() for p in problems[:3])
+    return check
+
+
+def to_dicts(problems: list[Unreachable]) -> list[dict]:
+    return [asdict(p) for p in problems]

@@ -1,0 +1,226 @@
+"""The simulator: scenes, envs (check_env), encoder, IK, constraint checker, expert."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from conftest import run_sgdt
+from sgdt.constraints import ConstraintChecker, load_rules
+from sgdt.encoder import STATE_DIM, encode_plan
+from sgdt.env import CollabEnv
+from sgdt.errors import InputError
+from sgdt.expert import Expert, run_episode
+from sgdt.problems import canonical_plan, generate
+from sgdt.robots import ik_for
+from sgdt.scene import ARMS, Scene, half_height
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.mark.parametrize("env_id,kwargs", [("sgdt/SandwichMaking-v0", {"items": 5}),
+                                           ("sgdt/GroceryPacking-v0", {})])
+def test_check_env(env_id, kwargs):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(env_id, **kwargs)
+    check_env(env.unwrapped)
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (STATE_DIM,) and obs.dtype == np.float32
+    assert set(info) >= {"subgoal_index", "g", "d", "constraints"}
+    env.close()
+
+
+def test_one_observation_size_for_every_task():
+    shapes = set()
+    for task, items in (("sandwich", 5), ("sandwich", 6), ("sandwich", 8), ("grocery", 6)):
+        env = CollabEnv(task=task, items=items)
+        obs, _ = env.reset(seed=1)
+        shapes.add((obs.shape, env.action_space.shape))
+        env.close()
+    assert shapes == {((13,), (6,))}
+
+
+def test_scene_matches_problem_and_reset_is_seeded():
+    env = CollabEnv(task="sandwich", items=6)
+    env.reset(seed=5)
+    spec = env.task_spec
+    assert spec == generate("sandwich", items=6, seed=5)
+    for food in spec.objects:
+        x, y, _ = env.scene.position(food)
+        assert math.hypot(x - spec.positions[food][0], y - spec.positions[food][1]) < 0.02
+        assert (x < 0) == (spec.owners[food] == "dave")  # ownership by side of the table
+    env.reset(seed=6)
+    assert env.task_spec.positions != spec.positions
+    env.close()
+
+
+@pytest.mark.parametrize("kind", ["ur5e", "panda"])
+def test_pinocchio_and_pybullet_read_the_same_urdf(kind):
+    arm = next(a for task in ARMS.values() for a in task if a.kind == kind)
+    ik = ik_for(arm)
+    scene = Scene(generate("sandwich" if arm in ARMS["sandwich"] else "grocery"))
+    handle = scene.arms[arm.name]
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = rng.uniform(np.maximum(ik.lo, -2), np.minimum(ik.hi, 2))
+        scene._set_q(handle, q)
+        assert np.allclose(scene.tool(arm.name), ik.fk(q), atol=1e-5)
+    scene.close()
+
+
+def test_ik_reaches_every_panel_and_the_board():
+    from sgdt.problems import LEFT_PANELS, RIGHT_PANELS
+
+    chad, dave = ARMS["sandwich"]
+    for arm, panels in ((chad, RIGHT_PANELS), (dave, LEFT_PANELS)):
+        for x, y in (*panels, (0.0, 0.5)):
+            for z in (0.16, 0.2, 0.3):
+                q, ok, err = ik_for(arm).solve(np.array([x, y, z]), None, restarts=6)
+                assert ok, (arm.name, x, y, z, err)
+                assert np.allclose(ik_for(arm).fk(q), (x, y, z), atol=3e-3)
+
+
+def test_encoder_puts_acting_arm_on_the_point_and_the_other_at_rest():
+    spec = generate("sandwich", items=5, seed=2)
+    subgoals = encode_plan(spec, canonical_plan(spec))
+    rest = np.array([a.rest for a in ARMS["sandwich"]])
+    board_top = 0.18
+    first_put = subgoals[1]
+    assert first_put.verb == "PUT" and first_put.target == "cutting_board"
+    assert math.isclose(first_put.point[2], board_top + 2 * half_height("bread_slice1") + 0.008)
+    for sg in subgoals:
+        g = sg.g.reshape(2, 3)
+        assert np.allclose(g[sg.arm_index], sg.point)
+        assert np.allclose(g[1 - sg.arm_index], rest[1 - sg.arm_index])
+    with pytest.raises(InputError, match="not an item"):
+        encode_plan(spec, ["PICK chad pickle"])
+    with pytest.raises(InputError, match="robot 'alice' is not in this scene"):
+        encode_plan(spec, ["PICK alice ham"])
+
+
+def test_constraint_rules_change_bad_actions_and_say_so():
+    rules = load_rules("sandwich", robots=("chad", "dave"))
+    checker = ConstraintChecker(rules, ("chad", "dave"))
+    tools = np.array([[0.5, 0.2, 0.4], [-0.5, 0.8, 0.4]])
+    safe, changes = checker.check([np.nan, 0.2, 0.4, -0.5, 0.8, np.inf], tools, 0)
+    assert np.all(np.isfinite(safe)) and any(c.startswith("nonfinite") for c in changes)
+    safe, changes = checker.check([50, 50, -9, -0.5, 0.8, 0.4], tools, 0)
+    assert any(c.startswith("workspace: chad") for c in changes)
+    assert np.linalg.norm(safe[:3] - tools[0]) <= rules.max_step + 1e-9
+    assert safe[2] >= rules.min_height
+    safe, changes = checker.check([0.0, 0.5, 0.4, 0.0, 0.55, 0.4],
+                                  np.array([[0.1, 0.5, 0.4], [-0.1, 0.6, 0.4]]), 0)
+    assert any(c.startswith("min_arm_distance: dave holds") for c in changes)
+    assert np.allclose(safe[3:], [-0.1, 0.6, 0.4])
+    with pytest.raises(InputError, match="6 numbers"):
+        checker.check([1, 2, 3], tools, 0)
+
+
+@pytest.mark.parametrize("text,message", [
+    ('task = "sandwich"\n[rules]\nmax_step = 0.2\n', "missing from [rules]"),
+    ('task = "sandwich"\n[rules]\nmax_step = "far"\nmin_height = 0.1\nmin_arm_distance = 0.2\n'
+     'ik = true\n', "non-negative number"),
+    ('task = "sandwich"\n[rules\n', "not valid TOML"),
+    ('task = "grocery"\n', "expected 'sandwich'"),
+    ('task = "sandwich"\n[rules]\nmax_step = 0.2\nmin_height = 0.1\nmin_arm_distance = 0.2\n'
+     'ik = true\nteleport = 1\n', "unknown rule"),
+    ('task = "sandwich"\n[rules]\nmax_step = 0.2\nmin_height = 0.1\nmin_arm_distance = 0.2\n'
+     'ik = true\n[workspace.chad]\nx = [1, 0]\ny = [0, 1]\nz = [0, 1]\n', "low < high"),
+])
+def test_bad_rule_files_get_clear_errors(tmp_path, text, message):
+    path = tmp_path / "rules.toml"
+    path.write_text(text)
+    with pytest.raises(InputError, match=re.escape(message)) as err:
+        load_rules("sandwich", path, ("chad", "dave"))
+    assert str(path) in str(err.value)
+
+
+def test_env_survives_nan_and_wild_actions_and_truncates():
+    env = CollabEnv(task="grocery", h=3)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for t in range(200):
+        action = rng.normal(0, 50, 6).astype(np.float32)
+        if t % 3 == 0:
+            action[rng.integers(6)] = np.nan
+        obs, reward, terminated, truncated, info = env.step(action)
+        assert np.all(np.isfinite(obs)) and np.all(np.abs(obs) < 3)
+        assert info["constraints"]
+        if terminated or truncated:
+            break
+    assert truncated and env.t == 3 * len(env.subgoals)
+    env.close()
+
+
+def test_plan_that_does_not_fit_the_scene_is_refused():
+    spec = generate("sandwich", items=5, seed=1)
+    plan = canonical_plan(spec)
+    with pytest.raises(InputError, match="does not fit"):
+        CollabEnv(task="sandwich", problem=spec, plan=plan[2:]).reset()
+    with pytest.raises(InputError):
+        CollabEnv(task="sandwich", problem=spec, plan=["PICK chad pickle"]).reset()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task,items", [("sandwich", 5), ("sandwich", 6), ("sandwich", 8),
+                                        ("grocery", 6)])
+def test_expert_succeeds_physically_over_50_seeds(task, items):
+    env = CollabEnv(task=task, items=items)
+    results = [run_episode(env, seed=seed) for seed in range(50)]
+    env.close()
+    failed = [k for k, r in enumerate(results) if not r["success"]]
+    assert failed == []
+    assert all(r["subgoal_rate"] == 1.0 for r in results)
+
+
+def test_noisy_expert_still_reaches_subgoals():
+    env = CollabEnv(task="sandwich", items=5)
+    for seed in range(3):
+        report = run_episode(env, Expert(env, noise=0.01, detour=0.5, seed=seed), seed=4 + seed)
+        assert report["subgoal_rate"] == 1.0
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert terminated and reward == 0.0  # a finished episode stays finished
+    env.close()
+
+
+def test_cli_simulate_json_and_gif(tmp_path):
+    gif = tmp_path / "ep.gif"
+    proc = run_sgdt("simulate", "grocery", "--episodes", "2", "--seed", "7", "--json", "--gif",
+                    str(gif))
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert set(out) >= {"episodes", "success_rate", "subgoal_rate", "mean_steps", "seconds"}
+    assert out["episodes"] == 2 and out["success_rate"] == 1.0
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.n_frames > 20 and im.size == (320, 240)
+
+
+def test_cli_check_reach(tmp_path):
+    problem = tmp_path / "p.pddl"
+    run_sgdt("problem", "sandwich", "--items", "5", "--seed", "4", "-o", str(problem))
+    from sgdt.data import domain_path
+
+    plan = run_sgdt("plan", str(domain_path("sandwich-making")), str(problem)).stdout
+    ok = run_sgdt("check-reach", str(problem), "-", stdin=plan)
+    assert ok.returncode == 0 and "all 10 subgoals reachable" in ok.stdout
+    spec = generate("sandwich", items=5, seed=4)
+    first = spec.order[0]
+    other = "chad" if spec.owners[first] == "dave" else "dave"
+    text = problem.read_text().replace(f"(belongs-to {first} {spec.owners[first]})",
+                                       f"(belongs-to {first} {other})")
+    problem.write_text(text)
+    bad_plan = plan.replace(f"PICK {spec.owners[first]} {first}", f"PICK {other} {first}", 1)
+    bad_plan = bad_plan.replace(f"PUT {spec.owners[first]} {first}", f"PUT {other} {first}", 1)
+    proc = run_sgdt("check-reach", str(problem), "-", "--json", stdin=bad_plan)
+    assert proc.returncode == 1, proc.stderr
+    out = json.loads(proc.stdout)
+    assert not out["reachable"] and out["unreachable"][0]["robot"] == other
+    assert "outside its workspace" in out["unreachable"][0]["reason"]
