@@ -1,0 +1,175 @@
+"""Offline data: perturbed expert trajectories stored as Minari datasets.
+
+Per step: s_t (observation), a_t (action), r_t (the paper's training-stage reward) and,
+in the infos, g_t, d_t and the subgoal index. The return-to-go is computed on loading.
+r_t = exp(-d_t) / sum_j exp(-d_j) over the steps j of the current subgoal's segment, so
+each completed subgoal contributes exactly 1 to the return.
+
+A dataset lives at ``PATH/sgdt/<name>-v0`` with ``PATH`` a Minari datasets root; its
+metadata (task, items, seeds, noise, a content hash) is in ``PATH/sgdt-dataset.json``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from sgdt.encoder import ACTION_DIM, GOAL_DIM, STATE_DIM
+from sgdt.errors import ResourceError
+
+META = "sgdt-dataset.json"
+
+
+def segment_rewards(d: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
+    """The paper's training-stage reward, per subgoal segment (softmax of -d)."""
+    r = np.zeros_like(d, dtype=np.float64)
+    for k in np.unique(subgoal):
+        idx = subgoal == k
+        e = np.exp(-d[idx])
+        r[idx] = e / e.sum()
+    return r.astype(np.float32)
+
+
+def _episode(args) -> dict:
+    task, items, seed, noise, detour = args
+    from sgdt.env import CollabEnv
+    from sgdt.expert import Expert
+
+    env = CollabEnv(task=task, items=items)
+    obs, info = env.reset(seed=seed)
+    expert = Expert(env, noise=noise, detour=detour, seed=seed)
+    observations, actions, goals, dists, index = [obs], [], [], [], []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        g, k = info["g"], info["subgoal_index"]
+        action = expert.act()
+        obs, _, terminated, truncated, info = env.step(action)
+        observations.append(obs)
+        actions.append(action)
+        goals.append(g)
+        index.append(k)
+        dists.append(info["d"] if info["subgoal_index"] == k else 0.0)
+    report = env.report()
+    env.close()
+    d = np.array(dists, np.float32)
+    sub = np.array(index, np.int32)
+    return {"seed": seed, "observations": np.array(observations, np.float32),
+            "actions": np.array(actions, np.float32), "goals": np.array(goals, np.float32),
+            "d": d, "subgoal": sub, "rewards": segment_rewards(d, sub),
+            "terminated": bool(terminated), "truncated": bool(truncated),
+            "success": bool(report["success"])}
+
+
+def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: Path,
+            detour: float = 0.3, workers: int | None = None,
+            progress: Optional[Callable[[], None]] = None) -> dict:
+    """Record ``episodes`` perturbed expert episodes (seeds seed..seed+E-1) into ``out``."""
+    import minari
+    from gymnasium import spaces
+    from minari.data_collector import EpisodeBuffer
+
+    from sgdt.io import atomic_write_text
+
+    out = Path(out)
+    name = f"sgdt/{task}-{items}-v0"
+    if (out / name).exists():
+        raise ResourceError(f"a dataset already exists at {out / name}; choose another --out",
+                            source=str(out))
+    jobs = [(task, items, seed + k, noise, detour) for k in range(episodes)]
+    workers = workers or min(os.cpu_count() or 1, 2)
+    runs = []
+    with ProcessPoolExecutor(workers) as pool:
+        for run in pool.map(_episode, jobs):
+            runs.append(run)
+            if progress:
+                progress()
+    recorded = len(runs)
+    runs = [r for r in runs if r["terminated"]]  # a stalled demonstration teaches stalling
+    if not runs:
+        raise ResourceError("no episode completed its plan; lower --noise")
+    buffers = [EpisodeBuffer(id=k, seed=r["seed"], observations=list(r["observations"]),
+                             actions=list(r["actions"]), rewards=list(r["rewards"]),
+                             terminations=[False] * (len(r["actions"]) - 1) + [r["terminated"]],
+                             truncations=[False] * (len(r["actions"]) - 1) + [r["truncated"]],
+                             infos={"g": r["goals"], "d": r["d"], "subgoal": r["subgoal"]})
+               for k, r in enumerate(runs)]
+    digest = hashlib.sha256()
+    for r in runs:
+        for key in ("observations", "actions", "goals"):
+            digest.update(np.ascontiguousarray(r[key]).tobytes())
+    os.environ["MINARI_DATASETS_PATH"] = str(out.resolve())
+    box = spaces.Box(-2.0, 2.0, (STATE_DIM,), np.float32)
+    act = spaces.Box(-2.0, 2.0, (ACTION_DIM,), np.float32)
+    minari.create_dataset_from_buffers(name, buffers, observation_space=box, action_space=act,
+                                       algorithm_name="sgdt scripted expert (perturbed)",
+                                       author="sgdt", description=f"{task} {items} items")
+    meta = {"dataset_id": name, "task": task, "items": items, "seed": seed, "episodes": episodes,
+            "noise": noise, "detour": detour, "sha256": digest.hexdigest(),
+            "recorded": recorded, "kept": len(runs),
+            "success_rate": sum(r["success"] for r in runs) / len(runs),
+            "steps": int(sum(len(r["actions"]) for r in runs))}
+    atomic_write_text(out / META, json.dumps(meta, indent=2) + "\n")
+    return meta
+
+
+@dataclass
+class Trajectories:
+    """Episodes as arrays, ready for training."""
+
+    states: list[np.ndarray]  # (T, 13)
+    goals: list[np.ndarray]  # (T, 6)
+    actions: list[np.ndarray]  # (T, 6)
+    rtg: list[np.ndarray]  # (T,)
+    meta: dict
+
+    @property
+    def steps(self) -> int:
+        return sum(len(a) for a in self.actions)
+
+
+def load(path: str | Path) -> Trajectories:
+    """Read a dataset written by :func:`collect`, checking shapes and dtypes."""
+    path = Path(path)
+    meta_file = path / META
+    if not meta_file.is_file():
+        raise ResourceError(f"not an sgdt dataset (no {META})", source=str(path))
+    try:
+        meta = json.loads(meta_file.read_text())
+        name = meta["dataset_id"]
+    except (ValueError, KeyError) as exc:
+        raise ResourceError(f"corrupted {META}: {exc}", source=str(meta_file)) from None
+    import minari
+
+    os.environ["MINARI_DATASETS_PATH"] = str(path.resolve())
+    try:
+        data = minari.load_dataset(name)
+        episodes = list(data.iterate_episodes())
+    except Exception as exc:
+        raise ResourceError(f"cannot read the Minari dataset {name}: {exc}",
+                            source=str(path)) from None
+    states, goals, actions, rtg = [], [], [], []
+    for ep in episodes:
+        obs, act = np.asarray(ep.observations), np.asarray(ep.actions)
+        g = np.asarray(ep.infos["g"])
+        if obs.ndim != 2 or obs.shape[1] != STATE_DIM or act.shape[1:] != (ACTION_DIM,) \
+                or g.shape[1:] != (GOAL_DIM,) or len(obs) != len(act) + 1 or len(g) != len(act):
+            raise ResourceError(f"episode {ep.id}: unexpected shapes obs {obs.shape}, actions "
+                                f"{act.shape}, goals {g.shape}", source=str(path))
+        if obs.dtype != np.float32 or act.dtype != np.float32:
+            raise ResourceError(f"episode {ep.id}: expected float32, got {obs.dtype}/{act.dtype}",
+                                source=str(path))
+        r = np.asarray(ep.rewards, np.float32)
+        states.append(obs[:-1])
+        goals.append(g.astype(np.float32))
+        actions.append(act)
+        rtg.append(np.cumsum(r[::-1])[::-1].astype(np.float32))
+    if not states:
+        raise ResourceError("the dataset has no episodes", source=str(path))
+    return Trajectories(states, goals, actions, rtg, meta)

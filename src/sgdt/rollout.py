@@ -1,0 +1,98 @@
+"""Inference with a trained GCDT (Algorithm 2) and the paper's inference-stage reward rules,
+which update the return-to-go as the episode runs."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class InferenceReward:
+    """The paper's rules. α: the return of one subgoal; β: the penalty for moving away;
+    n: the minimal steps per subgoal (rewards are paced in blocks of n steps)."""
+
+    alpha: float = 1.0
+    beta: float = 0.05
+    n: int = 4
+    seg: list = field(default_factory=list)  # rewards of the current subgoal's steps
+    prev_d: float = float("inf")
+    pending: float | None = None
+
+    def new_subgoal(self) -> None:
+        self.seg, self.prev_d, self.pending = [], float("inf"), None
+
+    def step(self, d: float) -> float:
+        tau = len(self.seg) + 1  # 1-based step within the subgoal
+        q, pos = divmod(tau - 1, self.n)
+        if pos == 0:  # rule (1): the first step of a block of n
+            r = self.alpha / self.n if q == 0 else (self.alpha - sum(self.seg)) / self.n
+            self.pending = None
+        elif self.pending is not None:  # the correction set by rule (2b)
+            r, self.pending = self.pending, None
+        elif d <= self.prev_d:  # rule (2a)
+            r = self.seg[-1]
+        else:  # rule (2b): moving away costs β, the rest of the block is re-paced
+            r = self.seg[-1] - self.beta
+            block = self.seg[q * self.n:] + [r]
+            left = (q + 1) * self.n - tau
+            if left > 0:
+                self.pending = (self.alpha - sum(block)) / left
+        self.seg.append(r)
+        self.prev_d = d
+        return r
+
+
+def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None = None,
+             record: bool = False) -> dict:
+    """One episode driven by the model; the env's constraint checker vets every action."""
+    import torch
+
+    cfg = model.cfg
+    reward = reward or InferenceReward()
+    start = time.perf_counter()
+    env.record = record
+    obs, info = env.reset(seed=seed)
+    L = len(env.subgoals)
+    rtg = reward.alpha * L
+    K = cfg.context
+    R, S, G, A, T = [], [], [], [], []
+    frames = [env.render()] if record else []
+    infer = 0.0
+    k_prev = info["subgoal_index"]
+    t = 0
+    while True:
+        R.append([rtg])
+        S.append(obs)
+        G.append(info["g"])
+        A.append(np.zeros(6, np.float32))
+        T.append(min(t, cfg.max_timestep - 1))
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            to = torch.tensor
+            pred, _ = model(to(np.array(R[-K:], np.float32))[None],
+                            to(np.array(S[-K:], np.float32))[None],
+                            to(np.array(G[-K:], np.float32))[None],
+                            to(np.array(A[-K:], np.float32))[None],
+                            to(np.array(T[-K:], np.int64))[None])
+        disp = pred[0, -1].numpy()
+        infer += time.perf_counter() - t0
+        action = obs[:6] + disp * cfg.action_scale
+        A[-1] = disp.astype(np.float32)
+        obs, _, terminated, truncated, info = env.step(action.astype(np.float32))
+        t += 1
+        r = reward.step(info["d"])
+        rtg -= r
+        if info["subgoal_index"] != k_prev or terminated:
+            reward.new_subgoal()
+            k_prev = info["subgoal_index"]
+        if terminated or truncated:
+            break
+    report = env.report()
+    report.update(seconds=time.perf_counter() - start, inference_ms_per_step=1000 * infer / t,
+                  spec=env.task_spec.name)
+    if record:
+        report["frames"] = frames + env.frames
+    return report

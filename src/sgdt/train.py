@@ -1,0 +1,187 @@
+"""Training the GCDT (Algorithm 1): windows of K steps sampled from the offline data, MSE on
+the actions, AdamW with warm-up and cosine decay, gradient clipping, fixed seeds, periodic
+checkpoints, resume. Checkpoints are safetensors plus JSON, never pickle."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from sgdt.errors import ResourceError
+
+
+@dataclass
+class TrainConfig:
+    steps: int = 3000
+    """Optimizer steps in total (a resumed run continues up to this number)."""
+    batch_size: int = 64
+    """Windows per step."""
+    lr: float = 6e-4
+    """Peak learning rate."""
+    warmup: int = 200
+    """Linear warm-up steps."""
+    weight_decay: float = 0.05
+    """AdamW weight decay."""
+    grad_clip: float = 1.0
+    """Gradient norm clip."""
+    seed: int = 0
+    """Seed of the initialisation and the sampling."""
+    checkpoint_every: int = 500
+    """Steps between checkpoints."""
+    threads: int = 0
+    """torch threads (0: all cores)."""
+
+
+def _windows(data, K: int, cfg_model, rng, batch: int):
+    import torch
+
+    eps = rng.integers(len(data.states), size=batch)
+    R = np.zeros((batch, K, 1), np.float32)
+    S = np.zeros((batch, K, 13), np.float32)
+    G = np.zeros((batch, K, 6), np.float32)
+    A = np.zeros((batch, K, 6), np.float32)
+    T = np.zeros((batch, K), np.int64)
+    M = np.zeros((batch, K), np.float32)
+    for b, e in enumerate(eps):
+        n = len(data.actions[e])
+        t = int(rng.integers(n))
+        lo = max(0, t - K + 1)
+        span = slice(lo, t + 1)
+        m = t + 1 - lo
+        S[b, -m:] = data.states[e][span]
+        G[b, -m:] = data.goals[e][span]
+        R[b, -m:, 0] = data.rtg[e][span]
+        A[b, -m:] = (data.actions[e][span] - data.states[e][span, :6]) / cfg_model.action_scale
+        T[b, -m:] = np.arange(lo, t + 1)
+        M[b, -m:] = 1.0
+    to = torch.from_numpy
+    return to(R), to(S), to(G), to(A), to(T), to(M)
+
+
+def save_checkpoint(out: Path, model, optimizer, record: dict) -> None:
+    """model.safetensors, optimizer.safetensors, config.json and training.json in ``out``."""
+    import torch
+    from safetensors.torch import save
+
+    from sgdt.io import atomic_write_bytes, atomic_write_text
+
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(out / "model.safetensors",
+                       save({k: v.contiguous() for k, v in model.state_dict().items()}))
+    if optimizer is not None:
+        names = {id(p): n for n, p in model.named_parameters()}
+        tensors, steps = {}, {}
+        for group in optimizer.param_groups:
+            for p in group["params"]:
+                state = optimizer.state.get(p, {})
+                for key in ("exp_avg", "exp_avg_sq"):
+                    if key in state:
+                        tensors[f"{names[id(p)]}.{key}"] = state[key].contiguous()
+                if "step" in state:
+                    steps[names[id(p)]] = float(state["step"])
+        tensors["__rng__"] = torch.get_rng_state()
+        atomic_write_bytes(out / "optimizer.safetensors", save(tensors))
+        record = {**record, "optimizer_steps": steps}
+    atomic_write_text(out / "config.json", json.dumps(model.cfg.to_dict(), indent=2) + "\n")
+    atomic_write_text(out / "training.json", json.dumps(record, indent=2) + "\n")
+
+
+def load_model(path: str | Path):
+    """A GCDT from a checkpoint folder (config.json + model.safetensors)."""
+    from safetensors.torch import load_file
+
+    from sgdt.model import GCDT, GCDTConfig
+
+    path = Path(path)
+    try:
+        cfg = GCDTConfig(**json.loads((path / "config.json").read_text()))
+    except FileNotFoundError:
+        raise ResourceError("not a checkpoint folder (no config.json)", source=str(path)) from None
+    except (TypeError, ValueError) as exc:
+        raise ResourceError(f"bad config.json: {exc}", source=str(path)) from None
+    model = GCDT(cfg)
+    try:
+        state = load_file(str(path / "model.safetensors"))
+        model.load_state_dict(state)
+    except Exception as exc:
+        raise ResourceError(f"cannot load model.safetensors: {exc}", source=str(path)) from None
+    model.eval()
+    return model
+
+
+def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=None,
+          init: str | None = None, resume: bool = False,
+          progress: Optional[Callable[[int, float], None]] = None) -> dict:
+    import torch
+    from safetensors.torch import load_file
+
+    from sgdt.dataset import Trajectories, load
+    from sgdt.model import GCDT, GCDTConfig
+
+    out = Path(out)
+    parts = [load(p) for p in data_paths]
+    data = Trajectories([s for d in parts for s in d.states], [g for d in parts for g in d.goals],
+                        [a for d in parts for a in d.actions], [r for d in parts for r in d.rtg],
+                        {"datasets": [d.meta for d in parts]})
+    torch.manual_seed(cfg.seed)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    record = {"train": asdict(cfg), "data": [str(p) for p in data_paths],
+              "data_sha256": [d.meta.get("sha256") for d in parts], "init": init,
+              "losses": [], "step": 0, "seconds": 0.0}
+    if resume and (out / "training.json").is_file():
+        model = load_model(out)
+        model.train()
+        record = json.loads((out / "training.json").read_text())
+    elif init:
+        model = load_model(init)
+        model.train()
+    else:
+        model = GCDT(model_cfg or GCDTConfig())
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay,
+                            betas=(0.9, 0.95))
+    start_step = record.get("step", 0)
+    if resume and (out / "optimizer.safetensors").is_file():
+        saved = load_file(str(out / "optimizer.safetensors"))
+        steps = record.get("optimizer_steps", {})
+        for name, p in model.named_parameters():
+            if f"{name}.exp_avg" in saved:
+                opt.state[p] = {"step": torch.tensor(steps.get(name, start_step)),
+                                "exp_avg": saved[f"{name}.exp_avg"],
+                                "exp_avg_sq": saved[f"{name}.exp_avg_sq"]}
+        torch.set_rng_state(saved["__rng__"])
+    rng = np.random.default_rng(cfg.seed + start_step)
+    t0 = time.perf_counter() - record.get("seconds", 0.0)
+    model.train()
+    K = model.cfg.context
+    loss_value = math.nan
+    for step in range(start_step, cfg.steps):
+        lr = cfg.lr * min(1.0, (step + 1) / cfg.warmup) * (
+            0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, step / max(1, cfg.steps)))))
+        for group in opt.param_groups:
+            group["lr"] = lr
+        R, S, G, A, T, M = _windows(data, K, model.cfg, rng, cfg.batch_size)
+        # a_t is also an input token, but it comes after g_t: the causal mask hides it
+        _, loss = model(R, S, G, A, T, targets=A, mask=M)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        opt.step()
+        loss_value = float(loss.detach())
+        if step % 50 == 0 or step == cfg.steps - 1:
+            record["losses"].append([step, round(loss_value, 6)])
+        if progress:
+            progress(step + 1, loss_value)
+        if (step + 1) % cfg.checkpoint_every == 0 or step + 1 == cfg.steps:
+            record.update(step=step + 1, seconds=time.perf_counter() - t0,
+                          samples=(step + 1) * cfg.batch_size)
+            save_checkpoint(out, model, opt, record)
+    record.update(step=cfg.steps, seconds=time.perf_counter() - t0, final_loss=loss_value)
+    save_checkpoint(out, model, opt, record)
+    return record

@@ -1,0 +1,81 @@
+"""Parts of the GCDT pipeline (issue 5, in progress): rewards, data, model, checkpoints."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from sgdt.dataset import segment_rewards
+from sgdt.errors import ResourceError
+from sgdt.model import GCDT, GCDTConfig
+from sgdt.rollout import InferenceReward
+
+
+def test_training_reward_sums_to_one_per_subgoal_and_favours_closeness():
+    d = np.array([0.9, 0.5, 0.1, 0.8, 0.2], np.float32)
+    sub = np.array([0, 0, 0, 1, 1])
+    r = segment_rewards(d, sub)
+    assert np.isclose(r[:3].sum(), 1) and np.isclose(r[3:].sum(), 1)
+    assert r[2] > r[1] > r[0] and r[4] > r[3]
+    assert np.allclose(r[:3], np.exp(-d[:3]) / np.exp(-d[:3]).sum())
+
+
+def test_inference_reward_rules():
+    rule = InferenceReward(alpha=1.0, beta=0.1, n=4)
+    assert rule.step(0.5) == pytest.approx(0.25)  # rule (1), q = 0: alpha / n
+    assert rule.step(0.4) == pytest.approx(0.25)  # (2a): closer, same reward
+    assert rule.step(0.6) == pytest.approx(0.15)  # (2b): away, minus beta
+    # (2b) re-paces the rest of the block: (alpha - sum of the block so far) / steps left
+    assert rule.step(0.3) == pytest.approx(1.0 - 0.25 - 0.25 - 0.15)
+    # rule (1), q = 1: what the first block left of alpha, over n
+    assert rule.step(0.3) == pytest.approx((1.0 - sum(rule.seg[:4])) / 4)
+    rule.new_subgoal()
+    assert rule.step(9.0) == pytest.approx(0.25)
+
+
+def test_causal_mask_hides_the_current_action():
+    torch.manual_seed(0)
+    model = GCDT(GCDTConfig(context=4, n_embd=32, n_layer=1, n_head=2, dropout=0.0)).eval()
+    B, K = 2, 4
+    args = [torch.randn(B, K, 1), torch.randn(B, K, 13), torch.randn(B, K, 6)]
+    actions = torch.randn(B, K, 6)
+    t = torch.arange(K).repeat(B, 1)
+    p1, _ = model(*args, actions, t)
+    changed = actions.clone()
+    changed[:, -1] += 10  # the action being predicted must not leak into its prediction
+    p2, _ = model(*args, changed, t)
+    assert torch.allclose(p1[:, -1], p2[:, -1], atol=1e-6)
+    assert not torch.allclose(p1[:, -1], model(*args, actions * 0, t)[0][:, -1])
+    ablation = GCDT(GCDTConfig(context=4, n_embd=32, n_layer=1, n_head=2, use_goals=False))
+    assert ablation.tokens_per_step() == 3 and model.tokens_per_step() == 4
+
+
+@pytest.mark.slow
+@pytest.mark.sim
+def test_collect_train_resume_load(tmp_path):
+    from sgdt.dataset import collect, load
+    from sgdt.train import TrainConfig, load_model, train
+
+    meta = collect("sandwich", 5, 2, 7, 0.0, tmp_path / "data", workers=1)
+    assert meta["kept"] == 2 and meta["success_rate"] == 1.0
+    data = load(tmp_path / "data")
+    assert data.steps == meta["steps"]
+    assert all(np.isclose(r[0], 10.0, atol=1e-3) for r in data.rtg)  # one per subgoal
+    cfg = TrainConfig(steps=20, batch_size=8, checkpoint_every=10, warmup=5)
+    small = GCDTConfig(n_embd=32, n_layer=1, n_head=2)
+    train([str(tmp_path / "data")], tmp_path / "ck", TrainConfig(**{**cfg.__dict__, "steps": 10}),
+          small)
+    record = train([str(tmp_path / "data")], tmp_path / "ck", cfg, small, resume=True)
+    assert record["step"] == 20
+    saved = json.loads((tmp_path / "ck" / "training.json").read_text())
+    assert [s for s, _ in saved["losses"]][0] == 0  # the resumed run kept the earlier record
+    model = load_model(tmp_path / "ck")
+    assert model.cfg.n_embd == 32
+    (tmp_path / "ck" / "model.safetensors").write_bytes(b"not a checkpoint")
+    with pytest.raises(ResourceError, match="cannot load"):
+        load_model(tmp_path / "ck")
+    with pytest.raises(ResourceError, match="not an sgdt dataset"):
+        load(tmp_path)
