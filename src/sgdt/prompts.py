@@ -41,8 +41,7 @@ def action_formats(task: "Task") -> str:
 def task_context(task: "Task", folder: Path | None = None) -> str:
     """The task-specific context for the task's domain, or the default one."""
     root = (folder or data_dir("prompts")) / "context"
-    domain_name = (task.problem.name and _domain_name(task)) or ""
-    path = root / f"{domain_name}.txt"
+    path = root / f"{_domain_name(task)}.txt"
     return (path if path.is_file() else root / "default.txt").read_text(encoding="utf-8").strip()
 
 

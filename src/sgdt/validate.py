@@ -64,11 +64,11 @@ def to_pddl(node) -> str:
     return str(node)
 
 
-def _plain(node, holds: bool) -> str:
+def _plain(node) -> str:
     """A false condition in plain words, e.g. '(on-table ham) is false'."""
     if node.is_not():
         return f"{to_pddl(node)} is false: {to_pddl(node.arg(0))} holds"
-    return f"{to_pddl(node)} is {'true' if holds else 'false'}"
+    return f"{to_pddl(node)} is false"
 
 
 def simulator(task: "Task"):
@@ -133,7 +133,7 @@ def validate_steps(task: "Task", steps: Sequence[Step], checker: Checker | None 
     for index, (step, ai) in enumerate(zip(steps, plan.actions), 1):
         false = checker.false_preconditions(state, ai)
         if false:
-            words = [_plain(c, False) for c in false]
+            words = [_plain(c) for c in false]
             return Verdict(False, len(steps), index,
                            f"step {index} ({step.verb()}) is not applicable: "
                            f"{len(words)} precondition(s) false", words, step.verb())
