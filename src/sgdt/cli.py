@@ -153,28 +153,31 @@ def plan(
 
 @app.command()
 def demo(
-    items: int = typer.Option(6, help="Sandwich size: 5, 6 or 8."),
-    seed: int = typer.Option(0, help="Problem seed."),
+    items: int = typer.Option(8, help="Sandwich size: 5, 6 or 8."),
+    seed: int = typer.Option(10000, help="Problem seed (held out from training)."),
+    gif: Path = typer.Option(Path("runs/demo.gif"), help="Where to write the episode GIF."),
+    planner: str = typer.Option("llm", help="llm or fast-downward-opt."),
 ) -> None:
-    """The main job: generate a sandwich problem, plan it optimally, validate, report."""
+    """The main job: generate a sandwich problem, plan it (LLM, validated, replanned, Fast
+    Downward fallback), check reachability, execute it with the shipped GCDT, report, GIF."""
     from sgdt.data import domain_path
+    from sgdt.gif import write_gif
     from sgdt.pddl import parse_task
+    from sgdt.pipeline import plan_and_execute
     from sgdt.problems import generate
-    from sgdt.solve import solve
-    from sgdt.validate import validate_steps
+    from sgdt.solve import optimal_length
+    from sgdt.validate import validate
 
     spec = generate("sandwich", items=items, seed=seed)
-    task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl(),
-                      str(domain_path(spec.domain)), f"<generated {spec.name}>")
-    _out(f"problem  {spec.name}: recipe {' -> '.join(spec.order)}")
-    solution = solve(task)
-    _out(f"plan     {solution.length} steps from {solution.planner} ({solution.status}, "
-         f"{solution.seconds:.2f} s)")
-    for k, step in enumerate(solution.plan, 1):
-        _out(f"  {k:>2}. {step.verb()}")
-    verdict = validate_steps(task, solution.plan)
-    _out(f"verdict  {verdict.explain()}")
-    raise typer.Exit(EXIT_OK if verdict.valid else EXIT_INVALID)
+    _out(f"recipe    {' -> '.join(spec.order)}")
+    result = plan_and_execute(spec, planner=planner, render=True, seed=0)
+    task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+    verdict = validate(task, "\n".join(result.plan))
+    optimum = optimal_length(task)
+    write_gif(gif, result.frames)
+    _print_result(result, False, gif)
+    _out(f"verdict   {verdict.explain().splitlines()[0]}; optimal length {optimum}")
+    raise typer.Exit(EXIT_OK if result.success and verdict.valid else EXIT_INVALID)
 
 
 @app.command("evaluate-planner")
@@ -294,6 +297,143 @@ def simulate(
         _out(f"{task.value}: {episodes} episode(s), physical success {summary['success_rate']:.0%},"
              f" subgoals reached {summary['subgoal_rate']:.1%}, mean {summary['mean_steps']:.1f} "
              f"steps, {summary['seconds']:.1f} s")
+
+
+@app.command()
+def collect(
+    task: Task = typer.Argument(..., help="sandwich or grocery"),
+    items: int = typer.Option(6, help="Sandwich size: 5, 6 or 8."),
+    episodes: int = typer.Option(..., help="Episodes to record."),
+    seed: int = typer.Option(0, help="Seed of the first episode."),
+    noise: float = typer.Option(0.01, help="Gaussian noise (m) on the expert's waypoints."),
+    detour: float = typer.Option(0.3, help="Chance of a detour per subgoal."),
+    hesitate: float = typer.Option(0.15, help="Chance of a shorter step (more steps)."),
+    out: Path = typer.Option(..., help="Minari datasets root to create."),
+    workers: int = typer.Option(0, help="Processes (0: all cores)."),
+) -> None:
+    """Record perturbed expert trajectories as a Minari dataset."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
+        TimeElapsedColumn
+
+    from sgdt.dataset import collect as run
+
+    if episodes < 1:
+        raise SgdtError("--episodes must be at least 1")
+    with Progress(TextColumn("collecting"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn()) as bar:
+        job = bar.add_task("collect", total=episodes)
+        meta = run(task.value, items if task == Task.sandwich else 6, episodes, seed, noise, out,
+                   detour, hesitate, workers or None, progress=lambda: bar.advance(job))
+    _out(json.dumps(meta))
+
+
+@app.command()
+def train(
+    data: List[Path] = typer.Argument(..., help="Dataset folders written by 'sgdt collect'."),
+    out: Path = typer.Option(..., help="Checkpoint folder."),
+    steps: int = typer.Option(3000, help="Optimizer steps in total."),
+    batch_size: int = typer.Option(64, help="Windows per step."),
+    lr: float = typer.Option(6e-4, help="Peak learning rate."),
+    seed: int = typer.Option(0, help="Seed."),
+    no_subgoals: bool = typer.Option(False, "--no-subgoals", help="The ablation without "
+                                                                  "subgoal tokens."),
+    resume: bool = typer.Option(False, help="Continue the run in --out."),
+    init: Optional[Path] = typer.Option(None, help="Fine-tune from this checkpoint."),
+    context: int = typer.Option(8, help="Context length K."),
+) -> None:
+    """Train the GCDT (Algorithm 1); safetensors checkpoints, resumable."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
+        TimeElapsedColumn
+
+    from sgdt.model import GCDTConfig
+    from sgdt.train import TrainConfig, train as run
+
+    cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, seed=seed)
+    model_cfg = GCDTConfig(use_goals=not no_subgoals, context=context)
+    with Progress(TextColumn("training"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("loss {task.fields[loss]:.5f}"), TimeElapsedColumn()) as bar:
+        job = bar.add_task("train", total=steps, loss=float("nan"))
+        record = run([str(d) for d in data], out, cfg, model_cfg, str(init) if init else None,
+                     resume, progress=lambda k, loss: bar.update(job, completed=k, loss=loss))
+    _out(f"trained {record['step']} steps in {record['seconds']:.1f} s, final loss "
+         f"{record['final_loss']:.5f}; checkpoint in {out}")
+
+
+@app.command()
+def evaluate(
+    task: Task = typer.Argument(..., help="sandwich or grocery"),
+    checkpoint: List[Path] = typer.Option(..., help="Checkpoint folder (repeat to compare)."),
+    items: int = typer.Option(5, help="Sandwich size."),
+    episodes: int = typer.Option(100, help="Episodes per checkpoint."),
+    seed: int = typer.Option(10000, help="First seed (held out: training uses lower seeds)."),
+    out: Path = typer.Option(Path("runs/eval"), help="Folder for the report."),
+) -> None:
+    """Table 2: the paper's metric, physical success, trajectory length, 95 % intervals."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
+        TimeElapsedColumn
+
+    from sgdt.report_gcdt import evaluate as run, to_markdown, write
+
+    n_items = items if task == Task.sandwich else 6
+    with Progress(TextColumn("evaluating"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn()) as bar:
+        job = bar.add_task("eval", total=episodes * len(checkpoint))
+        report = run([str(c) for c in checkpoint], task.value, n_items, episodes, seed,
+                     progress=lambda: bar.advance(job))
+    js, md = write(report, out)
+    _out(to_markdown(report))
+    _out(f"wrote {js} and {md}")
+
+
+@app.command()
+def run(
+    problem: str = typer.Argument(..., help="PDDL problem file ('-' for stdin)."),
+    domain: Optional[str] = typer.Option(None, help="PDDL domain (default: the shipped domain "
+                                                    "named by the problem)."),
+    planner: str = typer.Option("llm", help="llm or fast-downward-opt."),
+    decoding: Decoding = typer.Option(Decoding.state, help="LLM decoding: free, grammar, state."),
+    model: Optional[str] = typer.Option(None, help="GGUF file for the LLM planner."),
+    guidance: Optional[str] = typer.Option(None, help="Operator guidance for the planner."),
+    checkpoint: Optional[Path] = typer.Option(None, help="GCDT checkpoint (default: shipped)."),
+    seed: int = typer.Option(0, help="Seed."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    gif: Optional[Path] = typer.Option(None, help="Write the episode as a GIF."),
+) -> None:
+    """Plan and execute: LLM plan (validated, replanned, FD fallback), reachability, GCDT."""
+    from sgdt.pddl import read_text
+    from sgdt.pipeline import plan_and_execute
+
+    text, _ = read_text(problem, "problem") if problem == "-" else (problem, problem)
+    result = plan_and_execute(text, model=model, checkpoint=checkpoint, guidance=guidance,
+                              decoding=decoding.value, planner=planner, domain=domain,
+                              render=gif is not None, seed=seed)
+    if gif:
+        from sgdt.gif import write_gif
+
+        write_gif(gif, result.frames)
+    _print_result(result, as_json, gif)
+    raise typer.Exit(EXIT_OK if result.success else EXIT_INVALID)
+
+
+def _print_result(result, as_json: bool, gif) -> None:
+    if as_json:
+        data = result.to_dict()
+        if gif:
+            data["gif"] = str(gif)
+        _out(json.dumps(data))
+        return
+    _out(f"problem   {result.problem}")
+    _out(f"plan      {len(result.plan)} subgoals from {result.source}, {result.replans} "
+         f"replan(s), {result.timings['plan_seconds']:.1f} s")
+    for k, (line, o) in enumerate(zip(result.plan, result.outcomes), 1):
+        mark = "reached" if o["reached"] else "missed"
+        _out(f"  {k:>2}. {line:<36} {mark}{'' if o['step'] is None else ' at step ' + str(o['step'])}")
+    _out(f"execute   {result.steps} steps, {result.timings['execute_seconds']:.1f} s, "
+         f"{result.timings['inference_ms_per_step']:.2f} ms per GCDT step")
+    _out(f"result    subgoals reached {result.subgoal_rate:.0%} (paper's metric), physical "
+         f"success: {'yes' if result.success else 'no'}")
+    if gif:
+        _out(f"gif       {gif}")
 
 
 def _ask_operator(attempt: int, reason: str) -> str | None:

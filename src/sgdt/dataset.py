@@ -38,13 +38,13 @@ def segment_rewards(d: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
 
 
 def _episode(args) -> dict:
-    task, items, seed, noise, detour = args
+    task, items, seed, noise, detour, hesitate = args
     from sgdt.env import CollabEnv
     from sgdt.expert import Expert
 
     env = CollabEnv(task=task, items=items)
     obs, info = env.reset(seed=seed)
-    expert = Expert(env, noise=noise, detour=detour, seed=seed)
+    expert = Expert(env, noise=noise, detour=detour, seed=seed, hesitate=hesitate)
     observations, actions, goals, dists, index = [obs], [], [], [], []
     terminated = truncated = False
     while not (terminated or truncated):
@@ -68,7 +68,7 @@ def _episode(args) -> dict:
 
 
 def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: Path,
-            detour: float = 0.3, workers: int | None = None,
+            detour: float = 0.3, hesitate: float = 0.15, workers: int | None = None,
             progress: Optional[Callable[[], None]] = None) -> dict:
     """Record ``episodes`` perturbed expert episodes (seeds seed..seed+E-1) into ``out``."""
     import minari
@@ -82,7 +82,7 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     if (out / name).exists():
         raise ResourceError(f"a dataset already exists at {out / name}; choose another --out",
                             source=str(out))
-    jobs = [(task, items, seed + k, noise, detour) for k in range(episodes)]
+    jobs = [(task, items, seed + k, noise, detour, hesitate) for k in range(episodes)]
     workers = workers or min(os.cpu_count() or 1, 2)
     runs = []
     with ProcessPoolExecutor(workers) as pool:
@@ -111,7 +111,7 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
                                        algorithm_name="sgdt scripted expert (perturbed)",
                                        author="sgdt", description=f"{task} {items} items")
     meta = {"dataset_id": name, "task": task, "items": items, "seed": seed, "episodes": episodes,
-            "noise": noise, "detour": detour, "sha256": digest.hexdigest(),
+            "noise": noise, "detour": detour, "hesitate": hesitate, "sha256": digest.hexdigest(),
             "recorded": recorded, "kept": len(runs),
             "success_rate": sum(r["success"] for r in runs) / len(runs),
             "steps": int(sum(len(r["actions"]) for r in runs))}

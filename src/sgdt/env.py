@@ -214,8 +214,15 @@ class CollabEnv(gym.Env):
 
     def report(self) -> dict[str, Any]:
         reached = sum(1 for m in self.min_d if m <= PAPER_THRESHOLD)
+        outcomes = [{"subgoal": sg.text, "reached": bool(self.min_d[k] <= PAPER_THRESHOLD),
+                     "completed": k < self.k,
+                     "step": self.completed_at[k] if k < len(self.completed_at) else None,
+                     "min_distance": None if not np.isfinite(self.min_d[k])
+                     else round(float(self.min_d[k]), 4)}
+                    for k, sg in enumerate(self.subgoals)]
         return {"success": self.physical_success(), "subgoal_rate": reached / len(self.subgoals),
-                "subgoals_completed": self.k, "subgoals": len(self.subgoals), "steps": self.t}
+                "subgoals_completed": self.k, "subgoals": len(self.subgoals), "steps": self.t,
+                "outcomes": outcomes}
 
     def render(self):
         if self.render_mode == "rgb_array" and self.scene is not None:

@@ -3,8 +3,9 @@
 The acting tool rises to a hover height, crosses over, then descends onto the grasp or
 place point; the other tool goes to its rest pose. Each action stays within the
 constraint checker's maximum step, so the expert's own actions pass unchanged. With
-``noise`` and ``detour`` it also produces the perturbed, non-optimal demonstrations that
-data collection wants.
+``noise`` (fading out on the final approach), ``detour`` and ``hesitate`` (shorter steps,
+so subgoals take between n and h steps) it also produces the perturbed, non-optimal
+demonstrations that data collection wants.
 """
 
 from __future__ import annotations
@@ -15,15 +16,17 @@ HOVER = {"sandwich": 0.30, "grocery": 0.55}
 
 
 class Expert:
-    def __init__(self, env, noise: float = 0.0, detour: float = 0.0, seed: int = 0):
-        self.env, self.noise, self.detour = env, noise, detour
+    def __init__(self, env, noise: float = 0.0, detour: float = 0.0, seed: int = 0,
+                 hesitate: float = 0.0):
+        self.env, self.noise, self.detour, self.hesitate = env, noise, detour, hesitate
         self.rng = np.random.default_rng(seed)
         self._detour_for: dict[int, np.ndarray] = {}
+        self._detour_steps: dict[int, int] = {}
 
     def waypoint(self, tool: np.ndarray, point: np.ndarray, hover: float) -> np.ndarray:
         flat = np.linalg.norm(tool[:2] - point[:2])
-        if flat <= 0.01:
-            return point.copy()  # straight down (or up) onto the point
+        if flat <= 0.03:
+            return point.copy()  # down (or up) onto the point, correcting what xy is left
         if tool[2] < hover - 0.02 and flat > 0.03:
             return np.array([tool[0], tool[1], hover])  # rise first
         return np.array([point[0], point[1], hover])  # cross over at hover height
@@ -42,18 +45,27 @@ class Expert:
                     self._detour_for[sg.index] = (self.rng.normal(0, 0.08, 3) if
                                                   self.rng.random() < self.detour else np.zeros(3))
                 bump = self._detour_for.get(sg.index)
-                # detour only while crossing, far from the point: the approach stays clean
-                if bump is not None and np.linalg.norm(tools[i][:2] - sg.point[:2]) > 0.2:
+                # a detour lasts at most three steps, only while crossing far from the point
+                # (a lasting one could pin the tool to its workspace box)
+                if (bump is not None and bump.any()
+                        and np.linalg.norm(tools[i][:2] - sg.point[:2]) > 0.2):
                     goal = goal + bump * np.array([1, 1, 0.5])
+                    self._detour_steps[sg.index] = self._detour_steps.get(sg.index, 0) + 1
+                    if self._detour_steps[sg.index] >= 3:
+                        self._detour_for[sg.index] = np.zeros(3)
             else:
                 goal = env.rest[i]
             delta = goal - tools[i]
             length = np.linalg.norm(delta)
             if length > step:
                 delta *= step / length
+            if self.hesitate and i == sg.arm_index and self.rng.random() < self.hesitate:
+                delta = delta * self.rng.uniform(0.2, 0.6)  # a shorter step: more steps
             target = tools[i] + delta
             if self.noise:
-                target = target + self.rng.normal(0, self.noise, 3)
+                # full noise far away, none on the final approach, so the episode completes
+                near = np.linalg.norm(tools[i] - (sg.point if i == sg.arm_index else env.rest[i]))
+                target = target + self.rng.normal(0, self.noise, 3) * min(1.0, near / 0.3)
             action[3 * i:3 * i + 3] = target
         return action.astype(np.float32)
 
@@ -68,7 +80,7 @@ def run_episode(env, expert: Expert | None = None, seed: int | None = None,
     obs, info = env.reset(seed=seed)
     expert = expert or Expert(env)
     expert.env = env
-    expert._detour_for = {}
+    expert._detour_for, expert._detour_steps = {}, {}
     frames = [env.render()] if record else []
     while True:
         obs, reward, terminated, truncated, info = env.step(expert.act())

@@ -277,3 +277,60 @@ def canonical_plan(spec: TaskSpec) -> list[str]:
 # Slots filled front row first, left to right (bin-relative x -0.2, 0, 0.2).
 GROCERY_SLOT_ORDER = ("bin_front_left", "bin_front_middle", "bin_front_right",
                       "bin_back_left", "bin_back_middle", "bin_back_right")
+
+
+def spec_from_task(task) -> TaskSpec:
+    """A TaskSpec for a parsed problem: from its ``sgdt-`` layout comments when it has them,
+    else built from its facts (recipe chain or packing order, and ownership), with each item
+    laid on its owner's side in order."""
+    if _SPEC.search(task.problem_text):
+        return spec_from_pddl(task.problem_text, task.problem_source)
+    facts: dict[str, list[tuple[str, ...]]] = {}
+    for fluent, value in task.problem.explicit_initial_values.items():
+        if value.is_true():
+            facts.setdefault(fluent.fluent().name, []).append(
+                tuple(str(a).lower() for a in fluent.args))
+    owners = {obj: robot for obj, robot in facts.get("belongs-to", [])}
+    domain = (task.problem_text and re.search(r":domain\s+([^\s()]+)", task.problem_text,
+                                              re.IGNORECASE))
+    name = domain.group(1).lower() if domain else ""
+    if name == "sandwich-making":
+        after = {f: s for f, s in facts.get("next-item", [])}
+        order, current = [], "cutting_board"
+        successor = {s: f for f, s in after.items()}
+        while current in successor and len(order) < len(FOODS):
+            current = successor[current]
+            order.append(current)
+        sides = {"dave": list(LEFT_PANELS), "chad": list(RIGHT_PANELS)}
+        positions = {}
+        for food in FOODS:
+            robot = owners.get(food, "chad")
+            if not sides[robot]:
+                raise InputError(f"too many foods on {robot}'s side of the table",
+                                 source=task.problem_source)
+            positions[food] = sides[robot].pop(0)
+        return TaskSpec("sandwich", tuple(order), {f: owners.get(f, "chad") for f in FOODS},
+                        positions, 0, None, 0, {f: 0.0 for f in FOODS})
+    if name == "grocery-packing":
+        after = {i: p for i, p in facts.get("after", [])}
+        successor = {p: i for i, p in after.items()}
+        order, current = [], "bin"
+        while current in successor and len(order) < len(GROCERIES):
+            current = successor[current]
+            order.append(current)
+        xs = {"alice": [-0.25, -0.05, -0.5, -0.75], "bob": [-0.25, -0.05, -0.5, -0.75]}
+        rows = {"alice": 0.4, "bob": 0.6}
+        positions = {}
+        for item in order + [g for g in GROCERIES if g not in order]:
+            robot = owners.get(item, "alice")
+            positions[item] = (xs[robot].pop(0), rows[robot])
+        return TaskSpec("grocery", tuple(order), {g: owners.get(g, "alice") for g in GROCERIES},
+                        positions, 0, None, 0, {g: 0.0 for g in GROCERIES})
+    raise InputError(f"no scene is known for domain {name!r}; sgdt simulates sandwich-making "
+                     "and grocery-packing", source=task.problem_source)
+
+
+def strip_layout_for_tests(problem_text: str) -> str:
+    """The problem without its ``sgdt-`` comments (what a hand-written problem looks like)."""
+    return "\n".join(line for line in problem_text.splitlines()
+                     if not re.match(r"^\s*;\s*sgdt-", line))

@@ -1,0 +1,102 @@
+"""problem → plan → subgoals → actions → report: ``sgdt.plan_and_execute``."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional, Union
+
+from sgdt.errors import InputError, ResourceError
+from sgdt.problems import TaskSpec
+
+
+@dataclass
+class Result:
+    """What plan_and_execute returns; ``to_dict`` is the JSON of ``sgdt run``."""
+
+    plan: list[str]
+    source: str  # "llm", "fallback" or "fast-downward-opt"
+    replans: int
+    attempts: list[dict]
+    outcomes: list[dict]  # per subgoal: reached (paper's 0.1), completed, step
+    subgoal_rate: float
+    success: bool
+    steps: int
+    seconds: float
+    timings: dict = field(default_factory=dict)
+    frames: list = field(default_factory=list, repr=False)
+    problem: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"problem": self.problem, "plan": self.plan, "source": self.source,
+                "replans": self.replans, "attempts": self.attempts,
+                "subgoal_rate": self.subgoal_rate, "success": self.success, "steps": self.steps,
+                "seconds": round(self.seconds, 3), "timings": self.timings,
+                "outcomes": self.outcomes}
+
+
+def default_checkpoint() -> Path:
+    from sgdt.data import data_dir
+
+    path = data_dir("checkpoints") / "default"
+    if not (path / "model.safetensors").is_file():
+        raise ResourceError("no shipped checkpoint at checkpoints/default; train one with "
+                            "checkpoints/retrain.sh or pass --checkpoint", source=str(path))
+    return path
+
+
+def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str] = None,
+                     checkpoint: Optional[Union[str, Path]] = None,
+                     guidance: Optional[str] = None, decoding: str = "state",
+                     planner: str = "llm", domain: Optional[Union[str, Path]] = None,
+                     render: bool = False, seed: int = 0, max_replans: int = 5) -> Result:
+    """Plan ``problem`` (a PDDL path or text, or a TaskSpec from the generator), check that
+    every subgoal is reachable (an unreachable one goes back to the LLM as a replan reason),
+    then execute the plan with the GCDT in the simulator and report."""
+    from sgdt.env import CollabEnv
+    from sgdt.pddl import load_task
+    from sgdt.problems import spec_from_task
+    from sgdt.reach import check_reach, feasibility_check
+    from sgdt.rollout import run_gcdt
+    from sgdt.train import load_model
+
+    start = time.perf_counter()
+    text = problem.to_pddl() if isinstance(problem, TaskSpec) else problem
+    task = load_task(domain, text)
+    spec = problem if isinstance(problem, TaskSpec) else spec_from_task(task)
+    net = load_model(checkpoint or default_checkpoint())
+    t_plan = time.perf_counter()
+    attempts: list[dict] = []
+    if planner == "llm":
+        from dataclasses import asdict
+
+        from sgdt.planner import PlannerConfig, plan_with_llm
+
+        result = plan_with_llm(task, PlannerConfig(decoding=decoding, model=model, seed=seed,
+                                                   max_replans=max_replans),
+                               guidance=guidance, feasibility=feasibility_check(spec))
+        plan, source, replans = result.plan, result.source, result.replans
+        attempts = [asdict(a) for a in result.attempts]
+    elif planner in ("fast-downward-opt", "fast-downward"):
+        from sgdt.solve import solve
+
+        plan, source, replans = [s.verb() for s in solve(task, planner).plan], planner, 0
+        unreachable = check_reach(spec, plan)
+        if unreachable:
+            raise InputError("the plan is not reachable: " +
+                             "; ".join(u.sentence() for u in unreachable[:3]))
+    else:
+        raise InputError(f"unknown planner {planner!r}; choose llm or fast-downward-opt")
+    plan_seconds = time.perf_counter() - t_plan
+    env = CollabEnv(task=spec.task, problem=spec, plan=plan,
+                    render_mode="rgb_array" if render else None, check_plan=False)
+    t_exec = time.perf_counter()
+    report = run_gcdt(env, net, seed=seed, record=render)
+    env.close()
+    return Result(plan, source, replans, attempts, report["outcomes"], report["subgoal_rate"],
+                  report["success"], report["steps"], time.perf_counter() - start,
+                  {"plan_seconds": round(plan_seconds, 3),
+                   "execute_seconds": round(time.perf_counter() - t_exec, 3),
+                   "inference_ms_per_step": round(report["inference_ms_per_step"], 3)},
+                  report.get("frames", []), spec.name)

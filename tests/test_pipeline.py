@@ -1,0 +1,108 @@
+"""problem → plan → subgoals → actions → report, with the shipped checkpoint and real parts."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from conftest import run_sgdt
+from sgdt.data import domain_path
+from sgdt.errors import InputError, ResourceError
+from sgdt.pddl import parse_task
+from sgdt.problems import generate, spec_from_task, strip_layout_for_tests
+
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
+
+
+def test_scene_from_facts_when_the_problem_has_no_layout():
+    spec = generate("sandwich", items=6, seed=3)
+    text = strip_layout_for_tests(spec.to_pddl())
+    task = parse_task(domain_path(spec.domain).read_text(), text)
+    rebuilt = spec_from_task(task)
+    assert rebuilt.order == spec.order and rebuilt.owners == spec.owners
+    assert all((rebuilt.positions[f][0] < 0) == (spec.owners[f] == "dave") for f in spec.objects)
+    g = generate("grocery", seed=4)
+    task = parse_task(domain_path(g.domain).read_text(), strip_layout_for_tests(g.to_pddl()))
+    rebuilt = spec_from_task(task)
+    from sgdt.problems import closest_first
+
+    assert rebuilt.order == g.order
+    assert closest_first(rebuilt.positions) == (g.order, g.owners)  # the scene keeps the rule
+
+
+def test_plan_and_execute_with_shipped_checkpoint():
+    import sgdt
+
+    spec = generate("sandwich", items=8, seed=10007)  # a held-out seed
+    result = sgdt.plan_and_execute(spec, seed=0)
+    assert result.plan and len(result.plan) == 16 and result.source in ("llm", "fallback")
+    assert len(result.outcomes) == 16 and result.steps > 16
+    assert 0 <= result.subgoal_rate <= 1
+    assert result.timings["inference_ms_per_step"] > 0
+    assert result.success and result.subgoal_rate == 1.0  # the shipped model does its job
+
+
+def test_unreachable_plan_is_refused_before_execution():
+    import sgdt
+
+    spec = generate("sandwich", items=5, seed=2)
+    text = spec.to_pddl()
+    first = spec.order[0]
+    other = "chad" if spec.owners[first] == "dave" else "dave"
+    text = text.replace(f"(belongs-to {first} {spec.owners[first]})", f"(belongs-to {first} {other})")
+    with pytest.raises(InputError, match="not reachable"):
+        sgdt.plan_and_execute(text, planner="fast-downward-opt")
+
+
+def test_cli_run_json_and_gif(tmp_path):
+    problem = tmp_path / "g.pddl"
+    run_sgdt("problem", "sandwich", "--items", "5", "--seed", "10011", "-o", str(problem))
+    gif = tmp_path / "run.gif"
+    proc = run_sgdt("run", str(problem), "--planner", "fast-downward-opt", "--json", "--gif",
+                    str(gif))
+    assert proc.returncode in (0, 1), proc.stderr
+    out = json.loads(proc.stdout)
+    assert set(out) >= {"plan", "replans", "subgoal_rate", "success", "steps", "seconds"}
+    assert (proc.returncode == 0) == out["success"]
+    assert gif.stat().st_size > 10_000
+
+
+def test_cli_evaluate_writes_table2(tmp_path):
+    from sgdt.pipeline import default_checkpoint
+
+    proc = run_sgdt("evaluate", "sandwich", "--checkpoint", str(default_checkpoint()), "--items",
+                    "5", "--episodes", "2", "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads((tmp_path / "gcdt-sandwich-5.json").read_text())
+    (col,) = report["columns"]
+    assert set(col) >= {"subgoal_rate", "subgoal_rate_ci95", "success_rate", "success_ci95",
+                        "mean_steps"}
+    assert "95.33" in (tmp_path / "gcdt-sandwich-5.md").read_text()
+
+
+def test_cli_collect_and_bad_checkpoint(tmp_path):
+    proc = run_sgdt("collect", "grocery", "--episodes", "2", "--seed", "3", "--noise", "0.0",
+                    "--out", str(tmp_path / "d"), "--workers", "1")
+    assert proc.returncode == 0, proc.stderr
+    meta = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert meta["kept"] == 2 and meta["task"] == "grocery"
+    import os
+
+    import minari
+
+    os.environ["MINARI_DATASETS_PATH"] = str(tmp_path / "d")
+    assert minari.load_dataset("sgdt/grocery-6-v0").total_episodes == 2
+    again = run_sgdt("collect", "grocery", "--episodes", "1", "--out", str(tmp_path / "d"))
+    assert again.returncode == 6 and "already exists" in again.stderr
+    bad = tmp_path / "ck"
+    bad.mkdir()
+    (bad / "config.json").write_text("{not json")
+    proc = run_sgdt("evaluate", "grocery", "--checkpoint", str(bad), "--episodes", "1",
+                    "--out", str(tmp_path))
+    assert proc.returncode == 6 and "bad config.json" in proc.stderr
+    with pytest.raises(ResourceError):
+        from sgdt.train import load_model
+
+        load_model(tmp_path)
