@@ -95,3 +95,25 @@ def test_seeds_reproduce_and_differ():
 def test_bad_generator_arguments(kwargs, message):
     with pytest.raises(InputError, match=message):
         generate("sandwich", **kwargs)
+
+
+@pytest.mark.slow
+def test_random_plans_are_valid_optimal_and_varied():
+    import numpy as np
+
+    from sgdt.problems import random_plan
+
+    interleaved, slots = 0, set()
+    for seed in range(15):
+        for kwargs in (dict(items=5), dict(items=6), dict(items=8)):
+            spec = generate("sandwich", seed=seed, **kwargs)
+            plan = random_plan(spec, np.random.default_rng(seed))
+            verdict = validate(task_of(spec), "\n".join(plan))
+            assert verdict.valid and verdict.plan_length == spec.optimal_length, verdict.reason
+            interleaved += any(a.startswith("PICK") and b.startswith("PICK")
+                               for a, b in zip(plan, plan[1:]))
+        spec = generate("grocery", seed=seed)
+        plan = random_plan(spec, np.random.default_rng(seed))
+        assert validate(task_of(spec), "\n".join(plan)).valid and len(plan) == 12
+        slots.add(plan[1].split()[-1])
+    assert interleaved > 10 and len(slots) > 2  # not only the canonical plan

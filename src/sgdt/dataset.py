@@ -42,7 +42,11 @@ def _episode(args) -> dict:
     from sgdt.env import CollabEnv
     from sgdt.expert import Expert
 
-    env = CollabEnv(task=task, items=items)
+    from sgdt.problems import generate, random_plan
+
+    spec = generate(task, seed=seed, **({"items": items} if task == "sandwich" else {}))
+    plan = random_plan(spec, np.random.default_rng(seed))  # valid by construction (tested)
+    env = CollabEnv(task=task, problem=spec, plan=plan, check_plan=False)
     obs, info = env.reset(seed=seed)
     expert = Expert(env, noise=noise, detour=detour, seed=seed, hesitate=hesitate)
     observations, actions, goals, dists, index = [obs], [], [], [], []

@@ -334,3 +334,42 @@ def strip_layout_for_tests(problem_text: str) -> str:
     """The problem without its ``sgdt-`` comments (what a hand-written problem looks like)."""
     return "\n".join(line for line in problem_text.splitlines()
                      if not re.match(r"^\s*;\s*sgdt-", line))
+
+
+def random_plan(spec: TaskSpec, rng: np.random.Generator) -> list[str]:
+    """A random optimal plan of the spec: the demonstrations must cover every plan a planner
+    may write, not only :func:`canonical_plan`. Sandwich: an arm may pick the next items of
+    the recipe early and hold them while the other arm stacks; grocery: any free slot."""
+    lines: list[str] = []
+    if spec.task == "grocery":
+        slots = list(GROCERY_SLOT_ORDER)
+        rng.shuffle(slots)
+        for item, slot in zip(spec.order, slots):
+            robot = spec.owners[item]
+            lines += [f"PICK {robot} {item}", f"PUT {robot} {item} {slot}"]
+        return lines
+    holding: dict[str, str | None] = {r: None for r in SANDWICH_ROBOTS}
+    placed, picked = 0, 0  # items of the recipe put / picked so far, in order
+    order = spec.order
+    while placed < len(order):
+        options = []
+        nxt = order[placed]
+        owner = spec.owners[nxt]
+        if holding[owner] == nxt:
+            target = "cutting_board" if placed == 0 else order[placed - 1]
+            options.append(("PUT", owner, nxt, target))
+        if picked < len(order):
+            candidate = order[picked]
+            robot = spec.owners[candidate]
+            if holding[robot] is None:
+                options.append(("PICK", robot, candidate, None))
+        verb, robot, item, target = options[int(rng.integers(len(options)))]
+        if verb == "PICK":
+            holding[robot] = item
+            picked += 1
+            lines.append(f"PICK {robot} {item}")
+        else:
+            holding[robot] = None
+            placed += 1
+            lines.append(f"PUT {robot} {item} {target}")
+    return lines
