@@ -204,5 +204,20 @@ def load_llm(model: str | os.PathLike | None = None, n_ctx: int = 8192, seed: in
     path = resolve_model(model)
     key = (str(path.resolve()), n_ctx)
     if key not in _LOADED:
+        if not _LOADED:
+            import atexit
+
+            atexit.register(_close_all)
         _LOADED[key] = LLM(path, n_ctx=n_ctx, seed=seed)
     return _LOADED[key]
+
+
+def _close_all() -> None:
+    """Free the models before interpreter teardown: llama-cpp-python's own finalizer fails
+    once its module globals are gone, and prints a traceback."""
+    for llm in _LOADED.values():
+        try:
+            llm.llama.close()
+        except Exception:
+            pass
+    _LOADED.clear()
