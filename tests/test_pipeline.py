@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 
 import pytest
 
@@ -11,20 +10,20 @@ from conftest import run_sgdt
 from sgdt.data import domain_path
 from sgdt.errors import InputError, ResourceError
 from sgdt.pddl import parse_task
-from sgdt.problems import generate, spec_from_task, strip_layout_for_tests
+from sgdt.problems import generate, spec_from_task, strip_layout
 
 pytestmark = [pytest.mark.slow, pytest.mark.sim]
 
 
 def test_scene_from_facts_when_the_problem_has_no_layout():
     spec = generate("sandwich", items=6, seed=3)
-    text = strip_layout_for_tests(spec.to_pddl())
+    text = strip_layout(spec.to_pddl())
     task = parse_task(domain_path(spec.domain).read_text(), text)
     rebuilt = spec_from_task(task)
     assert rebuilt.order == spec.order and rebuilt.owners == spec.owners
     assert all((rebuilt.positions[f][0] < 0) == (spec.owners[f] == "dave") for f in spec.objects)
     g = generate("grocery", seed=4)
-    task = parse_task(domain_path(g.domain).read_text(), strip_layout_for_tests(g.to_pddl()))
+    task = parse_task(domain_path(g.domain).read_text(), strip_layout(g.to_pddl()))
     rebuilt = spec_from_task(task)
     from sgdt.problems import closest_first
 

@@ -165,7 +165,6 @@ def demo(
     from sgdt.pddl import parse_task
     from sgdt.pipeline import plan_and_execute
     from sgdt.problems import generate
-    from sgdt.solve import optimal_length
     from sgdt.validate import validate
 
     spec = generate("sandwich", items=items, seed=seed)
@@ -173,10 +172,10 @@ def demo(
     result = plan_and_execute(spec, planner=planner, render=True, seed=0)
     task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
     verdict = validate(task, "\n".join(result.plan))
-    optimum = optimal_length(task)
     write_gif(gif, result.frames)
     _print_result(result, False, gif)
-    _out(f"verdict   {verdict.explain().splitlines()[0]}; optimal length {optimum}")
+    _out(f"verdict   {verdict.explain().splitlines()[0]}; optimal length "
+         f"{result.optimal_length}")
     raise typer.Exit(EXIT_OK if result.success and verdict.valid else EXIT_INVALID)
 
 

@@ -29,3 +29,14 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_report_files(out_dir: str | os.PathLike, stem: str, report: dict, markdown: str
+                       ) -> tuple[Path, Path]:
+    """``stem.json`` (the report) and ``stem.md`` (its table) in ``out_dir``, atomically."""
+    import json
+
+    js, md = Path(out_dir) / f"{stem}.json", Path(out_dir) / f"{stem}.md"
+    atomic_write_text(js, json.dumps(report, indent=2) + "\n")
+    atomic_write_text(md, markdown)
+    return js, md

@@ -12,7 +12,6 @@ The goal encoder sees g_t both absolutely and relative to the tools.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 import torch

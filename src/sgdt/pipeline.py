@@ -27,12 +27,14 @@ class Result:
     timings: dict = field(default_factory=dict)
     frames: list = field(default_factory=list, repr=False)
     problem: str = ""
+    optimal_length: Optional[int] = None  # Fast Downward's optimum, when the planner knows it
 
     def to_dict(self) -> dict[str, Any]:
         return {"problem": self.problem, "plan": self.plan, "source": self.source,
                 "replans": self.replans, "attempts": self.attempts,
                 "subgoal_rate": self.subgoal_rate, "success": self.success, "steps": self.steps,
                 "seconds": round(self.seconds, 3), "timings": self.timings,
+                "optimal_length": self.optimal_length,
                 "outcomes": self.outcomes}
 
 
@@ -77,11 +79,14 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str
                                                    max_replans=max_replans),
                                guidance=guidance, feasibility=feasibility_check(spec))
         plan, source, replans = result.plan, result.source, result.replans
+        optimum = result.optimal_length
         attempts = [asdict(a) for a in result.attempts]
     elif planner in ("fast-downward-opt", "fast-downward"):
         from sgdt.solve import solve
 
-        plan, source, replans = [s.verb() for s in solve(task, planner).plan], planner, 0
+        solution = solve(task, planner)
+        plan, source, replans = [s.verb() for s in solution.plan], planner, 0
+        optimum = solution.length if solution.optimal else None
         unreachable = check_reach(spec, plan)
         if unreachable:
             raise InputError("the plan is not reachable: " +
@@ -99,4 +104,4 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str
                   {"plan_seconds": round(plan_seconds, 3),
                    "execute_seconds": round(time.perf_counter() - t_exec, 3),
                    "inference_ms_per_step": round(report["inference_ms_per_step"], 3)},
-                  report.get("frames", []), spec.name)
+                  report.get("frames", []), spec.name, optimum)

@@ -330,8 +330,9 @@ def spec_from_task(task) -> TaskSpec:
                      "and grocery-packing", source=task.problem_source)
 
 
-def strip_layout_for_tests(problem_text: str) -> str:
-    """The problem without its ``sgdt-`` comments (what a hand-written problem looks like)."""
+def strip_layout(problem_text: str) -> str:
+    """The problem without its ``sgdt-`` layout comments (what a hand-written problem looks
+    like; the LLM prompt leaves them out too: they only cost tokens)."""
     return "\n".join(line for line in problem_text.splitlines()
                      if not re.match(r"^\s*;\s*sgdt-", line))
 

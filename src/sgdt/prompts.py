@@ -51,17 +51,13 @@ def _domain_name(task: "Task") -> str:
     return problem_domain_name(task.problem_text) or ""
 
 
-def strip_layout(problem_text: str) -> str:
-    """The problem without sgdt's machine-readable layout comments (they only cost tokens)."""
-    return "\n".join(line for line in problem_text.splitlines()
-                     if not line.lstrip().startswith(("; sgdt-", ";sgdt-"))).strip()
-
-
 def planning_messages(task: "Task", guidance: str | None = None, folder: Path | None = None
                       ) -> tuple[str, str]:
     """(system, user) texts of the first planning prompt."""
+    from sgdt.problems import strip_layout
+
     user = render("plan.txt", folder, domain=task.domain_text.strip(),
-                  problem=strip_layout(task.problem_text), context=task_context(task, folder),
+                  problem=strip_layout(task.problem_text).strip(), context=task_context(task, folder),
                   formats=action_formats(task),
                   guidance=f"OPERATOR GUIDANCE: {guidance}\n" if guidance else "")
     return template("system.txt", folder).strip(), user.rstrip() + "\n"

@@ -3,7 +3,6 @@ with 95 % confidence intervals, one column per checkpoint."""
 
 from __future__ import annotations
 
-import json
 import math
 import statistics
 from pathlib import Path
@@ -84,10 +83,7 @@ def to_markdown(report: dict) -> str:
 
 
 def write(report: dict, out: Path) -> tuple[Path, Path]:
-    from sgdt.io import atomic_write_text
+    from sgdt.io import write_report_files
 
-    name = f"gcdt-{report['task']}-{report['items']}"
-    js, md = Path(out) / f"{name}.json", Path(out) / f"{name}.md"
-    atomic_write_text(js, json.dumps(report, indent=2) + "\n")
-    atomic_write_text(md, to_markdown(report))
-    return js, md
+    return write_report_files(out, f"gcdt-{report['task']}-{report['items']}", report,
+                              to_markdown(report))

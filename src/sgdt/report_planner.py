@@ -3,7 +3,7 @@ one model and each decoding mode, written as JSON and Markdown."""
 
 from __future__ import annotations
 
-import json
+import os
 import platform
 import statistics
 import time
@@ -56,15 +56,9 @@ def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list
             rows.append(_row(task_name, decoding, results))
     return {"model": llm.name, "model_path": str(resolve_model(model)),
             "problems_per_task": problems, "seed": seed, "max_replans": max_replans,
-            "machine": f"{platform.machine()}, {_cores()} cores, CPU only",
+            "machine": f"{platform.machine()}, {os.cpu_count() or 1} cores, CPU only",
             "created": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows, "runs": runs,
             "paper": {k: {"accuracy": v[0], "replans": v[1]} for k, v in PAPER_TABLE1.items()}}
-
-
-def _cores() -> int:
-    import os
-
-    return os.cpu_count() or 1
 
 
 def _row(task_name: str, decoding: str, results: list) -> dict:
@@ -92,7 +86,7 @@ def to_markdown(report: dict) -> str:
     by = {(r["task"], r["decoding"]): r for r in report["rows"]}
     head = "| | " + " | ".join(tasks) + " |"
     sep = "|---|" + "---|" * len(tasks)
-    out = [f"# Planner evaluation (Table 1)", "",
+    out = ["# Planner evaluation (Table 1)", "",
            f"Model: **{report['model']}** (`{report['model_path']}`); "
            f"{report['problems_per_task']} problems per task, seeds {report['seed']}.."
            f"{report['seed'] + report['problems_per_task'] - 1}; up to {report['max_replans']} "
@@ -122,10 +116,6 @@ def to_markdown(report: dict) -> str:
 
 
 def write_report(report: dict, out_dir: Path) -> tuple[Path, Path]:
-    from sgdt.io import atomic_write_text
+    from sgdt.io import write_report_files
 
-    out_dir = Path(out_dir)
-    js, md = out_dir / "planner-report.json", out_dir / "planner-report.md"
-    atomic_write_text(js, json.dumps(report, indent=2) + "\n")
-    atomic_write_text(md, to_markdown(report))
-    return js, md
+    return write_report_files(out_dir, "planner-report", report, to_markdown(report))

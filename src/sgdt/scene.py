@@ -272,15 +272,6 @@ class Scene:
             q = q_next
         return out, True
 
-    def move(self, targets: dict[str, np.ndarray]) -> dict[str, bool]:
-        """Drive each arm's tool toward its target over one control step; returns, per arm,
-        whether the whole segment was reachable."""
-        joints, reached = {}, {}
-        for name, target in targets.items():
-            joints[name], reached[name] = self.solve(name, target)
-        self.drive(joints)
-        return reached
-
     def drive(self, joints: dict[str, list[np.ndarray]]) -> None:
         """Follow each arm's joint waypoints over the substeps of one control step."""
         per = self.substeps // self.pieces

@@ -40,7 +40,6 @@ def solve(task: "Task", planner: str = "fast-downward-opt", timeout: float | Non
           ) -> Solution:
     """Solve ``task``; raise UnsolvableError, PlanningTimeout or UnsupportedError otherwise."""
     from unified_planning.engines import PlanGenerationResultStatus as Status
-    from unified_planning.engines.factory import Factory  # noqa: F401 (registers engines)
     from unified_planning.model.metrics import MinimizeSequentialPlanLength
     from unified_planning.shortcuts import OneshotPlanner
 

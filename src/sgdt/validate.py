@@ -117,11 +117,6 @@ class Checker:
         return [g for g in self.goals if not self._holds(g, state)]
 
 
-def unmet_goals(task: "Task", state) -> list:
-    """The goal conjuncts that do not hold in ``state``, each on its own."""
-    return Checker(task).unmet_goals(state)
-
-
 def validate_steps(task: "Task", steps: Sequence[Step], checker: Checker | None = None
                    ) -> Verdict:
     """Simulate ``steps`` from the initial state; stop at the first inapplicable step."""
