@@ -63,6 +63,11 @@ def test_collect_train_resume_load(tmp_path):
     assert meta["kept"] == 2 and meta["success_rate"] == 1.0
     data = load(tmp_path / "data")
     assert data.steps == meta["steps"]
+    import minari  # the task, items, seed and noise travel inside the Minari dataset too
+
+    stored = minari.load_dataset(meta["dataset_id"]).storage.metadata["sgdt"]
+    assert {k: stored[k] for k in ("task", "items", "seed", "noise")} == \
+        {"task": "sandwich", "items": 5, "seed": 7, "noise": 0.0}
     assert all(np.isclose(r[0], 10.0, atol=1e-3) for r in data.rtg)  # one per subgoal
     cfg = TrainConfig(steps=20, batch_size=8, checkpoint_every=10, warmup=5)
     small = GCDTConfig(n_embd=32, n_layer=1, n_head=2)
@@ -79,3 +84,79 @@ def test_collect_train_resume_load(tmp_path):
         load_model(tmp_path / "ck")
     with pytest.raises(ResourceError, match="not an sgdt dataset"):
         load(tmp_path)
+
+
+@pytest.fixture(scope="module")
+def one_episode(tmp_path_factory):
+    from sgdt.dataset import collect
+
+    root = tmp_path_factory.mktemp("data") / "d"
+    meta = collect("sandwich", 5, 1, 3, 0.0, root, workers=1)
+    return root, meta
+
+
+def _copy(src, dst):
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+@pytest.mark.sim
+def test_corrupted_or_mismatched_datasets_are_named(one_episode, tmp_path):
+    from sgdt.dataset import load
+
+    root, meta = one_episode
+    assert load(root).steps == meta["steps"]
+    bad = _copy(root, tmp_path / "truncated")
+    hdf5 = bad / "sgdt" / "sandwich-5-v0" / "data" / "main_data.hdf5"
+    hdf5.write_bytes(hdf5.read_bytes()[:500])
+    with pytest.raises(ResourceError, match="cannot read the Minari dataset") as err:
+        load(bad)
+    assert str(bad) in str(err.value)
+    bad = _copy(root, tmp_path / "badjson")
+    (bad / "sgdt-dataset.json").write_text("{not json")
+    with pytest.raises(ResourceError, match="corrupted sgdt-dataset.json"):
+        load(bad)
+    bad = _copy(root, tmp_path / "swapped")  # the side file of another dataset
+    other = json.loads((bad / "sgdt-dataset.json").read_text())
+    other["sha256"] = "0" * 64
+    (bad / "sgdt-dataset.json").write_text(json.dumps(other))
+    with pytest.raises(ResourceError, match="hashes differ"):
+        load(bad)
+
+
+@pytest.mark.sim
+def test_dataset_with_wrong_shapes_is_refused(one_episode, tmp_path, monkeypatch):
+    import minari
+    from gymnasium import spaces
+    from minari.data_collector import EpisodeBuffer
+
+    from sgdt.dataset import load
+
+    _, meta = one_episode
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    obs = np.zeros((4, 12), np.float32)  # one number short of a state
+    buf = EpisodeBuffer(id=0, seed=0, observations=list(obs), actions=list(np.zeros((3, 6),
+                        np.float32)), rewards=[0.0] * 3, terminations=[False, False, True],
+                        truncations=[False] * 3, infos={"g": np.zeros((3, 6), np.float32)})
+    ds = minari.create_dataset_from_buffers(
+        meta["dataset_id"], [buf], observation_space=spaces.Box(-2, 2, (12,), np.float32),
+        action_space=spaces.Box(-2, 2, (6,), np.float32))
+    ds.storage.update_metadata({"sgdt": meta})
+    (tmp_path / "sgdt-dataset.json").write_text(json.dumps(meta))
+    with pytest.raises(ResourceError, match=r"unexpected shapes obs \(4, 12\)"):
+        load(tmp_path)
+
+
+@pytest.mark.sim
+def test_cli_train_on_a_broken_dataset_exits_6(one_episode, tmp_path):
+    from conftest import run_sgdt
+
+    root, _ = one_episode
+    bad = _copy(root, tmp_path / "truncated")
+    hdf5 = bad / "sgdt" / "sandwich-5-v0" / "data" / "main_data.hdf5"
+    hdf5.write_bytes(b"")
+    proc = run_sgdt("train", str(bad), "--out", str(tmp_path / "ck"), "--steps", "2")
+    assert proc.returncode == 6 and "cannot read the Minari dataset" in proc.stderr
+    assert not (tmp_path / "ck" / "model.safetensors").exists()

@@ -189,6 +189,29 @@ def test_noisy_expert_still_reaches_subgoals():
     env.close()
 
 
+def test_expert_misses_its_landing_and_recovers():
+    """miss=1: every subgoal's landing step lands off the point, the next steps correct it."""
+    env = CollabEnv(task="sandwich", items=5)
+    clean = run_episode(env, Expert(env), seed=3)
+    expert = Expert(env, miss=1.0, seed=0)
+    near_misses = []
+    obs, info = env.reset(seed=3)
+    expert.new_episode()
+    while True:
+        k = env.k
+        obs, _, terminated, truncated, info = env.step(expert.act())
+        error = np.linalg.norm(env.tools()[env.subgoals[k].arm_index] - env.subgoals[k].point)
+        if env.k == k and error < 0.055:
+            near_misses.append(k)
+        if terminated or truncated:
+            break
+    report = env.report()
+    env.close()
+    assert report["success"] and report["subgoal_rate"] == 1.0
+    assert len(set(near_misses)) >= len(env.subgoals) - 2  # close but not on it, then recovered
+    assert report["steps"] > clean["steps"]
+
+
 def test_cli_simulate_json_and_gif(tmp_path):
     gif = tmp_path / "ep.gif"
     proc = run_sgdt("simulate", "grocery", "--episodes", "2", "--seed", "7", "--json", "--gif",

@@ -307,6 +307,8 @@ def collect(
     noise: float = typer.Option(0.01, help="Gaussian noise (m) on the expert's waypoints."),
     detour: float = typer.Option(0.3, help="Chance of a detour per subgoal."),
     hesitate: float = typer.Option(0.15, help="Chance of a shorter step (more steps)."),
+    miss: float = typer.Option(0.0, help="Chance per subgoal that the landing step lands a few "
+                               "cm off and is corrected (teaches recovery)."),
     out: Path = typer.Option(..., help="Minari datasets root to create."),
     workers: int = typer.Option(0, help="Processes (0: all cores)."),
 ) -> None:
@@ -322,7 +324,7 @@ def collect(
                   TimeElapsedColumn()) as bar:
         job = bar.add_task("collect", total=episodes)
         meta = run(task.value, items if task == Task.sandwich else 6, episodes, seed, noise, out,
-                   detour, hesitate, workers or None, progress=lambda: bar.advance(job))
+                   detour, hesitate, miss, workers or None, progress=lambda: bar.advance(job))
     _out(json.dumps(meta))
 
 

@@ -38,7 +38,7 @@ def segment_rewards(d: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
 
 
 def _episode(args) -> dict:
-    task, items, seed, noise, detour, hesitate = args
+    task, items, seed, noise, detour, hesitate, miss = args
     from sgdt.env import CollabEnv
     from sgdt.expert import Expert
 
@@ -48,7 +48,7 @@ def _episode(args) -> dict:
     plan = random_plan(spec, np.random.default_rng(seed))  # valid by construction (tested)
     env = CollabEnv(task=task, problem=spec, plan=plan, check_plan=False)
     obs, info = env.reset(seed=seed)
-    expert = Expert(env, noise=noise, detour=detour, seed=seed, hesitate=hesitate)
+    expert = Expert(env, noise=noise, detour=detour, seed=seed, hesitate=hesitate, miss=miss)
     observations, actions, goals, dists, index = [obs], [], [], [], []
     terminated = truncated = False
     while not (terminated or truncated):
@@ -72,7 +72,8 @@ def _episode(args) -> dict:
 
 
 def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: Path,
-            detour: float = 0.3, hesitate: float = 0.15, workers: int | None = None,
+            detour: float = 0.3, hesitate: float = 0.15, miss: float = 0.0,
+            workers: int | None = None,
             progress: Optional[Callable[[], None]] = None) -> dict:
     """Record ``episodes`` perturbed expert episodes (seeds seed..seed+E-1) into ``out``."""
     import minari
@@ -86,7 +87,7 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     if (out / name).exists():
         raise ResourceError(f"a dataset already exists at {out / name}; choose another --out",
                             source=str(out))
-    jobs = [(task, items, seed + k, noise, detour, hesitate) for k in range(episodes)]
+    jobs = [(task, items, seed + k, noise, detour, hesitate, miss) for k in range(episodes)]
     workers = workers or min(os.cpu_count() or 1, 2)
     runs = []
     with ProcessPoolExecutor(workers) as pool:
@@ -111,14 +112,20 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     os.environ["MINARI_DATASETS_PATH"] = str(out.resolve())
     box = spaces.Box(-2.0, 2.0, (STATE_DIM,), np.float32)
     act = spaces.Box(-2.0, 2.0, (ACTION_DIM,), np.float32)
-    minari.create_dataset_from_buffers(name, buffers, observation_space=box, action_space=act,
-                                       algorithm_name="sgdt scripted expert (perturbed)",
-                                       author="sgdt", description=f"{task} {items} items")
+    import warnings
+
+    with warnings.catch_warnings():  # Minari nags about optional fields (e-mail, env spec)
+        warnings.filterwarnings("ignore", category=UserWarning, module="minari")
+        dataset = minari.create_dataset_from_buffers(
+            name, buffers, observation_space=box, action_space=act,
+            algorithm_name="sgdt scripted expert (perturbed)", author="sgdt",
+            description=f"{task} {items} items")
     meta = {"dataset_id": name, "task": task, "items": items, "seed": seed, "episodes": episodes,
-            "noise": noise, "detour": detour, "hesitate": hesitate, "sha256": digest.hexdigest(),
+            "noise": noise, "detour": detour, "hesitate": hesitate, "miss": miss, "sha256": digest.hexdigest(),
             "recorded": recorded, "kept": len(runs),
             "success_rate": sum(r["success"] for r in runs) / len(runs),
             "steps": int(sum(len(r["actions"]) for r in runs))}
+    dataset.storage.update_metadata({"sgdt": meta})  # minari.load_dataset(...).storage.metadata
     atomic_write_text(out / META, json.dumps(meta, indent=2) + "\n")
     return meta
 
@@ -158,6 +165,10 @@ def load(path: str | Path) -> Trajectories:
     except Exception as exc:
         raise ResourceError(f"cannot read the Minari dataset {name}: {exc}",
                             source=str(path)) from None
+    stored = data.storage.metadata.get("sgdt", {})
+    if stored.get("sha256") != meta.get("sha256"):
+        raise ResourceError(f"{META} does not belong to the Minari dataset beside it (content "
+                            "hashes differ)", source=str(path))
     states, goals, actions, rtg = [], [], [], []
     for ep in episodes:
         obs, act = np.asarray(ep.observations), np.asarray(ep.actions)

@@ -4,8 +4,11 @@ The acting tool rises to a hover height, crosses over, then descends onto the gr
 place point; the other tool goes to its rest pose. Each action stays within the
 constraint checker's maximum step, so the expert's own actions pass unchanged. With
 ``noise`` (fading out on the final approach), ``detour`` and ``hesitate`` (shorter steps,
-so subgoals take between n and h steps) it also produces the perturbed, non-optimal
-demonstrations that data collection wants.
+so subgoals take between n and h steps) and ``miss`` (the step that would land on the
+grasp or place point lands a few centimetres off, and the next step corrects it) it also
+produces the perturbed, non-optimal demonstrations that data collection wants. Misses
+matter: without them the data never shows a tool close to its point but not on it, so a
+learned policy that lands slightly off has never seen how to recover.
 """
 
 from __future__ import annotations
@@ -17,11 +20,16 @@ HOVER = {"sandwich": 0.30, "grocery": 0.55}
 
 class Expert:
     def __init__(self, env, noise: float = 0.0, detour: float = 0.0, seed: int = 0,
-                 hesitate: float = 0.0):
+                 hesitate: float = 0.0, miss: float = 0.0):
         self.env, self.noise, self.detour, self.hesitate = env, noise, detour, hesitate
+        self.miss = miss
         self.rng = np.random.default_rng(seed)
+        self.new_episode()
+
+    def new_episode(self) -> None:
         self._detour_for: dict[int, np.ndarray] = {}
         self._detour_steps: dict[int, int] = {}
+        self._missed: set[int] = set()  # subgoals whose landing was already perturbed (or not)
 
     def waypoint(self, tool: np.ndarray, point: np.ndarray, hover: float) -> np.ndarray:
         flat = np.linalg.norm(tool[:2] - point[:2])
@@ -62,6 +70,14 @@ class Expert:
             if self.hesitate and i == sg.arm_index and self.rng.random() < self.hesitate:
                 delta = delta * self.rng.uniform(0.2, 0.6)  # a shorter step: more steps
             target = tools[i] + delta
+            if (self.miss and i == sg.arm_index and sg.index not in self._missed
+                    and np.allclose(goal, sg.point) and length <= step):
+                self._missed.add(sg.index)  # one draw per subgoal, at its landing step
+                if self.rng.random() < self.miss:
+                    # 2.5-5 cm in a uniformly random direction: beyond the env's tolerance,
+                    # and zero-mean, so imitation learns no bias at the landing step itself
+                    u = self.rng.normal(size=3)
+                    target = target + u / np.linalg.norm(u) * self.rng.uniform(0.025, 0.05)
             if self.noise:
                 # full noise far away, none on the final approach, so the episode completes
                 near = np.linalg.norm(tools[i] - (sg.point if i == sg.arm_index else env.rest[i]))
@@ -80,7 +96,7 @@ def run_episode(env, expert: Expert | None = None, seed: int | None = None,
     obs, info = env.reset(seed=seed)
     expert = expert or Expert(env)
     expert.env = env
-    expert._detour_for, expert._detour_steps = {}, {}
+    expert.new_episode()
     frames = [env.render()] if record else []
     while True:
         obs, reward, terminated, truncated, info = env.step(expert.act())
