@@ -1,4 +1,4 @@
-"""Parts of the GCDT pipeline (issue 5, in progress): rewards, data, model, checkpoints."""
+"""Parts of the GCDT pipeline: rewards, data, model, training, checkpoints."""
 
 from __future__ import annotations
 
@@ -127,6 +127,7 @@ def test_corrupted_or_mismatched_datasets_are_named(one_episode, tmp_path):
 
 
 @pytest.mark.sim
+@pytest.mark.filterwarnings("ignore::UserWarning")  # Minari's nags about optional fields
 def test_dataset_with_wrong_shapes_is_refused(one_episode, tmp_path, monkeypatch):
     import minari
     from gymnasium import spaces
@@ -160,3 +161,29 @@ def test_cli_train_on_a_broken_dataset_exits_6(one_episode, tmp_path):
     proc = run_sgdt("train", str(bad), "--out", str(tmp_path / "ck"), "--steps", "2")
     assert proc.returncode == 6 and "cannot read the Minari dataset" in proc.stderr
     assert not (tmp_path / "ck" / "model.safetensors").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.sim
+def test_fine_tune_from_a_checkpoint_on_another_task(tmp_path):
+    """--init starts from the checkpoint's weights (a near-zero learning rate keeps them)."""
+    from conftest import run_sgdt
+    from sgdt.pipeline import default_checkpoint
+    from sgdt.train import load_model
+
+    proc = run_sgdt("collect", "grocery", "--episodes", "2", "--seed", "5", "--workers", "1",
+                    "--out", str(tmp_path / "grocery"))
+    assert proc.returncode == 0, proc.stderr
+    base = default_checkpoint()
+    proc = run_sgdt("train", str(tmp_path / "grocery"), "--init", str(base), "--steps", "2",
+                    "--lr", "1e-12", "--out", str(tmp_path / "ft"))
+    assert proc.returncode == 0, proc.stderr
+    tuned, original = load_model(tmp_path / "ft"), load_model(base)
+    assert tuned.cfg == original.cfg
+    for (name, a), (_, b) in zip(tuned.state_dict().items(), original.state_dict().items()):
+        assert torch.allclose(a, b, atol=1e-6), name
+    record = json.loads((tmp_path / "ft" / "training.json").read_text())
+    assert record["init"] == str(base) and record["step"] == 2
+    proc = run_sgdt("train", str(tmp_path / "grocery"), "--init", str(base), "--no-subgoals",
+                    "--steps", "2", "--out", str(tmp_path / "bad"))
+    assert proc.returncode == 2 and "use_goals=True" in proc.stderr

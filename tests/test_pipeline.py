@@ -43,6 +43,17 @@ def test_plan_and_execute_with_shipped_checkpoint():
     assert result.success and result.subgoal_rate == 1.0  # the shipped model does its job
 
 
+@pytest.mark.parametrize("items,paper_steps", [(5, 54), (6, 66), (8, 89)])
+def test_shipped_checkpoint_keeps_the_table2_goals_on_held_out_seeds(items, paper_steps):
+    """A small-sample guard of the shipped model (benchmarks/results/gcdt has 100 episodes)."""
+    from sgdt.pipeline import default_checkpoint
+    from sgdt.report_gcdt import evaluate
+
+    (col,) = evaluate([str(default_checkpoint())], "sandwich", items, 10, 10050)["columns"]
+    assert col["success_rate"] >= 90 and col["subgoal_rate"] >= 98
+    assert col["mean_steps"] <= paper_steps
+
+
 def test_unreachable_plan_is_refused_before_execution():
     import sgdt
 

@@ -307,7 +307,7 @@ def collect(
     noise: float = typer.Option(0.01, help="Gaussian noise (m) on the expert's waypoints."),
     detour: float = typer.Option(0.3, help="Chance of a detour per subgoal."),
     hesitate: float = typer.Option(0.15, help="Chance of a shorter step (more steps)."),
-    miss: float = typer.Option(0.0, help="Chance per subgoal that the landing step lands a few "
+    miss: float = typer.Option(0.3, help="Chance per subgoal that the landing step lands a few "
                                "cm off and is corrected (teaches recovery)."),
     out: Path = typer.Option(..., help="Minari datasets root to create."),
     workers: int = typer.Option(0, help="Processes (0: all cores)."),
@@ -340,7 +340,8 @@ def train(
                                                                   "subgoal tokens."),
     resume: bool = typer.Option(False, help="Continue the run in --out."),
     init: Optional[Path] = typer.Option(None, help="Fine-tune from this checkpoint."),
-    context: int = typer.Option(8, help="Context length K."),
+    context: Optional[int] = typer.Option(None, help="Context length K (default 8; with --init, "
+                                          "the checkpoint's)."),
 ) -> None:
     """Train the GCDT (Algorithm 1); safetensors checkpoints, resumable."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
@@ -350,7 +351,9 @@ def train(
     from sgdt.train import TrainConfig, train as run
 
     cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, seed=seed)
-    model_cfg = GCDTConfig(use_goals=not no_subgoals, context=context)
+    # with --init the checkpoint's architecture rules; only flags given explicitly are checked
+    model_cfg = None if init and not no_subgoals and context is None else GCDTConfig(
+        use_goals=not no_subgoals, context=context or 8)
     with Progress(TextColumn("training"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("loss {task.fields[loss]:.5f}"), TimeElapsedColumn()) as bar:
         job = bar.add_task("train", total=steps, loss=float("nan"))

@@ -72,7 +72,7 @@ def _episode(args) -> dict:
 
 
 def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: Path,
-            detour: float = 0.3, hesitate: float = 0.15, miss: float = 0.0,
+            detour: float = 0.3, hesitate: float = 0.15, miss: float = 0.3,
             workers: int | None = None,
             progress: Optional[Callable[[], None]] = None) -> dict:
     """Record ``episodes`` perturbed expert episodes (seeds seed..seed+E-1) into ``out``."""

@@ -13,7 +13,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from sgdt.errors import ResourceError
+from sgdt.errors import InputError, ResourceError
 
 
 @dataclass
@@ -142,6 +142,12 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
     elif init:
         model = load_model(init)
         model.train()
+        if model_cfg is not None and (model_cfg.use_goals, model_cfg.context) != (
+                model.cfg.use_goals, model.cfg.context):
+            raise InputError(f"the --init checkpoint has use_goals={model.cfg.use_goals} and "
+                             f"context {model.cfg.context}; fine-tuning keeps its architecture, "
+                             "so drop --no-subgoals / --context or choose another checkpoint",
+                             source=str(init))
     else:
         model = GCDT(model_cfg or GCDTConfig())
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay,
