@@ -29,12 +29,17 @@ def test_wheel_carries_data_and_cli_works_from_it(tmp_path):
         assert required in names
     assert any(n.startswith("sgdt/_data/prompts/") for n in names)
     assert any(n.startswith("sgdt/_data/validators/") for n in names)
+    for shipped in ("default", "grocery"):  # the GCDTs, without optimizer state
+        assert f"sgdt/_data/checkpoints/{shipped}/model.safetensors" in names
+        assert f"sgdt/_data/checkpoints/{shipped}/config.json" in names
+    assert not any(n.endswith("optimizer.safetensors") for n in names)
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
     env = dict(os.environ, PYTHONPATH=str(site))
     # Run from an unrelated folder so nothing can fall back to the checkout.
     code = ("import sgdt, sgdt.data as d; print(sgdt.__file__); "
-            "print(d.data_dir('domains')); print(d.data_dir('prompts'))")
+            "print(d.data_dir('domains')); print(d.data_dir('prompts')); "
+            "from sgdt.pipeline import default_checkpoint as c; print(c('grocery'))")
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
                          capture_output=True, text=True)
     assert out.returncode == 0, out.stderr

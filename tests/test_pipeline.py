@@ -54,6 +54,24 @@ def test_shipped_checkpoint_keeps_the_table2_goals_on_held_out_seeds(items, pape
     assert col["mean_steps"] <= paper_steps
 
 
+def test_grocery_runs_on_the_shipped_grocery_checkpoint(tmp_path):
+    """A grocery problem picks checkpoints/grocery; the sandwich model alone cannot pack."""
+    from sgdt.pipeline import default_checkpoint
+    from sgdt.report_gcdt import evaluate
+
+    assert default_checkpoint("grocery").name == "grocery"
+    assert default_checkpoint("sandwich").name == "default"
+    problem = tmp_path / "g.pddl"
+    run_sgdt("problem", "grocery", "--seed", "10021", "-o", str(problem))
+    proc = run_sgdt("run", str(problem), "--planner", "fast-downward-opt", "--json")
+    out = json.loads(proc.stdout)
+    assert out["checkpoint"].endswith("grocery") and out["success"] and proc.returncode == 0
+    (tuned, zero_shot) = evaluate([str(default_checkpoint("grocery")),
+                                   str(default_checkpoint("sandwich"))], "grocery", 6, 5,
+                                  10060)["columns"]
+    assert tuned["success_rate"] >= 80 > zero_shot["success_rate"]
+
+
 def test_unreachable_plan_is_refused_before_execution():
     import sgdt
 

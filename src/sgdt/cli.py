@@ -398,7 +398,8 @@ def run(
     decoding: Decoding = typer.Option(Decoding.state, help="LLM decoding: free, grammar, state."),
     model: Optional[str] = typer.Option(None, help="GGUF file for the LLM planner."),
     guidance: Optional[str] = typer.Option(None, help="Operator guidance for the planner."),
-    checkpoint: Optional[Path] = typer.Option(None, help="GCDT checkpoint (default: shipped)."),
+    checkpoint: Optional[Path] = typer.Option(None, help="GCDT checkpoint (default: the shipped "
+                                              "one for the problem's task)."),
     seed: int = typer.Option(0, help="Seed."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
     gif: Optional[Path] = typer.Option(None, help="Write the episode as a GIF."),
@@ -432,7 +433,8 @@ def _print_result(result, as_json: bool, gif) -> None:
     for k, (line, o) in enumerate(zip(result.plan, result.outcomes), 1):
         mark = "reached" if o["reached"] else "missed"
         _out(f"  {k:>2}. {line:<36} {mark}{'' if o['step'] is None else ' at step ' + str(o['step'])}")
-    _out(f"execute   {result.steps} steps, {result.timings['execute_seconds']:.1f} s, "
+    _out(f"execute   {result.steps} steps with {result.checkpoint}, "
+         f"{result.timings['execute_seconds']:.1f} s, "
          f"{result.timings['inference_ms_per_step']:.2f} ms per GCDT step")
     _out(f"result    subgoals reached {result.subgoal_rate:.0%} (paper's metric), physical "
          f"success: {'yes' if result.success else 'no'}")

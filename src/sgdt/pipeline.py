@@ -28,23 +28,28 @@ class Result:
     frames: list = field(default_factory=list, repr=False)
     problem: str = ""
     optimal_length: Optional[int] = None  # Fast Downward's optimum, when the planner knows it
+    checkpoint: str = ""  # the GCDT that executed the plan
 
     def to_dict(self) -> dict[str, Any]:
         return {"problem": self.problem, "plan": self.plan, "source": self.source,
                 "replans": self.replans, "attempts": self.attempts,
                 "subgoal_rate": self.subgoal_rate, "success": self.success, "steps": self.steps,
                 "seconds": round(self.seconds, 3), "timings": self.timings,
-                "optimal_length": self.optimal_length,
+                "optimal_length": self.optimal_length, "checkpoint": self.checkpoint,
                 "outcomes": self.outcomes}
 
 
-def default_checkpoint() -> Path:
+def default_checkpoint(task: str = "sandwich") -> Path:
+    """The shipped GCDT for ``task``: checkpoints/default (sandwich making) or, for grocery
+    packing, checkpoints/grocery (the default fine-tuned on grocery episodes)."""
     from sgdt.data import data_dir
 
-    path = data_dir("checkpoints") / "default"
+    name, script = (("grocery", "retrain-grocery.sh") if task == "grocery"
+                    else ("default", "retrain.sh"))
+    path = data_dir("checkpoints") / name
     if not (path / "model.safetensors").is_file():
-        raise ResourceError("no shipped checkpoint at checkpoints/default; train one with "
-                            "checkpoints/retrain.sh or pass --checkpoint", source=str(path))
+        raise ResourceError(f"no shipped checkpoint at checkpoints/{name}; train one with "
+                            f"checkpoints/{script} or pass --checkpoint", source=str(path))
     return path
 
 
@@ -67,7 +72,8 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str
     text = problem.to_pddl() if isinstance(problem, TaskSpec) else problem
     task = load_task(domain, text)
     spec = problem if isinstance(problem, TaskSpec) else spec_from_task(task)
-    net = load_model(checkpoint or default_checkpoint())
+    checkpoint = Path(checkpoint) if checkpoint else default_checkpoint(spec.task)
+    net = load_model(checkpoint)
     t_plan = time.perf_counter()
     attempts: list[dict] = []
     if planner == "llm":
@@ -104,4 +110,4 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str
                   {"plan_seconds": round(plan_seconds, 3),
                    "execute_seconds": round(time.perf_counter() - t_exec, 3),
                    "inference_ms_per_step": round(report["inference_ms_per_step"], 3)},
-                  report.get("frames", []), spec.name, optimum)
+                  report.get("frames", []), spec.name, optimum, str(checkpoint))
