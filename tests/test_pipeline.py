@@ -54,6 +54,25 @@ def test_shipped_checkpoint_keeps_the_table2_goals_on_held_out_seeds(items, pape
     assert col["mean_steps"] <= paper_steps
 
 
+def test_evaluate_in_worker_processes_matches_one_process():
+    """Workers use one torch thread each; one process with one thread gives the same episodes."""
+    import torch
+
+    from sgdt.pipeline import default_checkpoint
+    from sgdt.report_gcdt import evaluate
+
+    ck = str(default_checkpoint())
+    parallel = evaluate([ck], "sandwich", 5, 4, 10070, workers=2)["columns"][0]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        serial = evaluate([ck], "sandwich", 5, 4, 10070)["columns"][0]
+    finally:
+        torch.set_num_threads(threads)
+    for key in ("subgoal_rate", "success_rate", "mean_steps", "mean_steps_ci95"):
+        assert parallel[key] == serial[key], key
+
+
 def test_grocery_runs_on_the_shipped_grocery_checkpoint(tmp_path):
     """A grocery problem picks checkpoints/grocery; the sandwich model alone cannot pack."""
     from sgdt.pipeline import default_checkpoint

@@ -371,6 +371,9 @@ def evaluate(
     episodes: int = typer.Option(100, help="Episodes per checkpoint."),
     seed: int = typer.Option(10000, help="First seed (held out: training uses lower seeds)."),
     out: Path = typer.Option(Path("runs/eval"), help="Folder for the report."),
+    workers: int = typer.Option(1, help="Processes, one torch thread each (0: all cores). "
+                                "Results can differ in the last digits from one process, "
+                                "whose torch uses every core."),
 ) -> None:
     """Table 2: the paper's metric, physical success, trajectory length, 95 % intervals."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
@@ -383,7 +386,7 @@ def evaluate(
                   TimeElapsedColumn()) as bar:
         job = bar.add_task("eval", total=episodes * len(checkpoint))
         report = run([str(c) for c in checkpoint], task.value, n_items, episodes, seed,
-                     progress=lambda: bar.advance(job))
+                     progress=lambda: bar.advance(job), workers=workers or os.cpu_count() or 1)
     js, md = write(report, out)
     _out(to_markdown(report))
     _out(f"wrote {js} and {md}")

@@ -31,22 +31,57 @@ def wilson(successes: int, n: int) -> tuple[float, float, float]:
     return p, max(0.0, centre - half), min(1.0, centre + half)
 
 
+_worker: dict = {}
+
+
+def _start_worker(checkpoint: str, task: str, items: int) -> None:
+    import torch
+
+    from sgdt.env import CollabEnv
+    from sgdt.train import load_model
+
+    torch.set_num_threads(1)  # one core per worker process
+    _worker.update(model=load_model(checkpoint), env=CollabEnv(task=task, items=items))
+
+
+def _episode(seed: int) -> dict:
+    from sgdt.rollout import run_gcdt
+
+    return run_gcdt(_worker["env"], _worker["model"], seed=seed)
+
+
 def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed: int,
-             progress=None) -> dict:
+             progress=None, workers: int = 1) -> dict:
+    """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1). With
+    ``workers`` > 1 the episodes are spread over processes of one torch thread each."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
     from sgdt.env import CollabEnv
     from sgdt.rollout import run_gcdt
     from sgdt.train import load_model
 
     columns = []
+    seeds = [seed + k for k in range(episodes)]
     for ck in checkpoints:
-        model = load_model(ck)
-        env = CollabEnv(task=task, items=items)
+        model = load_model(ck)  # also checks the checkpoint before any worker starts
         runs = []
-        for k in range(episodes):
-            runs.append(run_gcdt(env, model, seed=seed + k))
-            if progress:
-                progress()
-        env.close()
+        if workers > 1:
+            # spawn, not fork: a forked child of a process whose OpenMP pool has run can hang
+            with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                     initializer=_start_worker,
+                                     initargs=(str(ck), task, items)) as pool:
+                for run in pool.map(_episode, seeds):
+                    runs.append(run)
+                    if progress:
+                        progress()
+        else:
+            env = CollabEnv(task=task, items=items)
+            for s in seeds:
+                runs.append(run_gcdt(env, model, seed=s))
+                if progress:
+                    progress()
+            env.close()
         rate, rate_ci = mean_ci([100 * r["subgoal_rate"] for r in runs])
         wins = sum(r["success"] for r in runs)
         p, lo, hi = wilson(wins, episodes)
