@@ -124,6 +124,13 @@ def test_corrupted_or_mismatched_datasets_are_named(one_episode, tmp_path):
     (bad / "sgdt-dataset.json").write_text(json.dumps(other))
     with pytest.raises(ResourceError, match="hashes differ"):
         load(bad)
+    bad = _copy(root, tmp_path / "foreign")  # a Minari dataset that sgdt did not write
+    minari_meta = bad / "sgdt" / "sandwich-5-v0" / "data" / "metadata.json"
+    stripped = json.loads(minari_meta.read_text())
+    del stripped["sgdt"]
+    minari_meta.write_text(json.dumps(stripped))
+    with pytest.raises(ResourceError, match="carries no sgdt metadata"):
+        load(bad)
 
 
 @pytest.mark.sim

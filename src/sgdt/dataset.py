@@ -121,7 +121,8 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
             algorithm_name="sgdt scripted expert (perturbed)", author="sgdt",
             description=f"{task} {items} items")
     meta = {"dataset_id": name, "task": task, "items": items, "seed": seed, "episodes": episodes,
-            "noise": noise, "detour": detour, "hesitate": hesitate, "miss": miss, "sha256": digest.hexdigest(),
+            "noise": noise, "detour": detour, "hesitate": hesitate, "miss": miss,
+            "sha256": digest.hexdigest(),
             "recorded": recorded, "kept": len(runs),
             "success_rate": sum(r["success"] for r in runs) / len(runs),
             "steps": int(sum(len(r["actions"]) for r in runs))}
@@ -165,7 +166,11 @@ def load(path: str | Path) -> Trajectories:
     except Exception as exc:
         raise ResourceError(f"cannot read the Minari dataset {name}: {exc}",
                             source=str(path)) from None
-    stored = data.storage.metadata.get("sgdt", {})
+    stored = data.storage.metadata.get("sgdt")
+    if stored is None:
+        raise ResourceError(f"the Minari dataset {name} carries no sgdt metadata (written by "
+                            "another tool or an older sgdt); collect it again with sgdt collect",
+                            source=str(path))
     if stored.get("sha256") != meta.get("sha256"):
         raise ResourceError(f"{META} does not belong to the Minari dataset beside it (content "
                             "hashes differ)", source=str(path))

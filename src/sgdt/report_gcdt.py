@@ -50,15 +50,33 @@ def _episode(seed: int) -> dict:
     return run_gcdt(_worker["env"], _worker["model"], seed=seed)
 
 
+def _episodes(checkpoint: str, model, task: str, items: int, seeds: list[int], workers: int):
+    """Yield run_gcdt reports in seed order, from this process or from worker processes."""
+    if workers > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # spawn, not fork: a forked child of a process whose OpenMP pool has run can hang
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_start_worker,
+                                 initargs=(checkpoint, task, items)) as pool:
+            yield from pool.map(_episode, seeds)
+        return
+    from sgdt.env import CollabEnv
+    from sgdt.rollout import run_gcdt
+
+    env = CollabEnv(task=task, items=items)
+    try:
+        for s in seeds:
+            yield run_gcdt(env, model, seed=s)
+    finally:
+        env.close()
+
+
 def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed: int,
              progress=None, workers: int = 1) -> dict:
     """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1). With
     ``workers`` > 1 the episodes are spread over processes of one torch thread each."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    from sgdt.env import CollabEnv
-    from sgdt.rollout import run_gcdt
     from sgdt.train import load_model
 
     columns = []
@@ -66,22 +84,10 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
     for ck in checkpoints:
         model = load_model(ck)  # also checks the checkpoint before any worker starts
         runs = []
-        if workers > 1:
-            # spawn, not fork: a forked child of a process whose OpenMP pool has run can hang
-            with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                     initializer=_start_worker,
-                                     initargs=(str(ck), task, items)) as pool:
-                for run in pool.map(_episode, seeds):
-                    runs.append(run)
-                    if progress:
-                        progress()
-        else:
-            env = CollabEnv(task=task, items=items)
-            for s in seeds:
-                runs.append(run_gcdt(env, model, seed=s))
-                if progress:
-                    progress()
-            env.close()
+        for run in _episodes(str(ck), model, task, items, seeds, workers):
+            runs.append(run)
+            if progress:
+                progress()
         rate, rate_ci = mean_ci([100 * r["subgoal_rate"] for r in runs])
         wins = sum(r["success"] for r in runs)
         p, lo, hi = wilson(wins, episodes)
