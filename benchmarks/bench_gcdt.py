@@ -23,10 +23,10 @@ def main() -> None:
 
     import torch
 
-    from sgdt.constraints import ConstraintChecker, load_rules
-    from sgdt.dataset import collect
+    from sgdt.sim.constraints import ConstraintChecker, load_rules
+    from sgdt.gcdt.dataset import collect
     from sgdt.pipeline import default_checkpoint
-    from sgdt.train import TrainConfig, load_model, train
+    from sgdt.gcdt.train import TrainConfig, load_model, train
 
     model = load_model(args.checkpoint or default_checkpoint())
     K = model.cfg.context

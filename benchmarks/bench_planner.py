@@ -1,8 +1,11 @@
 """LLM planner speed: plan time and tokens/s per decoding mode, and what llama.cpp's prompt
 prefix cache saves on a replan.
 
-    .venv/bin/python benchmarks/bench_planner.py [--model PATH.gguf] [--problems 2]
+    .venv/bin/python benchmarks/bench_planner.py [--model PATH.gguf] [--adapter A] [--problems 2]
+        [--raw-only]
 
+First the raw speed of the llama.cpp build (prompt prefill and generation tokens/s of the model,
+no adapter, the figure to compare between builds), then plan times per decoding mode.
 Baseline for the cache: the same replan prompt evaluated from an empty cache (llm.reset()).
 """
 
@@ -16,23 +19,44 @@ import time
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=None)
+    parser.add_argument("--adapter", default=None, help="default, none or a path")
     parser.add_argument("--problems", type=int, default=2)
+    parser.add_argument("--raw-only", action="store_true", help="only the raw tokens/s")
     args = parser.parse_args()
 
     from sgdt.data import domain_path
-    from sgdt.llm.backend import load_llm
-    from sgdt.pddl import parse_task
-    from sgdt.planner import PlannerConfig, plan_with_llm
-    from sgdt.prompts import planning_messages, replan_message
-    from sgdt.problems import generate
+    from sgdt.planner.backend import load_llm
+    from sgdt.symbolic.pddl import parse_task
+    from sgdt.planner.loop import PlannerConfig, plan_with_llm
+    from sgdt.planner.prompts import planning_messages, replan_message
+    from sgdt.symbolic.problems import generate
 
-    t0 = time.perf_counter()
-    llm = load_llm(args.model)
-    print(f"model {llm.name}: loaded in {time.perf_counter() - t0:.2f} s")
     spec = generate("sandwich", items=8, seed=0)
     task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
-
     system, first = planning_messages(task)
+
+    raw = load_llm(args.model, adapter="none")
+    prompt = raw.render(system, [first])
+    n_prompt = raw.count_tokens(prompt)
+    prefill, gen = [], []
+    for _ in range(3):
+        raw.llama.reset()
+        t = time.perf_counter()
+        raw.complete(prompt, max_tokens=1)
+        prefill.append(n_prompt / (time.perf_counter() - t))
+        out = raw.complete("Count from one to one hundred in words: one, two,", max_tokens=96)
+        gen.append(out.completion_tokens / out.seconds)
+    import llama_cpp
+
+    print(f"raw speed of llama-cpp-python {llama_cpp.__version__} ({raw.name}): prefill "
+          f"{statistics.median(prefill):.0f} tokens/s ({n_prompt}-token prompt), generation "
+          f"{statistics.median(gen):.1f} tokens/s (median of 3)")
+    if args.raw_only:
+        return
+
+    t0 = time.perf_counter()
+    llm = load_llm(args.model, adapter=args.adapter)
+    print(f"model {llm.name}: loaded in {time.perf_counter() - t0:.2f} s")
     base = llm.render(system, [first])
     llm.complete(base, max_tokens=1)
     draft = "PICK dave bread_slice1\nPUT dave bread_slice1 cutting_board"
@@ -55,7 +79,8 @@ def main() -> None:
             for k in range(args.problems):
                 spec = generate(name.split("-")[0], seed=100 + k, **kwargs)
                 task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
-                r = plan_with_llm(task, PlannerConfig(decoding=decoding, max_replans=1), llm=llm)
+                r = plan_with_llm(task, PlannerConfig(decoding=decoding, max_replans=1,
+                                                      adapter=args.adapter), llm=llm)
                 secs.append(r.seconds)
                 tps.append(r.tokens_per_second)
                 tries.append(len(r.attempts))

@@ -21,10 +21,10 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=5)
     args = parser.parse_args()
 
-    from sgdt.env import CollabEnv
-    from sgdt.expert import Expert
-    from sgdt.robots import ik_for
-    from sgdt.scene import ARMS
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import Expert
+    from sgdt.sim.robots import ik_for
+    from sgdt.sim.scene import ARMS
 
     print(f"{'task':<11} {'env step ms':>11} {'physics ms':>11} {'ratio':>6} {'episode s':>10}"
           f" {'steps':>6}")

@@ -41,9 +41,9 @@ def main() -> None:
     args = parser.parse_args()
 
     from sgdt.data import domain_path
-    from sgdt.pddl import parse_task
-    from sgdt.problems import generate
-    from sgdt.solve import solve
+    from sgdt.symbolic.pddl import parse_task
+    from sgdt.symbolic.problems import generate
+    from sgdt.symbolic.solve import solve
 
     tmp = Path(tempfile.mkdtemp())
     spec = generate("sandwich", items=8, seed=0)

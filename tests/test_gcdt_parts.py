@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from sgdt.dataset import segment_rewards
+from sgdt.gcdt.dataset import segment_rewards
 from sgdt.errors import ResourceError
-from sgdt.model import GCDT, GCDTConfig
-from sgdt.rollout import InferenceReward
+from sgdt.gcdt.model import GCDT, GCDTConfig
+from sgdt.gcdt.rollout import InferenceReward
 
 
 def test_training_reward_sums_to_one_per_subgoal_and_favours_closeness():
@@ -56,8 +56,8 @@ def test_causal_mask_hides_the_current_action():
 @pytest.mark.slow
 @pytest.mark.sim
 def test_collect_train_resume_load(tmp_path):
-    from sgdt.dataset import collect, load
-    from sgdt.train import TrainConfig, load_model, train
+    from sgdt.gcdt.dataset import collect, load
+    from sgdt.gcdt.train import TrainConfig, load_model, train
 
     meta = collect("sandwich", 5, 2, 7, 0.0, tmp_path / "data", workers=1)
     assert meta["kept"] == 2 and meta["success_rate"] == 1.0
@@ -88,7 +88,7 @@ def test_collect_train_resume_load(tmp_path):
 
 @pytest.fixture(scope="module")
 def one_episode(tmp_path_factory):
-    from sgdt.dataset import collect
+    from sgdt.gcdt.dataset import collect
 
     root = tmp_path_factory.mktemp("data") / "d"
     meta = collect("sandwich", 5, 1, 3, 0.0, root, workers=1)
@@ -104,7 +104,7 @@ def _copy(src, dst):
 
 @pytest.mark.sim
 def test_corrupted_or_mismatched_datasets_are_named(one_episode, tmp_path):
-    from sgdt.dataset import load
+    from sgdt.gcdt.dataset import load
 
     root, meta = one_episode
     assert load(root).steps == meta["steps"]
@@ -140,7 +140,7 @@ def test_dataset_with_wrong_shapes_is_refused(one_episode, tmp_path, monkeypatch
     from gymnasium import spaces
     from minari.data_collector import EpisodeBuffer
 
-    from sgdt.dataset import load
+    from sgdt.gcdt.dataset import load
 
     _, meta = one_episode
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
@@ -176,7 +176,7 @@ def test_fine_tune_from_a_checkpoint_on_another_task(tmp_path):
     """--init starts from the checkpoint's weights (a near-zero learning rate keeps them)."""
     from conftest import run_sgdt
     from sgdt.pipeline import default_checkpoint
-    from sgdt.train import load_model
+    from sgdt.gcdt.train import load_model
 
     proc = run_sgdt("collect", "grocery", "--episodes", "2", "--seed", "5", "--workers", "1",
                     "--out", str(tmp_path / "grocery"))

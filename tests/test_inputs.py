@@ -9,9 +9,9 @@ import pytest
 from conftest import run_sgdt
 from sgdt.data import domain_path
 from sgdt.errors import InputError
-from sgdt.pddl import load_task, parse_task
-from sgdt.problems import generate
-from sgdt.solve import solve
+from sgdt.symbolic.pddl import load_task, parse_task
+from sgdt.symbolic.problems import generate
+from sgdt.symbolic.solve import solve
 
 DOMAIN = domain_path("sandwich-making")
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 
 from sgdt.data import domain_path
-from sgdt.llm.grammar import choice_grammar, plan_grammar
-from sgdt.llm.parse import parse_llm_plan
-from sgdt.pddl import parse_task
-from sgdt.problems import canonical_plan, generate
+from sgdt.planner.grammar import choice_grammar, plan_grammar
+from sgdt.planner.parse import parse_llm_plan
+from sgdt.symbolic.pddl import parse_task
+from sgdt.symbolic.problems import canonical_plan, generate
 
 
 @pytest.fixture(scope="module")
@@ -58,3 +58,16 @@ def test_grammar_compiles_in_llama_cpp(task):
     LlamaGrammar.from_string(plan_grammar(task, 10), verbose=False)
     LlamaGrammar.from_string(choice_grammar(canonical_plan(generate("grocery"))[:3]),
                              verbose=False)
+
+
+def test_draft_monitor_stops_a_draft_once_it_cannot_parse(task):
+    from sgdt.planner.parse import draft_monitor
+
+    keep = draft_monitor(task, max_steps=4)
+    assert keep("PICK dave ham\nPUT dave ha")  # the unfinished last line is not judged yet
+    assert keep("1. PICK dave ham\n")
+    assert not keep("1. Pick the food on the cutting_board.\n")  # unknown object 'the'
+    assert not keep("PICK dave ham\nPUT dave\n")  # too few arguments
+    assert not keep("PICK dave ham\n" * 5)  # more actions than the cap
+    assert keep("Here is the plan:\n\nPICK dave ham\n")
+    assert not keep("Sure.\nHere it comes.\nPlan:\n")  # three lines without an action

@@ -9,11 +9,11 @@ import pytest
 from conftest import run_sgdt
 from sgdt.data import domain_path
 from sgdt.errors import ResourceError
-from sgdt.llm.backend import embedded_model_path, load_llm, resolve_model
-from sgdt.pddl import parse_task
-from sgdt.planner import PlannerConfig, plan_with_llm
-from sgdt.problems import generate
-from sgdt.validate import validate
+from sgdt.planner.backend import embedded_model_path, load_llm, resolve_model
+from sgdt.symbolic.pddl import parse_task
+from sgdt.planner.loop import PlannerConfig, plan_with_llm
+from sgdt.symbolic.problems import generate
+from sgdt.symbolic.validate import validate
 
 pytestmark = [pytest.mark.llm, pytest.mark.slow]
 
@@ -56,7 +56,7 @@ def test_state_decoding_gives_executable_drafts_on_grocery():
 
 
 def test_grammar_decoding_only_writes_domain_actions():
-    from sgdt.llm.parse import parse_llm_plan
+    from sgdt.planner.parse import parse_llm_plan
 
     task = _task(generate("sandwich", items=5, seed=3))
     result = plan_with_llm(task, PlannerConfig(decoding="grammar", max_replans=0))
@@ -107,17 +107,24 @@ def test_model_from_environment(monkeypatch, tmp_path):
 
 
 def test_evaluate_planner_writes_table1(tmp_path):
-    proc = run_sgdt("evaluate-planner", "--tasks", "grocery", "--problems", "1", "--decoding",
-                    "state", "--max-replans", "0", "--out", str(tmp_path))
+    proc = run_sgdt("evaluate-planner", "--tasks", "grocery-guided", "--problems", "1",
+                    "--decoding", "state", "--max-replans", "0", "--adapter", "none",
+                    "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     report = json.loads((tmp_path / "planner-report.json").read_text())
     (row,) = report["rows"]
-    assert row["task"] == "grocery" and row["decoding"] == "state" and row["problems"] == 1
-    assert set(row) >= {"accuracy", "first_attempt_accuracy", "avg_replans", "fallback_rate",
-                        "mean_seconds", "tokens_per_second"}
-    assert row["accuracy"] + row["fallback_rate"] == 100.0
+    (run,) = report["runs"]
+    assert (row["task"], row["decoding"], row["adapter"], row["problems"]) == \
+        ("grocery-guided", "state", "none", 1)
+    assert run["guidance"].startswith("Put the ") and run["adapter"] is None
+    # The row is what the run says: the plan validates, and accuracy counts an LLM plan only.
+    spec = generate("grocery", seed=report["seed"])
+    verdict = validate(_task(spec), "\n".join(run["plan"]))
+    assert verdict.valid and len(run["plan"]) == run["optimal_length"] == 12
+    assert row["accuracy"] == (100.0 if run["source"] == "llm" else 0.0)
+    assert row["guidance_followed"] == (100.0 if run["followed"] else 0.0)
     md = (tmp_path / "planner-report.md").read_text()
-    assert "Gemma 3 270m" in md and "90% / 0.67" in md and "ours, state" in md
+    assert "base model, state" in md and "grocery-guided" in md
 
 
 def test_evaluate_planner_rejects_bad_arguments(tmp_path):
@@ -125,3 +132,95 @@ def test_evaluate_planner_rejects_bad_arguments(tmp_path):
     assert proc.returncode == 2 and "unknown task" in proc.stderr
     proc = run_sgdt("evaluate-planner", "--decoding", "beam", "--out", str(tmp_path))
     assert proc.returncode == 2 and "unknown decoding" in proc.stderr
+
+
+GEMMA_CHAT = ("{{ bos_token }}{% for message in messages %}{% set role = 'model' if "
+              "message['role'] == 'assistant' else message['role'] %}{% if role == 'system' %}"
+              "{% set role = 'user' %}{% endif %}<start_of_turn>{{ role }}\n"
+              "{{ message['content'] | trim }}<end_of_turn>\n{% endfor %}"
+              "{% if add_generation_prompt %}<start_of_turn>model\n{% endif %}")
+
+
+def _with_chat_template(src, dst, template: str) -> None:
+    """A copy of a GGUF with ``tokenizer.chat_template`` set (the gguf package's own copier)."""
+    import gguf
+    from gguf.scripts.gguf_new_metadata import MetadataDetails, copy_with_new_metadata
+
+    reader = gguf.GGUFReader(str(src))
+    arch = reader.fields[gguf.Keys.General.ARCHITECTURE].contents()
+    writer = gguf.GGUFWriter(str(dst), arch=arch, endianess=reader.endianess)
+    alignment = reader.fields.get(gguf.Keys.General.ALIGNMENT)
+    if alignment is not None:
+        writer.data_alignment = alignment.contents()
+    copy_with_new_metadata(reader, writer, {gguf.Keys.Tokenizer.CHAT_TEMPLATE: MetadataDetails(
+        gguf.GGUFValueType.STRING, template)}, [])
+
+
+def test_a_model_with_a_chat_template_plans_through_it(tmp_path):
+    chat = tmp_path / "gemma-chat.gguf"
+    _with_chat_template(embedded_model_path(), chat, GEMMA_CHAT)
+    llm = load_llm(chat, adapter="none")
+    assert llm.is_chat and llm.adapter is None
+    prompt = llm.render("SYSTEM TEXT", ["first turn", "an answer", "second turn"])
+    # the template's markers, the roles in order, and the generation prompt at the end
+    assert prompt.count("<start_of_turn>user") == 3 and "<start_of_turn>model\nan answer" in prompt
+    assert prompt.rstrip().endswith("<start_of_turn>model") and "SYSTEM TEXT" in prompt
+    task = _task(generate("grocery", seed=3))
+    result = plan_with_llm(task, PlannerConfig(decoding="state", max_replans=0, model=str(chat),
+                                               adapter="none"), llm=llm)
+    assert result.attempts and result.attempts[0].prompt_tokens > 0
+    assert validate(task, result.attempts[0].text).failed_step is None
+
+
+def test_shared_prefix_is_saved_once_and_loaded_by_a_new_context(tmp_path, monkeypatch):
+    from sgdt.planner.backend import LLM
+
+    monkeypatch.setenv("SGDT_CACHE", str(tmp_path))
+    prefix = "PDDL DOMAIN:\n" + domain_path("sandwich-making").read_text() + "\nPDDL PROBLEM:\n"
+    prompt = prefix + "(define (problem p) (:domain sandwich-making))\nPLAN:\n"
+    first = LLM(embedded_model_path(), n_ctx=2048)
+    n = first.warm_prefix(prefix)
+    (saved,) = (tmp_path / "kv").glob("prefix-*.bin")
+    assert n > 100 and first.llama.n_tokens == n
+    warm = first.complete(prompt, max_tokens=8)
+    # A new context (as in a new process) loads the saved state instead of evaluating it...
+    second = LLM(embedded_model_path(), n_ctx=2048)
+    assert second.llama.n_tokens == 0
+    assert second.warm_prefix(prefix) == n and second.llama.n_tokens == n
+    assert list(second.llama.input_ids[:n]) == list(first.llama.input_ids[:n])
+    # ...and generates exactly what a context that evaluated everything itself generates.
+    assert second.complete(prompt, max_tokens=8).text == warm.text
+    second.llama.reset()
+    assert second.complete(prompt, max_tokens=8).text == warm.text
+    # A torn state file is not trusted: it is replaced.
+    saved.write_bytes(saved.read_bytes()[:1000])
+    third = LLM(embedded_model_path(), n_ctx=2048)
+    assert third.warm_prefix(prefix) == n and saved.stat().st_size > 1000
+    for llm in (first, second, third):
+        llm.llama.close()
+
+
+@pytest.mark.parametrize("name,seed", [("sandwich-6", 10001), ("grocery", 10002),
+                                       ("sandwich-8", 10003)])
+def test_shipped_adapter_plans_held_out_problems_by_itself(tmp_path, name, seed):
+    """The done-when of the adapter: the LLM's own plan, first try, valid and optimal."""
+    from sgdt.eval.table1 import problem_for
+
+    spec = problem_for(name, seed)
+    problem = tmp_path / "p.pddl"
+    problem.write_text(spec.to_pddl())
+    domain = str(domain_path(spec.domain))
+    proc = run_sgdt("plan", domain, str(problem), "--planner", "llm", "--decoding", "free",
+                    "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["source"] == "llm" and out["replans"] == 0, out["attempts"]
+    assert out["adapter"].endswith("planner-lora/adapter.gguf")
+    plan = tmp_path / "p.plan"
+    plan.write_text("\n".join(out["plan"]) + "\n")
+    check = run_sgdt("validate", domain, str(problem), str(plan), "--optimal")
+    assert check.returncode == 0, check.stdout + check.stderr
+    # The base model alone cannot do this (the adapter is what plans): its first draft fails.
+    base = run_sgdt("plan", domain, str(problem), "--planner", "llm", "--decoding", "free",
+                    "--adapter", "none", "--max-replans", "0", "--json")
+    assert json.loads(base.stdout)["source"] == "fallback"

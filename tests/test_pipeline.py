@@ -9,8 +9,8 @@ import pytest
 from conftest import run_sgdt
 from sgdt.data import domain_path
 from sgdt.errors import InputError, ResourceError
-from sgdt.pddl import parse_task
-from sgdt.problems import generate, spec_from_task, strip_layout
+from sgdt.symbolic.pddl import parse_task
+from sgdt.symbolic.problems import generate, spec_from_task, strip_layout
 
 pytestmark = [pytest.mark.slow, pytest.mark.sim]
 
@@ -25,7 +25,7 @@ def test_scene_from_facts_when_the_problem_has_no_layout():
     g = generate("grocery", seed=4)
     task = parse_task(domain_path(g.domain).read_text(), strip_layout(g.to_pddl()))
     rebuilt = spec_from_task(task)
-    from sgdt.problems import closest_first
+    from sgdt.symbolic.problems import closest_first
 
     assert rebuilt.order == g.order
     assert closest_first(rebuilt.positions) == (g.order, g.owners)  # the scene keeps the rule
@@ -47,7 +47,7 @@ def test_plan_and_execute_with_shipped_checkpoint():
 def test_shipped_checkpoint_keeps_the_table2_goals_on_held_out_seeds(items, paper_steps):
     """A small-sample guard of the shipped model (benchmarks/results/gcdt has 100 episodes)."""
     from sgdt.pipeline import default_checkpoint
-    from sgdt.report_gcdt import evaluate
+    from sgdt.eval.table2 import evaluate
 
     (col,) = evaluate([str(default_checkpoint())], "sandwich", items, 10, 10050)["columns"]
     assert col["success_rate"] >= 90 and col["subgoal_rate"] >= 98
@@ -59,7 +59,7 @@ def test_evaluate_in_worker_processes_matches_one_process():
     import torch
 
     from sgdt.pipeline import default_checkpoint
-    from sgdt.report_gcdt import evaluate
+    from sgdt.eval.table2 import evaluate
 
     ck = str(default_checkpoint())
     parallel = evaluate([ck], "sandwich", 5, 4, 10070, workers=2)["columns"][0]
@@ -76,7 +76,7 @@ def test_evaluate_in_worker_processes_matches_one_process():
 def test_grocery_runs_on_the_shipped_grocery_checkpoint(tmp_path):
     """A grocery problem picks checkpoints/grocery; the sandwich model alone cannot pack."""
     from sgdt.pipeline import default_checkpoint
-    from sgdt.report_gcdt import evaluate
+    from sgdt.eval.table2 import evaluate
 
     assert default_checkpoint("grocery").name == "grocery"
     assert default_checkpoint("sandwich").name == "default"
@@ -150,6 +150,6 @@ def test_cli_collect_and_bad_checkpoint(tmp_path):
                     "--out", str(tmp_path))
     assert proc.returncode == 6 and "bad config.json" in proc.stderr
     with pytest.raises(ResourceError):
-        from sgdt.train import load_model
+        from sgdt.gcdt.train import load_model
 
         load_model(tmp_path)

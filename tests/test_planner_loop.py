@@ -7,10 +7,10 @@ import pytest
 
 from sgdt.data import domain_path
 from sgdt.errors import UnsolvableError
-from sgdt.llm.backend import Completion
-from sgdt.pddl import parse_task
-from sgdt.planner import PlannerConfig, plan_with_llm
-from sgdt.problems import canonical_plan, generate
+from sgdt.planner.backend import Completion
+from sgdt.symbolic.pddl import parse_task
+from sgdt.planner.loop import PlannerConfig, plan_with_llm
+from sgdt.symbolic.problems import canonical_plan, generate
 
 
 class ScriptedLLM:
@@ -109,7 +109,7 @@ def test_feasibility_reason_triggers_a_replan(task, spec):
 
 
 def test_state_decoding_only_offers_applicable_actions(task, spec):
-    from sgdt.validate import validate
+    from sgdt.symbolic.validate import validate
 
     class Chooser(ScriptedLLM):
         def complete(self, prompt, grammar=None, **kwargs):

@@ -9,11 +9,11 @@ import pytest
 
 from sgdt.data import domain_path
 from sgdt.errors import InputError
-from sgdt.pddl import parse_task
-from sgdt.problems import (FOODS, GROCERY_CELLS, LEFT_PANELS, RECIPES, RIGHT_PANELS,
+from sgdt.symbolic.pddl import parse_task
+from sgdt.symbolic.problems import (FOODS, GROCERY_CELLS, LEFT_PANELS, RECIPES, RIGHT_PANELS,
                            ROBOT_BASES, canonical_plan, generate, spec_from_pddl)
-from sgdt.solve import solve
-from sgdt.validate import validate
+from sgdt.symbolic.solve import solve
+from sgdt.symbolic.validate import validate
 
 SEEDS = range(20)
 
@@ -101,7 +101,7 @@ def test_bad_generator_arguments(kwargs, message):
 def test_random_plans_are_valid_optimal_and_varied():
     import numpy as np
 
-    from sgdt.problems import random_plan
+    from sgdt.symbolic.problems import random_plan
 
     interleaved, slots = 0, set()
     for seed in range(15):

@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 from conftest import run_sgdt
-from sgdt.constraints import ConstraintChecker, load_rules
-from sgdt.encoder import STATE_DIM, encode_plan
-from sgdt.env import CollabEnv
+from sgdt.sim.constraints import ConstraintChecker, load_rules
+from sgdt.sim.encoder import STATE_DIM, encode_plan
+from sgdt.sim.env import CollabEnv
 from sgdt.errors import InputError
-from sgdt.expert import Expert, run_episode
-from sgdt.problems import canonical_plan, generate
-from sgdt.robots import ik_for
-from sgdt.scene import ARMS, Scene, half_height
+from sgdt.sim.expert import Expert, run_episode
+from sgdt.symbolic.problems import canonical_plan, generate
+from sgdt.sim.robots import ik_for
+from sgdt.sim.scene import ARMS, Scene, half_height
 
 pytestmark = pytest.mark.sim
 
@@ -75,7 +75,7 @@ def test_pinocchio_and_pybullet_read_the_same_urdf(kind):
 
 
 def test_ik_reaches_every_panel_and_the_board():
-    from sgdt.problems import LEFT_PANELS, RIGHT_PANELS
+    from sgdt.symbolic.problems import LEFT_PANELS, RIGHT_PANELS
 
     chad, dave = ARMS["sandwich"]
     for arm, panels in ((chad, RIGHT_PANELS), (dave, LEFT_PANELS)):

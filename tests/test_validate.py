@@ -9,11 +9,11 @@ import pytest
 from conftest import IPC_OPTIMAL, ipc_instances
 from reference_strips import judge
 from sgdt.data import domain_path
-from sgdt.pddl import load_task, parse_task
-from sgdt.plan import Step, parse_plan
-from sgdt.problems import generate
-from sgdt.solve import solve
-from sgdt.validate import validate, validate_steps
+from sgdt.symbolic.pddl import load_task, parse_task
+from sgdt.symbolic.plan import Step, parse_plan
+from sgdt.symbolic.problems import generate
+from sgdt.symbolic.solve import solve
+from sgdt.symbolic.validate import validate, validate_steps
 
 
 def mutations(plan: list[Step], rng: random.Random, count: int) -> list[list[Step]]:

@@ -47,7 +47,7 @@ def problem(
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="Write here, not stdout."),
 ) -> None:
     """Generate a PDDL problem for a sandwich or grocery episode."""
-    from sgdt.problems import generate
+    from sgdt.symbolic.problems import generate
 
     kwargs = {"seed": seed}
     if task == Task.sandwich:
@@ -73,8 +73,8 @@ def validate(
     timeout: float = typer.Option(60.0, help="Seconds for the optimal planner."),
 ) -> None:
     """Validate a plan. Exit 0 valid, 1 invalid, 2 unreadable input."""
-    from sgdt.pddl import load_task, read_text
-    from sgdt.validate import validate as run
+    from sgdt.symbolic.pddl import load_task, read_text
+    from sgdt.symbolic.validate import validate as run
 
     if [domain, problem, plan].count("-") > 1:
         raise SgdtError("only one of DOMAIN, PROBLEM, PLAN can be '-' (standard input)")
@@ -82,7 +82,7 @@ def validate(
     plan_text, plan_src = read_text(plan if plan == "-" else Path(plan), "plan")
     verdict = run(task, plan_text, plan_src)
     if optimal:
-        from sgdt.solve import optimal_length
+        from sgdt.symbolic.solve import optimal_length
 
         verdict.optimal_length = optimal_length(task, timeout)
         verdict.optimal = verdict.valid and verdict.plan_length == verdict.optimal_length
@@ -114,6 +114,9 @@ def plan(
     decoding: Decoding = typer.Option(Decoding.state, help="LLM decoding: free, grammar, state."),
     model: Optional[str] = typer.Option(None, help="GGUF file (default: $SGDT_MODEL or the "
                                                    "embedded Gemma 3 270M)."),
+    adapter: Optional[str] = typer.Option(None, help="LoRA adapter GGUF (or folder) for the LLM; "
+                                                     "default: the shipped one on the embedded "
+                                                     "model; 'none' for the base model."),
     guidance: Optional[str] = typer.Option(None, help="Operator guidance added to the task "
                                                       "context."),
     max_replans: int = typer.Option(5, help="Replans after the first LLM attempt."),
@@ -123,15 +126,15 @@ def plan(
 ) -> None:
     """Plan a problem with Fast Downward or the LLM planner. Exit 0 solved, 3 unsolvable,
     4 timed out, 5 unsupported."""
-    from sgdt.pddl import load_task
-    from sgdt.plan import format_plan
+    from sgdt.symbolic.pddl import load_task
+    from sgdt.symbolic.plan import format_plan
 
     task = load_task(domain, problem)
     if planner == Planner.llm:
-        from sgdt.planner import PlannerConfig, plan_with_llm
+        from sgdt.planner.loop import PlannerConfig, plan_with_llm
 
         config = PlannerConfig(decoding=decoding.value, model=model, max_replans=max_replans,
-                               seed=seed, timeout=timeout)
+                               seed=seed, timeout=timeout, adapter=adapter)
         ask = _ask_operator if interactive else None
         result = plan_with_llm(task, config, guidance=guidance, ask_guidance=ask)
         if as_json:
@@ -140,7 +143,7 @@ def plan(
             _out(format_plan(result.steps, fmt.value))
             _err(result.summary())
         return
-    from sgdt.solve import solve
+    from sgdt.symbolic.solve import solve
 
     solution = solve(task, planner.value, timeout)
     if as_json:
@@ -161,11 +164,11 @@ def demo(
     """The main job: generate a sandwich problem, plan it (LLM, validated, replanned, Fast
     Downward fallback), check reachability, execute it with the shipped GCDT, report, GIF."""
     from sgdt.data import domain_path
-    from sgdt.gif import write_gif
-    from sgdt.pddl import parse_task
+    from sgdt.sim.gif import write_gif
+    from sgdt.symbolic.pddl import parse_task
     from sgdt.pipeline import plan_and_execute
-    from sgdt.problems import generate
-    from sgdt.validate import validate
+    from sgdt.symbolic.problems import generate
+    from sgdt.symbolic.validate import validate
 
     spec = generate("sandwich", items=items, seed=seed)
     _out(f"recipe    {' -> '.join(spec.order)}")
@@ -187,15 +190,21 @@ def evaluate_planner(
     seed: int = typer.Option(1000, help="First problem seed (seeds seed..seed+N-1)."),
     decoding: str = typer.Option("free,grammar,state", help="Comma-separated decoding modes."),
     model: Optional[str] = typer.Option(None, help="GGUF file (default: embedded model)."),
+    adapter: Optional[str] = typer.Option(None, help="LoRA adapter GGUF (or folder) for the LLM; "
+                                                     "default: the shipped one on the embedded "
+                                                     "model; 'none' for the base model."),
     max_replans: int = typer.Option(5, help="Replans after the first attempt."),
     out: Path = typer.Option(Path("runs/planner"), help="Folder for the report files."),
+    append: bool = typer.Option(False, help="Add these rows to the report already in --out "
+                                            "(rows of the same task, decoding and adapter are "
+                                            "replaced)."),
 ) -> None:
     """Table 1: accuracy, replans, fallback rate and speed of the LLM planner per task."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
         TimeElapsedColumn
 
-    from sgdt.planner import DECODINGS
-    from sgdt.report_planner import TASKS, evaluate_planner as run, write_report
+    from sgdt.planner.loop import DECODINGS
+    from sgdt.eval.table1 import TASKS, evaluate_planner as run, write_report
 
     task_list = [t.strip() for t in tasks.split(",") if t.strip()]
     modes = [d.strip() for d in decoding.split(",") if d.strip()]
@@ -215,9 +224,56 @@ def evaluate_planner(
         def step(message: str) -> None:
             bar.update(job, advance=1, description=message[:60])
 
-        report = run(task_list, problems, seed, modes, model, max_replans, progress=step)
-    js, md = write_report(report, out)
+        report = run(task_list, problems, seed, modes, model, max_replans, progress=step,
+                     adapter=adapter)
+    js, md = write_report(report, out, append=append)
     _out(f"wrote {js} and {md}")
+
+
+@app.command("distill-planner")
+def distill_planner(
+    out: Path = typer.Option(..., "--out", help="Folder for adapter.gguf, training.json and the "
+                                                "checkpoint."),
+    tasks: str = typer.Option("sandwich-5,sandwich-6,grocery",
+                              help="Comma-separated problem families to train on."),
+    problems: int = typer.Option(1200, help="Training problems (seeds seed..seed+N-1, < 10000)."),
+    seed: int = typer.Option(0, help="First training seed."),
+    steps: int = typer.Option(1200, help="Optimiser steps, one problem each."),
+    rank: int = typer.Option(16, help="LoRA rank."),
+    alpha: float = typer.Option(32.0, help="LoRA alpha."),
+    lr: float = typer.Option(3e-4, help="Peak learning rate."),
+    changed_share: float = typer.Option(0.5, help="Share of sandwiches with 1-3 changed items."),
+    guided_share: float = typer.Option(0.3, help="Share of grocery problems with slot guidance."),
+    targets: str = typer.Option("canonical", help="canonical or fd (see the README)."),
+    model: Optional[str] = typer.Option(None, help="Base GGUF (default: the embedded model)."),
+    checkpoint_every: int = typer.Option(100, help="Steps between checkpoints."),
+    resume: bool = typer.Option(False, help="Continue the checkpoint in --out."),
+) -> None:
+    """Distil Fast Downward's optimal plans into a LoRA adapter (GGUF) for the LLM planner."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
+        TimeElapsedColumn, TimeRemainingColumn
+
+    from sgdt.planner.distill import DistillConfig, distill
+
+    cfg = DistillConfig(tasks=tuple(t.strip() for t in tasks.split(",") if t.strip()),
+                        problems=problems, seed=seed, steps=steps, rank=rank, alpha=alpha, lr=lr,
+                        changed_share=changed_share, guided_share=guided_share, targets=targets,
+                        model=model, checkpoint_every=checkpoint_every)
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), TimeRemainingColumn(), transient=False) as bar:
+        jobs: dict[str, int] = {}
+
+        def show(phase: str, done: int, total: int, info: dict) -> None:
+            if phase not in jobs:
+                jobs[phase] = bar.add_task(phase, total=total)
+            text = f"{phase} loss {info['loss']:.4f}" if "loss" in info else phase
+            bar.update(jobs[phase], completed=done, description=text)
+
+        result = distill(cfg, out, resume=resume, progress=show,
+                         command="sgdt " + " ".join(sys.argv[1:]))
+    _out(f"wrote {result.adapter} ({result.steps} steps, final loss "
+         f"{sum(result.losses[-20:]) / max(1, len(result.losses[-20:])):.4f}, "
+         f"{result.seconds:.0f} s)")
 
 
 @app.command("check-reach")
@@ -228,10 +284,10 @@ def check_reach(
 ) -> None:
     """Check that every subgoal of a plan is reachable (workspace and Pinocchio IK).
     Exit 0 all reachable, 1 some unreachable, 2 unreadable input."""
-    from sgdt.pddl import load_task, read_text
-    from sgdt.plan import parse_plan
-    from sgdt.problems import spec_from_pddl
-    from sgdt.reach import check_reach as run, to_dicts
+    from sgdt.symbolic.pddl import load_task, read_text
+    from sgdt.symbolic.plan import parse_plan
+    from sgdt.symbolic.problems import spec_from_pddl
+    from sgdt.sim.reach import check_reach as run, to_dicts
 
     task = load_task(None, problem)
     spec = spec_from_pddl(task.problem_text, task.problem_source)
@@ -261,8 +317,8 @@ def simulate(
     import statistics
     import time
 
-    from sgdt.env import CollabEnv
-    from sgdt.expert import run_episode
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import run_episode
 
     if not expert:
         raise SgdtError("only --expert is available here; run a trained model with 'sgdt run' "
@@ -275,7 +331,7 @@ def simulate(
     for k in range(episodes):
         report = run_episode(env, seed=seed + k, record=bool(gif) and k == 0)
         if gif and k == 0:
-            from sgdt.gif import write_gif
+            from sgdt.sim.gif import write_gif
 
             write_gif(gif, report["frames"])
         report.pop("frames", None)
@@ -316,7 +372,7 @@ def collect(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
         TimeElapsedColumn
 
-    from sgdt.dataset import collect as run
+    from sgdt.gcdt.dataset import collect as run
 
     if episodes < 1:
         raise SgdtError("--episodes must be at least 1")
@@ -347,8 +403,8 @@ def train(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
         TimeElapsedColumn
 
-    from sgdt.model import GCDTConfig
-    from sgdt.train import TrainConfig, train as run
+    from sgdt.gcdt.model import GCDTConfig
+    from sgdt.gcdt.train import TrainConfig, train as run
 
     cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, seed=seed)
     # with --init the checkpoint's architecture rules; only flags given explicitly are checked
@@ -379,7 +435,7 @@ def evaluate(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
         TimeElapsedColumn
 
-    from sgdt.report_gcdt import evaluate as run, to_markdown, write
+    from sgdt.eval.table2 import evaluate as run, to_markdown, write
 
     n_items = items if task == Task.sandwich else 6
     with Progress(TextColumn("evaluating"), BarColumn(), MofNCompleteColumn(),
@@ -400,6 +456,9 @@ def run(
     planner: str = typer.Option("llm", help="llm or fast-downward-opt."),
     decoding: Decoding = typer.Option(Decoding.state, help="LLM decoding: free, grammar, state."),
     model: Optional[str] = typer.Option(None, help="GGUF file for the LLM planner."),
+    adapter: Optional[str] = typer.Option(None, help="LoRA adapter GGUF (or folder) for the LLM; "
+                                                     "default: the shipped one on the embedded "
+                                                     "model; 'none' for the base model."),
     guidance: Optional[str] = typer.Option(None, help="Operator guidance for the planner."),
     checkpoint: Optional[Path] = typer.Option(None, help="GCDT checkpoint (default: the shipped "
                                               "one for the problem's task)."),
@@ -408,15 +467,16 @@ def run(
     gif: Optional[Path] = typer.Option(None, help="Write the episode as a GIF."),
 ) -> None:
     """Plan and execute: LLM plan (validated, replanned, FD fallback), reachability, GCDT."""
-    from sgdt.pddl import read_text
+    from sgdt.symbolic.pddl import read_text
     from sgdt.pipeline import plan_and_execute
 
     text, _ = read_text(problem, "problem") if problem == "-" else (problem, problem)
-    result = plan_and_execute(text, model=model, checkpoint=checkpoint, guidance=guidance,
+    result = plan_and_execute(text, model=model, adapter=adapter, checkpoint=checkpoint,
+                              guidance=guidance,
                               decoding=decoding.value, planner=planner, domain=domain,
                               render=gif is not None, seed=seed)
     if gif:
-        from sgdt.gif import write_gif
+        from sgdt.sim.gif import write_gif
 
         write_gif(gif, result.frames)
     _print_result(result, as_json, gif)

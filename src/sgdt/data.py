@@ -1,4 +1,5 @@
-"""Where the shipped data folders live: ``domains/``, ``prompts/``, ``validators/``, ``checkpoints/``.
+"""Where sgdt's files live: the shipped data folders (``domains/``, ``prompts/``, ``validators/``,
+``checkpoints/``) and the per-user cache (assembled models, generated URDFs, probe verdicts).
 
 A wheel carries them inside the package as ``sgdt/_data/<name>`` (see pyproject.toml);
 a source checkout or editable install keeps them at the repository root. Both work.
@@ -6,11 +7,13 @@ a source checkout or editable install keeps them at the repository root. Both wo
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 from pathlib import Path
 
 from sgdt.errors import ResourceError
 
+CACHE_ENV = "SGDT_CACHE"
 _PACKAGE = Path(__file__).resolve().parent
 FOLDERS = ("domains", "prompts", "validators", "checkpoints")
 
@@ -33,3 +36,8 @@ def domain_path(name: str) -> Path:
         known = sorted(p.stem for p in data_dir("domains").glob("*.pddl"))
         raise ResourceError(f"no shipped domain named {name!r}; shipped: {', '.join(known)}")
     return path
+
+
+def cache_dir() -> Path:
+    """sgdt's cache folder: ``$SGDT_CACHE``, else ``~/.cache/sgdt``."""
+    return Path(os.environ.get(CACHE_ENV) or Path.home() / ".cache" / "sgdt")

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any, Optional, Union
 
 from sgdt.errors import InputError, ResourceError
-from sgdt.problems import TaskSpec
+from sgdt.symbolic.problems import TaskSpec
 
 
 @dataclass
@@ -29,6 +29,7 @@ class Result:
     problem: str = ""
     optimal_length: Optional[int] = None  # Fast Downward's optimum, when the planner knows it
     checkpoint: str = ""  # the GCDT that executed the plan
+    planner: dict = field(default_factory=dict)  # model, adapter and decoding of the LLM
 
     def to_dict(self) -> dict[str, Any]:
         return {"problem": self.problem, "plan": self.plan, "source": self.source,
@@ -36,7 +37,7 @@ class Result:
                 "subgoal_rate": self.subgoal_rate, "success": self.success, "steps": self.steps,
                 "seconds": round(self.seconds, 3), "timings": self.timings,
                 "optimal_length": self.optimal_length, "checkpoint": self.checkpoint,
-                "outcomes": self.outcomes}
+                "planner": self.planner, "outcomes": self.outcomes}
 
 
 def default_checkpoint(task: str = "sandwich") -> Path:
@@ -54,6 +55,7 @@ def default_checkpoint(task: str = "sandwich") -> Path:
 
 
 def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str] = None,
+                     adapter: Optional[str] = None,
                      checkpoint: Optional[Union[str, Path]] = None,
                      guidance: Optional[str] = None, decoding: str = "state",
                      planner: str = "llm", domain: Optional[Union[str, Path]] = None,
@@ -61,12 +63,12 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str
     """Plan ``problem`` (a PDDL path or text, or a TaskSpec from the generator), check that
     every subgoal is reachable (an unreachable one goes back to the LLM as a replan reason),
     then execute the plan with the GCDT in the simulator and report."""
-    from sgdt.env import CollabEnv
-    from sgdt.pddl import load_task
-    from sgdt.problems import spec_from_task
-    from sgdt.reach import check_reach, feasibility_check
-    from sgdt.rollout import run_gcdt
-    from sgdt.train import load_model
+    from sgdt.sim.env import CollabEnv
+    from sgdt.symbolic.pddl import load_task
+    from sgdt.symbolic.problems import spec_from_task
+    from sgdt.sim.reach import check_reach, feasibility_check
+    from sgdt.gcdt.rollout import run_gcdt
+    from sgdt.gcdt.train import load_model
 
     start = time.perf_counter()
     text = problem.to_pddl() if isinstance(problem, TaskSpec) else problem
@@ -79,19 +81,22 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str
     if planner == "llm":
         from dataclasses import asdict
 
-        from sgdt.planner import PlannerConfig, plan_with_llm
+        from sgdt.planner.loop import PlannerConfig, plan_with_llm
 
         result = plan_with_llm(task, PlannerConfig(decoding=decoding, model=model, seed=seed,
-                                                   max_replans=max_replans),
+                                                   max_replans=max_replans, adapter=adapter),
                                guidance=guidance, feasibility=feasibility_check(spec))
         plan, source, replans = result.plan, result.source, result.replans
         optimum = result.optimal_length
         attempts = [asdict(a) for a in result.attempts]
+        planner_info = {"model": result.model, "adapter": result.adapter,
+                        "decoding": result.decoding}
     elif planner in ("fast-downward-opt", "fast-downward"):
-        from sgdt.solve import solve
+        from sgdt.symbolic.solve import solve
 
         solution = solve(task, planner)
         plan, source, replans = [s.verb() for s in solution.plan], planner, 0
+        planner_info = {"model": None, "adapter": None, "decoding": None}
         optimum = solution.length if solution.optimal else None
         unreachable = check_reach(spec, plan)
         if unreachable:
@@ -110,4 +115,4 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str
                   {"plan_seconds": round(plan_seconds, 3),
                    "execute_seconds": round(time.perf_counter() - t_exec, 3),
                    "inference_ms_per_step": round(report["inference_ms_per_step"], 3)},
-                  report.get("frames", []), spec.name, optimum, str(checkpoint))
+                  report.get("frames", []), spec.name, optimum, str(checkpoint), planner_info)

@@ -141,7 +141,7 @@ def parse_task(domain_text: str, problem_text: str, domain_src: str = "<domain>"
 
 def _explain_problem_failure(reader, domain_text: str, problem_text: str, src: str) -> None:
     """When UP rejects a problem, try to say why in our words (raises InputError if we can)."""
-    from sgdt import sexpr
+    from sgdt.symbolic import sexpr
 
     try:
         domain = reader.parse_problem_string(domain_text)
@@ -176,7 +176,7 @@ def _explain_problem_failure(reader, domain_text: str, problem_text: str, src: s
 
 def _check_init_ground(text: str, source: str) -> None:
     """A variable in :init makes UP fail with a bare AssertionError; name it instead."""
-    from sgdt import sexpr
+    from sgdt.symbolic import sexpr
 
     for form in sexpr.parse(text):
         init = sexpr.section(form, ":init") if isinstance(form, sexpr.SList) else None
@@ -251,7 +251,7 @@ def check_problem_names(problem: "upm.Problem", problem_text: str, src: str,
     """Check every atom of ``:init`` and ``:goal`` against the domain: predicate, arity, objects
     and types, with line numbers. ``objects`` maps name to type (default: the parsed problem's).
     """
-    from sgdt import sexpr
+    from sgdt.symbolic import sexpr
 
     fluents = {f.name.lower(): f for f in problem.fluents}
     if objects is None:
@@ -273,7 +273,7 @@ _QUANTIFIERS = {"exists", "forall"}
 
 
 def _check_formula(node, fluents, objects, variables, src, key) -> None:
-    from sgdt import sexpr
+    from sgdt.symbolic import sexpr
 
     if isinstance(node, sexpr.Atom):
         raise InputError(f"in {key}: expected a '(predicate args)' form, found {node.text!r}",

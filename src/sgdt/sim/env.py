@@ -1,7 +1,7 @@
 """Gymnasium environments ``sgdt/SandwichMaking-v0`` and ``sgdt/GroceryPacking-v0``.
 
 An episode executes one symbolic plan. Observation: the numeric state s_t of
-:mod:`sgdt.encoder` (13 float32). Action: both tools' next target xyz (6 float32), vetted
+:mod:`sgdt.sim.encoder` (13 float32). Action: both tools' next target xyz (6 float32), vetted
 by the constraint checker. A subgoal completes when the acting tool is within ``tol`` of
 its grasp or place point and d_t (both arms against g_t) is within the paper's 0.1; a PICK
 then grasps, a PUT releases. The episode ends after the last subgoal or at h·L steps.
@@ -16,10 +16,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sgdt.encoder import (ACTION_DIM, STATE_DIM, arm_names, distance, encode_plan,
+from sgdt.sim.encoder import (ACTION_DIM, STATE_DIM, arm_names, distance, encode_plan,
                           numeric_state, rest_poses)
 from sgdt.errors import InputError
-from sgdt.problems import TaskSpec, canonical_plan, generate, spec_from_pddl
+from sgdt.symbolic.problems import TaskSpec, canonical_plan, generate, spec_from_pddl
 
 PAPER_THRESHOLD = 0.1
 LOW = np.array([-1.6, -0.5, 0.0], np.float32)
@@ -41,7 +41,7 @@ class CollabEnv(gym.Env):
                  plan: list[str] | None = None, seed: int | None = None,
                  render_mode: str | None = None, rules: str | Path | None = None,
                  h: int = 20, tol: float = 0.02, check_plan: bool = True):
-        from sgdt.constraints import ConstraintChecker, load_rules
+        from sgdt.sim.constraints import ConstraintChecker, load_rules
 
         if task not in ("sandwich", "grocery"):
             raise InputError(f"unknown task {task!r}")
@@ -69,7 +69,7 @@ class CollabEnv(gym.Env):
     def _spec_from(problem) -> TaskSpec:
         if isinstance(problem, TaskSpec):
             return problem
-        from sgdt.pddl import read_text
+        from sgdt.symbolic.pddl import read_text
 
         text, src = read_text(problem, "problem")
         return spec_from_pddl(text, src)
@@ -79,7 +79,7 @@ class CollabEnv(gym.Env):
         super().reset(seed=seed if seed is not None else self._seed)
         self._seed = None
         options = options or {}
-        from sgdt.scene import Scene
+        from sgdt.sim.scene import Scene
 
         if self.fixed_spec is not None:
             spec = self.fixed_spec
@@ -106,8 +106,8 @@ class CollabEnv(gym.Env):
 
     def _check_plan(self, spec: TaskSpec, plan: list[str]) -> None:
         from sgdt.data import domain_path
-        from sgdt.pddl import parse_task
-        from sgdt.validate import validate
+        from sgdt.symbolic.pddl import parse_task
+        from sgdt.symbolic.validate import validate
 
         task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
         verdict = validate(task, "\n".join(plan), "<plan>")
@@ -192,7 +192,7 @@ class CollabEnv(gym.Env):
     # -- judging ------------------------------------------------------------------------------
     def physical_success(self) -> bool:
         """RoCo's checks: the stack in recipe order on the board, or every item in the bin."""
-        from sgdt.scene import BIN_CENTER, BIN_HALF
+        from sgdt.sim.scene import BIN_CENTER, BIN_HALF
 
         s = self.scene
         if any(s.holding(r) for r in self.robots):
@@ -246,12 +246,6 @@ class GroceryPackingEnv(CollabEnv):
         super().__init__(task="grocery", items=6, **kwargs)
 
 
-def register() -> None:
-    """Register both environments with Gymnasium (idempotent)."""
-    for env_id, entry in (("sgdt/SandwichMaking-v0", "sgdt.env:SandwichMakingEnv"),
-                          ("sgdt/GroceryPacking-v0", "sgdt.env:GroceryPackingEnv")):
-        if env_id not in gym.registry:
-            gym.register(env_id, entry_point=entry)
+from sgdt.sim.registration import register_envs  # noqa: E402  (after the classes it names)
 
-
-register()
+register_envs()

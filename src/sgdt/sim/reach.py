@@ -9,7 +9,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from sgdt.problems import TaskSpec
+from sgdt.symbolic.problems import TaskSpec
 
 
 @dataclass
@@ -28,10 +28,10 @@ class Unreachable:
 
 def check_reach(spec: TaskSpec, plan: list[str], restarts: int = 6) -> list[Unreachable]:
     """Every subgoal of ``plan`` that the acting arm cannot reach."""
-    from sgdt.constraints import load_rules
-    from sgdt.encoder import arm_names, encode_plan
-    from sgdt.robots import ik_for
-    from sgdt.scene import ARMS
+    from sgdt.sim.constraints import load_rules
+    from sgdt.sim.encoder import arm_names, encode_plan
+    from sgdt.sim.robots import ik_for
+    from sgdt.sim.scene import ARMS
 
     robots = arm_names(spec.task)
     rules = load_rules(spec.task, None, robots)

@@ -8,10 +8,10 @@ import re
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from sgdt.plan import Step
+from sgdt.symbolic.plan import Step
 
 if TYPE_CHECKING:
-    from sgdt.pddl import Task
+    from sgdt.symbolic.pddl import Task
 
 _PREFIX = re.compile(r"^\s*(?:(?:step\s*)?\d+\s*[\.\):\-]|[-*•>]|#+)\s*", re.IGNORECASE)
 _TOKEN = re.compile(r"[A-Za-z_][\w\-]*")
@@ -68,3 +68,26 @@ def parse_llm_plan(text: str, task: "Task") -> ParsedPlan:
             out.steps.append(Step(action.name, tuple(o.name for o in objects), lineno))
             i += 1 + arity
     return out
+
+
+def draft_monitor(task: "Task", max_steps: int, idle_lines: int = 3):
+    """A check for a draft being generated: False as soon as it can no longer become a readable
+    plan (a finished line with an unreadable action, more than ``max_steps`` actions, or
+    ``idle_lines`` finished lines in a row without any action), so a failing draft stops at
+    once instead of running to its token cap."""
+
+    def keep_going(text: str) -> bool:
+        finished = text.split("\n")[:-1]  # the last piece is still being written
+        parsed = parse_llm_plan("\n".join(finished), task)
+        if parsed.problems or len(parsed.steps) > max_steps:
+            return False
+        idle = 0
+        for line in reversed(finished):
+            if not line.strip():
+                continue
+            if parse_llm_plan(line, task).steps:
+                break
+            idle += 1
+        return idle < idle_lines
+
+    return keep_going

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sgdt.errors import InputError
-from sgdt.problems import TaskSpec
-from sgdt.scene import (ARMS, BOARD_CENTER, BOARD_HALF, SLOT_OFFSETS, TABLE_TOP, half_height,
+from sgdt.symbolic.problems import TaskSpec
+from sgdt.sim.scene import (ARMS, BOARD_CENTER, BOARD_HALF, SLOT_OFFSETS, TABLE_TOP, half_height,
                         slot_position)
 
 STATE_DIM = 13

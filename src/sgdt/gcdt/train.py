@@ -96,7 +96,7 @@ def load_model(path: str | Path):
     """A GCDT from a checkpoint folder (config.json + model.safetensors)."""
     from safetensors.torch import load_file
 
-    from sgdt.model import GCDT, GCDTConfig
+    from sgdt.gcdt.model import GCDT, GCDTConfig
 
     path = Path(path)
     try:
@@ -121,8 +121,8 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
     import torch
     from safetensors.torch import load_file
 
-    from sgdt.dataset import Trajectories, load
-    from sgdt.model import GCDT, GCDTConfig
+    from sgdt.gcdt.dataset import Trajectories, load
+    from sgdt.gcdt.model import GCDT, GCDTConfig
 
     out = Path(out)
     parts = [load(p) for p in data_paths]

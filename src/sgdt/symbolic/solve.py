@@ -7,15 +7,16 @@ report SOLVED_OPTIMALLY. ``fast-downward`` is the satisficing configuration.
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from sgdt.errors import PlanningTimeout, UnsolvableError, UnsupportedError
-from sgdt.plan import Step, from_up_plan
+from sgdt.symbolic.plan import Step, from_up_plan
 
 if TYPE_CHECKING:
-    from sgdt.pddl import Task
+    from sgdt.symbolic.pddl import Task
 
 PLANNERS = ("fast-downward", "fast-downward-opt")
 
@@ -43,7 +44,7 @@ def solve(task: "Task", planner: str = "fast-downward-opt", timeout: float | Non
     from unified_planning.model.metrics import MinimizeSequentialPlanLength
     from unified_planning.shortcuts import OneshotPlanner
 
-    from sgdt.pddl import quiet_up
+    from sgdt.symbolic.pddl import quiet_up
 
     if planner not in PLANNERS:
         raise UnsupportedError(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
@@ -54,6 +55,7 @@ def solve(task: "Task", planner: str = "fast-downward-opt", timeout: float | Non
     start = time.perf_counter()
     try:
         with OneshotPlanner(name=planner) as engine:
+            _private_sas_file(engine)
             if not engine.supports(problem.kind):
                 raise UnsupportedError(f"{planner} does not support this problem's features: "
                                        f"{', '.join(sorted(problem.kind.features))}")
@@ -77,6 +79,23 @@ def solve(task: "Task", planner: str = "fast-downward-opt", timeout: float | Non
         raise UnsupportedError(f"{task.name}: {planner} does not support this problem")
     logs = "; ".join(str(m.message)[-300:] for m in (result.log_messages or []))
     raise UnsupportedError(f"{task.name}: {planner} stopped with {status.name} {logs}")
+
+
+def _private_sas_file(engine) -> None:
+    """Make Fast Downward write its translator output beside the plan file, in the engine's
+    private temporary folder. up-fast-downward passes no --sas-file, so FD writes
+    ``output.sas`` into the current directory, and two planners running at once in one folder
+    (threads, --workers, two commands) read each other's tasks: seen as a solvable problem
+    reported UNSOLVABLE_PROVEN."""
+    base = getattr(engine, "_base_cmd", None)
+    if base is None:
+        return
+
+    def with_sas(plan_filename: str):
+        sas = os.path.join(os.path.dirname(plan_filename), "output.sas")
+        return base(plan_filename) + ["--sas-file", sas]
+
+    engine._base_cmd = with_sas  # noqa: SLF001
 
 
 def optimal_length(task: "Task", timeout: float | None = 60.0) -> int:

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sgdt.problems import TaskSpec
-from sgdt.robots import TOOL_LINK, ArmSpec, ik_for, urdf_path
+from sgdt.symbolic.problems import TaskSpec
+from sgdt.sim.robots import TOOL_LINK, ArmSpec, ik_for, urdf_path
 
 TABLE_TOP = 0.15
 BOARD_CENTER = (0.0, 0.5, 0.16)

@@ -3,7 +3,7 @@
 
 Reading is strict (for ``sgdt validate``): every non-blank, non-comment line must be one
 step, naming a known action and objects of the right number and types. Each problem is
-reported with its line. The tolerant reader for LLM output lives in :mod:`sgdt.llm.parse`.
+reported with its line. The tolerant reader for LLM output lives in :mod:`sgdt.planner.parse`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 from sgdt.errors import InputError
 
 if TYPE_CHECKING:
-    from sgdt.pddl import Task
+    from sgdt.symbolic.pddl import Task
 
 
 @dataclass(frozen=True)

@@ -108,7 +108,7 @@ def urdf_text(kind: str, rail: tuple[float, float]) -> str:
 
 def urdf_path(kind: str, rail: tuple[float, float]) -> Path:
     """Write (once) and return the URDF file of ``kind`` on ``rail``."""
-    from sgdt.llm.backend import cache_dir
+    from sgdt.data import cache_dir
 
     text = urdf_text(kind, rail)
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]

@@ -18,7 +18,7 @@ import torch
 import torch.nn as nn
 from torch.nn import functional as F
 
-from sgdt.encoder import ACTION_DIM, GOAL_DIM, STATE_DIM
+from sgdt.sim.encoder import ACTION_DIM, GOAL_DIM, STATE_DIM
 
 
 @dataclass

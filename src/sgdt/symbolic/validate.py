@@ -7,10 +7,10 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Sequence
 
-from sgdt.plan import Step, parse_plan
+from sgdt.symbolic.plan import Step, parse_plan
 
 if TYPE_CHECKING:
-    from sgdt.pddl import Task
+    from sgdt.symbolic.pddl import Task
 
 
 @dataclass
@@ -120,7 +120,7 @@ class Checker:
 def validate_steps(task: "Task", steps: Sequence[Step], checker: Checker | None = None
                    ) -> Verdict:
     """Simulate ``steps`` from the initial state; stop at the first inapplicable step."""
-    from sgdt.plan import to_up_plan
+    from sgdt.symbolic.plan import to_up_plan
 
     checker = checker or Checker(task)
     state = checker.sim.get_initial_state()

@@ -37,15 +37,15 @@ _worker: dict = {}
 def _start_worker(checkpoint: str, task: str, items: int) -> None:
     import torch
 
-    from sgdt.env import CollabEnv
-    from sgdt.train import load_model
+    from sgdt.sim.env import CollabEnv
+    from sgdt.gcdt.train import load_model
 
     torch.set_num_threads(1)  # one core per worker process
     _worker.update(model=load_model(checkpoint), env=CollabEnv(task=task, items=items))
 
 
 def _episode(seed: int) -> dict:
-    from sgdt.rollout import run_gcdt
+    from sgdt.gcdt.rollout import run_gcdt
 
     return run_gcdt(_worker["env"], _worker["model"], seed=seed)
 
@@ -62,8 +62,8 @@ def _episodes(checkpoint: str, model, task: str, items: int, seeds: list[int], w
                                  initargs=(checkpoint, task, items)) as pool:
             yield from pool.map(_episode, seeds)
         return
-    from sgdt.env import CollabEnv
-    from sgdt.rollout import run_gcdt
+    from sgdt.sim.env import CollabEnv
+    from sgdt.gcdt.rollout import run_gcdt
 
     env = CollabEnv(task=task, items=items)
     try:
@@ -77,7 +77,7 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
              progress=None, workers: int = 1) -> dict:
     """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1). With
     ``workers`` > 1 the episodes are spread over processes of one torch thread each."""
-    from sgdt.train import load_model
+    from sgdt.gcdt.train import load_model
 
     columns = []
     seeds = [seed + k for k in range(episodes)]

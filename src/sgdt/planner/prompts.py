@@ -11,7 +11,7 @@ from sgdt.data import data_dir
 from sgdt.errors import ResourceError
 
 if TYPE_CHECKING:
-    from sgdt.pddl import Task
+    from sgdt.symbolic.pddl import Task
 
 
 def template(name: str, folder: Path | None = None) -> str:
@@ -46,7 +46,7 @@ def task_context(task: "Task", folder: Path | None = None) -> str:
 
 
 def _domain_name(task: "Task") -> str:
-    from sgdt.pddl import problem_domain_name
+    from sgdt.symbolic.pddl import problem_domain_name
 
     return problem_domain_name(task.problem_text) or ""
 
@@ -54,7 +54,7 @@ def _domain_name(task: "Task") -> str:
 def planning_messages(task: "Task", guidance: str | None = None, folder: Path | None = None
                       ) -> tuple[str, str]:
     """(system, user) texts of the first planning prompt."""
-    from sgdt.problems import strip_layout
+    from sgdt.symbolic.problems import strip_layout
 
     user = render("plan.txt", folder, domain=task.domain_text.strip(),
                   problem=strip_layout(task.problem_text).strip(), context=task_context(task, folder),

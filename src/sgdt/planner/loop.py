@@ -17,10 +17,10 @@ from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Callable, Optional
 
 from sgdt.errors import InputError
-from sgdt.plan import Step
+from sgdt.symbolic.plan import Step
 
 if TYPE_CHECKING:
-    from sgdt.pddl import Task
+    from sgdt.symbolic.pddl import Task
 
 DECODINGS = ("free", "grammar", "state")
 # A hook that judges a valid plan beyond PDDL (e.g. reachability): a reason, or None if fine.
@@ -36,6 +36,9 @@ class PlannerConfig:
     """free, grammar or state (see the module docstring)."""
     model: Optional[str] = None
     """GGUF path; default $SGDT_MODEL, else the embedded Gemma 3 270M."""
+    adapter: Optional[str] = None
+    """LoRA adapter (GGUF path or folder); default the shipped one on the embedded model;
+    "none" for the base model alone."""
     max_replans: int = 5
     """Replans after the first attempt; the paper allows five."""
     seed: int = 0
@@ -75,6 +78,7 @@ class PlanResult:
     seconds: float
     model: str = ""
     decoding: str = "state"
+    adapter: Optional[str] = None
     extra: dict = field(default_factory=dict)
 
     @property
@@ -95,7 +99,7 @@ class PlanResult:
         return {"plan": self.plan, "valid": self.valid, "optimal_length": self.optimal_length,
                 "plan_length": len(self.steps), "source": self.source, "replans": self.replans,
                 "attempts": [asdict(a) for a in self.attempts], "seconds": round(self.seconds, 3),
-                "model": self.model, "decoding": self.decoding,
+                "model": self.model, "adapter": self.adapter, "decoding": self.decoding,
                 "tokens_per_second": round(self.tokens_per_second, 2), **self.extra}
 
     def summary(self) -> str:
@@ -110,7 +114,7 @@ class Drafter:
     """Writes one draft for a conversation; the three decoding modes share the loop."""
 
     def __init__(self, llm, task: "Task", config: PlannerConfig, optimal_length: int):
-        from sgdt.llm.grammar import plan_grammar
+        from sgdt.planner.grammar import plan_grammar
 
         self.llm, self.task, self.config = llm, task, config
         self.max_steps = max(2, int(optimal_length * config.length_factor))
@@ -120,9 +124,12 @@ class Drafter:
         """(text, prompt tokens, completion tokens, failure reason or None)."""
         if self.config.decoding == "state":
             return self._draft_state(prompt)
+        from sgdt.planner.parse import draft_monitor
+
         out = self.llm.complete(prompt, max_tokens=14 * self.max_steps + 8, grammar=self.grammar,
                                 stop=["\n\n", "PDDL", "VALIDATOR"],
-                                temperature=self.config.temperature, seed=self.config.seed)
+                                temperature=self.config.temperature, seed=self.config.seed,
+                                keep_going=draft_monitor(self.task, self.max_steps))
         return out.text, out.prompt_tokens, out.completion_tokens, None
 
     def _draft_state(self, prompt: str) -> tuple[str, int, int, Optional[str]]:
@@ -132,8 +139,8 @@ class Drafter:
         the last action and asks the model again without it; visited states are closed for
         the whole draft, so loops cannot happen. The model is asked at most ``budget`` times.
         """
-        from sgdt.llm.grammar import choice_grammar
-        from sgdt.validate import simulator
+        from sgdt.planner.grammar import choice_grammar
+        from sgdt.symbolic.validate import simulator
 
         sim = simulator(self.task)
         root = sim.get_initial_state()
@@ -200,6 +207,19 @@ def _state_key(state, task: "Task") -> frozenset:
     return frozenset(k for k, v in values.items() if v.is_true())
 
 
+def _warm_shared_prefix(llm, prompt: str, task: "Task") -> None:
+    """Load (or compute and save) the KV cache of the prompt's part before the problem: the
+    system text and the domain, the same for every problem of a domain."""
+    warm = getattr(llm, "warm_prefix", None)
+    if warm is None:
+        return
+    from sgdt.symbolic.problems import strip_layout
+
+    at = prompt.find(strip_layout(task.problem_text).strip())
+    if at > 0:
+        warm(prompt[:at])
+
+
 def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
                   guidance: str | None = None, ask_guidance: AskGuidance | None = None,
                   feasibility: FeasibilityCheck | None = None, llm=None) -> PlanResult:
@@ -208,10 +228,10 @@ def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
     ``llm`` may be any object with ``render``, ``complete`` and ``name`` (tests pass a
     scripted stand-in); by default the configured GGUF is loaded once per process.
     """
-    from sgdt.llm.parse import parse_llm_plan
-    from sgdt.prompts import planning_messages, replan_message
-    from sgdt.solve import solve
-    from sgdt.validate import validate_steps
+    from sgdt.planner.parse import parse_llm_plan
+    from sgdt.planner.prompts import planning_messages, replan_message
+    from sgdt.symbolic.solve import solve
+    from sgdt.symbolic.validate import validate_steps
 
     config = config or PlannerConfig()
     if config.decoding not in DECODINGS:
@@ -220,11 +240,14 @@ def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
     start = time.perf_counter()
     optimum = solve(task, "fast-downward-opt", config.timeout)  # raises if unsolvable
     if llm is None:
-        from sgdt.llm.backend import load_llm
+        from sgdt.planner.backend import load_llm
 
-        llm = load_llm(config.model, n_ctx=config.n_ctx, seed=config.seed)
+        llm = load_llm(config.model, n_ctx=config.n_ctx, seed=config.seed, adapter=config.adapter)
+    info = getattr(llm, "adapter", None)
+    adapter = str(info.path) if info is not None else None
     system, first = planning_messages(task, guidance)
     turns = [first]
+    _warm_shared_prefix(llm, llm.render(system, turns), task)
     drafter = Drafter(llm, task, config, optimum.length)
     attempts: list[Attempt] = []
     current_guidance = guidance
@@ -254,7 +277,7 @@ def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
         attempts.append(attempt)
         if attempt.valid:
             return PlanResult(parsed.steps, True, optimum.length, "llm", number, attempts,
-                              time.perf_counter() - start, llm.name, config.decoding)
+                              time.perf_counter() - start, llm.name, config.decoding, adapter)
         if number == config.max_replans:
             break
         if ask_guidance is not None:
@@ -266,4 +289,4 @@ def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
         raise InputError(f"no feasible plan: even the optimal plan fails the feasibility check:"
                          f" {why}")
     return PlanResult(fallback, True, optimum.length, "fallback", config.max_replans, attempts,
-                      time.perf_counter() - start, llm.name, config.decoding)
+                      time.perf_counter() - start, llm.name, config.decoding, adapter)

@@ -21,7 +21,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from sgdt.encoder import ACTION_DIM, GOAL_DIM, STATE_DIM
+from sgdt.sim.encoder import ACTION_DIM, GOAL_DIM, STATE_DIM
 from sgdt.errors import ResourceError
 
 META = "sgdt-dataset.json"
@@ -39,10 +39,10 @@ def segment_rewards(d: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
 
 def _episode(args) -> dict:
     task, items, seed, noise, detour, hesitate, miss = args
-    from sgdt.env import CollabEnv
-    from sgdt.expert import Expert
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import Expert
 
-    from sgdt.problems import generate, random_plan
+    from sgdt.symbolic.problems import generate, random_plan
 
     spec = generate(task, seed=seed, **({"items": items} if task == "sandwich" else {}))
     plan = random_plan(spec, np.random.default_rng(seed))  # valid by construction (tested)

@@ -1,0 +1,199 @@
+"""The planner evaluation: the paper's Table 1 (accuracy and average replans per task) for
+one model and each decoding mode, written as JSON and Markdown."""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+TASKS = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery", "sandwich-changed",
+         "grocery-guided")
+# Table 1 of the paper (LLaMA-3.1 8B, A100): accuracy %, average replans.
+PAPER_TABLE1 = {"sandwich-5": (100.0, 0.0), "sandwich-6": (100.0, 0.0),
+                "sandwich-8": (100.0, 0.0), "grocery": (90.0, 0.67)}
+SLOTS = ("bin_front_left", "bin_front_middle", "bin_front_right", "bin_back_left",
+         "bin_back_middle", "bin_back_right")
+
+
+def problem_for(task_name: str, seed: int):
+    """The TaskSpec of a task family for a seed: ``sandwich-N``, ``grocery``,
+    ``sandwich-changed`` (5 or 6 items with 1 to 3 changed, by seed) or ``grocery-guided``."""
+    from sgdt.errors import InputError
+    from sgdt.symbolic.problems import generate
+
+    if task_name in ("grocery", "grocery-guided"):
+        return generate("grocery", seed=seed)
+    if task_name == "sandwich-changed":
+        items = 5 if seed % 2 == 0 else 6
+        change = 1 + (seed // 2) % (3 if items == 5 else 2)
+        return generate("sandwich", items=items, seed=seed, change=change)
+    if task_name.startswith("sandwich-") and task_name[9:].isdigit():
+        return generate("sandwich", items=int(task_name[9:]), seed=seed)
+    raise InputError(f"unknown task {task_name!r}; choose from {', '.join(TASKS)}")
+
+
+def guidance_for(task_name: str, spec) -> tuple[Optional[str], Optional[str]]:
+    """(operator guidance, the PUT line that follows it) for ``grocery-guided``; else Nones.
+    The domain leaves the slots free, so any slot for any item keeps the plan optimal."""
+    if task_name != "grocery-guided":
+        return None, None
+    import numpy as np
+
+    rng = np.random.default_rng([spec.seed, 11])
+    item = spec.order[int(rng.integers(len(spec.order)))]
+    slot = SLOTS[int(rng.integers(len(SLOTS)))]
+    return f"Put the {item} in {slot}.", f"PUT {spec.owners[item]} {item} {slot}"
+
+
+def adapter_label(adapter: Optional[str]) -> str:
+    return "default" if adapter in (None, "default") else str(adapter)
+
+
+def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list[str],
+                     model: Optional[str] = None, max_replans: int = 5,
+                     progress: Optional[Callable[[str], None]] = None,
+                     adapter: Optional[str] = None) -> dict:
+    """Plan ``problems`` problems per task with each decoding mode and each adapter of the
+    comma-separated ``adapter`` ("none" for the base model, "default" for the shipped LoRA)."""
+    from sgdt.data import domain_path
+    from sgdt.planner.backend import load_llm, resolve_model
+    from sgdt.planner.loop import PlannerConfig, plan_with_llm
+    from sgdt.symbolic.pddl import parse_task
+
+    adapters = [a.strip() for a in (adapter or "default").split(",") if a.strip()]
+    rows, runs, names = [], [], {}
+    for ad in adapters:
+        llm = load_llm(model, adapter=ad)
+        label = "none" if llm.adapter is None else adapter_label(ad)
+        names[label] = llm.name
+        for decoding in decodings:
+            config = PlannerConfig(decoding=decoding, model=model, max_replans=max_replans,
+                                   adapter=ad)
+            for task_name in tasks:
+                results, followed = [], []
+                for k in range(problems):
+                    spec = problem_for(task_name, seed + k)
+                    guidance, line = guidance_for(task_name, spec)
+                    task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+                    result = plan_with_llm(task, config, llm=llm, guidance=guidance)
+                    results.append(result)
+                    if line is not None:
+                        followed.append(result.source == "llm" and line in result.plan)
+                    runs.append({"task": task_name, "decoding": decoding, "adapter": label,
+                                 "seed": seed + k, "problem": spec.name, "guidance": guidance,
+                                 "followed": followed[-1] if line is not None else None,
+                                 **result.to_dict()})
+                    if progress:
+                        progress(f"{label} {decoding} {task_name} seed {seed + k}: "
+                                 f"{result.source}, {result.replans} replans")
+                rows.append(_row(task_name, decoding, label, results, followed))
+    return {"models": names, "model_path": str(resolve_model(model)),
+            "problems_per_task": problems, "seed": seed, "max_replans": max_replans,
+            "machine": f"{platform.machine()}, {os.cpu_count() or 1} cores, CPU only",
+            "created": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows, "runs": runs,
+            "paper": {k: {"accuracy": v[0], "replans": v[1]} for k, v in PAPER_TABLE1.items()}}
+
+
+def _row(task_name: str, decoding: str, adapter: str, results: list, followed: list) -> dict:
+    n = len(results)
+    llm_ok = [r for r in results if r.source == "llm"]
+    toks = sum(a.completion_tokens for r in results for a in r.attempts)
+    secs = sum(a.seconds for r in results for a in r.attempts)
+    return {
+        "task": task_name, "decoding": decoding, "adapter": adapter, "problems": n,
+        "accuracy": 100.0 * len(llm_ok) / n if n else 0.0,
+        "first_attempt_accuracy": 100.0 * sum(r.first_attempt_correct for r in results) / n,
+        # replans over every problem (a fallback counts its max replans) and over successes
+        "avg_replans": statistics.fmean(r.replans for r in results) if n else 0.0,
+        "avg_replans_when_correct": (statistics.fmean(r.replans for r in llm_ok)
+                                     if llm_ok else None),
+        "fallback_rate": 100.0 * (n - len(llm_ok)) / n if n else 0.0,
+        "final_valid_optimal": 100.0 * sum(r.valid and len(r.steps) == r.optimal_length
+                                           for r in results) / n if n else 0.0,
+        "guidance_followed": 100.0 * sum(followed) / len(followed) if followed else None,
+        "mean_seconds": statistics.fmean(r.seconds for r in results) if n else 0.0,
+        "max_seconds": max(r.seconds for r in results) if n else 0.0,
+        "tokens_per_second": toks / secs if secs else 0.0,
+    }
+
+
+def to_markdown(report: dict) -> str:
+    tasks = list(dict.fromkeys(r["task"] for r in report["rows"]))
+    configs = list(dict.fromkeys((r["adapter"], r["decoding"]) for r in report["rows"]))
+    by = {(r["task"], r["adapter"], r["decoding"]): r for r in report["rows"]}
+    models = "; ".join(f"adapter {k}: **{v}**" for k, v in report["models"].items())
+    out = ["# Planner evaluation (Table 1)", "",
+           f"{models} (base `{report['model_path']}`); "
+           + (f"held-out seeds from {report['seed']}, problems per row in the details"
+              if report.get("mixed") else
+              f"{report['problems_per_task']} problems per task, seeds {report['seed']}.."
+              f"{report['seed'] + report['problems_per_task'] - 1}")
+           + f"; up to {report['max_replans']} replans; {report['machine']}; {report['created']}.",
+           "",
+           "Cells: accuracy (the LLM reached a valid, optimal plan within the replans) / mean "
+           "replans (a fallback counts its full budget) / mean seconds per plan. "
+           "`sandwich-changed`: 5 or 6 items with 1 to 3 changed; `grocery-guided`: grocery with "
+           "a slot named by operator guidance.", "",
+           "| | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
+    paper = report["paper"]
+    out.append("| paper (LLaMA-3.1 8B, A100) | " + " | ".join(
+        f"{paper[t]['accuracy']:.0f}% / {paper[t]['replans']:.2f}" if t in paper else "-"
+        for t in tasks) + " |")
+    for ad, d in configs:
+        who = "base model" if ad == "none" else f"adapter {ad}"
+        out.append(f"| {who}, {d} | " + " | ".join(
+            f"{by[t, ad, d]['accuracy']:.0f}% / {by[t, ad, d]['avg_replans']:.2f} / "
+            f"{by[t, ad, d]['mean_seconds']:.1f} s" if (t, ad, d) in by else "-"
+            for t in tasks) + " |")
+    out += ["", "## Details", "",
+            "| adapter | decoding | task | problems | accuracy | first attempt | replans | "
+            "fallback | final valid+optimal | guidance followed | s / plan (max) | tokens / s |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for ad, d in configs:
+        for t in tasks:
+            r = by.get((t, ad, d))
+            if r is None:
+                continue
+            g = r["guidance_followed"]
+            out.append(f"| {ad} | {d} | {t} | {r['problems']} | {r['accuracy']:.0f}% | "
+                       f"{r['first_attempt_accuracy']:.0f}% | {r['avg_replans']:.2f} | "
+                       f"{r['fallback_rate']:.0f}% | {r['final_valid_optimal']:.0f}% | "
+                       f"{'-' if g is None else f'{g:.0f}%'} | {r['mean_seconds']:.1f} "
+                       f"({r['max_seconds']:.1f}) | {r['tokens_per_second']:.1f} |")
+    return "\n".join(out) + "\n"
+
+
+def merge_reports(old: dict, new: dict) -> dict:
+    """``new`` with the rows and runs of ``old`` that it does not redo (same task, decoding and
+    adapter), so several evaluate-planner runs into one folder build one Table 1."""
+    key = lambda r: (r["task"], r["decoding"], r["adapter"])  # noqa: E731
+    redone = {key(r) for r in new["rows"]}
+    merged = dict(new)
+    merged["rows"] = [r for r in old.get("rows", []) if key(r) not in redone] + new["rows"]
+    merged["runs"] = [r for r in old.get("runs", []) if key(r) not in redone] + new["runs"]
+    merged["models"] = {**old.get("models", {}), **new["models"]}
+    seeds = {old.get("seed"), new["seed"]} - {None}
+    counts = {r["problems"] for r in merged["rows"]}
+    merged["seed"] = min(seeds)
+    merged["problems_per_task"] = max(counts)
+    merged["mixed"] = len(seeds) > 1 or len(counts) > 1
+    return merged
+
+
+def write_report(report: dict, out_dir: Path, append: bool = False) -> tuple[Path, Path]:
+    import json
+
+    from sgdt.io import write_report_files
+
+    if append:
+        try:
+            old = json.loads((Path(out_dir) / "planner-report.json").read_text())
+            if "rows" in old and all("adapter" in r for r in old["rows"]):
+                report = merge_reports(old, report)
+        except (OSError, ValueError):
+            pass
+    return write_report_files(out_dir, "planner-report", report, to_markdown(report))

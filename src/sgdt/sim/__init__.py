@@ -1,0 +1,8 @@
+"""The physical layer: two arms, a table and the rules that keep their actions safe.
+
+Rail-mounted arms shared by PyBullet and Pinocchio (``robots``), the scenes (``scene``), the
+Gymnasium environments (``env``, registered by ``registration``), the encoder h(.) that turns a
+subgoal into numbers (``encoder``), the rule-based constraint checker (``constraints``),
+reachability (``reach``), the scripted expert that makes demonstrations (``expert``) and GIF
+output (``gif``): the paper's Section III-B up to the policy. Builds on ``sgdt.symbolic``.
+"""

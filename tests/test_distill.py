@@ -1,0 +1,123 @@
+"""Planner distillation end to end on a tiny run: the adapter it writes is one that llama.cpp
+applies (the trained plan becomes likely), an interrupted run resumes to the same weights, and
+the data are the planner's own prompts with optimal targets."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sgdt.errors import InputError
+from sgdt.planner.distill import DistillConfig, build_examples, distill
+
+TINY = dict(tasks=("sandwich-5", "grocery"), problems=2, seed=0, steps=6, lr=3e-3, warmup=1,
+            checkpoint_every=2, guided_share=1.0, changed_share=0.0)
+
+
+def test_examples_are_the_planner_prompt_with_an_optimal_plan():
+    from sgdt.data import domain_path
+    from sgdt.planner.backend import render_plain
+    from sgdt.planner.prompts import planning_messages
+    from sgdt.symbolic.pddl import parse_task
+    from sgdt.symbolic.problems import generate
+    from sgdt.symbolic.solve import solve
+    from sgdt.symbolic.validate import validate
+
+    cfg = DistillConfig(tasks=("sandwich-6", "grocery"), problems=4, seed=30, guided_share=1.0,
+                        changed_share=1.0)
+    examples = build_examples(cfg)
+    assert [e.task for e in examples] == ["sandwich-6", "grocery"] * 2
+    assert all(e.change >= 1 for e in examples if e.task == "sandwich-6")
+    for ex in examples:
+        spec = generate("sandwich", items=6, seed=ex.seed, change=ex.change) \
+            if ex.task == "sandwich-6" else generate("grocery", seed=ex.seed)
+        task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+        system, first = planning_messages(task, ex.guidance)
+        assert ex.prompt == render_plain(system, [first])  # exactly what the planner sends
+        verdict = validate(task, ex.target)
+        assert verdict.valid and verdict.plan_length == solve(task).length
+        if ex.guidance:  # "Put the X in S." -> the target does
+            item, slot = ex.guidance.removeprefix("Put the ").rstrip(".").split(" in ")
+            assert any(l.startswith("PUT") and l.endswith(f" {item} {slot}")
+                       for l in ex.target.splitlines())
+
+
+def test_config_refuses_held_out_seeds():
+    with pytest.raises(InputError, match="below 10000"):
+        DistillConfig(seed=9990, problems=20).check()
+    with pytest.raises(InputError, match="unknown task"):
+        DistillConfig(tasks=("sandwich-7",)).check()
+
+
+def _nll(llm, prompt: str, target: str) -> float:
+    p = llm.tokenize(prompt.encode(), add_bos=True, special=True)
+    t = llm.tokenize(target.encode(), add_bos=False, special=True)
+    llm.reset()
+    llm.eval(p + t)
+    logits = np.array(llm.scores[len(p) - 1:len(p) + len(t) - 1], dtype=np.float64)
+    logits -= logits.max(1, keepdims=True)
+    logp = logits - np.log(np.exp(logits).sum(1, keepdims=True))
+    return float(-logp[np.arange(len(t)), t].mean())
+
+
+@pytest.mark.slow
+@pytest.mark.llm
+def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path):
+    from llama_cpp import Llama
+    from safetensors.torch import load_file
+
+    from sgdt.planner.adapter import read_adapter
+    from sgdt.planner.backend import embedded_model_path
+
+    full = distill(DistillConfig(**TINY), tmp_path / "full")
+    assert len(full.losses) == 6 and full.losses[-1] < full.losses[0]
+    record = json.loads((tmp_path / "full" / "training.json").read_text())
+    assert record["base_sha256"] and record["data_sha256"] and len(record["losses"]) == 6
+    info = read_adapter(full.adapter)
+    assert info.rank == 16 and info.tensors == 18 * 7 * 2
+
+    # Interrupted after step 3 (the last checkpoint is step 2), then resumed: same weights.
+    def stop_at_3(phase, done, total, _info):
+        if phase == "train" and done == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        distill(DistillConfig(**TINY), tmp_path / "cut", progress=stop_at_3)
+    progress = json.loads((tmp_path / "cut" / "checkpoint" / "progress.json").read_text())
+    assert progress["step"] == 2
+    with pytest.raises(InputError, match="--resume"):
+        distill(DistillConfig(**TINY), tmp_path / "cut")
+    resumed = distill(DistillConfig(**TINY), tmp_path / "cut", resume=True)
+    assert resumed.losses == full.losses
+    a = load_file(str(tmp_path / "full" / "checkpoint" / "lora.safetensors"))
+    b = load_file(str(tmp_path / "cut" / "checkpoint" / "lora.safetensors"))
+    assert a.keys() == b.keys() and all(bool((a[k] == b[k]).all()) for k in a)
+
+    # llama.cpp applies the adapter: the trained plan is far more likely than under the base.
+    rows = (tmp_path / "full" / "examples.jsonl").read_text().splitlines()[1:]
+    ex = json.loads(rows[0])
+    model = str(embedded_model_path())
+    base = Llama(model_path=model, n_ctx=2048, n_threads=2, verbose=False, logits_all=True)
+    tuned = Llama(model_path=model, n_ctx=2048, n_threads=2, verbose=False, logits_all=True,
+                  lora_path=str(full.adapter))
+    nll_base, nll_tuned = _nll(base, ex["prompt"], ex["target"]), _nll(tuned, ex["prompt"],
+                                                                        ex["target"])
+    assert nll_tuned < 0.5 * nll_base, (nll_base, nll_tuned)
+    # and agrees with the trainer's own loss on that example (the export is the trained model)
+    from sgdt.planner.distill import Example, add_lora, encode, load_base, plan_loss
+
+    import torch
+
+    tok, hf = load_base(embedded_model_path(), 2)
+    peft_model = add_lora(hf, 16, 32.0)
+    with torch.no_grad():
+        for name, p in peft_model.named_parameters():
+            if name in a:
+                p.copy_(a[name])
+        ids, n = encode(tok, Example(**ex))
+        hf_nll = plan_loss(peft_model, ids, n, bf16=False).item()
+    target_only = _nll(tuned, ex["prompt"], ex["target"] + "<eos>")
+    assert abs(target_only - hf_nll) < 0.25 * hf_nll + 0.02, (target_only, hf_nll)
