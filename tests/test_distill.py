@@ -45,6 +45,12 @@ def test_examples_are_the_planner_prompt_with_an_optimal_plan():
                        for l in ex.target.splitlines())
 
 
+def test_eight_item_sandwiches_cannot_change_items_and_are_kept_plain():
+    # An 8-item recipe uses all eight foods: there is nothing to swap in.
+    examples = build_examples(DistillConfig(tasks=("sandwich-8",), problems=2, changed_share=1.0))
+    assert [e.change for e in examples] == [0, 0] and all(e.plan_length == 16 for e in examples)
+
+
 def test_config_refuses_held_out_seeds():
     with pytest.raises(InputError, match="below 10000"):
         DistillConfig(seed=9990, problems=20).check()

@@ -111,7 +111,7 @@ def plan(
     timeout: float = typer.Option(60.0, help="Seconds for Fast Downward."),
     fmt: Format = typer.Option(Format.verbs, "--format", help="verbs or pddl."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
-    decoding: Decoding = typer.Option(Decoding.state, help="LLM decoding: free, grammar, state."),
+    decoding: Decoding = typer.Option(Decoding.free, help="LLM decoding: free, grammar, state."),
     model: Optional[str] = typer.Option(None, help="GGUF file (default: $SGDT_MODEL or the "
                                                    "embedded Gemma 3 270M)."),
     adapter: Optional[str] = typer.Option(None, help="LoRA adapter GGUF (or folder) for the LLM; "
@@ -247,6 +247,9 @@ def distill_planner(
     targets: str = typer.Option("canonical", help="canonical or fd (see the README)."),
     model: Optional[str] = typer.Option(None, help="Base GGUF (default: the embedded model)."),
     checkpoint_every: int = typer.Option(100, help="Steps between checkpoints."),
+    init: Optional[Path] = typer.Option(None, help="Start from the LoRA of an earlier --out "
+                                                   "folder (fine-tuning)."),
+    warmup: int = typer.Option(30, help="Warm-up steps."),
     resume: bool = typer.Option(False, help="Continue the checkpoint in --out."),
 ) -> None:
     """Distil Fast Downward's optimal plans into a LoRA adapter (GGUF) for the LLM planner."""
@@ -258,7 +261,8 @@ def distill_planner(
     cfg = DistillConfig(tasks=tuple(t.strip() for t in tasks.split(",") if t.strip()),
                         problems=problems, seed=seed, steps=steps, rank=rank, alpha=alpha, lr=lr,
                         changed_share=changed_share, guided_share=guided_share, targets=targets,
-                        model=model, checkpoint_every=checkpoint_every)
+                        model=model, checkpoint_every=checkpoint_every, warmup=warmup,
+                        init=str(init) if init else None)
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), TimeRemainingColumn(), transient=False) as bar:
         jobs: dict[str, int] = {}
@@ -454,7 +458,7 @@ def run(
     domain: Optional[str] = typer.Option(None, help="PDDL domain (default: the shipped domain "
                                                     "named by the problem)."),
     planner: str = typer.Option("llm", help="llm or fast-downward-opt."),
-    decoding: Decoding = typer.Option(Decoding.state, help="LLM decoding: free, grammar, state."),
+    decoding: Decoding = typer.Option(Decoding.free, help="LLM decoding: free, grammar, state."),
     model: Optional[str] = typer.Option(None, help="GGUF file for the LLM planner."),
     adapter: Optional[str] = typer.Option(None, help="LoRA adapter GGUF (or folder) for the LLM; "
                                                      "default: the shipped one on the embedded "

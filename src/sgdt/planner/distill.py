@@ -74,6 +74,8 @@ class DistillConfig:
     """Torch threads (0: all cores)."""
     bf16: bool = True
     """bfloat16 autocast for the matrix products (about 2x faster on CPUs with AVX-512 BF16)."""
+    init: Optional[str] = None
+    """Start from the LoRA weights of an earlier distill-planner --out folder (fine-tuning)."""
 
     def check(self) -> None:
         bad = [t for t in self.tasks if t not in TASK_CHOICES]
@@ -189,7 +191,8 @@ def build_examples(cfg: DistillConfig, progress: Callable[[int, int], None] | No
         task, seed = cfg.tasks[k % len(cfg.tasks)], cfg.seed + k
         change, guided = 0, False
         if task.startswith("sandwich") and rng.random() < cfg.changed_share:
-            change = int(rng.integers(1, max_change(spec_for(task, seed)) + 1))
+            most = max_change(spec_for(task, seed))  # 0 for 8 items: every food is in the recipe
+            change = int(rng.integers(1, most + 1)) if most else 0
         if task == "grocery":
             guided = bool(rng.random() < cfg.guided_share)
         out.append(make_example(task, seed, change, guided, cfg.targets))
@@ -374,6 +377,25 @@ def _save_checkpoint(out: Path, peft_model, opt, step: int, losses: list, record
     atomic_write_text(ck / "progress.json", json.dumps(state) + "\n")
 
 
+def _init_from(peft_model, folder: Path) -> None:
+    import torch
+    from safetensors.torch import load_file
+
+    path = folder / "checkpoint" / "lora.safetensors"
+    try:
+        weights = load_file(str(path))
+    except Exception as exc:
+        raise ResourceError(f"cannot start from this LoRA ({type(exc).__name__}: {exc})",
+                            source=str(path)) from None
+    params = {n: p for n, p in peft_model.named_parameters() if p.requires_grad}
+    if set(weights) != set(params) or any(weights[n].shape != p.shape for n, p in params.items()):
+        raise ResourceError("the LoRA to start from has other tensors or shapes (rank?)",
+                            source=str(path))
+    with torch.no_grad():
+        for n, p in params.items():
+            p.copy_(weights[n])
+
+
 def _load_checkpoint(out: Path, peft_model, opt, record: dict) -> tuple[int, list]:
     import torch
     from safetensors.torch import load_file
@@ -433,6 +455,8 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
     digest = data_hash(examples)
     tok, model = load_base(model_path, threads)
     peft_model = add_lora(model, cfg.rank, cfg.alpha)
+    if cfg.init:
+        _init_from(peft_model, Path(cfg.init))
     encoded = [encode(tok, ex) for ex in examples]
     params = [p for p in peft_model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.999))
