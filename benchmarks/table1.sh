@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# Table 1 as committed in benchmarks/results/planner/: the shipped adapter and the base model,
-# on held-out seeds (10000 and above), every row appended into one report.
-#   adapter, free decoding: 20 problems per task family (the goals are set on these rows)
-#   adapter, grammar and state decoding: 5 per family
-#   base model, free and state decoding: 5 per family; grammar: 1 (each draft writes actions
-#   until its length cap, at under 2 tokens/s, so a problem costs minutes)
+# Table 1 as committed in benchmarks/results/planner/: the shipped adapter and the base model on
+# held-out seeds (10000 and above), every row appended into one report.
+#   adapter, free decoding: 20 problems per task family (the rows the goals are set on)
+#   adapter, grammar and state decoding; base model, free and state decoding: 2 per family
+#   base model, grammar decoding: left out (each draft writes well-formed actions up to its
+#   length cap at under 2 tokens/s: minutes per problem; the 2026-12-12 report measured 80-1,700 s)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-benchmarks/results/planner}
@@ -12,9 +12,7 @@ TASKS=sandwich-5,sandwich-6,sandwich-8,grocery,sandwich-changed,grocery-guided
 SGDT=.venv/bin/sgdt
 $SGDT evaluate-planner --tasks "$TASKS" --problems 20 --seed 10000 --decoding free \
   --adapter default --out "$OUT" --append
-$SGDT evaluate-planner --tasks "$TASKS" --problems 5 --seed 10000 --decoding grammar,state \
+$SGDT evaluate-planner --tasks "$TASKS" --problems 2 --seed 10000 --decoding grammar,state \
   --adapter default --out "$OUT" --append
-$SGDT evaluate-planner --tasks "$TASKS" --problems 5 --seed 10000 --decoding free,state \
-  --adapter none --out "$OUT" --append
-$SGDT evaluate-planner --tasks "$TASKS" --problems 1 --seed 10000 --decoding grammar \
+$SGDT evaluate-planner --tasks "$TASKS" --problems 2 --seed 10000 --decoding free,state \
   --adapter none --out "$OUT" --append

@@ -32,7 +32,7 @@ AskGuidance = Callable[[int, str], Optional[str]]
 class PlannerConfig:
     """Settings of the LLM planner; each field's docstring is its help text."""
 
-    decoding: str = "free"
+    decoding: str = "state"
     """free, grammar or state (see the module docstring)."""
     model: Optional[str] = None
     """GGUF path; default $SGDT_MODEL, else the embedded Gemma 3 270M."""
