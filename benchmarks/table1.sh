@@ -2,7 +2,8 @@
 # Table 1 as committed in benchmarks/results/planner/: the shipped adapter and the base model on
 # held-out seeds (10000 and above), every row appended into one report.
 #   adapter, free decoding: 20 problems per task family (the rows the goals are set on)
-#   adapter, grammar and state decoding; base model, free and state decoding: 2 per family
+#   adapter, state decoding; base model, free and state decoding: 2 per family
+#   grammar decoding: not yet run (slow with the 262k-word vocabulary)
 #   base model, grammar decoding: left out (each draft writes well-formed actions up to its
 #   length cap at under 2 tokens/s: minutes per problem; the 2026-12-12 report measured 80-1,700 s)
 set -euo pipefail
@@ -12,7 +13,7 @@ TASKS=sandwich-5,sandwich-6,sandwich-8,grocery,sandwich-changed,grocery-guided
 SGDT=.venv/bin/sgdt
 $SGDT evaluate-planner --tasks "$TASKS" --problems 20 --seed 10000 --decoding free \
   --adapter default --out "$OUT" --append
-$SGDT evaluate-planner --tasks "$TASKS" --problems 2 --seed 10000 --decoding grammar,state \
+$SGDT evaluate-planner --tasks "$TASKS" --problems 2 --seed 10000 --decoding state \
   --adapter default --out "$OUT" --append
 $SGDT evaluate-planner --tasks "$TASKS" --problems 2 --seed 10000 --decoding free,state \
   --adapter none --out "$OUT" --append
