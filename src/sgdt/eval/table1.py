@@ -15,8 +15,6 @@ TASKS = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery", "sandwich-changed"
 # Table 1 of the paper (LLaMA-3.1 8B, A100): accuracy %, average replans.
 PAPER_TABLE1 = {"sandwich-5": (100.0, 0.0), "sandwich-6": (100.0, 0.0),
                 "sandwich-8": (100.0, 0.0), "grocery": (90.0, 0.67)}
-SLOTS = ("bin_front_left", "bin_front_middle", "bin_front_right", "bin_back_left",
-         "bin_back_middle", "bin_back_right")
 
 
 def problem_for(task_name: str, seed: int):
@@ -43,9 +41,11 @@ def guidance_for(task_name: str, spec) -> tuple[Optional[str], Optional[str]]:
         return None, None
     import numpy as np
 
+    from sgdt.symbolic.problems import GROCERY_SLOT_ORDER
+
     rng = np.random.default_rng([spec.seed, 11])
     item = spec.order[int(rng.integers(len(spec.order)))]
-    slot = SLOTS[int(rng.integers(len(SLOTS)))]
+    slot = GROCERY_SLOT_ORDER[int(rng.integers(len(GROCERY_SLOT_ORDER)))]
     return f"Put the {item} in {slot}.", f"PUT {spec.owners[item]} {item} {slot}"
 
 

@@ -50,11 +50,9 @@ def file_sha256(path: Path) -> str:
         return memo.read_text().strip()
     except OSError:
         pass
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    value = digest.hexdigest()
+    from sgdt.planner.backend import _sha256
+
+    value = _sha256(path)
     try:
         memo.parent.mkdir(parents=True, exist_ok=True)
         tmp = memo.with_name(f".{memo.name}.{os.getpid()}.tmp")

@@ -34,8 +34,6 @@ from sgdt.io import atomic_write_bytes, atomic_write_text
 
 TRAIN_SEED_LIMIT = 10000
 TASK_CHOICES = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery")
-SLOTS = ("bin_front_left", "bin_front_middle", "bin_front_right", "bin_back_left",
-         "bin_back_middle", "bin_back_right")
 
 
 @dataclass
@@ -122,14 +120,18 @@ def max_change(spec) -> int:
 
 def slot_guidance(spec, rng) -> tuple[str, str, str]:
     """(guidance text, item, slot) for a grocery spec."""
+    from sgdt.symbolic.problems import GROCERY_SLOT_ORDER
+
     item = spec.order[int(rng.integers(len(spec.order)))]
-    slot = SLOTS[int(rng.integers(len(SLOTS)))]
+    slot = GROCERY_SLOT_ORDER[int(rng.integers(len(GROCERY_SLOT_ORDER)))]
     return f"Put the {item} in {slot}.", item, slot
 
 
 def guided_plan(spec, item: str, slot: str) -> list[str]:
     """The canonical grocery plan with ``item`` in ``slot`` and the rest front to back."""
-    free = [s for s in SLOTS if s != slot]
+    from sgdt.symbolic.problems import GROCERY_SLOT_ORDER
+
+    free = [s for s in GROCERY_SLOT_ORDER if s != slot]
     lines = []
     for obj in spec.order:
         robot = spec.owners[obj]
