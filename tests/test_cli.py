@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import pytest
 
-from conftest import run_sgdt
+from conftest import ROOT, run_sgdt
 from sgdt.data import domain_path
 
 SANDWICH = str(domain_path("sandwich-making"))
@@ -118,3 +120,20 @@ def test_problem_written_atomically_and_to_stdout(tmp_path):
     run_sgdt("problem", "grocery", "--seed", "3", "-o", str(target))
     assert target.read_text() == out.stdout
     assert [p.name for p in target.parent.iterdir()] == ["g.pddl"]
+
+
+def test_help_and_validate_import_no_heavy_module():
+    """`sgdt --help` and `sgdt validate` stay fast: torch, pybullet, llama.cpp, Ray and
+    transformers are imported only by the commands that use them."""
+    ex = ROOT / "examples"
+    code = (
+        "import sys\nfrom sgdt.cli import main\n"
+        f"for args in (['--help'], ['validate', {str(ROOT / 'domains' / 'sandwich-making.pddl')!r},"
+        f" {str(ex / 'sandwich-6.pddl')!r}, {str(ex / 'sandwich-6.plan')!r}]):\n"
+        "    assert main(args) == 0, args\n"
+        "heavy = ('torch', 'pybullet', 'llama_cpp', 'ray', 'transformers', 'gymnasium', 'peft')\n"
+        "print('LOADED', [m for m in heavy if m in sys.modules])\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "VALID" in proc.stdout and proc.stdout.strip().endswith("LOADED []"), proc.stdout

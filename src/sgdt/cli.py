@@ -36,6 +36,20 @@ def _err(text: str) -> None:
     sys.stderr.write(f"sgdt: {text}\n")
 
 
+BACKEND_HELP = ("local: this process or --workers local processes; ray: one Ray task per job "
+                "(a local Ray instance with --workers CPUs, or the cluster at --address).")
+ADDRESS_HELP = "Ray cluster to use (HOST:PORT of 'ray start --head', or 'auto')."
+
+
+def _backend(kind: str, workers: int, address: Optional[str]):
+    """The Backend of the --backend, --workers (0: all cores) and --address options."""
+    from sgdt.parallel import Backend
+
+    if workers < 0:
+        raise SgdtError("--workers must be 0 (all cores) or more")
+    return Backend(kind=kind.lower(), workers=workers or os.cpu_count() or 1, address=address)
+
+
 @app.command()
 def problem(
     task: Task = typer.Argument(..., help="sandwich or grocery"),
@@ -198,6 +212,10 @@ def evaluate_planner(
     append: bool = typer.Option(False, help="Add these rows to the report already in --out "
                                             "(rows of the same task, decoding and adapter are "
                                             "replaced)."),
+    workers: int = typer.Option(1, help="Processes or Ray CPUs (0: all cores); with more than "
+                                "one, each worker's llama.cpp runs one thread."),
+    backend: str = typer.Option("local", help=BACKEND_HELP),
+    address: Optional[str] = typer.Option(None, help=ADDRESS_HELP),
 ) -> None:
     """Table 1: accuracy, replans, fallback rate and speed of the LLM planner per task."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
@@ -216,7 +234,9 @@ def evaluate_planner(
             raise SgdtError(f"unknown decoding {mode!r}; choose from {', '.join(DECODINGS)}")
     if problems < 1:
         raise SgdtError("--problems must be at least 1")
-    total = len(task_list) * len(modes) * problems
+    where = _backend(backend, workers, address)
+    total = len(task_list) * len(modes) * problems * max(1, len(
+        [a for a in (adapter or "default").split(",") if a.strip()]))
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), transient=False) as bar:
         job = bar.add_task("planning", total=total)
@@ -225,7 +245,7 @@ def evaluate_planner(
             bar.update(job, advance=1, description=message[:60])
 
         report = run(task_list, problems, seed, modes, model, max_replans, progress=step,
-                     adapter=adapter)
+                     adapter=adapter, backend=where)
     js, md = write_report(report, out, append=append)
     _out(f"wrote {js} and {md}")
 
@@ -370,7 +390,9 @@ def collect(
     miss: float = typer.Option(0.3, help="Chance per subgoal that the landing step lands a few "
                                "cm off and is corrected (teaches recovery)."),
     out: Path = typer.Option(..., help="Minari datasets root to create."),
-    workers: int = typer.Option(0, help="Processes (0: all cores)."),
+    workers: int = typer.Option(0, help="Processes or Ray CPUs (0: all cores)."),
+    backend: str = typer.Option("local", help=BACKEND_HELP),
+    address: Optional[str] = typer.Option(None, help=ADDRESS_HELP),
 ) -> None:
     """Record perturbed expert trajectories as a Minari dataset."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
@@ -380,11 +402,12 @@ def collect(
 
     if episodes < 1:
         raise SgdtError("--episodes must be at least 1")
+    where = _backend(backend, workers or min(os.cpu_count() or 1, 2), address)
     with Progress(TextColumn("collecting"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn()) as bar:
         job = bar.add_task("collect", total=episodes)
         meta = run(task.value, items if task == Task.sandwich else 6, episodes, seed, noise, out,
-                   detour, hesitate, miss, workers or None, progress=lambda: bar.advance(job))
+                   detour, hesitate, miss, progress=lambda: bar.advance(job), backend=where)
     _out(json.dumps(meta))
 
 
@@ -431,9 +454,11 @@ def evaluate(
     episodes: int = typer.Option(100, help="Episodes per checkpoint."),
     seed: int = typer.Option(10000, help="First seed (held out: training uses lower seeds)."),
     out: Path = typer.Option(Path("runs/eval"), help="Folder for the report."),
-    workers: int = typer.Option(1, help="Processes, one torch thread each (0: all cores). "
-                                "Results can differ in the last digits from one process, "
-                                "whose torch uses every core."),
+    workers: int = typer.Option(1, help="Processes or Ray CPUs (0: all cores). Every episode "
+                                "runs with one torch thread, so the figures do not depend on "
+                                "the backend or the number of workers."),
+    backend: str = typer.Option("local", help=BACKEND_HELP),
+    address: Optional[str] = typer.Option(None, help=ADDRESS_HELP),
 ) -> None:
     """Table 2: the paper's metric, physical success, trajectory length, 95 % intervals."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
@@ -442,11 +467,14 @@ def evaluate(
     from sgdt.eval.table2 import evaluate as run, to_markdown, write
 
     n_items = items if task == Task.sandwich else 6
+    if episodes < 1:
+        raise SgdtError("--episodes must be at least 1")
+    where = _backend(backend, workers, address)
     with Progress(TextColumn("evaluating"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn()) as bar:
         job = bar.add_task("eval", total=episodes * len(checkpoint))
         report = run([str(c) for c in checkpoint], task.value, n_items, episodes, seed,
-                     progress=lambda: bar.advance(job), workers=workers or os.cpu_count() or 1)
+                     progress=lambda: bar.advance(job), backend=where)
     js, md = write(report, out)
     _out(to_markdown(report))
     _out(f"wrote {js} and {md}")

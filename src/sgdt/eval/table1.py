@@ -53,44 +53,71 @@ def adapter_label(adapter: Optional[str]) -> str:
     return "default" if adapter in (None, "default") else str(adapter)
 
 
-def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list[str],
-                     model: Optional[str] = None, max_replans: int = 5,
-                     progress: Optional[Callable[[str], None]] = None,
-                     adapter: Optional[str] = None) -> dict:
-    """Plan ``problems`` problems per task with each decoding mode and each adapter of the
-    comma-separated ``adapter`` ("none" for the base model, "default" for the shipped LoRA)."""
+def plan_problem(shared: tuple, job: tuple):
+    """Plan one held-out problem (a job of :func:`sgdt.parallel.run_jobs`): the PlanResult and
+    the report's record of it. The LLM is loaded once per worker process."""
     from sgdt.data import domain_path
-    from sgdt.planner.backend import load_llm, resolve_model
+    from sgdt.parallel import Folder
+    from sgdt.planner.backend import load_llm
     from sgdt.planner.loop import PlannerConfig, plan_with_llm
     from sgdt.symbolic.pddl import parse_task
 
+    model, max_replans, n_threads = shared
+    adapter, label, decoding, task_name, seed = job
+    if isinstance(adapter, Folder):
+        adapter = str(adapter.local())
+    llm = load_llm(model, adapter=adapter, n_threads=n_threads)
+    config = PlannerConfig(decoding=decoding, model=model, max_replans=max_replans,
+                           adapter=adapter)
+    spec = problem_for(task_name, seed)
+    guidance, line = guidance_for(task_name, spec)
+    task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+    result = plan_with_llm(task, config, llm=llm, guidance=guidance)
+    followed = None if line is None else (result.source == "llm" and line in result.plan)
+    return result, {"task": task_name, "decoding": decoding, "adapter": label, "seed": seed,
+                    "problem": spec.name, "guidance": guidance, "followed": followed,
+                    **result.to_dict()}
+
+
+def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list[str],
+                     model: Optional[str] = None, max_replans: int = 5,
+                     progress: Optional[Callable[[str], None]] = None,
+                     adapter: Optional[str] = None, backend=None) -> dict:
+    """Plan ``problems`` problems per task with each decoding mode and each adapter of the
+    comma-separated ``adapter`` ("none" for the base model, "default" for the shipped LoRA);
+    each problem is a job of ``backend`` (default: this process)."""
+    from pathlib import Path
+
+    from sgdt.parallel import Backend, Folder, run_jobs
+    from sgdt.planner.backend import load_llm, resolve_model
+
+    backend = backend or Backend()
     adapters = [a.strip() for a in (adapter or "default").split(",") if a.strip()]
-    rows, runs, names = [], [], {}
+    names, jobs = {}, []
     for ad in adapters:
-        llm = load_llm(model, adapter=ad)
+        llm = load_llm(model, adapter=ad)  # checks model and adapter before any job starts
         label = "none" if llm.adapter is None else adapter_label(ad)
         names[label] = llm.name
-        for decoding in decodings:
-            config = PlannerConfig(decoding=decoding, model=model, max_replans=max_replans,
-                                   adapter=ad)
-            for task_name in tasks:
-                results, followed = [], []
-                for k in range(problems):
-                    spec = problem_for(task_name, seed + k)
-                    guidance, line = guidance_for(task_name, spec)
-                    task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
-                    result = plan_with_llm(task, config, llm=llm, guidance=guidance)
-                    results.append(result)
-                    if line is not None:
-                        followed.append(result.source == "llm" and line in result.plan)
-                    runs.append({"task": task_name, "decoding": decoding, "adapter": label,
-                                 "seed": seed + k, "problem": spec.name, "guidance": guidance,
-                                 "followed": followed[-1] if line is not None else None,
-                                 **result.to_dict()})
-                    if progress:
-                        progress(f"{label} {decoding} {task_name} seed {seed + k}: "
-                                 f"{result.source}, {result.replans} replans")
-                rows.append(_row(task_name, decoding, label, results, followed))
+        # a user's adapter travels with the jobs (its folder: the GGUF and its training record)
+        ship = ad if ad in ("default", "none") or not Path(ad).exists() else Folder.of(
+            llm.adapter.path.parent, with_files=backend.kind == "ray")
+        jobs += [(ship, label, d, t, seed + k) for d in decodings for t in tasks
+                 for k in range(problems)]
+    if backend.parallel:
+        from sgdt.planner.backend import unload_all
+
+        unload_all()  # the workers load their own; free this process's copy
+    done = iter(jobs)
+    step = (lambda: progress("{} {} {} seed {}".format(*next(done)[1:]))) if progress else None
+    shared = (model, max_replans, 1 if backend.parallel else None)
+    out = run_jobs(plan_problem, jobs, shared, backend, step)
+    rows, runs = [], [run for _, run in out]
+    for label in dict.fromkeys(j[1] for j in jobs):
+        for d in decodings:
+            for t in tasks:
+                mine = [(r, run) for (r, run), j in zip(out, jobs) if j[1:4] == (label, d, t)]
+                followed = [run["followed"] for _, run in mine if run["followed"] is not None]
+                rows.append(_row(t, d, label, [r for r, _ in mine], followed))
     return {"models": names, "model_path": str(resolve_model(model)),
             "problems_per_task": problems, "seed": seed, "max_replans": max_replans,
             "machine": f"{platform.machine()}, {os.cpu_count() or 1} cores, CPU only",

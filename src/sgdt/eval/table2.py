@@ -34,65 +34,54 @@ def wilson(successes: int, n: int) -> tuple[float, float, float]:
 _worker: dict = {}
 
 
-def _start_worker(checkpoint: str, task: str, items: int) -> None:
-    import torch
-
-    from sgdt.sim.env import CollabEnv
-    from sgdt.gcdt.train import load_model
-
-    torch.set_num_threads(1)  # one core per worker process
-    _worker.update(model=load_model(checkpoint), env=CollabEnv(task=task, items=items))
-
-
-def _episode(seed: int) -> dict:
+def gcdt_episode(shared: tuple, seed: int) -> dict:
+    """One held-out episode (a job of :func:`sgdt.parallel.run_jobs`); the model and the env
+    are built once per worker process and reused."""
     from sgdt.gcdt.rollout import run_gcdt
+    from sgdt.gcdt.train import load_model
+    from sgdt.sim.env import CollabEnv
 
+    folder, task, items = shared
+    key = (folder.sha256, task, items)
+    if _worker.get("key") != key:
+        if "env" in _worker:
+            _worker["env"].close()
+        _worker.update(key=key, model=load_model(folder.local()),
+                       env=CollabEnv(task=task, items=items))
     return run_gcdt(_worker["env"], _worker["model"], seed=seed)
 
 
-def _episodes(checkpoint: str, model, task: str, items: int, seeds: list[int], workers: int):
-    """Yield run_gcdt reports in seed order, from this process or from worker processes."""
-    if workers > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        # spawn, not fork: a forked child of a process whose OpenMP pool has run can hang
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=_start_worker,
-                                 initargs=(checkpoint, task, items)) as pool:
-            yield from pool.map(_episode, seeds)
-        return
-    from sgdt.sim.env import CollabEnv
-    from sgdt.gcdt.rollout import run_gcdt
-
-    env = CollabEnv(task=task, items=items)
-    try:
-        for s in seeds:
-            yield run_gcdt(env, model, seed=s)
-    finally:
-        env.close()
+def close_worker() -> None:
+    """Free this process's cached env (the in-process backend calls it at the end)."""
+    if "env" in _worker:
+        _worker.pop("env").close()
+    _worker.clear()
 
 
 def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed: int,
-             progress=None, workers: int = 1) -> dict:
-    """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1). With
-    ``workers`` > 1 the episodes are spread over processes of one torch thread each."""
+             progress=None, workers: int = 1, backend=None) -> dict:
+    """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1), each a job of
+    ``backend`` (default: ``workers`` local processes); one torch thread per episode on every
+    backend, so the figures do not depend on where the episodes ran."""
     from sgdt.gcdt.train import load_model
+    from sgdt.parallel import Backend, Folder, run_jobs
 
+    backend = backend or Backend(workers=workers)
     columns = []
     seeds = [seed + k for k in range(episodes)]
     for ck in checkpoints:
-        model = load_model(ck)  # also checks the checkpoint before any worker starts
-        runs = []
-        for run in _episodes(str(ck), model, task, items, seeds, workers):
-            runs.append(run)
-            if progress:
-                progress()
+        model = load_model(ck)  # checks the checkpoint before any worker starts
+        folder = Folder.of(ck, with_files=backend.kind == "ray")
+        try:
+            runs = run_jobs(gcdt_episode, seeds, (folder, task, items), backend, progress)
+        finally:
+            close_worker()
         rate, rate_ci = mean_ci([100 * r["subgoal_rate"] for r in runs])
         wins = sum(r["success"] for r in runs)
         p, lo, hi = wilson(wins, episodes)
         length, length_ci = mean_ci([r["steps"] for r in runs])
         columns.append({"checkpoint": str(ck), "use_goals": model.cfg.use_goals,
+                        "episodes": [_episode_row(seed + k, r) for k, r in enumerate(runs)],
                         "subgoal_rate": rate, "subgoal_rate_ci95": rate_ci,
                         "success_rate": 100 * p, "success_ci95": [100 * lo, 100 * hi],
                         "mean_steps": length, "mean_steps_ci95": length_ci,
@@ -100,6 +89,12 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
                             r["inference_ms_per_step"] for r in runs)})
     return {"task": task, "items": items, "episodes": episodes, "seeds": [seed, seed + episodes - 1],
             "columns": columns, "paper": PAPER.get(items) if task == "sandwich" else None}
+
+
+def _episode_row(seed: int, run: dict) -> dict:
+    """What the report keeps of one episode: enough to compare two runs episode by episode."""
+    return {"seed": seed, "success": bool(run["success"]),
+            "subgoal_rate": float(run["subgoal_rate"]), "steps": int(run["steps"])}
 
 
 def to_markdown(report: dict) -> str:

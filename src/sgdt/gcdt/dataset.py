@@ -14,7 +14,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
@@ -37,7 +36,8 @@ def segment_rewards(d: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
     return r.astype(np.float32)
 
 
-def _episode(args) -> dict:
+def expert_episode(shared, args) -> dict:
+    """One perturbed expert episode (a job of :func:`sgdt.parallel.run_jobs`)."""
     task, items, seed, noise, detour, hesitate, miss = args
     from sgdt.sim.env import CollabEnv
     from sgdt.sim.expert import Expert
@@ -74,8 +74,12 @@ def _episode(args) -> dict:
 def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: Path,
             detour: float = 0.3, hesitate: float = 0.15, miss: float = 0.3,
             workers: int | None = None,
-            progress: Optional[Callable[[], None]] = None) -> dict:
-    """Record ``episodes`` perturbed expert episodes (seeds seed..seed+E-1) into ``out``."""
+            progress: Optional[Callable[[], None]] = None, backend=None) -> dict:
+    """Record ``episodes`` perturbed expert episodes (seeds seed..seed+E-1) into ``out``; the
+    episodes run as jobs of ``backend`` (default: ``workers`` local processes) and this
+    process writes the dataset, so a cluster's nodes need no shared filesystem."""
+    from sgdt.parallel import Backend, run_jobs
+
     import minari
     from gymnasium import spaces
     from minari.data_collector import EpisodeBuffer
@@ -88,13 +92,8 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
         raise ResourceError(f"a dataset already exists at {out / name}; choose another --out",
                             source=str(out))
     jobs = [(task, items, seed + k, noise, detour, hesitate, miss) for k in range(episodes)]
-    workers = workers or min(os.cpu_count() or 1, 2)
-    runs = []
-    with ProcessPoolExecutor(workers) as pool:
-        for run in pool.map(_episode, jobs):
-            runs.append(run)
-            if progress:
-                progress()
+    backend = backend or Backend(workers=workers or min(os.cpu_count() or 1, 2))
+    runs = run_jobs(expert_episode, jobs, None, backend, progress)
     recorded = len(runs)
     runs = [r for r in runs if r["terminated"]]  # a stalled demonstration teaches stalling
     if not runs:

@@ -280,7 +280,7 @@ def _silence_llama_log() -> None:
 
 
 def load_llm(model: str | os.PathLike | None = None, n_ctx: int = 8192, seed: int = 0,
-             adapter: str | os.PathLike | None = None) -> LLM:
+             adapter: str | os.PathLike | None = None, n_threads: int | None = None) -> LLM:
     """The LLM for ``model`` (see :func:`resolve_model`) with ``adapter`` (see
     :func:`sgdt.planner.adapter.resolve_adapter`: by default the shipped LoRA on the embedded
     model, "none" for the base model alone), loaded once per process."""
@@ -288,7 +288,7 @@ def load_llm(model: str | os.PathLike | None = None, n_ctx: int = 8192, seed: in
 
     path = resolve_model(model)
     info = resolve_adapter(adapter, path, embedded_sha256(path))
-    key = (str(path.resolve()), n_ctx, str(info.path.resolve()) if info else None)
+    key = (str(path.resolve()), n_ctx, str(info.path.resolve()) if info else None, n_threads)
     if key not in _LOADED:
         from sgdt.planner.probe import ensure_llama_runs
 
@@ -297,8 +297,14 @@ def load_llm(model: str | os.PathLike | None = None, n_ctx: int = 8192, seed: in
             import atexit
 
             atexit.register(_close_all)
-        _LOADED[key] = LLM(path, n_ctx=n_ctx, seed=seed, adapter=info)
+        _LOADED[key] = LLM(path, n_ctx=n_ctx, seed=seed, adapter=info, n_threads=n_threads)
     return _LOADED[key]
+
+
+def unload_all() -> None:
+    """Free every model this process loaded (before worker processes load their own)."""
+    _close_all()
+    _LOADED.clear()
 
 
 def _close_all() -> None:

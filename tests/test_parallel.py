@@ -1,0 +1,208 @@
+"""The job backends: one process, local processes and Ray give the same results, job by job;
+a Ray worker killed mid-run is replaced and its job rerun; a `ray start` cluster is reachable
+through --address."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from sgdt.errors import SgdtError
+from sgdt.parallel import Backend, Folder, run_jobs
+from conftest import run_sgdt
+
+
+def _square_plus(shared, job):
+    return job * job + shared, os.getpid()
+
+
+def test_jobs_come_back_in_order_from_this_process_and_a_pool():
+    alone = run_jobs(_square_plus, range(7), 3, Backend())
+    pooled = run_jobs(_square_plus, range(7), 3, Backend(workers=2))
+    assert [r for r, _ in alone] == [k * k + 3 for k in range(7)]
+    assert [r for r, _ in pooled] == [r for r, _ in alone]
+    assert {pid for _, pid in alone} == {os.getpid()}
+    assert os.getpid() not in {pid for _, pid in pooled}
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(kind="slurm"), "unknown backend"), (dict(address="127.0.0.1:1"), "--address needs"),
+    (dict(workers=0), "at least 1")])
+def test_bad_backend_options_are_refused(kwargs, message):
+    with pytest.raises(SgdtError, match=message):
+        Backend(**kwargs)
+
+
+def test_folder_travels_as_bytes(tmp_path, monkeypatch):
+    monkeypatch.setenv("SGDT_CACHE", str(tmp_path / "cache"))
+    src = tmp_path / "ck"
+    src.mkdir()
+    (src / "config.json").write_text('{"a": 1}')
+    (src / "model.safetensors").write_bytes(bytes(range(256)) * 10)
+    shipped = Folder.of(src, with_files=True)
+    by_path = Folder.of(src, with_files=False)
+    assert by_path.local() == src and by_path.sha256 == shipped.sha256
+    shutil.rmtree(src)  # the worker's node does not have the original
+    copy = shipped.local()
+    assert copy != src and (copy / "model.safetensors").read_bytes() == bytes(range(256)) * 10
+    (tmp_path / "ck").mkdir()
+    (tmp_path / "ck" / "config.json").write_text('{"a": 2}')
+    assert Folder.of(tmp_path / "ck", with_files=True).sha256 != shipped.sha256
+
+
+def test_a_dead_pool_worker_is_a_clear_error():
+    with pytest.raises(SgdtError, match="worker process died"):
+        run_jobs(_die, [1, 2], None, Backend(workers=2))
+
+
+def _die(shared, job):
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+# ---- real Ray ----------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def local_ray():
+    import ray
+
+    from sgdt.parallel import ray_init
+
+    assert ray_init(Backend(kind="ray", workers=2))
+    yield ray
+    ray.shutdown()
+
+
+def _episodes(report):
+    return [c["episodes"] for c in report["columns"]]
+
+
+@pytest.mark.slow
+@pytest.mark.sim
+def test_evaluate_on_ray_equals_one_process(local_ray):
+    from sgdt.eval.table2 import evaluate
+    from sgdt.pipeline import default_checkpoint
+
+    ck = [str(default_checkpoint())]
+    alone = evaluate(ck, "sandwich", 5, 4, 10000, backend=Backend())
+    on_ray = evaluate(ck, "sandwich", 5, 4, 10000, backend=Backend(kind="ray", workers=2))
+    pooled = evaluate(ck, "sandwich", 5, 4, 10000, backend=Backend(workers=2))
+    assert _episodes(alone) == _episodes(on_ray) == _episodes(pooled)
+    assert [e["seed"] for e in _episodes(alone)[0]] == [10000, 10001, 10002, 10003]
+    for key in ("success_rate", "subgoal_rate", "mean_steps"):
+        assert alone["columns"][0][key] == on_ray["columns"][0][key]
+
+
+def _ray_task_pids() -> list[int]:
+    """Ray worker processes that are running a job (Ray titles them ray::<function>)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                title = (entry / "cmdline").read_bytes()
+            except OSError:
+                continue
+            if title.startswith(b"ray::_ray_call"):
+                pids.append(int(entry.name))
+    return pids
+
+
+@pytest.mark.slow
+@pytest.mark.sim
+def test_a_killed_ray_worker_is_retried_and_the_report_is_unchanged(local_ray):
+    from sgdt.eval.table2 import evaluate
+    from sgdt.pipeline import default_checkpoint
+
+    ck = [str(default_checkpoint())]
+    box: dict = {}
+
+    def run():
+        box["report"] = evaluate(ck, "sandwich", 5, 6, 10020,
+                                 backend=Backend(kind="ray", workers=2))
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    killed, deadline = None, time.time() + 120
+    while killed is None and time.time() < deadline and thread.is_alive():
+        pids = _ray_task_pids()
+        if pids:
+            time.sleep(0.5)  # let it get into the episode
+            os.kill(pids[0], signal.SIGKILL)
+            killed = pids[0]
+        time.sleep(0.05)
+    thread.join(600)
+    assert killed is not None, "no Ray worker was seen running a job"
+    assert not Path(f"/proc/{killed}").exists() or b"ray::" not in Path(
+        f"/proc/{killed}/cmdline").read_bytes()
+    alone = evaluate(ck, "sandwich", 5, 6, 10020, backend=Backend())
+    assert _episodes(box["report"]) == _episodes(alone)
+
+
+@pytest.mark.slow
+@pytest.mark.llm
+def test_evaluate_planner_on_ray_equals_one_process(local_ray):
+    from sgdt.eval.table1 import evaluate_planner
+
+    args = (["grocery", "sandwich-5"], 1, 10030, ["free"])
+    alone = evaluate_planner(*args, backend=Backend())
+    on_ray = evaluate_planner(*args, backend=Backend(kind="ray", workers=2))
+    assert [(r["problem"], r["plan"], r["source"], r["replans"]) for r in alone["runs"]] == \
+           [(r["problem"], r["plan"], r["source"], r["replans"]) for r in on_ray["runs"]]
+    assert len(on_ray["rows"]) == 2
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+@pytest.mark.sim
+def test_cli_reaches_a_ray_start_cluster_through_address(tmp_path, local_ray):
+    from sgdt.pipeline import default_checkpoint
+
+    local_ray.shutdown()  # the cluster below is the only Ray on the machine
+    ray_exe = str(Path(sys.executable).parent / "ray")
+    port = _free_port()
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    start = subprocess.run([ray_exe, "start", "--head", f"--port={port}",
+                            "--node-ip-address=127.0.0.1", "--num-cpus=2",
+                            "--include-dashboard=false", "--disable-usage-stats"],
+                           capture_output=True, text=True, env=env, timeout=180)
+    try:
+        assert start.returncode == 0, start.stderr
+        address = f"127.0.0.1:{port}"
+        common = ("evaluate", "sandwich", "--checkpoint", str(default_checkpoint()), "--items",
+                  "5", "--episodes", "3", "--seed", "10040")
+        remote = run_sgdt(*common, "--backend", "ray", "--address", address,
+                          "--out", str(tmp_path / "ray"))
+        assert remote.returncode == 0, remote.stderr
+        coll = run_sgdt("collect", "grocery", "--episodes", "3", "--seed", "5", "--backend",
+                        "ray", "--address", address, "--out", str(tmp_path / "d-ray"))
+        assert coll.returncode == 0, coll.stderr
+    finally:
+        subprocess.run([ray_exe, "stop", "--force"], capture_output=True, env=env, timeout=120)
+    local = run_sgdt(*common, "--out", str(tmp_path / "local"))
+    assert local.returncode == 0, local.stderr
+    read = lambda d: json.loads((tmp_path / d / "gcdt-sandwich-5.json").read_text())  # noqa: E731
+    assert _episodes(read("ray")) == _episodes(read("local"))
+    coll_local = run_sgdt("collect", "grocery", "--episodes", "3", "--seed", "5", "--workers",
+                          "1", "--out", str(tmp_path / "d-local"))
+    assert coll_local.returncode == 0, coll_local.stderr
+    sha = lambda p: json.loads(p.stdout.strip().splitlines()[-1])["sha256"]  # noqa: E731
+    assert sha(coll) == sha(coll_local)
+    # an address nobody listens on: a clear error, no traceback
+    bad = run_sgdt(*common, "--backend", "ray", "--address", f"127.0.0.1:{_free_port()}",
+                   "--out", str(tmp_path / "bad"), timeout=300)
+    assert bad.returncode == 6 and "Traceback" not in bad.stderr  # EXIT_RESOURCE
+    assert "no Ray cluster at 127.0.0.1:" in bad.stderr
