@@ -108,23 +108,50 @@ def test_feasibility_reason_triggers_a_replan(task, spec):
     assert "VALIDATOR: unreachable" in llm.prompts[1]
 
 
-def test_state_decoding_only_offers_applicable_actions(task, spec):
-    from sgdt.symbolic.validate import validate
+def _applicable_by_validator(task, prefix: list[str]) -> set[str]:
+    """Every typed grounding of every action that the validator accepts after ``prefix``:
+    an oracle independent of the state decoder's simulator calls."""
+    import itertools
+
+    from sgdt.errors import SgdtError
+    from sgdt.symbolic.validate import Checker, validate_steps
+    from sgdt.symbolic.plan import parse_plan
+
+    checker, out = Checker(task), set()
+    for action in task.problem.actions:
+        pools = [[o.name for o in task.problem.objects(p.type)] for p in action.parameters]
+        for args in itertools.product(*pools):
+            verb = " ".join([action.name.upper(), *args])
+            try:
+                steps = parse_plan("\n".join(prefix + [verb]), task, "<oracle>")
+            except SgdtError:
+                continue
+            if validate_steps(task, steps, checker).failed_step is None:
+                out.add(verb)
+    return out
+
+
+def test_state_decoding_offers_exactly_the_applicable_actions(task, spec):
+    good = canonical_plan(spec)
+    seen = []
 
     class Chooser(ScriptedLLM):
         def complete(self, prompt, grammar=None, **kwargs):
-            self.prompts.append(grammar)
-            options = grammar.split("(", 1)[1].rsplit(")", 1)[0].split(" | ")
-            return Completion(options[-1].strip('"') + "\n", 1, 1, 0.0)
+            options = {o.strip().strip('"') for o in
+                       grammar.split("(", 1)[1].rsplit(")", 1)[0].split(" | ")}
+            tail = prompt.rstrip("\n").split("\n")
+            prefix = []
+            while tail and tail[-1].split(" ", 1)[0] in ("PICK", "PUT"):
+                prefix.insert(0, tail.pop())
+            seen.append((prefix, options))
+            return Completion(good[len(prefix)] + "\n", 1, 1, 0.0)  # follow the canonical plan
 
-    llm = Chooser([])
-    result = plan_with_llm(task, PlannerConfig(decoding="state", max_replans=0), llm=llm)
-    # whatever it chose, each attempt that produced a plan is executable (valid prefix)
-    for attempt in result.attempts:
-        if attempt.plan_length:
-            verdict = validate(task, attempt.text)
-            assert verdict.failed_step is None
-    assert llm.prompts and all(g.startswith("root ::= (") for g in llm.prompts)
+    result = plan_with_llm(task, PlannerConfig(decoding="state", max_replans=0), llm=Chooser([]))
+    assert result.source == "llm" and result.plan == good
+    assert len(seen) >= 3
+    for prefix, options in seen:
+        assert prefix == good[:len(prefix)]
+        assert options == _applicable_by_validator(task, prefix), prefix
 
 
 def test_unsolvable_problem_reports_without_calling_the_llm(task):
