@@ -120,6 +120,14 @@ def test_problem_written_atomically_and_to_stdout(tmp_path):
     run_sgdt("problem", "grocery", "--seed", "3", "-o", str(target))
     assert target.read_text() == out.stdout
     assert [p.name for p in target.parent.iterdir()] == ["g.pddl"]
+    # overwritten by a rename, not in place: a reader holding the old file keeps it whole,
+    # and the path never shows a half-written problem (an open(..., "w") keeps the inode)
+    before = target.stat().st_ino
+    with open(target) as held:
+        run_sgdt("problem", "grocery", "--seed", "4", "-o", str(target))
+        assert held.read() == out.stdout
+    assert target.stat().st_ino != before
+    assert target.read_text() == run_sgdt("problem", "grocery", "--seed", "4").stdout
 
 
 def test_help_and_validate_import_no_heavy_module():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -56,16 +57,19 @@ def test_causal_mask_hides_the_current_action():
 @pytest.mark.slow
 @pytest.mark.sim
 def test_collect_train_resume_load(tmp_path):
-    from sgdt.gcdt.dataset import collect, load
+    from sgdt.gcdt.dataset import collect, load, minari_root
     from sgdt.gcdt.train import TrainConfig, load_model, train
 
+    before = os.environ.get("MINARI_DATASETS_PATH")
     meta = collect("sandwich", 5, 2, 7, 0.0, tmp_path / "data", workers=1)
     assert meta["kept"] == 2 and meta["success_rate"] == 1.0
     data = load(tmp_path / "data")
     assert data.steps == meta["steps"]
     import minari  # the task, items, seed and noise travel inside the Minari dataset too
 
-    stored = minari.load_dataset(meta["dataset_id"]).storage.metadata["sgdt"]
+    assert os.environ.get("MINARI_DATASETS_PATH") == before  # collect and load restore it
+    with minari_root(tmp_path / "data"):
+        stored = minari.load_dataset(meta["dataset_id"]).storage.metadata["sgdt"]
     assert {k: stored[k] for k in ("task", "items", "seed", "noise")} == \
         {"task": "sandwich", "items": 5, "seed": 7, "noise": 0.0}
     assert all(np.isclose(r[0], 10.0, atol=1e-3) for r in data.rtg)  # one per subgoal

@@ -129,17 +129,15 @@ def test_cli_evaluate_writes_table2(tmp_path):
     assert "95.33" in (tmp_path / "gcdt-sandwich-5.md").read_text()
 
 
-def test_cli_collect_and_bad_checkpoint(tmp_path):
+def test_cli_collect_and_bad_checkpoint(tmp_path, monkeypatch):
     proc = run_sgdt("collect", "grocery", "--episodes", "2", "--seed", "3", "--noise", "0.0",
                     "--out", str(tmp_path / "d"), "--workers", "1")
     assert proc.returncode == 0, proc.stderr
     meta = json.loads(proc.stdout.strip().splitlines()[-1])
     assert meta["kept"] == 2 and meta["task"] == "grocery"
-    import os
-
     import minari
 
-    os.environ["MINARI_DATASETS_PATH"] = str(tmp_path / "d")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "d"))
     assert minari.load_dataset("sgdt/grocery-6-v0").total_episodes == 2
     again = run_sgdt("collect", "grocery", "--episodes", "1", "--out", str(tmp_path / "d"))
     assert again.returncode == 6 and "already exists" in again.stderr

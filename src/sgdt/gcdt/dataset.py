@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
@@ -24,6 +25,21 @@ from sgdt.sim.encoder import ACTION_DIM, GOAL_DIM, STATE_DIM
 from sgdt.errors import ResourceError
 
 META = "sgdt-dataset.json"
+
+
+@contextmanager
+def minari_root(path: Path):
+    """Minari finds datasets through $MINARI_DATASETS_PATH: set it for the block only, so a
+    library caller's environment is left as it was."""
+    before = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(Path(path).resolve())
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("MINARI_DATASETS_PATH", None)
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = before
 
 
 def segment_rewards(d: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
@@ -108,12 +124,11 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     for r in runs:
         for key in ("observations", "actions", "goals"):
             digest.update(np.ascontiguousarray(r[key]).tobytes())
-    os.environ["MINARI_DATASETS_PATH"] = str(out.resolve())
     box = spaces.Box(-2.0, 2.0, (STATE_DIM,), np.float32)
     act = spaces.Box(-2.0, 2.0, (ACTION_DIM,), np.float32)
     import warnings
 
-    with warnings.catch_warnings():  # Minari nags about optional fields (e-mail, env spec)
+    with minari_root(out), warnings.catch_warnings():  # Minari nags about optional fields
         warnings.filterwarnings("ignore", category=UserWarning, module="minari")
         dataset = minari.create_dataset_from_buffers(
             name, buffers, observation_space=box, action_space=act,
@@ -158,10 +173,10 @@ def load(path: str | Path) -> Trajectories:
         raise ResourceError(f"corrupted {META}: {exc}", source=str(meta_file)) from None
     import minari
 
-    os.environ["MINARI_DATASETS_PATH"] = str(path.resolve())
     try:
-        data = minari.load_dataset(name)
-        episodes = list(data.iterate_episodes())
+        with minari_root(path):
+            data = minari.load_dataset(name)
+            episodes = list(data.iterate_episodes())
     except Exception as exc:
         raise ResourceError(f"cannot read the Minari dataset {name}: {exc}",
                             source=str(path)) from None
