@@ -52,14 +52,6 @@ def test_plan_grammar_lists_typed_objects(task):
     assert choice_grammar(["PICK a b", 'X "q"']) == 'root ::= ("PICK a b" | "X \\"q\\"") "\\n"\n'
 
 
-def test_grammar_compiles_in_llama_cpp(task):
-    from llama_cpp import LlamaGrammar
-
-    LlamaGrammar.from_string(plan_grammar(task, 10), verbose=False)
-    LlamaGrammar.from_string(choice_grammar(canonical_plan(generate("grocery"))[:3]),
-                             verbose=False)
-
-
 def test_draft_monitor_stops_a_draft_once_it_cannot_parse(task):
     from sgdt.planner.parse import draft_monitor
 

@@ -34,6 +34,20 @@ def test_embedded_model_is_assembled_once_and_checked():
     assert not llm.is_chat and "Gemma" in llm.name
 
 
+def test_choice_grammar_constrains_the_real_model():
+    """llama-cpp-python only stores a grammar's text; this runs it: the prompt asks for an
+    action that is not among the options, and the grammar forces one of them."""
+    from sgdt.planner.grammar import choice_grammar
+
+    llm = load_llm(adapter="none")
+    prompt = "Repeat exactly: PICK chad cheese\nPICK chad cheese\nPICK chad cheese\n"
+    free = llm.complete(prompt, max_tokens=8).text
+    options = ["PUT dave ham cutting_board", "PICK dave bacon"]
+    forced = llm.complete(prompt, max_tokens=16, grammar=choice_grammar(options)).text
+    assert free.strip() not in options
+    assert forced.strip() in options
+
+
 def test_greedy_generation_repeats_and_prefix_cache_is_reused():
     llm = load_llm()
     prompt = llm.render("You plan robot actions.", ["List three fruits."])
