@@ -55,9 +55,15 @@ def test_greedy_generation_repeats_and_prefix_cache_is_reused():
     b = llm.complete(prompt, max_tokens=12)
     assert a.text == b.text and a.completion_tokens > 0
     longer = prompt + a.text + "\nAnd three vegetables:"
-    llm.complete(longer, max_tokens=4)
-    # llama.cpp kept the common prefix: the cache holds more than the new suffix alone
-    assert llm.llama.n_tokens >= llm.count_tokens(longer) - 1
+    evaluated = []
+    real_eval = llm.llama.eval
+    llm.llama.eval = lambda tokens: (evaluated.append(len(tokens)), real_eval(tokens))[1]
+    try:
+        llm.complete(longer, max_tokens=4)
+    finally:
+        llm.llama.eval = real_eval
+    # the first evaluation reads only what follows the cached prefix, not the whole prompt
+    assert evaluated and evaluated[0] < llm.count_tokens(longer) - llm.count_tokens(prompt) + 2
 
 
 def test_state_decoding_gives_executable_drafts_on_grocery():
