@@ -24,17 +24,26 @@ def test_training_reward_sums_to_one_per_subgoal_and_favours_closeness():
     assert np.allclose(r[:3], np.exp(-d[:3]) / np.exp(-d[:3]).sum())
 
 
-def test_inference_reward_rules():
-    rule = InferenceReward(alpha=1.0, beta=0.1, n=4)
-    assert rule.step(0.5) == pytest.approx(0.25)  # rule (1), q = 0: alpha / n
-    assert rule.step(0.4) == pytest.approx(0.25)  # (2a): closer, same reward
-    assert rule.step(0.6) == pytest.approx(0.15)  # (2b): away, minus beta
-    # (2b) re-paces the rest of the block: (alpha - sum of the block so far) / steps left
-    assert rule.step(0.3) == pytest.approx(1.0 - 0.25 - 0.25 - 0.15)
-    # rule (1), q = 1: what the first block left of alpha, over n
-    assert rule.step(0.3) == pytest.approx((1.0 - sum(rule.seg[:4])) / 4)
-    rule.new_subgoal()
-    assert rule.step(9.0) == pytest.approx(0.25)
+def test_inference_reward_rules_match_hand_worked_values():
+    """The shipped rules (alpha 1, beta 0.05, n 4) against values worked out by hand from the
+    paper's equations: rule (1) with q = 0, 1, 2 (the carry of everything since N+1), (2a),
+    (2b) inside a block (it re-paces the next step) and at a block's end (nothing to re-pace)."""
+    rule = InferenceReward()
+    assert (rule.alpha, rule.beta, rule.n) == (1.0, 0.05, 4)
+    d = [1.0, 0.9, 0.8, 0.85, 0.7, 0.75, 0.6, 0.5, 0.4]
+    hand = [0.25,     # t1 rule (1), q = 0: alpha / n
+            0.25,     # t2 (2a) closer: r1
+            0.25,     # t3 (2a)
+            0.20,     # t4 (2b) away at the block's end: r3 - beta, no re-pacing
+            0.0125,   # t5 rule (1), q = 1: (1 - 0.95) / 4
+            -0.0375,  # t6 (2b): 0.0125 - 0.05; sets r7 = (1 - (0.0125 - 0.0375)) / (8 - 6)
+            0.5125,   # t7 the re-paced value, whatever d7 is
+            0.5125,   # t8 (2a): r7
+            -0.2375]  # t9 rule (1), q = 2: (1 - 1.95) / 4
+    assert [rule.step(x) for x in d] == pytest.approx(hand, abs=1e-12)
+    rule.new_subgoal()  # N moves to the end of the last subgoal: a fresh block
+    assert rule.step(5.0) == pytest.approx(0.25)
+    assert rule.step(6.0) == pytest.approx(0.20)  # (2b) against this subgoal's d only
 
 
 def test_causal_mask_hides_the_current_action():
