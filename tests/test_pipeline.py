@@ -103,6 +103,42 @@ def test_unreachable_plan_is_refused_before_execution():
         sgdt.plan_and_execute(text, planner="fast-downward-opt")
 
 
+def test_llm_path_checks_reachability_and_refuses_when_even_the_fallback_fails(monkeypatch):
+    """plan_and_execute hands the planner its reachability hook: an LLM plan that is valid but
+    unreachable goes back as a replan reason, and when Fast Downward's plan is unreachable too
+    the call fails before anything executes. A scripted LLM stands in for the model."""
+    import sgdt
+    import sgdt.planner.loop as loop
+    from sgdt.symbolic.problems import canonical_plan
+
+    spec = generate("sandwich", items=5, seed=2)
+    first = spec.order[0]
+    other = "chad" if spec.owners[first] == "dave" else "dave"
+    text = spec.to_pddl().replace(f"(belongs-to {first} {spec.owners[first]})",
+                                  f"(belongs-to {first} {other})")
+    spec.owners[first] = other
+    prompts = []
+
+    class Scripted:
+        name = "scripted"
+
+        def render(self, system, turns, answer_prefix="PLAN:\n"):
+            return system + "\n".join(turns) + answer_prefix
+
+        def complete(self, prompt, **kwargs):
+            from sgdt.planner.backend import Completion
+
+            prompts.append(prompt)
+            return Completion("\n".join(canonical_plan(spec)) + "\n", 10, 10, 0.01)
+
+    real = loop.plan_with_llm
+    monkeypatch.setattr(loop, "plan_with_llm",
+                        lambda task, config, **kw: real(task, config, llm=Scripted(), **kw))
+    with pytest.raises(InputError, match="no feasible plan"):
+        sgdt.plan_and_execute(text, planner="llm", decoding="free", max_replans=1)
+    assert len(prompts) == 2 and "not reachable" in prompts[1]
+
+
 def test_cli_run_json_and_gif(tmp_path):
     problem = tmp_path / "g.pddl"
     run_sgdt("problem", "sandwich", "--items", "5", "--seed", "10011", "-o", str(problem))
