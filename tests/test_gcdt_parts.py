@@ -84,12 +84,29 @@ def test_collect_train_resume_load(tmp_path):
     assert all(np.isclose(r[0], 10.0, atol=1e-3) for r in data.rtg)  # one per subgoal
     cfg = TrainConfig(steps=20, batch_size=8, checkpoint_every=10, warmup=5)
     small = GCDTConfig(n_embd=32, n_layer=1, n_head=2)
-    train([str(tmp_path / "data")], tmp_path / "ck", TrainConfig(**{**cfg.__dict__, "steps": 10}),
-          small)
+
+    def interrupt(step, loss):
+        if step == 13:  # after the step-10 checkpoint
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train([str(tmp_path / "data")], tmp_path / "ck", cfg, small, progress=interrupt)
+    assert json.loads((tmp_path / "ck" / "training.json").read_text())["step"] == 10
     record = train([str(tmp_path / "data")], tmp_path / "ck", cfg, small, resume=True)
     assert record["step"] == 20
+    # a resumed run ends where an uninterrupted one does: weights, optimizer and sampling RNG
+    # restored (a restart from scratch, or a fresh optimizer, gives other weights and losses)
+    train([str(tmp_path / "data")], tmp_path / "straight", cfg, small)
+    from safetensors.torch import load_file
+
+    resumed, straight = (load_file(str(tmp_path / d / "model.safetensors"))
+                         for d in ("ck", "straight"))
+    assert resumed.keys() == straight.keys()
+    assert all(torch.equal(resumed[k], straight[k]) for k in resumed)
     saved = json.loads((tmp_path / "ck" / "training.json").read_text())
-    assert [s for s, _ in saved["losses"]][0] == 0  # the resumed run kept the earlier record
+    assert saved["losses"] == json.loads(
+        (tmp_path / "straight" / "training.json").read_text())["losses"]
+    assert saved["losses"][0][0] == 0  # the resumed run kept the earlier record
     model = load_model(tmp_path / "ck")
     assert model.cfg.n_embd == 32
     (tmp_path / "ck" / "model.safetensors").write_bytes(b"not a checkpoint")

@@ -162,7 +162,9 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
                                 "exp_avg": saved[f"{name}.exp_avg"],
                                 "exp_avg_sq": saved[f"{name}.exp_avg_sq"]}
         torch.set_rng_state(saved["__rng__"])
-    rng = np.random.default_rng(cfg.seed + start_step)
+    rng = np.random.default_rng(cfg.seed)
+    if start_step and "sampler_state" in record:  # the window sampler continues where it was
+        rng.bit_generator.state = record["sampler_state"]
     t0 = time.perf_counter() - record.get("seconds", 0.0)
     model.train()
     K = model.cfg.context
@@ -186,8 +188,10 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
             progress(step + 1, loss_value)
         if (step + 1) % cfg.checkpoint_every == 0 or step + 1 == cfg.steps:
             record.update(step=step + 1, seconds=time.perf_counter() - t0,
-                          samples=(step + 1) * cfg.batch_size)
+                          samples=(step + 1) * cfg.batch_size,
+                          sampler_state=rng.bit_generator.state)
             save_checkpoint(out, model, opt, record)
-    record.update(step=cfg.steps, seconds=time.perf_counter() - t0, final_loss=loss_value)
+    record.update(step=cfg.steps, seconds=time.perf_counter() - t0, final_loss=loss_value,
+                  sampler_state=rng.bit_generator.state)
     save_checkpoint(out, model, opt, record)
     return record
