@@ -145,24 +145,45 @@ def test_cli_run_json_and_gif(tmp_path):
     gif = tmp_path / "run.gif"
     proc = run_sgdt("run", str(problem), "--planner", "fast-downward-opt", "--json", "--gif",
                     str(gif))
-    assert proc.returncode in (0, 1), proc.stderr
+    assert proc.returncode == 0, proc.stderr  # the shipped checkpoint stacks this one
     out = json.loads(proc.stdout)
-    assert set(out) >= {"plan", "replans", "subgoal_rate", "success", "steps", "seconds"}
-    assert (proc.returncode == 0) == out["success"]
-    assert gif.stat().st_size > 10_000
+    assert out["success"] is True and out["subgoal_rate"] == 1.0 and out["replans"] == 0
+    assert len(out["plan"]) == 10 and 10 < out["steps"] < 200
+    plan = tmp_path / "g.plan"
+    plan.write_text("\n".join(out["plan"]) + "\n")
+    check = run_sgdt("validate", str(domain_path("sandwich-making")), str(problem), str(plan),
+                     "--optimal")
+    assert check.returncode == 0, check.stdout
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.format == "GIF" and im.n_frames > 10
 
 
 def test_cli_evaluate_writes_table2(tmp_path):
+    from sgdt.gcdt.rollout import run_gcdt
+    from sgdt.gcdt.train import load_model
     from sgdt.pipeline import default_checkpoint
+    from sgdt.sim.env import CollabEnv
 
     proc = run_sgdt("evaluate", "sandwich", "--checkpoint", str(default_checkpoint()), "--items",
-                    "5", "--episodes", "2", "--out", str(tmp_path))
+                    "5", "--episodes", "2", "--seed", "10007", "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     report = json.loads((tmp_path / "gcdt-sandwich-5.json").read_text())
     (col,) = report["columns"]
-    assert set(col) >= {"subgoal_rate", "subgoal_rate_ci95", "success_rate", "success_ci95",
-                        "mean_steps"}
-    assert "95.33" in (tmp_path / "gcdt-sandwich-5.md").read_text()
+    # the same episodes run here, one by one, give the report's figures
+    env, model = CollabEnv(task="sandwich", items=5), load_model(default_checkpoint())
+    runs = [run_gcdt(env, model, seed=s) for s in (10007, 10008)]
+    env.close()
+    assert [(e["seed"], e["success"], e["steps"]) for e in col["episodes"]] == \
+        [(s, r["success"], r["steps"]) for s, r in zip((10007, 10008), runs)]
+    assert col["success_rate"] == 50.0 * sum(r["success"] for r in runs)
+    assert col["mean_steps"] == pytest.approx(sum(r["steps"] for r in runs) / 2)
+    assert col["subgoal_rate"] == pytest.approx(50.0 * sum(r["subgoal_rate"] for r in runs))
+    lo, hi = col["success_ci95"]
+    assert lo <= col["success_rate"] <= hi
+    md = (tmp_path / "gcdt-sandwich-5.md").read_text()
+    assert f"{col['success_rate']:.1f} %" in md and "95.33" in md
 
 
 def test_cli_collect_and_bad_checkpoint(tmp_path, monkeypatch):
