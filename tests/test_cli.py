@@ -145,3 +145,32 @@ def test_help_and_validate_import_no_heavy_module():
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "VALID" in proc.stdout and proc.stdout.strip().endswith("LOADED []"), proc.stdout
+
+
+DURATIVE_DOMAIN = """(define (domain timed)
+  (:requirements :strips :durative-actions)
+  (:predicates (p) (q))
+  (:durative-action a :parameters () :duration (= ?duration 1)
+    :condition (at start (p)) :effect (at end (q))))
+"""
+
+
+def test_unsupported_pddl_exits_5_naming_the_file(tmp_path):
+    domain, problem, plan = tmp_path / "timed.pddl", tmp_path / "p.pddl", tmp_path / "p.plan"
+    domain.write_text(DURATIVE_DOMAIN)
+    problem.write_text("(define (problem x) (:domain timed) (:init (p)) (:goal (q)))\n")
+    plan.write_text("(a)\n")
+    proc = run_sgdt("validate", str(domain), str(problem), str(plan))
+    assert proc.returncode == 5, proc.stderr
+    assert proc.stderr.startswith(f"sgdt: {domain}: ") and "continuous time" in proc.stderr
+    assert "Traceback" not in proc.stderr and "Warning" not in proc.stderr
+    proc = run_sgdt("plan", str(domain), str(problem), "--planner", "fast-downward-opt")
+    assert proc.returncode == 5 and "does not support" in proc.stderr
+
+
+def test_planner_timeout_exits_4(ipc_paths):
+    domain, problem = ipc_paths("depots", 3)
+    proc = run_sgdt("plan", str(domain), str(problem), "--planner", "fast-downward-opt",
+                    "--timeout", "0.05")
+    assert proc.returncode == 4, proc.stderr
+    assert "found no plan within 0.05 s" in proc.stderr and "Traceback" not in proc.stderr

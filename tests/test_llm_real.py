@@ -69,6 +69,8 @@ def test_greedy_generation_repeats_and_prefix_cache_is_reused():
 def test_state_decoding_gives_executable_drafts_on_grocery():
     task = _task(generate("grocery", seed=1))
     result = plan_with_llm(task, PlannerConfig(decoding="state", max_replans=1))
+    # the model's own plan on the first attempt (the fallback would also be valid, length 12)
+    assert result.source == "llm" and result.replans == 0 and result.first_attempt_correct
     assert result.valid and len(result.plan) == 12
     for attempt in result.attempts:
         if attempt.text:
@@ -97,9 +99,11 @@ def test_cli_llm_json_fields(tmp_path):
     assert set(out) >= {"plan", "valid", "optimal_length", "source", "replans", "attempts",
                         "seconds"}
     assert out["valid"] and out["optimal_length"] == 12 and len(out["plan"]) == 12
-    assert out["source"] in ("llm", "fallback")
-    assert out["replans"] == len(out["attempts"]) - 1 or out["source"] == "fallback"
-    assert all(set(a) >= {"text", "valid", "reason"} for a in out["attempts"])
+    assert out["source"] == "llm" and out["replans"] == 0 and len(out["attempts"]) == 1
+    (attempt,) = out["attempts"]
+    assert attempt["valid"] and attempt["reason"] == "valid and optimal"
+    assert attempt["text"].split() == " ".join(out["plan"]).split()
+    assert out["adapter"] and out["adapter"].endswith("adapter.gguf")
 
 
 @pytest.mark.parametrize("content,message", [

@@ -72,9 +72,19 @@ def _plain(node) -> str:
 
 
 def simulator(task: "Task"):
-    """unified-planning's sequential simulator for the task (checks skipped: we pre-check)."""
+    """unified-planning's sequential simulator for the task (checks skipped: we pre-check).
+    A problem it cannot simulate (durative actions, processes, ...) is UnsupportedError."""
     from unified_planning.engines.sequential_simulator import UPSequentialSimulator
 
+    from sgdt.errors import UnsupportedError
+
+    kind = task.problem.kind
+    supported = UPSequentialSimulator.supported_kind()
+    missing = sorted(set(kind.features) - set(supported.features))
+    if missing:
+        raise UnsupportedError("sgdt validates sequential (classical) plans; this problem needs "
+                               + ", ".join(f.lower().replace("_", " ") for f in missing),
+                               source=task.domain_source)
     return UPSequentialSimulator(task.problem, error_on_failed_checks=False)
 
 
