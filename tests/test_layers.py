@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parent.parent / "src" / "sgdt"
-HELPERS = {"sgdt.errors", "sgdt.io", "sgdt.data"}
+HELPERS = {"sgdt.errors", "sgdt.io", "sgdt.data", "sgdt.parallel"}
 # What each layer may import besides itself and the helpers.
 ALLOWED = {
     "helpers": set(),

@@ -125,7 +125,7 @@ def plan(
     timeout: float = typer.Option(60.0, help="Seconds for Fast Downward."),
     fmt: Format = typer.Option(Format.verbs, "--format", help="verbs or pddl."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
-    decoding: Decoding = typer.Option(Decoding.state, help="LLM decoding: free, grammar, state."),
+    decoding: Decoding = typer.Option(Decoding.free, help="LLM decoding: free, grammar, state."),
     model: Optional[str] = typer.Option(None, help="GGUF file (default: $SGDT_MODEL or the "
                                                    "embedded Gemma 3 270M)."),
     adapter: Optional[str] = typer.Option(None, help="LoRA adapter GGUF (or folder) for the LLM; "
@@ -486,7 +486,7 @@ def run(
     domain: Optional[str] = typer.Option(None, help="PDDL domain (default: the shipped domain "
                                                     "named by the problem)."),
     planner: str = typer.Option("llm", help="llm or fast-downward-opt."),
-    decoding: Decoding = typer.Option(Decoding.state, help="LLM decoding: free, grammar, state."),
+    decoding: Decoding = typer.Option(Decoding.free, help="LLM decoding: free, grammar, state."),
     model: Optional[str] = typer.Option(None, help="GGUF file for the LLM planner."),
     adapter: Optional[str] = typer.Option(None, help="LoRA adapter GGUF (or folder) for the LLM; "
                                                      "default: the shipped one on the embedded "
@@ -523,7 +523,12 @@ def _print_result(result, as_json: bool, gif) -> None:
         _out(json.dumps(data))
         return
     _out(f"problem   {result.problem}")
-    _out(f"plan      {len(result.plan)} subgoals from {result.source}, {result.replans} "
+    how = ""
+    if result.planner.get("decoding"):
+        adapter = result.planner.get("adapter")
+        how = (f" ({result.planner['decoding']} decoding"
+               f"{', adapter ' + Path(adapter).parent.name if adapter else ', no adapter'})")
+    _out(f"plan      {len(result.plan)} subgoals from {result.source}{how}, {result.replans} "
          f"replan(s), {result.timings['plan_seconds']:.1f} s")
     for k, (line, o) in enumerate(zip(result.plan, result.outcomes), 1):
         mark = "reached" if o["reached"] else "missed"

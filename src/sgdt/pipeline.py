@@ -57,7 +57,7 @@ def default_checkpoint(task: str = "sandwich") -> Path:
 def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str] = None,
                      adapter: Optional[str] = None,
                      checkpoint: Optional[Union[str, Path]] = None,
-                     guidance: Optional[str] = None, decoding: str = "state",
+                     guidance: Optional[str] = None, decoding: str = "free",
                      planner: str = "llm", domain: Optional[Union[str, Path]] = None,
                      render: bool = False, seed: int = 0, max_replans: int = 5) -> Result:
     """Plan ``problem`` (a PDDL path or text, or a TaskSpec from the generator), check that

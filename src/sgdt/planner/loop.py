@@ -32,8 +32,9 @@ AskGuidance = Callable[[int, str], Optional[str]]
 class PlannerConfig:
     """Settings of the LLM planner; each field's docstring is its help text."""
 
-    decoding: str = "state"
-    """free, grammar or state (see the module docstring)."""
+    decoding: str = "free"
+    """free, grammar or state (see the module docstring). Free suits the shipped adapter and
+    any capable model; the base 270M model alone needs state decoding."""
     model: Optional[str] = None
     """GGUF path; default $SGDT_MODEL, else the embedded Gemma 3 270M."""
     adapter: Optional[str] = None
@@ -77,7 +78,7 @@ class PlanResult:
     attempts: list[Attempt]
     seconds: float
     model: str = ""
-    decoding: str = "state"
+    decoding: str = "free"
     adapter: Optional[str] = None
     extra: dict = field(default_factory=dict)
 
@@ -213,9 +214,9 @@ def _warm_shared_prefix(llm, prompt: str, task: "Task") -> None:
     warm = getattr(llm, "warm_prefix", None)
     if warm is None:
         return
-    from sgdt.symbolic.problems import strip_layout
+    from sgdt.planner.prompts import prompt_problem
 
-    at = prompt.find(strip_layout(task.problem_text).strip())
+    at = prompt.find(prompt_problem(task))
     if at > 0:
         warm(prompt[:at])
 

@@ -39,10 +39,42 @@ def action_formats(task: "Task") -> str:
 
 
 def task_context(task: "Task", folder: Path | None = None) -> str:
-    """The task-specific context for the task's domain, or the default one."""
+    """The task-specific context for the task's domain, or the default one, with ``$order``
+    filled from the problem's facts (see :func:`order_digest`)."""
     root = (folder or data_dir("prompts")) / "context"
     path = root / f"{_domain_name(task)}.txt"
-    return (path if path.is_file() else root / "default.txt").read_text(encoding="utf-8").strip()
+    text = (path if path.is_file() else root / "default.txt").read_text(encoding="utf-8").strip()
+    if "$order" in text:
+        text = Template(text).safe_substitute(order=order_digest(task))
+    return text
+
+
+# The ordering predicate of each domain: (item, predecessor) pairs that chain from a start
+# object (the board, the bin) through every item. A 270M model fails when one token needs two
+# look-ups (which item is next, and whose it is), so the context spells the chain out with the
+# owner of each item; the facts stay in the problem, and the validator still checks the plan.
+ORDER_PREDICATES = {"sandwich-making": "next-item", "grocery-packing": "after"}
+
+
+def order_digest(task: "Task") -> str:
+    """``robot: item`` pairs in the order the problem's chain facts give, e.g.
+    ``dave: bread_slice1, chad: cheese, ...``; empty when the problem has no such chain."""
+    facts: dict[str, list[tuple[str, ...]]] = {}
+    for fluent, value in task.problem.explicit_initial_values.items():
+        if value.is_true():
+            facts.setdefault(fluent.fluent().name.lower(), []).append(
+                tuple(str(a) for a in fluent.args))
+    pairs = facts.get(ORDER_PREDICATES.get(_domain_name(task).lower(), ""), [])
+    owner = {item: robot for item, robot in facts.get("belongs-to", [])}
+    successor = {before: item for item, before in pairs}
+    starts = set(successor) - {item for item, _ in pairs}
+    if len(starts) != 1 or len(successor) != len(pairs):
+        return ""  # not one simple chain: say nothing rather than something wrong
+    order, current = [], starts.pop()
+    while current in successor and len(order) <= len(pairs):
+        current = successor[current]
+        order.append(f"{owner[current]}: {current}" if current in owner else current)
+    return ", ".join(order)
 
 
 def _domain_name(task: "Task") -> str:
@@ -51,13 +83,19 @@ def _domain_name(task: "Task") -> str:
     return problem_domain_name(task.problem_text) or ""
 
 
+def prompt_problem(task: "Task") -> str:
+    """The problem as the prompt shows it: without comment lines (the generator's layout and
+    recipe notes), so a generated problem reads like a hand-written one; the context carries
+    what the model needs from them."""
+    lines = [line for line in task.problem_text.splitlines() if not line.lstrip().startswith(";")]
+    return "\n".join(lines).strip()
+
+
 def planning_messages(task: "Task", guidance: str | None = None, folder: Path | None = None
                       ) -> tuple[str, str]:
     """(system, user) texts of the first planning prompt."""
-    from sgdt.symbolic.problems import strip_layout
-
     user = render("plan.txt", folder, domain=task.domain_text.strip(),
-                  problem=strip_layout(task.problem_text).strip(), context=task_context(task, folder),
+                  problem=prompt_problem(task), context=task_context(task, folder),
                   formats=action_formats(task),
                   guidance=f"OPERATOR GUIDANCE: {guidance}\n" if guidance else "")
     return template("system.txt", folder).strip(), user.rstrip() + "\n"
