@@ -161,3 +161,62 @@ def test_unsolvable_problem_reports_without_calling_the_llm(task):
     with pytest.raises(UnsolvableError, match="no plan exists"):
         plan_with_llm(broken, PlannerConfig(decoding="free"), llm=llm)
     assert llm.prompts == []
+
+
+def test_max_replans_zero_means_one_attempt_then_the_fallback(task, spec):
+    llm = ScriptedLLM(["\n".join(canonical_plan(spec)[:-2])])  # stops two steps short
+    result = plan_with_llm(task, PlannerConfig(decoding="free", max_replans=0), llm=llm)
+    assert len(llm.prompts) == 1 and len(result.attempts) == 1
+    assert result.source == "fallback" and result.replans == 0
+    assert result.valid and len(result.plan) == result.optimal_length == len(canonical_plan(spec))
+    assert "goal" in result.attempts[0].reason
+
+
+def _options(grammar: str) -> list[str]:
+    return sorted(o.strip().strip('"') for o in
+                  grammar.split("(", 1)[1].rsplit(")", 1)[0].split(" | "))
+
+
+def test_state_decoding_backs_out_of_a_dead_end(task, spec):
+    """A chooser that first fills both grippers with foods from the top of the recipe: neither
+    can be put, a dead end; the decoder pops back, refuses that choice, and still reaches the
+    goal, with every attempt executable."""
+    top = list(reversed(spec.order))
+
+    class Greedy(ScriptedLLM):
+        def complete(self, prompt, grammar=None, **kwargs):
+            self.prompts.append(prompt)
+            opts = _options(grammar)
+            picks = [o for o in opts if o.startswith("PICK")]
+            # foods outside the recipe first (they can never be put), then the top of the stack
+            rank = lambda o: top.index(o.split()[2]) if o.split()[2] in top else -1  # noqa: E731
+            choice = min(picks, key=rank) if picks else opts[0]
+            self.answers.append(choice)
+            return Completion(choice + "\n", 1, 1, 0.0)
+
+    llm = Greedy([])
+    result = plan_with_llm(task, PlannerConfig(decoding="state", max_replans=0), llm=llm)
+    from sgdt.symbolic.validate import validate
+
+    first = result.attempts[0]
+    lines = first.text.splitlines()
+    verdict = validate(task, first.text)
+    assert verdict.valid  # reaches the goal, every step applies (longer than optimal here)
+    assert llm.answers[0].split()[2] not in spec.order  # its first choice: a food never put
+    assert lines[0] != llm.answers[0]  # that choice led to a dead end and was undone
+    assert len(llm.prompts) > len(lines)  # the model was asked again after each back-out
+
+
+def test_state_decoding_refuses_an_answer_outside_its_options(task):
+    """A completion that is none of the offered actions (only a cut-off generation can write
+    one under the choice grammar) ends the draft with a reason, never a step of it."""
+    calls = []
+
+    class Stubborn(ScriptedLLM):
+        def complete(self, prompt, grammar=None, **kwargs):
+            calls.append(prompt)
+            return Completion("PICK nobody nothing\n", 1, 1, 0.0)  # never one of the options
+
+    result = plan_with_llm(task, PlannerConfig(decoding="state", max_replans=0), llm=Stubborn([]))
+    assert result.source == "fallback" and len(calls) == 1
+    assert "not one of the applicable actions" in result.attempts[0].reason
