@@ -224,3 +224,41 @@ def test_fine_tune_from_a_checkpoint_on_another_task(tmp_path):
     proc = run_sgdt("train", str(tmp_path / "grocery"), "--init", str(base), "--no-subgoals",
                     "--steps", "2", "--out", str(tmp_path / "bad"))
     assert proc.returncode == 2 and "use_goals=True" in proc.stderr
+
+
+@pytest.mark.slow
+def test_training_learns_a_known_function_of_state_and_goal(tmp_path, monkeypatch):
+    """Toy episodes whose action is a fixed function of the state and the subgoal
+    (a = tools(s) + 0.25 tanh(2 (g - tools(s)))): training drives the loss far below its start
+    and the trained model's actions on unseen episodes come within a tolerance of the function
+    (predicting no motion is off by 0.5 on average in the model's units)."""
+    import sgdt.gcdt.dataset as dataset
+    from sgdt.gcdt.dataset import Trajectories
+    from sgdt.gcdt.train import TrainConfig, _windows, load_model, train
+
+    def episodes(seed, n, length=30):
+        rng = np.random.default_rng(seed)
+        S, G, A, R = [], [], [], []
+        for _ in range(n):
+            s = rng.uniform(-0.5, 0.5, (length, 13)).astype(np.float32)
+            g = rng.uniform(-0.5, 0.5, (length, 6)).astype(np.float32)
+            S.append(s)
+            G.append(g)
+            A.append((s[:, :6] + 0.25 * np.tanh(2 * (g - s[:, :6]))).astype(np.float32))
+            R.append(np.linspace(5, 0, length, dtype=np.float32))
+        return Trajectories(S, G, A, R, {"sha256": "toy"})
+
+    toy = episodes(0, 40)
+    monkeypatch.setattr(dataset, "load", lambda path: toy)
+    cfg = TrainConfig(steps=150, batch_size=16, lr=1e-3, warmup=20, checkpoint_every=1000)
+    record = train(["toy"], tmp_path / "ck", cfg,
+                   GCDTConfig(n_embd=64, n_layer=2, n_head=2, dropout=0.0))
+    first = record["losses"][0][1]
+    assert record["final_loss"] < 0.1 * first
+    model = load_model(tmp_path / "ck")
+    R, S, G, A, T, _ = _windows(episodes(1, 20), model.cfg.context, model.cfg,
+                                np.random.default_rng(5), 256)
+    with torch.no_grad():
+        pred, _ = model(R, S, G, A, T)
+    error = (pred[:, -1] - A[:, -1]).abs().mean().item()
+    assert A[:, -1].abs().mean().item() > 0.4 and error < 0.15
