@@ -51,9 +51,17 @@ def test_choice_grammar_constrains_the_real_model():
 def test_greedy_generation_repeats_and_prefix_cache_is_reused():
     llm = load_llm()
     prompt = llm.render("You plan robot actions.", ["List three fruits."])
+    # the same computation repeats exactly: from an empty cache twice, and from the cache once
+    # it holds the prompt (llama.cpp's batched and one-token evaluations of the last prompt
+    # token may differ in the last bits, which can flip a near tie, so those two are not
+    # compared)
+    llm.llama.reset()
     a = llm.complete(prompt, max_tokens=12)
+    llm.llama.reset()
     b = llm.complete(prompt, max_tokens=12)
     assert a.text == b.text and a.completion_tokens > 0
+    again = [llm.complete(prompt, max_tokens=12).text for _ in range(2)]
+    assert again[0] == again[1]
     longer = prompt + a.text + "\nAnd three vegetables:"
     evaluated = []
     real_eval = llm.llama.eval
