@@ -59,11 +59,7 @@ ORDER_PREDICATES = {"sandwich-making": "next-item", "grocery-packing": "after"}
 def order_digest(task: "Task") -> str:
     """``robot: item`` pairs in the order the problem's chain facts give, e.g.
     ``dave: bread_slice1, chad: cheese, ...``; empty when the problem has no such chain."""
-    facts: dict[str, list[tuple[str, ...]]] = {}
-    for fluent, value in task.problem.explicit_initial_values.items():
-        if value.is_true():
-            facts.setdefault(fluent.fluent().name.lower(), []).append(
-                tuple(str(a) for a in fluent.args))
+    facts = task.initial_facts()
     pairs = facts.get(ORDER_PREDICATES.get(_domain_name(task).lower(), ""), [])
     owner = {item: robot for item, robot in facts.get("belongs-to", [])}
     successor = {before: item for item, before in pairs}

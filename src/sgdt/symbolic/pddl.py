@@ -83,6 +83,16 @@ class Task:
         """The object called ``name`` (case-insensitive), or None."""
         return self._lookup("objects", name)
 
+    def initial_facts(self) -> dict[str, list[tuple[str, ...]]]:
+        """The true facts of the initial state: predicate -> argument tuples (unified-planning
+        lower-cases every name)."""
+        facts: dict[str, list[tuple[str, ...]]] = {}
+        for fluent, value in self.problem.explicit_initial_values.items():
+            if value.is_true():
+                facts.setdefault(fluent.fluent().name, []).append(
+                    tuple(str(a) for a in fluent.args))
+        return facts
+
     def _lookup(self, kind: str, name: str):
         if kind not in self._names:
             items = self.problem.actions if kind == "actions" else self.problem.all_objects

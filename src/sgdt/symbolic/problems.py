@@ -285,11 +285,7 @@ def spec_from_task(task) -> TaskSpec:
     laid on its owner's side in order."""
     if _SPEC.search(task.problem_text):
         return spec_from_pddl(task.problem_text, task.problem_source)
-    facts: dict[str, list[tuple[str, ...]]] = {}
-    for fluent, value in task.problem.explicit_initial_values.items():
-        if value.is_true():
-            facts.setdefault(fluent.fluent().name, []).append(
-                tuple(str(a).lower() for a in fluent.args))
+    facts = task.initial_facts()
     owners = {obj: robot for obj, robot in facts.get("belongs-to", [])}
     domain = (task.problem_text and re.search(r":domain\s+([^\s()]+)", task.problem_text,
                                               re.IGNORECASE))
