@@ -63,22 +63,17 @@ class Folder:
     path: str
     sha256: str
     files: Optional[dict] = None  # name -> bytes; None: read ``path`` where the job runs
-    single: bool = False  # ``path`` is one file, not a folder
 
     @classmethod
     def of(cls, path: str | os.PathLike, with_files: bool) -> "Folder":
         root = Path(path)
-        if root.is_file():
-            names, root_dir = [root.name], root.parent
-        else:
-            names = sorted(p.name for p in root.iterdir() if p.is_file()) if root.is_dir() else []
-            root_dir = root
+        names = sorted(p.name for p in root.iterdir() if p.is_file()) if root.is_dir() else []
         digest, files = hashlib.sha256(), {}
         for name in names:
-            data = (root_dir / name).read_bytes()
+            data = (root / name).read_bytes()
             digest.update(name.encode() + b"\0" + hashlib.sha256(data).digest())
             files[name] = data
-        return cls(str(path), digest.hexdigest(), files if with_files else None, root.is_file())
+        return cls(str(path), digest.hexdigest(), files if with_files else None)
 
     def local(self) -> Path:
         """A path to the folder on this node: the original, or a copy written from the bytes
@@ -92,7 +87,7 @@ class Folder:
         for name, data in self.files.items():
             if not (target / name).is_file():
                 atomic_write_bytes(target / name, data)
-        return target / Path(self.path).name if self.single else target
+        return target
 
 
 def run_jobs(fn: Job, jobs: Sequence, shared: Any = None, backend: Backend = Backend(),
@@ -112,24 +107,23 @@ def run_jobs(fn: Job, jobs: Sequence, shared: Any = None, backend: Backend = Bac
 
 
 class one_thread:
-    """torch at one thread for the block (restored after), as in every worker."""
+    """torch at one thread for the block (restored after), as in every worker. Only the
+    thread count of an imported torch is touched: the caller's environment stays as it was
+    (the callers import torch before their jobs run)."""
 
     def __enter__(self):
         import sys
 
         torch = sys.modules.get("torch")
         self.before = torch.get_num_threads() if torch else None
-        os.environ.update(ONE_THREAD)  # read by torch if it is imported inside the block
-        if torch:
-            torch.set_num_threads(1)
+        _torch_one_thread()
         return self
 
     def __exit__(self, *exc) -> None:
         import sys
 
-        torch = sys.modules.get("torch")
-        if torch and self.before:
-            torch.set_num_threads(self.before)
+        if self.before:
+            sys.modules["torch"].set_num_threads(self.before)
 
 
 # ---- local processes ---------------------------------------------------------------------
