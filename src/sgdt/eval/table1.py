@@ -111,13 +111,13 @@ def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list
     step = (lambda: progress("{} {} {} seed {}".format(*next(done)[1:]))) if progress else None
     shared = (model, max_replans, 1 if backend.parallel else None)
     out = run_jobs(plan_problem, jobs, shared, backend, step)
-    rows, runs = [], [run for _, run in out]
-    for label in dict.fromkeys(j[1] for j in jobs):
-        for d in decodings:
-            for t in tasks:
-                mine = [(r, run) for (r, run), j in zip(out, jobs) if j[1:4] == (label, d, t)]
-                followed = [run["followed"] for _, run in mine if run["followed"] is not None]
-                rows.append(_row(t, d, label, [r for r, _ in mine], followed))
+    groups: dict[tuple, list] = {}  # (adapter, decoding, task) -> its results, in job order
+    for item, job in zip(out, jobs):
+        groups.setdefault(job[1:4], []).append(item)
+    rows = [_row(t, d, label, [r for r, _ in mine],
+                 [run["followed"] for _, run in mine if run["followed"] is not None])
+            for (label, d, t), mine in groups.items()]
+    runs = [run for _, run in out]
     return {"models": names, "model_path": str(resolve_model(model)),
             "problems_per_task": problems, "seed": seed, "max_replans": max_replans,
             "machine": f"{platform.machine()}, {os.cpu_count() or 1} cores, CPU only",
