@@ -186,6 +186,64 @@ def test_cli_evaluate_writes_table2(tmp_path):
     assert f"{col['success_rate']:.1f} %" in md and "95.33" in md
 
 
+def test_rtg_modes_set_what_the_model_is_fed(tmp_path):
+    """The return-to-go ablation: the token the model sees is α·L lowered by the rules (paper),
+    α·L throughout (constant) or 0 throughout (zero); the CLI names the report by the mode."""
+    from sgdt.gcdt.rollout import InferenceReward, run_gcdt
+    from sgdt.gcdt.train import load_model
+    from sgdt.pipeline import default_checkpoint
+    from sgdt.sim.env import CollabEnv
+
+    model = load_model(default_checkpoint())
+    seen: list = []
+
+    class Spy:
+        cfg = model.cfg
+
+        def __call__(self, R, *rest):
+            seen.append(float(R[0, -1, 0]))
+            return model(R, *rest)
+
+    env = CollabEnv(task="sandwich", items=5)
+    step, infos = env.step, []
+
+    def spy_step(action):
+        out = step(action)
+        infos.append((out[4]["d"], out[4]["subgoal_index"]))
+        return out
+
+    env.step = spy_step
+    env.reset(seed=10007)
+    L = len(env.subgoals)
+    for mode, value in (("constant", L), ("zero", 0.0)):
+        seen.clear()
+        report = run_gcdt(env, Spy(), seed=10007, rtg_mode=mode)
+        assert seen == [value] * report["steps"], mode
+    # paper: the rules, replayed on the distances the env reported, lower the token step by
+    # step and start afresh at each new subgoal
+    seen.clear()
+    infos.clear()
+    run_gcdt(env, Spy(), seed=10007, rtg_mode="paper")
+    env.close()
+    rule, rtg, k, expected = InferenceReward(), float(L), 0, []
+    for d, index in infos:
+        expected.append(rtg)
+        rtg -= rule.step(d)
+        if index != k:
+            rule.new_subgoal()
+            k = index
+    assert seen == pytest.approx(expected, abs=1e-5) and len(set(seen)) > 10
+    with pytest.raises(ValueError, match="rtg_mode"):
+        run_gcdt(env, model, rtg_mode="half")
+    proc = run_sgdt("evaluate", "sandwich", "--checkpoint", str(default_checkpoint()), "--items",
+                    "5", "--episodes", "1", "--seed", "10007", "--rtg", "zero", "--out",
+                    str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads((tmp_path / "gcdt-sandwich-5-rtg-zero.json").read_text())
+    assert report["rtg"] == "zero"
+    assert "return-to-go token is zeroed" in (tmp_path / "gcdt-sandwich-5-rtg-zero.md").read_text()
+
+
 def test_cli_collect_and_bad_checkpoint(tmp_path, monkeypatch):
     proc = run_sgdt("collect", "grocery", "--episodes", "2", "--seed", "3", "--noise", "0.0",
                     "--out", str(tmp_path / "d"), "--workers", "1")

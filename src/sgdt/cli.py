@@ -23,6 +23,12 @@ class Task(str, Enum):
     grocery = "grocery"
 
 
+class Rtg(str, Enum):
+    paper = "paper"
+    constant = "constant"
+    zero = "zero"
+
+
 class Format(str, Enum):
     verbs = "verbs"
     pddl = "pddl"
@@ -459,6 +465,9 @@ def evaluate(
                                 "the backend or the number of workers."),
     backend: str = typer.Option("local", help=BACKEND_HELP),
     address: Optional[str] = typer.Option(None, help=ADDRESS_HELP),
+    rtg: Rtg = typer.Option(Rtg.paper, help="What the return-to-go token carries: paper (lowered "
+                            "by the inference-stage rules), constant (never lowered) or zero (an "
+                            "ablation)."),
 ) -> None:
     """Table 2: the paper's metric, physical success, trajectory length, 95 % intervals."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
@@ -474,7 +483,7 @@ def evaluate(
                   TimeElapsedColumn()) as bar:
         job = bar.add_task("eval", total=episodes * len(checkpoint))
         report = run([str(c) for c in checkpoint], task.value, n_items, episodes, seed,
-                     progress=lambda: bar.advance(job), backend=where)
+                     progress=lambda: bar.advance(job), backend=where, rtg=rtg.value)
     js, md = write(report, out)
     _out(to_markdown(report))
     _out(f"wrote {js} and {md}")

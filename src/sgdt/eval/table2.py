@@ -41,14 +41,14 @@ def gcdt_episode(shared: tuple, seed: int) -> dict:
     from sgdt.gcdt.train import load_model
     from sgdt.sim.env import CollabEnv
 
-    folder, task, items = shared
+    folder, task, items, rtg_mode = shared
     key = (folder.sha256, task, items)
     if _worker.get("key") != key:
         if "env" in _worker:
             _worker["env"].close()
         _worker.update(key=key, model=load_model(folder.local()),
                        env=CollabEnv(task=task, items=items))
-    return run_gcdt(_worker["env"], _worker["model"], seed=seed)
+    return run_gcdt(_worker["env"], _worker["model"], seed=seed, rtg_mode=rtg_mode)
 
 
 def close_worker() -> None:
@@ -59,10 +59,11 @@ def close_worker() -> None:
 
 
 def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed: int,
-             progress=None, workers: int = 1, backend=None) -> dict:
+             progress=None, workers: int = 1, backend=None, rtg: str = "paper") -> dict:
     """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1), each a job of
     ``backend`` (default: ``workers`` local processes); one torch thread per episode on every
-    backend, so the figures do not depend on where the episodes ran."""
+    backend, so the figures do not depend on where the episodes ran. ``rtg``: what the
+    return-to-go token carries (see :func:`sgdt.gcdt.rollout.run_gcdt`)."""
     from sgdt.gcdt.train import load_model
     from sgdt.parallel import Backend, Folder, run_jobs
 
@@ -73,7 +74,7 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
         model = load_model(ck)  # checks the checkpoint before any worker starts
         folder = Folder.of(ck, with_files=backend.kind == "ray")
         try:
-            runs = run_jobs(gcdt_episode, seeds, (folder, task, items), backend, progress)
+            runs = run_jobs(gcdt_episode, seeds, (folder, task, items, rtg), backend, progress)
         finally:
             close_worker()
         rate, rate_ci = mean_ci([100 * r["subgoal_rate"] for r in runs])
@@ -88,7 +89,7 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
                         "inference_ms_per_step": statistics.fmean(
                             r["inference_ms_per_step"] for r in runs)})
     return {"task": task, "items": items, "episodes": episodes, "seeds": [seed, seed + episodes - 1],
-            "columns": columns, "paper": PAPER.get(items) if task == "sandwich" else None}
+            "rtg": rtg, "columns": columns, "paper": PAPER.get(items) if task == "sandwich" else None}
 
 
 def _episode_row(seed: int, run: dict) -> dict:
@@ -105,6 +106,9 @@ def to_markdown(report: dict) -> str:
              "subgoals in the plan; physical success as RoCo judges it. 95 % intervals.", "",
              "| checkpoint | subgoals | success rate (paper's metric) | physical success | mean "
              "steps |", "|---|---|---|---|---|"]
+    if report.get("rtg", "paper") != "paper":
+        what = {"constant": "held at α·L (the rules never lower it)", "zero": "zeroed"}
+        lines[2:2] = [f"Ablation: the return-to-go token is {what[report['rtg']]}.", ""]
     paper = report.get("paper")
     if paper:
         lines.append(f"| paper, with subgoals | yes | {paper['with']:.2f} % | - | {paper['length']} |")
@@ -121,5 +125,7 @@ def to_markdown(report: dict) -> str:
 def write(report: dict, out: Path) -> tuple[Path, Path]:
     from sgdt.io import write_report_files
 
-    return write_report_files(out, f"gcdt-{report['task']}-{report['items']}", report,
+    mode = report.get("rtg", "paper")
+    name = f"gcdt-{report['task']}-{report['items']}" + ("" if mode == "paper" else f"-rtg-{mode}")
+    return write_report_files(out, name, report,
                               to_markdown(report))

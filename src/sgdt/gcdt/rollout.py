@@ -45,18 +45,26 @@ class InferenceReward:
         return r
 
 
+RTG_MODES = ("paper", "constant", "zero")
+
+
 def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None = None,
-             record: bool = False) -> dict:
-    """One episode driven by the model; the env's constraint checker vets every action."""
+             record: bool = False, rtg_mode: str = "paper") -> dict:
+    """One episode driven by the model; the env's constraint checker vets every action.
+
+    ``rtg_mode`` says what the return-to-go token carries (an ablation): ``paper``, α·L lowered
+    by the inference-stage rules; ``constant``, α·L throughout; ``zero``, 0 throughout."""
     import torch
 
+    if rtg_mode not in RTG_MODES:
+        raise ValueError(f"rtg_mode must be one of {', '.join(RTG_MODES)}, not {rtg_mode!r}")
     cfg = model.cfg
     reward = reward or InferenceReward()
     start = time.perf_counter()
     env.record = record
     obs, info = env.reset(seed=seed)
     L = len(env.subgoals)
-    rtg = reward.alpha * L
+    rtg = 0.0 if rtg_mode == "zero" else reward.alpha * L
     K = cfg.context
     R, S, G, A, T = [], [], [], [], []
     frames = [env.render()] if record else []
@@ -84,7 +92,8 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
         obs, _, terminated, truncated, info = env.step(action.astype(np.float32))
         t += 1
         r = reward.step(info["d"])
-        rtg -= r
+        if rtg_mode == "paper":
+            rtg -= r
         if info["subgoal_index"] != k_prev or terminated:
             reward.new_subgoal()
             k_prev = info["subgoal_index"]
