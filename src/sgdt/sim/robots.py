@@ -17,8 +17,8 @@ from __future__ import annotations
 import hashlib
 import math
 import re
+import threading
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -150,7 +150,7 @@ class IK:
         c, s = math.cos(arm.yaw), math.sin(arm.yaw)
         self.R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
         self.p0 = np.array(arm.base, float)
-        self.rng = np.random.default_rng(seed)
+        self.seed = seed
         self.q_home = self._home()
 
     def _home(self) -> np.ndarray:
@@ -171,9 +171,11 @@ class IK:
         down = np.array([0.0, 0.0, -1.0])
         starts = [q0 if q0 is not None else self.q_home]
         best = (starts[0], math.inf)
+        # restarts drawn afresh per call: a solve does not depend on the solves before it
+        rng = np.random.default_rng(self.seed)
         for attempt in range(restarts + 1):
             if attempt >= len(starts):
-                starts.append(self.rng.uniform(self.lo, self.hi))
+                starts.append(rng.uniform(self.lo, self.hi))
             q = np.clip(np.array(starts[attempt], float), self.lo, self.hi)
             for _ in range(iters):
                 pin.computeJointJacobians(self.model, self.data, q)
@@ -206,6 +208,13 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-@lru_cache(maxsize=None)
+_PER_THREAD = threading.local()
+
+
 def ik_for(arm: ArmSpec) -> IK:
-    return IK(arm)
+    """The IK of ``arm``, built once per thread (Pinocchio's Data is scratch space that two
+    threads must not share)."""
+    cache = _PER_THREAD.__dict__.setdefault("ik", {})
+    if arm not in cache:
+        cache[arm] = IK(arm)
+    return cache[arm]
