@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +21,7 @@ from sgdt.errors import ResourceError
 
 MODEL_ENV = "SGDT_MODEL"
 _LOADED: dict[tuple, "LLM"] = {}
+_LOAD_LOCK = threading.RLock()
 
 
 def _sha256(path: Path) -> str:
@@ -140,6 +142,9 @@ class LLM:
             self.name += f" + {adapter.path.parent.name}/{adapter.path.name}"
         self.chat_template = meta.get("tokenizer.chat_template")
         self.n_ctx = n_ctx
+        # One planning session at a time: llama.cpp's context (and its KV cache) is not
+        # thread-safe; plan_with_llm holds this for a whole plan, replans included.
+        self.lock = threading.RLock()
 
     @property
     def is_chat(self) -> bool:
@@ -186,6 +191,11 @@ class LLM:
         if n < 2 or n >= self.n_ctx:
             return 0
         if self.llama.n_tokens >= n and list(self.llama.input_ids[:n]) == tokens:
+            # Keep exactly the prefix: the problem is then always evaluated from the same
+            # token on, whatever an earlier call left in the cache (a longer match would change
+            # how the suffix is batched, and with it the last bits of the logits).
+            self.llama._ctx.kv_cache_seq_rm(-1, n, -1)  # noqa: SLF001
+            self.llama.n_tokens = n
             return n
         path = self._prefix_file(tokens)
         ctx = self.llama._ctx.ctx  # noqa: SLF001 (llama.cpp's state-file API needs the context)
@@ -289,6 +299,11 @@ def load_llm(model: str | os.PathLike | None = None, n_ctx: int = 8192, seed: in
     path = resolve_model(model)
     info = resolve_adapter(adapter, path, embedded_sha256(path))
     key = (str(path.resolve()), n_ctx, str(info.path.resolve()) if info else None, n_threads)
+    with _LOAD_LOCK:  # two threads asking at once share one load
+        return _load(key, path, n_ctx, seed, info, n_threads)
+
+
+def _load(key, path, n_ctx, seed, info, n_threads) -> LLM:
     if key not in _LOADED:
         from sgdt.planner.probe import ensure_llama_runs
 
@@ -303,7 +318,8 @@ def load_llm(model: str | os.PathLike | None = None, n_ctx: int = 8192, seed: in
 
 def unload_all() -> None:
     """Free every model this process loaded (before worker processes load their own)."""
-    _close_all()
+    with _LOAD_LOCK:
+        _close_all()
     _LOADED.clear()
 
 

@@ -12,6 +12,7 @@ Decoding modes:
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Callable, Optional
@@ -227,12 +228,11 @@ def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
     """Plan ``task`` with the LLM; replan with the validator's reason; fall back to FD.
 
     ``llm`` may be any object with ``render``, ``complete`` and ``name`` (tests pass a
-    scripted stand-in); by default the configured GGUF is loaded once per process.
+    scripted stand-in); by default the configured GGUF is loaded once per process. Safe to
+    call from several threads: calls that share a model take turns holding it, and a call's
+    result does not depend on what ran on the model before it.
     """
-    from sgdt.planner.parse import parse_llm_plan
-    from sgdt.planner.prompts import planning_messages, replan_message
     from sgdt.symbolic.solve import solve
-    from sgdt.symbolic.validate import validate_steps
 
     config = config or PlannerConfig()
     if config.decoding not in DECODINGS:
@@ -244,6 +244,18 @@ def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
         from sgdt.planner.backend import load_llm
 
         llm = load_llm(config.model, n_ctx=config.n_ctx, seed=config.seed, adapter=config.adapter)
+    with getattr(llm, "lock", None) or contextlib.nullcontext():  # one session per model
+        return _plan_session(task, config, llm, optimum, start, guidance, ask_guidance,
+                             feasibility)
+
+
+def _plan_session(task, config, llm, optimum, start, guidance, ask_guidance, feasibility
+                  ) -> PlanResult:
+    """The drafts, checks and replans of :func:`plan_with_llm`, holding the model."""
+    from sgdt.planner.parse import parse_llm_plan
+    from sgdt.planner.prompts import planning_messages, replan_message
+    from sgdt.symbolic.validate import validate_steps
+
     info = getattr(llm, "adapter", None)
     adapter = str(info.path) if info is not None else None
     system, first = planning_messages(task, guidance)
