@@ -261,7 +261,7 @@ def test_cli_collect_and_bad_checkpoint(tmp_path, monkeypatch):
     (bad / "config.json").write_text("{not json")
     proc = run_sgdt("evaluate", "grocery", "--checkpoint", str(bad), "--episodes", "1",
                     "--out", str(tmp_path))
-    assert proc.returncode == 6 and "bad config.json" in proc.stderr
+    assert proc.returncode == 6 and f"{bad / 'config.json'}: bad checkpoint config" in proc.stderr
     with pytest.raises(ResourceError):
         from sgdt.gcdt.train import load_model
 

@@ -12,6 +12,8 @@ The goal encoder sees g_t both absolutely and relative to the tools.
 
 from __future__ import annotations
 
+import math
+import os
 from dataclasses import asdict, dataclass
 
 import torch
@@ -44,6 +46,43 @@ class GCDTConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def check(self, max_bytes: int | None = None) -> None:
+        """Raise ValueError naming the first field out of range, or a model whose float32
+        weights would not fit in ``max_bytes`` (default: half this machine's memory), before
+        anything is allocated."""
+        ints = {"context": (1, 4096), "n_embd": (1, 65536), "n_layer": (1, 1024),
+                "n_head": (1, 4096), "max_timestep": (1, 1 << 20)}
+        for name, (lo, hi) in ints.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise ValueError(f"{name} must be an integer in [{lo}, {hi}], not {value!r}")
+        for name in ("dropout", "action_scale", "rtg_scale"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, not {value!r}")
+        if not 0 <= self.dropout < 1 or self.action_scale <= 0 or self.rtg_scale <= 0:
+            raise ValueError("dropout must be in [0, 1) and action_scale, rtg_scale positive")
+        if not isinstance(self.use_goals, bool):
+            raise ValueError(f"use_goals must be true or false, not {self.use_goals!r}")
+        if self.n_embd % self.n_head:
+            raise ValueError(f"n_embd ({self.n_embd}) must be a multiple of n_head "
+                             f"({self.n_head})")
+        need = 4 * self.param_estimate()
+        if max_bytes is None:
+            max_bytes = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
+        if need > max_bytes:
+            raise ValueError(f"these sizes make a model of {need / 2**30:.1f} GiB, more than "
+                             f"the {max_bytes / 2**30:.1f} GiB allowed on this machine")
+
+    def param_estimate(self) -> int:
+        """Parameters of the model these sizes build (exact for GCDT below)."""
+        C = self.n_embd
+        block = 2 * 2 * C + (3 * C * C + 3 * C) + (C * C + C) + (4 * C * C + 4 * C) \
+            + (4 * C * C + C)
+        embed = (1 + STATE_DIM + 2 * GOAL_DIM + ACTION_DIM + 4) * C + self.max_timestep * C
+        return embed + self.n_layer * block + 2 * C + (C * C + C) + (C * ACTION_DIM + ACTION_DIM)
 
 
 class CausalSelfAttention(nn.Module):

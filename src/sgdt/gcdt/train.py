@@ -99,18 +99,35 @@ def load_model(path: str | Path):
     from sgdt.gcdt.model import GCDT, GCDTConfig
 
     path = Path(path)
+    if not (path / "config.json").is_file():
+        raise ResourceError("not a checkpoint folder (no config.json)", source=str(path))
     try:
-        cfg = GCDTConfig(**json.loads((path / "config.json").read_text()))
-    except FileNotFoundError:
-        raise ResourceError("not a checkpoint folder (no config.json)", source=str(path)) from None
-    except (TypeError, ValueError) as exc:
-        raise ResourceError(f"bad config.json: {exc}", source=str(path)) from None
+        fields = json.loads((path / "config.json").read_bytes().decode("utf-8"))
+        if not isinstance(fields, dict):
+            raise ValueError(f"expected an object of sizes, found {type(fields).__name__}")
+        cfg = GCDTConfig(**fields)
+        cfg.check()  # before anything is allocated
+    except (TypeError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError included
+        raise ResourceError(f"bad checkpoint config: {exc}",
+                            source=str(path / "config.json")) from None
+    weights = path / "model.safetensors"
+    try:  # the header alone: sizes that disagree with the weights are refused unallocated
+        from safetensors import safe_open
+
+        with safe_open(str(weights), framework="pt") as f:
+            held = sum(math.prod(f.get_slice(k).get_shape()) for k in f.keys())
+    except Exception as exc:
+        raise ResourceError(f"cannot read the weights: {exc}", source=str(weights)) from None
+    if held != cfg.param_estimate():
+        raise ResourceError(f"config.json's sizes make a model of {cfg.param_estimate():,} "
+                            f"parameters; model.safetensors holds {held:,}",
+                            source=str(path / "config.json"))
     model = GCDT(cfg)
     try:
-        state = load_file(str(path / "model.safetensors"))
+        state = load_file(str(weights))
         model.load_state_dict(state)
     except Exception as exc:
-        raise ResourceError(f"cannot load model.safetensors: {exc}", source=str(path)) from None
+        raise ResourceError(f"cannot load the weights: {exc}", source=str(weights)) from None
     model.eval()
     return model
 
@@ -149,7 +166,12 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
                              "so drop --no-subgoals / --context or choose another checkpoint",
                              source=str(init))
     else:
-        model = GCDT(model_cfg or GCDTConfig())
+        model_cfg = model_cfg or GCDTConfig()
+        try:
+            model_cfg.check()
+        except ValueError as exc:
+            raise InputError(f"model sizes: {exc}") from None
+        model = GCDT(model_cfg)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay,
                             betas=(0.9, 0.95))
     start_step = record.get("step", 0)

@@ -122,10 +122,19 @@ def read_adapter(path: str | os.PathLike) -> AdapterInfo:
         f = reader.fields.get(key)
         if f is None:
             return None
-        value = f.parts[f.data[0]]
-        return bytes(value).decode("utf-8") if f.types[0] == gguf.GGUFValueType.STRING \
-            else value.tolist()[0]
+        try:
+            value = f.parts[f.data[0]]
+            return bytes(value).decode("utf-8") if f.types[0] == gguf.GGUFValueType.STRING \
+                else value.tolist()[0]
+        except (IndexError, UnicodeDecodeError, ValueError) as exc:
+            raise ResourceError(f"damaged GGUF metadata field {key} ({exc})",
+                                source=str(path)) from None
 
+    recorded = _recorded_sha256(path)
+    if recorded is not None and recorded != file_sha256(path):
+        raise ResourceError(f"the file does not match the sha256 that {path.parent.name}/"
+                            f"training.json records for it (damaged or replaced)",
+                            source=str(path))
     if field("general.type") != "adapter" or field("adapter.type") != "lora":
         raise ResourceError("not a LoRA adapter (general.type / adapter.type)", source=str(path))
     base = field("sgdt.base_sha256")
@@ -139,6 +148,22 @@ def read_adapter(path: str | os.PathLike) -> AdapterInfo:
     rank = int(min(a[0].shape))
     return AdapterInfo(path, str(base), rank, float(field("adapter.lora.alpha") or 0.0),
                        len(names), str(field("general.name") or path.stem))
+
+
+def _recorded_sha256(path: Path) -> str | None:
+    """The adapter_sha256 that distill-planner's training.json beside ``path`` records, if any
+    (a hand-made adapter without one is taken as it is)."""
+    import json
+
+    record = path.parent / "training.json"
+    if path.name != ADAPTER_FILE or not record.is_file():
+        return None
+    try:
+        value = json.loads(record.read_text()).get("adapter_sha256")
+    except (OSError, ValueError, AttributeError):
+        raise ResourceError("unreadable training.json beside the adapter",
+                            source=str(record)) from None
+    return value if isinstance(value, str) else None
 
 
 def default_adapter() -> Path | None:

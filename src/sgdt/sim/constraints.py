@@ -104,7 +104,11 @@ class ConstraintChecker:
               ) -> tuple[np.ndarray, list[str]]:
         r = self.rules
         current = np.asarray(tools, float).reshape(2, 3)
-        raw = np.asarray(action, float).reshape(-1)
+        try:
+            raw = np.asarray(action, float).reshape(-1)
+        except (TypeError, ValueError):
+            raise InputError(f"an action is 6 numbers (two tools' xyz), not "
+                             f"{type(action).__name__} {str(action)[:40]!r}") from None
         changes: list[str] = []
         if raw.shape != (6,):
             raise InputError(f"an action has 6 numbers (two tools' xyz), got {raw.size}")

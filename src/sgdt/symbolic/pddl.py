@@ -27,13 +27,20 @@ def quiet_up() -> None:
     get_environment().credits_stream = None
 
 
+MAX_TEXT_BYTES = 64 << 20
+"""The largest domain, problem or plan sgdt reads; a larger file is refused unread."""
+
+
 def read_text(source: TextOrPath, what: str = "file") -> tuple[str, str]:
     """Return ``(text, name)`` for a path, ``-`` (standard input) or literal PDDL text.
 
     A string containing ``(define`` or a newline is taken as text, anything else as a path.
     """
     if isinstance(source, str) and source == "-":
-        data = sys.stdin.buffer.read()
+        data = sys.stdin.buffer.read(MAX_TEXT_BYTES + 1)
+        if len(data) > MAX_TEXT_BYTES:
+            raise InputError(f"{what} on standard input is larger than "
+                             f"{MAX_TEXT_BYTES >> 20} MB, the most sgdt reads", source="<stdin>")
         return _decode(data, "<stdin>"), "<stdin>"
     if isinstance(source, str) and ("(define" in source.lower() or "\n" in source):
         return source, f"<{what} text>"
@@ -43,6 +50,10 @@ def read_text(source: TextOrPath, what: str = "file") -> tuple[str, str]:
     if path.is_dir():
         raise InputError(f"{what} is a directory, expected a file", source=str(path))
     try:
+        size = path.stat().st_size
+        if size > MAX_TEXT_BYTES:
+            raise InputError(f"{what} is {size / 2**20:.0f} MB, larger than the "
+                             f"{MAX_TEXT_BYTES >> 20} MB sgdt reads", source=str(path))
         data = path.read_bytes()
     except OSError as exc:
         raise InputError(f"cannot read {what}: {exc.strerror}", source=str(path)) from None

@@ -86,6 +86,8 @@ class TaskSpec:
 
 
 def _rng(seed: int) -> np.random.Generator:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"the seed must be a non-negative integer, not {seed!r}")
     return np.random.default_rng(seed)
 
 
