@@ -110,7 +110,7 @@ def test_collect_train_resume_load(tmp_path):
     model = load_model(tmp_path / "ck")
     assert model.cfg.n_embd == 32
     (tmp_path / "ck" / "model.safetensors").write_bytes(b"not a checkpoint")
-    with pytest.raises(ResourceError, match="cannot load"):
+    with pytest.raises(ResourceError, match="model.safetensors: cannot read the weights"):
         load_model(tmp_path / "ck")
     with pytest.raises(ResourceError, match="not an sgdt dataset"):
         load(tmp_path)

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import sys
@@ -12,7 +13,7 @@ from typing import List, Optional
 
 import typer
 
-from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
+from sgdt.errors import EXIT_INVALID, EXIT_OK, EXIT_RESOURCE, SgdtError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="sgdt: a symbolically-guided decision transformer for two-arm tasks.")
@@ -431,6 +432,7 @@ def train(
     init: Optional[Path] = typer.Option(None, help="Fine-tune from this checkpoint."),
     context: Optional[int] = typer.Option(None, help="Context length K (default 8; with --init, "
                                           "the checkpoint's)."),
+    checkpoint_every: int = typer.Option(500, help="Steps between checkpoints."),
 ) -> None:
     """Train the GCDT (Algorithm 1); safetensors checkpoints, resumable."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
@@ -439,7 +441,10 @@ def train(
     from sgdt.gcdt.model import GCDTConfig
     from sgdt.gcdt.train import TrainConfig, train as run
 
-    cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, seed=seed)
+    if checkpoint_every < 1:
+        raise SgdtError("--checkpoint-every must be at least 1")
+    cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, seed=seed,
+                      checkpoint_every=checkpoint_every)
     # with --init the checkpoint's architecture rules; only flags given explicitly are checked
     model_cfg = None if init and not no_subgoals and context is None else GCDTConfig(
         use_goals=not no_subgoals, context=context or 8)
@@ -572,6 +577,12 @@ def main(argv: List[str] | None = None) -> int:
     except KeyboardInterrupt:
         _err("interrupted")
         return 130
+    except OSError as exc:  # a full disk, a read-only folder, a vanished file
+        where = f"{exc.filename}: " if exc.filename else ""
+        what = {errno.ENOSPC: "no space left on the device", errno.EDQUOT: "disk quota exceeded",
+                errno.EFBIG: "file too large for this file system"}.get(exc.errno)
+        _err(f"{where}{what or exc.strerror or exc} (nothing half-written was kept)")
+        return EXIT_RESOURCE
     except typer.Abort:
         return 130
     except Exception as exc:  # click's usage errors (typer vendors click) and the unexpected

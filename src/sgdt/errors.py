@@ -2,7 +2,8 @@
 
 Exit statuses are part of the CLI contract:
   0 success / valid plan, 1 invalid plan, 2 unreadable input, 3 unsolvable problem,
-  4 timed out, 5 unsupported PDDL or engine, 6 missing or broken model / resource;
+  4 timed out, 5 unsupported PDDL or engine, 6 missing or broken model / resource, or an
+  output that cannot be written (a full disk);
   the CLI adds 70 for an internal error (a bug) and 130 for an interrupt.
 """
 

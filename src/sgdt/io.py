@@ -21,10 +21,33 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file normal permissions
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename is None:  # say which file it was
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
         raise
+
+
+def ensure_room(folder: str | os.PathLike, need: int, what: str = "the output") -> None:
+    """Refuse (ResourceError, exit 6) before writing ``need`` bytes into ``folder`` if the
+    file system has less free space, or this process may not write a file that large: some
+    writers (HDF5 through h5py) crash outright when a disk fills under them."""
+    import resource
+
+    from sgdt.errors import ResourceError
+
+    st = os.statvfs(folder)
+    free = st.f_bavail * st.f_frsize
+    limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    if limit != resource.RLIM_INFINITY and limit < need:
+        raise ResourceError(f"{what} needs about {need / 2**20:.1f} MB but this process may "
+                            f"write files of at most {limit / 2**20:.1f} MB (file too large)",
+                            source=str(folder))
+    if free < need:
+        raise ResourceError(f"no space left for {what}: it needs about {need / 2**20:.1f} MB "
+                            f"and the device has {free / 2**20:.1f} MB free",
+                            source=str(folder))
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

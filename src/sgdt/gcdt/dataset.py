@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -100,7 +101,7 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     from gymnasium import spaces
     from minari.data_collector import EpisodeBuffer
 
-    from sgdt.io import atomic_write_text
+    from sgdt.io import atomic_write_text, ensure_room
 
     out = Path(out)
     name = f"sgdt/{task}-{items}-v0"
@@ -128,21 +129,57 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     act = spaces.Box(-2.0, 2.0, (ACTION_DIM,), np.float32)
     import warnings
 
-    with minari_root(out), warnings.catch_warnings():  # Minari nags about optional fields
-        warnings.filterwarnings("ignore", category=UserWarning, module="minari")
-        dataset = minari.create_dataset_from_buffers(
-            name, buffers, observation_space=box, action_space=act,
-            algorithm_name="sgdt scripted expert (perturbed)", author="sgdt",
-            description=f"{task} {items} items")
-    meta = {"dataset_id": name, "task": task, "items": items, "seed": seed, "episodes": episodes,
+    # Written in a staging folder and moved into place complete: a run killed or out of disk
+    # while writing leaves no dataset that looks whole (a rerun clears stale staging).
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob(".staging-*"):
+        if not _alive(stale.name.rsplit("-", 1)[-1]):
+            shutil.rmtree(stale, ignore_errors=True)
+    staging = out / f".staging-{os.getpid()}"
+    raw = sum(np.asarray(r[k]).nbytes for r in runs
+              for k in ("observations", "actions", "goals", "rewards", "d", "subgoal"))
+    # HDF5 measured here: ~32 kB per episode group plus ~2x the arrays; twice that, to be safe
+    ensure_room(out, 4 * raw + 64 * 1024 * len(runs) + (1 << 20), "the dataset")
+    try:
+        with minari_root(staging), warnings.catch_warnings():  # Minari nags about extras
+            warnings.filterwarnings("ignore", category=UserWarning, module="minari")
+            dataset = minari.create_dataset_from_buffers(
+                name, buffers, observation_space=box, action_space=act,
+                algorithm_name="sgdt scripted expert (perturbed)", author="sgdt",
+                description=f"{task} {items} items")
+        meta = _meta(name, task, items, seed, episodes, noise, detour, hesitate, miss, digest,
+                     recorded, runs)
+        dataset.storage.update_metadata({"sgdt": meta})  # minari.load_dataset(...).storage
+        # the record first, the dataset last: until the dataset is in place a rerun redoes it
+        atomic_write_text(out / META, json.dumps(meta, indent=2) + "\n")
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        os.replace(staging / name, out / name)
+    except OSError as exc:  # a full disk; h5py's errors often name no file
+        raise ResourceError(f"cannot write the dataset: {exc.strerror or exc}",
+                            source=str(out)) from None
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return meta
+
+
+def _alive(pid: str) -> bool:
+    try:
+        os.kill(int(pid), 0)
+    except (ValueError, ProcessLookupError):
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _meta(name, task, items, seed, episodes, noise, detour, hesitate, miss, digest, recorded,
+          runs) -> dict:
+    return {"dataset_id": name, "task": task, "items": items, "seed": seed, "episodes": episodes,
             "noise": noise, "detour": detour, "hesitate": hesitate, "miss": miss,
             "sha256": digest.hexdigest(),
             "recorded": recorded, "kept": len(runs),
             "success_rate": sum(r["success"] for r in runs) / len(runs),
             "steps": int(sum(len(r["actions"]) for r in runs))}
-    dataset.storage.update_metadata({"sgdt": meta})  # minari.load_dataset(...).storage.metadata
-    atomic_write_text(out / META, json.dumps(meta, indent=2) + "\n")
-    return meta
 
 
 @dataclass
