@@ -87,15 +87,32 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     info = read_adapter(full.adapter)
     assert info.rank == 16 and info.tensors == 18 * 7 * 2
 
-    # Interrupted after step 3 (the last checkpoint is step 2), then resumed: same weights.
-    def stop_at_3(phase, done, total, _info):
-        if phase == "train" and done == 3:
-            raise KeyboardInterrupt
+    # `sgdt distill-planner` killed (SIGKILL) once its step-2 checkpoint is written, then
+    # resumed: the same losses and weights as the uninterrupted run.
+    import signal
+    import subprocess
+    import sys
+    import time
 
-    with pytest.raises(KeyboardInterrupt):
-        distill(DistillConfig(**TINY), tmp_path / "cut", progress=stop_at_3)
-    progress = json.loads((tmp_path / "cut" / "checkpoint" / "progress.json").read_text())
-    assert progress["step"] == 2
+    exe = str(Path(sys.executable).parent / "sgdt")
+    cli = [exe, "distill-planner", "--out", str(tmp_path / "cut"), "--tasks",
+           ",".join(TINY["tasks"]), "--problems", "2", "--seed", "0", "--steps", "6", "--lr",
+           "3e-3", "--warmup", "1", "--checkpoint-every", "2", "--guided-share", "1.0",
+           "--changed-share", "0.0"]
+    proc = subprocess.Popen(cli, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    progress_file = tmp_path / "cut" / "checkpoint" / "progress.json"
+    while True:
+        try:
+            if json.loads(progress_file.read_text())["step"] >= 2:
+                break
+        except (OSError, ValueError, KeyError):
+            pass
+        assert proc.poll() is None, "distill-planner ended before it was killed"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL
+    assert not (tmp_path / "cut" / "adapter.gguf").exists()  # nothing reads as finished
+    assert json.loads(progress_file.read_text())["step"] in (2, 4)
     with pytest.raises(InputError, match="--resume"):
         distill(DistillConfig(**TINY), tmp_path / "cut")
     resumed = distill(DistillConfig(**TINY), tmp_path / "cut", resume=True)

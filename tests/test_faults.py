@@ -1,4 +1,5 @@
-"""Fault injection: long commands killed with SIGKILL halfway, and a full disk. No half-written
+"""Fault injection: long commands killed with SIGKILL halfway, and a full disk (distill-planner's
+kill and resume is in tests/test_distill.py). No half-written
 file is ever read as complete, and a rerun (or --resume) ends where an uninterrupted run ends:
 bit for bit where the run is deterministic."""
 
@@ -78,14 +79,14 @@ def test_collect_killed_halfway_then_rerun_equals_an_uninterrupted_run(data, tmp
 
 
 def test_train_killed_after_a_checkpoint_resumes_to_the_same_weights(data, tmp_path):
-    args = ["train", data, "--steps", "300", "--batch-size", "16", "--checkpoint-every", "50",
+    args = ["train", data, "--steps", "150", "--batch-size", "16", "--checkpoint-every", "25",
             "--seed", "1"]
     _run(*args, "--out", tmp_path / "straight")
 
     def checkpointed():
         record = tmp_path / "cut" / "training.json"
         try:
-            return json.loads(record.read_text())["step"] >= 100
+            return json.loads(record.read_text())["step"] >= 50
         except (OSError, ValueError, KeyError):
             return False
 
@@ -96,7 +97,7 @@ def test_train_killed_after_a_checkpoint_resumes_to_the_same_weights(data, tmp_p
             (tmp_path / "straight" / name).read_bytes(), name
     cut, straight = (json.loads((tmp_path / d / "training.json").read_text())
                      for d in ("cut", "straight"))
-    assert cut["losses"] == straight["losses"] and cut["step"] == 300
+    assert cut["losses"] == straight["losses"] and cut["step"] == 150
 
 
 def test_evaluate_killed_halfway_leaves_no_report_and_a_rerun_equals_a_straight_one(tmp_path):
@@ -120,28 +121,6 @@ def test_evaluate_killed_halfway_leaves_no_report_and_a_rerun_equals_a_straight_
         return json.loads((d / "gcdt-sandwich-5.json").read_text())["columns"][0]["episodes"]
 
     assert episodes(out) == episodes(tmp_path / "straight")
-
-
-@pytest.mark.llm
-def test_distill_killed_after_a_checkpoint_resumes_to_the_same_adapter(tmp_path):
-    tiny = ["distill-planner", "--tasks", "sandwich-5", "--problems", "4", "--seed", "0",
-            "--steps", "4", "--rank", "2", "--checkpoint-every", "2"]
-    _run(*tiny, "--out", tmp_path / "straight")
-
-    def checkpointed():
-        try:
-            return json.loads((tmp_path / "cut" / "checkpoint" / "progress.json")
-                              .read_text())["step"] >= 2
-        except (OSError, ValueError, KeyError):
-            return False
-
-    _kill_when(tiny + ["--out", tmp_path / "cut"], checkpointed)
-    assert not (tmp_path / "cut" / "adapter.gguf").exists()
-    _run(*tiny, "--out", tmp_path / "cut", "--resume")
-    cut, straight = (json.loads((tmp_path / d / "training.json").read_text())
-                     for d in ("cut", "straight"))
-    assert cut["losses"] == straight["losses"]
-    assert cut["adapter_sha256"] == straight["adapter_sha256"]
 
 
 @pytest.fixture
