@@ -38,7 +38,18 @@ class TrainConfig:
     """torch threads (0: all cores)."""
 
 
+def lr_at(step: int, cfg: TrainConfig) -> float:
+    """Learning rate of 0-based ``step``: linear warm-up to ``cfg.lr`` over ``cfg.warmup``
+    steps, times a cosine from 1 down to 0.1 over the run."""
+    warm = min(1.0, (step + 1) / max(1, cfg.warmup))
+    cosine = 0.5 * (1 + math.cos(math.pi * min(1.0, step / max(1, cfg.steps))))
+    return cfg.lr * warm * (0.1 + 0.9 * cosine)
+
+
 def _windows(data, K: int, cfg_model, rng, batch: int):
+    """``batch`` windows of up to K steps, each ending at a random step of a random episode,
+    right-aligned and zero-padded on the left (M marks the real steps): returns-to-go, states,
+    subgoals, actions as tool displacements in model units, timesteps, mask."""
     import torch
 
     eps = rng.integers(len(data.states), size=batch)
@@ -192,8 +203,7 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
     K = model.cfg.context
     loss_value = math.nan
     for step in range(start_step, cfg.steps):
-        lr = cfg.lr * min(1.0, (step + 1) / cfg.warmup) * (
-            0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, step / max(1, cfg.steps)))))
+        lr = lr_at(step, cfg)
         for group in opt.param_groups:
             group["lr"] = lr
         R, S, G, A, T, M = _windows(data, K, model.cfg, rng, cfg.batch_size)
