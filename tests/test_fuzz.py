@@ -354,3 +354,56 @@ def test_the_shipped_adapter_reads():
 
     info = read_adapter(Path(__file__).resolve().parents[1] / "checkpoints" / "planner-lora")
     assert info.rank == 16 and info.tensors == 18 * 7 * 2
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory):
+    from sgdt.gcdt.dataset import collect
+
+    root = tmp_path_factory.mktemp("ds") / "d"
+    collect("sandwich", 5, 1, 3, 0.0, root, workers=1)
+    return root
+
+
+def _dataset_files(root: Path) -> list[Path]:
+    return sorted(p for p in root.rglob("*") if p.is_file())
+
+
+@pytest.mark.sim
+@settings(FUZZ, max_examples=25)
+@given(which=st.integers(0, 10), edit=st.sampled_from(["cut", "flip", "json"]),
+       at=st.integers(0, 10**6), bits=st.integers(1, 255))
+def test_damaged_datasets_are_refused_by_name(small_dataset, which, edit, at, bits):
+    """The HDF5 file, Minari's metadata or sgdt's side file cut, flipped or hand-edited: load
+    names the dataset, or (a flip that changes no byte it reads) loads the same steps."""
+    import shutil
+    import subprocess
+    import sys
+
+    from sgdt.gcdt.dataset import load
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / "d"
+        shutil.copytree(small_dataset, root)
+        files = _dataset_files(root)
+        target = files[which % len(files)]
+        data = bytearray(target.read_bytes())
+        if edit == "cut":
+            data = data[:at % max(1, len(data))]
+        elif edit == "flip" and data:
+            data[at % len(data)] ^= bits
+        else:
+            data = json.dumps({"sha256": bits, "items": "five", "task": None}).encode()
+        target.write_bytes(bytes(data))
+        # in a child process: a corrupt HDF5 file must not take the caller down either
+        code = ("import sys; from sgdt.gcdt.dataset import load; from sgdt.errors import "
+                "SgdtError\ntry:\n    print(load(sys.argv[1]).steps)\nexcept SgdtError as e:\n"
+                "    print('ERR', e.exit_code, e)")
+        proc = subprocess.run([sys.executable, "-c", code, str(root)], capture_output=True,
+                              text=True, timeout=120)
+        assert proc.returncode == 0, (target.name, edit, proc.stderr[-2000:])
+        out = proc.stdout.strip().splitlines()[-1]
+        if out.startswith("ERR"):
+            assert out.startswith(f"ERR {EXIT_RESOURCE} ") and str(root) in out, out
+        else:
+            assert int(out) == load(small_dataset).steps
