@@ -165,7 +165,7 @@ class ScriptedEnv:
         self.actions = []
 
     def reset(self, seed=None):
-        self.t, self.k = 0, 0
+        self.t, self.k, self.seed = 0, 0, seed
         return self._obs(), {"subgoal_index": 0, "g": self._g()}
 
     def _obs(self):
@@ -210,7 +210,11 @@ def test_rollout_feeds_the_model_its_context_and_the_env_the_waypoint():
     env.dists = dists
     report = run_gcdt(env, model, seed=1, record=True)
     assert report["steps"] == 11 and len(model.calls) == 11 and report["spec"] == "scripted"
-    assert report["seconds"] > 0 and report["inference_ms_per_step"] > 0
+    assert env.seed == 1 and env.record
+    assert 0 < report["seconds"] < 60
+    assert 0 < report["inference_ms_per_step"] * 11 <= 1000 * report["seconds"]
+    for call in model.calls:  # what the real model needs: float32 inputs, int64 timesteps
+        assert [x.dtype for x in call] == [torch.float32] * 4 + [torch.int64]
     assert len(report["frames"]) == 12  # the reset frame and one per step
     for t, (R, S, G, A, T) in enumerate(model.calls):
         n = min(t + 1, 4)
@@ -233,3 +237,25 @@ def test_rollout_feeds_the_model_its_context_and_the_env_the_waypoint():
         if t + 1 in (2, 8):
             rule.new_subgoal()
     assert [float(c[0][0, -1, 0]) for c in model.calls] == pytest.approx(want)
+
+
+def test_rollout_rtg_modes_hold_or_zero_the_token():
+    for mode, value in (("constant", 3.0), ("zero", 0.0)):
+        model = ScriptedModel(GCDTConfig(context=4))
+        run_gcdt(ScriptedEnv(), model, seed=0, rtg_mode=mode)
+        assert [float(c[0][0, -1, 0]) for c in model.calls] == [value] * 11, mode
+    with pytest.raises(ValueError, match="rtg_mode must be one of paper, constant, zero"):
+        run_gcdt(ScriptedEnv(), ScriptedModel(GCDTConfig()), rtg_mode="half")
+
+
+def test_reward_rule_edges_worked_by_hand():
+    """An unchanged distance counts as closer (2a: <=); moving away at a block's third step
+    re-paces its last step (one step left); a new subgoal forgets the last distance."""
+    rule = InferenceReward()
+    assert rule.step(1.0) == pytest.approx(0.25)  # (1)
+    assert rule.step(1.0) == pytest.approx(0.25)  # (2a), equal distance
+    assert rule.step(1.2) == pytest.approx(0.20)  # (2b): 0.25 - 0.05; one step left
+    assert rule.step(9.0) == pytest.approx(1 - (0.25 + 0.25 + 0.20))  # the re-paced 0.30
+    rule.new_subgoal()
+    assert rule.step(50.0) == pytest.approx(0.25)  # fresh: no earlier distance to compare
+    assert rule.step(60.0) == pytest.approx(0.20)

@@ -108,8 +108,10 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str
     env = CollabEnv(task=spec.task, problem=spec, plan=plan,
                     render_mode="rgb_array" if render else None, check_plan=False)
     t_exec = time.perf_counter()
-    report = run_gcdt(env, net, seed=seed, record=render)
-    env.close()
+    try:
+        report = run_gcdt(env, net, seed=seed, record=render)
+    finally:
+        env.close()
     return Result(plan, source, replans, attempts, report["outcomes"], report["subgoal_rate"],
                   report["success"], report["steps"], time.perf_counter() - start,
                   {"plan_seconds": round(plan_seconds, 3),
