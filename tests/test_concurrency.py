@@ -25,29 +25,11 @@ def _spec(task, items, seed):
     return generate(task, seed=seed, **({"items": items} if task == "sandwich" else {}))
 
 
-def _plan_key(result) -> tuple:
-    return (tuple(map(str, result.steps)), result.source, result.replans,
-            tuple(a.text for a in result.attempts))
-
-
-def test_plan_with_llm_from_four_threads_equals_each_call_alone():
-    from sgdt.planner.backend import load_llm
-    from sgdt.planner.loop import plan_with_llm
-
-    tasks = [parse_task(domain_path(s.domain).read_text(), s.to_pddl())
-             for s in (_spec(*x) for x in SPECS)]
-    alone = []
-    for task in tasks:
-        load_llm().llama.reset()  # alone: nothing else ran on the model before it
-        alone.append(_plan_key(plan_with_llm(task)))
-    # together, in the other order: each call finds the model's cache left by another problem
-    with ThreadPoolExecutor(4) as pool:
-        together = list(pool.map(lambda t: _plan_key(plan_with_llm(t)), tasks[::-1]))
-    assert together == alone[::-1]
-    assert all(k[1] == "llm" for k in alone)
-
-
 def test_plan_and_execute_from_four_threads_equals_each_call_alone():
+    """plan_and_execute (and so plan_with_llm inside it) from 4 threads at once, on four
+    problems of different families, in the reverse order of the calls made alone: every
+    draft the model wrote, the plan and the episode are the same."""
+    from sgdt.planner.backend import load_llm
     from sgdt.pipeline import plan_and_execute
 
     specs = [_spec(*x) for x in SPECS]
@@ -56,11 +38,14 @@ def test_plan_and_execute_from_four_threads_equals_each_call_alone():
         return (out.source, tuple(out.plan), out.success, out.steps, out.subgoal_rate,
                 out.replans, tuple(a["text"] for a in out.attempts))
 
-    alone = [key(plan_and_execute(s, seed=3)) for s in specs]
+    alone = []
+    for s in specs:
+        load_llm().llama.reset()  # alone: nothing else ran on the model before it
+        alone.append(key(plan_and_execute(s, seed=3)))
     with ThreadPoolExecutor(4) as pool:
-        together = [key(o) for o in pool.map(lambda s: plan_and_execute(s, seed=3), specs)]
-    assert together == alone
-    assert all(k[2] for k in alone)
+        together = [key(o) for o in pool.map(lambda s: plan_and_execute(s, seed=3), specs[::-1])]
+    assert together == alone[::-1]
+    assert all(k[0] == "llm" and k[2] for k in alone)
 
 
 def test_two_processes_planning_at_once_equal_each_alone(tmp_path):
