@@ -1,11 +1,12 @@
 """Soak: many plan_and_execute calls in one process on random problems, as a long-running
-service would make them. Reports resident memory after the first call (the baseline: models
-loaded, caches warm) and at the end, failures, and the time per call.
+service would make them. Reports resident memory after the first call, after a warm-up of
+20 calls (the baseline: models loaded, once-filled caches full) and at the end, failures, and
+the time per call.
 
     .venv/bin/python benchmarks/soak.py [--calls 200] [--seed 30000] [--out FILE]
 
-Writes benchmarks/results/soak.json by default. Goal: memory growth of a few MB at most over
-the run, no failure.
+Writes benchmarks/results/soak.json by default. Goal: memory growth of a few MB at most after
+the warm-up, no failure.
 """
 
 from __future__ import annotations
@@ -26,6 +27,25 @@ def rss_mb() -> float:
     with open("/proc/self/statm") as f:
         pages = int(f.read().split()[1])
     return pages * resource.getpagesize() / 2**20
+
+
+WARMUP = 20
+"""Calls before the memory baseline: every family has been planned and run a few times, so
+the caches that fill once (unified-planning's expressions, the IK models) are full."""
+
+
+def memory_summary(rss: list[float]) -> dict:
+    """RSS after the first call and after the warm-up, at the end, the growth since the
+    warm-up, and the slope over the second half in MB per 100 calls (a leak grows steadily)."""
+    import numpy as np
+
+    base = rss[min(WARMUP, len(rss)) - 1]
+    tail = rss[len(rss) // 2:]
+    slope = 100 * float(np.polyfit(range(len(tail)), tail, 1)[0]) if len(tail) > 2 else None
+    return {"after_first_call": rss[0], f"after_call_{WARMUP}": base, "end": rss[-1],
+            "peak": max(rss), "growth_since_warmup": round(rss[-1] - base, 1),
+            "growth_since_first_call": round(rss[-1] - rss[0], 1),
+            "slope_second_half_per_100_calls": None if slope is None else round(slope, 2)}
 
 
 def main() -> None:
@@ -69,19 +89,13 @@ def main() -> None:
             print(f"{k + 1}/{args.calls} calls, {statistics.fmean(times):.2f} s per call, "
                   f"RSS {rss[-1]:.1f} MB (after call 1: {baseline:.1f} MB), "
                   f"{len(failures)} failure(s)", flush=True)
-    tail = rss[len(rss) // 2:]
     report = {"calls": args.calls, "seed": args.seed, "failures": failures,
               "plan_sources": sources,
               "seconds_per_call": {"mean": round(statistics.fmean(times), 3),
                                    "median": round(statistics.median(times), 3),
                                    "max": round(max(times), 3)},
-              "rss_mb": {"after_first_call": baseline, "end": rss[-1], "peak": max(rss),
-                         "growth": round(rss[-1] - baseline, 1),
-                         # a leak grows steadily: the slope over the second half, MB per 100
-                         "slope_second_half_per_100_calls": round(
-                             100 * float(np.polyfit(range(len(tail)), tail, 1)[0]), 2)
-                         if len(tail) > 2 else None},
-              "rss_trace_mb": rss, "wall_seconds": round(time.perf_counter() - start, 1)}
+              "rss_mb": memory_summary(rss), "rss_trace_mb": rss,
+              "wall_seconds": round(time.perf_counter() - start, 1)}
     atomic_write_text(args.out, json.dumps(report, indent=2) + "\n")
     print(json.dumps({k: v for k, v in report.items() if k != "rss_trace_mb"}, indent=2))
 
