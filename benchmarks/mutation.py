@@ -46,19 +46,37 @@ def main() -> None:
 
     repo = args.repo.resolve()
     here = (ROOT / "pyproject.toml").read_text()
+    original = (repo / "pyproject.toml").read_text()
+    try:
+        score(args, repo, here, original)
+    finally:
+        if repo != ROOT:  # give the other checkout its own settings back
+            (repo / "pyproject.toml").write_text(original)
+
+
+def score(args, repo: Path, here: str, original: str) -> None:
     if repo != ROOT:  # score another checkout with this checkout's mutmut settings
-        theirs = (repo / "pyproject.toml").read_text()
+        theirs = original
         if "[tool.mutmut]" in theirs:
             theirs = theirs.replace(mutmut_section(theirs), "")
-        (repo / "pyproject.toml").write_text(theirs.rstrip() + "\n\n" + mutmut_section(here))
-    env = dict(os.environ, SGDT_PDDL_BENCHMARKS=str(ROOT.parent / "shared" / "pddl-benchmarks"),
-               OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+        section = mutmut_section(here)
+        import tomllib
+
+        chosen = tomllib.loads(section)["tool"]["mutmut"]["pytest_add_cli_args_test_selection"]
+        kept = [t for t in chosen if (repo / t).exists()]  # test files that checkout has
+        section = re.sub(r"pytest_add_cli_args_test_selection = \[[^\]]*\]",
+                         "pytest_add_cli_args_test_selection = " + json.dumps(kept), section)
+        (repo / "pyproject.toml").write_text(theirs.rstrip() + "\n\n" + section)
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    env.setdefault("SGDT_PDDL_BENCHMARKS", str(ROOT.parent / "shared" / "pddl-benchmarks"))
     mutmut = [str(Path(sys.executable).with_name("mutmut"))]
     start = time.perf_counter()
     run = subprocess.run(mutmut + ["run", "--max-children", str(args.children)] + args.mutants,
                          cwd=repo,
                          env=env, stdout=subprocess.DEVNULL)
     seconds = time.perf_counter() - start
+    if run.returncode != 0:
+        raise SystemExit(f"mutmut run failed (exit {run.returncode}); no report written")
     listing = subprocess.run(mutmut + ["results", "--all", "true"], cwd=repo, env=env,
                              capture_output=True, text=True, check=True).stdout
     counts: dict = collections.defaultdict(collections.Counter)

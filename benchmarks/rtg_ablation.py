@@ -56,7 +56,9 @@ def main() -> None:
                          "outcome_differs": sum(e["success"] != b["success"]
                                                 for e, b in zip(eps, base)),
                          "episodes": eps})
-    report = {"checkpoint": args.checkpoint, "episodes": args.episodes,
+    shown = Path(args.checkpoint).resolve()
+    shown = str(shown.relative_to(ROOT)) if shown.is_relative_to(ROOT) else str(shown)
+    report = {"checkpoint": shown, "episodes": args.episodes,
               "seeds": [args.seed, args.seed + args.episodes - 1], "rows": rows,
               "seconds": round(time.perf_counter() - start, 1)}
     lines = ["# Return-to-go ablation", "",

@@ -66,7 +66,7 @@ def test_collect_killed_halfway_then_rerun_equals_an_uninterrupted_run(data, tmp
     out = tmp_path / "d"
     args = COLLECT + ["--out", out]
     started = time.monotonic()
-    _kill_when(args, lambda: time.monotonic() - started > 0.6 * _timing["collect"])
+    _kill_when(args, lambda: time.monotonic() - started > 0.5 * _timing["collect"])
     # nothing that looks like a dataset is left behind
     assert not (out / "sgdt").exists() and not (out / "sgdt-dataset.json").exists()
     _run(*args)
@@ -164,3 +164,37 @@ def test_a_full_disk_gives_a_clear_error_and_keeps_what_was_there(small_disk):
     assert json.loads(earlier.read_text()) == {"earlier": True}
     assert not (mnt / "sgdt").exists()
     assert not [p for p in mnt.iterdir() if p.name.startswith(".")]  # no staging, no temp
+
+
+def test_a_report_write_that_runs_out_of_room_keeps_the_earlier_report(small_disk):
+    """The disk fills in the middle of the atomic write itself (not at a pre-check): the
+    temporary file goes, the earlier report stays, and the error names the file."""
+    from sgdt.pipeline import default_checkpoint
+
+    mnt, mounted = small_disk
+    earlier = mnt / "gcdt-sandwich-5.json"
+    earlier.write_text('{"earlier": true}\n')
+    args = ["evaluate", "sandwich", "--checkpoint", default_checkpoint(), "--items", "5",
+            "--episodes", "1", "--seed", "10020", "--out", mnt]
+    if mounted:
+        with open(mnt / "filler", "wb", buffering=0) as f:  # every free block taken
+            try:
+                while True:
+                    f.write(b"\0" * 4096)
+            except OSError:
+                pass
+        proc = _run(*args, check=False)
+    else:
+        import resource
+
+        def limit():
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+            resource.setrlimit(resource.RLIMIT_FSIZE, (200, 200))
+
+        proc = subprocess.run(SGDT + list(map(str, args)), capture_output=True, text=True,
+                              env=ENV, preexec_fn=limit, timeout=600)
+    assert proc.returncode == 6, proc.stderr
+    assert "Traceback" not in proc.stderr and "gcdt-sandwich-5.json" in proc.stderr, proc.stderr
+    assert "nothing half-written was kept" in proc.stderr
+    assert json.loads(earlier.read_text()) == {"earlier": True}
+    assert not [p for p in mnt.iterdir() if p.name.startswith(".")]

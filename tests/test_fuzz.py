@@ -12,6 +12,7 @@ import zlib
 from pathlib import Path
 
 import numpy as np
+import torch
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -28,7 +29,7 @@ DOMAIN = domain_path("sandwich-making").read_bytes()
 PROBLEM = SPEC.to_pddl().encode()
 PLAN = ("\n".join(canonical_plan(SPEC)) + "\n").encode()
 TASK = load_task(domain_path("sandwich-making"), SPEC.to_pddl())
-FUZZ = settings(max_examples=100, deadline=None,
+FUZZ = settings(max_examples=100, deadline=None, derandomize=True,  # the same cases every run
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 NAMES = st.text(st.characters(min_codepoint=0xA1, max_codepoint=0x2FFF,
                               blacklist_categories=("Cs", "Zs", "Zl", "Zp", "Cc")),
@@ -292,8 +293,10 @@ def test_damaged_checkpoints_are_refused_by_name(case):
             assert exc.exit_code == EXIT_RESOURCE
             assert exc.source in (str(ck / "config.json"), str(ck / "model.safetensors")), exc
             return
-        # it loaded: then the sizes are sane and the weights the shipped ones
-        assert model.num_params() == load_model(CHECKPOINT).num_params()
+        # it loaded: the weights are the shipped ones (sizes that disagree with them are
+        # refused above); scalar fields such as use_goals or rtg_scale are taken as written
+        shipped = load_model(CHECKPOINT).state_dict()
+        assert all(torch.equal(v, shipped[k]) for k, v in model.state_dict().items())
 
 
 def test_a_config_that_would_not_fit_in_memory_is_refused_before_allocating(tmp_path):

@@ -89,7 +89,8 @@ def near_miss(draw) -> str:
     return "\n".join(steps) + ("\n" + noise if draw(st.booleans()) else "")
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=150, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(answers=st.lists(st.one_of(near_miss(), st.text(max_size=200),
                                   st.sampled_from(INJECTED)), min_size=1, max_size=6))
 def test_whatever_the_model_writes_only_a_valid_optimal_plan_comes_out(answers):

@@ -578,10 +578,13 @@ def main(argv: List[str] | None = None) -> int:
         _err("interrupted")
         return 130
     except OSError as exc:  # a full disk, a read-only folder, a vanished file
+        if os.environ.get("SGDT_DEBUG"):
+            raise
         where = f"{exc.filename}: " if exc.filename else ""
         what = {errno.ENOSPC: "no space left on the device", errno.EDQUOT: "disk quota exceeded",
                 errno.EFBIG: "file too large for this file system"}.get(exc.errno)
-        _err(f"{where}{what or exc.strerror or exc} (nothing half-written was kept)")
+        kept = " (nothing half-written was kept)" if what else ""
+        _err(f"{where}{what or exc.strerror or exc}{kept}")
         return EXIT_RESOURCE
     except typer.Abort:
         return 130

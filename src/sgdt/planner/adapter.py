@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,7 +48,9 @@ def file_sha256(path: Path) -> str:
     key = hashlib.sha256(f"{path} {st.st_size} {st.st_mtime_ns}".encode()).hexdigest()[:24]
     memo = cache_dir() / "sha256" / key
     try:
-        return memo.read_text().strip()
+        value = memo.read_text().strip()
+        if re.fullmatch(r"[0-9a-f]{64}", value):
+            return value
     except OSError:
         pass
     from sgdt.planner.backend import _sha256
@@ -55,7 +58,7 @@ def file_sha256(path: Path) -> str:
     value = _sha256(path)
     try:
         memo.parent.mkdir(parents=True, exist_ok=True)
-        tmp = memo.with_name(f".{memo.name}.{os.getpid()}.tmp")
+        tmp = memo.with_name(f".{memo.name}.{os.getpid()}.{threading.get_ident()}.tmp")
         tmp.write_text(value + "\n")
         os.replace(tmp, memo)
     except OSError:
@@ -130,8 +133,10 @@ def read_adapter(path: str | os.PathLike) -> AdapterInfo:
             raise ResourceError(f"damaged GGUF metadata field {key} ({exc})",
                                 source=str(path)) from None
 
+    from sgdt.planner.backend import _sha256
+
     recorded = _recorded_sha256(path)
-    if recorded is not None and recorded != file_sha256(path):
+    if recorded is not None and recorded != _sha256(path):  # hashed afresh: ~20 ms
         raise ResourceError(f"the file does not match the sha256 that {path.parent.name}/"
                             f"training.json records for it (damaged or replaced)",
                             source=str(path))

@@ -52,7 +52,7 @@ def embedded_model_path() -> Path:
         target.unlink()  # a torn or corrupted earlier write: assemble again
     if not target.is_file():
         target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+        tmp = target.with_name(f".{target.name}.{os.getpid()}.{threading.get_ident()}.tmp")
         try:
             asset.assemble(tmp, overwrite=True)  # checks the sha256 itself
             os.replace(tmp, target)
@@ -213,7 +213,7 @@ class LLM:
         self.llama.reset()  # also clears llama.cpp's memory
         self.llama.eval(tokens)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
         arr = (llama_cpp.llama_token * n)(*tokens)
         if llama_cpp.llama_state_save_file(ctx, str(tmp).encode(), arr, n):
             os.replace(tmp, path)
@@ -296,10 +296,10 @@ def load_llm(model: str | os.PathLike | None = None, n_ctx: int = 8192, seed: in
     model, "none" for the base model alone), loaded once per process."""
     from sgdt.planner.adapter import resolve_adapter
 
-    path = resolve_model(model)
-    info = resolve_adapter(adapter, path, embedded_sha256(path))
-    key = (str(path.resolve()), n_ctx, str(info.path.resolve()) if info else None, n_threads)
-    with _LOAD_LOCK:  # two threads asking at once share one load
+    with _LOAD_LOCK:  # threads asking at once share one assembly, one check and one load
+        path = resolve_model(model)
+        info = resolve_adapter(adapter, path, embedded_sha256(path))
+        key = (str(path.resolve()), n_ctx, str(info.path.resolve()) if info else None, n_threads)
         return _load(key, path, n_ctx, seed, info, n_threads)
 
 

@@ -244,7 +244,11 @@ def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
         from sgdt.planner.backend import load_llm
 
         llm = load_llm(config.model, n_ctx=config.n_ctx, seed=config.seed, adapter=config.adapter)
-    with getattr(llm, "lock", None) or contextlib.nullcontext():  # one session per model
+    from sgdt.symbolic.pddl import UP_LOCK
+
+    # one session per model, and unified-planning's environment held for the validation
+    # (always in this order: the model, then UP_LOCK)
+    with getattr(llm, "lock", None) or contextlib.nullcontext(), UP_LOCK:
         return _plan_session(task, config, llm, optimum, start, guidance, ask_guidance,
                              feasibility)
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 import sys
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Union
@@ -18,6 +19,11 @@ if TYPE_CHECKING:
     import unified_planning.model as upm
 
 TextOrPath = Union[str, Path]
+
+
+UP_LOCK = threading.RLock()
+"""unified-planning keeps one global environment whose expression manager interns nodes
+without a lock: every parse, solve and validation holds this, so threads can share it."""
 
 
 def quiet_up() -> None:
@@ -141,6 +147,11 @@ def load_task(domain: TextOrPath | None, problem: TextOrPath) -> Task:
 def parse_task(domain_text: str, problem_text: str, domain_src: str = "<domain>",
                problem_src: str = "<problem>") -> Task:
     """Parse PDDL texts; every failure becomes an :class:`InputError` naming file and line."""
+    with UP_LOCK:
+        return _parse_task(domain_text, problem_text, domain_src, problem_src)
+
+
+def _parse_task(domain_text: str, problem_text: str, domain_src: str, problem_src: str) -> Task:
     from unified_planning.io.pddl_reader import PDDLReader
 
     quiet_up()
@@ -239,9 +250,14 @@ def _locate(exc: Exception, domain_text: str, problem_text: str, domain_src: str
     message = str(exc).strip() or type(exc).__name__
     lineno = getattr(exc, "lineno", None)
     if lineno is not None and hasattr(exc, "pstr"):  # pyparsing: knows which text it parsed
-        source = problem_src if exc.pstr == problem_text else domain_src
+        # the text it parsed is the problem's if it is the problem text or says it is one
+        # (unified-planning may hand pyparsing a rewritten copy of either text)
+        is_problem = exc.pstr == problem_text or (
+            exc.pstr != domain_text and re.search(r"\(\s*define\s*\(\s*problem\b", exc.pstr,
+                                                  re.IGNORECASE))
+        source, text = (problem_src, problem_text) if is_problem else (domain_src, domain_text)
         return InputError(f"PDDL syntax error: {getattr(exc, 'msg', message)}", source=source,
-                          line=lineno)
+                          line=min(lineno, text.count("\n") + 1))
     kind = type(exc).__name__
     if kind in ("UPUnsupportedProblemTypeError", "NotImplementedError"):
         return UnsupportedError(f"unsupported PDDL: {message}", source=domain_src)

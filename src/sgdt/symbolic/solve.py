@@ -40,6 +40,13 @@ class Solution:
 def solve(task: "Task", planner: str = "fast-downward-opt", timeout: float | None = 60.0
           ) -> Solution:
     """Solve ``task``; raise UnsolvableError, PlanningTimeout or UnsupportedError otherwise."""
+    from sgdt.symbolic.pddl import UP_LOCK
+
+    with UP_LOCK:
+        return _solve(task, planner, timeout)
+
+
+def _solve(task: "Task", planner: str, timeout: float | None) -> Solution:
     from unified_planning.engines import PlanGenerationResultStatus as Status
     from unified_planning.model.metrics import MinimizeSequentialPlanLength
     from unified_planning.shortcuts import OneshotPlanner

@@ -130,6 +130,13 @@ class Checker:
 def validate_steps(task: "Task", steps: Sequence[Step], checker: Checker | None = None
                    ) -> Verdict:
     """Simulate ``steps`` from the initial state; stop at the first inapplicable step."""
+    from sgdt.symbolic.pddl import UP_LOCK
+
+    with UP_LOCK:
+        return _validate_steps(task, steps, checker)
+
+
+def _validate_steps(task: "Task", steps: Sequence[Step], checker: Checker | None) -> Verdict:
     from sgdt.symbolic.plan import to_up_plan
 
     checker = checker or Checker(task)
