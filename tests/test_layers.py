@@ -29,6 +29,8 @@ def layer_of(module: str) -> str:
     parts = module.split(".")
     if len(parts) < 2:
         return "facade"  # `sgdt` itself: the public API, which may reach anything
+    if parts[1] == "__main__":
+        return "cli"  # `python -m sgdt` is the CLI's second entry point
     return parts[1]
 
 
