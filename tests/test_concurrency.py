@@ -5,6 +5,8 @@ equal the same call made alone (real model, real Fast Downward, real PyBullet)."
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -63,12 +65,26 @@ def test_two_processes_planning_at_once_equal_each_alone(tmp_path):
         alone.append((result.plan, result.source, result.replans))
     cmd = [sys.executable, "-m", "sgdt", "plan", "--planner", "llm", "--json",
            str(domain_path("sandwich-making"))]
+    # One llama.cpp thread each: two processes on this machine's cores, not twice as many
+    # spinning threads. A child that hangs dumps its Python stacks (SIGABRT + faulthandler).
+    env = dict(os.environ, SGDT_THREADS="1", PYTHONFAULTHANDLER="1")
     procs = [subprocess.Popen(cmd + [str(p)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True) for p in paths]
+                              text=True, env=env) for p in paths]
+    with ThreadPoolExecutor(len(procs)) as pool:  # drain both pipes at once
+        outputs = list(pool.map(_communicate, procs))
     together = []
-    for proc in procs:
-        out, err = proc.communicate(timeout=300)
+    for proc, (out, err) in zip(procs, outputs):
         assert proc.returncode == 0, err
         d = json.loads(out)
         together.append((d["plan"], d["source"], d["replans"]))
     assert together == alone and all(k[1] == "llm" for k in alone)
+
+
+def _communicate(proc: subprocess.Popen, timeout: float = 600.0) -> tuple[str, str]:
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        out, err = proc.communicate()
+        pytest.fail(f"{proc.args[-1]}: no answer within {timeout:.0f} s; its stacks:\n{err}")
+

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -112,3 +113,19 @@ def test_syntax_error_in_problem_has_line(tmp_path, sandwich):
     assert proc.returncode == 2
     line = _line_of(text, "(dave)")
     assert f"{broken}:{line}: " in proc.stderr, proc.stderr
+
+
+def test_threads_env_is_checked(monkeypatch, sandwich):
+    """$SGDT_THREADS sets llama.cpp's threads; a bad value is refused by name."""
+    from sgdt.planner.backend import default_threads
+
+    monkeypatch.setenv("SGDT_THREADS", "3")
+    assert default_threads() == 3
+    monkeypatch.setenv("SGDT_THREADS", "")
+    assert default_threads() == (os.cpu_count() or 1)
+    for bad in ("0", "-2", "two", "1.5"):
+        monkeypatch.setenv("SGDT_THREADS", bad)
+        with pytest.raises(InputError, match="SGDT_THREADS"):
+            default_threads()
+    out = run_sgdt("plan", "--planner", "llm", str(DOMAIN), str(sandwich[0]))
+    assert out.returncode == 2 and "SGDT_THREADS" in out.stderr and "'1.5'" in out.stderr

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Callable
 
 from sgdt.data import cache_dir
-from sgdt.errors import ResourceError
+from sgdt.errors import InputError, ResourceError
 
 MODEL_ENV = "SGDT_MODEL"
 _LOADED: dict[tuple, "LLM"] = {}
@@ -126,7 +126,7 @@ class LLM:
             raise ResourceError("llama-cpp-python is not installed") from None
         _silence_llama_log()
         self.path = Path(path)
-        threads = n_threads or os.cpu_count() or 1
+        threads = n_threads or default_threads()
         self.adapter = adapter  # an AdapterInfo or None
         extra = {"lora_path": str(adapter.path)} if adapter is not None else {}
         try:
@@ -289,6 +289,22 @@ def _silence_llama_log() -> None:
     llama_cpp.llama_log_set(_LOG_CALLBACK, ctypes.c_void_p(0))
 
 
+THREADS_ENV = "SGDT_THREADS"
+
+
+def default_threads() -> int:
+    """llama.cpp threads per process: ``$SGDT_THREADS``, else every core. Several processes
+    planning at once on one machine should split the cores between them: llama.cpp's threads
+    wait for each other by spinning, so more threads than cores slows every one of them."""
+    raw = os.environ.get(THREADS_ENV, "").strip()
+    if not raw:
+        return os.cpu_count() or 1
+    if not raw.isdigit() or int(raw) < 1:
+        raise InputError(f"${THREADS_ENV} must be a whole number of threads of at least 1, "
+                         f"not {raw!r}")
+    return int(raw)
+
+
 def load_llm(model: str | os.PathLike | None = None, n_ctx: int = 8192, seed: int = 0,
              adapter: str | os.PathLike | None = None, n_threads: int | None = None) -> LLM:
     """The LLM for ``model`` (see :func:`resolve_model`) with ``adapter`` (see
@@ -296,6 +312,7 @@ def load_llm(model: str | os.PathLike | None = None, n_ctx: int = 8192, seed: in
     model, "none" for the base model alone), loaded once per process."""
     from sgdt.planner.adapter import resolve_adapter
 
+    n_threads = n_threads or default_threads()
     with _LOAD_LOCK:  # threads asking at once share one assembly, one check and one load
         path = resolve_model(model)
         info = resolve_adapter(adapter, path, embedded_sha256(path))
