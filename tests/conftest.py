@@ -43,3 +43,24 @@ def run_sgdt(*args: str, stdin: str | bytes | None = None, timeout: float = 300
     proc.stderr = proc.stderr.decode("utf-8", "replace")
     assert "Traceback" not in proc.stderr, proc.stderr
     return proc
+
+
+class ScriptedLLM:
+    """A stand-in for the LLM in unit tests: answers each completion with the next scripted
+    text (then ""), and records every prompt."""
+
+    name = "scripted"
+
+    def __init__(self, answers):
+        self.answers = list(answers)
+        self.prompts = []
+
+    def render(self, system, turns, answer_prefix="PLAN:\n"):
+        return system + "\n" + "\n".join(turns) + "\n" + answer_prefix
+
+    def complete(self, prompt, **kwargs):
+        from sgdt.planner.backend import Completion
+
+        self.prompts.append(prompt)
+        text = self.answers.pop(0) if self.answers else ""
+        return Completion(text, len(prompt.split()), len(text.split()), 0.01)

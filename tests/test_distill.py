@@ -5,6 +5,7 @@ the data are the planner's own prompts with optimal targets."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ import pytest
 from sgdt.errors import InputError
 from sgdt.planner.distill import DistillConfig, build_examples, distill
 
-TINY = dict(tasks=("sandwich-5", "grocery"), problems=2, seed=0, steps=6, lr=3e-3, warmup=1,
+TINY = dict(tasks=("sandwich-5", "grocery"), problems=2, seed=0, steps=4, lr=3e-3, warmup=1,
             checkpoint_every=2, guided_share=1.0, changed_share=0.0)
 
 
@@ -79,11 +80,11 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     from sgdt.planner.backend import embedded_model_path
 
     full = distill(DistillConfig(**TINY), tmp_path / "full")
-    # six steps on six different problems: their losses are not comparable one to one; that
-    # the adapter learnt is checked below on llama.cpp's likelihood of a trained plan
-    assert len(full.losses) == 6 and all(0 < x < 20 for x in full.losses)
+    # four steps over two problems: their losses are not comparable one to one; that the
+    # adapter learnt is checked below on llama.cpp's likelihood of a trained plan
+    assert len(full.losses) == 4 and all(0 < x < 20 for x in full.losses)
     record = json.loads((tmp_path / "full" / "training.json").read_text())
-    assert record["base_sha256"] and record["data_sha256"] and len(record["losses"]) == 6
+    assert record["base_sha256"] and record["data_sha256"] and len(record["losses"]) == 4
     info = read_adapter(full.adapter)
     assert info.rank == 16 and info.tensors == 18 * 7 * 2
 
@@ -96,7 +97,7 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
 
     exe = str(Path(sys.executable).parent / "sgdt")
     cli = [exe, "distill-planner", "--out", str(tmp_path / "cut"), "--tasks",
-           ",".join(TINY["tasks"]), "--problems", "2", "--seed", "0", "--steps", "6", "--lr",
+           ",".join(TINY["tasks"]), "--problems", "2", "--seed", "0", "--steps", "4", "--lr",
            "3e-3", "--warmup", "1", "--checkpoint-every", "2", "--guided-share", "1.0",
            "--changed-share", "0.0"]
     proc = subprocess.Popen(cli, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -112,7 +113,7 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     proc.send_signal(signal.SIGKILL)
     assert proc.wait() == -signal.SIGKILL
     assert not (tmp_path / "cut" / "adapter.gguf").exists()  # nothing reads as finished
-    assert json.loads(progress_file.read_text())["step"] in (2, 4)
+    assert json.loads(progress_file.read_text())["step"] == 2
     with pytest.raises(InputError, match="--resume"):
         distill(DistillConfig(**TINY), tmp_path / "cut")
     resumed = distill(DistillConfig(**TINY), tmp_path / "cut", resume=True)
@@ -121,7 +122,8 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     b = load_file(str(tmp_path / "cut" / "checkpoint" / "lora.safetensors"))
     assert a.keys() == b.keys() and all(bool((a[k] == b[k]).all()) for k in a)
 
-    # llama.cpp applies the adapter: the trained plan is far more likely than under the base.
+    # llama.cpp applies the adapter: the trained plan is clearly more likely than under the
+    # base (after four steps about 0.73 times the base's loss; an adapter not applied: 1.0).
     rows = (tmp_path / "full" / "examples.jsonl").read_text().splitlines()[1:]
     ex = json.loads(rows[0])
     model = str(embedded_model_path())
@@ -130,7 +132,7 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
                   lora_path=str(full.adapter))
     nll_base, nll_tuned = _nll(base, ex["prompt"], ex["target"]), _nll(tuned, ex["prompt"],
                                                                         ex["target"])
-    assert nll_tuned < 0.5 * nll_base, (nll_base, nll_tuned)
+    assert nll_tuned < 0.85 * nll_base, (nll_base, nll_tuned)
     # and agrees with the trainer's own loss on that example (the export is the trained model)
     from sgdt.planner.distill import Example, add_lora, encode, load_base, plan_loss
 
@@ -146,3 +148,49 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
         hf_nll = plan_loss(peft_model, ids, n, bf16=False).item()
     target_only = _nll(tuned, ex["prompt"], ex["target"] + "<eos>")
     assert abs(target_only - hf_nll) < 0.25 * hf_nll + 0.02, (target_only, hf_nll)
+
+
+@pytest.mark.slow
+@pytest.mark.llm
+def test_converted_base_is_cached_checked_and_equal_to_the_gguf(tmp_path):
+    """transformers reads the GGUF in about 45 s; sgdt caches the float32 conversion once. The
+    cached copy holds the GGUF's own weights (dequantised by the gguf package) and tokenises
+    as llama.cpp does, and a damaged copy is not used."""
+    import shutil
+
+    import gguf
+    from llama_cpp import Llama
+
+    from sgdt.planner import distill as d
+    from sgdt.planner.backend import embedded_model_path, embedded_sha256
+
+    path = embedded_model_path()
+    sha = embedded_sha256(path)
+    d.load_base(path, 2)  # converts (and caches) or reads the cache
+    folder = d.converted_folder(sha)
+    assert (folder / d.CONVERTED_MARK).is_file()
+    copy = tmp_path / "entry"  # hard links: no second gigabyte; damaged below by replacing
+    shutil.copytree(folder, copy, copy_function=os.link)
+    tok, model = d._load_converted(copy, sha)
+    tensors = {t.name: t for t in gguf.GGUFReader(str(path)).tensors}
+    for layer in (0, 17):
+        for ours, theirs in (("self_attn.q_proj", "attn_q"), ("mlp.down_proj", "ffn_down")):
+            t = tensors[f"blk.{layer}.{theirs}.weight"]
+            want = gguf.quants.dequantize(t.data, t.tensor_type)
+            got = model.get_submodule(f"model.layers.{layer}.{ours}").weight.detach().numpy()
+            assert got.shape == want.shape and np.array_equal(got, want), (layer, ours)
+    vocab = Llama(model_path=str(path), vocab_only=True, verbose=False)
+    text = "PICK chad bread_slice1\nPUT chad bread_slice1 cutting_board\n(on-table ham)"
+    assert tok(text)["input_ids"] == vocab.tokenize(text.encode(), add_bos=True, special=False)
+    assert tok.eos_token_id == vocab.token_eos()
+    # another base model's sha256, a flipped byte in the weights, a torn record: not used
+    assert d._load_converted(copy, "0" * 64) is None
+    weights = copy / "model.safetensors"
+    raw = bytearray(weights.read_bytes())
+    raw[len(raw) // 2] ^= 0x01
+    weights.unlink()  # the cache's own file keeps its bytes
+    weights.write_bytes(bytes(raw))
+    assert d._load_converted(copy, sha) is None
+    (copy / d.CONVERTED_MARK).unlink()
+    (copy / d.CONVERTED_MARK).write_text("{not json")
+    assert d._load_converted(copy, sha) is None

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from reference_strips import judge
 from sgdt.data import domain_path
 from sgdt.errors import InputError
-from sgdt.planner.backend import Completion
+from conftest import ScriptedLLM
 from sgdt.planner.loop import PlannerConfig, plan_with_llm
 from sgdt.symbolic.pddl import parse_task
 from sgdt.symbolic.problems import canonical_plan, generate
@@ -35,22 +35,6 @@ def _solve_once():
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(solve_module, "solve", lambda task, *a, **k: OPTIMUM)
         yield
-
-
-class Attacker:
-    """A stand-in for the LLM that writes whatever the strategy hands it."""
-
-    name = "attacker"
-
-    def __init__(self, answers):
-        self.answers = list(answers)
-
-    def render(self, system, turns, answer_prefix="PLAN:\n"):
-        return system + "\n" + "\n".join(turns) + "\n" + answer_prefix
-
-    def complete(self, prompt, **kwargs):
-        text = self.answers.pop(0) if self.answers else ""
-        return Completion(text, 1, 1, 0.0)
 
 
 @st.composite
@@ -95,7 +79,7 @@ def near_miss(draw) -> str:
                                   st.sampled_from(INJECTED)), min_size=1, max_size=6))
 def test_whatever_the_model_writes_only_a_valid_optimal_plan_comes_out(answers):
     result = plan_with_llm(TASK, PlannerConfig(decoding="free", max_replans=len(answers) - 1),
-                           llm=Attacker(answers))
+                           llm=ScriptedLLM(answers))
     plan = [(s.action.lower(), tuple(a.lower() for a in s.args)) for s in result.steps]
     valid, failed = judge(TASK.domain_text, TASK.problem_text, plan)
     assert valid, (answers, failed)

@@ -13,6 +13,7 @@ from sgdt.planner.backend import embedded_model_path, load_llm, resolve_model
 from sgdt.symbolic.pddl import parse_task
 from sgdt.planner.loop import PlannerConfig, plan_with_llm
 from sgdt.symbolic.problems import generate
+from sgdt.symbolic.solve import optimal_length
 from sgdt.symbolic.validate import validate
 
 pytestmark = [pytest.mark.llm, pytest.mark.slow]
@@ -248,11 +249,9 @@ def test_shipped_adapter_plans_held_out_problems_by_itself(tmp_path, name, seed)
     out = json.loads(proc.stdout)
     assert out["source"] == "llm" and out["replans"] == 0, out["attempts"]
     assert out["adapter"].endswith("planner-lora/adapter.gguf")
-    plan = tmp_path / "p.plan"
-    plan.write_text("\n".join(out["plan"]) + "\n")
-    check = run_sgdt("validate", domain, str(problem), str(plan), "--optimal")
-    assert check.returncode == 0, check.stdout + check.stderr
+    task = _task(spec)
+    assert validate(task, "\n".join(out["plan"])).failed_step is None
+    assert len(out["plan"]) == optimal_length(task)
     # The base model alone cannot do this (the adapter is what plans): its first draft fails.
-    base = run_sgdt("plan", domain, str(problem), "--planner", "llm", "--decoding", "free",
-                    "--adapter", "none", "--max-replans", "0", "--json")
-    assert json.loads(base.stdout)["source"] == "fallback"
+    base = plan_with_llm(task, PlannerConfig(decoding="free", max_replans=0, adapter="none"))
+    assert base.source == "fallback" and len(base.attempts) == 1

@@ -7,28 +7,11 @@ import pytest
 
 from sgdt.data import domain_path
 from sgdt.errors import UnsolvableError
+from conftest import ScriptedLLM
 from sgdt.planner.backend import Completion
 from sgdt.symbolic.pddl import parse_task
 from sgdt.planner.loop import PlannerConfig, plan_with_llm
 from sgdt.symbolic.problems import canonical_plan, generate
-
-
-class ScriptedLLM:
-    """Answers each completion with the next scripted text; records every prompt."""
-
-    name = "scripted"
-
-    def __init__(self, answers):
-        self.answers = list(answers)
-        self.prompts = []
-
-    def render(self, system, turns, answer_prefix="PLAN:\n"):
-        return system + "\n" + "\n".join(turns) + "\n" + answer_prefix
-
-    def complete(self, prompt, **kwargs):
-        self.prompts.append(prompt)
-        text = self.answers.pop(0) if self.answers else ""
-        return Completion(text, len(prompt.split()), len(text.split()), 0.01)
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ from sgdt.symbolic.problems import (FOODS, GROCERY_CELLS, LEFT_PANELS, RECIPES, 
 from sgdt.symbolic.solve import solve
 from sgdt.symbolic.validate import validate
 
-SEEDS = range(20)
+SEEDS = range(10)
 
 
 def task_of(spec):

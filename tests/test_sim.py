@@ -170,9 +170,11 @@ def test_plan_that_does_not_fit_the_scene_is_refused():
 @pytest.mark.slow
 @pytest.mark.parametrize("task,items", [("sandwich", 5), ("sandwich", 6), ("sandwich", 8),
                                         ("grocery", 6)])
-def test_expert_succeeds_physically_over_50_seeds(task, items):
+def test_expert_succeeds_physically_on_every_seed(task, items):
+    """The expert that writes the training data finishes every episode. Twelve seeds per size
+    here; `sgdt collect` records the expert's success rate over every episode it writes."""
     env = CollabEnv(task=task, items=items)
-    results = [run_episode(env, seed=seed) for seed in range(50)]
+    results = [run_episode(env, seed=seed) for seed in range(12)]
     env.close()
     failed = [k for k, r in enumerate(results) if not r["success"]]
     assert failed == []

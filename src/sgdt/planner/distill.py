@@ -24,11 +24,13 @@ import hashlib
 import json
 import math
 import os
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
+from sgdt.data import cache_dir
 from sgdt.errors import InputError, ResourceError
 from sgdt.io import atomic_write_bytes, atomic_write_text
 
@@ -234,33 +236,124 @@ def _cached_examples(cfg: DistillConfig, out: Path, progress) -> list[Example]:
 _BASES: dict[str, tuple] = {}
 
 
-def load_base(model_path: Path, threads: int):
-    """(tokenizer, model) from the GGUF itself: transformers dequantises it to float32. The
-    conversion takes tens of seconds, so a process keeps one pristine copy and hands out deep
-    copies (LoRA injection changes a model in place)."""
+def load_base(model_path: Path, threads: int, base_sha256: str | None = None):
+    """(tokenizer, model) from the GGUF itself: transformers dequantises it to float32. Reading
+    the GGUF takes about 45 s (its 262k-token vocabulary is parsed in Python), so the result
+    is kept in sgdt's cache (``hf/``, float32 safetensors, checked by sha256 when loaded) and
+    in the process; LoRA injection changes a model in place, so callers get deep copies."""
     import copy
 
     import torch
 
+    from sgdt.planner.adapter import file_sha256
+    from sgdt.planner.backend import embedded_sha256
+
     torch.set_num_threads(threads)
     key = str(Path(model_path).resolve())
     if key not in _BASES:
-        _BASES[key] = _convert(Path(model_path))
+        sha = base_sha256 or embedded_sha256(Path(model_path)) or file_sha256(Path(model_path))
+        _BASES[key] = _converted(Path(model_path), sha)
     tok, model = _BASES[key]
     return tok, copy.deepcopy(model)
 
 
-def _convert(model_path: Path):
-    import logging
+CONVERTED_MARK = "sgdt-converted.json"
 
+
+def converted_folder(base_sha256: str) -> Path:
+    """Where the converted base model with this GGUF sha256 is cached."""
+    import transformers
+
+    return cache_dir() / "hf" / f"{base_sha256[:16]}-transformers-{transformers.__version__}"
+
+
+def _converted(model_path: Path, base_sha256: str):
+    """The converted model from the cache, else converted now and cached (a folder staged
+    beside the cache entry and renamed into place, so a half-written copy is never used)."""
+    folder = converted_folder(base_sha256)
+    loaded = _load_converted(folder, base_sha256)
+    if loaded is not None:
+        return loaded
+    tok, model = _convert(model_path)
+    try:
+        _save_converted(folder, tok, model, base_sha256)
+    except (OSError, ValueError, RuntimeError):
+        pass  # no room, no write access: this process still has its model
+    return tok, model
+
+
+def _load_converted(folder: Path, base_sha256: str):
     import torch
     from transformers import AutoModelForCausalLM, AutoTokenizer
+
+    if not _intact(folder, base_sha256):
+        return None  # missing or damaged: converted again and replaced
+    try:
+        _quiet_transformers()
+        tok = AutoTokenizer.from_pretrained(str(folder))
+        model = AutoModelForCausalLM.from_pretrained(str(folder), dtype=torch.float32)
+    except Exception:  # noqa: BLE001 - any unreadable cache entry is rebuilt from the GGUF
+        return None
+    return tok, model
+
+
+def _intact(folder: Path, base_sha256: str) -> bool:
+    from sgdt.planner.backend import _sha256
+
+    try:
+        mark = json.loads((folder / CONVERTED_MARK).read_text())
+        return (mark.get("base_sha256") == base_sha256 and bool(mark["files"])
+                and all(_sha256(folder / name) == digest for name, digest in mark["files"].items()))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return False
+
+
+def _save_converted(folder: Path, tok, model, base_sha256: str) -> None:
+    import shutil
+
+    from sgdt.planner.backend import _sha256
+
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    staging = folder.with_name(f".{folder.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    shutil.rmtree(staging, ignore_errors=True)
+    try:
+        from safetensors.torch import save_model
+
+        # transformers refuses save_pretrained on a model read from a GGUF (it still carries
+        # the GGUF quantizer): the float32 weights and the config without it are what is kept
+        staging.mkdir()
+        save_model(model, str(staging / "model.safetensors"))
+        config = model.config.to_dict()
+        config.pop("quantization_config", None)
+        (staging / "config.json").write_text(json.dumps(config, indent=1) + "\n")
+        tok.save_pretrained(str(staging))
+        files = {p.name: _sha256(p) for p in sorted(staging.iterdir()) if p.is_file()}
+        (staging / CONVERTED_MARK).write_text(json.dumps(
+            {"base_sha256": base_sha256, "files": files}, indent=1) + "\n")
+        if _intact(folder, base_sha256):
+            return  # another process cached it meanwhile
+        shutil.rmtree(folder, ignore_errors=True)  # a damaged entry
+        os.replace(staging, folder)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _quiet_transformers() -> None:
+    import logging
+
     from transformers.utils import logging as hf_logging
 
     hf_logging.set_verbosity_error()
     hf_logging.disable_progress_bar()
     logging.getLogger("transformers").setLevel(logging.ERROR)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+
+def _convert(model_path: Path):
+    import torch
+    from transformers import AutoModelForCausalLM, AutoTokenizer
+
+    _quiet_transformers()
     try:
         tok = AutoTokenizer.from_pretrained(str(model_path.parent), gguf_file=model_path.name)
         model = AutoModelForCausalLM.from_pretrained(str(model_path.parent),
@@ -455,7 +548,7 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
 
     examples = _cached_examples(cfg, out, progress)
     digest = data_hash(examples)
-    tok, model = load_base(model_path, threads)
+    tok, model = load_base(model_path, threads, base_sha)
     peft_model = add_lora(model, cfg.rank, cfg.alpha)
     if cfg.init:
         _init_from(peft_model, Path(cfg.init))
