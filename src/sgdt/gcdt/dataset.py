@@ -125,6 +125,11 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     for r in runs:
         for key in ("observations", "actions", "goals"):
             digest.update(np.ascontiguousarray(r[key]).tobytes())
+    meta = {"dataset_id": name, "task": task, "items": items, "seed": seed,
+            "episodes": episodes, "noise": noise, "detour": detour, "hesitate": hesitate,
+            "miss": miss, "sha256": digest.hexdigest(), "recorded": recorded, "kept": len(runs),
+            "success_rate": sum(r["success"] for r in runs) / len(runs),
+            "steps": int(sum(len(r["actions"]) for r in runs))}
     box = spaces.Box(-2.0, 2.0, (STATE_DIM,), np.float32)
     act = spaces.Box(-2.0, 2.0, (ACTION_DIM,), np.float32)
     import warnings
@@ -147,8 +152,6 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
                 name, buffers, observation_space=box, action_space=act,
                 algorithm_name="sgdt scripted expert (perturbed)", author="sgdt",
                 description=f"{task} {items} items")
-        meta = _meta(name, task, items, seed, episodes, noise, detour, hesitate, miss, digest,
-                     recorded, runs)
         dataset.storage.update_metadata({"sgdt": meta})  # minari.load_dataset(...).storage
         # the record first, the dataset last: until the dataset is in place a rerun redoes it
         atomic_write_text(out / META, json.dumps(meta, indent=2) + "\n")
@@ -170,16 +173,6 @@ def _alive(pid: str) -> bool:
     except PermissionError:
         return True
     return True
-
-
-def _meta(name, task, items, seed, episodes, noise, detour, hesitate, miss, digest, recorded,
-          runs) -> dict:
-    return {"dataset_id": name, "task": task, "items": items, "seed": seed, "episodes": episodes,
-            "noise": noise, "detour": detour, "hesitate": hesitate, "miss": miss,
-            "sha256": digest.hexdigest(),
-            "recorded": recorded, "kept": len(runs),
-            "success_rate": sum(r["success"] for r in runs) / len(runs),
-            "steps": int(sum(len(r["actions"]) for r in runs))}
 
 
 @dataclass
