@@ -249,3 +249,19 @@ def test_cli_check_reach(tmp_path):
     out = json.loads(proc.stdout)
     assert not out["reachable"] and out["unreachable"][0]["robot"] == other
     assert "outside its workspace" in out["unreachable"][0]["reason"]
+
+
+@pytest.mark.parametrize("task", ["sandwich", "grocery"])
+def test_every_arm_link_with_a_visual_has_a_collision_shape(task):
+    """The URDF that PyBullet and Pinocchio share gives each arm link that has a shape a
+    collision shape too (the arms stay kinematic: their collision filters are off)."""
+    from sgdt.sim.scene import Scene
+
+    spec = generate(task, **({"items": 5} if task == "sandwich" else {}))
+    scene = Scene(spec)
+    c = scene.client
+    for name, arm in scene.arms.items():
+        for link in range(c.getNumJoints(arm.body)):
+            if [v for v in c.getVisualShapeData(arm.body) if v[1] == link]:
+                assert c.getCollisionShapeData(arm.body, link), (name, link)
+    scene.close()

@@ -34,9 +34,10 @@ def _ur5e_body(tool_length: float) -> str:
     pi = math.pi
 
     def link(name, length=0.0, radius=0.05, axis_rpy="0 0 0", xyz="0 0 0", color="0.6 0.6 0.65"):
-        geo = (f'<visual><origin xyz="{xyz}" rpy="{axis_rpy}"/><geometry><cylinder '
-               f'radius="{radius}" length="{max(length, 0.02)}"/></geometry><material '
-               f'name="m_{name}"><color rgba="{color} 1"/></material></visual>')
+        shape = (f'<origin xyz="{xyz}" rpy="{axis_rpy}"/><geometry><cylinder '
+                 f'radius="{radius}" length="{max(length, 0.02)}"/></geometry>')
+        geo = (f'<visual>{shape}<material name="m_{name}"><color rgba="{color} 1"/></material>'
+               f'</visual><collision>{shape}</collision>')  # the collision shape is the visual
         return (f'<link name="{name}">{geo}<inertial><mass value="1.0"/><inertia ixx="0.01" '
                 f'iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>')
 
@@ -98,7 +99,8 @@ def urdf_text(kind: str, rail: tuple[float, float]) -> str:
     return (f'<?xml version="1.0"?><robot name="sgdt_{kind}"><link name="rail_base"><inertial>'
             f'<mass value="0"/><inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"/>'
             f'</inertial></link><link name="carriage"><visual><geometry><box size="0.16 0.16 '
-            f'0.04"/></geometry></visual><inertial><mass value="2"/><inertia ixx="0.01" '
+            f'0.04"/></geometry></visual><collision><geometry><box size="0.16 0.16 0.04"/>'
+            f'</geometry></collision><inertial><mass value="2"/><inertia ixx="0.01" '
             f'iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>'
             f'<joint name="rail" type="prismatic"><parent link="rail_base"/><child '
             f'link="carriage"/><axis xyz="1 0 0"/><limit lower="{lo}" upper="{hi}" effort="500"'
