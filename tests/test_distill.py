@@ -152,45 +152,64 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
 
 @pytest.mark.slow
 @pytest.mark.llm
-def test_converted_base_is_cached_checked_and_equal_to_the_gguf(tmp_path):
+def test_converted_base_is_cached_checked_and_equal_to_the_gguf():
     """transformers reads the GGUF in about 45 s; sgdt caches the float32 conversion once. The
     cached copy holds the GGUF's own weights (dequantised by the gguf package) and tokenises
-    as llama.cpp does, and a damaged copy is not used."""
+    as llama.cpp does; a damaged copy is not used, and a bad entry is replaced whole."""
     import shutil
 
     import gguf
     from llama_cpp import Llama
 
     from sgdt.planner import distill as d
-    from sgdt.planner.backend import embedded_model_path, embedded_sha256
+    from sgdt.planner.backend import _sha256, embedded_model_path, embedded_sha256
 
     path = embedded_model_path()
     sha = embedded_sha256(path)
-    d.load_base(path, 2)  # converts (and caches) or reads the cache
+    tok0, model0 = d.load_base(path, 2)  # converts (and caches) or reads the cache
     folder = d.converted_folder(sha)
     assert (folder / d.CONVERTED_MARK).is_file()
-    copy = tmp_path / "entry"  # hard links: no second gigabyte; damaged below by replacing
-    shutil.copytree(folder, copy, copy_function=os.link)
-    tok, model = d._load_converted(copy, sha)
-    tensors = {t.name: t for t in gguf.GGUFReader(str(path)).tensors}
-    for layer in (0, 17):
-        for ours, theirs in (("self_attn.q_proj", "attn_q"), ("mlp.down_proj", "ffn_down")):
-            t = tensors[f"blk.{layer}.{theirs}.weight"]
-            want = gguf.quants.dequantize(t.data, t.tensor_type)
-            got = model.get_submodule(f"model.layers.{layer}.{ours}").weight.detach().numpy()
-            assert got.shape == want.shape and np.array_equal(got, want), (layer, ours)
-    vocab = Llama(model_path=str(path), vocab_only=True, verbose=False)
-    text = "PICK chad bread_slice1\nPUT chad bread_slice1 cutting_board\n(on-table ham)"
-    assert tok(text)["input_ids"] == vocab.tokenize(text.encode(), add_bos=True, special=False)
-    assert tok.eos_token_id == vocab.token_eos()
-    # another base model's sha256, a flipped byte in the weights, a torn record: not used
-    assert d._load_converted(copy, "0" * 64) is None
-    weights = copy / "model.safetensors"
-    raw = bytearray(weights.read_bytes())
-    raw[len(raw) // 2] ^= 0x01
-    weights.unlink()  # the cache's own file keeps its bytes
-    weights.write_bytes(bytes(raw))
-    assert d._load_converted(copy, sha) is None
-    (copy / d.CONVERTED_MARK).unlink()
-    (copy / d.CONVERTED_MARK).write_text("{not json")
-    assert d._load_converted(copy, sha) is None
+    # copies beside the cache entry (hard links where the file is not changed below)
+    copy = folder.with_name(f"test-copy-{os.getpid()}")
+    other = folder.with_name(f"test-entry-{os.getpid()}")
+    try:
+        shutil.copytree(folder, copy, copy_function=os.link)
+        tok, model = d._load_converted(copy, sha)
+        tensors = {t.name: t for t in gguf.GGUFReader(str(path)).tensors}
+        for layer in (0, 17):
+            for ours, theirs in (("self_attn.q_proj", "attn_q"), ("mlp.down_proj", "ffn_down")):
+                t = tensors[f"blk.{layer}.{theirs}.weight"]
+                want = gguf.quants.dequantize(t.data, t.tensor_type)
+                got = model.get_submodule(f"model.layers.{layer}.{ours}").weight.detach().numpy()
+                assert got.shape == want.shape and np.array_equal(got, want), (layer, ours)
+        vocab = Llama(model_path=str(path), vocab_only=True, verbose=False)
+        text = "PICK chad bread_slice1\nPUT chad bread_slice1 cutting_board\n(on-table ham)"
+        assert tok(text)["input_ids"] == vocab.tokenize(text.encode(), add_bos=True,
+                                                         special=False)
+        assert tok.eos_token_id == vocab.token_eos()
+        # another base model's sha256, a flipped byte in the weights, a torn record: not used
+        assert d._load_converted(copy, "0" * 64) is None
+        weights = copy / "model.safetensors"
+        weights.unlink()  # the cache's own file keeps its bytes
+        shutil.copyfile(folder / "model.safetensors", weights)
+        with open(weights, "r+b") as handle:
+            handle.seek(weights.stat().st_size // 2)
+            byte = handle.read(1)
+            handle.seek(-1, os.SEEK_CUR)
+            handle.write(bytes([byte[0] ^ 0x01]))
+        assert d._load_converted(copy, sha) is None
+        (copy / d.CONVERTED_MARK).unlink()
+        (copy / d.CONVERTED_MARK).write_text("{not json")
+        assert d._load_converted(copy, sha) is None
+        # an entry whose files check out but do not load is replaced whole by a new save
+        other.mkdir()
+        (other / "config.json").write_text("{}")
+        (other / d.CONVERTED_MARK).write_text(json.dumps(
+            {"base_sha256": sha, "files": {"config.json": _sha256(other / "config.json")}}))
+        assert d._intact(other, sha) and d._load_converted(other, sha) is None
+        d._save_converted(other, tok0, model0, sha)
+        assert d._load_converted(other, sha) is not None
+        assert not list(folder.parent.glob(f".{other.name}.*"))  # no staging left behind
+    finally:
+        shutil.rmtree(copy, ignore_errors=True)
+        shutil.rmtree(other, ignore_errors=True)

@@ -63,3 +63,14 @@ def write_report_files(out_dir: str | os.PathLike, stem: str, report: dict, mark
     atomic_write_text(js, json.dumps(report, indent=2) + "\n")
     atomic_write_text(md, markdown)
     return js, md
+
+
+def pid_alive(pid: str | int) -> bool:
+    """Whether a process with this id runs (a staging folder named by it is still in use)."""
+    try:
+        os.kill(int(pid), 0)
+    except (ValueError, ProcessLookupError):
+        return False
+    except PermissionError:
+        return True
+    return True

@@ -101,7 +101,7 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     from gymnasium import spaces
     from minari.data_collector import EpisodeBuffer
 
-    from sgdt.io import atomic_write_text, ensure_room
+    from sgdt.io import atomic_write_text, ensure_room, pid_alive
 
     out = Path(out)
     name = f"sgdt/{task}-{items}-v0"
@@ -138,7 +138,7 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     # while writing leaves no dataset that looks whole (a rerun clears stale staging).
     out.mkdir(parents=True, exist_ok=True)
     for stale in out.glob(".staging-*"):
-        if not _alive(stale.name.rsplit("-", 1)[-1]):
+        if not pid_alive(stale.name.rsplit("-", 1)[-1]):
             shutil.rmtree(stale, ignore_errors=True)
     staging = out / f".staging-{os.getpid()}"
     raw = sum(np.asarray(r[k]).nbytes for r in runs
@@ -163,16 +163,6 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return meta
-
-
-def _alive(pid: str) -> bool:
-    try:
-        os.kill(int(pid), 0)
-    except (ValueError, ProcessLookupError):
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 @dataclass

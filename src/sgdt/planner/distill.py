@@ -277,8 +277,8 @@ def _converted(model_path: Path, base_sha256: str):
     tok, model = _convert(model_path)
     try:
         _save_converted(folder, tok, model, base_sha256)
-    except (OSError, ValueError, RuntimeError):
-        pass  # no room, no write access: this process still has its model
+    except Exception:  # noqa: BLE001 - caching is a saving, not a duty: no room, no access, ...
+        pass  # ... and this process still has its model
     return tok, model
 
 
@@ -309,16 +309,25 @@ def _intact(folder: Path, base_sha256: str) -> bool:
 
 
 def _save_converted(folder: Path, tok, model, base_sha256: str) -> None:
+    """Stage the entry, then rename it into place. An entry already there (one that did not
+    load) is first renamed aside, so no reader ever sees a folder half-replaced."""
     import shutil
 
+    from safetensors.torch import save_model
+
+    from sgdt.io import ensure_room, pid_alive
     from sgdt.planner.backend import _sha256
 
     folder.parent.mkdir(parents=True, exist_ok=True)
-    staging = folder.with_name(f".{folder.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    shutil.rmtree(staging, ignore_errors=True)
+    for stale in folder.parent.glob(f".{folder.name}.*.tmp"):  # left by a killed process
+        if not pid_alive(stale.name.split(".")[-3]):
+            shutil.rmtree(stale, ignore_errors=True)
+    weights = sum(t.numel() * t.element_size() for t in model.state_dict().values())
+    ensure_room(folder.parent, weights + (64 << 20), "the converted base model")
+    tag = f"{os.getpid()}.{threading.get_ident()}"
+    staging = folder.with_name(f".{folder.name}.{tag}.tmp")
+    aside = folder.with_name(f".{folder.name}.old.{tag}.tmp")
     try:
-        from safetensors.torch import save_model
-
         # transformers refuses save_pretrained on a model read from a GGUF (it still carries
         # the GGUF quantizer): the float32 weights and the config without it are what is kept
         staging.mkdir()
@@ -330,12 +339,14 @@ def _save_converted(folder: Path, tok, model, base_sha256: str) -> None:
         files = {p.name: _sha256(p) for p in sorted(staging.iterdir()) if p.is_file()}
         (staging / CONVERTED_MARK).write_text(json.dumps(
             {"base_sha256": base_sha256, "files": files}, indent=1) + "\n")
-        if _intact(folder, base_sha256):
-            return  # another process cached it meanwhile
-        shutil.rmtree(folder, ignore_errors=True)  # a damaged entry
-        os.replace(staging, folder)
+        try:
+            os.rename(staging, folder)
+        except OSError:  # an entry is there: move it aside (atomic), then put ours in place
+            os.rename(folder, aside)
+            os.rename(staging, folder)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+        shutil.rmtree(aside, ignore_errors=True)
 
 
 def _quiet_transformers() -> None:
