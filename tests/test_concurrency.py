@@ -50,10 +50,14 @@ def test_plan_and_execute_from_four_threads_equals_each_call_alone():
     assert all(k[0] == "llm" and k[2] for k in alone)
 
 
-def test_two_processes_planning_at_once_equal_each_alone(tmp_path):
+def test_two_processes_planning_at_once_equal_each_alone(tmp_path, monkeypatch):
     """Two processes share sgdt's cache (the assembled model, the saved prompt prefixes):
-    started together, each writes the plan the same call writes alone (here, in-process)."""
+    started together, each writes the plan the same call writes alone (here, in-process).
+    One llama.cpp thread on both sides: two processes on this machine's cores, not twice as
+    many spinning threads, and the same arithmetic alone and together."""
     from sgdt.planner.loop import plan_with_llm
+
+    monkeypatch.setenv("SGDT_THREADS", "1")
 
     paths, alone = [], []
     for task, items, seed in SPECS[:2]:
@@ -65,9 +69,8 @@ def test_two_processes_planning_at_once_equal_each_alone(tmp_path):
         alone.append((result.plan, result.source, result.replans))
     cmd = [sys.executable, "-m", "sgdt", "plan", "--planner", "llm", "--json",
            str(domain_path("sandwich-making"))]
-    # One llama.cpp thread each: two processes on this machine's cores, not twice as many
-    # spinning threads. A child that hangs dumps its Python stacks (SIGABRT + faulthandler).
-    env = dict(os.environ, SGDT_THREADS="1", PYTHONFAULTHANDLER="1")
+    # a child that hangs dumps its Python stacks (SIGABRT + faulthandler)
+    env = dict(os.environ, PYTHONFAULTHANDLER="1")
     procs = [subprocess.Popen(cmd + [str(p)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True, env=env) for p in paths]
     with ThreadPoolExecutor(len(procs)) as pool:  # drain both pipes at once
@@ -85,6 +88,9 @@ def _communicate(proc: subprocess.Popen, timeout: float = 600.0) -> tuple[str, s
         return proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
         proc.send_signal(signal.SIGABRT)
-        out, err = proc.communicate()
+        try:
+            out, err = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate()
         pytest.fail(f"{proc.args[-1]}: no answer within {timeout:.0f} s; its stacks:\n{err}")
-

@@ -122,10 +122,10 @@ def test_threads_env_is_checked(monkeypatch, sandwich):
     monkeypatch.setenv("SGDT_THREADS", "3")
     assert default_threads() == 3
     monkeypatch.setenv("SGDT_THREADS", "")
-    assert default_threads() == (os.cpu_count() or 1)
-    for bad in ("0", "-2", "two", "1.5"):
+    assert default_threads() == len(os.sched_getaffinity(0))
+    for bad in ("0", "-2", "two", "1.5", "\u00b2", "\u0663"):
         monkeypatch.setenv("SGDT_THREADS", bad)
         with pytest.raises(InputError, match="SGDT_THREADS"):
             default_threads()
     out = run_sgdt("plan", "--planner", "llm", str(DOMAIN), str(sandwich[0]))
-    assert out.returncode == 2 and "SGDT_THREADS" in out.stderr and "'1.5'" in out.stderr
+    assert out.returncode == 2 and "SGDT_THREADS" in out.stderr and "'\u0663'" in out.stderr

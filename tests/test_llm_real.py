@@ -250,7 +250,7 @@ def test_shipped_adapter_plans_held_out_problems_by_itself(tmp_path, name, seed)
     assert out["source"] == "llm" and out["replans"] == 0, out["attempts"]
     assert out["adapter"].endswith("planner-lora/adapter.gguf")
     task = _task(spec)
-    assert validate(task, "\n".join(out["plan"])).failed_step is None
+    assert validate(task, "\n".join(out["plan"])).valid
     assert len(out["plan"]) == optimal_length(task)
     # The base model alone cannot do this (the adapter is what plans): its first draft fails.
     base = plan_with_llm(task, PlannerConfig(decoding="free", max_replans=0, adapter="none"))

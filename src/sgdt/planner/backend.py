@@ -298,8 +298,11 @@ def default_threads() -> int:
     wait for each other by spinning, so more threads than cores slows every one of them."""
     raw = os.environ.get(THREADS_ENV, "").strip()
     if not raw:
-        return os.cpu_count() or 1
-    if not raw.isdigit() or int(raw) < 1:
+        try:
+            return len(os.sched_getaffinity(0)) or 1  # the cores this process may run on
+        except AttributeError:  # not on Linux
+            return os.cpu_count() or 1
+    if not (raw.isascii() and raw.isdecimal()) or int(raw) < 1:
         raise InputError(f"${THREADS_ENV} must be a whole number of threads of at least 1, "
                          f"not {raw!r}")
     return int(raw)
