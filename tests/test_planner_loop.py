@@ -3,14 +3,17 @@ tests/test_llm_real.py runs the real model)."""
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from sgdt.data import domain_path
-from sgdt.errors import UnsolvableError
+from sgdt.errors import InputError, UnsolvableError
 from conftest import ScriptedLLM
 from sgdt.planner.backend import Completion
 from sgdt.symbolic.pddl import parse_task
-from sgdt.planner.loop import PlannerConfig, plan_with_llm
+from sgdt.planner.loop import PlanResult, PlannerConfig, plan_with_llm
+from sgdt.symbolic.plan import parse_plan
 from sgdt.symbolic.problems import canonical_plan, generate
 
 
@@ -203,3 +206,134 @@ def test_state_decoding_refuses_an_answer_outside_its_options(task):
     result = plan_with_llm(task, PlannerConfig(decoding="state", max_replans=0), llm=Stubborn([]))
     assert result.source == "fallback" and len(calls) == 1
     assert "not one of the applicable actions" in result.attempts[0].reason
+
+
+class RecordingLLM(ScriptedLLM):
+    """Also records the keyword arguments of every completion."""
+
+    def __init__(self, answers, **attrs):
+        super().__init__(answers)
+        self.calls = []
+        self.warmed = []
+        for k, v in attrs.items():
+            setattr(self, k, v)
+
+    def complete(self, prompt, **kwargs):
+        self.calls.append(kwargs)
+        return super().complete(prompt, **kwargs)
+
+    def warm_prefix(self, prefix):
+        self.warmed.append(prefix)
+
+
+def test_the_result_and_its_json_say_what_happened(task, spec):
+    good = canonical_plan(spec)
+    llm = ScriptedLLM(["PICK chad nothing", "\n".join(good)])
+    result = plan_with_llm(task, PlannerConfig(decoding="free"), llm=llm)
+    d = result.to_dict()
+    assert d["plan"] == good and d["valid"] is True and d["source"] == "llm"
+    assert (d["optimal_length"], d["plan_length"], d["replans"]) == (10, 10, 1)
+    assert (d["model"], d["adapter"], d["decoding"]) == ("scripted", None, "free")
+    first, second = d["attempts"]
+    assert first["valid"] is False and second["valid"] is True and first["plan_length"] is None
+    assert second["plan_length"] == 10 and second["reason"] == "valid and optimal"
+    assert second["completion_tokens"] == 35 and second["prompt_tokens"] > 100  # words
+    assert first["guidance"] is None and first["seconds"] >= 0
+    secs = sum(a.seconds for a in result.attempts)
+    assert d["tokens_per_second"] == round((3 + 35) / secs, 2)
+    assert result.first_attempt_correct is False
+    assert result.summary().startswith("LLM plan: 10 steps (optimal 10), 2 attempt(s), "
+                                       "1 replan(s), ")
+    assert result.summary().endswith("s, model scripted, decoding free")
+    llm = ScriptedLLM(["\n".join(good)])
+    assert plan_with_llm(task, PlannerConfig(decoding="free"), llm=llm).first_attempt_correct
+    empty = PlanResult([], True, 0, "fallback", 0, [], 0.0)
+    assert empty.tokens_per_second == 0.0 and not empty.first_attempt_correct
+    assert empty.summary().startswith("all LLM attempts failed; using Fast Downward's optimal "
+                                      "plan: 0 steps (optimal 0), 0 attempt(s), 0 replan(s)")
+
+
+def test_a_free_draft_asks_for_a_bounded_answer_with_the_config(task, spec):
+    llm = RecordingLLM(["\n".join(canonical_plan(spec))])
+    plan_with_llm(task, PlannerConfig(decoding="free", temperature=0.3, seed=7), llm=llm)
+    (kw,) = llm.calls
+    # at most twice the optimal 10 actions, 14 tokens each, and a little slack
+    assert kw["max_tokens"] == 14 * 20 + 8 and kw["grammar"] is None
+    assert kw["stop"] == ["\n\n", "PDDL", "VALIDATOR"]
+    assert (kw["temperature"], kw["seed"]) == (0.3, 7) and callable(kw["keep_going"])
+    llm = RecordingLLM(["\n".join(canonical_plan(spec))])
+    plan_with_llm(task, PlannerConfig(decoding="free", length_factor=0.05), llm=llm)
+    assert llm.calls[0]["max_tokens"] == 14 * 2 + 8  # never fewer than two actions
+    llm = RecordingLLM(["\n".join(canonical_plan(spec))])
+    plan_with_llm(task, PlannerConfig(decoding="grammar"), llm=llm)
+    assert llm.calls[0]["grammar"] is not None
+
+
+def test_the_shared_prefix_is_warmed_up_to_the_problem(task, spec):
+    from sgdt.planner.prompts import prompt_problem
+
+    llm = RecordingLLM(["\n".join(canonical_plan(spec))])
+    plan_with_llm(task, PlannerConfig(decoding="free"), llm=llm)
+    (prefix,) = llm.warmed
+    assert llm.prompts[0].startswith(prefix) and "PDDL DOMAIN" in prefix
+    assert llm.prompts[0][len(prefix):].startswith(prompt_problem(task))
+
+
+def test_replans_carry_the_draft_or_no_plan_and_the_latest_guidance(task, spec):
+    good = canonical_plan(spec)
+    llm = ScriptedLLM(["", "PICK chad nothing", "PICK dave nothing", "\n".join(good)])
+    answers = iter([None, "use dave first", None])
+    asked = []
+
+    def operator(number, reason):
+        asked.append((number, reason))
+        return next(answers)
+
+    result = plan_with_llm(task, PlannerConfig(decoding="free"), guidance="go slow",
+                           ask_guidance=operator, llm=llm)
+    assert [n for n, _ in asked] == [1, 2, 3]
+    assert [r for _, r in asked] == [a.reason for a in result.attempts[:3]]
+    assert "(no plan)" in llm.prompts[1] and "OPERATOR GUIDANCE: go slow" in llm.prompts[1]
+    assert "PICK chad nothing" in llm.prompts[2] and "use dave first" in llm.prompts[2]
+    assert "use dave first" in llm.prompts[3]  # None from the operator keeps the last guidance
+    assert [a.guidance for a in result.attempts] == ["go slow", "go slow", "use dave first",
+                                                     "use dave first"]
+
+
+def test_unknown_decoding_and_an_infeasible_fallback_are_refused(task, spec):
+    with pytest.raises(InputError, match=re.escape("unknown decoding 'beam'; choose one of "
+                                                   "free, grammar, state")):
+        plan_with_llm(task, PlannerConfig(decoding="beam"), llm=ScriptedLLM([]))
+    with pytest.raises(InputError, match=re.escape(
+            "no feasible plan: even the optimal plan fails the feasibility check: too far")):
+        plan_with_llm(task, PlannerConfig(decoding="free", max_replans=1),
+                      feasibility=lambda steps: "too far", llm=ScriptedLLM([]))
+
+
+def test_the_adapter_in_use_is_reported(task, spec, tmp_path):
+    class Info:
+        path = tmp_path / "adapter.gguf"
+
+    llm = RecordingLLM(["\n".join(canonical_plan(spec))], adapter=Info())
+    result = plan_with_llm(task, PlannerConfig(decoding="free"), llm=llm)
+    assert result.adapter == str(tmp_path / "adapter.gguf") == result.to_dict()["adapter"]
+
+
+def test_state_key_is_the_set_of_true_atoms(task, spec):
+    from sgdt.planner.loop import _state_key
+    from sgdt.symbolic.validate import simulator
+
+    sim = simulator(task)
+    root = sim.get_initial_state()
+    steps = parse_plan("\n".join(canonical_plan(spec)[:2]), task, "<t>")
+    state = root
+    for s in steps:
+        action = task.problem.action(s.action)
+        params = [task.problem.object(a) for a in s.args]
+        state = sim.apply(state, action, params)
+    key = _state_key(state, task)
+    first = canonical_plan(spec)[0].split()
+    assert key != _state_key(root, task)
+    assert any(str(atom) == f"on({first[2]}, cutting_board)" for atom in key)
+    assert not any(str(atom) == f"on-table({first[2]})" for atom in key)
+    assert any(str(atom) == f"gripper-free({first[1]})" for atom in key)  # put down again

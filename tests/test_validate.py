@@ -115,3 +115,112 @@ def test_plan_formats_and_comments_are_equivalent():
            [(s.action, s.args) for s in parse_plan(verbs, task)] == \
            [(s.action, s.args) for s in plan]
     assert validate(task, ipc).valid and validate(task, verbs).valid
+
+
+def _sandwich(items=5, seed=3):
+    spec = generate("sandwich", items=items, seed=seed)
+    return spec, parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+
+
+def test_verdict_wording_for_each_outcome():
+    from sgdt.symbolic.problems import canonical_plan
+
+    spec, task = _sandwich()
+    good = canonical_plan(spec)
+    verdict = validate(task, "\n".join(good))
+    assert verdict.valid and verdict.failed_step is None and verdict.unsatisfied == []
+    assert verdict.reason == "all 10 step(s) apply and every goal holds"
+    assert verdict.plan_length == 10 and verdict.failed_action is None
+    # the second step put before its pick: which step, which action, how many false
+    bad = validate(task, "\n".join([good[1], good[0]]))
+    assert (bad.valid, bad.failed_step, bad.failed_action) == (False, 1, good[1])
+    assert bad.reason == (f"step 1 ({good[1]}) is not applicable: "
+                          f"{len(bad.unsatisfied)} precondition(s) false")
+    robot, food = good[0].split()[1:]
+    assert f"(holding {robot} {food}) is false" in bad.unsatisfied
+    # a later step fails: the earlier ones were applied
+    later = validate(task, "\n".join(good[:2] + [good[1]]))
+    assert later.failed_step == 3 and later.plan_length == 3
+    assert later.reason.startswith(f"step 3 ({good[1]}) is not applicable: ")
+    short = validate(task, "\n".join(good[:2]))
+    assert short.reason == "every step applies, but 4 goal(s) are unmet at the end"
+    assert short.unsatisfied[0].startswith("goal (on ") and short.unsatisfied[0].endswith(
+        " is not reached")
+    assert len(short.unsatisfied) == 4 and short.failed_step is None
+
+
+def test_a_negative_condition_is_explained_as_what_holds():
+    from sgdt.symbolic.validate import _plain
+
+    spec, task = _sandwich()
+    em = task.problem.environment.expression_manager
+    top = task.problem.fluent("top")
+    board = task.problem.object("cutting_board")
+    assert _plain(em.Not(top(board))) == "(not (top cutting_board)) is false: " \
+                                         "(top cutting_board) holds"
+    assert _plain(top(board)) == "(top cutting_board) is false"
+
+
+def test_expressions_are_written_back_as_pddl():
+    from unified_planning.shortcuts import BoolType, Fluent, Object, UserType, Variable
+
+    from sgdt.symbolic.validate import to_pddl
+
+    _, task = _sandwich()
+    em = task.problem.environment.expression_manager
+    thing = UserType("thing")
+    a, b = Object("a", thing), Object("b", thing)
+    near = Fluent("near", BoolType(), x=thing, y=thing)
+    lit = Fluent("lit", BoolType())
+    v = Variable("v", thing)
+    assert to_pddl(em.FluentExp(near, [a, b])) == "(near a b)"
+    assert to_pddl(em.FluentExp(lit)) == "(lit)"
+    assert to_pddl(em.ObjectExp(a)) == "a"
+    assert to_pddl(em.VariableExp(v)) == "?v"
+    assert to_pddl(em.Not(em.FluentExp(lit))) == "(not (lit))"
+    assert to_pddl(em.And(em.FluentExp(lit), em.FluentExp(near, [b, a]))) == \
+        "(and (lit) (near b a))"
+    assert to_pddl(em.Or(em.FluentExp(lit), em.Not(em.FluentExp(lit)))) == \
+        "(or (lit) (not (lit)))"
+    assert to_pddl(em.Exists(em.FluentExp(near, [em.VariableExp(v), a]), v)) == \
+        "(exists (?v - thing) (near ?v a))"
+    assert to_pddl(em.Forall(em.FluentExp(near, [a, em.VariableExp(v)]), v)) == \
+        "(forall (?v - thing) (near a ?v))"
+    assert to_pddl(em.Equals(em.ObjectExp(a), em.ObjectExp(b))) == "(= a b)"
+    assert to_pddl(em.TRUE()) == "true"
+    # the domain's own preconditions, as domains/sandwich-making.pddl writes them
+    assert [to_pddl(p) for p in task.problem.action("put").preconditions] == [
+        "(and (holding ?r ?f) (next-item ?f ?s) (top ?s) (not (on ?f ?s)))"]
+
+
+def test_verdict_explains_itself_and_serialises():
+    from sgdt.symbolic.validate import Verdict
+
+    v = Verdict(False, 3, 2, "step 2 (PUT x) is not applicable: 1 precondition(s) false",
+                ["(top y) is false"], "PUT x")
+    assert v.explain() == ("INVALID: step 2 (PUT x) is not applicable: 1 precondition(s) "
+                           "false\n  - (top y) is false")
+    assert v.to_dict() == {"valid": False, "plan_length": 3, "failed_step": 2,
+                           "reason": v.reason, "unsatisfied": ["(top y) is false"],
+                           "failed_action": "PUT x", "optimal_length": None, "optimal": None}
+    ok = Verdict(True, 12, None, "all 12 step(s) apply", optimal_length=10, optimal=False)
+    assert ok.explain() == ("VALID: all 12 step(s) apply\n"
+                            "plan length 12, optimal length 10: not optimal")
+    best = Verdict(True, 10, None, "fine", optimal_length=10, optimal=True)
+    assert best.explain().endswith("plan length 10, optimal length 10: optimal")
+
+
+def test_a_problem_the_simulator_cannot_run_is_unsupported():
+    from unified_planning.shortcuts import DurativeAction, Problem
+
+    from sgdt.errors import UnsupportedError
+    from sgdt.symbolic.pddl import Task
+    from sgdt.symbolic.validate import simulator
+
+    problem = Problem("timed")
+    problem.add_action(DurativeAction("wait"))
+    task = Task(problem, "", "", domain_source="d.pddl")
+    with pytest.raises(UnsupportedError, match="sgdt validates sequential \\(classical\\) plans; "
+                                               "this problem needs ") as err:
+        simulator(task)
+    assert "continuous time" in str(err.value) and err.value.source == "d.pddl"

@@ -9,6 +9,7 @@ IK feasibility.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,7 +50,9 @@ def load_rules(task: str, path: str | Path | None = None, robots: tuple[str, ...
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read the rule file: {exc}", source=src) from None
     except tomllib.TOMLDecodeError as exc:
-        line = getattr(exc, "lineno", None)
+        # Python 3.11's TOMLDecodeError has no lineno yet; its message ends "(at line N, ...)"
+        found = re.search(r"at line (\d+)", str(exc))
+        line = getattr(exc, "lineno", None) or (int(found.group(1)) if found else None)
         raise InputError(f"not valid TOML: {exc}", source=src, line=line) from None
     if data.get("task") != task:
         raise InputError(f"task = {data.get('task')!r}, expected {task!r}", source=src)

@@ -1,0 +1,220 @@
+"""The constraint checker rule by rule, against values worked out by hand (no simulator: the
+IK rule gets a scripted feasibility check)."""
+
+from __future__ import annotations
+
+import re
+import tomllib
+
+import numpy as np
+import pytest
+
+from sgdt.errors import InputError
+from sgdt.sim.constraints import ConstraintChecker, Rules, load_rules, rules_path
+
+ROBOTS = ("chad", "dave")
+BOXES = {"chad": np.array([[-1.0, 1.0], [-1.0, 1.0], [0.0, 1.0]]),
+         "dave": np.array([[-1.0, 1.0], [-1.0, 1.0], [0.0, 1.0]])}
+
+
+def rules(**kw) -> Rules:
+    values = dict(max_step=0.25, min_height=0.155, min_arm_distance=0.2, ik=False)
+    values.update(kw)
+    return Rules("sandwich", workspace={k: v.copy() for k, v in BOXES.items()}, **values)
+
+
+TOOLS = np.array([[0.5, 0.0, 0.4], [-0.5, 0.0, 0.4]])
+
+
+def check(action, tools=TOOLS, acting=0, ik=None, **kw):
+    safe, changes = ConstraintChecker(rules(**kw), ROBOTS, ik).check(action, tools, acting)
+    return safe.reshape(2, 3), changes
+
+
+def test_a_fine_action_passes_unchanged():
+    action = [0.6, 0.1, 0.45, -0.55, 0.05, 0.35]
+    safe, changes = check(action)
+    assert changes == [] and np.array_equal(safe.reshape(-1), action)
+    assert safe.dtype == np.float64
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_nonfinite_values_are_replaced_by_the_current_position(bad):
+    safe, changes = check([bad, 0.0, 0.4, -0.5, bad, bad])
+    assert changes == ["nonfinite: 3 value(s) replaced by the current position"]
+    assert np.array_equal(safe, TOOLS)
+
+
+def test_workspace_projects_each_tool_into_its_box():
+    safe, changes = check([2.0, -3.0, 0.4, -0.5, 0.0, 0.4])
+    # chad's target (2, -3, 0.4) is clipped to (1, -1, 0.4), then cut to a 0.25 step
+    assert changes[0] == "workspace: chad target projected into its box"
+    step = np.array([0.5, -1.0, 0.0])
+    assert np.allclose(safe[0], TOOLS[0] + step * 0.25 / np.linalg.norm(step))
+    assert changes[1] == f"max_step: chad step {np.linalg.norm(step):.3f} cut to 0.25"
+    assert np.array_equal(safe[1], TOOLS[1]) and len(changes) == 2
+
+
+def test_a_target_on_the_box_edge_is_not_a_change():
+    box_edge = [1.0, 0.0, 0.4]
+    safe, changes = check(box_edge + [-0.5, 0.0, 0.4], tools=np.array([box_edge, [-0.5, 0, 0.4]]))
+    assert changes == [] and np.array_equal(safe[0], box_edge)
+
+
+def test_min_height_raises_a_low_target():
+    safe, changes = check([0.5, 0.0, 0.1, -0.5, 0.0, 0.155])
+    assert changes == ["min_height: chad raised to 0.155"]
+    assert np.allclose(safe[0], [0.5, 0.0, 0.155]) and safe[1, 2] == 0.155
+
+
+def test_max_step_cuts_along_the_same_direction():
+    safe, changes = check([0.5, 0.0, 0.4, -0.5, 0.3, 0.8])  # dave: step (0, 0.3, 0.4) = 0.5
+    assert changes == ["max_step: dave step 0.500 cut to 0.25"]
+    assert np.allclose(safe[1], [-0.5, 0.15, 0.6])
+    safe, changes = check([0.75, 0.0, 0.4, -0.5, 0.0, 0.4])  # exactly 0.25: kept
+    assert changes == [] and np.allclose(safe[0], [0.75, 0.0, 0.4])
+
+
+@pytest.mark.parametrize("acting,holds", [(0, 1), (1, 0), (None, 1)])
+def test_the_arm_that_is_not_acting_yields(acting, holds):
+    tools = np.array([[0.2, 0.0, 0.4], [-0.2, 0.0, 0.4]])  # 0.4 apart
+    safe, changes = check([0.05, 0.0, 0.4, -0.05, 0.0, 0.4], tools=tools, acting=acting)
+    # together they would end 0.1 apart: the yielding arm holds, the other moves (0.25 apart)
+    assert changes == [f"min_arm_distance: {ROBOTS[holds]} holds its position"]
+    assert np.array_equal(safe[holds], tools[holds])
+    mover = 1 - holds
+    assert np.allclose(safe[mover], [0.05, 0, 0.4] if mover == 0 else [-0.05, 0, 0.4])
+
+
+def test_both_hold_when_the_mover_alone_comes_too_close():
+    tools = np.array([[0.3, 0.0, 0.4], [-0.3, 0.0, 0.4]])  # 0.6 apart
+    safe, changes = check([-0.2, 0.0, 0.4, -0.3, 0.0, 0.4], tools=tools, acting=0,
+                          max_step=1.0)
+    assert changes == ["min_arm_distance: dave holds its position",
+                       "min_arm_distance: chad holds too"]
+    assert np.array_equal(safe, tools)
+
+
+def test_tools_already_too_close_may_still_move():
+    """If the tools are already closer than the minimum, holding would not help: the mover
+    keeps its target (so the arms can separate)."""
+    tools = np.array([[0.05, 0.0, 0.4], [-0.05, 0.0, 0.4]])
+    safe, changes = check([0.1, 0.0, 0.4, -0.05, 0.0, 0.4], tools=tools, acting=0)
+    assert changes == ["min_arm_distance: dave holds its position"]
+    assert np.allclose(safe[0], [0.1, 0.0, 0.4])
+
+
+def test_exactly_the_minimum_distance_is_allowed():
+    tools = np.array([[0.1, 0.0, 0.4], [-0.1, 0.0, 0.4]])
+    safe, changes = check(tools.reshape(-1), tools=tools)
+    assert changes == [] and np.array_equal(safe, tools)
+
+
+def test_ik_rule_holds_an_unreachable_target_and_can_be_switched_off():
+    asked = []
+
+    def ik(i, target):
+        asked.append((i, tuple(np.round(target, 6))))
+        return i == 0  # dave's target has no joint solution
+
+    action = [0.6, 0.0, 0.4, -0.6, 0.0, 0.4]
+    safe, changes = ConstraintChecker(rules(ik=True), ROBOTS, ik).check(action, TOOLS, 0)
+    safe = safe.reshape(2, 3)
+    assert changes == ["ik: no joint solution for dave; it holds its position"]
+    assert np.allclose(safe[0], [0.6, 0, 0.4]) and np.array_equal(safe[1], TOOLS[1])
+    assert asked == [(0, (0.6, 0.0, 0.4)), (1, (-0.6, 0.0, 0.4))]  # the vetted targets
+    asked.clear()
+    safe, changes = ConstraintChecker(rules(ik=False), ROBOTS, ik).check(action, TOOLS, 0)
+    assert changes == [] and asked == []
+    safe, changes = ConstraintChecker(rules(ik=True), ROBOTS, None).check(action, TOOLS, 0)
+    assert changes == []
+
+
+def test_rules_apply_in_order_and_each_says_what_it_did():
+    action = [np.nan, 5.0, 0.0, -0.5, 0.0, 0.4]
+    safe, changes = check(action)
+    assert [c.split(":")[0] for c in changes] == ["nonfinite", "workspace", "min_height",
+                                                  "max_step"]
+
+
+@pytest.mark.parametrize("action,message", [
+    ([1, 2, 3], "got 3"), ([[1, 2, 3], [4, 5, 6], [7, 8, 9]], "got 9"),
+    ("up", "not str 'up'"), (None, "got 1"), ({"x": 1}, "not dict"),
+])
+def test_malformed_actions_are_refused_by_what_they_are(action, message):
+    with pytest.raises(InputError, match=re.escape(message)):
+        check(action)
+
+
+@pytest.mark.parametrize("task,robots", [("sandwich", ("chad", "dave")),
+                                         ("grocery", ("alice", "bob"))])
+def test_shipped_rule_files_load_as_written(task, robots):
+    data = tomllib.loads(rules_path(task).read_text())
+    r = load_rules(task, robots=robots)
+    assert r.task == task and r.source == str(rules_path(task))
+    for key in ("max_step", "min_height", "min_arm_distance", "ik"):
+        assert getattr(r, key) == data["rules"][key]
+    for robot in robots:
+        assert np.array_equal(r.workspace[robot], [data["workspace"][robot][a] for a in "xyz"])
+    assert set(load_rules(task).workspace) == set(data["workspace"])  # robots from the file
+
+
+GOOD = ('task = "sandwich"\n[rules]\nmax_step = 0.2\nmin_height = 0\nmin_arm_distance = 0.2\n'
+        'ik = false\n[workspace.chad]\nx = [0, 1]\ny = [0, 1]\nz = [0, 1]\n'
+        '[workspace.dave]\nx = [-1, 0]\ny = [0, 1]\nz = [0, 1]\n')
+
+
+def _load(tmp_path, text, robots=ROBOTS):
+    path = tmp_path / "rules.toml"
+    path.write_text(text)
+    return load_rules("sandwich", path, robots), path
+
+
+def test_a_minimal_file_loads_with_ints_as_floats(tmp_path):
+    r, _ = _load(tmp_path, GOOD)
+    assert (r.max_step, r.min_height, r.min_arm_distance, r.ik) == (0.2, 0.0, 0.2, False)
+    assert isinstance(r.min_height, float)
+    assert np.array_equal(r.workspace["dave"], [[-1, 0], [0, 1], [0, 1]])
+
+
+@pytest.mark.parametrize("edit,message,line", [
+    (("max_step = 0.2", "max_step = -0.2"), "rule 'max_step' must be a non-negative number, "
+     "got -0.2", None),
+    (("max_step = 0.2", "max_step = true"), "rule 'max_step' must be a non-negative number, "
+     "got True", None),
+    (("max_step = 0.2", "max_step = nan"), "rule 'max_step' must be a non-negative number, "
+     "got nan", None),
+    (("ik = false", "ik = 1"), "rule 'ik' must be true or false, got 1", None),
+    (("ik = false\n", ""), "rule 'ik' is missing from [rules]", None),
+    (("[rules]", "[rulez]"), "missing [rules] table", None),
+    (('task = "sandwich"', 'task = "grocery"'), "task = 'grocery', expected 'sandwich'", None),
+    (("ik = false", "ik = false\nfly = true\nswim = 1"), "unknown rule(s) fly, swim; known: "
+     "max_step, min_height, min_arm_distance, ik", None),
+    (("[workspace.dave]\nx = [-1, 0]\ny = [0, 1]\nz = [0, 1]\n", ""), "missing "
+     "[workspace.dave]", None),
+    (("x = [-1, 0]", "x = [-1, 0, 1]"), "workspace.dave.x must be [low, high] with low < high, "
+     "got [-1, 0, 1]", None),
+    (("y = [0, 1]\nz = [0, 1]\n[workspace.dave]", "y = [1, 1]\nz = [0, 1]\n[workspace.dave]"),
+     "workspace.chad.y must be [low, high] with low < high, got [1, 1]", None),
+    (("z = [0, 1]\n[workspace.dave]", 'z = [0, "top"]\n[workspace.dave]'),
+     "workspace.chad.z must be [low, high]", None),
+    (("x = [0, 1]", "x = 1"), "workspace.chad.x must be [low, high] with low < high, got 1",
+     None),
+    (("[rules]", "[rules"), "not valid TOML", 2),
+])
+def test_each_rule_file_mistake_is_named(tmp_path, edit, message, line):
+    old, new = edit
+    assert old in GOOD
+    with pytest.raises(InputError) as err:
+        _load(tmp_path, GOOD.replace(old, new, 1))
+    assert message in str(err.value) and err.value.source == str(tmp_path / "rules.toml")
+    assert err.value.line == line
+
+
+def test_missing_and_unreadable_rule_files(tmp_path):
+    with pytest.raises(InputError, match="constraint rule file not found") as err:
+        load_rules("sandwich", tmp_path / "none.toml")
+    assert err.value.source == str(tmp_path / "none.toml")
+    (tmp_path / "bin.toml").write_bytes(b"\xff\xfe\x00task")
+    with pytest.raises(InputError, match="cannot read the rule file"):
+        load_rules("sandwich", tmp_path / "bin.toml")
