@@ -85,18 +85,22 @@ def main() -> None:
         env.close()
         kinds = collections.Counter()
         deepest = collections.defaultdict(float)
+        deepest_link: dict = {}
         links = collections.Counter()
         for _, tally in per_episode:
             for kind in {k[0] for k in tally}:
                 kinds[kind] += 1
             for (kind, arm, other, link), (n, depth) in tally.items():
                 deepest[kind] = max(deepest[kind], depth)
-                links[f"{kind}: {arm}.{link} / {other}"] += n
+                where = f"{kind}: {arm}.{link} / {other}"
+                links[where] += n
+                deepest_link[where] = round(max(deepest_link.get(where, 0.0), depth), 4)
         rows.append({"task": f"{task}-{items}", "episodes": args.episodes,
                      "physical_success": sum(s for s, _ in per_episode),
                      "episodes_with_contact": dict(kinds),
                      "deepest_m": {k: round(v, 4) for k, v in deepest.items()},
-                     "substeps_in_contact_by_link": dict(links.most_common(12)),
+                     "deepest_m_by_link": deepest_link,
+                     "substeps_in_contact_by_link": dict(links.most_common()),
                      "seconds": round(seconds, 1)})
         print(f"{task}-{items}: episodes with contact {dict(kinds)}, deepest "
               f"{ {k: round(v, 3) for k, v in deepest.items()} } m")

@@ -259,9 +259,12 @@ def test_every_arm_link_with_a_visual_has_a_collision_shape(task):
 
     spec = generate(task, **({"items": 5} if task == "sandwich" else {}))
     scene = Scene(spec)
-    c = scene.client
-    for name, arm in scene.arms.items():
-        for link in range(c.getNumJoints(arm.body)):
-            if [v for v in c.getVisualShapeData(arm.body) if v[1] == link]:
+    try:
+        c = scene.client
+        for name, arm in scene.arms.items():
+            shaped = {v[1] for v in c.getVisualShapeData(arm.body) if v[1] >= 0}
+            assert len(shaped) >= 8, (name, shaped)  # carriage, base, six links and more
+            for link in shaped:
                 assert c.getCollisionShapeData(arm.body, link), (name, link)
-    scene.close()
+    finally:
+        scene.close()
