@@ -49,6 +49,8 @@ def main() -> None:
                     help="score a seeded random sample of K of MODULE's mutants instead of all "
                     "of them (repeatable), e.g. sgdt.planner.loop=60; its 95 %% interval is given")
     ap.add_argument("--seed", type=int, default=0, help="seed of the sample")
+    ap.add_argument("--keep", action="store_true", help="keep the other checkout's mutants/ "
+                    "folder (to read the survivors with `mutmut results` and `mutmut show`)")
     ap.add_argument("mutants", nargs="*", help="mutmut name patterns (default: every mutant), "
                     "e.g. 'sgdt.gcdt.rollout.*' 'sgdt.gcdt.train.x__windows*'")
     args = ap.parse_args()
@@ -168,7 +170,7 @@ def score(args, repo: Path, here: str, original: str) -> None:
     js, md = write_report_files(args.out, args.label, report, "\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wrote {js} and {md}")
-    if repo != ROOT:
+    if repo != ROOT and not args.keep:
         shutil.rmtree(repo / "mutants", ignore_errors=True)
 
 
