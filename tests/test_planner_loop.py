@@ -337,3 +337,71 @@ def test_state_key_is_the_set_of_true_atoms(task, spec):
     assert any(str(atom) == f"on({first[2]}, cutting_board)" for atom in key)
     assert not any(str(atom) == f"on-table({first[2]})" for atom in key)
     assert any(str(atom) == f"gripper-free({first[1]})" for atom in key)  # put down again
+
+
+def test_state_decoding_counts_tokens_and_asks_with_the_config(task, spec):
+    good = canonical_plan(spec)
+    kwargs = []
+
+    class Chooser(ScriptedLLM):
+        def complete(self, prompt, grammar=None, **kw):
+            kwargs.append(kw)
+            done = [line for line in prompt.rstrip("\n").split("\n")[-len(good):]
+                    if line in good]
+            return Completion(good[len(done)] + "\n", 3, 2, 0.0)
+
+    config = PlannerConfig(decoding="state", max_replans=0, temperature=0.2, seed=7)
+    result = plan_with_llm(task, config, llm=Chooser([]))
+    (attempt,) = result.attempts
+    assert result.source == "llm" and len(kwargs) >= 3
+    assert (attempt.prompt_tokens, attempt.completion_tokens) == (3 * len(kwargs), 2 * len(kwargs))
+    assert all(k == {"max_tokens": 32, "temperature": 0.2, "seed": 7} for k in kwargs)
+    assert result.decoding == "state" == result.to_dict()["decoding"]
+
+
+def test_the_model_is_held_for_the_whole_session(task, spec):
+    import threading
+
+    held = []
+
+    class Locked(ScriptedLLM):
+        lock = threading.RLock()
+
+        def complete(self, prompt, **kw):
+            held.append(self.lock._is_owned())  # noqa: SLF001
+            return super().complete(prompt, **kw)
+
+    plan_with_llm(task, PlannerConfig(decoding="free", max_replans=1), llm=Locked(["x", "y"]))
+    assert held == [True, True]
+
+
+def test_the_fallback_keeps_the_decoding_and_times_add_up(task, spec):
+    llm = ScriptedLLM(["PUT chad cheese cutting_board"])
+    result = plan_with_llm(task, PlannerConfig(decoding="grammar", max_replans=0), llm=llm)
+    assert result.source == "fallback" and result.decoding == "grammar"
+    d = result.to_dict()
+    assert d["decoding"] == "grammar" and d["seconds"] == round(result.seconds, 3)
+    (attempt,) = result.attempts
+    assert 0 <= attempt.seconds <= result.seconds
+    from sgdt.symbolic.validate import validate
+
+    verdict = validate(task, "PUT chad cheese cutting_board")
+    assert len(verdict.unsatisfied) >= 2  # the reason lists them, "; " between them
+    assert attempt.reason == verdict.reason + ": " + "; ".join(verdict.unsatisfied[:4])
+
+
+def test_the_configured_model_is_loaded_when_none_is_given(task, spec, monkeypatch):
+    import sgdt.planner.backend as backend
+
+    asked = []
+
+    def fake_load(model=None, **kw):
+        asked.append((model, kw))
+        return ScriptedLLM(["\n".join(canonical_plan(spec))])
+
+    monkeypatch.setattr(backend, "load_llm", fake_load)
+    config = PlannerConfig(decoding="free", model="/m/other.gguf", adapter="none", seed=5,
+                           n_ctx=4096)
+    result = plan_with_llm(task, config)
+    assert result.source == "llm" and result.model == "scripted"
+    assert asked == [("/m/other.gguf", {"n_ctx": 4096, "seed": 5, "adapter": "none"})]

@@ -138,8 +138,9 @@ class Drafter:
         """Depth-first over applicable actions, the model choosing at each state.
 
         A dead end (no applicable action into an unvisited state, or the length cap) pops
-        the last action and asks the model again without it; visited states are closed for
-        the whole draft, so loops cannot happen. The model is asked at most ``budget`` times.
+        the last action and asks the model again without it: visited states are closed for
+        the whole draft, so an abandoned choice is not offered again and loops cannot happen.
+        The model is asked at most ``budget`` times.
         """
         from sgdt.planner.grammar import choice_grammar
         from sgdt.symbolic.validate import simulator
@@ -148,32 +149,25 @@ class Drafter:
         root = sim.get_initial_state()
         closed = {_state_key(root, self.task)}
         stack = [(root, None)]  # (state, verb line that led here)
-        refused: dict[int, set] = {}  # depth -> options already tried and abandoned there
         budget, calls, backtracks = 4 * self.max_steps, 0, 0
         p_tok = c_tok = 0
-        self.last_backtracks = 0
         while True:
             state = stack[-1][0]
             lines = [line for _, line in stack[1:]]
             if sim.is_goal(state):
-                self.last_backtracks = backtracks
                 return "\n".join(lines), p_tok, c_tok, None
             options = {}
             if len(lines) < self.max_steps:
                 for action, params in sim.get_applicable_actions(state):
                     nxt = sim.apply(state, action, params)
                     verb = Step(action.name, tuple(str(p) for p in params)).verb()
-                    if nxt is None or verb in refused.get(len(lines), ()):
-                        continue
-                    if _state_key(nxt, self.task) not in closed:
+                    if nxt is not None and _state_key(nxt, self.task) not in closed:
                         options[verb] = nxt
             if not options:
                 if len(stack) == 1:
                     return "", p_tok, c_tok, ("dead end: no sequence of applicable actions "
                                               "reaches the goal within the length cap")
-                _, line = stack.pop()
-                refused.pop(len(lines), None)
-                refused.setdefault(len(lines) - 1, set()).add(line)
+                stack.pop()
                 backtracks += 1
                 continue
             if calls >= budget:
