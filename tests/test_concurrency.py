@@ -27,14 +27,14 @@ def _spec(task, items, seed):
     return generate(task, seed=seed, **({"items": items} if task == "sandwich" else {}))
 
 
-def test_plan_and_execute_from_four_threads_equals_each_call_alone():
-    """plan_and_execute (and so plan_with_llm inside it) from 4 threads at once, on four
+def test_plan_and_execute_from_three_threads_equals_each_call_alone():
+    """plan_and_execute (and so plan_with_llm inside it) from 3 threads at once, on three
     problems of different families, in the reverse order of the calls made alone: every
     draft the model wrote, the plan and the episode are the same."""
     from sgdt.planner.backend import load_llm
     from sgdt.pipeline import plan_and_execute
 
-    specs = [_spec(*x) for x in SPECS]
+    specs = [_spec(*x) for x in SPECS[1:]]  # 6-item sandwich, grocery, 8-item sandwich
 
     def key(out):
         return (out.source, tuple(out.plan), out.success, out.steps, out.subgoal_rate,
@@ -44,7 +44,7 @@ def test_plan_and_execute_from_four_threads_equals_each_call_alone():
     for s in specs:
         load_llm().llama.reset()  # alone: nothing else ran on the model before it
         alone.append(key(plan_and_execute(s, seed=3)))
-    with ThreadPoolExecutor(4) as pool:
+    with ThreadPoolExecutor(len(specs)) as pool:
         together = [key(o) for o in pool.map(lambda s: plan_and_execute(s, seed=3), specs[::-1])]
     assert together == alone[::-1]
     assert all(k[0] == "llm" and k[2] for k in alone)

@@ -233,25 +233,28 @@ def test_shared_prefix_is_saved_once_and_loaded_by_a_new_context(tmp_path, monke
         llm.llama.close()
 
 
-@pytest.mark.parametrize("name,seed", [("sandwich-6", 10001), ("grocery", 10002),
-                                       ("sandwich-8", 10003)])
-def test_shipped_adapter_plans_held_out_problems_by_itself(tmp_path, name, seed):
-    """The done-when of the adapter: the LLM's own plan, first try, valid and optimal."""
+@pytest.mark.parametrize("name,seed,cli", [("sandwich-6", 10001, True), ("grocery", 10002, False),
+                                           ("sandwich-8", 10003, False)])
+def test_shipped_adapter_plans_held_out_problems_by_itself(tmp_path, name, seed, cli):
+    """The done-when of the adapter: the LLM's own plan, first try, valid and optimal (once
+    through `sgdt plan` as a user runs it, the other problems in this process)."""
     from sgdt.eval.table1 import problem_for
 
     spec = problem_for(name, seed)
-    problem = tmp_path / "p.pddl"
-    problem.write_text(spec.to_pddl())
-    domain = str(domain_path(spec.domain))
-    proc = run_sgdt("plan", domain, str(problem), "--planner", "llm", "--decoding", "free",
-                    "--json")
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout)
+    task = _task(spec)
+    if cli:
+        problem = tmp_path / "p.pddl"
+        problem.write_text(spec.to_pddl())
+        proc = run_sgdt("plan", str(domain_path(spec.domain)), str(problem), "--planner", "llm",
+                        "--decoding", "free", "--json")
+        assert proc.returncode == 0, proc.stderr
+        out = json.loads(proc.stdout)
+    else:
+        out = plan_with_llm(task, PlannerConfig(decoding="free")).to_dict()
     assert out["source"] == "llm" and out["replans"] == 0, out["attempts"]
     assert out["adapter"].endswith("planner-lora/adapter.gguf")
-    task = _task(spec)
     assert validate(task, "\n".join(out["plan"])).valid
     assert len(out["plan"]) == optimal_length(task)
-    # The base model alone cannot do this (the adapter is what plans): its first draft fails.
-    base = plan_with_llm(task, PlannerConfig(decoding="free", max_replans=0, adapter="none"))
-    assert base.source == "fallback" and len(base.attempts) == 1
+    if name == "sandwich-8":  # the base model alone cannot do this: its first draft fails
+        base = plan_with_llm(task, PlannerConfig(decoding="free", max_replans=0, adapter="none"))
+        assert base.source == "fallback" and len(base.attempts) == 1

@@ -560,6 +560,9 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
     examples = _cached_examples(cfg, out, progress)
     digest = data_hash(examples)
     tok, model = load_base(model_path, threads, base_sha)
+    # seeded here, not only above: converting the GGUF draws from torch's generator and
+    # reading the cached conversion does not, and the LoRA's A matrices are drawn next
+    torch.manual_seed(cfg.seed)
     peft_model = add_lora(model, cfg.rank, cfg.alpha)
     if cfg.init:
         _init_from(peft_model, Path(cfg.init))
