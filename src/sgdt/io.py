@@ -50,6 +50,15 @@ def ensure_room(folder: str | os.PathLike, need: int, what: str = "the output") 
                             source=str(folder))
 
 
+def temp_beside(path: str | os.PathLike, tag: str = "") -> Path:
+    """A temporary name beside ``path`` that no other process or thread uses, for writers
+    that need a path of their own (llama.cpp, gguf, safetensors); rename it over ``path``."""
+    import threading
+
+    path = Path(path)
+    return path.with_name(f".{path.name}{tag}.{os.getpid()}.{threading.get_ident()}.tmp")
+
+
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 

@@ -13,12 +13,12 @@ from __future__ import annotations
 import hashlib
 import os
 import re
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 
 from sgdt.data import cache_dir, data_dir
 from sgdt.errors import ResourceError
+from sgdt.io import atomic_write_text, temp_beside
 
 DEFAULT_ADAPTER = "planner-lora"  # checkpoints/planner-lora/adapter.gguf
 ADAPTER_FILE = "adapter.gguf"
@@ -57,10 +57,7 @@ def file_sha256(path: Path) -> str:
 
     value = _sha256(path)
     try:
-        memo.parent.mkdir(parents=True, exist_ok=True)
-        tmp = memo.with_name(f".{memo.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-        tmp.write_text(value + "\n")
-        os.replace(tmp, memo)
+        atomic_write_text(memo, value + "\n")
     except OSError:
         pass
     return value
@@ -82,7 +79,7 @@ def write_lora_gguf(path: Path, pairs: dict[str, tuple], alpha: float, base_sha2
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = temp_beside(path)
     writer = gguf.GGUFWriter(str(tmp), architecture)
     writer.add_string("general.type", "adapter")
     writer.add_string("general.name", name)

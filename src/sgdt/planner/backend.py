@@ -18,6 +18,7 @@ from typing import Callable
 
 from sgdt.data import cache_dir
 from sgdt.errors import InputError, ResourceError
+from sgdt.io import temp_beside
 
 MODEL_ENV = "SGDT_MODEL"
 _LOADED: dict[tuple, "LLM"] = {}
@@ -52,7 +53,7 @@ def embedded_model_path() -> Path:
         target.unlink()  # a torn or corrupted earlier write: assemble again
     if not target.is_file():
         target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = target.with_name(f".{target.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+        tmp = temp_beside(target)
         try:
             asset.assemble(tmp, overwrite=True)  # checks the sha256 itself
             os.replace(tmp, target)
@@ -213,7 +214,7 @@ class LLM:
         self.llama.reset()  # also clears llama.cpp's memory
         self.llama.eval(tokens)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+        tmp = temp_beside(path)
         arr = (llama_cpp.llama_token * n)(*tokens)
         if llama_cpp.llama_state_save_file(ctx, str(tmp).encode(), arr, n):
             os.replace(tmp, path)

@@ -24,7 +24,6 @@ import hashlib
 import json
 import math
 import os
-import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -315,7 +314,7 @@ def _save_converted(folder: Path, tok, model, base_sha256: str) -> None:
 
     from safetensors.torch import save_model
 
-    from sgdt.io import ensure_room, pid_alive
+    from sgdt.io import ensure_room, pid_alive, temp_beside
     from sgdt.planner.backend import _sha256
 
     folder.parent.mkdir(parents=True, exist_ok=True)
@@ -324,9 +323,7 @@ def _save_converted(folder: Path, tok, model, base_sha256: str) -> None:
             shutil.rmtree(stale, ignore_errors=True)
     weights = sum(t.numel() * t.element_size() for t in model.state_dict().values())
     ensure_room(folder.parent, weights + (64 << 20), "the converted base model")
-    tag = f"{os.getpid()}.{threading.get_ident()}"
-    staging = folder.with_name(f".{folder.name}.{tag}.tmp")
-    aside = folder.with_name(f".{folder.name}.old.{tag}.tmp")
+    staging, aside = temp_beside(folder), temp_beside(folder, ".old")
     try:
         # transformers refuses save_pretrained on a model read from a GGUF (it still carries
         # the GGUF quantizer): the float32 weights and the config without it are what is kept

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from sgdt.data import cache_dir
 from sgdt.errors import ResourceError
+from sgdt.io import atomic_write_text
 
 REBUILD = ".venv/bin/python scripts/build_llama.py --force  (from the sgdt checkout)"
 SKIP_ENV = "SGDT_SKIP_LLAMA_PROBE"
@@ -99,8 +100,6 @@ def ensure_llama_runs(model_path: Path, n_threads: int | None = None,
                 f"Rebuild it for this machine with: {REBUILD}")
         if proc.returncode != 0:
             return  # an ordinary error (bad model file, ...): loading in-process reports it
-        stamp.parent.mkdir(parents=True, exist_ok=True)
-        tmp = stamp.with_name(f".{stamp.name}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps({"library": str(folder), "model": str(model_path)}) + "\n")
-        os.replace(tmp, stamp)
+        atomic_write_text(stamp, json.dumps({"library": str(folder), "model": str(model_path)})
+                          + "\n")
         _checked.add(key)
