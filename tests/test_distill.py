@@ -134,7 +134,8 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
                                                                         ex["target"])
     assert nll_tuned < 0.85 * nll_base, (nll_base, nll_tuned)
     # and agrees with the trainer's own loss on that example (the export is the trained model)
-    from sgdt.planner.distill import Example, add_lora, encode, load_base, plan_loss
+    from sgdt.planner.distill import (Example, add_lora, encode, frozen_linears_to_bf16,
+                                      load_base, plan_loss)
 
     import torch
 
@@ -148,6 +149,11 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
         hf_nll = plan_loss(peft_model, ids, n, bf16=False).item()
     target_only = _nll(tuned, ex["prompt"], ex["target"] + "<eos>")
     assert abs(target_only - hf_nll) < 0.25 * hf_nll + 0.02, (target_only, hf_nll)
+    # the trainer's bfloat16 weights give exactly the loss of autocast on float32 weights
+    with torch.no_grad():
+        autocast_nll = plan_loss(peft_model, ids, n, bf16=True).item()
+        frozen_linears_to_bf16(peft_model)
+        assert plan_loss(peft_model, ids, n, bf16=True).item() == autocast_nll
 
 
 @pytest.mark.slow

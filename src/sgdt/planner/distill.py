@@ -383,6 +383,21 @@ def add_lora(model, rank: int, alpha: float):
     return get_peft_model(model, cfg)
 
 
+def frozen_linears_to_bf16(peft_model) -> None:
+    """Store the frozen weights of the matrix products in bfloat16, as autocast would cast
+    them anyway, so each step does not cast 270M floats again; the output layer gets its own
+    copy (it shares its weight with the float32 input embedding). The losses are bitwise the
+    same as with float32 weights under autocast."""
+    import torch
+
+    base = peft_model.base_model.model
+    for name, module in base.model.named_modules():
+        if isinstance(module, torch.nn.Linear) and not module.weight.requires_grad \
+                and "lora_" not in name:
+            module.weight.data = module.weight.data.to(torch.bfloat16)
+    base._sgdt_head_bf16 = base.lm_head.weight.detach().to(torch.bfloat16)
+
+
 def lora_state(peft_model) -> dict:
     """{name: tensor} of the trainable LoRA weights (fp32, detached)."""
     return {n: p.detach().clone() for n, p in peft_model.named_parameters() if p.requires_grad}
@@ -418,12 +433,16 @@ def plan_loss(peft_model, ids, n_target: int, bf16: bool):
     x = torch.tensor([ids])
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
         hidden = base.model(input_ids=x).last_hidden_state  # (1, T, d)
-        logits = base.lm_head(hidden[:, -n_target - 1:-1])  # (1, n_target, vocab)
+        # a 2-D slice: given a 3-D one, the matmul copies the (262k, d) weight transposed,
+        # almost a second per step
+        head = getattr(base, "_sgdt_head_bf16", None) if bf16 else None
+        logits = (F.linear(hidden[0, -n_target - 1:-1], head) if head is not None
+                  else base.lm_head(hidden[0, -n_target - 1:-1]))  # (n_target, vocab)
     logits = logits.float()
     cap = getattr(base.config, "final_logit_softcapping", None)
     if cap:
         logits = torch.tanh(logits / cap) * cap
-    return F.cross_entropy(logits[0], x[0, -n_target:])
+    return F.cross_entropy(logits, x[0, -n_target:])
 
 
 def lr_at(step: int, cfg: DistillConfig) -> float:
@@ -561,6 +580,8 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
     # reading the cached conversion does not, and the LoRA's A matrices are drawn next
     torch.manual_seed(cfg.seed)
     peft_model = add_lora(model, cfg.rank, cfg.alpha)
+    if cfg.bf16:
+        frozen_linears_to_bf16(peft_model)
     if cfg.init:
         _init_from(peft_model, Path(cfg.init))
     encoded = [encode(tok, ex) for ex in examples]
