@@ -1,12 +1,13 @@
-"""Where the arms' links overlap other things during expert episodes (issue 12, before any
-collision rule): every physics substep, PyBullet's closest-point query of each arm against the
-other arm, the fixtures (table, board, bin and its walls) and the items it does not hold.
+"""Collisions of the arms in expert episodes (issue 12): what the scene records every physics
+substep (an arm link overlapping the other arm, a fixture, or an item it does not hold, by more
+than 1 mm), how often the constraint checker's collision rule had to change an action, and
+what the rule costs per action.
 
-    .venv/bin/python benchmarks/arm_contacts.py [--episodes 10]
+    .venv/bin/python benchmarks/arm_contacts.py [--episodes 100] [--seed 10000]
 
-The arms are kinematic and their collision filters are off, so nothing is pushed: this only
-looks. The tool resting on the item of its own PICK or PUT is a grasp, not a contact, and is
-not counted. Writes benchmarks/results/arm-contacts.json.
+Writes benchmarks/results/arm-contacts.json. Goal: the expert at 99 % physical success or
+better (placement right and no collision) with zero collisions on 100 held-out episodes per
+task; the collision check at 1 ms or less per action.
 """
 
 from __future__ import annotations
@@ -15,98 +16,80 @@ import argparse
 import collections
 import json
 import platform
+import statistics
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def watch(env, tally: dict) -> None:
-    """Count this substep's overlaps into ``tally[(kind, arm, other, link name)]``."""
-    scene = env.scene
-    c = scene.client
-    names = list(scene.arms)
-    sg = env.subgoal
-    for i, name in enumerate(names):
-        arm = scene.arms[name]
-        held = scene.holding(name)
-        others = [("arm-arm", names[1], scene.arms[names[1]].body)] if i == 0 else []
-        others += [("arm-fixture", n, b) for n, b in scene.statics.items()]
-        others += [("arm-item", n, b) for n, b in scene.bodies.items() if n != held]
-        for kind, other, body in others:
-            for point in c.getClosestPoints(arm.body, body, 0.0):
-                link = point[3]
-                if kind == "arm-item" and link == arm.tool and sg.robot == name \
-                        and other == sg.obj:
-                    continue  # the tool on the item it picks or puts
-                key = (kind, name, other, c.getJointInfo(arm.body, link)[12].decode()
-                       if link >= 0 else "base")
-                depth = -point[8]
-                count, deepest = tally.get(key, (0, 0.0))
-                tally[key] = (count + 1, max(deepest, depth))
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=10_000)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/arm-contacts.json")
     args = parser.parse_args()
 
-    from sgdt.sim import scene as scene_module
+    from sgdt.io import atomic_write_text
     from sgdt.sim.env import CollabEnv
-    from sgdt.sim.expert import run_episode
+    from sgdt.sim.expert import Expert
 
-    current: dict = {}
-    built = scene_module.Scene.__init__
-
-    def init(self, *a, **k):  # every scene an episode builds: its substeps are watched
-        built(self, *a, **k)
-        raw = self.client.stepSimulation
-
-        def stepped():
-            raw()
-            if "env" in current and current["env"].scene is self:
-                watch(current["env"], current["tally"])
-
-        self.client.stepSimulation = stepped
-
-    scene_module.Scene.__init__ = init
     rows = []
     for task, items in (("sandwich", 5), ("sandwich", 6), ("sandwich", 8), ("grocery", 6)):
         env = CollabEnv(task=task, items=items)
-        per_episode = []
+        check = env._collision_check
+        spent: list[float] = []
+
+        def timed(target, check=check, spent=spent):
+            t = time.perf_counter()
+            out = check(target)
+            spent.append(time.perf_counter() - t)
+            return out
+
+        env.checker.collision_check = timed
         start = time.perf_counter()
-        for seed in range(10_000, 10_000 + args.episodes):
-            tally: dict = {}
-            current.update(env=env, tally=tally)
-            report = run_episode(env, seed=seed)
-            per_episode.append((report["success"], tally))
+        success = placed = with_collisions = rule_steps = 0
+        kinds: collections.Counter = collections.Counter()
+        deepest: dict = {}
+        failed = []
+        for seed in range(args.seed, args.seed + args.episodes):
+            env.reset(seed=seed)
+            expert = Expert(env)
+            while True:
+                _, _, terminated, truncated, info = env.step(expert.act())
+                rule_steps += any(c.startswith("collision") for c in info["constraints"])
+                if terminated or truncated:
+                    break
+            report = env.report()
+            success += report["success"]
+            placed += report["placement_success"]
+            with_collisions += any(report["collisions"].values())
+            kinds.update(report["collisions"])
+            for e in report["collision_events"]:
+                where = f"{e['kind']}: {e['arm']}.{e['link']} / {e['other']}"
+                deepest[where] = max(deepest.get(where, 0.0), e["depth"])
+            if not report["success"]:
+                failed.append(seed)
         seconds = time.perf_counter() - start
         env.close()
-        kinds = collections.Counter()
-        deepest = collections.defaultdict(float)
-        deepest_link: dict = {}
-        links = collections.Counter()
-        for _, tally in per_episode:
-            for kind in {k[0] for k in tally}:
-                kinds[kind] += 1
-            for (kind, arm, other, link), (n, depth) in tally.items():
-                deepest[kind] = max(deepest[kind], depth)
-                where = f"{kind}: {arm}.{link} / {other}"
-                links[where] += n
-                deepest_link[where] = round(max(deepest_link.get(where, 0.0), depth), 4)
-        rows.append({"task": f"{task}-{items}", "episodes": args.episodes,
-                     "physical_success": sum(s for s, _ in per_episode),
-                     "episodes_with_contact": dict(kinds),
-                     "deepest_m": {k: round(v, 4) for k, v in deepest.items()},
-                     "deepest_m_by_link": deepest_link,
-                     "substeps_in_contact_by_link": dict(links.most_common()),
-                     "seconds": round(seconds, 1)})
-        print(f"{task}-{items}: episodes with contact {dict(kinds)}, deepest "
-              f"{ {k: round(v, 3) for k, v in deepest.items()} } m")
-    from sgdt.io import atomic_write_text
-
-    atomic_write_text(args.out, json.dumps({"held_out_seeds_from": 10_000,
+        first = spent[:1]
+        steady = spent[1:] or first  # the first check also builds the coal model
+        row = {"task": f"{task}-{items}", "episodes": args.episodes,
+               "physical_success": success, "placement_success": placed,
+               "episodes_with_collisions": with_collisions, "collisions": dict(kinds),
+               "deepest_m_by_pair": deepest, "failed_seeds": failed,
+               "steps_changed_by_collision_rule": rule_steps,
+               "collision_check_ms": {"mean": round(1000 * statistics.fmean(steady), 3),
+                                      "p95": round(1000 * sorted(steady)[int(0.95 * len(steady))],
+                                                   3),
+                                      "first": round(1000 * first[0], 1) if first else None},
+               "seconds": round(seconds, 1)}
+        rows.append(row)
+        print(f"{task}-{items}: physical success {success}/{args.episodes} (placement "
+              f"{placed}), episodes with collisions {with_collisions}, rule changed "
+              f"{rule_steps} steps, check {row['collision_check_ms']['mean']:.3f} ms per action "
+              f"(p95 {row['collision_check_ms']['p95']:.3f}), {seconds:.0f} s", flush=True)
+    atomic_write_text(args.out, json.dumps({"held_out_seeds_from": args.seed,
                                             "machine": platform.machine(),
                                             "rows": rows}, indent=1) + "\n")
     print(f"wrote {args.out}")

@@ -152,8 +152,10 @@ def test_shipped_rule_files_load_as_written(task, robots):
     data = tomllib.loads(rules_path(task).read_text())
     r = load_rules(task, robots=robots)
     assert r.task == task and r.source == str(rules_path(task))
-    for key in ("max_step", "min_height", "min_arm_distance", "ik"):
+    for key in ("max_step", "min_height", "min_arm_distance", "ik", "collision",
+                "collision_margin", "collision_lift"):
         assert getattr(r, key) == data["rules"][key]
+    assert r.collision is True
     for robot in robots:
         assert np.array_equal(r.workspace[robot], [data["workspace"][robot][a] for a in "xyz"])
     assert set(load_rules(task).workspace) == set(data["workspace"])  # robots from the file
@@ -173,6 +175,8 @@ def _load(tmp_path, text, robots=ROBOTS):
 def test_a_minimal_file_loads_with_ints_as_floats(tmp_path):
     r, _ = _load(tmp_path, GOOD)
     assert (r.max_step, r.min_height, r.min_arm_distance, r.ik) == (0.2, 0.0, 0.2, False)
+    # rule files written before the collision rule load with it off
+    assert (r.collision, r.collision_margin, r.collision_lift) == (False, 0.003, 0.05)
     assert isinstance(r.min_height, float)
     assert np.array_equal(r.workspace["dave"], [[-1, 0], [0, 1], [0, 1]])
 
@@ -189,7 +193,12 @@ def test_a_minimal_file_loads_with_ints_as_floats(tmp_path):
     (("[rules]", "[rulez]"), "missing [rules] table", None),
     (('task = "sandwich"', 'task = "grocery"'), "task = 'grocery', expected 'sandwich'", None),
     (("ik = false", "ik = false\nfly = true\nswim = 1"), "unknown rule(s) fly, swim; known: "
-     "max_step, min_height, min_arm_distance, ik", None),
+     "max_step, min_height, min_arm_distance, ik, collision, collision_margin, collision_lift",
+     None),
+    (("ik = false", "ik = false\ncollision = 1"), "rule 'collision' must be true or false, "
+     "got 1", None),
+    (("ik = false", "ik = false\ncollision_lift = -0.05"), "rule 'collision_lift' must be a "
+     "non-negative number, got -0.05", None),
     (("[workspace.dave]\nx = [-1, 0]\ny = [0, 1]\nz = [0, 1]\n", ""), "missing "
      "[workspace.dave]", None),
     (("x = [-1, 0]", "x = [-1, 0, 1]"), "workspace.dave.x must be [low, high] with low < high, "
@@ -218,3 +227,68 @@ def test_missing_and_unreadable_rule_files(tmp_path):
     (tmp_path / "bin.toml").write_bytes(b"\xff\xfe\x00task")
     with pytest.raises(InputError, match="cannot read the rule file"):
         load_rules("sandwich", tmp_path / "bin.toml")
+
+
+def _collider(script):
+    """A scripted collision check: ``script(target) -> hits``; records the targets it saw."""
+    seen = []
+
+    def check(target):
+        seen.append(np.array(target, float).copy())
+        return script(np.asarray(target, float))
+    return check, seen
+
+
+def test_collision_with_the_other_arm_makes_the_idle_arm_hold():
+    action = [0.6, 0.0, 0.4, -0.6, 0.0, 0.4]
+    collide, seen = _collider(lambda t: [("arm-arm", 0, "forearm", "dave.wrist1")]
+                              if not np.allclose(t[1], TOOLS[1]) else [])
+    checker = ConstraintChecker(rules(collision=True), ROBOTS, None, collide)
+    safe, changes = checker.check(action, TOOLS, 0)
+    safe = safe.reshape(2, 3)
+    assert changes == ["collision: chad's forearm would hit dave.wrist1; dave holds its position"]
+    assert np.allclose(safe[0], [0.6, 0, 0.4]) and np.array_equal(safe[1], TOOLS[1])
+    assert len(seen) == 2  # checked, changed, checked again
+
+
+def test_when_the_idle_arm_holds_and_it_still_collides_the_mover_holds_too():
+    collide, _ = _collider(lambda t: [("arm-arm", 1, "wrist1", "chad.forearm")]
+                           if not np.allclose(t[0], TOOLS[0]) else [])
+    safe, changes = ConstraintChecker(rules(collision=True), ROBOTS, None, collide).check(
+        [0.6, 0.0, 0.4, -0.6, 0.0, 0.4], TOOLS, 0)
+    assert [c.rsplit("; ", 1)[1] for c in changes] == ["dave holds its position",
+                                                       "chad holds its position"]
+    assert np.array_equal(safe.reshape(2, 3), TOOLS)
+
+
+def test_collision_with_a_fixture_lifts_the_tool_then_holds():
+    lift = 0.05
+    low = [0.6, 0.0, 0.2, -0.5, 0.0, 0.4]
+    # the table is hit unless the tool is at least 4 cm above where it is
+    collide, seen = _collider(lambda t: [("arm-fixture", 0, "upper_arm", "table")]
+                              if t[0, 2] < TOOLS[0, 2] + 0.04 else [])
+    checker = ConstraintChecker(rules(collision=True), ROBOTS, None, collide)
+    safe, changes = checker.check(low, TOOLS, 0)
+    safe = safe.reshape(2, 3)
+    assert changes == ["collision: chad's upper_arm would hit table; its tool lifts 0.05 m"]
+    assert np.allclose(safe[0], TOOLS[0] + [0, 0, lift]) and np.allclose(safe[1], low[3:])
+    # hit even lifted: it holds, and the rest of the action stands
+    collide, _ = _collider(lambda t: [("arm-item", 0, "wrist1", "milk")]
+                           if not np.array_equal(t[0], TOOLS[0]) else [])
+    safe, changes = ConstraintChecker(rules(collision=True), ROBOTS, None, collide).check(
+        low, TOOLS, 0)
+    assert changes[-1] == "collision: chad's wrist1 would hit milk even lifted; it holds its " \
+                          "position"
+    assert np.array_equal(safe.reshape(2, 3)[0], TOOLS[0])
+    # switched off, the check is not even asked
+    collide, seen = _collider(lambda t: [("arm-fixture", 0, "upper_arm", "table")])
+    assert ConstraintChecker(rules(collision=False), ROBOTS, None, collide).check(
+        low, TOOLS, 0)[1] == [] and seen == []
+
+
+def test_an_arm_that_holds_and_still_touches_ends_the_search():
+    collide, seen = _collider(lambda t: [("arm-fixture", 1, "forearm", "table")])
+    safe, changes = ConstraintChecker(rules(collision=True), ROBOTS, None, collide).check(
+        [0.6, 0.0, 0.4, -0.6, 0.0, 0.4], TOOLS, 0)
+    assert len(changes) == 2 and changes[1].endswith("it holds its position")
+    assert np.array_equal(safe.reshape(2, 3)[1], TOOLS[1]) and len(seen) == 3

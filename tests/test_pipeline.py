@@ -148,6 +148,8 @@ def test_cli_run_json_and_gif(tmp_path):
     assert proc.returncode == 0, proc.stderr  # the shipped checkpoint stacks this one
     out = json.loads(proc.stdout)
     assert out["success"] is True and out["subgoal_rate"] == 1.0 and out["replans"] == 0
+    assert out["placement_success"] is True
+    assert out["collisions"] == {"arm-arm": 0, "arm-fixture": 0, "arm-item": 0}
     assert len(out["plan"]) == 10 and 10 < out["steps"] < 200
     plan = tmp_path / "g.plan"
     plan.write_text("\n".join(out["plan"]) + "\n")
@@ -177,6 +179,12 @@ def test_cli_evaluate_writes_table2(tmp_path):
     env.close()
     assert [(e["seed"], e["success"], e["steps"]) for e in col["episodes"]] == \
         [(s, r["success"], r["steps"]) for s, r in zip((10007, 10008), runs)]
+    # collisions per episode by kind, and the placement alone beside physical success
+    assert [(e["placement_success"], e["collisions"]) for e in col["episodes"]] == \
+        [(r["placement_success"], r["collisions"]) for r in runs]
+    assert col["placement_success_rate"] == 50.0 * sum(r["placement_success"] for r in runs)
+    assert col["episodes_with_collisions"] == sum(any(r["collisions"].values()) for r in runs)
+    assert set(col["collisions_per_episode"]) == {"arm-arm", "arm-fixture", "arm-item"}
     assert col["success_rate"] == 50.0 * sum(r["success"] for r in runs)
     assert col["mean_steps"] == pytest.approx(sum(r["steps"] for r in runs) / 2)
     assert col["subgoal_rate"] == pytest.approx(50.0 * sum(r["subgoal_rate"] for r in runs))

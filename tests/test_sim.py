@@ -220,8 +220,12 @@ def test_cli_simulate_json_and_gif(tmp_path):
                     str(gif))
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
-    assert set(out) >= {"episodes", "success_rate", "subgoal_rate", "mean_steps", "seconds"}
+    assert set(out) >= {"episodes", "success_rate", "subgoal_rate", "mean_steps", "seconds",
+                        "placement_success_rate", "collisions_per_episode",
+                        "episodes_with_collisions"}
     assert out["episodes"] == 2 and out["success_rate"] == 1.0
+    assert out["placement_success_rate"] == 1.0 and out["episodes_with_collisions"] == 0
+    assert out["collisions_per_episode"] == {"arm-arm": 0, "arm-fixture": 0, "arm-item": 0}
     from PIL import Image
 
     with Image.open(gif) as im:
@@ -268,3 +272,171 @@ def test_every_arm_link_with_a_visual_has_a_collision_shape(task):
                 assert c.getCollisionShapeData(arm.body, link), (name, link)
     finally:
         scene.close()
+
+
+@pytest.mark.parametrize("task", ["sandwich", "grocery"])
+def test_ur_arms_stay_elbow_up_and_above_the_table(task):
+    """The UR5e stands level with the table top: an elbow-down solution sweeps its upper arm
+    and forearm through the table (up to 17 cm deep before). Every solution the IK gives,
+    from the rest pose or warm-started along a move, keeps the elbow up and every link of the
+    arm out of the table (PyBullet's closest points)."""
+    from sgdt.sim.scene import TABLE_TOP
+
+    scene = Scene(generate(task, **({"items": 5} if task == "sandwich" else {})))
+    rng = np.random.default_rng(1)
+    try:
+        for spec in ARMS[task]:
+            if spec.kind != "ur5e":
+                continue
+            ik, handle = ik_for(spec), scene.arms[spec.name]
+            solved = 0
+            (x0, x1), (y0, y1), _ = spec.workspace
+            for _ in range(25):
+                target = np.array([rng.uniform(max(x0, -0.7), min(x1, 0.9)),
+                                   rng.uniform(max(y0, 0.15), min(y1, 0.85)),
+                                   rng.uniform(TABLE_TOP + 0.02, 0.6)])
+                q, ok, _ = ik.solve(target, None, restarts=6)
+                if not ok:
+                    continue
+                solved += 1
+                assert ik.elbow_clearance(q) >= 0.02
+                scene._set_q(handle, q)
+                into = [(p[3], p[8]) for p in scene.client.getClosestPoints(
+                    handle.body, scene.statics["table"], 0.0) if p[8] < -1e-3]
+                assert into == [], (spec.name, target, q)
+            assert solved >= 15, solved
+    finally:
+        scene.close()
+
+
+def test_arm_contacts_are_seen_every_substep_and_counted_per_collision():
+    """A link in the table is one arm-fixture collision however many substeps it lasts, and
+    a second one once it has left and comes back; the hand pressed on the item it picks is
+    the grasp, not a collision; reports count collisions and success requires none."""
+    scene = Scene(generate("sandwich", items=5, seed=0))
+    try:
+        c, arm = scene.client, scene.arms["chad"]
+        home = arm.q.copy()
+        table = scene.statics["table"]
+        into = None
+        for delta in np.linspace(0.2, 2.0, 19):  # swing the upper arm down into the table
+            q = home.copy()
+            q[2] += delta
+            scene._set_q(arm, q)
+            if any(p[8] < -0.01 for p in c.getClosestPoints(arm.body, table, 0.0)):
+                into = q
+                break
+        assert into is not None
+        scene._set_q(arm, home)
+        scene.settle(2)
+        assert scene.contacts.counts() == {"arm-arm": 0, "arm-fixture": 0, "arm-item": 0}
+        scene._set_q(arm, into)
+        scene.settle(3)
+        scene._set_q(arm, home)
+        scene.settle(2)
+        events = scene.contacts.events
+        assert scene.contacts.counts()["arm-fixture"] >= 1
+        table_hits = [e for e in events if e["other"] == "table"]
+        assert len(table_hits) == 1 and table_hits[0]["substeps"] == 3
+        assert table_hits[0]["depth"] > 0.01 and table_hits[0]["arm"] == "chad"
+        scene._set_q(arm, into)
+        scene.settle(1)
+        assert len([e for e in scene.contacts.events if e["other"] == "table"]) == 2
+
+        # the tool 5 mm into an item: a collision, unless it is the item this arm picks
+        item = scene.spec.order[0]
+        owner = scene.spec.owners[item]
+        for picking, expected in (({owner: item}, 0), ({}, 1)):
+            fresh = Scene(generate("sandwich", items=5, seed=0))
+            try:
+                fresh.picking = picking
+                path, ok = fresh.solve(owner, fresh.top(item) - np.array([0, 0, 0.005]))
+                assert ok
+                fresh.drive({owner: path})
+                hits = [e for e in fresh.contacts.events if e["other"] == item]
+                assert len(hits) == expected, hits
+            finally:
+                fresh.close()
+    finally:
+        scene.close()
+
+
+def test_report_success_requires_no_collision():
+    env = CollabEnv(task="sandwich", items=5)
+    report = run_episode(env, seed=3)
+    assert report["success"] and report["placement_success"]
+    assert report["collisions"] == {"arm-arm": 0, "arm-fixture": 0, "arm-item": 0}
+    env.scene.contacts.add("arm-arm", "chad", "forearm", "dave", 0.02)
+    after = env.report()
+    assert not after["success"] and after["placement_success"]
+    assert after["collisions"]["arm-arm"] == 1
+    assert after["collision_events"][0]["other"] == "dave"
+    env.close()
+
+
+@pytest.mark.parametrize("task", ["sandwich", "grocery"])
+def test_coal_and_pybullet_agree_on_what_an_arm_overlaps(task):
+    """Two engines, one URDF: at random joint configurations, what coal finds an arm in (the
+    fixtures, the other arm) PyBullet finds too, and the other way round, away from a few
+    millimetres where the two may round differently."""
+    from sgdt.sim.collision import CollisionWorld
+
+    scene = Scene(generate(task, **({"items": 5} if task == "sandwich" else {})))
+    world = CollisionWorld(ARMS[task], scene.boxes)
+    rng = np.random.default_rng(2)
+    c = scene.client
+    agreed = seen = 0
+    try:
+        names = list(scene.arms)
+        for _ in range(60):
+            qs = {}
+            for name in names:
+                ik = ik_for(scene.arms[name].spec)
+                qs[name] = rng.uniform(np.maximum(ik.lo, -3), np.minimum(ik.hi, 3))
+                scene._set_q(scene.arms[name], qs[name])
+            coal_pairs = {(h.arm, h.other.split(".")[0]) for h in world.check(qs)}
+            deep, near = set(), set()
+            for i, name in enumerate(names):
+                body = scene.arms[name].body
+                others = {**scene.statics, **{n: scene.arms[n].body for n in names[i + 1:]}}
+                for other, ob in others.items():
+                    d = min((p[8] for p in c.getClosestPoints(body, ob, 0.005)), default=None)
+                    if d is not None and d < -0.005:
+                        deep.add((name, other))
+                    if d is not None:
+                        near.add((name, other))
+            assert deep <= coal_pairs <= near, (qs, deep, coal_pairs, near)
+            agreed += bool(deep)
+            seen += bool(coal_pairs)
+        assert agreed >= 10 and seen >= 10  # the configurations did collide, often
+    finally:
+        scene.close()
+
+
+def test_collision_rule_lifts_a_tool_heading_into_an_item_and_says_so():
+    """The rule at work in the env: the acting tool sent 2 cm into an item that is not its
+    subgoal's rises instead, the change is in info["constraints"], and nothing collides."""
+    env = CollabEnv(task="sandwich", items=5)
+    env.reset(seed=3)
+    sg = env.subgoal
+    box = env.rules.workspace[sg.robot]
+    other = next(n for n in env.task_spec.objects if n not in (sg.obj, sg.target)
+                 and np.all((box[:2, 0] < env.scene.top(n)[:2]) & (env.scene.top(n)[:2] <
+                                                                  box[:2, 1])))
+    i = sg.arm_index
+    changes, lifted = [], 0
+    top = env.scene.top(other)
+    for k in range(16):  # over the item at hover height, then down into it
+        tools = env.tools()
+        action = np.concatenate([tools[0], tools[1]])
+        goal = top + np.array([0, 0, 0.2]) if k < 10 else top - np.array([0, 0, 0.02])
+        step = goal - tools[i]
+        action[3 * i:3 * i + 3] = tools[i] + step * min(1.0, 0.2 / max(np.linalg.norm(step),
+                                                                        1e-9))
+        _, _, _, _, info = env.step(action.astype(np.float32))
+        if k >= 10:
+            changes += [c for c in info["constraints"] if c.startswith("collision")]
+            lifted += any("lifts" in c for c in info["constraints"])
+    assert lifted >= 1 and any(other in c for c in changes), changes
+    assert env.report()["collisions"]["arm-item"] == 0
+    env.close()

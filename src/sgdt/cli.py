@@ -348,7 +348,7 @@ def simulate(
     import statistics
     import time
 
-    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.env import CollabEnv, collision_summary
     from sgdt.sim.expert import run_episode
 
     if not expert:
@@ -371,18 +371,29 @@ def simulate(
     summary = {"task": task.value, "items": items if task == Task.sandwich else 6,
                "episodes": episodes,
                "success_rate": sum(r["success"] for r in runs) / episodes,
+               **collision_summary(runs),
                "subgoal_rate": statistics.fmean(r["subgoal_rate"] for r in runs),
                "mean_steps": statistics.fmean(r["steps"] for r in runs),
                "seconds": round(time.perf_counter() - start, 3),
-               "failed_seeds": [seed + k for k, r in enumerate(runs) if not r["success"]]}
+               "failed_seeds": [seed + k for k, r in enumerate(runs) if not r["success"]],
+               "collisions": [{"seed": seed + k, **r["collisions"]} for k, r in enumerate(runs)
+                              if any(r["collisions"].values())]}
     if gif:
         summary["gif"] = str(gif)
     if as_json:
         _out(json.dumps(summary))
     else:
-        _out(f"{task.value}: {episodes} episode(s), physical success {summary['success_rate']:.0%},"
-             f" subgoals reached {summary['subgoal_rate']:.1%}, mean {summary['mean_steps']:.1f} "
-             f"steps, {summary['seconds']:.1f} s")
+        _out(f"{task.value}: {episodes} episode(s), physical success {summary['success_rate']:.0%}"
+             f" (placement alone {summary['placement_success_rate']:.0%}; "
+             f"{_collisions_text(summary['collisions_per_episode'])}), subgoals reached "
+             f"{summary['subgoal_rate']:.1%}, mean {summary['mean_steps']:.1f} steps, "
+             f"{summary['seconds']:.1f} s")
+
+
+def _collisions_text(per_kind: dict) -> str:
+    if not any(per_kind.values()):
+        return "no collisions"
+    return "collisions per episode: " + ", ".join(f"{k} {v:g}" for k, v in per_kind.items())
 
 
 @app.command()
@@ -551,7 +562,9 @@ def _print_result(result, as_json: bool, gif) -> None:
          f"{result.timings['execute_seconds']:.1f} s, "
          f"{result.timings['inference_ms_per_step']:.2f} ms per GCDT step")
     _out(f"result    subgoals reached {result.subgoal_rate:.0%} (paper's metric), physical "
-         f"success: {'yes' if result.success else 'no'}")
+         f"success: {'yes' if result.success else 'no'} (placement "
+         f"{'right' if result.placement_success else 'wrong'}, "
+         f"{_collisions_text(result.collisions)})")
     if gif:
         _out(f"gif       {gif}")
 

@@ -30,11 +30,15 @@ class Result:
     optimal_length: Optional[int] = None  # Fast Downward's optimum, when the planner knows it
     checkpoint: str = ""  # the GCDT that executed the plan
     planner: dict = field(default_factory=dict)  # model, adapter and decoding of the LLM
+    placement_success: bool = False  # the items placed right, collisions or not
+    collisions: dict = field(default_factory=dict)  # by kind: arm-arm, arm-fixture, arm-item
 
     def to_dict(self) -> dict[str, Any]:
         return {"problem": self.problem, "plan": self.plan, "source": self.source,
                 "replans": self.replans, "attempts": self.attempts,
-                "subgoal_rate": self.subgoal_rate, "success": self.success, "steps": self.steps,
+                "subgoal_rate": self.subgoal_rate, "success": self.success,
+                "placement_success": self.placement_success, "collisions": self.collisions,
+                "steps": self.steps,
                 "seconds": round(self.seconds, 3), "timings": self.timings,
                 "optimal_length": self.optimal_length, "checkpoint": self.checkpoint,
                 "planner": self.planner, "outcomes": self.outcomes}
@@ -117,4 +121,5 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str
                   {"plan_seconds": round(plan_seconds, 3),
                    "execute_seconds": round(time.perf_counter() - t_exec, 3),
                    "inference_ms_per_step": round(report["inference_ms_per_step"], 3)},
-                  report.get("frames", []), spec.name, optimum, str(checkpoint), planner_info)
+                  report.get("frames", []), spec.name, optimum, str(checkpoint), planner_info,
+                  report["placement_success"], report["collisions"])

@@ -66,6 +66,7 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
     return-to-go token carries (see :func:`sgdt.gcdt.rollout.run_gcdt`)."""
     from sgdt.gcdt.train import load_model
     from sgdt.parallel import Backend, Folder, run_jobs
+    from sgdt.sim.env import collision_summary
 
     backend = backend or Backend(workers=workers)
     columns = []
@@ -81,10 +82,16 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
         wins = sum(r["success"] for r in runs)
         p, lo, hi = wilson(wins, episodes)
         length, length_ci = mean_ci([r["steps"] for r in runs])
+        placed = sum(r["placement_success"] for r in runs)
         columns.append({"checkpoint": str(ck), "use_goals": model.cfg.use_goals,
                         "episodes": [_episode_row(seed + k, r) for k, r in enumerate(runs)],
                         "subgoal_rate": rate, "subgoal_rate_ci95": rate_ci,
                         "success_rate": 100 * p, "success_ci95": [100 * lo, 100 * hi],
+                        "placement_success_rate": 100 * placed / episodes,
+                        "collisions_per_episode": collision_summary(runs)[
+                            "collisions_per_episode"],
+                        "episodes_with_collisions": sum(any(r["collisions"].values())
+                                                        for r in runs),
                         "mean_steps": length, "mean_steps_ci95": length_ci,
                         "inference_ms_per_step": statistics.fmean(
                             r["inference_ms_per_step"] for r in runs)})
@@ -95,6 +102,8 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
 def _episode_row(seed: int, run: dict) -> dict:
     """What the report keeps of one episode: enough to compare two runs episode by episode."""
     return {"seed": seed, "success": bool(run["success"]),
+            "placement_success": bool(run["placement_success"]),
+            "collisions": dict(run["collisions"]),
             "subgoal_rate": float(run["subgoal_rate"]), "steps": int(run["steps"])}
 
 
@@ -103,21 +112,27 @@ def to_markdown(report: dict) -> str:
     lines = [head, "", f"{report['episodes']} episodes, seeds {report['seeds'][0]}.."
              f"{report['seeds'][1]} (held out: training uses seeds below 10000). Task success rate "
              "(the paper's metric) = subgoals reached within 0.1 of the numeric subgoal / "
-             "subgoals in the plan; physical success as RoCo judges it. 95 % intervals.", "",
-             "| checkpoint | subgoals | success rate (paper's metric) | physical success | mean "
-             "steps |", "|---|---|---|---|---|"]
+             "subgoals in the plan; physical success = the items placed as RoCo judges it and "
+             "no arm in collision (with the other arm, a fixture or an item it does not hold); "
+             "placement alone beside it. 95 % intervals.", "",
+             "| checkpoint | subgoals | success rate (paper's metric) | physical success | "
+             "placement alone | episodes with collisions | mean steps |",
+             "|---|---|---|---|---|---|---|"]
     if report.get("rtg", "paper") != "paper":
         what = {"constant": "held at α·L (the rules never lower it)", "zero": "zeroed"}
         lines[2:2] = [f"Ablation: the return-to-go token is {what[report['rtg']]}.", ""]
     paper = report.get("paper")
     if paper:
-        lines.append(f"| paper, with subgoals | yes | {paper['with']:.2f} % | - | {paper['length']} |")
-        lines.append(f"| paper, without subgoals | no | {paper['without']:.2f} % | - | - |")
+        lines.append(f"| paper, with subgoals | yes | {paper['with']:.2f} % | - | - | - | "
+                     f"{paper['length']} |")
+        lines.append(f"| paper, without subgoals | no | {paper['without']:.2f} % | - | - | - | - |")
     for c in report["columns"]:
         lo, hi = c["success_ci95"]
         lines.append(f"| `{c['checkpoint']}` | {'yes' if c['use_goals'] else 'no'} | "
                      f"{c['subgoal_rate']:.2f} ± {c['subgoal_rate_ci95']:.2f} % | "
                      f"{c['success_rate']:.1f} % [{lo:.1f}, {hi:.1f}] | "
+                     f"{c.get('placement_success_rate', c['success_rate']):.1f} % | "
+                     f"{c.get('episodes_with_collisions', '-')} | "
                      f"{c['mean_steps']:.1f} ± {c['mean_steps_ci95']:.1f} |")
     return "\n".join(lines) + "\n"
 

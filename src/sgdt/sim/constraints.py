@@ -3,7 +3,7 @@
 Rules live in ``validators/<task>.toml`` (one readable file per task). Each rule that changes
 an action says so; the env reports the list in ``info["constraints"]``. Order: finite
 numbers, workspace box, minimum height, maximum step, minimum distance between the arms,
-IK feasibility.
+IK feasibility, collisions of the arms' joint waypoints (:mod:`sgdt.sim.collision`).
 """
 
 from __future__ import annotations
@@ -20,6 +20,9 @@ import numpy as np
 from sgdt.errors import InputError
 
 RULE_KEYS = {"max_step": float, "min_height": float, "min_arm_distance": float, "ik": bool}
+# optional rules and their defaults (rule files written before them stay valid)
+OPTIONAL_KEYS = {"collision": (bool, False), "collision_margin": (float, 0.003),
+                 "collision_lift": (float, 0.05)}
 
 
 @dataclass
@@ -31,6 +34,9 @@ class Rules:
     ik: bool
     workspace: dict[str, np.ndarray]  # robot -> (3, 2) lows and highs
     source: str = ""
+    collision: bool = False
+    collision_margin: float = 0.003
+    collision_lift: float = 0.05
 
 
 def rules_path(task: str) -> Path:
@@ -59,13 +65,17 @@ def load_rules(task: str, path: str | Path | None = None, robots: tuple[str, ...
     rules = data.get("rules")
     if not isinstance(rules, dict):
         raise InputError("missing [rules] table", source=src)
-    unknown = set(rules) - set(RULE_KEYS)
+    unknown = set(rules) - set(RULE_KEYS) - set(OPTIONAL_KEYS)
     if unknown:
         raise InputError(f"unknown rule(s) {', '.join(sorted(unknown))}; known: "
-                         f"{', '.join(RULE_KEYS)}", source=src)
+                         f"{', '.join([*RULE_KEYS, *OPTIONAL_KEYS])}", source=src)
     values = {}
-    for key, kind in RULE_KEYS.items():
+    kinds = {**RULE_KEYS, **{k: kind for k, (kind, _) in OPTIONAL_KEYS.items()}}
+    for key, kind in kinds.items():
         if key not in rules:
+            if key in OPTIONAL_KEYS:
+                values[key] = OPTIONAL_KEYS[key][1]
+                continue
             raise InputError(f"rule {key!r} is missing from [rules]", source=src)
         value = rules[key]
         if kind is float and (isinstance(value, bool) or not isinstance(value, (int, float))
@@ -91,17 +101,23 @@ def load_rules(task: str, path: str | Path | None = None, robots: tuple[str, ...
             rows.append(pair)
         boxes[robot] = np.array(rows, float)
     return Rules(task, values["max_step"], values["min_height"], values["min_arm_distance"],
-                 values["ik"], boxes, src)
+                 values["ik"], boxes, src, values["collision"], values["collision_margin"],
+                 values["collision_lift"])
 
 
 IKCheck = Callable[[int, np.ndarray], bool]
+# targets (2, 3) -> what the arms' joint waypoints towards them would hit: (kind, arm index,
+# link, other) for each pair closer than the margin
+CollisionCheck = Callable[[np.ndarray], list]
 
 
 class ConstraintChecker:
     """Vets an action (both tools' next targets, shape (6,)) given where the tools are."""
 
-    def __init__(self, rules: Rules, robots: tuple[str, str], ik_check: Optional[IKCheck] = None):
+    def __init__(self, rules: Rules, robots: tuple[str, str], ik_check: Optional[IKCheck] = None,
+                 collision_check: Optional[CollisionCheck] = None):
         self.rules, self.robots, self.ik_check = rules, robots, ik_check
+        self.collision_check = collision_check
 
     def check(self, action, tools: np.ndarray, acting: int | None = None
               ) -> tuple[np.ndarray, list[str]]:
@@ -149,4 +165,38 @@ class ConstraintChecker:
                 if not self.ik_check(i, target[i]):
                     target[i] = current[i]
                     changes.append(f"ik: no joint solution for {robot}; it holds its position")
+        if r.collision and self.collision_check is not None:
+            self._collisions(target, current, acting, changes)
         return target.reshape(-1), changes
+
+    def _collisions(self, target: np.ndarray, current: np.ndarray, acting: int | None,
+                    changes: list[str]) -> None:
+        """Change ``target`` in place until the waypoints towards it hit nothing: against the
+        other arm, the arm that is not acting holds (then the other too); against a fixture
+        or an item, the arm's tool rises by ``collision_lift`` from where it is instead (then
+        it holds). An arm already touching something when it holds stays as it is."""
+        lift = np.array([0.0, 0.0, self.rules.collision_lift])
+        held = [False, False]
+        for _ in range(4):
+            hits = self.collision_check(target)
+            hits = [h for h in hits if not held[h[1]] or h[0] == "arm-arm"
+                    and not held[1 - h[1]]]
+            if not hits:
+                return
+            kind, i, link, other = hits[0]
+            robot = self.robots[i]
+            if kind == "arm-arm":
+                yielder = 1 - acting if acting is not None else 1
+                if held[yielder]:
+                    yielder = 1 - yielder
+                target[yielder], held[yielder] = current[yielder], True
+                changes.append(f"collision: {robot}'s {link} would hit {other}; "
+                               f"{self.robots[yielder]} holds its position")
+            elif not np.allclose(target[i], current[i] + lift):
+                target[i] = current[i] + lift
+                changes.append(f"collision: {robot}'s {link} would hit {other}; its tool "
+                               f"lifts {self.rules.collision_lift:g} m")
+            else:
+                target[i], held[i] = current[i], True
+                changes.append(f"collision: {robot}'s {link} would hit {other} even lifted; "
+                               "it holds its position")

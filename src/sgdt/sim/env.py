@@ -56,8 +56,11 @@ class CollabEnv(gym.Env):
         self.robots = arm_names(task)
         self.rest = rest_poses(task)
         self.rules = load_rules(task, rules, self.robots)
-        self._joints: dict[int, np.ndarray] = {}
-        self.checker = ConstraintChecker(self.rules, self.robots, self._ik_check)
+        self._joints: dict[int, list] = {}  # arm index -> joint waypoints for this step
+        self._joint_targets: dict[int, np.ndarray] = {}  # ... and the target they reach for
+        self.checker = ConstraintChecker(self.rules, self.robots, self._ik_check,
+                                         self._collision_check)
+        self._world = None  # the coal collision model, built at the first check
         self.observation_space = spaces.Box(-2.0, 2.0, (STATE_DIM,), np.float32)
         self.action_space = spaces.Box(np.tile(LOW, 2), np.tile(HIGH, 2), (ACTION_DIM,),
                                        np.float32)
@@ -140,7 +143,52 @@ class CollabEnv(gym.Env):
         path, ok = self.scene.solve(self.robots[i], target)
         if ok:
             self._joints[i] = path
+            self._joint_targets[i] = np.array(target, float)
         return ok
+
+    def _collision_check(self, target: np.ndarray) -> list[tuple]:
+        """What each arm's joint waypoints towards ``target`` (2, 3) would hit (see
+        :class:`sgdt.sim.collision.CollisionWorld`), as (kind, arm index, link, other)."""
+        from sgdt.sim.collision import CollisionWorld
+        from sgdt.sim.scene import ARMS, SHAPES
+
+        scene = self.scene
+        if self._world is None:
+            self._world = CollisionWorld(ARMS[self.task], scene.boxes)
+        if getattr(scene, "_coal_items", None) is None:  # shapes once per scene
+            scene._coal_items = {}
+            for name in scene.bodies:
+                shape = CollisionWorld.item_shape(SHAPES[name])
+                shape.computeLocalAABB()
+                scene._coal_items[name] = (shape, float(shape.aabb_radius))
+        paths = []
+        for i, robot in enumerate(self.robots):
+            cached = self._joint_targets.get(i)
+            if i in self._joints and cached is not None and np.allclose(cached, target[i]):
+                paths.append(self._joints[i])
+                continue
+            path, ok = scene.solve(robot, target[i])
+            self._joints[i], self._joint_targets[i] = path, np.array(target[i], float)
+            paths.append(path)
+        c = scene.client
+        items = {}
+        for name, (shape, radius) in scene._coal_items.items():
+            pos, orn = c.getBasePositionAndOrientation(scene.bodies[name])
+            rot = np.array(c.getMatrixFromQuaternion(orn)).reshape(3, 3)
+            items[name] = (shape, radius, np.array(pos), rot)
+        sg = self.subgoal
+        skip = {r: {scene.holding(r)} for r in self.robots}
+        # the hand may touch its subgoal's items and the one it has just put down (a Panda's
+        # fingers still enclose it: refusing that contact would pin the arm there)
+        hand = {r: {scene.released.get(r, (None,))[0]} for r in self.robots}
+        hand[sg.robot] |= {sg.obj, sg.target}
+        index = {r: i for i, r in enumerate(self.robots)}
+        for k in range(max(len(p) for p in paths)):
+            configs = {r: p[min(k, len(p) - 1)] for r, p in zip(self.robots, paths)}
+            hits = self._world.check(configs, items, skip, hand, self.rules.collision_margin)
+            if hits:
+                return [(h.kind, index[h.arm], h.link, h.other) for h in hits]
+        return []
 
     def step(self, action):
         if self.scene is None:
@@ -149,14 +197,17 @@ class CollabEnv(gym.Env):
             return self._obs(), 0.0, True, False, {**self._info([], self._d()), **self.report()}
         sg = self.subgoal
         tools = self.tools()
-        self._joints = {}
+        self._joints, self._joint_targets = {}, {}
         safe, changes = self.checker.check(action, tools, sg.arm_index)
         joints = {}
         for i, robot in enumerate(self.robots):
-            path = self._joints.get(i)
-            if path is None:  # IK rule off, or the rule made the arm hold: solve what is left
+            path, aim = self._joints.get(i), self._joint_targets.get(i)
+            if path is None or aim is None or not np.allclose(aim, safe[3 * i:3 * i + 3]):
+                # IK rule off, or a rule changed the target after it: solve what is left
                 path, _ = self.scene.solve(robot, safe[3 * i:3 * i + 3])
             joints[robot] = path
+        self.scene.picking = {sg.robot: sg.obj} if sg.verb == "PICK" else {}
+        self.scene.contacts.step = self.t + 1
         self.scene.drive(joints)
         self.t += 1
         tools = self.tools()
@@ -213,14 +264,21 @@ class CollabEnv(gym.Env):
         return True
 
     def report(self) -> dict[str, Any]:
+        """``success``: the items placed as RoCo checks them and no collision of an arm; the
+        placement alone is ``placement_success``; ``collisions`` counts them by kind."""
         reached = sum(1 for m in self.min_d if m <= PAPER_THRESHOLD)
+        contacts = self.scene.contacts
+        collisions = contacts.counts()
+        placed = self.physical_success()
         outcomes = [{"subgoal": sg.text, "reached": bool(self.min_d[k] <= PAPER_THRESHOLD),
                      "completed": k < self.k,
                      "step": self.completed_at[k] if k < len(self.completed_at) else None,
                      "min_distance": None if not np.isfinite(self.min_d[k])
                      else round(float(self.min_d[k]), 4)}
                     for k, sg in enumerate(self.subgoals)]
-        return {"success": self.physical_success(), "subgoal_rate": reached / len(self.subgoals),
+        return {"success": placed and not any(collisions.values()), "placement_success": placed,
+                "collisions": collisions, "collision_events": contacts.events[:20],
+                "subgoal_rate": reached / len(self.subgoals),
                 "subgoals_completed": self.k, "subgoals": len(self.subgoals), "steps": self.t,
                 "outcomes": outcomes}
 
@@ -233,6 +291,18 @@ class CollabEnv(gym.Env):
         if self.scene is not None:
             self.scene.close()
             self.scene = None
+
+
+def collision_summary(runs: list[dict]) -> dict[str, Any]:
+    """Over episode reports: collisions per episode by kind (mean), episodes with any, and
+    the share of episodes placed right regardless of collisions (``placement_success``)."""
+    from sgdt.sim.scene import Contacts
+
+    n = max(1, len(runs))
+    return {"placement_success_rate": sum(bool(r["placement_success"]) for r in runs) / n,
+            "collisions_per_episode": {k: sum(r["collisions"][k] for r in runs) / n
+                                       for k in Contacts.KINDS},
+            "episodes_with_collisions": sum(any(r["collisions"].values()) for r in runs)}
 
 
 class SandwichMakingEnv(CollabEnv):

@@ -1,7 +1,7 @@
 """The scripted expert: turns the env's current subgoal into waypoint actions.
 
 The acting tool rises to a hover height, crosses over, then descends onto the grasp or
-place point; the other tool goes to its rest pose. Each action stays within the
+place point; the other tool rises too and goes to its rest pose. Each action stays within the
 constraint checker's maximum step, so the expert's own actions pass unchanged. With
 ``noise`` (fading out on the final approach), ``detour`` and ``hesitate`` (shorter steps,
 so subgoals take between n and h steps) and ``miss`` (the step that would land on the
@@ -61,8 +61,8 @@ class Expert:
                     self._detour_steps[sg.index] = self._detour_steps.get(sg.index, 0) + 1
                     if self._detour_steps[sg.index] >= 3:
                         self._detour_for[sg.index] = np.zeros(3)
-            else:
-                goal = env.rest[i]
+            else:  # to rest, also rising first: straight back, it could clip a tall item
+                goal = self.waypoint(tools[i], env.rest[i], hover)
             delta = goal - tools[i]
             length = np.linalg.norm(delta)
             if length > step:

@@ -1,7 +1,9 @@
 """The arms: one URDF each, the single source of truth for PyBullet and Pinocchio.
 
 - ``ur5e``: written from the UR5e's published kinematic parameters (d1 0.1625, a2 -0.425,
-  a3 -0.3922, d4 0.1333, d5 0.0997, d6 0.0996) with simple cylinder links and a suction tool.
+  a3 -0.3922, d4 0.1333, d5 0.0997, d6 0.0996) with simple cylinder links (each its own
+  collision shape) and a 10 cm suction tool, long enough for the wrist to pass over the
+  18 cm grocery items beside the one it places.
 - ``panda`` and ``iiwa``: pybullet_data's Franka Panda and KUKA iiwa, wrapped.
 
 Every arm stands on a linear rail along the table's x axis, as RoCo's arms do, so it can
@@ -10,6 +12,10 @@ absolute), written atomically, named by a hash of their content.
 
 Inverse kinematics (Pinocchio): damped least squares on tool position plus "tool z axis
 points down", joint limits enforced by clipping, warm start then several seeded restarts.
+A UR5e stands level with the table top, so only elbow-up solutions are accepted (an
+elbow-down one sweeps the upper arm and forearm through the table); its rest pose also has
+the wrist offset pointing away from the base, the branch that reaches the bin's back row.
+Warm starts keep both choices along a motion.
 """
 
 from __future__ import annotations
@@ -27,6 +33,10 @@ from sgdt.io import atomic_write_text
 
 UR5E = dict(d1=0.1625, a2=-0.425, a3=-0.3922, d4=0.1333, d5=0.0997, d6=0.0996)
 TOOL_LINK = "sgdt_tool"
+# arms whose IK must stay on the elbow-up branch (their joints: see IK._ur_points)
+ELBOW_JOINTS = {"ur5e"}
+ELBOW_MARGIN = 0.02  # m above the shoulder-wrist line
+HOME_STARTS = 24
 
 
 def _ur5e_body(tool_length: float) -> str:
@@ -86,7 +96,7 @@ def _wrapped_body(relpath: str, tool_parent: str, tool_xyz: str) -> tuple[str, s
 
 
 BODIES = {
-    "ur5e": lambda: _ur5e_body(0.06),
+    "ur5e": lambda: _ur5e_body(0.10),
     "panda": lambda: _wrapped_body("franka_panda/panda.urdf", "panda_hand", "0 0 0.105"),
     "iiwa": lambda: _wrapped_body("kuka_iiwa/model.urdf", "lbr_iiwa_link_7", "0 0 0.09"),
 }
@@ -156,9 +166,43 @@ class IK:
         self.q_home = self._home()
 
     def _home(self) -> np.ndarray:
-        q = np.clip(np.zeros(self.model.nq), self.lo, self.hi)
-        q0, ok, _ = self.solve(np.array(self.arm.rest), q, restarts=8)
-        return q0 if ok else q
+        """The rest pose: of the solutions found from seeded starts, the one whose elbow
+        stands highest above its shoulder-wrist line (warm starts then keep that branch)."""
+        self.q_home = q = np.clip(np.zeros(self.model.nq), self.lo, self.hi)
+        if self.arm.kind not in ELBOW_JOINTS:
+            q0, ok, _ = self.solve(np.array(self.arm.rest), q, restarts=8)
+            return q0 if ok else q
+        rng = np.random.default_rng(self.seed)
+        best, clearance = q, -math.inf
+        for start in [q] + [rng.uniform(self.lo, self.hi) for _ in range(HOME_STARTS)]:
+            q0, ok, _ = self.solve(np.array(self.arm.rest), start, restarts=0, iters=100)
+            # the wrist's offset pointing away from the base: 0.1 m more reach than the other
+            # wrist branch (which cannot reach the bin's back row at hover height)
+            if ok and self._ur_points(q0)[4] > 0 and self.elbow_clearance(q0) > clearance:
+                best, clearance = q0, self.elbow_clearance(q0)
+        return best
+
+    def _ur_points(self, q: np.ndarray) -> tuple:
+        """(shoulder, elbow, wrist 1 centre, wrist 3 centre, wrist lead) of a UR arm in the
+        rail frame (whose z is the world's); the lead (m) is how far wrist 2 sits beyond
+        wrist 1, horizontally, in the direction from the shoulder to the tool."""
+        self.pin.forwardKinematics(self.model, self.data, q)
+        s, e, w1, w2, w3 = (self.data.oMi[self.model.getJointId(j)].translation.copy()
+                            for j in ("shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3"))
+        out = (w3 - s) * np.array([1.0, 1.0, 0.0])
+        lead = float((w2 - w1) @ out / (np.linalg.norm(out) + 1e-9))
+        return s, e, w1, w3, lead
+
+    def elbow_clearance(self, q: np.ndarray) -> float:
+        """How far (m) the elbow stands above the straight line from the shoulder to the
+        wrist: positive on the elbow-up branch, which keeps a UR arm's links above the table
+        its base is level with; +inf for arms without such an elbow (Panda, iiwa)."""
+        if self.arm.kind not in ELBOW_JOINTS:
+            return math.inf
+        s, e, w, _, _ = self._ur_points(q)
+        d = w - s
+        t = min(1.0, max(0.0, float((e - s) @ d / (d @ d))))
+        return float((e - (s + t * d))[2])
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """World position of the tool point at ``q``."""
@@ -172,6 +216,8 @@ class IK:
         target = self.R.T @ (np.asarray(target_world, float) - self.p0)
         down = np.array([0.0, 0.0, -1.0])
         starts = [q0 if q0 is not None else self.q_home]
+        if q0 is not None:
+            starts.append(self.q_home)  # a warm start that fails: from the rest pose next
         best = (starts[0], math.inf)
         # restarts drawn afresh per call: a solve does not depend on the solves before it
         rng = np.random.default_rng(self.seed)
@@ -188,7 +234,9 @@ class IK:
                 ez = z - down
                 err = float(np.linalg.norm(ep))
                 if err < tol and np.linalg.norm(ez) < 0.05:
-                    return q, True, err
+                    if self.elbow_clearance(q) >= ELBOW_MARGIN:
+                        return q, True, err
+                    break  # reached on the elbow-down branch: the next start
                 J = pin.getFrameJacobian(self.model, self.data, self.fid,
                                          pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
                 Jz = -_skew(z) @ J[3:]

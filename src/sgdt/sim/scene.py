@@ -2,16 +2,19 @@
 
 Geometry from RoCoBench (shared/roco-facts.md), metres. Each scene owns its own
 BulletClient (several can run in one process), headless by default. The arms are moved
-kinematically (IK, then joint positions interpolated over the physics substeps) and do
-not collide: RoCo plans collision-free arm motions with RRT, here the constraint checker
-keeps the two tools apart instead. Items collide with the table, the board, the bin and
-each other, and rest physically where they are released. A grasp is a JOINT_FIXED
+kinematically (IK, then joint positions interpolated over the physics substeps) and never
+push anything: their collision filters are off. What their links overlap (the other arm,
+a fixture, an item they do not hold) is detected every physics substep and recorded in
+``Scene.contacts``; the constraint checker's collision rule keeps it from happening (RoCo
+plans collision-free motions with RRT). Items collide with the table, the board, the bin
+and each other, and rest physically where they are released. A grasp is a JOINT_FIXED
 constraint between the tool and the item.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -102,6 +105,52 @@ def quiet_native_output():
             os.close(fd)
 
 
+# overlaps up to 1 mm are touching, within PyBullet's contact margin, not a collision
+CONTACT_DEPTH = 0.001
+# m: until its tool has moved this far, a hand still rests on the item it put down (which may
+# still settle against it: a stack pushes its top item back up by a few millimetres)
+RELEASE_CLEARANCE = 0.01
+HAND_LINK = re.compile(rf"^({TOOL_LINK}|panda_hand|panda_leftfinger|panda_rightfinger|"
+                       r"panda_grasptarget)$")
+
+
+class Contacts:
+    """Overlaps of arm links with the other arm, the fixtures and the items an arm does not
+    hold, seen every physics substep. A collision is one stretch of consecutive substeps in
+    which a pair (arm link, other body) overlaps; its depth is the deepest overlap seen."""
+
+    KINDS = ("arm-arm", "arm-fixture", "arm-item")
+
+    def __init__(self) -> None:
+        self.events: list[dict] = []  # one per collision, in the order they began
+        self._open: dict[tuple, dict] = {}  # pair -> its event, while it lasts
+        self._seen: set[tuple] = set()
+        self.step = 0  # the control step under way (the env sets it)
+
+    def add(self, kind: str, arm: str, link: str, other: str, depth: float) -> None:
+        pair = (kind, arm, link, other)
+        self._seen.add(pair)
+        event = self._open.get(pair)
+        if event is None:
+            event = {"kind": kind, "arm": arm, "link": link, "other": other, "depth": 0.0,
+                     "step": self.step, "substeps": 0}
+            self._open[pair] = event
+            self.events.append(event)
+        event["depth"] = round(max(event["depth"], float(depth)), 4)
+        event["substeps"] += 1
+
+    def end_substep(self) -> None:
+        for pair in [p for p in self._open if p not in self._seen]:
+            del self._open[pair]
+        self._seen = set()
+
+    def counts(self) -> dict[str, int]:
+        out = {k: 0 for k in self.KINDS}
+        for event in self.events:
+            out[event["kind"]] += 1
+        return out
+
+
 @dataclass
 class Arm:
     spec: ArmSpec
@@ -138,6 +187,7 @@ class Scene:
         self.rng = np.random.default_rng(seed)
         self.bodies: dict[str, int] = {}
         self.statics: dict[str, int] = {}
+        self.boxes: dict[str, tuple] = {}  # fixture -> (centre, half extents), axis-aligned
         self._box("table", (0.0, 0.5, 0.1), (1.6, 0.4, 0.05), (0.55, 0.42, 0.3), static=True)
         if spec.task == "sandwich":
             self._box("cutting_board", BOARD_CENTER, BOARD_HALF, (0.6, 0.45, 0.3), static=True)
@@ -152,6 +202,16 @@ class Scene:
         self.grasps: dict[str, tuple[str, int]] = {}  # arm -> (item, constraint id)
         for _ in range(60):  # let the dropped items settle
             c.stepSimulation()
+        self.contacts = Contacts()
+        self.picking: dict[str, str] = {}  # arm -> the item its hand may touch (its PICK)
+        # arm -> (the item it let go of, where its tool was then), until the tool moves away
+        self.released: dict[str, tuple[str, np.ndarray]] = {}
+        self._hand_links = {name: {j for j in range(c.getNumJoints(a.body))
+                                   if HAND_LINK.search(c.getJointInfo(a.body, j)[12].decode())}
+                            for name, a in self.arms.items()}
+        self._link_names = {name: {j: c.getJointInfo(a.body, j)[12].decode()
+                                   for j in range(c.getNumJoints(a.body))}
+                            for name, a in self.arms.items()}
 
     # -- building -------------------------------------------------------------------------
     def _box(self, name, center, half, rgb, static=False, yaw=0.0, mass=0.1):
@@ -161,6 +221,8 @@ class Scene:
         body = c.createMultiBody(0 if static else mass, col, vis, center,
                                  c.getQuaternionFromEuler((0, 0, yaw)))
         (self.statics if static else self.bodies)[name] = body
+        if static:
+            self.boxes[name] = (tuple(center), tuple(half))
         c.changeDynamics(body, -1, lateralFriction=0.9, restitution=0.0, spinningFriction=0.01)
         return body
 
@@ -264,8 +326,10 @@ class Scene:
             return [a.q.copy()], True
         q, out = a.q, []
         for j in range(1, self.pieces + 1):
-            q_next, ok, _ = ik.solve(start + (goal - start) * (j / self.pieces), q, restarts=0,
-                                     iters=40)
+            point = start + (goal - start) * (j / self.pieces)
+            q_next, ok, _ = ik.solve(point, q, restarts=0, iters=40)
+            if not ok:  # slow to converge (the rail at its end): longer, from the same start
+                q_next, ok, _ = ik.solve(point, q, restarts=0, iters=150)
             if not ok:
                 return out or [a.q.copy()], False
             out.append(q_next)
@@ -285,11 +349,38 @@ class Scene:
                 w = k / per
                 for name, seq in paths.items():
                     self._set_q(self.arms[name], (1 - w) * seq[piece] + w * seq[piece + 1])
-                self.client.stepSimulation()
+                self._substep()
 
     def settle(self, steps: int = 8) -> None:
         for _ in range(steps):
-            self.client.stepSimulation()
+            self._substep()
+
+    def _substep(self) -> None:
+        """One physics step, then what the arms overlap, recorded in ``self.contacts``."""
+        c = self.client
+        c.stepSimulation()
+        names = list(self.arms)
+        for i, name in enumerate(names):
+            arm = self.arms[name]
+            held, released = self.holding(name), self.released.get(name)
+            if released is not None and np.linalg.norm(
+                    np.array(c.getLinkState(arm.body, arm.tool)[4]) - released[1]
+            ) > RELEASE_CLEARANCE:
+                del self.released[name]  # the hand has left it: touching it again is a collision
+                released = None
+            handled = {self.picking.get(name), released and released[0]}
+            others = [("arm-arm", n, self.arms[n].body) for n in names[i + 1:]]
+            others += [("arm-fixture", n, b) for n, b in self.statics.items()]
+            others += [("arm-item", n, b) for n, b in self.bodies.items() if n != held]
+            for kind, other, body in others:
+                for point in c.getClosestPoints(arm.body, body, 0.0):
+                    link = point[3]
+                    if other in handled and link in self._hand_links[name]:
+                        continue  # the hand on the item it picks, or on the one it has put down
+                    if -point[8] > CONTACT_DEPTH:
+                        self.contacts.add(kind, name, self._link_names[name].get(link, "base"),
+                                          other, -point[8])
+        self.contacts.end_substep()
 
     def attach(self, arm: str, item: str) -> None:
         """Grasp: a fixed constraint from the tool to ``item`` at their current relative pose."""
@@ -322,6 +413,7 @@ class Scene:
             c.changeConstraint(cid, maxForce=5000)
         self.settle(12)
         self.grasps.pop(arm)
+        self.released[arm] = (item, self.tool(arm))
         self.client.removeConstraint(cid)
         body = self.bodies[item]
         self.client.resetBaseVelocity(body, (0, 0, 0), (0, 0, 0))

@@ -1,0 +1,163 @@
+"""Collision checking of arm configurations before they run: Pinocchio's collision module (coal).
+
+Each arm's collision geometry comes from the same URDF as its kinematics and its PyBullet body
+(``pin.buildGeomFromUrdf``); the fixtures (table, board, bin and its walls) and the items are
+coal primitives at their current poses. A query takes both arms' joint configurations and
+returns the pairs closer than a margin: arm against the other arm, against a fixture, and
+against an item that the arm does not hold. Bounding spheres prune the pairs before coal's
+narrow phase, so a query over a handful of waypoints stays well under a millisecond.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sgdt.sim.robots import ArmSpec, urdf_path
+
+
+@dataclass(frozen=True)
+class Hit:
+    kind: str  # arm-arm, arm-fixture or arm-item
+    arm: str
+    link: str
+    other: str  # the other arm's "name.link", a fixture or an item
+
+
+class _ArmGeometry:
+    def __init__(self, spec: ArmSpec):
+        import coal
+        import pinocchio as pin
+
+        self.pin, self.spec = pin, spec
+        path = str(urdf_path(spec.kind, spec.rail))
+        self.model = pin.buildModelFromUrdf(path)
+        self.data = self.model.createData()
+        self.geom = pin.buildGeomFromUrdf(self.model, path, pin.GeometryType.COLLISION)
+        self.gdata = pin.GeometryData(self.geom)
+        self.objects = list(self.geom.geometryObjects)
+        self.links = [o.name.rsplit("_", 1)[0] for o in self.objects]
+        self.shapes = [o.geometry for o in self.objects]
+        for shape in self.shapes:
+            shape.computeLocalAABB()
+        self.centers = np.array([np.array(s.aabb_center) for s in self.shapes])  # (G, 3) local
+        self.radii = np.array([float(s.aabb_radius) for s in self.shapes])  # (G,)
+        c, s = np.cos(spec.yaw), np.sin(spec.yaw)
+        self.R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+        self.p0 = np.array(spec.base, float)
+        self.coal = coal
+        self._recent: dict[bytes, _Placed] = {}
+
+    def place(self, q: np.ndarray) -> "_Placed":
+        """Where every geometry is at ``q`` (world frame); the last few are remembered, as an
+        idle arm's configuration repeats step after step."""
+        key = np.asarray(q, float).tobytes()
+        placed = self._recent.get(key)
+        if placed is None:
+            self.pin.updateGeometryPlacements(self.model, self.data, self.geom, self.gdata, q)
+            rots = self.R @ np.array([m.rotation for m in self.gdata.oMg])  # (G, 3, 3)
+            pos = np.array([m.translation for m in self.gdata.oMg]) @ self.R.T + self.p0
+            placed = _Placed(rots, pos, (rots @ self.centers[:, :, None])[:, :, 0] + pos)
+            if len(self._recent) > 8:
+                self._recent.pop(next(iter(self._recent)))
+            self._recent[key] = placed
+        return placed
+
+    def tf(self, placed: "_Placed", g: int):
+        return self.coal.Transform3s(placed.rots[g], placed.pos[g])
+
+
+@dataclass
+class _Placed:
+    rots: np.ndarray  # (G, 3, 3) world rotation of each geometry
+    pos: np.ndarray  # (G, 3) world position of each geometry's frame
+    centers: np.ndarray  # (G, 3) world centre of each bounding sphere
+
+
+class CollisionWorld:
+    """One scene's arms and fixtures, ready for :meth:`check`."""
+
+    def __init__(self, arms: tuple[ArmSpec, ...], fixtures: dict[str, tuple]):
+        """``fixtures``: name -> (centre, half extents) of axis-aligned boxes in the world."""
+        import coal
+
+        self.coal = coal
+        self.arms = {a.name: _ArmGeometry(a) for a in arms}
+        self.fixtures = []
+        for name, (center, half) in fixtures.items():
+            center, half = np.asarray(center, float), np.asarray(half, float)
+            self.fixtures.append((name, coal.Box(*(2 * half)),
+                                  coal.Transform3s(np.eye(3), center)))
+        self.fixture_centers = np.array([c for c, _ in fixtures.values()], float)  # (F, 3)
+        self.fixture_halves = np.array([h for _, h in fixtures.values()], float)  # (F, 3)
+        self.request = coal.CollisionRequest()
+
+    @staticmethod
+    def item_shape(shape: tuple):
+        """The coal shape of an item of :data:`sgdt.sim.scene.SHAPES`."""
+        import coal
+
+        if shape[0] == "sphere":
+            return coal.Sphere(shape[1])
+        if shape[0] == "cylinder":
+            return coal.Cylinder(shape[1], 2 * shape[2])
+        return coal.Box(*(2 * np.asarray(shape, float)))
+
+    def check(self, configs: dict[str, np.ndarray], items: dict[str, tuple] | None = None,
+              skip: dict[str, set] | None = None, hand: dict[str, set] | None = None,
+              margin: float = 0.0) -> list[Hit]:
+        """Pairs within ``margin`` (m) at the joint configurations ``configs`` (arm -> q).
+
+        ``items``: name -> (coal shape, bounding radius, position, 3x3 rotation);
+        ``skip``: arm -> items it is not checked against at all (the one it holds);
+        ``hand``: arm -> items its hand may touch (the one it picks, puts on, has put down).
+        """
+        coal = self.coal
+        self.request.security_margin = margin
+        placed = {name: self.arms[name].place(q) for name, q in configs.items()}
+        hits: list[Hit] = []
+        names = list(placed)
+        for i, name in enumerate(names):
+            arm, here = self.arms[name], placed[name]
+            centers, radii = here.centers, arm.radii + margin
+            # fixtures: each bounding sphere against each box, then coal for what is left
+            gap = np.maximum(np.abs(centers[:, None] - self.fixture_centers[None])
+                             - self.fixture_halves[None], 0.0)  # (G, F, 3)
+            for g, f in zip(*np.nonzero((gap ** 2).sum(-1) <= radii[:, None] ** 2)):
+                fname, box, tf = self.fixtures[f]
+                if coal.collide(arm.shapes[g], arm.tf(here, g), box, tf, self.request,
+                                coal.CollisionResult()):
+                    hits.append(Hit("arm-fixture", name, arm.links[g], fname))
+            for other in names[i + 1:]:
+                o_arm, there = self.arms[other], placed[other]
+                d2 = ((centers[:, None, :] - there.centers[None]) ** 2).sum(-1)
+                reach = (radii[:, None] + o_arm.radii[None]) ** 2
+                for g, h in zip(*np.nonzero(d2 <= reach)):
+                    if coal.collide(arm.shapes[g], arm.tf(here, g), o_arm.shapes[h],
+                                    o_arm.tf(there, h), self.request, coal.CollisionResult()):
+                        hits.append(Hit("arm-arm", name, arm.links[g],
+                                        f"{other}.{o_arm.links[h]}"))
+            ignored = (skip or {}).get(name, set())
+            allowed = (hand or {}).get(name, set())
+            names_i = [n for n in (items or {}) if n not in ignored]
+            if not names_i:
+                continue
+            where = np.array([items[n][2] for n in names_i])  # (I, 3)
+            reach = radii[:, None] + np.array([items[n][1] for n in names_i])[None]
+            close = ((centers[:, None] - where[None]) ** 2).sum(-1) <= reach ** 2  # (G, I)
+            for j in np.flatnonzero(close.any(0)):
+                item = names_i[j]
+                shape, _, pos, rot = items[item]
+                tf = coal.Transform3s(rot, pos)
+                for g in np.flatnonzero(close[:, j]):
+                    if item in allowed and arm.links[g] in HAND_LINKS:
+                        continue
+                    if coal.collide(arm.shapes[g], arm.tf(here, g), shape, tf, self.request,
+                                    coal.CollisionResult()):
+                        hits.append(Hit("arm-item", name, arm.links[g], item))
+        return hits
+
+
+HAND_LINKS = {"sgdt_tool", "panda_hand", "panda_leftfinger", "panda_rightfinger",
+              "panda_grasptarget"}
