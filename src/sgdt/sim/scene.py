@@ -67,6 +67,15 @@ ARMS = {
 }
 
 
+def _bounding_radius(shape: tuple) -> float:
+    """Radius of a sphere about an item's centre that holds it."""
+    if shape[0] == "sphere":
+        return float(shape[1])
+    if shape[0] == "cylinder":
+        return float(math.hypot(shape[1], shape[2]))
+    return float(np.linalg.norm(shape))
+
+
 def half_height(name: str) -> float:
     shape = SHAPES[name]
     if shape[0] == "sphere":
@@ -212,6 +221,10 @@ class Scene:
         self._link_names = {name: {j: c.getJointInfo(a.body, j)[12].decode()
                                    for j in range(c.getNumJoints(a.body))}
                             for name, a in self.arms.items()}
+        self._spheres = {name: self._link_spheres(a) for name, a in self.arms.items()}
+        self._item_radius = {n: _bounding_radius(SHAPES[n]) for n in self.bodies}
+        self._box_center = {n: np.array(b[0]) for n, b in self.boxes.items()}
+        self._box_half = {n: np.array(b[1]) for n, b in self.boxes.items()}
 
     # -- building -------------------------------------------------------------------------
     def _box(self, name, center, half, rgb, static=False, yaw=0.0, mass=0.1):
@@ -355,11 +368,44 @@ class Scene:
         for _ in range(steps):
             self._substep()
 
+    def _link_spheres(self, arm: Arm) -> tuple[list[int], np.ndarray]:
+        """(links with a collision shape, the radius about each link's frame that holds it)."""
+        c = self.client
+        links = [j for j in range(c.getNumJoints(arm.body)) if c.getCollisionShapeData(arm.body, j)]
+        radii = []
+        for j in links:
+            lo, hi = (np.array(v) for v in c.getAABB(arm.body, j))
+            origin = np.array(c.getLinkState(arm.body, j, computeForwardKinematics=True)[4])
+            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                                for z in (lo[2], hi[2])])
+            radii.append(float(np.linalg.norm(corners - origin, axis=1).max()))
+        return links, np.array(radii)
+
+    def _near(self, name: str, centers: np.ndarray, others: dict[str, np.ndarray]) -> set[str]:
+        """The bodies that a bounding sphere of ``name``'s links comes within 5 mm of: only
+        those get PyBullet's exact query (most substeps, none do)."""
+        radii = self._spheres[name][1] + 0.005
+        near = set()
+        for other, (o_centers, o_radii) in others.items():
+            d2 = ((centers[:, None] - o_centers[None]) ** 2).sum(-1)
+            if (d2 <= (radii[:, None] + o_radii[None]) ** 2).any():
+                near.add(other)
+        for fixture, center in self._box_center.items():
+            gap = np.maximum(np.abs(centers - center) - self._box_half[fixture], 0.0)
+            if ((gap ** 2).sum(1) <= radii ** 2).any():
+                near.add(fixture)
+        return near
+
     def _substep(self) -> None:
         """One physics step, then what the arms overlap, recorded in ``self.contacts``."""
         c = self.client
         c.stepSimulation()
         names = list(self.arms)
+        centers = {n: np.array([s[4] for s in c.getLinkStates(
+            self.arms[n].body, self._spheres[n][0], computeForwardKinematics=True)])
+            for n in names}
+        items = {n: (np.array([c.getBasePositionAndOrientation(b)[0]]),
+                     np.array([self._item_radius[n]])) for n, b in self.bodies.items()}
         for i, name in enumerate(names):
             arm = self.arms[name]
             held, released = self.holding(name), self.released.get(name)
@@ -369,10 +415,15 @@ class Scene:
                 del self.released[name]  # the hand has left it: touching it again is a collision
                 released = None
             handled = {self.picking.get(name), released and released[0]}
+            near = self._near(name, centers[name], {
+                **{n: (centers[n], self._spheres[n][1]) for n in names[i + 1:]},
+                **{n: v for n, v in items.items() if n != held}})
             others = [("arm-arm", n, self.arms[n].body) for n in names[i + 1:]]
             others += [("arm-fixture", n, b) for n, b in self.statics.items()]
             others += [("arm-item", n, b) for n, b in self.bodies.items() if n != held]
             for kind, other, body in others:
+                if other not in near:
+                    continue
                 for point in c.getClosestPoints(arm.body, body, 0.0):
                     link = point[3]
                     if other in handled and link in self._hand_links[name]:
