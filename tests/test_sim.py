@@ -440,3 +440,108 @@ def test_collision_rule_lifts_a_tool_heading_into_an_item_and_says_so():
     assert lifted >= 1 and any(other in c for c in changes), changes
     assert env.report()["collisions"]["arm-item"] == 0
     env.close()
+
+
+@pytest.mark.parametrize("task,items,seed", [("sandwich", 5, 1), ("grocery", 6, 1)])
+def test_contact_prefilter_sees_what_querying_every_pair_sees(task, items, seed):
+    """The per-piece prefilter and the clearances it carries skip pairs only when they cannot
+    overlap: episodes pushed into collisions (rule off, noisy low actions) give the very same
+    events as querying every pair at every substep, and the same physics."""
+    import dataclasses
+
+    runs = []
+    for prefilter in (True, False):
+        env = CollabEnv(task=task, items=items)
+        env.checker.rules = dataclasses.replace(env.checker.rules, collision=False)
+        env.reset(seed=seed)
+        env.scene.prefilter = prefilter
+        expert, rng = Expert(env), np.random.default_rng(seed)
+        for t in range(60):
+            action = expert.act() if t % 3 else expert.act() + rng.normal(0, 0.15, 6)
+            action[[2, 5]] -= 0.03
+            *_, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                break
+        runs.append((env.scene.contacts.events,
+                     [env.scene.position(n).round(6).tolist() for n in env.scene.bodies]))
+        env.close()
+    assert runs[0][0], "the episode should collide: nothing compared"
+    assert runs[0] == runs[1]
+
+
+def _pressed(item_depth: float = 0.005):
+    """A sandwich scene whose first item's owner holds it with its tool ``item_depth`` into
+    the item's top (as a grasp within the acting tolerance can)."""
+    scene = Scene(generate("sandwich", items=5, seed=0))
+    item = scene.spec.order[0]
+    owner = scene.spec.owners[item]
+    scene.picking = {owner: item}
+    path, ok = scene.solve(owner, scene.top(item) - np.array([0, 0, item_depth]))
+    assert ok
+    scene.drive({owner: path})
+    scene.attach(owner, item)
+    scene.picking = {}
+    return scene, owner, item
+
+
+@pytest.mark.parametrize("move,collides", [((0, 0, 0.1), False), ((0.04, 0, 0), True),
+                                           ((0, 0, -0.015), True)])
+def test_a_hand_may_rise_out_of_the_item_it_let_go_of_but_not_drag_or_push(move, collides):
+    """The tool 2 cm inside the item's top when it lets go: rising straight out is leaving it
+    (the overlap lasts beyond RELEASE_CLEARANCE of the way); sideways or down is a collision."""
+    scene, owner, item = _pressed(0.02)
+    try:
+        scene.release(owner)
+        path, ok = scene.solve(owner, scene.tool(owner) + np.array(move))
+        assert ok
+        scene.drive({owner: path})
+        scene.settle(4)
+        hits = [e for e in scene.contacts.events if e["other"] == item]
+        assert bool(hits) == collides, scene.contacts.events
+    finally:
+        scene.close()
+
+
+def test_arms_are_kinematic_neither_gravity_nor_a_pressed_grasp_moves_them():
+    """Only commands move an arm: an item held and pressed into the table, then many substeps
+    of settling, leave every joint where it was commanded."""
+    scene, owner, _ = _pressed()
+    try:
+        path, ok = scene.solve(owner, scene.tool(owner) - np.array([0, 0, 0.03]))
+        assert ok
+        scene.drive({owner: path})
+        scene.settle(120)
+        for a in scene.arms.values():
+            q = np.array([s[0] for s in scene.client.getJointStates(a.body, a.pb_joints)])
+            assert np.abs(q - a.q).max() < 1e-9, (a.spec.name, np.abs(q - a.q).max())
+        assert scene.holding(owner)
+    finally:
+        scene.close()
+
+
+def test_collision_rule_judges_a_released_item_as_the_scene_does():
+    """The rule's hand exemption for the item just let go of follows the scene's: a waypoint
+    straight above it is leaving it, one beside it at the same height drags through it."""
+    env = CollabEnv(task="sandwich", items=5)
+    try:
+        env.reset(seed=0)
+        scene = env.scene
+        # a thick item that is not the first subgoal's (whose hand may touch that one anyway)
+        item = next(n for n in scene.spec.order[1:] if half_height(n) >= 0.015)
+        owner = scene.spec.owners[item]
+        path, ok = scene.solve(owner, scene.top(item) - np.array([0, 0, 0.02]))
+        assert ok
+        scene.picking = {owner: item}
+        scene.drive({owner: path})
+        scene.attach(owner, item)
+        scene.release(owner)
+        assert scene.released[owner][0] == item
+        i = env.robots.index(owner)
+        for move, hit in (((0, 0, 0.1), False), ((0.04, 0, 0), True)):
+            target = env.tools().copy()
+            target[i] += move
+            env._joints, env._joint_targets = {}, {}
+            hits = [h for h in env._collision_check(target) if h[3] == item]
+            assert bool(hits) == hit, (move, hits)
+    finally:
+        env.close()

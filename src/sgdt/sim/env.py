@@ -150,7 +150,8 @@ class CollabEnv(gym.Env):
         """What each arm's joint waypoints towards ``target`` (2, 3) would hit (see
         :class:`sgdt.sim.collision.CollisionWorld`), as (kind, arm index, link, other)."""
         from sgdt.sim.collision import CollisionWorld
-        from sgdt.sim.scene import ARMS, SHAPES
+        from sgdt.sim.robots import ik_for
+        from sgdt.sim.scene import ARMS, SHAPES, leaving
 
         scene = self.scene
         if self._world is None:
@@ -178,14 +179,19 @@ class CollabEnv(gym.Env):
             items[name] = (shape, radius, np.array(pos), rot)
         sg = self.subgoal
         skip = {r: {scene.holding(r)} for r in self.robots}
-        # the hand may touch its subgoal's items and the one it has just put down (a Panda's
-        # fingers still enclose it: refusing that contact would pin the arm there)
-        hand = {r: {scene.released.get(r, (None,))[0]} for r in self.robots}
+        # the hand may touch its subgoal's items, and the one it has just put down while it is
+        # leaving it as the scene judges it (a Panda's fingers still enclose it: refusing that
+        # contact would pin the arm there)
+        hand = {r: set() for r in self.robots}
         hand[sg.robot] |= {sg.obj, sg.target}
         index = {r: i for i, r in enumerate(self.robots)}
         for k in range(max(len(p) for p in paths)):
             configs = {r: p[min(k, len(p) - 1)] for r, p in zip(self.robots, paths)}
-            hits = self._world.check(configs, items, skip, hand, self.rules.collision_margin)
+            now = {r: set(v) for r, v in hand.items()}
+            for r, (item, at) in scene.released.items():
+                if leaving(ik_for(scene.arms[r].spec).fk(configs[r]) - at):
+                    now[r].add(item)
+            hits = self._world.check(configs, items, skip, now, self.rules.collision_margin)
             if hits:
                 return [(h.kind, index[h.arm], h.link, h.other) for h in hits]
         return []

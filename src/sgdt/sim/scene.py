@@ -119,6 +119,20 @@ CONTACT_DEPTH = 0.001
 # m: until its tool has moved this far, a hand still rests on the item it put down (which may
 # still settle against it: a stack pushes its top item back up by a few millimetres)
 RELEASE_CLEARANCE = 0.01
+# m: a hand rising straight up from the item it let go of is leaving it (the fingers, which do
+# not open, can sit inside a wide item's top) until it has risen this far, its fingers' length
+RELEASE_RISE = 0.15
+
+
+def leaving(drift: np.ndarray) -> bool:
+    """Whether a hand whose tool has moved by ``drift`` since it let go of an item is still
+    leaving that item: within RELEASE_CLEARANCE of where it let go, or rising straight up
+    from there (sideways by no more than RELEASE_CLEARANCE) up to RELEASE_RISE. Touching the
+    item then is not a collision; pushing down into it or dragging sideways through it is."""
+    if float(np.linalg.norm(drift)) <= RELEASE_CLEARANCE:
+        return True
+    return float(np.hypot(drift[0], drift[1])) <= RELEASE_CLEARANCE and \
+        0.0 <= drift[2] <= RELEASE_RISE
 HAND_LINK = re.compile(rf"^({TOOL_LINK}|panda_hand|panda_leftfinger|panda_rightfinger|"
                        r"panda_grasptarget)$")
 
@@ -223,8 +237,11 @@ class Scene:
                             for name, a in self.arms.items()}
         self._spheres = {name: self._link_spheres(a) for name, a in self.arms.items()}
         self._item_radius = {n: _bounding_radius(SHAPES[n]) for n in self.bodies}
-        self._box_center = {n: np.array(b[0]) for n, b in self.boxes.items()}
-        self._box_half = {n: np.array(b[1]) for n, b in self.boxes.items()}
+        self._box_names = list(self.boxes)
+        self._box_centers = np.array([self.boxes[n][0] for n in self._box_names], float)
+        self._box_halves = np.array([self.boxes[n][1] for n in self._box_names], float)
+        self._chains = {name: self._chain(a, *self._spheres[name])
+                        for name, a in self.arms.items()}
 
     # -- building -------------------------------------------------------------------------
     def _box(self, name, center, half, rgb, static=False, yaw=0.0, mass=0.1):
@@ -287,6 +304,10 @@ class Scene:
                 tool = j
             c.setCollisionFilterGroupMask(body, j, 0, 0)
         c.setCollisionFilterGroupMask(body, -1, 0, 0)
+        # kinematic: massless links follow the commanded joints exactly; neither gravity nor a
+        # grasp's constraint (an item pressed into the bin, turned while held) can move them
+        for j in range(-1, c.getNumJoints(body)):
+            c.changeDynamics(body, j, mass=0.0)
         ik = ik_for(spec)
         arm = Arm(spec, body, [by_name[n] for n in ik.joint_names], tool, ik.q_home.copy())
         self._set_q(arm, arm.q)
@@ -357,16 +378,34 @@ class Scene:
             seq = [self.arms[name].q.copy(), *waypoints]
             seq += [seq[-1]] * (self.pieces + 1 - len(seq))
             paths[name] = seq
+        self._clear = {}  # clearances carry over between the pieces of one call only
         for piece in range(self.pieces):
+            watch = self._due(self._watch({name: (seq[piece], seq[piece + 1])
+                                           for name, seq in paths.items()}, per))
             for k in range(1, per + 1):
                 w = k / per
                 for name, seq in paths.items():
                     self._set_q(self.arms[name], (1 - w) * seq[piece] + w * seq[piece + 1])
-                self._substep()
+                self._substep(watch)
 
     def settle(self, steps: int = 8) -> None:
-        for _ in range(steps):
-            self._substep()
+        """Let the items move for ``steps`` substeps while the arms hold still."""
+        per = self.substeps // self.pieces
+        self._clear = {}
+        for start in range(0, steps, per):
+            n = min(per, steps - start)
+            watch = self._due(self._watch({}, n))
+            for _ in range(n):
+                self._substep(watch)
+
+    # -- watching contacts ----------------------------------------------------------------
+    # The exact query (PyBullet's closest points, every substep) is cheap; deciding in Python
+    # which pairs to ask about is not. So once per piece (Scene.substeps // Scene.pieces
+    # substeps) a conservative prefilter picks the pairs that could overlap at any substep of
+    # it, from bounding spheres grown by how far each body can move meanwhile; only those
+    # pairs are queried, at every substep.
+    prefilter = True  # False: query every pair at every substep (the reference it must match)
+    ITEM_MIN_SPEED = 0.5  # m/s an unheld item is assumed able to reach within a piece
 
     def _link_spheres(self, arm: Arm) -> tuple[list[int], np.ndarray]:
         """(links with a collision shape, the radius about each link's frame that holds it)."""
@@ -381,56 +420,185 @@ class Scene:
             radii.append(float(np.linalg.norm(corners - origin, axis=1).max()))
         return links, np.array(radii)
 
-    def _near(self, name: str, centers: np.ndarray, others: dict[str, np.ndarray]) -> set[str]:
-        """The bodies that a bounding sphere of ``name``'s links comes within 5 mm of: only
-        those get PyBullet's exact query (most substeps, none do)."""
-        radii = self._spheres[name][1] + 0.005
-        near = set()
-        for other, (o_centers, o_radii) in others.items():
-            d2 = ((centers[:, None] - o_centers[None]) ** 2).sum(-1)
-            if (d2 <= (radii[:, None] + o_radii[None]) ** 2).any():
-                near.add(other)
-        for fixture, center in self._box_center.items():
-            gap = np.maximum(np.abs(centers - center) - self._box_half[fixture], 0.0)
-            if ((gap ** 2).sum(1) <= radii ** 2).any():
-                near.add(fixture)
-        return near
-
-    def _substep(self) -> None:
-        """One physics step, then what the arms overlap, recorded in ``self.contacts``."""
+    def _chain(self, arm: Arm, links: list[int], radii: np.ndarray) -> tuple[float, np.ndarray]:
+        """(a bound, at least 1 m, on how far any point of the collision shapes ``links``
+        (bounding ``radii`` about their frames) lies from the axis of a revolute joint that
+        moves it; which revolute joints (columns in q order) turn each link, (L, J) of 0/1)."""
         c = self.client
-        c.stepSimulation()
+        n = c.getNumJoints(arm.body)
+        frame = {j: np.array(c.getLinkState(arm.body, j, computeForwardKinematics=True)[4])
+                 for j in range(n)}
+        parent = {j: c.getJointInfo(arm.body, j)[16] for j in range(n)}
+        # prismatic joints (the rail at the root; the fingers, which never move) turn nothing
+        column = {joint: i for i, joint in enumerate(arm.pb_joints)
+                  if c.getJointInfo(arm.body, joint)[2] != self.p.JOINT_PRISMATIC}
+        moved_by = np.zeros((len(links), len(arm.pb_joints)))
+        reach = 1.0
+        for row, (link, radius) in enumerate(zip(links, radii)):
+            # a link's frame sits at a fixed distance from its parent's across a revolute or
+            # fixed joint (the URDF's joint origin), so the sum of those distances from a
+            # joint's frame down to the link bounds how far any of its points lies from that
+            # joint's axis, whatever the configuration
+            path, k = float(radius), link
+            while k != -1:
+                if k in column:
+                    moved_by[row, column[k]] = 1.0
+                    reach = max(reach, path)
+                if parent[k] != -1:
+                    path += float(np.linalg.norm(frame[k] - frame[parent[k]]))
+                k = parent[k]
+        return reach, moved_by
+
+    def _swept(self, name: str, move: tuple[np.ndarray, np.ndarray] | None) -> dict:
+        """How ``name``'s links can move while its joints go linearly from ``move[0]`` to
+        ``move[1]``: bounding spheres that hold them throughout (``at`` (L, 3), ``radii``
+        (L,)), the tool frame's ends (``tool`` (2, 3)), ``bend`` (how far a frame can stray
+        from the chord between its ends), ``turn`` (a bound on any link's rotation, rad) and
+        ``motion`` (how far any point of a link can move).
+
+        A frame's path strays from its chord by at most max|p''| / 8, and |p''| <=
+        (sum |dq|)^2 * reach (see :meth:`_chain`); a link turns by at most the sum of its
+        revolute joints' |dq|."""
+        c, arm = self.client, self.arms[name]
+        links, radii = self._spheres[name]
+        watched = [*links, arm.tool]
+        start = np.array([s[4] for s in c.getLinkStates(arm.body, watched,
+                                                        computeForwardKinematics=True)])
+        if move is None or not np.any(move[1] != move[0]):
+            return {"at": start[:-1], "radii": radii + 0.005, "tool": start[[-1, -1]],
+                    "bend": 0.0, "turn": 0.0, "motion": 0.0}
+        self._set_q(arm, move[1])
+        end = np.array([s[4] for s in c.getLinkStates(arm.body, watched,
+                                                      computeForwardKinematics=True)])
+        self._set_q(arm, move[0])
+        reach, moved_by = self._chains[name]
+        dq = np.abs(move[1] - move[0])
+        bend = float(dq.sum()) ** 2 * reach / 8
+        turn = float((moved_by @ dq).max())
+        chord = np.linalg.norm(end - start, axis=1)[:-1]
+        return {"at": (start[:-1] + end[:-1]) / 2, "radii": radii + chord / 2 + bend + 0.005,
+                "tool": np.stack([start[-1], end[-1]]), "bend": bend, "turn": turn,
+                "motion": float((chord + bend + radii * (moved_by @ dq)).max())}
+
+    def _watch(self, moves: dict[str, tuple[np.ndarray, np.ndarray]], substeps: int
+               ) -> list[tuple]:
+        """The pairs (kind, arm, other, body, motion) that could overlap during the next
+        ``substeps`` substeps, while each arm in ``moves`` goes linearly from one joint
+        configuration to another (the others stay where they are); ``motion`` bounds how
+        much closer the pair can get meanwhile."""
+        c = self.client
         names = list(self.arms)
-        centers = {n: np.array([s[4] for s in c.getLinkStates(
-            self.arms[n].body, self._spheres[n][0], computeForwardKinematics=True)])
-            for n in names}
-        items = {n: (np.array([c.getBasePositionAndOrientation(b)[0]]),
-                     np.array([self._item_radius[n]])) for n, b in self.bodies.items()}
+        pairs = []
+        if not self.prefilter:
+            for i, name in enumerate(names):
+                held = self.holding(name)
+                pairs += [("arm-arm", name, n, self.arms[n].body, np.inf) for n in names[i + 1:]]
+                pairs += [("arm-fixture", name, n, b, np.inf) for n, b in self.statics.items()]
+                pairs += [("arm-item", name, n, b, np.inf) for n, b in self.bodies.items()
+                          if n != held]
+            return pairs
+        horizon = substeps / 240.0
+        swept = {name: self._swept(name, moves.get(name)) for name in names}
+        holder = {grasp[0]: (arm, grasp[2]) for arm, grasp in self.grasps.items()}
+        # an unheld item falls, or is pushed by an item in a moving hand (arms pass through)
+        pushed = max([0.0, *(swept[arm]["motion"] for arm, _ in holder.values())])
+        item_names = list(self.bodies)
+        item_at = np.empty((len(item_names), 3))
+        item_r = np.empty(len(item_names))
+        item_move = np.empty(len(item_names))
+        for k, item in enumerate(item_names):
+            body, radius = self.bodies[item], self._item_radius[item]
+            if item in holder:  # rigid with its holder's tool frame
+                arm, offset = holder[item]
+                s = swept[arm]
+                item_at[k] = s["tool"].mean(0)
+                reach = float(np.linalg.norm(offset)) + radius
+                chord = float(np.linalg.norm(s["tool"][1] - s["tool"][0]))
+                item_r[k] = reach + chord / 2 + s["bend"]
+                item_move[k] = chord + s["bend"] + reach * s["turn"]
+                continue
+            item_at[k] = c.getBasePositionAndOrientation(body)[0]
+            speed = float(np.linalg.norm(c.getBaseVelocity(body)[0]))
+            item_move[k] = 4.9 * horizon ** 2 + max(speed * horizon, pushed,
+                                                    self.ITEM_MIN_SPEED * horizon)
+            item_r[k] = radius + item_move[k]
         for i, name in enumerate(names):
+            s = swept[name]
+            at, r = s["at"], s["radii"]
+            for other in names[i + 1:]:
+                o = swept[other]
+                d2 = ((at[:, None] - o["at"][None]) ** 2).sum(-1)
+                if (d2 <= (r[:, None] + o["radii"][None]) ** 2).any():
+                    pairs.append(("arm-arm", name, other, self.arms[other].body,
+                                  s["motion"] + o["motion"]))
+            gap = np.maximum(np.abs(at[:, None] - self._box_centers[None])
+                             - self._box_halves[None], 0.0)  # (links, fixtures, 3)
+            for f in np.flatnonzero(((gap ** 2).sum(-1) <= r[:, None] ** 2).any(0)):
+                fixture = self._box_names[f]
+                pairs.append(("arm-fixture", name, fixture, self.statics[fixture], s["motion"]))
+            d2 = ((at[:, None] - item_at[None]) ** 2).sum(-1)  # (links, items)
+            held = self.holding(name)
+            for k in np.flatnonzero((d2 <= (r[:, None] + item_r[None]) ** 2).any(0)):
+                if item_names[k] != held:
+                    pairs.append(("arm-item", name, item_names[k], self.bodies[item_names[k]],
+                                  s["motion"] + item_move[k]))
+        return pairs
+
+    def _due(self, watch: list[tuple]) -> list[tuple]:
+        """Of the ``watch`` pairs, those to query at every substep of the coming piece: a
+        pair whose last queried distance exceeds how much closer it can get is skipped (its
+        known clearance shrinks by that much instead)."""
+        due, clear = [], {}
+        for pair in watch:
+            key, motion = pair[:3], pair[4]
+            left = self._clear.get(key, -1.0) - motion
+            if left > CONTACT_DEPTH:
+                clear[key] = left
+            else:
+                due.append(pair)
+        self._clear = clear
+        return due
+
+    def _substep(self, watch: list[tuple] | None = None) -> None:
+        """One physics step, then what the arms overlap (of the ``watch`` pairs, by default
+        all that could), recorded in ``self.contacts``; each queried pair's distance is kept
+        in ``self._clear``."""
+        c = self.client
+        if watch is None:
+            self._clear = {}
+            watch = self._watch({}, 1)
+        c.stepSimulation()
+        drift = {}
+        for name, (item, at) in list(self.released.items()):
             arm = self.arms[name]
-            held, released = self.holding(name), self.released.get(name)
-            if released is not None and np.linalg.norm(
-                    np.array(c.getLinkState(arm.body, arm.tool)[4]) - released[1]
-            ) > RELEASE_CLEARANCE:
+            drift[name] = np.array(c.getLinkState(arm.body, arm.tool)[4]) - at
+            if not leaving(drift[name]):
                 del self.released[name]  # the hand has left it: touching it again is a collision
-                released = None
-            handled = {self.picking.get(name), released and released[0]}
-            near = self._near(name, centers[name], {
-                **{n: (centers[n], self._spheres[n][1]) for n in names[i + 1:]},
-                **{n: v for n, v in items.items() if n != held}})
-            others = [("arm-arm", n, self.arms[n].body) for n in names[i + 1:]]
-            others += [("arm-fixture", n, b) for n, b in self.statics.items()]
-            others += [("arm-item", n, b) for n, b in self.bodies.items() if n != held]
-            for kind, other, body in others:
-                if other not in near:
+        touching = set()  # arms whose hand overlaps the item it is leaving
+        for kind, name, other, body, motion in watch:
+            if kind == "arm-item" and other == self.holding(name):
+                continue  # grasped since the watch list was made
+            exempt = other == self.picking.get(name) or \
+                other == self.released.get(name, (None,))[0]
+            # ask a little beyond contact, so that a clear pair can be skipped for a while
+            reach = min(2 * motion + 0.01, 0.1)
+            nearest = reach
+            for point in c.getClosestPoints(self.arms[name].body, body, reach):
+                nearest = min(nearest, point[8])
+                if -point[8] <= CONTACT_DEPTH:
                     continue
-                for point in c.getClosestPoints(arm.body, body, 0.0):
-                    link = point[3]
-                    if other in handled and link in self._hand_links[name]:
-                        continue  # the hand on the item it picks, or on the one it has put down
-                    if -point[8] > CONTACT_DEPTH:
-                        self.contacts.add(kind, name, self._link_names[name].get(link, "base"),
-                                          other, -point[8])
+                link = point[3]
+                if exempt and link in self._hand_links[name]:
+                    if other != self.picking.get(name):
+                        touching.add(name)
+                    continue  # the hand on the item it picks, or on the one it has put down
+                self.contacts.add(kind, name, self._link_names[name].get(link, "base"),
+                                  other, -point[8])
+            self._clear[(kind, name, other)] = nearest
+        for name in drift:  # once clear of it, touching the item again is a collision
+            if name in self.released and name not in touching and \
+                    float(np.linalg.norm(drift[name])) > RELEASE_CLEARANCE:
+                del self.released[name]
         self.contacts.end_substep()
 
     def attach(self, arm: str, item: str) -> None:
