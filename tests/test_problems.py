@@ -11,7 +11,7 @@ from sgdt.data import domain_path
 from sgdt.errors import InputError
 from sgdt.symbolic.pddl import parse_task
 from sgdt.symbolic.problems import (FOODS, GROCERY_CELLS, LEFT_PANELS, RECIPES, RIGHT_PANELS,
-                           ROBOT_BASES, canonical_plan, generate, spec_from_pddl)
+                           ROBOT_BASES, UNSEEN_FOODS, canonical_plan, generate, spec_from_pddl)
 from sgdt.symbolic.solve import solve
 from sgdt.symbolic.validate import validate
 
@@ -54,6 +54,31 @@ def test_changed_items_are_outside_the_base_recipe(items, change):
         assert len([f for f in spec.order if f not in base]) == change
         assert len(set(spec.order)) == items
         assert solve(task_of(spec)).length == 2 * items
+
+
+@pytest.mark.parametrize("items,change", [(5, 3), (6, 3), (6, 1)])
+def test_unseen_foods_replace_changed_items_on_the_table_and_in_the_plan(items, change):
+    """With ``unseen``, the changed items are foods no training episode has; each lies where
+    the food it replaces would have lain, the problem declares exactly the foods on the
+    table, and the problem is solvable at 2n and rebuilds the same spec."""
+    for seed in range(4):
+        known = generate("sandwich", items=items, change=1, seed=seed)
+        spec = generate("sandwich", items=items, change=change, seed=seed, unseen=True)
+        swapped = [f for f in spec.order if f not in RECIPES[spec.recipe]]
+        assert len(swapped) == change and set(swapped) <= set(UNSEEN_FOODS)
+        assert spec.unseen == tuple(f for f in UNSEEN_FOODS if f in swapped)
+        gone = [f for f in FOODS if f not in spec.objects]
+        assert len(gone) == change and not set(gone) & set(spec.order)
+        assert len(spec.objects) == 8 and set(spec.positions) == set(spec.objects)
+        task = task_of(spec)
+        assert sorted(str(o) for o in task.problem.all_objects
+                      if o.type.name == "food") == sorted(spec.objects)
+        assert solve(task).length == 2 * items
+        assert validate(task, "\n".join(canonical_plan(spec))).valid
+        assert spec_from_pddl(spec.to_pddl()) == spec
+        assert "u-s" in spec.name and "u-s" not in known.name
+    with pytest.raises(InputError, match="4 unseen foods, so at most 4"):
+        generate("sandwich", items=8, change=5, seed=0, unseen=True)
 
 
 @pytest.mark.slow

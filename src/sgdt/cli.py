@@ -64,6 +64,8 @@ def problem(
     recipe: Optional[str] = typer.Option(None, help="bacon, vegetarian, beef_patty, ham, full."),
     change: int = typer.Option(0, help="Replace this many middle items with foods not in the "
                                        "recipe (0-3)."),
+    unseen: bool = typer.Option(False, help="Draw the replacements from foods no training "
+                                "episode contains (lettuce, onion rings, fried egg, avocado)."),
     seed: int = typer.Option(0, help="Seed for the layout and the shuffle."),
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="Write here, not stdout."),
 ) -> None:
@@ -72,7 +74,9 @@ def problem(
 
     kwargs = {"seed": seed}
     if task == Task.sandwich:
-        kwargs.update(items=items, recipe=recipe, change=change)
+        kwargs.update(items=items, recipe=recipe, change=change, unseen=unseen)
+    elif unseen or change:
+        raise SgdtError("--change and --unseen swap sandwich recipe items; grocery has no recipe")
     text = generate(task.value, **kwargs).to_pddl()
     if output:
         from sgdt.io import atomic_write_text
@@ -484,6 +488,10 @@ def evaluate(
     rtg: Rtg = typer.Option(Rtg.paper, help="What the return-to-go token carries: paper (lowered "
                             "by the inference-stage rules), constant (never lowered) or zero (an "
                             "ablation)."),
+    change: int = typer.Option(0, help="Swap this many recipe items for foods outside the "
+                               "recipe (as `sgdt problem --change`; sandwiches only)."),
+    unseen: bool = typer.Option(False, help="With --change: swap in foods no training episode "
+                                "contains."),
 ) -> None:
     """Table 2: the paper's metric, physical success, trajectory length, 95 % intervals."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
@@ -494,12 +502,17 @@ def evaluate(
     n_items = items if task == Task.sandwich else 6
     if episodes < 1:
         raise SgdtError("--episodes must be at least 1")
+    if (change or unseen) and task != Task.sandwich:
+        raise SgdtError("--change and --unseen swap sandwich recipe items; grocery has no recipe")
+    if unseen and not change:
+        raise SgdtError("--unseen needs --change K: the number of items to swap")
     where = _backend(backend, workers, address)
     with Progress(TextColumn("evaluating"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn()) as bar:
         job = bar.add_task("eval", total=episodes * len(checkpoint))
         report = run([str(c) for c in checkpoint], task.value, n_items, episodes, seed,
-                     progress=lambda: bar.advance(job), backend=where, rtg=rtg.value)
+                     progress=lambda: bar.advance(job), backend=where, rtg=rtg.value,
+                     change=change, unseen=unseen)
     js, md = write(report, out)
     _out(to_markdown(report))
     _out(f"wrote {js} and {md}")

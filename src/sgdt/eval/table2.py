@@ -41,13 +41,13 @@ def gcdt_episode(shared: tuple, seed: int) -> dict:
     from sgdt.gcdt.train import load_model
     from sgdt.sim.env import CollabEnv
 
-    folder, task, items, rtg_mode = shared
-    key = (folder.sha256, task, items)
+    folder, task, items, rtg_mode, change, unseen = shared
+    key = (folder.sha256, task, items, change, unseen)
     if _worker.get("key") != key:
         if "env" in _worker:
             _worker["env"].close()
         _worker.update(key=key, model=load_model(folder.local()),
-                       env=CollabEnv(task=task, items=items))
+                       env=CollabEnv(task=task, items=items, change=change, unseen=unseen))
     return run_gcdt(_worker["env"], _worker["model"], seed=seed, rtg_mode=rtg_mode)
 
 
@@ -59,11 +59,18 @@ def close_worker() -> None:
 
 
 def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed: int,
-             progress=None, workers: int = 1, backend=None, rtg: str = "paper") -> dict:
+             progress=None, workers: int = 1, backend=None, rtg: str = "paper",
+             change: int = 0, unseen: bool = False) -> dict:
     """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1), each a job of
     ``backend`` (default: ``workers`` local processes); one torch thread per episode on every
     backend, so the figures do not depend on where the episodes ran. ``rtg``: what the
-    return-to-go token carries (see :func:`sgdt.gcdt.rollout.run_gcdt`)."""
+    return-to-go token carries (see :func:`sgdt.gcdt.rollout.run_gcdt`); ``change``: recipe
+    items swapped for foods outside it, as ``sgdt problem --change`` does (with ``unseen``, for
+    foods no training episode contains)."""
+    from sgdt.symbolic.problems import generate
+
+    if change:  # refuse an impossible change before any worker starts
+        generate(task, items=items, change=change, seed=seed, unseen=unseen)
     from sgdt.gcdt.train import load_model
     from sgdt.parallel import Backend, Folder, run_jobs
     from sgdt.sim.env import collision_summary
@@ -75,7 +82,8 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
         model = load_model(ck)  # checks the checkpoint before any worker starts
         folder = Folder.of(ck, with_files=backend.kind == "ray")
         try:
-            runs = run_jobs(gcdt_episode, seeds, (folder, task, items, rtg), backend, progress)
+            runs = run_jobs(gcdt_episode, seeds, (folder, task, items, rtg, change, unseen),
+                            backend, progress)
         finally:
             close_worker()
         rate, rate_ci = mean_ci([100 * r["subgoal_rate"] for r in runs])
@@ -96,7 +104,8 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
                         "inference_ms_per_step": statistics.fmean(
                             r["inference_ms_per_step"] for r in runs)})
     return {"task": task, "items": items, "episodes": episodes, "seeds": [seed, seed + episodes - 1],
-            "rtg": rtg, "columns": columns, "paper": PAPER.get(items) if task == "sandwich" else None}
+            "rtg": rtg, "change": change, "unseen": unseen, "columns": columns,
+            "paper": PAPER.get(items) if task == "sandwich" and not change else None}
 
 
 def _episode_row(seed: int, run: dict) -> dict:
@@ -109,6 +118,9 @@ def _episode_row(seed: int, run: dict) -> dict:
 
 def to_markdown(report: dict) -> str:
     head = f"# GCDT evaluation: {report['task']}, {report['items']} items"
+    if report.get("change"):
+        head += f", {report['change']} changed" + (" (unseen foods)" if report.get("unseen")
+                                                   else "")
     lines = [head, "", f"{report['episodes']} episodes, seeds {report['seeds'][0]}.."
              f"{report['seeds'][1]} (held out: training uses seeds below 10000). Task success rate "
              "(the paper's metric) = subgoals reached within 0.1 of the numeric subgoal / "
@@ -142,5 +154,7 @@ def write(report: dict, out: Path) -> tuple[Path, Path]:
 
     mode = report.get("rtg", "paper")
     name = f"gcdt-{report['task']}-{report['items']}" + ("" if mode == "paper" else f"-rtg-{mode}")
+    if report.get("change"):
+        name += f"-change-{report['change']}" + ("-unseen" if report.get("unseen") else "")
     return write_report_files(out, name, report,
                               to_markdown(report))

@@ -40,7 +40,8 @@ class CollabEnv(gym.Env):
                  change: int = 0, problem: TaskSpec | str | Path | None = None,
                  plan: list[str] | None = None, seed: int | None = None,
                  render_mode: str | None = None, rules: str | Path | None = None,
-                 h: int = 20, tol: float = 0.02, check_plan: bool = True):
+                 h: int = 20, tol: float = 0.02, check_plan: bool = True,
+                 unseen: bool = False):
         from sgdt.sim.constraints import ConstraintChecker, load_rules
 
         if task not in ("sandwich", "grocery"):
@@ -48,6 +49,7 @@ class CollabEnv(gym.Env):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise InputError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.task, self.items, self.recipe, self.change = task, items, recipe, change
+        self.unseen = unseen  # changed items drawn from the foods no training episode has
         self.fixed_spec = self._spec_from(problem) if problem is not None else None
         if self.fixed_spec is not None and self.fixed_spec.task != task:
             raise InputError(f"the problem is a {self.fixed_spec.task} problem, not {task}")
@@ -89,8 +91,8 @@ class CollabEnv(gym.Env):
         else:
             pseed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
             spec = generate(self.task, items=self.items, recipe=self.recipe, change=self.change,
-                            seed=pseed) if self.task == "sandwich" else generate(self.task,
-                                                                                  seed=pseed)
+                            seed=pseed, unseen=self.unseen) if self.task == "sandwich" \
+                else generate(self.task, seed=pseed)
         plan = options.get("plan", self.fixed_plan) or canonical_plan(spec)
         if (options.get("plan") or self.fixed_plan) and self.check_plan:
             self._check_plan(spec, plan)

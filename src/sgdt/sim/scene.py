@@ -42,11 +42,18 @@ SHAPES = {
     "apple": ("sphere", 0.04), "banana": (0.07, 0.02, 0.02), "milk": (0.035, 0.035, 0.09),
     "soda_can": ("cylinder", 0.037, 0.06), "bread": (0.044, 0.058, 0.042),
     "cereal": (0.06, 0.022, 0.09),
+    # foods no training episode contains (sgdt.symbolic.problems.UNSEEN_FOODS): thicker,
+    # rounder and lighter than the known ones
+    "lettuce": (0.075, 0.065, 0.012), "onion_rings": ("cylinder", 0.045, 0.012),
+    "fried_egg": ("cylinder", 0.055, 0.006), "avocado": (0.05, 0.035, 0.014),
 }
+MASSES = {"lettuce": 0.03, "onion_rings": 0.05, "fried_egg": 0.04, "avocado": 0.06}  # else 0.1
 COLORS = {
     "bread_slice1": (0.87, 0.72, 0.45), "bread_slice2": (0.80, 0.62, 0.35),
     "cheese": (1.0, 0.85, 0.1), "bacon": (0.8, 0.25, 0.2), "tomato": (0.95, 0.1, 0.1),
     "cucumber": (0.2, 0.7, 0.2), "ham": (1.0, 0.6, 0.7), "beef_patty": (0.4, 0.2, 0.1),
+    "lettuce": (0.45, 0.85, 0.3), "onion_rings": (0.95, 0.85, 0.6),
+    "fried_egg": (1.0, 0.98, 0.9), "avocado": (0.55, 0.7, 0.2),
     "apple": (0.85, 0.1, 0.1), "banana": (1.0, 0.9, 0.2), "milk": (0.95, 0.95, 0.95),
     "soda_can": (0.2, 0.4, 0.9), "bread": (0.75, 0.55, 0.3), "cereal": (0.9, 0.5, 0.1),
 }
@@ -268,8 +275,10 @@ class Scene:
             vis = c.createVisualShape(p.GEOM_CYLINDER, radius=shape[1], length=2 * shape[2],
                                       rgbaColor=rgba)
         else:
-            return self._box(name, center, shape, COLORS[name], yaw=yaw)
-        body = c.createMultiBody(0.1, col, vis, center, c.getQuaternionFromEuler((0, 0, yaw)))
+            return self._box(name, center, shape, COLORS[name], yaw=yaw,
+                             mass=MASSES.get(name, 0.1))
+        body = c.createMultiBody(MASSES.get(name, 0.1), col, vis, center,
+                                 c.getQuaternionFromEuler((0, 0, yaw)))
         c.changeDynamics(body, -1, lateralFriction=0.9, rollingFriction=0.01,
                          spinningFriction=0.01, restitution=0.0)
         self.bodies[name] = body

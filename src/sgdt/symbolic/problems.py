@@ -27,6 +27,9 @@ RECIPES = {
              "bread_slice2"),
 }
 RECIPES_BY_SIZE = {5: ("bacon", "vegetarian", "beef_patty"), 6: ("ham",), 8: ("full",)}
+# Foods that no training episode contains (other shapes, sizes and masses: see
+# sgdt.sim.scene.SHAPES): ``--change K --unseen`` swaps K recipe items for them.
+UNSEEN_FOODS = ("lettuce", "onion_rings", "fried_egg", "avocado")
 # RoCoBench panels (z = 0.2): Dave reaches the left (x < 0), Chad the right (x > 0).
 LEFT_PANELS = tuple((x, y) for x in (-0.8, -0.6, -0.4) for y in (0.4, 0.6))
 RIGHT_PANELS = tuple((x, y) for x in (0.4, 0.6, 0.8, 1.0) for y in (0.4, 0.6))
@@ -69,7 +72,14 @@ class TaskSpec:
 
     @property
     def objects(self) -> tuple[str, ...]:
-        return FOODS if self.task == "sandwich" else GROCERIES
+        if self.task == "grocery":
+            return GROCERIES
+        return tuple(f for f in (*FOODS, *UNSEEN_FOODS) if f in self.positions)
+
+    @property
+    def unseen(self) -> tuple[str, ...]:
+        """The foods of this episode that no training episode contains."""
+        return tuple(f for f in self.objects if f in UNSEEN_FOODS)
 
     @property
     def optimal_length(self) -> int:
@@ -78,7 +88,8 @@ class TaskSpec:
     @property
     def name(self) -> str:
         if self.task == "sandwich":
-            return f"sandwich-{self.recipe}-{self.items}-c{self.changed}-s{self.seed}"
+            unseen = "u" if self.unseen else ""
+            return f"sandwich-{self.recipe}-{self.items}-c{self.changed}{unseen}-s{self.seed}"
         return f"grocery-s{self.seed}"
 
     def to_pddl(self) -> str:
@@ -91,9 +102,11 @@ def _rng(seed: int) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
-def sandwich(items: int = 6, recipe: str | None = None, change: int = 0, seed: int = 0
-             ) -> TaskSpec:
-    """A sandwich episode: recipe of ``items`` foods, middle shuffled, ``change`` swapped out."""
+def sandwich(items: int = 6, recipe: str | None = None, change: int = 0, seed: int = 0,
+             unseen: bool = False) -> TaskSpec:
+    """A sandwich episode: recipe of ``items`` foods, middle shuffled, ``change`` of them
+    swapped for foods outside the recipe: the other known foods, or with ``unseen`` the
+    :data:`UNSEEN_FOODS`, which then lie where the foods they replace would have lain."""
     rng = _rng(seed)
     if recipe is None:
         if items not in RECIPES_BY_SIZE:
@@ -106,15 +119,19 @@ def sandwich(items: int = 6, recipe: str | None = None, change: int = 0, seed: i
     if len(base) != items:
         raise InputError(f"recipe {recipe!r} has {len(base)} items, not {items}")
     middle = list(base[1:-1])
-    outside = [f for f in FOODS if f not in base]
+    outside = list(UNSEEN_FOODS) if unseen else [f for f in FOODS if f not in base]
+    kind = "unseen foods" if unseen else "foods outside it"
     if not 0 <= change <= min(len(middle), len(outside)):
         raise InputError(f"--change {change}: recipe {recipe!r} has {len(middle)} middle items "
-                         f"and {len(outside)} foods outside it, so at most "
+                         f"and {len(outside)} {kind}, so at most "
                          f"{min(len(middle), len(outside))} can change")
+    replaced = {}  # known food -> the unseen food that takes its place
     if change:
         swap_out = rng.choice(len(middle), size=change, replace=False)
         swap_in = rng.choice(len(outside), size=change, replace=False)
         for i, j in zip(swap_out, swap_in):
+            if unseen:
+                replaced[middle[int(i)]] = outside[int(j)]
             middle[int(i)] = outside[int(j)]
     rng.shuffle(middle)
     order = (base[0], *middle, base[-1])
@@ -126,10 +143,11 @@ def sandwich(items: int = 6, recipe: str | None = None, change: int = 0, seed: i
     positions, owners = {}, {}
     for food, (x, y), side in zip(foods, left + right, ["dave"] * 4 + ["chad"] * 4):
         dx, dy = rng.uniform(-JITTER, JITTER, 2)
+        food = replaced.get(food, food)
         positions[food] = (round(x + dx, 4), round(y + dy, 4))
         owners[food] = side
     return TaskSpec("sandwich", order, owners, positions, seed, recipe, change,
-                    {f: 0.0 for f in FOODS})
+                    {f: 0.0 for f in positions})
 
 
 def grocery(seed: int = 0) -> TaskSpec:
@@ -163,6 +181,8 @@ def generate(task: str, **kwargs) -> TaskSpec:
     """``generate("sandwich", items=8, seed=3)`` or ``generate("grocery", seed=3)``."""
     if task == "sandwich":
         return sandwich(**kwargs)
+    if kwargs.get("unseen"):
+        raise InputError("unseen foods change sandwich recipes; grocery has no recipe")
     if task == "grocery":
         return grocery(**{k: v for k, v in kwargs.items() if k == "seed"})
     raise InputError(f"unknown task {task!r}; expected 'sandwich' or 'grocery'")
@@ -182,8 +202,8 @@ def sandwich_pddl(spec: TaskSpec) -> str:
     chain = [("bread_slice1" if i == 0 else spec.order[i], "cutting_board" if i == 0
               else spec.order[i - 1]) for i in range(len(spec.order))]
     init = ["(gripper-free chad)", "(gripper-free dave)", "(top cutting_board)"]
-    init += [f"(on-table {f})" for f in FOODS]
-    init += [f"(belongs-to {f} {spec.owners[f]})" for f in FOODS]
+    init += [f"(on-table {f})" for f in spec.objects]
+    init += [f"(belongs-to {f} {spec.owners[f]})" for f in spec.objects]
     init += [f"(next-item {f} {s})" for f, s in chain]
     goal = [f"(on {f} {s})" for f, s in chain]
     recipe = " -> ".join(spec.order)
@@ -195,7 +215,7 @@ def sandwich_pddl(spec: TaskSpec) -> str:
         "  (:objects",
         "    chad dave - robot",
         "    cutting_board - location",
-        f"    {' '.join(FOODS)} - food)",
+        f"    {' '.join(spec.objects)} - food)",
         "  (:init",
         *[f"    {a}" for a in init],
         "  )",
@@ -301,14 +321,15 @@ def spec_from_task(task) -> TaskSpec:
             order.append(current)
         sides = {"dave": list(LEFT_PANELS), "chad": list(RIGHT_PANELS)}
         positions = {}
-        for food in FOODS:
+        foods = [f for f in (*FOODS, *UNSEEN_FOODS) if f in owners or f in FOODS]
+        for food in foods:
             robot = owners.get(food, "chad")
             if not sides[robot]:
                 raise InputError(f"too many foods on {robot}'s side of the table",
                                  source=task.problem_source)
             positions[food] = sides[robot].pop(0)
-        return TaskSpec("sandwich", tuple(order), {f: owners.get(f, "chad") for f in FOODS},
-                        positions, 0, None, 0, {f: 0.0 for f in FOODS})
+        return TaskSpec("sandwich", tuple(order), {f: owners.get(f, "chad") for f in foods},
+                        positions, 0, None, 0, {f: 0.0 for f in foods})
     if name == "grocery-packing":
         after = {i: p for i, p in facts.get("after", [])}
         successor = {p: i for i, p in after.items()}
