@@ -519,6 +519,49 @@ def evaluate(
 
 
 @app.command()
+def reproduce(
+    profile: str = typer.Option("smoke", help="smoke: every path on tiny sizes (minutes; the "
+                                "numbers mean nothing); paper: the shipped recipes and 100 "
+                                "held-out episodes per cell (hours)."),
+    only: Optional[str] = typer.Option(None, help="Comma-separated studies: table1, table2, "
+                                       "zero_shot, changed_items, cross_task (default: all)."),
+    out: Path = typer.Option(Path("runs/reproduce"), help="Folder for report.md, report.json, "
+                             "cross-task.png and the work it resumes from."),
+    workers: int = typer.Option(2, help="Processes or Ray CPUs for data and evaluation "
+                                "(0: all cores)."),
+    backend: str = typer.Option("local", help=BACKEND_HELP),
+    address: Optional[str] = typer.Option(None, help=ADDRESS_HELP),
+) -> None:
+    """Every table and figure of the paper, ours beside the paper's; a rerun resumes."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from sgdt.eval.reproduce import plan_jobs, reproduce as run_all
+
+    studies = [s.strip() for s in only.split(",") if s.strip()] if only else None
+    where = _backend(backend, workers, address)
+    total = plan_jobs(profile, studies) if profile in ("smoke", "paper") else 1.0
+    done = {"estimate": 0.0, "estimated": 0.0, "actual": 0.0}
+    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                  TextColumn("{task.fields[left]}")) as bar:
+        job_bar = bar.add_task("reproducing", total=total, left="")
+
+        def progress(job, seconds):
+            done["estimate"] += job.estimate
+            if seconds is not None:  # run now, not read back from an earlier run
+                done["estimated"] += job.estimate
+                done["actual"] += seconds
+            pace = done["actual"] / done["estimated"] if done["estimated"] else 1.0
+            left = max(0.0, total - done["estimate"]) * pace
+            bar.update(job_bar, completed=min(total, done["estimate"]),
+                       description=f"{job.key[:48]:<48}", left=f"~{left / 60:.0f} min left")
+
+        report = run_all(out, profile, studies, where, progress)
+    _out(f"wrote {out / 'report.md'}, {out / 'report.json'}"
+         + (f" and {out / 'cross-task.png'}" if "cross_task" in report else "")
+         + f" ({report['seconds']:.0f} s)")
+
+
+@app.command()
 def run(
     problem: str = typer.Argument(..., help="PDDL problem file ('-' for stdin)."),
     domain: Optional[str] = typer.Option(None, help="PDDL domain (default: the shipped domain "

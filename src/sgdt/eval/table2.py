@@ -41,13 +41,14 @@ def gcdt_episode(shared: tuple, seed: int) -> dict:
     from sgdt.gcdt.train import load_model
     from sgdt.sim.env import CollabEnv
 
-    folder, task, items, rtg_mode, change, unseen = shared
-    key = (folder.sha256, task, items, change, unseen)
+    folder, task, items, rtg_mode, change, unseen, h = shared
+    key = (folder.sha256, task, items, change, unseen, h)
     if _worker.get("key") != key:
         if "env" in _worker:
             _worker["env"].close()
         _worker.update(key=key, model=load_model(folder.local()),
-                       env=CollabEnv(task=task, items=items, change=change, unseen=unseen))
+                       env=CollabEnv(task=task, items=items, change=change, unseen=unseen,
+                                     h=h))
     return run_gcdt(_worker["env"], _worker["model"], seed=seed, rtg_mode=rtg_mode)
 
 
@@ -60,13 +61,14 @@ def close_worker() -> None:
 
 def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed: int,
              progress=None, workers: int = 1, backend=None, rtg: str = "paper",
-             change: int = 0, unseen: bool = False) -> dict:
+             change: int = 0, unseen: bool = False, h: int = 20) -> dict:
     """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1), each a job of
     ``backend`` (default: ``workers`` local processes); one torch thread per episode on every
     backend, so the figures do not depend on where the episodes ran. ``rtg``: what the
     return-to-go token carries (see :func:`sgdt.gcdt.rollout.run_gcdt`); ``change``: recipe
     items swapped for foods outside it, as ``sgdt problem --change`` does (with ``unseen``, for
-    foods no training episode contains)."""
+    foods no training episode contains); ``h``: control steps per subgoal before an episode
+    is cut short."""
     from sgdt.symbolic.problems import generate
 
     if change:  # refuse an impossible change before any worker starts
@@ -82,7 +84,7 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
         model = load_model(ck)  # checks the checkpoint before any worker starts
         folder = Folder.of(ck, with_files=backend.kind == "ray")
         try:
-            runs = run_jobs(gcdt_episode, seeds, (folder, task, items, rtg, change, unseen),
+            runs = run_jobs(gcdt_episode, seeds, (folder, task, items, rtg, change, unseen, h),
                             backend, progress)
         finally:
             close_worker()

@@ -1,0 +1,505 @@
+"""`sgdt reproduce`: the paper's tables and its few-shot figure from one command.
+
+Every study is a list of jobs (collect expert data, train or fine-tune a GCDT, evaluate it on
+held-out episodes, evaluate the planner); each job's result is a file under ``DIR/work``,
+written atomically when the job ends, so a rerun after an interruption skips what is done
+(and a training job resumes from its last checkpoint). A shipped checkpoint stands in for
+its training job when its recorded data hashes and training config are the job's.
+
+Profiles: ``smoke`` runs every path on tiny sizes (its numbers mean nothing); ``paper`` uses
+the shipped recipes and 100 held-out episodes per cell, and writes the committed results.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+from sgdt.errors import InputError
+
+STUDIES = ("table1", "table2", "zero_shot", "changed_items", "cross_task")
+HELD_OUT = 10000  # first held-out seed: every training seed is below it
+
+# The paper's numbers (Tables 1 and 2, the changed-items table, the zero-shot paragraph and
+# the data points of the cross-task figure).
+PAPER = {
+    "table1": {"sandwich-5": {"accuracy": 100.0, "replans": 0.0},
+               "sandwich-6": {"accuracy": 100.0, "replans": 0.0},
+               "sandwich-8": {"accuracy": 100.0, "replans": 0.0},
+               "grocery": {"accuracy": 90.0, "replans": 0.67}},
+    "table2": {"5": {"with": 95.33, "without": 43.08, "length": 54},
+               "6": {"with": 92.77, "without": 28.33, "length": 66},
+               "8": {"with": 80.70, "without": 29.55, "length": 89}},
+    "zero_shot": {"trained_on": [5, 6], "evaluated_on": 8, "success": 72.35},
+    "changed_items": {"5": {"1": 88.0, "2": 74.0, "3": 52.0},
+                      "6": {"1": 88.33, "2": 65.0, "3": 61.67}},
+    "cross_task": {
+        "sandwich_to_grocery": {"1": 52.5, "5": 60.25, "10": 66.67, "20": 77.78, "30": 80.0,
+                                "40": 82.77, "50": 83.89, "60": 78.88, "70": 84.44,
+                                "80": 91.10, "90": 86.11, "100": 92.77},
+        "grocery_to_sandwich": {"1": 53.33, "5": 55.0, "10": 60.0, "20": 64.17, "30": 65.83,
+                                "40": 70.0, "50": 64.17, "60": 73.33, "70": 71.67,
+                                "80": 72.0, "90": 74.17, "100": 80.0}},
+}
+
+# the expert's perturbations of the shipped recipes (checkpoints/retrain*.sh)
+PERTURB = dict(noise=0.005, detour=0.15, hesitate=0.08, miss=0.3)
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    episodes: int
+    """Held-out episodes per evaluation cell."""
+    collect: int
+    """Expert episodes per task and size for a pre-training recipe (the default's: 150)."""
+    steps: int
+    """Pre-training steps (the default's recipe: 6000)."""
+    finetune_steps: int
+    """Fine-tuning steps (the grocery checkpoint's recipe: 1500)."""
+    samples: tuple[int, ...]
+    """Few-shot fine-tuning sample counts (episodes of the new task)."""
+    finetune_seeds: tuple[int, ...]
+    """Fine-tuning seeds per few-shot point."""
+    table1: dict = field(default_factory=dict)
+    """Planner problems per task, by decoding."""
+    adapters: tuple[str, ...] = ("default",)
+    """Planner adapters for Table 1 (default: the shipped LoRA; none: the base model)."""
+    planner_tasks: tuple[str, ...] = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery")
+    """Table 1's tasks."""
+    shipped: bool = False
+    """Reuse a shipped checkpoint whose recorded data and config match the job's."""
+    horizon: int = 20
+    """Control steps per subgoal before an evaluation episode is cut short (the env's h)."""
+
+
+PROFILES = {
+    "smoke": Profile("smoke", episodes=2, collect=3, steps=20, finetune_steps=10,
+                     samples=(1, 2), finetune_seeds=(0,), table1={"state": 1}, horizon=2,
+                     planner_tasks=("sandwich-5",)),
+    "paper": Profile("paper", episodes=100, collect=150, steps=6000, finetune_steps=1500,
+                     samples=(1, 5, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100),
+                     finetune_seeds=(0, 1), table1={"state": 20, "free": 5, "grammar": 5},
+                     adapters=("default", "none"), shipped=True),
+}
+
+# seconds per unit on 2 cores, for the first estimate of the time left (then scaled by what
+# the finished jobs really took)
+COST = {"collect": 1.0, "train": 0.17, "evaluate": 1.3, "planner": 30.0}
+
+
+@dataclass
+class Job:
+    key: str  # its result file: DIR/work/<key>.json
+    kind: str  # collect, train, evaluate, planner
+    size: float  # units of COST[kind]
+    run: Callable[[], Any]
+
+    @property
+    def estimate(self) -> float:
+        return COST[self.kind] * self.size
+
+
+class Runner:
+    """Runs jobs once: a finished job's result is read back from its file."""
+
+    def __init__(self, out: Path, profile: Profile, backend=None, progress=None):
+        self.out, self.profile, self.backend = out, profile, backend
+        self.work = out / "work"
+        self.work.mkdir(parents=True, exist_ok=True)
+        self.progress = progress  # (job, seconds it took or None if skipped) -> None
+        self.spent = {"estimated": 0.0, "actual": 0.0}
+
+    def path(self, key: str) -> Path:
+        return self.work / f"{key}.json"
+
+    def done(self, key: str) -> bool:
+        return self.path(key).is_file()
+
+    def do(self, job: Job) -> Any:
+        from sgdt.io import atomic_write_text
+
+        path = self.path(job.key)
+        if path.is_file():
+            result = json.loads(path.read_text())
+            if self.progress:
+                self.progress(job, None)
+            return result
+        t0 = time.perf_counter()
+        result = job.run()
+        seconds = time.perf_counter() - t0
+        atomic_write_text(path, json.dumps(result, indent=1, default=_plain) + "\n")
+        self.spent["estimated"] += job.estimate
+        self.spent["actual"] += seconds
+        if self.progress:
+            self.progress(job, seconds)
+        return result
+
+    # -- the building blocks ---------------------------------------------------------------
+    def data(self, task: str, items: int, episodes: int, seed: int) -> Job:
+        """Perturbed expert episodes (seeds seed..seed+episodes-1), as the shipped recipes."""
+        from sgdt.gcdt.dataset import collect
+
+        name = f"data-{task}-{items}-n{episodes}-s{seed}"
+        folder = self.work / name
+
+        def run():
+            import shutil
+
+            shutil.rmtree(folder, ignore_errors=True)  # a half-written one from a killed run
+            meta = collect(task, items, episodes, seed, PERTURB["noise"], folder,
+                           detour=PERTURB["detour"], hesitate=PERTURB["hesitate"],
+                           miss=PERTURB["miss"], backend=self.backend)
+            return {"path": str(folder), "sha256": meta["sha256"], "kept": meta["kept"]}
+
+        return Job(name, "collect", episodes, run)
+
+    def model(self, name: str, data: list[dict], steps: int, *, init: Optional[str] = None,
+              lr: float = 6e-4, seed: int = 0, use_goals: bool = True,
+              shipped: Optional[str] = None) -> Job:
+        """A GCDT trained on ``data`` (results of :meth:`data`) in DIR/work/<name>, or the
+        ``shipped`` checkpoint when it was trained on the very same data with this config."""
+        from sgdt.gcdt.model import GCDTConfig
+        from sgdt.gcdt.train import TrainConfig, train
+
+        cfg = TrainConfig(steps=steps, lr=lr, seed=seed)
+        folder = self.work / name
+
+        def run():
+            if shipped and self.profile.shipped and _matches(Path(shipped), data, cfg, init):
+                return {"path": shipped, "reused": True}
+            model_cfg = None if init else GCDTConfig(use_goals=use_goals)
+            resume = (folder / "training.json").is_file()
+            record = train([d["path"] for d in data], folder, cfg, model_cfg, init, resume)
+            (folder / "optimizer.safetensors").unlink(missing_ok=True)
+            return {"path": str(folder), "reused": False, "final_loss": record["final_loss"],
+                    "seconds": record["seconds"]}
+
+        return Job(f"model-{name}", "train", steps, run)
+
+    def evaluate(self, checkpoint: str, task: str, items: int, change: int = 0,
+                 unseen: bool = False, label: str = "") -> Job:
+        from sgdt.eval.table2 import evaluate
+
+        episodes = self.profile.episodes
+        tag = f"-change{change}{'u' if unseen else ''}" if change else ""
+        key = f"eval-{label or Path(checkpoint).name}-{task}-{items}{tag}-n{episodes}"
+
+        def run():
+            report = evaluate([checkpoint], task, items, episodes, HELD_OUT,
+                              backend=self.backend, change=change, unseen=unseen,
+                              h=self.profile.horizon)
+            column = report["columns"][0]
+            column.pop("episodes")
+            return {**column, "task": task, "items": items, "change": change,
+                    "unseen": unseen, "episodes": episodes}
+
+        return Job(key, "evaluate", episodes, run)
+
+
+def _plain(value):
+    """JSON for numpy scalars and tuples in results."""
+    try:
+        return value.item()
+    except AttributeError:
+        raise TypeError(f"{type(value).__name__} is not JSON") from None
+
+
+def _matches(shipped: Path, data: list[dict], cfg, init: Optional[str]) -> bool:
+    """Whether ``shipped`` was trained on exactly ``data`` with ``cfg`` (and ``init``)."""
+    record_path = shipped / "training.json"
+    if not record_path.is_file():
+        return False
+    record = json.loads(record_path.read_text())
+    same_data = record.get("data_sha256") == [d["sha256"] for d in data]
+    same_cfg = all(record.get("train", {}).get(k) == v for k, v in asdict(cfg).items()
+                   if k not in ("checkpoint_every", "threads"))
+    same_init = (record.get("init") is None) == (init is None)
+    return same_data and same_cfg and same_init and record.get("step") == cfg.steps
+
+
+# -- the studies ----------------------------------------------------------------------------
+def _default(r: Runner) -> tuple[list[dict], dict]:
+    """The default checkpoint's data (5, 6 and 8 items) and the checkpoint."""
+    p = r.profile
+    data = [r.do(r.data("sandwich", n, p.collect, seed)) for n, seed in ((5, 0), (6, 1000),
+                                                                        (8, 2000))]
+    ck = r.do(r.model("default", data, p.steps, shipped="checkpoints/default"))
+    return data, ck
+
+
+def table2(r: Runner) -> dict:
+    data, default = _default(r)
+    no_goals = r.do(r.model("no-subgoals", data, r.profile.steps, use_goals=False))
+    ours = {}
+    for n in (5, 6, 8):
+        ours[str(n)] = {"with": r.do(r.evaluate(default["path"], "sandwich", n, label="default")),
+                        "without": r.do(r.evaluate(no_goals["path"], "sandwich", n,
+                                                   label="no-subgoals"))}
+    return {"paper": PAPER["table2"], "ours": ours}
+
+
+def zero_shot(r: Runner) -> dict:
+    data, _ = _default(r)
+    ck = r.do(r.model("zero-shot-5-6", data[:2], r.profile.steps,
+                      shipped="checkpoints/zero-shot-5-6"))
+    return {"paper": PAPER["zero_shot"],
+            "ours": {"trained_on": [5, 6], "evaluated_on": 8,
+                     **r.do(r.evaluate(ck["path"], "sandwich", 8, label="zero-shot-5-6"))}}
+
+
+def changed_items(r: Runner) -> dict:
+    from sgdt.symbolic.problems import generate
+
+    _, default = _default(r)
+    ours: dict = {"known": {}, "unseen": {}}
+    for kind in ("known", "unseen"):
+        for n in (5, 6):
+            row = ours[kind].setdefault(str(n), {})
+            for k in (1, 2, 3):
+                try:
+                    generate("sandwich", items=n, change=k, seed=HELD_OUT, unseen=kind == "unseen")
+                except InputError as exc:  # a 6-item recipe has only two known foods outside
+                    row[str(k)] = {"impossible": str(exc)}
+                    continue
+                row[str(k)] = r.do(r.evaluate(default["path"], "sandwich", n, change=k,
+                                              unseen=kind == "unseen", label="default"))
+    return {"paper": PAPER["changed_items"], "ours": ours}
+
+
+def cross_task(r: Runner) -> dict:
+    p = r.profile
+    _, default = _default(r)
+    grocery_data = [r.do(r.data("grocery", 6, 3 * p.collect, 4000))]
+    pre = r.do(r.model("grocery-pretrained", grocery_data, p.steps,
+                       shipped="checkpoints/grocery-pretrained"))
+    ours: dict = {"sandwich_to_grocery": {}, "grocery_to_sandwich": {}}
+    for direction, base, task, items, seed0 in (
+            ("sandwich_to_grocery", default, "grocery", 6, 3000),
+            ("grocery_to_sandwich", pre, "sandwich", 5, 5000)):
+        zero = r.do(r.evaluate(base["path"], task, items, label=f"{direction}-base"))
+        ours[direction]["0"] = {"runs": [zero["success_rate"]], "mean": zero["success_rate"],
+                                "paper_metric": [zero["subgoal_rate"]]}
+        for n in p.samples:
+            few = r.do(r.data(task, items, n, seed0))
+            runs, metric = [], []
+            for s in p.finetune_seeds:
+                name = f"{direction}-n{n}-seed{s}"
+                ck = r.do(r.model(name, [few], p.finetune_steps, init=base["path"], lr=3e-4,
+                                  seed=s))
+                result = r.do(r.evaluate(ck["path"], task, items, label=name))
+                runs.append(result["success_rate"])
+                metric.append(result["subgoal_rate"])
+            ours[direction][str(n)] = {"runs": runs, "mean": sum(runs) / len(runs),
+                                       "spread": [min(runs), max(runs)],
+                                       "paper_metric": metric}
+    return {"paper": PAPER["cross_task"], "ours": ours}
+
+
+def table1(r: Runner) -> dict:
+    from sgdt.eval.table1 import evaluate_planner
+
+    def run(decoding: str, adapter: str, problems: int) -> dict:
+        report = evaluate_planner(list(r.profile.planner_tasks), problems, HELD_OUT,
+                                  [decoding], adapter=adapter, backend=r.backend)
+        return {"models": report["models"], "rows": report["rows"]}
+
+    rows = []
+    for adapter in r.profile.adapters:
+        for decoding, problems in r.profile.table1.items():
+            job = Job(f"planner-{adapter}-{decoding}-n{problems}", "planner",
+                      len(r.profile.planner_tasks) * problems,
+                      lambda d=decoding, a=adapter, n=problems: run(d, a, n))
+            rows += r.do(job)["rows"]
+    return {"paper": PAPER["table1"], "ours": rows}
+
+
+RUNNERS = {"table1": table1, "table2": table2, "zero_shot": zero_shot,
+           "changed_items": changed_items, "cross_task": cross_task}
+
+
+def reproduce(out: Path, profile: str = "smoke", only: Optional[list[str]] = None,
+              backend=None, progress=None) -> dict:
+    """Run the studies (all, or ``only``) and write DIR/report.json, report.md and
+    cross-task.png; returns the report."""
+    if profile not in PROFILES:
+        raise InputError(f"unknown profile {profile!r}; choose {' or '.join(PROFILES)}")
+    studies = list(only or STUDIES)
+    unknown = [s for s in studies if s not in RUNNERS]
+    if unknown:
+        raise InputError(f"unknown stud{'ies' if len(unknown) > 1 else 'y'} "
+                         f"{', '.join(unknown)}; known: {', '.join(STUDIES)}")
+    out = Path(out)
+    runner = Runner(out, PROFILES[profile], backend, progress)
+    t0 = time.perf_counter()
+    report: dict = {"profile": asdict(PROFILES[profile])}
+    previous = out / "report.json"
+    if previous.is_file():  # studies run before (another --only) stay in the report
+        old = json.loads(previous.read_text())
+        if old.get("profile", {}).get("name") == profile:
+            report.update({k: v for k, v in old.items() if k in STUDIES})
+    for study in studies:
+        report[study] = RUNNERS[study](runner)
+    report["seconds"] = round(time.perf_counter() - t0, 1)
+    write(out, report)
+    return report
+
+
+def plan_jobs(profile: str, only: Optional[list[str]] = None) -> float:
+    """A first estimate (s) of the whole run, before any job has run."""
+    p = PROFILES[profile]
+    studies = set(only or STUDIES)
+    train, collect, evals, planner = 0.0, 0.0, 0.0, 0.0
+    if studies & {"table2", "zero_shot", "changed_items", "cross_task"}:
+        collect += 3 * p.collect
+        train += p.steps
+    if "table2" in studies:
+        train += p.steps
+        evals += 6 * p.episodes
+    if "zero_shot" in studies:
+        train += p.steps
+        evals += p.episodes
+    if "changed_items" in studies:
+        evals += 11 * p.episodes
+    if "cross_task" in studies:
+        collect += 3 * p.collect + 2 * sum(p.samples)
+        train += p.steps + 2 * len(p.samples) * len(p.finetune_seeds) * p.finetune_steps
+        evals += 2 * (1 + len(p.samples) * len(p.finetune_seeds)) * p.episodes
+    if "table1" in studies:
+        planner += len(p.planner_tasks) * sum(p.table1.values()) * len(p.adapters)
+    return (collect * COST["collect"] + train * COST["train"] + evals * COST["evaluate"]
+            + planner * COST["planner"])
+
+
+# -- writing --------------------------------------------------------------------------------
+def write(out: Path, report: dict) -> None:
+    from sgdt.io import atomic_write_text
+
+    figure = out / "cross-task.png"
+    if "cross_task" in report:
+        plot_cross_task(report["cross_task"], figure)
+    atomic_write_text(out / "report.json", json.dumps(report, indent=1, default=_plain) + "\n")
+    atomic_write_text(out / "report.md", to_markdown(report, figure.name))
+
+
+def plot_cross_task(study: dict, path: Path) -> None:
+    """Our few-shot curves (mean and spread over fine-tuning seeds) and the paper's points,
+    in the manner of the paper's figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sgdt.io import atomic_write_bytes
+
+    fig, ax = plt.subplots(figsize=(7, 4.4), dpi=120)
+    styles = {"sandwich_to_grocery": ("tab:blue", "o", "Grocery packing (from sandwich)"),
+              "grocery_to_sandwich": ("tab:red", "s", "Sandwich making, 5 items (from grocery)")}
+    for direction, (color, marker, label) in styles.items():
+        ours = study["ours"].get(direction, {})
+        xs = sorted(int(n) for n in ours)
+        if xs:
+            mean = [ours[str(n)]["mean"] for n in xs]
+            lo = [min(ours[str(n)]["runs"]) for n in xs]
+            hi = [max(ours[str(n)]["runs"]) for n in xs]
+            ax.plot(xs, mean, color=color, marker=marker, label=f"ours: {label}")
+            ax.fill_between(xs, lo, hi, color=color, alpha=0.15)
+        paper = study["paper"][direction]
+        px = sorted(int(n) for n in paper)
+        ax.plot(px, [paper[str(n)] for n in px], color=color, marker=marker, linestyle="--",
+                alpha=0.5, mfc="none", label=f"paper: {label}")
+    ax.set_xlabel("Fine-tuning samples (episodes of the new task)")
+    ax.set_ylabel("Physical success (%)\n(paper: task success rate)")
+    ax.set_xlim(-2, 102)
+    ax.set_ylim(0, 102)
+    ax.grid(True, alpha=0.4)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    import io
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    plt.close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def _pct(x: Optional[float]) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.1f} %"
+
+
+def _cell(result: dict) -> str:
+    if "impossible" in result:
+        return "cannot be built"
+    lo, hi = result["success_ci95"]
+    return (f"{result['success_rate']:.1f} % [{lo:.1f}, {hi:.1f}] "
+            f"(paper's metric {result['subgoal_rate']:.1f} %)")
+
+
+def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
+    p = report["profile"]
+    lines = ["# The paper's studies, reproduced", "",
+             f"Profile `{p['name']}`: {p['episodes']} held-out episodes per cell (seeds from "
+             f"{HELD_OUT}), physical success (items placed as RoCo judges it and no arm in "
+             "collision) with 95 % Wilson intervals; the paper's metric (subgoals reached "
+             "within 0.1) beside it. The paper reports its metric only."
+             + (" Smoke profile: tiny data and training, the numbers mean nothing."
+                if p["name"] == "smoke" else ""), ""]
+    if "table1" in report:
+        lines += ["## Table 1: the planner", "", "Accuracy: plans from the LLM that are "
+                  "valid and optimal; replans: mean over all problems (a fallback counts five).",
+                  "", "| adapter | decoding | task | problems | ours: accuracy / replans | "
+                  "paper |", "|---|---|---|---|---|---|"]
+        for row in report["table1"]["ours"]:
+            paper = PAPER["table1"].get(row["task"], {})
+            lines.append(f"| {row['adapter']} | {row['decoding']} | {row['task']} | "
+                         f"{row['problems']} | {_pct(row['accuracy'])} / "
+                         f"{row['avg_replans']:.2f} | {_pct(paper.get('accuracy'))} / "
+                         f"{paper.get('replans', '-')} |")
+        lines.append("")
+    if "table2" in report:
+        lines += ["## Table 2: with and without subgoals", "",
+                  "| items | ours, with subgoals | ours, without | paper, with | paper, without "
+                  "| steps: ours / paper |", "|---|---|---|---|---|---|"]
+        for n, row in report["table2"]["ours"].items():
+            paper = PAPER["table2"][n]
+            lines.append(f"| {n} | {_cell(row['with'])} | {_cell(row['without'])} | "
+                         f"{paper['with']:.2f} % | {paper['without']:.2f} % | "
+                         f"{row['with']['mean_steps']:.1f} / {paper['length']} |")
+        lines.append("")
+    if "zero_shot" in report:
+        z = report["zero_shot"]["ours"]
+        lines += ["## Zero-shot: trained on 5 and 6 items, evaluated on 8", "",
+                  f"Ours: {_cell(z)}; paper: {PAPER['zero_shot']['success']:.2f} %.", ""]
+    if "changed_items" in report:
+        lines += ["## Changed items", "", "| items | changed | ours, known foods | "
+                  "ours, unseen foods | paper |", "|---|---|---|---|---|"]
+        ours = report["changed_items"]["ours"]
+        for n in ("5", "6"):
+            for k in ("1", "2", "3"):
+                lines.append(f"| {n} | {k} | {_cell(ours['known'][n][k])} | "
+                             f"{_cell(ours['unseen'][n][k])} | "
+                             f"{PAPER['changed_items'][n][k]:.2f} % |")
+        lines.append("")
+    if "cross_task" in report:
+        lines += ["## Few-shot cross-task adaptation", "", f"![cross-task]({figure})", "",
+                  "| samples | sandwich → grocery: ours (runs) | paper | grocery → sandwich-5: "
+                  "ours (runs) | paper |", "|---|---|---|---|---|"]
+        ours, paper = report["cross_task"]["ours"], PAPER["cross_task"]
+        counts = sorted({int(n) for d in ours.values() for n in d})
+        for n in counts:
+            cells = []
+            for d in ("sandwich_to_grocery", "grocery_to_sandwich"):
+                got = ours[d].get(str(n))
+                runs = ", ".join(f"{x:.0f}" for x in got["runs"]) if got else ""
+                cells += [f"{_pct(got['mean'])} ({runs})" if got else "-",
+                          _pct(paper[d].get(str(n)))]
+            lines.append(f"| {n} | " + " | ".join(cells) + " |")
+        lines.append("")
+    if "seconds" in report:
+        lines += [f"Wall time of this run: {report['seconds']:.0f} s (finished jobs from an "
+                  "earlier run are not counted again).", ""]
+    return "\n".join(lines)

@@ -1,0 +1,114 @@
+"""`sgdt reproduce`: the smoke profile end to end (every study's plumbing), its resume, its
+errors, the reuse of shipped checkpoints, and the paper's numbers against the paper's text."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from conftest import run_sgdt
+from sgdt.eval.reproduce import PAPER, STUDIES, _matches
+from sgdt.gcdt.train import TrainConfig
+
+PAPER_TEX = Path(__file__).resolve().parents[2] / "shared" / "seed" / "000_046f07bd685fa183.txt"
+
+
+@pytest.mark.slow
+@pytest.mark.llm
+def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
+    out = tmp_path / "rep"
+    args = ["reproduce", "--profile", "smoke", "--out", str(out), "--workers", "1"]
+    first = run_sgdt(*args, timeout=900)
+    assert first.returncode == 0, first.stderr[-2000:]
+    report = json.loads((out / "report.json").read_text())
+    for study in STUDIES:
+        assert set(report[study]) == {"paper", "ours"}, study
+    # what the smoke profile ran, cell by cell (its numbers mean nothing; its shape does)
+    assert {r["task"] for r in report["table1"]["ours"]} == {"sandwich-5"}
+    assert set(report["table2"]["ours"]) == {"5", "6", "8"}
+    for row in report["table2"]["ours"].values():
+        assert row["with"]["use_goals"] and not row["without"]["use_goals"]
+        assert row["with"]["episodes"] == 2 and 0 <= row["with"]["success_rate"] <= 100
+    assert report["zero_shot"]["ours"]["items"] == 8
+    cells = report["changed_items"]["ours"]
+    assert "impossible" in cells["known"]["6"]["3"]  # two known foods lie outside that recipe
+    assert all("success_rate" in cells["unseen"][n][k] for n in ("5", "6") for k in "123")
+    for direction in ("sandwich_to_grocery", "grocery_to_sandwich"):
+        assert sorted(report["cross_task"]["ours"][direction], key=int) == ["0", "1", "2"]
+    md = (out / "report.md").read_text()
+    for heading in ("Table 1", "Table 2", "Zero-shot", "Changed items", "Few-shot"):
+        assert f"## {heading}" in md
+    assert "![cross-task](cross-task.png)" in md and "52.5 %" in md
+    png = (out / "cross-task.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+    # a rerun finds every job done: nothing is recomputed and the numbers are the same
+    work = sorted((out / "work").glob("*.json"))
+    stamps = {p: p.stat().st_mtime_ns for p in work}
+    again = run_sgdt(*args, timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert {p: p.stat().st_mtime_ns for p in work} == stamps
+    rerun = json.loads((out / "report.json").read_text())
+    assert {k: rerun[k] for k in STUDIES} == {k: report[k] for k in STUDIES}
+
+    # an evaluation lost (as if killed before its result was written) is the only job redone,
+    # and it comes back the same: episodes are seeded
+    lost = out / "work" / "eval-default-sandwich-5-n2.json"
+    before = json.loads(lost.read_text())
+    lost.unlink()
+    third = run_sgdt(*args, "--only", "table2", timeout=300)
+    assert third.returncode == 0, third.stderr[-2000:]
+    assert json.loads(lost.read_text()) == before
+    assert {p: p.stat().st_mtime_ns for p in work if p != lost} == \
+        {p: s for p, s in stamps.items() if p != lost}
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--profile", "huge"], "unknown profile 'huge'"),
+    (["--only", "table2,table9"], "unknown study table9"),
+])
+def test_reproduce_refuses_unknown_profiles_and_studies(tmp_path, args, message):
+    result = run_sgdt("reproduce", "--out", str(tmp_path / "r"), *args)
+    assert result.returncode == 2 and message in result.stderr
+    assert "Traceback" not in result.stderr and not (tmp_path / "r" / "report.json").exists()
+
+
+def test_a_shipped_checkpoint_stands_in_only_for_its_own_data_and_config(tmp_path):
+    cfg = TrainConfig(steps=6000, seed=0)
+    record = {"train": {**vars(cfg), "checkpoint_every": 250, "threads": 2},
+              "data_sha256": ["aa", "bb"], "init": None, "step": 6000}
+    (tmp_path / "training.json").write_text(json.dumps(record))
+    data = [{"sha256": "aa"}, {"sha256": "bb"}]
+    assert _matches(tmp_path, data, cfg, None)
+    assert not _matches(tmp_path, [{"sha256": "aa"}, {"sha256": "cc"}], cfg, None)
+    assert not _matches(tmp_path, data[:1], cfg, None)
+    assert not _matches(tmp_path, data, TrainConfig(steps=6000, seed=1), None)
+    assert not _matches(tmp_path, data, TrainConfig(steps=6000, lr=1e-3), None)
+    assert not _matches(tmp_path, data, cfg, "checkpoints/default")  # a fine-tune is not it
+    record["step"] = 3000  # an unfinished run
+    (tmp_path / "training.json").write_text(json.dumps(record))
+    assert not _matches(tmp_path, data, cfg, None)
+    assert not _matches(tmp_path / "missing", data, cfg, None)
+
+
+@pytest.mark.skipif(not PAPER_TEX.is_file(), reason="the paper's LaTeX is not beside the repo")
+def test_the_paper_numbers_are_the_papers():
+    tex = PAPER_TEX.read_text()
+    curves = re.findall(r"\\addplot\[color=(\w+).*?coordinates \{(.*?)\};", tex, re.S)
+    points = {color: {x: float(y) for x, y in re.findall(r"\((\d+),([\d.]+)\)", body)}
+              for color, body in curves}
+    ours = PAPER["cross_task"]
+    assert {k: float(v) for k, v in ours["sandwich_to_grocery"].items()} == points["blue"]
+    assert {k: float(v) for k, v in ours["grocery_to_sandwich"].items()} == points["red"]
+    changed = re.search(r"Changed Items &.*?\\end\{tabular\}", tex, re.S).group(0)
+    rows = re.findall(r"(\d) item\}\s*&\s*([\d.]+)\\%\s*&\s*([\d.]+)\\%", changed)
+    assert {k: (float(a), float(b)) for k, a, b in rows} == {
+        k: (PAPER["changed_items"]["5"][k], PAPER["changed_items"]["6"][k]) for k in "123"}
+    assert f"{PAPER['zero_shot']['success']:.2f}\\%" in tex
+    with_row = re.search(r"With Subgoals\s*&\s*([\d.]+)\\% & ([\d.]+)\\% & ([\d.]+)\\%", tex)
+    without_row = re.search(r"Without Subgoals\s*&\s*([\d.]+)\\% & ([\d.]+)\\% & ([\d.]+)\\%", tex)
+    for n, w, wo in zip("568", with_row.groups(), without_row.groups()):
+        assert (PAPER["table2"][n]["with"], PAPER["table2"][n]["without"]) == (float(w), float(wo))
