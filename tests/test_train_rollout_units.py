@@ -177,6 +177,9 @@ class ScriptedEnv:
     def render(self):
         return np.zeros((4, 4, 3), np.uint8)
 
+    def annotated_frame(self, changes=()):
+        return self.render()
+
     def step(self, action):
         self.actions.append(np.array(action))
         self.t += 1

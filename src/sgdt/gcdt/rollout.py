@@ -67,7 +67,7 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
     rtg = 0.0 if rtg_mode == "zero" else reward.alpha * L
     K = cfg.context
     R, S, G, A, T = [], [], [], [], []
-    frames = [env.render()] if record else []
+    frames = [env.annotated_frame()] if record else []
     infer = 0.0
     k_prev = info["subgoal_index"]
     t = 0

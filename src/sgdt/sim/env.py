@@ -240,7 +240,7 @@ class CollabEnv(gym.Env):
         if terminated or truncated:
             info.update(self.report())
         if self.render_mode == "rgb_array" and getattr(self, "record", False):
-            self.frames.append(self.render())
+            self.frames.append(self.annotated_frame(changes))
         return self._obs(None if self.flag else tools), reward, terminated, truncated, info
 
     def _info(self, changes: list[str], d: float) -> dict[str, Any]:
@@ -294,6 +294,21 @@ class CollabEnv(gym.Env):
         if self.render_mode == "rgb_array" and self.scene is not None:
             return self.scene.render()
         return None
+
+    def annotated_frame(self, changes: list[str] = ()) -> np.ndarray | None:
+        """:meth:`render` with the step, the current subgoal and what the constraint checker
+        changed in this step's action written across the top (for episode GIFs)."""
+        from sgdt.sim.gif import annotate
+
+        frame = self.render()
+        if frame is None:
+            return None
+        k = min(self.k, len(self.subgoals) - 1)
+        lines = [f"step {self.t}   subgoal {k + 1}/{len(self.subgoals)}: "
+                 f"{self.subgoals[k].text}" + ("   (done)" if self.k >= len(self.subgoals)
+                                                else "")]
+        lines += [f"constraint: {c}" for c in changes] or ["constraints: action unchanged"]
+        return annotate(frame, lines)
 
     def close(self):
         if self.scene is not None:

@@ -97,7 +97,7 @@ def run_episode(env, expert: Expert | None = None, seed: int | None = None,
     expert = expert or Expert(env)
     expert.env = env
     expert.new_episode()
-    frames = [env.render()] if record else []
+    frames = [env.annotated_frame()] if record else []
     while True:
         obs, reward, terminated, truncated, info = env.step(expert.act())
         if terminated or truncated:

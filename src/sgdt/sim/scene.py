@@ -651,11 +651,11 @@ class Scene:
         grasp = self.grasps.get(arm)
         return grasp[0] if grasp else None
 
-    def render(self, width: int = 320, height: int = 240) -> np.ndarray:
+    def render(self, width: int = 640, height: int = 480) -> np.ndarray:
+        """An RGB image (height, width, 3) with both arms and the whole table in view."""
         c = self.client
-        target = (0.0, 0.5, 0.2) if self.spec.task == "sandwich" else (0.1, 0.5, 0.2)
-        view = c.computeViewMatrixFromYawPitchRoll(target, 2.0, 0, -50, 0, 2)
-        proj = c.computeProjectionMatrixFOV(55, width / height, 0.05, 5)
+        view = c.computeViewMatrixFromYawPitchRoll((0.0, 0.45, 0.28), 2.8, 0, -45, 0, 2)
+        proj = c.computeProjectionMatrixFOV(50, width / height, 0.05, 8)
         img = c.getCameraImage(width, height, view, proj, renderer=self.p.ER_TINY_RENDERER)
         return np.reshape(np.asarray(img[2], dtype=np.uint8), (height, width, 4))[:, :, :3]
 
