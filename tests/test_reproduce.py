@@ -112,3 +112,23 @@ def test_the_paper_numbers_are_the_papers():
     without_row = re.search(r"Without Subgoals\s*&\s*([\d.]+)\\% & ([\d.]+)\\% & ([\d.]+)\\%", tex)
     for n, w, wo in zip("568", with_row.groups(), without_row.groups()):
         assert (PAPER["table2"][n]["with"], PAPER["table2"][n]["without"]) == (float(w), float(wo))
+
+
+def test_readme_section_is_rewritten_from_the_report_and_nothing_else(tmp_path):
+    from sgdt.errors import InputError
+    from sgdt.eval.reproduce import PROFILES, README_BEGIN, README_END, update_readme
+
+    cell = {"success_rate": 93.0, "success_ci95": [86.3, 96.6], "subgoal_rate": 99.5}
+    report = {"profile": {**vars(PROFILES["paper"])},
+              "zero_shot": {"paper": PAPER["zero_shot"], "ours": {**cell, "items": 8}}}
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# Title\n\nbefore\n\n{README_BEGIN}\nstale 12.3 %\n{README_END}\n\nafter\n")
+    update_readme(readme, report, "benchmarks/results/reproduce/cross-task.png")
+    text = readme.read_text()
+    assert text.startswith("# Title\n\nbefore\n\n" + README_BEGIN)
+    assert text.endswith(README_END + "\n\nafter\n") and "stale" not in text
+    assert "### Zero-shot" in text and "93.0 % [86.3, 96.6]" in text and "72.35 %" in text
+    readme.write_text("no markers\n")
+    with pytest.raises(InputError, match="no generated section"):
+        update_readme(readme, report, "x.png")
+    assert readme.read_text() == "no markers\n"

@@ -531,6 +531,8 @@ def reproduce(
                                 "(0: all cores)."),
     backend: str = typer.Option("local", help=BACKEND_HELP),
     address: Optional[str] = typer.Option(None, help=ADDRESS_HELP),
+    readme: Optional[Path] = typer.Option(None, help="Then rewrite this README's generated "
+                                          "results section from report.json."),
 ) -> None:
     """Every table and figure of the paper, ours beside the paper's; a rerun resumes."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -556,6 +558,12 @@ def reproduce(
                        description=f"{job.key[:48]:<48}", left=f"~{left / 60:.0f} min left")
 
         report = run_all(out, profile, studies, where, progress)
+    if readme is not None:
+        from sgdt.eval.reproduce import update_readme
+
+        figure = os.path.relpath(out / "cross-task.png", readme.resolve().parent)
+        update_readme(readme, report, figure)
+        _out(f"rewrote the generated results section of {readme}")
     _out(f"wrote {out / 'report.md'}, {out / 'report.json'}"
          + (f" and {out / 'cross-task.png'}" if "cross_task" in report else "")
          + f" ({report['seconds']:.0f} s)")

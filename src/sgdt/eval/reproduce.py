@@ -386,6 +386,26 @@ def write(out: Path, report: dict) -> None:
     atomic_write_text(out / "report.md", to_markdown(report, figure.name))
 
 
+README_BEGIN = "<!-- sgdt reproduce --readme: begin (generated from report.json; do not edit) -->"
+README_END = "<!-- sgdt reproduce --readme: end -->"
+
+
+def update_readme(readme: Path, report: dict, figure: str) -> None:
+    """Rewrite the part of ``readme`` between README_BEGIN and README_END from ``report``
+    (headings one level down, the figure at ``figure``, relative to the README)."""
+    from sgdt.io import atomic_write_text
+
+    text = readme.read_text()
+    if README_BEGIN not in text or README_END not in text:
+        raise InputError(f"{readme} has no generated section: add the lines {README_BEGIN!r} "
+                         f"and {README_END!r} where it goes", source=str(readme))
+    head, rest = text.split(README_BEGIN, 1)
+    _, tail = rest.split(README_END, 1)
+    body = to_markdown(report, figure).replace("\n## ", "\n### ").replace(
+        "# The paper's studies, reproduced\n", "", 1)
+    atomic_write_text(readme, f"{head}{README_BEGIN}\n{body.strip()}\n{README_END}{tail}")
+
+
 def plot_cross_task(study: dict, path: Path) -> None:
     """Our few-shot curves (mean and spread over fine-tuning seeds) and the paper's points,
     in the manner of the paper's figure."""
