@@ -30,8 +30,15 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
     assert {r["task"] for r in report["table1"]["ours"]} == {"sandwich-5"}
     assert set(report["table2"]["ours"]) == {"5", "6", "8"}
     for row in report["table2"]["ours"].values():
+        assert set(row) == {"with", "without", "paper_state_with", "paper_state_without"}
         assert row["with"]["use_goals"] and not row["without"]["use_goals"]
+        assert row["paper_state_with"]["use_goals"] and not row["paper_state_without"]["use_goals"]
         assert row["with"]["episodes"] == 2 and 0 <= row["with"]["success_rate"] <= 100
+    models = {p.name: json.loads(p.read_text()) for p in (out / "work").glob("model-*.json")}
+    for name in ("paper-state-with-subgoals", "paper-state-without-subgoals"):
+        config = json.loads((Path(models[f"model-{name}.json"]["path"]) / "config.json")
+                            .read_text())
+        assert config["obs"] == "paper"
     assert report["zero_shot"]["ours"]["items"] == 8
     cells = report["changed_items"]["ours"]
     assert "impossible" in cells["known"]["6"]["3"]  # two known foods lie outside that recipe

@@ -576,3 +576,54 @@ def test_collision_rule_judges_a_released_item_as_the_scene_does():
             assert bool(hits) == hit, (move, hits)
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("task,items", [("sandwich", 5), ("grocery", 6)])
+def test_paper_state_holds_tools_every_object_and_the_flag_and_nothing_of_the_subgoal(task,
+                                                                                      items):
+    from gymnasium.utils.env_checker import check_env
+
+    from sgdt.sim.encoder import MAX_OBJECTS, OBS_DIMS
+
+    env = CollabEnv(task=task, items=items, obs="paper")
+    check_env(env)
+    obs, _ = env.reset(seed=4)
+    assert obs.shape == (OBS_DIMS["paper"],) == (6 + 3 * MAX_OBJECTS + 1,)
+    objects = env.task_spec.objects
+    assert np.allclose(obs[:6], env.tools().reshape(-1), atol=1e-6)
+    for k, name in enumerate(objects):
+        assert np.allclose(obs[6 + 3 * k:9 + 3 * k], env.scene.top(name), atol=1e-6)
+    assert not obs[6 + 3 * len(objects):-1].any() and obs[-1] == 0.0  # padding, no flag
+    # the same world under another subgoal gives the same state: the subgoal is only in g
+    env.k = 3
+    assert np.array_equal(env._obs(), obs)
+    default = CollabEnv(task=task, items=items)
+    first, _ = default.reset(seed=4)
+    default.k = 3
+    assert not np.array_equal(default._obs(), first)  # the default state does carry it
+    env.close()
+    default.close()
+
+
+def test_paper_state_data_train_a_model_that_reads_it_and_refuse_to_mix(tmp_path):
+    from sgdt.errors import InputError
+    from sgdt.gcdt.dataset import collect, load
+    from sgdt.gcdt.model import GCDTConfig
+    from sgdt.gcdt.train import TrainConfig, load_model, train
+
+    collect("sandwich", 5, 2, 0, 0.005, tmp_path / "paper", workers=1, obs="paper")
+    collect("sandwich", 5, 2, 0, 0.005, tmp_path / "default", workers=1)
+    data = load(tmp_path / "paper")
+    assert data.meta["obs"] == "paper" and data.states[0].shape[1] == 31
+    # the same episodes: both kinds share the tools and the flag, step by step
+    other = load(tmp_path / "default")
+    assert np.array_equal(data.states[0][:, :6], other.states[0][:, :6])
+    assert np.array_equal(data.states[0][:, -1], other.states[0][:, -1])
+    cfg = TrainConfig(steps=3, checkpoint_every=3)
+    train([str(tmp_path / "paper")], tmp_path / "m", cfg, GCDTConfig(use_goals=False))
+    model = load_model(tmp_path / "m")
+    assert model.cfg.obs == "paper" and model.embed_state.in_features == 31
+    with pytest.raises(InputError, match="different observations"):
+        train([str(tmp_path / "paper"), str(tmp_path / "default")], tmp_path / "x", cfg)
+    with pytest.raises(InputError, match="reads the 'paper' observation"):
+        train([str(tmp_path / "default")], tmp_path / "y", cfg, init=str(tmp_path / "m"))

@@ -30,6 +30,11 @@ class Rtg(str, Enum):
     zero = "zero"
 
 
+class Obs(str, Enum):
+    subgoal = "subgoal"
+    paper = "paper"
+
+
 class Format(str, Enum):
     verbs = "verbs"
     pddl = "pddl"
@@ -415,6 +420,9 @@ def collect(
     workers: int = typer.Option(0, help="Processes or Ray CPUs (0: all cores)."),
     backend: str = typer.Option("local", help=BACKEND_HELP),
     address: Optional[str] = typer.Option(None, help=ADDRESS_HELP),
+    obs: Obs = typer.Option(Obs.subgoal, help="The state recorded: subgoal (tools, the "
+                            "subgoal's object and target, flag) or paper (tools, every object, "
+                            "flag: the paper's definition; the subgoal only in g)."),
 ) -> None:
     """Record perturbed expert trajectories as a Minari dataset."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
@@ -429,7 +437,8 @@ def collect(
                   TimeElapsedColumn()) as bar:
         job = bar.add_task("collect", total=episodes)
         meta = run(task.value, items if task == Task.sandwich else 6, episodes, seed, noise, out,
-                   detour, hesitate, miss, progress=lambda: bar.advance(job), backend=where)
+                   detour, hesitate, miss, progress=lambda: bar.advance(job), backend=where,
+                   obs=obs.value)
     _out(json.dumps(meta))
 
 

@@ -110,7 +110,8 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str
         raise InputError(f"unknown planner {planner!r}; choose llm or fast-downward-opt")
     plan_seconds = time.perf_counter() - t_plan
     env = CollabEnv(task=spec.task, problem=spec, plan=plan,
-                    render_mode="rgb_array" if render else None, check_plan=False)
+                    render_mode="rgb_array" if render else None, check_plan=False,
+                    obs=net.cfg.obs)
     t_exec = time.perf_counter()
     try:
         report = run_gcdt(env, net, seed=seed, record=render)

@@ -140,11 +140,13 @@ class Runner:
         return result
 
     # -- the building blocks ---------------------------------------------------------------
-    def data(self, task: str, items: int, episodes: int, seed: int) -> Job:
-        """Perturbed expert episodes (seeds seed..seed+episodes-1), as the shipped recipes."""
+    def data(self, task: str, items: int, episodes: int, seed: int, obs: str = "subgoal"
+             ) -> Job:
+        """Perturbed expert episodes (seeds seed..seed+episodes-1), as the shipped recipes,
+        recording the ``obs`` state."""
         from sgdt.gcdt.dataset import collect
 
-        name = f"data-{task}-{items}-n{episodes}-s{seed}"
+        name = f"data-{task}-{items}-n{episodes}-s{seed}" + ("" if obs == "subgoal" else f"-{obs}")
         folder = self.work / name
 
         def run():
@@ -153,7 +155,7 @@ class Runner:
             shutil.rmtree(folder, ignore_errors=True)  # a half-written one from a killed run
             meta = collect(task, items, episodes, seed, PERTURB["noise"], folder,
                            detour=PERTURB["detour"], hesitate=PERTURB["hesitate"],
-                           miss=PERTURB["miss"], backend=self.backend)
+                           miss=PERTURB["miss"], backend=self.backend, obs=obs)
             return {"path": str(folder), "sha256": meta["sha256"], "kept": meta["kept"]}
 
         return Job(name, "collect", episodes, run)
@@ -233,13 +235,23 @@ def _default(r: Runner) -> tuple[list[dict], dict]:
 
 
 def table2(r: Runner) -> dict:
+    """Our observation (it carries the subgoal's object and target) and the paper's state
+    (tools, every object, flag), each trained on the same episodes with and without goals."""
     data, default = _default(r)
-    no_goals = r.do(r.model("no-subgoals", data, r.profile.steps, use_goals=False))
+    models = {"with": default,
+              "without": r.do(r.model("no-subgoals", data, r.profile.steps, use_goals=False))}
+    p = r.profile
+    paper_data = [r.do(r.data("sandwich", n, p.collect, seed, obs="paper"))
+                  for n, seed in ((5, 0), (6, 1000), (8, 2000))]
+    for goals in (True, False):
+        name = f"paper-state-{'with' if goals else 'without'}-subgoals"
+        models[f"paper_state_{'with' if goals else 'without'}"] = r.do(
+            r.model(name, paper_data, p.steps, use_goals=goals))
     ours = {}
     for n in (5, 6, 8):
-        ours[str(n)] = {"with": r.do(r.evaluate(default["path"], "sandwich", n, label="default")),
-                        "without": r.do(r.evaluate(no_goals["path"], "sandwich", n,
-                                                   label="no-subgoals"))}
+        ours[str(n)] = {column: r.do(r.evaluate(ck["path"], "sandwich", n,
+                                                label=Path(ck["path"]).name))
+                        for column, ck in models.items()}
     return {"paper": PAPER["table2"], "ours": ours}
 
 
@@ -358,8 +370,9 @@ def plan_jobs(profile: str, only: Optional[list[str]] = None) -> float:
         collect += 3 * p.collect
         train += p.steps
     if "table2" in studies:
-        train += p.steps
-        evals += 6 * p.episodes
+        collect += 3 * p.collect
+        train += 3 * p.steps
+        evals += 12 * p.episodes
     if "zero_shot" in studies:
         train += p.steps
         evals += p.episodes
@@ -482,13 +495,21 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
         lines.append("")
     if "table2" in report:
         lines += ["## Table 2: with and without subgoals", "",
-                  "| items | ours, with subgoals | ours, without | paper, with | paper, without "
-                  "| steps: ours / paper |", "|---|---|---|---|---|---|"]
+                  "Our observation carries the current subgoal's object and target; the paper's "
+                  "state holds both tools, every object and the flag, so that the subgoal "
+                  "reaches the model only through its goal tokens. Each is trained on the same "
+                  "expert episodes with and without goal tokens.", "",
+                  "| items | observation | with subgoals | without | paper, with / without | "
+                  "steps with subgoals: ours / paper |", "|---|---|---|---|---|---|"]
         for n, row in report["table2"]["ours"].items():
             paper = PAPER["table2"][n]
-            lines.append(f"| {n} | {_cell(row['with'])} | {_cell(row['without'])} | "
-                         f"{paper['with']:.2f} % | {paper['without']:.2f} % | "
-                         f"{row['with']['mean_steps']:.1f} / {paper['length']} |")
+            for label, w, wo in (("ours", "with", "without"),
+                                 ("paper's state", "paper_state_with", "paper_state_without")):
+                if w not in row:
+                    continue
+                lines.append(f"| {n} | {label} | {_cell(row[w])} | {_cell(row[wo])} | "
+                             f"{paper['with']:.2f} % / {paper['without']:.2f} % | "
+                             f"{row[w]['mean_steps']:.1f} / {paper['length']} |")
         lines.append("")
     if "zero_shot" in report:
         z = report["zero_shot"]["ours"]

@@ -46,9 +46,10 @@ def gcdt_episode(shared: tuple, seed: int) -> dict:
     if _worker.get("key") != key:
         if "env" in _worker:
             _worker["env"].close()
-        _worker.update(key=key, model=load_model(folder.local()),
+        model = load_model(folder.local())
+        _worker.update(key=key, model=model,
                        env=CollabEnv(task=task, items=items, change=change, unseen=unseen,
-                                     h=h))
+                                     h=h, obs=model.cfg.obs))
     return run_gcdt(_worker["env"], _worker["model"], seed=seed, rtg_mode=rtg_mode)
 
 

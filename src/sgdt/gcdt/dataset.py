@@ -22,8 +22,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from sgdt.sim.encoder import ACTION_DIM, GOAL_DIM, STATE_DIM
-from sgdt.errors import ResourceError
+from sgdt.sim.encoder import ACTION_DIM, GOAL_DIM, OBS_DIMS
+from sgdt.errors import InputError, ResourceError
 
 META = "sgdt-dataset.json"
 
@@ -55,7 +55,7 @@ def segment_rewards(d: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
 
 def expert_episode(shared, args) -> dict:
     """One perturbed expert episode (a job of :func:`sgdt.parallel.run_jobs`)."""
-    task, items, seed, noise, detour, hesitate, miss = args
+    task, items, seed, noise, detour, hesitate, miss, obs = args
     from sgdt.sim.env import CollabEnv
     from sgdt.sim.expert import Expert
 
@@ -63,7 +63,7 @@ def expert_episode(shared, args) -> dict:
 
     spec = generate(task, seed=seed, **({"items": items} if task == "sandwich" else {}))
     plan = random_plan(spec, np.random.default_rng(seed))  # valid by construction (tested)
-    env = CollabEnv(task=task, problem=spec, plan=plan, check_plan=False)
+    env = CollabEnv(task=task, problem=spec, plan=plan, check_plan=False, obs=obs)
     obs, info = env.reset(seed=seed)
     expert = Expert(env, noise=noise, detour=detour, seed=seed, hesitate=hesitate, miss=miss)
     observations, actions, goals, dists, index = [obs], [], [], [], []
@@ -91,7 +91,8 @@ def expert_episode(shared, args) -> dict:
 def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: Path,
             detour: float = 0.3, hesitate: float = 0.15, miss: float = 0.3,
             workers: int | None = None,
-            progress: Optional[Callable[[], None]] = None, backend=None) -> dict:
+            progress: Optional[Callable[[], None]] = None, backend=None,
+            obs: str = "subgoal") -> dict:
     """Record ``episodes`` perturbed expert episodes (seeds seed..seed+E-1) into ``out``; the
     episodes run as jobs of ``backend`` (default: ``workers`` local processes) and this
     process writes the dataset, so a cluster's nodes need no shared filesystem."""
@@ -108,7 +109,10 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     if (out / name).exists():
         raise ResourceError(f"a dataset already exists at {out / name}; choose another --out",
                             source=str(out))
-    jobs = [(task, items, seed + k, noise, detour, hesitate, miss) for k in range(episodes)]
+    if obs not in OBS_DIMS:
+        raise InputError(f"--obs must be one of {', '.join(OBS_DIMS)}, not {obs!r}")
+    jobs = [(task, items, seed + k, noise, detour, hesitate, miss, obs)
+            for k in range(episodes)]
     backend = backend or Backend(workers=workers or min(os.cpu_count() or 1, 2))
     runs = run_jobs(expert_episode, jobs, None, backend, progress)
     recorded = len(runs)
@@ -127,10 +131,11 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
             digest.update(np.ascontiguousarray(r[key]).tobytes())
     meta = {"dataset_id": name, "task": task, "items": items, "seed": seed,
             "episodes": episodes, "noise": noise, "detour": detour, "hesitate": hesitate,
-            "miss": miss, "sha256": digest.hexdigest(), "recorded": recorded, "kept": len(runs),
+            "miss": miss, "obs": obs, "sha256": digest.hexdigest(), "recorded": recorded,
+            "kept": len(runs),
             "success_rate": sum(r["success"] for r in runs) / len(runs),
             "steps": int(sum(len(r["actions"]) for r in runs))}
-    box = spaces.Box(-2.0, 2.0, (STATE_DIM,), np.float32)
+    box = spaces.Box(-2.0, 2.0, (OBS_DIMS[obs],), np.float32)
     act = spaces.Box(-2.0, 2.0, (ACTION_DIM,), np.float32)
     import warnings
 
@@ -208,11 +213,14 @@ def load(path: str | Path) -> Trajectories:
     if stored.get("sha256") != meta.get("sha256"):
         raise ResourceError(f"{META} does not belong to the Minari dataset beside it (content "
                             "hashes differ)", source=str(path))
+    kind = meta.get("obs", "subgoal")  # datasets from before the paper's state: the default
+    if kind not in OBS_DIMS:
+        raise ResourceError(f"unknown observation kind {kind!r} in {META}", source=str(path))
     states, goals, actions, rtg = [], [], [], []
     for ep in episodes:
         obs, act = np.asarray(ep.observations), np.asarray(ep.actions)
         g = np.asarray(ep.infos["g"])
-        if obs.ndim != 2 or obs.shape[1] != STATE_DIM or act.shape[1:] != (ACTION_DIM,) \
+        if obs.ndim != 2 or obs.shape[1] != OBS_DIMS[kind] or act.shape[1:] != (ACTION_DIM,) \
                 or g.shape[1:] != (GOAL_DIM,) or len(obs) != len(act) + 1 or len(g) != len(act):
             raise ResourceError(f"episode {ep.id}: unexpected shapes obs {obs.shape}, actions "
                                 f"{act.shape}, goals {g.shape}", source=str(path))

@@ -20,7 +20,7 @@ import torch
 import torch.nn as nn
 from torch.nn import functional as F
 
-from sgdt.sim.encoder import ACTION_DIM, GOAL_DIM, STATE_DIM
+from sgdt.sim.encoder import ACTION_DIM, GOAL_DIM, OBS_DIMS
 
 
 @dataclass
@@ -43,6 +43,13 @@ class GCDTConfig:
     """Metres of tool displacement that map to 1.0 in the model's output."""
     rtg_scale: float = 8.0
     """Returns-to-go are divided by this before embedding."""
+    obs: str = "subgoal"
+    """The state it reads: subgoal (tools, the subgoal's object and target, flag) or paper
+    (tools, every object, flag); the env must give it the same (CollabEnv(obs=...))."""
+
+    @property
+    def state_dim(self) -> int:
+        return OBS_DIMS[self.obs]
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -66,6 +73,8 @@ class GCDTConfig:
             raise ValueError("dropout must be in [0, 1) and action_scale, rtg_scale positive")
         if not isinstance(self.use_goals, bool):
             raise ValueError(f"use_goals must be true or false, not {self.use_goals!r}")
+        if self.obs not in OBS_DIMS:
+            raise ValueError(f"obs must be one of {', '.join(OBS_DIMS)}, not {self.obs!r}")
         if self.n_embd % self.n_head:
             raise ValueError(f"n_embd ({self.n_embd}) must be a multiple of n_head "
                              f"({self.n_head})")
@@ -81,7 +90,7 @@ class GCDTConfig:
         C = self.n_embd
         block = 2 * 2 * C + (3 * C * C + 3 * C) + (C * C + C) + (4 * C * C + 4 * C) \
             + (4 * C * C + C)
-        embed = (1 + STATE_DIM + 2 * GOAL_DIM + ACTION_DIM + 4) * C + self.max_timestep * C
+        embed = (1 + self.state_dim + 2 * GOAL_DIM + ACTION_DIM + 4) * C + self.max_timestep * C
         return embed + self.n_layer * block + 2 * C + (C * C + C) + (C * ACTION_DIM + ACTION_DIM)
 
 
@@ -122,7 +131,7 @@ class GCDT(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.embed_rtg = nn.Linear(1, cfg.n_embd)
-        self.embed_state = nn.Linear(STATE_DIM, cfg.n_embd)
+        self.embed_state = nn.Linear(cfg.state_dim, cfg.n_embd)
         self.embed_goal = nn.Linear(2 * GOAL_DIM, cfg.n_embd)
         self.embed_action = nn.Linear(ACTION_DIM, cfg.n_embd)
         self.embed_time = nn.Embedding(cfg.max_timestep, cfg.n_embd)

@@ -54,7 +54,7 @@ def _windows(data, K: int, cfg_model, rng, batch: int):
 
     eps = rng.integers(len(data.states), size=batch)
     R = np.zeros((batch, K, 1), np.float32)
-    S = np.zeros((batch, K, 13), np.float32)
+    S = np.zeros((batch, K, cfg_model.state_dim), np.float32)
     G = np.zeros((batch, K, 6), np.float32)
     A = np.zeros((batch, K, 6), np.float32)
     T = np.zeros((batch, K), np.int64)
@@ -157,6 +157,11 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
     data = Trajectories([s for d in parts for s in d.states], [g for d in parts for g in d.goals],
                         [a for d in parts for a in d.actions], [r for d in parts for r in d.rtg],
                         {"datasets": [d.meta for d in parts]})
+    kinds = sorted({d.meta.get("obs", "subgoal") for d in parts})
+    if len(kinds) > 1:
+        raise InputError(f"the datasets hold different observations ({', '.join(kinds)}): "
+                         "train on one kind at a time")
+    obs = kinds[0]
     torch.manual_seed(cfg.seed)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -165,11 +170,17 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
               "losses": [], "step": 0, "seconds": 0.0}
     if resume and (out / "training.json").is_file():
         model = load_model(out)
+        if model.cfg.obs != obs:
+            raise InputError(f"the run in {out} reads the {model.cfg.obs!r} observation and "
+                             f"the data hold {obs!r}", source=str(out))
         model.train()
         record = json.loads((out / "training.json").read_text())
     elif init:
         model = load_model(init)
         model.train()
+        if model.cfg.obs != obs:
+            raise InputError(f"the --init checkpoint reads the {model.cfg.obs!r} observation "
+                             f"and the data hold {obs!r}", source=str(init))
         if model_cfg is not None and (model_cfg.use_goals, model_cfg.context) != (
                 model.cfg.use_goals, model.cfg.context):
             raise InputError(f"the --init checkpoint has use_goals={model.cfg.use_goals} and "
@@ -177,7 +188,9 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
                              "so drop --no-subgoals / --context or choose another checkpoint",
                              source=str(init))
     else:
-        model_cfg = model_cfg or GCDTConfig()
+        from dataclasses import replace
+
+        model_cfg = replace(model_cfg or GCDTConfig(), obs=obs)
         try:
             model_cfg.check()
         except ValueError as exc:

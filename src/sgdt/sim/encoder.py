@@ -22,6 +22,11 @@ from sgdt.sim.scene import (ARMS, BOARD_CENTER, BOARD_HALF, SLOT_OFFSETS, TABLE_
 
 STATE_DIM = 13
 GOAL_DIM = 6
+# The paper's state instead (``obs="paper"``): both tools, every object's position in fixed
+# slots (the scene's objects in order, zero-padded to MAX_OBJECTS) and the flag; nothing in it
+# comes from the subgoal, which reaches the model only through g_t.
+MAX_OBJECTS = 8
+OBS_DIMS = {"subgoal": STATE_DIM, "paper": 6 + 3 * MAX_OBJECTS + 1}
 ACTION_DIM = 6
 RELEASE_GAP = 0.008  # the item is let go this far above its resting place
 
@@ -111,6 +116,20 @@ def numeric_state(tools: np.ndarray, subgoal: Subgoal | None, positions: dict,
         s[6:9] = positions[subgoal.obj]
         s[9:12] = positions[subgoal.target] if subgoal.target else positions[subgoal.obj]
     s[12] = 1.0 if done else 0.0
+    return s
+
+
+def paper_state(tools: np.ndarray, objects: tuple[str, ...], positions: dict,
+                done: bool) -> np.ndarray:
+    """The paper's s_t: tools (6), each object of ``objects`` at its slot (3 each, zero-padded
+    to MAX_OBJECTS), completed flag (1)."""
+    if len(objects) > MAX_OBJECTS:
+        raise InputError(f"the paper's state holds {MAX_OBJECTS} objects, not {len(objects)}")
+    s = np.zeros(OBS_DIMS["paper"], np.float32)
+    s[:6] = np.asarray(tools, np.float32).reshape(-1)
+    for k, name in enumerate(objects):
+        s[6 + 3 * k:9 + 3 * k] = positions[name]
+    s[-1] = 1.0 if done else 0.0
     return s
 
 

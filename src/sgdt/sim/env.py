@@ -16,8 +16,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sgdt.sim.encoder import (ACTION_DIM, STATE_DIM, arm_names, distance, encode_plan,
-                          numeric_state, rest_poses)
+from sgdt.sim.encoder import (ACTION_DIM, OBS_DIMS, arm_names, distance, encode_plan,
+                          numeric_state, paper_state, rest_poses)
 from sgdt.errors import InputError
 from sgdt.symbolic.problems import TaskSpec, canonical_plan, generate, spec_from_pddl
 
@@ -41,7 +41,7 @@ class CollabEnv(gym.Env):
                  plan: list[str] | None = None, seed: int | None = None,
                  render_mode: str | None = None, rules: str | Path | None = None,
                  h: int = 20, tol: float = 0.02, check_plan: bool = True,
-                 unseen: bool = False):
+                 unseen: bool = False, obs: str = "subgoal"):
         from sgdt.sim.constraints import ConstraintChecker, load_rules
 
         if task not in ("sandwich", "grocery"):
@@ -50,6 +50,9 @@ class CollabEnv(gym.Env):
             raise InputError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.task, self.items, self.recipe, self.change = task, items, recipe, change
         self.unseen = unseen  # changed items drawn from the foods no training episode has
+        if obs not in OBS_DIMS:
+            raise InputError(f"obs must be one of {', '.join(OBS_DIMS)}, not {obs!r}")
+        self.obs = obs  # subgoal: the default observation; paper: the paper's state
         self.fixed_spec = self._spec_from(problem) if problem is not None else None
         if self.fixed_spec is not None and self.fixed_spec.task != task:
             raise InputError(f"the problem is a {self.fixed_spec.task} problem, not {task}")
@@ -63,7 +66,7 @@ class CollabEnv(gym.Env):
         self.checker = ConstraintChecker(self.rules, self.robots, self._ik_check,
                                          self._collision_check)
         self._world = None  # the coal collision model, built at the first check
-        self.observation_space = spaces.Box(-2.0, 2.0, (STATE_DIM,), np.float32)
+        self.observation_space = spaces.Box(-2.0, 2.0, (OBS_DIMS[obs],), np.float32)
         self.action_space = spaces.Box(np.tile(LOW, 2), np.tile(HIGH, 2), (ACTION_DIM,),
                                        np.float32)
         self.scene = None
@@ -136,6 +139,10 @@ class CollabEnv(gym.Env):
 
     def _obs(self, tools: np.ndarray | None = None) -> np.ndarray:
         tools = self.tools() if tools is None else tools
+        if self.obs == "paper":
+            objects = self.task_spec.objects
+            return paper_state(tools, objects, {n: self.scene.top(n) for n in objects},
+                               self.flag)
         return numeric_state(tools, self.subgoal, self.positions(), self.flag)
 
     def _d(self) -> float:
