@@ -34,9 +34,9 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
         assert row["with"]["use_goals"] and not row["without"]["use_goals"]
         assert row["paper_state_with"]["use_goals"] and not row["paper_state_without"]["use_goals"]
         assert row["with"]["episodes"] == 2 and 0 <= row["with"]["success_rate"] <= 100
-    models = {p.name: json.loads(p.read_text()) for p in (out / "work").glob("model-*.json")}
     for name in ("paper-state-with-subgoals", "paper-state-without-subgoals"):
-        config = json.loads((Path(models[f"model-{name}.json"]["path"]) / "config.json")
+        [model] = (out / "work").glob(f"model-{name}-*.json")
+        config = json.loads((Path(json.loads(model.read_text())["path"]) / "config.json")
                             .read_text())
         assert config["obs"] == "paper"
     assert report["zero_shot"]["ours"]["items"] == 8
@@ -63,7 +63,7 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
 
     # an evaluation lost (as if killed before its result was written) is the only job redone,
     # and it comes back the same: episodes are seeded
-    lost = out / "work" / "eval-default-sandwich-5-n2.json"
+    [lost] = (out / "work").glob("eval-default-*-sandwich-5-n2-h2.json")
     before = json.loads(lost.read_text())
     lost.unlink()
     third = run_sgdt(*args, "--only", "table2", timeout=300)

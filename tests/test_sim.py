@@ -535,7 +535,25 @@ def test_a_hand_may_rise_out_of_the_item_it_let_go_of_but_not_drag_or_push(move,
 
 def test_arms_are_kinematic_neither_gravity_nor_a_pressed_grasp_moves_them():
     """Only commands move an arm: an item held and pressed into the table, then many substeps
-    of settling, leave every joint where it was commanded."""
+    of settling, leave every joint where it was commanded; so does a Panda squaring the item
+    it lets go of in the bin (its grasp turns the item to the bin's axes)."""
+    grocery = Scene(generate("grocery", seed=2))
+    try:
+        item = next(i for i in grocery.spec.order if grocery.spec.owners[i] == "bob"
+                    and abs(grocery.spec.yaw.get(i, 0.0)) > 0.5)
+        path, ok = grocery.solve("bob", grocery.top(item) - np.array([0, 0, 0.005]))
+        assert ok
+        grocery.drive({"bob": path})
+        grocery.attach("bob", item)
+        path, ok = grocery.solve("bob", grocery.tool("bob") + np.array([0, 0, 0.1]))
+        grocery.drive({"bob": path})
+        grocery.release("bob", square=True)
+        grocery.settle(60)
+        for a in grocery.arms.values():
+            q = np.array([s[0] for s in grocery.client.getJointStates(a.body, a.pb_joints)])
+            assert np.abs(q - a.q).max() < 1e-9, (a.spec.name, np.abs(q - a.q).max())
+    finally:
+        grocery.close()
     scene, owner, _ = _pressed()
     try:
         path, ok = scene.solve(owner, scene.tool(owner) - np.array([0, 0, 0.03]))

@@ -78,6 +78,8 @@ def problem(
     from sgdt.symbolic.problems import generate
 
     kwargs = {"seed": seed}
+    if unseen and not change:
+        raise SgdtError("--unseen needs --change K: the number of items to swap")
     if task == Task.sandwich:
         kwargs.update(items=items, recipe=recipe, change=change, unseen=unseen)
     elif unseen or change:

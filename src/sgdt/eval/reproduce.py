@@ -12,6 +12,7 @@ the shipped recipes and 100 held-out episodes per cell, and writes the committed
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import time
@@ -169,11 +170,21 @@ class Runner:
         from sgdt.gcdt.train import TrainConfig, train
 
         cfg = TrainConfig(steps=steps, lr=lr, seed=seed)
-        folder = self.work / name
+        # the key names everything the weights depend on: another profile, other data or
+        # another config is another job (and another folder), never a stale result
+        recipe = json.dumps({"data": [d["sha256"] for d in data], "train": asdict(cfg),
+                             "init": _weights_sha(init) if init else None,
+                             "use_goals": use_goals}, sort_keys=True)
+        tag = hashlib.sha256(recipe.encode()).hexdigest()[:10]
+        folder = self.work / f"{name}-{tag}"
 
         def run():
-            if shipped and self.profile.shipped and _matches(Path(shipped), data, cfg, init):
-                return {"path": shipped, "reused": True}
+            if shipped and self.profile.shipped:
+                from sgdt.data import data_dir
+
+                candidate = data_dir("checkpoints") / shipped
+                if _matches(candidate, data, cfg, init):
+                    return {"path": str(candidate), "reused": True}
             model_cfg = None if init else GCDTConfig(use_goals=use_goals)
             resume = (folder / "training.json").is_file()
             record = train([d["path"] for d in data], folder, cfg, model_cfg, init, resume)
@@ -181,7 +192,7 @@ class Runner:
             return {"path": str(folder), "reused": False, "final_loss": record["final_loss"],
                     "seconds": record["seconds"]}
 
-        return Job(f"model-{name}", "train", steps, run)
+        return Job(f"model-{name}-{tag}", "train", steps, run)
 
     def evaluate(self, checkpoint: str, task: str, items: int, change: int = 0,
                  unseen: bool = False, label: str = "") -> Job:
@@ -189,7 +200,9 @@ class Runner:
 
         episodes = self.profile.episodes
         tag = f"-change{change}{'u' if unseen else ''}" if change else ""
-        key = f"eval-{label or Path(checkpoint).name}-{task}-{items}{tag}-n{episodes}"
+        # keyed by the weights it scores: a retrained checkpoint is evaluated again
+        key = (f"eval-{label or Path(checkpoint).name}-{_weights_sha(checkpoint)[:10]}-{task}-"
+               f"{items}{tag}-n{episodes}-h{self.profile.horizon}")
 
         def run():
             report = evaluate([checkpoint], task, items, episodes, HELD_OUT,
@@ -201,6 +214,15 @@ class Runner:
                     "unseen": unseen, "episodes": episodes}
 
         return Job(key, "evaluate", episodes, run)
+
+
+def _weights_sha(checkpoint: str) -> str:
+    path = Path(checkpoint) / "model.safetensors"
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def _plain(value):
@@ -230,7 +252,7 @@ def _default(r: Runner) -> tuple[list[dict], dict]:
     p = r.profile
     data = [r.do(r.data("sandwich", n, p.collect, seed)) for n, seed in ((5, 0), (6, 1000),
                                                                         (8, 2000))]
-    ck = r.do(r.model("default", data, p.steps, shipped="checkpoints/default"))
+    ck = r.do(r.model("default", data, p.steps, shipped="default"))
     return data, ck
 
 
@@ -256,9 +278,9 @@ def table2(r: Runner) -> dict:
 
 
 def zero_shot(r: Runner) -> dict:
-    data, _ = _default(r)
-    ck = r.do(r.model("zero-shot-5-6", data[:2], r.profile.steps,
-                      shipped="checkpoints/zero-shot-5-6"))
+    p = r.profile
+    data = [r.do(r.data("sandwich", n, p.collect, seed)) for n, seed in ((5, 0), (6, 1000))]
+    ck = r.do(r.model("zero-shot-5-6", data, p.steps, shipped="zero-shot-5-6"))
     return {"paper": PAPER["zero_shot"],
             "ours": {"trained_on": [5, 6], "evaluated_on": 8,
                      **r.do(r.evaluate(ck["path"], "sandwich", 8, label="zero-shot-5-6"))}}
@@ -288,7 +310,7 @@ def cross_task(r: Runner) -> dict:
     _, default = _default(r)
     grocery_data = [r.do(r.data("grocery", 6, 3 * p.collect, 4000))]
     pre = r.do(r.model("grocery-pretrained", grocery_data, p.steps,
-                       shipped="checkpoints/grocery-pretrained"))
+                       shipped="grocery-pretrained"))
     ours: dict = {"sandwich_to_grocery": {}, "grocery_to_sandwich": {}}
     for direction, base, task, items, seed0 in (
             ("sandwich_to_grocery", default, "grocery", 6, 3000),
@@ -298,7 +320,7 @@ def cross_task(r: Runner) -> dict:
                                 "paper_metric": [zero["subgoal_rate"]]}
         for n in p.samples:
             few = r.do(r.data(task, items, n, seed0))
-            runs, metric = [], []
+            runs, metric = [], []  # (episodes kept: a stalled demonstration is dropped)
             for s in p.finetune_seeds:
                 name = f"{direction}-n{n}-seed{s}"
                 ck = r.do(r.model(name, [few], p.finetune_steps, init=base["path"], lr=3e-4,
@@ -308,7 +330,7 @@ def cross_task(r: Runner) -> dict:
                 metric.append(result["subgoal_rate"])
             ours[direction][str(n)] = {"runs": runs, "mean": sum(runs) / len(runs),
                                        "spread": [min(runs), max(runs)],
-                                       "paper_metric": metric}
+                                       "paper_metric": metric, "kept": few["kept"]}
     return {"paper": PAPER["cross_task"], "ours": ours}
 
 
@@ -345,7 +367,7 @@ def reproduce(out: Path, profile: str = "smoke", only: Optional[list[str]] = Non
     if unknown:
         raise InputError(f"unknown stud{'ies' if len(unknown) > 1 else 'y'} "
                          f"{', '.join(unknown)}; known: {', '.join(STUDIES)}")
-    out = Path(out)
+    out = Path(out).resolve()  # results name absolute paths: a resume may start elsewhere
     runner = Runner(out, PROFILES[profile], backend, progress)
     t0 = time.perf_counter()
     report: dict = {"profile": asdict(PROFILES[profile])}
@@ -393,9 +415,9 @@ def write(out: Path, report: dict) -> None:
     from sgdt.io import atomic_write_text
 
     figure = out / "cross-task.png"
+    atomic_write_text(out / "report.json", json.dumps(report, indent=1, default=_plain) + "\n")
     if "cross_task" in report:
         plot_cross_task(report["cross_task"], figure)
-    atomic_write_text(out / "report.json", json.dumps(report, indent=1, default=_plain) + "\n")
     atomic_write_text(out / "report.md", to_markdown(report, figure.name))
 
 
@@ -527,8 +549,11 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
         lines.append("")
     if "cross_task" in report:
         lines += ["## Few-shot cross-task adaptation", "", f"![cross-task]({figure})", "",
-                  "| samples | sandwich → grocery: ours (runs) | paper | grocery → sandwich-5: "
-                  "ours (runs) | paper |", "|---|---|---|---|---|"]
+                  "Ours: physical success, the mean over fine-tuning seeds (each run in "
+                  "brackets), and the paper's metric after the slash; the paper: its metric.", "",
+                  "| samples | sandwich → grocery: ours (runs) / paper's metric | paper | "
+                  "grocery → sandwich-5: ours (runs) / paper's metric | paper |",
+                  "|---|---|---|---|---|"]
         ours, paper = report["cross_task"]["ours"], PAPER["cross_task"]
         counts = sorted({int(n) for d in ours.values() for n in d})
         for n in counts:
@@ -536,7 +561,8 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
             for d in ("sandwich_to_grocery", "grocery_to_sandwich"):
                 got = ours[d].get(str(n))
                 runs = ", ".join(f"{x:.0f}" for x in got["runs"]) if got else ""
-                cells += [f"{_pct(got['mean'])} ({runs})" if got else "-",
+                metric = sum(got["paper_metric"]) / len(got["paper_metric"]) if got else None
+                cells += [f"{_pct(got['mean'])} ({runs}) / {_pct(metric)}" if got else "-",
                           _pct(paper[d].get(str(n)))]
             lines.append(f"| {n} | " + " | ".join(cells) + " |")
         lines.append("")

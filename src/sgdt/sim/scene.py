@@ -413,8 +413,10 @@ class Scene:
     # substeps) a conservative prefilter picks the pairs that could overlap at any substep of
     # it, from bounding spheres grown by how far each body can move meanwhile; only those
     # pairs are queried, at every substep.
+    # Assumed: an unheld item at rest gains at most ITEM_MIN_SPEED within a piece (25 ms)
+    # unless an item in a hand pushes it (then it moves no farther than that item does).
     prefilter = True  # False: query every pair at every substep (the reference it must match)
-    ITEM_MIN_SPEED = 0.5  # m/s an unheld item is assumed able to reach within a piece
+    ITEM_MIN_SPEED = 0.5  # m/s
 
     def _link_spheres(self, arm: Arm) -> tuple[list[int], np.ndarray]:
         """(links with a collision shape, the radius about each link's frame that holds it)."""
@@ -509,27 +511,33 @@ class Scene:
         horizon = substeps / 240.0
         swept = {name: self._swept(name, moves.get(name)) for name in names}
         holder = {grasp[0]: (arm, grasp[2]) for arm, grasp in self.grasps.items()}
-        # an unheld item falls, or is pushed by an item in a moving hand (arms pass through)
-        pushed = max([0.0, *(swept[arm]["motion"] for arm, _ in holder.values())])
         item_names = list(self.bodies)
         item_at = np.empty((len(item_names), 3))
         item_r = np.empty(len(item_names))
-        item_move = np.empty(len(item_names))
+        item_move = np.zeros(len(item_names))
         for k, item in enumerate(item_names):
-            body, radius = self.bodies[item], self._item_radius[item]
-            if item in holder:  # rigid with its holder's tool frame
+            if item in holder:
+                # the grasp keeps it within |offset| + r of its holder's tool frame (1 cm more
+                # for the constraint's lag), but it may turn about that point (squared before
+                # release): any of its points may cross that sphere within a piece
                 arm, offset = holder[item]
                 s = swept[arm]
-                item_at[k] = s["tool"].mean(0)
-                reach = float(np.linalg.norm(offset)) + radius
+                reach = float(np.linalg.norm(offset)) + self._item_radius[item] + 0.01
                 chord = float(np.linalg.norm(s["tool"][1] - s["tool"][0]))
+                item_at[k] = s["tool"].mean(0)
                 item_r[k] = reach + chord / 2 + s["bend"]
-                item_move[k] = chord + s["bend"] + reach * s["turn"]
+                item_move[k] = chord + s["bend"] + 2 * reach
+        # an unheld item falls, turns, or is pushed by an item in a hand (arms pass through)
+        pushed = float(item_move.max(initial=0.0))
+        for k, item in enumerate(item_names):
+            if item in holder:
                 continue
+            body, radius = self.bodies[item], self._item_radius[item]
             item_at[k] = c.getBasePositionAndOrientation(body)[0]
-            speed = float(np.linalg.norm(c.getBaseVelocity(body)[0]))
-            item_move[k] = 4.9 * horizon ** 2 + max(speed * horizon, pushed,
-                                                    self.ITEM_MIN_SPEED * horizon)
+            v, w = c.getBaseVelocity(body)
+            speed = float(np.linalg.norm(v)) + float(np.linalg.norm(w)) * radius
+            item_move[k] = max(speed, self.ITEM_MIN_SPEED) * horizon + pushed \
+                + 4.9 * horizon ** 2
             item_r[k] = radius + item_move[k]
         for i, name in enumerate(names):
             s = swept[name]

@@ -321,7 +321,8 @@ def spec_from_task(task) -> TaskSpec:
             order.append(current)
         sides = {"dave": list(LEFT_PANELS), "chad": list(RIGHT_PANELS)}
         positions = {}
-        foods = [f for f in (*FOODS, *UNSEEN_FOODS) if f in owners or f in FOODS]
+        # the foods the problem declares an owner for (all of them, in generated problems)
+        foods = [f for f in (*FOODS, *UNSEEN_FOODS) if f in owners] or list(FOODS)
         for food in foods:
             robot = owners.get(food, "chad")
             if not sides[robot]:

@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# Retrains checkpoints/grocery-pretrained: the default's recipe on grocery data only (450
+# episodes, 6000 steps), the starting point of the grocery -> 5-item sandwich few-shot curve.
+# Usage: bash checkpoints/retrain-grocery-pretrained.sh [OUT]
+#        (default OUT: checkpoints/grocery-pretrained)
+# `sgdt reproduce --profile paper` recognises it by its recorded data hash and config.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT="${1:-checkpoints/grocery-pretrained}"
+DATA="${SGDT_RETRAIN_DATA:-runs/retrain-grocery-pretrained-data}"
+SGDT=.venv/bin/sgdt
+rm -rf "$DATA"
+$SGDT collect grocery --episodes 450 --seed 4000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --out "$DATA/grocery-450"
+$SGDT train "$DATA/grocery-450" --out "$OUT" --steps 6000 --seed 0
+rm -f "$OUT/optimizer.safetensors"

@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# Retrains checkpoints/zero-shot-5-6: the default's recipe on 5- and 6-item data only (the
+# paper's zero-shot study: it is evaluated on 8-item sandwiches, which it never saw).
+# Usage: bash checkpoints/retrain-zero-shot.sh [OUT]   (default OUT: checkpoints/zero-shot-5-6)
+# The data are the default's first two datasets (the same seeds), so `sgdt reproduce
+# --profile paper` recognises this checkpoint by its recorded data hashes and config.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT="${1:-checkpoints/zero-shot-5-6}"
+DATA="${SGDT_RETRAIN_DATA:-runs/retrain-zero-shot-data}"
+SGDT=.venv/bin/sgdt
+rm -rf "$DATA"
+$SGDT collect sandwich --items 5 --episodes 150 --seed 0 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --out "$DATA/sandwich-5"
+$SGDT collect sandwich --items 6 --episodes 150 --seed 1000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --out "$DATA/sandwich-6"
+$SGDT train "$DATA/sandwich-5" "$DATA/sandwich-6" --out "$OUT" --steps 6000 --seed 0
+rm -f "$OUT/optimizer.safetensors"
