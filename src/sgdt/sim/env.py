@@ -188,11 +188,12 @@ class CollabEnv(gym.Env):
             items[name] = (shape, radius, np.array(pos), rot)
         sg = self.subgoal
         skip = {r: {scene.holding(r)} for r in self.robots}
-        # the hand may touch its subgoal's items, and the one it has just put down while it is
-        # leaving it as the scene judges it (a Panda's fingers still enclose it: refusing that
-        # contact would pin the arm there)
+        # as the scene judges it: the hand may touch the item it picks, and the one it has just
+        # put down while it is leaving it (a Panda's fingers still enclose it: refusing that
+        # contact would pin the arm there); not the item it puts the held one on
         hand = {r: set() for r in self.robots}
-        hand[sg.robot] |= {sg.obj, sg.target}
+        if sg.verb == "PICK":
+            hand[sg.robot].add(sg.obj)
         index = {r: i for i, r in enumerate(self.robots)}
         for k in range(max(len(p) for p in paths)):
             configs = {r: p[min(k, len(p) - 1)] for r, p in zip(self.robots, paths)}
