@@ -645,3 +645,22 @@ def test_paper_state_data_train_a_model_that_reads_it_and_refuse_to_mix(tmp_path
         train([str(tmp_path / "paper"), str(tmp_path / "default")], tmp_path / "x", cfg)
     with pytest.raises(InputError, match="reads the 'paper' observation"):
         train([str(tmp_path / "default")], tmp_path / "y", cfg, init=str(tmp_path / "m"))
+
+
+def test_collision_rule_does_not_let_a_hand_into_the_item_it_puts_on():
+    """At a PUT onto an item, the hand carrying the held item may not enter the item below
+    (the scene counts that as a collision, so the rule must see it too)."""
+    env = CollabEnv(task="sandwich", items=5)
+    try:
+        env.reset(seed=0)
+        expert = Expert(env)
+        while not (env.subgoal.verb == "PUT" and env.subgoal.target in env.task_spec.objects):
+            env.step(expert.act())
+        sg = env.subgoal
+        target = env.tools().copy()
+        target[sg.arm_index] = env.scene.top(sg.target) - np.array([0, 0, 0.01])
+        env._joints, env._joint_targets = {}, {}
+        hits = env._collision_check(target)
+        assert any(h[3] == sg.target for h in hits), hits
+    finally:
+        env.close()
