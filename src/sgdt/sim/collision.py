@@ -111,52 +111,78 @@ class CollisionWorld:
 
         ``items``: name -> (coal shape, bounding radius, position, 3x3 rotation);
         ``skip``: arm -> items it is not checked against at all (the one it holds);
-        ``hand``: arm -> items its hand may touch (the one it picks, puts on, has put down).
+        ``hand``: arm -> items its hand may touch (the one it picks, or is leaving).
         """
+        return self.check_path([configs], items, skip, [hand or {}], margin)[1]
+
+    def check_path(self, poses: list[dict[str, np.ndarray]], items: dict[str, tuple] | None = None,
+                   skip: dict[str, set] | None = None, hands: list[dict[str, set]] | None = None,
+                   margin: float = 0.0) -> tuple[int | None, list[Hit]]:
+        """(index, hits) of the first of ``poses`` (each arm -> q) with any pair within
+        ``margin``, or (None, []); ``hands[k]`` is :meth:`check`'s ``hand`` for pose k. The
+        bounding spheres of every pose are tested in one pass; coal's narrow phase then runs,
+        pose by pose, only on the pairs whose spheres meet."""
         coal = self.coal
         self.request.security_margin = margin
-        placed = {name: self.arms[name].place(q) for name, q in configs.items()}
-        hits: list[Hit] = []
-        names = list(placed)
+        names = list(poses[0])
+        placed = [{n: self.arms[n].place(pose[n]) for n in names} for pose in poses]
+        centers = {n: np.stack([pl[n].centers for pl in placed]) for n in names}  # (W, G, 3)
+        radii = {n: self.arms[n].radii + margin for n in names}
+        near_fixture, near_arm, near_item = {}, {}, {}
         for i, name in enumerate(names):
-            arm, here = self.arms[name], placed[name]
-            centers, radii = here.centers, arm.radii + margin
-            # fixtures: each bounding sphere against each box, then coal for what is left
-            gap = np.maximum(np.abs(centers[:, None] - self.fixture_centers[None])
-                             - self.fixture_halves[None], 0.0)  # (G, F, 3)
-            for g, f in zip(*np.nonzero((gap ** 2).sum(-1) <= radii[:, None] ** 2)):
-                fname, box, tf = self.fixtures[f]
-                if coal.collide(arm.shapes[g], arm.tf(here, g), box, tf, self.request,
-                                coal.CollisionResult()):
-                    hits.append(Hit("arm-fixture", name, arm.links[g], fname))
+            at, r = centers[name], radii[name]
+            gap = np.maximum(np.abs(at[:, :, None] - self.fixture_centers[None, None])
+                             - self.fixture_halves[None, None], 0.0)  # (W, G, F, 3)
+            near_fixture[name] = (gap ** 2).sum(-1) <= r[None, :, None] ** 2  # (W, G, F)
             for other in names[i + 1:]:
-                o_arm, there = self.arms[other], placed[other]
-                d2 = ((centers[:, None, :] - there.centers[None]) ** 2).sum(-1)
-                reach = (radii[:, None] + o_arm.radii[None]) ** 2
-                for g, h in zip(*np.nonzero(d2 <= reach)):
-                    if coal.collide(arm.shapes[g], arm.tf(here, g), o_arm.shapes[h],
-                                    o_arm.tf(there, h), self.request, coal.CollisionResult()):
-                        hits.append(Hit("arm-arm", name, arm.links[g],
-                                        f"{other}.{o_arm.links[h]}"))
+                d2 = ((at[:, :, None] - centers[other][:, None]) ** 2).sum(-1)  # (W, G, H)
+                near_arm[name, other] = d2 <= (r[:, None] + radii[other][None]) ** 2
             ignored = (skip or {}).get(name, set())
-            allowed = (hand or {}).get(name, set())
             names_i = [n for n in (items or {}) if n not in ignored]
-            if not names_i:
+            if names_i:
+                where = np.array([items[n][2] for n in names_i])  # (I, 3)
+                reach = r[:, None] + np.array([items[n][1] for n in names_i])[None]  # (G, I)
+                close = ((at[:, :, None] - where[None, None]) ** 2).sum(-1) <= reach[None] ** 2
+                near_item[name] = (names_i, close)  # close: (W, G, I)
+        for w, here in enumerate(placed):
+            if not (any(m[w].any() for m in near_fixture.values())
+                    or any(m[w].any() for m in near_arm.values())
+                    or any(m[1][w].any() for m in near_item.values())):
                 continue
-            where = np.array([items[n][2] for n in names_i])  # (I, 3)
-            reach = radii[:, None] + np.array([items[n][1] for n in names_i])[None]
-            close = ((centers[:, None] - where[None]) ** 2).sum(-1) <= reach ** 2  # (G, I)
-            for j in np.flatnonzero(close.any(0)):
-                item = names_i[j]
-                shape, _, pos, rot = items[item]
-                tf = coal.Transform3s(rot, pos)
-                for g in np.flatnonzero(close[:, j]):
-                    if item in allowed and arm.links[g] in HAND_LINKS:
-                        continue
-                    if coal.collide(arm.shapes[g], arm.tf(here, g), shape, tf, self.request,
+            hand = hands[w] if hands else {}
+            hits: list[Hit] = []
+            for i, name in enumerate(names):
+                arm, mine = self.arms[name], here[name]
+                for g, f in zip(*np.nonzero(near_fixture[name][w])):
+                    fname, box, tf = self.fixtures[f]
+                    if coal.collide(arm.shapes[g], arm.tf(mine, g), box, tf, self.request,
                                     coal.CollisionResult()):
-                        hits.append(Hit("arm-item", name, arm.links[g], item))
-        return hits
+                        hits.append(Hit("arm-fixture", name, arm.links[g], fname))
+                for other in names[i + 1:]:
+                    o_arm, there = self.arms[other], here[other]
+                    for g, h in zip(*np.nonzero(near_arm[name, other][w])):
+                        if coal.collide(arm.shapes[g], arm.tf(mine, g), o_arm.shapes[h],
+                                        o_arm.tf(there, h), self.request, coal.CollisionResult()):
+                            hits.append(Hit("arm-arm", name, arm.links[g],
+                                            f"{other}.{o_arm.links[h]}"))
+                if name not in near_item:
+                    continue
+                names_i, close = near_item[name]
+                close = close[w]
+                allowed = hand.get(name, set())
+                for j in np.flatnonzero(close.any(0)):
+                    item = names_i[j]
+                    shape, _, pos, rot = items[item]
+                    tf = coal.Transform3s(rot, pos)
+                    for g in np.flatnonzero(close[:, j]):
+                        if item in allowed and arm.links[g] in HAND_LINKS:
+                            continue
+                        if coal.collide(arm.shapes[g], arm.tf(mine, g), shape, tf, self.request,
+                                        coal.CollisionResult()):
+                            hits.append(Hit("arm-item", name, arm.links[g], item))
+            if hits:
+                return w, hits
+        return None, []
 
 
 HAND_LINKS = {"sgdt_tool", "panda_hand", "panda_leftfinger", "panda_rightfinger",

@@ -195,16 +195,17 @@ class CollabEnv(gym.Env):
         if sg.verb == "PICK":
             hand[sg.robot].add(sg.obj)
         index = {r: i for i, r in enumerate(self.robots)}
+        poses, hands = [], []
         for k in range(max(len(p) for p in paths)):
             configs = {r: p[min(k, len(p) - 1)] for r, p in zip(self.robots, paths)}
             now = {r: set(v) for r, v in hand.items()}
             for r, (item, at) in scene.released.items():
                 if leaving(ik_for(scene.arms[r].spec).fk(configs[r]) - at):
                     now[r].add(item)
-            hits = self._world.check(configs, items, skip, now, self.rules.collision_margin)
-            if hits:
-                return [(h.kind, index[h.arm], h.link, h.other) for h in hits]
-        return []
+            poses.append(configs)
+            hands.append(now)
+        _, hits = self._world.check_path(poses, items, skip, hands, self.rules.collision_margin)
+        return [(h.kind, index[h.arm], h.link, h.other) for h in hits]
 
     def step(self, action):
         if self.scene is None:
