@@ -68,7 +68,10 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
     lost.unlink()
     third = run_sgdt(*args, "--only", "table2", timeout=300)
     assert third.returncode == 0, third.stderr[-2000:]
-    assert json.loads(lost.read_text()) == before
+    timing = ("inference_ms_per_step",)  # measured, not computed: differs run to run
+    again_row = json.loads(lost.read_text())
+    assert {k: v for k, v in again_row.items() if k not in timing} == \
+        {k: v for k, v in before.items() if k not in timing}
     assert {p: p.stat().st_mtime_ns for p in work if p != lost} == \
         {p: s for p, s in stamps.items() if p != lost}
 
