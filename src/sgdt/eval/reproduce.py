@@ -217,12 +217,9 @@ class Runner:
 
 
 def _weights_sha(checkpoint: str) -> str:
-    path = Path(checkpoint) / "model.safetensors"
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
+    from sgdt.planner.backend import _sha256
+
+    return _sha256(Path(checkpoint) / "model.safetensors")
 
 
 def _plain(value):
