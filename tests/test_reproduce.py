@@ -104,6 +104,20 @@ def test_a_shipped_checkpoint_stands_in_only_for_its_own_data_and_config(tmp_pat
     assert not _matches(tmp_path / "missing", data, cfg, None)
 
 
+def test_a_reused_shipped_checkpoint_is_found_where_this_install_keeps_it(tmp_path):
+    from sgdt.data import data_dir
+    from sgdt.eval.reproduce import PROFILES, Job, Runner
+
+    runner = Runner(tmp_path, PROFILES["paper"])
+    # recorded by a run in another clone that has since been removed
+    runner.path("model-default-x").write_text(json.dumps(
+        {"path": "/gone/clone/checkpoints/default", "reused": True, "shipped": "default"}))
+    runner.path("model-own-y").write_text(json.dumps({"path": "/kept/own", "reused": False}))
+    never = Job("model-default-x", "train", 1, lambda: pytest.fail("a finished job ran again"))
+    assert runner.do(never)["path"] == str(data_dir("checkpoints") / "default")
+    assert runner.do(Job("model-own-y", "train", 1, never.run))["path"] == "/kept/own"
+
+
 @pytest.mark.skipif(not PAPER_TEX.is_file(), reason="the paper's LaTeX is not beside the repo")
 def test_the_paper_numbers_are_the_papers():
     tex = PAPER_TEX.read_text()

@@ -127,6 +127,12 @@ class Runner:
         path = self.path(job.key)
         if path.is_file():
             result = json.loads(path.read_text())
+            if isinstance(result, dict) and "shipped" in result:
+                # a reused shipped checkpoint is found again where this install keeps it,
+                # not where the run that recorded it did (another clone, a worktree, a wheel)
+                from sgdt.data import data_dir
+
+                result["path"] = str(data_dir("checkpoints") / result["shipped"])
             if self.progress:
                 self.progress(job, None)
             return result
@@ -184,7 +190,7 @@ class Runner:
 
                 candidate = data_dir("checkpoints") / shipped
                 if _matches(candidate, data, cfg, init):
-                    return {"path": str(candidate), "reused": True}
+                    return {"path": str(candidate), "reused": True, "shipped": shipped}
             model_cfg = None if init else GCDTConfig(use_goals=use_goals)
             resume = (folder / "training.json").is_file()
             record = train([d["path"] for d in data], folder, cfg, model_cfg, init, resume)
