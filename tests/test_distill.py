@@ -14,6 +14,8 @@ import pytest
 from sgdt.errors import InputError
 from sgdt.planner.distill import DistillConfig, build_examples, distill
 
+pytestmark = pytest.mark.xdist_group("distill")  # one converted-base cache entry
+
 TINY = dict(tasks=("sandwich-5", "grocery"), problems=2, seed=0, steps=4, lr=3e-3, warmup=1,
             checkpoint_every=2, guided_share=1.0, changed_share=0.0)
 

@@ -21,6 +21,8 @@ from sgdt.errors import SgdtError
 from sgdt.parallel import Backend, Folder, run_jobs
 from conftest import run_sgdt
 
+pytestmark = pytest.mark.xdist_group("ray")  # one local Ray for the module
+
 
 def _square_plus(shared, job):
     return job * job + shared, os.getpid()

@@ -567,6 +567,9 @@ def reproduce(
             left = max(0.0, total - done["estimate"]) * pace
             bar.update(job_bar, completed=min(total, done["estimate"]),
                        description=f"{job.key[:48]:<48}", left=f"~{left / 60:.0f} min left")
+            if not bar.console.is_terminal:  # a log file (a batch job): one line per job
+                how = "done before" if seconds is None else f"took {seconds:.0f} s"
+                bar.console.print(f"{job.key}: {how}; ~{left / 60:.0f} min left", soft_wrap=True)
 
         report = run_all(out, profile, studies, where, progress)
     if readme is not None:
