@@ -16,6 +16,15 @@ IPC_OPTIMAL = {"blocks": (6, 10, 6), "gripper": (11, 17, 23), "logistics": (20, 
                "depots": (10, 15, 27), "satellite": (9, 13, 11), "rovers": (10, 8, 11)}
 
 
+def pytest_configure(config):
+    # Under pytest-xdist (two workers on two cores) each worker runs one thread per library:
+    # llama.cpp's threads and OpenMP's wait for each other by spinning, so two workers of two
+    # threads each on two cores slow every test down. Subprocesses inherit it.
+    if hasattr(config, "workerinput"):
+        for var in ("SGDT_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
+
+
 def ipc_instances():
     return [(d, i) for d in IPC_DOMAINS for i in (1, 2, 3)]
 

@@ -62,14 +62,23 @@ def test_config_refuses_held_out_seeds():
 
 
 def _nll(llm, prompt: str, target: str) -> float:
+    """Mean negative log-likelihood of ``target`` after ``prompt`` under llama.cpp: the prompt
+    in one pass, then the target a token at a time, reading only the last position's logits
+    (logits over every prompt position would cost the 262k-word output layer each time)."""
+    import llama_cpp
+
     p = llm.tokenize(prompt.encode(), add_bos=True, special=True)
     t = llm.tokenize(target.encode(), add_bos=False, special=True)
     llm.reset()
-    llm.eval(p + t)
-    logits = np.array(llm.scores[len(p) - 1:len(p) + len(t) - 1], dtype=np.float64)
-    logits -= logits.max(1, keepdims=True)
-    logp = logits - np.log(np.exp(logits).sum(1, keepdims=True))
-    return float(-logp[np.arange(len(t)), t].mean())
+    llm.eval(p)
+    total = 0.0
+    for token in t:
+        logits = np.ctypeslib.as_array(llama_cpp.llama_get_logits(llm.ctx),
+                                       shape=(llm.n_vocab(),)).astype(np.float64)
+        logits -= logits.max()
+        total -= logits[token] - np.log(np.exp(logits).sum())
+        llm.eval([token])
+    return total / len(t)
 
 
 @pytest.mark.slow
@@ -79,7 +88,7 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     from safetensors.torch import load_file
 
     from sgdt.planner.adapter import read_adapter
-    from sgdt.planner.backend import embedded_model_path
+    from sgdt.planner.backend import default_threads, embedded_model_path
 
     full = distill(DistillConfig(**TINY), tmp_path / "full")
     # four steps over two problems: their losses are not comparable one to one; that the
@@ -129,8 +138,9 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     rows = (tmp_path / "full" / "examples.jsonl").read_text().splitlines()[1:]
     ex = json.loads(rows[0])
     model = str(embedded_model_path())
-    base = Llama(model_path=model, n_ctx=2048, n_threads=2, verbose=False, logits_all=True)
-    tuned = Llama(model_path=model, n_ctx=2048, n_threads=2, verbose=False, logits_all=True,
+    threads = default_threads()
+    base = Llama(model_path=model, n_ctx=2048, n_threads=threads, verbose=False)
+    tuned = Llama(model_path=model, n_ctx=2048, n_threads=threads, verbose=False,
                   lora_path=str(full.adapter))
     nll_base, nll_tuned = _nll(base, ex["prompt"], ex["target"]), _nll(tuned, ex["prompt"],
                                                                         ex["target"])
@@ -141,7 +151,7 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
 
     import torch
 
-    tok, hf = load_base(embedded_model_path(), 2)
+    tok, hf = load_base(embedded_model_path(), threads)
     peft_model = add_lora(hf, 16, 32.0)
     with torch.no_grad():
         for name, p in peft_model.named_parameters():
@@ -152,10 +162,12 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     target_only = _nll(tuned, ex["prompt"], ex["target"] + "<eos>")
     assert abs(target_only - hf_nll) < 0.25 * hf_nll + 0.02, (target_only, hf_nll)
     # the trainer's bfloat16 weights give exactly the loss of autocast on float32 weights
+    # (an identity of the arithmetic, so the example's last 48 tokens show it as well)
+    short, n_short = ids[-48:], min(n, 24)
     with torch.no_grad():
-        autocast_nll = plan_loss(peft_model, ids, n, bf16=True).item()
+        autocast_nll = plan_loss(peft_model, short, n_short, bf16=True).item()
         frozen_linears_to_bf16(peft_model)
-        assert plan_loss(peft_model, ids, n, bf16=True).item() == autocast_nll
+        assert plan_loss(peft_model, short, n_short, bf16=True).item() == autocast_nll
 
 
 @pytest.mark.slow
@@ -170,11 +182,12 @@ def test_converted_base_is_cached_checked_and_equal_to_the_gguf():
     from llama_cpp import Llama
 
     from sgdt.planner import distill as d
-    from sgdt.planner.backend import _sha256, embedded_model_path, embedded_sha256
+    from sgdt.planner.backend import (_sha256, default_threads, embedded_model_path,
+                                      embedded_sha256)
 
     path = embedded_model_path()
     sha = embedded_sha256(path)
-    tok0, model0 = d.load_base(path, 2)  # converts (and caches) or reads the cache
+    tok0, model0 = d.load_base(path, default_threads())  # converts (and caches) or reads the cache
     folder = d.converted_folder(sha)
     assert (folder / d.CONVERTED_MARK).is_file()
     # copies beside the cache entry (hard links where the file is not changed below)

@@ -30,18 +30,28 @@ def _run(*args, check=True):
 
 
 def _kill_when(args, ready, timeout=300) -> None:
-    """Start ``sgdt args``, SIGKILL it as soon as ``ready()`` holds (polled); the run must not
-    have finished by then."""
+    """Start ``sgdt args``, SIGKILL it as soon as ``ready(lines)`` holds (polled, with the
+    stderr lines it has written so far: its progress); the run must not have finished by
+    then."""
+    import threading
+
     proc = subprocess.Popen(SGDT + list(map(str, args)), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, env=ENV)
+                            stderr=subprocess.PIPE, env=ENV, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
+    reader.start()
     start = time.monotonic()
-    while not ready():
-        assert proc.poll() is None, f"finished before the fault: {proc.stderr.read()}"
+    while not ready(lines):
+        assert proc.poll() is None, f"finished before the fault: {''.join(lines)}"
         assert time.monotonic() - start < timeout
-        time.sleep(0.05)
+        time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert proc.returncode == -signal.SIGKILL
+
+
+def _reached(lines, text: str) -> bool:
+    return any(line.startswith(text) for line in lines)
 
 
 def _listing(folder: Path) -> set[str]:
@@ -50,23 +60,20 @@ def _listing(folder: Path) -> set[str]:
 
 COLLECT = ["collect", "sandwich", "--items", "5", "--episodes", "8", "--seed", "0",
            "--workers", "1"]
-_timing: dict = {}
 
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     out = tmp_path_factory.mktemp("data")
-    start = time.monotonic()
     _run(*COLLECT, "--out", out)
-    _timing["collect"] = time.monotonic() - start
     return out
 
 
 def test_collect_killed_halfway_then_rerun_equals_an_uninterrupted_run(data, tmp_path):
     out = tmp_path / "d"
     args = COLLECT + ["--out", out]
-    started = time.monotonic()
-    _kill_when(args, lambda: time.monotonic() - started > 0.5 * _timing["collect"])
+    # halfway: four of the eight episodes done, none written yet
+    _kill_when(args, lambda lines: _reached(lines, "collecting: 4/8"))
     # nothing that looks like a dataset is left behind
     assert not (out / "sgdt").exists() and not (out / "sgdt-dataset.json").exists()
     _run(*args)
@@ -83,7 +90,7 @@ def test_train_killed_after_a_checkpoint_resumes_to_the_same_weights(data, tmp_p
             "--seed", "1"]
     _run(*args, "--out", tmp_path / "straight")
 
-    def checkpointed():
+    def checkpointed(lines):
         record = tmp_path / "cut" / "training.json"
         try:
             return json.loads(record.read_text())["step"] >= 50
@@ -105,14 +112,11 @@ def test_evaluate_killed_halfway_leaves_no_report_and_a_rerun_equals_a_straight_
 
     args = ["evaluate", "sandwich", "--checkpoint", default_checkpoint(), "--items", "5",
             "--episodes", "6", "--seed", "10020"]
-    started = time.monotonic()
     _run(*args, "--out", tmp_path / "straight")
-    took = time.monotonic() - started
     out = tmp_path / "cut"
     out.mkdir()
     (out / "gcdt-sandwich-5.json").write_text('{"before": true}\n')  # an earlier report
-    started = time.monotonic()
-    _kill_when(args + ["--out", out], lambda: time.monotonic() - started > 0.6 * took)
+    _kill_when(args + ["--out", out], lambda lines: _reached(lines, "evaluating: 3/6"))
     assert json.loads((out / "gcdt-sandwich-5.json").read_text()) == {"before": True}
     assert _listing(out) == {"gcdt-sandwich-5.json"}  # no temporary file left
     _run(*args, "--out", out)

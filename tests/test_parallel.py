@@ -154,12 +154,12 @@ def test_a_killed_ray_worker_is_retried_and_the_report_is_unchanged(local_ray):
 def test_evaluate_planner_on_ray_equals_one_process(local_ray):
     from sgdt.eval.table1 import evaluate_planner
 
-    args = (["grocery", "sandwich-5"], 1, 10030, ["free"])
+    args = (["sandwich-5"], 2, 10030, ["free"])  # two problems: a job per Ray worker
     alone = evaluate_planner(*args, backend=Backend())
     on_ray = evaluate_planner(*args, backend=Backend(kind="ray", workers=2))
     assert [(r["problem"], r["plan"], r["source"], r["replans"]) for r in alone["runs"]] == \
            [(r["problem"], r["plan"], r["source"], r["replans"]) for r in on_ray["runs"]]
-    assert len(on_ray["rows"]) == 2
+    assert len(on_ray["runs"]) == 2 and len(on_ray["rows"]) == 1
 
 
 def _free_port() -> int:
@@ -185,11 +185,11 @@ def test_cli_reaches_a_ray_start_cluster_through_address(tmp_path, local_ray):
         assert start.returncode == 0, start.stderr
         address = f"127.0.0.1:{port}"
         common = ("evaluate", "sandwich", "--checkpoint", str(default_checkpoint()), "--items",
-                  "5", "--episodes", "3", "--seed", "10040")
+                  "5", "--episodes", "2", "--seed", "10040")
         remote = run_sgdt(*common, "--backend", "ray", "--address", address,
                           "--out", str(tmp_path / "ray"))
         assert remote.returncode == 0, remote.stderr
-        coll = run_sgdt("collect", "grocery", "--episodes", "3", "--seed", "5", "--backend",
+        coll = run_sgdt("collect", "grocery", "--episodes", "2", "--seed", "5", "--backend",
                         "ray", "--address", address, "--out", str(tmp_path / "d-ray"))
         assert coll.returncode == 0, coll.stderr
     finally:
@@ -198,7 +198,7 @@ def test_cli_reaches_a_ray_start_cluster_through_address(tmp_path, local_ray):
     assert local.returncode == 0, local.stderr
     read = lambda d: json.loads((tmp_path / d / "gcdt-sandwich-5.json").read_text())  # noqa: E731
     assert _episodes(read("ray")) == _episodes(read("local"))
-    coll_local = run_sgdt("collect", "grocery", "--episodes", "3", "--seed", "5", "--workers",
+    coll_local = run_sgdt("collect", "grocery", "--episodes", "2", "--seed", "5", "--workers",
                           "1", "--out", str(tmp_path / "d-local"))
     assert coll_local.returncode == 0, coll_local.stderr
     sha = lambda p: json.loads(p.stdout.strip().splitlines()[-1])["sha256"]  # noqa: E731

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -257,8 +258,10 @@ def test_cli_collect_and_bad_checkpoint(tmp_path, monkeypatch):
     proc = run_sgdt("collect", "grocery", "--episodes", "2", "--seed", "3", "--noise", "0.0",
                     "--out", str(tmp_path / "d"), "--workers", "1")
     assert proc.returncode == 0, proc.stderr
-    meta = json.loads(proc.stdout.strip().splitlines()[-1])
+    meta = json.loads(proc.stdout)  # stdout is the record alone: progress goes to stderr
     assert meta["kept"] == 2 and meta["task"] == "grocery"
+    # no terminal: a plain line per episode instead of a bar
+    assert re.findall(r"^collecting: (\d)/2$", proc.stderr, re.M) == ["1", "2"]
     import minari
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "d"))

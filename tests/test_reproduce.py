@@ -58,9 +58,9 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
     again = run_sgdt(*args, timeout=300)
     assert again.returncode == 0, again.stderr[-2000:]
     # in a log (no terminal) progress is a line per job: what ran, what was found done
-    ran = re.findall(r"^(\S+): took \d+ s; ~\d+ min left$", first.stdout, re.M)
-    assert sorted(set(ran)) == sorted(p.stem for p in work), first.stdout[-2000:]
-    assert re.findall(r"^(\S+): done before;", again.stdout, re.M) and "took" not in again.stdout
+    ran = re.findall(r"^(\S+): took \d+ s; ~\d+ min left$", first.stderr, re.M)
+    assert sorted(set(ran)) == sorted(p.stem for p in work), first.stderr[-2000:]
+    assert re.findall(r"^(\S+): done before;", again.stderr, re.M) and "took" not in again.stderr
     assert {p: p.stat().st_mtime_ns for p in work} == stamps
     rerun = json.loads((out / "report.json").read_text())
     assert {k: rerun[k] for k in STUDIES} == {k: report[k] for k in STUDIES}

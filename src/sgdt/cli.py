@@ -48,6 +48,46 @@ def _err(text: str) -> None:
     sys.stderr.write(f"sgdt: {text}\n")
 
 
+def _progress(*columns, log: bool = True, **options):
+    """rich's progress bar, on stderr (stdout keeps the command's output, JSON included). In a
+    log (a batch job, a pipe), where no bar is drawn, a plain line per tenth of the work: the
+    task's description, done/total and its numeric fields (``log=False``: the caller writes
+    its own lines)."""
+    from rich.console import Console
+    from rich.progress import Progress
+
+    class LogProgress(Progress):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.logged: dict = {}  # task id -> the completed count last written
+
+        def _log(self, task_id) -> None:
+            if not log or self.console.is_terminal:
+                return
+            task = self._tasks[task_id]
+            done, total = int(task.completed), int(task.total or 0)
+            every = max(1, total // 10)
+            last = self.logged.get(task_id)
+            if last == done or (last is not None and done // every == last // every
+                                and done != total):
+                return
+            self.logged[task_id] = done
+            extra = "".join(f" {k} {v:.4g}" for k, v in task.fields.items()
+                            if isinstance(v, float))
+            self.console.print(f"{task.description}: {done}/{total}{extra}", soft_wrap=True,
+                               highlight=False)
+
+        def advance(self, task_id, advance: float = 1) -> None:
+            super().advance(task_id, advance)
+            self._log(task_id)
+
+        def update(self, task_id, **kwargs) -> None:
+            super().update(task_id, **kwargs)
+            self._log(task_id)
+
+    return LogProgress(*columns, console=Console(stderr=True), **options)
+
+
 BACKEND_HELP = ("local: this process or --workers local processes; ray: one Ray task per job "
                 "(a local Ray instance with --workers CPUs, or the cluster at --address).")
 ADDRESS_HELP = "Ray cluster to use (HOST:PORT of 'ray start --head', or 'auto')."
@@ -236,7 +276,7 @@ def evaluate_planner(
     address: Optional[str] = typer.Option(None, help=ADDRESS_HELP),
 ) -> None:
     """Table 1: accuracy, replans, fallback rate and speed of the LLM planner per task."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, \
         TimeElapsedColumn
 
     from sgdt.planner.loop import DECODINGS
@@ -255,7 +295,7 @@ def evaluate_planner(
     where = _backend(backend, workers, address)
     total = len(task_list) * len(modes) * problems * max(1, len(
         [a for a in (adapter or "default").split(",") if a.strip()]))
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+    with _progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), transient=False) as bar:
         job = bar.add_task("planning", total=total)
 
@@ -291,7 +331,7 @@ def distill_planner(
     resume: bool = typer.Option(False, help="Continue the checkpoint in --out."),
 ) -> None:
     """Distil Fast Downward's optimal plans into a LoRA adapter (GGUF) for the LLM planner."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, \
         TimeElapsedColumn, TimeRemainingColumn
 
     from sgdt.planner.distill import DistillConfig, distill
@@ -301,7 +341,7 @@ def distill_planner(
                         changed_share=changed_share, guided_share=guided_share, targets=targets,
                         model=model, checkpoint_every=checkpoint_every, warmup=warmup,
                         init=str(init) if init else None)
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+    with _progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), TimeRemainingColumn(), transient=False) as bar:
         jobs: dict[str, int] = {}
 
@@ -427,7 +467,7 @@ def collect(
                             "flag: the paper's definition; the subgoal only in g)."),
 ) -> None:
     """Record perturbed expert trajectories as a Minari dataset."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, \
         TimeElapsedColumn
 
     from sgdt.gcdt.dataset import collect as run
@@ -435,9 +475,9 @@ def collect(
     if episodes < 1:
         raise SgdtError("--episodes must be at least 1")
     where = _backend(backend, workers or min(os.cpu_count() or 1, 2), address)
-    with Progress(TextColumn("collecting"), BarColumn(), MofNCompleteColumn(),
+    with _progress(TextColumn("collecting"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn()) as bar:
-        job = bar.add_task("collect", total=episodes)
+        job = bar.add_task("collecting", total=episodes)
         meta = run(task.value, items if task == Task.sandwich else 6, episodes, seed, noise, out,
                    detour, hesitate, miss, progress=lambda: bar.advance(job), backend=where,
                    obs=obs.value)
@@ -461,7 +501,7 @@ def train(
     checkpoint_every: int = typer.Option(500, help="Steps between checkpoints."),
 ) -> None:
     """Train the GCDT (Algorithm 1); safetensors checkpoints, resumable."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, \
         TimeElapsedColumn
 
     from sgdt.gcdt.model import GCDTConfig
@@ -474,9 +514,9 @@ def train(
     # with --init the checkpoint's architecture rules; only flags given explicitly are checked
     model_cfg = None if init and not no_subgoals and context is None else GCDTConfig(
         use_goals=not no_subgoals, context=context or 8)
-    with Progress(TextColumn("training"), BarColumn(), MofNCompleteColumn(),
+    with _progress(TextColumn("training"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("loss {task.fields[loss]:.5f}"), TimeElapsedColumn()) as bar:
-        job = bar.add_task("train", total=steps, loss=float("nan"))
+        job = bar.add_task("training", total=steps, loss=float("nan"))
         record = run([str(d) for d in data], out, cfg, model_cfg, str(init) if init else None,
                      resume, progress=lambda k, loss: bar.update(job, completed=k, loss=loss))
     _out(f"trained {record['step']} steps in {record['seconds']:.1f} s, final loss "
@@ -505,7 +545,7 @@ def evaluate(
                                 "contains."),
 ) -> None:
     """Table 2: the paper's metric, physical success, trajectory length, 95 % intervals."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, \
         TimeElapsedColumn
 
     from sgdt.eval.table2 import evaluate as run, to_markdown, write
@@ -518,9 +558,9 @@ def evaluate(
     if unseen and not change:
         raise SgdtError("--unseen needs --change K: the number of items to swap")
     where = _backend(backend, workers, address)
-    with Progress(TextColumn("evaluating"), BarColumn(), MofNCompleteColumn(),
+    with _progress(TextColumn("evaluating"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn()) as bar:
-        job = bar.add_task("eval", total=episodes * len(checkpoint))
+        job = bar.add_task("evaluating", total=episodes * len(checkpoint))
         report = run([str(c) for c in checkpoint], task.value, n_items, episodes, seed,
                      progress=lambda: bar.advance(job), backend=where, rtg=rtg.value,
                      change=change, unseen=unseen)
@@ -546,7 +586,7 @@ def reproduce(
                                           "results section from report.json."),
 ) -> None:
     """Every table and figure of the paper, ours beside the paper's; a rerun resumes."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
 
     from sgdt.eval.reproduce import plan_jobs, reproduce as run_all
 
@@ -554,8 +594,8 @@ def reproduce(
     where = _backend(backend, workers, address)
     total = plan_jobs(profile, studies) if profile in ("smoke", "paper") else 1.0
     done = {"estimate": 0.0, "estimated": 0.0, "actual": 0.0}
-    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
-                  TextColumn("{task.fields[left]}")) as bar:
+    with _progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                   TextColumn("{task.fields[left]}"), log=False) as bar:
         job_bar = bar.add_task("reproducing", total=total, left="")
 
         def progress(job, seconds):

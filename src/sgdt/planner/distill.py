@@ -70,7 +70,7 @@ class DistillConfig:
     checkpoint_every: int = 100
     """Steps between checkpoints."""
     threads: int = 0
-    """Torch threads (0: all cores)."""
+    """Torch threads (0: torch's default, all cores or $OMP_NUM_THREADS)."""
     bf16: bool = True
     """bfloat16 autocast for the matrix products (about 2x faster on CPUs with AVX-512 BF16)."""
     init: Optional[str] = None
@@ -570,7 +570,7 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
     start = time.perf_counter()
     model_path = resolve_model(cfg.model)
     base_sha = embedded_sha256(model_path) or file_sha256(model_path)
-    threads = cfg.threads or os.cpu_count() or 1
+    threads = cfg.threads or torch.get_num_threads()  # torch's own default honours OMP_NUM_THREADS
     torch.manual_seed(cfg.seed)
 
     examples = _cached_examples(cfg, out, progress)
