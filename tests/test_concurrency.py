@@ -34,7 +34,7 @@ def test_plan_and_execute_from_three_threads_equals_each_call_alone():
     from sgdt.planner.backend import load_llm
     from sgdt.pipeline import plan_and_execute
 
-    specs = [_spec(*x) for x in SPECS[1:]]  # 6-item sandwich, grocery, 8-item sandwich
+    specs = [_spec(*x) for x in SPECS[:3]]  # 5- and 6-item sandwiches, grocery
 
     def key(out):
         return (out.source, tuple(out.plan), out.success, out.steps, out.subgoal_rate,

@@ -88,22 +88,6 @@ def _episodes(report):
     return [c["episodes"] for c in report["columns"]]
 
 
-@pytest.mark.slow
-@pytest.mark.sim
-def test_evaluate_on_ray_equals_one_process(local_ray):
-    from sgdt.eval.table2 import evaluate
-    from sgdt.pipeline import default_checkpoint
-
-    ck = [str(default_checkpoint())]
-    alone = evaluate(ck, "sandwich", 5, 4, 10000, backend=Backend())
-    on_ray = evaluate(ck, "sandwich", 5, 4, 10000, backend=Backend(kind="ray", workers=2))
-    pooled = evaluate(ck, "sandwich", 5, 4, 10000, backend=Backend(workers=2))
-    assert _episodes(alone) == _episodes(on_ray) == _episodes(pooled)
-    assert [e["seed"] for e in _episodes(alone)[0]] == [10000, 10001, 10002, 10003]
-    for key in ("success_rate", "subgoal_rate", "mean_steps"):
-        assert alone["columns"][0][key] == on_ray["columns"][0][key]
-
-
 def _ray_task_pids() -> list[int]:
     """Ray worker processes that are running a job (Ray titles them ray::<function>)."""
     pids = []
@@ -120,7 +104,7 @@ def _ray_task_pids() -> list[int]:
 
 @pytest.mark.slow
 @pytest.mark.sim
-def test_a_killed_ray_worker_is_retried_and_the_report_is_unchanged(local_ray):
+def test_evaluate_on_ray_with_a_worker_killed_equals_one_process(local_ray):
     from sgdt.eval.table2 import evaluate
     from sgdt.pipeline import default_checkpoint
 
@@ -145,8 +129,13 @@ def test_a_killed_ray_worker_is_retried_and_the_report_is_unchanged(local_ray):
     assert killed is not None, "no Ray worker was seen running a job"
     assert not Path(f"/proc/{killed}").exists() or b"ray::" not in Path(
         f"/proc/{killed}/cmdline").read_bytes()
+    # the report equals the one-process run and a local pool's, seed for seed
     alone = evaluate(ck, "sandwich", 5, 6, 10020, backend=Backend())
-    assert _episodes(box["report"]) == _episodes(alone)
+    pooled = evaluate(ck, "sandwich", 5, 6, 10020, backend=Backend(workers=2))
+    assert _episodes(box["report"]) == _episodes(alone) == _episodes(pooled)
+    assert [e["seed"] for e in _episodes(alone)[0]] == list(range(10020, 10026))
+    for key in ("success_rate", "subgoal_rate", "mean_steps"):
+        assert alone["columns"][0][key] == box["report"]["columns"][0][key]
 
 
 @pytest.mark.slow
