@@ -16,8 +16,10 @@ from sgdt.planner.distill import DistillConfig, build_examples, distill
 
 pytestmark = pytest.mark.xdist_group("distill")  # one converted-base cache entry
 
-TINY = dict(tasks=("sandwich-5", "grocery"), problems=2, seed=0, steps=4, lr=3e-3, warmup=1,
-            checkpoint_every=2, guided_share=1.0, changed_share=0.0)
+# two steps, one example each; a small learning rate (3e-3 overshoots on the first step and
+# needs two more to recover) already halves the trained plans' loss under llama.cpp
+TINY = dict(tasks=("sandwich-5", "grocery"), problems=2, seed=0, steps=2, lr=5e-4, warmup=1,
+            checkpoint_every=1, guided_share=1.0, changed_share=0.0)
 
 
 def test_examples_are_the_planner_prompt_with_an_optimal_plan():
@@ -61,24 +63,25 @@ def test_config_refuses_held_out_seeds():
         DistillConfig(tasks=("sandwich-7",)).check()
 
 
-def _nll(llm, prompt: str, target: str) -> float:
-    """Mean negative log-likelihood of ``target`` after ``prompt`` under llama.cpp: the prompt
-    in one pass, then the target a token at a time, reading only the last position's logits
-    (logits over every prompt position would cost the 262k-word output layer each time)."""
+def _nll(llm, prompt: str, target: str) -> list[float]:
+    """Negative log-likelihood of each token of ``target`` after ``prompt`` under llama.cpp:
+    the prompt in one pass, then the target a token at a time, reading only the last
+    position's logits (logits over every prompt position would cost the 262k-word output
+    layer each time)."""
     import llama_cpp
 
     p = llm.tokenize(prompt.encode(), add_bos=True, special=True)
     t = llm.tokenize(target.encode(), add_bos=False, special=True)
     llm.reset()
     llm.eval(p)
-    total = 0.0
+    out = []
     for token in t:
         logits = np.ctypeslib.as_array(llama_cpp.llama_get_logits(llm.ctx),
                                        shape=(llm.n_vocab(),)).astype(np.float64)
         logits -= logits.max()
-        total -= logits[token] - np.log(np.exp(logits).sum())
+        out.append(float(np.log(np.exp(logits).sum()) - logits[token]))
         llm.eval([token])
-    return total / len(t)
+    return out
 
 
 @pytest.mark.slow
@@ -91,15 +94,15 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     from sgdt.planner.backend import default_threads, embedded_model_path
 
     full = distill(DistillConfig(**TINY), tmp_path / "full")
-    # four steps over two problems: their losses are not comparable one to one; that the
+    # two steps over two problems: their losses are not comparable one to one; that the
     # adapter learnt is checked below on llama.cpp's likelihood of a trained plan
-    assert len(full.losses) == 4 and all(0 < x < 20 for x in full.losses)
+    assert len(full.losses) == 2 and all(0 < x < 20 for x in full.losses)
     record = json.loads((tmp_path / "full" / "training.json").read_text())
-    assert record["base_sha256"] and record["data_sha256"] and len(record["losses"]) == 4
+    assert record["base_sha256"] and record["data_sha256"] and len(record["losses"]) == 2
     info = read_adapter(full.adapter)
     assert info.rank == 16 and info.tensors == 18 * 7 * 2
 
-    # `sgdt distill-planner` killed (SIGKILL) once its step-2 checkpoint is written, then
+    # `sgdt distill-planner` killed (SIGKILL) once its step-1 checkpoint is written, then
     # resumed: the same losses and weights as the uninterrupted run.
     import signal
     import subprocess
@@ -108,14 +111,15 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
 
     exe = str(Path(sys.executable).parent / "sgdt")
     cli = [exe, "distill-planner", "--out", str(tmp_path / "cut"), "--tasks",
-           ",".join(TINY["tasks"]), "--problems", "2", "--seed", "0", "--steps", "4", "--lr",
-           "3e-3", "--warmup", "1", "--checkpoint-every", "2", "--guided-share", "1.0",
-           "--changed-share", "0.0"]
+           ",".join(TINY["tasks"])]
+    for key in ("problems", "seed", "steps", "lr", "warmup", "checkpoint_every", "guided_share",
+                "changed_share"):
+        cli += ["--" + key.replace("_", "-"), str(TINY[key])]
     proc = subprocess.Popen(cli, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     progress_file = tmp_path / "cut" / "checkpoint" / "progress.json"
     while True:
         try:
-            if json.loads(progress_file.read_text())["step"] >= 2:
+            if json.loads(progress_file.read_text())["step"] >= 1:
                 break
         except (OSError, ValueError, KeyError):
             pass
@@ -124,7 +128,7 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     proc.send_signal(signal.SIGKILL)
     assert proc.wait() == -signal.SIGKILL
     assert not (tmp_path / "cut" / "adapter.gguf").exists()  # nothing reads as finished
-    assert json.loads(progress_file.read_text())["step"] == 2
+    assert json.loads(progress_file.read_text())["step"] == 1
     with pytest.raises(InputError, match="--resume"):
         distill(DistillConfig(**TINY), tmp_path / "cut")
     resumed = distill(DistillConfig(**TINY), tmp_path / "cut", resume=True)
@@ -134,7 +138,7 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     assert a.keys() == b.keys() and all(bool((a[k] == b[k]).all()) for k in a)
 
     # llama.cpp applies the adapter: the trained plan is clearly more likely than under the
-    # base (after four steps about 0.73 times the base's loss; an adapter not applied: 1.0).
+    # base (after two steps about 0.34 times the base's loss; an adapter not applied: 1.0).
     rows = (tmp_path / "full" / "examples.jsonl").read_text().splitlines()[1:]
     ex = json.loads(rows[0])
     model = str(embedded_model_path())
@@ -142,9 +146,11 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     base = Llama(model_path=model, n_ctx=2048, n_threads=threads, verbose=False)
     tuned = Llama(model_path=model, n_ctx=2048, n_threads=threads, verbose=False,
                   lora_path=str(full.adapter))
-    nll_base, nll_tuned = _nll(base, ex["prompt"], ex["target"]), _nll(tuned, ex["prompt"],
-                                                                        ex["target"])
-    assert nll_tuned < 0.85 * nll_base, (nll_base, nll_tuned)
+    per_base = _nll(base, ex["prompt"], ex["target"])
+    per_tuned = _nll(tuned, ex["prompt"], ex["target"] + "<eos>")  # the end token is trained too
+    assert len(per_tuned) == len(per_base) + 1
+    nll_base, nll_tuned = np.mean(per_base), np.mean(per_tuned[:-1])
+    assert nll_tuned < 0.6 * nll_base, (nll_base, nll_tuned)
     # and agrees with the trainer's own loss on that example (the export is the trained model)
     from sgdt.planner.distill import (Example, add_lora, encode, frozen_linears_to_bf16,
                                       load_base, plan_loss)
@@ -159,7 +165,7 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
                 p.copy_(a[name])
         ids, n = encode(tok, Example(**ex))
         hf_nll = plan_loss(peft_model, ids, n, bf16=False).item()
-    target_only = _nll(tuned, ex["prompt"], ex["target"] + "<eos>")
+    target_only = np.mean(per_tuned)
     assert abs(target_only - hf_nll) < 0.25 * hf_nll + 0.02, (target_only, hf_nll)
     # the trainer's bfloat16 weights give exactly the loss of autocast on float32 weights
     # (an identity of the arithmetic, so the example's last 48 tokens show it as well)
@@ -222,14 +228,24 @@ def test_converted_base_is_cached_checked_and_equal_to_the_gguf():
         (copy / d.CONVERTED_MARK).unlink()
         (copy / d.CONVERTED_MARK).write_text("{not json")
         assert d._load_converted(copy, sha) is None
-        # an entry whose files check out but do not load is replaced whole by a new save
+        # an entry whose files check out but do not load is replaced whole by a new save (of a
+        # one-layer model of the same class: the mechanism, without another 1 GB written)
         other.mkdir()
         (other / "config.json").write_text("{}")
         (other / d.CONVERTED_MARK).write_text(json.dumps(
             {"base_sha256": sha, "files": {"config.json": _sha256(other / "config.json")}}))
         assert d._intact(other, sha) and d._load_converted(other, sha) is None
-        d._save_converted(other, tok0, model0, sha)
-        assert d._load_converted(other, sha) is not None
+        c = model0.config.to_dict()
+        small = type(model0)(type(model0.config)(**{
+            **c, "num_hidden_layers": 1, "layer_types": c["layer_types"][:1], "hidden_size": 32,
+            "intermediate_size": 64, "head_dim": 16, "num_attention_heads": 2,
+            "num_key_value_heads": 1, "vocab_size": 300}))
+        d._save_converted(other, tok0, small, sha)
+        loaded = d._load_converted(other, sha)
+        assert loaded is not None and loaded[1].config.num_hidden_layers == 1
+        assert all(bool((p == q).all()) for p, q in zip(loaded[1].state_dict().values(),
+                                                        small.state_dict().values()))
+        assert loaded[0]("ham")["input_ids"] == tok0("ham")["input_ids"]
         assert not list(folder.parent.glob(f".{other.name}.*"))  # no staging left behind
     finally:
         shutil.rmtree(copy, ignore_errors=True)
