@@ -212,6 +212,12 @@ class Scene:
         with quiet_native_output():
             self.client = BulletClient(connection_mode=p.GUI if gui else p.DIRECT)
         c = self.client
+        # BulletClient finds each function through __getattr__ and a new functools.partial at
+        # every call; the per-substep ones are bound once (about 4 % of an env step)
+        for name in ("stepSimulation", "getClosestPoints", "resetJointStatesMultiDof",
+                     "getLinkState", "getLinkStates", "getBasePositionAndOrientation",
+                     "getBaseVelocity", "getMatrixFromQuaternion"):
+            setattr(c, name, getattr(c, name))
         c.setGravity(0, 0, -9.81)
         c.setPhysicsEngineParameter(numSolverIterations=50)
         self.rng = np.random.default_rng(seed)
