@@ -1,16 +1,19 @@
 #!/usr/bin/env bash
-# Retrains checkpoints/grocery: checkpoints/default (sandwich) fine-tuned with --init on 100
-# perturbed expert episodes of grocery packing (the paper's few-shot cross-task adaptation).
-# Usage: bash checkpoints/retrain-grocery.sh [OUT] [EPISODES]   (default: checkpoints/grocery 100)
+# Retrains checkpoints/grocery: checkpoints/default (sandwich) fine-tuned with --init on 300
+# perturbed expert episodes of grocery packing (the paper's cross-task adaptation; its few-shot
+# curve, at 1-100 episodes, is `sgdt reproduce`'s cross_task study).
+# Usage: bash checkpoints/retrain-grocery.sh [OUT] [EPISODES] [STEPS]
+#        (default: checkpoints/grocery 300 3000)
 # Training seeds 3000+ (< 10000; evaluation uses >= 10000).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-checkpoints/grocery}"
-EPISODES="${2:-100}"
+EPISODES="${2:-300}"
+STEPS="${3:-3000}"
 DATA="${SGDT_RETRAIN_DATA:-runs/retrain-grocery-data}/grocery-$EPISODES"
 SGDT=.venv/bin/sgdt
 rm -rf "$DATA"
 $SGDT collect grocery --episodes "$EPISODES" --seed 3000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --out "$DATA"
-$SGDT train "$DATA" --init checkpoints/default --out "$OUT" --steps 1500 --lr 3e-4 --seed 0
+$SGDT train "$DATA" --init checkpoints/default --out "$OUT" --steps "$STEPS" --lr 3e-4 --seed 0
 # the optimizer state only serves --resume; the shipped checkpoint does not carry it
 rm -f "$OUT/optimizer.safetensors"

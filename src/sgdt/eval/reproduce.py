@@ -61,7 +61,7 @@ class Profile:
     steps: int
     """Pre-training steps (the default's recipe: 6000)."""
     finetune_steps: int
-    """Fine-tuning steps (the grocery checkpoint's recipe: 1500)."""
+    """Fine-tuning steps per few-shot point (the 100-episode grocery recipe: 1500)."""
     samples: tuple[int, ...]
     """Few-shot fine-tuning sample counts (episodes of the new task)."""
     finetune_seeds: tuple[int, ...]
