@@ -131,8 +131,11 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     assert json.loads(progress_file.read_text())["step"] == 1
     with pytest.raises(InputError, match="--resume"):
         distill(DistillConfig(**TINY), tmp_path / "cut")
-    resumed = distill(DistillConfig(**TINY), tmp_path / "cut", resume=True)
-    assert resumed.losses == full.losses
+    trained = []  # a restart from step 0 would give the same weights too (it is seeded)
+    resumed = distill(DistillConfig(**TINY), tmp_path / "cut", resume=True,
+                      progress=lambda stage, k, n, _: trained.append(k) if stage == "train"
+                      else None)
+    assert trained == [2] and resumed.losses == full.losses
     a = load_file(str(tmp_path / "full" / "checkpoint" / "lora.safetensors"))
     b = load_file(str(tmp_path / "cut" / "checkpoint" / "lora.safetensors"))
     assert a.keys() == b.keys() and all(bool((a[k] == b[k]).all()) for k in a)
@@ -146,6 +149,10 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     base = Llama(model_path=model, n_ctx=2048, n_threads=threads, verbose=False)
     tuned = Llama(model_path=model, n_ctx=2048, n_threads=threads, verbose=False,
                   lora_path=str(full.adapter))
+    # "<eos>" is one special token after the target's own (llama.cpp splits at special tokens)
+    t = base.tokenize(ex["target"].encode(), add_bos=False, special=True)
+    assert base.tokenize((ex["target"] + "<eos>").encode(), add_bos=False, special=True) == \
+        [*t, base.token_eos()]
     per_base = _nll(base, ex["prompt"], ex["target"])
     per_tuned = _nll(tuned, ex["prompt"], ex["target"] + "<eos>")  # the end token is trained too
     assert len(per_tuned) == len(per_base) + 1
@@ -243,8 +250,8 @@ def test_converted_base_is_cached_checked_and_equal_to_the_gguf():
         d._save_converted(other, tok0, small, sha)
         loaded = d._load_converted(other, sha)
         assert loaded is not None and loaded[1].config.num_hidden_layers == 1
-        assert all(bool((p == q).all()) for p, q in zip(loaded[1].state_dict().values(),
-                                                        small.state_dict().values()))
+        got, want = loaded[1].state_dict(), small.state_dict()
+        assert got.keys() == want.keys() and all(bool((got[k] == want[k]).all()) for k in want)
         assert loaded[0]("ham")["input_ids"] == tok0("ham")["input_ids"]
         assert not list(folder.parent.glob(f".{other.name}.*"))  # no staging left behind
     finally:

@@ -190,6 +190,12 @@ class Arm:
     q: np.ndarray
 
 
+# PyBullet functions called every substep, bound once per client (see Scene.__init__)
+BOUND = ("stepSimulation", "getClosestPoints", "resetJointStatesMultiDof", "getLinkState",
+         "getLinkStates", "getBasePositionAndOrientation", "getBaseVelocity",
+         "getMatrixFromQuaternion")
+
+
 class Scene:
     """One episode's physical world."""
 
@@ -214,9 +220,7 @@ class Scene:
         c = self.client
         # BulletClient finds each function through __getattr__ and a new functools.partial at
         # every call; the per-substep ones are bound once (about 4 % of an env step)
-        for name in ("stepSimulation", "getClosestPoints", "resetJointStatesMultiDof",
-                     "getLinkState", "getLinkStates", "getBasePositionAndOrientation",
-                     "getBaseVelocity", "getMatrixFromQuaternion"):
+        for name in BOUND:
             setattr(c, name, getattr(c, name))
         c.setGravity(0, 0, -9.81)
         c.setPhysicsEngineParameter(numSolverIterations=50)
@@ -679,6 +683,8 @@ class Scene:
                 self.client.disconnect()
             except Exception:
                 pass
+            for name in BOUND:  # a reference kept elsewhere must not drive a reused client id
+                self.client.__dict__.pop(name, None)
             self.client = None
 
     def __del__(self):
