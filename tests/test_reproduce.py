@@ -120,6 +120,10 @@ def test_a_reused_shipped_checkpoint_is_found_where_this_install_keeps_it(tmp_pa
     never = Job("model-default-x", "train", 1, lambda: pytest.fail("a finished job ran again"))
     assert runner.do(never)["path"] == str(data_dir("checkpoints") / "default")
     assert runner.do(Job("model-own-y", "train", 1, never.run))["path"] == "/kept/own"
+    # reused now: the file names the checkpoint only, the result locates it all the same
+    fresh = Job("model-default-z", "train", 1, lambda: {"reused": True, "shipped": "default"})
+    assert runner.do(fresh)["path"] == str(data_dir("checkpoints") / "default")
+    assert "path" not in json.loads(runner.path("model-default-z").read_text())
 
 
 @pytest.mark.skipif(not PAPER_TEX.is_file(), reason="the paper's LaTeX is not beside the repo")

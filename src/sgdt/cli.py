@@ -52,7 +52,7 @@ def _progress(*columns, log: bool = True, **options):
     """rich's progress bar, on stderr (stdout keeps the command's output, JSON included). In a
     log (a batch job, a pipe), where no bar is drawn, a plain line per tenth of the work: the
     task's description, done/total and its numeric fields (``log=False``: the caller writes
-    its own lines)."""
+    its own with ``line``)."""
     from rich.console import Console
     from rich.progress import Progress
 
@@ -60,6 +60,11 @@ def _progress(*columns, log: bool = True, **options):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             self.logged: dict = {}  # task id -> the completed count last written
+
+        def line(self, text: str) -> None:
+            """``text`` as a line of the log; nothing on a terminal, where the bar shows."""
+            if not self.console.is_terminal:
+                self.console.print(text, soft_wrap=True, highlight=False)
 
         def _log(self, task_id) -> None:
             if not log or self.console.is_terminal:
@@ -607,9 +612,8 @@ def reproduce(
             left = max(0.0, total - done["estimate"]) * pace
             bar.update(job_bar, completed=min(total, done["estimate"]),
                        description=f"{job.key[:48]:<48}", left=f"~{left / 60:.0f} min left")
-            if not bar.console.is_terminal:  # a log file (a batch job): one line per job
-                how = "done before" if seconds is None else f"took {seconds:.0f} s"
-                bar.console.print(f"{job.key}: {how}; ~{left / 60:.0f} min left", soft_wrap=True)
+            how = "done before" if seconds is None else f"took {seconds:.0f} s"
+            bar.line(f"{job.key}: {how}; ~{left / 60:.0f} min left")  # one per job in a log
 
         report = run_all(out, profile, studies, where, progress)
     if readme is not None:

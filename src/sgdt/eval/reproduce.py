@@ -127,15 +127,9 @@ class Runner:
         path = self.path(job.key)
         if path.is_file():
             result = json.loads(path.read_text())
-            if isinstance(result, dict) and "shipped" in result:
-                # a reused shipped checkpoint is found again where this install keeps it,
-                # not where the run that recorded it did (another clone, a worktree, a wheel)
-                from sgdt.data import data_dir
-
-                result["path"] = str(data_dir("checkpoints") / result["shipped"])
             if self.progress:
                 self.progress(job, None)
-            return result
+            return _located(result)
         t0 = time.perf_counter()
         result = job.run()
         seconds = time.perf_counter() - t0
@@ -144,7 +138,7 @@ class Runner:
         self.spent["actual"] += seconds
         if self.progress:
             self.progress(job, seconds)
-        return result
+        return _located(result)
 
     # -- the building blocks ---------------------------------------------------------------
     def data(self, task: str, items: int, episodes: int, seed: int, obs: str = "subgoal"
@@ -190,7 +184,7 @@ class Runner:
 
                 candidate = data_dir("checkpoints") / shipped
                 if _matches(candidate, data, cfg, init):
-                    return {"path": str(candidate), "reused": True, "shipped": shipped}
+                    return {"reused": True, "shipped": shipped}  # located by Runner.do
             model_cfg = None if init else GCDTConfig(use_goals=use_goals)
             resume = (folder / "training.json").is_file()
             record = train([d["path"] for d in data], folder, cfg, model_cfg, init, resume)
@@ -220,6 +214,17 @@ class Runner:
                     "unseen": unseen, "episodes": episodes}
 
         return Job(key, "evaluate", episodes, run)
+
+
+def _located(result: Any) -> Any:
+    """A reused shipped checkpoint's result names it (``shipped``), not a path: its path is
+    where this install keeps ``checkpoints/``, not where the run that recorded it did (another
+    clone, a worktree, a wheel)."""
+    if isinstance(result, dict) and "shipped" in result:
+        from sgdt.data import data_dir
+
+        result = {**result, "path": str(data_dir("checkpoints") / result["shipped"])}
+    return result
 
 
 def _weights_sha(checkpoint: str) -> str:
