@@ -262,6 +262,7 @@ def test_cli_collect_and_bad_checkpoint(tmp_path, monkeypatch):
     assert meta["kept"] == 2 and meta["task"] == "grocery"
     # no terminal: a plain line per episode instead of a bar
     assert re.findall(r"^collecting: (\d)/2$", proc.stderr, re.M) == ["1", "2"]
+    assert "━" not in proc.stderr  # nor the bar's last frame
     import minari
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "d"))

@@ -90,7 +90,9 @@ def _progress(*columns, log: bool = True, **options):
             super().update(task_id, **kwargs)
             self._log(task_id)
 
-    return LogProgress(*columns, console=Console(stderr=True), **options)
+    console = Console(stderr=True)
+    # no terminal: no bar at all (rich would still print its last frame when it stops)
+    return LogProgress(*columns, console=console, disable=not console.is_terminal, **options)
 
 
 BACKEND_HELP = ("local: this process or --workers local processes; ray: one Ray task per job "
