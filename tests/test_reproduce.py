@@ -25,7 +25,8 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
     assert first.returncode == 0, first.stderr[-2000:]
     report = json.loads((out / "report.json").read_text())
     for study in STUDIES:
-        assert set(report[study]) == {"paper", "ours"}, study
+        assert set(report[study]) == ({"paper", "ours", "unseen_3", "observation"}
+                                      if study == "table2" else {"paper", "ours"}), study
     # what the smoke profile ran, cell by cell (its numbers mean nothing; its shape does)
     assert {r["task"] for r in report["table1"]["ours"]} == {"sandwich-5"}
     assert set(report["table2"]["ours"]) == {"5", "6", "8"}
@@ -34,6 +35,9 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
         assert row["with"]["use_goals"] and not row["without"]["use_goals"]
         assert row["paper_state_with"]["use_goals"] and not row["paper_state_without"]["use_goals"]
         assert row["with"]["episodes"] == 2 and 0 <= row["with"]["success_rate"] <= 100
+    for row in report["table2"]["unseen_3"].values():  # both observations on unseen foods
+        assert row["with"]["unseen"] and row["paper_state_with"]["change"] == 3
+    assert report["table2"]["observation"]["default"] in ("ours", "paper_state")
     for name in ("paper-state-with-subgoals", "paper-state-without-subgoals"):
         [model] = (out / "work").glob(f"model-{name}-*.json")
         config = json.loads((Path(json.loads(model.read_text())["path"]) / "config.json")
@@ -78,6 +82,29 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
         {k: v for k, v in before.items() if k not in timing}
     assert {p: p.stat().st_mtime_ns for p in work if p != lost} == \
         {p: s for p, s in stamps.items() if p != lost}
+
+
+def _cells(rates, steps):
+    return {str(n): {"with": {"success_rate": a, "mean_steps": sa},
+                     "paper_state_with": {"success_rate": b, "mean_steps": sb}}
+            for n, (a, b), (sa, sb) in zip((5, 6, 8), rates, steps)}
+
+
+def test_the_papers_state_becomes_the_default_only_if_it_does_at_least_as_well():
+    from sgdt.eval.reproduce import choose_observation
+
+    tie = _cells([(100, 100)] * 3, [(50, 49), (60, 61), (80, 80)])
+    unseen = {"5": {"with": {"success_rate": 100, "mean_steps": 52},
+                    "paper_state_with": {"success_rate": 100, "mean_steps": 52}}}
+    assert choose_observation(tie, unseen)["default"] == "paper_state"  # same success, steps
+    slower = _cells([(100, 100)] * 3, [(50, 51), (60, 61), (80, 80)])
+    choice = choose_observation(slower, unseen)
+    assert choice["default"] == "ours" and not choice["paper_state_short"]
+    assert choice["mean_steps"] == {"ours": 60.5, "paper_state": 61.0}
+    unseen["5"]["paper_state_with"]["success_rate"] = 99
+    choice = choose_observation(tie, unseen)
+    assert choice["default"] == "ours"
+    assert choice["paper_state_short"] == ["5 items, 3 unseen foods: 99 % against 100 %"]
 
 
 @pytest.mark.parametrize("args,message", [

@@ -282,7 +282,34 @@ def table2(r: Runner) -> dict:
         ours[str(n)] = {column: r.do(r.evaluate(ck["path"], "sandwich", n,
                                                 label=Path(ck["path"]).name))
                         for column, ck in models.items()}
-    return {"paper": PAPER["table2"], "ours": ours}
+    # objects the model has never seen (three of the recipe's foods swapped for unseen ones):
+    # the case where the two observations could part, for choosing the default
+    unseen = {}
+    for n in (5, 6):
+        unseen[str(n)] = {
+            "with": r.do(r.evaluate(default["path"], "sandwich", n, change=3, unseen=True,
+                                    label="default")),
+            "paper_state_with": r.do(r.evaluate(
+                models["paper_state_with"]["path"], "sandwich", n, change=3, unseen=True,
+                label=Path(models["paper_state_with"]["path"]).name))}
+    return {"paper": PAPER["table2"], "ours": ours, "unseen_3": unseen,
+            "observation": choose_observation(ours, unseen)}
+
+
+def choose_observation(table: dict, unseen: dict) -> dict:
+    """Whether the paper's state does at least as well as ours with goal tokens: physical
+    success as high in every cell (Table 2's and the unseen foods'), and no more steps on
+    average over them. If it does, it should become the default; if not, ours stays."""
+    cells = [(f"{n} items", row) for n, row in table.items()] + \
+        [(f"{n} items, 3 unseen foods", row) for n, row in unseen.items()]
+    short = [f"{name}: {row['paper_state_with']['success_rate']:.0f} % against "
+             f"{row['with']['success_rate']:.0f} %" for name, row in cells
+             if row["paper_state_with"]["success_rate"] < row["with"]["success_rate"]]
+    steps = {k: sum(row[k]["mean_steps"] for _, row in cells) / len(cells)
+             for k in ("with", "paper_state_with")}
+    as_well = not short and steps["paper_state_with"] <= steps["with"]
+    return {"default": "paper_state" if as_well else "ours", "paper_state_short": short,
+            "mean_steps": {"ours": steps["with"], "paper_state": steps["paper_state_with"]}}
 
 
 def zero_shot(r: Runner) -> dict:
@@ -402,7 +429,7 @@ def plan_jobs(profile: str, only: Optional[list[str]] = None) -> float:
     if "table2" in studies:
         collect += 3 * p.collect
         train += 3 * p.steps
-        evals += 12 * p.episodes
+        evals += 16 * p.episodes
     if "zero_shot" in studies:
         train += p.steps
         evals += p.episodes
@@ -502,6 +529,25 @@ def _cell(result: dict) -> str:
             f"(paper's metric {result['subgoal_rate']:.1f} %)")
 
 
+def _observation_lines(table2: dict) -> list[str]:
+    unseen, choice = table2["unseen_3"], table2["observation"]
+    cells = "; ".join(f"{n} items, ours {_cell(row['with'])}, the paper's state "
+                      f"{_cell(row['paper_state_with'])}" for n, row in unseen.items())
+    steps = choice["mean_steps"]
+    if choice["default"] == "ours":
+        verdict = ("Our observation stays the default: the paper's state does not do at least "
+                   "as well with goal tokens (" + ("; ".join(choice["paper_state_short"])
+                                                  or "no cell lower in success") +
+                   f"; {steps['paper_state']:.1f} steps on average over these cells against "
+                   f"ours {steps['ours']:.1f}).")
+    else:
+        verdict = ("The paper's state does at least as well with goal tokens in every cell "
+                   f"({steps['paper_state']:.1f} steps on average against ours "
+                   f"{steps['ours']:.1f}): it should become the default.")
+    return [f"With three of the recipe's foods swapped for foods no training episode contains "
+            f"(goal tokens on): {cells}. {verdict}", ""]
+
+
 def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
     p = report["profile"]
     lines = ["# The paper's studies, reproduced", "",
@@ -541,6 +587,8 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                              f"{paper['with']:.2f} % / {paper['without']:.2f} % | "
                              f"{row[w]['mean_steps']:.1f} / {paper['length']} |")
         lines.append("")
+        if "observation" in report["table2"]:
+            lines += _observation_lines(report["table2"])
     if "zero_shot" in report:
         z = report["zero_shot"]["ours"]
         lines += ["## Zero-shot: trained on 5 and 6 items, evaluated on 8", "",
