@@ -2,13 +2,16 @@
 
 Geometry from RoCoBench (shared/roco-facts.md), metres. Each scene owns its own
 BulletClient (several can run in one process), headless by default. The arms are moved
-kinematically (IK, then joint positions interpolated over the physics substeps) and never
-push anything: their collision filters are off. What their links overlap (the other arm,
-a fixture, an item they do not hold) is detected every physics substep and recorded in
+kinematically (IK, then joint positions interpolated over the physics substeps): nothing
+can push them, but their links are Bullet collision objects, so an arm that runs into an
+item pushes it. What their links overlap (the other arm, a fixture, an item they do not
+hold) is read from Bullet's own contacts every physics substep and recorded in
 ``Scene.contacts``; the constraint checker's collision rule keeps it from happening (RoCo
-plans collision-free motions with RRT). Items collide with the table, the board, the bin
-and each other, and rest physically where they are released. A grasp is a JOINT_FIXED
-constraint between the tool and the item.
+plans collision-free motions with RRT). The hand's contact with the item it picks, holds or
+is leaving is the grasp, not a collision: those pairs are filtered out of Bullet's collision
+detection while it lasts. Items collide with the table, the board, the bin and each other,
+and rest physically where they are released. A grasp is a JOINT_FIXED constraint between
+the tool and the item.
 """
 
 from __future__ import annotations
@@ -72,15 +75,6 @@ ARMS = {
                 ((-1.0, 1.0), (-0.2, 1.2), (0.155, 1.0))),
     ),
 }
-
-
-def _bounding_radius(shape: tuple) -> float:
-    """Radius of a sphere about an item's centre that holds it."""
-    if shape[0] == "sphere":
-        return float(shape[1])
-    if shape[0] == "cylinder":
-        return float(math.hypot(shape[1], shape[2]))
-    return float(np.linalg.norm(shape))
 
 
 def half_height(name: str) -> float:
@@ -191,9 +185,8 @@ class Arm:
 
 
 # PyBullet functions called every substep, bound once per client (see Scene.__init__)
-BOUND = ("stepSimulation", "getClosestPoints", "resetJointStatesMultiDof", "getLinkState",
-         "getLinkStates", "getBasePositionAndOrientation", "getBaseVelocity",
-         "getMatrixFromQuaternion")
+BOUND = ("stepSimulation", "getContactPoints", "getClosestPoints", "resetJointStatesMultiDof",
+         "getLinkState", "getBasePositionAndOrientation")
 
 
 class Scene:
@@ -252,13 +245,13 @@ class Scene:
         self._link_names = {name: {j: c.getJointInfo(a.body, j)[12].decode()
                                    for j in range(c.getNumJoints(a.body))}
                             for name, a in self.arms.items()}
-        self._spheres = {name: self._link_spheres(a) for name, a in self.arms.items()}
-        self._item_radius = {n: _bounding_radius(SHAPES[n]) for n in self.bodies}
-        self._box_names = list(self.boxes)
-        self._box_centers = np.array([self.boxes[n][0] for n in self._box_names], float)
-        self._box_halves = np.array([self.boxes[n][1] for n in self._box_names], float)
-        self._chains = {name: self._chain(a, *self._spheres[name])
-                        for name, a in self.arms.items()}
+        self._links = {name: range(-1, c.getNumJoints(a.body)) for name, a in self.arms.items()}
+        # body id -> (kind of an arm's contact with it, its name)
+        self._other = {**{b: ("arm-item", n) for n, b in self.bodies.items()},
+                       **{b: ("arm-fixture", n) for n, b in self.statics.items()},
+                       **{a.body: ("arm-arm", n) for n, a in self.arms.items()}}
+        self._first_arm = next(iter(self.arms))  # an arm-arm contact is the first arm's
+        self._filtered: set[tuple[str, int, str]] = set()  # (arm, link, item) kept apart
 
     # -- building -------------------------------------------------------------------------
     def _box(self, name, center, half, rgb, static=False, yaw=0.0, mass=0.1):
@@ -321,8 +314,8 @@ class Scene:
             by_name[info[1].decode()] = j
             if info[12].decode() == TOOL_LINK:
                 tool = j
-            c.setCollisionFilterGroupMask(body, j, 0, 0)
-        c.setCollisionFilterGroupMask(body, -1, 0, 0)
+        # the links keep Bullet's default collision filter: they meet the items, the fixtures
+        # and the other arm (never their own arm: Bullet skips a multibody's self-collision)
         # kinematic: massless links follow the commanded joints exactly; neither gravity nor a
         # grasp's constraint (an item pressed into the bin, turned while held) can move them
         for j in range(-1, c.getNumJoints(body)):
@@ -367,9 +360,10 @@ class Scene:
         """Joint waypoints that carry ``arm``'s tool along the straight segment to ``target``.
 
         IK runs at ``pieces`` points of the segment, each warm-started from the previous
-        one, so every solution stays on the arm's current branch: the tool (and whatever
-        it holds) follows the segment instead of sweeping through joint space. On failure,
-        the waypoints stop at the last reachable point and ``ok`` is False.
+        one (extrapolated along the last piece's joint motion, which the evenly spaced points
+        make a close guess), so every solution stays on the arm's current branch: the tool
+        (and whatever it holds) follows the segment instead of sweeping through joint space.
+        On failure, the waypoints stop at the last reachable point and ``ok`` is False.
         """
         a = self.arms[arm]
         ik = ik_for(a.spec)
@@ -380,7 +374,12 @@ class Scene:
         q, out = a.q, []
         for j in range(1, self.pieces + 1):
             point = start + (goal - start) * (j / self.pieces)
-            q_next, ok, _ = ik.solve(point, q, restarts=0, iters=40)
+            ok = False
+            if out:
+                q_next, ok, _ = ik.solve(point, 2 * q - (out[-2] if len(out) > 1 else a.q),
+                                         restarts=0, iters=40)
+            if not ok:
+                q_next, ok, _ = ik.solve(point, q, restarts=0, iters=40)
             if not ok:  # slow to converge (the rail at its end): longer, from the same start
                 q_next, ok, _ = ik.solve(point, q, restarts=0, iters=150)
             if not ok:
@@ -397,236 +396,102 @@ class Scene:
             seq = [self.arms[name].q.copy(), *waypoints]
             seq += [seq[-1]] * (self.pieces + 1 - len(seq))
             paths[name] = seq
-        self._clear = {}  # clearances carry over between the pieces of one call only
+        self._keep_apart()  # the env has just said which item each hand may pick
+        w = (np.arange(1, per + 1) / per)[:, None]  # (per, 1)
+        reset = self.client.resetJointStatesMultiDof
         for piece in range(self.pieces):
-            watch = self._due(self._watch({name: (seq[piece], seq[piece + 1])
-                                           for name, seq in paths.items()}, per))
-            for k in range(1, per + 1):
-                w = k / per
-                for name, seq in paths.items():
-                    self._set_q(self.arms[name], (1 - w) * seq[piece] + w * seq[piece + 1])
-                self._substep(watch)
+            # each arm's joints at every substep of the piece: (per, nq), and as PyBullet's
+            # nested lists, made in one go
+            qs = []
+            for name, seq in paths.items():
+                q = (1 - w) * seq[piece] + w * seq[piece + 1]
+                qs.append((self.arms[name], q, q[:, :, None].tolist()))
+            for k in range(per):
+                for arm, q, rows in qs:
+                    reset(arm.body, arm.pb_joints, rows[k])
+                    arm.q = q[k]
+                self._substep()
 
     def settle(self, steps: int = 8) -> None:
         """Let the items move for ``steps`` substeps while the arms hold still."""
-        per = self.substeps // self.pieces
-        self._clear = {}
-        for start in range(0, steps, per):
-            n = min(per, steps - start)
-            watch = self._due(self._watch({}, n))
-            for _ in range(n):
-                self._substep(watch)
+        self._keep_apart()
+        for _ in range(steps):
+            self._substep()
 
-    # -- watching contacts ----------------------------------------------------------------
-    # The exact query (PyBullet's closest points, every substep) is cheap; deciding in Python
-    # which pairs to ask about is not. So once per piece (Scene.substeps // Scene.pieces
-    # substeps) a conservative prefilter picks the pairs that could overlap at any substep of
-    # it, from bounding spheres grown by how far each body can move meanwhile; only those
-    # pairs are queried, at every substep.
-    # Assumed: an unheld item at rest gains at most ITEM_MIN_SPEED within a piece (25 ms)
-    # unless an item in a hand pushes it (then it moves no farther than that item does).
-    prefilter = True  # False: query every pair at every substep (the reference it must match)
-    ITEM_MIN_SPEED = 0.5  # m/s
-
-    def _link_spheres(self, arm: Arm) -> tuple[list[int], np.ndarray]:
-        """(links with a collision shape, the radius about each link's frame that holds it)."""
-        c = self.client
-        links = [j for j in range(c.getNumJoints(arm.body)) if c.getCollisionShapeData(arm.body, j)]
-        radii = []
-        for j in links:
-            lo, hi = (np.array(v) for v in c.getAABB(arm.body, j))
-            origin = np.array(c.getLinkState(arm.body, j, computeForwardKinematics=True)[4])
-            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                                for z in (lo[2], hi[2])])
-            radii.append(float(np.linalg.norm(corners - origin, axis=1).max()))
-        return links, np.array(radii)
-
-    def _chain(self, arm: Arm, links: list[int], radii: np.ndarray) -> tuple[float, np.ndarray]:
-        """(a bound, at least 1 m, on how far any point of the collision shapes ``links``
-        (bounding ``radii`` about their frames) lies from the axis of a revolute joint that
-        moves it; which revolute joints (columns in q order) turn each link, (L, J) of 0/1)."""
-        c = self.client
-        n = c.getNumJoints(arm.body)
-        frame = {j: np.array(c.getLinkState(arm.body, j, computeForwardKinematics=True)[4])
-                 for j in range(n)}
-        parent = {j: c.getJointInfo(arm.body, j)[16] for j in range(n)}
-        # prismatic joints (the rail at the root; the fingers, which never move) turn nothing
-        column = {joint: i for i, joint in enumerate(arm.pb_joints)
-                  if c.getJointInfo(arm.body, joint)[2] != self.p.JOINT_PRISMATIC}
-        moved_by = np.zeros((len(links), len(arm.pb_joints)))
-        reach = 1.0
-        for row, (link, radius) in enumerate(zip(links, radii)):
-            # a link's frame sits at a fixed distance from its parent's across a revolute or
-            # fixed joint (the URDF's joint origin), so the sum of those distances from a
-            # joint's frame down to the link bounds how far any of its points lies from that
-            # joint's axis, whatever the configuration
-            path, k = float(radius), link
-            while k != -1:
-                if k in column:
-                    moved_by[row, column[k]] = 1.0
-                    reach = max(reach, path)
-                if parent[k] != -1:
-                    path += float(np.linalg.norm(frame[k] - frame[parent[k]]))
-                k = parent[k]
-        return reach, moved_by
-
-    def _swept(self, name: str, move: tuple[np.ndarray, np.ndarray] | None) -> dict:
-        """How ``name``'s links can move while its joints go linearly from ``move[0]`` to
-        ``move[1]``: bounding spheres that hold them throughout (``at`` (L, 3), ``radii``
-        (L,)), the tool frame's ends (``tool`` (2, 3)), ``bend`` (how far a frame can stray
-        from the chord between its ends), ``turn`` (a bound on any link's rotation, rad) and
-        ``motion`` (how far any point of a link can move).
-
-        A frame's path strays from its chord by at most max|p''| / 8, and |p''| <=
-        (sum |dq|)^2 * reach (see :meth:`_chain`); a link turns by at most the sum of its
-        revolute joints' |dq|."""
-        c, arm = self.client, self.arms[name]
-        links, radii = self._spheres[name]
-        watched = [*links, arm.tool]
-        start = np.array([s[4] for s in c.getLinkStates(arm.body, watched,
-                                                        computeForwardKinematics=True)])
-        if move is None or not np.any(move[1] != move[0]):
-            return {"at": start[:-1], "radii": radii + 0.005, "tool": start[[-1, -1]],
-                    "bend": 0.0, "turn": 0.0, "motion": 0.0}
-        self._set_q(arm, move[1])
-        end = np.array([s[4] for s in c.getLinkStates(arm.body, watched,
-                                                      computeForwardKinematics=True)])
-        self._set_q(arm, move[0])
-        reach, moved_by = self._chains[name]
-        dq = np.abs(move[1] - move[0])
-        bend = float(dq.sum()) ** 2 * reach / 8
-        turn = float((moved_by @ dq).max())
-        chord = np.linalg.norm(end - start, axis=1)[:-1]
-        return {"at": (start[:-1] + end[:-1]) / 2, "radii": radii + chord / 2 + bend + 0.005,
-                "tool": np.stack([start[-1], end[-1]]), "bend": bend, "turn": turn,
-                "motion": float((chord + bend + radii * (moved_by @ dq)).max())}
-
-    def _watch(self, moves: dict[str, tuple[np.ndarray, np.ndarray]], substeps: int
-               ) -> list[tuple]:
-        """The pairs (kind, arm, other, body, motion) that could overlap during the next
-        ``substeps`` substeps, while each arm in ``moves`` goes linearly from one joint
-        configuration to another (the others stay where they are); ``motion`` bounds how
-        much closer the pair can get meanwhile."""
-        c = self.client
-        names = list(self.arms)
-        pairs = []
-        if not self.prefilter:
-            for i, name in enumerate(names):
-                held = self.holding(name)
-                pairs += [("arm-arm", name, n, self.arms[n].body, np.inf) for n in names[i + 1:]]
-                pairs += [("arm-fixture", name, n, b, np.inf) for n, b in self.statics.items()]
-                pairs += [("arm-item", name, n, b, np.inf) for n, b in self.bodies.items()
-                          if n != held]
-            return pairs
-        horizon = substeps / 240.0
-        swept = {name: self._swept(name, moves.get(name)) for name in names}
-        holder = {grasp[0]: (arm, grasp[2]) for arm, grasp in self.grasps.items()}
-        item_names = list(self.bodies)
-        item_at = np.empty((len(item_names), 3))
-        item_r = np.empty(len(item_names))
-        item_move = np.zeros(len(item_names))
-        for k, item in enumerate(item_names):
-            if item in holder:
-                # the grasp keeps it within |offset| + r of its holder's tool frame (1 cm more
-                # for the constraint's lag), but it may turn about that point (squared before
-                # release): any of its points may cross that sphere within a piece
-                arm, offset = holder[item]
-                s = swept[arm]
-                reach = float(np.linalg.norm(offset)) + self._item_radius[item] + 0.01
-                chord = float(np.linalg.norm(s["tool"][1] - s["tool"][0]))
-                item_at[k] = s["tool"].mean(0)
-                item_r[k] = reach + chord / 2 + s["bend"]
-                item_move[k] = chord + s["bend"] + 2 * reach
-        # an unheld item falls, turns, or is pushed by an item in a hand (arms pass through)
-        pushed = float(item_move.max(initial=0.0))
-        for k, item in enumerate(item_names):
-            if item in holder:
-                continue
-            body, radius = self.bodies[item], self._item_radius[item]
-            item_at[k] = c.getBasePositionAndOrientation(body)[0]
-            v, w = c.getBaseVelocity(body)
-            speed = float(np.linalg.norm(v)) + float(np.linalg.norm(w)) * radius
-            item_move[k] = max(speed, self.ITEM_MIN_SPEED) * horizon + pushed \
-                + 4.9 * horizon ** 2
-            item_r[k] = radius + item_move[k]
-        for i, name in enumerate(names):
-            s = swept[name]
-            at, r = s["at"], s["radii"]
-            for other in names[i + 1:]:
-                o = swept[other]
-                d2 = ((at[:, None] - o["at"][None]) ** 2).sum(-1)
-                if (d2 <= (r[:, None] + o["radii"][None]) ** 2).any():
-                    pairs.append(("arm-arm", name, other, self.arms[other].body,
-                                  s["motion"] + o["motion"]))
-            gap = np.maximum(np.abs(at[:, None] - self._box_centers[None])
-                             - self._box_halves[None], 0.0)  # (links, fixtures, 3)
-            for f in np.flatnonzero(((gap ** 2).sum(-1) <= r[:, None] ** 2).any(0)):
-                fixture = self._box_names[f]
-                pairs.append(("arm-fixture", name, fixture, self.statics[fixture], s["motion"]))
-            d2 = ((at[:, None] - item_at[None]) ** 2).sum(-1)  # (links, items)
+    # -- contacts -------------------------------------------------------------------------
+    def _kept_apart(self) -> set[tuple[str, int, str]]:
+        """The (arm, link, item) pairs that are not collisions: the whole arm and the item it
+        holds, its hand and the item it picks, its hand and the item it is leaving."""
+        out = set()
+        for name in self.arms:
             held = self.holding(name)
-            for k in np.flatnonzero((d2 <= (r[:, None] + item_r[None]) ** 2).any(0)):
-                if item_names[k] != held:
-                    pairs.append(("arm-item", name, item_names[k], self.bodies[item_names[k]],
-                                  s["motion"] + item_move[k]))
-        return pairs
+            if held:
+                out |= {(name, j, held) for j in self._links[name]}
+            for item in (self.picking.get(name), self.released.get(name, (None,))[0]):
+                if item is not None and item != held:
+                    out |= {(name, j, item) for j in self._hand_links[name]}
+        return out
 
-    def _due(self, watch: list[tuple]) -> list[tuple]:
-        """Of the ``watch`` pairs, those to query at every substep of the coming piece: a
-        pair whose last queried distance exceeds how much closer it can get is skipped (its
-        known clearance shrinks by that much instead)."""
-        due, clear = [], {}
-        for pair in watch:
-            key, motion = pair[:3], pair[4]
-            left = self._clear.get(key, -1.0) - motion
-            if left > CONTACT_DEPTH:
-                clear[key] = left
-            else:
-                due.append(pair)
-        self._clear = clear
-        return due
-
-    def _substep(self, watch: list[tuple] | None = None) -> None:
-        """One physics step, then what the arms overlap (of the ``watch`` pairs, by default
-        all that could), recorded in ``self.contacts``; each queried pair's distance is kept
-        in ``self._clear``."""
+    def _keep_apart(self) -> None:
+        """Keep Bullet's collision detection (and so its contact forces) off the pairs of
+        :meth:`_kept_apart`, and on again for the pairs that no longer are."""
+        want = self._kept_apart()
+        if want == self._filtered:
+            return
         c = self.client
-        if watch is None:
-            self._clear = {}
-            watch = self._watch({}, 1)
+        # in a fixed order: the order of Bullet's pair updates reaches its solver, and a set's
+        # order changes from process to process with the strings' hashes
+        for name, link, item in sorted(want - self._filtered):
+            c.setCollisionFilterPair(self.arms[name].body, self.bodies[item], link, -1, 0)
+        for name, link, item in sorted(self._filtered - want):
+            c.setCollisionFilterPair(self.arms[name].body, self.bodies[item], link, -1, 1)
+        self._filtered = want
+
+    def _substep(self) -> None:
+        """One physics step, then what the arms overlap, recorded in ``self.contacts``.
+
+        Bullet's contacts say which bodies each arm is near (its manifolds hold every pair
+        within its contact threshold, overlapping or not, as the step began); those pairs
+        are then asked for their closest points. A pair that closes in faster than that
+        threshold (a few millimetres) within one step, such as an item an arm has flung, is
+        seen one substep late. The manifolds' own depths are not used: a point kept from an
+        earlier step is re-measured along its old normal, which overstates a sliding overlap
+        several times over."""
+        c = self.client
         c.stepSimulation()
-        drift = {}
+        for name, arm in self.arms.items():
+            for body in {point[2] for point in c.getContactPoints(bodyA=arm.body)}:
+                kind, other = self._other[body]
+                if kind == "arm-arm" and name != self._first_arm:
+                    continue  # the same pair, seen from the other arm
+                for point in c.getClosestPoints(arm.body, body, 0.0):
+                    if -point[8] <= CONTACT_DEPTH or (name, point[3], other) in self._filtered:
+                        continue  # touching, or the grasp (closest points ignore filters)
+                    self.contacts.add(kind, name, self._link_names[name].get(point[3], "base"),
+                                      other, -point[8])
+        if self.released:
+            self._leave()
+        self.contacts.end_substep()
+
+    def _leave(self) -> None:
+        """End a hand's leave of the item it let go of once it strays (see :func:`leaving`)
+        or is clear of it; from then on, touching that item again is a collision."""
+        c, changed = self.client, False
         for name, (item, at) in list(self.released.items()):
             arm = self.arms[name]
-            drift[name] = np.array(c.getLinkState(arm.body, arm.tool)[4]) - at
-            if not leaving(drift[name]):
-                del self.released[name]  # the hand has left it: touching it again is a collision
-        touching = set()  # arms whose hand overlaps the item it is leaving
-        for kind, name, other, body, motion in watch:
-            if kind == "arm-item" and other == self.holding(name):
-                continue  # grasped since the watch list was made
-            exempt = other == self.picking.get(name) or \
-                other == self.released.get(name, (None,))[0]
-            # ask a little beyond contact, so that a clear pair can be skipped for a while
-            reach = min(2 * motion + 0.01, 0.1)
-            nearest = reach
-            for point in c.getClosestPoints(self.arms[name].body, body, reach):
-                nearest = min(nearest, point[8])
-                if -point[8] <= CONTACT_DEPTH:
+            drift = np.array(c.getLinkState(arm.body, arm.tool)[4]) - at
+            if leaving(drift):
+                if float(np.linalg.norm(drift)) <= RELEASE_CLEARANCE:
                     continue
-                link = point[3]
-                if exempt and link in self._hand_links[name]:
-                    if other != self.picking.get(name):
-                        touching.add(name)
-                    continue  # the hand on the item it picks, or on the one it has put down
-                self.contacts.add(kind, name, self._link_names[name].get(link, "base"),
-                                  other, -point[8])
-            self._clear[(kind, name, other)] = nearest
-        for name in drift:  # once clear of it, touching the item again is a collision
-            if name in self.released and name not in touching and \
-                    float(np.linalg.norm(drift[name])) > RELEASE_CLEARANCE:
-                del self.released[name]
-        self.contacts.end_substep()
+                # the hand's pair is kept out of Bullet while it leaves: asked directly
+                touching = any(-p[8] > CONTACT_DEPTH and p[3] in self._hand_links[name]
+                               for p in c.getClosestPoints(arm.body, self.bodies[item], 0.0))
+                if touching:
+                    continue
+            del self.released[name]
+            changed = True
+        if changed:
+            self._keep_apart()
 
     def attach(self, arm: str, item: str) -> None:
         """Grasp: a fixed constraint from the tool to ``item`` at their current relative pose."""
