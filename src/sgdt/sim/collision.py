@@ -56,8 +56,9 @@ class _ArmGeometry:
         placed = self._recent.get(key)
         if placed is None:
             self.pin.updateGeometryPlacements(self.model, self.data, self.geom, self.gdata, q)
-            rots = self.R @ np.array([m.rotation for m in self.gdata.oMg])  # (G, 3, 3)
-            pos = np.array([m.translation for m in self.gdata.oMg]) @ self.R.T + self.p0
+            frames = np.array([m.homogeneous for m in self.gdata.oMg])  # (G, 4, 4)
+            rots = self.R @ frames[:, :3, :3]  # (G, 3, 3)
+            pos = frames[:, :3, 3] @ self.R.T + self.p0
             placed = _Placed(rots, pos, (rots @ self.centers[:, :, None])[:, :, 0] + pos)
             if len(self._recent) > 8:
                 self._recent.pop(next(iter(self._recent)))
@@ -109,7 +110,7 @@ class CollisionWorld:
               margin: float = 0.0) -> list[Hit]:
         """Pairs within ``margin`` (m) at the joint configurations ``configs`` (arm -> q).
 
-        ``items``: name -> (coal shape, bounding radius, position, 3x3 rotation);
+        ``items``: name -> (coal shape, bounding radius, position, quaternion x y z w);
         ``skip``: arm -> items it is not checked against at all (the one it holds);
         ``hand``: arm -> items its hand may touch (the one it picks, or is leaving).
         """
@@ -172,8 +173,8 @@ class CollisionWorld:
                 allowed = hand.get(name, set())
                 for j in np.flatnonzero(close.any(0)):
                     item = names_i[j]
-                    shape, _, pos, rot = items[item]
-                    tf = coal.Transform3s(rot, pos)
+                    shape, _, pos, quat = items[item]
+                    tf = coal.Transform3s(_rotation(quat), pos)
                     for g in np.flatnonzero(close[:, j]):
                         if item in allowed and arm.links[g] in HAND_LINKS:
                             continue
@@ -183,6 +184,14 @@ class CollisionWorld:
             if hits:
                 return w, hits
         return None, []
+
+
+def _rotation(quat) -> np.ndarray:
+    """The 3x3 rotation of a unit quaternion (x, y, z, w), as PyBullet gives it."""
+    x, y, z, w = quat
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 HAND_LINKS = {"sgdt_tool", "panda_hand", "panda_leftfinger", "panda_rightfinger",

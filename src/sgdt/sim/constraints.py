@@ -105,6 +105,11 @@ def load_rules(task: str, path: str | Path | None = None, robots: tuple[str, ...
                  values["collision_lift"])
 
 
+def close(a: np.ndarray, b: np.ndarray) -> bool:
+    """``np.allclose(a, b)`` for finite arrays, without its overhead (several per step)."""
+    return bool((np.abs(a - b) <= 1e-8 + 1e-5 * np.abs(b)).all())
+
+
 IKCheck = Callable[[int, np.ndarray], bool]
 # targets (2, 3) -> what the arms' joint waypoints towards them would hit: (kind, arm index,
 # link, other) for each pair closer than the margin
@@ -140,7 +145,7 @@ class ConstraintChecker:
         for i, robot in enumerate(self.robots):
             box = r.workspace[robot]
             clipped = np.clip(target[i], box[:, 0], box[:, 1])
-            if not np.allclose(clipped, target[i]):
+            if not close(clipped, target[i]):
                 changes.append(f"workspace: {robot} target projected into its box")
                 target[i] = clipped
             if target[i, 2] < r.min_height:
@@ -192,7 +197,7 @@ class ConstraintChecker:
                 target[yielder], held[yielder] = current[yielder], True
                 changes.append(f"collision: {robot}'s {link} would hit {other}; "
                                f"{self.robots[yielder]} holds its position")
-            elif not np.allclose(target[i], current[i] + lift):
+            elif not close(target[i], current[i] + lift):
                 target[i] = current[i] + lift
                 changes.append(f"collision: {robot}'s {link} would hit {other}; its tool "
                                f"lifts {self.rules.collision_lift:g} m")

@@ -19,6 +19,7 @@ from gymnasium import spaces
 from sgdt.sim.encoder import (ACTION_DIM, OBS_DIMS, arm_names, distance, encode_plan,
                           numeric_state, paper_state, rest_poses)
 from sgdt.errors import InputError
+from sgdt.sim.constraints import close
 from sgdt.symbolic.problems import TaskSpec, canonical_plan, generate, spec_from_pddl
 
 PAPER_THRESHOLD = 0.1
@@ -174,7 +175,7 @@ class CollabEnv(gym.Env):
         paths = []
         for i, robot in enumerate(self.robots):
             cached = self._joint_targets.get(i)
-            if i in self._joints and cached is not None and np.allclose(cached, target[i]):
+            if i in self._joints and cached is not None and close(cached, target[i]):
                 paths.append(self._joints[i])
                 continue
             path, ok = scene.solve(robot, target[i])
@@ -184,8 +185,7 @@ class CollabEnv(gym.Env):
         items = {}
         for name, (shape, radius) in scene._coal_items.items():
             pos, orn = c.getBasePositionAndOrientation(scene.bodies[name])
-            rot = np.array(c.getMatrixFromQuaternion(orn)).reshape(3, 3)
-            items[name] = (shape, radius, np.array(pos), rot)
+            items[name] = (shape, radius, np.array(pos), orn)
         sg = self.subgoal
         skip = {r: {scene.holding(r)} for r in self.robots}
         # as the scene judges it: the hand may touch the item it picks, and the one it has just
@@ -219,7 +219,7 @@ class CollabEnv(gym.Env):
         joints = {}
         for i, robot in enumerate(self.robots):
             path, aim = self._joints.get(i), self._joint_targets.get(i)
-            if path is None or aim is None or not np.allclose(aim, safe[3 * i:3 * i + 3]):
+            if path is None or aim is None or not close(aim, safe[3 * i:3 * i + 3]):
                 # IK rule off, or a rule changed the target after it: solve what is left
                 path, _ = self.scene.solve(robot, safe[3 * i:3 * i + 3])
             joints[robot] = path

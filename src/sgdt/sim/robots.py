@@ -163,6 +163,7 @@ class IK:
         self.R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
         self.p0 = np.array(arm.base, float)
         self.seed = seed
+        self._damping = 1e-4 * np.eye(6)
         self.q_home = self._home()
 
     def _home(self) -> np.ndarray:
@@ -182,24 +183,28 @@ class IK:
                 best, clearance = q0, self.elbow_clearance(q0)
         return best
 
-    def _ur_points(self, q: np.ndarray) -> tuple:
+    def _ur_points(self, q: np.ndarray, posed: bool = False) -> tuple:
         """(shoulder, elbow, wrist 1 centre, wrist 3 centre, wrist lead) of a UR arm in the
         rail frame (whose z is the world's); the lead (m) is how far wrist 2 sits beyond
-        wrist 1, horizontally, in the direction from the shoulder to the tool."""
-        self.pin.forwardKinematics(self.model, self.data, q)
-        s, e, w1, w2, w3 = (self.data.oMi[self.model.getJointId(j)].translation.copy()
-                            for j in ("shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3"))
+        wrist 1, horizontally, in the direction from the shoulder to the tool. ``posed``:
+        the forward kinematics of ``q`` has just run."""
+        if not posed:
+            self.pin.forwardKinematics(self.model, self.data, q)
+        if not hasattr(self, "_ur_joints"):
+            self._ur_joints = [self.model.getJointId(j) for j in
+                               ("shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")]
+        s, e, w1, w2, w3 = (self.data.oMi[j].translation for j in self._ur_joints)
         out = (w3 - s) * np.array([1.0, 1.0, 0.0])
         lead = float((w2 - w1) @ out / (np.linalg.norm(out) + 1e-9))
         return s, e, w1, w3, lead
 
-    def elbow_clearance(self, q: np.ndarray) -> float:
+    def elbow_clearance(self, q: np.ndarray, posed: bool = False) -> float:
         """How far (m) the elbow stands above the straight line from the shoulder to the
         wrist: positive on the elbow-up branch, which keeps a UR arm's links above the table
         its base is level with; +inf for arms without such an elbow (Panda, iiwa)."""
         if self.arm.kind not in ELBOW_JOINTS:
             return math.inf
-        s, e, w, _, _ = self._ur_points(q)
+        s, e, w, _, _ = self._ur_points(q, posed)
         d = w - s
         t = min(1.0, max(0.0, float((e - s) @ d / (d @ d))))
         return float((e - (s + t * d))[2])
@@ -219,43 +224,48 @@ class IK:
         if q0 is not None:
             starts.append(self.q_home)  # a warm start that fails: from the rest pose next
         best = (starts[0], math.inf)
-        # restarts drawn afresh per call: a solve does not depend on the solves before it
-        rng = np.random.default_rng(self.seed)
+        rng = None
         for attempt in range(restarts + 1):
             if attempt >= len(starts):
+                # restarts drawn afresh per call: a solve does not depend on the solves before
+                rng = rng or np.random.default_rng(self.seed)
                 starts.append(rng.uniform(self.lo, self.hi))
-            q = np.clip(np.array(starts[attempt], float), self.lo, self.hi)
+            q = np.minimum(np.maximum(np.array(starts[attempt], float), self.lo), self.hi)
+            A, e = np.empty((6, self.model.nq)), np.empty(6)
+            # secondary task in the null space: keep the carriage under the target
+            carriage = min(max(target[0], self.lo[0]), self.hi[0])
             for _ in range(iters):
-                pin.computeJointJacobians(self.model, self.data, q)
+                # the pose alone first: most solves from a warm start end at the first or
+                # second check, and the Jacobian costs more than the pose
+                pin.forwardKinematics(self.model, self.data, q)
                 pin.updateFramePlacement(self.model, self.data, self.fid)
                 placement = self.data.oMf[self.fid]
                 ep = placement.translation - target
                 z = placement.rotation[:, 2]
                 ez = z - down
-                err = float(np.linalg.norm(ep))
-                if err < tol and np.linalg.norm(ez) < 0.05:
-                    if self.elbow_clearance(q) >= ELBOW_MARGIN:
+                err = math.sqrt(ep @ ep)
+                if err < tol and ez @ ez < 0.05 ** 2:
+                    if self.elbow_clearance(q, posed=True) >= ELBOW_MARGIN:
                         return q, True, err
                     break  # reached on the elbow-down branch: the next start
+                pin.computeJointJacobians(self.model, self.data, q)
                 J = pin.getFrameJacobian(self.model, self.data, self.fid,
                                          pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-                Jz = -_skew(z) @ J[3:]
-                A = np.vstack([J[:3], 0.3 * Jz]) * self.active
-                e = np.concatenate([ep, 0.3 * ez])
-                pinv = A.T @ np.linalg.inv(A @ A.T + 1e-4 * np.eye(6))
-                # secondary task in the null space: keep the carriage under the target, the
-                # natural posture, far from the rail's ends
-                z = np.zeros(self.model.nq)
-                z[0] = 0.5 * (q[0] - np.clip(target[0], self.lo[0], self.hi[0]))
-                dq = pinv @ e + (np.eye(self.model.nq) - pinv @ A) @ z
-                q = np.clip(q - dq, self.lo, self.hi)
+                w = J[3:]  # how the tool's z axis turns: d z = w x z, rows of -skew(z) w
+                A[:3] = J[:3]
+                A[3] = 0.3 * (w[1] * z[2] - w[2] * z[1])
+                A[4] = 0.3 * (w[2] * z[0] - w[0] * z[2])
+                A[5] = 0.3 * (w[0] * z[1] - w[1] * z[0])
+                A *= self.active
+                e[:3], e[3:] = ep, 0.3 * ez
+                null = np.zeros(self.model.nq)
+                null[0] = 0.5 * (q[0] - carriage)
+                # dq = P e + (I - P A) z with P = A^T (A A^T + D)^-1, as one 6x6 solve
+                dq = null + A.T @ np.linalg.solve(A @ A.T + self._damping, e - A @ null)
+                q = np.minimum(np.maximum(q - dq, self.lo), self.hi)
             if err < best[1]:
                 best = (q, err)
         return best[0], False, best[1]
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 _PER_THREAD = threading.local()

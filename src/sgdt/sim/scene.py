@@ -354,7 +354,7 @@ class Scene:
             len(self.client.getClosestPoints(ia, ib, 0.002)) > 0
 
     # -- acting ---------------------------------------------------------------------------
-    pieces = 4  # Cartesian sub-waypoints per control step
+    pieces = 2  # Cartesian sub-waypoints per control step
 
     def solve(self, arm: str, target) -> tuple[list[np.ndarray], bool]:
         """Joint waypoints that carry ``arm``'s tool along the straight segment to ``target``.
