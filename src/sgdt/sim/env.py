@@ -66,7 +66,7 @@ class CollabEnv(gym.Env):
         self._joint_targets: dict[int, np.ndarray] = {}  # ... and the target they reach for
         self.checker = ConstraintChecker(self.rules, self.robots, self._ik_check,
                                          self._collision_check)
-        self._world = None  # the coal collision model, built at the first check
+        self._world = None  # the coal collision model, built at the first reset that needs it
         self.observation_space = spaces.Box(-2.0, 2.0, (OBS_DIMS[obs],), np.float32)
         self.action_space = spaces.Box(np.tile(LOW, 2), np.tile(HIGH, 2), (ACTION_DIM,),
                                        np.float32)
@@ -106,6 +106,8 @@ class CollabEnv(gym.Env):
             self.scene.close()
         self.scene = Scene(spec, gui=self.render_mode == "human",
                            seed=int(self.np_random.integers(2**31 - 1)))
+        if self.checker.rules.collision:
+            self._collision_shapes()  # set-up, not a cost of the first step
         self.k, self.t, self.flag = 0, 0, False
         self.min_d = [np.inf] * len(self.subgoals)
         self.completed_at: list[int] = []
@@ -156,22 +158,30 @@ class CollabEnv(gym.Env):
             self._joint_targets[i] = np.array(target, float)
         return ok
 
-    def _collision_check(self, target: np.ndarray) -> list[tuple]:
-        """What each arm's joint waypoints towards ``target`` (2, 3) would hit (see
-        :class:`sgdt.sim.collision.CollisionWorld`), as (kind, arm index, link, other)."""
+    def _collision_shapes(self):
+        """The scene, with the coal model of the arms and fixtures (once per env) and of its
+        items (once per scene) built."""
         from sgdt.sim.collision import CollisionWorld
-        from sgdt.sim.robots import ik_for
-        from sgdt.sim.scene import ARMS, SHAPES, leaving
+        from sgdt.sim.scene import ARMS, SHAPES
 
         scene = self.scene
         if self._world is None:
             self._world = CollisionWorld(ARMS[self.task], scene.boxes)
-        if getattr(scene, "_coal_items", None) is None:  # shapes once per scene
+        if getattr(scene, "_coal_items", None) is None:
             scene._coal_items = {}
             for name in scene.bodies:
                 shape = CollisionWorld.item_shape(SHAPES[name])
                 shape.computeLocalAABB()
                 scene._coal_items[name] = (shape, float(shape.aabb_radius))
+        return scene
+
+    def _collision_check(self, target: np.ndarray) -> list[tuple]:
+        """What each arm's joint waypoints towards ``target`` (2, 3) would hit (see
+        :class:`sgdt.sim.collision.CollisionWorld`), as (kind, arm index, link, other)."""
+        from sgdt.sim.robots import ik_for
+        from sgdt.sim.scene import leaving
+
+        scene = self._collision_shapes()
         paths = []
         for i, robot in enumerate(self.robots):
             cached = self._joint_targets.get(i)

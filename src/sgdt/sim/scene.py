@@ -250,6 +250,8 @@ class Scene:
         self._other = {**{b: ("arm-item", n) for n, b in self.bodies.items()},
                        **{b: ("arm-fixture", n) for n, b in self.statics.items()},
                        **{a.body: ("arm-arm", n) for n, a in self.arms.items()}}
+        self._moving = {n: [i for i, j in enumerate(ik_for(a.spec).joint_names)
+                            if not j.startswith("panda_finger")] for n, a in self.arms.items()}
         self._first_arm = next(iter(self.arms))  # an arm-arm contact is the first arm's
         self._filtered: set[tuple[str, int, str]] = set()  # (arm, link, item) kept apart
 
@@ -405,10 +407,12 @@ class Scene:
             qs = []
             for name, seq in paths.items():
                 q = (1 - w) * seq[piece] + w * seq[piece + 1]
-                qs.append((self.arms[name], q, q[:, :, None].tolist()))
+                arm = self.arms[name]
+                m = self._moving[name]
+                qs.append((arm, q, q[:, m, None].tolist(), [arm.pb_joints[i] for i in m]))
             for k in range(per):
-                for arm, q, rows in qs:
-                    reset(arm.body, arm.pb_joints, rows[k])
+                for arm, q, rows, joints in qs:
+                    reset(arm.body, joints, rows[k])
                     arm.q = q[k]
                 self._substep()
 
