@@ -173,8 +173,8 @@ class CollisionWorld:
                 allowed = hand.get(name, set())
                 for j in np.flatnonzero(close.any(0)):
                     item = names_i[j]
-                    shape, _, pos, quat = items[item]
-                    tf = coal.Transform3s(_rotation(quat), pos)
+                    shape, _, pos, (qx, qy, qz, qw) = items[item]
+                    tf = coal.Transform3s(coal.Quaternion(qw, qx, qy, qz), pos)
                     for g in np.flatnonzero(close[:, j]):
                         if item in allowed and arm.links[g] in HAND_LINKS:
                             continue
@@ -184,14 +184,6 @@ class CollisionWorld:
             if hits:
                 return w, hits
         return None, []
-
-
-def _rotation(quat) -> np.ndarray:
-    """The 3x3 rotation of a unit quaternion (x, y, z, w), as PyBullet gives it."""
-    x, y, z, w = quat
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 HAND_LINKS = {"sgdt_tool", "panda_hand", "panda_leftfinger", "panda_rightfinger",

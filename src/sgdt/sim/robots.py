@@ -164,6 +164,9 @@ class IK:
         self.p0 = np.array(arm.base, float)
         self.seed = seed
         self._damping = 1e-4 * np.eye(6)
+        if arm.kind in ELBOW_JOINTS:  # the joints of IK._ur_points
+            self._ur_joints = [self.model.getJointId(j) for j in
+                               ("shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")]
         self.q_home = self._home()
 
     def _home(self) -> np.ndarray:
@@ -190,9 +193,6 @@ class IK:
         the forward kinematics of ``q`` has just run."""
         if not posed:
             self.pin.forwardKinematics(self.model, self.data, q)
-        if not hasattr(self, "_ur_joints"):
-            self._ur_joints = [self.model.getJointId(j) for j in
-                               ("shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")]
         s, e, w1, w2, w3 = (self.data.oMi[j].translation for j in self._ur_joints)
         out = (w3 - s) * np.array([1.0, 1.0, 0.0])
         lead = float((w2 - w1) @ out / (np.linalg.norm(out) + 1e-9))

@@ -250,8 +250,12 @@ class Scene:
         self._other = {**{b: ("arm-item", n) for n, b in self.bodies.items()},
                        **{b: ("arm-fixture", n) for n, b in self.statics.items()},
                        **{a.body: ("arm-arm", n) for n, a in self.arms.items()}}
-        self._moving = {n: [i for i, j in enumerate(ik_for(a.spec).joint_names)
-                            if not j.startswith("panda_finger")] for n, a in self.arms.items()}
+        # the joints a motion moves (columns of q, their PyBullet indices): not the fingers
+        self._moving = {}
+        for n, a in self.arms.items():
+            columns = [i for i, j in enumerate(ik_for(a.spec).joint_names)
+                       if not j.startswith("panda_finger")]
+            self._moving[n] = (columns, [a.pb_joints[i] for i in columns])
         self._first_arm = next(iter(self.arms))  # an arm-arm contact is the first arm's
         self._filtered: set[tuple[str, int, str]] = set()  # (arm, link, item) kept apart
 
@@ -407,9 +411,8 @@ class Scene:
             qs = []
             for name, seq in paths.items():
                 q = (1 - w) * seq[piece] + w * seq[piece + 1]
-                arm = self.arms[name]
-                m = self._moving[name]
-                qs.append((arm, q, q[:, m, None].tolist(), [arm.pb_joints[i] for i in m]))
+                columns, joints = self._moving[name]
+                qs.append((self.arms[name], q, q[:, columns, None].tolist(), joints))
             for k in range(per):
                 for arm, q, rows, joints in qs:
                     reset(arm.body, joints, rows[k])
