@@ -10,6 +10,6 @@ OUT="${1:-checkpoints/grocery-pretrained}"
 DATA="${SGDT_RETRAIN_DATA:-runs/retrain-grocery-pretrained-data}"
 SGDT=.venv/bin/sgdt
 rm -rf "$DATA"
-$SGDT collect grocery --episodes 450 --seed 4000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --out "$DATA/grocery-450"
+$SGDT collect grocery --episodes 450 --seed 4000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --obs paper --out "$DATA/grocery-450"
 $SGDT train "$DATA/grocery-450" --out "$OUT" --steps 6000 --seed 0
 rm -f "$OUT/optimizer.safetensors"

@@ -13,7 +13,7 @@ STEPS="${3:-3000}"
 DATA="${SGDT_RETRAIN_DATA:-runs/retrain-grocery-data}/grocery-$EPISODES"
 SGDT=.venv/bin/sgdt
 rm -rf "$DATA"
-$SGDT collect grocery --episodes "$EPISODES" --seed 3000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --out "$DATA"
+$SGDT collect grocery --episodes "$EPISODES" --seed 3000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --obs paper --out "$DATA"
 $SGDT train "$DATA" --init checkpoints/default --out "$OUT" --steps "$STEPS" --lr 3e-4 --seed 0
 # the optimizer state only serves --resume; the shipped checkpoint does not carry it
 rm -f "$OUT/optimizer.safetensors"

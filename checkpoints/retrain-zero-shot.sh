@@ -10,7 +10,7 @@ OUT="${1:-checkpoints/zero-shot-5-6}"
 DATA="${SGDT_RETRAIN_DATA:-runs/retrain-zero-shot-data}"
 SGDT=.venv/bin/sgdt
 rm -rf "$DATA"
-$SGDT collect sandwich --items 5 --episodes 150 --seed 0 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --out "$DATA/sandwich-5"
-$SGDT collect sandwich --items 6 --episodes 150 --seed 1000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --out "$DATA/sandwich-6"
+$SGDT collect sandwich --items 5 --episodes 150 --seed 0 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --obs paper --out "$DATA/sandwich-5"
+$SGDT collect sandwich --items 6 --episodes 150 --seed 1000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --obs paper --out "$DATA/sandwich-6"
 $SGDT train "$DATA/sandwich-5" "$DATA/sandwich-6" --out "$OUT" --steps 6000 --seed 0
 rm -f "$OUT/optimizer.safetensors"

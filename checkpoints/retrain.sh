@@ -8,9 +8,9 @@ OUT="${1:-checkpoints/default}"
 DATA="${SGDT_RETRAIN_DATA:-runs/retrain-data}"
 SGDT=.venv/bin/sgdt
 rm -rf "$DATA"
-$SGDT collect sandwich --items 5 --episodes 150 --seed 0 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --out "$DATA/sandwich-5"
-$SGDT collect sandwich --items 6 --episodes 150 --seed 1000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --out "$DATA/sandwich-6"
-$SGDT collect sandwich --items 8 --episodes 150 --seed 2000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --out "$DATA/sandwich-8"
+$SGDT collect sandwich --items 5 --episodes 150 --seed 0 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --obs paper --out "$DATA/sandwich-5"
+$SGDT collect sandwich --items 6 --episodes 150 --seed 1000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --obs paper --out "$DATA/sandwich-6"
+$SGDT collect sandwich --items 8 --episodes 150 --seed 2000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --obs paper --out "$DATA/sandwich-8"
 $SGDT train "$DATA/sandwich-5" "$DATA/sandwich-6" "$DATA/sandwich-8" --out "$OUT" --steps 6000 --seed 0
 # the optimizer state only serves --resume; the shipped checkpoint does not carry it
 rm -f "$OUT/optimizer.safetensors"

@@ -25,24 +25,27 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
     assert first.returncode == 0, first.stderr[-2000:]
     report = json.loads((out / "report.json").read_text())
     for study in STUDIES:
-        assert set(report[study]) == ({"paper", "ours", "unseen_3", "observation"}
+        assert set(report[study]) == ({"paper", "ours", "unseen_3", "observation", "default_obs"}
                                       if study == "table2" else {"paper", "ours"}), study
     # what the smoke profile ran, cell by cell (its numbers mean nothing; its shape does)
     assert {r["task"] for r in report["table1"]["ours"]} == {"sandwich-5"}
     assert set(report["table2"]["ours"]) == {"5", "6", "8"}
+    assert report["table2"]["default_obs"] == "paper"
     for row in report["table2"]["ours"].values():
-        assert set(row) == {"with", "without", "paper_state_with", "paper_state_without"}
+        assert set(row) == {"with", "without", "subgoal_obs_with", "subgoal_obs_without"}
         assert row["with"]["use_goals"] and not row["without"]["use_goals"]
-        assert row["paper_state_with"]["use_goals"] and not row["paper_state_without"]["use_goals"]
+        assert row["subgoal_obs_with"]["use_goals"] and not row["subgoal_obs_without"]["use_goals"]
         assert row["with"]["episodes"] == 2 and 0 <= row["with"]["success_rate"] <= 100
     for row in report["table2"]["unseen_3"].values():  # both observations on unseen foods
-        assert row["with"]["unseen"] and row["paper_state_with"]["change"] == 3
-    assert report["table2"]["observation"]["default"] in ("ours", "paper_state")
-    for name in ("paper-state-with-subgoals", "paper-state-without-subgoals"):
+        assert row["with"]["unseen"] and row["subgoal_obs_with"]["change"] == 3
+    assert report["table2"]["observation"]["pick"] in ("paper", "subgoal")
+    for name, obs in (("default", "paper"), ("paper-obs-without-subgoals", "paper"),
+                      ("subgoal-obs-with-subgoals", "subgoal"),
+                      ("subgoal-obs-without-subgoals", "subgoal")):
         [model] = (out / "work").glob(f"model-{name}-*.json")
         config = json.loads((Path(json.loads(model.read_text())["path"]) / "config.json")
                             .read_text())
-        assert config["obs"] == "paper"
+        assert config["obs"] == obs, name
     assert report["zero_shot"]["ours"]["items"] == 8
     cells = report["changed_items"]["ours"]
     assert "impossible" in cells["known"]["6"]["3"]  # two known foods lie outside that recipe
@@ -85,25 +88,35 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
 
 
 def _cells(rates, steps):
-    return {str(n): {"with": {"success_rate": a, "mean_steps": sa},
-                     "paper_state_with": {"success_rate": b, "mean_steps": sb}}
+    """Cells as Table 2 writes them with the paper's state as the default: (subgoal, paper)."""
+    return {str(n): {"subgoal_obs_with": {"success_rate": a, "mean_steps": sa},
+                     "with": {"success_rate": b, "mean_steps": sb}}
             for n, (a, b), (sa, sb) in zip((5, 6, 8), rates, steps)}
 
 
-def test_the_papers_state_becomes_the_default_only_if_it_does_at_least_as_well():
+@pytest.mark.parametrize("default", ["paper", "subgoal"])
+def test_the_papers_state_is_picked_only_if_it_does_at_least_as_well(default):
     from sgdt.eval.reproduce import choose_observation
 
-    tie = _cells([(100, 100)] * 3, [(50, 49), (60, 61), (80, 80)])
-    unseen = {"5": {"with": {"success_rate": 100, "mean_steps": 52},
-                    "paper_state_with": {"success_rate": 100, "mean_steps": 52}}}
-    assert choose_observation(tie, unseen)["default"] == "paper_state"  # same success, steps
-    slower = _cells([(100, 100)] * 3, [(50, 51), (60, 61), (80, 80)])
-    choice = choose_observation(slower, unseen)
-    assert choice["default"] == "ours" and not choice["paper_state_short"]
-    assert choice["mean_steps"] == {"ours": 60.5, "paper_state": 61.0}
-    unseen["5"]["paper_state_with"]["success_rate"] = 99
-    choice = choose_observation(tie, unseen)
-    assert choice["default"] == "ours"
+    def cells(rates, steps):  # the same numbers, in the columns of either default
+        table = _cells(rates, steps)
+        if default == "subgoal":
+            table = {n: {"with": row["subgoal_obs_with"], "paper_obs_with": row["with"]}
+                     for n, row in table.items()}
+        return table
+
+    paper = "with" if default == "paper" else "paper_obs_with"
+    tie = cells([(100, 100)] * 3, [(50, 49), (60, 61), (80, 80)])
+    unseen = cells([(100, 100)], [(52, 52)])
+    choice = choose_observation(tie, unseen, default)
+    assert choice["pick"] == "paper" and choice["agrees"] == (default == "paper")
+    slower = cells([(100, 100)] * 3, [(50, 51), (60, 61), (80, 80)])
+    choice = choose_observation(slower, unseen, default)
+    assert choice["pick"] == "subgoal" and not choice["paper_state_short"]
+    assert choice["mean_steps"] == {"subgoal": 60.5, "paper": 61.0}
+    unseen["5"][paper]["success_rate"] = 99
+    choice = choose_observation(tie, unseen, default)
+    assert choice["pick"] == "subgoal"
     assert choice["paper_state_short"] == ["5 items, 3 unseen foods: 99 % against 100 %"]
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from conftest import run_sgdt
 from sgdt.sim.constraints import ConstraintChecker, load_rules
-from sgdt.sim.encoder import STATE_DIM, encode_plan
+from sgdt.sim.encoder import DEFAULT_OBS, OBS_DIMS, encode_plan
 from sgdt.sim.env import CollabEnv
 from sgdt.errors import InputError
 from sgdt.sim.expert import Expert, run_episode
@@ -31,7 +31,7 @@ def test_check_env(env_id, kwargs):
     env = gym.make(env_id, **kwargs)
     check_env(env.unwrapped)
     obs, info = env.reset(seed=3)
-    assert obs.shape == (STATE_DIM,) and obs.dtype == np.float32
+    assert obs.shape == (OBS_DIMS[DEFAULT_OBS],) and obs.dtype == np.float32
     assert set(info) >= {"subgoal_index", "g", "d", "constraints"}
     env.close()
 
@@ -672,12 +672,13 @@ def test_paper_state_holds_tools_every_object_and_the_flag_and_nothing_of_the_su
     # the same world under another subgoal gives the same state: the subgoal is only in g
     env.k = 3
     assert np.array_equal(env._obs(), obs)
-    default = CollabEnv(task=task, items=items)
-    first, _ = default.reset(seed=4)
-    default.k = 3
-    assert not np.array_equal(default._obs(), first)  # the default state does carry it
+    assert CollabEnv(task=task, items=items).obs == "paper"  # the default
+    subgoal = CollabEnv(task=task, items=items, obs="subgoal")
+    first, _ = subgoal.reset(seed=4)
+    subgoal.k = 3
+    assert not np.array_equal(subgoal._obs(), first)  # the subgoal observation does carry it
     env.close()
-    default.close()
+    subgoal.close()
 
 
 def test_paper_state_data_train_a_model_that_reads_it_and_refuse_to_mix(tmp_path):
@@ -687,11 +688,11 @@ def test_paper_state_data_train_a_model_that_reads_it_and_refuse_to_mix(tmp_path
     from sgdt.gcdt.train import TrainConfig, load_model, train
 
     collect("sandwich", 5, 2, 0, 0.005, tmp_path / "paper", workers=1, obs="paper")
-    collect("sandwich", 5, 2, 0, 0.005, tmp_path / "default", workers=1)
+    collect("sandwich", 5, 2, 0, 0.005, tmp_path / "subgoal", workers=1, obs="subgoal")
     data = load(tmp_path / "paper")
     assert data.meta["obs"] == "paper" and data.states[0].shape[1] == 31
     # the same episodes: both kinds share the tools and the flag, step by step
-    other = load(tmp_path / "default")
+    other = load(tmp_path / "subgoal")
     assert np.array_equal(data.states[0][:, :6], other.states[0][:, :6])
     assert np.array_equal(data.states[0][:, -1], other.states[0][:, -1])
     cfg = TrainConfig(steps=3, checkpoint_every=3)
@@ -699,9 +700,24 @@ def test_paper_state_data_train_a_model_that_reads_it_and_refuse_to_mix(tmp_path
     model = load_model(tmp_path / "m")
     assert model.cfg.obs == "paper" and model.embed_state.in_features == 31
     with pytest.raises(InputError, match="different observations"):
-        train([str(tmp_path / "paper"), str(tmp_path / "default")], tmp_path / "x", cfg)
+        train([str(tmp_path / "paper"), str(tmp_path / "subgoal")], tmp_path / "x", cfg)
     with pytest.raises(InputError, match="reads the 'paper' observation"):
-        train([str(tmp_path / "default")], tmp_path / "y", cfg, init=str(tmp_path / "m"))
+        train([str(tmp_path / "subgoal")], tmp_path / "y", cfg, init=str(tmp_path / "m"))
+    # a checkpoint written before config.json named its observation read the subgoal one
+    legacy = tmp_path / "legacy"
+    train([str(tmp_path / "subgoal")], legacy, cfg)
+    config = json.loads((legacy / "config.json").read_text())
+    del config["obs"]
+    (legacy / "config.json").write_text(json.dumps(config))
+    assert load_model(legacy).cfg.obs == "subgoal"
+
+
+def test_collect_records_the_default_observation_on_the_command_line_too():
+    from sgdt.cli import Obs
+
+    assert Obs.paper.value == DEFAULT_OBS  # the CLI's default does not import the encoder
+    result = run_sgdt("collect", "--help")
+    assert "[default: paper]" in re.sub(r"\s+", " ", re.sub(r"[│╭╮╰╯─]", " ", result.stdout))
 
 
 def test_collision_rule_does_not_let_a_hand_into_the_item_it_puts_on():

@@ -31,8 +31,8 @@ class Rtg(str, Enum):
 
 
 class Obs(str, Enum):
-    subgoal = "subgoal"
     paper = "paper"
+    subgoal = "subgoal"
 
 
 class Format(str, Enum):
@@ -469,9 +469,10 @@ def collect(
     workers: int = typer.Option(0, help="Processes or Ray CPUs (0: all cores)."),
     backend: str = typer.Option("local", help=BACKEND_HELP),
     address: Optional[str] = typer.Option(None, help=ADDRESS_HELP),
-    obs: Obs = typer.Option(Obs.subgoal, help="The state recorded: subgoal (tools, the "
-                            "subgoal's object and target, flag) or paper (tools, every object, "
-                            "flag: the paper's definition; the subgoal only in g)."),
+    # sgdt.sim.encoder.DEFAULT_OBS (a test keeps them equal; importing it would load numpy)
+    obs: Obs = typer.Option(Obs.paper, help="The state recorded: paper (tools, every "
+                            "object, flag: the paper's definition; the subgoal only in g) or "
+                            "subgoal (tools, the subgoal's object and target, flag)."),
 ) -> None:
     """Record perturbed expert trajectories as a Minari dataset."""
     from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, \

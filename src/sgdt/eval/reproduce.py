@@ -141,12 +141,15 @@ class Runner:
         return _located(result)
 
     # -- the building blocks ---------------------------------------------------------------
-    def data(self, task: str, items: int, episodes: int, seed: int, obs: str = "subgoal"
-             ) -> Job:
+    def data(self, task: str, items: int, episodes: int, seed: int,
+             obs: Optional[str] = None) -> Job:
         """Perturbed expert episodes (seeds seed..seed+episodes-1), as the shipped recipes,
-        recording the ``obs`` state."""
+        recording the ``obs`` state (default: the default observation)."""
         from sgdt.gcdt.dataset import collect
+        from sgdt.sim.encoder import DEFAULT_OBS
 
+        obs = obs or DEFAULT_OBS
+        # "subgoal" data have no suffix: it was the only observation when runs began
         name = f"data-{task}-{items}-n{episodes}-s{seed}" + ("" if obs == "subgoal" else f"-{obs}")
         folder = self.work / name
 
@@ -265,51 +268,59 @@ def _default(r: Runner) -> tuple[list[dict], dict]:
 
 
 def table2(r: Runner) -> dict:
-    """Our observation (it carries the subgoal's object and target) and the paper's state
-    (tools, every object, flag), each trained on the same episodes with and without goals."""
-    data, default = _default(r)
-    models = {"with": default,
-              "without": r.do(r.model("no-subgoals", data, r.profile.steps, use_goals=False))}
+    """Both observations, each trained on the same episodes with and without goal tokens:
+    the default one ("with", "without") and the other ("<other>_obs_with", ...)."""
+    from sgdt.sim.encoder import DEFAULT_OBS
+
+    other = _other_obs(DEFAULT_OBS)
     p = r.profile
-    paper_data = [r.do(r.data("sandwich", n, p.collect, seed, obs="paper"))
+    data, default = _default(r)
+    other_data = [r.do(r.data("sandwich", n, p.collect, seed, obs=other))
                   for n, seed in ((5, 0), (6, 1000), (8, 2000))]
-    for goals in (True, False):
-        name = f"paper-state-{'with' if goals else 'without'}-subgoals"
-        models[f"paper_state_{'with' if goals else 'without'}"] = r.do(
-            r.model(name, paper_data, p.steps, use_goals=goals))
-    ours = {}
-    for n in (5, 6, 8):
-        ours[str(n)] = {column: r.do(r.evaluate(ck["path"], "sandwich", n,
-                                                label=Path(ck["path"]).name))
-                        for column, ck in models.items()}
+    models = {"with": default}
+    for prefix, obs, rows in (("", DEFAULT_OBS, data), (f"{other}_obs_", other, other_data)):
+        for goals in (True, False):
+            if prefix or not goals:  # the default with goal tokens is the default checkpoint
+                name = f"{obs}-obs-{'with' if goals else 'without'}-subgoals"
+                models[f"{prefix}{'with' if goals else 'without'}"] = r.do(
+                    r.model(name, rows, p.steps, use_goals=goals))
+    labels = {k: "default" if k == "with" else Path(ck["path"]).name for k, ck in models.items()}
+    ours = {str(n): {k: r.do(r.evaluate(ck["path"], "sandwich", n, label=labels[k]))
+                     for k, ck in models.items()} for n in (5, 6, 8)}
     # objects the model has never seen (three of the recipe's foods swapped for unseen ones):
     # the case where the two observations could part, for choosing the default
-    unseen = {}
-    for n in (5, 6):
-        unseen[str(n)] = {
-            "with": r.do(r.evaluate(default["path"], "sandwich", n, change=3, unseen=True,
-                                    label="default")),
-            "paper_state_with": r.do(r.evaluate(
-                models["paper_state_with"]["path"], "sandwich", n, change=3, unseen=True,
-                label=Path(models["paper_state_with"]["path"]).name))}
-    return {"paper": PAPER["table2"], "ours": ours, "unseen_3": unseen,
-            "observation": choose_observation(ours, unseen)}
+    unseen = {str(n): {k: r.do(r.evaluate(models[k]["path"], "sandwich", n, change=3,
+                                          unseen=True, label=labels[k]))
+                       for k in ("with", f"{other}_obs_with")} for n in (5, 6)}
+    return {"paper": PAPER["table2"], "default_obs": DEFAULT_OBS, "ours": ours,
+            "unseen_3": unseen, "observation": choose_observation(ours, unseen, DEFAULT_OBS)}
 
 
-def choose_observation(table: dict, unseen: dict) -> dict:
-    """Whether the paper's state does at least as well as ours with goal tokens: physical
-    success as high in every cell (Table 2's and the unseen foods'), and no more steps on
-    average over them. If it does, it should become the default; if not, ours stays."""
+def _other_obs(obs: str) -> str:
+    from sgdt.sim.encoder import OBS_DIMS
+
+    [other] = [o for o in OBS_DIMS if o != obs]
+    return other
+
+
+def choose_observation(table: dict, unseen: dict, default: str) -> dict:
+    """Which observation the rule picks from Table 2's cells and the unseen foods' (goal tokens
+    on; ``default`` is the one in the "with" columns): the paper's state if its physical
+    success is as high as the subgoal observation's in every cell and it takes no more steps
+    on average over them; the subgoal observation (the incumbent before the paper's state
+    existed) otherwise."""
+    key = {default: "with", _other_obs(default): f"{_other_obs(default)}_obs_with"}
+    paper, subgoal = key["paper"], key["subgoal"]
     cells = [(f"{n} items", row) for n, row in table.items()] + \
         [(f"{n} items, 3 unseen foods", row) for n, row in unseen.items()]
-    short = [f"{name}: {row['paper_state_with']['success_rate']:.0f} % against "
-             f"{row['with']['success_rate']:.0f} %" for name, row in cells
-             if row["paper_state_with"]["success_rate"] < row["with"]["success_rate"]]
-    steps = {k: sum(row[k]["mean_steps"] for _, row in cells) / len(cells)
-             for k in ("with", "paper_state_with")}
-    as_well = not short and steps["paper_state_with"] <= steps["with"]
-    return {"default": "paper_state" if as_well else "ours", "paper_state_short": short,
-            "mean_steps": {"ours": steps["with"], "paper_state": steps["paper_state_with"]}}
+    short = [f"{name}: {row[paper]['success_rate']:.0f} % against "
+             f"{row[subgoal]['success_rate']:.0f} %" for name, row in cells
+             if row[paper]["success_rate"] < row[subgoal]["success_rate"]]
+    steps = {obs: sum(row[key[obs]]["mean_steps"] for _, row in cells) / len(cells)
+             for obs in ("paper", "subgoal")}
+    pick = "paper" if not short and steps["paper"] <= steps["subgoal"] else "subgoal"
+    return {"pick": pick, "default": default, "agrees": pick == default,
+            "paper_state_short": short, "mean_steps": steps}
 
 
 def zero_shot(r: Runner) -> dict:
@@ -407,13 +418,18 @@ def reproduce(out: Path, profile: str = "smoke", only: Optional[list[str]] = Non
     t0 = time.perf_counter()
     report: dict = {"profile": asdict(PROFILES[profile])}
     previous = out / "report.json"
+    before = 0.0
     if previous.is_file():  # studies run before (another --only) stay in the report
         old = json.loads(previous.read_text())
         if old.get("profile", {}).get("name") == profile:
-            report.update({k: v for k, v in old.items() if k in STUDIES})
+            before = float(old.get("seconds", 0.0))
+            # a Table 2 from before the default observation was named has other columns
+            report.update({k: v for k, v in old.items() if k in STUDIES
+                           and (k != "table2" or "default_obs" in v)})
     for study in studies:
         report[study] = RUNNERS[study](runner)
-    report["seconds"] = round(time.perf_counter() - t0, 1)
+    # the runs that wrote this report, added up (a resumed or --readme run adds its own)
+    report["seconds"] = round(before + time.perf_counter() - t0, 1)
     write(out, report)
     return report
 
@@ -529,21 +545,28 @@ def _cell(result: dict) -> str:
             f"(paper's metric {result['subgoal_rate']:.1f} %)")
 
 
+OBS_TEXT = {"paper": "the paper's state", "subgoal": "the subgoal observation"}
+
+
 def _observation_lines(table2: dict) -> list[str]:
     unseen, choice = table2["unseen_3"], table2["observation"]
-    cells = "; ".join(f"{n} items, ours {_cell(row['with'])}, the paper's state "
-                      f"{_cell(row['paper_state_with'])}" for n, row in unseen.items())
+    default = table2["default_obs"]
+    other = _other_obs(default)
+    cells = "; ".join(f"{n} items, {OBS_TEXT[default]} {_cell(row['with'])}, "
+                      f"{OBS_TEXT[other]} {_cell(row[f'{other}_obs_with'])}"
+                      for n, row in unseen.items())
     steps = choice["mean_steps"]
-    if choice["default"] == "ours":
-        verdict = ("Our observation stays the default: the paper's state does not do at least "
-                   "as well with goal tokens (" + ("; ".join(choice["paper_state_short"])
-                                                  or "no cell lower in success") +
-                   f"; {steps['paper_state']:.1f} steps on average over these cells against "
-                   f"ours {steps['ours']:.1f}).")
+    mean = (f"{steps['paper']:.1f} steps on average over these cells against "
+            f"{steps['subgoal']:.1f}")
+    if choice["pick"] == "paper":
+        verdict = f"The paper's state does at least as well with goal tokens in every cell ({mean})"
     else:
-        verdict = ("The paper's state does at least as well with goal tokens in every cell "
-                   f"({steps['paper_state']:.1f} steps on average against ours "
-                   f"{steps['ours']:.1f}): it should become the default.")
+        verdict = ("The paper's state does not do at least as well with goal tokens ("
+                   + ("; ".join(choice["paper_state_short"]) or "no cell lower in success")
+                   + f"; {mean})")
+    verdict += (f", so {OBS_TEXT[choice['pick']]} is the default, as shipped." if choice["agrees"]
+                else f": the rule picks {OBS_TEXT[choice['pick']]}, but the shipped default "
+                f"reads {OBS_TEXT[default]}.")
     return [f"With three of the recipe's foods swapped for foods no training episode contains "
             f"(goal tokens on): {cells}. {verdict}", ""]
 
@@ -570,19 +593,20 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                          f"{paper.get('replans', '-')} |")
         lines.append("")
     if "table2" in report:
+        default = report["table2"]["default_obs"]
+        other = _other_obs(default)
         lines += ["## Table 2: with and without subgoals", "",
-                  "Our observation carries the current subgoal's object and target; the paper's "
-                  "state holds both tools, every object and the flag, so that the subgoal "
-                  "reaches the model only through its goal tokens. Each is trained on the same "
+                  "The paper's state holds both tools, every object and the flag, so that the "
+                  "subgoal reaches the model only through its goal tokens; the subgoal "
+                  "observation holds the tools, the current subgoal's object and target and the "
+                  f"flag. The default reads {OBS_TEXT[default]}. Each is trained on the same "
                   "expert episodes with and without goal tokens.", "",
                   "| items | observation | with subgoals | without | paper, with / without | "
                   "steps with subgoals: ours / paper |", "|---|---|---|---|---|---|"]
         for n, row in report["table2"]["ours"].items():
             paper = PAPER["table2"][n]
-            for label, w, wo in (("ours", "with", "without"),
-                                 ("paper's state", "paper_state_with", "paper_state_without")):
-                if w not in row:
-                    continue
+            for label, w, wo in ((f"{OBS_TEXT[default]} (default)", "with", "without"),
+                                 (OBS_TEXT[other], f"{other}_obs_with", f"{other}_obs_without")):
                 lines.append(f"| {n} | {label} | {_cell(row[w])} | {_cell(row[wo])} | "
                              f"{paper['with']:.2f} % / {paper['without']:.2f} % | "
                              f"{row[w]['mean_steps']:.1f} / {paper['length']} |")
@@ -623,6 +647,6 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
             lines.append(f"| {n} | " + " | ".join(cells) + " |")
         lines.append("")
     if "seconds" in report:
-        lines += [f"Wall time of this run: {report['seconds']:.0f} s (finished jobs from an "
-                  "earlier run are not counted again).", ""]
+        lines += [f"Wall time: {report['seconds']:.0f} s, added up over the runs that wrote "
+                  "this report (a job finished in one is not run again in the next).", ""]
     return "\n".join(lines)

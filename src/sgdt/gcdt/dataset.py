@@ -22,7 +22,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from sgdt.sim.encoder import ACTION_DIM, GOAL_DIM, OBS_DIMS
+from sgdt.sim.encoder import ACTION_DIM, DEFAULT_OBS, GOAL_DIM, OBS_DIMS
 from sgdt.errors import InputError, ResourceError
 
 META = "sgdt-dataset.json"
@@ -92,7 +92,7 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
             detour: float = 0.3, hesitate: float = 0.15, miss: float = 0.3,
             workers: int | None = None,
             progress: Optional[Callable[[], None]] = None, backend=None,
-            obs: str = "subgoal") -> dict:
+            obs: str = DEFAULT_OBS) -> dict:
     """Record ``episodes`` perturbed expert episodes (seeds seed..seed+E-1) into ``out``; the
     episodes run as jobs of ``backend`` (default: ``workers`` local processes) and this
     process writes the dataset, so a cluster's nodes need no shared filesystem."""
@@ -213,7 +213,7 @@ def load(path: str | Path) -> Trajectories:
     if stored.get("sha256") != meta.get("sha256"):
         raise ResourceError(f"{META} does not belong to the Minari dataset beside it (content "
                             "hashes differ)", source=str(path))
-    kind = meta.get("obs", "subgoal")  # datasets from before the paper's state: the default
+    kind = meta.get("obs", "subgoal")  # datasets from before the paper's state hold "subgoal"
     if kind not in OBS_DIMS:
         raise ResourceError(f"unknown observation kind {kind!r} in {META}", source=str(path))
     states, goals, actions, rtg = [], [], [], []

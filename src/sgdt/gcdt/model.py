@@ -20,7 +20,7 @@ import torch
 import torch.nn as nn
 from torch.nn import functional as F
 
-from sgdt.sim.encoder import ACTION_DIM, GOAL_DIM, OBS_DIMS
+from sgdt.sim.encoder import ACTION_DIM, DEFAULT_OBS, GOAL_DIM, OBS_DIMS
 
 
 @dataclass
@@ -43,9 +43,9 @@ class GCDTConfig:
     """Metres of tool displacement that map to 1.0 in the model's output."""
     rtg_scale: float = 8.0
     """Returns-to-go are divided by this before embedding."""
-    obs: str = "subgoal"
-    """The state it reads: subgoal (tools, the subgoal's object and target, flag) or paper
-    (tools, every object, flag); the env must give it the same (CollabEnv(obs=...))."""
+    obs: str = DEFAULT_OBS
+    """The state it reads: paper (tools, every object, flag: the default) or subgoal (tools,
+    the subgoal's object and target, flag); the env must give it the same (CollabEnv(obs=...))."""
 
     @property
     def state_dim(self) -> int:

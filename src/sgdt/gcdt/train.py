@@ -116,7 +116,9 @@ def load_model(path: str | Path):
         fields = json.loads((path / "config.json").read_bytes().decode("utf-8"))
         if not isinstance(fields, dict):
             raise ValueError(f"expected an object of sizes, found {type(fields).__name__}")
-        cfg = GCDTConfig(**fields)
+        # a checkpoint from before the observation was recorded reads the "subgoal" one,
+        # whatever today's default is
+        cfg = GCDTConfig(**{"obs": "subgoal", **fields})
         cfg.check()  # before anything is allocated
     except (TypeError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError included
         raise ResourceError(f"bad checkpoint config: {exc}",
@@ -157,7 +159,7 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
     data = Trajectories([s for d in parts for s in d.states], [g for d in parts for g in d.goals],
                         [a for d in parts for a in d.actions], [r for d in parts for r in d.rtg],
                         {"datasets": [d.meta for d in parts]})
-    kinds = sorted({d.meta.get("obs", "subgoal") for d in parts})
+    kinds = sorted({d.meta.get("obs", "subgoal") for d in parts})  # older data: "subgoal"
     if len(kinds) > 1:
         raise InputError(f"the datasets hold different observations ({', '.join(kinds)}): "
                          "train on one kind at a time")

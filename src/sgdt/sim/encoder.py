@@ -27,6 +27,9 @@ GOAL_DIM = 6
 # comes from the subgoal, which reaches the model only through g_t.
 MAX_OBJECTS = 8
 OBS_DIMS = {"subgoal": STATE_DIM, "paper": 6 + 3 * MAX_OBJECTS + 1}
+# The paper's state is the default: with goal tokens it does as well as "subgoal" in every
+# cell of Table 2 and of the unseen foods, in fewer steps (sgdt reproduce's rule).
+DEFAULT_OBS = "paper"
 ACTION_DIM = 6
 RELEASE_GAP = 0.008  # the item is let go this far above its resting place
 

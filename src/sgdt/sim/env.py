@@ -1,10 +1,12 @@
 """Gymnasium environments ``sgdt/SandwichMaking-v0`` and ``sgdt/GroceryPacking-v0``.
 
 An episode executes one symbolic plan. Observation: the numeric state s_t of
-:mod:`sgdt.sim.encoder` (13 float32). Action: both tools' next target xyz (6 float32), vetted
-by the constraint checker. A subgoal completes when the acting tool is within ``tol`` of
-its grasp or place point and d_t (both arms against g_t) is within the paper's 0.1; a PICK
-then grasps, a PUT releases. The episode ends after the last subgoal or at h·L steps.
+:mod:`sgdt.sim.encoder`, by default the paper's (both tools, every object, the flag: 31 float32;
+``obs="subgoal"``: the tools, the subgoal's object and target, the flag). Action: both tools'
+next target xyz (6 float32), vetted by the constraint checker. A subgoal completes when the
+acting tool is within ``tol`` of its grasp or place point and d_t (both arms against g_t) is
+within the paper's 0.1; a PICK then grasps, a PUT releases. The episode ends after the last
+subgoal or at h·L steps.
 """
 
 from __future__ import annotations
@@ -16,8 +18,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sgdt.sim.encoder import (ACTION_DIM, OBS_DIMS, arm_names, distance, encode_plan,
-                          numeric_state, paper_state, rest_poses)
+from sgdt.sim.encoder import (ACTION_DIM, DEFAULT_OBS, OBS_DIMS, arm_names, distance,
+                          encode_plan, numeric_state, paper_state, rest_poses)
 from sgdt.errors import InputError
 from sgdt.sim.constraints import close
 from sgdt.symbolic.problems import TaskSpec, canonical_plan, generate, spec_from_pddl
@@ -42,7 +44,7 @@ class CollabEnv(gym.Env):
                  plan: list[str] | None = None, seed: int | None = None,
                  render_mode: str | None = None, rules: str | Path | None = None,
                  h: int = 20, tol: float = 0.02, check_plan: bool = True,
-                 unseen: bool = False, obs: str = "subgoal"):
+                 unseen: bool = False, obs: str = DEFAULT_OBS):
         from sgdt.sim.constraints import ConstraintChecker, load_rules
 
         if task not in ("sandwich", "grocery"):
@@ -53,7 +55,7 @@ class CollabEnv(gym.Env):
         self.unseen = unseen  # changed items drawn from the foods no training episode has
         if obs not in OBS_DIMS:
             raise InputError(f"obs must be one of {', '.join(OBS_DIMS)}, not {obs!r}")
-        self.obs = obs  # subgoal: the default observation; paper: the paper's state
+        self.obs = obs  # paper: the paper's state (the default); subgoal: ours before it
         self.fixed_spec = self._spec_from(problem) if problem is not None else None
         if self.fixed_spec is not None and self.fixed_spec.task != task:
             raise InputError(f"the problem is a {self.fixed_spec.task} problem, not {task}")
