@@ -204,3 +204,14 @@ def test_readme_section_is_rewritten_from_the_report_and_nothing_else(tmp_path):
     with pytest.raises(InputError, match="no generated section"):
         update_readme(readme, report, "x.png")
     assert readme.read_text() == "no markers\n"
+
+
+def test_a_reused_shipped_checkpoint_does_not_count_as_free_training(tmp_path):
+    from sgdt.eval.reproduce import PROFILES, Job, Runner
+
+    seen = []
+    runner = Runner(tmp_path, PROFILES["smoke"], progress=lambda job, s: seen.append(s))
+    runner.do(Job("model-a", "train", 6000, lambda: {"reused": True, "shipped": "default"}))
+    runner.do(Job("eval-b", "evaluate", 10, lambda: {"success_rate": 1.0}))
+    assert seen[0] is None and seen[1] is not None  # the reuse reports as done before
+    assert runner.spent["estimated"] == Job("eval-b", "evaluate", 10, None).estimate

@@ -61,7 +61,9 @@ class Profile:
     steps: int
     """Pre-training steps (the default's recipe: 6000)."""
     finetune_steps: int
-    """Fine-tuning steps per few-shot point (the 100-episode grocery recipe: 1500)."""
+    """Fine-tuning steps per few-shot point, lr 3e-4 from the pre-trained model. The paper
+    profile's 3000: on 20 grocery episodes from checkpoints/default (50 held-out episodes),
+    1500 steps reached 52 % physical success and 3000 reached 64 %."""
     samples: tuple[int, ...]
     """Few-shot fine-tuning sample counts (episodes of the new task)."""
     finetune_seeds: tuple[int, ...]
@@ -82,7 +84,7 @@ PROFILES = {
     "smoke": Profile("smoke", episodes=2, collect=2, steps=20, finetune_steps=10,
                      samples=(1, 2), finetune_seeds=(0,), table1={"state": 1}, horizon=1,
                      planner_tasks=("sandwich-5",)),
-    "paper": Profile("paper", episodes=100, collect=150, steps=6000, finetune_steps=1500,
+    "paper": Profile("paper", episodes=100, collect=150, steps=6000, finetune_steps=3000,
                      samples=(1, 5, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100),
                      finetune_seeds=(0, 1), table1={"state": 20, "free": 5, "grammar": 5},
                      adapters=("default", "none"), shipped=True),
@@ -90,7 +92,7 @@ PROFILES = {
 
 # seconds per unit on 2 cores, for the first estimate of the time left (then scaled by what
 # the finished jobs really took)
-COST = {"collect": 1.0, "train": 0.17, "evaluate": 1.3, "planner": 30.0}
+COST = {"collect": 0.3, "train": 0.08, "evaluate": 0.6, "planner": 30.0}
 
 
 @dataclass
@@ -134,10 +136,14 @@ class Runner:
         result = job.run()
         seconds = time.perf_counter() - t0
         atomic_write_text(path, json.dumps(result, indent=1, default=_plain) + "\n")
-        self.spent["estimated"] += job.estimate
-        self.spent["actual"] += seconds
+        # a shipped checkpoint standing in for a training job was done before: its 0 s would
+        # tell the time estimate that training is free
+        reused = isinstance(result, dict) and result.get("reused") is True
+        if not reused:
+            self.spent["estimated"] += job.estimate
+            self.spent["actual"] += seconds
         if self.progress:
-            self.progress(job, seconds)
+            self.progress(job, None if reused else seconds)
         return _located(result)
 
     # -- the building blocks ---------------------------------------------------------------
