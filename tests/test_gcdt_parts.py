@@ -50,7 +50,7 @@ def test_causal_mask_hides_the_current_action():
     torch.manual_seed(0)
     model = GCDT(GCDTConfig(context=4, n_embd=32, n_layer=1, n_head=2, dropout=0.0)).eval()
     B, K = 2, 4
-    args = [torch.randn(B, K, 1), torch.randn(B, K, 13), torch.randn(B, K, 6)]
+    args = [torch.randn(B, K, 1), torch.randn(B, K, model.cfg.state_dim), torch.randn(B, K, 6)]
     actions = torch.randn(B, K, 6)
     t = torch.arange(K).repeat(B, 1)
     p1, _ = model(*args, actions, t)

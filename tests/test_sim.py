@@ -43,7 +43,7 @@ def test_one_observation_size_for_every_task():
         obs, _ = env.reset(seed=1)
         shapes.add((obs.shape, env.action_space.shape))
         env.close()
-    assert shapes == {((13,), (6,))}
+    assert shapes == {((OBS_DIMS[DEFAULT_OBS],), (6,))}
 
 
 def test_scene_matches_problem_and_reset_is_seeded():

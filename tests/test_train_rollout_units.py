@@ -19,7 +19,10 @@ from sgdt.gcdt.model import GCDT, GCDTConfig
 from sgdt.gcdt.rollout import InferenceReward, run_gcdt
 from sgdt.gcdt.train import TrainConfig, _windows, load_model, lr_at, save_checkpoint, train
 
-TINY = GCDTConfig(context=3, n_embd=16, n_layer=1, n_head=2, dropout=0.0, max_timestep=64)
+# the toy episodes' states are 13 wide: the subgoal observation's (data without a recorded
+# observation are read as that one)
+TINY = GCDTConfig(context=3, n_embd=16, n_layer=1, n_head=2, dropout=0.0, max_timestep=64,
+                  obs="subgoal")
 
 
 def _episode(n: int, offset: float) -> tuple:
@@ -38,7 +41,7 @@ def _toy(lengths=(5, 2, 9)) -> Trajectories:
 
 def test_windows_end_at_a_sampled_step_right_aligned_and_zero_padded():
     data, K, scale = _toy(), 4, 0.25
-    cfg = GCDTConfig(context=K, action_scale=scale)
+    cfg = GCDTConfig(context=K, action_scale=scale, obs="subgoal")
     R, S, G, A, T, M = _windows(data, K, cfg, np.random.default_rng(3), 64)
     assert [x.shape for x in (R, S, G, A, T, M)] == [(64, K, 1), (64, K, 13), (64, K, 6),
                                                       (64, K, 6), (64, K), (64, K)]
