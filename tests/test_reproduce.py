@@ -52,6 +52,17 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
     assert all("success_rate" in cells["unseen"][n][k] for n in ("5", "6") for k in "123")
     for direction in ("sandwich_to_grocery", "grocery_to_sandwich"):
         assert sorted(report["cross_task"]["ours"][direction], key=int) == ["0", "1", "2"]
+    # a few-shot fine-tune replays as many episodes of the pre-training task as it has new ones
+    for direction, new, old in (("sandwich_to_grocery", "grocery-6", "sandwich-5"),
+                                ("grocery_to_sandwich", "sandwich-5", "grocery-6")):
+        for n in ("1", "2"):
+            [model] = (out / "work").glob(f"model-{direction}-n{n}-seed0-*.json")
+            record = json.loads((Path(json.loads(model.read_text())["path"]) / "training.json")
+                                .read_text())
+            names = [Path(d).name for d in record["data"]]
+            assert len(names) == 2 and names[0].startswith(f"data-{new}-n{n}-s") \
+                and names[1].startswith(f"data-{old}-n{n}-s"), names
+            assert report["cross_task"]["ours"][direction][n]["replayed"] <= int(n)
     md = (out / "report.md").read_text()
     for heading in ("Table 1", "Table 2", "Zero-shot", "Changed items", "Few-shot"):
         assert f"## {heading}" in md

@@ -68,6 +68,12 @@ class Profile:
     """Few-shot fine-tuning sample counts (episodes of the new task)."""
     finetune_seeds: tuple[int, ...]
     """Fine-tuning seeds per few-shot point."""
+    replay: int = 1
+    """Episodes of the pre-training task replayed per new-task episode in a few-shot
+    fine-tune (0: the new task's alone). On 20 grocery episodes from checkpoints/default (3000
+    steps, 50 held-out episodes): 64 % physical success alone, 92 % with 20 sandwich episodes
+    replayed; without them the tool reaches its subgoal but does not land, and runs out of
+    steps."""
     table1: dict = field(default_factory=dict)
     """Planner problems per task, by decoding."""
     adapters: tuple[str, ...] = ("default",)
@@ -364,25 +370,31 @@ def cross_task(r: Runner) -> dict:
     pre = r.do(r.model("grocery-pretrained", grocery_data, p.steps,
                        shipped="grocery-pretrained"))
     ours: dict = {"sandwich_to_grocery": {}, "grocery_to_sandwich": {}}
-    for direction, base, task, items, seed0 in (
-            ("sandwich_to_grocery", default, "grocery", 6, 3000),
-            ("grocery_to_sandwich", pre, "sandwich", 5, 5000)):
+    # replayed episodes: the first of each pre-training set (the same seeds, so the same
+    # episodes the base model was trained on)
+    for direction, base, task, items, seed0, source in (
+            ("sandwich_to_grocery", default, "grocery", 6, 3000, ("sandwich", 5, 0)),
+            ("grocery_to_sandwich", pre, "sandwich", 5, 5000, ("grocery", 6, 4000))):
         zero = r.do(r.evaluate(base["path"], task, items, label=f"{direction}-base"))
         ours[direction]["0"] = {"runs": [zero["success_rate"]], "mean": zero["success_rate"],
                                 "paper_metric": [zero["subgoal_rate"]]}
         for n in p.samples:
             few = r.do(r.data(task, items, n, seed0))
+            data = [few]
+            if p.replay:
+                data.append(r.do(r.data(source[0], source[1], p.replay * n, source[2])))
             runs, metric = [], []  # (episodes kept: a stalled demonstration is dropped)
             for s in p.finetune_seeds:
                 name = f"{direction}-n{n}-seed{s}"
-                ck = r.do(r.model(name, [few], p.finetune_steps, init=base["path"], lr=3e-4,
+                ck = r.do(r.model(name, data, p.finetune_steps, init=base["path"], lr=3e-4,
                                   seed=s))
                 result = r.do(r.evaluate(ck["path"], task, items, label=name))
                 runs.append(result["success_rate"])
                 metric.append(result["subgoal_rate"])
             ours[direction][str(n)] = {"runs": runs, "mean": sum(runs) / len(runs),
                                        "spread": [min(runs), max(runs)],
-                                       "paper_metric": metric, "kept": few["kept"]}
+                                       "paper_metric": metric, "kept": few["kept"],
+                                       "replayed": data[1]["kept"] if p.replay else 0}
     return {"paper": PAPER["cross_task"], "ours": ours}
 
 
@@ -458,7 +470,7 @@ def plan_jobs(profile: str, only: Optional[list[str]] = None) -> float:
     if "changed_items" in studies:
         evals += 11 * p.episodes
     if "cross_task" in studies:
-        collect += 3 * p.collect + 2 * sum(p.samples)
+        collect += 3 * p.collect + 2 * (1 + p.replay) * sum(p.samples)
         train += p.steps + 2 * len(p.samples) * len(p.finetune_seeds) * p.finetune_steps
         evals += 2 * (1 + len(p.samples) * len(p.finetune_seeds)) * p.episodes
     if "table1" in studies:
@@ -634,7 +646,12 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                              f"{PAPER['changed_items'][n][k]:.2f} % |")
         lines.append("")
     if "cross_task" in report:
+        replay = p.get("replay", 0)
         lines += ["## Few-shot cross-task adaptation", "", f"![cross-task]({figure})", "",
+                  f"Each point fine-tunes the pre-trained model for {p['finetune_steps']} steps "
+                  "on that many episodes of the new task"
+                  + (f" and {replay} times as many of the pre-training task, replayed"
+                     if replay else "") + ". "
                   "Ours: physical success, the mean over fine-tuning seeds (each run in "
                   "brackets), and the paper's metric after the slash; the paper: its metric.", "",
                   "| samples | sandwich → grocery: ours (runs) / paper's metric | paper | "
