@@ -72,8 +72,8 @@ class Profile:
     """Episodes of the pre-training task replayed per new-task episode in a few-shot
     fine-tune (0: the new task's alone). On 20 grocery episodes from checkpoints/default (3000
     steps, 50 held-out episodes): 64 % physical success alone, 92 % with 20 sandwich episodes
-    replayed; without them the tool reaches its subgoal but does not land, and runs out of
-    steps."""
+    replayed; on 20 sandwich episodes from checkpoints/grocery-pretrained, 84 % and 98 %.
+    Without them the tool reaches its subgoal but does not land, and runs out of steps."""
     table1: dict = field(default_factory=dict)
     """Planner problems per task, by decoding."""
     adapters: tuple[str, ...] = ("default",)
