@@ -290,11 +290,11 @@ def table2(r: Runner) -> dict:
     other_data = [r.do(r.data("sandwich", n, p.collect, seed, obs=other))
                   for n, seed in ((5, 0), (6, 1000), (8, 2000))]
     models = {"with": default}
-    for prefix, obs, rows in (("", DEFAULT_OBS, data), (f"{other}_obs_", other, other_data)):
+    for obs, rows in ((DEFAULT_OBS, data), (other, other_data)):
         for goals in (True, False):
-            if prefix or not goals:  # the default with goal tokens is the default checkpoint
+            if obs != DEFAULT_OBS or not goals:  # that one is the default checkpoint
                 name = f"{obs}-obs-{'with' if goals else 'without'}-subgoals"
-                models[f"{prefix}{'with' if goals else 'without'}"] = r.do(
+                models[_column(obs, goals, DEFAULT_OBS)] = r.do(
                     r.model(name, rows, p.steps, use_goals=goals))
     labels = {k: "default" if k == "with" else Path(ck["path"]).name for k, ck in models.items()}
     ours = {str(n): {k: r.do(r.evaluate(ck["path"], "sandwich", n, label=labels[k]))
@@ -303,9 +303,16 @@ def table2(r: Runner) -> dict:
     # the case where the two observations could part, for choosing the default
     unseen = {str(n): {k: r.do(r.evaluate(models[k]["path"], "sandwich", n, change=3,
                                           unseen=True, label=labels[k]))
-                       for k in ("with", f"{other}_obs_with")} for n in (5, 6)}
+                       for k in ("with", _column(other, True, DEFAULT_OBS))} for n in (5, 6)}
     return {"paper": PAPER["table2"], "default_obs": DEFAULT_OBS, "ours": ours,
             "unseen_3": unseen, "observation": choose_observation(ours, unseen, DEFAULT_OBS)}
+
+
+def _column(obs: str, goals: bool, default: str) -> str:
+    """Table 2's key of ``obs`` with or without goal tokens: "with" / "without" for the
+    default observation, "<obs>_obs_with" / "<obs>_obs_without" for the other."""
+    column = "with" if goals else "without"
+    return column if obs == default else f"{obs}_obs_{column}"
 
 
 def _other_obs(obs: str) -> str:
@@ -321,7 +328,7 @@ def choose_observation(table: dict, unseen: dict, default: str) -> dict:
     success is as high as the subgoal observation's in every cell and it takes no more steps
     on average over them; the subgoal observation (the incumbent before the paper's state
     existed) otherwise."""
-    key = {default: "with", _other_obs(default): f"{_other_obs(default)}_obs_with"}
+    key = {obs: _column(obs, True, default) for obs in ("paper", "subgoal")}
     paper, subgoal = key["paper"], key["subgoal"]
     cells = [(f"{n} items", row) for n, row in table.items()] + \
         [(f"{n} items, 3 unseen foods", row) for n, row in unseen.items()]
@@ -571,7 +578,7 @@ def _observation_lines(table2: dict) -> list[str]:
     default = table2["default_obs"]
     other = _other_obs(default)
     cells = "; ".join(f"{n} items, {OBS_TEXT[default]} {_cell(row['with'])}, "
-                      f"{OBS_TEXT[other]} {_cell(row[f'{other}_obs_with'])}"
+                      f"{OBS_TEXT[other]} {_cell(row[_column(other, True, default)])}"
                       for n, row in unseen.items())
     steps = choice["mean_steps"]
     mean = (f"{steps['paper']:.1f} steps on average over these cells against "
@@ -624,7 +631,8 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
         for n, row in report["table2"]["ours"].items():
             paper = PAPER["table2"][n]
             for label, w, wo in ((f"{OBS_TEXT[default]} (default)", "with", "without"),
-                                 (OBS_TEXT[other], f"{other}_obs_with", f"{other}_obs_without")):
+                                 (OBS_TEXT[other], _column(other, True, default),
+                                  _column(other, False, default))):
                 lines.append(f"| {n} | {label} | {_cell(row[w])} | {_cell(row[wo])} | "
                              f"{paper['with']:.2f} % / {paper['without']:.2f} % | "
                              f"{row[w]['mean_steps']:.1f} / {paper['length']} |")
