@@ -22,7 +22,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from sgdt.sim.encoder import ACTION_DIM, DEFAULT_OBS, GOAL_DIM, OBS_DIMS
+from sgdt.sim.encoder import ACTION_DIM, DEFAULT_OBS, GOAL_DIM, LEGACY_OBS, OBS_DIMS
 from sgdt.errors import InputError, ResourceError
 
 META = "sgdt-dataset.json"
@@ -213,7 +213,7 @@ def load(path: str | Path) -> Trajectories:
     if stored.get("sha256") != meta.get("sha256"):
         raise ResourceError(f"{META} does not belong to the Minari dataset beside it (content "
                             "hashes differ)", source=str(path))
-    kind = meta.get("obs", "subgoal")  # datasets from before the paper's state hold "subgoal"
+    kind = meta.get("obs", LEGACY_OBS)
     if kind not in OBS_DIMS:
         raise ResourceError(f"unknown observation kind {kind!r} in {META}", source=str(path))
     states, goals, actions, rtg = [], [], [], []

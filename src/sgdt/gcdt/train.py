@@ -108,6 +108,7 @@ def load_model(path: str | Path):
     from safetensors.torch import load_file
 
     from sgdt.gcdt.model import GCDT, GCDTConfig
+    from sgdt.sim.encoder import LEGACY_OBS
 
     path = Path(path)
     if not (path / "config.json").is_file():
@@ -116,9 +117,8 @@ def load_model(path: str | Path):
         fields = json.loads((path / "config.json").read_bytes().decode("utf-8"))
         if not isinstance(fields, dict):
             raise ValueError(f"expected an object of sizes, found {type(fields).__name__}")
-        # a checkpoint from before the observation was recorded reads the "subgoal" one,
-        # whatever today's default is
-        cfg = GCDTConfig(**{"obs": "subgoal", **fields})
+        # a checkpoint that names no observation reads the legacy one, not today's default
+        cfg = GCDTConfig(**{"obs": LEGACY_OBS, **fields})
         cfg.check()  # before anything is allocated
     except (TypeError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError included
         raise ResourceError(f"bad checkpoint config: {exc}",
@@ -153,13 +153,14 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
 
     from sgdt.gcdt.dataset import Trajectories, load
     from sgdt.gcdt.model import GCDT, GCDTConfig
+    from sgdt.sim.encoder import LEGACY_OBS
 
     out = Path(out)
     parts = [load(p) for p in data_paths]
     data = Trajectories([s for d in parts for s in d.states], [g for d in parts for g in d.goals],
                         [a for d in parts for a in d.actions], [r for d in parts for r in d.rtg],
                         {"datasets": [d.meta for d in parts]})
-    kinds = sorted({d.meta.get("obs", "subgoal") for d in parts})  # older data: "subgoal"
+    kinds = sorted({d.meta.get("obs", LEGACY_OBS) for d in parts})
     if len(kinds) > 1:
         raise InputError(f"the datasets hold different observations ({', '.join(kinds)}): "
                          "train on one kind at a time")

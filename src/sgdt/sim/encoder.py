@@ -30,6 +30,8 @@ OBS_DIMS = {"subgoal": STATE_DIM, "paper": 6 + 3 * MAX_OBJECTS + 1}
 # The paper's state is the default: with goal tokens it does as well as "subgoal" in every
 # cell of Table 2 and of the unseen foods, in fewer steps (sgdt reproduce's rule).
 DEFAULT_OBS = "paper"
+# What a dataset or checkpoint that names no observation holds: it predates the choice
+LEGACY_OBS = "subgoal"
 ACTION_DIM = 6
 RELEASE_GAP = 0.008  # the item is let go this far above its resting place
 
