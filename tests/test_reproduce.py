@@ -167,10 +167,12 @@ def test_a_reused_shipped_checkpoint_is_found_where_this_install_keeps_it(tmp_pa
     # recorded by a run in another clone that has since been removed
     runner.path("model-default-x").write_text(json.dumps(
         {"path": "/gone/clone/checkpoints/default", "reused": True, "shipped": "default"}))
-    runner.path("model-own-y").write_text(json.dumps({"path": "/kept/own", "reused": False}))
+    own = tmp_path / "own"
+    own.mkdir()
+    runner.path("model-own-y").write_text(json.dumps({"path": str(own), "reused": False}))
     never = Job("model-default-x", "train", 1, lambda: pytest.fail("a finished job ran again"))
     assert runner.do(never)["path"] == str(data_dir("checkpoints") / "default")
-    assert runner.do(Job("model-own-y", "train", 1, never.run))["path"] == "/kept/own"
+    assert runner.do(Job("model-own-y", "train", 1, never.run))["path"] == str(own)
     # reused now: the file names the checkpoint only, the result locates it all the same
     fresh = Job("model-default-z", "train", 1, lambda: {"reused": True, "shipped": "default"})
     assert runner.do(fresh)["path"] == str(data_dir("checkpoints") / "default")
@@ -226,3 +228,61 @@ def test_a_reused_shipped_checkpoint_does_not_count_as_free_training(tmp_path):
     runner.do(Job("eval-b", "evaluate", 10, lambda: {"success_rate": 1.0}))
     assert seen[0] is None and seen[1] is not None  # the reuse reports as done before
     assert runner.spent["estimated"] == Job("eval-b", "evaluate", 10, None).estimate
+
+
+def test_a_result_whose_files_are_gone_is_redone_and_a_shipped_one_is_not(tmp_path):
+    from sgdt.eval.reproduce import PROFILES, Job, Runner
+
+    runner = Runner(tmp_path / "run", PROFILES["smoke"])
+    folder = tmp_path / "data-x"
+    folder.mkdir()
+    calls = []
+
+    def collect():
+        calls.append(1)
+        folder.mkdir(exist_ok=True)
+        return {"path": str(folder), "sha256": "abc"}
+
+    job = Job("data-x", "collect", 1, collect)
+    runner.do(job)
+    runner.do(job)
+    assert len(calls) == 1  # read back while its folder exists
+    folder.rmdir()  # a fresh clone of committed results: the result is there, the data not
+    assert runner.do(job)["path"] == str(folder) and len(calls) == 2 and folder.is_dir()
+    shipped = Job("model-s", "train", 1, lambda: {"reused": True, "shipped": "default"})
+    runner.do(shipped)
+    runner.do(Job("model-s", "train", 1, lambda: pytest.fail("a shipped result was redone")))
+
+
+@pytest.mark.slow
+def test_fine_tunes_in_worker_processes_score_as_in_one_and_scores_outlive_weights(tmp_path):
+    import shutil
+
+    from sgdt.data import data_dir
+    from sgdt.eval.reproduce import PROFILES, Runner
+    from sgdt.parallel import Backend
+
+    profile = PROFILES["smoke"]
+    timing = ("inference_ms_per_step", "checkpoint")  # measured, and where each run kept it
+    results = {}
+    for workers in (1, 2):
+        runner = Runner(tmp_path / f"w{workers}", profile, Backend(workers=workers))
+        data = [runner.do(runner.data("grocery", 6, 1, 3000))]
+        specs = [{"model": {"name": f"p-seed{s}", "data": data, "steps": 4, "lr": 3e-4,
+                            "seed": s, "init": str(data_dir("checkpoints") / "default")},
+                  "score": {"task": "grocery", "items": 6, "label": f"p-seed{s}"}}
+                 for s in (0, 1)]
+        scores = runner.trained_and_scored(specs)
+        results[workers] = [{k: v for k, v in sc.items() if k not in timing} for sc in scores]
+        weights = sorted((runner.work).glob("p-seed*/model.safetensors"))
+        assert len(weights) == 2
+        results[workers, "weights"] = [w.read_bytes() for w in weights]
+    assert results[1] == results[2] and results[1, "weights"] == results[2, "weights"]
+    assert results[1, "weights"][0] != results[1, "weights"][1]  # two seeds, two fine-tunes
+    # the weights gone (not committed), the scores stand: nothing trains again
+    for folder in (tmp_path / "w2" / "work").glob("p-seed*/"):
+        shutil.rmtree(folder)
+    runner = Runner(tmp_path / "w2", profile, Backend(workers=2))
+    again = runner.trained_and_scored(specs)
+    assert [{k: v for k, v in sc.items() if k not in timing} for sc in again] == results[2]
+    assert not list((tmp_path / "w2" / "work").glob("p-seed*/"))

@@ -135,9 +135,12 @@ class Runner:
         path = self.path(job.key)
         if path.is_file():
             result = json.loads(path.read_text())
-            if self.progress:
-                self.progress(job, None)
-            return _located(result)
+            if not _gone(result):
+                if self.progress:
+                    self.progress(job, None)
+                return _located(result)
+            # its files are gone (a fresh clone of committed results keeps the results, not
+            # the data and weights): run it again, as collection and training are seeded
         t0 = time.perf_counter()
         result = job.run()
         seconds = time.perf_counter() - t0
@@ -229,6 +232,91 @@ class Runner:
                     "unseen": unseen, "episodes": episodes}
 
         return Job(key, "evaluate", episodes, run)
+
+    def score(self, train: Job, task: str, items: int, label: str) -> Job:
+        """The held-out evaluation of what ``train`` trains, keyed by the training job (whose
+        key names everything the weights depend on; training is seeded and deterministic)
+        rather than by the weights: a finished score stands when the weights are gone, so a
+        run's committed results are enough to resume it without its checkpoints."""
+        from sgdt.eval.table2 import evaluate
+
+        episodes = self.profile.episodes
+        key = f"eval-{train.key}-{task}-{items}-n{episodes}-h{self.profile.horizon}"
+
+        def run():
+            checkpoint = _located(json.loads(self.path(train.key).read_text()))["path"]
+            report = evaluate([checkpoint], task, items, episodes, HELD_OUT,
+                              backend=self.backend, h=self.profile.horizon)
+            column = report["columns"][0]
+            column.pop("episodes")
+            return {**column, "task": task, "items": items, "change": 0, "unseen": False,
+                    "episodes": episodes, "label": label}
+
+        return Job(key, "evaluate", episodes, run)
+
+    def trained_and_scored(self, specs: list[dict]) -> list[dict]:
+        """Train and score each spec (``model``: the arguments of :meth:`model`, ``score``:
+        those of :meth:`score` after the training job); returns the scores in spec order.
+
+        Each unscored spec trains and scores in one worker process of a local ``--workers N``
+        backend, one torch thread each: small GCDTs train faster as N one-thread processes than
+        as one N-thread process. Elsewhere (one worker, or Ray, whose nodes may not share this
+        folder) they run here in turn, their episodes on the backend."""
+        from sgdt.parallel import run_jobs
+
+        def jobs(spec: dict) -> tuple[Job, Job]:
+            train = self.model(**spec["model"])
+            return train, self.score(train, **spec["score"])
+
+        pending = [spec for spec in specs if not self.done(jobs(spec)[1].key)]
+        backend = self.backend
+        parallel = backend is not None and backend.kind == "local" and backend.workers > 1
+        if pending and parallel:
+            clock = [time.perf_counter()]
+            order = iter(pending)
+
+            def finished() -> None:  # in spec order; the wall time since the last one
+                train, score = jobs(next(order))
+                now = time.perf_counter()
+                share = (now - clock[0]) / (train.estimate + score.estimate)
+                clock[0] = now
+                for job in (train, score):
+                    self.spent["estimated"] += job.estimate
+                    self.spent["actual"] += share * job.estimate
+                    if self.progress:
+                        self.progress(job, share * job.estimate)
+
+            run_jobs(_train_and_score, pending, (self.out, self.profile), backend, finished)
+        scores = []
+        for spec in specs:
+            train, score = jobs(spec)
+            if parallel and spec in pending:  # reported as it finished
+                scores.append(json.loads(self.path(score.key).read_text()))
+                continue
+            if not self.done(score.key):
+                self.do(train)
+            elif self.progress:  # its score stands for its training: done before, too
+                self.progress(train, None)
+            scores.append(self.do(score))
+        return scores
+
+
+def _train_and_score(shared: tuple, spec: dict) -> dict:
+    """A worker's job: one spec of :meth:`Runner.trained_and_scored`, written to the run's
+    folder (each spec writes its own result files)."""
+    out, profile = shared
+    runner = Runner(out, profile)
+    train = runner.model(**spec["model"])
+    score = runner.score(train, **spec["score"])
+    if not runner.done(score.key):
+        runner.do(train)
+    return runner.do(score)
+
+
+def _gone(result: Any) -> bool:
+    """Whether a finished job's result names files that no longer exist."""
+    return (isinstance(result, dict) and "path" in result and "shipped" not in result
+            and not Path(result["path"]).exists())
 
 
 def _located(result: Any) -> Any:
@@ -376,32 +464,43 @@ def cross_task(r: Runner) -> dict:
     grocery_data = [r.do(r.data("grocery", 6, 3 * p.collect, 4000))]
     pre = r.do(r.model("grocery-pretrained", grocery_data, p.steps,
                        shipped="grocery-pretrained"))
-    ours: dict = {"sandwich_to_grocery": {}, "grocery_to_sandwich": {}}
-    # replayed episodes: the first of each pre-training set (the same seeds, so the same
-    # episodes the base model was trained on)
-    for direction, base, task, items, seed0, source in (
-            ("sandwich_to_grocery", default, "grocery", 6, 3000, ("sandwich", 5, 0)),
-            ("grocery_to_sandwich", pre, "sandwich", 5, 5000, ("grocery", 6, 4000))):
+    directions = (("sandwich_to_grocery", default, "grocery", 6, 3000, ("sandwich", 5, 0)),
+                  ("grocery_to_sandwich", pre, "sandwich", 5, 5000, ("grocery", 6, 4000)))
+    ours: dict = {direction[0]: {} for direction in directions}
+    data, specs = {}, []
+    # the goal's point (20 samples) first in both directions, so that an interrupted run has
+    # answered it; then the others, smallest first
+    order = sorted(p.samples, key=lambda n: (n != 20, n))
+    for n in order:
+        for direction, base, task, items, seed0, source in directions:
+            few = r.do(r.data(task, items, n, seed0))
+            # replayed episodes: the first of each pre-training set (the same seeds, so the
+            # same episodes the base model was trained on)
+            data[direction, n] = [few] + ([r.do(r.data(source[0], source[1], p.replay * n,
+                                                       source[2]))] if p.replay else [])
+            specs += [{"model": {"name": f"{direction}-n{n}-seed{s}",
+                                 "data": data[direction, n], "steps": p.finetune_steps,
+                                 "init": base["path"], "lr": 3e-4, "seed": s},
+                       "score": {"task": task, "items": items,
+                                 "label": f"{direction}-n{n}-seed{s}"}}
+                      for s in p.finetune_seeds]
+    for direction, base, task, items, _, _ in directions:
         zero = r.do(r.evaluate(base["path"], task, items, label=f"{direction}-base"))
         ours[direction]["0"] = {"runs": [zero["success_rate"]], "mean": zero["success_rate"],
                                 "paper_metric": [zero["subgoal_rate"]]}
-        for n in p.samples:
-            few = r.do(r.data(task, items, n, seed0))
-            data = [few]
-            if p.replay:
-                data.append(r.do(r.data(source[0], source[1], p.replay * n, source[2])))
-            runs, metric = [], []  # (episodes kept: a stalled demonstration is dropped)
-            for s in p.finetune_seeds:
-                name = f"{direction}-n{n}-seed{s}"
-                ck = r.do(r.model(name, data, p.finetune_steps, init=base["path"], lr=3e-4,
-                                  seed=s))
-                result = r.do(r.evaluate(ck["path"], task, items, label=name))
-                runs.append(result["success_rate"])
-                metric.append(result["subgoal_rate"])
+    results = iter(r.trained_and_scored(specs))
+    for n in order:
+        for direction, *_ in directions:
+            scores = [next(results) for _ in p.finetune_seeds]
+            runs = [s["success_rate"] for s in scores]
+            few, *replayed = data[direction, n]  # (episodes kept: a stalled one is dropped)
             ours[direction][str(n)] = {"runs": runs, "mean": sum(runs) / len(runs),
                                        "spread": [min(runs), max(runs)],
-                                       "paper_metric": metric, "kept": few["kept"],
-                                       "replayed": data[1]["kept"] if p.replay else 0}
+                                       "paper_metric": [s["subgoal_rate"] for s in scores],
+                                       "kept": few["kept"],
+                                       "replayed": replayed[0]["kept"] if replayed else 0}
+    for direction in ours:  # the report's points in sample order
+        ours[direction] = dict(sorted(ours[direction].items(), key=lambda kv: int(kv[0])))
     return {"paper": PAPER["cross_task"], "ours": ours}
 
 
