@@ -161,21 +161,13 @@ class CollabEnv(gym.Env):
         return ok
 
     def _collision_shapes(self):
-        """The scene, with the coal model of the arms and fixtures (once per env) and of its
-        items (once per scene) built."""
+        """The scene, with the coal model of the arms and fixtures built (once per env)."""
         from sgdt.sim.collision import CollisionWorld
-        from sgdt.sim.scene import ARMS, SHAPES
+        from sgdt.sim.scene import ARMS
 
-        scene = self.scene
         if self._world is None:
-            self._world = CollisionWorld(ARMS[self.task], scene.boxes)
-        if getattr(scene, "_coal_items", None) is None:
-            scene._coal_items = {}
-            for name in scene.bodies:
-                shape = CollisionWorld.item_shape(SHAPES[name])
-                shape.computeLocalAABB()
-                scene._coal_items[name] = (shape, float(shape.aabb_radius))
-        return scene
+            self._world = CollisionWorld(ARMS[self.task], self.scene.boxes)
+        return self.scene
 
     def _collision_check(self, target: np.ndarray) -> list[tuple]:
         """What each arm's joint waypoints towards ``target`` (2, 3) would hit (see
@@ -195,7 +187,7 @@ class CollabEnv(gym.Env):
             paths.append(path)
         c = scene.client
         items = {}
-        for name, (shape, radius) in scene._coal_items.items():
+        for name, (shape, radius) in scene.coal_items().items():
             pos, orn = c.getBasePositionAndOrientation(scene.bodies[name])
             items[name] = (shape, radius, np.array(pos), orn)
         sg = self.subgoal

@@ -221,6 +221,7 @@ class Scene:
         self.bodies: dict[str, int] = {}
         self.statics: dict[str, int] = {}
         self.boxes: dict[str, tuple] = {}  # fixture -> (centre, half extents), axis-aligned
+        self._coal_items: dict | None = None  # see coal_items()
         self._box("table", (0.0, 0.5, 0.1), (1.6, 0.4, 0.05), (0.55, 0.42, 0.3), static=True)
         if spec.task == "sandwich":
             self._box("cutting_board", BOARD_CENTER, BOARD_HALF, (0.6, 0.45, 0.3), static=True)
@@ -358,6 +359,19 @@ class Scene:
         ib = self.bodies.get(b, self.statics.get(b))
         return len(self.client.getContactPoints(ia, ib)) > 0 or \
             len(self.client.getClosestPoints(ia, ib, 0.002)) > 0
+
+    def coal_items(self) -> dict:
+        """Each item's coal collision shape and its bounding radius, {name: (shape, radius)},
+        built on the first call (the collision rule's view of the items)."""
+        if self._coal_items is None:
+            from sgdt.sim.collision import CollisionWorld
+
+            self._coal_items = {}
+            for name in self.bodies:
+                shape = CollisionWorld.item_shape(SHAPES[name])
+                shape.computeLocalAABB()
+                self._coal_items[name] = (shape, float(shape.aabb_radius))
+        return self._coal_items
 
     # -- acting ---------------------------------------------------------------------------
     pieces = 2  # Cartesian sub-waypoints per control step
