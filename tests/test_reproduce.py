@@ -286,3 +286,27 @@ def test_fine_tunes_in_worker_processes_score_as_in_one_and_scores_outlive_weigh
     again = runner.trained_and_scored(specs)
     assert [{k: v for k, v in sc.items() if k not in timing} for sc in again] == results[2]
     assert not list((tmp_path / "w2" / "work").glob("p-seed*/"))
+
+
+@pytest.mark.slow
+def test_a_clone_of_committed_few_shot_scores_collects_and_trains_nothing(tmp_path):
+    """The few-shot study from its results alone (no episodes, no weights): the base models
+    come back (the smoke profile trains them; seeded, to the same weights), no point's data,
+    fine-tune or evaluation is run again."""
+    import shutil
+
+    from sgdt.eval.reproduce import PROFILES, Runner, cross_task
+
+    first = cross_task(Runner(tmp_path, PROFILES["smoke"]))
+    for folder in (tmp_path / "work").iterdir():
+        if folder.is_dir():
+            shutil.rmtree(folder)
+    ran = []
+    again = cross_task(Runner(tmp_path, PROFILES["smoke"],
+                              progress=lambda job, s: ran.append(job.key) if s else None))
+    base = {"data-sandwich-5-n2-s0-paper", "data-sandwich-6-n2-s1000-paper",
+            "data-sandwich-8-n2-s2000-paper", "data-grocery-6-n6-s4000-paper"}
+    redone = [k for k in ran if k not in base and not k.startswith(("model-default-",
+                                                                     "model-grocery-pretrained-"))]
+    assert ran and not redone, ran
+    assert again == first

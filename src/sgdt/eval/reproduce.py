@@ -129,13 +129,15 @@ class Runner:
     def done(self, key: str) -> bool:
         return self.path(key).is_file()
 
-    def do(self, job: Job) -> Any:
+    def do(self, job: Job, files: bool = True) -> Any:
+        """The job's result: read back when it has run before, else run now. ``files``: the
+        caller needs the files the result names (else its record, a data hash say, is enough)."""
         from sgdt.io import atomic_write_text
 
         path = self.path(job.key)
         if path.is_file():
             result = json.loads(path.read_text())
-            if not _gone(result):
+            if not (files and _gone(result)):
                 if self.progress:
                     self.progress(job, None)
                 return _located(result)
@@ -254,6 +256,11 @@ class Runner:
 
         return Job(key, "evaluate", episodes, run)
 
+    def trained_and_scored_jobs(self, spec: dict) -> tuple[Job, Job]:
+        """A spec's training job and its score (see :meth:`trained_and_scored`)."""
+        train = self.model(**spec["model"])
+        return train, self.score(train, **spec["score"])
+
     def trained_and_scored(self, specs: list[dict]) -> list[dict]:
         """Train and score each spec (``model``: the arguments of :meth:`model`, ``score``:
         those of :meth:`score` after the training job); returns the scores in spec order.
@@ -264,10 +271,7 @@ class Runner:
         folder) they run here in turn, their episodes on the backend."""
         from sgdt.parallel import run_jobs
 
-        def jobs(spec: dict) -> tuple[Job, Job]:
-            train = self.model(**spec["model"])
-            return train, self.score(train, **spec["score"])
-
+        jobs = self.trained_and_scored_jobs
         pending = [spec for spec in specs if not self.done(jobs(spec)[1].key)]
         backend = self.backend
         parallel = backend is not None and backend.kind == "local" and backend.workers > 1
@@ -306,8 +310,7 @@ def _train_and_score(shared: tuple, spec: dict) -> dict:
     folder (each spec writes its own result files)."""
     out, profile = shared
     runner = Runner(out, profile)
-    train = runner.model(**spec["model"])
-    score = runner.score(train, **spec["score"])
+    train, score = runner.trained_and_scored_jobs(spec)
     if not runner.done(score.key):
         runner.do(train)
     return runner.do(score)
@@ -473,17 +476,26 @@ def cross_task(r: Runner) -> dict:
     order = sorted(p.samples, key=lambda n: (n != 20, n))
     for n in order:
         for direction, base, task, items, seed0, source in directions:
-            few = r.do(r.data(task, items, n, seed0))
             # replayed episodes: the first of each pre-training set (the same seeds, so the
             # same episodes the base model was trained on)
-            data[direction, n] = [few] + ([r.do(r.data(source[0], source[1], p.replay * n,
-                                                       source[2]))] if p.replay else [])
-            specs += [{"model": {"name": f"{direction}-n{n}-seed{s}",
-                                 "data": data[direction, n], "steps": p.finetune_steps,
-                                 "init": base["path"], "lr": 3e-4, "seed": s},
-                       "score": {"task": task, "items": items,
-                                 "label": f"{direction}-n{n}-seed{s}"}}
-                      for s in p.finetune_seeds]
+            collect = [r.data(task, items, n, seed0)] + \
+                ([r.data(source[0], source[1], p.replay * n, source[2])] if p.replay else [])
+
+            def point(rows: list[dict]) -> list[dict]:
+                return [{"model": {"name": f"{direction}-n{n}-seed{s}", "data": rows,
+                                   "steps": p.finetune_steps, "init": base["path"],
+                                   "lr": 3e-4, "seed": s},
+                         "score": {"task": task, "items": items,
+                                   "label": f"{direction}-n{n}-seed{s}"}}
+                        for s in p.finetune_seeds]
+
+            # the data's hashes name the point's jobs; its episodes are needed only to train
+            # (a clone of committed results has the scores and hashes, not the episodes)
+            rows = [r.do(job, files=False) for job in collect]
+            if not all(r.done(r.trained_and_scored_jobs(spec)[1].key) for spec in point(rows)):
+                rows = [r.do(job) if _gone(row) else row for job, row in zip(collect, rows)]
+            data[direction, n] = rows
+            specs += point(rows)
     for direction, base, task, items, _, _ in directions:
         zero = r.do(r.evaluate(base["path"], task, items, label=f"{direction}-base"))
         ours[direction]["0"] = {"runs": [zero["success_rate"]], "mean": zero["success_rate"],
