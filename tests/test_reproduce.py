@@ -249,9 +249,42 @@ def test_a_result_whose_files_are_gone_is_redone_and_a_shipped_one_is_not(tmp_pa
     assert len(calls) == 1  # read back while its folder exists
     folder.rmdir()  # a fresh clone of committed results: the result is there, the data not
     assert runner.do(job)["path"] == str(folder) and len(calls) == 2 and folder.is_dir()
-    shipped = Job("model-s", "train", 1, lambda: {"reused": True, "shipped": "default"})
-    runner.do(shipped)
+    # a shipped checkpoint's record may name where another clone kept it: located, not redone
+    runner.path("model-s").write_text(json.dumps(
+        {"path": "/gone/clone/checkpoints/default", "reused": True, "shipped": "default"}))
     runner.do(Job("model-s", "train", 1, lambda: pytest.fail("a shipped result was redone")))
+
+
+def test_data_are_collected_again_only_for_a_job_that_has_to_run(tmp_path):
+    from sgdt.eval.reproduce import PROFILES, Job, Runner
+
+    seen, ran = [], []
+    runner = Runner(tmp_path / "run", PROFILES["smoke"],
+                    progress=lambda job, s: seen.append((job.key, s is None)))
+    folder = tmp_path / "episodes"
+
+    def collect():
+        ran.append("collect")
+        folder.mkdir(exist_ok=True)
+        return {"path": str(folder), "sha256": "abc"}
+
+    data = Job("data-a", "collect", 1, collect)
+
+    def build(rows):  # a score named by the data's hash
+        return [Job(f"eval-{rows[0]['sha256']}", "evaluate", 1,
+                    lambda: {"success_rate": float(folder.is_dir())})]
+
+    rows, [score] = runner.given([data], build)
+    assert ran == ["collect"] and runner.do(score) == {"success_rate": 1.0}
+    folder.rmdir()  # a clone: the records, not the episodes
+    seen.clear()
+    rows, [again] = runner.given([data], build)
+    assert ran == ["collect"] and not folder.exists()  # the score is done: nothing collected
+    assert again.key == score.key and rows[0]["sha256"] == "abc"
+    assert seen == [("data-a", True)]  # reported once, as done before
+    runner.path(score.key).unlink()  # the score to do again: its data are collected again
+    runner.given([data], build)
+    assert ran == ["collect", "collect"] and folder.is_dir()
 
 
 @pytest.mark.slow
@@ -264,9 +297,11 @@ def test_fine_tunes_in_worker_processes_score_as_in_one_and_scores_outlive_weigh
 
     profile = PROFILES["smoke"]
     timing = ("inference_ms_per_step", "checkpoint")  # measured, and where each run kept it
-    results = {}
+    results, seen = {}, {}
     for workers in (1, 2):
-        runner = Runner(tmp_path / f"w{workers}", profile, Backend(workers=workers))
+        seen[workers] = []
+        runner = Runner(tmp_path / f"w{workers}", profile, Backend(workers=workers),
+                        progress=lambda job, s, w=workers: seen[w].append((job.key, s)))
         data = [runner.do(runner.data("grocery", 6, 1, 3000))]
         specs = [{"model": {"name": f"p-seed{s}", "data": data, "steps": 4, "lr": 3e-4,
                             "seed": s, "init": str(data_dir("checkpoints") / "default")},
@@ -278,6 +313,11 @@ def test_fine_tunes_in_worker_processes_score_as_in_one_and_scores_outlive_weigh
         assert len(weights) == 2
         results[workers, "weights"] = [w.read_bytes() for w in weights]
     assert results[1] == results[2] and results[1, "weights"] == results[2, "weights"]
+    # every fine-tune and score reported once, as run now, in spec order
+    ran = [key for key, s in seen[2] if not key.startswith("data-")]
+    assert ran == [key for key, s in seen[1] if not key.startswith("data-")]
+    assert len(ran) == 4 and len(set(ran)) == 4 and all(
+        s is not None and s >= 0 for key, s in seen[2] if key in ran)
     assert results[1, "weights"][0] != results[1, "weights"][1]  # two seeds, two fine-tunes
     # the weights gone (not committed), the scores stand: nothing trains again
     for folder in (tmp_path / "w2" / "work").glob("p-seed*/"):

@@ -126,18 +126,27 @@ class Runner:
     def path(self, key: str) -> Path:
         return self.work / f"{key}.json"
 
-    def done(self, key: str) -> bool:
-        return self.path(key).is_file()
+    def record(self, key: str) -> Any:
+        """A finished job's result as recorded (None before it has run), not reported as
+        progress; it may name files that are gone."""
+        path = self.path(key)
+        return _located(json.loads(path.read_text())) if path.is_file() else None
 
-    def do(self, job: Job, files: bool = True) -> Any:
-        """The job's result: read back when it has run before, else run now. ``files``: the
-        caller needs the files the result names (else its record, a data hash say, is enough)."""
+    def needs(self, job: Job) -> bool:
+        """Whether ``do(job)`` would run it: no result yet, or the files it names are gone."""
+        result = self.record(job.key)
+        return result is None or _gone(result)
+
+    def do(self, job: Job) -> Any:
+        """The job's result: read back when it has run before and the files it names (a
+        dataset, a checkpoint; not a shipped one) are there, else run now (its record is
+        overwritten)."""
         from sgdt.io import atomic_write_text
 
         path = self.path(job.key)
         if path.is_file():
             result = json.loads(path.read_text())
-            if not (files and _gone(result)):
+            if not _gone(result):
                 if self.progress:
                     self.progress(job, None)
                 return _located(result)
@@ -235,6 +244,21 @@ class Runner:
 
         return Job(key, "evaluate", episodes, run)
 
+    def given(self, collect: list[Job], build: Callable[[list[dict]], list[Job]]
+              ) -> tuple[list[dict], list[Job]]:
+        """The results of the ``collect`` jobs and the jobs ``build`` makes of them. Their
+        recorded hashes are enough to name those jobs; the episodes are collected (again, when
+        a clone of committed results has their records only) just when one of them has to run.
+        """
+        rows = [self.record(job.key) for job in collect]
+        if None not in rows and not any(self.needs(job) for job in build(rows)):
+            for job in collect:
+                if self.progress:
+                    self.progress(job, None)
+            return rows, build(rows)
+        rows = [self.do(job) for job in collect]
+        return rows, build(rows)
+
     def score(self, train: Job, task: str, items: int, label: str) -> Job:
         """The held-out evaluation of what ``train`` trains, keyed by the training job (whose
         key names everything the weights depend on; training is seeded and deterministic)
@@ -265,26 +289,33 @@ class Runner:
         """Train and score each spec (``model``: the arguments of :meth:`model`, ``score``:
         those of :meth:`score` after the training job); returns the scores in spec order.
 
-        Each unscored spec trains and scores in one worker process of a local ``--workers N``
-        backend, one torch thread each: small GCDTs train faster as N one-thread processes than
-        as one N-thread process. Elsewhere (one worker, or Ray, whose nodes may not share this
-        folder) they run here in turn, their episodes on the backend."""
+        Specs must not share a training job. Each unscored spec trains and scores in one
+        worker process of a local ``--workers N`` backend, one torch thread each: small GCDTs
+        train faster as N one-thread processes than as one N-thread process. Elsewhere (one
+        worker, or Ray, whose nodes may not share this folder) they run here in turn, their
+        episodes on the backend. Progress is reported per spec when its score is written."""
         from sgdt.parallel import run_jobs
 
         jobs = self.trained_and_scored_jobs
-        pending = [spec for spec in specs if not self.done(jobs(spec)[1].key)]
+        keys = [jobs(spec)[0].key for spec in specs]
+        if len(set(keys)) < len(keys):
+            raise ValueError("two specs share a training job: their workers would both train it")
+        pending = [spec for spec in specs if self.needs(jobs(spec)[1])]
         backend = self.backend
-        parallel = backend is not None and backend.kind == "local" and backend.workers > 1
-        if pending and parallel:
+        parallel = (len(pending) > 1 and backend is not None and backend.kind == "local"
+                    and backend.workers > 1)
+        if parallel:
             clock = [time.perf_counter()]
-            order = iter(pending)
+            # what each worker will run (a fine-tune finished before its score was is not
+            # trained again, nor booked as work done now)
+            todo = iter([[job for job in jobs(spec) if self.needs(job)] for spec in pending])
 
             def finished() -> None:  # in spec order; the wall time since the last one
-                train, score = jobs(next(order))
+                ran = next(todo)
                 now = time.perf_counter()
-                share = (now - clock[0]) / (train.estimate + score.estimate)
+                share = (now - clock[0]) / sum(job.estimate for job in ran)
                 clock[0] = now
-                for job in (train, score):
+                for job in ran:
                     self.spent["estimated"] += job.estimate
                     self.spent["actual"] += share * job.estimate
                     if self.progress:
@@ -297,7 +328,7 @@ class Runner:
             if parallel and spec in pending:  # reported as it finished
                 scores.append(json.loads(self.path(score.key).read_text()))
                 continue
-            if not self.done(score.key):
+            if self.needs(score):
                 self.do(train)
             elif self.progress:  # its score stands for its training: done before, too
                 self.progress(train, None)
@@ -311,7 +342,7 @@ def _train_and_score(shared: tuple, spec: dict) -> dict:
     out, profile = shared
     runner = Runner(out, profile)
     train, score = runner.trained_and_scored_jobs(spec)
-    if not runner.done(score.key):
+    if runner.needs(score):
         runner.do(train)
     return runner.do(score)
 
@@ -361,13 +392,17 @@ def _matches(shipped: Path, data: list[dict], cfg, init: Optional[str]) -> bool:
 
 
 # -- the studies ----------------------------------------------------------------------------
-def _default(r: Runner) -> tuple[list[dict], dict]:
-    """The default checkpoint's data (5, 6 and 8 items) and the checkpoint."""
-    p = r.profile
-    data = [r.do(r.data("sandwich", n, p.collect, seed)) for n, seed in ((5, 0), (6, 1000),
-                                                                        (8, 2000))]
-    ck = r.do(r.model("default", data, p.steps, shipped="default"))
-    return data, ck
+def _sandwich_data(r: Runner, obs: Optional[str] = None) -> list[Job]:
+    """The default checkpoint's recipe's data jobs: 5, 6 and 8 items."""
+    return [r.data("sandwich", n, r.profile.collect, seed, obs=obs)
+            for n, seed in ((5, 0), (6, 1000), (8, 2000))]
+
+
+def _default(r: Runner) -> dict:
+    """The default checkpoint (the shipped one when it matches the recipe)."""
+    _, [model] = r.given(_sandwich_data(r), lambda rows: [
+        r.model("default", rows, r.profile.steps, shipped="default")])
+    return r.do(model)
 
 
 def table2(r: Runner) -> dict:
@@ -377,16 +412,14 @@ def table2(r: Runner) -> dict:
 
     other = _other_obs(DEFAULT_OBS)
     p = r.profile
-    data, default = _default(r)
-    other_data = [r.do(r.data("sandwich", n, p.collect, seed, obs=other))
-                  for n, seed in ((5, 0), (6, 1000), (8, 2000))]
-    models = {"with": default}
-    for obs, rows in ((DEFAULT_OBS, data), (other, other_data)):
+    models = {"with": _default(r)}
+    for obs in (DEFAULT_OBS, other):
         for goals in (True, False):
             if obs != DEFAULT_OBS or not goals:  # that one is the default checkpoint
                 name = f"{obs}-obs-{'with' if goals else 'without'}-subgoals"
-                models[_column(obs, goals, DEFAULT_OBS)] = r.do(
-                    r.model(name, rows, p.steps, use_goals=goals))
+                _, [model] = r.given(_sandwich_data(r, obs), lambda rows: [
+                    r.model(name, rows, p.steps, use_goals=goals)])
+                models[_column(obs, goals, DEFAULT_OBS)] = r.do(model)
     labels = {k: "default" if k == "with" else Path(ck["path"]).name for k, ck in models.items()}
     ours = {str(n): {k: r.do(r.evaluate(ck["path"], "sandwich", n, label=labels[k]))
                      for k, ck in models.items()} for n in (5, 6, 8)}
@@ -435,8 +468,11 @@ def choose_observation(table: dict, unseen: dict, default: str) -> dict:
 
 def zero_shot(r: Runner) -> dict:
     p = r.profile
-    data = [r.do(r.data("sandwich", n, p.collect, seed)) for n, seed in ((5, 0), (6, 1000))]
-    ck = r.do(r.model("zero-shot-5-6", data, p.steps, shipped="zero-shot-5-6"))
+    _, [model] = r.given([r.data("sandwich", n, p.collect, seed)
+                          for n, seed in ((5, 0), (6, 1000))],
+                         lambda rows: [r.model("zero-shot-5-6", rows, p.steps,
+                                               shipped="zero-shot-5-6")])
+    ck = r.do(model)
     return {"paper": PAPER["zero_shot"],
             "ours": {"trained_on": [5, 6], "evaluated_on": 8,
                      **r.do(r.evaluate(ck["path"], "sandwich", 8, label="zero-shot-5-6"))}}
@@ -445,7 +481,7 @@ def zero_shot(r: Runner) -> dict:
 def changed_items(r: Runner) -> dict:
     from sgdt.symbolic.problems import generate
 
-    _, default = _default(r)
+    default = _default(r)
     ours: dict = {"known": {}, "unseen": {}}
     for kind in ("known", "unseen"):
         for n in (5, 6):
@@ -463,16 +499,17 @@ def changed_items(r: Runner) -> dict:
 
 def cross_task(r: Runner) -> dict:
     p = r.profile
-    _, default = _default(r)
-    grocery_data = [r.do(r.data("grocery", 6, 3 * p.collect, 4000))]
-    pre = r.do(r.model("grocery-pretrained", grocery_data, p.steps,
-                       shipped="grocery-pretrained"))
+    default = _default(r)
+    _, [model] = r.given([r.data("grocery", 6, 3 * p.collect, 4000)],
+                         lambda rows: [r.model("grocery-pretrained", rows, p.steps,
+                                               shipped="grocery-pretrained")])
+    pre = r.do(model)
     directions = (("sandwich_to_grocery", default, "grocery", 6, 3000, ("sandwich", 5, 0)),
                   ("grocery_to_sandwich", pre, "sandwich", 5, 5000, ("grocery", 6, 4000)))
     ours: dict = {direction[0]: {} for direction in directions}
     data, specs = {}, []
-    # the goal's point (20 samples) first in both directions, so that an interrupted run has
-    # answered it; then the others, smallest first
+    # the goal's point (20 samples) trains first in both directions, so that a run cut short
+    # has answered it; then the others, smallest first (all data is collected before: minutes)
     order = sorted(p.samples, key=lambda n: (n != 20, n))
     for n in order:
         for direction, base, task, items, seed0, source in directions:
@@ -490,10 +527,8 @@ def cross_task(r: Runner) -> dict:
                         for s in p.finetune_seeds]
 
             # the data's hashes name the point's jobs; its episodes are needed only to train
-            # (a clone of committed results has the scores and hashes, not the episodes)
-            rows = [r.do(job, files=False) for job in collect]
-            if not all(r.done(r.trained_and_scored_jobs(spec)[1].key) for spec in point(rows)):
-                rows = [r.do(job) if _gone(row) else row for job, row in zip(collect, rows)]
+            rows, _ = r.given(collect, lambda rows: [r.trained_and_scored_jobs(spec)[1]
+                                                     for spec in point(rows)])
             data[direction, n] = rows
             specs += point(rows)
     for direction, base, task, items, _, _ in directions:
