@@ -59,6 +59,8 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
             [model] = (out / "work").glob(f"model-{direction}-n{n}-seed0-*.json")
             record = json.loads((Path(json.loads(model.read_text())["path"]) / "training.json")
                                 .read_text())
+            # a small point makes as many passes over its episodes as a large one, not more
+            assert record["step"] == {"1": 6, "2": 10}[n], record["step"]
             names = [Path(d).name for d in record["data"]]
             assert len(names) == 2 and names[0].startswith(f"data-{new}-n{n}-s") \
                 and names[1].startswith(f"data-{old}-n{n}-s"), names
@@ -350,3 +352,18 @@ def test_a_clone_of_committed_few_shot_scores_collects_and_trains_nothing(tmp_pa
                                                                      "model-grocery-pretrained-"))]
     assert ran and not redone, ran
     assert again == first
+
+
+def test_few_shot_steps_grow_with_the_episodes_up_to_the_cap():
+    from dataclasses import replace
+
+    from sgdt.eval.reproduce import PROFILES, finetune_steps
+
+    paper = PROFILES["paper"]
+    steps = [finetune_steps(paper, n) for n in paper.samples]
+    assert steps == sorted(steps) and steps[0] < steps[-1] == paper.finetune_steps
+    # the goal's point and every larger one keep the cap (their results predate the rule)
+    assert all(finetune_steps(paper, n) == paper.finetune_steps for n in paper.samples if n >= 20)
+    assert finetune_steps(paper, 1) * 20 == finetune_steps(paper, 20)  # passes per episode
+    flat = replace(paper, steps_per_sample=0)
+    assert {finetune_steps(flat, n) for n in paper.samples} == {paper.finetune_steps}

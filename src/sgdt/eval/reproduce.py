@@ -61,13 +61,19 @@ class Profile:
     steps: int
     """Pre-training steps (the default's recipe: 6000)."""
     finetune_steps: int
-    """Fine-tuning steps per few-shot point, lr 3e-4 from the pre-trained model. The paper
-    profile's 3000: on 20 grocery episodes from checkpoints/default (50 held-out episodes),
-    1500 steps reached 52 % physical success and 3000 reached 64 %."""
+    """Fine-tuning steps per few-shot point at most, lr 3e-4 from the pre-trained model. The
+    paper profile's 3000: on 20 grocery episodes from checkpoints/default (50 held-out
+    episodes), 1500 steps reached 52 % physical success and 3000 reached 64 %."""
     samples: tuple[int, ...]
     """Few-shot fine-tuning sample counts (episodes of the new task)."""
     finetune_seeds: tuple[int, ...]
     """Fine-tuning seeds per few-shot point."""
+    steps_per_sample: int = 0
+    """Fine-tuning steps per new-task episode, up to ``finetune_steps`` (0: always
+    ``finetune_steps``), so that a small point makes as many passes over its episodes as the
+    20-sample one instead of more. The paper profile's 150: with 3000 steps on one grocery
+    episode (and one replayed), checkpoints/default fell from 3 % physical success and 94.9 %
+    by the paper's metric to 0 % and 39-41 %: it learnt those two episodes by heart."""
     replay: int = 1
     """Episodes of the pre-training task replayed per new-task episode in a few-shot
     fine-tune (0: the new task's alone). On 20 grocery episodes from checkpoints/default (3000
@@ -88,11 +94,12 @@ class Profile:
 
 PROFILES = {
     "smoke": Profile("smoke", episodes=2, collect=2, steps=20, finetune_steps=10,
-                     samples=(1, 2), finetune_seeds=(0,), table1={"state": 1}, horizon=1,
-                     planner_tasks=("sandwich-5",)),
+                     samples=(1, 2), finetune_seeds=(0,), steps_per_sample=6,
+                     table1={"state": 1}, horizon=1, planner_tasks=("sandwich-5",)),
     "paper": Profile("paper", episodes=100, collect=150, steps=6000, finetune_steps=3000,
                      samples=(1, 5, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100),
-                     finetune_seeds=(0, 1), table1={"state": 20, "free": 5, "grammar": 5},
+                     finetune_seeds=(0, 1), steps_per_sample=150,
+                     table1={"state": 20, "free": 5, "grammar": 5},
                      adapters=("default", "none"), shipped=True),
 }
 
@@ -111,6 +118,12 @@ class Job:
     @property
     def estimate(self) -> float:
         return COST[self.kind] * self.size
+
+
+def finetune_steps(p: Profile, n: int) -> int:
+    """A few-shot point's fine-tuning steps for ``n`` new-task episodes."""
+    return min(p.finetune_steps, p.steps_per_sample * n) if p.steps_per_sample \
+        else p.finetune_steps
 
 
 class Runner:
@@ -520,7 +533,7 @@ def cross_task(r: Runner) -> dict:
 
             def point(rows: list[dict]) -> list[dict]:
                 return [{"model": {"name": f"{direction}-n{n}-seed{s}", "data": rows,
-                                   "steps": p.finetune_steps, "init": base["path"],
+                                   "steps": finetune_steps(p, n), "init": base["path"],
                                    "lr": 3e-4, "seed": s},
                          "score": {"task": task, "items": items,
                                    "label": f"{direction}-n{n}-seed{s}"}}
@@ -624,7 +637,8 @@ def plan_jobs(profile: str, only: Optional[list[str]] = None) -> float:
         evals += 11 * p.episodes
     if "cross_task" in studies:
         collect += 3 * p.collect + 2 * (1 + p.replay) * sum(p.samples)
-        train += p.steps + 2 * len(p.samples) * len(p.finetune_seeds) * p.finetune_steps
+        train += p.steps + 2 * len(p.finetune_seeds) * sum(finetune_steps(p, n)
+                                                            for n in p.samples)
         evals += 2 * (1 + len(p.samples) * len(p.finetune_seeds)) * p.episodes
     if "table1" in studies:
         planner += len(p.planner_tasks) * sum(p.table1.values()) * len(p.adapters)
@@ -802,8 +816,11 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
     if "cross_task" in report:
         replay = p.get("replay", 0)
         lines += ["## Few-shot cross-task adaptation", "", f"![cross-task]({figure})", "",
-                  f"Each point fine-tunes the pre-trained model for {p['finetune_steps']} steps "
-                  "on that many episodes of the new task"
+                  "Each point fine-tunes the pre-trained model for "
+                  + (f"{p['steps_per_sample']} steps per episode of the new task, at most "
+                     f"{p['finetune_steps']}, on that many episodes"
+                     if p.get("steps_per_sample") else
+                     f"{p['finetune_steps']} steps on that many episodes of the new task")
                   + (f" and {replay} times as many of the pre-training task, replayed"
                      if replay else "") + ". "
                   "Ours: physical success, the mean over fine-tuning seeds (each run in "
