@@ -361,9 +361,9 @@ def test_few_shot_steps_grow_with_the_episodes_up_to_the_cap():
 
     paper = PROFILES["paper"]
     steps = [finetune_steps(paper, n) for n in paper.samples]
-    assert steps == sorted(steps) and steps[0] < steps[-1] == paper.finetune_steps
-    # the goal's point and every larger one keep the cap (their results predate the rule)
-    assert all(finetune_steps(paper, n) == paper.finetune_steps for n in paper.samples if n >= 20)
+    assert steps == sorted(steps) and steps[0] < steps[-1] <= paper.finetune_steps
     assert finetune_steps(paper, 1) * 20 == finetune_steps(paper, 20)  # passes per episode
+    capped = replace(paper, steps_per_sample=100)
+    assert finetune_steps(capped, 10) == 1000 and finetune_steps(capped, 100) == 3000
     flat = replace(paper, steps_per_sample=0)
     assert {finetune_steps(flat, n) for n in paper.samples} == {paper.finetune_steps}

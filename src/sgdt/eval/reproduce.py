@@ -61,19 +61,20 @@ class Profile:
     steps: int
     """Pre-training steps (the default's recipe: 6000)."""
     finetune_steps: int
-    """Fine-tuning steps per few-shot point at most, lr 3e-4 from the pre-trained model. The
-    paper profile's 3000: on 20 grocery episodes from checkpoints/default (50 held-out
-    episodes), 1500 steps reached 52 % physical success and 3000 reached 64 %."""
+    """Fine-tuning steps per few-shot point at most, lr 3e-4 from the pre-trained model."""
     samples: tuple[int, ...]
     """Few-shot fine-tuning sample counts (episodes of the new task)."""
     finetune_seeds: tuple[int, ...]
     """Fine-tuning seeds per few-shot point."""
     steps_per_sample: int = 0
     """Fine-tuning steps per new-task episode, up to ``finetune_steps`` (0: always
-    ``finetune_steps``), so that a small point makes as many passes over its episodes as the
-    20-sample one instead of more. The paper profile's 150: with 3000 steps on one grocery
-    episode (and one replayed), checkpoints/default fell from 3 % physical success and 94.9 %
-    by the paper's metric to 0 % and 39-41 %: it learnt those two episodes by heart."""
+    ``finetune_steps``): every point makes as many passes over its episodes. Long fine-tunes
+    overfit the few episodes: with 3000 steps on one grocery episode (and one replayed),
+    checkpoints/default fell from 3 % physical success (94.9 % by the paper's metric) to 0 %
+    (39-41 %). The paper profile's 25 (500 steps at 20 samples) was chosen on validation
+    episodes (seeds 20000-20049, not the held-out 10000-10099): 20 grocery episodes from
+    checkpoints/default reached 96 / 84 % physical success (fine-tuning seeds 0 / 1) after
+    500 steps, 90 / 86 % after 1000 and 90 / 76 % after 3000."""
     replay: int = 1
     """Episodes of the pre-training task replayed per new-task episode in a few-shot
     fine-tune (0: the new task's alone). On 20 grocery episodes from checkpoints/default (3000
@@ -98,7 +99,7 @@ PROFILES = {
                      table1={"state": 1}, horizon=1, planner_tasks=("sandwich-5",)),
     "paper": Profile("paper", episodes=100, collect=150, steps=6000, finetune_steps=3000,
                      samples=(1, 5, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100),
-                     finetune_seeds=(0, 1), steps_per_sample=150,
+                     finetune_seeds=(0, 1), steps_per_sample=25,
                      table1={"state": 20, "free": 5, "grammar": 5},
                      adapters=("default", "none"), shipped=True),
 }
