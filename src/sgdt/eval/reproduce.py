@@ -239,24 +239,27 @@ class Runner:
 
     def evaluate(self, checkpoint: str, task: str, items: int, change: int = 0,
                  unseen: bool = False, label: str = "") -> Job:
-        from sgdt.eval.table2 import evaluate
-
         episodes = self.profile.episodes
         tag = f"-change{change}{'u' if unseen else ''}" if change else ""
         # keyed by the weights it scores: a retrained checkpoint is evaluated again
         key = (f"eval-{label or Path(checkpoint).name}-{_weights_sha(checkpoint)[:10]}-{task}-"
                f"{items}{tag}-n{episodes}-h{self.profile.horizon}")
 
-        def run():
-            report = evaluate([checkpoint], task, items, episodes, HELD_OUT,
-                              backend=self.backend, change=change, unseen=unseen,
-                              h=self.profile.horizon)
-            column = report["columns"][0]
-            column.pop("episodes")
-            return {**column, "task": task, "items": items, "change": change,
-                    "unseen": unseen, "episodes": episodes}
+        return Job(key, "evaluate", episodes,
+                   lambda: self._held_out(checkpoint, task, items, change, unseen))
 
-        return Job(key, "evaluate", episodes, run)
+    def _held_out(self, checkpoint: str, task: str, items: int, change: int = 0,
+                  unseen: bool = False) -> dict:
+        """``checkpoint`` on the profile's held-out episodes: its Table 2 column."""
+        from sgdt.eval.table2 import evaluate
+
+        episodes = self.profile.episodes
+        report = evaluate([checkpoint], task, items, episodes, HELD_OUT, backend=self.backend,
+                          change=change, unseen=unseen, h=self.profile.horizon)
+        column = report["columns"][0]
+        column.pop("episodes")
+        return {**column, "task": task, "items": items, "change": change, "unseen": unseen,
+                "episodes": episodes}
 
     def given(self, collect: list[Job], build: Callable[[list[dict]], list[Job]]
               ) -> tuple[list[dict], list[Job]]:
@@ -278,19 +281,12 @@ class Runner:
         key names everything the weights depend on; training is seeded and deterministic)
         rather than by the weights: a finished score stands when the weights are gone, so a
         run's committed results are enough to resume it without its checkpoints."""
-        from sgdt.eval.table2 import evaluate
-
         episodes = self.profile.episodes
         key = f"eval-{train.key}-{task}-{items}-n{episodes}-h{self.profile.horizon}"
 
         def run():
-            checkpoint = _located(json.loads(self.path(train.key).read_text()))["path"]
-            report = evaluate([checkpoint], task, items, episodes, HELD_OUT,
-                              backend=self.backend, h=self.profile.horizon)
-            column = report["columns"][0]
-            column.pop("episodes")
-            return {**column, "task": task, "items": items, "change": 0, "unseen": False,
-                    "episodes": episodes, "label": label}
+            checkpoint = self.record(train.key)["path"]
+            return {**self._held_out(checkpoint, task, items), "label": label}
 
         return Job(key, "evaluate", episodes, run)
 
@@ -340,7 +336,7 @@ class Runner:
         for spec in specs:
             train, score = jobs(spec)
             if parallel and spec in pending:  # reported as it finished
-                scores.append(json.loads(self.path(score.key).read_text()))
+                scores.append(self.record(score.key))
                 continue
             if self.needs(score):
                 self.do(train)
