@@ -64,7 +64,8 @@ def test_longer_valid_plan_reported_not_optimal(tmp_path):
     plan = run_sgdt("plan", SANDWICH, str(path), "--json")
     data = json.loads(plan.stdout)
     assert data["optimal"] and data["length"] == 10 and data["status"] == "SOLVED_OPTIMALLY"
-    from sgdt.symbolic.problems import FOODS, spec_from_pddl
+    from sgdt.symbolic.problem import spec_from_layout as spec_from_pddl
+    from sgdt.symbolic.problems import FOODS
 
     spec = spec_from_pddl(path.read_text())
     spare = next(f for f in FOODS if f not in spec.order)
@@ -96,7 +97,7 @@ def test_grocery_plan_alternates_and_follows_closest_first(tmp_path):
     path = tmp_path / "g.pddl"
     run_sgdt("problem", "grocery", "--seed", "9", "-o", str(path))
     data = json.loads(run_sgdt("plan", GROCERY, str(path), "--json").stdout)
-    from sgdt.symbolic.problems import spec_from_pddl
+    from sgdt.symbolic.problem import spec_from_layout as spec_from_pddl
 
     spec = spec_from_pddl(path.read_text())
     picks = [line.split() for line in data["plan"] if line.startswith("PICK")]

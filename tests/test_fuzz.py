@@ -27,7 +27,7 @@ from sgdt.symbolic.validate import validate
 SPEC = generate("sandwich", items=5, seed=7)
 DOMAIN = domain_path("sandwich-making").read_bytes()
 PROBLEM = SPEC.to_pddl().encode()
-PLAN = ("\n".join(canonical_plan(SPEC)) + "\n").encode()
+PLAN = (canonical_plan(SPEC).text() + "\n").encode()
 TASK = load_task(domain_path("sandwich-making"), SPEC.to_pddl())
 FUZZ = settings(max_examples=100, deadline=None, derandomize=True,  # the same cases every run
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -197,7 +197,7 @@ def test_generator_options(task, items, change, seed):
         assert main(args) == EXIT_INPUT
         return
     task_ = load_task(None, spec.to_pddl())  # what it writes parses ...
-    _judge_agrees(task_, [s for s in _steps(task_, canonical_plan(spec))])  # ... and is solvable
+    _judge_agrees(task_, [s for s in _steps(task_, canonical_plan(spec).verbs())])  # ... and is solvable
 
 
 def _steps(task, lines):

@@ -11,7 +11,8 @@ from conftest import run_sgdt
 from sgdt.data import domain_path
 from sgdt.errors import InputError, ResourceError
 from sgdt.symbolic.pddl import parse_task
-from sgdt.symbolic.problems import generate, spec_from_task, strip_layout
+from sgdt.symbolic.problem import spec_of, strip_layout
+from sgdt.symbolic.problems import generate
 
 pytestmark = [pytest.mark.slow, pytest.mark.sim]
 
@@ -20,12 +21,12 @@ def test_scene_from_facts_when_the_problem_has_no_layout():
     spec = generate("sandwich", items=6, seed=3)
     text = strip_layout(spec.to_pddl())
     task = parse_task(domain_path(spec.domain).read_text(), text)
-    rebuilt = spec_from_task(task)
+    rebuilt = spec_of(task)
     assert rebuilt.order == spec.order and rebuilt.owners == spec.owners
     assert all((rebuilt.positions[f][0] < 0) == (spec.owners[f] == "dave") for f in spec.objects)
     g = generate("grocery", seed=4)
     task = parse_task(domain_path(g.domain).read_text(), strip_layout(g.to_pddl()))
-    rebuilt = spec_from_task(task)
+    rebuilt = spec_of(task)
     from sgdt.symbolic.problems import closest_first
 
     assert rebuilt.order == g.order
@@ -131,7 +132,7 @@ def test_llm_path_checks_reachability_and_refuses_when_even_the_fallback_fails(m
             from sgdt.planner.backend import Completion
 
             prompts.append(prompt)
-            return Completion("\n".join(canonical_plan(spec)) + "\n", 10, 10, 0.01)
+            return Completion(canonical_plan(spec).text() + "\n", 10, 10, 0.01)
 
     real = loop.plan_with_llm
     monkeypatch.setattr(loop, "plan_with_llm",

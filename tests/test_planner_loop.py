@@ -28,13 +28,13 @@ def task(spec):
 
 
 def test_replans_until_valid_and_optimal(task, spec):
-    good = canonical_plan(spec)
+    good = canonical_plan(spec).verbs()
     longer = good[:2] + [f"PICK {spec.owners[spec.order[2]]} {spec.order[2]}"] + good[2:]
     llm = ScriptedLLM(["", "gibberish !!", "\n".join(good[2:]), "\n".join(longer),
                        "\n".join(good)])
     result = plan_with_llm(task, PlannerConfig(decoding="free"), llm=llm)
     assert result.source == "llm" and result.valid and result.replans == 4
-    assert result.plan == good and len(result.attempts) == 5
+    assert result.plan.verbs() == good and len(result.attempts) == 5
     reasons = [a.reason for a in result.attempts]
     assert "no action" in reasons[0] and "no action" in reasons[1]
     assert "not applicable" in reasons[2]
@@ -47,7 +47,7 @@ def test_replans_until_valid_and_optimal(task, spec):
 
 
 def test_valid_but_longer_is_sent_back_with_that_reason(task, spec):
-    good = canonical_plan(spec)
+    good = canonical_plan(spec).verbs()
     spare = next(f for f in spec.owners if f not in spec.order)
     longer = good + [f"PICK {spec.owners[spare]} {spare}"]
     llm = ScriptedLLM(["\n".join(longer), "\n".join(good)])
@@ -65,7 +65,7 @@ def test_fallback_after_max_replans(task, spec):
 
 
 def test_guidance_reaches_the_prompts(task, spec):
-    llm = ScriptedLLM(["x", "\n".join(canonical_plan(spec))])
+    llm = ScriptedLLM(["x", canonical_plan(spec).text()])
     asked = []
 
     def operator(attempt, reason):
@@ -81,7 +81,7 @@ def test_guidance_reaches_the_prompts(task, spec):
 
 
 def test_feasibility_reason_triggers_a_replan(task, spec):
-    good = canonical_plan(spec)
+    good = canonical_plan(spec).verbs()
     calls = []
 
     def reach(steps):
@@ -118,7 +118,7 @@ def _applicable_by_validator(task, prefix: list[str]) -> set[str]:
 
 
 def test_state_decoding_offers_exactly_the_applicable_actions(task, spec):
-    good = canonical_plan(spec)
+    good = canonical_plan(spec).verbs()
     seen = []
 
     class Chooser(ScriptedLLM):
@@ -133,7 +133,7 @@ def test_state_decoding_offers_exactly_the_applicable_actions(task, spec):
             return Completion(good[len(prefix)] + "\n", 1, 1, 0.0)  # follow the canonical plan
 
     result = plan_with_llm(task, PlannerConfig(decoding="state", max_replans=0), llm=Chooser([]))
-    assert result.source == "llm" and result.plan == good
+    assert result.source == "llm" and result.plan.verbs() == good
     assert len(seen) >= 3
     for prefix, options in seen:
         assert prefix == good[:len(prefix)]
@@ -150,7 +150,7 @@ def test_unsolvable_problem_reports_without_calling_the_llm(task):
 
 
 def test_max_replans_zero_means_one_attempt_then_the_fallback(task, spec):
-    llm = ScriptedLLM(["\n".join(canonical_plan(spec)[:-2])])  # stops two steps short
+    llm = ScriptedLLM(["\n".join(canonical_plan(spec).verbs()[:-2])])  # stops two steps short
     result = plan_with_llm(task, PlannerConfig(decoding="free", max_replans=0), llm=llm)
     assert len(llm.prompts) == 1 and len(result.attempts) == 1
     assert result.source == "fallback" and result.replans == 0
@@ -227,7 +227,7 @@ class RecordingLLM(ScriptedLLM):
 
 
 def test_the_result_and_its_json_say_what_happened(task, spec):
-    good = canonical_plan(spec)
+    good = canonical_plan(spec).verbs()
     llm = ScriptedLLM(["PICK chad nothing", "\n".join(good)])
     result = plan_with_llm(task, PlannerConfig(decoding="free"), llm=llm)
     d = result.to_dict()
@@ -254,17 +254,17 @@ def test_the_result_and_its_json_say_what_happened(task, spec):
 
 
 def test_a_free_draft_asks_for_a_bounded_answer_with_the_config(task, spec):
-    llm = RecordingLLM(["\n".join(canonical_plan(spec))])
+    llm = RecordingLLM([canonical_plan(spec).text()])
     plan_with_llm(task, PlannerConfig(decoding="free", temperature=0.3, seed=7), llm=llm)
     (kw,) = llm.calls
     # at most twice the optimal 10 actions, 14 tokens each, and a little slack
     assert kw["max_tokens"] == 14 * 20 + 8 and kw["grammar"] is None
     assert kw["stop"] == ["\n\n", "PDDL", "VALIDATOR"]
     assert (kw["temperature"], kw["seed"]) == (0.3, 7) and callable(kw["keep_going"])
-    llm = RecordingLLM(["\n".join(canonical_plan(spec))])
+    llm = RecordingLLM([canonical_plan(spec).text()])
     plan_with_llm(task, PlannerConfig(decoding="free", length_factor=0.05), llm=llm)
     assert llm.calls[0]["max_tokens"] == 14 * 2 + 8  # never fewer than two actions
-    llm = RecordingLLM(["\n".join(canonical_plan(spec))])
+    llm = RecordingLLM([canonical_plan(spec).text()])
     plan_with_llm(task, PlannerConfig(decoding="grammar"), llm=llm)
     assert llm.calls[0]["grammar"] is not None
 
@@ -272,7 +272,7 @@ def test_a_free_draft_asks_for_a_bounded_answer_with_the_config(task, spec):
 def test_the_shared_prefix_is_warmed_up_to_the_problem(task, spec):
     from sgdt.planner.prompts import prompt_problem
 
-    llm = RecordingLLM(["\n".join(canonical_plan(spec))])
+    llm = RecordingLLM([canonical_plan(spec).text()])
     plan_with_llm(task, PlannerConfig(decoding="free"), llm=llm)
     (prefix,) = llm.warmed
     assert llm.prompts[0].startswith(prefix) and "PDDL DOMAIN" in prefix
@@ -280,7 +280,7 @@ def test_the_shared_prefix_is_warmed_up_to_the_problem(task, spec):
 
 
 def test_replans_carry_the_draft_or_no_plan_and_the_latest_guidance(task, spec):
-    good = canonical_plan(spec)
+    good = canonical_plan(spec).verbs()
     llm = ScriptedLLM(["", "PICK chad nothing", "PICK dave nothing", "\n".join(good)])
     answers = iter([None, "use dave first", None])
     asked = []
@@ -314,7 +314,7 @@ def test_the_adapter_in_use_is_reported(task, spec, tmp_path):
     class Info:
         path = tmp_path / "adapter.gguf"
 
-    llm = RecordingLLM(["\n".join(canonical_plan(spec))], adapter=Info())
+    llm = RecordingLLM([canonical_plan(spec).text()], adapter=Info())
     result = plan_with_llm(task, PlannerConfig(decoding="free"), llm=llm)
     assert result.adapter == str(tmp_path / "adapter.gguf") == result.to_dict()["adapter"]
 
@@ -325,14 +325,14 @@ def test_state_key_is_the_set_of_true_atoms(task, spec):
 
     sim = simulator(task)
     root = sim.get_initial_state()
-    steps = parse_plan("\n".join(canonical_plan(spec)[:2]), task, "<t>")
+    steps = parse_plan("\n".join(canonical_plan(spec).verbs()[:2]), task, "<t>")
     state = root
     for s in steps:
         action = task.problem.action(s.action)
         params = [task.problem.object(a) for a in s.args]
         state = sim.apply(state, action, params)
     key = _state_key(state, task)
-    first = canonical_plan(spec)[0].split()
+    first = canonical_plan(spec).verbs()[0].split()
     assert key != _state_key(root, task)
     assert any(str(atom) == f"on({first[2]}, cutting_board)" for atom in key)
     assert not any(str(atom) == f"on-table({first[2]})" for atom in key)
@@ -340,7 +340,7 @@ def test_state_key_is_the_set_of_true_atoms(task, spec):
 
 
 def test_state_decoding_counts_tokens_and_asks_with_the_config(task, spec):
-    good = canonical_plan(spec)
+    good = canonical_plan(spec).verbs()
     kwargs = []
 
     class Chooser(ScriptedLLM):
@@ -397,7 +397,7 @@ def test_the_configured_model_is_loaded_when_none_is_given(task, spec, monkeypat
 
     def fake_load(model=None, **kw):
         asked.append((model, kw))
-        return ScriptedLLM(["\n".join(canonical_plan(spec))])
+        return ScriptedLLM([canonical_plan(spec).text()])
 
     monkeypatch.setattr(backend, "load_llm", fake_load)
     config = PlannerConfig(decoding="free", model="/m/other.gguf", adapter="none", seed=5,

@@ -10,8 +10,9 @@ import pytest
 from sgdt.data import domain_path
 from sgdt.errors import InputError
 from sgdt.symbolic.pddl import parse_task
+from sgdt.symbolic.problem import spec_from_layout
 from sgdt.symbolic.problems import (FOODS, GROCERY_CELLS, LEFT_PANELS, RECIPES, RIGHT_PANELS,
-                           ROBOT_BASES, UNSEEN_FOODS, canonical_plan, generate, spec_from_pddl)
+                                    ROCOBENCH_BASES, UNSEEN_FOODS, canonical_plan, generate)
 from sgdt.symbolic.solve import solve
 from sgdt.symbolic.validate import validate
 
@@ -31,7 +32,7 @@ def test_sandwich_solvable_with_optimal_length_2n(items):
         task = task_of(spec)
         solution = solve(task)
         assert solution.optimal and solution.length == 2 * items == spec.optimal_length
-        assert validate(task, "\n".join(canonical_plan(spec))).valid
+        assert validate(task, canonical_plan(spec).text()).valid
         assert spec.order[0] == "bread_slice1" and spec.order[-1] == "bread_slice2"
         assert sorted(spec.order) == sorted(RECIPES[spec.recipe])
         orders.add(spec.order)
@@ -41,7 +42,7 @@ def test_sandwich_solvable_with_optimal_length_2n(items):
             x, y = spec.positions[food]
             panels = LEFT_PANELS if spec.owners[food] == "dave" else RIGHT_PANELS
             assert min(math.hypot(x - px, y - py) for px, py in panels) <= 0.025 * math.sqrt(2)
-        assert spec_from_pddl(spec.to_pddl()) == spec
+        assert spec_from_layout(spec.to_pddl()) == spec
     assert len(orders) > 3  # the middle really is shuffled by the seed
 
 
@@ -74,8 +75,8 @@ def test_unseen_foods_replace_changed_items_on_the_table_and_in_the_plan(items, 
         assert sorted(str(o) for o in task.problem.all_objects
                       if o.type.name == "food") == sorted(spec.objects)
         assert solve(task).length == 2 * items
-        assert validate(task, "\n".join(canonical_plan(spec))).valid
-        assert spec_from_pddl(spec.to_pddl()) == spec
+        assert validate(task, canonical_plan(spec).text()).valid
+        assert spec_from_layout(spec.to_pddl()) == spec
         assert "u-s" in spec.name and "u-s" not in known.name
     with pytest.raises(InputError, match="4 unseen foods, so at most 4"):
         generate("sandwich", items=8, change=5, seed=0, unseen=True)
@@ -86,12 +87,12 @@ def test_grocery_alternates_closest_first_and_is_solvable():
     for seed in SEEDS:
         spec = generate("grocery", seed=seed)
         assert solve(task_of(spec)).length == 12
-        assert validate(task_of(spec), "\n".join(canonical_plan(spec))).valid
+        assert validate(task_of(spec), canonical_plan(spec).text()).valid
         left = dict(spec.positions)
         for turn, item in enumerate(spec.order):
             robot = ("alice", "bob")[turn % 2]
             assert spec.owners[item] == robot
-            bx, by, _ = ROBOT_BASES[robot]
+            bx, by, _ = ROCOBENCH_BASES[robot]
             nearest = min(math.hypot(x - bx, y - by) for x, y in left.values())
             assert math.isclose(math.hypot(left[item][0] - bx, left[item][1] - by), nearest)
             del left[item]
@@ -102,7 +103,7 @@ def test_grocery_alternates_closest_first_and_is_solvable():
 
 def test_grocery_out_of_turn_pick_is_invalid():
     spec = generate("grocery", seed=1)
-    plan = canonical_plan(spec)
+    plan = canonical_plan(spec).verbs()
     # Bob takes his first item before Alice has packed hers
     verdict = validate(task_of(spec), "\n".join([plan[2], plan[3]]))
     assert verdict.failed_step == 1 and "exists" in verdict.unsatisfied[0]
@@ -132,13 +133,13 @@ def test_random_plans_are_valid_optimal_and_varied():
     for seed in range(15):
         for kwargs in (dict(items=5), dict(items=6), dict(items=8)):
             spec = generate("sandwich", seed=seed, **kwargs)
-            plan = random_plan(spec, np.random.default_rng(seed))
+            plan = random_plan(spec, np.random.default_rng(seed)).verbs()
             verdict = validate(task_of(spec), "\n".join(plan))
             assert verdict.valid and verdict.plan_length == spec.optimal_length, verdict.reason
             interleaved += any(a.startswith("PICK") and b.startswith("PICK")
                                for a, b in zip(plan, plan[1:]))
         spec = generate("grocery", seed=seed)
-        plan = random_plan(spec, np.random.default_rng(seed))
+        plan = random_plan(spec, np.random.default_rng(seed)).verbs()
         assert validate(task_of(spec), "\n".join(plan)).valid and len(plan) == 12
         slots.add(plan[1].split()[-1])
     assert interleaved > 10 and len(slots) > 2  # not only the canonical plan

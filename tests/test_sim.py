@@ -16,6 +16,7 @@ from sgdt.sim.encoder import DEFAULT_OBS, OBS_DIMS, encode_plan
 from sgdt.sim.env import CollabEnv
 from sgdt.errors import InputError
 from sgdt.sim.expert import Expert, run_episode
+from sgdt.symbolic.plan import Plan, Step
 from sgdt.symbolic.problems import canonical_plan, generate
 from sgdt.sim.robots import ik_for
 from sgdt.sim.scene import ARMS, Scene, half_height
@@ -99,9 +100,9 @@ def test_encoder_puts_acting_arm_on_the_point_and_the_other_at_rest():
         assert np.allclose(g[sg.arm_index], sg.point)
         assert np.allclose(g[1 - sg.arm_index], rest[1 - sg.arm_index])
     with pytest.raises(InputError, match="not an item"):
-        encode_plan(spec, ["PICK chad pickle"])
+        encode_plan(spec, Plan([Step("pick", ("chad", "pickle"))]))
     with pytest.raises(InputError, match="robot 'alice' is not in this scene"):
-        encode_plan(spec, ["PICK alice ham"])
+        encode_plan(spec, Plan([Step("pick", ("alice", "ham"))]))
 
 
 def test_constraint_rules_change_bad_actions_and_say_so():

@@ -126,7 +126,7 @@ def test_verdict_wording_for_each_outcome():
     from sgdt.symbolic.problems import canonical_plan
 
     spec, task = _sandwich()
-    good = canonical_plan(spec)
+    good = canonical_plan(spec).verbs()
     verdict = validate(task, "\n".join(good))
     assert verdict.valid and verdict.failed_step is None and verdict.unsatisfied == []
     assert verdict.reason == "all 10 step(s) apply and every goal holds"

@@ -206,7 +206,6 @@ def plan(
     """Plan a problem with Fast Downward or the LLM planner. Exit 0 solved, 3 unsolvable,
     4 timed out, 5 unsupported."""
     from sgdt.symbolic.pddl import load_task
-    from sgdt.symbolic.plan import format_plan
 
     task = load_task(domain, problem)
     if planner == Planner.llm:
@@ -219,18 +218,18 @@ def plan(
         if as_json:
             _out(json.dumps(result.to_dict()))
         else:
-            _out(format_plan(result.steps, fmt.value))
+            _out(result.plan.text(fmt.value))
             _err(result.summary())
         return
     from sgdt.symbolic.solve import solve
 
     solution = solve(task, planner.value, timeout)
     if as_json:
-        _out(json.dumps({"plan": [s.verb() for s in solution.plan], "length": solution.length,
+        _out(json.dumps({"plan": solution.plan.verbs(), "length": solution.length,
                          "optimal": solution.optimal, "status": solution.status,
                          "planner": solution.planner, "seconds": round(solution.seconds, 3)}))
     else:
-        _out(format_plan(solution.plan, fmt.value))
+        _out(solution.plan.text(fmt.value))
 
 
 @app.command()
@@ -242,18 +241,16 @@ def demo(
 ) -> None:
     """The main job: generate a sandwich problem, plan it (LLM, validated, replanned, Fast
     Downward fallback), check reachability, execute it with the shipped GCDT, report, GIF."""
-    from sgdt.data import domain_path
-    from sgdt.sim.gif import write_gif
-    from sgdt.symbolic.pddl import parse_task
     from sgdt.pipeline import plan_and_execute
+    from sgdt.sim.gif import write_gif
+    from sgdt.symbolic.problem import Problem
     from sgdt.symbolic.problems import generate
-    from sgdt.symbolic.validate import validate
+    from sgdt.symbolic.validate import validate_steps
 
-    spec = generate("sandwich", items=items, seed=seed)
-    _out(f"recipe    {' -> '.join(spec.order)}")
-    result = plan_and_execute(spec, planner=planner, render=True, seed=0)
-    task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
-    verdict = validate(task, "\n".join(result.plan))
+    problem = Problem(generate("sandwich", items=items, seed=seed))
+    _out(f"recipe    {' -> '.join(problem.spec.order)}")
+    result = plan_and_execute(problem, planner=planner, render=True, seed=0)
+    verdict = validate_steps(problem.pddl, result.plan)
     write_gif(gif, result.frames)
     _print_result(result, False, gif)
     _out(f"verdict   {verdict.explain().splitlines()[0]}; optimal length "
@@ -373,15 +370,16 @@ def check_reach(
 ) -> None:
     """Check that every subgoal of a plan is reachable (workspace and Pinocchio IK).
     Exit 0 all reachable, 1 some unreachable, 2 unreadable input."""
-    from sgdt.symbolic.pddl import load_task, read_text
-    from sgdt.symbolic.plan import parse_plan
-    from sgdt.symbolic.problems import spec_from_pddl
     from sgdt.sim.reach import check_reach as run, to_dicts
+    from sgdt.symbolic.pddl import read_text
+    from sgdt.symbolic.plan import parse_plan
+    from sgdt.symbolic.problem import Problem, spec_from_layout
 
-    task = load_task(None, problem)
-    spec = spec_from_pddl(task.problem_text, task.problem_source)
+    loaded = Problem.load(problem)
+    # the reachability of a scene that a problem without its layout does not pin down is moot
+    spec = spec_from_layout(loaded.pddl.problem_text, loaded.pddl.problem_source)
     plan_text, plan_src = read_text(plan if plan == "-" else Path(plan), "plan")
-    steps = [s.verb() for s in parse_plan(plan_text, task, plan_src)]
+    steps = parse_plan(plan_text, loaded.pddl, plan_src)
     problems = run(spec, steps)
     if as_json:
         _out(json.dumps({"reachable": not problems, "subgoals": len(steps),
@@ -680,7 +678,7 @@ def _print_result(result, as_json: bool, gif) -> None:
                f"{', adapter ' + Path(adapter).parent.name if adapter else ', no adapter'})")
     _out(f"plan      {len(result.plan)} subgoals from {result.source}{how}, {result.replans} "
          f"replan(s), {result.timings['plan_seconds']:.1f} s")
-    for k, (line, o) in enumerate(zip(result.plan, result.outcomes), 1):
+    for k, (line, o) in enumerate(zip(result.plan.verbs(), result.outcomes), 1):
         mark = "reached" if o["reached"] else "missed"
         _out(f"  {k:>2}. {line:<36} {mark}{'' if o['step'] is None else ' at step ' + str(o['step'])}")
     _out(f"execute   {result.steps} steps with {result.checkpoint}, "

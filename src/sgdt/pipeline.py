@@ -8,6 +8,8 @@ from pathlib import Path
 from typing import Any, Optional, Union
 
 from sgdt.errors import InputError, ResourceError
+from sgdt.symbolic.plan import Plan
+from sgdt.symbolic.problem import Problem
 from sgdt.symbolic.problems import TaskSpec
 
 
@@ -15,7 +17,7 @@ from sgdt.symbolic.problems import TaskSpec
 class Result:
     """What plan_and_execute returns; ``to_dict`` is the JSON of ``sgdt run``."""
 
-    plan: list[str]
+    plan: Plan
     source: str  # "llm", "fallback" or "fast-downward-opt"
     replans: int
     attempts: list[dict]
@@ -34,7 +36,7 @@ class Result:
     collisions: dict = field(default_factory=dict)  # by kind: arm-arm, arm-fixture, arm-item
 
     def to_dict(self) -> dict[str, Any]:
-        return {"problem": self.problem, "plan": self.plan, "source": self.source,
+        return {"problem": self.problem, "plan": self.plan.verbs(), "source": self.source,
                 "replans": self.replans, "attempts": self.attempts,
                 "subgoal_rate": self.subgoal_rate, "success": self.success,
                 "placement_success": self.placement_success, "collisions": self.collisions,
@@ -44,12 +46,12 @@ class Result:
                 "planner": self.planner, "outcomes": self.outcomes}
 
 
-def default_checkpoint(task: str = "sandwich") -> Path:
-    """The shipped GCDT for ``task``: checkpoints/default (sandwich making) or, for grocery
-    packing, checkpoints/grocery (the default fine-tuned on grocery episodes)."""
+def default_checkpoint(family: str = "sandwich") -> Path:
+    """The shipped GCDT for a task family: checkpoints/default (sandwich making) or, for
+    grocery packing, checkpoints/grocery (the default fine-tuned on grocery episodes)."""
     from sgdt.data import data_dir
 
-    name, script = (("grocery", "retrain-grocery.sh") if task == "grocery"
+    name, script = (("grocery", "retrain-grocery.sh") if family == "grocery"
                     else ("default", "retrain.sh"))
     path = data_dir("checkpoints") / name
     if not (path / "model.safetensors").is_file():
@@ -58,27 +60,25 @@ def default_checkpoint(task: str = "sandwich") -> Path:
     return path
 
 
-def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str] = None,
+def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
+                     model: Optional[str] = None,
                      adapter: Optional[str] = None,
                      checkpoint: Optional[Union[str, Path]] = None,
                      guidance: Optional[str] = None, decoding: str = "free",
                      planner: str = "llm", domain: Optional[Union[str, Path]] = None,
                      render: bool = False, seed: int = 0, max_replans: int = 5) -> Result:
-    """Plan ``problem`` (a PDDL path or text, or a TaskSpec from the generator), check that
-    every subgoal is reachable (an unreachable one goes back to the LLM as a replan reason),
-    then execute the plan with the GCDT in the simulator and report."""
-    from sgdt.sim.env import CollabEnv
-    from sgdt.symbolic.pddl import load_task
-    from sgdt.symbolic.problems import spec_from_task
-    from sgdt.sim.reach import check_reach, feasibility_check
+    """Plan ``problem`` (a PDDL path or text, a TaskSpec from the generator, or a Problem),
+    check that every subgoal is reachable (an unreachable one goes back to the LLM as a replan
+    reason), then execute the plan with the GCDT in the simulator and report."""
     from sgdt.gcdt.rollout import run_gcdt
     from sgdt.gcdt.train import load_model
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.reach import check_reach, feasibility_check
 
     start = time.perf_counter()
-    text = problem.to_pddl() if isinstance(problem, TaskSpec) else problem
-    task = load_task(domain, text)
-    spec = problem if isinstance(problem, TaskSpec) else spec_from_task(task)
-    checkpoint = Path(checkpoint) if checkpoint else default_checkpoint(spec.task)
+    problem = Problem.of(problem, domain)
+    spec = problem.spec
+    checkpoint = Path(checkpoint) if checkpoint else default_checkpoint(problem.family)
     net = load_model(checkpoint)
     t_plan = time.perf_counter()
     attempts: list[dict] = []
@@ -87,7 +87,7 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str
 
         from sgdt.planner.loop import PlannerConfig, plan_with_llm
 
-        result = plan_with_llm(task, PlannerConfig(decoding=decoding, model=model, seed=seed,
+        result = plan_with_llm(problem.pddl, PlannerConfig(decoding=decoding, model=model, seed=seed,
                                                    max_replans=max_replans, adapter=adapter),
                                guidance=guidance, feasibility=feasibility_check(spec))
         plan, source, replans = result.plan, result.source, result.replans
@@ -98,8 +98,8 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str
     elif planner in ("fast-downward-opt", "fast-downward"):
         from sgdt.symbolic.solve import solve
 
-        solution = solve(task, planner)
-        plan, source, replans = [s.verb() for s in solution.plan], planner, 0
+        solution = solve(problem.pddl, planner)
+        plan, source, replans = solution.plan, planner, 0
         planner_info = {"model": None, "adapter": None, "decoding": None}
         optimum = solution.length if solution.optimal else None
         unreachable = check_reach(spec, plan)
@@ -109,7 +109,7 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec], *, model: Optional[str
     else:
         raise InputError(f"unknown planner {planner!r}; choose llm or fast-downward-opt")
     plan_seconds = time.perf_counter() - t_plan
-    env = CollabEnv(task=spec.task, problem=spec, plan=plan,
+    env = CollabEnv(task=problem.family, problem=problem, plan=plan,
                     render_mode="rgb_array" if render else None, check_plan=False,
                     obs=net.cfg.obs)
     t_exec = time.perf_counter()

@@ -41,11 +41,11 @@ def guidance_for(task_name: str, spec) -> tuple[Optional[str], Optional[str]]:
         return None, None
     import numpy as np
 
-    from sgdt.symbolic.problems import GROCERY_SLOT_ORDER
+    from sgdt.symbolic.problems import BIN_SLOTS
 
     rng = np.random.default_rng([spec.seed, 11])
     item = spec.order[int(rng.integers(len(spec.order)))]
-    slot = GROCERY_SLOT_ORDER[int(rng.integers(len(GROCERY_SLOT_ORDER)))]
+    slot = BIN_SLOTS[int(rng.integers(len(BIN_SLOTS)))]
     return f"Put the {item} in {slot}.", f"PUT {spec.owners[item]} {item} {slot}"
 
 
@@ -73,7 +73,7 @@ def plan_problem(shared: tuple, job: tuple):
     guidance, line = guidance_for(task_name, spec)
     task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
     result = plan_with_llm(task, config, llm=llm, guidance=guidance)
-    followed = None if line is None else (result.source == "llm" and line in result.plan)
+    followed = None if line is None else (result.source == "llm" and line in result.plan.verbs())
     return result, {"task": task_name, "decoding": decoding, "adapter": label, "seed": seed,
                     "problem": spec.name, "guidance": guidance, "followed": followed,
                     **result.to_dict()}
@@ -139,7 +139,7 @@ def _row(task_name: str, decoding: str, adapter: str, results: list, followed: l
         "avg_replans_when_correct": (statistics.fmean(r.replans for r in llm_ok)
                                      if llm_ok else None),
         "fallback_rate": 100.0 * (n - len(llm_ok)) / n if n else 0.0,
-        "final_valid_optimal": 100.0 * sum(r.valid and len(r.steps) == r.optimal_length
+        "final_valid_optimal": 100.0 * sum(r.valid and len(r.plan) == r.optimal_length
                                            for r in results) / n if n else 0.0,
         "guidance_followed": 100.0 * sum(followed) / len(followed) if followed else None,
         "mean_seconds": statistics.fmean(r.seconds for r in results) if n else 0.0,

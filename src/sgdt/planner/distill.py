@@ -121,18 +121,18 @@ def max_change(spec) -> int:
 
 def slot_guidance(spec, rng) -> tuple[str, str, str]:
     """(guidance text, item, slot) for a grocery spec."""
-    from sgdt.symbolic.problems import GROCERY_SLOT_ORDER
+    from sgdt.symbolic.problems import BIN_SLOTS
 
     item = spec.order[int(rng.integers(len(spec.order)))]
-    slot = GROCERY_SLOT_ORDER[int(rng.integers(len(GROCERY_SLOT_ORDER)))]
+    slot = BIN_SLOTS[int(rng.integers(len(BIN_SLOTS)))]
     return f"Put the {item} in {slot}.", item, slot
 
 
 def guided_plan(spec, item: str, slot: str) -> list[str]:
     """The canonical grocery plan with ``item`` in ``slot`` and the rest front to back."""
-    from sgdt.symbolic.problems import GROCERY_SLOT_ORDER
+    from sgdt.symbolic.problems import BIN_SLOTS
 
-    free = [s for s in GROCERY_SLOT_ORDER if s != slot]
+    free = [s for s in BIN_SLOTS if s != slot]
     lines = []
     for obj in spec.order:
         robot = spec.owners[obj]
@@ -171,9 +171,9 @@ def make_example(task: str, seed: int, change: int, guided: bool, targets: str) 
         judge = parse_task(domain_text, with_goal(problem_text, f"(in {item} {slot})"))
     optimum = solve(judge, "fast-downward-opt", 60.0)
     if targets == "fd":
-        lines = [s.verb() for s in optimum.plan]
+        lines = optimum.plan.verbs()
     else:
-        lines = guided_plan(spec, item, slot) if guided else canonical_plan(spec)
+        lines = guided_plan(spec, item, slot) if guided else canonical_plan(spec).verbs()
     parsed = parse_llm_plan("\n".join(lines), judge)
     verdict = validate_steps(judge, parsed.steps)
     if not (parsed.ok and verdict.valid and len(parsed.steps) == optimum.length):

@@ -18,14 +18,14 @@ from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Callable, Optional
 
 from sgdt.errors import InputError
-from sgdt.symbolic.plan import Step
+from sgdt.symbolic.plan import Plan, Step
 
 if TYPE_CHECKING:
     from sgdt.symbolic.pddl import Task
 
 DECODINGS = ("free", "grammar", "state")
 # A hook that judges a valid plan beyond PDDL (e.g. reachability): a reason, or None if fine.
-FeasibilityCheck = Callable[[list[Step]], Optional[str]]
+FeasibilityCheck = Callable[[Plan], Optional[str]]
 AskGuidance = Callable[[int, str], Optional[str]]
 
 
@@ -71,7 +71,7 @@ class Attempt:
 class PlanResult:
     """What the planner returns; ``to_dict`` is the JSON of ``sgdt plan --planner llm``."""
 
-    steps: list[Step]
+    plan: Plan
     valid: bool
     optimal_length: int
     source: str  # "llm" or "fallback"
@@ -84,10 +84,6 @@ class PlanResult:
     extra: dict = field(default_factory=dict)
 
     @property
-    def plan(self) -> list[str]:
-        return [s.verb() for s in self.steps]
-
-    @property
     def tokens_per_second(self) -> float:
         toks = sum(a.completion_tokens for a in self.attempts)
         secs = sum(a.seconds for a in self.attempts)
@@ -98,8 +94,8 @@ class PlanResult:
         return bool(self.attempts) and self.attempts[0].valid
 
     def to_dict(self) -> dict:
-        return {"plan": self.plan, "valid": self.valid, "optimal_length": self.optimal_length,
-                "plan_length": len(self.steps), "source": self.source, "replans": self.replans,
+        return {"plan": self.plan.verbs(), "valid": self.valid,
+                "optimal_length": self.optimal_length, "plan_length": len(self.plan), "source": self.source, "replans": self.replans,
                 "attempts": [asdict(a) for a in self.attempts], "seconds": round(self.seconds, 3),
                 "model": self.model, "adapter": self.adapter, "decoding": self.decoding,
                 "tokens_per_second": round(self.tokens_per_second, 2), **self.extra}
@@ -107,7 +103,7 @@ class PlanResult:
     def summary(self) -> str:
         how = ("LLM plan" if self.source == "llm" else
                "all LLM attempts failed; using Fast Downward's optimal plan")
-        return (f"{how}: {len(self.steps)} steps (optimal {self.optimal_length}), "
+        return (f"{how}: {len(self.plan)} steps (optimal {self.optimal_length}), "
                 f"{len(self.attempts)} attempt(s), {self.replans} replan(s), "
                 f"{self.seconds:.1f} s, model {self.model}, decoding {self.decoding}")
 
@@ -272,22 +268,23 @@ def _plan_session(task, config, llm, optimum, start, guidance, ask_guidance, fea
         elif not parsed.ok:
             attempt.reason = parsed.reason()
         else:
-            verdict = validate_steps(task, parsed.steps)
-            attempt.plan_length = len(parsed.steps)
+            draft = parsed.plan
+            verdict = validate_steps(task, draft)
+            attempt.plan_length = len(draft)
             if not verdict.valid:
                 attempt.reason = verdict.reason + (": " + "; ".join(verdict.unsatisfied[:4])
                                                    if verdict.unsatisfied else "")
-            elif len(parsed.steps) > optimum.length:
-                attempt.reason = (f"the plan is valid but has {len(parsed.steps)} actions; the "
+            elif len(draft) > optimum.length:
+                attempt.reason = (f"the plan is valid but has {len(draft)} actions; the "
                                   f"optimal plan has {optimum.length}. Write a shorter plan.")
             else:
-                extra = feasibility(parsed.steps) if feasibility else None
+                extra = feasibility(draft) if feasibility else None
                 attempt.valid = extra is None
                 attempt.reason = extra or "valid and optimal"
         attempt.seconds = time.perf_counter() - t0
         attempts.append(attempt)
         if attempt.valid:
-            return PlanResult(parsed.steps, True, optimum.length, "llm", number, attempts,
+            return PlanResult(draft, True, optimum.length, "llm", number, attempts,
                               time.perf_counter() - start, llm.name, config.decoding, adapter)
         if number == config.max_replans:
             break

@@ -8,7 +8,7 @@ import re
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from sgdt.symbolic.plan import Step
+from sgdt.symbolic.plan import Plan, Step
 
 if TYPE_CHECKING:
     from sgdt.symbolic.pddl import Task
@@ -21,6 +21,11 @@ _TOKEN = re.compile(r"[A-Za-z_][\w\-]*")
 class ParsedPlan:
     steps: list[Step] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
+
+    @property
+    def plan(self) -> Plan:
+        """The steps read, as a plan."""
+        return Plan(self.steps)
 
     @property
     def ok(self) -> bool:

@@ -1,21 +1,25 @@
 """The symbolic-to-numeric encoder h(·), used by the env, the expert, data collection and
 the model alike.
 
-A symbolic subgoal becomes g (6 numbers): the expected tool xyz of both arms, the acting
-arm at the grasp point (PICK: the item's top) or the place point (PUT: on top of the
-target, one item-height up), the other at its rest pose. The symbolic state becomes the
-numeric state s (13 numbers): both tools, the subgoal's object, its target (for PICK the
-object itself) and the subgoal-completed flag. Both sizes are fixed for every task and
-recipe length, so one model serves 5, 6 and 8 items and both tasks.
+A plan step (a :class:`~sgdt.symbolic.plan.Step`) becomes a subgoal g (6 numbers): the
+expected tool xyz of both arms, the acting arm at the grasp point (PICK: the item's top) or
+the place point (PUT: on top of the target, one item-height up), the other at its rest pose.
+The scene becomes the numeric state s, in one of two observations: the paper's (the default,
+31 numbers: both tools, every object in a fixed slot, the subgoal-completed flag) or the
+subgoal observation (13: both tools, the subgoal's object, its target (for PICK the object
+itself) and the flag). Both sizes are fixed for every task and recipe length, so one model
+serves 5, 6 and 8 items and both tasks.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
 from sgdt.errors import InputError
+from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problems import TaskSpec
 from sgdt.sim.scene import (ARMS, BOARD_CENTER, BOARD_HALF, SLOT_OFFSETS, TABLE_TOP, half_height,
                         slot_position)
@@ -41,7 +45,7 @@ class Subgoal:
     """One symbolic subgoal and its numbers."""
 
     index: int
-    verb: str  # "PICK" or "PUT"
+    verb: str  # "PICK" or "PUT", the step's action
     robot: str
     obj: str
     target: str | None
@@ -62,22 +66,29 @@ def rest_poses(task: str) -> np.ndarray:
     return np.array([a.rest for a in ARMS[task]], float)
 
 
-def parse_step(line: str) -> tuple[str, str, str, str | None]:
-    parts = line.split()
-    if not parts:
-        raise InputError("empty plan step")
-    verb = parts[0].upper()
-    if verb == "PICK" and len(parts) == 3:
-        return verb, parts[1].lower(), parts[2].lower(), None
-    if verb == "PUT" and len(parts) == 4:
-        return verb, parts[1].lower(), parts[2].lower(), parts[3].lower()
-    raise InputError(f"cannot encode step {line!r}: expected 'PICK robot obj' or "
-                     "'PUT robot obj target'")
+_ENCODED: "OrderedDict[tuple, tuple[Subgoal, ...]]" = OrderedDict()
+_ENCODED_MAX = 64  # plans kept encoded: the reachability check and the env share one encoding
 
 
-def encode_plan(spec: TaskSpec, plan: list[str]) -> list[Subgoal]:
+def encode_plan(spec: TaskSpec, plan: Plan) -> tuple[Subgoal, ...]:
     """h(·) over a whole plan: numeric subgoals predicted from the symbolic state, which
-    is rolled forward along the plan (stack heights grow as items are put)."""
+    is rolled forward along the plan (stack heights grow as items are put).
+
+    Computed once per spec and plan (the reachability check and the env ask for the same
+    one); the subgoals' arrays are read-only, as they are shared."""
+    key = (spec.key, plan)
+    subgoals = _ENCODED.get(key)
+    if subgoals is None:
+        subgoals = _encode(spec, plan)
+        _ENCODED[key] = subgoals
+        if len(_ENCODED) > _ENCODED_MAX:
+            _ENCODED.popitem(last=False)
+    else:
+        _ENCODED.move_to_end(key)
+    return subgoals
+
+
+def _encode(spec: TaskSpec, plan: Plan) -> tuple[Subgoal, ...]:
     arms = arm_names(spec.task)
     rest = rest_poses(spec.task)
     # predicted top-face centre of every surface, updated as the plan stacks things
@@ -90,15 +101,22 @@ def encode_plan(spec: TaskSpec, plan: list[str]) -> list[Subgoal]:
     for slot in SLOT_OFFSETS:
         tops[slot] = np.array(slot_position(slot))
     out = []
-    for k, line in enumerate(plan):
-        verb, robot, obj, target = parse_step(line)
+    for k, step in enumerate(plan):
+        verb, args = step.action.upper(), step.args
+        if not ((verb == "PICK" and len(args) == 2) or (verb == "PUT" and len(args) == 3)):
+            raise InputError(f"cannot encode step {k + 1} ({step.verb()}): expected "
+                             "'PICK robot obj' or 'PUT robot obj target'")
+        robot, obj = args[0].lower(), args[1].lower()
+        target = args[2].lower() if verb == "PUT" else None
         if robot not in arms:
-            raise InputError(f"step {k + 1} ({line}): robot {robot!r} is not in this scene "
-                             f"(robots: {', '.join(arms)})")
+            raise InputError(f"step {k + 1} ({step.verb()}): robot {robot!r} is not in this "
+                             f"scene (robots: {', '.join(arms)})")
         if obj not in tops or obj in SLOT_OFFSETS or obj == "cutting_board":
-            raise InputError(f"step {k + 1} ({line}): {obj!r} is not an item of this scene")
+            raise InputError(f"step {k + 1} ({step.verb()}): {obj!r} is not an item of this "
+                             "scene")
         if target is not None and target not in tops:
-            raise InputError(f"step {k + 1} ({line}): target {target!r} is not in this scene")
+            raise InputError(f"step {k + 1} ({step.verb()}): target {target!r} is not in this "
+                             "scene")
         i = arms.index(robot)
         if verb == "PICK":
             point = tops[obj].copy()
@@ -108,8 +126,10 @@ def encode_plan(spec: TaskSpec, plan: list[str]) -> list[Subgoal]:
             tops[obj] = np.array([base[0], base[1], base[2] + 2 * half_height(obj)])
         g = rest.copy()
         g[i] = point
-        out.append(Subgoal(k, verb, robot, obj, target, g.reshape(-1), point, i))
-    return out
+        g = g.reshape(-1)
+        g.flags.writeable = point.flags.writeable = False
+        out.append(Subgoal(k, verb, robot, obj, target, g, point, i))
+    return tuple(out)
 
 
 def numeric_state(tools: np.ndarray, subgoal: Subgoal | None, positions: dict,

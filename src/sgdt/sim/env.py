@@ -22,7 +22,9 @@ from sgdt.sim.encoder import (ACTION_DIM, DEFAULT_OBS, OBS_DIMS, arm_names, dist
                           encode_plan, numeric_state, paper_state, rest_poses)
 from sgdt.errors import InputError
 from sgdt.sim.constraints import close
-from sgdt.symbolic.problems import TaskSpec, canonical_plan, generate, spec_from_pddl
+from sgdt.symbolic.plan import Plan, Step, parse_plan
+from sgdt.symbolic.problem import Problem
+from sgdt.symbolic.problems import TaskSpec, canonical_plan, generate
 
 PAPER_THRESHOLD = 0.1
 LOW = np.array([-1.6, -0.5, 0.0], np.float32)
@@ -40,8 +42,8 @@ class CollabEnv(gym.Env):
     metadata = {"render_modes": _render_modes(), "render_fps": 6}
 
     def __init__(self, task: str = "sandwich", items: int = 6, recipe: str | None = None,
-                 change: int = 0, problem: TaskSpec | str | Path | None = None,
-                 plan: list[str] | None = None, seed: int | None = None,
+                 change: int = 0, problem: Problem | TaskSpec | str | Path | None = None,
+                 plan: Plan | None = None, seed: int | None = None,
                  render_mode: str | None = None, rules: str | Path | None = None,
                  h: int = 20, tol: float = 0.02, check_plan: bool = True,
                  unseen: bool = False, obs: str = DEFAULT_OBS):
@@ -56,10 +58,13 @@ class CollabEnv(gym.Env):
         if obs not in OBS_DIMS:
             raise InputError(f"obs must be one of {', '.join(OBS_DIMS)}, not {obs!r}")
         self.obs = obs  # paper: the paper's state (the default); subgoal: ours before it
-        self.fixed_spec = self._spec_from(problem) if problem is not None else None
-        if self.fixed_spec is not None and self.fixed_spec.task != task:
-            raise InputError(f"the problem is a {self.fixed_spec.task} problem, not {task}")
-        self.fixed_plan, self.check_plan = plan, check_plan
+        self.fixed_problem = Problem.of(problem) if problem is not None else None
+        if self.fixed_problem is not None and self.fixed_problem.family != task:
+            raise InputError(f"the problem is a {self.fixed_problem.family} problem, not {task}")
+        self.check_plan = check_plan
+        # read once here when the problem is known; else at each reset, against its problem
+        self.fixed_plan = (self._plan_from(plan, self.fixed_problem)
+                           if plan is not None and self.fixed_problem is not None else plan)
         self.render_mode, self.h, self.tol = render_mode, h, tol
         self.robots = arm_names(task)
         self.rest = rest_poses(task)
@@ -76,14 +81,22 @@ class CollabEnv(gym.Env):
         self._seed = seed
         self.task_spec: TaskSpec | None = None
 
-    @staticmethod
-    def _spec_from(problem) -> TaskSpec:
-        if isinstance(problem, TaskSpec):
-            return problem
-        from sgdt.symbolic.pddl import read_text
+    @property
+    def fixed_spec(self) -> TaskSpec | None:
+        return self.fixed_problem.spec if self.fixed_problem is not None else None
 
-        text, src = read_text(problem, "problem")
-        return spec_from_pddl(text, src)
+    @staticmethod
+    def _plan_from(plan, problem: Problem | None) -> Plan:
+        """The plan as a Plan. A user's list of step texts (``"PICK dave ham"``) is read here,
+        at the env's edge, against the problem's PDDL; sgdt itself passes Plans."""
+        if isinstance(plan, Plan):
+            return plan
+        plan = list(plan)
+        if all(isinstance(s, Step) for s in plan):
+            return Plan(plan)
+        if problem is None or not all(isinstance(s, str) for s in plan):
+            raise InputError("plan must be a Plan (or a list of steps as text, with a problem)")
+        return parse_plan("\n".join(plan), problem.pddl, "<plan>")
 
     # -- episode ------------------------------------------------------------------------------
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
@@ -92,18 +105,20 @@ class CollabEnv(gym.Env):
         options = options or {}
         from sgdt.sim.scene import Scene
 
-        if self.fixed_spec is not None:
-            spec = self.fixed_spec
+        if self.fixed_problem is not None:
+            problem = self.fixed_problem
         else:
             pseed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
-            spec = generate(self.task, items=self.items, recipe=self.recipe, change=self.change,
-                            seed=pseed, unseen=self.unseen) if self.task == "sandwich" \
-                else generate(self.task, seed=pseed)
-        plan = options.get("plan", self.fixed_plan) or canonical_plan(spec)
-        if (options.get("plan") or self.fixed_plan) and self.check_plan:
-            self._check_plan(spec, plan)
-        self.task_spec, self.plan = spec, list(plan)
-        self.subgoals = encode_plan(spec, self.plan)
+            problem = Problem(generate(self.task, items=self.items, recipe=self.recipe,
+                                       change=self.change, seed=pseed, unseen=self.unseen)
+                              if self.task == "sandwich" else generate(self.task, seed=pseed))
+        spec = problem.spec
+        given = options.get("plan", self.fixed_plan)
+        plan = self._plan_from(given, problem) if given else canonical_plan(spec)
+        if given and self.check_plan:
+            self._check_plan(problem, plan)
+        self.problem, self.task_spec, self.plan = problem, spec, plan
+        self.subgoals = encode_plan(spec, plan)
         if self.scene is not None:
             self.scene.close()
         self.scene = Scene(spec, gui=self.render_mode == "human",
@@ -117,13 +132,11 @@ class CollabEnv(gym.Env):
         obs = self._obs()
         return obs, self._info([], self._d())
 
-    def _check_plan(self, spec: TaskSpec, plan: list[str]) -> None:
-        from sgdt.data import domain_path
-        from sgdt.symbolic.pddl import parse_task
-        from sgdt.symbolic.validate import validate
+    @staticmethod
+    def _check_plan(problem: Problem, plan: Plan) -> None:
+        from sgdt.symbolic.validate import validate_steps
 
-        task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
-        verdict = validate(task, "\n".join(plan), "<plan>")
+        verdict = validate_steps(problem.pddl, plan)
         if not verdict.valid:
             raise InputError(f"the plan does not fit this scene's problem: {verdict.reason}: "
                              + "; ".join(verdict.unsatisfied[:3]))

@@ -9,6 +9,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from sgdt.sim.constraints import load_rules
+from sgdt.sim.encoder import arm_names, encode_plan
+from sgdt.sim.robots import ik_for
+from sgdt.sim.scene import ARMS
+from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problems import TaskSpec
 
 
@@ -26,12 +31,8 @@ class Unreachable:
                 f"{z:.2f}): {self.reason}")
 
 
-def check_reach(spec: TaskSpec, plan: list[str], restarts: int = 6) -> list[Unreachable]:
+def check_reach(spec: TaskSpec, plan: Plan, restarts: int = 6) -> list[Unreachable]:
     """Every subgoal of ``plan`` that the acting arm cannot reach."""
-    from sgdt.sim.constraints import load_rules
-    from sgdt.sim.encoder import arm_names, encode_plan
-    from sgdt.sim.robots import ik_for
-    from sgdt.sim.scene import ARMS
 
     robots = arm_names(spec.task)
     rules = load_rules(spec.task, None, robots)
@@ -55,8 +56,8 @@ def check_reach(spec: TaskSpec, plan: list[str], restarts: int = 6) -> list[Unre
 
 def feasibility_check(spec: TaskSpec):
     """A hook for the LLM planner: a replan reason for an unreachable plan, else None."""
-    def check(steps) -> str | None:
-        problems = check_reach(spec, [s.verb() for s in steps])
+    def check(plan: Plan) -> str | None:
+        problems = check_reach(spec, plan)
         if not problems:
             return None
         return "the plan is valid but not reachable: " + "; ".join(

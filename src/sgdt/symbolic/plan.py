@@ -1,5 +1,9 @@
-"""Plans as text: reading IPC-style ``(action arg ...)`` lines and the planner's verb style
-(``PICK dave bread_slice1``), and writing them back.
+"""The plan object and plans as text.
+
+:class:`Plan` is the one form a plan takes inside sgdt, from the planner through the
+validator, the reachability check and the env to the reports: an immutable sequence of
+grounded :class:`Step` s. Text exists only at the edges: reading IPC-style ``(action arg ...)``
+lines and the planner's verb style (``PICK dave bread_slice1``), and writing them back.
 
 Reading is strict (for ``sgdt validate``): every non-blank, non-comment line must be one
 step, naming a known action and objects of the right number and types. Each problem is
@@ -9,8 +13,8 @@ reported with its line. The tolerant reader for LLM output lives in :mod:`sgdt.p
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Iterable
 
 from sgdt.errors import InputError
 
@@ -24,7 +28,7 @@ class Step:
 
     action: str
     args: tuple[str, ...]
-    line: int = 0
+    line: int = field(default=0, compare=False)  # where a plan text had it (0: not from text)
 
     def verb(self) -> str:
         """Verb style, as the planner prints it: ``PICK dave bread_slice1``."""
@@ -33,6 +37,38 @@ class Step:
     def pddl(self) -> str:
         """IPC style: ``(pick dave bread_slice1)``."""
         return "(" + " ".join((self.action, *self.args)) + ")"
+
+
+class Plan(tuple):
+    """An immutable sequence of :class:`Step` s; slices and sums are plans too."""
+
+    __slots__ = ()
+
+    def __new__(cls, steps: Iterable[Step] = ()) -> "Plan":
+        steps = tuple(steps)
+        for step in steps:
+            if not isinstance(step, Step):
+                raise TypeError(f"a Plan holds Steps, not {type(step).__name__} ({step!r}); "
+                                "read plan text with parse_plan")
+        return super().__new__(cls, steps)
+
+    def __getitem__(self, index):
+        item = super().__getitem__(index)
+        return Plan(item) if isinstance(index, slice) else item
+
+    def __add__(self, other) -> "Plan":
+        return Plan(tuple(self) + tuple(other))
+
+    def __repr__(self) -> str:
+        return f"Plan({list(self.verbs())!r})"
+
+    def verbs(self) -> list[str]:
+        """The steps in verb style, as the planner and the reports print them."""
+        return [s.verb() for s in self]
+
+    def text(self, style: str = "verbs") -> str:
+        """Plan text in ``verbs`` or ``pddl`` style, one step a line."""
+        return format_plan(self, style)
 
 
 _IPC = re.compile(r"^\(\s*([^\s()]+)((?:\s+[^\s()]+)*)\s*\)$")
@@ -51,7 +87,7 @@ def split_line(line: str) -> list[str] | None:
     return code.split()
 
 
-def parse_plan(text: str, task: "Task", source: str = "<plan>") -> list[Step]:
+def parse_plan(text: str, task: "Task", source: str = "<plan>") -> Plan:
     """Read a whole plan text; raise :class:`InputError` naming the line of the first bad step."""
     steps = []
     for lineno, line in enumerate(text.splitlines(), 1):
@@ -62,7 +98,7 @@ def parse_plan(text: str, task: "Task", source: str = "<plan>") -> list[Step]:
             raise InputError(f"cannot read step {line.strip()!r}: expected '(action arg ...)' "
                              "or 'ACTION arg ...'", source=source, line=lineno)
         steps.append(ground_step(tokens, task, source, lineno))
-    return steps
+    return Plan(steps)
 
 
 def ground_step(tokens: list[str], task: "Task", source: str = "<plan>", line: int = 0) -> Step:
@@ -91,24 +127,28 @@ def ground_step(tokens: list[str], task: "Task", source: str = "<plan>", line: i
     return Step(action.name, tuple(names), line)
 
 
-def to_up_plan(steps: list[Step], task: "Task"):
-    """The steps as a unified-planning SequentialPlan."""
+def to_up_plan(steps: Iterable[Step], task: "Task"):
+    """The steps as a unified-planning SequentialPlan. Each step is grounded first (known
+    action and objects, right arity and types), so a Plan built in code and not read from
+    text gets the same clear refusal as a plan file."""
     from unified_planning.plans import ActionInstance, SequentialPlan
 
     em = task.problem.environment.expression_manager
+    grounded = [ground_step([s.action, *s.args], task, "<plan>", s.line or k)
+                for k, s in enumerate(steps, 1)]
     return SequentialPlan([
         ActionInstance(task.action(s.action), [em.ObjectExp(task.object(a)) for a in s.args])
-        for s in steps
+        for s in grounded
     ])
 
 
-def from_up_plan(plan) -> list[Step]:
-    """Steps of a unified-planning SequentialPlan."""
-    return [Step(ai.action.name, tuple(str(p) for p in ai.actual_parameters))
-            for ai in plan.actions]
+def from_up_plan(plan) -> Plan:
+    """The Plan of a unified-planning SequentialPlan."""
+    return Plan(Step(ai.action.name, tuple(str(p) for p in ai.actual_parameters))
+                for ai in plan.actions)
 
 
-def format_plan(steps: list[Step], style: str = "verbs") -> str:
+def format_plan(steps: Iterable[Step], style: str = "verbs") -> str:
     """Plan text in ``verbs`` or ``pddl`` style, one step a line."""
     if style not in ("verbs", "pddl"):
         raise ValueError(f"unknown plan format {style!r}")

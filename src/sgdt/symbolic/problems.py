@@ -3,18 +3,18 @@
 A :class:`TaskSpec` is the single description of an episode: the simulator builds its
 scene from the same spec, so the PDDL problem and the scene always agree. The layout is
 also written into the PDDL as ``; sgdt-layout`` comments, so a problem file alone is
-enough to rebuild its scene.
+enough to rebuild its scene (:func:`sgdt.symbolic.problem.spec_of` reads it back).
 """
 
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from sgdt.errors import InputError
+from sgdt.symbolic.plan import Plan, Step
 
 FOODS = ("bread_slice1", "bread_slice2", "bacon", "cheese", "tomato", "cucumber", "ham",
          "beef_patty")
@@ -38,8 +38,12 @@ SANDWICH_ROBOTS = ("chad", "dave")  # chad: right side, dave: left side
 GROCERIES = ("apple", "banana", "milk", "soda_can", "bread", "cereal")
 GROCERY_CELLS = tuple((x, y) for x in (-0.05, -0.25, -0.5, -0.75) for y in (0.4, 0.6))
 GROCERY_ROBOTS = ("alice", "bob")
-ROBOT_BASES = {"chad": (-0.1, -0.2, 0.1), "dave": (0.2, 1.06, 0.17),
-               "alice": (-0.2, -0.07, 0.15), "bob": (-0.2, 1.05, 0.1)}
+# RoCoBench's grocery robot bases, which the paper's closest-first packing rule measures
+# from. They are RoCo's, not where the arms of sgdt's PyBullet scene stand (sgdt.sim.scene.ARMS):
+# the rule, and so every generated packing order, is the paper's.
+ROCOBENCH_BASES = {"alice": (-0.2, -0.07, 0.15), "bob": (-0.2, 1.05, 0.1)}
+# The bin's slots, in the order the canonical plan fills them: front row first, left to right
+# (bin-relative x -0.2, 0, 0.2).
 BIN_SLOTS = ("bin_front_left", "bin_front_middle", "bin_front_right", "bin_back_left",
              "bin_back_middle", "bin_back_right")
 JITTER = 0.025
@@ -91,6 +95,13 @@ class TaskSpec:
             unseen = "u" if self.unseen else ""
             return f"sandwich-{self.recipe}-{self.items}-c{self.changed}{unseen}-s{self.seed}"
         return f"grocery-s{self.seed}"
+
+    @property
+    def key(self) -> tuple:
+        """Everything that makes the episode what it is, hashable: equal keys, equal scenes."""
+        return (self.task, self.order, tuple(sorted(self.owners.items())),
+                tuple(sorted(self.positions.items())), self.seed, self.recipe, self.changed,
+                tuple(sorted(self.yaw.items())))
 
     def to_pddl(self) -> str:
         return sandwich_pddl(self) if self.task == "sandwich" else grocery_pddl(self)
@@ -169,7 +180,7 @@ def closest_first(positions: dict[str, tuple[float, float]]) -> tuple[tuple[str,
     left, order, owners = dict(positions), [], {}
     for turn in range(len(positions)):
         robot = GROCERY_ROBOTS[turn % 2]
-        bx, by, _ = ROBOT_BASES[robot]
+        bx, by, _ = ROCOBENCH_BASES[robot]
         item = min(sorted(left), key=lambda k: math.hypot(left[k][0] - bx, left[k][1] - by))
         order.append(item)
         owners[item] = robot
@@ -254,121 +265,38 @@ def grocery_pddl(spec: TaskSpec) -> str:
     ])
 
 
-_SPEC = re.compile(r"^;\s*sgdt-spec\s+(.*)$", re.MULTILINE)
-_LAYOUT = re.compile(r"^;\s*sgdt-layout\s+(\S+)\s+(\S+)\s+(\S+)(?:\s+(\S+))?\s*$", re.MULTILINE)
+def pick(robot: str, obj: str) -> Step:
+    return Step("pick", (robot, obj))
 
 
-def spec_from_pddl(text: str, source: str = "<problem>") -> TaskSpec:
-    """Rebuild the TaskSpec of a generated problem from its ``sgdt-`` comments."""
-    head = _SPEC.search(text)
-    if not head:
-        raise InputError("the problem carries no '; sgdt-spec' layout line, so its scene is "
-                         "unknown; generate it with 'sgdt problem'", source=source)
-    fields = dict(kv.split("=", 1) for kv in head.group(1).split())
-    positions, yaw = {}, {}
-    for name, x, y, w in _LAYOUT.findall(text):
-        positions[name] = (float(x), float(y))
-        yaw[name] = float(w or 0.0)
-    task = fields.get("task")
-    order = tuple(fields.get("order", "").split(","))
-    if task == "sandwich":
-        owners = {f: ("dave" if positions[f][0] < 0 else "chad") for f in positions}
-    elif task == "grocery":
-        _, owners = closest_first(positions)
-    else:
-        raise InputError(f"unknown task {task!r} in sgdt-spec", source=source)
-    return TaskSpec(task, order, owners, positions, int(fields.get("seed", 0)),
-                    None if fields.get("recipe") == "None" else fields.get("recipe"),
-                    int(fields.get("changed", 0)), yaw)
+def put(robot: str, obj: str, target: str) -> Step:
+    return Step("put", (robot, obj, target))
 
 
-def canonical_plan(spec: TaskSpec) -> list[str]:
-    """The spec's natural optimal plan in verb style: each item in order, picked and put by
-    its owner (sandwich: onto the previous item; grocery: into the slots front to back)."""
-    lines = []
+def canonical_plan(spec: TaskSpec) -> Plan:
+    """The spec's natural optimal plan: each item in order, picked and put by its owner
+    (sandwich: onto the previous item; grocery: into the slots front to back)."""
+    steps = []
     for k, obj in enumerate(spec.order):
         robot = spec.owners[obj]
-        if spec.task == "sandwich":
-            target = "cutting_board" if k == 0 else spec.order[k - 1]
-        else:
-            target = GROCERY_SLOT_ORDER[k]
-        lines += [f"PICK {robot} {obj}", f"PUT {robot} {obj} {target}"]
-    return lines
+        target = ("cutting_board" if k == 0 else spec.order[k - 1]) if spec.task == "sandwich" \
+            else BIN_SLOTS[k]
+        steps += [pick(robot, obj), put(robot, obj, target)]
+    return Plan(steps)
 
 
-# Slots filled front row first, left to right (bin-relative x -0.2, 0, 0.2).
-GROCERY_SLOT_ORDER = ("bin_front_left", "bin_front_middle", "bin_front_right",
-                      "bin_back_left", "bin_back_middle", "bin_back_right")
-
-
-def spec_from_task(task) -> TaskSpec:
-    """A TaskSpec for a parsed problem: from its ``sgdt-`` layout comments when it has them,
-    else built from its facts (recipe chain or packing order, and ownership), with each item
-    laid on its owner's side in order."""
-    if _SPEC.search(task.problem_text):
-        return spec_from_pddl(task.problem_text, task.problem_source)
-    facts = task.initial_facts()
-    owners = {obj: robot for obj, robot in facts.get("belongs-to", [])}
-    domain = (task.problem_text and re.search(r":domain\s+([^\s()]+)", task.problem_text,
-                                              re.IGNORECASE))
-    name = domain.group(1).lower() if domain else ""
-    if name == "sandwich-making":
-        after = {f: s for f, s in facts.get("next-item", [])}
-        order, current = [], "cutting_board"
-        successor = {s: f for f, s in after.items()}
-        while current in successor and len(order) < len(FOODS):
-            current = successor[current]
-            order.append(current)
-        sides = {"dave": list(LEFT_PANELS), "chad": list(RIGHT_PANELS)}
-        positions = {}
-        # the foods the problem declares an owner for (all of them, in generated problems)
-        foods = [f for f in (*FOODS, *UNSEEN_FOODS) if f in owners] or list(FOODS)
-        for food in foods:
-            robot = owners.get(food, "chad")
-            if not sides[robot]:
-                raise InputError(f"too many foods on {robot}'s side of the table",
-                                 source=task.problem_source)
-            positions[food] = sides[robot].pop(0)
-        return TaskSpec("sandwich", tuple(order), {f: owners.get(f, "chad") for f in foods},
-                        positions, 0, None, 0, {f: 0.0 for f in foods})
-    if name == "grocery-packing":
-        after = {i: p for i, p in facts.get("after", [])}
-        successor = {p: i for i, p in after.items()}
-        order, current = [], "bin"
-        while current in successor and len(order) < len(GROCERIES):
-            current = successor[current]
-            order.append(current)
-        xs = {"alice": [-0.25, -0.05, -0.5, -0.75], "bob": [-0.25, -0.05, -0.5, -0.75]}
-        rows = {"alice": 0.4, "bob": 0.6}
-        positions = {}
-        for item in order + [g for g in GROCERIES if g not in order]:
-            robot = owners.get(item, "alice")
-            positions[item] = (xs[robot].pop(0), rows[robot])
-        return TaskSpec("grocery", tuple(order), {g: owners.get(g, "alice") for g in GROCERIES},
-                        positions, 0, None, 0, {g: 0.0 for g in GROCERIES})
-    raise InputError(f"no scene is known for domain {name!r}; sgdt simulates sandwich-making "
-                     "and grocery-packing", source=task.problem_source)
-
-
-def strip_layout(problem_text: str) -> str:
-    """The problem without its ``sgdt-`` layout comments (what a hand-written problem looks
-    like; the LLM prompt leaves them out too: they only cost tokens)."""
-    return "\n".join(line for line in problem_text.splitlines()
-                     if not re.match(r"^\s*;\s*sgdt-", line))
-
-
-def random_plan(spec: TaskSpec, rng: np.random.Generator) -> list[str]:
+def random_plan(spec: TaskSpec, rng: np.random.Generator) -> Plan:
     """A random optimal plan of the spec: the demonstrations must cover every plan a planner
     may write, not only :func:`canonical_plan`. Sandwich: an arm may pick the next items of
     the recipe early and hold them while the other arm stacks; grocery: any free slot."""
-    lines: list[str] = []
+    steps: list[Step] = []
     if spec.task == "grocery":
-        slots = list(GROCERY_SLOT_ORDER)
+        slots = list(BIN_SLOTS)
         rng.shuffle(slots)
         for item, slot in zip(spec.order, slots):
             robot = spec.owners[item]
-            lines += [f"PICK {robot} {item}", f"PUT {robot} {item} {slot}"]
-        return lines
+            steps += [pick(robot, item), put(robot, item, slot)]
+        return Plan(steps)
     holding: dict[str, str | None] = {r: None for r in SANDWICH_ROBOTS}
     placed, picked = 0, 0  # items of the recipe put / picked so far, in order
     order = spec.order
@@ -388,9 +316,9 @@ def random_plan(spec: TaskSpec, rng: np.random.Generator) -> list[str]:
         if verb == "PICK":
             holding[robot] = item
             picked += 1
-            lines.append(f"PICK {robot} {item}")
+            steps.append(pick(robot, item))
         else:
             holding[robot] = None
             placed += 1
-            lines.append(f"PUT {robot} {item} {target}")
-    return lines
+            steps.append(put(robot, item, target))
+    return Plan(steps)

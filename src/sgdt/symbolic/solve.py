@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from sgdt.errors import PlanningTimeout, UnsolvableError, UnsupportedError
-from sgdt.symbolic.plan import Step, from_up_plan
+from sgdt.symbolic.plan import Plan, from_up_plan
 
 if TYPE_CHECKING:
     from sgdt.symbolic.pddl import Task
@@ -25,7 +25,7 @@ PLANNERS = ("fast-downward", "fast-downward-opt")
 class Solution:
     """A classical planner's plan and how it was found."""
 
-    plan: list[Step]
+    plan: Plan
     planner: str
     optimal: bool
     status: str

@@ -1,0 +1,165 @@
+"""The problem object: one episode's :class:`~sgdt.symbolic.problems.TaskSpec` (the scene's
+objects, where they lie, who handles what, in what order) and its parsed PDDL task, together.
+
+A :class:`Problem` is made once, at the edge (from a generated spec, or from a PDDL file or
+text), and then flows through the planner, the validator, the reachability check and the env
+as it is: nothing inside sgdt renders a spec to PDDL and reads it back. :func:`spec_of` is the
+one reader from PDDL to a spec, used at that edge.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from functools import cached_property
+from typing import TYPE_CHECKING, Optional, Union
+
+from sgdt.errors import InputError
+from sgdt.symbolic.pddl import TextOrPath, problem_domain_name
+from sgdt.symbolic.problems import (FOODS, GROCERIES, LEFT_PANELS, RIGHT_PANELS, UNSEEN_FOODS,
+                                    TaskSpec, closest_first)
+
+if TYPE_CHECKING:
+    from sgdt.symbolic.pddl import Task
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """A spec and its PDDL task; ``pddl`` is parsed on first use (the shipped domain of the
+    spec's task family unless ``domain`` is given) and kept."""
+
+    spec: TaskSpec
+    domain: Optional[TextOrPath] = None
+    _parsed: Optional["Task"] = None
+
+    @classmethod
+    def of(cls, problem: Union["Problem", TaskSpec, TextOrPath],
+           domain: Optional[TextOrPath] = None) -> "Problem":
+        """A Problem from a Problem (as is), a TaskSpec, or a PDDL path or text."""
+        if isinstance(problem, Problem):
+            return problem
+        if isinstance(problem, TaskSpec):
+            return cls(problem, domain)
+        return cls.load(problem, domain)
+
+    @classmethod
+    def load(cls, problem: TextOrPath, domain: Optional[TextOrPath] = None) -> "Problem":
+        """Read a PDDL problem (path, ``-`` or text) and its domain (default: the shipped one
+        its ``(:domain ...)`` names), and the spec of its scene (:func:`spec_of`)."""
+        from sgdt.symbolic.pddl import load_task
+
+        task = load_task(domain, problem)
+        return cls(spec_of(task), domain, task)
+
+    @cached_property
+    def pddl(self) -> "Task":
+        """The parsed PDDL task (unified-planning's problem and the texts it came from)."""
+        if self._parsed is not None:
+            return self._parsed
+        from sgdt.data import domain_path
+        from sgdt.symbolic.pddl import parse_task, read_text
+
+        domain_text, domain_src = read_text(self.domain or domain_path(self.spec.domain),
+                                            "domain")
+        return parse_task(domain_text, self.spec.to_pddl(), domain_src, f"<{self.spec.name}>")
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def family(self) -> str:
+        """The task family: ``sandwich`` or ``grocery``."""
+        return self.spec.task
+
+
+_SPEC = re.compile(r"^;\s*sgdt-spec\s+(.*)$", re.MULTILINE)
+_LAYOUT = re.compile(r"^;\s*sgdt-layout\s+(\S+)\s+(\S+)\s+(\S+)(?:\s+(\S+))?\s*$", re.MULTILINE)
+
+
+def has_layout(text: str) -> bool:
+    """Whether a problem text carries the ``; sgdt-spec`` line of a generated problem."""
+    return bool(_SPEC.search(text))
+
+
+def spec_of(task: "Task") -> TaskSpec:
+    """The TaskSpec of a parsed problem: from its ``sgdt-`` layout comments when it has them
+    (a generated problem: the exact scene), else built from its facts (recipe chain or packing
+    order, and ownership), with each item laid on its owner's side in order."""
+    if has_layout(task.problem_text):
+        return spec_from_layout(task.problem_text, task.problem_source)
+    return _spec_from_facts(task)
+
+
+def spec_from_layout(text: str, source: str = "<problem>") -> TaskSpec:
+    """The TaskSpec of a generated problem text, from its ``sgdt-`` comments alone."""
+    head = _SPEC.search(text)
+    if not head:
+        raise InputError("the problem carries no '; sgdt-spec' layout line, so its scene is "
+                         "unknown; generate it with 'sgdt problem'", source=source)
+    fields = dict(kv.split("=", 1) for kv in head.group(1).split())
+    positions, yaw = {}, {}
+    for name, x, y, w in _LAYOUT.findall(text):
+        positions[name] = (float(x), float(y))
+        yaw[name] = float(w or 0.0)
+    family = fields.get("task")
+    order = tuple(fields.get("order", "").split(","))
+    if family == "sandwich":
+        owners = {f: ("dave" if positions[f][0] < 0 else "chad") for f in positions}
+    elif family == "grocery":
+        _, owners = closest_first(positions)
+    else:
+        raise InputError(f"unknown task {family!r} in sgdt-spec", source=source)
+    return TaskSpec(family, order, owners, positions, int(fields.get("seed", 0)),
+                    None if fields.get("recipe") == "None" else fields.get("recipe"),
+                    int(fields.get("changed", 0)), yaw)
+
+
+def _chain(successor: dict[str, str], start: str, limit: int) -> list[str]:
+    """Follow ``successor`` from ``start``: the recipe's or the packing's order."""
+    order, current = [], start
+    while current in successor and len(order) < limit:
+        current = successor[current]
+        order.append(current)
+    return order
+
+
+def _spec_from_facts(task: "Task") -> TaskSpec:
+    facts = task.initial_facts()
+    owners = {obj: robot for obj, robot in facts.get("belongs-to", [])}
+    name = problem_domain_name(task.problem_text) or ""
+    if name == "sandwich-making":
+        successor = {s: f for f, s in facts.get("next-item", [])}
+        order = _chain(successor, "cutting_board", len(FOODS))
+        sides = {"dave": list(LEFT_PANELS), "chad": list(RIGHT_PANELS)}
+        positions = {}
+        # the foods the problem declares an owner for (all of them, in generated problems)
+        foods = [f for f in (*FOODS, *UNSEEN_FOODS) if f in owners] or list(FOODS)
+        for food in foods:
+            robot = owners.get(food, "chad")
+            if not sides[robot]:
+                raise InputError(f"too many foods on {robot}'s side of the table",
+                                 source=task.problem_source)
+            positions[food] = sides[robot].pop(0)
+        return TaskSpec("sandwich", tuple(order), {f: owners.get(f, "chad") for f in foods},
+                        positions, 0, None, 0, {f: 0.0 for f in foods})
+    if name == "grocery-packing":
+        successor = {p: i for i, p in facts.get("after", [])}
+        order = _chain(successor, "bin", len(GROCERIES))
+        xs = {"alice": [-0.25, -0.05, -0.5, -0.75], "bob": [-0.25, -0.05, -0.5, -0.75]}
+        rows = {"alice": 0.4, "bob": 0.6}
+        positions = {}
+        for item in order + [g for g in GROCERIES if g not in order]:
+            robot = owners.get(item, "alice")
+            positions[item] = (xs[robot].pop(0), rows[robot])
+        return TaskSpec("grocery", tuple(order), {g: owners.get(g, "alice") for g in GROCERIES},
+                        positions, 0, None, 0, {g: 0.0 for g in GROCERIES})
+    raise InputError(f"no scene is known for domain {name!r}; sgdt simulates sandwich-making "
+                     "and grocery-packing", source=task.problem_source)
+
+
+def strip_layout(problem_text: str) -> str:
+    """The problem without its ``sgdt-`` layout comments (what a hand-written problem looks
+    like; the LLM prompt leaves them out too: they only cost tokens)."""
+    return "\n".join(line for line in problem_text.splitlines()
+                     if not re.match(r"^\s*;\s*sgdt-", line))
