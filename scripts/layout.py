@@ -32,7 +32,7 @@ ORDER = ("errors", "io", "data", "parallel", "symbolic", "planner", "sim", "gcdt
 FOLDERS = {
     "domains/": "the PDDL domains of the two tasks (sandwich-making, grocery-packing)",
     "prompts/": "the LLM planner's prompt templates, editable; `context/<domain>.txt` per task",
-    "validators/": "the constraint rules of each task (`<task>.toml`)",
+    "rules/": "the constraint rules of each task (`<task>.toml`)",
     "checkpoints/": "the shipped GCDT checkpoints and planner LoRA adapter, each with a README, "
                     "and the `retrain*.sh` scripts that rebuild them",
     "benchmarks/": "benchmark scripts; their committed results in `benchmarks/results/`",

@@ -28,7 +28,7 @@ def test_wheel_carries_data_and_cli_works_from_it(tmp_path):
                      "sgdt/_data/domains/grocery-packing.pddl"):
         assert required in names
     assert any(n.startswith("sgdt/_data/prompts/") for n in names)
-    assert any(n.startswith("sgdt/_data/validators/") for n in names)
+    assert any(n.startswith("sgdt/_data/rules/") for n in names)
     for shipped in ("default", "grocery", "zero-shot-5-6", "grocery-pretrained"):  # no optimizer
         assert f"sgdt/_data/checkpoints/{shipped}/model.safetensors" in names
         assert f"sgdt/_data/checkpoints/{shipped}/config.json" in names

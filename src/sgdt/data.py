@@ -1,4 +1,4 @@
-"""Where sgdt's files live: the shipped data folders (``domains/``, ``prompts/``, ``validators/``,
+"""Where sgdt's files live: the shipped data folders (``domains/``, ``prompts/``, ``rules/``,
 ``checkpoints/``) and the per-user cache (assembled models, generated URDFs, probe verdicts).
 
 A wheel carries them inside the package as ``sgdt/_data/<name>`` (see pyproject.toml);
@@ -15,7 +15,7 @@ from sgdt.errors import ResourceError
 
 CACHE_ENV = "SGDT_CACHE"
 _PACKAGE = Path(__file__).resolve().parent
-FOLDERS = ("domains", "prompts", "validators", "checkpoints")
+FOLDERS = ("domains", "prompts", "rules", "checkpoints")
 
 
 @lru_cache(maxsize=None)

@@ -1,6 +1,6 @@
 """The rule-based constraint checker: every action passes it before the simulator runs it.
 
-Rules live in ``validators/<task>.toml`` (one readable file per task). Each rule that changes
+Rules live in ``rules/<task>.toml`` (one readable file per task). Each rule that changes
 an action says so; the env reports the list in ``info["constraints"]``. Order: finite
 numbers, workspace box, minimum height, maximum step, minimum distance between the arms,
 IK feasibility, collisions of the arms' joint waypoints (:mod:`sgdt.sim.collision`).
@@ -42,7 +42,7 @@ class Rules:
 def rules_path(task: str) -> Path:
     from sgdt.data import data_dir
 
-    return data_dir("validators") / f"{task}.toml"
+    return data_dir("rules") / f"{task}.toml"
 
 
 def load_rules(task: str, path: str | Path | None = None, robots: tuple[str, ...] = ()) -> Rules:
