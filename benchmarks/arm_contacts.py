@@ -1,4 +1,4 @@
-"""Collisions of the arms in expert episodes (issue 12): what the scene records every physics
+"""Collisions of the arms in expert episodes: what the scene records every physics
 substep (an arm link overlapping the other arm, a fixture, or an item it does not hold, by more
 than 1 mm), how often the constraint checker's collision rule had to change an action, and
 what the rule costs per action.

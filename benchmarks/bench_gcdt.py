@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_gcdt.py [--checkpoint checkpoints/default]
 
-Goal (issue 5): <= 5 ms per step for the model plus the constraint checker (the simulator's
+Goal: <= 5 ms per step for the model plus the constraint checker (the simulator's
 own step is measured separately by bench_sim.py).
 """
 

@@ -3,7 +3,7 @@ Fast Downward's optimal solve time per task.
 
     .venv/bin/python benchmarks/bench_validate.py [--runs 7]
 
-Goal (issue 2): validate end to end <= 1.3 x the bare import. Runs alternate between the
+Goal: validate end to end <= 1.3 x the bare import. Runs alternate between the
 two commands so machine noise hits both alike; the ratio uses the medians.
 """
 

@@ -153,8 +153,9 @@ class GCDT(nn.Module):
         return 4 if self.cfg.use_goals else 3
 
     def forward(self, rtg, states, goals, actions, timesteps, targets=None, mask=None):
-        """rtg (B,K,1), states (B,K,13), goals (B,K,6), actions (B,K,6) as displacements in
-        model units, timesteps (B,K). Returns (predicted displacements (B,K,6), loss)."""
+        """rtg (B,K,1), states (B,K,S) with S = cfg.state_dim (31 for the paper's state, 13 for
+        the subgoal observation), goals (B,K,6), actions (B,K,6) as displacements in model
+        units, timesteps (B,K). Returns (predicted displacements (B,K,6), loss)."""
         B, K, _ = states.shape
         cfg = self.cfg
         t = self.embed_time(timesteps.clamp(max=cfg.max_timestep - 1))  # (B, K, C)

@@ -57,7 +57,7 @@ class CollabEnv(gym.Env):
         self.unseen = unseen  # changed items drawn from the foods no training episode has
         if obs not in OBS_DIMS:
             raise InputError(f"obs must be one of {', '.join(OBS_DIMS)}, not {obs!r}")
-        self.obs = obs  # paper: the paper's state (the default); subgoal: ours before it
+        self.obs = obs  # paper: the paper's state (the default); subgoal: the subgoal observation
         self.fixed_problem = Problem.of(problem) if problem is not None else None
         if self.fixed_problem is not None and self.fixed_problem.family != task:
             raise InputError(f"the problem is a {self.fixed_problem.family} problem, not {task}")
