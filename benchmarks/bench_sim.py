@@ -24,7 +24,7 @@ def main() -> None:
     from sgdt.sim.env import CollabEnv
     from sgdt.sim.expert import Expert
     from sgdt.sim.robots import ik_for
-    from sgdt.sim.scene import ARMS
+    from sgdt.sim.layout import ARMS
 
     print(f"{'task':<11} {'env step ms':>11} {'physics ms':>11} {'ratio':>6} {'episode s':>10}"
           f" {'steps':>6}")

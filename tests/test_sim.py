@@ -19,7 +19,8 @@ from sgdt.sim.expert import Expert, run_episode
 from sgdt.symbolic.plan import Plan, Step
 from sgdt.symbolic.problems import canonical_plan, generate
 from sgdt.sim.robots import ik_for
-from sgdt.sim.scene import ARMS, Scene, half_height
+from sgdt.sim.layout import ARMS, half_height
+from sgdt.sim.scene import Scene
 
 pytestmark = pytest.mark.sim
 
@@ -312,7 +313,7 @@ def test_ur_arms_stay_elbow_up_and_above_the_table(task):
     and forearm through the table (up to 17 cm deep before). Every solution the IK gives,
     from the rest pose or warm-started along a move, keeps the elbow up and every link of the
     arm out of the table (PyBullet's closest points)."""
-    from sgdt.sim.scene import TABLE_TOP
+    from sgdt.sim.layout import TABLE_TOP
 
     scene = Scene(generate(task, **({"items": 5} if task == "sandwich" else {})))
     rng = np.random.default_rng(1)
@@ -487,7 +488,8 @@ def test_bullet_contacts_are_what_asking_every_pair_finds(task, items, seed):
     threshold (an item the arm has flung at it) may be seen one substep late."""
     import dataclasses
 
-    from sgdt.sim.scene import CONTACT_DEPTH, TABLE_TOP
+    from sgdt.sim.contacts import CONTACT_DEPTH
+    from sgdt.sim.layout import TABLE_TOP
 
     env = CollabEnv(task=task, items=items)
     env.checker.rules = dataclasses.replace(env.checker.rules, collision=False)

@@ -21,7 +21,7 @@ import numpy as np
 from sgdt.errors import InputError
 from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problems import TaskSpec
-from sgdt.sim.scene import (ARMS, BOARD_CENTER, BOARD_HALF, SLOT_OFFSETS, TABLE_TOP, half_height,
+from sgdt.sim.layout import (ARMS, BOARD_CENTER, BOARD_HALF, SLOT_OFFSETS, TABLE_TOP, half_height,
                         slot_position)
 
 STATE_DIM = 13

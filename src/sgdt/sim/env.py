@@ -22,6 +22,8 @@ from sgdt.sim.encoder import (ACTION_DIM, DEFAULT_OBS, OBS_DIMS, arm_names, dist
                           encode_plan, numeric_state, paper_state, rest_poses)
 from sgdt.errors import InputError
 from sgdt.sim.constraints import close
+from sgdt.sim.contacts import Contacts, leaving
+from sgdt.sim.layout import ARMS, BIN_CENTER, BIN_HALF
 from sgdt.symbolic.plan import Plan, Step, parse_plan
 from sgdt.symbolic.problem import Problem
 from sgdt.symbolic.problems import TaskSpec, canonical_plan, generate
@@ -176,7 +178,6 @@ class CollabEnv(gym.Env):
     def _collision_shapes(self):
         """The scene, with the coal model of the arms and fixtures built (once per env)."""
         from sgdt.sim.collision import CollisionWorld
-        from sgdt.sim.scene import ARMS
 
         if self._world is None:
             self._world = CollisionWorld(ARMS[self.task], self.scene.boxes)
@@ -186,7 +187,6 @@ class CollabEnv(gym.Env):
         """What each arm's joint waypoints towards ``target`` (2, 3) would hit (see
         :class:`sgdt.sim.collision.CollisionWorld`), as (kind, arm index, link, other)."""
         from sgdt.sim.robots import ik_for
-        from sgdt.sim.scene import leaving
 
         scene = self._collision_shapes()
         paths = []
@@ -277,8 +277,6 @@ class CollabEnv(gym.Env):
     # -- judging ------------------------------------------------------------------------------
     def physical_success(self) -> bool:
         """RoCo's checks: the stack in recipe order on the board, or every item in the bin."""
-        from sgdt.sim.scene import BIN_CENTER, BIN_HALF
-
         s = self.scene
         if any(s.holding(r) for r in self.robots):
             return False
@@ -345,8 +343,6 @@ class CollabEnv(gym.Env):
 def collision_summary(runs: list[dict]) -> dict[str, Any]:
     """Over episode reports: collisions per episode by kind (mean), episodes with any, and
     the share of episodes placed right regardless of collisions (``placement_success``)."""
-    from sgdt.sim.scene import Contacts
-
     n = max(1, len(runs))
     return {"placement_success_rate": sum(bool(r["placement_success"]) for r in runs) / n,
             "collisions_per_episode": {k: sum(r["collisions"][k] for r in runs) / n

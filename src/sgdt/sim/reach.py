@@ -12,7 +12,7 @@ import numpy as np
 from sgdt.sim.constraints import load_rules
 from sgdt.sim.encoder import arm_names, encode_plan
 from sgdt.sim.robots import ik_for
-from sgdt.sim.scene import ARMS
+from sgdt.sim.layout import ARMS
 from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problems import TaskSpec
 

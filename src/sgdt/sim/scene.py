@@ -16,80 +16,17 @@ the tool and the item.
 
 from __future__ import annotations
 
-import math
-import re
 from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 
-from sgdt.symbolic.problems import TaskSpec
+from sgdt.sim.contacts import CONTACT_DEPTH, HAND_LINK, RELEASE_CLEARANCE, Contacts, leaving
+from sgdt.sim.layout import (ARMS, BIN_CENTER, BIN_HALF, BIN_WALL, BOARD_CENTER, BOARD_HALF,
+                             COLORS, MASSES, SHAPES, SLOT_OFFSETS, TABLE_TOP, half_height,
+                             slot_position)
 from sgdt.sim.robots import TOOL_LINK, ArmSpec, ik_for, urdf_path
-
-TABLE_TOP = 0.15
-BOARD_CENTER = (0.0, 0.5, 0.16)
-BOARD_HALF = (0.17, 0.25, 0.02)
-BIN_CENTER = (0.45, 0.5, 0.16)
-BIN_HALF = (0.35, 0.2, 0.02)
-BIN_WALL = 0.12
-SLOT_OFFSETS = {"bin_front_left": (-0.2, -0.085), "bin_front_middle": (0.0, -0.085),
-                "bin_front_right": (0.2, -0.085), "bin_back_left": (-0.2, 0.085),
-                "bin_back_middle": (0.0, 0.085), "bin_back_right": (0.2, 0.085)}
-
-# half extents (x, y, z) of boxes; ("sphere", r) and ("cylinder", r, half height) otherwise
-SHAPES = {
-    "bread_slice1": (0.07, 0.07, 0.015), "bread_slice2": (0.07, 0.07, 0.015),
-    "cheese": (0.07, 0.07, 0.005), "bacon": (0.06, 0.035, 0.005),
-    "tomato": (0.06, 0.06, 0.005), "cucumber": (0.06, 0.06, 0.005),
-    "ham": (0.06, 0.06, 0.005), "beef_patty": (0.06, 0.06, 0.005),
-    "apple": ("sphere", 0.04), "banana": (0.07, 0.02, 0.02), "milk": (0.035, 0.035, 0.09),
-    "soda_can": ("cylinder", 0.037, 0.06), "bread": (0.044, 0.058, 0.042),
-    "cereal": (0.06, 0.022, 0.09),
-    # foods no training episode contains (sgdt.symbolic.problems.UNSEEN_FOODS): thicker,
-    # rounder and lighter than the known ones
-    "lettuce": (0.075, 0.065, 0.012), "onion_rings": ("cylinder", 0.045, 0.012),
-    "fried_egg": ("cylinder", 0.055, 0.006), "avocado": (0.05, 0.035, 0.014),
-}
-MASSES = {"lettuce": 0.03, "onion_rings": 0.05, "fried_egg": 0.04, "avocado": 0.06}  # else 0.1
-COLORS = {
-    "bread_slice1": (0.87, 0.72, 0.45), "bread_slice2": (0.80, 0.62, 0.35),
-    "cheese": (1.0, 0.85, 0.1), "bacon": (0.8, 0.25, 0.2), "tomato": (0.95, 0.1, 0.1),
-    "cucumber": (0.2, 0.7, 0.2), "ham": (1.0, 0.6, 0.7), "beef_patty": (0.4, 0.2, 0.1),
-    "lettuce": (0.45, 0.85, 0.3), "onion_rings": (0.95, 0.85, 0.6),
-    "fried_egg": (1.0, 0.98, 0.9), "avocado": (0.55, 0.7, 0.2),
-    "apple": (0.85, 0.1, 0.1), "banana": (1.0, 0.9, 0.2), "milk": (0.95, 0.95, 0.95),
-    "soda_can": (0.2, 0.4, 0.9), "bread": (0.75, 0.55, 0.3), "cereal": (0.9, 0.5, 0.1),
-}
-
-ARMS = {
-    "sandwich": (
-        ArmSpec("chad", "ur5e", (0.0, -0.12, TABLE_TOP), 0.0, (-0.2, 1.0), (0.45, 0.12, 0.45),
-                ((-0.1, 1.3), (-0.2, 0.7), (0.155, 1.0))),
-        ArmSpec("dave", "ur5e", (0.0, 1.12, TABLE_TOP), math.pi, (-0.2, 1.0),
-                (-0.45, 0.88, 0.45), ((-1.4, 0.1), (0.3, 1.5), (0.155, 1.0))),
-    ),
-    "grocery": (
-        ArmSpec("alice", "ur5e", (0.0, -0.07, TABLE_TOP), 0.0, (-0.9, 0.9), (-0.1, 0.15, 0.55),
-                ((-1.0, 1.0), (-0.2, 1.2), (0.155, 1.0))),
-        ArmSpec("bob", "panda", (0.0, 1.05, TABLE_TOP), math.pi, (-0.9, 0.9), (-0.1, 0.85, 0.55),
-                ((-1.0, 1.0), (-0.2, 1.2), (0.155, 1.0))),
-    ),
-}
-
-
-def half_height(name: str) -> float:
-    shape = SHAPES[name]
-    if shape[0] == "sphere":
-        return shape[1]
-    if shape[0] == "cylinder":
-        return shape[2]
-    return shape[2]
-
-
-def slot_position(slot: str) -> tuple[float, float, float]:
-    dx, dy = SLOT_OFFSETS[slot]
-    return (BIN_CENTER[0] + dx, BIN_CENTER[1] + dy, BIN_CENTER[2] + BIN_HALF[2])
-
+from sgdt.symbolic.problems import TaskSpec
 
 @contextmanager
 def quiet_native_output():
@@ -113,66 +50,6 @@ def quiet_native_output():
         os.dup2(saved[1], 2)
         for fd in (*saved, null):
             os.close(fd)
-
-
-# overlaps up to 1 mm are touching, within PyBullet's contact margin, not a collision
-CONTACT_DEPTH = 0.001
-# m: until its tool has moved this far, a hand still rests on the item it put down (which may
-# still settle against it: a stack pushes its top item back up by a few millimetres)
-RELEASE_CLEARANCE = 0.01
-# m: a hand rising straight up from the item it let go of is leaving it (the fingers, which do
-# not open, can sit inside a wide item's top) until it has risen this far, its fingers' length
-RELEASE_RISE = 0.15
-
-
-def leaving(drift: np.ndarray) -> bool:
-    """Whether a hand whose tool has moved by ``drift`` since it let go of an item is still
-    leaving that item: within RELEASE_CLEARANCE of where it let go, or rising straight up
-    from there (sideways by no more than RELEASE_CLEARANCE) up to RELEASE_RISE. Touching the
-    item then is not a collision; pushing down into it or dragging sideways through it is."""
-    if float(np.linalg.norm(drift)) <= RELEASE_CLEARANCE:
-        return True
-    return float(np.hypot(drift[0], drift[1])) <= RELEASE_CLEARANCE and \
-        0.0 <= drift[2] <= RELEASE_RISE
-HAND_LINK = re.compile(rf"^({TOOL_LINK}|panda_hand|panda_leftfinger|panda_rightfinger|"
-                       r"panda_grasptarget)$")
-
-
-class Contacts:
-    """Overlaps of arm links with the other arm, the fixtures and the items an arm does not
-    hold, seen every physics substep. A collision is one stretch of consecutive substeps in
-    which a pair (arm link, other body) overlaps; its depth is the deepest overlap seen."""
-
-    KINDS = ("arm-arm", "arm-fixture", "arm-item")
-
-    def __init__(self) -> None:
-        self.events: list[dict] = []  # one per collision, in the order they began
-        self._open: dict[tuple, dict] = {}  # pair -> its event, while it lasts
-        self._seen: set[tuple] = set()
-        self.step = 0  # the control step under way (the env sets it)
-
-    def add(self, kind: str, arm: str, link: str, other: str, depth: float) -> None:
-        pair = (kind, arm, link, other)
-        self._seen.add(pair)
-        event = self._open.get(pair)
-        if event is None:
-            event = {"kind": kind, "arm": arm, "link": link, "other": other, "depth": 0.0,
-                     "step": self.step, "substeps": 0}
-            self._open[pair] = event
-            self.events.append(event)
-        event["depth"] = round(max(event["depth"], float(depth)), 4)
-        event["substeps"] += 1
-
-    def end_substep(self) -> None:
-        for pair in [p for p in self._open if p not in self._seen]:
-            del self._open[pair]
-        self._seen = set()
-
-    def counts(self) -> dict[str, int]:
-        out = {k: 0 for k in self.KINDS}
-        for event in self.events:
-            out[event["kind"]] += 1
-        return out
 
 
 @dataclass
