@@ -194,9 +194,9 @@ def test_converted_base_is_cached_checked_and_equal_to_the_gguf():
     import gguf
     from llama_cpp import Llama
 
+    from sgdt.io import sha256_file
     from sgdt.planner import distill as d
-    from sgdt.planner.backend import (_sha256, default_threads, embedded_model_path,
-                                      embedded_sha256)
+    from sgdt.planner.backend import default_threads, embedded_model_path, embedded_sha256
 
     path = embedded_model_path()
     sha = embedded_sha256(path)
@@ -240,7 +240,7 @@ def test_converted_base_is_cached_checked_and_equal_to_the_gguf():
         other.mkdir()
         (other / "config.json").write_text("{}")
         (other / d.CONVERTED_MARK).write_text(json.dumps(
-            {"base_sha256": sha, "files": {"config.json": _sha256(other / "config.json")}}))
+            {"base_sha256": sha, "files": {"config.json": sha256_file(other / "config.json")}}))
         assert d._intact(other, sha) and d._load_converted(other, sha) is None
         c = model0.config.to_dict()
         small = type(model0)(type(model0.config)(**{

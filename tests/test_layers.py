@@ -99,3 +99,64 @@ def test_checker_sees_function_level_and_relative_imports(tmp_path: Path):
     finally:
         fake.unlink()
     assert "sgdt.sim.env" in found and "sgdt.gcdt.model" in found
+
+
+def import_graph() -> dict[str, set[str]]:
+    """{sgdt module: the sgdt modules it imports}, module-level and function-level imports alike.
+    An import of a name from a package (``from sgdt.planner import loop``) is an edge to the
+    submodule when there is one, else to the package itself."""
+    known = {module_name(p) for p in MODULES}
+    graph: dict[str, set[str]] = {}
+    for path in MODULES:
+        name = module_name(path)
+        graph[name] = {t for _, t in imported_modules(path) if t in known and t != name}
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+
+    def visit(node: str) -> None:
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        on_stack.add(node)
+        for nxt in sorted(graph.get(node, ())):
+            if nxt not in index:
+                visit(nxt)
+                low[node] = min(low[node], low[nxt])
+            elif nxt in on_stack:
+                low[node] = min(low[node], index[nxt])
+        if low[node] == index[node]:
+            component = []
+            while True:
+                top = stack.pop()
+                on_stack.discard(top)
+                component.append(top)
+                if top == node:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for node in sorted(graph):
+        if node not in index:
+            visit(node)
+    return found
+
+
+def test_no_import_cycles():
+    # A cycle, even through imports inside functions, means two modules are one idea split in
+    # two or a helper lives in the wrong one; either way neither can be read (or loaded) alone.
+    cycles = import_cycles(import_graph())
+    assert not cycles, "modules that import each other:\n" + "\n".join(
+        " <-> ".join(c) for c in cycles)
+
+
+def test_cycle_finder_sees_a_cycle():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
+    assert import_cycles(graph) == [["a", "b", "c"]]
+    assert import_cycles({"a": {"b"}, "b": set()}) == []

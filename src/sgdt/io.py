@@ -1,10 +1,19 @@
-"""Small file helpers shared by every writer: nothing is ever left half-written."""
+"""Small file helpers shared by every layer: writes that are never left half-done, room and
+process checks, and a file's sha256."""
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
+import re
+import resource
 import tempfile
+import threading
 from pathlib import Path
+
+from sgdt.data import cache_dir
+from sgdt.errors import ResourceError
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
@@ -33,10 +42,6 @@ def ensure_room(folder: str | os.PathLike, need: int, what: str = "the output") 
     """Refuse (ResourceError, exit 6) before writing ``need`` bytes into ``folder`` if the
     file system has less free space, or this process may not write a file that large: some
     writers (HDF5 through h5py) crash outright when a disk fills under them."""
-    import resource
-
-    from sgdt.errors import ResourceError
-
     st = os.statvfs(folder)
     free = st.f_bavail * st.f_frsize
     limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
@@ -53,21 +58,18 @@ def ensure_room(folder: str | os.PathLike, need: int, what: str = "the output") 
 def temp_beside(path: str | os.PathLike, tag: str = "") -> Path:
     """A temporary name beside ``path`` that no other process or thread uses, for writers
     that need a path of their own (llama.cpp, gguf, safetensors); rename it over ``path``."""
-    import threading
-
     path = Path(path)
     return path.with_name(f".{path.name}{tag}.{os.getpid()}.{threading.get_ident()}.tmp")
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """``text`` as UTF-8, written as :func:`atomic_write_bytes` does."""
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def write_report_files(out_dir: str | os.PathLike, stem: str, report: dict, markdown: str
                        ) -> tuple[Path, Path]:
     """``stem.json`` (the report) and ``stem.md`` (its table) in ``out_dir``, atomically."""
-    import json
-
     js, md = Path(out_dir) / f"{stem}.json", Path(out_dir) / f"{stem}.md"
     atomic_write_text(js, json.dumps(report, indent=2) + "\n")
     atomic_write_text(md, markdown)
@@ -83,3 +85,32 @@ def pid_alive(pid: str | int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+def sha256_file(path: str | os.PathLike, *, remember: bool = False) -> str:
+    """The sha256 of a file's bytes (hex), read in 1 MB blocks. With ``remember``, the digest is
+    kept in sgdt's cache under the file's resolved path, size and mtime, so a large model is
+    hashed once; a file that changes gets a new key and is hashed again."""
+    path = Path(path)
+    if not remember:
+        digest = hashlib.sha256()
+        with path.open("rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+        return digest.hexdigest()
+    path = path.resolve()
+    st = path.stat()
+    key = hashlib.sha256(f"{path} {st.st_size} {st.st_mtime_ns}".encode()).hexdigest()[:24]
+    memo = cache_dir() / "sha256" / key
+    try:
+        value = memo.read_text().strip()
+        if re.fullmatch(r"[0-9a-f]{64}", value):
+            return value
+    except OSError:
+        pass
+    value = sha256_file(path)
+    try:
+        atomic_write_text(memo, value + "\n")
+    except OSError:
+        pass
+    return value

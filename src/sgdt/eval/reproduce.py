@@ -375,9 +375,9 @@ def _located(result: Any) -> Any:
 
 
 def _weights_sha(checkpoint: str) -> str:
-    from sgdt.planner.backend import _sha256
+    from sgdt.io import sha256_file
 
-    return _sha256(Path(checkpoint) / "model.safetensors")
+    return sha256_file(Path(checkpoint) / "model.safetensors")
 
 
 def _plain(value):

@@ -10,15 +10,15 @@ whose sha256 differs.
 
 from __future__ import annotations
 
-import hashlib
+import json
 import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from sgdt.data import cache_dir, data_dir
+from sgdt.data import data_dir
 from sgdt.errors import ResourceError
-from sgdt.io import atomic_write_text, temp_beside
+from sgdt.io import sha256_file, temp_beside
 
 DEFAULT_ADAPTER = "planner-lora"  # checkpoints/planner-lora/adapter.gguf
 ADAPTER_FILE = "adapter.gguf"
@@ -39,28 +39,6 @@ class AdapterInfo:
     alpha: float
     tensors: int
     name: str
-
-
-def file_sha256(path: Path) -> str:
-    """sha256 of a file, remembered beside sgdt's cache by (path, size, mtime)."""
-    path = Path(path).resolve()
-    st = path.stat()
-    key = hashlib.sha256(f"{path} {st.st_size} {st.st_mtime_ns}".encode()).hexdigest()[:24]
-    memo = cache_dir() / "sha256" / key
-    try:
-        value = memo.read_text().strip()
-        if re.fullmatch(r"[0-9a-f]{64}", value):
-            return value
-    except OSError:
-        pass
-    from sgdt.planner.backend import _sha256
-
-    value = _sha256(path)
-    try:
-        atomic_write_text(memo, value + "\n")
-    except OSError:
-        pass
-    return value
 
 
 def gguf_name(hf_module: str) -> str:
@@ -130,10 +108,8 @@ def read_adapter(path: str | os.PathLike) -> AdapterInfo:
             raise ResourceError(f"damaged GGUF metadata field {key} ({exc})",
                                 source=str(path)) from None
 
-    from sgdt.planner.backend import _sha256
-
     recorded = _recorded_sha256(path)
-    if recorded is not None and recorded != _sha256(path):  # hashed afresh: ~20 ms
+    if recorded is not None and recorded != sha256_file(path):  # hashed afresh: ~20 ms
         raise ResourceError(f"the file does not match the sha256 that {path.parent.name}/"
                             f"training.json records for it (damaged or replaced)",
                             source=str(path))
@@ -155,8 +131,6 @@ def read_adapter(path: str | os.PathLike) -> AdapterInfo:
 def _recorded_sha256(path: Path) -> str | None:
     """The adapter_sha256 that distill-planner's training.json beside ``path`` records, if any
     (a hand-made adapter without one is taken as it is)."""
-    import json
-
     record = path.parent / "training.json"
     if path.name != ADAPTER_FILE or not record.is_file():
         return None
@@ -192,7 +166,7 @@ def resolve_adapter(adapter: str | os.PathLike | None, model_path: Path,
         info = read_adapter(path)
     else:
         info = read_adapter(adapter)
-    actual = embedded_sha256 or file_sha256(model_path)
+    actual = embedded_sha256 or sha256_file(model_path, remember=True)
     if info.base_sha256 != actual:
         raise ResourceError(
             f"the adapter was trained on a base model with sha256 {info.base_sha256[:16]}..., but "

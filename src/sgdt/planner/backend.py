@@ -8,6 +8,8 @@ ever downloaded.
 
 from __future__ import annotations
 
+import atexit
+import ctypes
 import hashlib
 import os
 import threading
@@ -18,19 +20,13 @@ from typing import Callable
 
 from sgdt.data import cache_dir
 from sgdt.errors import InputError, ResourceError
-from sgdt.io import temp_beside
+from sgdt.io import sha256_file, temp_beside
+from sgdt.planner.adapter import resolve_adapter
+from sgdt.planner.probe import ensure_llama_runs
 
 MODEL_ENV = "SGDT_MODEL"
 _LOADED: dict[tuple, "LLM"] = {}
 _LOAD_LOCK = threading.RLock()
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def embedded_model_path() -> Path:
@@ -49,7 +45,7 @@ def embedded_model_path() -> Path:
         st = target.stat()
         if stamp.read_text().strip() == f"{asset.EXPECTED_SHA256} {st.st_size} {st.st_mtime_ns}":
             return target
-    if target.is_file() and _sha256(target) != asset.EXPECTED_SHA256:
+    if target.is_file() and sha256_file(target) != asset.EXPECTED_SHA256:
         target.unlink()  # a torn or corrupted earlier write: assemble again
     if not target.is_file():
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -60,7 +56,7 @@ def embedded_model_path() -> Path:
         except Exception as exc:
             tmp.unlink(missing_ok=True)
             raise ResourceError(f"could not assemble the embedded model: {exc}") from None
-    elif _sha256(target) != asset.EXPECTED_SHA256:
+    elif sha256_file(target) != asset.EXPECTED_SHA256:
         raise ResourceError(f"{target}: sha256 mismatch")
     st = target.stat()
     stamp.write_text(f"{asset.EXPECTED_SHA256} {st.st_size} {st.st_mtime_ns}\n")
@@ -183,8 +179,6 @@ class LLM:
         every problem of a domain shares): kept if the live context already holds it, else
         loaded from a state file that an earlier process saved, else evaluated and saved. A
         first plan in a new process then prefills only its problem. Returns the tokens held."""
-        import ctypes
-
         import llama_cpp
 
         tokens = self.llama.tokenize(prefix.encode("utf-8"), add_bos=True, special=True)
@@ -278,8 +272,6 @@ def _silence_llama_log() -> None:
     global _LOG_CALLBACK
     if _LOG_CALLBACK is not None:
         return
-    import ctypes
-
     import llama_cpp
 
     @llama_cpp.llama_log_callback
@@ -314,8 +306,6 @@ def load_llm(model: str | os.PathLike | None = None, n_ctx: int = 8192, seed: in
     """The LLM for ``model`` (see :func:`resolve_model`) with ``adapter`` (see
     :func:`sgdt.planner.adapter.resolve_adapter`: by default the shipped LoRA on the embedded
     model, "none" for the base model alone), loaded once per process."""
-    from sgdt.planner.adapter import resolve_adapter
-
     n_threads = n_threads or default_threads()
     with _LOAD_LOCK:  # threads asking at once share one assembly, one check and one load
         path = resolve_model(model)
@@ -326,12 +316,8 @@ def load_llm(model: str | os.PathLike | None = None, n_ctx: int = 8192, seed: in
 
 def _load(key, path, n_ctx, seed, info, n_threads) -> LLM:
     if key not in _LOADED:
-        from sgdt.planner.probe import ensure_llama_runs
-
         ensure_llama_runs(path)
         if not _LOADED:
-            import atexit
-
             atexit.register(_close_all)
         _LOADED[key] = LLM(path, n_ctx=n_ctx, seed=seed, adapter=info, n_threads=n_threads)
     return _LOADED[key]

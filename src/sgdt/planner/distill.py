@@ -31,7 +31,7 @@ from typing import Callable, Optional
 
 from sgdt.data import cache_dir
 from sgdt.errors import InputError, ResourceError
-from sgdt.io import atomic_write_bytes, atomic_write_text
+from sgdt.io import atomic_write_bytes, atomic_write_text, sha256_file
 
 TRAIN_SEED_LIMIT = 10000
 TASK_CHOICES = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery")
@@ -244,13 +244,13 @@ def load_base(model_path: Path, threads: int, base_sha256: str | None = None):
 
     import torch
 
-    from sgdt.planner.adapter import file_sha256
     from sgdt.planner.backend import embedded_sha256
 
     torch.set_num_threads(threads)
     key = str(Path(model_path).resolve())
     if key not in _BASES:
-        sha = base_sha256 or embedded_sha256(Path(model_path)) or file_sha256(Path(model_path))
+        sha = (base_sha256 or embedded_sha256(Path(model_path))
+               or sha256_file(model_path, remember=True))
         _BASES[key] = _converted(Path(model_path), sha)
     tok, model = _BASES[key]
     return tok, copy.deepcopy(model)
@@ -297,12 +297,10 @@ def _load_converted(folder: Path, base_sha256: str):
 
 
 def _intact(folder: Path, base_sha256: str) -> bool:
-    from sgdt.planner.backend import _sha256
-
     try:
         mark = json.loads((folder / CONVERTED_MARK).read_text())
         return (mark.get("base_sha256") == base_sha256 and bool(mark["files"])
-                and all(_sha256(folder / name) == digest for name, digest in mark["files"].items()))
+                and all(sha256_file(folder / name) == digest for name, digest in mark["files"].items()))
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return False
 
@@ -315,7 +313,6 @@ def _save_converted(folder: Path, tok, model, base_sha256: str) -> None:
     from safetensors.torch import save_model
 
     from sgdt.io import ensure_room, pid_alive, temp_beside
-    from sgdt.planner.backend import _sha256
 
     folder.parent.mkdir(parents=True, exist_ok=True)
     for stale in folder.parent.glob(f".{folder.name}.*.tmp"):  # left by a killed process
@@ -333,7 +330,7 @@ def _save_converted(folder: Path, tok, model, base_sha256: str) -> None:
         config.pop("quantization_config", None)
         (staging / "config.json").write_text(json.dumps(config, indent=1) + "\n")
         tok.save_pretrained(str(staging))
-        files = {p.name: _sha256(p) for p in sorted(staging.iterdir()) if p.is_file()}
+        files = {p.name: sha256_file(p) for p in sorted(staging.iterdir()) if p.is_file()}
         (staging / CONVERTED_MARK).write_text(json.dumps(
             {"base_sha256": base_sha256, "files": files}, indent=1) + "\n")
         try:
@@ -557,7 +554,7 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
     ``out/adapter.gguf`` and ``out/training.json``."""
     import torch
 
-    from sgdt.planner.adapter import ADAPTER_FILE, file_sha256, write_lora_gguf
+    from sgdt.planner.adapter import ADAPTER_FILE, write_lora_gguf
     from sgdt.planner.backend import embedded_sha256, resolve_model
 
     cfg.check()
@@ -569,7 +566,7 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
                          "choose a new --out", source=str(out))
     start = time.perf_counter()
     model_path = resolve_model(cfg.model)
-    base_sha = embedded_sha256(model_path) or file_sha256(model_path)
+    base_sha = embedded_sha256(model_path) or sha256_file(model_path, remember=True)
     threads = cfg.threads or torch.get_num_threads()  # torch's own default honours OMP_NUM_THREADS
     torch.manual_seed(cfg.seed)
 
@@ -616,7 +613,7 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
         key = ex.task + (f"-c{ex.change}" if ex.change else "") + ("-guided" if ex.guidance else "")
         counts[key] = counts.get(key, 0) + 1
     training = {"command": command, **record, "base_model": str(model_path),
-                "adapter_sha256": file_sha256(adapter), "steps": cfg.steps,
+                "adapter_sha256": sha256_file(adapter, remember=True), "steps": cfg.steps,
                 "problems": counts, "seeds": [cfg.seed, cfg.seed + cfg.problems - 1],
                 "losses": losses, "seconds": round(time.perf_counter() - start, 1),
                 "torch": torch.__version__, "threads": threads}
