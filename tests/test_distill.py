@@ -195,7 +195,7 @@ def test_converted_base_is_cached_checked_and_equal_to_the_gguf():
     from llama_cpp import Llama
 
     from sgdt.io import sha256_file
-    from sgdt.planner import distill as d
+    from sgdt.planner.distill import base as d
     from sgdt.planner.backend import default_threads, embedded_model_path, embedded_sha256
 
     path = embedded_model_path()

@@ -1,0 +1,67 @@
+"""The settings of ``sgdt distill-planner``: which problems to learn from, the LoRA's shape and
+the optimiser's schedule."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+from sgdt.errors import InputError
+
+TRAIN_SEED_LIMIT = 10000  # seeds from here on are held out for evaluation
+TASK_CHOICES = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery")
+
+
+@dataclass
+class DistillConfig:
+    """Settings of ``sgdt distill-planner``; each field's docstring is its help text."""
+
+    tasks: tuple[str, ...] = ("sandwich-5", "sandwich-6", "grocery")
+    """Problem families to train on (sandwich-8 is left out for a zero-shot column)."""
+    problems: int = 1200
+    """Training problems, spread over the tasks in turn."""
+    seed: int = 0
+    """First problem seed; problem k uses seed + k (all below 10000)."""
+    steps: int = 1200
+    """Optimiser steps of one problem each (the data repeats once exhausted)."""
+    rank: int = 16
+    """LoRA rank."""
+    alpha: float = 32.0
+    """LoRA alpha (the update is scaled by alpha / rank)."""
+    lr: float = 3e-4
+    """Peak learning rate (AdamW, linear warm-up, cosine decay to 10 %)."""
+    warmup: int = 30
+    """Warm-up steps."""
+    weight_decay: float = 0.0
+    """AdamW weight decay on the LoRA weights."""
+    changed_share: float = 0.5
+    """Share of sandwich problems with 1 to 3 changed items."""
+    guided_share: float = 0.3
+    """Share of grocery problems with slot guidance."""
+    targets: str = "canonical"
+    """canonical (an optimal plan in stack/packing order) or fd (Fast Downward's plan)."""
+    model: Optional[str] = None
+    """Base GGUF; default the embedded Gemma 3 270M."""
+    checkpoint_every: int = 100
+    """Steps between checkpoints."""
+    threads: int = 0
+    """Torch threads (0: torch's default, all cores or $OMP_NUM_THREADS)."""
+    bf16: bool = True
+    """bfloat16 autocast for the matrix products (about 2x faster on CPUs with AVX-512 BF16)."""
+    init: Optional[str] = None
+    """Start from the LoRA weights of an earlier distill-planner --out folder (fine-tuning)."""
+
+    def check(self) -> None:
+        """InputError (exit 2) for a setting that cannot be trained on."""
+        bad = [t for t in self.tasks if t not in TASK_CHOICES]
+        if bad:
+            raise InputError(f"unknown task {bad[0]!r}; choose from {', '.join(TASK_CHOICES)}")
+        if not self.tasks:
+            raise InputError("no task to train on")
+        if self.problems < 1 or self.steps < 1 or self.rank < 1:
+            raise InputError("--problems, --steps and --rank must be positive")
+        if self.seed < 0 or self.seed + self.problems > TRAIN_SEED_LIMIT:
+            raise InputError(f"training seeds must stay below {TRAIN_SEED_LIMIT} "
+                             f"(seed {self.seed} + {self.problems} problems)")
+        if self.targets not in ("canonical", "fd"):
+            raise InputError("--targets must be canonical or fd")

@@ -1,0 +1,158 @@
+"""The distillation data: the planner's own prompt for each training problem, with an optimal
+plan as the target.
+
+Targets: Fast Downward solves every problem optimally; the target is the problem's canonical
+optimal plan (each item picked, then put, in stack or packing order), checked by the validator
+and of Fast Downward's optimal length. FD's own plans interleave the arms by tie-breaking rules
+that the problem text does not show; ``--targets fd`` trains on them verbatim instead.
+
+Guidance: a share of grocery problems carries operator guidance that the domain leaves free
+("Put the milk in bin_back_left."); its target is optimal under that added goal.
+
+The examples are a pure function of the data settings; they are built once per ``--out`` folder
+and kept there (``examples.jsonl``), and ``data_hash`` identifies them in the training record.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from sgdt.data import domain_path
+from sgdt.io import atomic_write_text
+from sgdt.planner.backend import render_plain
+from sgdt.planner.distill.config import DistillConfig
+from sgdt.planner.parse import parse_llm_plan
+from sgdt.planner.prompts import planning_messages
+from sgdt.symbolic.pddl import parse_task
+from sgdt.symbolic.problems import FOODS, GROCERY_SLOT_ORDER, canonical_plan, generate
+from sgdt.symbolic.solve import solve
+from sgdt.symbolic.validate import validate_steps
+
+
+@dataclass
+class Example:
+    """One training problem: the prompt the planner sends for it and the plan to learn."""
+
+    task: str
+    seed: int
+    change: int
+    guidance: Optional[str]
+    prompt: str
+    target: str
+    plan_length: int
+
+
+def spec_for(task: str, seed: int, change: int = 0):
+    """The generated problem of a task name (``sandwich-N`` or ``grocery``)."""
+    if task == "grocery":
+        return generate("grocery", seed=seed)
+    return generate("sandwich", items=int(task.split("-")[1]), seed=seed, change=change)
+
+
+def max_change(spec) -> int:
+    """How many items of a sandwich recipe can change: its middle (the breads stay), at most
+    as many as there are foods outside the recipe to swap in."""
+    return min(len(spec.order) - 2, len([f for f in FOODS if f not in spec.order]))
+
+
+def slot_guidance(spec, rng) -> tuple[str, str, str]:
+    """(guidance text, item, slot) for a grocery spec."""
+    item = spec.order[int(rng.integers(len(spec.order)))]
+    slot = GROCERY_SLOT_ORDER[int(rng.integers(len(GROCERY_SLOT_ORDER)))]
+    return f"Put the {item} in {slot}.", item, slot
+
+
+def guided_plan(spec, item: str, slot: str) -> list[str]:
+    """The canonical grocery plan with ``item`` in ``slot`` and the rest front to back."""
+    free = [s for s in GROCERY_SLOT_ORDER if s != slot]
+    lines = []
+    for obj in spec.order:
+        robot = spec.owners[obj]
+        target = slot if obj == item else free.pop(0)
+        lines += [f"PICK {robot} {obj}", f"PUT {robot} {obj} {target}"]
+    return lines
+
+
+def with_goal(problem_text: str, fact: str) -> str:
+    """The problem with one more goal fact (for the guided optimum)."""
+    k = problem_text.rindex("(:goal (and")
+    head = k + len("(:goal (and")
+    return problem_text[:head] + f"\n    {fact}" + problem_text[head:]
+
+
+def make_example(task: str, seed: int, change: int, guided: bool, targets: str) -> Example:
+    """The example of one problem; RuntimeError if its target is not a valid optimal plan."""
+    spec = spec_for(task, seed, change)
+    domain_text = domain_path(spec.domain).read_text()
+    problem_text = spec.to_pddl()
+    tk = parse_task(domain_text, problem_text)
+    guidance = None
+    judge = tk
+    if guided:
+        guidance, item, slot = slot_guidance(spec, np.random.default_rng([seed, 7]))
+        judge = parse_task(domain_text, with_goal(problem_text, f"(in {item} {slot})"))
+    optimum = solve(judge, "fast-downward-opt", 60.0)
+    if targets == "fd":
+        lines = [s.verb() for s in optimum.plan]
+    else:
+        lines = guided_plan(spec, item, slot) if guided else canonical_plan(spec)
+    parsed = parse_llm_plan("\n".join(lines), judge)
+    verdict = validate_steps(judge, parsed.steps)
+    if not (parsed.ok and verdict.valid and len(parsed.steps) == optimum.length):
+        raise RuntimeError(f"target for {task} seed {seed} is not optimal: {verdict.reason}")
+    system, first = planning_messages(tk, guidance)
+    return Example(task, seed, change, guidance, render_plain(system, [first]),
+                   "\n".join(lines) + "\n", len(lines))
+
+
+def build_examples(cfg: DistillConfig, progress: Callable[[int, int], None] | None = None
+                   ) -> list[Example]:
+    """The training set: problem k is task ``tasks[k % len]`` with seed ``seed + k``."""
+    rng = np.random.default_rng([cfg.seed, 1])
+    out = []
+    for k in range(cfg.problems):
+        task, seed = cfg.tasks[k % len(cfg.tasks)], cfg.seed + k
+        change, guided = 0, False
+        if task.startswith("sandwich") and rng.random() < cfg.changed_share:
+            most = max_change(spec_for(task, seed))  # 0 for 8 items: every food is in the recipe
+            change = int(rng.integers(1, most + 1)) if most else 0
+        if task == "grocery":
+            guided = bool(rng.random() < cfg.guided_share)
+        out.append(make_example(task, seed, change, guided, cfg.targets))
+        if progress:
+            progress(k + 1, cfg.problems)
+    return out
+
+
+def data_hash(examples: list[Example]) -> str:
+    """sha256 over the examples' prompts and targets, in order: what the model learns from."""
+    h = hashlib.sha256()
+    for ex in examples:
+        h.update(json.dumps([ex.prompt, ex.target]).encode())
+    return h.hexdigest()
+
+
+def cached_examples(cfg: DistillConfig, out: Path,
+                    progress: Callable[[str, int, int, dict], None] | None = None
+                    ) -> list[Example]:
+    """The examples, built once per data configuration and kept in ``out/examples.jsonl``."""
+    keys = ("tasks", "problems", "seed", "changed_share", "guided_share", "targets")
+    wanted = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()
+              if k in keys}
+    path = out / "examples.jsonl"
+    try:
+        head, *rows = path.read_text().splitlines()
+        if json.loads(head) == wanted and len(rows) == cfg.problems:
+            return [Example(**json.loads(r)) for r in rows]
+    except (OSError, ValueError, TypeError):
+        pass
+    examples = build_examples(cfg, (lambda k, n: progress("data", k, n, {})) if progress else None)
+    atomic_write_text(path, "\n".join([json.dumps(wanted)] +
+                                       [json.dumps(asdict(e)) for e in examples]) + "\n")
+    return examples
