@@ -55,10 +55,17 @@ def test_a_problem_file_gives_back_its_spec(tmp_path):
 
 
 def _forbid(monkeypatch, module, name):
+    """Make ``module.name`` fail when called, there and in every sgdt module that imported it."""
+    import sys
+
     def refuse(*args, **kwargs):
         raise AssertionError(f"{name} was called inside the pipeline")
 
-    monkeypatch.setattr(module, name, refuse)
+    original = getattr(module, name)
+    for loaded in list(sys.modules.values()):
+        if getattr(loaded, "__name__", "").startswith("sgdt.") and \
+                getattr(loaded, name, None) is original:
+            monkeypatch.setattr(loaded, name, refuse)
 
 
 @pytest.mark.sim

@@ -14,12 +14,19 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import multiprocessing
 import os
+import socket
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
+from sgdt.data import cache_dir
 from sgdt.errors import ResourceError, SgdtError
+from sgdt.io import atomic_write_bytes
 
 BACKENDS = ("local", "ray")
 # Set in every worker before torch or llama.cpp start their thread pools.
@@ -80,8 +87,6 @@ class Folder:
         into the cache (once per node and content)."""
         if self.files is None:
             return Path(self.path)
-        from sgdt.data import cache_dir
-        from sgdt.io import atomic_write_bytes
 
         target = cache_dir() / "jobs" / self.sha256[:16]
         for name, data in self.files.items():
@@ -112,16 +117,12 @@ class one_thread:
     (the callers import torch before their jobs run)."""
 
     def __enter__(self):
-        import sys
-
         torch = sys.modules.get("torch")
         self.before = torch.get_num_threads() if torch else None
         _torch_one_thread()
         return self
 
     def __exit__(self, *exc) -> None:
-        import sys
-
         if self.before:
             sys.modules["torch"].set_num_threads(self.before)
 
@@ -143,17 +144,11 @@ def _pool_call(item: tuple) -> Any:
 
 
 def _torch_one_thread() -> None:
-    import sys
-
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
 
 
 def _pool_map(fn: Job, jobs: list, shared: Any, workers: int, progress) -> list:
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
-
     # spawn, not fork: a forked child of a process whose OpenMP pool has run can hang
     try:
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
@@ -206,7 +201,6 @@ def ray_init(backend: Backend) -> bool:
 
 def _check_listening(address: str, timeout: float = 5.0) -> None:
     """Fail fast when nothing listens at ``HOST:PORT`` (Ray itself waits minutes)."""
-    import socket
 
     host, _, port = address.removeprefix("ray://").rpartition(":")
     if not host or not port.isdigit():

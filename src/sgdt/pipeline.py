@@ -7,7 +7,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional, Union
 
+from sgdt.data import data_dir
 from sgdt.errors import InputError, ResourceError
+from sgdt.gcdt.rollout import run_gcdt
+from sgdt.gcdt.train import load_model
+from sgdt.sim.reach import check_reach, feasibility_check
 from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problem import Problem
 from sgdt.symbolic.problems import TaskSpec
@@ -49,7 +53,6 @@ class Result:
 def default_checkpoint(family: str = "sandwich") -> Path:
     """The shipped GCDT for a task family: checkpoints/default (sandwich making) or, for
     grocery packing, checkpoints/grocery (the default fine-tuned on grocery episodes)."""
-    from sgdt.data import data_dir
 
     name, script = (("grocery", "retrain-grocery.sh") if family == "grocery"
                     else ("default", "retrain.sh"))
@@ -70,10 +73,7 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     """Plan ``problem`` (a PDDL path or text, a TaskSpec from the generator, or a Problem),
     check that every subgoal is reachable (an unreachable one goes back to the LLM as a replan
     reason), then execute the plan with the GCDT in the simulator and report."""
-    from sgdt.gcdt.rollout import run_gcdt
-    from sgdt.gcdt.train import load_model
     from sgdt.sim.env import CollabEnv
-    from sgdt.sim.reach import check_reach, feasibility_check
 
     start = time.perf_counter()
     problem = Problem.of(problem, domain)

@@ -15,6 +15,7 @@ import hashlib
 import json
 import os
 import shutil
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,8 +23,12 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from sgdt.sim.encoder import ACTION_DIM, DEFAULT_OBS, GOAL_DIM, LEGACY_OBS, OBS_DIMS
 from sgdt.errors import InputError, ResourceError
+from sgdt.io import atomic_write_text, ensure_room, pid_alive
+from sgdt.parallel import Backend, run_jobs
+from sgdt.sim.encoder import ACTION_DIM, DEFAULT_OBS, GOAL_DIM, LEGACY_OBS, OBS_DIMS
+from sgdt.sim.expert import Expert
+from sgdt.symbolic.problems import generate, random_plan
 
 META = "sgdt-dataset.json"
 
@@ -57,9 +62,7 @@ def expert_episode(shared, args) -> dict:
     """One perturbed expert episode (a job of :func:`sgdt.parallel.run_jobs`)."""
     task, items, seed, noise, detour, hesitate, miss, obs = args
     from sgdt.sim.env import CollabEnv
-    from sgdt.sim.expert import Expert
 
-    from sgdt.symbolic.problems import generate, random_plan
 
     spec = generate(task, seed=seed, **({"items": items} if task == "sandwich" else {}))
     plan = random_plan(spec, np.random.default_rng(seed))  # valid by construction (tested)
@@ -96,13 +99,11 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     """Record ``episodes`` perturbed expert episodes (seeds seed..seed+E-1) into ``out``; the
     episodes run as jobs of ``backend`` (default: ``workers`` local processes) and this
     process writes the dataset, so a cluster's nodes need no shared filesystem."""
-    from sgdt.parallel import Backend, run_jobs
 
     import minari
     from gymnasium import spaces
     from minari.data_collector import EpisodeBuffer
 
-    from sgdt.io import atomic_write_text, ensure_room, pid_alive
 
     out = Path(out)
     name = f"sgdt/{task}-{items}-v0"
@@ -137,7 +138,6 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
             "steps": int(sum(len(r["actions"]) for r in runs))}
     box = spaces.Box(-2.0, 2.0, (OBS_DIMS[obs],), np.float32)
     act = spaces.Box(-2.0, 2.0, (ACTION_DIM,), np.float32)
-    import warnings
 
     # Written in a staging folder and moved into place complete: a run killed or out of disk
     # while writing leaves no dataset that looks whole (a rerun clears stale staging).

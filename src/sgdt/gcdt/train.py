@@ -14,6 +14,10 @@ from typing import Callable, Optional
 import numpy as np
 
 from sgdt.errors import InputError, ResourceError
+from sgdt.gcdt import dataset
+from sgdt.gcdt.dataset import Trajectories
+from sgdt.io import atomic_write_bytes, atomic_write_text
+from sgdt.sim.encoder import LEGACY_OBS
 
 
 @dataclass
@@ -80,7 +84,6 @@ def save_checkpoint(out: Path, model, optimizer, record: dict) -> None:
     import torch
     from safetensors.torch import save
 
-    from sgdt.io import atomic_write_bytes, atomic_write_text
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out / "model.safetensors",
@@ -108,7 +111,6 @@ def load_model(path: str | Path):
     from safetensors.torch import load_file
 
     from sgdt.gcdt.model import GCDT, GCDTConfig
-    from sgdt.sim.encoder import LEGACY_OBS
 
     path = Path(path)
     if not (path / "config.json").is_file():
@@ -151,12 +153,10 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
     import torch
     from safetensors.torch import load_file
 
-    from sgdt.gcdt.dataset import Trajectories, load
     from sgdt.gcdt.model import GCDT, GCDTConfig
-    from sgdt.sim.encoder import LEGACY_OBS
 
     out = Path(out)
-    parts = [load(p) for p in data_paths]
+    parts = [dataset.load(p) for p in data_paths]  # looked up here, so a test can stand in
     data = Trajectories([s for d in parts for s in d.states], [g for d in parts for g in d.goals],
                         [a for d in parts for a in d.actions], [r for d in parts for r in d.rtg],
                         {"datasets": [d.meta for d in parts]})

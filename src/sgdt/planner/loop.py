@@ -18,7 +18,13 @@ from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Callable, Optional
 
 from sgdt.errors import InputError
+from sgdt.planner.grammar import choice_grammar, plan_grammar
+from sgdt.planner.parse import draft_monitor, parse_llm_plan
+from sgdt.planner.prompts import planning_messages, prompt_problem, replan_message
+from sgdt.symbolic.pddl import UP_LOCK
 from sgdt.symbolic.plan import Plan, Step
+from sgdt.symbolic.solve import solve
+from sgdt.symbolic.validate import simulator, validate_steps
 
 if TYPE_CHECKING:
     from sgdt.symbolic.pddl import Task
@@ -112,8 +118,6 @@ class Drafter:
     """Writes one draft for a conversation; the three decoding modes share the loop."""
 
     def __init__(self, llm, task: "Task", config: PlannerConfig, optimal_length: int):
-        from sgdt.planner.grammar import plan_grammar
-
         self.llm, self.task, self.config = llm, task, config
         self.max_steps = max(2, int(optimal_length * config.length_factor))
         self.grammar = plan_grammar(task, self.max_steps) if config.decoding == "grammar" else None
@@ -122,7 +126,6 @@ class Drafter:
         """(text, prompt tokens, completion tokens, failure reason or None)."""
         if self.config.decoding == "state":
             return self._draft_state(prompt)
-        from sgdt.planner.parse import draft_monitor
 
         out = self.llm.complete(prompt, max_tokens=14 * self.max_steps + 8, grammar=self.grammar,
                                 stop=["\n\n", "PDDL", "VALIDATOR"],
@@ -138,8 +141,6 @@ class Drafter:
         the whole draft, so an abandoned choice is not offered again and loops cannot happen.
         The model is asked at most ``budget`` times.
         """
-        from sgdt.planner.grammar import choice_grammar
-        from sgdt.symbolic.validate import simulator
 
         sim = simulator(self.task)
         root = sim.get_initial_state()
@@ -205,7 +206,6 @@ def _warm_shared_prefix(llm, prompt: str, task: "Task") -> None:
     warm = getattr(llm, "warm_prefix", None)
     if warm is None:
         return
-    from sgdt.planner.prompts import prompt_problem
 
     at = prompt.find(prompt_problem(task))
     if at > 0:
@@ -222,7 +222,6 @@ def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
     call from several threads: calls that share a model take turns holding it, and a call's
     result does not depend on what ran on the model before it.
     """
-    from sgdt.symbolic.solve import solve
 
     config = config or PlannerConfig()
     if config.decoding not in DECODINGS:
@@ -234,7 +233,6 @@ def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
         from sgdt.planner.backend import load_llm
 
         llm = load_llm(config.model, n_ctx=config.n_ctx, seed=config.seed, adapter=config.adapter)
-    from sgdt.symbolic.pddl import UP_LOCK
 
     # one session per model, and unified-planning's environment held for the validation
     # (always in this order: the model, then UP_LOCK)
@@ -246,9 +244,6 @@ def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
 def _plan_session(task, config, llm, optimum, start, guidance, ask_guidance, feasibility
                   ) -> PlanResult:
     """The drafts, checks and replans of :func:`plan_with_llm`, holding the model."""
-    from sgdt.planner.parse import parse_llm_plan
-    from sgdt.planner.prompts import planning_messages, replan_message
-    from sgdt.symbolic.validate import validate_steps
 
     info = getattr(llm, "adapter", None)
     adapter = str(info.path) if info is not None else None

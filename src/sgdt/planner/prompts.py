@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 from sgdt.data import data_dir
 from sgdt.errors import ResourceError
+from sgdt.symbolic.pddl import problem_domain_name
 
 if TYPE_CHECKING:
     from sgdt.symbolic.pddl import Task
@@ -74,8 +75,6 @@ def order_digest(task: "Task") -> str:
 
 
 def _domain_name(task: "Task") -> str:
-    from sgdt.symbolic.pddl import problem_domain_name
-
     return problem_domain_name(task.problem_text) or ""
 
 

@@ -17,6 +17,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from sgdt.data import data_dir
 from sgdt.errors import InputError
 
 RULE_KEYS = {"max_step": float, "min_height": float, "min_arm_distance": float, "ik": bool}
@@ -40,8 +41,6 @@ class Rules:
 
 
 def rules_path(task: str) -> Path:
-    from sgdt.data import data_dir
-
     return data_dir("rules") / f"{task}.toml"
 
 

@@ -11,6 +11,7 @@ subgoal or at h·L steps.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any, Optional
 
@@ -18,15 +19,29 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sgdt.sim.encoder import (ACTION_DIM, DEFAULT_OBS, OBS_DIMS, arm_names, distance,
-                          encode_plan, numeric_state, paper_state, rest_poses)
 from sgdt.errors import InputError
-from sgdt.sim.constraints import close
+from sgdt.sim.collision import CollisionWorld
+from sgdt.sim.constraints import ConstraintChecker, close, load_rules
 from sgdt.sim.contacts import Contacts, leaving
+from sgdt.sim.encoder import (
+    ACTION_DIM,
+    DEFAULT_OBS,
+    OBS_DIMS,
+    arm_names,
+    distance,
+    encode_plan,
+    numeric_state,
+    paper_state,
+    rest_poses,
+)
+from sgdt.sim.gif import annotate
 from sgdt.sim.layout import ARMS, BIN_CENTER, BIN_HALF
+from sgdt.sim.robots import ik_for
+from sgdt.sim.scene import Scene
 from sgdt.symbolic.plan import Plan, Step, parse_plan
 from sgdt.symbolic.problem import Problem
 from sgdt.symbolic.problems import TaskSpec, canonical_plan, generate
+from sgdt.symbolic.validate import validate_steps
 
 PAPER_THRESHOLD = 0.1
 LOW = np.array([-1.6, -0.5, 0.0], np.float32)
@@ -34,8 +49,6 @@ HIGH = np.array([1.6, 1.6, 1.2], np.float32)
 
 
 def _render_modes() -> list[str]:
-    import os
-
     # PyBullet's GUI exits the process when there is no display: offer it only with one
     return ["rgb_array", "human"] if os.environ.get("DISPLAY") else ["rgb_array"]
 
@@ -49,7 +62,6 @@ class CollabEnv(gym.Env):
                  render_mode: str | None = None, rules: str | Path | None = None,
                  h: int = 20, tol: float = 0.02, check_plan: bool = True,
                  unseen: bool = False, obs: str = DEFAULT_OBS):
-        from sgdt.sim.constraints import ConstraintChecker, load_rules
 
         if task not in ("sandwich", "grocery"):
             raise InputError(f"unknown task {task!r}")
@@ -105,7 +117,6 @@ class CollabEnv(gym.Env):
         super().reset(seed=seed if seed is not None else self._seed)
         self._seed = None
         options = options or {}
-        from sgdt.sim.scene import Scene
 
         if self.fixed_problem is not None:
             problem = self.fixed_problem
@@ -136,8 +147,6 @@ class CollabEnv(gym.Env):
 
     @staticmethod
     def _check_plan(problem: Problem, plan: Plan) -> None:
-        from sgdt.symbolic.validate import validate_steps
-
         verdict = validate_steps(problem.pddl, plan)
         if not verdict.valid:
             raise InputError(f"the plan does not fit this scene's problem: {verdict.reason}: "
@@ -177,7 +186,6 @@ class CollabEnv(gym.Env):
 
     def _collision_shapes(self):
         """The scene, with the coal model of the arms and fixtures built (once per env)."""
-        from sgdt.sim.collision import CollisionWorld
 
         if self._world is None:
             self._world = CollisionWorld(ARMS[self.task], self.scene.boxes)
@@ -186,7 +194,6 @@ class CollabEnv(gym.Env):
     def _collision_check(self, target: np.ndarray) -> list[tuple]:
         """What each arm's joint waypoints towards ``target`` (2, 3) would hit (see
         :class:`sgdt.sim.collision.CollisionWorld`), as (kind, arm index, link, other)."""
-        from sgdt.sim.robots import ik_for
 
         scene = self._collision_shapes()
         paths = []
@@ -322,7 +329,6 @@ class CollabEnv(gym.Env):
     def annotated_frame(self, changes: list[str] = ()) -> np.ndarray | None:
         """:meth:`render` with the step, the current subgoal and what the constraint checker
         changed in this step's action written across the top (for episode GIFs)."""
-        from sgdt.sim.gif import annotate
 
         frame = self.render()
         if frame is None:

@@ -13,6 +13,8 @@ learned policy that lands slightly off has never seen how to recover.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 HOVER = {"sandwich": 0.30, "grocery": 0.55}
@@ -89,7 +91,6 @@ class Expert:
 def run_episode(env, expert: Expert | None = None, seed: int | None = None,
                 record: bool = False) -> dict:
     """Run one episode with the expert; return the env's report plus timings."""
-    import time
 
     start = time.perf_counter()
     env.record = record

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sgdt.io import atomic_write_bytes
+
 
 def annotate(frame: np.ndarray, lines: list[str], max_lines: int = 4) -> np.ndarray:
     """``frame`` (H, W, 3) with ``lines`` of text on a dark band across its top."""
@@ -31,7 +33,6 @@ def annotate(frame: np.ndarray, lines: list[str], max_lines: int = 4) -> np.ndar
 def write_gif(path: str | Path, frames: list[np.ndarray], fps: int = 6) -> Path:
     from PIL import Image
 
-    from sgdt.io import atomic_write_bytes
 
     if not frames:
         raise ValueError("no frames to write")

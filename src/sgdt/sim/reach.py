@@ -11,8 +11,8 @@ import numpy as np
 
 from sgdt.sim.constraints import load_rules
 from sgdt.sim.encoder import arm_names, encode_plan
-from sgdt.sim.robots import ik_for
 from sgdt.sim.layout import ARMS
+from sgdt.sim.robots import ik_for
 from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problems import TaskSpec
 

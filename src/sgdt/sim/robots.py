@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sgdt.data import cache_dir
 from sgdt.io import atomic_write_text
 
 UR5E = dict(d1=0.1625, a2=-0.425, a3=-0.3922, d4=0.1333, d5=0.0997, d6=0.0996)
@@ -120,7 +121,6 @@ def urdf_text(kind: str, rail: tuple[float, float]) -> str:
 
 def urdf_path(kind: str, rail: tuple[float, float]) -> Path:
     """Write (once) and return the URDF file of ``kind`` on ``rail``."""
-    from sgdt.data import cache_dir
 
     text = urdf_text(kind, rail)
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]

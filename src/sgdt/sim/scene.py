@@ -16,23 +16,37 @@ the tool and the item.
 
 from __future__ import annotations
 
+import os
+import sys
 from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 
+from sgdt.errors import InputError
 from sgdt.sim.contacts import CONTACT_DEPTH, HAND_LINK, RELEASE_CLEARANCE, Contacts, leaving
-from sgdt.sim.layout import (ARMS, BIN_CENTER, BIN_HALF, BIN_WALL, BOARD_CENTER, BOARD_HALF,
-                             COLORS, MASSES, SHAPES, SLOT_OFFSETS, TABLE_TOP, half_height,
-                             slot_position)
+from sgdt.sim.layout import (
+    ARMS,
+    BIN_CENTER,
+    BIN_HALF,
+    BIN_WALL,
+    BOARD_CENTER,
+    BOARD_HALF,
+    COLORS,
+    MASSES,
+    SHAPES,
+    SLOT_OFFSETS,
+    TABLE_TOP,
+    half_height,
+    slot_position,
+)
 from sgdt.sim.robots import TOOL_LINK, ArmSpec, ik_for, urdf_path
 from sgdt.symbolic.problems import TaskSpec
+
 
 @contextmanager
 def quiet_native_output():
     """Silence what PyBullet's C++ prints straight to the file descriptors (argv[0]=, b3Warning)."""
-    import os
-    import sys
 
     if os.environ.get("SGDT_DEBUG"):
         yield
@@ -72,10 +86,6 @@ class Scene:
     substeps = 24  # physics steps (240 Hz) per control step: 0.1 s, so tools move <= 2.5 m/s
 
     def __init__(self, spec: TaskSpec, gui: bool = False, seed: int = 0):
-        import os
-
-        from sgdt.errors import InputError
-
         if gui and not os.environ.get("DISPLAY"):
             raise InputError("the PyBullet GUI needs a display (DISPLAY is not set); use "
                              "render_mode='rgb_array' or --gif on a headless machine")

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Union
 
 from sgdt.errors import InputError, UnsupportedError
+from sgdt.symbolic import sexpr
 
 if TYPE_CHECKING:
     import unified_planning.model as upm
@@ -173,7 +174,6 @@ def _parse_task(domain_text: str, problem_text: str, domain_src: str, problem_sr
 
 def _explain_problem_failure(reader, domain_text: str, problem_text: str, src: str) -> None:
     """When UP rejects a problem, try to say why in our words (raises InputError if we can)."""
-    from sgdt.symbolic import sexpr
 
     try:
         domain = reader.parse_problem_string(domain_text)
@@ -208,7 +208,6 @@ def _explain_problem_failure(reader, domain_text: str, problem_text: str, src: s
 
 def _check_init_ground(text: str, source: str) -> None:
     """A variable in :init makes UP fail with a bare AssertionError; name it instead."""
-    from sgdt.symbolic import sexpr
 
     for form in sexpr.parse(text):
         init = sexpr.section(form, ":init") if isinstance(form, sexpr.SList) else None
@@ -288,7 +287,6 @@ def check_problem_names(problem: "upm.Problem", problem_text: str, src: str,
     """Check every atom of ``:init`` and ``:goal`` against the domain: predicate, arity, objects
     and types, with line numbers. ``objects`` maps name to type (default: the parsed problem's).
     """
-    from sgdt.symbolic import sexpr
 
     fluents = {f.name.lower(): f for f in problem.fluents}
     if objects is None:
@@ -310,8 +308,6 @@ _QUANTIFIERS = {"exists", "forall"}
 
 
 def _check_formula(node, fluents, objects, variables, src, key) -> None:
-    from sgdt.symbolic import sexpr
-
     if isinstance(node, sexpr.Atom):
         raise InputError(f"in {key}: expected a '(predicate args)' form, found {node.text!r}",
                          source=src, line=node.line)

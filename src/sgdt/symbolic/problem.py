@@ -14,10 +14,18 @@ from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING, Optional, Union
 
+from sgdt.data import domain_path
 from sgdt.errors import InputError
-from sgdt.symbolic.pddl import TextOrPath, problem_domain_name
-from sgdt.symbolic.problems import (FOODS, GROCERIES, LEFT_PANELS, RIGHT_PANELS, UNSEEN_FOODS,
-                                    TaskSpec, closest_first)
+from sgdt.symbolic.pddl import TextOrPath, load_task, parse_task, problem_domain_name, read_text
+from sgdt.symbolic.problems import (
+    FOODS,
+    GROCERIES,
+    LEFT_PANELS,
+    RIGHT_PANELS,
+    UNSEEN_FOODS,
+    TaskSpec,
+    closest_first,
+)
 
 if TYPE_CHECKING:
     from sgdt.symbolic.pddl import Task
@@ -46,7 +54,6 @@ class Problem:
     def load(cls, problem: TextOrPath, domain: Optional[TextOrPath] = None) -> "Problem":
         """Read a PDDL problem (path, ``-`` or text) and its domain (default: the shipped one
         its ``(:domain ...)`` names), and the spec of its scene (:func:`spec_of`)."""
-        from sgdt.symbolic.pddl import load_task
 
         task = load_task(domain, problem)
         return cls(spec_of(task), domain, task)
@@ -56,8 +63,6 @@ class Problem:
         """The parsed PDDL task (unified-planning's problem and the texts it came from)."""
         if self._parsed is not None:
             return self._parsed
-        from sgdt.data import domain_path
-        from sgdt.symbolic.pddl import parse_task, read_text
 
         domain_text, domain_src = read_text(self.domain or domain_path(self.spec.domain),
                                             "domain")

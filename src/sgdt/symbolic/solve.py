@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from sgdt.errors import PlanningTimeout, UnsolvableError, UnsupportedError
+from sgdt.symbolic.pddl import UP_LOCK, quiet_up
 from sgdt.symbolic.plan import Plan, from_up_plan
 
 if TYPE_CHECKING:
@@ -40,7 +41,6 @@ class Solution:
 def solve(task: "Task", planner: str = "fast-downward-opt", timeout: float | None = 60.0
           ) -> Solution:
     """Solve ``task``; raise UnsolvableError, PlanningTimeout or UnsupportedError otherwise."""
-    from sgdt.symbolic.pddl import UP_LOCK
 
     with UP_LOCK:
         return _solve(task, planner, timeout)
@@ -51,7 +51,6 @@ def _solve(task: "Task", planner: str, timeout: float | None) -> Solution:
     from unified_planning.model.metrics import MinimizeSequentialPlanLength
     from unified_planning.shortcuts import OneshotPlanner
 
-    from sgdt.symbolic.pddl import quiet_up
 
     if planner not in PLANNERS:
         raise UnsupportedError(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")

@@ -7,7 +7,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Sequence
 
-from sgdt.symbolic.plan import Step, parse_plan
+from sgdt.errors import UnsupportedError
+from sgdt.symbolic.pddl import UP_LOCK
+from sgdt.symbolic.plan import Step, parse_plan, to_up_plan
 
 if TYPE_CHECKING:
     from sgdt.symbolic.pddl import Task
@@ -76,7 +78,6 @@ def simulator(task: "Task"):
     A problem it cannot simulate (durative actions, processes, ...) is UnsupportedError."""
     from unified_planning.engines.sequential_simulator import UPSequentialSimulator
 
-    from sgdt.errors import UnsupportedError
 
     kind = task.problem.kind
     supported = UPSequentialSimulator.supported_kind()
@@ -130,15 +131,12 @@ class Checker:
 def validate_steps(task: "Task", steps: Sequence[Step], checker: Checker | None = None
                    ) -> Verdict:
     """Simulate ``steps`` from the initial state; stop at the first inapplicable step."""
-    from sgdt.symbolic.pddl import UP_LOCK
 
     with UP_LOCK:
         return _validate_steps(task, steps, checker)
 
 
 def _validate_steps(task: "Task", steps: Sequence[Step], checker: Checker | None) -> Verdict:
-    from sgdt.symbolic.plan import to_up_plan
-
     checker = checker or Checker(task)
     state = checker.sim.get_initial_state()
     plan = to_up_plan(list(steps), task)
