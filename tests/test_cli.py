@@ -174,3 +174,83 @@ def test_planner_timeout_exits_4(ipc_paths):
                     "--timeout", "0.05")
     assert proc.returncode == 4, proc.stderr
     assert "found no plan within 0.05 s" in proc.stderr and "Traceback" not in proc.stderr
+
+
+COMMANDS = ["problem", "validate", "plan", "demo", "evaluate-planner", "distill-planner",
+            "check-reach", "simulate", "collect", "train", "evaluate", "reproduce", "run"]
+
+
+def test_every_command_answers_help(capsys):
+    from sgdt.cli import main
+
+    assert main(["--help"]) == 0
+    listed = capsys.readouterr().out
+    for command in COMMANDS:
+        assert command in listed
+        assert main([command, "--help"]) == 0, command
+        assert "--help" in capsys.readouterr().out
+
+
+def test_options_read_from_the_configs_are_the_dataclasses_own():
+    """The CLI reads a config's defaults and help texts from its source, importing nothing:
+    what it reads must be what the dataclass holds, and every field read is documented."""
+    import dataclasses
+    import importlib
+
+    import sgdt.cli as cli
+    from sgdt.cli._common import Decoding
+    from sgdt.cli._options import Config
+    from sgdt.planner.loop import DECODINGS
+
+    modules = (cli._common, cli.symbolic, cli.planner, cli.sim, cli.gcdt, cli.run, cli.reproduce)
+    configs = {(c.module, c.name): c for m in modules for c in vars(m).values()
+               if isinstance(c, Config)}
+    assert {name for _, name in configs} == {"PlannerConfig", "DistillConfig", "TrainConfig",
+                                             "Backend"}
+    for (module, name), config in configs.items():
+        cls = getattr(importlib.import_module(module), name)
+        defaults = {f.name: f.default for f in dataclasses.fields(cls)
+                    if f.default is not dataclasses.MISSING}
+        assert set(config.fields) == set(defaults), name  # every field documented, literal
+        for field, (default, text) in config.fields.items():
+            assert default == defaults[field] and type(default) is type(defaults[field]), field
+            assert text and "\n" not in text, field
+    assert [d.value for d in Decoding] == list(DECODINGS)
+
+
+def test_options_mirroring_a_config_take_its_defaults():
+    """Each option that mirrors a config field has the field's default (a tuple joined by
+    commas) and its docstring as help."""
+    import typer
+
+    from sgdt.cli import app
+    from sgdt.cli._options import read_fields
+    from sgdt.gcdt.train import TrainConfig
+    from sgdt.parallel import Backend
+    from sgdt.planner.distill import DistillConfig
+    from sgdt.planner.loop import PlannerConfig
+
+    planner = (PlannerConfig, ["timeout", "decoding", "model", "adapter", "max_replans", "seed"])
+    mirrored = {
+        "plan": [planner],
+        "run": [(PlannerConfig, ["decoding", "model", "adapter"])],
+        "evaluate-planner": [(PlannerConfig, ["model", "adapter", "max_replans"])],
+        "distill-planner": [(DistillConfig, ["tasks", "problems", "seed", "steps", "rank", "alpha",
+                                             "lr", "changed_share", "guided_share", "targets",
+                                             "model", "checkpoint_every", "init", "warmup"])],
+        "train": [(TrainConfig, ["steps", "batch_size", "lr", "seed", "checkpoint_every"])],
+    }
+    for command in ("evaluate-planner", "collect", "evaluate", "reproduce"):
+        mirrored.setdefault(command, []).append((Backend, ["kind", "address"]))
+    group = typer.main.get_command(app)
+    for command, configs in mirrored.items():
+        params = {p.name: p for p in group.get_command(None, command).params}
+        for cls, names in configs:
+            docs = read_fields(cls.__module__, cls.__name__)
+            for name in names:
+                param = params["backend" if name == "kind" else name]
+                want = getattr(cls(), name)
+                want = ",".join(want) if isinstance(want, tuple) else want
+                got = getattr(param.default, "value", param.default)
+                assert got == want, (command, name)
+                assert param.help.startswith(docs[name][1]), (command, name)

@@ -713,7 +713,7 @@ def test_paper_state_data_train_a_model_that_reads_it_and_refuse_to_mix(tmp_path
 
 
 def test_collect_records_the_default_observation_on_the_command_line_too():
-    from sgdt.cli import Obs
+    from sgdt.cli.sim import Obs
 
     assert Obs.paper.value == DEFAULT_OBS  # the CLI's default does not import the encoder
     result = run_sgdt("collect", "--help")

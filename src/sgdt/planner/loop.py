@@ -34,8 +34,9 @@ class PlannerConfig:
     """Settings of the LLM planner; each field's docstring is its help text."""
 
     decoding: str = "free"
-    """free, grammar or state (see the module docstring). Free suits the shipped adapter and
-    any capable model; the base 270M model alone needs state decoding."""
+    """free, grammar (only the domain's actions over the problem's objects) or state (only
+    the actions applicable in the current state). Free suits the shipped adapter and any
+    capable model; the base 270M model alone needs state decoding."""
     model: Optional[str] = None
     """GGUF path; default $SGDT_MODEL, else the embedded Gemma 3 270M."""
     adapter: Optional[str] = None

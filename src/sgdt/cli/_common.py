@@ -1,0 +1,125 @@
+"""What the commands share: output on stdout and stderr, the choices and options several
+commands take, the progress bar and the backend that runs a command's jobs."""
+
+from __future__ import annotations
+
+import os
+import sys
+from enum import Enum
+from typing import TYPE_CHECKING, Any, Optional
+
+import typer
+
+from sgdt.cli._options import Config
+from sgdt.errors import SgdtError
+
+if TYPE_CHECKING:
+    from sgdt.parallel import Backend
+
+BACKEND = Config("sgdt.parallel", "Backend")
+
+
+class Task(str, Enum):
+    sandwich = "sandwich"
+    grocery = "grocery"
+
+
+class Decoding(str, Enum):  # sgdt.planner.loop.DECODINGS (a test keeps them equal)
+    free = "free"
+    grammar = "grammar"
+    state = "state"
+
+
+def stdout(text: str) -> None:
+    """``text`` as the command's output, on stdout, ending in a newline."""
+    sys.stdout.write(text if text.endswith("\n") else text + "\n")
+
+
+def stderr(text: str) -> None:
+    """``text`` as a message on stderr, after the program's name."""
+    sys.stderr.write(f"sgdt: {text}\n")
+
+
+def task_argument() -> Any:
+    return typer.Argument(..., help="sandwich or grocery")
+
+
+def json_option() -> Any:
+    return typer.Option(False, "--json", help="Print one JSON object.")
+
+
+def backend_option() -> Any:
+    return BACKEND.option("kind", "--backend")
+
+
+def address_option() -> Any:
+    return BACKEND.option("address")
+
+
+def backend_of(kind: str, workers: int, address: Optional[str]) -> Backend:
+    """The Backend of the --backend, --workers (0: all cores) and --address options."""
+    from sgdt.parallel import Backend
+
+    if workers < 0:
+        raise SgdtError("--workers must be 0 (all cores) or more")
+    return Backend(kind=kind.lower(), workers=workers or os.cpu_count() or 1, address=address)
+
+
+def collisions_text(per_kind: dict) -> str:
+    if not any(per_kind.values()):
+        return "no collisions"
+    return "collisions per episode: " + ", ".join(f"{k} {v:g}" for k, v in per_kind.items())
+
+
+def progress(*, count: bool = True, fields: str = "", remaining: bool = False, log: bool = True):
+    """rich's progress bar, on stderr (stdout keeps the command's output, JSON included): the
+    task's description, the bar, done/total (``count``), ``fields`` (a rich format of the
+    task's fields, e.g. ``"loss {task.fields[loss]:.5f}"``), the time taken and, with
+    ``remaining``, the time left. In a log (a batch job, a pipe), where no bar is drawn, a
+    plain line per tenth of the work: the task's description, done/total and its numeric
+    fields (``log=False``: the caller writes its own with ``line``)."""
+    from rich.console import Console
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                               TimeElapsedColumn, TimeRemainingColumn)
+
+    class LogProgress(Progress):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.logged: dict = {}  # task id -> the completed count last written
+
+        def line(self, text: str) -> None:
+            """``text`` as a line of the log; nothing on a terminal, where the bar shows."""
+            if not self.console.is_terminal:
+                self.console.print(text, soft_wrap=True, highlight=False)
+
+        def _log(self, task_id) -> None:
+            if not log or self.console.is_terminal:
+                return
+            task = self._tasks[task_id]
+            done, total = int(task.completed), int(task.total or 0)
+            every = max(1, total // 10)
+            last = self.logged.get(task_id)
+            if last == done or (last is not None and done // every == last // every
+                                and done != total):
+                return
+            self.logged[task_id] = done
+            extra = "".join(f" {k} {v:.4g}" for k, v in task.fields.items()
+                            if isinstance(v, float))
+            self.console.print(f"{task.description}: {done}/{total}{extra}", soft_wrap=True,
+                               highlight=False)
+
+        def advance(self, task_id, advance: float = 1) -> None:
+            super().advance(task_id, advance)
+            self._log(task_id)
+
+        def update(self, task_id, **kwargs) -> None:
+            super().update(task_id, **kwargs)
+            self._log(task_id)
+
+    columns = [TextColumn("{task.description}"), BarColumn()]
+    columns += [MofNCompleteColumn()] if count else []
+    columns += [TextColumn(fields)] if fields else []
+    columns += [TimeElapsedColumn()] + ([TimeRemainingColumn()] if remaining else [])
+    console = Console(stderr=True)
+    # no terminal: no bar at all (rich would still print its last frame when it stops)
+    return LogProgress(*columns, console=console, disable=not console.is_terminal)

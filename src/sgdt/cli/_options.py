@@ -1,0 +1,68 @@
+"""Typer options read off a config dataclass, so each default and help text is written once, in
+the config: an option's default is the field's default and its help the field's docstring (the
+string literal right after the field, as in ``TrainConfig``).
+
+Both are read from the class's source with ``ast``, without importing its module: a config's
+module may load more than ``sgdt --help`` should (numpy, hashlib, the whole planner), and the
+command imports the config itself when it runs. A test checks that what is read here equals
+the dataclass's own defaults."""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import re
+from functools import lru_cache
+from typing import Any
+
+import typer
+
+
+class Config:
+    """The fields of the dataclass ``name`` defined in ``module``: name -> (default, help)."""
+
+    def __init__(self, module: str, name: str):
+        self.module, self.name = module, name
+        self.fields = read_fields(module, name)
+
+    def option(self, field: str, *param_decls: str, **overrides: Any) -> Any:
+        """A ``typer.Option`` for ``field``: its default and docstring; a tuple default becomes
+        a comma-separated string (the command splits it). ``param_decls`` (e.g.
+        ``"--backend"``) and ``overrides`` (``default=``, ``help=``, any other argument of
+        ``typer.Option``) as for ``typer.Option``."""
+        if field not in self.fields:
+            raise AttributeError(f"{self.name} has no documented field {field!r}")
+        default, text = self.fields[field]
+        if isinstance(default, tuple):
+            default, text = ",".join(default), f"{text} Comma-separated."
+        return typer.Option(overrides.pop("default", default), *param_decls,
+                            help=overrides.pop("help", text), **overrides)
+
+
+@lru_cache(maxsize=None)
+def read_fields(module: str, name: str) -> dict[str, tuple[Any, str]]:
+    """Field name -> (default, docstring on one line) of the class ``name`` in ``module``, for
+    every field with a literal default and a docstring. Only the class's own lines are
+    parsed."""
+    spec = importlib.util.find_spec(module)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"no module {module}")
+    source = spec.loader.get_source(module) or ""  # type: ignore[attr-defined]
+    head = re.search(rf"^class {name}\b", source, re.M)
+    if head is None:
+        raise ImportError(f"no class {name} in {module}")
+    # the class ends at the next line that starts at column 0 (not a comment)
+    tail = re.compile(r"^[^\s#]", re.M).search(source, source.index("\n", head.start()) + 1)
+    body = ast.parse(source[head.start():tail.start() if tail else None]).body[0].body
+    fields = {}
+    for field, doc in zip(body, body[1:]):
+        if isinstance(field, ast.AnnAssign) and isinstance(field.target, ast.Name) \
+                and field.value is not None and isinstance(doc, ast.Expr) \
+                and isinstance(doc.value, ast.Constant) and isinstance(doc.value.value, str):
+            try:
+                default = ast.literal_eval(field.value)
+            except ValueError:  # a computed default (a name, a call): not an option's
+                continue
+            text = " ".join(doc.value.value.split()).replace("``", "'")
+            fields[field.target.id] = (default, text)
+    return fields

@@ -1,0 +1,98 @@
+"""The GCDT's commands: ``train`` it on collected datasets (Algorithm 1), ``evaluate`` its
+checkpoints on held-out episodes (Table 2)."""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from sgdt.cli._common import (Task, address_option, backend_of, backend_option, progress, stdout,
+                              task_argument)
+from sgdt.cli._options import Config
+from sgdt.errors import SgdtError
+
+TRAIN = Config("sgdt.gcdt.train", "TrainConfig")
+
+
+class Rtg(str, Enum):
+    paper = "paper"
+    constant = "constant"
+    zero = "zero"
+
+
+def train(
+    data: List[Path] = typer.Argument(..., help="Dataset folders written by 'sgdt collect'."),
+    out: Path = typer.Option(..., help="Checkpoint folder."),
+    steps: int = TRAIN.option("steps"),
+    batch_size: int = TRAIN.option("batch_size"),
+    lr: float = TRAIN.option("lr"),
+    seed: int = TRAIN.option("seed"),
+    no_subgoals: bool = typer.Option(False, "--no-subgoals", help="The ablation without "
+                                                                  "subgoal tokens."),
+    resume: bool = typer.Option(False, help="Continue the run in --out."),
+    init: Optional[Path] = typer.Option(None, help="Fine-tune from this checkpoint."),
+    context: Optional[int] = typer.Option(None, help="Context length K (default 8; with --init, "
+                                          "the checkpoint's)."),
+    checkpoint_every: int = TRAIN.option("checkpoint_every"),
+) -> None:
+    """Train the GCDT (Algorithm 1); safetensors checkpoints, resumable."""
+    from sgdt.gcdt.model import GCDTConfig
+    from sgdt.gcdt.train import TrainConfig, train as run
+
+    if checkpoint_every < 1:
+        raise SgdtError("--checkpoint-every must be at least 1")
+    cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, seed=seed,
+                      checkpoint_every=checkpoint_every)
+    # with --init the checkpoint's architecture rules; only flags given explicitly are checked
+    model_cfg = None if init and not no_subgoals and context is None else GCDTConfig(
+        use_goals=not no_subgoals, **({"context": context} if context else {}))
+    with progress(fields="loss {task.fields[loss]:.5f}") as bar:
+        job = bar.add_task("training", total=steps, loss=float("nan"))
+        record = run([str(d) for d in data], out, cfg, model_cfg, str(init) if init else None,
+                     resume, progress=lambda k, loss: bar.update(job, completed=k, loss=loss))
+    stdout(f"trained {record['step']} steps in {record['seconds']:.1f} s, final loss "
+           f"{record['final_loss']:.5f}; checkpoint in {out}")
+
+
+def evaluate(
+    task: Task = task_argument(),
+    checkpoint: List[Path] = typer.Option(..., help="Checkpoint folder (repeat to compare)."),
+    items: int = typer.Option(5, help="Sandwich size."),
+    episodes: int = typer.Option(100, help="Episodes per checkpoint."),
+    seed: int = typer.Option(10000, help="First seed (held out: training uses lower seeds)."),
+    out: Path = typer.Option(Path("runs/eval"), help="Folder for the report."),
+    workers: int = typer.Option(1, help="Processes or Ray CPUs (0: all cores). Every episode "
+                                "runs with one torch thread, so the figures do not depend on "
+                                "the backend or the number of workers."),
+    backend: str = backend_option(),
+    address: Optional[str] = address_option(),
+    rtg: Rtg = typer.Option(Rtg.paper, help="What the return-to-go token carries: paper (lowered "
+                            "by the inference-stage rules), constant (never lowered) or zero (an "
+                            "ablation)."),
+    change: int = typer.Option(0, help="Swap this many recipe items for foods outside the "
+                               "recipe (as `sgdt problem --change`; sandwiches only)."),
+    unseen: bool = typer.Option(False, help="With --change: swap in foods no training episode "
+                                "contains."),
+) -> None:
+    """Table 2: the paper's metric, physical success, trajectory length, 95 % intervals."""
+    from sgdt.eval.table2 import evaluate as run, to_markdown, write
+
+    n_items = items if task == Task.sandwich else 6
+    if episodes < 1:
+        raise SgdtError("--episodes must be at least 1")
+    if (change or unseen) and task != Task.sandwich:
+        raise SgdtError("--change and --unseen swap sandwich recipe items; grocery has no recipe")
+    if unseen and not change:
+        raise SgdtError("--unseen needs --change K: the number of items to swap")
+    where = backend_of(backend, workers, address)
+    with progress() as bar:
+        job = bar.add_task("evaluating", total=episodes * len(checkpoint))
+        report = run([str(c) for c in checkpoint], task.value, n_items, episodes, seed,
+                     progress=lambda: bar.advance(job), backend=where, rtg=rtg.value,
+                     change=change, unseen=unseen)
+    js, md = write(report, out)
+    stdout(to_markdown(report))
+    stdout(f"wrote {js} and {md}")

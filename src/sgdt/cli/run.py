@@ -1,0 +1,105 @@
+"""End to end, problem -> plan -> subgoals -> actions: ``run`` plans a given problem and
+executes the plan with the GCDT in the simulator, ``demo`` does it for a generated sandwich."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from sgdt.cli._common import Decoding, collisions_text, json_option, stdout
+from sgdt.cli._options import Config
+from sgdt.errors import EXIT_INVALID, EXIT_OK
+
+PLANNER = Config("sgdt.planner.loop", "PlannerConfig")
+
+
+def demo(
+    items: int = typer.Option(8, help="Sandwich size: 5, 6 or 8."),
+    seed: int = typer.Option(10000, help="Problem seed (held out from training)."),
+    gif: Path = typer.Option(Path("runs/demo.gif"), help="Where to write the episode GIF."),
+    planner: str = typer.Option("llm", help="llm or fast-downward-opt."),
+) -> None:
+    """The main job: generate a sandwich problem, plan it (LLM, validated, replanned, Fast
+    Downward fallback), check reachability, execute it with the shipped GCDT, report, GIF."""
+    from sgdt.data import domain_path
+    from sgdt.sim.gif import write_gif
+    from sgdt.symbolic.pddl import parse_task
+    from sgdt.pipeline import plan_and_execute
+    from sgdt.symbolic.problems import generate
+    from sgdt.symbolic.validate import validate
+
+    spec = generate("sandwich", items=items, seed=seed)
+    stdout(f"recipe    {' -> '.join(spec.order)}")
+    result = plan_and_execute(spec, planner=planner, render=True, seed=0)
+    task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+    verdict = validate(task, "\n".join(result.plan))
+    write_gif(gif, result.frames)
+    print_result(result, False, gif)
+    stdout(f"verdict   {verdict.explain().splitlines()[0]}; optimal length "
+        f"{result.optimal_length}")
+    raise typer.Exit(EXIT_OK if result.success and verdict.valid else EXIT_INVALID)
+
+
+def run(
+    problem: str = typer.Argument(..., help="PDDL problem file ('-' for stdin)."),
+    domain: Optional[str] = typer.Option(None, help="PDDL domain (default: the shipped domain "
+                                                    "named by the problem)."),
+    planner: str = typer.Option("llm", help="llm or fast-downward-opt."),
+    decoding: Decoding = PLANNER.option("decoding"),
+    model: Optional[str] = PLANNER.option("model"),
+    adapter: Optional[str] = PLANNER.option("adapter"),
+    guidance: Optional[str] = typer.Option(None, help="Operator guidance for the planner."),
+    checkpoint: Optional[Path] = typer.Option(None, help="GCDT checkpoint (default: the shipped "
+                                              "one for the problem's task)."),
+    seed: int = typer.Option(0, help="Seed of the LLM's sampling and of the episode."),
+    as_json: bool = json_option(),
+    gif: Optional[Path] = typer.Option(None, help="Write the episode as a GIF."),
+) -> None:
+    """Plan and execute: LLM plan (validated, replanned, FD fallback), reachability, GCDT."""
+    from sgdt.symbolic.pddl import read_text
+    from sgdt.pipeline import plan_and_execute
+
+    text, _ = read_text(problem, "problem") if problem == "-" else (problem, problem)
+    result = plan_and_execute(text, model=model, adapter=adapter, checkpoint=checkpoint,
+                              guidance=guidance,
+                              decoding=decoding.value, planner=planner, domain=domain,
+                              render=gif is not None, seed=seed)
+    if gif:
+        from sgdt.sim.gif import write_gif
+
+        write_gif(gif, result.frames)
+    print_result(result, as_json, gif)
+    raise typer.Exit(EXIT_OK if result.success else EXIT_INVALID)
+
+
+def print_result(result, as_json: bool, gif) -> None:
+    """A pipeline Result on stdout: one JSON object, or a line per stage and per subgoal."""
+    if as_json:
+        data = result.to_dict()
+        if gif:
+            data["gif"] = str(gif)
+        stdout(json.dumps(data))
+        return
+    stdout(f"problem   {result.problem}")
+    how = ""
+    if result.planner.get("decoding"):
+        adapter = result.planner.get("adapter")
+        how = (f" ({result.planner['decoding']} decoding"
+               f"{', adapter ' + Path(adapter).parent.name if adapter else ', no adapter'})")
+    stdout(f"plan      {len(result.plan)} subgoals from {result.source}{how}, {result.replans} "
+        f"replan(s), {result.timings['plan_seconds']:.1f} s")
+    for k, (line, o) in enumerate(zip(result.plan, result.outcomes), 1):
+        mark = "reached" if o["reached"] else "missed"
+        stdout(f"  {k:>2}. {line:<36} {mark}{'' if o['step'] is None else ' at step ' + str(o['step'])}")
+    stdout(f"execute   {result.steps} steps with {result.checkpoint}, "
+        f"{result.timings['execute_seconds']:.1f} s, "
+        f"{result.timings['inference_ms_per_step']:.2f} ms per GCDT step")
+    stdout(f"result    subgoals reached {result.subgoal_rate:.0%} (paper's metric), physical "
+        f"success: {'yes' if result.success else 'no'} (placement "
+        f"{'right' if result.placement_success else 'wrong'}, "
+        f"{collisions_text(result.collisions)})")
+    if gif:
+        stdout(f"gif       {gif}")

@@ -1,0 +1,137 @@
+"""The simulator's commands: ``check-reach`` (can the arms reach every subgoal of a plan?),
+``simulate`` (the scripted expert's episodes) and ``collect`` (its perturbed trajectories as a
+Minari dataset, the GCDT's training data)."""
+
+from __future__ import annotations
+
+import json
+import os
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from sgdt.cli._common import (Task, address_option, backend_of, backend_option, collisions_text,
+                              json_option, progress, stdout, task_argument)
+from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
+
+
+class Obs(str, Enum):
+    paper = "paper"
+    subgoal = "subgoal"
+
+
+def check_reach(
+    problem: str = typer.Argument(..., help="A generated PDDL problem (carries its layout)."),
+    plan: str = typer.Argument(..., help="Plan file ('-' for stdin)."),
+    as_json: bool = json_option(),
+) -> None:
+    """Check that every subgoal of a plan is reachable (workspace and Pinocchio IK).
+    Exit 0 all reachable, 1 some unreachable, 2 unreadable input."""
+    from sgdt.symbolic.pddl import load_task, read_text
+    from sgdt.symbolic.plan import parse_plan
+    from sgdt.symbolic.problems import spec_from_pddl
+    from sgdt.sim.reach import check_reach as run, to_dicts
+
+    task = load_task(None, problem)
+    spec = spec_from_pddl(task.problem_text, task.problem_source)
+    plan_text, plan_src = read_text(plan if plan == "-" else Path(plan), "plan")
+    steps = [s.verb() for s in parse_plan(plan_text, task, plan_src)]
+    problems = run(spec, steps)
+    if as_json:
+        stdout(json.dumps({"reachable": not problems, "subgoals": len(steps),
+                           "unreachable": to_dicts(problems)}))
+    else:
+        stdout(f"all {len(steps)} subgoals reachable" if not problems else
+               "\n".join(["UNREACHABLE:"] + [f"  - {p.sentence()}" for p in problems]))
+    raise typer.Exit(EXIT_OK if not problems else EXIT_INVALID)
+
+
+def simulate(
+    task: Task = task_argument(),
+    items: int = typer.Option(6, help="Sandwich size: 5, 6 or 8."),
+    seed: int = typer.Option(0, help="Seed of the first episode (then seed+1, ...)."),
+    episodes: int = typer.Option(1, help="Number of episodes."),
+    expert: bool = typer.Option(True, "--expert/--no-expert", help="Run the scripted expert."),
+    as_json: bool = json_option(),
+    gif: Optional[Path] = typer.Option(None, help="Write the first episode as a GIF."),
+) -> None:
+    """Run the scripted expert in the PyBullet simulator and report success."""
+    import statistics
+    import time
+
+    from sgdt.sim.env import CollabEnv, collision_summary
+    from sgdt.sim.expert import run_episode
+
+    if not expert:
+        raise SgdtError("only --expert is available here; run a trained model with 'sgdt run' "
+                        "or 'sgdt evaluate'")
+    if episodes < 1:
+        raise SgdtError("--episodes must be at least 1")
+    start = time.perf_counter()
+    env = CollabEnv(task=task.value, items=items, render_mode="rgb_array" if gif else None)
+    runs = []
+    for k in range(episodes):
+        report = run_episode(env, seed=seed + k, record=bool(gif) and k == 0)
+        if gif and k == 0:
+            from sgdt.sim.gif import write_gif
+
+            write_gif(gif, report["frames"])
+        report.pop("frames", None)
+        runs.append(report)
+    env.close()
+    summary = {"task": task.value, "items": items if task == Task.sandwich else 6,
+               "episodes": episodes,
+               "success_rate": sum(r["success"] for r in runs) / episodes,
+               **collision_summary(runs),
+               "subgoal_rate": statistics.fmean(r["subgoal_rate"] for r in runs),
+               "mean_steps": statistics.fmean(r["steps"] for r in runs),
+               "seconds": round(time.perf_counter() - start, 3),
+               "failed_seeds": [seed + k for k, r in enumerate(runs) if not r["success"]],
+               "collisions": [{"seed": seed + k, **r["collisions"]} for k, r in enumerate(runs)
+                              if any(r["collisions"].values())]}
+    if gif:
+        summary["gif"] = str(gif)
+    if as_json:
+        stdout(json.dumps(summary))
+    else:
+        stdout(f"{task.value}: {episodes} episode(s), physical success "
+               f"{summary['success_rate']:.0%} (placement alone "
+               f"{summary['placement_success_rate']:.0%}; "
+               f"{collisions_text(summary['collisions_per_episode'])}), subgoals reached "
+               f"{summary['subgoal_rate']:.1%}, mean {summary['mean_steps']:.1f} steps, "
+               f"{summary['seconds']:.1f} s")
+
+
+def collect(
+    task: Task = task_argument(),
+    items: int = typer.Option(6, help="Sandwich size: 5, 6 or 8."),
+    episodes: int = typer.Option(..., help="Episodes to record."),
+    seed: int = typer.Option(0, help="Seed of the first episode."),
+    noise: float = typer.Option(0.01, help="Gaussian noise (m) on the expert's waypoints."),
+    detour: float = typer.Option(0.3, help="Chance of a detour per subgoal."),
+    hesitate: float = typer.Option(0.15, help="Chance of a shorter step (more steps)."),
+    miss: float = typer.Option(0.3, help="Chance per subgoal that the landing step lands a few "
+                               "cm off and is corrected (teaches recovery)."),
+    out: Path = typer.Option(..., help="Minari datasets root to create."),
+    workers: int = typer.Option(0, help="Processes or Ray CPUs (0: all cores)."),
+    backend: str = backend_option(),
+    address: Optional[str] = address_option(),
+    # sgdt.sim.encoder.DEFAULT_OBS (a test keeps them equal; importing it would load numpy)
+    obs: Obs = typer.Option(Obs.paper, help="The state recorded: paper (tools, every "
+                            "object, flag: the paper's definition; the subgoal only in g) or "
+                            "subgoal (tools, the subgoal's object and target, flag)."),
+) -> None:
+    """Record perturbed expert trajectories as a Minari dataset."""
+    from sgdt.gcdt.dataset import collect as run
+
+    if episodes < 1:
+        raise SgdtError("--episodes must be at least 1")
+    where = backend_of(backend, workers or min(os.cpu_count() or 1, 2), address)
+    with progress() as bar:
+        job = bar.add_task("collecting", total=episodes)
+        meta = run(task.value, items if task == Task.sandwich else 6, episodes, seed, noise, out,
+                   detour, hesitate, miss, progress=lambda: bar.advance(job), backend=where,
+                   obs=obs.value)
+    stdout(json.dumps(meta))

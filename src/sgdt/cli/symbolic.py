@@ -1,0 +1,143 @@
+"""The symbolic commands: a problem in PDDL (``problem``), a plan for it (``plan``, by Fast
+Downward or the LLM planner) and the verdict on a plan (``validate``)."""
+
+from __future__ import annotations
+
+import json
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from sgdt.cli._common import Decoding, Task, json_option, stderr, stdout, task_argument
+from sgdt.cli._options import Config
+from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
+
+PLANNER = Config("sgdt.planner.loop", "PlannerConfig")
+
+
+class Format(str, Enum):
+    verbs = "verbs"
+    pddl = "pddl"
+
+
+class Planner(str, Enum):
+    fd = "fast-downward"
+    fd_opt = "fast-downward-opt"
+    llm = "llm"
+
+
+def problem(
+    task: Task = task_argument(),
+    items: int = typer.Option(6, "--items", help="Recipe length for sandwich: 5, 6 or 8."),
+    recipe: Optional[str] = typer.Option(None, help="bacon, vegetarian, beef_patty, ham, full."),
+    change: int = typer.Option(0, help="Replace this many middle items with foods not in the "
+                                       "recipe (0-3)."),
+    unseen: bool = typer.Option(False, help="Draw the replacements from foods no training "
+                                "episode contains (lettuce, onion rings, fried egg, avocado)."),
+    seed: int = typer.Option(0, help="Seed for the layout and the shuffle."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Write here, not stdout."),
+) -> None:
+    """Generate a PDDL problem for a sandwich or grocery episode."""
+    from sgdt.symbolic.problems import generate
+
+    kwargs = {"seed": seed}
+    if unseen and not change:
+        raise SgdtError("--unseen needs --change K: the number of items to swap")
+    if task == Task.sandwich:
+        kwargs.update(items=items, recipe=recipe, change=change, unseen=unseen)
+    elif unseen or change:
+        raise SgdtError("--change and --unseen swap sandwich recipe items; grocery has no recipe")
+    text = generate(task.value, **kwargs).to_pddl()
+    if output:
+        from sgdt.io import atomic_write_text
+
+        atomic_write_text(output, text)
+    else:
+        stdout(text)
+
+
+def validate(
+    domain: str = typer.Argument(..., help="PDDL domain file ('-' for stdin)."),
+    problem: str = typer.Argument(..., help="PDDL problem file ('-' for stdin)."),
+    plan: str = typer.Argument(..., help="Plan file, IPC '(a x y)' or verb 'A x y' lines "
+                                         "('-' for stdin)."),
+    as_json: bool = json_option(),
+    optimal: bool = typer.Option(False, "--optimal", help="Also compare with Fast Downward's "
+                                                          "optimal length."),
+    timeout: float = typer.Option(60.0, help="Seconds for the optimal planner."),
+) -> None:
+    """Validate a plan. Exit 0 valid, 1 invalid, 2 unreadable input."""
+    from sgdt.symbolic.pddl import load_task, read_text
+    from sgdt.symbolic.validate import validate as run
+
+    if [domain, problem, plan].count("-") > 1:
+        raise SgdtError("only one of DOMAIN, PROBLEM, PLAN can be '-' (standard input)")
+    task = load_task(domain, problem)
+    plan_text, plan_src = read_text(plan if plan == "-" else Path(plan), "plan")
+    verdict = run(task, plan_text, plan_src)
+    if optimal:
+        from sgdt.symbolic.solve import optimal_length
+
+        verdict.optimal_length = optimal_length(task, timeout)
+        verdict.optimal = verdict.valid and verdict.plan_length == verdict.optimal_length
+    stdout(json.dumps(verdict.to_dict()) if as_json else verdict.explain())
+    raise typer.Exit(EXIT_OK if verdict.valid else EXIT_INVALID)
+
+
+def plan(
+    domain: str = typer.Argument(..., help="PDDL domain file."),
+    problem: str = typer.Argument(..., help="PDDL problem file."),
+    planner: Planner = typer.Option(Planner.fd_opt, help="fast-downward, fast-downward-opt or "
+                                                         "llm."),
+    timeout: float = PLANNER.option("timeout"),
+    fmt: Format = typer.Option(Format.verbs, "--format", help="verbs or pddl."),
+    as_json: bool = json_option(),
+    decoding: Decoding = PLANNER.option("decoding"),
+    model: Optional[str] = PLANNER.option("model"),
+    adapter: Optional[str] = PLANNER.option("adapter"),
+    guidance: Optional[str] = typer.Option(None, help="Operator guidance added to the task "
+                                                      "context."),
+    max_replans: int = PLANNER.option("max_replans"),
+    interactive: bool = typer.Option(False, help="Ask the operator for guidance after each "
+                                                 "failed attempt."),
+    seed: int = PLANNER.option("seed"),
+) -> None:
+    """Plan a problem with Fast Downward or the LLM planner. Exit 0 solved, 3 unsolvable,
+    4 timed out, 5 unsupported."""
+    from sgdt.symbolic.pddl import load_task
+    from sgdt.symbolic.plan import format_plan
+
+    task = load_task(domain, problem)
+    if planner == Planner.llm:
+        from sgdt.planner.loop import PlannerConfig, plan_with_llm
+
+        config = PlannerConfig(decoding=decoding.value, model=model, max_replans=max_replans,
+                               seed=seed, timeout=timeout, adapter=adapter)
+        ask = _ask_operator if interactive else None
+        result = plan_with_llm(task, config, guidance=guidance, ask_guidance=ask)
+        if as_json:
+            stdout(json.dumps(result.to_dict()))
+        else:
+            stdout(format_plan(result.steps, fmt.value))
+            stderr(result.summary())
+        return
+    from sgdt.symbolic.solve import solve
+
+    solution = solve(task, planner.value, timeout)
+    if as_json:
+        stdout(json.dumps({"plan": [s.verb() for s in solution.plan], "length": solution.length,
+                        "optimal": solution.optimal, "status": solution.status,
+                        "planner": solution.planner, "seconds": round(solution.seconds, 3)}))
+    else:
+        stdout(format_plan(solution.plan, fmt.value))
+
+
+def _ask_operator(attempt: int, reason: str) -> str | None:
+    """The operator's guidance after a failed attempt (``plan --interactive``), or None."""
+    stderr(f"attempt {attempt} failed: {reason}")
+    try:
+        return input("guidance for the next attempt (empty to keep going): ").strip() or None
+    except EOFError:
+        return None
