@@ -40,6 +40,7 @@ def stderr(text: str) -> None:
     sys.stderr.write(f"sgdt: {text}\n")
 
 
+# Arguments and options several commands take: a new one per command (typer reads each once).
 def task_argument() -> Any:
     return typer.Argument(..., help="sandwich or grocery")
 
@@ -58,7 +59,7 @@ def address_option() -> Any:
 
 def backend_of(kind: str, workers: int, address: Optional[str]) -> Backend:
     """The Backend of the --backend, --workers (0: all cores) and --address options."""
-    from sgdt.parallel import Backend
+    from sgdt.parallel import Backend  # here, not on top: it loads hashlib, which --help needn't
 
     if workers < 0:
         raise SgdtError("--workers must be 0 (all cores) or more")

@@ -103,5 +103,5 @@ def distill_planner(
         result = distill(cfg, out, resume=resume, progress=show,
                          command="sgdt " + " ".join(sys.argv[1:]))
     stdout(f"wrote {result.adapter} ({result.steps} steps, final loss "
-        f"{sum(result.losses[-20:]) / max(1, len(result.losses[-20:])):.4f}, "
-        f"{result.seconds:.0f} s)")
+           f"{sum(result.losses[-20:]) / max(1, len(result.losses[-20:])):.4f}, "
+           f"{result.seconds:.0f} s)")

@@ -39,7 +39,7 @@ def demo(
     write_gif(gif, result.frames)
     print_result(result, False, gif)
     stdout(f"verdict   {verdict.explain().splitlines()[0]}; optimal length "
-        f"{result.optimal_length}")
+           f"{result.optimal_length}")
     raise typer.Exit(EXIT_OK if result.success and verdict.valid else EXIT_INVALID)
 
 
@@ -90,16 +90,17 @@ def print_result(result, as_json: bool, gif) -> None:
         how = (f" ({result.planner['decoding']} decoding"
                f"{', adapter ' + Path(adapter).parent.name if adapter else ', no adapter'})")
     stdout(f"plan      {len(result.plan)} subgoals from {result.source}{how}, {result.replans} "
-        f"replan(s), {result.timings['plan_seconds']:.1f} s")
+           f"replan(s), {result.timings['plan_seconds']:.1f} s")
     for k, (line, o) in enumerate(zip(result.plan, result.outcomes), 1):
         mark = "reached" if o["reached"] else "missed"
-        stdout(f"  {k:>2}. {line:<36} {mark}{'' if o['step'] is None else ' at step ' + str(o['step'])}")
+        at = "" if o["step"] is None else f" at step {o['step']}"
+        stdout(f"  {k:>2}. {line:<36} {mark}{at}")
     stdout(f"execute   {result.steps} steps with {result.checkpoint}, "
-        f"{result.timings['execute_seconds']:.1f} s, "
-        f"{result.timings['inference_ms_per_step']:.2f} ms per GCDT step")
+           f"{result.timings['execute_seconds']:.1f} s, "
+           f"{result.timings['inference_ms_per_step']:.2f} ms per GCDT step")
     stdout(f"result    subgoals reached {result.subgoal_rate:.0%} (paper's metric), physical "
-        f"success: {'yes' if result.success else 'no'} (placement "
-        f"{'right' if result.placement_success else 'wrong'}, "
-        f"{collisions_text(result.collisions)})")
+           f"success: {'yes' if result.success else 'no'} (placement "
+           f"{'right' if result.placement_success else 'wrong'}, "
+           f"{collisions_text(result.collisions)})")
     if gif:
         stdout(f"gif       {gif}")

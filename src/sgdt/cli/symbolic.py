@@ -127,9 +127,10 @@ def plan(
 
     solution = solve(task, planner.value, timeout)
     if as_json:
-        stdout(json.dumps({"plan": [s.verb() for s in solution.plan], "length": solution.length,
-                        "optimal": solution.optimal, "status": solution.status,
-                        "planner": solution.planner, "seconds": round(solution.seconds, 3)}))
+        stdout(json.dumps({"plan": [s.verb() for s in solution.plan],
+                           "length": solution.length, "optimal": solution.optimal,
+                           "status": solution.status, "planner": solution.planner,
+                           "seconds": round(solution.seconds, 3)}))
     else:
         stdout(format_plan(solution.plan, fmt.value))
 
