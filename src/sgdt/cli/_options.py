@@ -42,8 +42,7 @@ class Config:
 @lru_cache(maxsize=None)
 def read_fields(module: str, name: str) -> dict[str, tuple[Any, str]]:
     """Field name -> (default, docstring on one line) of the class ``name`` in ``module``, for
-    every field with a literal default and a docstring. Only the class's own lines are
-    parsed."""
+    every field with a literal default and a docstring. Only the class's fields are parsed."""
     spec = importlib.util.find_spec(module)
     if spec is None or spec.loader is None:
         raise ImportError(f"no module {module}")
@@ -51,9 +50,11 @@ def read_fields(module: str, name: str) -> dict[str, tuple[Any, str]]:
     head = re.search(rf"^class {name}\b", source, re.M)
     if head is None:
         raise ImportError(f"no class {name} in {module}")
-    # the class ends at the next line that starts at column 0 (not a comment)
-    tail = re.compile(r"^[^\s#]", re.M).search(source, source.index("\n", head.start()) + 1)
-    body = ast.parse(source[head.start():tail.start() if tail else None]).body[0].body
+    lines = source[head.start():].split("\n")
+    end = next((k for k, line in enumerate(lines[1:], 1)
+                if line[:1] not in ("", " ", "#") or line.lstrip().startswith(("def ", "@"))),
+               len(lines))  # the class's end or its first method: a dataclass's fields come first
+    body = ast.parse("\n".join(lines[:end])).body[0].body
     fields = {}
     for field, doc in zip(body, body[1:]):
         if isinstance(field, ast.AnnAssign) and isinstance(field.target, ast.Name) \
