@@ -14,7 +14,7 @@ from sgdt.cli._options import Config
 from sgdt.errors import SgdtError
 
 PLANNER = Config("sgdt.planner.loop", "PlannerConfig")
-DISTILL = Config("sgdt.planner.distill", "DistillConfig")
+DISTILL = Config("sgdt.planner.distill.config", "DistillConfig")
 
 
 def evaluate_planner(
