@@ -19,7 +19,9 @@ if TYPE_CHECKING:
 BACKEND = Config("sgdt.parallel", "Backend")
 
 
-class Task(str, Enum):
+class Family(str, Enum):
+    """A task family (the CLI's TASK argument)."""
+
     sandwich = "sandwich"
     grocery = "grocery"
 

@@ -9,7 +9,7 @@ from typing import List, Optional
 
 import typer
 
-from sgdt.cli._common import (Task, address_option, backend_of, backend_option, progress, stdout,
+from sgdt.cli._common import (Family, address_option, backend_of, backend_option, progress, stdout,
                               task_argument)
 from sgdt.cli._options import Config
 from sgdt.errors import SgdtError
@@ -58,7 +58,7 @@ def train(
 
 
 def evaluate(
-    task: Task = task_argument(),
+    task: Family = task_argument(),
     checkpoint: List[Path] = typer.Option(..., help="Checkpoint folder (repeat to compare)."),
     items: int = typer.Option(5, help="Sandwich size."),
     episodes: int = typer.Option(100, help="Episodes per checkpoint."),
@@ -80,10 +80,10 @@ def evaluate(
     """Table 2: the paper's metric, physical success, trajectory length, 95 % intervals."""
     from sgdt.eval.table2 import evaluate as run, to_markdown, write
 
-    n_items = items if task == Task.sandwich else 6
+    n_items = items if task == Family.sandwich else 6
     if episodes < 1:
         raise SgdtError("--episodes must be at least 1")
-    if (change or unseen) and task != Task.sandwich:
+    if (change or unseen) and task != Family.sandwich:
         raise SgdtError("--change and --unseen swap sandwich recipe items; grocery has no recipe")
     if unseen and not change:
         raise SgdtError("--unseen needs --change K: the number of items to swap")

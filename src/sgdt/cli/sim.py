@@ -12,7 +12,7 @@ from typing import Optional
 
 import typer
 
-from sgdt.cli._common import (Task, address_option, backend_of, backend_option, collisions_text,
+from sgdt.cli._common import (Family, address_option, backend_of, backend_option, collisions_text,
                               json_option, progress, stdout, task_argument)
 from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
 
@@ -50,7 +50,7 @@ def check_reach(
 
 
 def simulate(
-    task: Task = task_argument(),
+    task: Family = task_argument(),
     items: int = typer.Option(6, help="Sandwich size: 5, 6 or 8."),
     seed: int = typer.Option(0, help="Seed of the first episode (then seed+1, ...)."),
     episodes: int = typer.Option(1, help="Number of episodes."),
@@ -82,7 +82,7 @@ def simulate(
         report.pop("frames", None)
         runs.append(report)
     env.close()
-    summary = {"task": task.value, "items": items if task == Task.sandwich else 6,
+    summary = {"task": task.value, "items": items if task == Family.sandwich else 6,
                "episodes": episodes,
                "success_rate": sum(r["success"] for r in runs) / episodes,
                **collision_summary(runs),
@@ -106,7 +106,7 @@ def simulate(
 
 
 def collect(
-    task: Task = task_argument(),
+    task: Family = task_argument(),
     items: int = typer.Option(6, help="Sandwich size: 5, 6 or 8."),
     episodes: int = typer.Option(..., help="Episodes to record."),
     seed: int = typer.Option(0, help="Seed of the first episode."),
@@ -132,7 +132,7 @@ def collect(
     where = backend_of(backend, workers or min(os.cpu_count() or 1, 2), address)
     with progress() as bar:
         job = bar.add_task("collecting", total=episodes)
-        meta = run(task.value, items if task == Task.sandwich else 6, episodes, seed, noise, out,
+        meta = run(task.value, items if task == Family.sandwich else 6, episodes, seed, noise, out,
                    detour, hesitate, miss, progress=lambda: bar.advance(job), backend=where,
                    obs=obs.value)
     stdout(json.dumps(meta))

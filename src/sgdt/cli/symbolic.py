@@ -10,7 +10,7 @@ from typing import Optional
 
 import typer
 
-from sgdt.cli._common import Decoding, Task, json_option, stderr, stdout, task_argument
+from sgdt.cli._common import Decoding, Family, json_option, stderr, stdout, task_argument
 from sgdt.cli._options import Config
 from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
 
@@ -29,7 +29,7 @@ class Planner(str, Enum):
 
 
 def problem(
-    task: Task = task_argument(),
+    task: Family = task_argument(),
     items: int = typer.Option(6, "--items", help="Recipe length for sandwich: 5, 6 or 8."),
     recipe: Optional[str] = typer.Option(None, help="bacon, vegetarian, beef_patty, ham, full."),
     change: int = typer.Option(0, help="Replace this many middle items with foods not in the "
@@ -45,7 +45,7 @@ def problem(
     kwargs = {"seed": seed}
     if unseen and not change:
         raise SgdtError("--unseen needs --change K: the number of items to swap")
-    if task == Task.sandwich:
+    if task == Family.sandwich:
         kwargs.update(items=items, recipe=recipe, change=change, unseen=unseen)
     elif unseen or change:
         raise SgdtError("--change and --unseen swap sandwich recipe items; grocery has no recipe")
@@ -74,13 +74,13 @@ def validate(
 
     if [domain, problem, plan].count("-") > 1:
         raise SgdtError("only one of DOMAIN, PROBLEM, PLAN can be '-' (standard input)")
-    task = load_task(domain, problem)
+    pddl = load_task(domain, problem)
     plan_text, plan_src = read_text(plan if plan == "-" else Path(plan), "plan")
-    verdict = run(task, plan_text, plan_src)
+    verdict = run(pddl, plan_text, plan_src)
     if optimal:
         from sgdt.symbolic.solve import optimal_length
 
-        verdict.optimal_length = optimal_length(task, timeout)
+        verdict.optimal_length = optimal_length(pddl, timeout)
         verdict.optimal = verdict.valid and verdict.plan_length == verdict.optimal_length
     stdout(json.dumps(verdict.to_dict()) if as_json else verdict.explain())
     raise typer.Exit(EXIT_OK if verdict.valid else EXIT_INVALID)
@@ -108,14 +108,14 @@ def plan(
     4 timed out, 5 unsupported."""
     from sgdt.symbolic.pddl import load_task
 
-    task = load_task(domain, problem)
+    pddl = load_task(domain, problem)
     if planner == Planner.llm:
         from sgdt.planner.loop import PlannerConfig, plan_with_llm
 
         config = PlannerConfig(decoding=decoding.value, model=model, max_replans=max_replans,
                                seed=seed, timeout=timeout, adapter=adapter)
         ask = _ask_operator if interactive else None
-        result = plan_with_llm(task, config, guidance=guidance, ask_guidance=ask)
+        result = plan_with_llm(pddl, config, guidance=guidance, ask_guidance=ask)
         if as_json:
             stdout(json.dumps(result.to_dict()))
         else:
@@ -124,7 +124,7 @@ def plan(
         return
     from sgdt.symbolic.solve import solve
 
-    solution = solve(task, planner.value, timeout)
+    solution = solve(pddl, planner.value, timeout)
     if as_json:
         stdout(json.dumps({"plan": solution.plan.verbs(),
                            "length": solution.length, "optimal": solution.optimal,

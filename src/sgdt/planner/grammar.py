@@ -17,16 +17,16 @@ def _rule(name: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-") or "x"
 
 
-def plan_grammar(task: "Task", max_steps: int) -> str:
+def plan_grammar(pddl: "Task", max_steps: int) -> str:
     """Only the domain's actions, with the right arity, over declared objects of the right
     types; at most ``max_steps`` lines."""
     rules, type_rules = [], {}
-    for action in task.problem.actions:
+    for action in pddl.problem.actions:
         parts = [_literal(action.name.upper())]
         for param in action.parameters:
             tname = f"t-{_rule(str(param.type))}"
             if tname not in type_rules:
-                objs = [o.name for o in task.problem.all_objects
+                objs = [o.name for o in pddl.problem.all_objects
                         if param.type.is_compatible(o.type)]
                 type_rules[tname] = " | ".join(_literal(o) for o in objs) or '"none"'
             parts += ['" "', tname]

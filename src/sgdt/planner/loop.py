@@ -118,10 +118,10 @@ class PlanResult:
 class Drafter:
     """Writes one draft for a conversation; the three decoding modes share the loop."""
 
-    def __init__(self, llm, task: "Task", config: PlannerConfig, optimal_length: int):
-        self.llm, self.task, self.config = llm, task, config
+    def __init__(self, llm, pddl: "Task", config: PlannerConfig, optimal_length: int):
+        self.llm, self.pddl, self.config = llm, pddl, config
         self.max_steps = max(2, int(optimal_length * config.length_factor))
-        self.grammar = plan_grammar(task, self.max_steps) if config.decoding == "grammar" else None
+        self.grammar = plan_grammar(pddl, self.max_steps) if config.decoding == "grammar" else None
 
     def draft(self, prompt: str) -> tuple[str, int, int, Optional[str]]:
         """(text, prompt tokens, completion tokens, failure reason or None)."""
@@ -131,7 +131,7 @@ class Drafter:
         out = self.llm.complete(prompt, max_tokens=14 * self.max_steps + 8, grammar=self.grammar,
                                 stop=["\n\n", "PDDL", "VALIDATOR"],
                                 temperature=self.config.temperature, seed=self.config.seed,
-                                keep_going=draft_monitor(self.task, self.max_steps))
+                                keep_going=draft_monitor(self.pddl, self.max_steps))
         return out.text, out.prompt_tokens, out.completion_tokens, None
 
     def _draft_state(self, prompt: str) -> tuple[str, int, int, Optional[str]]:
@@ -143,9 +143,9 @@ class Drafter:
         The model is asked at most ``budget`` times.
         """
 
-        sim = simulator(self.task)
+        sim = simulator(self.pddl)
         root = sim.get_initial_state()
-        closed = {_state_key(root, self.task)}
+        closed = {_state_key(root, self.pddl)}
         stack = [(root, None)]  # (state, verb line that led here)
         budget, calls, backtracks = 4 * self.max_steps, 0, 0
         p_tok = c_tok = 0
@@ -159,7 +159,7 @@ class Drafter:
                 for action, params in sim.get_applicable_actions(state):
                     nxt = sim.apply(state, action, params)
                     verb = Step(action.name, tuple(str(p) for p in params)).verb()
-                    if nxt is not None and _state_key(nxt, self.task) not in closed:
+                    if nxt is not None and _state_key(nxt, self.pddl) not in closed:
                         options[verb] = nxt
             if not options:
                 if len(stack) == 1:
@@ -186,11 +186,11 @@ class Drafter:
                 if choice not in options:  # only a cut-off generation can do this
                     return "\n".join(lines), p_tok, c_tok, (
                         f"the model wrote {choice!r}, not one of the applicable actions")
-            closed.add(_state_key(options[choice], self.task))
+            closed.add(_state_key(options[choice], self.pddl))
             stack.append((options[choice], choice))
 
 
-def _state_key(state, task: "Task") -> frozenset:
+def _state_key(state, pddl: "Task") -> frozenset:
     """The set of true ground atoms: a hashable identity of a symbolic state."""
     values = {}
     current = state
@@ -201,22 +201,22 @@ def _state_key(state, task: "Task") -> frozenset:
     return frozenset(k for k, v in values.items() if v.is_true())
 
 
-def _warm_shared_prefix(llm, prompt: str, task: "Task") -> None:
+def _warm_shared_prefix(llm, prompt: str, pddl: "Task") -> None:
     """Load (or compute and save) the KV cache of the prompt's part before the problem: the
     system text and the domain, the same for every problem of a domain."""
     warm = getattr(llm, "warm_prefix", None)
     if warm is None:
         return
 
-    at = prompt.find(prompt_problem(task))
+    at = prompt.find(prompt_problem(pddl))
     if at > 0:
         warm(prompt[:at])
 
 
-def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
+def plan_with_llm(pddl: "Task", config: PlannerConfig | None = None, *,
                   guidance: str | None = None, ask_guidance: AskGuidance | None = None,
                   feasibility: FeasibilityCheck | None = None, llm=None) -> PlanResult:
-    """Plan ``task`` with the LLM; replan with the validator's reason; fall back to FD.
+    """Plan the parsed PDDL task ``pddl`` with the LLM; replan with the validator's reason; fall back to FD.
 
     ``llm`` may be any object with ``render``, ``complete`` and ``name`` (tests pass a
     scripted stand-in); by default the configured GGUF is loaded once per process. Safe to
@@ -229,7 +229,7 @@ def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
         raise InputError(f"unknown decoding {config.decoding!r}; choose one of "
                          f"{', '.join(DECODINGS)}")
     start = time.perf_counter()
-    optimum = solve(task, "fast-downward-opt", config.timeout)  # raises if unsolvable
+    optimum = solve(pddl, "fast-downward-opt", config.timeout)  # raises if unsolvable
     if llm is None:
         from sgdt.planner.backend import load_llm
 
@@ -238,34 +238,33 @@ def plan_with_llm(task: "Task", config: PlannerConfig | None = None, *,
     # one session per model, and unified-planning's environment held for the validation
     # (always in this order: the model, then UP_LOCK)
     with getattr(llm, "lock", None) or contextlib.nullcontext(), UP_LOCK:
-        return _plan_session(task, config, llm, optimum, start, guidance, ask_guidance,
+        return _plan_session(pddl, config, llm, optimum, start, guidance, ask_guidance,
                              feasibility)
 
 
-def _plan_session(task, config, llm, optimum, start, guidance, ask_guidance, feasibility
+def _plan_session(pddl: "Task", config, llm, optimum, start, guidance, ask_guidance, feasibility
                   ) -> PlanResult:
     """The drafts, checks and replans of :func:`plan_with_llm`, holding the model."""
-
     info = getattr(llm, "adapter", None)
     adapter = str(info.path) if info is not None else None
-    system, first = planning_messages(task, guidance)
+    system, first = planning_messages(pddl, guidance)
     turns = [first]
-    _warm_shared_prefix(llm, llm.render(system, turns), task)
-    drafter = Drafter(llm, task, config, optimum.length)
+    _warm_shared_prefix(llm, llm.render(system, turns), pddl)
+    drafter = Drafter(llm, pddl, config, optimum.length)
     attempts: list[Attempt] = []
     current_guidance = guidance
     for number in range(config.max_replans + 1):
         t0 = time.perf_counter()
         text, p_tok, c_tok, failure = drafter.draft(llm.render(system, turns))
         attempt = Attempt(text, False, "", 0.0, p_tok, c_tok, guidance=current_guidance)
-        parsed = parse_llm_plan(text, task)
+        parsed = parse_llm_plan(text, pddl)
         if failure:
             attempt.reason = failure
         elif not parsed.ok:
             attempt.reason = parsed.reason()
         else:
             draft = parsed.plan
-            verdict = validate_steps(task, draft)
+            verdict = validate_steps(pddl, draft)
             attempt.plan_length = len(draft)
             if not verdict.valid:
                 attempt.reason = verdict.reason + (": " + "; ".join(verdict.unsatisfied[:4])

@@ -39,7 +39,7 @@ class ParsedPlan:
         return f"cannot read the plan: {shown}{more}"
 
 
-def parse_llm_plan(text: str, task: "Task") -> ParsedPlan:
+def parse_llm_plan(text: str, pddl: "Task") -> ParsedPlan:
     """Every action found in ``text``, in order, with the problems met on the way."""
     out = ParsedPlan()
     for lineno, raw in enumerate(text.splitlines(), 1):
@@ -47,13 +47,13 @@ def parse_llm_plan(text: str, task: "Task") -> ParsedPlan:
         tokens = _TOKEN.findall(line)
         i = 0
         while i < len(tokens):
-            action = task.action(tokens[i])
+            action = pddl.action(tokens[i])
             if action is None:
                 i += 1
                 continue
             arity = len(action.parameters)
             args = tokens[i + 1:i + 1 + arity]
-            objects = [task.object(a) for a in args]
+            objects = [pddl.object(a) for a in args]
             if len(args) < arity:
                 out.problems.append(f"line {lineno}: {action.name.upper()} needs {arity} "
                                     f"argument(s), found {len(args)} in {raw.strip()!r}")
@@ -75,7 +75,7 @@ def parse_llm_plan(text: str, task: "Task") -> ParsedPlan:
     return out
 
 
-def draft_monitor(task: "Task", max_steps: int, idle_lines: int = 3):
+def draft_monitor(pddl: "Task", max_steps: int, idle_lines: int = 3):
     """A check for a draft being generated: False as soon as it can no longer become a readable
     plan (a finished line with an unreadable action, more than ``max_steps`` actions, or
     ``idle_lines`` finished lines in a row without any action), so a failing draft stops at
@@ -83,14 +83,14 @@ def draft_monitor(task: "Task", max_steps: int, idle_lines: int = 3):
 
     def keep_going(text: str) -> bool:
         finished = text.split("\n")[:-1]  # the last piece is still being written
-        parsed = parse_llm_plan("\n".join(finished), task)
+        parsed = parse_llm_plan("\n".join(finished), pddl)
         if parsed.problems or len(parsed.steps) > max_steps:
             return False
         idle = 0
         for line in reversed(finished):
             if not line.strip():
                 continue
-            if parse_llm_plan(line, task).steps:
+            if parse_llm_plan(line, pddl).steps:
                 break
             idle += 1
         return idle < idle_lines

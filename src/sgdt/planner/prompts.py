@@ -30,23 +30,23 @@ def render(name: str, folder: Path | None = None, **values: str) -> str:
         raise ResourceError(f"prompt template {name}: bad placeholder {exc}") from None
 
 
-def action_formats(task: "Task") -> str:
+def action_formats(pddl: "Task") -> str:
     """``PICK <robot> <food>`` lines, one per action of the domain."""
     lines = []
-    for action in task.problem.actions:
+    for action in pddl.problem.actions:
         args = " ".join(f"<{p.type}>" for p in action.parameters)
         lines.append(f"{action.name.upper()} {args}".strip())
     return "\n".join(lines)
 
 
-def task_context(task: "Task", folder: Path | None = None) -> str:
+def task_context(pddl: "Task", folder: Path | None = None) -> str:
     """The task-specific context for the task's domain, or the default one, with ``$order``
     filled from the problem's facts (see :func:`order_digest`)."""
     root = (folder or data_dir("prompts")) / "context"
-    path = root / f"{_domain_name(task)}.txt"
+    path = root / f"{_domain_name(pddl)}.txt"
     text = (path if path.is_file() else root / "default.txt").read_text(encoding="utf-8").strip()
     if "$order" in text:
-        text = Template(text).safe_substitute(order=order_digest(task))
+        text = Template(text).safe_substitute(order=order_digest(pddl))
     return text
 
 
@@ -57,11 +57,11 @@ def task_context(task: "Task", folder: Path | None = None) -> str:
 ORDER_PREDICATES = {"sandwich-making": "next-item", "grocery-packing": "after"}
 
 
-def order_digest(task: "Task") -> str:
+def order_digest(pddl: "Task") -> str:
     """``robot: item`` pairs in the order the problem's chain facts give, e.g.
     ``dave: bread_slice1, chad: cheese, ...``; empty when the problem has no such chain."""
-    facts = task.initial_facts()
-    pairs = facts.get(ORDER_PREDICATES.get(_domain_name(task).lower(), ""), [])
+    facts = pddl.initial_facts()
+    pairs = facts.get(ORDER_PREDICATES.get(_domain_name(pddl).lower(), ""), [])
     owner = {item: robot for item, robot in facts.get("belongs-to", [])}
     successor = {before: item for item, before in pairs}
     starts = set(successor) - {item for item, _ in pairs}
@@ -74,24 +74,24 @@ def order_digest(task: "Task") -> str:
     return ", ".join(order)
 
 
-def _domain_name(task: "Task") -> str:
-    return problem_domain_name(task.problem_text) or ""
+def _domain_name(pddl: "Task") -> str:
+    return problem_domain_name(pddl.problem_text) or ""
 
 
-def prompt_problem(task: "Task") -> str:
+def prompt_problem(pddl: "Task") -> str:
     """The problem as the prompt shows it: without comment lines (the generator's layout and
     recipe notes), so a generated problem reads like a hand-written one; the context carries
     what the model needs from them."""
-    lines = [line for line in task.problem_text.splitlines() if not line.lstrip().startswith(";")]
+    lines = [line for line in pddl.problem_text.splitlines() if not line.lstrip().startswith(";")]
     return "\n".join(lines).strip()
 
 
-def planning_messages(task: "Task", guidance: str | None = None, folder: Path | None = None
+def planning_messages(pddl: "Task", guidance: str | None = None, folder: Path | None = None
                       ) -> tuple[str, str]:
     """(system, user) texts of the first planning prompt."""
-    user = render("plan.txt", folder, domain=task.domain_text.strip(),
-                  problem=prompt_problem(task), context=task_context(task, folder),
-                  formats=action_formats(task),
+    user = render("plan.txt", folder, domain=pddl.domain_text.strip(),
+                  problem=prompt_problem(pddl), context=task_context(pddl, folder),
+                  formats=action_formats(pddl),
                   guidance=f"OPERATOR GUIDANCE: {guidance}\n" if guidance else "")
     return template("system.txt", folder).strip(), user.rstrip() + "\n"
 

@@ -87,7 +87,7 @@ def split_line(line: str) -> list[str] | None:
     return code.split()
 
 
-def parse_plan(text: str, task: "Task", source: str = "<plan>") -> Plan:
+def parse_plan(text: str, pddl: "Task", source: str = "<plan>") -> Plan:
     """Read a whole plan text; raise :class:`InputError` naming the line of the first bad step."""
     steps = []
     for lineno, line in enumerate(text.splitlines(), 1):
@@ -97,16 +97,16 @@ def parse_plan(text: str, task: "Task", source: str = "<plan>") -> Plan:
         if not tokens:
             raise InputError(f"cannot read step {line.strip()!r}: expected '(action arg ...)' "
                              "or 'ACTION arg ...'", source=source, line=lineno)
-        steps.append(ground_step(tokens, task, source, lineno))
+        steps.append(ground_step(tokens, pddl, source, lineno))
     return Plan(steps)
 
 
-def ground_step(tokens: list[str], task: "Task", source: str = "<plan>", line: int = 0) -> Step:
+def ground_step(tokens: list[str], pddl: "Task", source: str = "<plan>", line: int = 0) -> Step:
     """Check one step's action, arity and objects against the task; return it as a Step."""
     name, args = tokens[0], tokens[1:]
-    action = task.action(name)
+    action = pddl.action(name)
     if action is None:
-        known = ", ".join(sorted(a.name for a in task.problem.actions))
+        known = ", ".join(sorted(a.name for a in pddl.problem.actions))
         raise InputError(f"unknown action {name!r} (the domain has: {known})", source=source,
                          line=line)
     params = action.parameters
@@ -116,7 +116,7 @@ def ground_step(tokens: list[str], task: "Task", source: str = "<plan>", line: i
                          f" given {len(args)}", source=source, line=line)
     names = []
     for arg, param in zip(args, params):
-        obj = task.object(arg)
+        obj = pddl.object(arg)
         if obj is None:
             raise InputError(f"unknown object {arg!r} in step {' '.join(tokens)!r}",
                              source=source, line=line)
@@ -127,17 +127,17 @@ def ground_step(tokens: list[str], task: "Task", source: str = "<plan>", line: i
     return Step(action.name, tuple(names), line)
 
 
-def to_up_plan(steps: Iterable[Step], task: "Task"):
+def to_up_plan(steps: Iterable[Step], pddl: "Task"):
     """The steps as a unified-planning SequentialPlan. Each step is grounded first (known
     action and objects, right arity and types), so a Plan built in code and not read from
     text gets the same clear refusal as a plan file."""
     from unified_planning.plans import ActionInstance, SequentialPlan
 
-    em = task.problem.environment.expression_manager
-    grounded = [ground_step([s.action, *s.args], task, "<plan>", s.line or k)
+    em = pddl.problem.environment.expression_manager
+    grounded = [ground_step([s.action, *s.args], pddl, "<plan>", s.line or k)
                 for k, s in enumerate(steps, 1)]
     return SequentialPlan([
-        ActionInstance(task.action(s.action), [em.ObjectExp(task.object(a)) for a in s.args])
+        ActionInstance(pddl.action(s.action), [em.ObjectExp(pddl.object(a)) for a in s.args])
         for s in grounded
     ])
 

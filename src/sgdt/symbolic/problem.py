@@ -55,8 +55,8 @@ class Problem:
         """Read a PDDL problem (path, ``-`` or text) and its domain (default: the shipped one
         its ``(:domain ...)`` names), and the spec of its scene (:func:`spec_of`)."""
 
-        task = load_task(domain, problem)
-        return cls(spec_of(task), domain, task)
+        pddl = load_task(domain, problem)
+        return cls(spec_of(pddl), domain, pddl)
 
     @cached_property
     def pddl(self) -> "Task":
@@ -87,13 +87,13 @@ def has_layout(text: str) -> bool:
     return bool(_SPEC.search(text))
 
 
-def spec_of(task: "Task") -> TaskSpec:
+def spec_of(pddl: "Task") -> TaskSpec:
     """The TaskSpec of a parsed problem: from its ``sgdt-`` layout comments when it has them
     (a generated problem: the exact scene), else built from its facts (recipe chain or packing
     order, and ownership), with each item laid on its owner's side in order."""
-    if has_layout(task.problem_text):
-        return spec_from_layout(task.problem_text, task.problem_source)
-    return _spec_from_facts(task)
+    if has_layout(pddl.problem_text):
+        return spec_from_layout(pddl.problem_text, pddl.problem_source)
+    return _spec_from_facts(pddl)
 
 
 def spec_from_layout(text: str, source: str = "<problem>") -> TaskSpec:
@@ -129,10 +129,10 @@ def _chain(successor: dict[str, str], start: str, limit: int) -> list[str]:
     return order
 
 
-def _spec_from_facts(task: "Task") -> TaskSpec:
-    facts = task.initial_facts()
+def _spec_from_facts(pddl: "Task") -> TaskSpec:
+    facts = pddl.initial_facts()
     owners = {obj: robot for obj, robot in facts.get("belongs-to", [])}
-    name = problem_domain_name(task.problem_text) or ""
+    name = problem_domain_name(pddl.problem_text) or ""
     if name == "sandwich-making":
         successor = {s: f for f, s in facts.get("next-item", [])}
         order = _chain(successor, "cutting_board", len(FOODS))
@@ -144,7 +144,7 @@ def _spec_from_facts(task: "Task") -> TaskSpec:
             robot = owners.get(food, "chad")
             if not sides[robot]:
                 raise InputError(f"too many foods on {robot}'s side of the table",
-                                 source=task.problem_source)
+                                 source=pddl.problem_source)
             positions[food] = sides[robot].pop(0)
         return TaskSpec("sandwich", tuple(order), {f: owners.get(f, "chad") for f in foods},
                         positions, 0, None, 0, {f: 0.0 for f in foods})
@@ -160,7 +160,7 @@ def _spec_from_facts(task: "Task") -> TaskSpec:
         return TaskSpec("grocery", tuple(order), {g: owners.get(g, "alice") for g in GROCERIES},
                         positions, 0, None, 0, {g: 0.0 for g in GROCERIES})
     raise InputError(f"no scene is known for domain {name!r}; sgdt simulates sandwich-making "
-                     "and grocery-packing", source=task.problem_source)
+                     "and grocery-packing", source=pddl.problem_source)
 
 
 def strip_layout(problem_text: str) -> str:

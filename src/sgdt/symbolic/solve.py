@@ -38,15 +38,15 @@ class Solution:
         return len(self.plan)
 
 
-def solve(task: "Task", planner: str = "fast-downward-opt", timeout: float | None = 60.0
+def solve(pddl: "Task", planner: str = "fast-downward-opt", timeout: float | None = 60.0
           ) -> Solution:
-    """Solve ``task``; raise UnsolvableError, PlanningTimeout or UnsupportedError otherwise."""
-
+    """Solve the parsed PDDL task ``pddl``; raise UnsolvableError, PlanningTimeout or
+    UnsupportedError otherwise."""
     with UP_LOCK:
-        return _solve(task, planner, timeout)
+        return _solve(pddl, planner, timeout)
 
 
-def _solve(task: "Task", planner: str, timeout: float | None) -> Solution:
+def _solve(pddl: "Task", planner: str, timeout: float | None) -> Solution:
     from unified_planning.engines import PlanGenerationResultStatus as Status
     from unified_planning.model.metrics import MinimizeSequentialPlanLength
     from unified_planning.shortcuts import OneshotPlanner
@@ -55,7 +55,7 @@ def _solve(task: "Task", planner: str, timeout: float | None) -> Solution:
     if planner not in PLANNERS:
         raise UnsupportedError(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
     quiet_up()
-    problem = task.problem.clone()
+    problem = pddl.problem.clone()
     problem.clear_quality_metrics()
     problem.add_quality_metric(MinimizeSequentialPlanLength())
     start = time.perf_counter()
@@ -76,15 +76,15 @@ def _solve(task: "Task", planner: str, timeout: float | None) -> Solution:
         return Solution(from_up_plan(result.plan), planner, status == Status.SOLVED_OPTIMALLY,
                         status.name, seconds)
     if status in (Status.UNSOLVABLE_PROVEN, Status.UNSOLVABLE_INCOMPLETELY):
-        raise UnsolvableError(f"{task.name}: no plan exists ({planner}: {status.name}, "
-                              f"{seconds:.2f} s)", source=task.problem_source)
+        raise UnsolvableError(f"{pddl.name}: no plan exists ({planner}: {status.name}, "
+                              f"{seconds:.2f} s)", source=pddl.problem_source)
     if status == Status.TIMEOUT:
-        raise PlanningTimeout(f"{task.name}: {planner} found no plan within {timeout} s",
-                              source=task.problem_source)
+        raise PlanningTimeout(f"{pddl.name}: {planner} found no plan within {timeout} s",
+                              source=pddl.problem_source)
     if status == Status.UNSUPPORTED_PROBLEM:
-        raise UnsupportedError(f"{task.name}: {planner} does not support this problem")
+        raise UnsupportedError(f"{pddl.name}: {planner} does not support this problem")
     logs = "; ".join(str(m.message)[-300:] for m in (result.log_messages or []))
-    raise UnsupportedError(f"{task.name}: {planner} stopped with {status.name} {logs}")
+    raise UnsupportedError(f"{pddl.name}: {planner} stopped with {status.name} {logs}")
 
 
 def _private_sas_file(engine) -> None:
@@ -104,10 +104,10 @@ def _private_sas_file(engine) -> None:
     engine._base_cmd = with_sas  # noqa: SLF001
 
 
-def optimal_length(task: "Task", timeout: float | None = 60.0) -> int:
+def optimal_length(pddl: "Task", timeout: float | None = 60.0) -> int:
     """The length of an optimal plan (Fast Downward, A*)."""
-    solution = solve(task, "fast-downward-opt", timeout)
+    solution = solve(pddl, "fast-downward-opt", timeout)
     if not solution.optimal:
-        raise UnsupportedError(f"{task.name}: fast-downward-opt did not prove optimality "
+        raise UnsupportedError(f"{pddl.name}: fast-downward-opt did not prove optimality "
                                f"({solution.status})")
     return solution.length

@@ -73,20 +73,20 @@ def _plain(node) -> str:
     return f"{to_pddl(node)} is false"
 
 
-def simulator(task: "Task"):
+def simulator(pddl: "Task"):
     """unified-planning's sequential simulator for the task (checks skipped: we pre-check).
     A problem it cannot simulate (durative actions, processes, ...) is UnsupportedError."""
     from unified_planning.engines.sequential_simulator import UPSequentialSimulator
 
 
-    kind = task.problem.kind
+    kind = pddl.problem.kind
     supported = UPSequentialSimulator.supported_kind()
     missing = sorted(set(kind.features) - set(supported.features))
     if missing:
         raise UnsupportedError("sgdt validates sequential (classical) plans; this problem needs "
                                + ", ".join(f.lower().replace("_", " ") for f in missing),
-                               source=task.domain_source)
-    return UPSequentialSimulator(task.problem, error_on_failed_checks=False)
+                               source=pddl.domain_source)
+    return UPSequentialSimulator(pddl.problem, error_on_failed_checks=False)
 
 
 def _conjuncts(node) -> list:
@@ -96,14 +96,14 @@ def _conjuncts(node) -> list:
 class Checker:
     """Evaluates grounded preconditions and goals of one task in simulator states."""
 
-    def __init__(self, task: "Task"):
+    def __init__(self, pddl: "Task"):
         from unified_planning.model.walkers import StateEvaluator
 
-        self.task = task
-        self.sim = simulator(task)
-        self.env = task.problem.environment
-        self.evaluator = StateEvaluator(task.problem)
-        self.goals = [c for g in task.problem.goals for c in _conjuncts(g)]
+        self.pddl = pddl
+        self.sim = simulator(pddl)
+        self.env = pddl.problem.environment
+        self.evaluator = StateEvaluator(pddl.problem)
+        self.goals = [c for g in pddl.problem.goals for c in _conjuncts(g)]
 
     def _holds(self, node, state) -> bool:
         return self.evaluator.evaluate(node, state).bool_constant_value()
@@ -128,18 +128,18 @@ class Checker:
         return [g for g in self.goals if not self._holds(g, state)]
 
 
-def validate_steps(task: "Task", steps: Sequence[Step], checker: Checker | None = None
+def validate_steps(pddl: "Task", steps: Sequence[Step], checker: Checker | None = None
                    ) -> Verdict:
     """Simulate ``steps`` from the initial state; stop at the first inapplicable step."""
 
     with UP_LOCK:
-        return _validate_steps(task, steps, checker)
+        return _validate_steps(pddl, steps, checker)
 
 
-def _validate_steps(task: "Task", steps: Sequence[Step], checker: Checker | None) -> Verdict:
-    checker = checker or Checker(task)
+def _validate_steps(pddl: "Task", steps: Sequence[Step], checker: Checker | None) -> Verdict:
+    checker = checker or Checker(pddl)
     state = checker.sim.get_initial_state()
-    plan = to_up_plan(list(steps), task)
+    plan = to_up_plan(list(steps), pddl)
     for index, (step, ai) in enumerate(zip(steps, plan.actions), 1):
         false = checker.false_preconditions(state, ai)
         if false:
@@ -157,6 +157,6 @@ def _validate_steps(task: "Task", steps: Sequence[Step], checker: Checker | None
     return Verdict(True, len(steps), None, f"all {len(steps)} step(s) apply and every goal holds")
 
 
-def validate(task: "Task", plan_text: str, source: str = "<plan>") -> Verdict:
+def validate(pddl: "Task", plan_text: str, source: str = "<plan>") -> Verdict:
     """Parse ``plan_text`` strictly (raises InputError on unreadable steps) and validate it."""
-    return validate_steps(task, parse_plan(plan_text, task, source))
+    return validate_steps(pddl, parse_plan(plan_text, pddl, source))
