@@ -12,6 +12,11 @@ is leaving is the grasp, not a collision: those pairs are filtered out of Bullet
 detection while it lasts. Items collide with the table, the board, the bin and each other,
 and rest physically where they are released. A grasp is a JOINT_FIXED constraint between
 the tool and the item.
+
+One idea, one file (the only sim module over 400 lines): :class:`Scene` is one PyBullet world
+whose building, arm drive, grasp, release and contact recording share its bodies and client;
+the layout it builds lives in :mod:`sgdt.sim.layout`, what counts as a collision in
+:mod:`sgdt.sim.contacts`.
 """
 
 from __future__ import annotations
