@@ -3,6 +3,7 @@ process checks, and a file's sha256."""
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
@@ -10,7 +11,9 @@ import re
 import resource
 import tempfile
 import threading
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 from sgdt.data import cache_dir
 from sgdt.errors import ResourceError
@@ -85,6 +88,44 @@ def pid_alive(pid: str | int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+@contextmanager
+def exclusive(folder: str | os.PathLike, what: str) -> Iterator[None]:
+    """Hold ``folder``'s lock file for the block, or refuse at once (ResourceError naming the
+    process that holds it) when another process is writing there. The lock is the kernel's
+    (flock), so it ends with its process, however that ends; the file goes when the block does."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / ".sgdt.lock"
+    while True:
+        handle = open(path, "a+")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            handle.close()
+            raise ResourceError(f"{holder} is writing {what} here; wait for it or choose "
+                                "another folder", source=str(folder)) from None
+        try:  # locked; but a holder that was just finishing may have removed this very file
+            if os.fstat(handle.fileno()).st_ino == os.stat(path).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        handle.close()
+    try:
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"sgdt (pid {os.getpid()})")
+        handle.flush()
+        yield
+    finally:
+        try:
+            os.unlink(path)  # while still holding it, so no one else holds this file
+        except OSError:
+            pass
+        handle.close()
 
 
 def sha256_file(path: str | os.PathLike, *, remember: bool = False) -> str:

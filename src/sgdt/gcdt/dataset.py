@@ -6,7 +6,9 @@ r_t = exp(-d_t) / sum_j exp(-d_j) over the steps j of the current subgoal's segm
 each completed subgoal contributes exactly 1 to the return.
 
 A dataset lives at ``PATH/sgdt/<name>-v0`` with ``PATH`` a Minari datasets root; its
-metadata (task, items, seeds, noise, a content hash) is in ``PATH/sgdt-dataset.json``.
+metadata (task, items, seeds, noise, content hashes) is in ``PATH/sgdt-dataset.json``. Loading
+recomputes the hashes from the arrays read, so a changed or corrupted file does not load, and
+two collections into one ``PATH`` are refused (:func:`sgdt.io.exclusive`).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from sgdt.errors import InputError, ResourceError
-from sgdt.io import atomic_write_text, ensure_room, pid_alive
+from sgdt.io import atomic_write_text, ensure_room, exclusive, pid_alive
 from sgdt.parallel import Backend, run_jobs
 from sgdt.sim.encoder import ACTION_DIM, DEFAULT_OBS, GOAL_DIM, LEGACY_OBS, OBS_DIMS
 from sgdt.sim.expert import Expert
@@ -100,12 +102,43 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     episodes run as jobs of ``backend`` (default: ``workers`` local processes) and this
     process writes the dataset, so a cluster's nodes need no shared filesystem."""
 
+    out = Path(out)
+    with exclusive(out, "a dataset"):
+        return _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss,
+                        workers, progress, backend, obs)
+
+
+def content_sha256(episodes: list[dict]) -> str:
+    """The dataset's content hash, the one its users key on: observations, actions and goals,
+    episode by episode."""
+    digest = hashlib.sha256()
+    for ep in episodes:
+        for key in ("observations", "actions", "goals"):
+            digest.update(np.ascontiguousarray(ep[key], np.float32).tobytes())
+    return digest.hexdigest()
+
+
+def arrays_sha256(episodes: list[dict]) -> str:
+    """A hash of every array a dataset stores (rewards, distances, subgoal indices and the
+    episode ends too), so that no value can change unseen."""
+    digest = hashlib.sha256()
+    for ep in episodes:
+        for key in ARRAYS:
+            digest.update(np.ascontiguousarray(ep[key], ARRAYS[key]).tobytes())
+    return digest.hexdigest()
+
+
+ARRAYS = {"observations": np.float32, "actions": np.float32, "goals": np.float32,
+          "rewards": np.float32, "d": np.float32, "subgoal": np.int32, "terminations": np.bool_,
+          "truncations": np.bool_}
+
+
+def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, workers,
+             progress, backend, obs) -> dict:
     import minari
     from gymnasium import spaces
     from minari.data_collector import EpisodeBuffer
 
-
-    out = Path(out)
     name = f"sgdt/{task}-{items}-v0"
     if (out / name).exists():
         raise ResourceError(f"a dataset already exists at {out / name}; choose another --out",
@@ -120,19 +153,18 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     runs = [r for r in runs if r["terminated"]]  # a stalled demonstration teaches stalling
     if not runs:
         raise ResourceError("no episode completed its plan; lower --noise")
+    for r in runs:
+        r["terminations"] = [False] * (len(r["actions"]) - 1) + [r["terminated"]]
+        r["truncations"] = [False] * (len(r["actions"]) - 1) + [r["truncated"]]
     buffers = [EpisodeBuffer(id=k, seed=r["seed"], observations=list(r["observations"]),
                              actions=list(r["actions"]), rewards=list(r["rewards"]),
-                             terminations=[False] * (len(r["actions"]) - 1) + [r["terminated"]],
-                             truncations=[False] * (len(r["actions"]) - 1) + [r["truncated"]],
+                             terminations=r["terminations"], truncations=r["truncations"],
                              infos={"g": r["goals"], "d": r["d"], "subgoal": r["subgoal"]})
                for k, r in enumerate(runs)]
-    digest = hashlib.sha256()
-    for r in runs:
-        for key in ("observations", "actions", "goals"):
-            digest.update(np.ascontiguousarray(r[key]).tobytes())
     meta = {"dataset_id": name, "task": task, "items": items, "seed": seed,
             "episodes": episodes, "noise": noise, "detour": detour, "hesitate": hesitate,
-            "miss": miss, "obs": obs, "sha256": digest.hexdigest(), "recorded": recorded,
+            "miss": miss, "obs": obs, "sha256": content_sha256(runs),
+            "arrays_sha256": arrays_sha256(runs), "recorded": recorded,
             "kept": len(runs),
             "success_rate": sum(r["success"] for r in runs) / len(runs),
             "steps": int(sum(len(r["actions"]) for r in runs))}
@@ -174,7 +206,7 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
 class Trajectories:
     """Episodes as arrays, ready for training."""
 
-    states: list[np.ndarray]  # (T, 13)
+    states: list[np.ndarray]  # (T, S): S = 31 for the paper's state, 13 for the subgoal one
     goals: list[np.ndarray]  # (T, 6)
     actions: list[np.ndarray]  # (T, 6)
     rtg: list[np.ndarray]  # (T,)
@@ -216,6 +248,16 @@ def load(path: str | Path) -> Trajectories:
     kind = meta.get("obs", LEGACY_OBS)
     if kind not in OBS_DIMS:
         raise ResourceError(f"unknown observation kind {kind!r} in {META}", source=str(path))
+    read = [{"observations": ep.observations, "actions": ep.actions, "goals": ep.infos["g"],
+             "rewards": ep.rewards, "d": ep.infos["d"], "subgoal": ep.infos["subgoal"],
+             "terminations": ep.terminations, "truncations": ep.truncations}
+            for ep in episodes]
+    # recomputed from what was read: a value changed in the HDF5 file does not load
+    if content_sha256(read) != meta.get("sha256") or (
+            "arrays_sha256" in meta and arrays_sha256(read) != meta["arrays_sha256"]):
+        raise ResourceError("the dataset's arrays do not match the content hash recorded when "
+                            "it was written: it was changed or damaged since; collect it again",
+                            source=str(path))
     states, goals, actions, rtg = [], [], [], []
     for ep in episodes:
         obs, act = np.asarray(ep.observations), np.asarray(ep.actions)
