@@ -4,16 +4,20 @@ errors, the reuse of shipped checkpoints, and the paper's numbers against the pa
 from __future__ import annotations
 
 import json
+import os
 import re
 from pathlib import Path
 
 import pytest
 
 from conftest import run_sgdt
-from sgdt.eval.reproduce import PAPER, STUDIES, _matches
+from sgdt.eval import paper
+from sgdt.eval.reproduce import STUDIES, _matches
 from sgdt.gcdt.train import TrainConfig
 
-PAPER_TEX = Path(__file__).resolve().parents[2] / "shared" / "seed" / "000_046f07bd685fa183.txt"
+# the paper's LaTeX, laid beside the clone (or where SGDT_PAPER_TEX says)
+PAPER_TEX = Path(os.environ.get("SGDT_PAPER_TEX", Path(__file__).resolve().parents[2] / "shared"
+                                / "seed" / "000_046f07bd685fa183.txt"))
 
 
 @pytest.mark.slow
@@ -187,18 +191,23 @@ def test_the_paper_numbers_are_the_papers():
     curves = re.findall(r"\\addplot\[color=(\w+).*?coordinates \{(.*?)\};", tex, re.S)
     points = {color: {x: float(y) for x, y in re.findall(r"\((\d+),([\d.]+)\)", body)}
               for color, body in curves}
-    ours = PAPER["cross_task"]
+    ours = paper.CROSS_TASK
     assert {k: float(v) for k, v in ours["sandwich_to_grocery"].items()} == points["blue"]
     assert {k: float(v) for k, v in ours["grocery_to_sandwich"].items()} == points["red"]
     changed = re.search(r"Changed Items &.*?\\end\{tabular\}", tex, re.S).group(0)
     rows = re.findall(r"(\d) item\}\s*&\s*([\d.]+)\\%\s*&\s*([\d.]+)\\%", changed)
     assert {k: (float(a), float(b)) for k, a, b in rows} == {
-        k: (PAPER["changed_items"]["5"][k], PAPER["changed_items"]["6"][k]) for k in "123"}
-    assert f"{PAPER['zero_shot']['success']:.2f}\\%" in tex
+        k: (paper.CHANGED_ITEMS["5"][k], paper.CHANGED_ITEMS["6"][k]) for k in "123"}
+    assert f"{paper.ZERO_SHOT['success']:.2f}\\%" in tex
     with_row = re.search(r"With Subgoals\s*&\s*([\d.]+)\\% & ([\d.]+)\\% & ([\d.]+)\\%", tex)
     without_row = re.search(r"Without Subgoals\s*&\s*([\d.]+)\\% & ([\d.]+)\\% & ([\d.]+)\\%", tex)
     for n, w, wo in zip("568", with_row.groups(), without_row.groups()):
-        assert (PAPER["table2"][n]["with"], PAPER["table2"][n]["without"]) == (float(w), float(wo))
+        assert (paper.TABLE2[n]["with"], paper.TABLE2[n]["without"]) == (float(w), float(wo))
+    lengths = re.search(r"trajectory lengths are \$(\d+)\$, \$(\d+)\$, and \$(\d+)\$", tex)
+    assert [paper.TABLE2[n]["length"] for n in "568"] == [int(x) for x in lengths.groups()]
+    planner = re.findall(r"\\makecell\{([\d.]+)\\%\\\\([\d.]+)\}", tex)
+    assert [(row["accuracy"], row["replans"]) for row in paper.TABLE1.values()] == \
+        [(float(a), float(r)) for a, r in planner]
 
 
 def test_readme_section_is_rewritten_from_the_report_and_nothing_else(tmp_path):
@@ -207,7 +216,7 @@ def test_readme_section_is_rewritten_from_the_report_and_nothing_else(tmp_path):
 
     cell = {"success_rate": 93.0, "success_ci95": [86.3, 96.6], "subgoal_rate": 99.5}
     report = {"profile": {**vars(PROFILES["paper"])},
-              "zero_shot": {"paper": PAPER["zero_shot"], "ours": {**cell, "items": 8}}}
+              "zero_shot": {"paper": paper.ZERO_SHOT, "ours": {**cell, "items": 8}}}
     readme = tmp_path / "README.md"
     readme.write_text(f"# Title\n\nbefore\n\n{README_BEGIN}\nstale 12.3 %\n{README_END}\n\nafter\n")
     update_readme(readme, report, "benchmarks/results/reproduce/cross-task.png")

@@ -21,31 +21,10 @@ from pathlib import Path
 from typing import Any, Callable, Optional
 
 from sgdt.errors import InputError
+from sgdt.eval import paper
 
 STUDIES = ("table1", "table2", "zero_shot", "changed_items", "cross_task")
 HELD_OUT = 10000  # first held-out seed: every training seed is below it
-
-# The paper's numbers (Tables 1 and 2, the changed-items table, the zero-shot paragraph and
-# the data points of the cross-task figure).
-PAPER = {
-    "table1": {"sandwich-5": {"accuracy": 100.0, "replans": 0.0},
-               "sandwich-6": {"accuracy": 100.0, "replans": 0.0},
-               "sandwich-8": {"accuracy": 100.0, "replans": 0.0},
-               "grocery": {"accuracy": 90.0, "replans": 0.67}},
-    "table2": {"5": {"with": 95.33, "without": 43.08, "length": 54},
-               "6": {"with": 92.77, "without": 28.33, "length": 66},
-               "8": {"with": 80.70, "without": 29.55, "length": 89}},
-    "zero_shot": {"trained_on": [5, 6], "evaluated_on": 8, "success": 72.35},
-    "changed_items": {"5": {"1": 88.0, "2": 74.0, "3": 52.0},
-                      "6": {"1": 88.33, "2": 65.0, "3": 61.67}},
-    "cross_task": {
-        "sandwich_to_grocery": {"1": 52.5, "5": 60.25, "10": 66.67, "20": 77.78, "30": 80.0,
-                                "40": 82.77, "50": 83.89, "60": 78.88, "70": 84.44,
-                                "80": 91.10, "90": 86.11, "100": 92.77},
-        "grocery_to_sandwich": {"1": 53.33, "5": 55.0, "10": 60.0, "20": 64.17, "30": 65.83,
-                                "40": 70.0, "50": 64.17, "60": 73.33, "70": 71.67,
-                                "80": 72.0, "90": 74.17, "100": 80.0}},
-}
 
 # the expert's perturbations of the shipped recipes (checkpoints/retrain*.sh)
 PERTURB = dict(noise=0.005, detour=0.15, hesitate=0.08, miss=0.3)
@@ -438,7 +417,7 @@ def table2(r: Runner) -> dict:
     unseen = {str(n): {k: r.do(r.evaluate(models[k]["path"], "sandwich", n, change=3,
                                           unseen=True, label=labels[k]))
                        for k in ("with", _column(other, True, DEFAULT_OBS))} for n in (5, 6)}
-    return {"paper": PAPER["table2"], "default_obs": DEFAULT_OBS, "ours": ours,
+    return {"paper": paper.TABLE2, "default_obs": DEFAULT_OBS, "ours": ours,
             "unseen_3": unseen, "observation": choose_observation(ours, unseen, DEFAULT_OBS)}
 
 
@@ -483,7 +462,7 @@ def zero_shot(r: Runner) -> dict:
                          lambda rows: [r.model("zero-shot-5-6", rows, p.steps,
                                                shipped="zero-shot-5-6")])
     ck = r.do(model)
-    return {"paper": PAPER["zero_shot"],
+    return {"paper": paper.ZERO_SHOT,
             "ours": {"trained_on": [5, 6], "evaluated_on": 8,
                      **r.do(r.evaluate(ck["path"], "sandwich", 8, label="zero-shot-5-6"))}}
 
@@ -504,7 +483,7 @@ def changed_items(r: Runner) -> dict:
                     continue
                 row[str(k)] = r.do(r.evaluate(default["path"], "sandwich", n, change=k,
                                               unseen=kind == "unseen", label="default"))
-    return {"paper": PAPER["changed_items"], "ours": ours}
+    return {"paper": paper.CHANGED_ITEMS, "ours": ours}
 
 
 def cross_task(r: Runner) -> dict:
@@ -558,7 +537,7 @@ def cross_task(r: Runner) -> dict:
                                        "replayed": replayed[0]["kept"] if replayed else 0}
     for direction in ours:  # the report's points in sample order
         ours[direction] = dict(sorted(ours[direction].items(), key=lambda kv: int(kv[0])))
-    return {"paper": PAPER["cross_task"], "ours": ours}
+    return {"paper": paper.CROSS_TASK, "ours": ours}
 
 
 def table1(r: Runner) -> dict:
@@ -576,7 +555,7 @@ def table1(r: Runner) -> dict:
                       len(r.profile.planner_tasks) * problems,
                       lambda d=decoding, a=adapter, n=problems: run(d, a, n))
             rows += r.do(job)["rows"]
-    return {"paper": PAPER["table1"], "ours": rows}
+    return {"paper": paper.TABLE1, "ours": rows}
 
 
 RUNNERS = {"table1": table1, "table2": table2, "zero_shot": zero_shot,
@@ -768,11 +747,11 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                   "", "| adapter | decoding | task | problems | ours: accuracy / replans | "
                   "paper |", "|---|---|---|---|---|---|"]
         for row in report["table1"]["ours"]:
-            paper = PAPER["table1"].get(row["task"], {})
+            theirs = paper.TABLE1.get(row["task"], {})
             lines.append(f"| {row['adapter']} | {row['decoding']} | {row['task']} | "
                          f"{row['problems']} | {_pct(row['accuracy'])} / "
-                         f"{row['avg_replans']:.2f} | {_pct(paper.get('accuracy'))} / "
-                         f"{paper.get('replans', '-')} |")
+                         f"{row['avg_replans']:.2f} | {_pct(theirs.get('accuracy'))} / "
+                         f"{theirs.get('replans', '-')} |")
         lines.append("")
     if "table2" in report:
         default = report["table2"]["default_obs"]
@@ -786,20 +765,20 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                   "| items | observation | with subgoals | without | paper, with / without | "
                   "steps with subgoals: ours / paper |", "|---|---|---|---|---|---|"]
         for n, row in report["table2"]["ours"].items():
-            paper = PAPER["table2"][n]
+            theirs = paper.TABLE2[n]
             for label, w, wo in ((f"{OBS_TEXT[default]} (default)", "with", "without"),
                                  (OBS_TEXT[other], _column(other, True, default),
                                   _column(other, False, default))):
                 lines.append(f"| {n} | {label} | {_cell(row[w])} | {_cell(row[wo])} | "
-                             f"{paper['with']:.2f} % / {paper['without']:.2f} % | "
-                             f"{row[w]['mean_steps']:.1f} / {paper['length']} |")
+                             f"{theirs['with']:.2f} % / {theirs['without']:.2f} % | "
+                             f"{row[w]['mean_steps']:.1f} / {theirs['length']} |")
         lines.append("")
         if "observation" in report["table2"]:
             lines += _observation_lines(report["table2"])
     if "zero_shot" in report:
         z = report["zero_shot"]["ours"]
         lines += ["## Zero-shot: trained on 5 and 6 items, evaluated on 8", "",
-                  f"Ours: {_cell(z)}; paper: {PAPER['zero_shot']['success']:.2f} %.", ""]
+                  f"Ours: {_cell(z)}; paper: {paper.ZERO_SHOT['success']:.2f} %.", ""]
     if "changed_items" in report:
         lines += ["## Changed items", "", "| items | changed | ours, known foods | "
                   "ours, unseen foods | paper |", "|---|---|---|---|---|"]
@@ -808,7 +787,7 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
             for k in ("1", "2", "3"):
                 lines.append(f"| {n} | {k} | {_cell(ours['known'][n][k])} | "
                              f"{_cell(ours['unseen'][n][k])} | "
-                             f"{PAPER['changed_items'][n][k]:.2f} % |")
+                             f"{paper.CHANGED_ITEMS[n][k]:.2f} % |")
         lines.append("")
     if "cross_task" in report:
         replay = p.get("replay", 0)
@@ -825,7 +804,7 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                   "| samples | sandwich → grocery: ours (runs) / paper's metric | paper | "
                   "grocery → sandwich-5: ours (runs) / paper's metric | paper |",
                   "|---|---|---|---|---|"]
-        ours, paper = report["cross_task"]["ours"], PAPER["cross_task"]
+        ours, theirs = report["cross_task"]["ours"], paper.CROSS_TASK
         counts = sorted({int(n) for d in ours.values() for n in d})
         for n in counts:
             cells = []
@@ -834,7 +813,7 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                 runs = ", ".join(f"{x:.0f}" for x in got["runs"]) if got else ""
                 metric = sum(got["paper_metric"]) / len(got["paper_metric"]) if got else None
                 cells += [f"{_pct(got['mean'])} ({runs}) / {_pct(metric)}" if got else "-",
-                          _pct(paper[d].get(str(n)))]
+                          _pct(theirs[d].get(str(n)))]
             lines.append(f"| {n} | " + " | ".join(cells) + " |")
         lines.append("")
     if "seconds" in report:

@@ -10,11 +10,10 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 
+from sgdt.eval import paper
+
 TASKS = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery", "sandwich-changed",
          "grocery-guided")
-# Table 1 of the paper (LLaMA-3.1 8B, A100): accuracy %, average replans.
-PAPER_TABLE1 = {"sandwich-5": (100.0, 0.0), "sandwich-6": (100.0, 0.0),
-                "sandwich-8": (100.0, 0.0), "grocery": (90.0, 0.67)}
 
 
 def problem_for(task_name: str, seed: int):
@@ -122,7 +121,7 @@ def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list
             "problems_per_task": problems, "seed": seed, "max_replans": max_replans,
             "machine": f"{platform.machine()}, {os.cpu_count() or 1} cores, CPU only",
             "created": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows, "runs": runs,
-            "paper": {k: {"accuracy": v[0], "replans": v[1]} for k, v in PAPER_TABLE1.items()}}
+            "paper": {task: dict(row) for task, row in paper.TABLE1.items()}}
 
 
 def _row(task_name: str, decoding: str, adapter: str, results: list, followed: list) -> dict:
@@ -166,9 +165,9 @@ def to_markdown(report: dict) -> str:
            "`sandwich-changed`: 5 or 6 items with 1 to 3 changed; `grocery-guided`: grocery with "
            "a slot named by operator guidance.", "",
            "| | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
-    paper = report["paper"]
+    theirs = report["paper"]
     out.append("| paper (LLaMA-3.1 8B, A100) | " + " | ".join(
-        f"{paper[t]['accuracy']:.0f}% / {paper[t]['replans']:.2f}" if t in paper else "-"
+        f"{theirs[t]['accuracy']:.0f}% / {theirs[t]['replans']:.2f}" if t in theirs else "-"
         for t in tasks) + " |")
     for ad, d in configs:
         who = "base model" if ad == "none" else f"adapter {ad}"

@@ -7,10 +7,7 @@ import math
 import statistics
 from pathlib import Path
 
-# Table 2 and the text of the paper: success with and without subgoals, mean trajectory length.
-PAPER = {5: {"with": 95.33, "without": 43.08, "length": 54},
-         6: {"with": 92.77, "without": 28.33, "length": 66},
-         8: {"with": 80.70, "without": 29.55, "length": 89}}
+from sgdt.eval import paper
 
 
 def mean_ci(values: list[float]) -> tuple[float, float]:
@@ -108,7 +105,8 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
                             r["inference_ms_per_step"] for r in runs)})
     return {"task": task, "items": items, "episodes": episodes, "seeds": [seed, seed + episodes - 1],
             "rtg": rtg, "change": change, "unseen": unseen, "columns": columns,
-            "paper": PAPER.get(items) if task == "sandwich" and not change else None}
+            "paper": paper.TABLE2.get(str(items)) if task == "sandwich" and not change
+            else None}
 
 
 def _episode_row(seed: int, run: dict) -> dict:
@@ -136,11 +134,12 @@ def to_markdown(report: dict) -> str:
     if report.get("rtg", "paper") != "paper":
         what = {"constant": "held at α·L (the rules never lower it)", "zero": "zeroed"}
         lines[2:2] = [f"Ablation: the return-to-go token is {what[report['rtg']]}.", ""]
-    paper = report.get("paper")
-    if paper:
-        lines.append(f"| paper, with subgoals | yes | {paper['with']:.2f} % | - | - | - | "
-                     f"{paper['length']} |")
-        lines.append(f"| paper, without subgoals | no | {paper['without']:.2f} % | - | - | - | - |")
+    theirs = report.get("paper")
+    if theirs:
+        lines.append(f"| paper, with subgoals | yes | {theirs['with']:.2f} % | - | - | - | "
+                     f"{theirs['length']} |")
+        lines.append(f"| paper, without subgoals | no | {theirs['without']:.2f} % | - | - | - | "
+                     "- |")
     for c in report["columns"]:
         lo, hi = c["success_ci95"]
         lines.append(f"| `{c['checkpoint']}` | {'yes' if c['use_goals'] else 'no'} | "
