@@ -1,0 +1,76 @@
+"""A whole reproduction run: the studies in turn, then the report; and the first estimate of
+its time, before any job has run."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Optional
+
+from sgdt.errors import InputError
+from sgdt.eval.reproduce.profiles import PROFILES, finetune_steps
+from sgdt.eval.reproduce.report import write
+from sgdt.eval.reproduce.runner import COST, Runner
+from sgdt.eval.reproduce.studies import RUNNERS, STUDIES
+
+
+def reproduce(out: Path, profile: str = "smoke", only: Optional[list[str]] = None,
+              backend=None, progress=None) -> dict:
+    """Run the studies (all, or ``only``) and write DIR/report.json, report.md and
+    cross-task.png; returns the report."""
+    if profile not in PROFILES:
+        raise InputError(f"unknown profile {profile!r}; choose {' or '.join(PROFILES)}")
+    studies = list(only or STUDIES)
+    unknown = [s for s in studies if s not in RUNNERS]
+    if unknown:
+        raise InputError(f"unknown stud{'ies' if len(unknown) > 1 else 'y'} "
+                         f"{', '.join(unknown)}; known: {', '.join(STUDIES)}")
+    out = Path(out).resolve()  # results name absolute paths: a resume may start elsewhere
+    runner = Runner(out, PROFILES[profile], backend, progress)
+    t0 = time.perf_counter()
+    report: dict = {"profile": asdict(PROFILES[profile])}
+    previous = out / "report.json"
+    before = 0.0
+    if previous.is_file():  # studies run before (another --only) stay in the report
+        old = json.loads(previous.read_text())
+        if old.get("profile", {}).get("name") == profile:
+            before = float(old.get("seconds", 0.0))
+            # a Table 2 without `default_obs` has another layout of columns: it runs again
+            report.update({k: v for k, v in old.items() if k in STUDIES
+                           and (k != "table2" or "default_obs" in v)})
+    for study in studies:
+        report[study] = RUNNERS[study](runner)
+    # the runs that wrote this report, added up (a resumed or --readme run adds its own)
+    report["seconds"] = round(before + time.perf_counter() - t0, 1)
+    write(out, report)
+    return report
+
+
+def plan_jobs(profile: str, only: Optional[list[str]] = None) -> float:
+    """A first estimate (s) of the whole run, before any job has run."""
+    p = PROFILES[profile]
+    studies = set(only or STUDIES)
+    train, collect, evals, planner = 0.0, 0.0, 0.0, 0.0
+    if studies & {"table2", "zero_shot", "changed_items", "cross_task"}:
+        collect += 3 * p.collect
+        train += p.steps
+    if "table2" in studies:
+        collect += 3 * p.collect
+        train += 3 * p.steps
+        evals += 16 * p.episodes
+    if "zero_shot" in studies:
+        train += p.steps
+        evals += p.episodes
+    if "changed_items" in studies:
+        evals += 11 * p.episodes
+    if "cross_task" in studies:
+        collect += 3 * p.collect + 2 * (1 + p.replay) * sum(p.samples)
+        train += p.steps + 2 * len(p.finetune_seeds) * sum(finetune_steps(p, n)
+                                                            for n in p.samples)
+        evals += 2 * (1 + len(p.samples) * len(p.finetune_seeds)) * p.episodes
+    if "table1" in studies:
+        planner += len(p.planner_tasks) * sum(p.table1.values()) * len(p.adapters)
+    return (collect * COST["collect"] + train * COST["train"] + evals * COST["evaluate"]
+            + planner * COST["planner"])

@@ -1,0 +1,201 @@
+"""The paper's five studies, each a function of a :class:`Runner` that runs its jobs and
+returns its part of the report: ``{"paper": the paper's numbers, "ours": ours}``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable, Optional
+
+from sgdt.errors import InputError
+from sgdt.eval import paper
+from sgdt.eval.reproduce.profiles import HELD_OUT, finetune_steps
+from sgdt.eval.reproduce.runner import Job, Runner
+from sgdt.eval.table1 import evaluate_planner
+
+
+def table1(r: Runner) -> dict:
+    """The planner on held-out problems: each adapter with each decoding."""
+    def run(decoding: str, adapter: str, problems: int) -> dict:
+        report = evaluate_planner(list(r.profile.planner_tasks), problems, HELD_OUT,
+                                  [decoding], adapter=adapter, backend=r.backend)
+        return {"models": report["models"], "rows": report["rows"]}
+
+    rows = []
+    for adapter in r.profile.adapters:
+        for decoding, problems in r.profile.table1.items():
+            job = Job(f"planner-{adapter}-{decoding}-n{problems}", "planner",
+                      len(r.profile.planner_tasks) * problems,
+                      lambda d=decoding, a=adapter, n=problems: run(d, a, n))
+            rows += r.do(job)["rows"]
+    return {"paper": paper.TABLE1, "ours": rows}
+
+
+def _sandwich_data(r: Runner, obs: Optional[str] = None) -> list[Job]:
+    """The default checkpoint's recipe's data jobs: 5, 6 and 8 items."""
+    return [r.data("sandwich", n, r.profile.collect, seed, obs=obs)
+            for n, seed in ((5, 0), (6, 1000), (8, 2000))]
+
+
+def _default(r: Runner) -> dict:
+    """The default checkpoint (the shipped one when it matches the recipe)."""
+    _, [model] = r.given(_sandwich_data(r), lambda rows: [
+        r.model("default", rows, r.profile.steps, shipped="default")])
+    return r.do(model)
+
+
+def table2(r: Runner) -> dict:
+    """Both observations, each trained on the same episodes with and without goal tokens:
+    the default one ("with", "without") and the other ("<other>_obs_with", ...)."""
+    from sgdt.sim.encoder import DEFAULT_OBS
+
+    other = other_obs(DEFAULT_OBS)
+    p = r.profile
+    models = {"with": _default(r)}
+    for obs in (DEFAULT_OBS, other):
+        for goals in (True, False):
+            if obs != DEFAULT_OBS or not goals:  # that one is the default checkpoint
+                name = f"{obs}-obs-{'with' if goals else 'without'}-subgoals"
+                _, [model] = r.given(_sandwich_data(r, obs), lambda rows: [
+                    r.model(name, rows, p.steps, use_goals=goals)])
+                models[column(obs, goals, DEFAULT_OBS)] = r.do(model)
+    labels = {k: "default" if k == "with" else Path(ck["path"]).name for k, ck in models.items()}
+    ours = {str(n): {k: r.do(r.evaluate(ck["path"], "sandwich", n, label=labels[k]))
+                     for k, ck in models.items()} for n in (5, 6, 8)}
+    # objects the model has never seen (three of the recipe's foods swapped for unseen ones):
+    # the case where the two observations could part, for choosing the default
+    unseen = {str(n): {k: r.do(r.evaluate(models[k]["path"], "sandwich", n, change=3,
+                                          unseen=True, label=labels[k]))
+                       for k in ("with", column(other, True, DEFAULT_OBS))} for n in (5, 6)}
+    return {"paper": paper.TABLE2, "default_obs": DEFAULT_OBS, "ours": ours,
+            "unseen_3": unseen, "observation": choose_observation(ours, unseen, DEFAULT_OBS)}
+
+
+def column(obs: str, goals: bool, default: str) -> str:
+    """Table 2's key of ``obs`` with or without goal tokens: "with" / "without" for the
+    default observation, "<obs>_obs_with" / "<obs>_obs_without" for the other."""
+    key = "with" if goals else "without"
+    return key if obs == default else f"{obs}_obs_{key}"
+
+
+def other_obs(obs: str) -> str:
+    """The observation that is not ``obs``."""
+    from sgdt.sim.encoder import OBS_DIMS
+
+    [other] = [o for o in OBS_DIMS if o != obs]
+    return other
+
+
+def choose_observation(table: dict, unseen: dict, default: str) -> dict:
+    """Which observation the rule picks from Table 2's cells and the unseen foods' (goal tokens
+    on; ``default`` is the one in the "with" columns): the paper's state if its physical
+    success is as high as the subgoal observation's in every cell and it takes no more steps
+    on average over them; the subgoal observation otherwise."""
+    key = {obs: column(obs, True, default) for obs in ("paper", "subgoal")}
+    state, subgoal = key["paper"], key["subgoal"]
+    cells = [(f"{n} items", row) for n, row in table.items()] + \
+        [(f"{n} items, 3 unseen foods", row) for n, row in unseen.items()]
+    short = [f"{name}: {row[state]['success_rate']:.0f} % against "
+             f"{row[subgoal]['success_rate']:.0f} %" for name, row in cells
+             if row[state]["success_rate"] < row[subgoal]["success_rate"]]
+    steps = {obs: sum(row[key[obs]]["mean_steps"] for _, row in cells) / len(cells)
+             for obs in ("paper", "subgoal")}
+    pick = "paper" if not short and steps["paper"] <= steps["subgoal"] else "subgoal"
+    return {"pick": pick, "default": default, "agrees": pick == default,
+            "paper_state_short": short, "mean_steps": steps}
+
+
+def zero_shot(r: Runner) -> dict:
+    """The default's recipe on 5 and 6 items only, evaluated on 8."""
+    p = r.profile
+    _, [model] = r.given([r.data("sandwich", n, p.collect, seed)
+                          for n, seed in ((5, 0), (6, 1000))],
+                         lambda rows: [r.model("zero-shot-5-6", rows, p.steps,
+                                               shipped="zero-shot-5-6")])
+    ck = r.do(model)
+    return {"paper": paper.ZERO_SHOT,
+            "ours": {"trained_on": [5, 6], "evaluated_on": 8,
+                     **r.do(r.evaluate(ck["path"], "sandwich", 8, label="zero-shot-5-6"))}}
+
+
+def changed_items(r: Runner) -> dict:
+    """The default checkpoint on 5- and 6-item recipes with 1 to 3 items swapped for other
+    known foods or for foods no training episode contains."""
+    from sgdt.symbolic.problems import generate
+
+    default = _default(r)
+    ours: dict = {"known": {}, "unseen": {}}
+    for kind in ("known", "unseen"):
+        for n in (5, 6):
+            row = ours[kind].setdefault(str(n), {})
+            for k in (1, 2, 3):
+                try:
+                    generate("sandwich", items=n, change=k, seed=HELD_OUT, unseen=kind == "unseen")
+                except InputError as exc:  # a 6-item recipe has only two known foods outside
+                    row[str(k)] = {"impossible": str(exc)}
+                    continue
+                row[str(k)] = r.do(r.evaluate(default["path"], "sandwich", n, change=k,
+                                              unseen=kind == "unseen", label="default"))
+    return {"paper": paper.CHANGED_ITEMS, "ours": ours}
+
+
+def cross_task(r: Runner) -> dict:
+    """The few-shot curves: the default (sandwich) fine-tuned on grocery episodes and a
+    grocery-only model fine-tuned on 5-item sandwich episodes, at each sample count of the
+    profile and with each fine-tuning seed; the base models zero-shot as the 0-sample point."""
+    p = r.profile
+    default = _default(r)
+    _, [model] = r.given([r.data("grocery", 6, 3 * p.collect, 4000)],
+                         lambda rows: [r.model("grocery-pretrained", rows, p.steps,
+                                               shipped="grocery-pretrained")])
+    pre = r.do(model)
+    directions = (("sandwich_to_grocery", default, "grocery", 6, 3000, ("sandwich", 5, 0)),
+                  ("grocery_to_sandwich", pre, "sandwich", 5, 5000, ("grocery", 6, 4000)))
+    ours: dict = {direction[0]: {} for direction in directions}
+    data, specs = {}, []
+    # the goal's point (20 samples) trains first in both directions, so that a run cut short
+    # has answered it; then the others, smallest first (all data is collected before: minutes)
+    order = sorted(p.samples, key=lambda n: (n != 20, n))
+    for n in order:
+        for direction, base, task, items, seed0, source in directions:
+            # replayed episodes: the first of each pre-training set (the same seeds, so the
+            # same episodes the base model was trained on)
+            collect = [r.data(task, items, n, seed0)] + \
+                ([r.data(source[0], source[1], p.replay * n, source[2])] if p.replay else [])
+
+            def point(rows: list[dict]) -> list[dict]:
+                return [{"model": {"name": f"{direction}-n{n}-seed{s}", "data": rows,
+                                   "steps": finetune_steps(p, n), "init": base["path"],
+                                   "lr": 3e-4, "seed": s},
+                         "score": {"task": task, "items": items,
+                                   "label": f"{direction}-n{n}-seed{s}"}}
+                        for s in p.finetune_seeds]
+
+            # the data's hashes name the point's jobs; its episodes are needed only to train
+            rows, _ = r.given(collect, lambda rows: [r.trained_and_scored_jobs(spec)[1]
+                                                     for spec in point(rows)])
+            data[direction, n] = rows
+            specs += point(rows)
+    for direction, base, task, items, _, _ in directions:
+        zero = r.do(r.evaluate(base["path"], task, items, label=f"{direction}-base"))
+        ours[direction]["0"] = {"runs": [zero["success_rate"]], "mean": zero["success_rate"],
+                                "paper_metric": [zero["subgoal_rate"]]}
+    results = iter(r.trained_and_scored(specs))
+    for n in order:
+        for direction, *_ in directions:
+            scores = [next(results) for _ in p.finetune_seeds]
+            runs = [s["success_rate"] for s in scores]
+            few, *replayed = data[direction, n]  # (episodes kept: a stalled one is dropped)
+            ours[direction][str(n)] = {"runs": runs, "mean": sum(runs) / len(runs),
+                                       "spread": [min(runs), max(runs)],
+                                       "paper_metric": [s["subgoal_rate"] for s in scores],
+                                       "kept": few["kept"],
+                                       "replayed": replayed[0]["kept"] if replayed else 0}
+    for direction in ours:  # the report's points in sample order
+        ours[direction] = dict(sorted(ours[direction].items(), key=lambda kv: int(kv[0])))
+    return {"paper": paper.CROSS_TASK, "ours": ours}
+
+
+STUDIES = ("table1", "table2", "zero_shot", "changed_items", "cross_task")
+RUNNERS: dict[str, Callable[[Runner], dict]] = {
+    "table1": table1, "table2": table2, "zero_shot": zero_shot,
+    "changed_items": changed_items, "cross_task": cross_task}
