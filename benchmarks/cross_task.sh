@@ -9,7 +9,7 @@ OUT="${1:-benchmarks/results/gcdt/cross-task}"
 export SGDT_RETRAIN_DATA=runs/cross-task-data
 columns=(--checkpoint checkpoints/default)
 for E in 10 30 100; do
-  bash checkpoints/retrain-grocery.sh "runs/cross-task/grocery-$E" "$E" 1500  # the curve's recipe
+  bash scripts/retrain/retrain-grocery.sh "runs/cross-task/grocery-$E" "$E" 1500  # the curve's recipe
   columns+=(--checkpoint "runs/cross-task/grocery-$E")
 done
 OMP_NUM_THREADS=1 .venv/bin/sgdt evaluate grocery "${columns[@]}" --episodes 100 --seed 10000 --out "$OUT"

@@ -15,6 +15,7 @@ from sgdt.eval import paper
 from sgdt.eval.reproduce import STUDIES, _matches
 from sgdt.gcdt.train import TrainConfig
 
+ROOT = Path(__file__).resolve().parents[1]
 # the paper's LaTeX, laid beside the clone (or where SGDT_PAPER_TEX says)
 PAPER_TEX = Path(os.environ.get("SGDT_PAPER_TEX", Path(__file__).resolve().parents[2] / "shared"
                                 / "seed" / "000_046f07bd685fa183.txt"))
@@ -208,6 +209,37 @@ def test_the_paper_numbers_are_the_papers():
     planner = re.findall(r"\\makecell\{([\d.]+)\\%\\\\([\d.]+)\}", tex)
     assert [(row["accuracy"], row["replans"]) for row in paper.TABLE1.values()] == \
         [(float(a), float(r)) for a, r in planner]
+
+
+def test_the_retrain_scripts_collect_with_the_one_perturbation_recipe(tmp_path):
+    """The shipped checkpoints' recipes take the expert's perturbations from the constant
+    reproduce's data jobs use (their data hashes must agree), and live outside checkpoints/,
+    which ships in the wheel. Run with an echoing CLI: what each script would run."""
+    import subprocess
+    import sys
+
+    from sgdt.eval.reproduce import PERTURB, perturb_flags
+
+    assert not list((ROOT / "checkpoints").glob("*.sh"))
+    # the shipped checkpoints' data hashes were recorded with these perturbations
+    assert PERTURB == {"noise": 0.005, "detour": 0.15, "hesitate": 0.08, "miss": 0.3}
+    env = {**os.environ, "SGDT": "echo sgdt", "PYTHON": sys.executable,
+           "SGDT_RETRAIN_DATA": str(tmp_path / "data")}
+    for name, datasets in (("retrain", 3), ("retrain-grocery", 1),
+                           ("retrain-grocery-pretrained", 1), ("retrain-zero-shot", 2)):
+        out = tmp_path / name
+        run = subprocess.run(["bash", str(ROOT / "scripts" / "retrain" / f"{name}.sh"), str(out)],
+                             env=env, capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stderr
+        lines = run.stdout.splitlines()
+        collect = [line for line in lines if line.startswith("sgdt collect ")]
+        assert len(collect) == datasets, lines
+        assert all(f" {perturb_flags()} --obs paper --out " in line for line in collect), lines
+        assert lines[-1].startswith("sgdt train ") and f" --out {out} " in lines[-1], lines
+    for readme in (ROOT / "checkpoints").glob("*/README.md"):  # their recipes, as documented
+        text = readme.read_text()
+        assert "checkpoints/retrain" not in text, readme
+        assert "$PERTURB" not in text or f"`{perturb_flags()}`" in text, readme
 
 
 def test_readme_section_is_rewritten_from_the_report_and_nothing_else(tmp_path):

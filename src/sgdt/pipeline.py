@@ -54,7 +54,7 @@ def default_checkpoint(task: str = "sandwich") -> Path:
     path = data_dir("checkpoints") / name
     if not (path / "model.safetensors").is_file():
         raise ResourceError(f"no shipped checkpoint at checkpoints/{name}; train one with "
-                            f"checkpoints/{script} or pass --checkpoint", source=str(path))
+                            f"scripts/retrain/{script} or pass --checkpoint", source=str(path))
     return path
 
 

@@ -10,10 +10,12 @@
 #   choice in 20 % of held-out problems), the rest 5- and 6-item sandwiches; 100 steps.
 # Each stage resumes: rerun the script after an interruption (it passes --resume when a
 # checkpoint is there).
+# Usage: bash scripts/retrain/retrain-planner.sh   (SGDT names the CLI; default: the
+# repository's .venv)
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 OUT=${OUT:-runs/planner-lora}
-SGDT=.venv/bin/sgdt
+SGDT="${SGDT:-.venv/bin/sgdt}"
 resume() { [ -f "$1/checkpoint/progress.json" ] && echo --resume || true; }
 if [ ! -f "$OUT/adapter.gguf" ]; then
   $SGDT distill-planner --out "$OUT" --tasks sandwich-5,sandwich-6,grocery \

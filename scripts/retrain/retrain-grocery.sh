@@ -2,18 +2,22 @@
 # Retrains checkpoints/grocery: checkpoints/default (sandwich) fine-tuned with --init on 300
 # perturbed expert episodes of grocery packing (the paper's cross-task adaptation; its few-shot
 # curve, at 1-100 episodes, is `sgdt reproduce`'s cross_task study).
-# Usage: bash checkpoints/retrain-grocery.sh [OUT] [EPISODES] [STEPS]
+# Usage: bash scripts/retrain/retrain-grocery.sh [OUT] [EPISODES] [STEPS]
 #        (default: checkpoints/grocery 300 3000)
-# Training seeds 3000+ (< 10000; evaluation uses >= 10000).
+# Training seeds 3000+ (< 10000; evaluation uses >= 10000); the expert's perturbations are
+# every recipe's (sgdt.eval.reproduce.PERTURB).
+# SGDT and PYTHON name the CLI and the interpreter (default: the repository's .venv).
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 OUT="${1:-checkpoints/grocery}"
 EPISODES="${2:-300}"
 STEPS="${3:-3000}"
 DATA="${SGDT_RETRAIN_DATA:-runs/retrain-grocery-data}/grocery-$EPISODES"
-SGDT=.venv/bin/sgdt
+SGDT="${SGDT:-.venv/bin/sgdt}"
+PYTHON="${PYTHON:-.venv/bin/python}"
+PERTURB=$("$PYTHON" -c "from sgdt.eval.reproduce import perturb_flags; print(perturb_flags())")
 rm -rf "$DATA"
-$SGDT collect grocery --episodes "$EPISODES" --seed 3000 --noise 0.005 --detour 0.15 --hesitate 0.08 --miss 0.3 --obs paper --out "$DATA"
+$SGDT collect grocery --episodes "$EPISODES" --seed 3000 $PERTURB --obs paper --out "$DATA"
 $SGDT train "$DATA" --init checkpoints/default --out "$OUT" --steps "$STEPS" --lr 3e-4 --seed 0
 # the optimizer state only serves --resume; the shipped checkpoint does not carry it
 rm -f "$OUT/optimizer.safetensors"
