@@ -6,7 +6,7 @@
 #   adapter, state decoding; base model, free and state decoding: 2 per family
 #   adapter, grammar decoding: 1 per family (slow with the 262k-word vocabulary)
 #   base model, grammar decoding: left out (each draft writes well-formed actions up to its
-#   length cap at under 2 tokens/s: minutes per problem; the 2026-12-12 report measured 80-1,700 s)
+#   length cap at under 2 tokens/s: minutes per problem: 80-1,700 s measured)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-benchmarks/results/planner}

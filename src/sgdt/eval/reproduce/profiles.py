@@ -21,7 +21,11 @@ def perturb_flags() -> str:
 
 @dataclass(frozen=True)
 class Profile:
+    """A run's sizes: the episodes, steps and samples of every study (``report.json`` records
+    them)."""
+
     name: str
+    """The profile's name in ``PROFILES`` (``--profile``)."""
     episodes: int
     """Held-out episodes per evaluation cell."""
     collect: int
