@@ -3,6 +3,7 @@ one model and each decoding mode, written as JSON and Markdown."""
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import statistics
@@ -10,7 +11,14 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 
+from sgdt.data import domain_path
+from sgdt.errors import InputError
 from sgdt.eval import paper
+from sgdt.io import write_report_files
+from sgdt.parallel import Backend, Folder, run_jobs
+from sgdt.planner.backend import load_llm, resolve_model, unload_all
+from sgdt.planner.loop import PlannerConfig, plan_with_llm
+from sgdt.symbolic.pddl import parse_task
 
 TASKS = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery", "sandwich-changed",
          "grocery-guided")
@@ -19,7 +27,6 @@ TASKS = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery", "sandwich-changed"
 def problem_for(task_name: str, seed: int):
     """The TaskSpec of a task family for a seed: ``sandwich-N``, ``grocery``,
     ``sandwich-changed`` (5 or 6 items with 1 to 3 changed, by seed) or ``grocery-guided``."""
-    from sgdt.errors import InputError
     from sgdt.symbolic.problems import generate
 
     if task_name in ("grocery", "grocery-guided"):
@@ -55,12 +62,6 @@ def adapter_label(adapter: Optional[str]) -> str:
 def plan_problem(shared: tuple, job: tuple):
     """Plan one held-out problem (a job of :func:`sgdt.parallel.run_jobs`): the PlanResult and
     the report's record of it. The LLM is loaded once per worker process."""
-    from sgdt.data import domain_path
-    from sgdt.parallel import Folder
-    from sgdt.planner.backend import load_llm
-    from sgdt.planner.loop import PlannerConfig, plan_with_llm
-    from sgdt.symbolic.pddl import parse_task
-
     model, max_replans, n_threads = shared
     adapter, label, decoding, task_name, seed = job
     if isinstance(adapter, Folder):
@@ -85,11 +86,6 @@ def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list
     """Plan ``problems`` problems per task with each decoding mode and each adapter of the
     comma-separated ``adapter`` ("none" for the base model, "default" for the shipped LoRA);
     each problem is a job of ``backend`` (default: this process)."""
-    from pathlib import Path
-
-    from sgdt.parallel import Backend, Folder, run_jobs
-    from sgdt.planner.backend import load_llm, resolve_model
-
     backend = backend or Backend()
     adapters = [a.strip() for a in (adapter or "default").split(",") if a.strip()]
     names, jobs = {}, []
@@ -103,8 +99,6 @@ def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list
         jobs += [(ship, label, d, t, seed + k) for d in decodings for t in tasks
                  for k in range(problems)]
     if backend.parallel:
-        from sgdt.planner.backend import unload_all
-
         unload_all()  # the workers load their own; free this process's copy
     done = iter(jobs)
     step = (lambda: progress("{} {} {} seed {}".format(*next(done)[1:]))) if progress else None
@@ -211,10 +205,6 @@ def merge_reports(old: dict, new: dict) -> dict:
 
 
 def write_report(report: dict, out_dir: Path, append: bool = False) -> tuple[Path, Path]:
-    import json
-
-    from sgdt.io import write_report_files
-
     if append:
         try:
             old = json.loads((Path(out_dir) / "planner-report.json").read_text())

@@ -8,6 +8,8 @@ import statistics
 from pathlib import Path
 
 from sgdt.eval import paper
+from sgdt.io import write_report_files
+from sgdt.parallel import Backend, Folder, run_jobs
 
 
 def mean_ci(values: list[float]) -> tuple[float, float]:
@@ -72,7 +74,6 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
     if change:  # refuse an impossible change before any worker starts
         generate(task, items=items, change=change, seed=seed, unseen=unseen)
     from sgdt.gcdt.train import load_model
-    from sgdt.parallel import Backend, Folder, run_jobs
     from sgdt.sim.env import collision_summary
 
     backend = backend or Backend(workers=workers)
@@ -103,8 +104,9 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
                         "mean_steps": length, "mean_steps_ci95": length_ci,
                         "inference_ms_per_step": statistics.fmean(
                             r["inference_ms_per_step"] for r in runs)})
-    return {"task": task, "items": items, "episodes": episodes, "seeds": [seed, seed + episodes - 1],
-            "rtg": rtg, "change": change, "unseen": unseen, "columns": columns,
+    return {"task": task, "items": items, "episodes": episodes,
+            "seeds": [seed, seed + episodes - 1], "rtg": rtg, "change": change,
+            "unseen": unseen, "columns": columns,
             "paper": paper.TABLE2.get(str(items)) if task == "sandwich" and not change
             else None}
 
@@ -152,8 +154,6 @@ def to_markdown(report: dict) -> str:
 
 
 def write(report: dict, out: Path) -> tuple[Path, Path]:
-    from sgdt.io import write_report_files
-
     mode = report.get("rtg", "paper")
     name = f"gcdt-{report['task']}-{report['items']}" + ("" if mode == "paper" else f"-rtg-{mode}")
     if report.get("change"):
