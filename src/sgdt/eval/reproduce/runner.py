@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any, Callable, Optional
 
 from sgdt.data import data_dir
-from sgdt.eval.reproduce.profiles import HELD_OUT, PERTURB, Profile
 from sgdt.eval import table2
+from sgdt.eval.reproduce.profiles import HELD_OUT, PERTURB, Profile
 from sgdt.io import atomic_write_text
 from sgdt.parallel import run_jobs
 from sgdt.planner.backend import _sha256
