@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-MODES = ("paper", "constant", "zero")
+MODES = ("rules", "constant", "zero")
 
 
 def main() -> None:
@@ -42,7 +42,7 @@ def main() -> None:
             print(f"{items} items, rtg {mode}: {cols[mode]['success_rate']:.0f} % physical "
                   f"success, {cols[mode]['mean_steps']:.1f} steps "
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)
-        base = cols["paper"]["episodes"]
+        base = cols["rules"]["episodes"]
         for mode in MODES:
             eps = cols[mode]["episodes"]
             diff, ddiff = mean_ci([e["steps"] - b["steps"] for e, b in zip(eps, base)])
@@ -64,7 +64,8 @@ def main() -> None:
     lines = ["# Return-to-go ablation", "",
              f"`{Path(args.checkpoint).name}` on {args.episodes} held-out sandwich episodes per "
              f"size (seeds {args.seed}..{args.seed + args.episodes - 1}, the same in every row). "
-             "rtg: paper = α·L lowered by the inference-stage rules; constant = α·L throughout; "
+             "rtg: rules = α·L lowered by the paper's inference-stage rules; constant = α·L "
+             "throughout; "
              "zero = 0 throughout. Steps vs paper: the mean per-episode difference in trajectory "
              "length against the paper's rules, 95 % interval. Written by "
              "`benchmarks/rtg_ablation.py` in " f"{report['seconds']:.0f} s.", "",

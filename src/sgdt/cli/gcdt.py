@@ -18,9 +18,10 @@ TRAIN = Config("sgdt.gcdt.train", "TrainConfig")
 
 
 class Rtg(str, Enum):
-    paper = "paper"
+    rules = "rules"
     constant = "constant"
     zero = "zero"
+    paper = "paper"  # the old name of rules, still accepted
 
 
 def train(
@@ -69,9 +70,9 @@ def evaluate(
                                 "the backend or the number of workers."),
     backend: str = backend_option(),
     address: Optional[str] = address_option(),
-    rtg: Rtg = typer.Option(Rtg.paper, help="What the return-to-go token carries: paper (lowered "
-                            "by the inference-stage rules), constant (never lowered) or zero (an "
-                            "ablation)."),
+    rtg: Rtg = typer.Option(Rtg.rules, help="What the return-to-go token carries: rules (lowered "
+                            "by the paper's inference-stage rules; 'paper' is its old name), "
+                            "constant (never lowered) or zero (an ablation)."),
     change: int = typer.Option(0, help="Swap this many recipe items for foods outside the "
                                "recipe (as `sgdt problem --change`; sandwiches only)."),
     unseen: bool = typer.Option(False, help="With --change: swap in foods no training episode "

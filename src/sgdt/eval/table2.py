@@ -8,6 +8,7 @@ import statistics
 from pathlib import Path
 
 from sgdt.eval import paper
+from sgdt.gcdt.rollout import rtg_mode_of
 from sgdt.io import write_report_files
 from sgdt.parallel import Backend, Folder, run_jobs
 
@@ -60,7 +61,7 @@ def close_worker() -> None:
 
 
 def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed: int,
-             progress=None, workers: int = 1, backend=None, rtg: str = "paper",
+             progress=None, workers: int = 1, backend=None, rtg: str = "rules",
              change: int = 0, unseen: bool = False, h: int = 20) -> dict:
     """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1), each a job of
     ``backend`` (default: ``workers`` local processes); one torch thread per episode on every
@@ -69,6 +70,7 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
     items swapped for foods outside it, as ``sgdt problem --change`` does (with ``unseen``, for
     foods no training episode contains); ``h``: control steps per subgoal before an episode
     is cut short."""
+    rtg = rtg_mode_of(rtg)
     from sgdt.symbolic.problems import generate
 
     if change:  # refuse an impossible change before any worker starts
@@ -133,9 +135,10 @@ def to_markdown(report: dict) -> str:
              "| checkpoint | subgoals | success rate (paper's metric) | physical success | "
              "placement alone | episodes with collisions | mean steps |",
              "|---|---|---|---|---|---|---|"]
-    if report.get("rtg", "paper") != "paper":
+    mode = rtg_mode_of(report.get("rtg", "rules"))
+    if mode != "rules":
         what = {"constant": "held at α·L (the rules never lower it)", "zero": "zeroed"}
-        lines[2:2] = [f"Ablation: the return-to-go token is {what[report['rtg']]}.", ""]
+        lines[2:2] = [f"Ablation: the return-to-go token is {what[mode]}.", ""]
     theirs = report.get("paper")
     if theirs:
         lines.append(f"| paper, with subgoals | yes | {theirs['with']:.2f} % | - | - | - | "
@@ -154,8 +157,8 @@ def to_markdown(report: dict) -> str:
 
 
 def write(report: dict, out: Path) -> tuple[Path, Path]:
-    mode = report.get("rtg", "paper")
-    name = f"gcdt-{report['task']}-{report['items']}" + ("" if mode == "paper" else f"-rtg-{mode}")
+    mode = rtg_mode_of(report.get("rtg", "rules"))
+    name = f"gcdt-{report['task']}-{report['items']}" + ("" if mode == "rules" else f"-rtg-{mode}")
     if report.get("change"):
         name += f"-change-{report['change']}" + ("-unseen" if report.get("unseen") else "")
     return write_report_files(out, name, report,

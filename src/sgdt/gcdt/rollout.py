@@ -45,17 +45,26 @@ class InferenceReward:
         return r
 
 
-RTG_MODES = ("paper", "constant", "zero")
+RTG_MODES = ("rules", "constant", "zero")
+# The name the rules' mode had, when "paper" also named an observation, a profile and the
+# paper's numbers: still read from the command line and from committed reports.
+RTG_ALIASES = {"paper": "rules"}
+
+
+def rtg_mode_of(name: str) -> str:
+    """The return-to-go mode ``name`` stands for (``paper`` reads as ``rules``)."""
+    return RTG_ALIASES.get(name, name)
 
 
 def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None = None,
-             record: bool = False, rtg_mode: str = "paper") -> dict:
+             record: bool = False, rtg_mode: str = "rules") -> dict:
     """One episode driven by the model; the env's constraint checker vets every action.
 
-    ``rtg_mode`` says what the return-to-go token carries (an ablation): ``paper``, α·L lowered
-    by the inference-stage rules; ``constant``, α·L throughout; ``zero``, 0 throughout."""
+    ``rtg_mode`` says what the return-to-go token carries (an ablation): ``rules``, α·L lowered
+    by the paper's inference-stage rules; ``constant``, α·L throughout; ``zero``, 0 throughout."""
     import torch
 
+    rtg_mode = rtg_mode_of(rtg_mode)
     if rtg_mode not in RTG_MODES:
         raise ValueError(f"rtg_mode must be one of {', '.join(RTG_MODES)}, not {rtg_mode!r}")
     cfg = model.cfg
@@ -92,7 +101,7 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
         obs, _, terminated, truncated, info = env.step(action.astype(np.float32))
         t += 1
         r = reward.step(info["d"])
-        if rtg_mode == "paper":
+        if rtg_mode == "rules":
             rtg -= r
         if info["subgoal_index"] != k_prev or terminated:
             reward.new_subgoal()
