@@ -148,6 +148,18 @@ def test_help_and_validate_import_no_heavy_module():
     assert "VALID" in proc.stdout and proc.stdout.strip().endswith("LOADED []"), proc.stdout
 
 
+def test_help_loads_no_numpy_and_no_planner_beyond_the_cli():
+    """`sgdt --help` reads the configs' defaults from their source: it loads neither numpy nor
+    the modules that hold the configs (the distillation package would bring both)."""
+    code = ("import sys\nfrom sgdt.cli import main\nassert main(['--help']) == 0\n"
+            "print('LOADED', sorted(m for m in sys.modules if m == 'numpy' or m.startswith("
+            "('sgdt.planner', 'sgdt.gcdt', 'sgdt.parallel'))))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().endswith("LOADED []"), proc.stdout
+
+
 DURATIVE_DOMAIN = """(define (domain timed)
   (:requirements :strips :durative-actions)
   (:predicates (p) (q))

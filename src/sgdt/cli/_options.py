@@ -10,12 +10,14 @@ the dataclass's own defaults."""
 from __future__ import annotations
 
 import ast
-import importlib.util
 import re
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import typer
+
+SGDT = Path(__file__).resolve().parent.parent  # the sgdt package's folder
 
 
 class Config:
@@ -39,14 +41,24 @@ class Config:
                             help=overrides.pop("help", text), **overrides)
 
 
+def _source(module: str) -> str:
+    """The source of an sgdt module, found from sgdt's own folder: importlib would import the
+    module's parent packages first (``sgdt.planner.distill`` loads the whole distillation)."""
+    parts = module.split(".")
+    if parts[0] != "sgdt":
+        raise ImportError(f"{module} is not an sgdt module")
+    base = SGDT.joinpath(*parts[1:])
+    for path in (base.with_suffix(".py"), base / "__init__.py"):
+        if path.is_file():
+            return path.read_text()
+    raise ImportError(f"no module {module}")
+
+
 @lru_cache(maxsize=None)
 def read_fields(module: str, name: str) -> dict[str, tuple[Any, str]]:
     """Field name -> (default, docstring on one line) of the class ``name`` in ``module``, for
     every field with a literal default and a docstring. Only the class's fields are parsed."""
-    spec = importlib.util.find_spec(module)
-    if spec is None or spec.loader is None:
-        raise ImportError(f"no module {module}")
-    source = spec.loader.get_source(module) or ""  # type: ignore[attr-defined]
+    source = _source(module)
     head = re.search(rf"^class {name}\b", source, re.M)
     if head is None:
         raise ImportError(f"no class {name} in {module}")
