@@ -1,9 +1,10 @@
 """The neuro-symbolic planner: a local LLM drafts the plan, the symbolic layer judges it.
 
 Prompts from the editable templates (``prompts``), the llama.cpp backend and its crash probe
-(``backend``, ``probe``), grammars that constrain decoding (``grammar``), the tolerant reader of
-the model's text (``parse``) and the replan loop with the optimal fallback (``loop``): the
-paper's Algorithm 1 (Section III-A). Builds on ``sgdt.symbolic`` only.
+(``backend``, ``probe``), the shipped LoRA adapter and its checks (``adapter``), grammars that
+constrain decoding (``grammar``), the tolerant reader of the model's text (``parse``), the
+replan loop with the optimal fallback (``loop``: the paper's Section III-A) and the adapter's
+distillation from Fast Downward's plans (``distill``). Builds on ``sgdt.symbolic`` only.
 """
 
 from __future__ import annotations

@@ -1,6 +1,8 @@
 """The physical layer: two arms, a table and the rules that keep their actions safe.
 
-Rail-mounted arms shared by PyBullet and Pinocchio (``robots``), the scenes (``scene``), the
+Rail-mounted arms shared by PyBullet and Pinocchio (``robots``), the table's layout
+(``layout``), the scenes (``scene``) and what counts as a collision in them (``contacts``), the
+coal collision model (``collision``), the
 Gymnasium environments (``env``, registered by ``registration``), the encoder h(.) that turns a
 subgoal into numbers (``encoder``), the rule-based constraint checker (``constraints``),
 reachability (``reach``), the scripted expert that makes demonstrations (``expert``) and GIF
