@@ -71,8 +71,8 @@ def plan_problem(shared: tuple, job: tuple):
                            adapter=adapter)
     spec = problem_for(task_name, seed)
     guidance, line = guidance_for(task_name, spec)
-    task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
-    result = plan_with_llm(task, config, llm=llm, guidance=guidance)
+    pddl = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+    result = plan_with_llm(pddl, config, llm=llm, guidance=guidance)
     followed = None if line is None else (result.source == "llm" and line in result.plan.verbs())
     return result, {"task": task_name, "decoding": decoding, "adapter": label, "seed": seed,
                     "problem": spec.name, "guidance": guidance, "followed": followed,
