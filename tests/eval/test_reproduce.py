@@ -13,7 +13,7 @@ from conftest import run_sgdt
 from sgdt.eval.reproduce import PAPER, STUDIES, _matches
 from sgdt.gcdt.train import TrainConfig
 
-PAPER_TEX = Path(__file__).resolve().parents[2] / "shared" / "seed" / "000_046f07bd685fa183.txt"
+PAPER_TEX = Path(__file__).resolve().parents[3] / "shared" / "seed" / "000_046f07bd685fa183.txt"
 
 
 @pytest.mark.slow

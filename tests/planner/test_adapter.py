@@ -12,7 +12,7 @@ from conftest import run_sgdt
 from sgdt.errors import ResourceError
 from sgdt.planner.adapter import gguf_name, read_adapter, resolve_adapter, write_lora_gguf
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SHA = "ab" * 32
 
 

@@ -1,5 +1,5 @@
 """The replan loop, driven by a scripted stand-in for the LLM (unit tests of the loop only;
-tests/test_llm_real.py runs the real model)."""
+tests/system/test_llm_real.py runs the real model)."""
 
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ import pytest
 from conftest import run_sgdt
 from sgdt.errors import ResourceError
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _fake_llama(tmp_path: Path, body: str) -> Path:

@@ -1,5 +1,5 @@
 """Fault injection: long commands killed with SIGKILL halfway, and a full disk (distill-planner's
-kill and resume is in tests/test_distill.py). No half-written
+kill and resume is in tests/planner/test_distill.py). No half-written
 file is ever read as complete, and a rerun (or --resume) ends where an uninterrupted run ends:
 bit for bit where the run is deterministic."""
 

@@ -3,7 +3,7 @@ as recorded in ``tests/data/fixed-seeds.json``: a refactoring that changes what 
 writes or what the arms do fails here.
 
 The record was written by the code before the plan and problem objects replaced plan strings
-(``python tests/test_fixed_seeds.py --write`` rewrites it; do that only for a change that is
+(``python tests/system/test_fixed_seeds.py --write`` rewrites it; do that only for a change that is
 meant to change behaviour, and say so in the commit).
 """
 
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-RECORD = Path(__file__).resolve().parent / "data" / "fixed-seeds.json"
+RECORD = Path(__file__).resolve().parents[1] / "data" / "fixed-seeds.json"
 PLANNED = [("sandwich", 5, 10000), ("sandwich", 6, 10001), ("sandwich", 8, 10002),
            ("grocery", 6, 10003)]
 EXECUTED = [("sandwich", 5, 10010), ("sandwich", 8, 10011), ("grocery", 6, 10012)]
@@ -77,7 +77,7 @@ def test_the_shipped_checkpoints_run_the_recorded_episodes():
 
 if __name__ == "__main__":
     if sys.argv[1:] != ["--write"]:
-        sys.exit("usage: python tests/test_fixed_seeds.py --write")
+        sys.exit("usage: python tests/system/test_fixed_seeds.py --write")
     RECORD.parent.mkdir(exist_ok=True)
     RECORD.write_text(json.dumps({"planned": _plain(planned()), "executed": _plain(executed())},
                                  indent=1) + "\n")

@@ -248,7 +248,7 @@ def test_env_step_takes_any_action(env, action):
 
 # --- checkpoint, dataset and adapter loaders --------------------------------------------------
 
-CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default"
+CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "default"
 
 
 @st.composite
@@ -330,7 +330,7 @@ def test_damaged_adapters_are_refused_by_name(case, with_record):
 
     from sgdt.planner.adapter import read_adapter
 
-    shipped = Path(__file__).resolve().parents[1] / "checkpoints" / "planner-lora"
+    shipped = Path(__file__).resolve().parents[2] / "checkpoints" / "planner-lora"
     data = bytearray((shipped / "adapter.gguf").read_bytes())
     kind, value = case
     if kind == "cut":
@@ -355,7 +355,7 @@ def test_damaged_adapters_are_refused_by_name(case, with_record):
 def test_the_shipped_adapter_reads():
     from sgdt.planner.adapter import read_adapter
 
-    info = read_adapter(Path(__file__).resolve().parents[1] / "checkpoints" / "planner-lora")
+    info = read_adapter(Path(__file__).resolve().parents[2] / "checkpoints" / "planner-lora")
     assert info.rank == 16 and info.tensors == 18 * 7 * 2
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-SRC = Path(__file__).resolve().parent.parent / "src" / "sgdt"
+SRC = Path(__file__).resolve().parents[2] / "src" / "sgdt"
 HELPERS = {"sgdt.errors", "sgdt.io", "sgdt.data", "sgdt.parallel"}
 # What each layer may import besides itself and the helpers.
 ALLOWED = {

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 README = ROOT / "README.md"
 RESULTS_BEGIN = "<!-- sgdt reproduce --readme: begin (generated from report.json; do not edit) -->"
 RESULTS_END = "<!-- sgdt reproduce --readme: end -->"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 spec = importlib.util.spec_from_file_location("build_llama", ROOT / "scripts" / "build_llama.py")
 build_llama = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(build_llama)
