@@ -1,12 +1,13 @@
-"""Fast unit tests of the training loop's parts and of the rollout (Algorithm 2) with scripted
-stand-ins for the dataset, the env and the model: window alignment, the learning-rate
-schedule, clipping, checkpoints and resume, and what the rollout feeds the model and the env.
-(The real simulator and the shipped model run in tests/test_pipeline.py.)"""
+"""Training the GCDT: window alignment, the learning-rate schedule, clipping, checkpoints,
+resume and fine-tuning, on toy episodes standing in for the dataset; then on collected
+episodes (resume, the paper observation, a fine-tune from the CLI) and a known function the
+model must learn."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -16,8 +17,8 @@ import sgdt.gcdt.dataset as dataset
 from sgdt.errors import InputError, ResourceError
 from sgdt.gcdt.dataset import Trajectories
 from sgdt.gcdt.model import GCDT, GCDTConfig
-from sgdt.gcdt.rollout import InferenceReward, run_gcdt
 from sgdt.gcdt.train import TrainConfig, _windows, load_model, lr_at, save_checkpoint, train
+
 
 # the toy episodes' states are 13 wide: the subgoal observation's (data without a recorded
 # observation are read as that one)
@@ -154,114 +155,118 @@ def test_checkpoint_round_trip_and_mismatched_weights(tmp_path):
         load_model(tmp_path / "a")
 
 
-# --- the rollout --------------------------------------------------------------------------
+@pytest.mark.slow
+@pytest.mark.sim
+def test_collect_train_resume_load(tmp_path):
+    from sgdt.gcdt.dataset import collect, load, minari_root
+    from sgdt.gcdt.train import TrainConfig, load_model, train
 
-class ScriptedEnv:
-    """Three subgoals; the episode moves to the next subgoal every ``per`` steps and ends
-    after the last. Records the actions it gets."""
+    before = os.environ.get("MINARI_DATASETS_PATH")
+    meta = collect("sandwich", 5, 2, 7, 0.0, tmp_path / "data", workers=1)
+    assert meta["kept"] == 2 and meta["success_rate"] == 1.0
+    data = load(tmp_path / "data")
+    assert data.steps == meta["steps"]
+    import minari  # the task, items, seed and noise travel inside the Minari dataset too
 
-    def __init__(self, per=(2, 6, 3), dists=None):
-        self.per, self.record, self.frames = per, False, []
-        self.subgoals = list(range(len(per)))
-        self.task_spec = type("Spec", (), {"name": "scripted"})()
-        self.dists = dists
-        self.actions = []
+    assert os.environ.get("MINARI_DATASETS_PATH") == before  # collect and load restore it
+    with minari_root(tmp_path / "data"):
+        stored = minari.load_dataset(meta["dataset_id"]).storage.metadata["sgdt"]
+    assert {k: stored[k] for k in ("task", "items", "seed", "noise")} == \
+        {"task": "sandwich", "items": 5, "seed": 7, "noise": 0.0}
+    assert all(np.isclose(r[0], 10.0, atol=1e-3) for r in data.rtg)  # one per subgoal
+    cfg = TrainConfig(steps=20, batch_size=8, checkpoint_every=10, warmup=5)
+    small = GCDTConfig(n_embd=32, n_layer=1, n_head=2)
 
-    def reset(self, seed=None):
-        self.t, self.k, self.seed = 0, 0, seed
-        return self._obs(), {"subgoal_index": 0, "g": self._g()}
+    def interrupt(step, loss):
+        if step == 13:  # after the step-10 checkpoint
+            raise KeyboardInterrupt
 
-    def _obs(self):
-        return np.full(13, float(self.t), np.float32)
+    with pytest.raises(KeyboardInterrupt):
+        train([str(tmp_path / "data")], tmp_path / "ck", cfg, small, progress=interrupt)
+    assert json.loads((tmp_path / "ck" / "training.json").read_text())["step"] == 10
+    record = train([str(tmp_path / "data")], tmp_path / "ck", cfg, small, resume=True)
+    assert record["step"] == 20
+    # a resumed run ends where an uninterrupted one does: weights, optimizer and sampling RNG
+    # restored (a restart from scratch, or a fresh optimizer, gives other weights and losses)
+    train([str(tmp_path / "data")], tmp_path / "straight", cfg, small)
+    from safetensors.torch import load_file
 
-    def _g(self):
-        return np.full(6, 10.0 * (self.k + 1), np.float32)
-
-    def render(self):
-        return np.zeros((4, 4, 3), np.uint8)
-
-    def annotated_frame(self, changes=()):
-        return self.render()
-
-    def step(self, action):
-        self.actions.append(np.array(action))
-        self.t += 1
-        if self.t >= sum(self.per[:self.k + 1]):
-            self.k += 1
-        done = self.k >= len(self.per)
-        d = self.dists[self.t - 1] if self.dists else 1.0 / self.t
-        if self.record:
-            self.frames.append(self.render())
-        return self._obs(), 0.0, done, False, {"subgoal_index": self.k, "g": self._g(), "d": d}
-
-    def report(self):
-        return {"success": self.k >= len(self.per), "steps": self.t, "subgoal_rate": 1.0}
-
-
-class ScriptedModel:
-    """Returns a fixed displacement; records what it is fed."""
-
-    def __init__(self, cfg):
-        self.cfg, self.calls = cfg, []
-
-    def __call__(self, R, S, G, A, T):
-        self.calls.append([x.clone() for x in (R, S, G, A, T)])
-        return torch.full((1, R.shape[1], 6), 0.5), None
+    resumed, straight = (load_file(str(tmp_path / d / "model.safetensors"))
+                         for d in ("ck", "straight"))
+    assert resumed.keys() == straight.keys()
+    assert all(torch.equal(resumed[k], straight[k]) for k in resumed)
+    saved = json.loads((tmp_path / "ck" / "training.json").read_text())
+    assert saved["losses"] == json.loads(
+        (tmp_path / "straight" / "training.json").read_text())["losses"]
+    assert saved["losses"][0][0] == 0  # the resumed run kept the earlier record
+    model = load_model(tmp_path / "ck")
+    assert model.cfg.n_embd == 32
+    (tmp_path / "ck" / "model.safetensors").write_bytes(b"not a checkpoint")
+    with pytest.raises(ResourceError, match="model.safetensors: cannot read the weights"):
+        load_model(tmp_path / "ck")
+    with pytest.raises(ResourceError, match="not an sgdt dataset"):
+        load(tmp_path)
 
 
-def test_rollout_feeds_the_model_its_context_and_the_env_the_waypoint():
-    cfg = GCDTConfig(context=4, max_timestep=5, action_scale=0.2)
-    env, model = ScriptedEnv(), ScriptedModel(cfg)
-    dists = [0.9, 0.8, 0.7, 0.75, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1, 0.05]
-    env.dists = dists
-    report = run_gcdt(env, model, seed=1, record=True)
-    assert report["steps"] == 11 and len(model.calls) == 11 and report["spec"] == "scripted"
-    assert env.seed == 1 and env.record
-    assert 0 < report["seconds"] < 60
-    assert 0 < report["inference_ms_per_step"] * 11 <= 1000 * report["seconds"]
-    for call in model.calls:  # what the real model needs: float32 inputs, int64 timesteps
-        assert [x.dtype for x in call] == [torch.float32] * 4 + [torch.int64]
-    assert len(report["frames"]) == 12  # the reset frame and one per step
-    for t, (R, S, G, A, T) in enumerate(model.calls):
-        n = min(t + 1, 4)
-        assert R.shape == (1, n, 1) and S.shape == (1, n, 13)
-        assert T[0].tolist() == [min(x, 4) for x in range(t + 1 - n, t + 1)]  # clamped
-        assert S[0, :, 0].tolist() == list(range(t + 1 - n, t + 1))  # the observations
-        assert not A[0, -1].any()  # the action being predicted is a zero placeholder
-        assert (A[0, :-1] == 0.5).all()  # earlier actions: the model's displacements
-    # the env gets the tools plus the displacement in metres
-    for t, action in enumerate(env.actions):
-        assert np.allclose(action, np.full(6, float(t)) + 0.5 * 0.2)
-    # the goal token changes with the subgoal index: after 2, then 6 more steps
-    goals = [float(c[2][0, -1, 0]) for c in model.calls]
-    assert goals == [10.0] * 2 + [20.0] * 6 + [30.0] * 3
-    # the return-to-go: 3 subgoals' worth, lowered by the rules, fresh rules per subgoal
-    rule, rtg, want = InferenceReward(), 3.0, []
-    for t, d in enumerate(dists):
-        want.append(rtg)
-        rtg -= rule.step(d)
-        if t + 1 in (2, 8):
-            rule.new_subgoal()
-    assert [float(c[0][0, -1, 0]) for c in model.calls] == pytest.approx(want)
+@pytest.mark.slow
+@pytest.mark.sim
+def test_fine_tune_from_a_checkpoint_on_another_task(tmp_path):
+    """--init starts from the checkpoint's weights (a near-zero learning rate keeps them)."""
+    from conftest import run_sgdt
+    from sgdt.pipeline import default_checkpoint
+    from sgdt.gcdt.train import load_model
+
+    proc = run_sgdt("collect", "grocery", "--episodes", "2", "--seed", "5", "--workers", "1",
+                    "--out", str(tmp_path / "grocery"))
+    assert proc.returncode == 0, proc.stderr
+    base = default_checkpoint()
+    proc = run_sgdt("train", str(tmp_path / "grocery"), "--init", str(base), "--steps", "2",
+                    "--lr", "1e-12", "--out", str(tmp_path / "ft"))
+    assert proc.returncode == 0, proc.stderr
+    tuned, original = load_model(tmp_path / "ft"), load_model(base)
+    assert tuned.cfg == original.cfg
+    for (name, a), (_, b) in zip(tuned.state_dict().items(), original.state_dict().items()):
+        assert torch.allclose(a, b, atol=1e-6), name
+    record = json.loads((tmp_path / "ft" / "training.json").read_text())
+    assert record["init"] == str(base) and record["step"] == 2
+    proc = run_sgdt("train", str(tmp_path / "grocery"), "--init", str(base), "--no-subgoals",
+                    "--steps", "2", "--out", str(tmp_path / "bad"))
+    assert proc.returncode == 2 and "use_goals=True" in proc.stderr
 
 
-def test_rollout_rtg_modes_hold_or_zero_the_token():
-    for mode, value in (("constant", 3.0), ("zero", 0.0)):
-        model = ScriptedModel(GCDTConfig(context=4))
-        run_gcdt(ScriptedEnv(), model, seed=0, rtg_mode=mode)
-        assert [float(c[0][0, -1, 0]) for c in model.calls] == [value] * 11, mode
-    with pytest.raises(ValueError, match="rtg_mode must be one of paper, constant, zero"):
-        run_gcdt(ScriptedEnv(), ScriptedModel(GCDTConfig()), rtg_mode="half")
+@pytest.mark.slow
+def test_training_learns_a_known_function_of_state_and_goal(tmp_path, monkeypatch):
+    """Toy episodes whose action is a fixed function of the state and the subgoal
+    (a = tools(s) + 0.25 tanh(2 (g - tools(s)))): training drives the loss far below its start
+    and the trained model's actions on unseen episodes come within a tolerance of the function
+    (predicting no motion is off by 0.5 on average in the model's units)."""
+    import sgdt.gcdt.dataset as dataset
+    from sgdt.gcdt.dataset import Trajectories
+    from sgdt.gcdt.train import TrainConfig, _windows, load_model, train
 
+    def episodes(seed, n, length=30):
+        rng = np.random.default_rng(seed)
+        S, G, A, R = [], [], [], []
+        for _ in range(n):
+            s = rng.uniform(-0.5, 0.5, (length, 13)).astype(np.float32)
+            g = rng.uniform(-0.5, 0.5, (length, 6)).astype(np.float32)
+            S.append(s)
+            G.append(g)
+            A.append((s[:, :6] + 0.25 * np.tanh(2 * (g - s[:, :6]))).astype(np.float32))
+            R.append(np.linspace(5, 0, length, dtype=np.float32))
+        return Trajectories(S, G, A, R, {"sha256": "toy"})
 
-def test_reward_rule_edges_worked_by_hand():
-    """An unchanged distance counts as closer (2a: <=); moving away at a block's third step
-    re-paces its last step (one step left); a new subgoal forgets the last distance."""
-    rule = InferenceReward()
-    assert rule.step(1.0) == pytest.approx(0.25)  # (1)
-    assert rule.step(1.0) == pytest.approx(0.25)  # (2a), equal distance
-    assert rule.step(1.2) == pytest.approx(0.20)  # (2b): 0.25 - 0.05; one step left
-    assert rule.step(9.0) == pytest.approx(1 - (0.25 + 0.25 + 0.20))  # the re-paced 0.30
-    rule.new_subgoal()
-    assert rule.step(50.0) == pytest.approx(0.25)  # fresh: no earlier distance to compare
-    assert rule.step(60.0) == pytest.approx(0.20)
+    toy = episodes(0, 40)
+    monkeypatch.setattr(dataset, "load", lambda path: toy)
+    cfg = TrainConfig(steps=150, batch_size=16, lr=1e-3, warmup=20, checkpoint_every=1000)
+    record = train(["toy"], tmp_path / "ck", cfg,
+                   GCDTConfig(n_embd=64, n_layer=2, n_head=2, dropout=0.0))
+    first = record["losses"][0][1]
+    assert record["final_loss"] < 0.1 * first
+    model = load_model(tmp_path / "ck")
+    R, S, G, A, T, _ = _windows(episodes(1, 20), model.cfg.context, model.cfg,
+                                np.random.default_rng(5), 256)
+    with torch.no_grad():
+        pred, _ = model(R, S, G, A, T)
+    error = (pred[:, -1] - A[:, -1]).abs().mean().item()
+    assert A[:, -1].abs().mean().item() > 0.4 and error < 0.15
