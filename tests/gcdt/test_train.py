@@ -270,3 +270,35 @@ def test_training_learns_a_known_function_of_state_and_goal(tmp_path, monkeypatc
         pred, _ = model(R, S, G, A, T)
     error = (pred[:, -1] - A[:, -1]).abs().mean().item()
     assert A[:, -1].abs().mean().item() > 0.4 and error < 0.15
+
+
+@pytest.mark.sim
+def test_paper_state_data_train_a_model_that_reads_it_and_refuse_to_mix(tmp_path):
+    from sgdt.errors import InputError
+    from sgdt.gcdt.dataset import collect, load
+    from sgdt.gcdt.model import GCDTConfig
+    from sgdt.gcdt.train import TrainConfig, load_model, train
+
+    collect("sandwich", 5, 2, 0, 0.005, tmp_path / "paper", workers=1, obs="paper")
+    collect("sandwich", 5, 2, 0, 0.005, tmp_path / "subgoal", workers=1, obs="subgoal")
+    data = load(tmp_path / "paper")
+    assert data.meta["obs"] == "paper" and data.states[0].shape[1] == 31
+    # the same episodes: both kinds share the tools and the flag, step by step
+    other = load(tmp_path / "subgoal")
+    assert np.array_equal(data.states[0][:, :6], other.states[0][:, :6])
+    assert np.array_equal(data.states[0][:, -1], other.states[0][:, -1])
+    cfg = TrainConfig(steps=3, checkpoint_every=3)
+    train([str(tmp_path / "paper")], tmp_path / "m", cfg, GCDTConfig(use_goals=False))
+    model = load_model(tmp_path / "m")
+    assert model.cfg.obs == "paper" and model.embed_state.in_features == 31
+    with pytest.raises(InputError, match="different observations"):
+        train([str(tmp_path / "paper"), str(tmp_path / "subgoal")], tmp_path / "x", cfg)
+    with pytest.raises(InputError, match="reads the 'paper' observation"):
+        train([str(tmp_path / "subgoal")], tmp_path / "y", cfg, init=str(tmp_path / "m"))
+    # a checkpoint written before config.json named its observation read the subgoal one
+    legacy = tmp_path / "legacy"
+    train([str(tmp_path / "subgoal")], legacy, cfg)
+    config = json.loads((legacy / "config.json").read_text())
+    del config["obs"]
+    (legacy / "config.json").write_text(json.dumps(config))
+    assert load_model(legacy).cfg.obs == "subgoal"

@@ -292,3 +292,44 @@ def test_an_arm_that_holds_and_still_touches_ends_the_search():
         [0.6, 0.0, 0.4, -0.6, 0.0, 0.4], TOOLS, 0)
     assert len(changes) == 2 and changes[1].endswith("it holds its position")
     assert np.array_equal(safe.reshape(2, 3)[1], TOOLS[1]) and len(seen) == 3
+
+
+# --- the shipped rule files -------------------------------------------------------------------
+
+@pytest.mark.sim
+def test_constraint_rules_change_bad_actions_and_say_so():
+    rules = load_rules("sandwich", robots=("chad", "dave"))
+    checker = ConstraintChecker(rules, ("chad", "dave"))
+    tools = np.array([[0.5, 0.2, 0.4], [-0.5, 0.8, 0.4]])
+    safe, changes = checker.check([np.nan, 0.2, 0.4, -0.5, 0.8, np.inf], tools, 0)
+    assert np.all(np.isfinite(safe)) and any(c.startswith("nonfinite") for c in changes)
+    safe, changes = checker.check([50, 50, -9, -0.5, 0.8, 0.4], tools, 0)
+    assert any(c.startswith("workspace: chad") for c in changes)
+    assert np.linalg.norm(safe[:3] - tools[0]) <= rules.max_step + 1e-9
+    assert safe[2] >= rules.min_height
+    safe, changes = checker.check([0.0, 0.5, 0.4, 0.0, 0.55, 0.4],
+                                  np.array([[0.1, 0.5, 0.4], [-0.1, 0.6, 0.4]]), 0)
+    assert any(c.startswith("min_arm_distance: dave holds") for c in changes)
+    assert np.allclose(safe[3:], [-0.1, 0.6, 0.4])
+    with pytest.raises(InputError, match="6 numbers"):
+        checker.check([1, 2, 3], tools, 0)
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("text,message", [
+    ('task = "sandwich"\n[rules]\nmax_step = 0.2\n', "missing from [rules]"),
+    ('task = "sandwich"\n[rules]\nmax_step = "far"\nmin_height = 0.1\nmin_arm_distance = 0.2\n'
+     'ik = true\n', "non-negative number"),
+    ('task = "sandwich"\n[rules\n', "not valid TOML"),
+    ('task = "grocery"\n', "expected 'sandwich'"),
+    ('task = "sandwich"\n[rules]\nmax_step = 0.2\nmin_height = 0.1\nmin_arm_distance = 0.2\n'
+     'ik = true\nteleport = 1\n', "unknown rule"),
+    ('task = "sandwich"\n[rules]\nmax_step = 0.2\nmin_height = 0.1\nmin_arm_distance = 0.2\n'
+     'ik = true\n[workspace.chad]\nx = [1, 0]\ny = [0, 1]\nz = [0, 1]\n', "low < high"),
+])
+def test_bad_rule_files_get_clear_errors(tmp_path, text, message):
+    path = tmp_path / "rules.toml"
+    path.write_text(text)
+    with pytest.raises(InputError, match=re.escape(message)) as err:
+        load_rules("sandwich", path, ("chad", "dave"))
+    assert str(path) in str(err.value)
