@@ -3,8 +3,8 @@ as recorded in ``tests/data/fixed-seeds.json``: a refactoring that changes what 
 writes or what the arms do fails here.
 
 The record was written by the code before the plan and problem objects replaced plan strings
-(``python tests/system/test_fixed_seeds.py --write`` rewrites it; do that only for a change that is
-meant to change behaviour, and say so in the commit).
+(``python tests/system/test_fixed_seeds.py --write`` rewrites it; do that only for a change
+that is meant to change behaviour, and say so in the commit).
 """
 
 from __future__ import annotations
