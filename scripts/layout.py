@@ -6,7 +6,7 @@ sentence of its docstring, then the top-level folders with one line each.
     python scripts/layout.py --check README.md   # exit 1 if the block is stale
 
 The tree is read with ``ast`` (nothing is imported), so the script runs with any Python 3.10+
-and without the project's dependencies. tests/test_readme.py fails when the README's block is
+and without the project's dependencies. tests/system/test_readme.py fails when the README's block is
 not what this script prints for the current tree.
 """
 
@@ -26,7 +26,7 @@ BEGIN = "<!-- layout: begin (python scripts/layout.py --readme README.md) -->"
 END = "<!-- layout: end -->"
 SKIP = {"__pycache__", "__main__.py"}
 # The top-level modules and packages in the order data flows: helpers, then the layers of
-# tests/test_layers.py. Names not listed follow, alphabetically.
+# tests/system/test_layers.py. Names not listed follow, alphabetically.
 ORDER = ("errors", "io", "data", "parallel", "symbolic", "planner", "sim", "gcdt", "eval",
          "pipeline", "cli")
 FOLDERS = {
@@ -40,7 +40,7 @@ FOLDERS = {
     "scripts/": "set-up (`setup`, `build_llama.py`, `cpu_probe.c`) and `layout.py`, which "
                 "writes this section",
     "docs/": "the deep dives linked from this README",
-    "tests/": "the pytest suite",
+    "tests/": "the pytest suite: a folder per subpackage (symbolic/, planner/, sim/, gcdt/, eval/, cli/), the top-level modules' tests at tests/, system/ for the suites that cut across layers",
     ".ci/": "`run`: what CI runs on a fresh clone",
 }
 

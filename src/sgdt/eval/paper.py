@@ -1,7 +1,7 @@
 """The paper's reported numbers, which our reports print beside their own; each constant
 names the table, figure or paragraph of the paper's Section IV ("Performance Evaluations") it
 is copied from. Success rates are in percent, by the paper's metric: the subgoals reached
-within 0.1 of their numeric subgoal over the subgoals in the plan. tests/test_reproduce.py
+within 0.1 of their numeric subgoal over the subgoals in the plan. tests/eval/test_reproduce.py
 checks every number against the paper's LaTeX when it lies beside the repository."""
 
 from __future__ import annotations

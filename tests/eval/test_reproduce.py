@@ -15,10 +15,10 @@ from sgdt.eval import paper
 from sgdt.eval.reproduce import STUDIES, _matches
 from sgdt.gcdt.train import TrainConfig
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # the paper's LaTeX, laid beside the clone (or where SGDT_PAPER_TEX says)
-PAPER_TEX = Path(os.environ.get("SGDT_PAPER_TEX", Path(__file__).resolve().parents[2] / "shared"
-                                / "seed" / "000_046f07bd685fa183.txt"))
+PAPER_TEX = Path(os.environ.get("SGDT_PAPER_TEX", ROOT.parent / "shared" / "seed"
+                                / "000_046f07bd685fa183.txt"))
 
 
 @pytest.mark.slow
