@@ -40,7 +40,9 @@ FOLDERS = {
     "scripts/": "set-up (`setup`, `build_llama.py`, `cpu_probe.c`) and `layout.py`, which "
                 "writes this section",
     "docs/": "the deep dives linked from this README",
-    "tests/": "the pytest suite: a folder per subpackage (symbolic/, planner/, sim/, gcdt/, eval/, cli/), the top-level modules' tests at tests/, system/ for the suites that cut across layers",
+    "tests/": ("the pytest suite: a folder per subpackage (symbolic/, planner/, sim/, gcdt/, "
+               "eval/, cli/), the top-level modules' tests at tests/, system/ for the suites "
+               "that cut across layers"),
     ".ci/": "`run`: what CI runs on a fresh clone",
 }
 
