@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Optional, Union
 
@@ -83,9 +83,7 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     t_plan = time.perf_counter()
     attempts: list[dict] = []
     if planner == "llm":
-        from dataclasses import asdict
-
-        from sgdt.planner.loop import PlannerConfig, plan_with_llm
+        from sgdt.planner.loop import PlannerConfig, plan_with_llm  # at call time: tests stand in
 
         result = plan_with_llm(problem.pddl, PlannerConfig(decoding=decoding, model=model, seed=seed,
                                                    max_replans=max_replans, adapter=adapter),

@@ -66,7 +66,7 @@ def test_two_processes_planning_at_once_equal_each_alone(tmp_path, monkeypatch):
         p.write_text(spec.to_pddl())
         paths.append(p)
         result = plan_with_llm(parse_task(domain_path(spec.domain).read_text(), spec.to_pddl()))
-        alone.append((result.plan, result.source, result.replans))
+        alone.append((result.plan.verbs(), result.source, result.replans))
     cmd = [sys.executable, "-m", "sgdt", "plan", "--planner", "llm", "--json",
            str(domain_path("sandwich-making"))]
     # a child that hangs dumps its Python stacks (SIGABRT + faulthandler)

@@ -16,6 +16,13 @@ from sgdt.symbolic.problems import canonical_plan, generate
 SPEC = generate("sandwich", items=5, seed=3)
 
 
+@pytest.fixture(autouse=True)
+def fresh_encodings():
+    """Each test counts its own encodings: none kept from an earlier test in this worker."""
+    encoder._ENCODED.clear()
+    yield
+
+
 def test_a_plan_is_an_immutable_sequence_of_steps():
     plan = canonical_plan(SPEC)
     assert isinstance(plan, Plan) and all(isinstance(s, Step) for s in plan)
@@ -25,6 +32,7 @@ def test_a_plan_is_an_immutable_sequence_of_steps():
         Plan(["PICK dave ham"])
     with pytest.raises(TypeError):
         plan[0] = plan[1]  # noqa: the point is that it fails
+    assert Step("pick", ["dave", "ham"]).args == ("dave", "ham")  # hashable whatever was given
 
 
 def test_text_is_only_an_edge_format_and_reads_back_to_the_same_plan():

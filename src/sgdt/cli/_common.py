@@ -17,6 +17,7 @@ if TYPE_CHECKING:
     from sgdt.parallel import Backend
 
 BACKEND = Config("sgdt.parallel", "Backend")
+PLANNER = Config("sgdt.planner.loop", "PlannerConfig")  # the LLM planner's options
 
 
 class Family(str, Enum):

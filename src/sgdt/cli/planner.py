@@ -9,11 +9,11 @@ from typing import Optional
 
 import typer
 
-from sgdt.cli._common import address_option, backend_of, backend_option, progress, stdout
+from sgdt.cli._common import (PLANNER, address_option, backend_of, backend_option, progress,
+                              stdout)
 from sgdt.cli._options import Config
 from sgdt.errors import SgdtError
 
-PLANNER = Config("sgdt.planner.loop", "PlannerConfig")
 DISTILL = Config("sgdt.planner.distill.config", "DistillConfig")
 
 

@@ -9,11 +9,8 @@ from typing import Optional
 
 import typer
 
-from sgdt.cli._common import Decoding, collisions_text, json_option, stdout
-from sgdt.cli._options import Config
+from sgdt.cli._common import PLANNER, Decoding, collisions_text, json_option, stdout
 from sgdt.errors import EXIT_INVALID, EXIT_OK
-
-PLANNER = Config("sgdt.planner.loop", "PlannerConfig")
 
 
 def demo(

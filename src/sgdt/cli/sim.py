@@ -30,15 +30,15 @@ def check_reach(
     """Check that every subgoal of a plan is reachable (workspace and Pinocchio IK).
     Exit 0 all reachable, 1 some unreachable, 2 unreadable input."""
     from sgdt.sim.reach import check_reach as run, to_dicts
-    from sgdt.symbolic.pddl import read_text
+    from sgdt.symbolic.pddl import load_task, read_text
     from sgdt.symbolic.plan import parse_plan
-    from sgdt.symbolic.problem import Problem, spec_from_layout
+    from sgdt.symbolic.problem import spec_from_layout
 
-    loaded = Problem.load(problem)
+    pddl = load_task(None, problem)
     # a problem without its layout comments does not pin the scene down: refused
-    spec = spec_from_layout(loaded.pddl.problem_text, loaded.pddl.problem_source)
+    spec = spec_from_layout(pddl.problem_text, pddl.problem_source)
     plan_text, plan_src = read_text(plan if plan == "-" else Path(plan), "plan")
-    steps = parse_plan(plan_text, loaded.pddl, plan_src)
+    steps = parse_plan(plan_text, pddl, plan_src)
     problems = run(spec, steps)
     if as_json:
         stdout(json.dumps({"reachable": not problems, "subgoals": len(steps),

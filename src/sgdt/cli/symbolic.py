@@ -10,11 +10,9 @@ from typing import Optional
 
 import typer
 
-from sgdt.cli._common import Decoding, Family, json_option, stderr, stdout, task_argument
-from sgdt.cli._options import Config
+from sgdt.cli._common import (PLANNER, Decoding, Family, json_option, stderr, stdout,
+                              task_argument)
 from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
-
-PLANNER = Config("sgdt.planner.loop", "PlannerConfig")
 
 
 class Format(str, Enum):

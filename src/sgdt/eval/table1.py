@@ -11,14 +11,13 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 
-from sgdt.data import domain_path
 from sgdt.errors import InputError
 from sgdt.eval import paper
 from sgdt.io import write_report_files
 from sgdt.parallel import Backend, Folder, run_jobs
 from sgdt.planner.backend import load_llm, resolve_model, unload_all
 from sgdt.planner.loop import PlannerConfig, plan_with_llm
-from sgdt.symbolic.pddl import parse_task
+from sgdt.symbolic.problem import Problem
 
 TASKS = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery", "sandwich-changed",
          "grocery-guided")
@@ -71,8 +70,7 @@ def plan_problem(shared: tuple, job: tuple):
                            adapter=adapter)
     spec = problem_for(task_name, seed)
     guidance, line = guidance_for(task_name, spec)
-    pddl = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
-    result = plan_with_llm(pddl, config, llm=llm, guidance=guidance)
+    result = plan_with_llm(Problem(spec).pddl, config, llm=llm, guidance=guidance)
     followed = None if line is None else (result.source == "llm" and line in result.plan.verbs())
     return result, {"task": task_name, "decoding": decoding, "adapter": label, "seed": seed,
                     "problem": spec.name, "guidance": guidance, "followed": followed,

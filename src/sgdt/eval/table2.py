@@ -8,7 +8,6 @@ import statistics
 from pathlib import Path
 
 from sgdt.eval import paper
-from sgdt.gcdt.rollout import rtg_mode_of
 from sgdt.io import write_report_files
 from sgdt.parallel import Backend, Folder, run_jobs
 
@@ -70,7 +69,7 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
     items swapped for foods outside it, as ``sgdt problem --change`` does (with ``unseen``, for
     foods no training episode contains); ``h``: control steps per subgoal before an episode
     is cut short."""
-    rtg = rtg_mode_of(rtg)
+    rtg = _rtg(rtg)
     from sgdt.symbolic.problems import generate
 
     if change:  # refuse an impossible change before any worker starts
@@ -135,7 +134,7 @@ def to_markdown(report: dict) -> str:
              "| checkpoint | subgoals | success rate (paper's metric) | physical success | "
              "placement alone | episodes with collisions | mean steps |",
              "|---|---|---|---|---|---|---|"]
-    mode = rtg_mode_of(report.get("rtg", "rules"))
+    mode = _rtg(report.get("rtg", "rules"))
     if mode != "rules":
         what = {"constant": "held at α·L (the rules never lower it)", "zero": "zeroed"}
         lines[2:2] = [f"Ablation: the return-to-go token is {what[mode]}.", ""]
@@ -156,8 +155,14 @@ def to_markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _rtg(name: str) -> str:
+    from sgdt.gcdt.rollout import rtg_mode_of  # imported here: the rollout loads numpy
+
+    return rtg_mode_of(name)
+
+
 def write(report: dict, out: Path) -> tuple[Path, Path]:
-    mode = rtg_mode_of(report.get("rtg", "rules"))
+    mode = _rtg(report.get("rtg", "rules"))
     name = f"gcdt-{report['task']}-{report['items']}" + ("" if mode == "rules" else f"-rtg-{mode}")
     if report.get("change"):
         name += f"-change-{report['change']}" + ("-unseen" if report.get("unseen") else "")

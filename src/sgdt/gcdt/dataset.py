@@ -248,16 +248,6 @@ def load(path: str | Path) -> Trajectories:
     kind = meta.get("obs", LEGACY_OBS)
     if kind not in OBS_DIMS:
         raise ResourceError(f"unknown observation kind {kind!r} in {META}", source=str(path))
-    read = [{"observations": ep.observations, "actions": ep.actions, "goals": ep.infos["g"],
-             "rewards": ep.rewards, "d": ep.infos["d"], "subgoal": ep.infos["subgoal"],
-             "terminations": ep.terminations, "truncations": ep.truncations}
-            for ep in episodes]
-    # recomputed from what was read: a value changed in the HDF5 file does not load
-    if content_sha256(read) != meta.get("sha256") or (
-            "arrays_sha256" in meta and arrays_sha256(read) != meta["arrays_sha256"]):
-        raise ResourceError("the dataset's arrays do not match the content hash recorded when "
-                            "it was written: it was changed or damaged since; collect it again",
-                            source=str(path))
     states, goals, actions, rtg = [], [], [], []
     for ep in episodes:
         obs, act = np.asarray(ep.observations), np.asarray(ep.actions)
@@ -276,4 +266,19 @@ def load(path: str | Path) -> Trajectories:
         rtg.append(np.cumsum(r[::-1])[::-1].astype(np.float32))
     if not states:
         raise ResourceError("the dataset has no episodes", source=str(path))
+    _check_hashes(episodes, meta, path)
     return Trajectories(states, goals, actions, rtg, meta)
+
+
+def _check_hashes(episodes, meta: dict, path: Path) -> None:
+    """Recompute the hashes from what was read: a value changed in the HDF5 file does not
+    load. Datasets written before the every-array hash carry only the content hash."""
+    read = [{"observations": ep.observations, "actions": ep.actions, "goals": ep.infos["g"],
+             "rewards": ep.rewards, "d": ep.infos.get("d", ()),
+             "subgoal": ep.infos.get("subgoal", ()), "terminations": ep.terminations,
+             "truncations": ep.truncations} for ep in episodes]
+    if content_sha256(read) != meta.get("sha256") or (
+            "arrays_sha256" in meta and arrays_sha256(read) != meta["arrays_sha256"]):
+        raise ResourceError("the dataset's arrays do not match the content hash recorded when "
+                            "it was written: it was changed or damaged since; collect it again",
+                            source=str(path))

@@ -16,7 +16,6 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 
 from sgdt.data import data_dir
 from sgdt.errors import ResourceError
@@ -55,6 +54,7 @@ def write_lora_gguf(path: Path, pairs: dict[str, tuple], alpha: float, base_sha2
                     architecture: str = "gemma3", name: str = "sgdt planner LoRA") -> None:
     """Write ``{hf_module: (A (rank, n_in), B (n_out, rank))}`` as a llama.cpp LoRA GGUF, atomically."""
     import gguf
+    import numpy as np  # here, not at the top: the backend imports this module at its start
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

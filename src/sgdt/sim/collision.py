@@ -96,7 +96,7 @@ class CollisionWorld:
 
     @staticmethod
     def item_shape(shape: tuple):
-        """The coal shape of an item of :data:`sgdt.sim.scene.SHAPES`."""
+        """The coal shape of an item of :data:`sgdt.sim.layout.SHAPES`."""
         import coal
 
         if shape[0] == "sphere":

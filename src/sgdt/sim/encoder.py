@@ -13,6 +13,7 @@ serves 5, 6 and 8 items and both tasks.
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -75,6 +76,7 @@ def rest_poses(task: str) -> np.ndarray:
 
 _ENCODED: "OrderedDict[tuple, tuple[Subgoal, ...]]" = OrderedDict()
 _ENCODED_MAX = 64  # plans kept encoded: the reachability check and the env share one encoding
+_ENCODED_LOCK = threading.Lock()
 
 
 def encode_plan(spec: TaskSpec, plan: Plan) -> tuple[Subgoal, ...]:
@@ -84,14 +86,16 @@ def encode_plan(spec: TaskSpec, plan: Plan) -> tuple[Subgoal, ...]:
     Computed once per spec and plan (the reachability check and the env ask for the same
     one); the subgoals' arrays are read-only, as they are shared."""
     key = (spec.key, plan)
-    subgoals = _ENCODED.get(key)
-    if subgoals is None:
-        subgoals = _encode(spec, plan)
+    with _ENCODED_LOCK:
+        subgoals = _ENCODED.get(key)
+        if subgoals is not None:
+            _ENCODED.move_to_end(key)
+            return subgoals
+    subgoals = _encode(spec, plan)  # outside the lock: a bad plan raises, nothing is kept
+    with _ENCODED_LOCK:
         _ENCODED[key] = subgoals
         if len(_ENCODED) > _ENCODED_MAX:
             _ENCODED.popitem(last=False)
-    else:
-        _ENCODED.move_to_end(key)
     return subgoals
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -39,7 +39,8 @@ from sgdt.sim.layout import ARMS, BIN_CENTER, BIN_HALF
 from sgdt.sim.robots import ik_for
 from sgdt.sim.scene import Scene
 from sgdt.symbolic.plan import Plan, Step, parse_plan
-from sgdt.symbolic.problem import Problem
+from sgdt.symbolic.pddl import read_text
+from sgdt.symbolic.problem import Problem, spec_from_layout
 from sgdt.symbolic.problems import TaskSpec, canonical_plan, generate
 from sgdt.symbolic.validate import validate_steps
 
@@ -58,7 +59,8 @@ class CollabEnv(gym.Env):
 
     def __init__(self, task: str = "sandwich", items: int = 6, recipe: str | None = None,
                  change: int = 0, problem: Problem | TaskSpec | str | Path | None = None,
-                 plan: Plan | None = None, seed: int | None = None,
+                 plan: Plan | Sequence[Step] | Sequence[str] | None = None,
+                 seed: int | None = None,
                  render_mode: str | None = None, rules: str | Path | None = None,
                  h: int = 20, tol: float = 0.02, check_plan: bool = True,
                  unseen: bool = False, obs: str = DEFAULT_OBS):
@@ -72,7 +74,7 @@ class CollabEnv(gym.Env):
         if obs not in OBS_DIMS:
             raise InputError(f"obs must be one of {', '.join(OBS_DIMS)}, not {obs!r}")
         self.obs = obs  # paper: the paper's state (the default); subgoal: the subgoal observation
-        self.fixed_problem = Problem.of(problem) if problem is not None else None
+        self.fixed_problem = self._problem_of(problem) if problem is not None else None
         if self.fixed_problem is not None and self.fixed_problem.family != task:
             raise InputError(f"the problem is a {self.fixed_problem.family} problem, not {task}")
         self.check_plan = check_plan
@@ -95,9 +97,14 @@ class CollabEnv(gym.Env):
         self._seed = seed
         self.task_spec: TaskSpec | None = None
 
-    @property
-    def fixed_spec(self) -> TaskSpec | None:
-        return self.fixed_problem.spec if self.fixed_problem is not None else None
+    @staticmethod
+    def _problem_of(problem) -> Problem:
+        """A Problem as given, or a spec's; a PDDL path or text must carry its ``sgdt-`` layout
+        (only a generated problem pins the scene down), and its PDDL is the spec's own, parsed
+        only if a plan is checked."""
+        if isinstance(problem, (Problem, TaskSpec)):
+            return Problem.of(problem)
+        return Problem(spec_from_layout(*read_text(problem, "problem")))
 
     @staticmethod
     def _plan_from(plan, problem: Problem | None) -> Plan:

@@ -167,9 +167,9 @@ def _parse_task(domain_text: str, problem_text: str, domain_src: str, problem_sr
     except Exception as exc:  # UP raises many kinds; each becomes a located message
         _explain_problem_failure(reader, domain_text, problem_text, problem_src)
         raise _locate(exc, domain_text, problem_text, domain_src, problem_src) from None
-    task = Task(problem, domain_text, problem_text, domain_src, problem_src)
+    pddl = Task(problem, domain_text, problem_text, domain_src, problem_src)
     check_problem_names(problem, problem_text, problem_src)
-    return task
+    return pddl
 
 
 def _explain_problem_failure(reader, domain_text: str, problem_text: str, src: str) -> None:

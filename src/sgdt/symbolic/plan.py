@@ -30,6 +30,9 @@ class Step:
     args: tuple[str, ...]
     line: int = field(default=0, compare=False)  # where a plan text had it (0: not from text)
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "args", tuple(self.args))  # hashable, whatever was given
+
     def verb(self) -> str:
         """Verb style, as the planner prints it: ``PICK dave bread_slice1``."""
         return " ".join((self.action.upper(), *self.args))

@@ -134,8 +134,8 @@ def _spec_from_facts(pddl: "Task") -> TaskSpec:
     owners = {obj: robot for obj, robot in facts.get("belongs-to", [])}
     name = problem_domain_name(pddl.problem_text) or ""
     if name == "sandwich-making":
-        successor = {s: f for f, s in facts.get("next-item", [])}
-        order = _chain(successor, "cutting_board", len(FOODS))
+        after = {f: s for f, s in facts.get("next-item", [])}  # each item's one predecessor
+        order = _chain({s: f for f, s in after.items()}, "cutting_board", len(FOODS))
         sides = {"dave": list(LEFT_PANELS), "chad": list(RIGHT_PANELS)}
         positions = {}
         # the foods the problem declares an owner for (all of them, in generated problems)
@@ -149,8 +149,8 @@ def _spec_from_facts(pddl: "Task") -> TaskSpec:
         return TaskSpec("sandwich", tuple(order), {f: owners.get(f, "chad") for f in foods},
                         positions, 0, None, 0, {f: 0.0 for f in foods})
     if name == "grocery-packing":
-        successor = {p: i for i, p in facts.get("after", [])}
-        order = _chain(successor, "bin", len(GROCERIES))
+        after = {i: p for i, p in facts.get("after", [])}  # each item's one predecessor
+        order = _chain({p: i for i, p in after.items()}, "bin", len(GROCERIES))
         xs = {"alice": [-0.25, -0.05, -0.5, -0.75], "bob": [-0.25, -0.05, -0.5, -0.75]}
         rows = {"alice": 0.4, "bob": 0.6}
         positions = {}

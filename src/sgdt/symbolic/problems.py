@@ -28,7 +28,7 @@ RECIPES = {
 }
 RECIPES_BY_SIZE = {5: ("bacon", "vegetarian", "beef_patty"), 6: ("ham",), 8: ("full",)}
 # Foods that no training episode contains (other shapes, sizes and masses: see
-# sgdt.sim.scene.SHAPES): ``--change K --unseen`` swaps K recipe items for them.
+# sgdt.sim.layout.SHAPES): ``--change K --unseen`` swaps K recipe items for them.
 UNSEEN_FOODS = ("lettuce", "onion_rings", "fried_egg", "avocado")
 # RoCoBench panels (z = 0.2): Dave reaches the left (x < 0), Chad the right (x > 0).
 LEFT_PANELS = tuple((x, y) for x in (-0.8, -0.6, -0.4) for y in (0.4, 0.6))
@@ -39,7 +39,7 @@ GROCERIES = ("apple", "banana", "milk", "soda_can", "bread", "cereal")
 GROCERY_CELLS = tuple((x, y) for x in (-0.05, -0.25, -0.5, -0.75) for y in (0.4, 0.6))
 GROCERY_ROBOTS = ("alice", "bob")
 # RoCoBench's grocery robot bases, which the paper's closest-first packing rule measures
-# from. They are RoCo's, not where the arms of sgdt's PyBullet scene stand (sgdt.sim.scene.ARMS):
+# from. They are RoCo's, not where the arms of sgdt's PyBullet scene stand (sgdt.sim.layout.ARMS):
 # the rule, and so every generated packing order, is the paper's.
 ROCOBENCH_BASES = {"alice": (-0.2, -0.07, 0.15), "bob": (-0.2, 1.05, 0.1)}
 # The bin's slots, in the order the canonical plan fills them: front row first, left to right

@@ -102,6 +102,8 @@ def make_example(task: str, seed: int, change: int, guided: bool, targets: str) 
         lines = optimum.plan.verbs()
     else:
         lines = guided_plan(spec, item, slot) if guided else canonical_plan(spec).verbs()
+    # the target is the text the model learns to write: read back with the model's own reader,
+    # it must be a valid optimal plan (the one text round trip in sgdt that is the point)
     parsed = parse_llm_plan("\n".join(lines), judge)
     verdict = validate_steps(judge, parsed.steps)
     if not (parsed.ok and verdict.valid and len(parsed.steps) == optimum.length):
