@@ -85,9 +85,10 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     if planner == "llm":
         from sgdt.planner.loop import PlannerConfig, plan_with_llm  # at call time: tests stand in
 
-        result = plan_with_llm(problem.pddl, PlannerConfig(decoding=decoding, model=model, seed=seed,
-                                                   max_replans=max_replans, adapter=adapter),
-                               guidance=guidance, feasibility=feasibility_check(spec))
+        config = PlannerConfig(decoding=decoding, model=model, seed=seed,
+                               max_replans=max_replans, adapter=adapter)
+        result = plan_with_llm(problem.pddl, config, guidance=guidance,
+                               feasibility=feasibility_check(spec))
         plan, source, replans = result.plan, result.source, result.replans
         optimum = result.optimal_length
         attempts = [asdict(a) for a in result.attempts]
