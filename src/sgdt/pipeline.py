@@ -69,10 +69,12 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                      checkpoint: Optional[Union[str, Path]] = None,
                      guidance: Optional[str] = None, decoding: str = "free",
                      planner: str = "llm", domain: Optional[Union[str, Path]] = None,
-                     render: bool = False, seed: int = 0, max_replans: int = 5) -> Result:
+                     render: bool = False, seed: int = 0, max_replans: int = 5,
+                     prompts: Optional[Union[str, Path]] = None) -> Result:
     """Plan ``problem`` (a PDDL path or text, a TaskSpec from the generator, or a Problem),
     check that every subgoal is reachable (an unreachable one goes back to the LLM as a replan
-    reason), then execute the plan with the GCDT in the simulator and report."""
+    reason), then execute the plan with the GCDT in the simulator and report. ``prompts``: a
+    folder of prompt templates for the LLM instead of the shipped ones."""
     from sgdt.sim.env import CollabEnv
 
     start = time.perf_counter()
@@ -86,7 +88,8 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
         from sgdt.planner.loop import PlannerConfig, plan_with_llm  # at call time: tests stand in
 
         config = PlannerConfig(decoding=decoding, model=model, seed=seed,
-                               max_replans=max_replans, adapter=adapter)
+                               max_replans=max_replans, adapter=adapter,
+                               prompts=str(prompts) if prompts else None)
         result = plan_with_llm(problem.pddl, config, guidance=guidance,
                                feasibility=feasibility_check(spec))
         plan, source, replans = result.plan, result.source, result.replans

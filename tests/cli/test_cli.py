@@ -267,3 +267,12 @@ def test_options_mirroring_a_config_take_its_defaults():
                 got = getattr(param.default, "value", param.default)
                 assert got == want, (command, name)
                 assert param.help.startswith(docs[name][1]), (command, name)
+
+
+def test_plan_with_a_missing_prompts_folder_exits_2_before_the_model_loads(tmp_path):
+    path = tmp_path / "s5.pddl"
+    run_sgdt("problem", "sandwich", "--items", "5", "--seed", "2", "-o", str(path))
+    proc = run_sgdt("plan", SANDWICH, str(path), "--planner", "llm", "--prompts",
+                    str(tmp_path / "nowhere"))
+    assert proc.returncode == 2 and "prompts folder not found" in proc.stderr, proc.stderr
+    assert str(tmp_path / "nowhere") in proc.stderr

@@ -405,3 +405,34 @@ def test_the_configured_model_is_loaded_when_none_is_given(task, spec, monkeypat
     result = plan_with_llm(task, config)
     assert result.source == "llm" and result.model == "scripted"
     assert asked == [("/m/other.gguf", {"n_ctx": 4096, "seed": 5, "adapter": "none"})]
+
+
+def test_a_prompts_folder_of_the_users_replaces_the_shipped_templates(task, spec, tmp_path):
+    import shutil
+
+    from sgdt.data import data_dir
+
+    folder = tmp_path / "my-prompts"
+    shutil.copytree(data_dir("prompts"), folder)
+    (folder / "system.txt").write_text("MY SYSTEM TEXT\n" + (folder / "system.txt").read_text())
+    (folder / "replan.txt").write_text("MY REPLAN: $reason\n$guidance\n")
+    good = canonical_plan(spec).text()
+    llm = ScriptedLLM(["nothing", good])
+    result = plan_with_llm(task, PlannerConfig(prompts=str(folder)), llm=llm)
+    assert result.source == "llm" and result.replans == 1
+    assert all(p.startswith("MY SYSTEM TEXT") for p in llm.prompts)
+    assert "MY REPLAN: " in llm.prompts[1] and "MY REPLAN" not in llm.prompts[0]
+    shipped = ScriptedLLM([good])
+    plan_with_llm(task, PlannerConfig(), llm=shipped)
+    assert "MY SYSTEM TEXT" not in shipped.prompts[0]
+
+
+def test_a_prompts_folder_that_is_missing_or_incomplete_is_refused_first(task, tmp_path):
+    llm = ScriptedLLM(["PICK"])
+    with pytest.raises(InputError, match="prompts folder not found"):
+        plan_with_llm(task, PlannerConfig(prompts=str(tmp_path / "none")), llm=llm)
+    (tmp_path / "half").mkdir()
+    (tmp_path / "half" / "system.txt").write_text("x")
+    with pytest.raises(InputError, match="no plan.txt"):
+        plan_with_llm(task, PlannerConfig(prompts=str(tmp_path / "half")), llm=llm)
+    assert llm.prompts == []

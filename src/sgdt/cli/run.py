@@ -52,6 +52,7 @@ def run(
     seed: int = typer.Option(0, help="Seed of the LLM's sampling and of the episode."),
     as_json: bool = json_option(),
     gif: Optional[Path] = typer.Option(None, help="Write the episode as a GIF."),
+    prompts: Optional[str] = PLANNER.option("prompts"),
 ) -> None:
     """Plan and execute: LLM plan (validated, replanned, FD fallback), reachability, GCDT."""
     from sgdt.symbolic.pddl import read_text
@@ -61,7 +62,7 @@ def run(
     result = plan_and_execute(text, model=model, adapter=adapter, checkpoint=checkpoint,
                               guidance=guidance,
                               decoding=decoding.value, planner=planner, domain=domain,
-                              render=gif is not None, seed=seed)
+                              render=gif is not None, seed=seed, prompts=prompts)
     if gif:
         from sgdt.sim.gif import write_gif
 

@@ -101,6 +101,7 @@ def plan(
     interactive: bool = typer.Option(False, help="Ask the operator for guidance after each "
                                                  "failed attempt."),
     seed: int = PLANNER.option("seed"),
+    prompts: Optional[str] = PLANNER.option("prompts"),
 ) -> None:
     """Plan a problem with Fast Downward or the LLM planner. Exit 0 solved, 3 unsolvable,
     4 timed out, 5 unsupported."""
@@ -111,7 +112,7 @@ def plan(
         from sgdt.planner.loop import PlannerConfig, plan_with_llm
 
         config = PlannerConfig(decoding=decoding.value, model=model, max_replans=max_replans,
-                               seed=seed, timeout=timeout, adapter=adapter)
+                               seed=seed, timeout=timeout, adapter=adapter, prompts=prompts)
         ask = _ask_operator if interactive else None
         result = plan_with_llm(pddl, config, guidance=guidance, ask_guidance=ask)
         if as_json:

@@ -20,7 +20,8 @@ from typing import TYPE_CHECKING, Callable, Optional
 from sgdt.errors import InputError
 from sgdt.planner.grammar import choice_grammar, plan_grammar
 from sgdt.planner.parse import draft_monitor, parse_llm_plan
-from sgdt.planner.prompts import planning_messages, prompt_problem, replan_message
+from sgdt.planner.prompts import (planning_messages, prompt_problem, prompts_folder,
+                                  replan_message)
 from sgdt.symbolic.pddl import UP_LOCK
 from sgdt.symbolic.plan import Plan, Step
 from sgdt.symbolic.solve import solve
@@ -60,6 +61,9 @@ class PlannerConfig:
     """A draft may have at most this many times the optimal length (dead-end guard)."""
     timeout: float = 60.0
     """Seconds for Fast Downward (the yardstick and the fallback)."""
+    prompts: Optional[str] = None
+    """Folder of prompt templates used instead of the shipped ones (system.txt, plan.txt,
+    replan.txt, context/): copy the shipped prompts/ folder and edit the copy."""
 
 
 @dataclass
@@ -228,6 +232,8 @@ def plan_with_llm(pddl: "Task", config: PlannerConfig | None = None, *,
     if config.decoding not in DECODINGS:
         raise InputError(f"unknown decoding {config.decoding!r}; choose one of "
                          f"{', '.join(DECODINGS)}")
+    if config.prompts:
+        prompts_folder(config.prompts)  # a wrong folder is refused before anything runs
     start = time.perf_counter()
     optimum = solve(pddl, "fast-downward-opt", config.timeout)  # raises if unsolvable
     if llm is None:
@@ -247,7 +253,8 @@ def _plan_session(pddl: "Task", config, llm, optimum, start, guidance, ask_guida
     """The drafts, checks and replans of :func:`plan_with_llm`, holding the model."""
     info = getattr(llm, "adapter", None)
     adapter = str(info.path) if info is not None else None
-    system, first = planning_messages(pddl, guidance)
+    folder = prompts_folder(config.prompts) if config.prompts else None
+    system, first = planning_messages(pddl, guidance, folder)
     turns = [first]
     _warm_shared_prefix(llm, llm.render(system, turns), pddl)
     drafter = Drafter(llm, pddl, config, optimum.length)
@@ -286,7 +293,7 @@ def _plan_session(pddl: "Task", config, llm, optimum, start, guidance, ask_guida
         if ask_guidance is not None:
             current_guidance = ask_guidance(number + 1, attempt.reason) or current_guidance
         turns = [first, text.strip() or "(no plan)",
-                 replan_message(attempt.reason, current_guidance)]
+                 replan_message(attempt.reason, current_guidance, folder)]
     fallback = optimum.plan
     if feasibility is not None and (why := feasibility(fallback)):
         raise InputError(f"no feasible plan: even the optimal plan fails the feasibility check:"

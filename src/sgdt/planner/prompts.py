@@ -8,11 +8,28 @@ from string import Template
 from typing import TYPE_CHECKING
 
 from sgdt.data import data_dir
-from sgdt.errors import ResourceError
+from sgdt.errors import InputError, ResourceError
 from sgdt.symbolic.pddl import problem_domain_name
 
 if TYPE_CHECKING:
     from sgdt.symbolic.pddl import Task
+
+
+TEMPLATES = ("system.txt", "plan.txt", "replan.txt", "context/default.txt")
+
+
+def prompts_folder(path: str | Path) -> Path:
+    """A user's prompts folder, checked before anything is asked of the model: it must hold
+    every template the planner reads (InputError naming the first one missing)."""
+    folder = Path(path)
+    if not folder.is_dir():
+        raise InputError("prompts folder not found (copy the shipped prompts/ folder and edit "
+                         "the copy)", source=str(folder))
+    for name in TEMPLATES:
+        if not (folder / name).is_file():
+            raise InputError(f"the prompts folder has no {name} (the planner reads "
+                             f"{', '.join(TEMPLATES)})", source=str(folder))
+    return folder
 
 
 def template(name: str, folder: Path | None = None) -> str:
