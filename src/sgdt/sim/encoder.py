@@ -20,15 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sgdt.errors import InputError
-from sgdt.sim.layout import (
-    ARMS,
-    BOARD_CENTER,
-    BOARD_HALF,
-    SLOT_OFFSETS,
-    TABLE_TOP,
-    half_height,
-    slot_position,
-)
+from sgdt.sim.layout import (ARMS, BOARD_CENTER, BOARD_HALF, SLOT_OFFSETS, TABLE_TOP, half_height,
+                             slot_position)
 from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problems import TaskSpec
 

@@ -23,17 +23,8 @@ from sgdt.errors import InputError
 from sgdt.sim.collision import CollisionWorld
 from sgdt.sim.constraints import ConstraintChecker, close, load_rules
 from sgdt.sim.contacts import Contacts, leaving
-from sgdt.sim.encoder import (
-    ACTION_DIM,
-    DEFAULT_OBS,
-    OBS_DIMS,
-    arm_names,
-    distance,
-    encode_plan,
-    numeric_state,
-    paper_state,
-    rest_poses,
-)
+from sgdt.sim.encoder import (ACTION_DIM, DEFAULT_OBS, OBS_DIMS, arm_names, distance, encode_plan,
+                              numeric_state, paper_state, rest_poses)
 from sgdt.sim.gif import annotate
 from sgdt.sim.layout import ARMS, BIN_CENTER, BIN_HALF
 from sgdt.sim.robots import ik_for
@@ -64,7 +55,6 @@ class CollabEnv(gym.Env):
                  render_mode: str | None = None, rules: str | Path | None = None,
                  h: int = 20, tol: float = 0.02, check_plan: bool = True,
                  unseen: bool = False, obs: str = DEFAULT_OBS):
-
         if task not in ("sandwich", "grocery"):
             raise InputError(f"unknown task {task!r}")
         if render_mode not in (None, *self.metadata["render_modes"]):

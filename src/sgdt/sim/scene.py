@@ -30,21 +30,8 @@ import numpy as np
 
 from sgdt.errors import InputError
 from sgdt.sim.contacts import CONTACT_DEPTH, HAND_LINK, RELEASE_CLEARANCE, Contacts, leaving
-from sgdt.sim.layout import (
-    ARMS,
-    BIN_CENTER,
-    BIN_HALF,
-    BIN_WALL,
-    BOARD_CENTER,
-    BOARD_HALF,
-    COLORS,
-    MASSES,
-    SHAPES,
-    SLOT_OFFSETS,
-    TABLE_TOP,
-    half_height,
-    slot_position,
-)
+from sgdt.sim.layout import (ARMS, BIN_CENTER, BIN_HALF, BIN_WALL, BOARD_CENTER, BOARD_HALF, COLORS,
+                             MASSES, SHAPES, SLOT_OFFSETS, TABLE_TOP, half_height, slot_position)
 from sgdt.sim.robots import TOOL_LINK, ArmSpec, ik_for, urdf_path
 from sgdt.symbolic.problems import TaskSpec
 

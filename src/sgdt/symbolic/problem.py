@@ -17,15 +17,8 @@ from typing import TYPE_CHECKING, Optional, Union
 from sgdt.data import domain_path
 from sgdt.errors import InputError
 from sgdt.symbolic.pddl import TextOrPath, load_task, parse_task, problem_domain_name, read_text
-from sgdt.symbolic.problems import (
-    FOODS,
-    GROCERIES,
-    LEFT_PANELS,
-    RIGHT_PANELS,
-    UNSEEN_FOODS,
-    TaskSpec,
-    closest_first,
-)
+from sgdt.symbolic.problems import (FOODS, GROCERIES, LEFT_PANELS, RIGHT_PANELS, UNSEEN_FOODS,
+                                    TaskSpec, closest_first)
 
 if TYPE_CHECKING:
     from sgdt.symbolic.pddl import Task

@@ -14,26 +14,11 @@ from __future__ import annotations
 
 from sgdt.planner.distill.base import CONVERTED_MARK, converted_folder, load_base
 from sgdt.planner.distill.config import TASK_CHOICES, TRAIN_SEED_LIMIT, DistillConfig
-from sgdt.planner.distill.data import (
-                                       Example,
-                                       build_examples,
-                                       cached_examples,
-                                       data_hash,
-                                       guided_plan,
-                                       make_example,
-                                       max_change,
-                                       slot_guidance,
-                                       spec_for,
-                                       with_goal,
-)
-from sgdt.planner.distill.lora import (
-                                       add_lora,
-                                       encode,
-                                       frozen_linears_to_bf16,
-                                       lora_pairs,
-                                       lora_state,
-                                       plan_loss,
-)
+from sgdt.planner.distill.data import (Example, build_examples, cached_examples, data_hash,
+                                       guided_plan, make_example, max_change, slot_guidance,
+                                       spec_for, with_goal)
+from sgdt.planner.distill.lora import (add_lora, encode, frozen_linears_to_bf16, lora_pairs,
+                                       lora_state, plan_loss)
 from sgdt.planner.distill.train import DistillResult, distill, lr_at, order
 
 __all__ = ["CONVERTED_MARK", "DistillConfig", "DistillResult", "Example", "TASK_CHOICES",

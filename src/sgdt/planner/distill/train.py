@@ -24,14 +24,8 @@ from sgdt.planner.backend import embedded_sha256, resolve_model
 from sgdt.planner.distill.base import load_base
 from sgdt.planner.distill.config import DistillConfig
 from sgdt.planner.distill.data import cached_examples, data_hash
-from sgdt.planner.distill.lora import (
-    add_lora,
-    encode,
-    frozen_linears_to_bf16,
-    lora_pairs,
-    lora_state,
-    plan_loss,
-)
+from sgdt.planner.distill.lora import (add_lora, encode, frozen_linears_to_bf16, lora_pairs,
+                                       lora_state, plan_loss)
 
 
 def lr_at(step: int, cfg: DistillConfig) -> float:
