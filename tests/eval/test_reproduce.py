@@ -12,7 +12,8 @@ import pytest
 
 from conftest import run_sgdt
 from sgdt.eval import paper
-from sgdt.eval.reproduce import STUDIES, _matches
+from sgdt.eval.reproduce import STUDIES
+from sgdt.eval.reproduce.runner import _matches
 from sgdt.gcdt.train import TrainConfig
 
 ROOT = Path(__file__).resolve().parents[2]

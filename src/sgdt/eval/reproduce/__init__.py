@@ -10,7 +10,7 @@ README's generated section, ``plot`` the few-shot figure.
 
 from sgdt.eval.reproduce.profiles import (HELD_OUT, PERTURB, PROFILES, Profile, finetune_steps,
                                           perturb_flags)
-from sgdt.eval.reproduce.runner import COST, Job, Runner, _matches
+from sgdt.eval.reproduce.runner import COST, Job, Runner
 from sgdt.eval.reproduce.studies import (RUNNERS, STUDIES, changed_items, choose_observation,
                                          cross_task, table1, table2, zero_shot)
 from sgdt.eval.reproduce.plot import plot_cross_task
