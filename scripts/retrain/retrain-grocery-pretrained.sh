@@ -5,14 +5,12 @@
 #        (default OUT: checkpoints/grocery-pretrained)
 # `sgdt reproduce --profile paper` recognises it by its recorded data hash and config (the
 # expert's perturbations are every recipe's, sgdt.eval.reproduce.PERTURB).
-# SGDT and PYTHON name the CLI and the interpreter (default: the repository's .venv).
+# SGDT and PYTHON name the CLI and the interpreter (default: the repository's .venv);
+# scripts/retrain/_common.sh sets them up.
 set -euo pipefail
-cd "$(dirname "$0")/../.."
+source "$(dirname "$0")/_common.sh"  # to the repository root; SGDT, PYTHON, PERTURB
 OUT="${1:-checkpoints/grocery-pretrained}"
 DATA="${SGDT_RETRAIN_DATA:-runs/retrain-grocery-pretrained-data}"
-SGDT="${SGDT:-.venv/bin/sgdt}"
-PYTHON="${PYTHON:-.venv/bin/python}"
-PERTURB=$("$PYTHON" -c "from sgdt.eval.reproduce import perturb_flags; print(perturb_flags())")
 rm -rf "$DATA"
 $SGDT collect grocery --episodes 450 --seed 4000 $PERTURB --obs paper --out "$DATA/grocery-450"
 $SGDT train "$DATA/grocery-450" --out "$OUT" --steps 6000 --seed 0

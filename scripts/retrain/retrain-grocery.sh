@@ -6,16 +6,14 @@
 #        (default: checkpoints/grocery 300 3000)
 # Training seeds 3000+ (< 10000; evaluation uses >= 10000); the expert's perturbations are
 # every recipe's (sgdt.eval.reproduce.PERTURB).
-# SGDT and PYTHON name the CLI and the interpreter (default: the repository's .venv).
+# SGDT and PYTHON name the CLI and the interpreter (default: the repository's .venv);
+# scripts/retrain/_common.sh sets them up.
 set -euo pipefail
-cd "$(dirname "$0")/../.."
+source "$(dirname "$0")/_common.sh"  # to the repository root; SGDT, PYTHON, PERTURB
 OUT="${1:-checkpoints/grocery}"
 EPISODES="${2:-300}"
 STEPS="${3:-3000}"
 DATA="${SGDT_RETRAIN_DATA:-runs/retrain-grocery-data}/grocery-$EPISODES"
-SGDT="${SGDT:-.venv/bin/sgdt}"
-PYTHON="${PYTHON:-.venv/bin/python}"
-PERTURB=$("$PYTHON" -c "from sgdt.eval.reproduce import perturb_flags; print(perturb_flags())")
 rm -rf "$DATA"
 $SGDT collect grocery --episodes "$EPISODES" --seed 3000 $PERTURB --obs paper --out "$DATA"
 $SGDT train "$DATA" --init checkpoints/default --out "$OUT" --steps "$STEPS" --lr 3e-4 --seed 0

@@ -6,16 +6,14 @@
 # The data are the default's first two datasets (the same seeds and perturbations,
 # sgdt.eval.reproduce.PERTURB), so `sgdt reproduce --profile paper` recognises this checkpoint
 # by its recorded data hashes and config.
-# SGDT and PYTHON name the CLI and the interpreter (default: the repository's .venv).
+# SGDT and PYTHON name the CLI and the interpreter (default: the repository's .venv);
+# scripts/retrain/_common.sh sets them up.
 set -euo pipefail
-cd "$(dirname "$0")/../.."
+source "$(dirname "$0")/_common.sh"  # to the repository root; SGDT, PYTHON, PERTURB
 OUT="${1:-checkpoints/zero-shot-5-6}"
 DATA="${SGDT_RETRAIN_DATA:-runs/retrain-zero-shot-data}"
-SGDT="${SGDT:-.venv/bin/sgdt}"
-PYTHON="${PYTHON:-.venv/bin/python}"
-PERTURB=$("$PYTHON" -c "from sgdt.eval.reproduce import perturb_flags; print(perturb_flags())")
 rm -rf "$DATA"
-$SGDT collect sandwich --items 5 --episodes 150 --seed 0 $PERTURB --obs paper --out "$DATA/sandwich-5"
-$SGDT collect sandwich --items 6 --episodes 150 --seed 1000 $PERTURB --obs paper --out "$DATA/sandwich-6"
+collect_sandwich 5 0
+collect_sandwich 6 1000
 $SGDT train "$DATA/sandwich-5" "$DATA/sandwich-6" --out "$OUT" --steps 6000 --seed 0
 rm -f "$OUT/optimizer.safetensors"
