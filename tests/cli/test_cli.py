@@ -243,14 +243,16 @@ def test_options_mirroring_a_config_take_its_defaults():
     from sgdt.planner.distill import DistillConfig
     from sgdt.planner.loop import PlannerConfig
 
-    planner = (PlannerConfig, ["timeout", "decoding", "model", "adapter", "max_replans", "seed"])
+    planner = (PlannerConfig, ["timeout", "decoding", "model", "adapter", "max_replans", "seed",
+                               "prompts"])
     mirrored = {
         "plan": [planner],
-        "run": [(PlannerConfig, ["decoding", "model", "adapter"])],
-        "evaluate-planner": [(PlannerConfig, ["model", "adapter", "max_replans"])],
+        "run": [(PlannerConfig, ["decoding", "model", "adapter", "prompts"])],
+        "evaluate-planner": [(PlannerConfig, ["model", "adapter", "max_replans", "prompts"])],
         "distill-planner": [(DistillConfig, ["tasks", "problems", "seed", "steps", "rank", "alpha",
                                              "lr", "changed_share", "guided_share", "targets",
-                                             "model", "checkpoint_every", "init", "warmup"])],
+                                             "model", "checkpoint_every", "init", "warmup",
+                                             "prompts"])],
         "train": [(TrainConfig, ["steps", "batch_size", "lr", "seed", "checkpoint_every"])],
     }
     for command in ("evaluate-planner", "collect", "evaluate", "reproduce"):
@@ -276,3 +278,16 @@ def test_plan_with_a_missing_prompts_folder_exits_2_before_the_model_loads(tmp_p
                     str(tmp_path / "nowhere"))
     assert proc.returncode == 2 and "prompts folder not found" in proc.stderr, proc.stderr
     assert str(tmp_path / "nowhere") in proc.stderr
+
+
+@pytest.mark.parametrize("command", [
+    ("evaluate-planner", "--tasks", "sandwich-5", "--problems", "1"),
+    ("distill-planner", "--problems", "1", "--steps", "1")])
+def test_planner_commands_refuse_a_prompts_folder_without_a_template(tmp_path, command):
+    folder = tmp_path / "prompts"
+    folder.mkdir()
+    (folder / "system.txt").write_text("You plan.\n")
+    out = ("--out", str(tmp_path / "out"))
+    proc = run_sgdt(*command, *out, "--prompts", str(folder))
+    assert proc.returncode == 2 and "has no plan.txt" in proc.stderr, proc.stderr
+    assert not (tmp_path / "out" / "planner-report.json").exists()

@@ -14,6 +14,7 @@ import pytest
 from sgdt.errors import InputError
 from sgdt.planner.distill import DistillConfig, build_examples, distill
 
+REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.xdist_group("distill")  # one converted-base cache entry
 
 # two steps, one example each; a small learning rate (3e-3 overshoots on the first step and
@@ -48,6 +49,23 @@ def test_examples_are_the_planner_prompt_with_an_optimal_plan():
             item, slot = ex.guidance.removeprefix("Put the ").rstrip(".").split(" in ")
             assert any(l.startswith("PUT") and l.endswith(f" {item} {slot}")
                        for l in ex.target.splitlines())
+
+
+def test_examples_are_rendered_from_the_prompts_folder_given(tmp_path):
+    from sgdt.planner.distill import cached_examples
+
+    plain = build_examples(DistillConfig(tasks=("sandwich-5",), problems=1, seed=5))
+    ablated = DistillConfig(tasks=("sandwich-5",), problems=1, seed=5,
+                            prompts=str(REPO / "examples" / "prompts-no-digest"))
+    [no_digest] = build_examples(ablated)
+    assert "Stack order, bottom to top" in plain[0].prompt
+    assert "Stack order" not in no_digest.prompt and no_digest.target == plain[0].target
+    # the cache of one --out folder knows which templates its examples were rendered from
+    cached_examples(DistillConfig(tasks=("sandwich-5",), problems=1, seed=5), tmp_path)
+    [again] = cached_examples(ablated, tmp_path)
+    assert again.prompt == no_digest.prompt
+    with pytest.raises(InputError, match="prompts folder"):
+        DistillConfig(prompts=str(tmp_path / "missing")).check()
 
 
 def test_eight_item_sandwiches_cannot_change_items_and_are_kept_plain():

@@ -26,6 +26,7 @@ def evaluate_planner(
     model: Optional[str] = PLANNER.option("model"),
     adapter: Optional[str] = PLANNER.option("adapter"),
     max_replans: int = PLANNER.option("max_replans"),
+    prompts: Optional[str] = PLANNER.option("prompts"),
     out: Path = typer.Option(Path("runs/planner"), help="Folder for the report files."),
     append: bool = typer.Option(False, help="Add these rows to the report already in --out "
                                             "(rows of the same task, decoding and adapter are "
@@ -59,7 +60,7 @@ def evaluate_planner(
             bar.update(job, advance=1, description=message[:60])
 
         report = run(task_list, problems, seed, modes, model, max_replans, progress=step,
-                     adapter=adapter, backend=where)
+                     adapter=adapter, backend=where, prompts=prompts)
     js, md = write_report(report, out, append=append)
     stdout(f"wrote {js} and {md}")
 
@@ -81,6 +82,7 @@ def distill_planner(
     checkpoint_every: int = DISTILL.option("checkpoint_every"),
     init: Optional[Path] = DISTILL.option("init"),
     warmup: int = DISTILL.option("warmup"),
+    prompts: Optional[str] = DISTILL.option("prompts"),
     resume: bool = typer.Option(False, help="Continue the checkpoint in --out."),
 ) -> None:
     """Distil Fast Downward's optimal plans into a LoRA adapter (GGUF) for the LLM planner."""
@@ -90,7 +92,7 @@ def distill_planner(
                         problems=problems, seed=seed, steps=steps, rank=rank, alpha=alpha, lr=lr,
                         changed_share=changed_share, guided_share=guided_share, targets=targets,
                         model=model, checkpoint_every=checkpoint_every, warmup=warmup,
-                        init=str(init) if init else None)
+                        init=str(init) if init else None, prompts=prompts)
     with progress(remaining=True) as bar:
         jobs: dict[str, int] = {}
 

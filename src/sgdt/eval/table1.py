@@ -18,6 +18,7 @@ from sgdt.parallel import Backend, Folder, run_jobs
 from sgdt.planner.backend import load_llm, resolve_model, unload_all
 from sgdt.planner.loop import PlannerConfig, plan_with_llm
 from sgdt.symbolic.problem import Problem
+from sgdt.symbolic.splits import reserved, split_label
 
 TASKS = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery", "sandwich-changed",
          "grocery-guided")
@@ -44,14 +45,9 @@ def guidance_for(task_name: str, spec) -> tuple[Optional[str], Optional[str]]:
     The domain leaves the slots free, so any slot for any item keeps the plan optimal."""
     if task_name != "grocery-guided":
         return None, None
-    import numpy as np
+    from sgdt.symbolic.splits import slot_guidance_of
 
-    from sgdt.symbolic.problems import BIN_SLOTS
-
-    rng = np.random.default_rng([spec.seed, 11])
-    item = spec.order[int(rng.integers(len(spec.order)))]
-    slot = BIN_SLOTS[int(rng.integers(len(BIN_SLOTS)))]
-    return f"Put the {item} in {slot}.", f"PUT {spec.owners[item]} {item} {slot}"
+    return slot_guidance_of(spec)
 
 
 def adapter_label(adapter: Optional[str]) -> str:
@@ -61,13 +57,13 @@ def adapter_label(adapter: Optional[str]) -> str:
 def plan_problem(shared: tuple, job: tuple):
     """Plan one held-out problem (a job of :func:`sgdt.parallel.run_jobs`): the PlanResult and
     the report's record of it. The LLM is loaded once per worker process."""
-    model, max_replans, n_threads = shared
+    model, max_replans, n_threads, prompts = shared
     adapter, label, decoding, task_name, seed = job
     if isinstance(adapter, Folder):
         adapter = str(adapter.local())
     llm = load_llm(model, adapter=adapter, n_threads=n_threads)
     config = PlannerConfig(decoding=decoding, model=model, max_replans=max_replans,
-                           adapter=adapter)
+                           adapter=adapter, prompts=prompts)
     spec = problem_for(task_name, seed)
     guidance, line = guidance_for(task_name, spec)
     result = plan_with_llm(Problem(spec).pddl, config, llm=llm, guidance=guidance)
@@ -80,11 +76,16 @@ def plan_problem(shared: tuple, job: tuple):
 def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list[str],
                      model: Optional[str] = None, max_replans: int = 5,
                      progress: Optional[Callable[[str], None]] = None,
-                     adapter: Optional[str] = None, backend=None) -> dict:
+                     adapter: Optional[str] = None, backend=None,
+                     prompts: Optional[str] = None) -> dict:
     """Plan ``problems`` problems per task with each decoding mode and each adapter of the
-    comma-separated ``adapter`` ("none" for the base model, "default" for the shipped LoRA);
-    each problem is a job of ``backend`` (default: this process)."""
+    comma-separated ``adapter`` ("none" for the base model, "default" for the shipped LoRA),
+    the prompts rendered from the ``prompts`` folder (default: the installed one); each problem
+    is a job of ``backend`` (default: this process)."""
+    from sgdt.planner.prompts import folder_sha256, prompts_folder
+
     backend = backend or Backend()
+    folder = prompts_folder(prompts) if prompts else None
     adapters = [a.strip() for a in (adapter or "default").split(",") if a.strip()]
     names, jobs = {}, []
     for ad in adapters:
@@ -100,31 +101,40 @@ def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list
         unload_all()  # the workers load their own; free this process's copy
     done = iter(jobs)
     step = (lambda: progress("{} {} {} seed {}".format(*next(done)[1:]))) if progress else None
-    shared = (model, max_replans, 1 if backend.parallel else None)
+    # a prompts folder is read where each job runs: on a cluster, at the same path on every node
+    shared = (model, max_replans, 1 if backend.parallel else None, str(folder) if folder else None)
     out = run_jobs(plan_problem, jobs, shared, backend, step)
     groups: dict[tuple, list] = {}  # (adapter, decoding, task) -> its results, in job order
     for item, job in zip(out, jobs):
         groups.setdefault(job[1:4], []).append(item)
-    rows = [_row(t, d, label, [r for r, _ in mine],
-                 [run["followed"] for _, run in mine if run["followed"] is not None])
+    rows = [_row(t, d, label, [r for r, _ in mine], [run["followed"] for _, run in mine])
             for (label, d, t), mine in groups.items()]
     runs = [run for _, run in out]
-    return {"models": names, "model_path": str(resolve_model(model)),
+    seeds = range(seed, seed + problems)
+    return {"split": split_label(seed), "content_disjoint": reserved(seeds), "models": names,
+            "model_path": str(resolve_model(model)),
             "problems_per_task": problems, "seed": seed, "max_replans": max_replans,
+            "prompts": str(folder) if folder else "installed",
+            "prompts_sha256": folder_sha256(folder),
             "machine": f"{platform.machine()}, {os.cpu_count() or 1} cores, CPU only",
             "created": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows, "runs": runs,
             "paper": {task: dict(row) for task, row in paper.TABLE1.items()}}
 
 
 def _row(task_name: str, decoding: str, adapter: str, results: list, followed: list) -> dict:
+    """One cell's figures. ``followed``: per result, whether its plan follows the operator's
+    guidance (None: the problem has none); a plan that ignores the guidance is not accurate,
+    however valid and optimal it is for the problem alone."""
     n = len(results)
-    llm_ok = [r for r in results if r.source == "llm"]
+    llm_ok = [r for r, f in zip(results, followed) if r.source == "llm" and f is not False]
+    first = sum(r.first_attempt_correct and f is not False for r, f in zip(results, followed))
+    followed = [f for f in followed if f is not None]
     toks = sum(a.completion_tokens for r in results for a in r.attempts)
     secs = sum(a.seconds for r in results for a in r.attempts)
     return {
         "task": task_name, "decoding": decoding, "adapter": adapter, "problems": n,
         "accuracy": 100.0 * len(llm_ok) / n if n else 0.0,
-        "first_attempt_accuracy": 100.0 * sum(r.first_attempt_correct for r in results) / n,
+        "first_attempt_accuracy": 100.0 * first / n if n else 0.0,
         # replans over every problem (a fallback counts its max replans) and over successes
         "avg_replans": statistics.fmean(r.replans for r in results) if n else 0.0,
         "avg_replans_when_correct": (statistics.fmean(r.replans for r in llm_ok)

@@ -10,6 +10,7 @@ from pathlib import Path
 from sgdt.eval import paper
 from sgdt.io import write_report_files
 from sgdt.parallel import Backend, Folder, run_jobs
+from sgdt.symbolic.splits import reserved, split_label
 
 
 def mean_ci(values: list[float]) -> tuple[float, float]:
@@ -106,7 +107,9 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
                         "inference_ms_per_step": statistics.fmean(
                             r["inference_ms_per_step"] for r in runs)})
     return {"task": task, "items": items, "episodes": episodes,
-            "seeds": [seed, seed + episodes - 1], "rtg": rtg, "change": change,
+            "seeds": [seed, seed + episodes - 1], "split": split_label(seed),
+            "content_disjoint": reserved(range(seed, seed + episodes)), "rtg": rtg,
+            "change": change,
             "unseen": unseen, "columns": columns,
             "paper": paper.TABLE2.get(str(items)) if task == "sandwich" and not change
             else None}

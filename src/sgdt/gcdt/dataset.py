@@ -31,6 +31,7 @@ from sgdt.parallel import Backend, run_jobs
 from sgdt.sim.encoder import ACTION_DIM, DEFAULT_OBS, GOAL_DIM, LEGACY_OBS, OBS_DIMS
 from sgdt.sim.expert import Expert
 from sgdt.symbolic.problems import generate, random_plan
+from sgdt.symbolic.splits import training_seeds
 
 META = "sgdt-dataset.json"
 
@@ -98,7 +99,8 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
             workers: int | None = None,
             progress: Optional[Callable[[], None]] = None, backend=None,
             obs: str = DEFAULT_OBS) -> dict:
-    """Record ``episodes`` perturbed expert episodes (seeds seed..seed+E-1) into ``out``; the
+    """Record ``episodes`` perturbed expert episodes into ``out``: seeds from ``seed`` on,
+    passing over any whose layout an evaluation episode has (:mod:`sgdt.symbolic.splits`); the
     episodes run as jobs of ``backend`` (default: ``workers`` local processes) and this
     process writes the dataset, so a cluster's nodes need no shared filesystem."""
 
@@ -145,8 +147,9 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
                             source=str(out))
     if obs not in OBS_DIMS:
         raise InputError(f"--obs must be one of {', '.join(OBS_DIMS)}, not {obs!r}")
-    jobs = [(task, items, seed + k, noise, detour, hesitate, miss, obs)
-            for k in range(episodes)]
+    seeds, skipped = training_seeds(task, episodes, seed,
+                                    **({"items": items} if task == "sandwich" else {}))
+    jobs = [(task, items, s, noise, detour, hesitate, miss, obs) for s in seeds]
     backend = backend or Backend(workers=workers or min(os.cpu_count() or 1, 2))
     runs = run_jobs(expert_episode, jobs, None, backend, progress)
     recorded = len(runs)
@@ -162,7 +165,8 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
                              infos={"g": r["goals"], "d": r["d"], "subgoal": r["subgoal"]})
                for k, r in enumerate(runs)]
     meta = {"dataset_id": name, "task": task, "items": items, "seed": seed,
-            "episodes": episodes, "noise": noise, "detour": detour, "hesitate": hesitate,
+            "episodes": episodes, "seeds": seeds,
+            "held_out_skipped": skipped, "noise": noise, "detour": detour, "hesitate": hesitate,
             "miss": miss, "obs": obs, "sha256": content_sha256(runs),
             "arrays_sha256": arrays_sha256(runs), "recorded": recorded,
             "kept": len(runs),

@@ -106,7 +106,8 @@ class PlanResult:
 
     def to_dict(self) -> dict:
         return {"plan": self.plan.verbs(), "valid": self.valid,
-                "optimal_length": self.optimal_length, "plan_length": len(self.plan), "source": self.source, "replans": self.replans,
+                "optimal_length": self.optimal_length, "plan_length": len(self.plan),
+                "source": self.source, "replans": self.replans,
                 "attempts": [asdict(a) for a in self.attempts], "seconds": round(self.seconds, 3),
                 "model": self.model, "adapter": self.adapter, "decoding": self.decoding,
                 "tokens_per_second": round(self.tokens_per_second, 2), **self.extra}
@@ -220,7 +221,8 @@ def _warm_shared_prefix(llm, prompt: str, pddl: "Task") -> None:
 def plan_with_llm(pddl: "Task", config: PlannerConfig | None = None, *,
                   guidance: str | None = None, ask_guidance: AskGuidance | None = None,
                   feasibility: FeasibilityCheck | None = None, llm=None) -> PlanResult:
-    """Plan the parsed PDDL task ``pddl`` with the LLM; replan with the validator's reason; fall back to FD.
+    """Plan the parsed PDDL task ``pddl`` with the LLM; replan with the validator's reason; fall
+    back to FD.
 
     ``llm`` may be any object with ``render``, ``complete`` and ``name`` (tests pass a
     scripted stand-in); by default the configured GGUF is loaded once per process. Safe to

@@ -32,6 +32,18 @@ def prompts_folder(path: str | Path) -> Path:
     return folder
 
 
+def folder_sha256(folder: Path | None = None) -> str:
+    """sha256 over every template file of a prompts folder (default: the installed one), names
+    and contents: what a prompt rendered from it depends on."""
+    import hashlib
+
+    root = folder or data_dir("prompts")
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.txt")):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
 def template(name: str, folder: Path | None = None) -> str:
     path = (folder or data_dir("prompts")) / name
     try:

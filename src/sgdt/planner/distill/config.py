@@ -7,8 +7,9 @@ from dataclasses import dataclass
 from typing import Optional
 
 from sgdt.errors import InputError
+from sgdt.symbolic.splits import TRAIN
 
-TRAIN_SEED_LIMIT = 10000  # seeds from here on are held out for evaluation
+TRAIN_SEED_LIMIT = TRAIN.stop  # seeds from here on are held out for evaluation
 TASK_CHOICES = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery")
 
 
@@ -21,7 +22,8 @@ class DistillConfig:
     problems: int = 1200
     """Training problems, spread over the tasks in turn."""
     seed: int = 0
-    """First problem seed; problem k uses seed + k (all below 10000)."""
+    """First problem seed; each next problem takes the next seed, passing over problems that an
+    evaluation set has (all below 10000)."""
     steps: int = 1200
     """Optimiser steps of one problem each (the data repeats once exhausted)."""
     rank: int = 16
@@ -50,6 +52,9 @@ class DistillConfig:
     """bfloat16 autocast for the matrix products (about 2x faster on CPUs with AVX-512 BF16)."""
     init: Optional[str] = None
     """Start from the LoRA weights of an earlier distill-planner --out folder (fine-tuning)."""
+    prompts: Optional[str] = None
+    """Prompts folder the training prompts are rendered from (default: the installed prompts/);
+    the planner must then be run with the same --prompts."""
 
     def check(self) -> None:
         """InputError (exit 2) for a setting that cannot be trained on."""
@@ -61,7 +66,12 @@ class DistillConfig:
         if self.problems < 1 or self.steps < 1 or self.rank < 1:
             raise InputError("--problems, --steps and --rank must be positive")
         if self.seed < 0 or self.seed + self.problems > TRAIN_SEED_LIMIT:
+            # (held-out problems passed over take more seeds: training_problems checks those)
             raise InputError(f"training seeds must stay below {TRAIN_SEED_LIMIT} "
                              f"(seed {self.seed} + {self.problems} problems)")
+        if self.prompts:
+            from sgdt.planner.prompts import prompts_folder
+
+            prompts_folder(self.prompts)
         if self.targets not in ("canonical", "fd"):
             raise InputError("--targets must be canonical or fd")

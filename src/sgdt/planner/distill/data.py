@@ -26,12 +26,14 @@ import numpy as np
 from sgdt.data import domain_path
 from sgdt.io import atomic_write_text
 from sgdt.planner.backend import render_plain
+from sgdt.errors import InputError
 from sgdt.planner.distill.config import DistillConfig
 from sgdt.planner.parse import parse_llm_plan
-from sgdt.planner.prompts import planning_messages
+from sgdt.planner.prompts import folder_sha256, planning_messages
 from sgdt.symbolic.pddl import parse_task
 from sgdt.symbolic.problems import BIN_SLOTS, FOODS, canonical_plan, generate
 from sgdt.symbolic.solve import solve
+from sgdt.symbolic.splits import RESERVED, TRAIN, held_out_problem
 from sgdt.symbolic.validate import validate_steps
 
 
@@ -86,16 +88,37 @@ def with_goal(problem_text: str, fact: str) -> str:
     return problem_text[:head] + f"\n    {fact}" + problem_text[head:]
 
 
-def make_example(task: str, seed: int, change: int, guided: bool, targets: str) -> Example:
-    """The example of one problem; RuntimeError if its target is not a valid optimal plan."""
-    spec = spec_for(task, seed, change)
+@dataclass(frozen=True)
+class TrainingProblem:
+    """One training problem before its target is made: a family, a seed and how it varies."""
+
+    task: str
+    seed: int
+    change: int = 0
+    guided: bool = False
+
+    def spec(self):
+        return spec_for(self.task, self.seed, self.change)
+
+    def guidance(self, spec) -> tuple[str, str, str] | None:
+        """(text, item, slot) of its slot guidance, or None."""
+        return slot_guidance(spec, np.random.default_rng([self.seed, 7])) if self.guided \
+            else None
+
+
+def make_example(problem: TrainingProblem, targets: str, prompts: Path | None = None) -> Example:
+    """The example of one problem, its prompt rendered from ``prompts`` (default: the installed
+    folder); RuntimeError if its target is not a valid optimal plan."""
+    task, seed = problem.task, problem.seed
+    spec = problem.spec()
     domain_text = domain_path(spec.domain).read_text()
     problem_text = spec.to_pddl()
     pddl = parse_task(domain_text, problem_text)
-    guidance = None
+    guided = problem.guidance(spec)
+    guidance = guided[0] if guided else None
     judge = pddl
     if guided:
-        guidance, item, slot = slot_guidance(spec, np.random.default_rng([seed, 7]))
+        _, item, slot = guided
         judge = parse_task(domain_text, with_goal(problem_text, f"(in {item} {slot})"))
     optimum = solve(judge, "fast-downward-opt", 60.0)
     if targets == "fd":
@@ -108,25 +131,47 @@ def make_example(task: str, seed: int, change: int, guided: bool, targets: str) 
     verdict = validate_steps(judge, parsed.steps)
     if not (parsed.ok and verdict.valid and len(parsed.steps) == optimum.length):
         raise RuntimeError(f"target for {task} seed {seed} is not optimal: {verdict.reason}")
-    system, first = planning_messages(pddl, guidance)
-    return Example(task, seed, change, guidance, render_plain(system, [first]),
+    system, first = planning_messages(pddl, guidance, prompts)
+    return Example(task, seed, problem.change, guidance, render_plain(system, [first]),
                    "\n".join(lines) + "\n", len(lines))
 
 
-def build_examples(cfg: DistillConfig, progress: Callable[[int, int], None] | None = None
-                   ) -> list[Example]:
-    """The training set: problem k is task ``tasks[k % len]`` with seed ``seed + k``."""
+def training_problems(cfg: DistillConfig) -> tuple[list[TrainingProblem], list[TrainingProblem]]:
+    """(the training set's problems, the ones passed over): the k-th is of family
+    ``tasks[k % len]``, on the next seed from ``cfg.seed``; a problem whose content an
+    evaluation problem has (:func:`sgdt.symbolic.splits.held_out_problem`) is passed over and
+    the next seed tried for the same family. InputError if the seeds run past the training
+    split."""
     rng = np.random.default_rng([cfg.seed, 1])
-    out = []
-    for k in range(cfg.problems):
-        task, seed = cfg.tasks[k % len(cfg.tasks)], cfg.seed + k
+    kept, skipped = [], []
+    seed = cfg.seed
+    while len(kept) < cfg.problems:
+        if seed >= TRAIN.stop:
+            raise InputError(f"{cfg.problems} training problems from seed {cfg.seed} run past "
+                             f"seed {TRAIN.stop - 1}, the last of the training split")
+        task = cfg.tasks[len(kept) % len(cfg.tasks)]
         change, guided = 0, False
         if task.startswith("sandwich") and rng.random() < cfg.changed_share:
             most = max_change(spec_for(task, seed))  # 0 for 8 items: every food is in the recipe
             change = int(rng.integers(1, most + 1)) if most else 0
         if task == "grocery":
             guided = bool(rng.random() < cfg.guided_share)
-        out.append(make_example(task, seed, change, guided, cfg.targets))
+        problem = TrainingProblem(task, seed, change, guided)
+        spec = problem.spec()
+        guidance = problem.guidance(spec)
+        (skipped if held_out_problem(spec, guidance and guidance[0]) else kept).append(problem)
+        seed += 1
+    return kept, skipped
+
+
+def build_examples(cfg: DistillConfig, progress: Callable[[int, int], None] | None = None
+                   ) -> list[Example]:
+    """The training set of :func:`training_problems`, each with its target."""
+    out = []
+    problems, _ = training_problems(cfg)
+    for k, problem in enumerate(problems):
+        out.append(make_example(problem, cfg.targets,
+                                Path(cfg.prompts) if cfg.prompts else None))
         if progress:
             progress(k + 1, cfg.problems)
     return out
@@ -147,6 +192,9 @@ def cached_examples(cfg: DistillConfig, out: Path,
     keys = ("tasks", "problems", "seed", "changed_share", "guided_share", "targets")
     wanted = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()
               if k in keys}
+    # what else the examples depend on: the templates, and which problems are held out
+    wanted["prompts_sha256"] = folder_sha256(Path(cfg.prompts) if cfg.prompts else None)
+    wanted["held_out"] = f"content keys of {RESERVED} test and validation seeds per family"
     path = out / "examples.jsonl"
     try:
         head, *rows = path.read_text().splitlines()

@@ -23,7 +23,7 @@ from sgdt.planner.adapter import ADAPTER_FILE, write_lora_gguf
 from sgdt.planner.backend import embedded_sha256, resolve_model
 from sgdt.planner.distill.base import load_base
 from sgdt.planner.distill.config import DistillConfig
-from sgdt.planner.distill.data import cached_examples, data_hash
+from sgdt.planner.distill.data import cached_examples, data_hash, training_problems
 from sgdt.planner.distill.lora import (add_lora, encode, frozen_linears_to_bf16, lora_pairs,
                                        lora_state, plan_loss)
 
@@ -200,7 +200,9 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
         counts[key] = counts.get(key, 0) + 1
     training = {"command": command, **record, "base_model": str(model_path),
                 "adapter_sha256": sha256_file(adapter, remember=True), "steps": cfg.steps,
-                "problems": counts, "seeds": [cfg.seed, cfg.seed + cfg.problems - 1],
+                "problems": counts,
+                "seeds": [min(ex.seed for ex in examples), max(ex.seed for ex in examples)],
+                "held_out_skipped": [p.seed for p in training_problems(cfg)[1]],
                 "losses": losses, "seconds": round(time.perf_counter() - start, 1),
                 "torch": torch.__version__, "threads": threads}
     atomic_write_text(out / "training.json", json.dumps(training, indent=1) + "\n")
