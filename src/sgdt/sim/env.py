@@ -26,9 +26,10 @@ from sgdt.sim.contacts import Contacts, leaving
 from sgdt.sim.encoder import (ACTION_DIM, DEFAULT_OBS, OBS_DIMS, arm_names, distance, encode_plan,
                               numeric_state, paper_state, rest_poses)
 from sgdt.sim.gif import annotate
-from sgdt.sim.layout import ARMS, BIN_CENTER, BIN_HALF
+from sgdt.sim.layout import ARMS
 from sgdt.sim.robots import ik_for
 from sgdt.sim.scene import Scene
+from sgdt.sim.success import contact_faults, placement_faults
 from sgdt.symbolic.plan import Plan, Step, parse_plan
 from sgdt.symbolic.pddl import read_text
 from sgdt.symbolic.problem import Problem, spec_from_layout
@@ -279,33 +280,32 @@ class CollabEnv(gym.Env):
                 "g": sg.g.astype(np.float32), "d": d, "constraints": changes, "t": self.t}
 
     # -- judging ------------------------------------------------------------------------------
+    def placement_faults(self) -> list[str]:
+        """What keeps the items from being placed, by the strict check of
+        :mod:`sgdt.sim.success` (empty: placed)."""
+        return placement_faults(self.scene, self.task_spec, self.robots)
+
     def physical_success(self) -> bool:
-        """RoCo's checks: the stack in recipe order on the board, or every item in the bin."""
-        s = self.scene
-        if any(s.holding(r) for r in self.robots):
-            return False
-        if self.task_spec.task == "sandwich":
-            order = self.task_spec.order
-            if not s.touching(order[0], "cutting_board"):
-                return False
-            if not all(s.touching(order[i], order[i - 1]) for i in range(1, len(order))):
-                return False
-            others = [f for f in self.task_spec.objects if f not in order]
-            return not any(s.touching(f, "cutting_board") for f in others)
-        for item in self.task_spec.objects:
-            x, y, z = s.position(item)
-            if not (abs(x - BIN_CENTER[0]) <= BIN_HALF[0] and abs(y - BIN_CENTER[1]) <= BIN_HALF[1]
-                    and z > BIN_CENTER[2]):
-                return False
-        return True
+        """The items placed, by the strict check: each sandwich item resting on the one before
+        it (its centre over it, above it, touching it), every grocery item in a slot of its
+        own (see :mod:`sgdt.sim.success`)."""
+        return not self.placement_faults()
+
+    def contact_success(self) -> bool:
+        """The items placed, by RoCo's looser contact check: each sandwich item touching the
+        one before it, every grocery item over the bin."""
+        return not contact_faults(self.scene, self.task_spec, self.robots)
 
     def report(self) -> dict[str, Any]:
-        """``success``: the items placed as RoCo checks them and no collision of an arm; the
-        placement alone is ``placement_success``; ``collisions`` counts them by kind."""
+        """``success``: the items placed (the strict check, :meth:`physical_success`) and no
+        collision of an arm; the placement alone is ``placement_success``, what keeps it from
+        being right ``placement_faults``, and RoCo's looser contact check ``contact_success``;
+        ``collisions`` counts them by kind."""
         reached = sum(1 for m in self.min_d if m <= PAPER_THRESHOLD)
         contacts = self.scene.contacts
         collisions = contacts.counts()
-        placed = self.physical_success()
+        faults = self.placement_faults()
+        placed = not faults
         outcomes = [{"subgoal": sg.text, "reached": bool(self.min_d[k] <= PAPER_THRESHOLD),
                      "completed": k < self.k,
                      "step": self.completed_at[k] if k < len(self.completed_at) else None,
@@ -313,6 +313,7 @@ class CollabEnv(gym.Env):
                      else round(float(self.min_d[k]), 4)}
                     for k, sg in enumerate(self.subgoals)]
         return {"success": placed and not any(collisions.values()), "placement_success": placed,
+                "contact_success": self.contact_success(), "placement_faults": faults,
                 "collisions": collisions, "collision_events": contacts.events[:20],
                 "subgoal_rate": reached / len(self.subgoals),
                 "subgoals_completed": self.k, "subgoals": len(self.subgoals), "steps": self.t,
@@ -345,9 +346,11 @@ class CollabEnv(gym.Env):
 
 def collision_summary(runs: list[dict]) -> dict[str, Any]:
     """Over episode reports: collisions per episode by kind (mean), episodes with any, and
-    the share of episodes placed right regardless of collisions (``placement_success``)."""
+    the share of episodes placed right regardless of collisions, by the strict check
+    (``placement_success``) and by the looser contact check (``contact_success``)."""
     n = max(1, len(runs))
     return {"placement_success_rate": sum(bool(r["placement_success"]) for r in runs) / n,
+            "contact_success_rate": sum(bool(r["contact_success"]) for r in runs) / n,
             "collisions_per_episode": {k: sum(r["collisions"][k] for r in runs) / n
                                        for k in Contacts.KINDS},
             "episodes_with_collisions": sum(any(r["collisions"].values()) for r in runs)}
