@@ -26,3 +26,28 @@ def test_mean_ci_is_the_normal_interval_of_the_mean():
     assert m == 2.5 and half == pytest.approx(1.96 * math.sqrt(5 / 3) / 2)
     m, half = mean_ci([7.0])
     assert m == 7.0 and math.isnan(half)
+
+
+def _column(**extra) -> dict:
+    return {"checkpoint": "ck", "use_goals": True, "subgoal_rate": 99.0, "subgoal_rate_ci95": 1.0,
+            "success_rate": 80.0, "success_ci95": [70.0, 90.0], "placement_success_rate": 85.0,
+            "episodes_with_collisions": 2, "mean_steps": 50.0, "mean_steps_ci95": 2.0, **extra}
+
+
+def test_the_report_shows_the_contact_check_beside_the_strict_one():
+    """Each episode row keeps both placement checks, and the table shows the contact check's
+    rate in a column of its own ('-' for a report written before it existed)."""
+    from sgdt.eval.table2 import _episode_row, to_markdown
+
+    run = {"success": False, "placement_success": False, "contact_success": True,
+           "collisions": {"arm-arm": 0}, "subgoal_rate": 1.0, "steps": 40}
+    row = _episode_row(20000, run)
+    assert row["placement_success"] is False and row["contact_success"] is True
+    report = {"task": "grocery", "items": 6, "episodes": 20, "seeds": [20000, 20019],
+              "columns": [_column(contact_success_rate=95.0), _column()]}
+    text = to_markdown(report)
+    assert "| placement alone | contact check |" in text
+    rows = [line for line in text.splitlines() if line.startswith("| `ck`")]
+    assert rows[0].split(" | ")[4:6] == ["85.0 %", "95.0 %"]
+    assert rows[1].split(" | ")[4:6] == ["85.0 %", "-"]
+    assert "looser contact check" in text

@@ -99,7 +99,8 @@ def simulate(
     else:
         stdout(f"{task.value}: {episodes} episode(s), physical success "
                f"{summary['success_rate']:.0%} (placement alone "
-               f"{summary['placement_success_rate']:.0%}; "
+               f"{summary['placement_success_rate']:.0%}, by RoCo's looser contact check "
+               f"{summary['contact_success_rate']:.0%}; "
                f"{collisions_text(summary['collisions_per_episode'])}), subgoals reached "
                f"{summary['subgoal_rate']:.1%}, mean {summary['mean_steps']:.1f} steps, "
                f"{summary['seconds']:.1f} s")

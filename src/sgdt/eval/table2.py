@@ -93,11 +93,13 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
         p, lo, hi = wilson(wins, episodes)
         length, length_ci = mean_ci([r["steps"] for r in runs])
         placed = sum(r["placement_success"] for r in runs)
+        touching = sum(r["contact_success"] for r in runs)
         columns.append({"checkpoint": str(ck), "use_goals": model.cfg.use_goals,
                         "episodes": [_episode_row(seed + k, r) for k, r in enumerate(runs)],
                         "subgoal_rate": rate, "subgoal_rate_ci95": rate_ci,
                         "success_rate": 100 * p, "success_ci95": [100 * lo, 100 * hi],
                         "placement_success_rate": 100 * placed / episodes,
+                        "contact_success_rate": 100 * touching / episodes,
                         "collisions_per_episode": collision_summary(runs)[
                             "collisions_per_episode"],
                         "episodes_with_collisions": sum(any(r["collisions"].values())
@@ -116,6 +118,7 @@ def _episode_row(seed: int, run: dict) -> dict:
     """What the report keeps of one episode: enough to compare two runs episode by episode."""
     return {"seed": seed, "success": bool(run["success"]),
             "placement_success": bool(run["placement_success"]),
+            "contact_success": bool(run["contact_success"]),
             "collisions": dict(run["collisions"]),
             "subgoal_rate": float(run["subgoal_rate"]), "steps": int(run["steps"])}
 
@@ -128,28 +131,33 @@ def to_markdown(report: dict) -> str:
     lines = [head, "", f"{report['episodes']} episodes, seeds {report['seeds'][0]}.."
              f"{report['seeds'][1]} (held out: training uses seeds below 10000). Task success rate "
              "(the paper's metric) = subgoals reached within 0.1 of the numeric subgoal / "
-             "subgoals in the plan; physical success = the items placed as RoCo judges it and "
-             "no arm in collision (with the other arm, a fixture or an item it does not hold); "
-             "placement alone beside it. 95 % intervals.", "",
+             "subgoals in the plan; physical success = the items placed (each sandwich item "
+             "resting on the one before it, its centre over it; each grocery item in a bin slot "
+             "of its own) and no arm in collision (with the other arm, a fixture or an item it "
+             "does not hold); placement alone beside it, and RoCo's looser contact check (each "
+             "sandwich item touching the one before it, each grocery item over the bin). "
+             "95 % intervals.", "",
              "| checkpoint | subgoals | success rate (paper's metric) | physical success | "
-             "placement alone | episodes with collisions | mean steps |",
-             "|---|---|---|---|---|---|---|"]
+             "placement alone | contact check | episodes with collisions | mean steps |",
+             "|---|---|---|---|---|---|---|---|"]
     mode = _rtg(report.get("rtg", "rules"))
     if mode != "rules":
         what = {"constant": "held at α·L (the rules never lower it)", "zero": "zeroed"}
         lines[2:2] = [f"Ablation: the return-to-go token is {what[mode]}.", ""]
     theirs = report.get("paper")
     if theirs:
-        lines.append(f"| paper, with subgoals | yes | {theirs['with']:.2f} % | - | - | - | "
+        lines.append(f"| paper, with subgoals | yes | {theirs['with']:.2f} % | - | - | - | - | "
                      f"{theirs['length']} |")
         lines.append(f"| paper, without subgoals | no | {theirs['without']:.2f} % | - | - | - | "
-                     "- |")
+                     "- | - |")
     for c in report["columns"]:
         lo, hi = c["success_ci95"]
+        touching = c.get("contact_success_rate")  # reports before the strict check: none
         lines.append(f"| `{c['checkpoint']}` | {'yes' if c['use_goals'] else 'no'} | "
                      f"{c['subgoal_rate']:.2f} ± {c['subgoal_rate_ci95']:.2f} % | "
                      f"{c['success_rate']:.1f} % [{lo:.1f}, {hi:.1f}] | "
                      f"{c.get('placement_success_rate', c['success_rate']):.1f} % | "
+                     f"{'-' if touching is None else f'{touching:.1f} %'} | "
                      f"{c.get('episodes_with_collisions', '-')} | "
                      f"{c['mean_steps']:.1f} ± {c['mean_steps_ci95']:.1f} |")
     return "\n".join(lines) + "\n"
