@@ -18,7 +18,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = {"sandwich": ROOT / "checkpoints" / "default", "grocery": ROOT / "checkpoints" / "grocery"}
+SHIPPED = {"sandwich": ROOT / "checkpoints" / "default",
+           "grocery": ROOT / "checkpoints" / "grocery"}
 
 
 def main() -> None:

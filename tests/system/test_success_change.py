@@ -19,7 +19,8 @@ pytestmark = [pytest.mark.sim, pytest.mark.slow]
 def _run(tmp_path: Path, *args: str) -> dict:
     out = tmp_path / "change.json"
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "success_change.py"), *args,
-                           "--out", str(out)], capture_output=True, text=True, timeout=600)
+                           "--out", str(out)], capture_output=True, text=True, timeout=600,
+                          check=False)
     assert proc.returncode == 0, proc.stderr
     assert "judged otherwise" in proc.stdout
     return json.loads(out.read_text())
