@@ -87,8 +87,10 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
     p = report["profile"]
     lines = ["# The paper's studies, reproduced", "",
              f"Profile `{p['name']}`: {p['episodes']} held-out episodes per cell (seeds from "
-             f"{HELD_OUT}), physical success (items placed as RoCo judges it and no arm in "
-             "collision) with 95 % Wilson intervals; the paper's metric (subgoals reached "
+             f"{HELD_OUT}), physical success (each sandwich item resting on the one before "
+             "it, each grocery item in a bin slot of its own, and no arm in collision; RoCo's "
+             "looser touching check is each evaluation's contact_success) with 95 % Wilson "
+             "intervals; the paper's metric (subgoals reached "
              "within 0.1) beside it. The paper reports its metric only."
              + (" Smoke profile: tiny data and training, the numbers mean nothing."
                 if p["name"] == "smoke" else ""), ""]
