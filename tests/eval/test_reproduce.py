@@ -31,7 +31,9 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
     assert first.returncode == 0, first.stderr[-2000:]
     report = json.loads((out / "report.json").read_text())
     for study in STUDIES:
-        assert set(report[study]) == ({"paper", "ours", "unseen_3", "observation", "default_obs"}
+        assert set(report[study]) == ({"paper", "ours", "unseen_3", "observation", "default_obs",
+                                       "validation", "validation_unseen_3",
+                                       "observation_if_chosen_on_test"}
                                       if study == "table2" else {"paper", "ours"}), study
     # what the smoke profile ran, cell by cell (its numbers mean nothing; its shape does)
     assert {r["task"] for r in report["table1"]["ours"]} == {"sandwich-5"}
@@ -45,6 +47,11 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
     for row in report["table2"]["unseen_3"].values():  # both observations on unseen foods
         assert row["with"]["unseen"] and row["subgoal_obs_with"]["change"] == 3
     assert report["table2"]["observation"]["pick"] in ("paper", "subgoal")
+    # the observation is chosen on validation episodes, the test split only reports
+    for n, row in report["table2"]["validation"].items():
+        assert set(row) == {"with", "subgoal_obs_with"}
+        assert row["with"]["split"] == "validation" and row["with"]["seeds"][0] == 20000
+        assert report["table2"]["ours"][n]["with"]["split"] == "test"
     for name, obs in (("default", "paper"), ("paper-obs-without-subgoals", "paper"),
                       ("subgoal-obs-with-subgoals", "subgoal"),
                       ("subgoal-obs-without-subgoals", "subgoal")):

@@ -5,8 +5,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-HELD_OUT = 10000
-"""First held-out seed: every training seed is below it."""
+from sgdt.symbolic.splits import TEST
+
+HELD_OUT = TEST.start
+"""First seed of the test split, where every reported evaluation starts (training seeds are
+below it; the validation split, for choices, starts at 20000: sgdt.symbolic.splits)."""
 
 PERTURB = dict(noise=0.005, detour=0.15, hesitate=0.08, miss=0.3)
 """The expert's perturbations in every recipe: the shipped checkpoints' (scripts/retrain/*.sh

@@ -69,15 +69,23 @@ def _observation_lines(table2: dict) -> list[str]:
     steps = choice["mean_steps"]
     mean = (f"{steps['paper']:.1f} steps on average over these cells against "
             f"{steps['subgoal']:.1f}")
+    where = ("on the validation episodes (seeds from 20000: the same cells, Table 2's sizes "
+             "and the unseen foods)" if "validation" in table2 else "on these cells")
     if choice["pick"] == "paper":
-        verdict = f"The paper's state does at least as well with goal tokens in every cell ({mean})"
+        verdict = (f"Chosen {where}: the paper's state does at least as well with goal tokens "
+                   f"in every cell ({mean})")
     else:
-        verdict = ("The paper's state does not do at least as well with goal tokens ("
-                   + ("; ".join(choice["paper_state_short"]) or "no cell lower in success")
-                   + f"; {mean})")
+        verdict = (f"Chosen {where}: the paper's state does not do at least as well with goal "
+                   "tokens (" + ("; ".join(choice["paper_state_short"])
+                                 or "no cell lower in success") + f"; {mean})")
     verdict += (f", so {OBS_TEXT[choice['pick']]} is the default, as shipped." if choice["agrees"]
                 else f": the rule picks {OBS_TEXT[choice['pick']]}, but the shipped default "
                 f"reads {OBS_TEXT[default]}.")
+    on_test = table2.get("observation_if_chosen_on_test")
+    if on_test is not None:
+        verdict += (" Chosen on the test episodes the rule would pick the same."
+                    if on_test["pick"] == choice["pick"] else
+                    f" Chosen on the test episodes it would pick {OBS_TEXT[on_test['pick']]}.")
     return [f"With three of the recipe's foods swapped for foods no training episode contains "
             f"(goal tokens on): {cells}. {verdict}", ""]
 

@@ -17,9 +17,14 @@ from typing import Any, Callable, Optional
 
 from sgdt.data import data_dir
 from sgdt.eval import table2
-from sgdt.eval.reproduce.profiles import HELD_OUT, PERTURB, Profile
+from sgdt.eval.reproduce.profiles import PERTURB, Profile
 from sgdt.io import atomic_write_text, sha256_file
 from sgdt.parallel import run_jobs
+from sgdt.symbolic.splits import RESERVED, evaluation_seeds
+
+JUDGED_BY = "strict"
+"""The success check an evaluation's record was judged by (sgdt.sim.success), part of its key:
+records judged by an earlier check are run again, not mixed in."""
 
 COST = {"collect": 0.3, "train": 0.08, "evaluate": 0.6, "planner": 30.0}
 """Seconds per unit of each kind of job on 2 cores, for the first estimate of the time left
@@ -100,7 +105,9 @@ class Runner:
         obs = obs or DEFAULT_OBS
         # the subgoal observation's data have no suffix: the keys of the records written
         # while it was the only observation stay valid
-        name = f"data-{task}-{items}-n{episodes}-s{seed}" + ("" if obs == "subgoal" else f"-{obs}")
+        # ``-x<R>``: drawn passing over the layouts of the first R evaluation seeds of each split
+        name = (f"data-{task}-{items}-n{episodes}-s{seed}" + ("" if obs == "subgoal" else f"-{obs}")
+                + f"-x{RESERVED}")
         folder = self.work / name
 
         def run():
@@ -144,27 +151,31 @@ class Runner:
         return Job(f"model-{name}-{tag}", "train", steps, run)
 
     def evaluate(self, checkpoint: str, task: str, items: int, change: int = 0,
-                 unseen: bool = False, label: str = "") -> Job:
+                 unseen: bool = False, label: str = "", split: str = "test") -> Job:
+        """``checkpoint`` on the profile's episodes of ``split``: the test split to report, the
+        validation split to choose by."""
         episodes = self.profile.episodes
         tag = f"-change{change}{'u' if unseen else ''}" if change else ""
         # keyed by the weights it scores: a retrained checkpoint is evaluated again
         key = (f"eval-{label or Path(checkpoint).name}-{_weights_sha(checkpoint)[:10]}-{task}-"
-               f"{items}{tag}-n{episodes}-h{self.profile.horizon}")
+               f"{items}{tag}-n{episodes}-h{self.profile.horizon}-{JUDGED_BY}"
+               + ("" if split == "test" else f"-{split}"))
 
         return Job(key, "evaluate", episodes,
-                   lambda: self._held_out(checkpoint, task, items, change, unseen))
+                   lambda: self._held_out(checkpoint, task, items, change, unseen, split))
 
     def _held_out(self, checkpoint: str, task: str, items: int, change: int = 0,
-                  unseen: bool = False) -> dict:
-        """``checkpoint`` on the profile's held-out episodes: its Table 2 column."""
+                  unseen: bool = False, split: str = "test") -> dict:
+        """``checkpoint`` on the profile's episodes of ``split``: its Table 2 column."""
         episodes = self.profile.episodes
-        report = table2.evaluate([checkpoint], task, items, episodes, HELD_OUT,
-                                 backend=self.backend, change=change, unseen=unseen,
-                                 h=self.profile.horizon)
+        report = table2.evaluate([checkpoint], task, items, episodes,
+                                 evaluation_seeds(split).start, backend=self.backend,
+                                 change=change, unseen=unseen, h=self.profile.horizon)
         column = report["columns"][0]
         column.pop("episodes")
         return {**column, "task": task, "items": items, "change": change, "unseen": unseen,
-                "episodes": episodes}
+                "episodes": episodes, "split": split, "seeds": report["seeds"],
+                "content_disjoint": report["content_disjoint"]}
 
     def given(self, collect: list[Job], build: Callable[[list[dict]], list[Job]]
               ) -> tuple[list[dict], list[Job]]:
@@ -187,7 +198,8 @@ class Runner:
         rather than by the weights: a finished score stands when the weights are gone, so a
         run's committed results are enough to resume it without its checkpoints."""
         episodes = self.profile.episodes
-        key = f"eval-{train.key}-{task}-{items}-n{episodes}-h{self.profile.horizon}"
+        key = (f"eval-{train.key}-{task}-{items}-n{episodes}-h{self.profile.horizon}-"
+               f"{JUDGED_BY}")
 
         def run():
             checkpoint = self.record(train.key)["path"]

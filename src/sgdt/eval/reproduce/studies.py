@@ -63,11 +63,22 @@ def table2(r: Runner) -> dict:
                      for k, ck in models.items()} for n in (5, 6, 8)}
     # objects the model has never seen (three of the recipe's foods swapped for unseen ones):
     # the case where the two observations could part, for choosing the default
-    unseen = {str(n): {k: r.do(r.evaluate(models[k]["path"], "sandwich", n, change=3,
-                                          unseen=True, label=labels[k]))
-                       for k in ("with", column(other, True, DEFAULT_OBS))} for n in (5, 6)}
+    both = ("with", column(other, True, DEFAULT_OBS))  # the two observations, goal tokens on
+
+    def unseen_cells(split: str) -> dict:
+        return {str(n): {k: r.do(r.evaluate(models[k]["path"], "sandwich", n, change=3,
+                                            unseen=True, label=labels[k], split=split))
+                         for k in both} for n in (5, 6)}
+
+    unseen = unseen_cells("test")
+    # the default observation is chosen on validation episodes; the test split only reports
+    valid = {str(n): {k: r.do(r.evaluate(models[k]["path"], "sandwich", n, label=labels[k],
+                                         split="validation")) for k in both} for n in (5, 6, 8)}
+    valid_unseen = unseen_cells("validation")
     return {"paper": paper.TABLE2, "default_obs": DEFAULT_OBS, "ours": ours,
-            "unseen_3": unseen, "observation": choose_observation(ours, unseen, DEFAULT_OBS)}
+            "unseen_3": unseen, "validation": valid, "validation_unseen_3": valid_unseen,
+            "observation": choose_observation(valid, valid_unseen, DEFAULT_OBS),
+            "observation_if_chosen_on_test": choose_observation(ours, unseen, DEFAULT_OBS)}
 
 
 def column(obs: str, goals: bool, default: str) -> str:
