@@ -6,7 +6,8 @@ An episode executes one symbolic plan. Observation: the numeric state s_t of
 next target xyz (6 float32), vetted by the constraint checker. A subgoal completes when the
 acting tool is within ``tol`` of its grasp or place point and d_t (both arms against g_t) is
 within the paper's 0.1; a PICK then grasps, a PUT releases. The episode ends after the last
-subgoal or at h·L steps.
+subgoal or at h·L steps. With ``robustness`` (:mod:`sgdt.sim.noise`), what the policy is told
+and what the arms do depart from the ideal robot: noisy poses, tracking error, latency, physics.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from sgdt.sim.encoder import (ACTION_DIM, DEFAULT_OBS, OBS_DIMS, arm_names, dist
                               numeric_state, paper_state, rest_poses)
 from sgdt.sim.gif import annotate
 from sgdt.sim.layout import ARMS, BIN_CENTER, BIN_HALF
+from sgdt.sim.noise import Delay, Draws, Robustness
 from sgdt.sim.robots import ik_for
 from sgdt.sim.scene import Scene
 from sgdt.symbolic.plan import Plan, Step, parse_plan
@@ -54,7 +56,8 @@ class CollabEnv(gym.Env):
                  seed: int | None = None,
                  render_mode: str | None = None, rules: str | Path | None = None,
                  h: int = 20, tol: float = 0.02, check_plan: bool = True,
-                 unseen: bool = False, obs: str = DEFAULT_OBS):
+                 unseen: bool = False, obs: str = DEFAULT_OBS,
+                 robustness: Robustness | None = None):
         if task not in ("sandwich", "grocery"):
             raise InputError(f"unknown task {task!r}")
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -64,6 +67,9 @@ class CollabEnv(gym.Env):
         if obs not in OBS_DIMS:
             raise InputError(f"obs must be one of {', '.join(OBS_DIMS)}, not {obs!r}")
         self.obs = obs  # paper: the paper's state (the default); subgoal: the subgoal observation
+        self.robustness = robustness or Robustness()  # pose noise, tracking, latency, physics
+        self._draws, self._delay = None, None  # this episode's Draws and Delay, made at reset
+        self._told: dict = {}  # subgoal index -> the subgoal as encoded from perceived poses
         self.fixed_problem = self._problem_of(problem) if problem is not None else None
         if self.fixed_problem is not None and self.fixed_problem.family != task:
             raise InputError(f"the problem is a {self.fixed_problem.family} problem, not {task}")
@@ -131,14 +137,23 @@ class CollabEnv(gym.Env):
         self.subgoals = encode_plan(spec, plan)
         if self.scene is not None:
             self.scene.close()
-        self.scene = Scene(spec, gui=self.render_mode == "human",
-                           seed=int(self.np_random.integers(2**31 - 1)))
+        scene_seed = int(self.np_random.integers(2**31 - 1))
+        self.scene = Scene(spec, gui=self.render_mode == "human", seed=scene_seed)
+        # disturbances draw from children of the scene's seed (the problem and scene stay those
+        # of the undisturbed episode of this seed); with all of them off, nothing is drawn
+        rb = self.robustness
+        self._draws = Draws(rb, scene_seed) if rb.active else None
+        self._delay = Delay(rb.latency) if rb.latency else None
+        if rb.randomize_physics:
+            self._draws.randomize(self.scene)
         if self.checker.rules.collision:
             self._collision_shapes()  # set-up, not a cost of the first step
         self.k, self.t, self.flag = 0, 0, False
         self.min_d = [np.inf] * len(self.subgoals)
         self.completed_at: list[int] = []
         self.frames: list[np.ndarray] = []
+        self._told = {}
+        self._perceive()
         obs = self._obs()
         return obs, self._info([], self._d())
 
@@ -151,7 +166,14 @@ class CollabEnv(gym.Env):
 
     @property
     def subgoal(self):
-        return self.subgoals[min(self.k, len(self.subgoals) - 1)]
+        """The current subgoal, as the encoder made it from what it perceived."""
+        k = min(self.k, len(self.subgoals) - 1)
+        return self._told.get(k, self.subgoals[k])
+
+    def _perceive(self) -> None:
+        """With pose noise, the subgoal beginning now as h(.) encodes it from a fresh look."""
+        if self.robustness.pose_noise and self.k < len(self.subgoals):
+            self._told[self.k] = self._draws.subgoal(self.subgoals[self.k])
 
     def tools(self) -> np.ndarray:
         return np.stack([self.scene.tool(r) for r in self.robots])
@@ -165,11 +187,14 @@ class CollabEnv(gym.Env):
 
     def _obs(self, tools: np.ndarray | None = None) -> np.ndarray:
         tools = self.tools() if tools is None else tools
-        if self.obs == "paper":
-            objects = self.task_spec.objects
-            return paper_state(tools, objects, {n: self.scene.top(n) for n in objects},
-                               self.flag)
-        return numeric_state(tools, self.subgoal, self.positions(), self.flag)
+        paper = self.obs == "paper"
+        objects = self.task_spec.objects
+        positions = {n: self.scene.top(n) for n in objects} if paper else self.positions()
+        if self.robustness.pose_noise:  # what perception reports, drawn afresh each time
+            positions = {n: self._draws.perceived(p) for n, p in positions.items()}
+        if paper:
+            return paper_state(tools, objects, positions, self.flag)
+        return numeric_state(tools, self.subgoal, positions, self.flag)
 
     def _d(self) -> float:
         return distance(self.tools(), self.subgoal)
@@ -235,14 +260,17 @@ class CollabEnv(gym.Env):
             return self._obs(), 0.0, True, False, {**self._info([], self._d()), **self.report()}
         sg = self.subgoal
         tools = self.tools()
+        if self._delay is not None:  # the action arrives K steps late, vetted then; arms hold
+            action = self._delay(action, tools.reshape(-1))
         self._joints, self._joint_targets = {}, {}
         safe, changes = self.checker.check(action, tools, sg.arm_index)
+        aims = self._draws.tracked(safe) if self.robustness.tracking_noise else safe
         joints = {}
         for i, robot in enumerate(self.robots):
             path, aim = self._joints.get(i), self._joint_targets.get(i)
-            if path is None or aim is None or not close(aim, safe[3 * i:3 * i + 3]):
-                # IK rule off, or a rule changed the target after it: solve what is left
-                path, _ = self.scene.solve(robot, safe[3 * i:3 * i + 3])
+            if path is None or aim is None or not close(aim, aims[3 * i:3 * i + 3]):
+                # IK rule off, or a rule (or the tracking error) moved the target: solve it
+                path, _ = self.scene.solve(robot, aims[3 * i:3 * i + 3])
             joints[robot] = path
         self.scene.picking = {sg.robot: sg.obj} if sg.verb == "PICK" else {}
         self.scene.contacts.step = self.t + 1
@@ -261,6 +289,7 @@ class CollabEnv(gym.Env):
                 self.scene.settle(16)
             self.completed_at.append(self.t)
             self.k += 1
+            self._perceive()
             self.flag, reward = True, 1.0
         terminated = self.k >= len(self.subgoals)
         truncated = not terminated and self.t >= self.h * len(self.subgoals)
