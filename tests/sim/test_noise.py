@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from gymnasium.utils import seeding
 
 from sgdt.errors import InputError
 from sgdt.sim.env import CollabEnv
@@ -41,7 +42,11 @@ def test_all_zero_is_the_undisturbed_episode_exactly():
     for x, y in zip(plain_infos, zero_infos):
         assert x["d"] == y["d"] and np.array_equal(x["g"], y["g"]) and x["t"] == y["t"]
     assert a.subgoals == b.subgoals and a.subgoal is a.subgoals[a.k]
-    assert a.np_random.bit_generator.state == b.np_random.bit_generator.state  # no extra draw
+    # the env draws what it drew before (the scene's seed) and nothing more
+    reference, _ = seeding.np_random(SEED)
+    reference.integers(2**31 - 1)
+    for env in (a, b):
+        assert env.np_random.bit_generator.state == reference.bit_generator.state
     a.close(), b.close()
 
 
