@@ -143,3 +143,47 @@ def test_reward_rule_edges_worked_by_hand():
     rule.new_subgoal()
     assert rule.step(50.0) == pytest.approx(0.25)  # fresh: no earlier distance to compare
     assert rule.step(60.0) == pytest.approx(0.20)
+
+
+def test_rtg_rules_constants_change_the_return_to_go_the_model_is_fed():
+    """alpha 2, beta 0.2, n 2 on the scripted episode (subgoals of 2, 6 and 3 steps), worked
+    by hand: the token starts at 2 x 3 subgoals; rule (1) gives alpha / n = 1 at each
+    subgoal's first step; in the second subgoal the distance grows at its second step (2b:
+    1 - 0.2, nothing left of the block to re-pace), then the blocks of two give
+    (2 - 1.8) / 2 twice and (2 - 2) / 2 twice."""
+    dists = [0.9, 0.8, 0.7, 0.75, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1, 0.05]
+    fed = {}
+    for rules in (None, InferenceReward(alpha=2.0, beta=0.2, n=2)):
+        model = ScriptedModel(GCDTConfig(context=4))
+        run_gcdt(ScriptedEnv(dists=dists), model, seed=0, reward=rules)
+        fed[rules is None] = [float(c[0][0, -1, 0]) for c in model.calls]
+    assert fed[False] == pytest.approx([6.0, 5.0, 4.0, 3.0, 2.2, 2.1, 2.0, 2.0, 2.0, 1.0, 0.0])
+    assert fed[True][0] == pytest.approx(3.0) and fed[True] != pytest.approx(fed[False])
+
+
+def test_a_reward_given_again_starts_each_episode_afresh():
+    """A reward whose last episode was cut short (here: two steps taken outside any episode)
+    still holds that subgoal's steps; the rollout forgets them when the episode begins."""
+    used = InferenceReward(n=3)
+    used.step(1.0), used.step(2.0)
+    fed = []
+    for rules in (InferenceReward(n=3), used):
+        model = ScriptedModel(GCDTConfig(context=4))
+        run_gcdt(ScriptedEnv(dists=[0.5, 0.6] * 6), model, seed=0, reward=rules)
+        fed.append([float(c[0][0, -1, 0]) for c in model.calls])
+    assert fed[0] == fed[1]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"alpha": 0.0}, "alpha (--rtg-alpha) must be a number above 0"),
+    ({"alpha": float("inf")}, "alpha (--rtg-alpha) must be a number above 0"),
+    ({"beta": -0.01}, "beta (--rtg-beta) must be a number of 0 or more"),
+    ({"n": 0}, "n (--rtg-n) is a whole number of steps, 1 or more"),
+    ({"n": 2.5}, "n (--rtg-n) is a whole number of steps"),
+])
+def test_bad_rtg_constants_are_refused(kwargs, message):
+    from sgdt.errors import InputError
+
+    with pytest.raises(InputError) as err:
+        InferenceReward(**kwargs)
+    assert message in str(err.value)

@@ -3,26 +3,49 @@ which update the return-to-go as the episode runs."""
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
+
+from sgdt.errors import InputError
 
 
 @dataclass
 class InferenceReward:
-    """The paper's rules. α: the return of one subgoal; β: the penalty for moving away;
-    n: the minimal steps per subgoal (rewards are paced in blocks of n steps)."""
+    """The paper's rules (its fields are their constants; the return-to-go starts at α·L and
+    each step lowers it by the reward the rules give), and the state of the current
+    subgoal's steps."""
 
     alpha: float = 1.0
+    """Return-to-go rule α: the return of one subgoal (the token starts at α times the plan's
+    subgoals)."""
     beta: float = 0.05
+    """Return-to-go rule β: the penalty of a step that moves away from the subgoal."""
     n: int = 4
-    seg: list = field(default_factory=list)  # rewards of the current subgoal's steps
-    prev_d: float = float("inf")
-    pending: float | None = None
+    """Return-to-go rule n: the minimal steps per subgoal (rewards are paced in blocks of n
+    steps)."""
+
+    def __post_init__(self) -> None:
+        if not _finite(self.alpha) or self.alpha <= 0:
+            raise InputError(f"alpha (--rtg-alpha) must be a number above 0, not {self.alpha!r}")
+        if not _finite(self.beta) or self.beta < 0:
+            raise InputError(f"beta (--rtg-beta) must be a number of 0 or more, not "
+                             f"{self.beta!r}")
+        if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 1:
+            raise InputError(f"n (--rtg-n) is a whole number of steps, 1 or more, not "
+                             f"{self.n!r}")
+        self.new_subgoal()
+
+    def constants(self) -> dict:
+        """α, β and n, as a report records them."""
+        return {"alpha": float(self.alpha), "beta": float(self.beta), "n": int(self.n)}
 
     def new_subgoal(self) -> None:
-        self.seg, self.prev_d, self.pending = [], float("inf"), None
+        """Forget the steps so far: a subgoal (or an episode) begins."""
+        self.seg: list[float] = []  # rewards of the current subgoal's steps
+        self.prev_d, self.pending = float("inf"), None  # last distance; a re-paced reward
 
     def step(self, d: float) -> float:
         tau = len(self.seg) + 1  # 1-based step within the subgoal
@@ -45,6 +68,11 @@ class InferenceReward:
         return r
 
 
+def _finite(value) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, float)) \
+        and math.isfinite(value)
+
+
 RTG_MODES = ("rules", "constant", "zero")
 # The name the rules' mode had, when "paper" also named an observation, a profile and the
 # paper's numbers: still read from the command line and from committed reports.
@@ -61,7 +89,8 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
     """One episode driven by the model; the env's constraint checker vets every action.
 
     ``rtg_mode`` says what the return-to-go token carries (an ablation): ``rules``, α·L lowered
-    by the paper's inference-stage rules; ``constant``, α·L throughout; ``zero``, 0 throughout."""
+    by the paper's inference-stage rules; ``constant``, α·L throughout; ``zero``, 0 throughout.
+    ``reward``: the rules with their constants (default the paper's, :class:`InferenceReward`)."""
     import torch
 
     rtg_mode = rtg_mode_of(rtg_mode)
@@ -69,6 +98,7 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
         raise ValueError(f"rtg_mode must be one of {', '.join(RTG_MODES)}, not {rtg_mode!r}")
     cfg = model.cfg
     reward = reward or InferenceReward()
+    reward.new_subgoal()  # a reward given again starts the episode afresh
     start = time.perf_counter()
     env.record = record
     obs, info = env.reset(seed=seed)
