@@ -9,8 +9,9 @@ from typing import Any, Optional, Union
 
 from sgdt.data import data_dir
 from sgdt.errors import InputError, ResourceError
-from sgdt.gcdt.rollout import run_gcdt
+from sgdt.gcdt.rollout import InferenceReward, run_gcdt
 from sgdt.gcdt.train import load_model
+from sgdt.sim.noise import Robustness
 from sgdt.sim.reach import check_reach, feasibility_check
 from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problem import Problem
@@ -38,6 +39,8 @@ class Result:
     planner: dict = field(default_factory=dict)  # model, adapter and decoding of the LLM
     placement_success: bool = False  # the items placed right, collisions or not
     collisions: dict = field(default_factory=dict)  # by kind: arm-arm, arm-fixture, arm-item
+    robustness: dict = field(default_factory=dict)  # the disturbances the episode met
+    rtg_rules: dict = field(default_factory=dict)  # the return-to-go rules' α, β and n
 
     def to_dict(self) -> dict[str, Any]:
         return {"problem": self.problem, "plan": self.plan.verbs(), "source": self.source,
@@ -47,7 +50,8 @@ class Result:
                 "steps": self.steps,
                 "seconds": round(self.seconds, 3), "timings": self.timings,
                 "optimal_length": self.optimal_length, "checkpoint": self.checkpoint,
-                "planner": self.planner, "outcomes": self.outcomes}
+                "planner": self.planner, "outcomes": self.outcomes,
+                "robustness": self.robustness, "rtg_rules": self.rtg_rules}
 
 
 def default_checkpoint(family: str = "sandwich") -> Path:
@@ -70,14 +74,19 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                      guidance: Optional[str] = None, decoding: str = "free",
                      planner: str = "llm", domain: Optional[Union[str, Path]] = None,
                      render: bool = False, seed: int = 0, max_replans: int = 5,
-                     prompts: Optional[Union[str, Path]] = None) -> Result:
+                     prompts: Optional[Union[str, Path]] = None,
+                     robustness: Optional[Robustness] = None,
+                     reward: Optional[InferenceReward] = None) -> Result:
     """Plan ``problem`` (a PDDL path or text, a TaskSpec from the generator, or a Problem),
     check that every subgoal is reachable (an unreachable one goes back to the LLM as a replan
     reason), then execute the plan with the GCDT in the simulator and report. ``prompts``: a
-    folder of prompt templates for the LLM instead of the shipped ones."""
+    folder of prompt templates for the LLM instead of the shipped ones; ``robustness``: the
+    disturbances the execution meets (default none); ``reward``: the return-to-go rules'
+    constants (default the paper's)."""
     from sgdt.sim.env import CollabEnv
 
     start = time.perf_counter()
+    robustness, reward = robustness or Robustness(), reward or InferenceReward()
     problem = Problem.of(problem, domain)
     spec = problem.spec
     checkpoint = Path(checkpoint) if checkpoint else default_checkpoint(problem.family)
@@ -113,10 +122,10 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     plan_seconds = time.perf_counter() - t_plan
     env = CollabEnv(task=problem.family, problem=problem, plan=plan,
                     render_mode="rgb_array" if render else None, check_plan=False,
-                    obs=net.cfg.obs)
+                    obs=net.cfg.obs, robustness=robustness)
     t_exec = time.perf_counter()
     try:
-        report = run_gcdt(env, net, seed=seed, record=render)
+        report = run_gcdt(env, net, seed=seed, record=render, reward=reward)
     finally:
         env.close()
     return Result(plan, source, replans, attempts, report["outcomes"], report["subgoal_rate"],
@@ -125,4 +134,5 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                    "execute_seconds": round(time.perf_counter() - t_exec, 3),
                    "inference_ms_per_step": round(report["inference_ms_per_step"], 3)},
                   report.get("frames", []), spec.name, optimum, str(checkpoint), planner_info,
-                  report["placement_success"], report["collisions"])
+                  report["placement_success"], report["collisions"], robustness.to_dict(),
+                  reward.constants())

@@ -36,20 +36,21 @@ _worker: dict = {}
 def gcdt_episode(shared: tuple, seed: int) -> dict:
     """One held-out episode (a job of :func:`sgdt.parallel.run_jobs`); the model and the env
     are built once per worker process and reused."""
-    from sgdt.gcdt.rollout import run_gcdt
+    from sgdt.gcdt.rollout import InferenceReward, run_gcdt
     from sgdt.gcdt.train import load_model
     from sgdt.sim.env import CollabEnv
 
-    folder, task, items, rtg_mode, change, unseen, h = shared
-    key = (folder.sha256, task, items, change, unseen, h)
+    folder, task, items, rtg_mode, change, unseen, h, robustness, rules = shared
+    key = (folder.sha256, task, items, change, unseen, h, robustness)
     if _worker.get("key") != key:
         if "env" in _worker:
             _worker["env"].close()
         model = load_model(folder.local())
         _worker.update(key=key, model=model,
                        env=CollabEnv(task=task, items=items, change=change, unseen=unseen,
-                                     h=h, obs=model.cfg.obs))
-    return run_gcdt(_worker["env"], _worker["model"], seed=seed, rtg_mode=rtg_mode)
+                                     h=h, obs=model.cfg.obs, robustness=robustness))
+    return run_gcdt(_worker["env"], _worker["model"], seed=seed, rtg_mode=rtg_mode,
+                    reward=InferenceReward(**rules))
 
 
 def close_worker() -> None:
@@ -61,15 +62,24 @@ def close_worker() -> None:
 
 def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed: int,
              progress=None, workers: int = 1, backend=None, rtg: str = "rules",
-             change: int = 0, unseen: bool = False, h: int = 20) -> dict:
+             change: int = 0, unseen: bool = False, h: int = 20, robustness=None,
+             reward=None) -> dict:
     """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1), each a job of
     ``backend`` (default: ``workers`` local processes); one torch thread per episode on every
     backend, so the figures do not depend on where the episodes ran. ``rtg``: what the
     return-to-go token carries (see :func:`sgdt.gcdt.rollout.run_gcdt`); ``change``: recipe
     items swapped for foods outside it, as ``sgdt problem --change`` does (with ``unseen``, for
     foods no training episode contains); ``h``: control steps per subgoal before an episode
-    is cut short."""
+    is cut short; ``robustness``: the disturbances every episode meets (a
+    :class:`sgdt.sim.noise.Robustness`; default none); ``reward``: the return-to-go rules'
+    constants (a :class:`sgdt.gcdt.rollout.InferenceReward`; default the paper's). The report
+    records both."""
     rtg = _rtg(rtg)
+    from sgdt.gcdt.rollout import InferenceReward
+    from sgdt.sim.noise import Robustness
+
+    robustness = robustness or Robustness()
+    rules = (reward or InferenceReward()).constants()
     from sgdt.symbolic.problems import generate
 
     if change:  # refuse an impossible change before any worker starts
@@ -84,8 +94,8 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
         model = load_model(ck)  # checks the checkpoint before any worker starts
         folder = Folder.of(ck, with_files=backend.kind == "ray")
         try:
-            runs = run_jobs(gcdt_episode, seeds, (folder, task, items, rtg, change, unseen, h),
-                            backend, progress)
+            runs = run_jobs(gcdt_episode, seeds, (folder, task, items, rtg, change, unseen, h,
+                                                  robustness, rules), backend, progress)
         finally:
             close_worker()
         rate, rate_ci = mean_ci([100 * r["subgoal_rate"] for r in runs])
@@ -107,7 +117,8 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
                             r["inference_ms_per_step"] for r in runs)})
     return {"task": task, "items": items, "episodes": episodes,
             "seeds": [seed, seed + episodes - 1], "rtg": rtg, "change": change,
-            "unseen": unseen, "columns": columns,
+            "unseen": unseen, "robustness": robustness.to_dict(), "rtg_rules": rules,
+            "columns": columns,
             "paper": paper.TABLE2.get(str(items)) if task == "sandwich" and not change
             else None}
 
@@ -138,6 +149,9 @@ def to_markdown(report: dict) -> str:
     if mode != "rules":
         what = {"constant": "held at α·L (the rules never lower it)", "zero": "zeroed"}
         lines[2:2] = [f"Ablation: the return-to-go token is {what[mode]}.", ""]
+    measured = _conditions(report)[1]
+    if measured:
+        lines[2:2] = [measured, ""]
     theirs = report.get("paper")
     if theirs:
         lines.append(f"| paper, with subgoals | yes | {theirs['with']:.2f} % | - | - | - | "
@@ -155,6 +169,26 @@ def to_markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _conditions(report: dict) -> tuple[str, str]:
+    """The disturbances and return-to-go constants a report was measured under, when they are
+    not the defaults: as a file-name suffix and as a sentence ("", "" for the defaults)."""
+    from sgdt.gcdt.rollout import InferenceReward
+    from sgdt.sim.noise import Robustness
+
+    noise = Robustness(**report.get("robustness", {}))
+    rules = report.get("rtg_rules", InferenceReward().constants())
+    short = {"pose_noise": "pose", "tracking_noise": "track", "latency": "latency",
+             "randomize_physics": "physics"}
+    suffix = "".join(f"-{short[k]}-{v:g}" for k, v in noise.to_dict().items() if v)
+    sentence = f"Measured under {noise.describe()}." if noise.active else ""
+    if rules != InferenceReward().constants():
+        suffix += "".join(f"-{k}-{v:g}" for k, v in rules.items())
+        sentence += (" " if sentence else "") + (
+            f"Return-to-go rules with α = {rules['alpha']:g}, β = {rules['beta']:g}, "
+            f"n = {rules['n']}.")
+    return suffix, sentence
+
+
 def _rtg(name: str) -> str:
     from sgdt.gcdt.rollout import rtg_mode_of  # imported here: the rollout loads numpy
 
@@ -166,5 +200,6 @@ def write(report: dict, out: Path) -> tuple[Path, Path]:
     name = f"gcdt-{report['task']}-{report['items']}" + ("" if mode == "rules" else f"-rtg-{mode}")
     if report.get("change"):
         name += f"-change-{report['change']}" + ("-unseen" if report.get("unseen") else "")
+    name += _conditions(report)[0]
     return write_report_files(out, name, report,
                               to_markdown(report))
