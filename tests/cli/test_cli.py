@@ -219,7 +219,7 @@ def test_options_read_from_the_configs_are_the_dataclasses_own():
     configs = {(c.module, c.name): c for m in modules for c in vars(m).values()
                if isinstance(c, Config)}
     assert {name for _, name in configs} == {"PlannerConfig", "DistillConfig", "TrainConfig",
-                                             "Backend"}
+                                             "Backend", "Robustness", "InferenceReward"}
     for (module, name), config in configs.items():
         cls = getattr(importlib.import_module(module), name)
         defaults = {f.name: f.default for f in dataclasses.fields(cls)
@@ -238,10 +238,12 @@ def test_options_mirroring_a_config_take_its_defaults():
 
     from sgdt.cli import app
     from sgdt.cli._options import read_fields
+    from sgdt.gcdt.rollout import InferenceReward
     from sgdt.gcdt.train import TrainConfig
     from sgdt.parallel import Backend
     from sgdt.planner.distill import DistillConfig
     from sgdt.planner.loop import PlannerConfig
+    from sgdt.sim.noise import Robustness
 
     planner = (PlannerConfig, ["timeout", "decoding", "model", "adapter", "max_replans", "seed"])
     mirrored = {
@@ -255,13 +257,20 @@ def test_options_mirroring_a_config_take_its_defaults():
     }
     for command in ("evaluate-planner", "collect", "evaluate", "reproduce"):
         mirrored.setdefault(command, []).append((Backend, ["kind", "address"]))
+    for command in ("evaluate", "run"):
+        mirrored.setdefault(command, []).extend([
+            (Robustness, ["pose_noise", "tracking_noise", "latency", "randomize_physics"]),
+            (InferenceReward, ["alpha", "beta", "n"])])
+    # a field whose option is named otherwise
+    param_of = {(Backend, "kind"): "backend", **{(InferenceReward, name): f"rtg_{name}"
+                                                 for name in ("alpha", "beta", "n")}}
     group = typer.main.get_command(app)
     for command, configs in mirrored.items():
         params = {p.name: p for p in group.get_command(None, command).params}
         for cls, names in configs:
             docs = read_fields(cls.__module__, cls.__name__)
             for name in names:
-                param = params["backend" if name == "kind" else name]
+                param = params[param_of.get((cls, name), name)]
                 want = getattr(cls(), name)
                 want = ",".join(want) if isinstance(want, tuple) else want
                 got = getattr(param.default, "value", param.default)

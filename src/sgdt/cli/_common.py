@@ -18,6 +18,8 @@ if TYPE_CHECKING:
 
 BACKEND = Config("sgdt.parallel", "Backend")
 PLANNER = Config("sgdt.planner.loop", "PlannerConfig")  # the LLM planner's options
+NOISE = Config("sgdt.sim.noise", "Robustness")  # the disturbances an execution meets
+RTG_RULES = Config("sgdt.gcdt.rollout", "InferenceReward")  # the return-to-go rules' constants
 
 
 class Family(str, Enum):
@@ -58,6 +60,47 @@ def backend_option() -> Any:
 
 def address_option() -> Any:
     return BACKEND.option("address")
+
+
+# The disturbance and return-to-go options of `sgdt evaluate` and `sgdt run`, in this order
+def pose_noise_option() -> Any:
+    return NOISE.option("pose_noise")
+
+
+def tracking_noise_option() -> Any:
+    return NOISE.option("tracking_noise")
+
+
+def latency_option() -> Any:
+    return NOISE.option("latency")
+
+
+def randomize_physics_option() -> Any:
+    return NOISE.option("randomize_physics")
+
+
+def rtg_alpha_option() -> Any:
+    return RTG_RULES.option("alpha", "--rtg-alpha")
+
+
+def rtg_beta_option() -> Any:
+    return RTG_RULES.option("beta", "--rtg-beta")
+
+
+def rtg_n_option() -> Any:
+    return RTG_RULES.option("n", "--rtg-n")
+
+
+def execution_of(pose_noise: float, tracking_noise: float, latency: int,
+                 randomize_physics: float, rtg_alpha: float, rtg_beta: float, rtg_n: int):
+    """The Robustness and InferenceReward those options give; a bad value is an InputError
+    (exit 2), raised before anything runs."""
+    from sgdt.gcdt.rollout import InferenceReward  # here: both load numpy
+    from sgdt.sim.noise import Robustness
+
+    return (Robustness(pose_noise=pose_noise, tracking_noise=tracking_noise, latency=latency,
+                       randomize_physics=randomize_physics),
+            InferenceReward(alpha=rtg_alpha, beta=rtg_beta, n=rtg_n))
 
 
 def backend_of(kind: str, workers: int, address: Optional[str]) -> Backend:

@@ -9,8 +9,10 @@ from typing import List, Optional
 
 import typer
 
-from sgdt.cli._common import (Family, address_option, backend_of, backend_option, progress, stdout,
-                              task_argument)
+from sgdt.cli._common import (Family, address_option, backend_of, backend_option, execution_of,
+                              latency_option, pose_noise_option, progress, randomize_physics_option,
+                              rtg_alpha_option, rtg_beta_option, rtg_n_option, stdout,
+                              task_argument, tracking_noise_option)
 from sgdt.cli._options import Config
 from sgdt.errors import SgdtError
 
@@ -77,6 +79,13 @@ def evaluate(
                                "recipe (as `sgdt problem --change`; sandwiches only)."),
     unseen: bool = typer.Option(False, help="With --change: swap in foods no training episode "
                                 "contains."),
+    pose_noise: float = pose_noise_option(),
+    tracking_noise: float = tracking_noise_option(),
+    latency: int = latency_option(),
+    randomize_physics: float = randomize_physics_option(),
+    rtg_alpha: float = rtg_alpha_option(),
+    rtg_beta: float = rtg_beta_option(),
+    rtg_n: int = rtg_n_option(),
 ) -> None:
     """Table 2: the paper's metric, physical success, trajectory length, 95 % intervals."""
     from sgdt.eval.table2 import evaluate as run, to_markdown, write
@@ -88,12 +97,14 @@ def evaluate(
         raise SgdtError("--change and --unseen swap sandwich recipe items; grocery has no recipe")
     if unseen and not change:
         raise SgdtError("--unseen needs --change K: the number of items to swap")
+    robustness, reward = execution_of(pose_noise, tracking_noise, latency, randomize_physics,
+                                      rtg_alpha, rtg_beta, rtg_n)
     where = backend_of(backend, workers, address)
     with progress() as bar:
         job = bar.add_task("evaluating", total=episodes * len(checkpoint))
         report = run([str(c) for c in checkpoint], task.value, n_items, episodes, seed,
                      progress=lambda: bar.advance(job), backend=where, rtg=rtg.value,
-                     change=change, unseen=unseen)
+                     change=change, unseen=unseen, robustness=robustness, reward=reward)
     js, md = write(report, out)
     stdout(to_markdown(report))
     stdout(f"wrote {js} and {md}")

@@ -9,7 +9,10 @@ from typing import Optional
 
 import typer
 
-from sgdt.cli._common import PLANNER, Decoding, collisions_text, json_option, stdout
+from sgdt.cli._common import (PLANNER, Decoding, collisions_text, execution_of, json_option,
+                              latency_option, pose_noise_option, randomize_physics_option,
+                              rtg_alpha_option, rtg_beta_option, rtg_n_option, stdout,
+                              tracking_noise_option)
 from sgdt.errors import EXIT_INVALID, EXIT_OK
 
 
@@ -53,16 +56,26 @@ def run(
     as_json: bool = json_option(),
     gif: Optional[Path] = typer.Option(None, help="Write the episode as a GIF."),
     prompts: Optional[str] = PLANNER.option("prompts"),
+    pose_noise: float = pose_noise_option(),
+    tracking_noise: float = tracking_noise_option(),
+    latency: int = latency_option(),
+    randomize_physics: float = randomize_physics_option(),
+    rtg_alpha: float = rtg_alpha_option(),
+    rtg_beta: float = rtg_beta_option(),
+    rtg_n: int = rtg_n_option(),
 ) -> None:
     """Plan and execute: LLM plan (validated, replanned, FD fallback), reachability, GCDT."""
     from sgdt.symbolic.pddl import read_text
     from sgdt.pipeline import plan_and_execute
 
+    robustness, reward = execution_of(pose_noise, tracking_noise, latency, randomize_physics,
+                                      rtg_alpha, rtg_beta, rtg_n)
     text, _ = read_text(problem, "problem") if problem == "-" else (problem, problem)
     result = plan_and_execute(text, model=model, adapter=adapter, checkpoint=checkpoint,
                               guidance=guidance,
                               decoding=decoding.value, planner=planner, domain=domain,
-                              render=gif is not None, seed=seed, prompts=prompts)
+                              render=gif is not None, seed=seed, prompts=prompts,
+                              robustness=robustness, reward=reward)
     if gif:
         from sgdt.sim.gif import write_gif
 
@@ -98,5 +111,9 @@ def print_result(result, as_json: bool, gif) -> None:
            f"success: {'yes' if result.success else 'no'} (placement "
            f"{'right' if result.placement_success else 'wrong'}, "
            f"{collisions_text(result.collisions)})")
+    if any(result.robustness.values()):
+        from sgdt.sim.noise import Robustness
+
+        stdout(f"under     {Robustness(**result.robustness).describe()}")
     if gif:
         stdout(f"gif       {gif}")
