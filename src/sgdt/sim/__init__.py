@@ -5,6 +5,7 @@ Rail-mounted arms shared by PyBullet and Pinocchio (``robots``), the table's lay
 coal collision model (``collision``), the
 Gymnasium environments (``env``, registered by ``registration``), the encoder h(.) that turns a
 subgoal into numbers (``encoder``), the rule-based constraint checker (``constraints``),
-reachability (``reach``), the scripted expert that makes demonstrations (``expert``) and GIF
-output (``gif``): the paper's Section III-B up to the policy. Builds on ``sgdt.symbolic``.
+reachability (``reach``), what counts as placed (``success``), the disturbances a deployment
+meets (``noise``: pose noise, tracking error, latency, varied physics), the scripted expert that
+makes demonstrations (``expert``) and GIF output (``gif``): the paper's Section III-B up to the policy. Builds on ``sgdt.symbolic``.
 """
