@@ -29,7 +29,8 @@ def stand_in(seen: list):
 
     def run_gcdt(env, model, seed=None, reward=None, record=False, rtg_mode="rules"):
         seen.append((env.robustness.to_dict(), reward.constants(), rtg_mode))
-        return {"success": True, "placement_success": True, "subgoal_rate": 1.0, "steps": 40,
+        return {"success": True, "placement_success": True, "contact_success": True,
+                "subgoal_rate": 1.0, "steps": 40,
                 "collisions": {"arm-arm": 0, "arm-fixture": 0, "arm-item": 0},
                 "inference_ms_per_step": 1.0, "outcomes": [], "seconds": 0.0}
 
