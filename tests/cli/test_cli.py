@@ -254,7 +254,7 @@ def test_options_mirroring_a_config_take_its_defaults():
         "distill-planner": [(DistillConfig, ["tasks", "problems", "seed", "steps", "rank", "alpha",
                                              "lr", "changed_share", "guided_share", "targets",
                                              "model", "checkpoint_every", "init", "warmup",
-                                             "prompts"])],
+                                             "prompts", "bf16"])],
         "train": [(TrainConfig, ["steps", "batch_size", "lr", "seed", "checkpoint_every"])],
     }
     for command in ("evaluate-planner", "collect", "evaluate", "reproduce"):

@@ -100,7 +100,7 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
 
     # an evaluation lost (as if killed before its result was written) is the only job redone,
     # and it comes back the same: episodes are seeded
-    [lost] = (out / "work").glob("eval-default-*-sandwich-5-n2-h1.json")
+    [lost] = (out / "work").glob("eval-default-*-sandwich-5-n2-h1-strict.json")
     before = json.loads(lost.read_text())
     lost.unlink()
     third = run_sgdt(*args, "--only", "table2", timeout=300)

@@ -83,6 +83,7 @@ def distill_planner(
     init: Optional[Path] = DISTILL.option("init"),
     warmup: int = DISTILL.option("warmup"),
     prompts: Optional[str] = DISTILL.option("prompts"),
+    bf16: Optional[bool] = DISTILL.option("bf16"),
     resume: bool = typer.Option(False, help="Continue the checkpoint in --out."),
 ) -> None:
     """Distil Fast Downward's optimal plans into a LoRA adapter (GGUF) for the LLM planner."""
@@ -92,7 +93,7 @@ def distill_planner(
                         problems=problems, seed=seed, steps=steps, rank=rank, alpha=alpha, lr=lr,
                         changed_share=changed_share, guided_share=guided_share, targets=targets,
                         model=model, checkpoint_every=checkpoint_every, warmup=warmup,
-                        init=str(init) if init else None, prompts=prompts)
+                        init=str(init) if init else None, prompts=prompts, bf16=bf16)
     with progress(remaining=True) as bar:
         jobs: dict[str, int] = {}
 

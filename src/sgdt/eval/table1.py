@@ -24,6 +24,47 @@ TASKS = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery", "sandwich-changed"
          "grocery-guided")
 
 
+VARIANTS: dict[str, tuple[str, Optional[str]]] = {
+    "default": ("default", None),
+    "none": ("none", None),
+    "default-no-digest": ("default", "examples/prompts-no-digest"),
+    "no-digest": ("checkpoints/planner-lora-no-digest", "examples/prompts-no-digest"),
+}
+"""The planner variants of the reproduction's Table 1: name -> (adapter, prompts folder).
+``default`` is the shipped adapter with the installed prompts, ``none`` the base model, and the
+``no-digest`` ones leave the order digest out of the prompt (paths from the checkout's root):
+the shipped adapter on prompts it was not trained on, and the adapter trained on them."""
+
+
+def variant_path(path: Optional[str]) -> Optional[str]:
+    """A variant's folder path, from the checkout's root (None and the names stay)."""
+    if path is None or path in ("default", "none"):
+        return path
+    return str(Path(__file__).resolve().parents[3] / path)
+
+
+def variant_sha(name: str) -> str:
+    """What a variant's plans depend on beyond the base model: its adapter's and prompts'
+    bytes (InputError for a variant whose files are not there)."""
+    import hashlib
+
+    from sgdt.planner.adapter import default_adapter
+    from sgdt.planner.prompts import folder_sha256, prompts_folder
+    from sgdt.io import sha256_file
+
+    adapter, prompts = (variant_path(p) for p in VARIANTS[name])
+    if adapter == "default":
+        adapter = default_adapter()
+    gguf = None if adapter in (None, "none") else Path(adapter)
+    if gguf is not None and gguf.is_dir():
+        gguf = gguf / "adapter.gguf"
+    if gguf is not None and not gguf.is_file():
+        raise InputError(f"planner variant {name!r}: no adapter at {gguf}")
+    folder = prompts_folder(prompts) if prompts else None
+    parts = [sha256_file(gguf, remember=True) if gguf else "none", folder_sha256(folder)]
+    return hashlib.sha256(" ".join(parts).encode()).hexdigest()
+
+
 def problem_for(task_name: str, seed: int):
     """The TaskSpec of a task family for a seed: ``sandwich-N``, ``grocery``,
     ``sandwich-changed`` (5 or 6 items with 1 to 3 changed, by seed) or ``grocery-guided``."""

@@ -53,10 +53,10 @@ class Profile:
     subgoal but does not land, and runs out of steps (the measurements are in
     benchmarks/results/reproduce/README.md)."""
     table1: dict = field(default_factory=dict)
-    """Planner problems per task, by decoding."""
-    adapters: tuple[str, ...] = ("default",)
-    """Planner adapters for Table 1 (default: the shipped LoRA; none: the base model)."""
-    planner_tasks: tuple[str, ...] = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery")
+    """Table 1's cells: planner variant (a name of ``sgdt.eval.table1.VARIANTS``) -> decoding
+    -> problems per task."""
+    planner_tasks: tuple[str, ...] = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery",
+                                      "sandwich-changed", "grocery-guided")
     """Table 1's tasks."""
     shipped: bool = False
     """Reuse a shipped checkpoint whose recorded data and config match the job's."""
@@ -67,12 +67,15 @@ class Profile:
 PROFILES = {
     "smoke": Profile("smoke", episodes=2, collect=2, steps=20, finetune_steps=10,
                      samples=(1, 2), finetune_seeds=(0,), steps_per_sample=6,
-                     table1={"state": 1}, horizon=1, planner_tasks=("sandwich-5",)),
+                     table1={"default": {"state": 1}}, horizon=1,
+                     planner_tasks=("sandwich-5",)),
     "paper": Profile("paper", episodes=100, collect=150, steps=6000, finetune_steps=3000,
                      samples=(1, 5, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100),
                      finetune_seeds=(0, 1), steps_per_sample=25,
-                     table1={"state": 20, "free": 5, "grammar": 5},
-                     adapters=("default", "none"), shipped=True),
+                     table1={"default": {"free": 20, "grammar": 20, "state": 20},
+                             "none": {"free": 20, "grammar": 20, "state": 20},
+                             "default-no-digest": {"free": 20}},
+                     shipped=True),
 }
 """``smoke`` runs every path on tiny sizes (its numbers mean nothing); ``paper`` uses the
 shipped recipes and 100 held-out episodes per cell, and wrote the committed results."""

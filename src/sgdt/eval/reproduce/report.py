@@ -104,12 +104,18 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                 if p["name"] == "smoke" else ""), ""]
     if "table1" in report:
         lines += ["## Table 1: the planner", "", "Accuracy: plans from the LLM that are "
-                  "valid and optimal; replans: mean over all problems (a fallback counts five).",
-                  "", "| adapter | decoding | task | problems | ours: accuracy / replans | "
+                  "valid and optimal (in grocery-guided, that also follow the operator's "
+                  "guidance); replans: mean over all problems (a fallback counts five). "
+                  "Variants: `default` the shipped adapter, `none` the base model, "
+                  "`default-no-digest` the shipped adapter on prompts without the order digest, "
+                  "`no-digest` the adapter trained on those prompts. Test problems (seeds from "
+                  f"{HELD_OUT}) whose content no training problem has.",
+                  "", "| variant | decoding | task | problems | ours: accuracy / replans | "
                   "paper |", "|---|---|---|---|---|---|"]
         for row in report["table1"]["ours"]:
             theirs = paper.TABLE1.get(row["task"], {})
-            lines.append(f"| {row['adapter']} | {row['decoding']} | {row['task']} | "
+            lines.append(f"| {row.get('variant', row['adapter'])} | {row['decoding']} | "
+                         f"{row['task']} | "
                          f"{row['problems']} | {_pct(row['accuracy'])} / "
                          f"{row['avg_replans']:.2f} | {_pct(theirs.get('accuracy'))} / "
                          f"{theirs.get('replans', '-')} |")

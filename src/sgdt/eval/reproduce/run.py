@@ -71,6 +71,7 @@ def plan_jobs(profile: str, only: Optional[list[str]] = None) -> float:
                                                             for n in p.samples)
         evals += 2 * (1 + len(p.samples) * len(p.finetune_seeds)) * p.episodes
     if "table1" in studies:
-        planner += len(p.planner_tasks) * sum(p.table1.values()) * len(p.adapters)
+        planner += len(p.planner_tasks) * sum(n for cells in p.table1.values()
+                                              for n in cells.values())
     return (collect * COST["collect"] + train * COST["train"] + evals * COST["evaluate"]
             + planner * COST["planner"])

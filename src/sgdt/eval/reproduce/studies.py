@@ -14,19 +14,28 @@ from sgdt.eval.table1 import evaluate_planner
 
 
 def table1(r: Runner) -> dict:
-    """The planner on held-out problems: each adapter with each decoding."""
-    def run(decoding: str, adapter: str, problems: int) -> dict:
-        report = evaluate_planner(list(r.profile.planner_tasks), problems, HELD_OUT,
-                                  [decoding], adapter=adapter, backend=r.backend)
-        return {"models": report["models"], "rows": report["rows"]}
+    """The planner on held-out problems: each variant (adapter and prompts) with each decoding,
+    one job per task, keyed by the adapter's and the prompts' hashes (a retrained adapter or an
+    edited template is planned again)."""
+    from sgdt.eval.table1 import VARIANTS, variant_path, variant_sha
 
     rows = []
-    for adapter in r.profile.adapters:
-        for decoding, problems in r.profile.table1.items():
-            job = Job(f"planner-{adapter}-{decoding}-n{problems}", "planner",
-                      len(r.profile.planner_tasks) * problems,
-                      lambda d=decoding, a=adapter, n=problems: run(d, a, n))
-            rows += r.do(job)["rows"]
+    for variant, cells in r.profile.table1.items():
+        adapter, prompts = (variant_path(path) for path in VARIANTS[variant])
+        tag = variant_sha(variant)[:10]
+        for decoding, problems in cells.items():
+            for task in r.profile.planner_tasks:
+                def run(d=decoding, t=task, n=problems, a=adapter, p=prompts, v=variant):
+                    report = evaluate_planner([t], n, HELD_OUT, [d], adapter=a,
+                                              backend=r.backend, prompts=p)
+                    [row] = report["rows"]
+                    return {"models": report["models"], "row": {**row, "variant": v},
+                            "split": report["split"],
+                            "content_disjoint": report["content_disjoint"]}
+
+                job = Job(f"planner-{variant}-{tag}-{decoding}-{task}-s{HELD_OUT}-n{problems}",
+                          "planner", problems, run)
+                rows.append(r.do(job)["row"])
     return {"paper": paper.TABLE1, "ours": rows}
 
 

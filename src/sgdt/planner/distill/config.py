@@ -13,6 +13,17 @@ TRAIN_SEED_LIMIT = TRAIN.stop  # seeds from here on are held out for evaluation
 TASK_CHOICES = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery")
 
 
+def cpu_has_bf16() -> bool:
+    """Whether this CPU multiplies bfloat16 natively (AVX-512 BF16 or AMX, from Linux's CPU
+    flags; False where they cannot be read)."""
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            flags = set(f.read().split())
+    except OSError:
+        return False
+    return bool(flags & {"avx512_bf16", "amx_bf16"})
+
+
 @dataclass
 class DistillConfig:
     """Settings of ``sgdt distill-planner``; each field's docstring is its help text."""
@@ -48,8 +59,9 @@ class DistillConfig:
     """Steps between checkpoints."""
     threads: int = 0
     """Torch threads (0: torch's default, all cores or $OMP_NUM_THREADS)."""
-    bf16: bool = True
-    """bfloat16 autocast for the matrix products (about 2x faster on CPUs with AVX-512 BF16)."""
+    bf16: Optional[bool] = None
+    """bfloat16 autocast for the matrix products: about 2x faster on CPUs with AVX-512 BF16 or
+    AMX, about 5x slower on CPUs without (emulated); default: on exactly where the CPU has it."""
     init: Optional[str] = None
     """Start from the LoRA weights of an earlier distill-planner --out folder (fine-tuning)."""
     prompts: Optional[str] = None

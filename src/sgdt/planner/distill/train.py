@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -22,7 +22,7 @@ from sgdt.io import atomic_write_bytes, atomic_write_text, sha256_file
 from sgdt.planner.adapter import ADAPTER_FILE, write_lora_gguf
 from sgdt.planner.backend import embedded_sha256, resolve_model
 from sgdt.planner.distill.base import load_base
-from sgdt.planner.distill.config import DistillConfig
+from sgdt.planner.distill.config import DistillConfig, cpu_has_bf16
 from sgdt.planner.distill.data import cached_examples, data_hash, training_problems
 from sgdt.planner.distill.lora import (add_lora, encode, frozen_linears_to_bf16, lora_pairs,
                                        lora_state, plan_loss)
@@ -144,6 +144,8 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
     import torch
 
     cfg.check()
+    if cfg.bf16 is None:  # the record names what ran, so a resume on another CPU matches it
+        cfg = replace(cfg, bf16=cpu_has_bf16())
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError("--out must be a folder", source=str(out))
