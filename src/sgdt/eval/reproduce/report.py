@@ -90,26 +90,55 @@ def _observation_lines(table2: dict) -> list[str]:
             f"(goal tokens on): {cells}. {verdict}", ""]
 
 
+DIFFERENCES = [
+    "What differs from the paper, wherever our numbers stand beside its own:",
+    "",
+    "- **Benchmark.** Ours is a PyBullet re-creation of RoCoBench's two tasks, not RoCo's "
+    "MuJoCo scenes. In sandwich making a second UR5e stands where RoCo has a humanoid.",
+    "- **Physics of the arms.** The arms are kinematic and follow their waypoints exactly (no "
+    "tracking error unless `--tracking-noise` adds one). A grasp is a fixed constraint, and "
+    "an item is released by itself once within 2 cm of its target.",
+    "- **Planner.** Gemma 3 270M with a LoRA distilled from Fast Downward's optimal plans on "
+    "these task families, against the paper's LLaMA-3.1 8B prompted with examples. By default "
+    "the task context also spells out the stack or packing order with each item's owner (the "
+    "digest), which the paper's prompt does not; the `no-digest` rows leave it out.",
+    "- **Metrics.** The paper reports the share of subgoals reached within 0.1. Ours is "
+    "physical success: the items really placed and no arm in collision. The paper's metric "
+    "stands beside it.",
+]
+"""Said next to every comparison with the paper (until the RoCoBench backend measures on the
+paper's own benchmark)."""
+
+
 def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
     """report.md: each study's table, ours beside the paper's (the figure at ``figure``)."""
     p = report["profile"]
+    strict = report.get("judged_by") == "strict"
+    success = ("each sandwich item resting on the one before it, each grocery item in a bin "
+               "slot of its own, and no arm in collision; RoCo's looser touching check is each "
+               "evaluation's contact_success" if strict else
+               "items placed as RoCo's touching check judges it, before the strict check, and "
+               "no arm in collision")
+    disjoint = bool(report.get("held_out"))
+    split = ("test episodes per cell, none with a training episode's layout" if disjoint
+             else "held-out episodes per cell, apart from training by seed only")
     lines = ["# The paper's studies, reproduced", "",
-             f"Profile `{p['name']}`: {p['episodes']} held-out episodes per cell (seeds from "
-             f"{HELD_OUT}), physical success (each sandwich item resting on the one before "
-             "it, each grocery item in a bin slot of its own, and no arm in collision; RoCo's "
-             "looser touching check is each evaluation's contact_success) with 95 % Wilson "
-             "intervals; the paper's metric (subgoals reached "
-             "within 0.1) beside it. The paper reports its metric only."
+             f"Profile `{p['name']}`: {p['episodes']} {split} (seeds from "
+             f"{HELD_OUT}); physical success ({success}) with 95 % Wilson intervals; the "
+             "paper's metric (subgoals reached within 0.1) beside it. The paper reports its "
+             "metric only."
              + (" Smoke profile: tiny data and training, the numbers mean nothing."
-                if p["name"] == "smoke" else ""), ""]
+                if p["name"] == "smoke" else ""), "", *DIFFERENCES, ""]
     if "table1" in report:
         lines += ["## Table 1: the planner", "", "Accuracy: plans from the LLM that are "
                   "valid and optimal (in grocery-guided, that also follow the operator's "
                   "guidance); replans: mean over all problems (a fallback counts five). "
                   "Variants: `default` the shipped adapter, `none` the base model, "
                   "`default-no-digest` the shipped adapter on prompts without the order digest, "
-                  "`no-digest` the adapter trained on those prompts. Test problems (seeds from "
-                  f"{HELD_OUT}) whose content no training problem has.",
+                  "`no-digest` the adapter trained on those prompts. "
+                  + (f"Test problems (seeds from {HELD_OUT}) whose content no training problem "
+                     "has." if report.get("held_out") else f"Held-out problems (seeds from "
+                     f"{HELD_OUT}), apart from training by seed only."),
                   "", "| variant | decoding | task | problems | ours: accuracy / replans | "
                   "paper |", "|---|---|---|---|---|---|"]
         for row in report["table1"]["ours"]:

@@ -10,9 +10,10 @@ from pathlib import Path
 from typing import Optional
 
 from sgdt.errors import InputError
+from sgdt.symbolic.splits import RESERVED
 from sgdt.eval.reproduce.profiles import PROFILES, finetune_steps
 from sgdt.eval.reproduce.report import write
-from sgdt.eval.reproduce.runner import COST, Runner
+from sgdt.eval.reproduce.runner import COST, JUDGED_BY, Runner
 from sgdt.eval.reproduce.studies import RUNNERS, STUDIES
 
 
@@ -30,12 +31,17 @@ def reproduce(out: Path, profile: str = "smoke", only: Optional[list[str]] = Non
     out = Path(out).resolve()  # results name absolute paths: a resume may start elsewhere
     runner = Runner(out, PROFILES[profile], backend, progress)
     t0 = time.perf_counter()
-    report: dict = {"profile": asdict(PROFILES[profile])}
+    report: dict = {"profile": asdict(PROFILES[profile]), "judged_by": JUDGED_BY,
+                    "held_out": f"content keys of the first {RESERVED} test and validation "
+                                "seeds per family"}
     previous = out / "report.json"
     before = 0.0
     if previous.is_file():  # studies run before (another --only) stay in the report
         old = json.loads(previous.read_text())
-        if old.get("profile", {}).get("name") == profile:
+        # studies judged by another success check, or drawn before the content exclusion, are
+        # not mixed in: they run again
+        if old.get("profile", {}).get("name") == profile and \
+                old.get("judged_by") == JUDGED_BY and old.get("held_out") == report["held_out"]:
             before = float(old.get("seconds", 0.0))
             # a Table 2 without `default_obs` has another layout of columns: it runs again
             report.update({k: v for k, v in old.items() if k in STUDIES
