@@ -62,3 +62,18 @@ def test_collect_records_the_default_observation_on_the_command_line_too():
     assert Obs.paper.value == DEFAULT_OBS  # the CLI's default does not import the encoder
     result = run_sgdt("collect", "--help")
     assert "[default: paper]" in re.sub(r"\s+", " ", re.sub(r"[│╭╮╰╯─]", " ", result.stdout))
+
+
+def test_collect_keep_failed_keeps_what_the_default_drops(tmp_path):
+    """Under 15 cm of waypoint noise the expert finishes 1 of the 10 subgoals of seed 2 in its
+    200 steps: by default the episode is dropped and, with none left, collect exits 6 (saying
+    how to keep it); with --keep-failed it is kept and counted."""
+    args = ["collect", "sandwich", "--items", "5", "--episodes", "1", "--seed", "2", "--noise",
+            "0.15", "--detour", "1", "--hesitate", "0.9", "--miss", "1", "--workers", "1"]
+    proc = run_sgdt(*args, "--out", str(tmp_path / "dropped"))
+    assert proc.returncode == 6 and "--keep-failed" in proc.stderr
+    proc = run_sgdt(*args, "--keep-failed", "--out", str(tmp_path / "kept"))
+    assert proc.returncode == 0, proc.stderr
+    meta = json.loads(proc.stdout)
+    assert meta["kept"] == meta["kept_failed"] == 1 and meta["episode_finished"] == [False]
+    assert meta["episode_returns"][0] < 10 - 0.5 and meta["success_rate"] == 0

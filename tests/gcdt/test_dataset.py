@@ -103,3 +103,34 @@ def test_cli_train_on_a_broken_dataset_exits_6(one_episode, tmp_path):
     proc = run_sgdt("train", str(bad), "--out", str(tmp_path / "ck"), "--steps", "2")
     assert proc.returncode == 6 and "cannot read the Minari dataset" in proc.stderr
     assert not (tmp_path / "ck" / "model.safetensors").exists()
+
+
+# Perturbations so large that the expert runs out of its h·L steps on some seeds: at these,
+# of seeds 2 and 3 the first is cut short after 8 of its 10 subgoals, the second finishes.
+MIXED = dict(noise=0.06, detour=1.0, hesitate=0.6, miss=1.0)
+
+
+@pytest.mark.sim
+def test_keep_failed_keeps_a_truncated_episode_with_less_return(tmp_path):
+    """With keep_failed the episode that ran out of steps is in the dataset, flagged (its last
+    step a truncation, not a termination; the metadata counts it), and its return (the
+    return-to-go at its first step) is below the finished episode's, which is L = 10."""
+    import minari
+
+    from sgdt.gcdt.dataset import collect, load, minari_root
+
+    root = tmp_path / "mixed"
+    meta = collect("sandwich", 5, 2, 2, out=root, workers=1, keep_failed=True, **MIXED)
+    assert meta["recorded"] == meta["kept"] == 2 and meta["keep_failed"]
+    assert meta["kept_failed"] == 1 and meta["episode_finished"] == [False, True]
+    failed, finished = meta["episode_returns"]
+    assert finished == pytest.approx(10.0) and failed < finished - 0.5
+    assert not meta["episode_success"][0]
+    data = load(root)
+    assert len(data.rtg) == 2 and data.steps == meta["steps"]
+    assert [float(r[0]) for r in data.rtg] == pytest.approx(meta["episode_returns"], abs=1e-3)
+    assert len(data.actions[0]) == 200  # cut short at h·L = 20 x 10 steps
+    with minari_root(root):
+        first, second = minari.load_dataset(meta["dataset_id"]).iterate_episodes()
+    assert first.truncations[-1] and not first.terminations.any()
+    assert second.terminations[-1] and not second.truncations.any()

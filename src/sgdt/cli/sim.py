@@ -124,6 +124,10 @@ def collect(
     obs: Obs = typer.Option(Obs.paper, help="The state recorded: paper (tools, every "
                             "object, flag: the paper's definition; the subgoal only in g) or "
                             "subgoal (tools, the subgoal's object and target, flag)."),
+    keep_failed: bool = typer.Option(False, "--keep-failed", help="Keep the episodes that did "
+                                     "not finish their plan (truncated; they collect less "
+                                     "return) instead of dropping them: data of mixed "
+                                     "quality. The metadata's kept_failed counts them."),
 ) -> None:
     """Record perturbed expert trajectories as a Minari dataset."""
     from sgdt.gcdt.dataset import collect as run
@@ -135,5 +139,5 @@ def collect(
         job = bar.add_task("collecting", total=episodes)
         meta = run(task.value, items if task == Family.sandwich else 6, episodes, seed, noise, out,
                    detour, hesitate, miss, progress=lambda: bar.advance(job), backend=where,
-                   obs=obs.value)
+                   obs=obs.value, keep_failed=keep_failed)
     stdout(json.dumps(meta))

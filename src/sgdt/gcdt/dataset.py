@@ -5,6 +5,12 @@ in the infos, g_t, d_t and the subgoal index. The return-to-go is computed on lo
 r_t = exp(-d_t) / sum_j exp(-d_j) over the steps j of the current subgoal's segment, so
 each completed subgoal contributes exactly 1 to the return.
 
+By default an episode that did not finish its plan (cut short at h·L steps) is dropped; with
+``keep_failed`` it is kept, ending in a truncation rather than a termination, so the data are
+of mixed quality. Its rewards are computed the same way: the unfinished last segment sums to
+1 as well, so a failed episode's return is its completed subgoals plus one, below a finished
+episode's L unless it stalled on the last subgoal.
+
 A dataset lives at ``PATH/sgdt/<name>-v0`` with ``PATH`` a Minari datasets root; its
 metadata (task, items, seeds, noise, content hashes) is in ``PATH/sgdt-dataset.json``. Loading
 recomputes the hashes from the arrays read, so a changed or corrupted file does not load, and
@@ -98,16 +104,18 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
             detour: float = 0.3, hesitate: float = 0.15, miss: float = 0.3,
             workers: int | None = None,
             progress: Optional[Callable[[], None]] = None, backend=None,
-            obs: str = DEFAULT_OBS) -> dict:
+            obs: str = DEFAULT_OBS, keep_failed: bool = False) -> dict:
     """Record ``episodes`` perturbed expert episodes into ``out``: seeds from ``seed`` on,
     passing over any whose layout an evaluation episode has (:mod:`sgdt.symbolic.splits`); the
     episodes run as jobs of ``backend`` (default: ``workers`` local processes) and this
-    process writes the dataset, so a cluster's nodes need no shared filesystem."""
+    process writes the dataset, so a cluster's nodes need no shared filesystem. Episodes that
+    did not finish their plan are dropped, or with ``keep_failed`` kept (truncated at their
+    end; the metadata's ``kept_failed`` counts them)."""
 
     out = Path(out)
     with exclusive(out, "a dataset"):
         return _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss,
-                        workers, progress, backend, obs)
+                        workers, progress, backend, obs, keep_failed)
 
 
 def content_sha256(episodes: list[dict]) -> str:
@@ -136,7 +144,7 @@ ARRAYS = {"observations": np.float32, "actions": np.float32, "goals": np.float32
 
 
 def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, workers,
-             progress, backend, obs) -> dict:
+             progress, backend, obs, keep_failed) -> dict:
     import minari
     from gymnasium import spaces
     from minari.data_collector import EpisodeBuffer
@@ -153,9 +161,11 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
     backend = backend or Backend(workers=workers or min(os.cpu_count() or 1, 2))
     runs = run_jobs(expert_episode, jobs, None, backend, progress)
     recorded = len(runs)
-    runs = [r for r in runs if r["terminated"]]  # a stalled demonstration teaches stalling
+    if not keep_failed:  # a stalled demonstration teaches stalling, unless its return says so
+        runs = [r for r in runs if r["terminated"]]
     if not runs:
-        raise ResourceError("no episode completed its plan; lower --noise")
+        raise ResourceError("no episode completed its plan; lower --noise (or keep the failed "
+                            "episodes with --keep-failed)")
     for r in runs:
         r["terminations"] = [False] * (len(r["actions"]) - 1) + [r["terminated"]]
         r["truncations"] = [False] * (len(r["actions"]) - 1) + [r["truncated"]]
@@ -169,9 +179,14 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
             "held_out_skipped": skipped, "noise": noise, "detour": detour, "hesitate": hesitate,
             "miss": miss, "obs": obs, "sha256": content_sha256(runs),
             "arrays_sha256": arrays_sha256(runs), "recorded": recorded,
-            "kept": len(runs),
+            "kept": len(runs), "keep_failed": keep_failed,
+            "kept_failed": sum(not r["terminated"] for r in runs),
             "success_rate": sum(r["success"] for r in runs) / len(runs),
-            "steps": int(sum(len(r["actions"]) for r in runs))}
+            "steps": int(sum(len(r["actions"]) for r in runs)),
+            # per kept episode, in order: what a study of the data's quality reads
+            "episode_returns": [round(float(r["rewards"].sum()), 4) for r in runs],
+            "episode_finished": [bool(r["terminated"]) for r in runs],
+            "episode_success": [bool(r["success"]) for r in runs]}
     box = spaces.Box(-2.0, 2.0, (OBS_DIMS[obs],), np.float32)
     act = spaces.Box(-2.0, 2.0, (ACTION_DIM,), np.float32)
 
