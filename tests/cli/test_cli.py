@@ -300,3 +300,10 @@ def test_planner_commands_refuse_a_prompts_folder_without_a_template(tmp_path, c
     proc = run_sgdt(*command, *out, "--prompts", str(folder))
     assert proc.returncode == 2 and "has no plan.txt" in proc.stderr, proc.stderr
     assert not (tmp_path / "out" / "planner-report.json").exists()
+
+
+def test_evaluate_offers_every_return_to_go_mode_the_rollout_knows():
+    from sgdt.cli.gcdt import Rtg
+    from sgdt.gcdt.rollout import RTG_ALIASES, RTG_MODES
+
+    assert {m.value for m in Rtg} == set(RTG_MODES) | set(RTG_ALIASES)

@@ -51,3 +51,14 @@ def test_the_report_shows_the_contact_check_beside_the_strict_one():
     assert rows[0].split(" | ")[4:6] == ["85.0 %", "95.0 %"]
     assert rows[1].split(" | ")[4:6] == ["85.0 %", "-"]
     assert "looser contact check" in text
+
+
+def test_an_inverted_return_to_go_report_says_so_and_is_named_for_it(tmp_path):
+    from sgdt.eval.table2 import to_markdown, write
+
+    report = {"task": "sandwich", "items": 5, "episodes": 20, "seeds": [20000, 20019],
+              "rtg": "inverted", "columns": [_column()]}
+    assert "Ablation: the return-to-go token is inverted (α·L minus the rules' token" \
+        in to_markdown(report)
+    js, md = write(report, tmp_path)
+    assert js.name == "gcdt-sandwich-5-rtg-inverted.json" and md.exists()

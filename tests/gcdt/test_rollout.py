@@ -132,6 +132,42 @@ def test_rollout_rtg_modes_hold_or_zero_the_token():
         run_gcdt(ScriptedEnv(), ScriptedModel(GCDTConfig()), rtg_mode="half")
 
 
+def test_rollout_inverted_mode_feeds_the_opposite_of_the_rules():
+    """inverted: α·L minus the rules' token, step by step: it starts at 0, rises as the rules'
+    token falls, and the two sum to α·L = 3 throughout; every mode feeds a token of its own."""
+    dists = [0.9, 0.8, 0.7, 0.75, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1, 0.05]
+    fed = {}
+    for mode in ("rules", "constant", "zero", "inverted"):
+        model = ScriptedModel(GCDTConfig(context=4))
+        run_gcdt(ScriptedEnv(dists=dists), model, seed=0, rtg_mode=mode)
+        fed[mode] = [float(c[0][0, -1, 0]) for c in model.calls]
+    # by hand: subgoal 1 takes 0.25 twice; subgoal 2 0.25, then 0.20 (2b: d rises to 0.75)
+    # and the re-paced (1 - 0.45) / 2 = 0.275, 0.275 (2a), then 0 twice (rule 1: nothing left);
+    # subgoal 3 0.25 twice before its last step
+    assert fed["rules"] == pytest.approx([3.0, 2.75, 2.5, 2.25, 2.05, 1.775, 1.5, 1.5, 1.5,
+                                          1.25, 1.0])
+    assert fed["inverted"] == pytest.approx([3.0 - x for x in fed["rules"]])
+    assert fed["inverted"][0] == 0.0 and fed["inverted"][-1] > fed["inverted"][0]
+    for a in fed:
+        for b in fed:
+            assert a == b or fed[a] != pytest.approx(fed[b]), (a, b)
+
+
+def test_the_model_reads_the_return_to_go_token():
+    """An untrained GCDT's action moves with the token alone (everything else held), so a mode
+    that changes the token can change what the model does."""
+    from sgdt.gcdt.model import GCDT
+
+    torch.manual_seed(0)
+    model = GCDT(GCDTConfig(obs="subgoal")).eval()
+    S, G = torch.rand(1, 3, 13), torch.rand(1, 3, 6)
+    A, T = torch.zeros(1, 3, 6), torch.arange(3)[None]
+    with torch.no_grad():
+        high, _ = model(torch.full((1, 3, 1), 10.0), S, G, A, T)
+        low, _ = model(torch.zeros(1, 3, 1), S, G, A, T)
+    assert (high[0, -1] - low[0, -1]).abs().max() > 1e-3
+
+
 def test_reward_rule_edges_worked_by_hand():
     """An unchanged distance counts as closer (2a: <=); moving away at a block's third step
     re-paces its last step (one step left); a new subgoal forgets the last distance."""

@@ -23,6 +23,7 @@ class Rtg(str, Enum):
     rules = "rules"
     constant = "constant"
     zero = "zero"
+    inverted = "inverted"
     paper = "paper"  # the old name of rules, still accepted
 
 
@@ -74,7 +75,9 @@ def evaluate(
     address: Optional[str] = address_option(),
     rtg: Rtg = typer.Option(Rtg.rules, help="What the return-to-go token carries: rules (lowered "
                             "by the paper's inference-stage rules; 'paper' is its old name), "
-                            "constant (never lowered) or zero (an ablation)."),
+                            "constant (never lowered), zero, or inverted (α·L minus the rules' "
+                            "token: from 0 up, asking for the return a failing episode has): "
+                            "the ablations."),
     change: int = typer.Option(0, help="Swap this many recipe items for foods outside the "
                                "recipe (as `sgdt problem --change`; sandwiches only)."),
     unseen: bool = typer.Option(False, help="With --change: swap in foods no training episode "

@@ -155,7 +155,8 @@ def to_markdown(report: dict) -> str:
              "|---|---|---|---|---|---|---|---|"]
     mode = _rtg(report.get("rtg", "rules"))
     if mode != "rules":
-        what = {"constant": "held at α·L (the rules never lower it)", "zero": "zeroed"}
+        what = {"constant": "held at α·L (the rules never lower it)", "zero": "zeroed",
+                "inverted": "inverted (α·L minus the rules' token: it starts at 0 and rises)"}
         lines[2:2] = [f"Ablation: the return-to-go token is {what[mode]}.", ""]
     measured = _conditions(report)[1]
     if measured:

@@ -73,7 +73,7 @@ def _finite(value) -> bool:
         and math.isfinite(value)
 
 
-RTG_MODES = ("rules", "constant", "zero")
+RTG_MODES = ("rules", "constant", "zero", "inverted")
 # The name the rules' mode had, when "paper" also named an observation, a profile and the
 # paper's numbers: still read from the command line and from committed reports.
 RTG_ALIASES = {"paper": "rules"}
@@ -84,12 +84,22 @@ def rtg_mode_of(name: str) -> str:
     return RTG_ALIASES.get(name, name)
 
 
+def rtg_token(mode: str, left: float, full: float) -> float:
+    """The return-to-go token of ``mode`` (see :func:`run_gcdt`) when the rules' return-to-go
+    is ``left`` out of ``full`` = α·L."""
+    return {"rules": left, "constant": full, "zero": 0.0, "inverted": full - left}[mode]
+
+
 def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None = None,
              record: bool = False, rtg_mode: str = "rules") -> dict:
     """One episode driven by the model; the env's constraint checker vets every action.
 
     ``rtg_mode`` says what the return-to-go token carries (an ablation): ``rules``, α·L lowered
-    by the paper's inference-stage rules; ``constant``, α·L throughout; ``zero``, 0 throughout.
+    by the paper's inference-stage rules; ``constant``, α·L throughout; ``zero``, 0 throughout;
+    ``inverted``, the opposite of the rules: α·L minus the rules' token, so it starts at 0 (the
+    token asks for no return at all, as an episode that fails at once has) and rises by the
+    reward the rules would take off theirs. The rules ask for what the episode has left to
+    collect, the inverted token for what it has collected; the two always sum to α·L.
     ``reward``: the rules with their constants (default the paper's, :class:`InferenceReward`)."""
     import torch
 
@@ -103,7 +113,8 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
     env.record = record
     obs, info = env.reset(seed=seed)
     L = len(env.subgoals)
-    rtg = 0.0 if rtg_mode == "zero" else reward.alpha * L
+    full = reward.alpha * L
+    left = full  # the rules' return-to-go, whatever the token carries
     K = cfg.context
     R, S, G, A, T = [], [], [], [], []
     frames = [env.annotated_frame()] if record else []
@@ -111,7 +122,7 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
     k_prev = info["subgoal_index"]
     t = 0
     while True:
-        R.append([rtg])
+        R.append([rtg_token(rtg_mode, left, full)])
         S.append(obs)
         G.append(info["g"])
         A.append(np.zeros(6, np.float32))
@@ -130,9 +141,7 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
         A[-1] = disp.astype(np.float32)
         obs, _, terminated, truncated, info = env.step(action.astype(np.float32))
         t += 1
-        r = reward.step(info["d"])
-        if rtg_mode == "rules":
-            rtg -= r
+        left -= reward.step(info["d"])
         if info["subgoal_index"] != k_prev or terminated:
             reward.new_subgoal()
             k_prev = info["subgoal_index"]
