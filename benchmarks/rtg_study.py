@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import statistics
 import sys
 import time
@@ -38,8 +39,8 @@ OUT = ROOT / "benchmarks/results/gcdt/rtg-study"
 MODES = ("rules", "constant", "zero", "inverted")
 # quality: (perturbation of sgdt.sim.expert.Expert, keep the failed episodes, first seed's
 # offset from --seed: the three datasets draw different layouts)
-PERTURBED = dict(noise=0.05, detour=0.8, hesitate=0.5, miss=1.0)
-FAILING = dict(noise=0.08, detour=1.0, hesitate=0.7, miss=1.0)
+PERTURBED = {"noise": 0.05, "detour": 0.8, "hesitate": 0.5, "miss": 1.0}
+FAILING = {"noise": 0.08, "detour": 1.0, "hesitate": 0.7, "miss": 1.0}
 SEED_OFFSET = {"expert": 0, "perturbed": 3000, "failing": 6000}
 
 
@@ -199,7 +200,7 @@ def _verdict(wins: float, wins_ci: float, steps: float, steps_ci: float) -> str:
     """Whether a mode's differences from the rules lie outside their 95 % intervals, and
     which way: Algorithm 2 intends the rules to succeed more, in fewer steps."""
     def side(diff, ci, lower, higher):
-        if ci != ci or abs(diff) <= ci:  # nan (one episode) or zero within the interval
+        if math.isnan(ci) or abs(diff) <= ci:  # one episode, or zero within the interval
             return "no measurable difference"
         return lower if diff < 0 else higher
 

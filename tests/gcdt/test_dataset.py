@@ -107,7 +107,7 @@ def test_cli_train_on_a_broken_dataset_exits_6(one_episode, tmp_path):
 
 # Perturbations so large that the expert runs out of its h·L steps on some seeds: at these,
 # of seeds 2 and 3 the first is cut short after 8 of its 10 subgoals, the second finishes.
-MIXED = dict(noise=0.06, detour=1.0, hesitate=0.6, miss=1.0)
+MIXED = {"noise": 0.06, "detour": 1.0, "hesitate": 0.6, "miss": 1.0}
 
 
 @pytest.mark.sim

@@ -148,9 +148,8 @@ def test_rollout_inverted_mode_feeds_the_opposite_of_the_rules():
                                           1.25, 1.0])
     assert fed["inverted"] == pytest.approx([3.0 - x for x in fed["rules"]])
     assert fed["inverted"][0] == 0.0 and fed["inverted"][-1] > fed["inverted"][0]
-    for a in fed:
-        for b in fed:
-            assert a == b or fed[a] != pytest.approx(fed[b]), (a, b)
+    for a, tokens in fed.items():
+        assert [b for b, other in fed.items() if other == pytest.approx(tokens)] == [a]
 
 
 def test_the_model_reads_the_return_to_go_token():
