@@ -27,8 +27,8 @@ END = "<!-- layout: end -->"
 SKIP = {"__pycache__", "__main__.py"}
 # The top-level modules and packages in the order data flows: helpers, then the layers of
 # tests/system/test_layers.py. Names not listed follow, alphabetically.
-ORDER = ("errors", "io", "data", "parallel", "symbolic", "planner", "sim", "gcdt", "eval",
-         "pipeline", "cli")
+ORDER = ("errors", "io", "data", "parallel", "symbolic", "planner", "sim", "gcdt", "monitor",
+         "eval", "pipeline", "cli")
 FOLDERS = {
     "domains/": "the PDDL domains of the two tasks (sandwich-making, grocery-packing)",
     "prompts/": "the LLM planner's prompt templates, editable; `context/<domain>.txt` per task",
@@ -41,8 +41,8 @@ FOLDERS = {
                 "writes this section",
     "docs/": "the deep dives linked from this README",
     "tests/": ("the pytest suite: a folder per subpackage (symbolic/, planner/, sim/, gcdt/, "
-               "eval/, cli/), the top-level modules' tests at tests/, system/ for the suites "
-               "that cut across layers"),
+               "monitor/, eval/, cli/), the top-level modules' tests at tests/, system/ for the "
+               "suites that cut across layers"),
     ".ci/": "`run`: what CI runs on a fresh clone",
 }
 

@@ -17,9 +17,11 @@ ALLOWED = {
     "planner": {"symbolic"},
     "sim": {"symbolic"},
     "gcdt": {"sim", "symbolic"},
-    "eval": {"gcdt", "sim", "planner", "symbolic", "pipeline"},
-    "pipeline": {"gcdt", "sim", "planner", "symbolic"},
-    "cli": {"gcdt", "sim", "planner", "symbolic", "pipeline", "eval"},
+    # the closed loop's symbolic side: the scene as facts, the plan's expected states, replanning
+    "monitor": {"sim", "planner", "symbolic"},
+    "eval": {"gcdt", "sim", "planner", "symbolic", "monitor", "pipeline"},
+    "pipeline": {"gcdt", "sim", "planner", "symbolic", "monitor"},
+    "cli": {"gcdt", "sim", "planner", "symbolic", "monitor", "pipeline", "eval"},
 }
 
 

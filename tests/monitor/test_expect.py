@@ -1,0 +1,51 @@
+"""What a plan says each step leaves: the validator's simulator, read as facts."""
+
+from __future__ import annotations
+
+import pytest
+
+from sgdt.errors import InputError
+from sgdt.monitor.expect import expected_states
+from sgdt.monitor.state import State
+from sgdt.symbolic.plan import Plan
+from sgdt.symbolic.problem import Problem
+from sgdt.symbolic.problems import canonical_plan, generate, pick, put
+
+SPEC = generate("sandwich", recipe="bacon", items=5, seed=1)  # b1, bacon, cheese, tomato, b2
+
+
+@pytest.fixture(scope="module")
+def pddl():
+    return Problem.of(SPEC).pddl
+
+
+def test_the_first_state_is_the_problems_init_and_each_step_adds_one(pddl):
+    plan = canonical_plan(SPEC)
+    states = expected_states(pddl, plan)
+    assert len(states) == len(plan) + 1
+    assert states[0] == {(p, *a) for p, args in pddl.initial_facts().items() for a in args}
+    picked = states[0] - {("on-table", "bread_slice1"), ("gripper-free", "dave")} \
+        | {("holding", "dave", "bread_slice1")}
+    assert plan[0].verb() == "PICK dave bread_slice1" and states[1] == picked
+    put_down = picked - {("holding", "dave", "bread_slice1"), ("top", "cutting_board")} \
+        | {("on", "bread_slice1", "cutting_board"), ("top", "bread_slice1"),
+           ("gripper-free", "dave")}
+    assert states[2] == put_down
+    goal = {("on", f, s) for f, s in zip(SPEC.order, ("cutting_board", *SPEC.order))}
+    assert goal <= states[-1]
+
+
+def test_a_step_that_does_not_apply_is_refused_by_name(pddl):
+    plan = Plan([pick("dave", "bread_slice1"), put("dave", "bread_slice1", "bacon")])
+    with pytest.raises(InputError, match=r"step 2 \(PUT dave bread_slice1 bacon\).*"
+                                         r"\(next-item bread_slice1 bacon\) is false"):
+        expected_states(pddl, plan)
+
+
+def test_a_state_of_the_expected_facts_writes_the_same_init(pddl):
+    facts = expected_states(pddl, [])[0]
+    state = State("sandwich", facts)
+    assert state.dynamic == {f for f in facts if f[0] != "next-item"}
+    lines = state.init_lines()
+    assert lines[:2] == ["(gripper-free chad)", "(gripper-free dave)"]
+    assert lines[-1].startswith("(next-item ")
