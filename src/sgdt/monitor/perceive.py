@@ -1,0 +1,255 @@
+"""Perception to symbols: every predicate of a task's domain, grounded from the scene now.
+
+:func:`perceive` reads the items' poses (with Gaussian pose noise if asked, as
+:class:`sgdt.sim.noise.Draws` draws it: on each axis of every item's position; the fixtures'
+poses are known), the grasps, the stack on the cutting board and the bin's slots, and returns
+the :class:`~sgdt.monitor.state.State` the domain describes:
+
+- ``holding ?r ?i`` / ``gripper-free ?r``: the arm's grasp (its suction) holds the item;
+- ``on-table ?i``: the item lies loose, neither held nor placed: on the table, on the board
+  beside the stack, anywhere an arm may pick it from. It is the only place the domains name
+  for an item that is not where the plan put it, and all the planner needs: pick it again;
+- sandwich ``on ?f ?s`` and ``top ?s``: the stack read from the board up, in recipe order:
+  the next item of the recipe is ``on`` the current top when it *rests on* it (below), and
+  the stack's ``top`` is the last item so read (the board if none); an item that is not so
+  stacked, knocked off or never put, is loose;
+- grocery ``in ?i ?s`` and ``packed ?i``: the item lies in the slot (its centre within
+  :data:`sgdt.sim.success.SLOT_TOLERANCE` of the slot's, as the strict success check has
+  it, and inside the bin); ``slot-free ?s``: neither an item nor a foreign object is in it;
+- ``belongs-to ?i ?r``: for a loose item, the arm that reaches its grasp point (its top)
+  where it lies now, by the same workspace box and Pinocchio IK the reachability check asks
+  of a plan's subgoals; if both do, the spec's owner; if neither, no arm (the item is listed
+  in ``State.unreachable``, and a goal that needs it has no plan). A held or placed item
+  keeps the spec's owner;
+- ``next-item`` / ``after``: the recipe and the packing order, static, from the spec (and
+  the grocery bin's ``packed``, true from the start).
+
+An item that is no longer in the scene (gone from it, or fallen off the table) has no fact at
+all (``State.missing``). Every disturbance the closed loop meets (a held item dropped on the
+table, the stack's top or a packed item knocked back onto it, a loose item moved, to either
+side, a foreign object in a free slot, an item gone) so maps to a state the domains, as they
+are, express; whether a plan still reaches the goal from it is the planner's to say. What
+they cannot say is read as the nearest thing they can: a food lying loose on the stack's top
+is loose (a plan may put the next item on it), a grocery item between two slots is loose and
+frees both, a foreign object over no slot's centre blocks none, and the sandwich table's
+foreign objects are not seen at all.
+
+Resting on: f rests on s when the vertical line through f's perceived centre, shifted by
+the offset of s's perceived centre from its own, passes through s's body (the strict success
+check's footprint test, :func:`sgdt.sim.success.over`), and the gap from s's top face to f's
+underside is within :data:`HEIGHT_BAND` either way. With no noise the stack so read is the
+one the strict success check judges (contact aside).
+
+Stable under noise, without hysteresis: each fact is one threshold on one perception, and
+every threshold lies far from where the tasks put things, in standard deviations of 5 mm of
+noise (7.1 mm for the difference of two perceived items). The expert stacks each item within
+3 mm of the centre of the one below (and every gap within a millimetre), so at least 32 mm
+inside the narrowest footprint (bacon's 35 mm half width: 4.5 deviations), while an item
+beside the stack lies 7 cm or more outside it; the height band is 4.9 deviations wide; a
+packed item lies within 3 mm of its slot's centre, 40 mm inside :data:`SLOT_TOLERANCE` (the
+slots are fixtures, known exactly: 8 deviations); "fallen off the table" is 10 deviations
+below the lowest item on it. Ownership: the spec lays items 7.5 cm or more inside the edges
+of the workspace boxes (15 deviations), and the grasp point's height is projected into the
+box, not tested.
+Near a threshold (an item teetering on a footprint's edge, one moved onto the line where an
+arm's workspace ends) a fact can flip from one perception to the next: the closed loop has to
+tell such a state from a disturbance by looking again.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sgdt.errors import InputError
+from sgdt.monitor.state import State
+from sgdt.sim.constraints import Rules, load_rules
+from sgdt.sim.encoder import arm_names
+from sgdt.sim.layout import (ARMS, BIN_CENTER, BOARD_CENTER, BOARD_HALF, TABLE_TOP, half_height,
+                             slot_position)
+from sgdt.sim.robots import ik_for
+from sgdt.sim.success import BOARD, SLOT_TOLERANCE, over
+from sgdt.symbolic.problems import BIN_SLOTS, TaskSpec
+
+# m: the gap from the top face of the item below to the underside of the one above, either
+# way, within which it rests on it: a stacked item's is within a millimetre; 35 mm is 4.9
+# standard deviations of the difference of two perceptions at 5 mm of noise
+HEIGHT_BAND = 0.035
+# m: an item whose centre is this far below the table top has fallen off it (the table's
+# items lie at least 5 mm above it): 10 deviations of 5 mm noise
+OFF_TABLE = TABLE_TOP - 0.05
+# an item or object is inside the bin when its centre is above the bin base's middle plane:
+# lower than any item lying in it by 4 cm (a slot's column holds nothing below its floor)
+IN_BIN = BIN_CENTER[2]
+BOARD_TOP = BOARD_CENTER[2] + BOARD_HALF[2]
+IK_RESTARTS = 6  # as sgdt.sim.reach.check_reach
+
+
+def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
+             rng: np.random.Generator | None = None) -> State:
+    """The :class:`State` of ``source`` (a :class:`~sgdt.sim.scene.Scene`, or a
+    :class:`~sgdt.sim.env.CollabEnv` after reset, whose constraint rules then give the
+    workspaces), ``spec`` its episode (default: the scene's own). ``pose_noise`` (m): the
+    standard deviation of the error on each axis of every item position perceived, drawn
+    from ``rng``. Read a settled scene: an item in mid-fall is wherever it is then."""
+    scene = getattr(source, "scene", source)
+    if scene is None:
+        raise InputError("the env has no scene yet: call reset() before perceiving it")
+    spec = spec or getattr(source, "task_spec", None) or scene.spec
+    if isinstance(pose_noise, bool) or not isinstance(pose_noise, (int, float)) \
+            or not math.isfinite(pose_noise) or pose_noise < 0:
+        raise InputError(f"pose_noise must be a number of 0 or more, not {pose_noise!r}")
+    robots = arm_names(spec.task)
+    rules = getattr(source, "rules", None) or load_rules(spec.task, None, robots)
+    look = _Look(scene, spec, float(pose_noise), rng or np.random.default_rng())
+    facts: set[tuple[str, ...]] = set()
+    held = {}
+    for robot in robots:
+        item = look.held(robot)
+        if item is None:
+            facts.add(("gripper-free", robot))
+        else:
+            facts.add(("holding", robot, item))
+            held[item] = robot
+    loose = [i for i in spec.objects if i in look.at and i not in held]
+    if spec.task == "sandwich":
+        loose, blocked = _stack(look, spec, loose, facts), ()
+    else:
+        loose, blocked = _bin(look, loose, facts)
+    facts |= {("on-table", i) for i in loose}
+    unreachable = []
+    for item in spec.objects:
+        if item not in look.at:
+            continue
+        owner = spec.owners[item]
+        if item in loose:
+            point = look.at[item] + np.array([0.0, 0.0, half_height(item)])
+            reach = [r for r in robots if _reaches(rules, spec.task, r, point)]
+            owner = owner if owner in reach else (reach[0] if reach else None)
+        if owner is None:
+            unreachable.append(item)
+        else:
+            facts.add(("belongs-to", item, owner))
+    facts |= _static(spec)
+    return State(spec.task, frozenset(facts), tuple(i for i in spec.objects if i not in look.at),
+                 tuple(unreachable), tuple(blocked),
+                 {n: tuple(float(v) for v in p) for n, p in look.at.items()})
+
+
+class _Look:
+    """One perception of the scene: each present item's centre (and each foreign object's
+    centre and box), off by a fresh draw of the pose noise."""
+
+    def __init__(self, scene, spec: TaskSpec, noise: float, rng: np.random.Generator):
+        self.scene, c = scene, scene.client
+        self.live = {c.getBodyUniqueId(k) for k in range(c.getNumBodies())}
+        self.true: dict[str, np.ndarray] = {}
+        self.at: dict[str, np.ndarray] = {}  # perceived centres of the items still on the table
+
+        def seen(body: int) -> tuple[np.ndarray, np.ndarray]:
+            true = np.array(c.getBasePositionAndOrientation(body)[0])
+            return true, true + (rng.normal(0.0, noise, 3) if noise else 0.0)
+
+        for name in spec.objects:  # in the spec's order: the same draws for the same scene
+            body = scene.bodies.get(name)
+            if body is None or body not in self.live:
+                continue
+            true, at = seen(body)
+            if at[2] >= OFF_TABLE:
+                self.true[name], self.at[name] = true, at
+        own = {scene.bodies.get(n) for n in spec.objects} | set(scene.statics.values()) \
+            | {a.body for a in scene.arms.values()}
+        self.foreign: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # centre, box lo, hi
+        for body in sorted(self.live - own):
+            true, at = seen(body)
+            lo, hi = (np.array(v) for v in c.getAABB(body))
+            self.foreign.append((at, lo + at - true, hi + at - true))
+
+    def held(self, robot: str) -> str | None:
+        """The item ``robot``'s grasp holds (its constraint still in place), if it is there."""
+        grasp = self.scene.grasps.get(robot)
+        if not grasp:
+            return None
+        c = self.scene.client
+        live = {c.getConstraintUniqueId(k) for k in range(c.getNumConstraints())}
+        return grasp[0] if grasp[1] in live and grasp[0] in self.at else None
+
+    def rests_on(self, item: str, below: str) -> bool:
+        """Whether ``item`` rests on ``below`` (an item, or the cutting board), as perceived."""
+        at = self.at[item]
+        if below == BOARD:
+            point, top = at, BOARD_TOP
+        else:  # the perceived offset, laid on ``below``'s body as it lies
+            point = self.true[below] + (at - self.at[below])
+            top = self.at[below][2] + half_height(below)
+        gap = at[2] - half_height(item) - top
+        return abs(gap) <= HEIGHT_BAND and over(self.scene, below, point)
+
+    def slot_of(self, at: np.ndarray) -> str | None:
+        """The bin slot a perceived centre lies in, if any."""
+        if at[2] <= IN_BIN:
+            return None
+        off = {s: math.dist(at[:2], slot_position(s)[:2]) for s in BIN_SLOTS}
+        slot = min(off, key=off.get)
+        return slot if off[slot] <= SLOT_TOLERANCE else None
+
+
+def _stack(look: _Look, spec: TaskSpec, loose: list[str], facts: set) -> list[str]:
+    """Sandwich: add the stack's ``on`` and ``top`` facts; return the items still loose."""
+    loose, below = list(loose), BOARD
+    for item in spec.order:
+        if item not in loose or not look.rests_on(item, below):
+            break
+        facts.add(("on", item, below))
+        loose.remove(item)
+        below = item
+    facts.add(("top", below))
+    return loose
+
+
+def _bin(look: _Look, loose: list[str], facts: set) -> tuple[list[str], list[str]]:
+    """Grocery: add the ``in``, ``packed`` and ``slot-free`` facts; return the items still
+    loose and the slots a foreign object occupies."""
+    filled, rest = set(), []
+    for item in loose:
+        slot = look.slot_of(look.at[item])
+        if slot is None:
+            rest.append(item)
+        else:
+            facts |= {("in", item, slot), ("packed", item)}
+            filled.add(slot)
+    blocked = set()
+    for at, lo, hi in look.foreign:  # in a slot, or over a slot's centre
+        slot = look.slot_of(at)
+        if slot is not None:
+            blocked.add(slot)
+        if hi[2] > IN_BIN:
+            blocked |= {s for s in BIN_SLOTS
+                        if all(lo[k] <= slot_position(s)[k] <= hi[k] for k in (0, 1))}
+    facts |= {("slot-free", s) for s in BIN_SLOTS if s not in filled | blocked}
+    return rest, sorted(blocked - filled, key=BIN_SLOTS.index)
+
+
+def _reaches(rules: Rules, task: str, robot: str, point: np.ndarray) -> bool:
+    """Whether ``robot`` reaches ``point``: inside its workspace box and with an IK solution
+    (tool down, within joint limits), the two checks a plan's subgoals pass
+    (:func:`sgdt.sim.reach.check_reach`). The box is asked of x and y alone, and the height
+    projected into it, as the constraint checker projects a target: a thin item's top lies
+    5 mm above the lowest the tool may go, which pose noise would cross at every other look."""
+    box = rules.workspace[robot]
+    if not all(lo <= v <= hi for v, (lo, hi) in zip(point[:2], box[:2])):
+        return False
+    z = min(max(float(point[2]), box[2][0]), box[2][1])
+    arm = next(a for a in ARMS[task] if a.name == robot)
+    target = np.array([point[0], point[1], z], float)
+    return bool(ik_for(arm).solve(target, None, restarts=IK_RESTARTS)[1])
+
+
+def _static(spec: TaskSpec) -> set[tuple[str, ...]]:
+    """The facts no action changes and no scene shows: the recipe or the packing order."""
+    order = spec.order
+    if spec.task == "sandwich":
+        return {("next-item", f, order[k - 1] if k else BOARD) for k, f in enumerate(order)}
+    return {("after", i, order[k - 1] if k else "bin") for k, i in enumerate(order)} \
+        | {("packed", "bin")}
