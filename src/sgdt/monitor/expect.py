@@ -7,7 +7,8 @@ should leave and what perception finds compare as sets.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from sgdt.errors import InputError
 from sgdt.monitor.state import Fact
@@ -19,7 +20,7 @@ if TYPE_CHECKING:
     from sgdt.symbolic.pddl import Task
 
 
-def expected_states(pddl: "Task", steps: Sequence[Step]) -> list[frozenset[Fact]]:
+def expected_states(pddl: Task, steps: Sequence[Step]) -> list[frozenset[Fact]]:
     """The true facts of the initial state and after each step (``len(steps) + 1`` sets);
     an InputError at the first step whose preconditions do not hold."""
     with UP_LOCK:

@@ -11,8 +11,8 @@ where the scene is.
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 from sgdt.symbolic.problem import strip_layout
 from sgdt.symbolic.problems import TaskSpec
