@@ -19,6 +19,9 @@ def test_training_reward_sums_to_one_per_subgoal_and_favours_closeness():
     assert np.isclose(r[:3].sum(), 1) and np.isclose(r[3:].sum(), 1)
     assert r[2] > r[1] > r[0] and r[4] > r[3]
     assert np.allclose(r[:3], np.exp(-d[:3]) / np.exp(-d[:3]).sum())
+    # a subgoal never completed earns nothing: the return counts completed subgoals
+    cut = segment_rewards(d, sub, completed=1)
+    assert np.allclose(cut[:3], r[:3]) and not cut[3:].any()
 
 
 @pytest.fixture(scope="module")
@@ -125,6 +128,7 @@ def test_keep_failed_keeps_a_truncated_episode_with_less_return(tmp_path):
     assert meta["kept_failed"] == 1 and meta["episode_finished"] == [False, True]
     failed, finished = meta["episode_returns"]
     assert finished == pytest.approx(10.0) and failed < finished - 0.5
+    assert failed == pytest.approx(round(failed), abs=1e-3)  # its completed subgoals
     assert not meta["episode_success"][0]
     data = load(root)
     assert len(data.rtg) == 2 and data.steps == meta["steps"]

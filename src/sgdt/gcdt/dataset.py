@@ -57,10 +57,16 @@ def minari_root(path: Path):
             os.environ["MINARI_DATASETS_PATH"] = before
 
 
-def segment_rewards(d: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
-    """The paper's training-stage reward, per subgoal segment (softmax of -d)."""
+def segment_rewards(d: np.ndarray, subgoal: np.ndarray,
+                    completed: int | None = None) -> np.ndarray:
+    """The paper's training-stage reward, per subgoal segment (softmax of -d). Only the first
+    ``completed`` subgoals (default: all) earn it: the segment of a subgoal an episode never
+    completed earns nothing, so each completed subgoal adds exactly 1 to the return and a
+    failing episode's return is the subgoals it completed."""
     r = np.zeros_like(d, dtype=np.float64)
     for k in np.unique(subgoal):
+        if completed is not None and k >= completed:
+            continue
         idx = subgoal == k
         e = np.exp(-d[idx])
         r[idx] = e / e.sum()
@@ -95,7 +101,8 @@ def expert_episode(shared, args) -> dict:
     sub = np.array(index, np.int32)
     return {"seed": seed, "observations": np.array(observations, np.float32),
             "actions": np.array(actions, np.float32), "goals": np.array(goals, np.float32),
-            "d": d, "subgoal": sub, "rewards": segment_rewards(d, sub),
+            "d": d, "subgoal": sub,
+            "rewards": segment_rewards(d, sub, report["subgoals_completed"]),
             "terminated": bool(terminated), "truncated": bool(truncated),
             "success": bool(report["success"])}
 
