@@ -164,7 +164,7 @@ def composition(metas: dict) -> dict:
             "mean_steps": meta["steps"] / meta["kept"]}
     full = max(r for m in metas.values()
                for r, f in zip(m["episode_returns"], m["episode_finished"]) if f)
-    for quality, meta in metas.items():  # a failure on the last subgoal keeps the full return
+    for quality, meta in metas.items():  # a check: an unfinished subgoal earns nothing
         rows[quality]["failed_with_full_return"] = sum(
             not f and r >= full - 1e-3
             for r, f in zip(meta["episode_returns"], meta["episode_finished"]))
@@ -230,8 +230,8 @@ def to_markdown(report: dict) -> str:
                      f"{r['mean_steps']:.1f} |")
     lines += ["", "Each subgoal's training rewards sum to 1 (a softmax of -d over its steps), so "
               "an episode that finishes has the return L whatever its length, and one cut short "
-              "has its completed subgoals plus one: the return tells failing from finishing "
-              "(except a failure on the last subgoal), not slow from fast.", "",
+              "has the subgoals it completed (an unfinished subgoal earns nothing): the return "
+              "tells failing from finishing, not slow from fast.", "",
               "## Return-to-go modes", "",
               "rules: α·L lowered by the paper's inference-stage rules; constant: α·L "
               "throughout; zero: 0 throughout; inverted: α·L minus the rules' token (from 0 up). "
