@@ -44,7 +44,12 @@ def main() -> None:
     seeds = list(range(args.seed, args.seed + args.episodes))
     # what sgdt.eval.table2.evaluate passes its workers: the rules' return-to-go, no recipe
     # change, the env's default of 20 control steps per subgoal
-    shared = (Folder.of(checkpoint, with_files=False), args.task, items, "rules", 0, False, 20)
+    from sgdt.gcdt.rollout import InferenceReward
+    from sgdt.sim.noise import Robustness
+
+    # Table 2's own job arguments: no disturbance, the paper's return-to-go rules
+    shared = (Folder.of(checkpoint, with_files=False), args.task, items, "rules", 0, False, 20,
+              Robustness(), InferenceReward().constants())
     start = time.perf_counter()
     try:
         runs = run_jobs(gcdt_episode, seeds, shared, Backend(workers=1))
