@@ -395,8 +395,8 @@ def test_a_clone_of_committed_few_shot_scores_collects_and_trains_nothing(tmp_pa
     ran = []
     again = cross_task(Runner(tmp_path, PROFILES["smoke"],
                               progress=lambda job, s: ran.append(job.key) if s else None))
-    base = {"data-sandwich-5-n2-s0-paper", "data-sandwich-6-n2-s1000-paper",
-            "data-sandwich-8-n2-s2000-paper", "data-grocery-6-n6-s4000-paper"}
+    base = {"data-sandwich-5-n2-s0-paper-x100", "data-sandwich-6-n2-s1000-paper-x100",
+            "data-sandwich-8-n2-s2000-paper-x100", "data-grocery-6-n6-s4000-paper-x100"}
     redone = [k for k in ran if k not in base and not k.startswith(("model-default-",
                                                                      "model-grocery-pretrained-"))]
     assert ran and not redone, ran

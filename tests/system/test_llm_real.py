@@ -154,7 +154,8 @@ def test_evaluate_planner_writes_table1(tmp_path):
     spec = generate("grocery", seed=report["seed"])
     verdict = validate(_task(spec), "\n".join(run["plan"]))
     assert verdict.valid and len(run["plan"]) == run["optimal_length"] == 12
-    assert row["accuracy"] == (100.0 if run["source"] == "llm" else 0.0)
+    # a guided plan is accurate only when it also follows the guidance
+    assert row["accuracy"] == (100.0 if run["source"] == "llm" and run["followed"] else 0.0)
     assert row["guidance_followed"] == (100.0 if run["followed"] else 0.0)
     md = (tmp_path / "planner-report.md").read_text()
     assert "base model, state" in md and "grocery-guided" in md
