@@ -177,7 +177,8 @@ def ray_init(backend: Backend) -> bool:
     try:
         import ray
     except ImportError:
-        raise ResourceError("--backend ray needs the ray package (pip install 'ray>=2.40')") from None
+        raise ResourceError("--backend ray needs the ray package "
+                            "(pip install 'ray>=2.40')") from None
     if ray.is_initialized():
         return False
     kwargs = dict(runtime_env={"env_vars": dict(ONE_THREAD)}, log_to_driver=False,

@@ -75,6 +75,32 @@ def test_greedy_generation_repeats_and_prefix_cache_is_reused():
     assert evaluated and evaluated[0] < llm.count_tokens(longer) - llm.count_tokens(prompt) + 2
 
 
+def test_speculative_drafts_change_nothing_but_the_number_of_model_calls():
+    """A draft from Fast Downward's plan is accepted in long runs (far fewer model calls than
+    tokens); a draft from another problem's plan, or none, gives the same text token for
+    token, because llama-cpp-python checks every drafted token against the greedy choice."""
+    from sgdt.planner.loop import _warm_shared_prefix
+    from sgdt.planner.prompts import planning_messages
+    from sgdt.symbolic.solve import solve
+
+    llm = load_llm()
+    task = _task(generate("sandwich", items=8, seed=10002))
+    other = _task(generate("sandwich", items=8, seed=10007))
+    prompt = llm.render(*planning_messages(task)[:1], [planning_messages(task)[1]])
+    out, calls = {}, {}
+    for name, ref in (("none", None), ("right", solve(task).plan.text()),
+                      ("wrong", solve(other).plan.text())):
+        _warm_shared_prefix(llm, prompt, task)  # the same batching of the prompt every time
+        before = llm.draft.calls
+        out[name] = llm.complete(prompt, max_tokens=160, stop=["\n\n"], reference=ref)
+        calls[name] = llm.draft.calls - before
+    assert out["none"].text == out["right"].text == out["wrong"].text
+    assert out["none"].text.count("\n") >= 15  # a whole 16-step plan
+    tokens = out["none"].completion_tokens
+    assert calls["none"] >= tokens - 1  # one model call per token without a draft
+    assert calls["right"] < tokens / 3
+
+
 def test_state_decoding_gives_executable_drafts_on_grocery():
     task = _task(generate("grocery", seed=1))
     result = plan_with_llm(task, PlannerConfig(decoding="state", max_replans=1))

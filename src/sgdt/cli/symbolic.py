@@ -102,25 +102,33 @@ def plan(
                                                  "failed attempt."),
     seed: int = PLANNER.option("seed"),
     prompts: Optional[str] = PLANNER.option("prompts"),
+    speculative: bool = PLANNER.option("speculative"),
 ) -> None:
     """Plan a problem with Fast Downward or the LLM planner. Exit 0 solved, 3 unsolvable,
     4 timed out, 5 unsupported."""
-    from sgdt.symbolic.pddl import load_task
-
-    pddl = load_task(domain, problem)
     if planner == Planner.llm:
+        from sgdt.planner.backend import preload_llm
         from sgdt.planner.loop import PlannerConfig, plan_with_llm
 
         config = PlannerConfig(decoding=decoding.value, model=model, max_replans=max_replans,
-                               seed=seed, timeout=timeout, adapter=adapter, prompts=prompts)
-        ask = _ask_operator if interactive else None
-        result = plan_with_llm(pddl, config, guidance=guidance, ask_guidance=ask)
+                               seed=seed, timeout=timeout, adapter=adapter, prompts=prompts,
+                               speculative=speculative)
+        # the model loads while unified-planning is imported and Fast Downward runs
+        loading = preload_llm(model=config.model, n_ctx=config.n_ctx, seed=config.seed,
+                              adapter=config.adapter)
+        try:
+            pddl = _load_task(domain, problem)
+            ask = _ask_operator if interactive else None
+            result = plan_with_llm(pddl, config, guidance=guidance, ask_guidance=ask)
+        finally:
+            loading.join()
         if as_json:
             stdout(json.dumps(result.to_dict()))
         else:
             stdout(result.plan.text(fmt.value))
             stderr(result.summary())
         return
+    pddl = _load_task(domain, problem)
     from sgdt.symbolic.solve import solve
 
     solution = solve(pddl, planner.value, timeout)
@@ -131,6 +139,12 @@ def plan(
                            "seconds": round(solution.seconds, 3)}))
     else:
         stdout(solution.plan.text(fmt.value))
+
+
+def _load_task(domain: str, problem: str):
+    from sgdt.symbolic.pddl import load_task
+
+    return load_task(domain, problem)
 
 
 def _ask_operator(attempt: int, reason: str) -> str | None:

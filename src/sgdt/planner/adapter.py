@@ -52,7 +52,8 @@ def gguf_name(hf_module: str) -> str:
 
 def write_lora_gguf(path: Path, pairs: dict[str, tuple], alpha: float, base_sha256: str,
                     architecture: str = "gemma3", name: str = "sgdt planner LoRA") -> None:
-    """Write ``{hf_module: (A (rank, n_in), B (n_out, rank))}`` as a llama.cpp LoRA GGUF, atomically."""
+    """Write ``{hf_module: (A (rank, n_in), B (n_out, rank))}`` as a llama.cpp LoRA GGUF,
+    atomically."""
     import gguf
     import numpy as np  # here, not at the top: the backend imports this module at its start
 

@@ -126,13 +126,26 @@ class LLM:
         threads = n_threads or default_threads()
         self.adapter = adapter  # an AdapterInfo or None
         extra = {"lora_path": str(adapter.path)} if adapter is not None else {}
+        # Speculative decoding (llama-cpp-python's draft-model hook): ReferenceDraft proposes
+        # tokens from a reference text that complete() is given, and every proposed token is
+        # checked against the model's own greedy choice, so the output is unchanged.
+        self.draft: ReferenceDraft | None = ReferenceDraft()
         try:
-            self.llama = Llama(model_path=str(self.path), n_ctx=n_ctx, n_threads=threads,
-                               n_threads_batch=threads, seed=seed, verbose=False, **extra)
+            try:
+                self.llama = Llama(model_path=str(self.path), n_ctx=n_ctx, n_threads=threads,
+                                   n_threads_batch=threads, seed=seed, verbose=False,
+                                   draft_model=self.draft, logits_all=True, **extra)
+            except MemoryError:  # its logits buffer (n_ctx x vocabulary, mostly never touched)
+                self.draft = None  # is refused where memory cannot be overcommitted
+                self.llama = Llama(model_path=str(self.path), n_ctx=n_ctx, n_threads=threads,
+                                   n_threads_batch=threads, seed=seed, verbose=False, **extra)
         except Exception as exc:  # llama.cpp says "Failed to load model from file"
             what = "the model with the adapter" if adapter is not None else "the model"
             raise ResourceError(f"llama.cpp could not load {what}: {exc}",
                                 source=str(adapter.path if adapter else self.path)) from None
+        if self.draft is not None:
+            self.draft.llama = self.llama
+        self._prompt_mode()
         meta = self.llama.metadata or {}
         self.name = meta.get("general.name") or self.path.stem
         if adapter is not None:
@@ -142,6 +155,14 @@ class LLM:
         # One planning session at a time: llama.cpp's context (and its KV cache) is not
         # thread-safe; plan_with_llm holds this for a whole plan, replans included.
         self.lock = threading.RLock()
+
+    def _prompt_mode(self) -> None:
+        """Evaluate prompts with the logits of their last token only. A draft model makes
+        llama-cpp-python keep the logits of every token (a 262k-word vocabulary makes that 1 MB
+        and a full output projection per token); only the verified drafts need them, and
+        ReferenceDraft turns them on when generation starts. Batching is as without a draft."""
+        if self.draft is not None:
+            self.llama._logits_all = False  # noqa: SLF001 (read by Llama.eval on every batch)
 
     @property
     def is_chat(self) -> bool:
@@ -181,6 +202,7 @@ class LLM:
         first plan in a new process then prefills only its problem. Returns the tokens held."""
         import llama_cpp
 
+        self._prompt_mode()
         tokens = self.llama.tokenize(prefix.encode("utf-8"), add_bos=True, special=True)
         n = len(tokens)
         if n < 2 or n >= self.n_ctx:
@@ -232,9 +254,12 @@ class LLM:
 
     def complete(self, prompt: str, *, max_tokens: int = 256, grammar: str | None = None,
                  stop: list[str] | None = None, temperature: float = 0.0, seed: int = 0,
-                 keep_going: Callable[[str], bool] | None = None) -> Completion:
+                 keep_going: Callable[[str], bool] | None = None,
+                 reference: str | None = None) -> Completion:
         """Generate from ``prompt`` (greedy at temperature 0), optionally under a GBNF grammar.
-        ``keep_going(text so far)`` is asked after every new line; False ends the generation."""
+        ``keep_going(text so far)`` is asked after every new line; False ends the generation.
+        ``reference``: text the answer is likely to repeat in parts (a plan of the same
+        problem); it speeds up greedy decoding without changing what is written."""
         from llama_cpp import LlamaGrammar
 
         n_prompt = self.count_tokens(prompt)
@@ -242,6 +267,11 @@ class LLM:
             raise ResourceError(f"prompt of {n_prompt} tokens plus {max_tokens} to generate "
                                 f"exceeds the context of {self.n_ctx} tokens")
         compiled = LlamaGrammar.from_string(grammar, verbose=False) if grammar else None
+        self._prompt_mode()
+        if self.draft is not None:
+            self.draft.reference = (self.llama.tokenize(reference.encode("utf-8"),
+                                                        add_bos=False, special=False)
+                                    if reference and temperature == 0 else None)
         start = time.perf_counter()
         kwargs = dict(max_tokens=max_tokens, temperature=temperature, seed=seed,
                       grammar=compiled, stop=stop or [], top_k=1 if temperature == 0 else 40)
@@ -262,6 +292,48 @@ class LLM:
         usage = out.get("usage", {})
         return Completion(out["choices"][0]["text"], usage.get("prompt_tokens", n_prompt),
                           usage.get("completion_tokens", 0), seconds)
+
+
+class ReferenceDraft:
+    """A llama-cpp-python draft model that proposes the continuation of the last few tokens in
+    a reference text: llama-cpp-python's own prompt-lookup search
+    (``LlamaPromptLookupDecoding.find_candidate_pred_tokens``), run over the reference instead
+    of the prompt. For a plan, the reference is Fast Downward's optimal plan of the same
+    problem: the model's plan mostly repeats its lines, often in another order, which the
+    n-gram search finds. The prompt itself is a poor source (its PDDL spells actions
+    differently). Three tokens a draft: each verified token costs the output projection over
+    the 262k-word vocabulary, so longer drafts that fail half-way lose more than they gain
+    (benchmarks/results/planner/latency.md)."""
+
+    def __init__(self, max_ngram_size: int = 6, num_pred_tokens: int = 3):
+        self.max_ngram_size = max_ngram_size
+        self.num_pred_tokens = num_pred_tokens
+        self.reference: list[int] | None = None
+        self.llama = None
+        self.proposed = self.calls = 0  # drafted tokens and draft calls, for benchmarks
+
+    def __call__(self, input_ids, /, **kwargs):
+        import numpy as np
+        from llama_cpp.llama_speculative import LlamaPromptLookupDecoding
+
+        if self.llama is not None:
+            # generation has begun: verifying drafted tokens needs each one's logits
+            self.llama._logits_all = True  # noqa: SLF001
+        self.calls += 1
+        if not self.reference:
+            return np.array([], dtype=np.intc)
+        tail = np.asarray(input_ids[-self.max_ngram_size:], dtype=np.intc)
+        # the search looks for the tail's n-grams in what precedes it; -1 (no token) ends the
+        # reference, so a continuation never runs on into the tail itself
+        hay = np.concatenate([np.asarray(self.reference, dtype=np.intc),
+                              np.array([-1], dtype=np.intc), tail])
+        found = LlamaPromptLookupDecoding.find_candidate_pred_tokens(
+            input_ids=hay, max_ngram_size=self.max_ngram_size,
+            num_pred_tokens=self.num_pred_tokens)
+        if (found == -1).any():
+            found = found[:int(np.argmax(found == -1))]
+        self.proposed += len(found)
+        return found
 
 
 _LOG_CALLBACK = None
@@ -312,6 +384,23 @@ def load_llm(model: str | os.PathLike | None = None, n_ctx: int = 8192, seed: in
         info = resolve_adapter(adapter, path, embedded_sha256(path))
         key = (str(path.resolve()), n_ctx, str(info.path.resolve()) if info else None, n_threads)
         return _load(key, path, n_ctx, seed, info, n_threads)
+
+
+def preload_llm(**kwargs) -> threading.Thread:
+    """Start :func:`load_llm` (same arguments) in a thread and return it: loading the model
+    runs in llama.cpp's C code, so it overlaps the imports, the parsing and Fast Downward that
+    come before the first draft. A later ``load_llm`` with the same arguments waits for it and
+    gets the same model; an error is left for that call to raise. Join the thread before the
+    process exits."""
+    def load() -> None:
+        try:
+            load_llm(**kwargs)
+        except Exception:  # noqa: BLE001 (the planner's own load_llm reports it)
+            pass
+
+    thread = threading.Thread(target=load, name="sgdt-preload-llm", daemon=True)
+    thread.start()
+    return thread
 
 
 def _load(key, path, n_ctx, seed, info, n_threads) -> LLM:

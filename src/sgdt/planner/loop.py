@@ -61,6 +61,11 @@ class PlannerConfig:
     """A draft may have at most this many times the optimal length (dead-end guard)."""
     timeout: float = 60.0
     """Seconds for Fast Downward (the yardstick and the fallback)."""
+    speculative: bool = False
+    """Speculative decoding from Fast Downward's optimal plan (greedy decoding only): each
+    drafted token is checked against the model's own choice, so plans come about 20 % sooner.
+    Off by default: llama.cpp evaluates the drafted tokens as one batch, which rounds
+    differently from one-token steps, and that flips a near tie in about 1 plan in 20."""
     prompts: Optional[str] = None
     """Folder of prompt templates used instead of the shipped ones (system.txt, plan.txt,
     replan.txt, context/): copy the shipped prompts/ folder and edit the copy."""
@@ -123,9 +128,10 @@ class PlanResult:
 class Drafter:
     """Writes one draft for a conversation; the three decoding modes share the loop."""
 
-    def __init__(self, llm, pddl: "Task", config: PlannerConfig, optimal_length: int):
+    def __init__(self, llm, pddl: "Task", config: PlannerConfig, optimum: Plan):
         self.llm, self.pddl, self.config = llm, pddl, config
-        self.max_steps = max(2, int(optimal_length * config.length_factor))
+        self.max_steps = max(2, int(len(optimum) * config.length_factor))
+        self.reference = optimum.text() if config.speculative else None
         self.grammar = plan_grammar(pddl, self.max_steps) if config.decoding == "grammar" else None
 
     def draft(self, prompt: str) -> tuple[str, int, int, Optional[str]]:
@@ -136,7 +142,8 @@ class Drafter:
         out = self.llm.complete(prompt, max_tokens=14 * self.max_steps + 8, grammar=self.grammar,
                                 stop=["\n\n", "PDDL", "VALIDATOR"],
                                 temperature=self.config.temperature, seed=self.config.seed,
-                                keep_going=draft_monitor(self.pddl, self.max_steps))
+                                keep_going=draft_monitor(self.pddl, self.max_steps),
+                                reference=self.reference)
         return out.text, out.prompt_tokens, out.completion_tokens, None
 
     def _draft_state(self, prompt: str) -> tuple[str, int, int, Optional[str]]:
@@ -259,7 +266,7 @@ def _plan_session(pddl: "Task", config, llm, optimum, start, guidance, ask_guida
     system, first = planning_messages(pddl, guidance, folder)
     turns = [first]
     _warm_shared_prefix(llm, llm.render(system, turns), pddl)
-    drafter = Drafter(llm, pddl, config, optimum.length)
+    drafter = Drafter(llm, pddl, config, optimum.plan)
     attempts: list[Attempt] = []
     current_guidance = guidance
     for number in range(config.max_replans + 1):

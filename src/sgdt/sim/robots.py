@@ -91,7 +91,8 @@ def _wrapped_body(relpath: str, tool_parent: str, tool_xyz: str) -> tuple[str, s
     body = re.sub(r'filename="([^"]+)"', absolute, body)
     first_link = re.search(r'<link name="([^"]+)"', body).group(1)
     tool = (f'<link name="{TOOL_LINK}"><inertial><mass value="0.01"/><inertia ixx="1e-5" '
-            f'iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial></link><joint name="tool_fixed" type="fixed"><parent '
+            f'iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+            f'<joint name="tool_fixed" type="fixed"><parent '
             f'link="{tool_parent}"/><child link="{TOOL_LINK}"/><origin xyz="{tool_xyz}"/></joint>')
     return body + tool, first_link
 
