@@ -20,8 +20,11 @@ def test_proposes_what_follows_the_last_tokens_in_the_reference():
     assert draft.proposed == 5 and draft.calls == 3
 
 
-def test_without_a_reference_it_drafts_nothing_and_turns_on_the_logits():
+def test_logits_of_every_token_only_while_drafting():
     draft = ReferenceDraft()
     draft.llama = _Llama()
     assert list(draft([1, 2, 3])) == []
+    assert draft.llama._logits_all is False  # no draft: one token a step, as without one
+    draft.reference = [1, 2, 3, 4]
+    assert list(draft([9, 2, 3])) == [4]
     assert draft.llama._logits_all is True  # verifying drafts needs every token's logits

@@ -316,12 +316,12 @@ class ReferenceDraft:
         import numpy as np
         from llama_cpp.llama_speculative import LlamaPromptLookupDecoding
 
+        self.calls += 1
+        if not self.reference:
+            return np.array([], dtype=np.intc)  # one token a step, as without a draft model
         if self.llama is not None:
             # generation has begun: verifying drafted tokens needs each one's logits
             self.llama._logits_all = True  # noqa: SLF001
-        self.calls += 1
-        if not self.reference:
-            return np.array([], dtype=np.intc)
         tail = np.asarray(input_ids[-self.max_ngram_size:], dtype=np.intc)
         # the search looks for the tail's n-grams in what precedes it; -1 (no token) ends the
         # reference, so a continuation never runs on into the tail itself
