@@ -129,10 +129,10 @@ def test_evaluate_on_ray_with_a_worker_killed_equals_one_process(local_ray):
     assert killed is not None, "no Ray worker was seen running a job"
     assert not Path(f"/proc/{killed}").exists() or b"ray::" not in Path(
         f"/proc/{killed}/cmdline").read_bytes()
-    # the report equals the one-process run and a local pool's, seed for seed
+    # the report equals the one-process run seed for seed (a local pool's equals it too:
+    # tests/test_pipeline.py::test_evaluate_in_worker_processes_matches_one_process)
     alone = evaluate(ck, "sandwich", 5, 6, 10020, backend=Backend())
-    pooled = evaluate(ck, "sandwich", 5, 6, 10020, backend=Backend(workers=2))
-    assert _episodes(box["report"]) == _episodes(alone) == _episodes(pooled)
+    assert _episodes(box["report"]) == _episodes(alone)
     assert [e["seed"] for e in _episodes(alone)[0]] == list(range(10020, 10026))
     for key in ("success_rate", "subgoal_rate", "mean_steps"):
         assert alone["columns"][0][key] == box["report"]["columns"][0][key]

@@ -22,13 +22,25 @@ PAPER_TEX = Path(os.environ.get("SGDT_PAPER_TEX", ROOT.parent / "shared" / "seed
                                 / "000_046f07bd685fa183.txt"))
 
 
+SMOKE = ["reproduce", "--profile", "smoke", "--workers", "1"]
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    """One ``sgdt reproduce --profile smoke`` for the tests that read it: (its --out folder,
+    the finished process). The tests that use it share an xdist group, so it runs once."""
+    out = tmp_path_factory.mktemp("smoke") / "rep"
+    first = run_sgdt(*SMOKE, "--out", str(out), timeout=900)
+    assert first.returncode == 0, first.stderr[-2000:]
+    return out, first
+
+
 @pytest.mark.slow
 @pytest.mark.llm
-def test_smoke_profile_writes_every_study_and_a_rerun_resumes(tmp_path):
-    out = tmp_path / "rep"
-    args = ["reproduce", "--profile", "smoke", "--out", str(out), "--workers", "1"]
-    first = run_sgdt(*args, timeout=900)
-    assert first.returncode == 0, first.stderr[-2000:]
+@pytest.mark.xdist_group("smoke")
+def test_smoke_profile_writes_every_study_and_a_rerun_resumes(smoke_run):
+    out, first = smoke_run
+    args = [*SMOKE, "--out", str(out)]
     report = json.loads((out / "report.json").read_text())
     for study in STUDIES:
         assert set(report[study]) == ({"paper", "ours", "unseen_3", "observation", "default_obs",
@@ -380,18 +392,20 @@ def test_fine_tunes_in_worker_processes_score_as_in_one_and_scores_outlive_weigh
 
 
 @pytest.mark.slow
-def test_a_clone_of_committed_few_shot_scores_collects_and_trains_nothing(tmp_path):
-    """The few-shot study from its results alone (no episodes, no weights): the base models
-    come back (the smoke profile trains them; seeded, to the same weights), no point's data,
-    fine-tune or evaluation is run again."""
-    import shutil
-
+@pytest.mark.llm
+@pytest.mark.xdist_group("smoke")
+def test_a_clone_of_committed_few_shot_scores_collects_and_trains_nothing(tmp_path, smoke_run):
+    """The few-shot study from its results alone (the smoke run's job records, as a clone has
+    them: no episodes, no weights): the base models come back (the smoke profile trains them;
+    seeded, to the same weights), no point's data, fine-tune or evaluation is run again."""
     from sgdt.eval.reproduce import PROFILES, Runner, cross_task
 
-    first = cross_task(Runner(tmp_path, PROFILES["smoke"]))
-    for folder in (tmp_path / "work").iterdir():
-        if folder.is_dir():
-            shutil.rmtree(folder)
+    out, _ = smoke_run
+    first = json.loads((out / "report.json").read_text())["cross_task"]
+    (tmp_path / "work").mkdir()
+    for record in (out / "work").glob("*.json"):  # a clone elsewhere: the folders are gone
+        text = record.read_text().replace(str(out), str(tmp_path))
+        (tmp_path / "work" / record.name).write_text(text)
     ran = []
     again = cross_task(Runner(tmp_path, PROFILES["smoke"],
                               progress=lambda job, s: ran.append(job.key) if s else None))
@@ -400,7 +414,7 @@ def test_a_clone_of_committed_few_shot_scores_collects_and_trains_nothing(tmp_pa
     redone = [k for k in ran if k not in base and not k.startswith(("model-default-",
                                                                      "model-grocery-pretrained-"))]
     assert ran and not redone, ran
-    assert again == first
+    assert json.loads(json.dumps(again)) == first
 
 
 def test_few_shot_steps_grow_with_the_episodes_up_to_the_cap():

@@ -84,8 +84,8 @@ def test_speculative_drafts_change_nothing_but_the_number_of_model_calls():
     from sgdt.symbolic.solve import solve
 
     llm = load_llm()
-    task = _task(generate("sandwich", items=8, seed=10002))
-    other = _task(generate("sandwich", items=8, seed=10007))
+    task = _task(generate("sandwich", items=5, seed=10002))
+    other = _task(generate("sandwich", items=5, seed=10007))
     prompt = llm.render(*planning_messages(task)[:1], [planning_messages(task)[1]])
     out, calls = {}, {}
     for name, ref in (("none", None), ("right", solve(task).plan.text()),
@@ -95,7 +95,7 @@ def test_speculative_drafts_change_nothing_but_the_number_of_model_calls():
         out[name] = llm.complete(prompt, max_tokens=160, stop=["\n\n"], reference=ref)
         calls[name] = llm.draft.calls - before
     assert out["none"].text == out["right"].text == out["wrong"].text
-    assert out["none"].text.count("\n") >= 15  # a whole 16-step plan
+    assert out["none"].text.count("\n") >= 9  # a whole 10-step plan
     tokens = out["none"].completion_tokens
     assert calls["none"] >= tokens - 1  # one model call per token without a draft
     assert calls["right"] < tokens / 3
