@@ -128,7 +128,9 @@ class LLM:
         extra = {"lora_path": str(adapter.path)} if adapter is not None else {}
         # Speculative decoding (llama-cpp-python's draft-model hook): ReferenceDraft proposes
         # tokens from a reference text that complete() is given, and every proposed token is
-        # checked against the model's own greedy choice, so the output is unchanged.
+        # checked against the model's own greedy choice. That choice is made on a batched
+        # evaluation, which rounds differently from one-token steps and can flip a near tie
+        # (see PlannerConfig.speculative); without a reference, decoding is as without a draft.
         self.draft: ReferenceDraft | None = ReferenceDraft()
         try:
             try:
@@ -259,7 +261,8 @@ class LLM:
         """Generate from ``prompt`` (greedy at temperature 0), optionally under a GBNF grammar.
         ``keep_going(text so far)`` is asked after every new line; False ends the generation.
         ``reference``: text the answer is likely to repeat in parts (a plan of the same
-        problem); it speeds up greedy decoding without changing what is written."""
+        problem); it speeds up greedy decoding, each drafted token checked against the
+        model's choice on a batched evaluation (which can flip a near tie)."""
         from llama_cpp import LlamaGrammar
 
         n_prompt = self.count_tokens(prompt)
