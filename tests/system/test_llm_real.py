@@ -77,8 +77,9 @@ def test_greedy_generation_repeats_and_prefix_cache_is_reused():
 
 def test_speculative_drafts_change_nothing_but_the_number_of_model_calls():
     """A draft from Fast Downward's plan is accepted in long runs (far fewer model calls than
-    tokens); a draft from another problem's plan, or none, gives the same text token for
-    token, because llama-cpp-python checks every drafted token against the greedy choice."""
+    tokens); on this problem a draft from another problem's plan, or none, gives the same text
+    token for token: llama-cpp-python checks every drafted token against the greedy choice. (On
+    about 1 problem in 20 the batched check flips a near tie: benchmarks/bench_plan_latency.py.)"""
     from sgdt.planner.loop import _warm_shared_prefix
     from sgdt.planner.prompts import planning_messages
     from sgdt.symbolic.solve import solve
