@@ -17,8 +17,12 @@ import argparse
 import json
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_planner import raw_rates  # noqa: E402
 
 
 def cpu_model() -> str:
@@ -29,20 +33,6 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or "unknown"
-
-
-def raw_rates(llm, prompt: str) -> tuple[float, float]:
-    """llama.cpp's prefill and generation tokens/s on this machine (median of 3)."""
-    n = llm.count_tokens(prompt)
-    prefill, gen = [], []
-    for _ in range(3):
-        llm.llama.reset()
-        t = time.perf_counter()
-        llm.complete(prompt, max_tokens=1)
-        prefill.append(n / (time.perf_counter() - t))
-        out = llm.complete("Count from one to one hundred in words: one, two,", max_tokens=64)
-        gen.append(out.completion_tokens / out.seconds)
-    return statistics.median(prefill), statistics.median(gen)
 
 
 def main() -> None:
@@ -102,7 +92,7 @@ def main() -> None:
 
     system, first = planning_messages(task)
     raw = load_llm(adapter="none")
-    prefill_rate, gen_rate = raw_rates(raw, raw.render(system, [first]))
+    prefill_rate, gen_rate = raw_rates(raw, raw.render(system, [first]), gen_tokens=64)
 
     def med(key, sub=None):
         return statistics.median(r[sub][key] if sub else r[key] for r in rows)

@@ -16,6 +16,22 @@ import statistics
 import time
 
 
+def raw_rates(llm, prompt: str, gen_tokens: int) -> tuple[float, float]:
+    """llama.cpp's prefill tokens/s of ``prompt`` from an empty cache and its generation
+    tokens/s over ``gen_tokens`` tokens, each the median of 3: the machine's limits."""
+    n = llm.count_tokens(prompt)
+    prefill, gen = [], []
+    for _ in range(3):
+        llm.llama.reset()
+        t = time.perf_counter()
+        llm.complete(prompt, max_tokens=1)
+        prefill.append(n / (time.perf_counter() - t))
+        out = llm.complete("Count from one to one hundred in words: one, two,",
+                           max_tokens=gen_tokens)
+        gen.append(out.completion_tokens / out.seconds)
+    return statistics.median(prefill), statistics.median(gen)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=None)
@@ -37,20 +53,12 @@ def main() -> None:
 
     raw = load_llm(args.model, adapter="none")
     prompt = raw.render(system, [first])
-    n_prompt = raw.count_tokens(prompt)
-    prefill, gen = [], []
-    for _ in range(3):
-        raw.llama.reset()
-        t = time.perf_counter()
-        raw.complete(prompt, max_tokens=1)
-        prefill.append(n_prompt / (time.perf_counter() - t))
-        out = raw.complete("Count from one to one hundred in words: one, two,", max_tokens=96)
-        gen.append(out.completion_tokens / out.seconds)
+    prefill, gen = raw_rates(raw, prompt, gen_tokens=96)
     import llama_cpp
 
     print(f"raw speed of llama-cpp-python {llama_cpp.__version__} ({raw.name}): prefill "
-          f"{statistics.median(prefill):.0f} tokens/s ({n_prompt}-token prompt), generation "
-          f"{statistics.median(gen):.1f} tokens/s (median of 3)")
+          f"{prefill:.0f} tokens/s ({raw.count_tokens(prompt)}-token prompt), generation "
+          f"{gen:.1f} tokens/s (median of 3)")
     if args.raw_only:
         return
 

@@ -132,15 +132,14 @@ class LLM:
         # evaluation, which rounds differently from one-token steps and can flip a near tie
         # (see PlannerConfig.speculative); without a reference, decoding is as without a draft.
         self.draft: ReferenceDraft | None = ReferenceDraft()
+        settings = dict(model_path=str(self.path), n_ctx=n_ctx, n_threads=threads,
+                        n_threads_batch=threads, seed=seed, verbose=False, **extra)
         try:
             try:
-                self.llama = Llama(model_path=str(self.path), n_ctx=n_ctx, n_threads=threads,
-                                   n_threads_batch=threads, seed=seed, verbose=False,
-                                   draft_model=self.draft, logits_all=True, **extra)
+                self.llama = Llama(**settings, draft_model=self.draft, logits_all=True)
             except MemoryError:  # its logits buffer (n_ctx x vocabulary, mostly never touched)
                 self.draft = None  # is refused where memory cannot be overcommitted
-                self.llama = Llama(model_path=str(self.path), n_ctx=n_ctx, n_threads=threads,
-                                   n_threads_batch=threads, seed=seed, verbose=False, **extra)
+                self.llama = Llama(**settings)
         except Exception as exc:  # llama.cpp says "Failed to load model from file"
             what = "the model with the adapter" if adapter is not None else "the model"
             raise ResourceError(f"llama.cpp could not load {what}: {exc}",
