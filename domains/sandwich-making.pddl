@@ -25,4 +25,10 @@
     :parameters (?r - robot ?f - food ?s - surface)
     :precondition (and (holding ?r ?f) (next-item ?f ?s) (top ?s) (not (on ?f ?s)))
     :effect (and (on ?f ?s) (top ?f) (not (top ?s)) (gripper-free ?r)
-                 (not (holding ?r ?f)))))
+                 (not (holding ?r ?f))))
+
+  ; put-down: a held food back on the table; only a replan from a disturbed scene needs it
+  (:action put-down
+    :parameters (?r - robot ?f - food)
+    :precondition (holding ?r ?f)
+    :effect (and (on-table ?f) (gripper-free ?r) (not (holding ?r ?f)))))

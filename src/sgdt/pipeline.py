@@ -11,6 +11,8 @@ from sgdt.data import data_dir
 from sgdt.errors import InputError, ResourceError
 from sgdt.gcdt.rollout import InferenceReward, run_gcdt
 from sgdt.gcdt.train import load_model
+from sgdt.monitor.watch import MonitorConfig, Watcher, fast_downward_replanner, llm_replanner
+from sgdt.sim.disturb import Disturb
 from sgdt.sim.noise import Robustness
 from sgdt.sim.reach import check_reach, feasibility_check
 from sgdt.symbolic.plan import Plan
@@ -42,6 +44,15 @@ class Result:
     collisions: dict = field(default_factory=dict)  # by kind: arm-arm, arm-fixture, arm-item
     robustness: dict = field(default_factory=dict)  # the disturbances the episode met
     rtg_rules: dict = field(default_factory=dict)  # the return-to-go rules' α, β and n
+    monitor: dict = field(default_factory=dict)  # the execution monitor's looks and replans
+    disturbances: list = field(default_factory=list)  # what happened to the scene, when
+    stopped: Optional[str] = None  # why the episode ended early: the goal became unreachable
+    executed_plan: list = field(default_factory=list)  # the subgoals run, replans included
+
+    @property
+    def execution_replans(self) -> int:
+        """Plans made mid-episode from the perceived state (not counting planning replans)."""
+        return int(self.monitor.get("execution_replans", 0))
 
     def to_dict(self) -> dict[str, Any]:
         return {"problem": self.problem, "plan": self.plan.verbs(), "source": self.source,
@@ -53,7 +64,10 @@ class Result:
                 "seconds": round(self.seconds, 3), "timings": self.timings,
                 "optimal_length": self.optimal_length, "checkpoint": self.checkpoint,
                 "planner": self.planner, "outcomes": self.outcomes,
-                "robustness": self.robustness, "rtg_rules": self.rtg_rules}
+                "robustness": self.robustness, "rtg_rules": self.rtg_rules,
+                "execution_replans": self.execution_replans, "monitor": self.monitor,
+                "disturbances": self.disturbances, "stopped": self.stopped,
+                "executed_plan": self.executed_plan}
 
 
 def default_checkpoint(family: str = "sandwich") -> Path:
@@ -78,18 +92,27 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                      render: bool = False, seed: int = 0, max_replans: int = 5,
                      prompts: Optional[Union[str, Path]] = None,
                      robustness: Optional[Robustness] = None,
-                     reward: Optional[InferenceReward] = None) -> Result:
+                     reward: Optional[InferenceReward] = None,
+                     monitor: bool = True, disturb: Union[str, Disturb, None] = None,
+                     monitor_config: Optional[MonitorConfig] = None) -> Result:
     """Plan ``problem`` (a PDDL path or text, a TaskSpec from the generator, or a Problem),
     check that every subgoal is reachable (an unreachable one goes back to the LLM as a replan
     reason), then execute the plan with the GCDT in the simulator and report. ``prompts``: a
     folder of prompt templates for the LLM instead of the shipped ones; ``robustness``: the
     disturbances the execution meets (default none); ``reward``: the return-to-go rules'
-    constants (default the paper's)."""
+    constants (default the paper's). ``monitor``: watch the scene and replan from the
+    perceived state when it departs from the plan (the closed loop, :mod:`sgdt.monitor.watch`;
+    False: open loop, as before it); ``disturb``: disturbances the episode meets (``"knock"``,
+    ``"drop,move"``, see :mod:`sgdt.sim.disturb`); ``monitor_config``: how the monitor
+    watches. Execution replans use the same planner as the first plan."""
     from sgdt.sim.env import CollabEnv
 
     start = time.perf_counter()
     robustness, reward = robustness or Robustness(), reward or InferenceReward()
+    disturb = Disturb.parse(disturb)
+    monitor_config = monitor_config or MonitorConfig()
     problem = Problem.of(problem, domain)
+    disturb.check_task(problem.family)
     spec = problem.spec
     checkpoint = Path(checkpoint) if checkpoint else default_checkpoint(problem.family)
     net = load_model(checkpoint)
@@ -101,6 +124,7 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
         config = PlannerConfig(decoding=decoding, model=model, seed=seed,
                                max_replans=max_replans, adapter=adapter,
                                prompts=str(prompts) if prompts else None)
+        replanner = llm_replanner(config, guidance)
         result = plan_with_llm(problem.pddl, config, guidance=guidance,
                                feasibility=feasibility_check(spec))
         plan, source, replans = result.plan, result.source, result.replans
@@ -112,6 +136,7 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
         from sgdt.symbolic.solve import solve
 
         solution = solve(problem.pddl, planner)
+        replanner = fast_downward_replanner
         plan, source, replans = solution.plan, planner, 0
         planner_info = {"model": None, "adapter": None, "decoding": None}
         optimum = solution.length if solution.optimal else None
@@ -124,10 +149,11 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     plan_seconds = time.perf_counter() - t_plan
     env = CollabEnv(task=problem.family, problem=problem, plan=plan,
                     render_mode="rgb_array" if render else None, check_plan=False,
-                    obs=net.cfg.obs, robustness=robustness)
+                    obs=net.cfg.obs, robustness=robustness, disturb=disturb)
+    watch = Watcher(replanner, monitor_config, seed=seed) if monitor else None
     t_exec = time.perf_counter()
     try:
-        report = run_gcdt(env, net, seed=seed, record=render, reward=reward)
+        report = run_gcdt(env, net, seed=seed, record=render, reward=reward, watch=watch)
     finally:
         env.close()
     return Result(plan, source, replans, attempts, report["outcomes"], report["subgoal_rate"],
@@ -138,4 +164,6 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                   report.get("frames", []), spec.name, optimum, str(checkpoint), planner_info,
                   placement_success=report["placement_success"],
                   contact_success=report["contact_success"], collisions=report["collisions"],
-                  robustness=robustness.to_dict(), rtg_rules=reward.constants())
+                  robustness=robustness.to_dict(), rtg_rules=reward.constants(),
+                  monitor=report.get("monitor", {}), disturbances=report["disturbances"],
+                  stopped=report["stopped"], executed_plan=report["plan_steps"])

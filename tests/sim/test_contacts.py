@@ -121,8 +121,11 @@ def test_bullet_contacts_are_what_asking_every_pair_finds(task, items, seed):
         action = expert.act()
         if (t // 8) % 2:  # each tool towards a point 2 cm inside an item, or low anywhere
             tools = env.tools()
+            # not the item the plan picks next: a grasp needs its item at the tool, and
+            # this test wants grasps to come and go
+            pokable = [n for n in items if n != env.subgoal.obj] or items
             for i in range(2):
-                goal = scene.top(items[rng.integers(len(items))]) - (0, 0, 0.02) \
+                goal = scene.top(pokable[rng.integers(len(pokable))]) - (0, 0, 0.02) \
                     if rng.random() < 0.6 else np.array(
                         [rng.uniform(-0.6, 0.6), rng.uniform(0.2, 0.8),
                          TABLE_TOP + rng.uniform(-0.03, 0.1)])

@@ -91,7 +91,7 @@ def rtg_token(mode: str, left: float, full: float) -> float:
 
 
 def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None = None,
-             record: bool = False, rtg_mode: str = "rules") -> dict:
+             record: bool = False, rtg_mode: str = "rules", watch=None) -> dict:
     """One episode driven by the model; the env's constraint checker vets every action.
 
     ``rtg_mode`` says what the return-to-go token carries (an ablation): ``rules``, α·L lowered
@@ -100,7 +100,13 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
     token asks for no return at all, as an episode that fails at once has) and rises by the
     reward the rules would take off theirs. The rules ask for what the episode has left to
     collect, the inverted token for what it has collected; the two always sum to α·L.
-    ``reward``: the rules with their constants (default the paper's, :class:`InferenceReward`)."""
+    ``reward``: the rules with their constants (default the paper's, :class:`InferenceReward`).
+
+    ``watch``: the closed loop's monitor (:class:`sgdt.monitor.watch.Watcher`), called after
+    reset as ``watch.start(env)`` and after every step as ``watch(env, info, done)``; it
+    answers None (carry on), ``"replanned"`` (the env's remaining subgoals were replaced: the
+    return-to-go restarts at α times the subgoals left) or ``"stop"`` (the goal cannot be
+    reached: the episode ends now)."""
     import torch
 
     rtg_mode = rtg_mode_of(rtg_mode)
@@ -112,6 +118,8 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
     start = time.perf_counter()
     env.record = record
     obs, info = env.reset(seed=seed)
+    if watch is not None:
+        watch.start(env)
     L = len(env.subgoals)
     full = reward.alpha * L
     left = full  # the rules' return-to-go, whatever the token carries
@@ -145,9 +153,23 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
         if info["subgoal_index"] != k_prev or terminated:
             reward.new_subgoal()
             k_prev = info["subgoal_index"]
+        if watch is not None:
+            verdict = watch(env, info, terminated or truncated)
+            if verdict == "stop":
+                break
+            if verdict == "replanned":  # new subgoals from where the scene is
+                obs, info = env.current()
+                remaining = len(env.subgoals) - env.k
+                full, left = reward.alpha * len(env.subgoals), reward.alpha * remaining
+                reward.new_subgoal()
+                k_prev = info["subgoal_index"]
+                terminated = remaining == 0
+                truncated = not terminated and env.t >= env.h * len(env.subgoals)
         if terminated or truncated:
             break
     report = env.report()
+    if watch is not None:
+        report["monitor"] = watch.report()
     report.update(seconds=time.perf_counter() - start, inference_ms_per_step=1000 * infer / t,
                   spec=env.task_spec.name)
     if record:

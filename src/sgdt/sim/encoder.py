@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sgdt.errors import InputError
-from sgdt.sim.layout import (ARMS, BOARD_CENTER, BOARD_HALF, SLOT_OFFSETS, TABLE_TOP, half_height,
-                             slot_position)
+from sgdt.sim.layout import (ARMS, BOARD_CENTER, BOARD_HALF, FREE_RADIUS, SLOT_OFFSETS, TABLE_TOP,
+                             free_spots, half_height, slot_position)
 from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problems import TaskSpec
 
@@ -72,19 +72,25 @@ _ENCODED_MAX = 64  # plans kept encoded: the reachability check and the env shar
 _ENCODED_LOCK = threading.Lock()
 
 
-def encode_plan(spec: TaskSpec, plan: Plan) -> tuple[Subgoal, ...]:
+def encode_plan(spec: TaskSpec, plan: Plan, tops: dict | None = None,
+                start: int = 0) -> tuple[Subgoal, ...]:
     """h(·) over a whole plan: numeric subgoals predicted from the symbolic state, which
     is rolled forward along the plan (stack heights grow as items are put).
 
-    Computed once per spec and plan (the reachability check and the env ask for the same
-    one); the subgoals' arrays are read-only, as they are shared."""
-    key = (spec.key, plan)
+    ``tops``: the top-face centre (xyz) of items where they lie now, for a plan that starts
+    mid-episode from a perceived scene (the closed loop's replans); by default every item lies
+    on the table where the spec put it. ``start``: the index of the plan's first subgoal in the
+    episode. Computed once per spec, plan and tops (the reachability check and the env ask for
+    the same one); the subgoals' arrays are read-only, as they are shared."""
+    frozen = None if tops is None else tuple(sorted(
+        (name, tuple(round(float(v), 6) for v in xyz)) for name, xyz in tops.items()))
+    key = (spec.key, plan, frozen, start)
     with _ENCODED_LOCK:
         subgoals = _ENCODED.get(key)
         if subgoals is not None:
             _ENCODED.move_to_end(key)
             return subgoals
-    subgoals = _encode(spec, plan)  # outside the lock: a bad plan raises, nothing is kept
+    subgoals = _encode(spec, plan, tops, start)  # outside the lock: a bad plan raises, nothing is kept
     with _ENCODED_LOCK:
         _ENCODED[key] = subgoals
         if len(_ENCODED) > _ENCODED_MAX:
@@ -92,12 +98,17 @@ def encode_plan(spec: TaskSpec, plan: Plan) -> tuple[Subgoal, ...]:
     return subgoals
 
 
-def _encode(spec: TaskSpec, plan: Plan) -> tuple[Subgoal, ...]:
+def _encode(spec: TaskSpec, plan: Plan, now: dict | None = None,
+            start: int = 0) -> tuple[Subgoal, ...]:
     arms = arm_names(spec.task)
     rest = rest_poses(spec.task)
     # predicted top-face centre of every surface, updated as the plan stacks things
     tops: dict[str, np.ndarray] = {}
     for name in spec.objects:
+        if now is not None:
+            if name in now:  # an item gone from the scene has no top: no step may name it
+                tops[name] = np.array(now[name], float)
+            continue
         x, y = spec.positions[name]
         tops[name] = np.array([x, y, TABLE_TOP + 2 * half_height(name)])
     tops["cutting_board"] = np.array([BOARD_CENTER[0], BOARD_CENTER[1],
@@ -107,9 +118,11 @@ def _encode(spec: TaskSpec, plan: Plan) -> tuple[Subgoal, ...]:
     out = []
     for k, step in enumerate(plan):
         verb, args = step.action.upper(), step.args
-        if not ((verb == "PICK" and len(args) == 2) or (verb == "PUT" and len(args) == 3)):
+        if not (verb in ("PICK", "PUT-DOWN") and len(args) == 2
+                or verb == "PUT" and len(args) == 3):
             raise InputError(f"cannot encode step {k + 1} ({step.verb()}): expected "
-                             "'PICK robot obj' or 'PUT robot obj target'")
+                             "'PICK robot obj', 'PUT robot obj target' or "
+                             "'PUT-DOWN robot obj'")
         robot, obj = args[0].lower(), args[1].lower()
         target = args[2].lower() if verb == "PUT" else None
         if robot not in arms:
@@ -124,6 +137,10 @@ def _encode(spec: TaskSpec, plan: Plan) -> tuple[Subgoal, ...]:
         i = arms.index(robot)
         if verb == "PICK":
             point = tops[obj].copy()
+        elif verb == "PUT-DOWN":  # on the table, on the arm's own side: see _table_spot
+            x, y = _table_spot(spec, robot, obj, tops)
+            tops[obj] = np.array([x, y, TABLE_TOP + 2 * half_height(obj)])
+            point = tops[obj] + np.array([0.0, 0.0, RELEASE_GAP])
         else:
             base = tops[target]
             point = np.array([base[0], base[1], base[2] + 2 * half_height(obj) + RELEASE_GAP])
@@ -132,8 +149,23 @@ def _encode(spec: TaskSpec, plan: Plan) -> tuple[Subgoal, ...]:
         g[i] = point
         g = g.reshape(-1)
         g.flags.writeable = point.flags.writeable = False
-        out.append(Subgoal(k, verb, robot, obj, target, g, point, i))
+        out.append(Subgoal(start + k, verb, robot, obj, target, g, point, i))
     return tuple(out)
+
+
+def _table_spot(spec: TaskSpec, robot: str, obj: str, tops: dict) -> tuple[float, float]:
+    """Where a put-down sets ``obj``: where the spec laid it, if that is free and on
+    ``robot``'s side, else the first free spot of that side (the generator's panels or grid
+    cells, :data:`sgdt.sim.layout.TABLE_SPOTS`)."""
+    occupied = [t for name, t in tops.items() if name != obj and name in spec.objects]
+    home = spec.positions.get(obj)
+    spots = free_spots(spec.task, robot, occupied)
+    if home is not None and spots and min(
+            float(np.hypot(home[0] - x, home[1] - y)) for x, y in spots) < FREE_RADIUS:
+        return tuple(home)
+    if not spots:
+        raise InputError(f"no free spot on {robot}'s side of the table to put {obj} down")
+    return spots[0]
 
 
 def numeric_state(tools: np.ndarray, subgoal: Subgoal | None, positions: dict,

@@ -24,6 +24,7 @@ from sgdt.errors import InputError
 from sgdt.sim.collision import CollisionWorld
 from sgdt.sim.constraints import ConstraintChecker, close, load_rules
 from sgdt.sim.contacts import Contacts, leaving
+from sgdt.sim.disturb import Disturb, Disturber
 from sgdt.sim.encoder import (ACTION_DIM, DEFAULT_OBS, OBS_DIMS, arm_names, distance, encode_plan,
                               numeric_state, paper_state, rest_poses)
 from sgdt.sim.gif import annotate
@@ -39,6 +40,7 @@ from sgdt.symbolic.problems import TaskSpec, canonical_plan, generate
 from sgdt.symbolic.validate import validate_steps
 
 PAPER_THRESHOLD = 0.1
+GRASP_REACH = 0.04  # m: a grasp holds an item whose top is this close to the tool
 LOW = np.array([-1.6, -0.5, 0.0], np.float32)
 HIGH = np.array([1.6, 1.6, 1.2], np.float32)
 
@@ -58,7 +60,8 @@ class CollabEnv(gym.Env):
                  render_mode: str | None = None, rules: str | Path | None = None,
                  h: int = 20, tol: float = 0.02, check_plan: bool = True,
                  unseen: bool = False, obs: str = DEFAULT_OBS,
-                 robustness: Robustness | None = None):
+                 robustness: Robustness | None = None,
+                 disturb: Disturb | str | None = None):
         if task not in ("sandwich", "grocery"):
             raise InputError(f"unknown task {task!r}")
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -71,6 +74,11 @@ class CollabEnv(gym.Env):
         self.robustness = robustness or Robustness()  # pose noise, tracking, latency, physics
         self._draws, self._delay = None, None  # this episode's Draws and Delay, made at reset
         self._told: dict = {}  # subgoal index -> the subgoal as encoded from perceived poses
+        self.disturb = Disturb.parse(disturb)  # drop, knock, move, block, remove (sim.disturb)
+        self.disturb.check_task(task)
+        self._disturber: Disturber | None = None
+        # the closed loop's check before a grasp or a release: guard(env, subgoal) -> bool
+        self.guard = None
         self.fixed_problem = self._problem_of(problem) if problem is not None else None
         if self.fixed_problem is not None and self.fixed_problem.family != task:
             raise InputError(f"the problem is a {self.fixed_problem.family} problem, not {task}")
@@ -149,7 +157,12 @@ class CollabEnv(gym.Env):
             self._draws.randomize(self.scene)
         if self.checker.rules.collision:
             self._collision_shapes()  # set-up, not a cost of the first step
+        self._disturber = (Disturber(self.disturb, scene_seed, len(self.subgoals))
+                           if self.disturb.active else None)
         self.k, self.t, self.flag = 0, 0, False
+        self.subgoal_started = 0  # the step the current subgoal began at
+        self.stopped: str | None = None  # why the episode was ended early (stop())
+        self.replans: list[dict] = []  # the plan replaced mid-episode (replace_plan())
         self.min_d = [np.inf] * len(self.subgoals)
         self.completed_at: list[int] = []
         self.frames: list[np.ndarray] = []
@@ -259,6 +272,7 @@ class CollabEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self.k >= len(self.subgoals):  # stepping a finished episode changes nothing
             return self._obs(), 0.0, True, False, {**self._info([], self._d()), **self.report()}
+        fired = self._disturber.step(self) if self._disturber is not None else []
         sg = self.subgoal
         tools = self.tools()
         if self._delay is not None:  # the action arrives K steps late, vetted then; arms hold
@@ -282,7 +296,7 @@ class CollabEnv(gym.Env):
         self.min_d[self.k] = min(self.min_d[self.k], d)
         acting_error = float(np.linalg.norm(tools[sg.arm_index] - sg.point))
         reward, self.flag = 0.0, False
-        if acting_error <= self.tol and d <= PAPER_THRESHOLD:
+        if acting_error <= self.tol and d <= PAPER_THRESHOLD and self._may_complete(sg):
             if sg.verb == "PICK":
                 self.scene.attach(sg.robot, sg.obj)
             else:
@@ -290,6 +304,7 @@ class CollabEnv(gym.Env):
                 self.scene.settle(16)
             self.completed_at.append(self.t)
             self.k += 1
+            self.subgoal_started = self.t
             self._perceive()
             self.flag, reward = True, 1.0
         terminated = self.k >= len(self.subgoals)
@@ -297,15 +312,57 @@ class CollabEnv(gym.Env):
         if terminated:
             self.scene.settle(60)
         info = self._info(changes, d)
+        if fired:
+            info["disturbances"] = fired
         if terminated or truncated:
             info.update(self.report())
         if self.render_mode == "rgb_array" and getattr(self, "record", False):
             self.frames.append(self.annotated_frame(changes))
         return self._obs(None if self.flag else tools), reward, terminated, truncated, info
 
+    def _may_complete(self, sg) -> bool:
+        """Whether the subgoal the tool has reached may complete: a grasp needs its item at
+        the tool (an item moved away is not picked from afar), and the closed loop's guard
+        (:attr:`guard`, if set) may hold a grasp or a release back while the scene differs
+        from what the plan expects there."""
+        if sg.verb == "PICK" and float(np.linalg.norm(
+                self.scene.top(sg.obj) - self.scene.tool(sg.robot))) > GRASP_REACH:
+            return False
+        return self.guard is None or bool(self.guard(self, sg))
+
+    # -- the closed loop's hooks (sgdt.monitor.watch) -------------------------------------
+    def current(self) -> tuple[np.ndarray, dict[str, Any]]:
+        """The observation and info of now (after :meth:`replace_plan`, the new subgoal's)."""
+        return self._obs(), self._info([], self._d())
+
+    def replace_plan(self, steps: Sequence[Step], tops: dict | None = None,
+                     why: dict | None = None) -> None:
+        """Replace the subgoals not yet completed with ``steps`` (a plan from the scene as it
+        is now), encoded by h(·) from ``tops`` (each present item's top-face centre, as
+        perceived; default: the scene's true ones). The completed subgoals stay in the
+        report; the step budget grows with the plan (h per subgoal); ``why`` is recorded."""
+        steps = list(steps)
+        if tops is None:
+            tops = {n: self.scene.top(n) for n in self.task_spec.objects
+                    if self.scene.top(n)[2] > 0}
+        new = encode_plan(self.task_spec, Plan(steps), tops, start=self.k)
+        self.plan = Plan(list(self.plan)[:self.k] + steps)
+        self.subgoals = tuple(self.subgoals[:self.k]) + new
+        self.min_d = self.min_d[:self.k] + [np.inf] * len(new)
+        self._told = {k: v for k, v in self._told.items() if k < self.k}
+        self.subgoal_started = self.t
+        self._perceive()
+        self.replans.append({"step": self.t, "subgoal": self.k, "steps": len(steps),
+                             **(why or {})})
+
+    def stop(self, reason: str) -> None:
+        """End the episode now, for ``reason`` (the goal can no longer be reached)."""
+        self.stopped = reason
+
     def _info(self, changes: list[str], d: float) -> dict[str, Any]:
         sg = self.subgoal
         return {"subgoal_index": min(self.k, len(self.subgoals) - 1), "subgoal": sg.text,
+                "subgoals_completed": self.k,
                 "g": sg.g.astype(np.float32), "d": d, "constraints": changes, "t": self.t}
 
     # -- judging ------------------------------------------------------------------------------
@@ -346,7 +403,9 @@ class CollabEnv(gym.Env):
                 "collisions": collisions, "collision_events": contacts.events[:20],
                 "subgoal_rate": reached / len(self.subgoals),
                 "subgoals_completed": self.k, "subgoals": len(self.subgoals), "steps": self.t,
-                "outcomes": outcomes}
+                "outcomes": outcomes, "stopped": self.stopped,
+                "disturbances": list(self._disturber.events) if self._disturber else [],
+                "plan_steps": self.plan.verbs()}
 
     def render(self):
         if self.render_mode == "rgb_array" and self.scene is not None:

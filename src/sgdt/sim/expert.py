@@ -89,8 +89,9 @@ class Expert:
 
 
 def run_episode(env, expert: Expert | None = None, seed: int | None = None,
-                record: bool = False) -> dict:
-    """Run one episode with the expert; return the env's report plus timings."""
+                record: bool = False, watch=None) -> dict:
+    """Run one episode with the expert; return the env's report plus timings. ``watch``: the
+    closed loop's monitor, as :func:`sgdt.gcdt.rollout.run_gcdt` takes it."""
 
     start = time.perf_counter()
     env.record = record
@@ -99,11 +100,22 @@ def run_episode(env, expert: Expert | None = None, seed: int | None = None,
     expert.env = env
     expert.new_episode()
     frames = [env.annotated_frame()] if record else []
+    if watch is not None:
+        watch.start(env)
     while True:
         obs, reward, terminated, truncated, info = env.step(expert.act())
+        if watch is not None:
+            verdict = watch(env, info, terminated or truncated)
+            if verdict == "stop":
+                break
+            if verdict == "replanned":
+                terminated = env.k >= len(env.subgoals)
+                truncated = not terminated and env.t >= env.h * len(env.subgoals)
         if terminated or truncated:
             break
     report = env.report()
+    if watch is not None:
+        report["monitor"] = watch.report()
     report.update(seconds=time.perf_counter() - start, spec=env.task_spec.name,
                   frames=env.frames if record else [])
     if record:

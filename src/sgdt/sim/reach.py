@@ -31,33 +31,37 @@ class Unreachable:
                 f"{z:.2f}): {self.reason}")
 
 
-def check_reach(spec: TaskSpec, plan: Plan, restarts: int = 6) -> list[Unreachable]:
-    """Every subgoal of ``plan`` that the acting arm cannot reach."""
+def check_reach(spec: TaskSpec, plan: Plan, restarts: int = 6,
+                tops: dict | None = None) -> list[Unreachable]:
+    """Every subgoal of ``plan`` that the acting arm cannot reach; ``tops``: where the items'
+    top faces are now, for a plan from a perceived mid-episode state (see
+    :func:`sgdt.sim.encoder.encode_plan`)."""
 
     robots = arm_names(spec.task)
     rules = load_rules(spec.task, None, robots)
     arms = {a.name: a for a in ARMS[spec.task]}
     out = []
-    for sg in encode_plan(spec, plan):
+    for k, sg in enumerate(encode_plan(spec, plan, tops)):
         box = rules.workspace[sg.robot]
         point = tuple(float(v) for v in sg.point)
         outside = [f"{axis}={v:.2f} not in [{lo:g}, {hi:g}]"
                    for axis, v, (lo, hi) in zip("xyz", point, box) if not lo <= v <= hi]
         if outside:
-            out.append(Unreachable(sg.index + 1, sg.robot, sg.obj, point,
+            out.append(Unreachable(k + 1, sg.robot, sg.obj, point,
                                    f"outside its workspace ({'; '.join(outside)})"))
             continue
         _, ok, err = ik_for(arms[sg.robot]).solve(np.array(point), None, restarts=restarts)
         if not ok:
-            out.append(Unreachable(sg.index + 1, sg.robot, sg.obj, point,
+            out.append(Unreachable(k + 1, sg.robot, sg.obj, point,
                                    f"no IK solution within joint limits (best error {err:.3f} m)"))
     return out
 
 
-def feasibility_check(spec: TaskSpec):
-    """A hook for the LLM planner: a replan reason for an unreachable plan, else None."""
+def feasibility_check(spec: TaskSpec, tops: dict | None = None):
+    """A hook for the LLM planner: a replan reason for an unreachable plan, else None
+    (``tops``: as :func:`check_reach`)."""
     def check(plan: Plan) -> str | None:
-        problems = check_reach(spec, plan)
+        problems = check_reach(spec, plan, tops=tops)
         if not problems:
             return None
         return "the plan is valid but not reachable: " + "; ".join(

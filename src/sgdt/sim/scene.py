@@ -113,6 +113,7 @@ class Scene:
         with quiet_native_output():
             self.arms: dict[str, Arm] = {a.name: self._arm(a) for a in ARMS[spec.task]}
         self.grasps: dict[str, tuple[str, int]] = {}  # arm -> (item, constraint id)
+        self.foreign: list[int] = []  # bodies a disturbance brought in (sgdt.sim.disturb)
         for _ in range(60):  # let the dropped items settle
             c.stepSimulation()
         self.contacts = Contacts()

@@ -1,0 +1,291 @@
+"""The execution monitor: the closed loop around the GCDT's episode.
+
+After every subgoal completes, whenever a grasp is lost, and every few steps while a subgoal
+runs (its time-out), the :class:`Watcher` perceives the scene (:func:`~sgdt.monitor.perceive.
+perceive`, with the episode's pose noise) and compares the facts with those the validator
+predicts for that point of the plan (:func:`~sgdt.monitor.expect.expected_states`). A
+difference, seen on two looks in a row (so a fact flickering at a threshold is not taken for a
+disturbance), is an execution replan: the planner plans from the perceived state (the state's
+PDDL problem, :meth:`~sgdt.monitor.state.State.to_problem`), the reachability check judges
+the new subgoals where the items lie now, and the new subgoals replace the rest of the old
+ones in the same episode. A goal that can no longer be reached (an item the goal needs gone
+from the scene, or where no arm reaches it, or no plan from the perceived state) ends the
+episode at once with the reason.
+
+When the facts agree but the current PICK's item lies away from where h(·) put its grasp
+point (an item moved on its own side: the same facts, another place), the remaining
+subgoals are encoded again from the scene: a regrounding, not a replan.
+
+The planner is a :data:`Replanner`: :func:`fast_downward_replanner` or
+:func:`llm_replanner` (the LLM with the adapter, the validator and Fast Downward's
+fallback, as the first plan).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from sgdt.errors import InputError, UnsolvableError
+from sgdt.monitor.expect import expected_states
+from sgdt.monitor.perceive import perceive
+from sgdt.monitor.state import STATIC, State
+from sgdt.sim.layout import half_height
+from sgdt.sim.reach import feasibility_check
+from sgdt.symbolic.pddl import parse_task
+from sgdt.symbolic.plan import Plan
+
+
+@dataclass(frozen=True)
+class MonitorConfig:
+    """How the execution monitor watches an episode."""
+
+    look_every: int = 5
+    """Control steps (0.1 s each) between two looks at the scene while a subgoal runs: how
+    soon a disturbance between subgoals is seen."""
+    settle: int = 3
+    """Control steps to wait after a grasp is lost before looking (the item falls)."""
+    max_replans: int = 8
+    """Execution replans per episode; one more difference ends the episode, with that
+    reason."""
+    reground: float = 0.03
+    """Metres: when the facts agree but the current PICK's item lies this far from its
+    encoded grasp point, the remaining subgoals are encoded again from the scene."""
+
+    def __post_init__(self) -> None:
+        for name in ("look_every", "settle", "max_replans"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1 - (
+                    name != "look_every"):
+                raise InputError(f"monitor {name} must be a whole number "
+                                 f"({'1' if name == 'look_every' else '0'} or more), "
+                                 f"not {value!r}")
+        if not isinstance(self.reground, (int, float)) or not self.reground > 0:
+            raise InputError(f"monitor reground must be a distance above 0, not "
+                             f"{self.reground!r}")
+
+
+@dataclass
+class Replan:
+    """A replanner's answer: the plan from the perceived state and how it was found."""
+
+    plan: Plan
+    source: str  # "llm", "fallback" or "fast-downward-opt"
+    seconds: float
+    attempts: int = 1
+    optimal_length: int | None = None
+    first_attempt: bool = True  # the LLM's first draft was valid and optimal
+
+
+# (the perceived state's parsed PDDL task, a reachability hook) -> Replan; raises
+# UnsolvableError when no plan reaches the goal
+Replanner = Callable[..., Replan]
+
+
+def fast_downward_replanner(task, feasibility) -> Replan:
+    """Fast Downward's optimal plan from the perceived state, checked for reach."""
+    from sgdt.symbolic.solve import solve
+
+    start = time.perf_counter()
+    solution = solve(task, "fast-downward-opt")
+    reason = feasibility(solution.plan)
+    if reason:
+        raise UnsolvableError(reason)
+    return Replan(solution.plan, "fast-downward-opt", time.perf_counter() - start, 1,
+                  solution.length)
+
+
+def llm_replanner(config=None, guidance: str | None = None) -> Replanner:
+    """The LLM planner from the perceived state (drafts, validator, replans with the reason,
+    Fast Downward's fallback), with the operator's ``guidance`` if any; ``config``: a
+    :class:`sgdt.planner.loop.PlannerConfig`."""
+
+    def replan(task, feasibility) -> Replan:
+        from sgdt.planner.loop import plan_with_llm
+
+        result = plan_with_llm(task, config, guidance=guidance, feasibility=feasibility)
+        first = bool(result.attempts) and result.attempts[0].valid and result.source == "llm"
+        return Replan(result.plan, result.source, result.seconds, len(result.attempts),
+                      result.optimal_length, first)
+
+    return replan
+
+
+class Watcher:
+    """The monitor of one episode at a time (:func:`sgdt.gcdt.rollout.run_gcdt`'s ``watch``).
+
+    ``replanner``: who plans from a perceived state (default Fast Downward); ``seed``: the
+    pose noise's draws of the monitor's own looks."""
+
+    def __init__(self, replanner: Replanner | None = None, config: MonitorConfig | None = None,
+                 seed: int = 0):
+        self.replanner = replanner or fast_downward_replanner
+        self.config = config or MonitorConfig()
+        self.seed = seed
+
+    # -- the rollout's hooks ------------------------------------------------------------------
+    def start(self, env) -> None:
+        """A new episode: its plan's expected states, from the problem's initial state."""
+        self.rng = np.random.default_rng(np.random.SeedSequence([self.seed, env.t, 0x3A7C]))
+        self.events: list[dict] = []
+        self.looks = 0
+        self.look_seconds = 0.0
+        self._expected = expected_states(env.problem.pddl, list(env.plan))
+        self._domain = env.problem.pddl.domain_text
+        self._base = 0  # the subgoal index the current plan's expected states start at
+        self._k = env.k
+        self._last_look = env.t
+        self._lost_at: int | None = None
+        self._lost = ""
+        self._held_back: str | None = None  # a grasp or release the guard held back
+        env.guard = self._guard
+
+    def __call__(self, env, info: dict, done: bool) -> str | None:
+        if env.stopped:
+            return "stop"
+        trigger = None
+        if env.k != self._k:
+            self._k = env.k
+            trigger = "subgoal completed"
+        if self._lost_at is None:
+            lost = self._grasp_lost(env)
+            if lost:
+                self._lost_at, self._lost = env.t, lost
+        if self._lost_at is not None:
+            if env.t - self._lost_at < self.config.settle:
+                return None  # the item is still falling
+            trigger, self._lost_at = f"grasp lost ({self._lost})", None
+        if trigger is None and self._held_back:
+            trigger, self._held_back = self._held_back, None
+        if trigger is None and (done or env.t - self._last_look >= self.config.look_every):
+            trigger = "episode end" if done else "time-out look"
+        if trigger is None:
+            return None
+        return self._look(env, trigger)
+
+    def report(self) -> dict:
+        """What the monitor saw and did in the episode, for its report."""
+        replans = [e for e in self.events if e["kind"] == "replan"]
+        return {"looks": self.looks, "look_ms": round(1000 * self.look_seconds
+                                                       / max(self.looks, 1), 2),
+                "execution_replans": len(replans),
+                "regroundings": sum(e["kind"] == "reground" for e in self.events),
+                "events": self.events}
+
+    def _guard(self, env, sg) -> bool:
+        """Before a grasp or a release: does the scene still hold what the plan expects at
+        this point (the target still the top, the slot still free)? If not, hold it back;
+        the next call looks and replans."""
+        state = self._perceive(env)
+        added, removed = self._difference(env, state)
+        if not added and not removed:
+            return True
+        self._held_back = f"before {sg.text}"
+        return False
+
+    # -- looking -----------------------------------------------------------------------------
+    def _grasp_lost(self, env) -> str:
+        """The arm and item of a grasp the plan expects but the scene no longer has."""
+        k = min(env.k, len(env.subgoals)) - self._base
+        for fact in self._expected[k]:
+            if fact[0] == "holding" and env.scene.holding(fact[1]) != fact[2]:
+                return f"{fact[1]} let go of {fact[2]}"
+        return ""
+
+    def _perceive(self, env) -> State:
+        start = time.perf_counter()
+        state = perceive(env, pose_noise=env.robustness.pose_noise, rng=self.rng)
+        self.looks += 1
+        self.look_seconds += time.perf_counter() - start
+        return state
+
+    def _difference(self, env, state: State) -> tuple[list, list]:
+        """Facts perceived and not expected, and expected and not perceived. Ownership is
+        compared for loose items only: only a pick asks for it, and perception gives a held
+        or placed item the spec's owner where a replan's plan may have given it the arm that
+        picked it up again."""
+        expected = self._expected[env.k - self._base]
+        static = STATIC[env.task_spec.task]
+        want = {f for f in expected if f[0] not in static}
+        seen = set(state.dynamic)
+        loose = {f[1] for f in want | seen if f[0] == "on-table"}
+        want = {f for f in want if f[0] != "belongs-to" or f[1] in loose}
+        seen = {f for f in seen if f[0] != "belongs-to" or f[1] in loose}
+        return sorted(seen - want), sorted(want - seen)
+
+    def _look(self, env, trigger: str) -> str | None:
+        self._last_look = env.t
+        state = self._perceive(env)
+        added, removed = self._difference(env, state)
+        if added or removed:  # look again: a fact at a threshold is not a disturbance
+            again = self._perceive(env)
+            if self._difference(env, again) != (added, removed):
+                return None
+            state = again
+        else:
+            return self._reground(env, state, trigger)
+        return self._replan(env, state, trigger, added, removed)
+
+    def _tops(self, env, state: State) -> dict:
+        return {n: np.array(p) + np.array([0.0, 0.0, half_height(n)])
+                for n, p in state.positions.items()}
+
+    def _reground(self, env, state: State, trigger: str) -> str | None:
+        if env.k >= len(env.subgoals):
+            return None
+        sg = env.subgoals[env.k]
+        if sg.verb != "PICK" or sg.obj not in state.positions:
+            return None
+        tops = self._tops(env, state)
+        off = float(np.linalg.norm(tops[sg.obj] - sg.point))
+        if off < self.config.reground:
+            return None
+        env.replace_plan(list(env.plan)[env.k:], tops, why={"kind": "reground"})
+        self.events.append({"kind": "reground", "trigger": trigger, "step": env.t,
+                            "subgoal": env.k, "item": sg.obj, "offset_m": round(off, 4)})
+        return "replanned"
+
+    def _replan(self, env, state: State, trigger: str, added, removed) -> str:
+        spec = env.task_spec
+        event = {"kind": "replan", "trigger": trigger, "step": env.t, "subgoal": env.k,
+                 "added": [" ".join(f) for f in added],
+                 "removed": [" ".join(f) for f in removed]}
+        needed = set(spec.order)
+        gone = [i for i in state.missing if i in needed]
+        far = [i for i in state.unreachable if i in needed]
+        replans = sum(e["kind"] == "replan" for e in self.events)
+        reason = None
+        if gone:
+            reason = (f"the goal cannot be reached: {', '.join(gone)} "
+                      f"{'is' if len(gone) == 1 else 'are'} no longer in the scene")
+        elif far:
+            reason = f"the goal cannot be reached: no arm reaches {', '.join(far)} where it lies"
+        elif replans >= self.config.max_replans:
+            reason = (f"{replans} execution replans and the scene still differs from the plan "
+                      "(the monitor's limit)")
+        if reason is None:
+            task = parse_task(self._domain, state.to_problem(spec), "<domain>",
+                              "<perceived state>")
+            tops = self._tops(env, state)
+            try:
+                answer = self.replanner(task, feasibility_check(spec, tops))
+            except UnsolvableError as exc:
+                reason = f"the goal cannot be reached from the perceived state: {exc}"
+            else:
+                env.replace_plan(list(answer.plan), tops, why={"kind": "replan",
+                                                               "source": answer.source})
+                self._expected = expected_states(task, list(answer.plan))
+                self._base = env.k
+                self.events.append({**event, "plan": answer.plan.verbs(),
+                                    "source": answer.source,
+                                    "seconds": round(answer.seconds, 3),
+                                    "attempts": answer.attempts,
+                                    "optimal_length": answer.optimal_length,
+                                    "first_attempt": answer.first_attempt})
+                return "replanned"
+        env.stop(reason)
+        self.events.append({**event, "stopped": reason})
+        return "stop"
