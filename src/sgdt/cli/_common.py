@@ -20,6 +20,8 @@ BACKEND = Config("sgdt.parallel", "Backend")
 PLANNER = Config("sgdt.planner.loop", "PlannerConfig")  # the LLM planner's options
 NOISE = Config("sgdt.sim.noise", "Robustness")  # the disturbances an execution meets
 RTG_RULES = Config("sgdt.gcdt.rollout", "InferenceReward")  # the return-to-go rules' constants
+DISTURB = Config("sgdt.sim.disturb", "Disturb")  # the named disturbances of an episode
+MONITOR = Config("sgdt.monitor.watch", "MonitorConfig")  # how the closed loop watches
 
 
 class Family(str, Enum):
@@ -89,6 +91,31 @@ def rtg_beta_option() -> Any:
 
 def rtg_n_option() -> Any:
     return RTG_RULES.option("n", "--rtg-n")
+
+
+# The closed loop's options of `sgdt run`, `sgdt evaluate` and `sgdt simulate`
+def disturb_option() -> Any:
+    return DISTURB.option("kinds", "--disturb")
+
+
+def open_loop_option() -> Any:
+    return typer.Option(False, "--open-loop", help="Do not watch the scene: execute the plan "
+                        "as planned, never replanning mid-episode (the paper's setting).")
+
+
+def look_every_option() -> Any:
+    return MONITOR.option("look_every")
+
+
+def closed_loop_of(disturb: str, open_loop: bool, look_every: int, task: str):
+    """The Disturb and the MonitorConfig (None: open loop) those options give; a bad value is
+    an InputError (exit 2), raised before anything runs."""
+    from sgdt.monitor.watch import MonitorConfig
+    from sgdt.sim.disturb import Disturb
+
+    kinds = Disturb.parse(disturb)
+    kinds.check_task(task)
+    return kinds, None if open_loop else MonitorConfig(look_every=look_every)
 
 
 def execution_of(pose_noise: float, tracking_noise: float, latency: int,

@@ -9,8 +9,10 @@ from typing import List, Optional
 
 import typer
 
-from sgdt.cli._common import (Family, address_option, backend_of, backend_option, execution_of,
-                              latency_option, pose_noise_option, progress, randomize_physics_option,
+from sgdt.cli._common import (Family, address_option, backend_of, backend_option,
+                              closed_loop_of, disturb_option, execution_of, look_every_option,
+                              latency_option, open_loop_option, pose_noise_option, progress,
+                              randomize_physics_option,
                               rtg_alpha_option, rtg_beta_option, rtg_n_option, stdout,
                               task_argument, tracking_noise_option)
 from sgdt.cli._options import Config
@@ -89,8 +91,13 @@ def evaluate(
     rtg_alpha: float = rtg_alpha_option(),
     rtg_beta: float = rtg_beta_option(),
     rtg_n: int = rtg_n_option(),
+    disturb: str = disturb_option(),
+    open_loop: bool = open_loop_option(),
+    look_every: int = look_every_option(),
 ) -> None:
-    """Table 2: the paper's metric, physical success, trajectory length, 95 % intervals."""
+    """Table 2: the paper's metric, physical success, trajectory length, 95 % intervals; with
+    --disturb, under disturbances, watched by the closed loop (replanning with Fast
+    Downward) unless --open-loop."""
     from sgdt.eval.table2 import evaluate as run, to_markdown, write
 
     n_items = items if task == Family.sandwich else 6
@@ -102,12 +109,14 @@ def evaluate(
         raise SgdtError("--unseen needs --change K: the number of items to swap")
     robustness, reward = execution_of(pose_noise, tracking_noise, latency, randomize_physics,
                                       rtg_alpha, rtg_beta, rtg_n)
+    kinds, watching = closed_loop_of(disturb, open_loop, look_every, task.value)
     where = backend_of(backend, workers, address)
     with progress() as bar:
         job = bar.add_task("evaluating", total=episodes * len(checkpoint))
         report = run([str(c) for c in checkpoint], task.value, n_items, episodes, seed,
                      progress=lambda: bar.advance(job), backend=where, rtg=rtg.value,
-                     change=change, unseen=unseen, robustness=robustness, reward=reward)
+                     change=change, unseen=unseen, robustness=robustness, reward=reward,
+                     disturb=kinds, monitor=watching is not None, monitor_config=watching)
     js, md = write(report, out)
     stdout(to_markdown(report))
     stdout(f"wrote {js} and {md}")

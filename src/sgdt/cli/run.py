@@ -9,8 +9,10 @@ from typing import Optional
 
 import typer
 
-from sgdt.cli._common import (PLANNER, Decoding, collisions_text, execution_of, json_option,
-                              latency_option, pose_noise_option, randomize_physics_option,
+from sgdt.cli._common import (PLANNER, Decoding, closed_loop_of, collisions_text,
+                              disturb_option, execution_of, json_option, look_every_option,
+                              latency_option, open_loop_option, pose_noise_option,
+                              randomize_physics_option,
                               rtg_alpha_option, rtg_beta_option, rtg_n_option, stdout,
                               tracking_noise_option)
 from sgdt.errors import EXIT_INVALID, EXIT_OK
@@ -63,19 +65,28 @@ def run(
     rtg_alpha: float = rtg_alpha_option(),
     rtg_beta: float = rtg_beta_option(),
     rtg_n: int = rtg_n_option(),
+    disturb: str = disturb_option(),
+    open_loop: bool = open_loop_option(),
+    look_every: int = look_every_option(),
 ) -> None:
-    """Plan and execute: LLM plan (validated, replanned, FD fallback), reachability, GCDT."""
+    """Plan and execute: LLM plan (validated, replanned, FD fallback), reachability, GCDT;
+    the closed loop watches the scene and replans from it (unless --open-loop)."""
     from sgdt.symbolic.pddl import read_text
+    from sgdt.symbolic.problem import Problem
     from sgdt.pipeline import plan_and_execute
 
     robustness, reward = execution_of(pose_noise, tracking_noise, latency, randomize_physics,
                                       rtg_alpha, rtg_beta, rtg_n)
     text, _ = read_text(problem, "problem") if problem == "-" else (problem, problem)
-    result = plan_and_execute(text, model=model, adapter=adapter, checkpoint=checkpoint,
+    parsed = Problem.of(text, domain)
+    kinds, watching = closed_loop_of(disturb, open_loop, look_every, parsed.family)
+    result = plan_and_execute(parsed, model=model, adapter=adapter, checkpoint=checkpoint,
                               guidance=guidance,
-                              decoding=decoding.value, planner=planner, domain=domain,
+                              decoding=decoding.value, planner=planner,
                               render=gif is not None, seed=seed, prompts=prompts,
-                              robustness=robustness, reward=reward)
+                              robustness=robustness, reward=reward,
+                              monitor=watching is not None, disturb=kinds,
+                              monitor_config=watching)
     if gif:
         from sgdt.sim.gif import write_gif
 
@@ -100,10 +111,25 @@ def print_result(result, as_json: bool, gif) -> None:
                f"{', adapter ' + Path(adapter).parent.name if adapter else ', no adapter'})")
     stdout(f"plan      {len(result.plan)} subgoals from {result.source}{how}, {result.replans} "
            f"replan(s), {result.timings['plan_seconds']:.1f} s")
-    for k, (line, o) in enumerate(zip(result.plan.verbs(), result.outcomes), 1):
+    events = {e["subgoal"]: e for e in result.monitor.get("events", ())}
+    for d in result.disturbances:
+        what = d.get("item") or d.get("slot")
+        stdout(f"disturbed {d['kind']} {what} at step {d['step']}"
+               + (f" (to {d['side']}'s side)" if d.get("side") else ""))
+    for k, o in enumerate(result.outcomes, 1):
+        e = events.get(k - 1)
+        if e is not None and e["kind"] == "replan":
+            diff = ", ".join([f"+{f}" for f in e["added"]] + [f"-{f}" for f in e["removed"]])
+            stdout(f"  replan at step {e['step']} ({e['trigger']}): {diff}")
+            stdout("     " + (f"stopped: {e['stopped']}" if e.get("stopped") else
+                              f"{len(e['plan'])} new subgoals from {e['source']}, "
+                              f"{e['seconds']:.1f} s"))
         mark = "reached" if o["reached"] else "missed"
         at = "" if o["step"] is None else f" at step {o['step']}"
-        stdout(f"  {k:>2}. {line:<36} {mark}{at}")
+        stdout(f"  {k:>2}. {o['subgoal']:<36} {mark}{at}")
+    tail = events.get(len(result.outcomes))
+    if tail is not None and tail.get("stopped"):
+        stdout(f"  replan at step {tail['step']} ({tail['trigger']}): stopped: {tail['stopped']}")
     stdout(f"execute   {result.steps} steps with {result.checkpoint}, "
            f"{result.timings['execute_seconds']:.1f} s, "
            f"{result.timings['inference_ms_per_step']:.2f} ms per GCDT step")
@@ -111,6 +137,13 @@ def print_result(result, as_json: bool, gif) -> None:
            f"success: {'yes' if result.success else 'no'} (placement "
            f"{'right' if result.placement_success else 'wrong'}, "
            f"{collisions_text(result.collisions)})")
+    if result.monitor:
+        stdout(f"monitor   {result.execution_replans} execution replan(s), "
+               f"{result.monitor['regroundings']} regrounding(s), {result.monitor['looks']} "
+               f"looks at {result.monitor['look_ms']:.1f} ms"
+               + (f"; ended early: {result.stopped}" if result.stopped else ""))
+    else:
+        stdout("monitor   off (--open-loop)")
     if any(result.robustness.values()):
         from sgdt.sim.noise import Robustness
 

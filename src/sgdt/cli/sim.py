@@ -12,8 +12,10 @@ from typing import Optional
 
 import typer
 
-from sgdt.cli._common import (Family, address_option, backend_of, backend_option, collisions_text,
-                              json_option, progress, stdout, task_argument)
+from sgdt.cli._common import (Family, address_option, backend_of, backend_option,
+                              closed_loop_of, collisions_text, disturb_option, json_option,
+                              look_every_option, open_loop_option, progress, stdout,
+                              task_argument)
 from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
 
 
@@ -57,8 +59,13 @@ def simulate(
     expert: bool = typer.Option(True, "--expert/--no-expert", help="Run the scripted expert."),
     as_json: bool = json_option(),
     gif: Optional[Path] = typer.Option(None, help="Write the first episode as a GIF."),
+    disturb: str = disturb_option(),
+    open_loop: bool = open_loop_option(),
+    look_every: int = look_every_option(),
 ) -> None:
-    """Run the scripted expert in the PyBullet simulator and report success."""
+    """Run the scripted expert in the PyBullet simulator and report success; with --disturb,
+    under disturbances, watched by the closed loop (Fast Downward replans) unless
+    --open-loop."""
     import statistics
     import time
 
@@ -70,11 +77,18 @@ def simulate(
                         "or 'sgdt evaluate'")
     if episodes < 1:
         raise SgdtError("--episodes must be at least 1")
+    kinds, watching = closed_loop_of(disturb, open_loop, look_every, task.value)
     start = time.perf_counter()
-    env = CollabEnv(task=task.value, items=items, render_mode="rgb_array" if gif else None)
+    env = CollabEnv(task=task.value, items=items, render_mode="rgb_array" if gif else None,
+                    disturb=kinds)
     runs = []
     for k in range(episodes):
-        report = run_episode(env, seed=seed + k, record=bool(gif) and k == 0)
+        watch = None
+        if watching is not None:
+            from sgdt.monitor.watch import Watcher
+
+            watch = Watcher(config=watching, seed=seed + k)
+        report = run_episode(env, seed=seed + k, record=bool(gif) and k == 0, watch=watch)
         if gif and k == 0:
             from sgdt.sim.gif import write_gif
 
@@ -90,6 +104,10 @@ def simulate(
                "mean_steps": statistics.fmean(r["steps"] for r in runs),
                "seconds": round(time.perf_counter() - start, 3),
                "failed_seeds": [seed + k for k, r in enumerate(runs) if not r["success"]],
+               "disturb": kinds.to_dict(), "monitor": watching is not None,
+               "execution_replans": sum(r.get("monitor", {}).get("execution_replans", 0)
+                                        for r in runs),
+               "stopped": {seed + k: r["stopped"] for k, r in enumerate(runs) if r["stopped"]},
                "collisions": [{"seed": seed + k, **r["collisions"]} for k, r in enumerate(runs)
                               if any(r["collisions"].values())]}
     if gif:
@@ -104,6 +122,11 @@ def simulate(
                f"{collisions_text(summary['collisions_per_episode'])}), subgoals reached "
                f"{summary['subgoal_rate']:.1%}, mean {summary['mean_steps']:.1f} steps, "
                f"{summary['seconds']:.1f} s")
+        if kinds.active:
+            stdout(f"disturbed by {kinds.describe()}; "
+                   + (f"{summary['execution_replans']} execution replan(s), "
+                      f"{len(summary['stopped'])} episode(s) ended as the goal became "
+                      "unreachable" if watching else "open loop: no monitor"))
 
 
 def collect(

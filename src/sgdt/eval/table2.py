@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import statistics
+from dataclasses import asdict
 from pathlib import Path
 
 from sgdt.eval import paper
@@ -41,17 +42,23 @@ def gcdt_episode(shared: tuple, seed: int) -> dict:
     from sgdt.gcdt.train import load_model
     from sgdt.sim.env import CollabEnv
 
-    folder, task, items, rtg_mode, change, unseen, h, robustness, rules = shared
-    key = (folder.sha256, task, items, change, unseen, h, robustness)
+    folder, task, items, rtg_mode, change, unseen, h, robustness, rules, disturb, monitor = shared
+    key = (folder.sha256, task, items, change, unseen, h, robustness, disturb)
     if _worker.get("key") != key:
         if "env" in _worker:
             _worker["env"].close()
         model = load_model(folder.local())
         _worker.update(key=key, model=model,
                        env=CollabEnv(task=task, items=items, change=change, unseen=unseen,
-                                     h=h, obs=model.cfg.obs, robustness=robustness))
+                                     h=h, obs=model.cfg.obs, robustness=robustness,
+                                     disturb=disturb))
+    watch = None
+    if monitor is not None:  # the closed loop, replanning with Fast Downward
+        from sgdt.monitor.watch import Watcher
+
+        watch = Watcher(config=monitor, seed=seed)
     return run_gcdt(_worker["env"], _worker["model"], seed=seed, rtg_mode=rtg_mode,
-                    reward=InferenceReward(**rules))
+                    reward=InferenceReward(**rules), watch=watch)
 
 
 def close_worker() -> None:
@@ -64,7 +71,7 @@ def close_worker() -> None:
 def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed: int,
              progress=None, workers: int = 1, backend=None, rtg: str = "rules",
              change: int = 0, unseen: bool = False, h: int = 20, robustness=None,
-             reward=None) -> dict:
+             reward=None, disturb=None, monitor: bool = True, monitor_config=None) -> dict:
     """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1), each a job of
     ``backend`` (default: ``workers`` local processes); one torch thread per episode on every
     backend, so the figures do not depend on where the episodes ran. ``rtg``: what the
@@ -74,13 +81,25 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
     is cut short; ``robustness``: the disturbances every episode meets (a
     :class:`sgdt.sim.noise.Robustness`; default none); ``reward``: the return-to-go rules'
     constants (a :class:`sgdt.gcdt.rollout.InferenceReward`; default the paper's). The report
-    records both."""
+    records both. ``disturb``: the named disturbances every episode meets (see
+    :mod:`sgdt.sim.disturb`); ``monitor``: the closed loop watches each episode and replans
+    from the perceived state with Fast Downward (this evaluates the GCDT; Table 1 evaluates
+    the planner), as :class:`sgdt.monitor.watch.MonitorConfig` ``monitor_config`` says; False:
+    open loop, the paper's setting."""
     rtg = _rtg(rtg)
     from sgdt.gcdt.rollout import InferenceReward
     from sgdt.sim.noise import Robustness
 
+    from sgdt.sim.disturb import Disturb
+
     robustness = robustness or Robustness()
     rules = (reward or InferenceReward()).constants()
+    disturb = Disturb.parse(disturb)
+    disturb.check_task(task)
+    if monitor:
+        from sgdt.monitor.watch import MonitorConfig
+
+        monitor_config = monitor_config or MonitorConfig()
     from sgdt.symbolic.problems import generate
 
     if change:  # refuse an impossible change before any worker starts
@@ -96,7 +115,9 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
         folder = Folder.of(ck, with_files=backend.kind == "ray")
         try:
             runs = run_jobs(gcdt_episode, seeds, (folder, task, items, rtg, change, unseen, h,
-                                                  robustness, rules), backend, progress)
+                                                  robustness, rules, disturb,
+                                                  monitor_config if monitor else None),
+                            backend, progress)
         finally:
             close_worker()
         rate, rate_ci = mean_ci([100 * r["subgoal_rate"] for r in runs])
@@ -116,20 +137,42 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
                         "episodes_with_collisions": sum(any(r["collisions"].values())
                                                         for r in runs),
                         "mean_steps": length, "mean_steps_ci95": length_ci,
+                        **_closed_loop(runs),
                         "inference_ms_per_step": statistics.fmean(
                             r["inference_ms_per_step"] for r in runs)})
     return {"task": task, "items": items, "episodes": episodes,
             "seeds": [seed, seed + episodes - 1], "split": split_label(seed),
             "content_disjoint": reserved(range(seed, seed + episodes)), "rtg": rtg,
             "change": change, "unseen": unseen, "robustness": robustness.to_dict(),
-            "rtg_rules": rules, "columns": columns,
+            "rtg_rules": rules, "disturb": disturb.to_dict(),
+            "monitor": asdict(monitor_config) if monitor else None, "columns": columns,
             "paper": paper.TABLE2.get(str(items)) if task == "sandwich" and not change
             else None}
 
 
+def _closed_loop(runs: list[dict]) -> dict:
+    """What the disturbances did and what the monitor made of them, over a column's episodes."""
+    watched = [r["monitor"] for r in runs if "monitor" in r]
+    replans = [e for m in watched for e in m["events"] if e["kind"] == "replan"]
+    seconds = sorted(e["seconds"] for e in replans if "seconds" in e)
+    return {"disturbances_per_episode": statistics.fmean(len(r.get("disturbances", ()))
+                                                         for r in runs),
+            "execution_replans_per_episode": statistics.fmean(
+                m["execution_replans"] for m in watched) if watched else None,
+            "episodes_with_execution_replans": sum(m["execution_replans"] > 0
+                                                   for m in watched),
+            "stopped": sum(bool(r.get("stopped")) for r in runs),
+            "median_replan_seconds": seconds[len(seconds) // 2] if seconds else None,
+            "look_ms": statistics.fmean(m["look_ms"] for m in watched) if watched else None}
+
+
 def _episode_row(seed: int, run: dict) -> dict:
     """What the report keeps of one episode: enough to compare two runs episode by episode."""
+    monitor = run.get("monitor")
     return {"seed": seed, "success": bool(run["success"]),
+            "disturbances": run.get("disturbances", []), "stopped": run.get("stopped"),
+            "execution_replans": monitor["execution_replans"] if monitor else None,
+            "monitor_events": monitor["events"] if monitor else None,
             "placement_success": bool(run["placement_success"]),
             "contact_success": bool(run["contact_success"]),
             "collisions": dict(run["collisions"]),
@@ -151,8 +194,9 @@ def to_markdown(report: dict) -> str:
              "sandwich item touching the one before it, each grocery item over the bin). "
              "95 % intervals.", "",
              "| checkpoint | subgoals | success rate (paper's metric) | physical success | "
-             "placement alone | contact check | episodes with collisions | mean steps |",
-             "|---|---|---|---|---|---|---|---|"]
+             "placement alone | contact check | episodes with collisions | mean steps | "
+             "execution replans (episodes) | ended: goal unreachable |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     mode = _rtg(report.get("rtg", "rules"))
     if mode != "rules":
         what = {"constant": "held at α·L (the rules never lower it)", "zero": "zeroed",
@@ -164,9 +208,9 @@ def to_markdown(report: dict) -> str:
     theirs = report.get("paper")
     if theirs:
         lines.append(f"| paper, with subgoals | yes | {theirs['with']:.2f} % | - | - | - | - | "
-                     f"{theirs['length']} |")
+                     f"{theirs['length']} | - | - |")
         lines.append(f"| paper, without subgoals | no | {theirs['without']:.2f} % | - | - | - | "
-                     "- | - |")
+                     "- | - | - | - |")
     for c in report["columns"]:
         lo, hi = c["success_ci95"]
         touching = c.get("contact_success_rate")  # reports before the strict check: none
@@ -176,7 +220,11 @@ def to_markdown(report: dict) -> str:
                      f"{c.get('placement_success_rate', c['success_rate']):.1f} % | "
                      f"{'-' if touching is None else f'{touching:.1f} %'} | "
                      f"{c.get('episodes_with_collisions', '-')} | "
-                     f"{c['mean_steps']:.1f} ± {c['mean_steps_ci95']:.1f} |")
+                     f"{c['mean_steps']:.1f} ± {c['mean_steps_ci95']:.1f} | "
+                     + ("-" if c.get("execution_replans_per_episode") is None else
+                        f"{c['execution_replans_per_episode']:.2f} per episode "
+                        f"({c['episodes_with_execution_replans']})")
+                     + f" | {c.get('stopped', '-')} |")
     return "\n".join(lines) + "\n"
 
 
@@ -197,6 +245,17 @@ def _conditions(report: dict) -> tuple[str, str]:
         sentence += (" " if sentence else "") + (
             f"Return-to-go rules with α = {rules['alpha']:g}, β = {rules['beta']:g}, "
             f"n = {rules['n']}.")
+    kinds = (report.get("disturb") or {}).get("kinds") or []
+    if kinds:
+        suffix += "-disturb-" + "-".join(kinds)
+        sentence += (" " if sentence else "") + f"Disturbed: {', '.join(kinds)} in every episode."
+    if report.get("monitor") is None and "monitor" in report:
+        suffix += "-open-loop"
+        sentence += (" " if sentence else "") + "Open loop: no execution monitor."
+    elif report.get("monitor"):
+        sentence += (" " if sentence else "") + (
+            "Closed loop: the execution monitor replans from the perceived state with Fast "
+            "Downward.")
     return suffix, sentence
 
 

@@ -90,7 +90,8 @@ def encode_plan(spec: TaskSpec, plan: Plan, tops: dict | None = None,
         if subgoals is not None:
             _ENCODED.move_to_end(key)
             return subgoals
-    subgoals = _encode(spec, plan, tops, start)  # outside the lock: a bad plan raises, nothing is kept
+    # outside the lock: a bad plan raises, nothing is kept
+    subgoals = _encode(spec, plan, tops, start)
     with _ENCODED_LOCK:
         _ENCODED[key] = subgoals
         if len(_ENCODED) > _ENCODED_MAX:

@@ -423,8 +423,21 @@ class CollabEnv(gym.Env):
         lines = [f"step {self.t}   subgoal {k + 1}/{len(self.subgoals)}: "
                  f"{self.subgoals[k].text}" + ("   (done)" if self.k >= len(self.subgoals)
                                                 else "")]
-        lines += [f"constraint: {c}" for c in changes] or ["constraints: action unchanged"]
-        return annotate(frame, lines)
+        constraints = [f"constraint: {c}" for c in changes] or ["constraints: action unchanged"]
+        recent = self.t - 15  # a disturbance or a replan stays on the frames for 1.5 s
+        for d in (self._disturber.events if self._disturber else ()):
+            if d["step"] >= recent:
+                lines.append(f"DISTURBED at step {d['step']}: {d['kind']} "
+                             f"{d.get('item') or d.get('slot')}")
+        for r in self.replans:
+            if r["step"] >= recent:
+                lines.append(f"{'REPLANNED' if r.get('kind') == 'replan' else 'REGROUNDED'} at "
+                             f"step {r['step']}: {r['steps']} new subgoals"
+                             + (f" from {r['source']}" if r.get("source") else ""))
+        if self.stopped:
+            lines.append(f"STOPPED: {self.stopped}")
+        return annotate(frame, lines + constraints)  # the closed loop's lines before the rules'
+
 
     def close(self):
         if self.scene is not None:

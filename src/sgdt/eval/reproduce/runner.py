@@ -170,7 +170,8 @@ class Runner:
         episodes = self.profile.episodes
         report = table2.evaluate([checkpoint], task, items, episodes,
                                  evaluation_seeds(split).start, backend=self.backend,
-                                 change=change, unseen=unseen, h=self.profile.horizon)
+                                 change=change, unseen=unseen, h=self.profile.horizon,
+                                 monitor=False)  # the paper's Table 2: open loop
         column = report["columns"][0]
         column.pop("episodes")
         return {**column, "task": task, "items": items, "change": change, "unseen": unseen,

@@ -1,0 +1,141 @@
+"""The closed loop under disturbances: physical success of the shipped GCDTs with the
+execution monitor (replanning with Fast Downward from the perceived state) beside the open-loop
+figure on the same episodes, per task family and disturbance.
+
+    .venv/bin/python benchmarks/closed_loop.py [--episodes 30] [--seed 10000]
+        [--cells sandwich-5:knock,grocery:drop,...] [--workers 1] [--out DIR]
+
+Each cell (family, disturbances, closed or open) is one call of ``sgdt.eval.table2.evaluate``
+on test seeds seed..seed+E-1, written to DIR/cells/<cell>.json (default
+benchmarks/results/closed-loop) and skipped when it is there with the same settings, so a
+rerun resumes. ``none`` is the undisturbed cell: it counts false alarms (execution replans in
+an undisturbed episode). Then DIR/closed-loop.json and closed-loop.md: success with its Wilson
+95 % interval, execution replans, episodes ended as unreachable and the median replan seconds.
+The monitor's settings (look every 5 steps) were chosen on validation seeds (20000 and up).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from sgdt.io import atomic_write_text  # noqa: E402
+
+OUT = ROOT / "benchmarks/results/closed-loop"
+FAMILIES = {"sandwich-5": ("sandwich", 5), "sandwich-6": ("sandwich", 6),
+            "sandwich-8": ("sandwich", 8), "grocery": ("grocery", 6)}
+KINDS = ("none", "drop", "knock", "move", "remove", "knock+drop")
+DEFAULT_CELLS = [f"{f}:{k}" for f in FAMILIES for k in KINDS] + ["grocery:block"]
+
+
+def run_cell(family: str, kinds: str, closed: bool, episodes: int, seed: int, workers: int,
+             out: Path) -> dict:
+    from sgdt.eval.table2 import evaluate
+    from sgdt.parallel import Backend
+    from sgdt.pipeline import default_checkpoint
+
+    task, items = FAMILIES[family]
+    checkpoint = str(default_checkpoint(task).relative_to(ROOT))
+    name = f"{family}-{kinds.replace('+', '-')}-{'closed' if closed else 'open'}"
+    path = out / "cells" / f"{name}.json"
+    settings = {"family": family, "kinds": kinds, "closed": closed, "episodes": episodes,
+                "seed": seed, "checkpoint": checkpoint}
+    if path.is_file():
+        done = json.loads(path.read_text())
+        if done.get("settings") == settings:
+            return done
+    start = time.perf_counter()
+    report = evaluate([checkpoint], task, items, episodes, seed,
+                      backend=Backend(workers=workers),
+                      disturb="" if kinds == "none" else kinds.replace("+", ","),
+                      monitor=closed)
+    report["settings"] = settings
+    report["seconds"] = round(time.perf_counter() - start, 1)
+    atomic_write_text(path, json.dumps(report, indent=1))
+    return report
+
+
+def summary(report: dict) -> dict:
+    from sgdt.eval.table2 import wilson
+
+    column = report["columns"][0]
+    rows = column["episodes"]
+    n = len(rows)
+    wins = sum(r["success"] for r in rows)
+    p, lo, hi = wilson(wins, n)
+    return {"episodes": n, "success": round(100 * p, 1),
+            "success_ci95": [round(100 * lo, 1), round(100 * hi, 1)],
+            "placement": round(100 * sum(r["placement_success"] for r in rows) / n, 1),
+            "with_collisions": sum(any(r["collisions"].values()) for r in rows),
+            "disturbed": sum(bool(r["disturbances"]) for r in rows),
+            "execution_replans": sum(r["execution_replans"] or 0 for r in rows),
+            "false_alarms": sum(bool(r["execution_replans"]) for r in rows
+                                if not r["disturbances"]),
+            "stopped": sum(bool(r["stopped"]) for r in rows),
+            "median_replan_seconds": column.get("median_replan_seconds"),
+            "mean_steps": round(column["mean_steps"], 1)}
+
+
+def to_markdown(table: dict, args) -> str:
+    lines = ["# The closed loop under disturbances", "",
+             f"Shipped GCDTs (checkpoints/default for sandwiches, checkpoints/grocery), "
+             f"{args.episodes} test episodes per cell (seeds {args.seed}.."
+             f"{args.seed + args.episodes - 1}, content-disjoint from training), each "
+             "disturbance once per episode at a random step (sgdt.sim.disturb). Closed: the "
+             "execution monitor watches and replans with Fast Downward from the perceived "
+             "state (no pose noise); open: the plan runs as planned. Success: the strict "
+             "placement check and no collision; Wilson 95 % intervals. `remove` (and grocery "
+             "`block`: six items, six slots) make the goal unreachable: the figure there is "
+             "the share of episodes the monitor ended with that reason.", "",
+             f"Rerun: `python benchmarks/closed_loop.py --episodes {args.episodes} --seed "
+             f"{args.seed}`.", "",
+             "| family | disturbance | closed: success | open: success | closed: placement, "
+             "collisions | execution replans | false alarms | ended unreachable | median "
+             "replan s | steps closed / open |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for key, cell in table.items():
+        c, o = cell.get("closed"), cell.get("open")
+        if c is None or o is None:
+            continue
+        family, kinds = key.split(":")
+        lines.append(
+            f"| {family} | {kinds} | {c['success']:.0f} % [{c['success_ci95'][0]:.0f}, "
+            f"{c['success_ci95'][1]:.0f}] | {o['success']:.0f} % [{o['success_ci95'][0]:.0f}, "
+            f"{o['success_ci95'][1]:.0f}] | {c['placement']:.0f} %, {c['with_collisions']} | "
+            f"{c['execution_replans']} | {c['false_alarms']} | {c['stopped']} | "
+            f"{'-' if c['median_replan_seconds'] is None else c['median_replan_seconds']} | "
+            f"{c['mean_steps']} / {o['mean_steps']} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--episodes", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=10000)
+    parser.add_argument("--cells", default=",".join(DEFAULT_CELLS))
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=OUT)
+    args = parser.parse_args()
+
+    table: dict = {}
+    path = args.out / "closed-loop.json"
+    for cell in args.cells.split(","):
+        family, kinds = cell.split(":")
+        for closed in (True, False):
+            report = run_cell(family, kinds, closed, args.episodes, args.seed, args.workers,
+                              args.out)
+            table.setdefault(cell, {})["closed" if closed else "open"] = summary(report)
+            print(cell, "closed" if closed else "open", table[cell], flush=True)
+            atomic_write_text(path, json.dumps({"episodes": args.episodes, "seed": args.seed,
+                                                "cells": table}, indent=1))
+            atomic_write_text(args.out / "closed-loop.md", to_markdown(table, args))
+
+
+if __name__ == "__main__":
+    main()
