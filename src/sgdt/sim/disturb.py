@@ -124,6 +124,7 @@ class Disturber:
             return None  # in transport: held, and carried for two steps already
         item, cid, _ = scene.grasps.pop(sg.robot)
         scene.client.removeConstraint(cid)
+        scene.dropped[sg.robot] = item  # its hand touches it as it falls away: no collision
         return {"item": item, "robot": sg.robot, "from": _xyz(scene.position(item))}
 
     def _knock(self, env) -> dict | None:

@@ -114,6 +114,8 @@ class Scene:
             self.arms: dict[str, Arm] = {a.name: self._arm(a) for a in ARMS[spec.task]}
         self.grasps: dict[str, tuple[str, int]] = {}  # arm -> (item, constraint id)
         self.foreign: list[int] = []  # bodies a disturbance brought in (sgdt.sim.disturb)
+        # arm -> the item its grasp lost (a disturbance's drop), until it is clear of the hand
+        self.dropped: dict[str, str] = {}
         for _ in range(60):  # let the dropped items settle
             c.stepSimulation()
         self.contacts = Contacts()
@@ -328,7 +330,8 @@ class Scene:
             held = self.holding(name)
             if held:
                 out |= {(name, j, held) for j in self._links[name]}
-            for item in (self.picking.get(name), self.released.get(name, (None,))[0]):
+            for item in (self.picking.get(name), self.released.get(name, (None,))[0],
+                         self.dropped.get(name)):
                 if item is not None and item != held:
                     out |= {(name, j, item) for j in self._hand_links[name]}
         return out
@@ -372,7 +375,19 @@ class Scene:
                                       other, -point[8])
         if self.released:
             self._leave()
+        if self.dropped:
+            self._clear_of_dropped()
         self.contacts.end_substep()
+
+    def _clear_of_dropped(self) -> None:
+        """End a hand's exemption for the item it lost once the item is 1 cm clear of it: the
+        item falls away from the hand that held it, and touching it then is no collision."""
+        c = self.client
+        for name, item in list(self.dropped.items()):
+            near = c.getClosestPoints(self.arms[name].body, self.bodies[item], 0.01)
+            if not any(p[3] in self._hand_links[name] for p in near):
+                del self.dropped[name]
+                self._keep_apart()
 
     def _leave(self) -> None:
         """End a hand's leave of the item it let go of once it strays (see :func:`leaving`)
