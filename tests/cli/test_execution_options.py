@@ -27,12 +27,16 @@ def stand_in(seen: list):
     """A run_gcdt that records the env's disturbances and the rules' constants it was given,
     and reports a finished episode without running one."""
 
-    def run_gcdt(env, model, seed=None, reward=None, record=False, rtg_mode="rules"):
+    def run_gcdt(env, model, seed=None, reward=None, record=False, rtg_mode="rules",
+                 watch=None):
         seen.append((env.robustness.to_dict(), reward.constants(), rtg_mode))
         return {"success": True, "placement_success": True, "contact_success": True,
                 "subgoal_rate": 1.0, "steps": 40,
                 "collisions": {"arm-arm": 0, "arm-fixture": 0, "arm-item": 0},
-                "inference_ms_per_step": 1.0, "outcomes": [], "seconds": 0.0}
+                "inference_ms_per_step": 1.0, "outcomes": [], "seconds": 0.0,
+                "disturbances": [], "stopped": None, "plan_steps": [],
+                **({"monitor": {"looks": 0, "look_ms": 0.0, "execution_replans": 0,
+                                "regroundings": 0, "events": []}} if watch else {})}
 
     return run_gcdt
 

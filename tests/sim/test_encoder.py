@@ -62,3 +62,40 @@ def test_paper_state_holds_tools_every_object_and_the_flag_and_nothing_of_the_su
     assert not np.array_equal(subgoal._obs(), first)  # the subgoal observation does carry it
     env.close()
     subgoal.close()
+
+
+def test_a_plan_from_a_perceived_scene_is_encoded_where_the_items_lie_now():
+    from sgdt.symbolic.problems import pick, put
+
+    spec = generate("sandwich", items=5, seed=3)
+    first, second = spec.order[0], spec.order[1]
+    owner = spec.owners[first]
+    tops = {name: np.array([*spec.positions[name], 0.17]) for name in spec.objects}
+    tops[first] = np.array([0.9, 0.61, 0.2])  # moved, and lying on something 3 cm high
+    steps = [pick(owner, first), put(owner, first, "cutting_board"), pick(owner, second)]
+    encoded = encode_plan(spec, Plan(steps), tops, start=4)
+    assert [sg.index for sg in encoded] == [4, 5, 6]
+    assert np.allclose(encoded[0].point, tops[first])
+    assert np.allclose(encoded[2].point, tops[second])
+
+
+def test_put_down_sets_a_food_back_where_it_lay_or_on_a_free_spot_of_its_side():
+    from sgdt.sim.layout import TABLE_SPOTS
+    from sgdt.symbolic.problems import pick
+
+    spec = generate("sandwich", items=5, seed=3)
+    food = spec.order[1]
+    owner = spec.owners[food]
+    down = Step("put-down", (owner, food))
+    (_, back) = encode_plan(spec, Plan([pick(owner, food), down]))
+    assert back.verb == "PUT-DOWN" and back.target is None
+    assert np.allclose(back.point[:2], spec.positions[food])  # home: where it was picked
+    # home taken by another food: the first free spot of the arm's own side instead
+    tops = {n: np.array([*spec.positions[n], 0.17]) for n in spec.objects}
+    other = next(n for n in spec.objects if n != food)
+    tops[other] = np.array([*spec.positions[food], 0.17])
+    tops[food] = np.array([0.0, 0.5, 0.25])  # held above the board
+    (_, elsewhere) = encode_plan(spec, Plan([pick(owner, food), down]), tops)
+    spots = TABLE_SPOTS["sandwich"][owner]
+    assert tuple(elsewhere.point[:2]) in {tuple(s) for s in spots}
+    assert np.hypot(*(elsewhere.point[:2] - np.array(spec.positions[food]))) > 0.1

@@ -1,0 +1,104 @@
+"""The execution monitor in the real PyBullet scene with real Fast Downward (and, once, the
+shipped GCDT): no false alarm in undisturbed episodes, pose noise included; a knocked, dropped
+or moved item is picked up again after a replan from the perceived state; a release onto a
+target that was knocked away is held back; a goal that became unreachable ends the episode
+at once with the reason."""
+
+from __future__ import annotations
+
+import pytest
+
+from sgdt.errors import InputError
+from sgdt.monitor.watch import MonitorConfig, Watcher
+from sgdt.sim.env import CollabEnv
+from sgdt.sim.expert import run_episode
+from sgdt.sim.noise import Robustness
+
+pytestmark = pytest.mark.sim
+
+
+def _episode(task, items, seed, disturb=None, watch=True, **env_kwargs):
+    env = CollabEnv(task=task, items=items, disturb=disturb, **env_kwargs)
+    try:
+        return run_episode(env, seed=seed, watch=Watcher(seed=seed) if watch else None)
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("task,items,seed,noise", [
+    ("sandwich", 5, 20010, 0.0), ("sandwich", 8, 20011, 0.005), ("grocery", 6, 20012, 0.0),
+    ("grocery", 6, 20013, 0.005)])
+def test_no_false_alarm_in_an_undisturbed_episode(task, items, seed, noise):
+    report = _episode(task, items, seed, robustness=Robustness(pose_noise=noise))
+    monitor = report["monitor"]
+    assert monitor["looks"] > len(report["outcomes"])  # it did look, after every subgoal
+    assert monitor["execution_replans"] == 0 and monitor["regroundings"] == 0
+    assert report["success"] and report["stopped"] is None
+
+
+@pytest.mark.parametrize("task,items,kind,seed", [
+    ("sandwich", 5, "knock", 20000), ("sandwich", 6, "drop", 20000),
+    ("grocery", 6, "knock", 20001), ("grocery", 6, "drop", 20002)])
+def test_the_closed_loop_recovers_where_the_open_loop_fails(task, items, kind, seed):
+    open_loop = _episode(task, items, seed, kind, watch=False)
+    closed = _episode(task, items, seed, kind)
+    assert open_loop["disturbances"] == closed["disturbances"]  # the same disturbance
+    assert not open_loop["success"]
+    assert closed["success"], closed["placement_faults"]
+    events = [e for e in closed["monitor"]["events"] if e["kind"] == "replan"]
+    assert events and all(e["source"] == "fast-downward-opt" for e in events)
+    item = closed["disturbances"][0]["item"]
+    first = events[0]
+    assert f"on-table {item}" in first["added"]  # what perception saw: the item loose again
+    assert any(step.startswith("PICK") and step.endswith(item) for step in first["plan"])
+    if kind == "drop":
+        assert first["trigger"].startswith("grasp lost")
+
+
+def test_a_release_onto_a_knocked_away_target_is_held_back_and_replanned():
+    # seed 20001: the tomato is knocked off while dave carries the beef patty onto it
+    report = _episode("sandwich", 5, 20001, "knock")
+    first = report["monitor"]["events"][0]
+    assert first["trigger"].startswith("before PUT")
+    assert report["success"]
+
+
+def test_an_item_moved_on_its_own_side_is_regrounded_not_replanned():
+    report = _episode("sandwich", 6, 20001, "move")
+    kinds = [e["kind"] for e in report["monitor"]["events"]]
+    assert kinds == ["reground"] and report["success"]
+
+
+@pytest.mark.parametrize("task,kind,reason", [
+    ("sandwich", "remove", "is no longer in the scene"),
+    ("grocery", "block", "cannot be reached from the perceived state")])
+def test_an_unreachable_goal_ends_the_episode_at_once(task, kind, reason):
+    report = _episode(task, 6, 20003, kind)
+    assert reason in report["stopped"]
+    event = report["disturbances"][0]
+    assert report["steps"] - event["step"] <= 20  # within 2 s of simulated time
+    assert not any(report["collisions"].values())
+
+
+def test_the_shipped_gcdt_picks_a_knocked_item_up_again():
+    from sgdt.gcdt.rollout import run_gcdt
+    from sgdt.gcdt.train import load_model
+    from sgdt.pipeline import default_checkpoint
+
+    net = load_model(default_checkpoint("sandwich"))
+    env = CollabEnv(task="sandwich", items=5, obs=net.cfg.obs, disturb="knock")
+    try:
+        report = run_gcdt(env, net, seed=20003, watch=Watcher(seed=1))
+    finally:
+        env.close()
+    assert report["success"] and report["monitor"]["execution_replans"] == 1
+    item = report["disturbances"][0]["item"]
+    assert sum(o["subgoal"].startswith("PICK") and o["subgoal"].endswith(item)
+               and o["completed"] for o in report["outcomes"]) == 2  # picked twice
+
+
+def test_monitor_config_refuses_bad_values():
+    with pytest.raises(InputError, match="look_every"):
+        MonitorConfig(look_every=0)
+    with pytest.raises(InputError, match="reground"):
+        MonitorConfig(reground=-1.0)
