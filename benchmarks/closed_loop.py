@@ -31,21 +31,29 @@ OUT = ROOT / "benchmarks/results/closed-loop"
 FAMILIES = {"sandwich-5": ("sandwich", 5), "sandwich-6": ("sandwich", 6),
             "sandwich-8": ("sandwich", 8), "grocery": ("grocery", 6)}
 KINDS = ("none", "drop", "knock", "move", "remove", "knock+drop")
-DEFAULT_CELLS = [f"{f}:{k}" for f in FAMILIES for k in KINDS] + ["grocery:block"]
+# family:disturbances[:pose noise in metres]; the noisy ones check perception under 5 mm
+DEFAULT_CELLS = ([f"{f}:{k}" for f in FAMILIES for k in KINDS] + ["grocery:block"]
+                 + [f"{f}:{k}:0.005" for f in ("sandwich-5", "grocery")
+                    for k in ("none", "knock", "drop")])
+
+
+def cell_name(family: str, kinds: str, closed: bool, noise: float) -> str:
+    return (f"{family}-{kinds.replace('+', '-')}" + (f"-pose-{noise:g}" if noise else "")
+            + f"-{'closed' if closed else 'open'}")
 
 
 def run_cell(family: str, kinds: str, closed: bool, episodes: int, seed: int, workers: int,
-             out: Path) -> dict:
+             out: Path, noise: float = 0.0) -> dict:
     from sgdt.eval.table2 import evaluate
     from sgdt.parallel import Backend
     from sgdt.pipeline import default_checkpoint
+    from sgdt.sim.noise import Robustness
 
     task, items = FAMILIES[family]
     checkpoint = str(default_checkpoint(task).relative_to(ROOT))
-    name = f"{family}-{kinds.replace('+', '-')}-{'closed' if closed else 'open'}"
-    path = out / "cells" / f"{name}.json"
+    path = out / "cells" / f"{cell_name(family, kinds, closed, noise)}.json"
     settings = {"family": family, "kinds": kinds, "closed": closed, "episodes": episodes,
-                "seed": seed, "checkpoint": checkpoint}
+                "seed": seed, "checkpoint": checkpoint, "pose_noise": noise}
     if path.is_file():
         done = json.loads(path.read_text())
         if done.get("settings") == settings:
@@ -54,7 +62,7 @@ def run_cell(family: str, kinds: str, closed: bool, episodes: int, seed: int, wo
     report = evaluate([checkpoint], task, items, episodes, seed,
                       backend=Backend(workers=workers),
                       disturb="" if kinds == "none" else kinds.replace("+", ","),
-                      monitor=closed)
+                      monitor=closed, robustness=Robustness(pose_noise=noise))
     report["settings"] = settings
     report["seconds"] = round(time.perf_counter() - start, 1)
     atomic_write_text(path, json.dumps(report, indent=1))
@@ -103,7 +111,9 @@ def to_markdown(table: dict, args) -> str:
         c, o = cell.get("closed"), cell.get("open")
         if c is None or o is None:
             continue
-        family, kinds = key.split(":")
+        family, kinds, *noise = key.split(":")
+        if noise:
+            kinds += f", pose noise {1000 * float(noise[0]):g} mm"
         lines.append(
             f"| {family} | {kinds} | {c['success']:.0f} % [{c['success_ci95'][0]:.0f}, "
             f"{c['success_ci95'][1]:.0f}] | {o['success']:.0f} % [{o['success_ci95'][0]:.0f}, "
@@ -123,18 +133,34 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
 
-    table: dict = {}
-    path = args.out / "closed-loop.json"
     for cell in args.cells.split(","):
-        family, kinds = cell.split(":")
+        family, kinds, *noise = cell.split(":")
         for closed in (True, False):
             report = run_cell(family, kinds, closed, args.episodes, args.seed, args.workers,
-                              args.out)
+                              args.out, float(noise[0]) if noise else 0.0)
+            print(cell, "closed" if closed else "open", summary(report), flush=True)
+            write_summary(args)
+
+
+def write_summary(args) -> None:
+    """closed-loop.json and .md from every cell on disk measured with these episodes (so
+    several runs over parts of the cells, one after another or side by side, add up)."""
+    table: dict = {}
+    for cell in DEFAULT_CELLS + [c for c in args.cells.split(",") if c not in DEFAULT_CELLS]:
+        family, kinds, *noise = cell.split(":")
+        for closed in (True, False):
+            path = args.out / "cells" / (cell_name(family, kinds, closed,
+                                                   float(noise[0]) if noise else 0.0) + ".json")
+            if not path.is_file():
+                continue
+            report = json.loads(path.read_text())
+            if (report["settings"]["episodes"], report["settings"]["seed"]) != (args.episodes,
+                                                                               args.seed):
+                continue
             table.setdefault(cell, {})["closed" if closed else "open"] = summary(report)
-            print(cell, "closed" if closed else "open", table[cell], flush=True)
-            atomic_write_text(path, json.dumps({"episodes": args.episodes, "seed": args.seed,
-                                                "cells": table}, indent=1))
-            atomic_write_text(args.out / "closed-loop.md", to_markdown(table, args))
+    atomic_write_text(args.out / "closed-loop.json", json.dumps(
+        {"episodes": args.episodes, "seed": args.seed, "cells": table}, indent=1))
+    atomic_write_text(args.out / "closed-loop.md", to_markdown(table, args))
 
 
 if __name__ == "__main__":

@@ -84,6 +84,7 @@ def distill_planner(
     warmup: int = DISTILL.option("warmup"),
     prompts: Optional[str] = DISTILL.option("prompts"),
     bf16: Optional[bool] = DISTILL.option("bf16"),
+    midtask_share: float = DISTILL.option("midtask_share"),
     resume: bool = typer.Option(False, help="Continue the checkpoint in --out."),
 ) -> None:
     """Distil Fast Downward's optimal plans into a LoRA adapter (GGUF) for the LLM planner."""
@@ -93,7 +94,11 @@ def distill_planner(
                         problems=problems, seed=seed, steps=steps, rank=rank, alpha=alpha, lr=lr,
                         changed_share=changed_share, guided_share=guided_share, targets=targets,
                         model=model, checkpoint_every=checkpoint_every, warmup=warmup,
-                        init=str(init) if init else None, prompts=prompts, bf16=bf16)
+                        init=str(init) if init else None, prompts=prompts, bf16=bf16,
+                        midtask_share=midtask_share)
+    midtask = None
+    if midtask_share:  # perceived states come from the closed loop, in the simulator
+        from sgdt.monitor.midtask import perceived_problem as midtask
     with progress(remaining=True) as bar:
         jobs: dict[str, int] = {}
 
@@ -104,7 +109,7 @@ def distill_planner(
             bar.update(jobs[phase], completed=done, description=text)
 
         result = distill(cfg, out, resume=resume, progress=show,
-                         command="sgdt " + " ".join(sys.argv[1:]))
+                         command="sgdt " + " ".join(sys.argv[1:]), midtask=midtask)
     stdout(f"wrote {result.adapter} ({result.steps} steps, final loss "
            f"{sum(result.losses[-20:]) / max(1, len(result.losses[-20:])):.4f}, "
            f"{result.seconds:.0f} s)")

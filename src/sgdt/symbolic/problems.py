@@ -322,3 +322,51 @@ def random_plan(spec: TaskSpec, rng: np.random.Generator) -> Plan:
             placed += 1
             steps.append(put(robot, item, target))
     return Plan(steps)
+
+
+def canonical_plan_from(task: str, facts: dict[str, list[tuple[str, ...]]]) -> Plan:
+    """The natural optimal plan from a mid-task state (``facts``: predicate -> argument
+    tuples, as :meth:`sgdt.symbolic.pddl.Task.initial_facts` gives them), in the form of
+    :func:`canonical_plan`: the items not yet in place, in recipe or packing order, each
+    picked and put by its owner. An item already held is put (grocery: first, as a put needs no
+    turn); an owner holding another food when its next one is due puts that food down first
+    and picks it again in its turn (sandwich). The planner's targets from perceived states."""
+    held = {i: r for r, i in facts.get("holding", [])}
+    owner = {i: r for i, r in facts.get("belongs-to", [])}
+    steps: list[Step] = []
+    if task == "sandwich":
+        nxt = {s: f for f, s in facts.get("next-item", [])}
+        on = {f: s for f, s in facts.get("on", [])}
+        below, order = "cutting_board", []
+        while below in nxt:
+            order.append(nxt[below])
+            below = nxt[below]
+        below = "cutting_board"
+        for item in order:
+            if on.get(item) == below:  # in place
+                below = item
+                continue
+            if item in held:
+                steps.append(put(held.pop(item), item, below))
+            else:
+                robot = owner[item]
+                other = next((i for i, r in held.items() if r == robot), None)
+                if other is not None:
+                    steps.append(Step("put-down", (robot, other)))
+                    del held[other]
+                steps += [pick(robot, item), put(robot, item, below)]
+            below = item
+        return Plan(steps)
+    after = {p: i for i, p in facts.get("after", [])}
+    packed = {i for (i,) in facts.get("packed", [])}
+    free = [s for s in BIN_SLOTS if (s,) in set(facts.get("slot-free", []))]
+    for item, robot in sorted(held.items(), key=lambda kv: kv[0]):
+        steps.append(put(robot, item, free.pop(0)))
+        packed.add(item)
+    current = "bin"
+    while current in after:
+        current = after[current]
+        if current not in packed:
+            robot = owner[current]
+            steps += [pick(robot, current), put(robot, current, free.pop(0))]
+    return Plan(steps)

@@ -67,6 +67,10 @@ class DistillConfig:
     prompts: Optional[str] = None
     """Prompts folder the training prompts are rendered from (default: the installed prompts/);
     the planner must then be run with the same --prompts."""
+    midtask_share: float = 0.0
+    """Share of problems posed from a perceived mid-task state instead of their initial one:
+    the scene after the expert met a disturbance (knock, drop or move, in turn), as the closed
+    loop replans from it; the target is the natural optimal plan from there."""
 
     def check(self) -> None:
         """InputError (exit 2) for a setting that cannot be trained on."""
@@ -85,5 +89,7 @@ class DistillConfig:
             from sgdt.planner.prompts import prompts_folder
 
             prompts_folder(self.prompts)
+        if not 0.0 <= self.midtask_share <= 1.0:
+            raise InputError("--midtask-share must be a fraction in [0, 1]")
         if self.targets not in ("canonical", "fd"):
             raise InputError("--targets must be canonical or fd")

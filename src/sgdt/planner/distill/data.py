@@ -31,7 +31,8 @@ from sgdt.planner.distill.config import DistillConfig
 from sgdt.planner.parse import parse_llm_plan
 from sgdt.planner.prompts import folder_sha256, planning_messages
 from sgdt.symbolic.pddl import parse_task
-from sgdt.symbolic.problems import BIN_SLOTS, FOODS, canonical_plan, generate
+from sgdt.symbolic.problems import (BIN_SLOTS, FOODS, canonical_plan, canonical_plan_from,
+                                    generate)
 from sgdt.symbolic.solve import solve
 from sgdt.symbolic.splits import RESERVED, TRAIN, held_out_problem
 from sgdt.symbolic.validate import validate_steps
@@ -48,6 +49,7 @@ class Example:
     prompt: str
     target: str
     plan_length: int
+    midtask: Optional[str] = None  # the disturbance whose perceived state the prompt poses
 
 
 def spec_for(task: str, seed: int, change: int = 0):
@@ -96,6 +98,7 @@ class TrainingProblem:
     seed: int
     change: int = 0
     guided: bool = False
+    midtask: Optional[str] = None  # pose it from the state this disturbance leaves
 
     def spec(self):
         return spec_for(self.task, self.seed, self.change)
@@ -106,13 +109,30 @@ class TrainingProblem:
             else None
 
 
-def make_example(problem: TrainingProblem, targets: str, prompts: Path | None = None) -> Example:
+# (spec, disturbance kind, episode seed) -> the perceived problem text, or None: the closed
+# loop's (sgdt.monitor.midtask.perceived_problem), passed in by the command that trains
+MidtaskSource = Callable[..., Optional[str]]
+MIDTASK_KINDS = ("knock", "drop", "move")
+
+
+def make_example(problem: TrainingProblem, targets: str, prompts: Path | None = None,
+                 midtask: MidtaskSource | None = None) -> Example:
     """The example of one problem, its prompt rendered from ``prompts`` (default: the installed
-    folder); RuntimeError if its target is not a valid optimal plan."""
+    folder); RuntimeError if its target is not a valid optimal plan. A mid-task problem is
+    posed from the state ``midtask`` perceives (the first of the kinds, from its own, that
+    leaves a state to replan from; its initial state if none does)."""
     task, seed = problem.task, problem.seed
     spec = problem.spec()
     domain_text = domain_path(spec.domain).read_text()
     problem_text = spec.to_pddl()
+    if problem.midtask:
+        if midtask is None:
+            raise InputError("mid-task examples need a source of perceived states")
+        k = MIDTASK_KINDS.index(problem.midtask)
+        for kind in MIDTASK_KINDS[k:] + MIDTASK_KINDS[:k]:
+            text = midtask(spec, kind, seed)
+            if text is not None:
+                return _midtask_example(problem, kind, domain_text, text, prompts)
     pddl = parse_task(domain_text, problem_text)
     guided = problem.guidance(spec)
     guidance = guided[0] if guided else None
@@ -136,6 +156,26 @@ def make_example(problem: TrainingProblem, targets: str, prompts: Path | None = 
                    "\n".join(lines) + "\n", len(lines))
 
 
+def _midtask_example(problem: TrainingProblem, kind: str, domain_text: str, text: str,
+                     prompts: Path | None) -> Example:
+    """The example of a perceived mid-task state: the natural optimal plan from it (Fast
+    Downward's where that one is not of the optimal length)."""
+    pddl = parse_task(domain_text, text)
+    optimum = solve(pddl, "fast-downward-opt", 60.0)
+    plan = canonical_plan_from(problem.task.split("-")[0], pddl.initial_facts())
+    verdict = validate_steps(pddl, plan)
+    lines = plan.verbs() if verdict.valid and len(plan) == optimum.length \
+        else optimum.plan.verbs()
+    parsed = parse_llm_plan("\n".join(lines), pddl)
+    if not (parsed.ok and validate_steps(pddl, parsed.steps).valid
+            and len(parsed.steps) == optimum.length):
+        raise RuntimeError(f"mid-task target for {problem.task} seed {problem.seed} is not "
+                           "optimal")
+    system, first = planning_messages(pddl, None, prompts)
+    return Example(problem.task, problem.seed, problem.change, None,
+                   render_plain(system, [first]), "\n".join(lines) + "\n", len(lines), kind)
+
+
 def training_problems(cfg: DistillConfig) -> tuple[list[TrainingProblem], list[TrainingProblem]]:
     """(the training set's problems, the ones passed over): the k-th is of family
     ``tasks[k % len]``, on the next seed from ``cfg.seed``; a problem whose content an
@@ -156,7 +196,11 @@ def training_problems(cfg: DistillConfig) -> tuple[list[TrainingProblem], list[T
             change = int(rng.integers(1, most + 1)) if most else 0
         if task == "grocery":
             guided = bool(rng.random() < cfg.guided_share)
-        problem = TrainingProblem(task, seed, change, guided)
+        midtask = None
+        # drawn only when asked for, so the draws above stay those of a run without any
+        if cfg.midtask_share and not guided and rng.random() < cfg.midtask_share:
+            midtask = MIDTASK_KINDS[int(rng.integers(len(MIDTASK_KINDS)))]
+        problem = TrainingProblem(task, seed, change, guided, midtask)
         spec = problem.spec()
         guidance = problem.guidance(spec)
         (skipped if held_out_problem(spec, guidance and guidance[0]) else kept).append(problem)
@@ -164,14 +208,14 @@ def training_problems(cfg: DistillConfig) -> tuple[list[TrainingProblem], list[T
     return kept, skipped
 
 
-def build_examples(cfg: DistillConfig, progress: Callable[[int, int], None] | None = None
-                   ) -> list[Example]:
+def build_examples(cfg: DistillConfig, progress: Callable[[int, int], None] | None = None,
+                   midtask: MidtaskSource | None = None) -> list[Example]:
     """The training set of :func:`training_problems`, each with its target."""
     out = []
     problems, _ = training_problems(cfg)
     for k, problem in enumerate(problems):
         out.append(make_example(problem, cfg.targets,
-                                Path(cfg.prompts) if cfg.prompts else None))
+                                Path(cfg.prompts) if cfg.prompts else None, midtask))
         if progress:
             progress(k + 1, cfg.problems)
     return out
@@ -186,8 +230,8 @@ def data_hash(examples: list[Example]) -> str:
 
 
 def cached_examples(cfg: DistillConfig, out: Path,
-                    progress: Callable[[str, int, int, dict], None] | None = None
-                    ) -> list[Example]:
+                    progress: Callable[[str, int, int, dict], None] | None = None,
+                    midtask: MidtaskSource | None = None) -> list[Example]:
     """The examples, built once per data configuration and kept in ``out/examples.jsonl``."""
     keys = ("tasks", "problems", "seed", "changed_share", "guided_share", "targets")
     wanted = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()
@@ -195,6 +239,11 @@ def cached_examples(cfg: DistillConfig, out: Path,
     # what else the examples depend on: the templates, and which problems are held out
     wanted["prompts_sha256"] = folder_sha256(Path(cfg.prompts) if cfg.prompts else None)
     wanted["held_out"] = f"content keys of {RESERVED} test and validation seeds per family"
+    if cfg.midtask_share:  # (named only then: a cache from before the option stays valid)
+        wanted["midtask_share"] = cfg.midtask_share
+        wanted["domains_sha256"] = hashlib.sha256(b"".join(
+            domain_path(d).read_bytes() for d in ("sandwich-making", "grocery-packing")
+        )).hexdigest()
     path = out / "examples.jsonl"
     try:
         head, *rows = path.read_text().splitlines()
@@ -202,7 +251,8 @@ def cached_examples(cfg: DistillConfig, out: Path,
             return [Example(**json.loads(r)) for r in rows]
     except (OSError, ValueError, TypeError):
         pass
-    examples = build_examples(cfg, (lambda k, n: progress("data", k, n, {})) if progress else None)
+    examples = build_examples(cfg, (lambda k, n: progress("data", k, n, {})) if progress else None,
+                              midtask)
     atomic_write_text(path, "\n".join([json.dumps(wanted)] +
                                        [json.dumps(asdict(e)) for e in examples]) + "\n")
     return examples

@@ -138,9 +138,10 @@ def _load_checkpoint(out: Path, peft_model, opt, record: dict) -> tuple[int, lis
 
 def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
             progress: Callable[[str, int, int, dict], None] | None = None,
-            command: str = "") -> DistillResult:
+            command: str = "", midtask=None) -> DistillResult:
     """Build the data, train the LoRA (resuming from ``out/checkpoint`` if asked), write
-    ``out/adapter.gguf`` and ``out/training.json``."""
+    ``out/adapter.gguf`` and ``out/training.json``. ``midtask``: where mid-task problems'
+    perceived states come from (see :data:`sgdt.planner.distill.data.MidtaskSource`)."""
     import torch
 
     cfg.check()
@@ -158,7 +159,7 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
     threads = cfg.threads or torch.get_num_threads()  # torch's own default honours OMP_NUM_THREADS
     torch.manual_seed(cfg.seed)
 
-    examples = cached_examples(cfg, out, progress)
+    examples = cached_examples(cfg, out, progress, midtask)
     digest = data_hash(examples)
     tok, model = load_base(model_path, threads, base_sha)
     # seeded here, not only above: converting the GGUF draws from torch's generator and

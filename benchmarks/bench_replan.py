@@ -1,0 +1,111 @@
+"""The LLM planner on execution replans: does the shipped adapter plan from a perceived,
+disturbed mid-task state (trained on initial states only), and how fast?
+
+    .venv/bin/python benchmarks/bench_replan.py [--episodes 10] [--seed 10000]
+        [--cells sandwich-5:knock,...] [--out DIR]
+
+Each episode runs the scripted expert under one disturbance with the execution monitor, whose
+replanner is the LLM planner with the shipped adapter (free decoding; validator, replans with
+the reason, Fast Downward's fallback, as for a first plan). Every execution replan is one row:
+whether the LLM's first draft was valid and optimal, whether the plan came from the LLM or
+the fallback, its seconds. Written to DIR/replans.json and replans.md (default
+benchmarks/results/planner/replans), cell by cell, resuming finished cells.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from sgdt.io import atomic_write_text  # noqa: E402
+
+OUT = ROOT / "benchmarks/results/planner/replans"
+FAMILIES = {"sandwich-5": ("sandwich", 5), "sandwich-6": ("sandwich", 6),
+            "sandwich-8": ("sandwich", 8), "grocery": ("grocery", 6)}
+CELLS = ("sandwich-5:knock,sandwich-5:drop,sandwich-8:knock,sandwich-8:drop,grocery:knock,"
+         "grocery:drop")
+
+
+def run_cell(family: str, kind: str, episodes: int, seed: int) -> list[dict]:
+    from sgdt.monitor.watch import Watcher, llm_replanner
+    from sgdt.planner.loop import PlannerConfig
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import run_episode
+
+    task, items = FAMILIES[family]
+    rows = []
+    env = CollabEnv(task=task, items=items, disturb=kind)
+    replan = llm_replanner(PlannerConfig())
+    try:
+        for s in range(seed, seed + episodes):
+            report = run_episode(env, seed=s, watch=Watcher(replan, seed=s))
+            for e in report["monitor"]["events"]:
+                if e["kind"] == "replan" and "source" in e:
+                    rows.append({"seed": s, "trigger": e["trigger"], "source": e["source"],
+                                 "first_attempt": e["first_attempt"],
+                                 "attempts": e["attempts"], "seconds": e["seconds"],
+                                 "plan_length": len(e["plan"]),
+                                 "optimal_length": e["optimal_length"],
+                                 "success": report["success"]})
+    finally:
+        env.close()
+    return rows
+
+
+def to_markdown(cells: dict, args) -> str:
+    lines = ["# The LLM planner on execution replans", "",
+             "The shipped adapter (trained on problems' initial states only) planning from the "
+             "perceived state after a disturbance, in expert episodes on test seeds "
+             f"{args.seed}..{args.seed + args.episodes - 1}; free decoding, up to 5 replans, "
+             f"then Fast Downward's fallback. {platform.machine()}, {os.cpu_count()} cores; "
+             "seconds measured beside other jobs on the same cores.", "",
+             f"Rerun: `python benchmarks/bench_replan.py --episodes {args.episodes} --seed "
+             f"{args.seed}`.", "",
+             "| family | disturbance | execution replans | LLM first attempt valid and optimal "
+             "| from the LLM (any attempt) | median s (max) |", "|---|---|---|---|---|---|"]
+    for key, rows in cells.items():
+        if not rows:
+            continue
+        family, kind = key.split(":")
+        n = len(rows)
+        first = sum(r["first_attempt"] for r in rows)
+        llm = sum(r["source"] == "llm" for r in rows)
+        secs = [r["seconds"] for r in rows]
+        lines.append(f"| {family} | {kind} | {n} | {first}/{n} ({100 * first / n:.0f} %) | "
+                     f"{llm}/{n} | {statistics.median(secs):.1f} ({max(secs):.1f}) |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=10000)
+    parser.add_argument("--cells", default=CELLS)
+    parser.add_argument("--out", type=Path, default=OUT)
+    args = parser.parse_args()
+    path = args.out / "replans.json"
+    done = json.loads(path.read_text()) if path.is_file() else {}
+    if (done.get("episodes"), done.get("seed")) != (args.episodes, args.seed):
+        done = {"episodes": args.episodes, "seed": args.seed, "cells": {}}
+    for cell in args.cells.split(","):
+        if cell in done["cells"]:
+            continue
+        family, kind = cell.split(":")
+        start = time.perf_counter()
+        done["cells"][cell] = run_cell(family, kind, args.episodes, args.seed)
+        print(cell, len(done["cells"][cell]), f"{time.perf_counter() - start:.0f} s", flush=True)
+        atomic_write_text(path, json.dumps(done, indent=1))
+        atomic_write_text(args.out / "replans.md", to_markdown(done["cells"], args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,63 @@
+"""Mid-task problems for the planner's distillation: perceived states after real disturbances
+in the PyBullet scene, their natural plan (canonical_plan_from) valid and of Fast Downward's
+optimal length, and the distillation's examples posed from them."""
+
+from __future__ import annotations
+
+import pytest
+
+from sgdt.data import domain_path
+from sgdt.monitor.midtask import perceived_problem
+from sgdt.planner.distill.config import DistillConfig
+from sgdt.planner.distill.data import build_examples, training_problems
+from sgdt.symbolic.pddl import parse_task
+from sgdt.symbolic.problems import canonical_plan, canonical_plan_from, generate
+from sgdt.symbolic.solve import solve
+from sgdt.symbolic.validate import validate_steps
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.mark.parametrize("task,items", [("sandwich", 5), ("sandwich", 8), ("grocery", 6)])
+def test_from_the_initial_state_it_is_the_canonical_plan(task, items):
+    spec = generate(task, items=items, seed=4) if task == "sandwich" else generate(task, seed=4)
+    pddl = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+    assert canonical_plan_from(task, pddl.initial_facts()) == canonical_plan(spec)
+
+
+@pytest.mark.parametrize("task,items,kind,seed", [
+    ("sandwich", 5, "knock", 7), ("sandwich", 6, "knock", 8), ("sandwich", 6, "drop", 5),
+    ("sandwich", 8, "knock", 2), ("grocery", 6, "knock", 9), ("grocery", 6, "drop", 3)])
+def test_from_a_perceived_disturbed_state_it_is_valid_and_optimal(task, items, kind, seed):
+    spec = generate(task, items=items, seed=seed) if task == "sandwich" \
+        else generate(task, seed=seed)
+    text = perceived_problem(spec, kind, seed)
+    assert text is not None and "sgdt-layout" not in text  # no generator comments
+    pddl = parse_task(domain_path(spec.domain).read_text(), text)
+    plan = canonical_plan_from(task, pddl.initial_facts())
+    assert validate_steps(pddl, plan).valid
+    assert len(plan) == solve(pddl).length
+
+
+def test_a_held_food_whose_turn_is_not_next_is_put_down_first():
+    # seed 7: the stack's top is knocked off while dave holds the next food, and the knocked
+    # food lies on dave's side: dave must put its food down to pick the knocked one
+    spec = generate("sandwich", items=5, seed=7)
+    pddl = parse_task(domain_path(spec.domain).read_text(), perceived_problem(spec, "knock", 7))
+    plan = canonical_plan_from("sandwich", pddl.initial_facts())
+    assert plan[0].action == "put-down"
+    robot, food = plan[0].args
+    assert plan[1].action == "pick" and plan[1].args[0] == robot
+    assert any(s.action == "pick" and s.args == (robot, food) for s in plan[2:])
+
+
+def test_the_distillation_poses_a_share_of_problems_from_perceived_states():
+    cfg = DistillConfig(tasks=("sandwich-5", "grocery"), problems=4, seed=0, midtask_share=1.0)
+    problems, _ = training_problems(cfg)
+    assert all(p.midtask for p in problems if not p.guided)
+    examples = build_examples(cfg, midtask=perceived_problem)
+    posed = [e for e in examples if e.midtask]
+    assert posed, "no example from a perceived state"
+    for e in posed:
+        assert "-now)" in e.prompt  # the perceived state's problem, not the initial one
+        assert e.target.endswith("\n") and e.plan_length == len(e.target.split("\n")) - 1
