@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import sys
 import time
@@ -26,6 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from machine import describe  # noqa: E402
 from sgdt.io import atomic_write_text  # noqa: E402
 
 OUT = ROOT / "benchmarks/results/planner/replans"
@@ -66,7 +66,7 @@ def to_markdown(cells: dict, args) -> str:
              "The shipped adapter (trained on problems' initial states only) planning from the "
              "perceived state after a disturbance, in expert episodes on test seeds "
              f"{args.seed}..{args.seed + args.episodes - 1}; free decoding, up to 5 replans, "
-             f"then Fast Downward's fallback. {platform.machine()}, {os.cpu_count()} cores; "
+             f"then Fast Downward's fallback. {describe()}; "
              "seconds measured beside other jobs on the same cores.", "",
              f"Rerun: `python benchmarks/bench_replan.py --episodes {args.episodes} --seed "
              f"{args.seed}`.", "",

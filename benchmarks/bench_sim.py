@@ -11,9 +11,14 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine import describe  # noqa: E402
 
 
 def main() -> None:
@@ -26,6 +31,7 @@ def main() -> None:
     from sgdt.sim.robots import ik_for
     from sgdt.sim.layout import ARMS
 
+    print(f"machine: {describe()}")
     print(f"{'task':<11} {'env step ms':>11} {'physics ms':>11} {'ratio':>6} {'episode s':>10}"
           f" {'steps':>6}")
     for task, items in (("sandwich", 5), ("sandwich", 6), ("sandwich", 8), ("grocery", 6)):

@@ -25,6 +25,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from machine import describe  # noqa: E402
 from sgdt.io import atomic_write_text  # noqa: E402
 
 OUT = ROOT / "benchmarks/results/closed-loop"
@@ -102,7 +104,7 @@ def to_markdown(table: dict, args) -> str:
              "`block`: six items, six slots) make the goal unreachable: the figure there is "
              "the share of episodes the monitor ended with that reason.", "",
              f"Rerun: `python benchmarks/closed_loop.py --episodes {args.episodes} --seed "
-             f"{args.seed}`.", "",
+             f"{args.seed}`. Measured on {describe()}.", "",
              "| family | disturbance | closed: success | open: success | closed: placement, "
              "collisions | execution replans | false alarms | ended unreachable | median "
              "replan s | steps closed / open |",
