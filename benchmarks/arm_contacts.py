@@ -17,10 +17,13 @@ import collections
 import json
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from machine import cpu_model  # noqa: E402
 
 
 def main() -> None:
@@ -28,6 +31,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=10_000)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/arm-contacts.json")
+    parser.add_argument("--subdivisions", type=int, default=None,
+                        help="collision_subdivisions for the rule (default: the rule file's)")
     args = parser.parse_args()
 
     from sgdt.io import atomic_write_text
@@ -37,6 +42,8 @@ def main() -> None:
     rows = []
     for task, items in (("sandwich", 5), ("sandwich", 6), ("sandwich", 8), ("grocery", 6)):
         env = CollabEnv(task=task, items=items)
+        if args.subdivisions:
+            env.rules.collision_subdivisions = args.subdivisions
         check = env._collision_check
         spent: list[float] = []
 
@@ -91,6 +98,8 @@ def main() -> None:
               f"(p95 {row['collision_check_ms']['p95']:.3f}), {seconds:.0f} s", flush=True)
     atomic_write_text(args.out, json.dumps({"held_out_seeds_from": args.seed,
                                             "machine": platform.machine(),
+                                            "cpu": cpu_model(),
+                                            "subdivisions": env.rules.collision_subdivisions,
                                             "rows": rows}, indent=1) + "\n")
     print(f"wrote {args.out}")
 

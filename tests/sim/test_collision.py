@@ -130,3 +130,36 @@ def test_collision_rule_does_not_let_a_hand_into_the_item_it_puts_on():
         assert any(h[3] == sg.target for h in hits), hits
     finally:
         env.close()
+
+
+def test_subdivisions_check_the_joint_path_between_waypoints_too():
+    """With collision_subdivisions n, the rule also checks n - 1 configurations between each
+    IK waypoint and the next: where the waypoints alone show a hit it finds one (at the first
+    colliding configuration, which may lie before that waypoint), and on sweeps low across
+    the table it finds some that they miss."""
+    env = CollabEnv(task="sandwich", items=8)
+    env.reset(seed=20005)
+    rng = np.random.default_rng(3)
+    scene = env.scene
+    coarse_hits = fine_hits = missed = 0
+    for _ in range(60):
+        tools = env.tools()
+        target = tools.copy()
+        for i in range(2):  # a long, low sweep towards a random item: 20-25 cm per step
+            goal = scene.top(env.task_spec.objects[rng.integers(8)]) + (0, 0, 0.01)
+            step = goal - tools[i]
+            target[i] = tools[i] + step * min(1.0, 0.25 / max(np.linalg.norm(step), 1e-9))
+        env.rules.collision_subdivisions = 1
+        env._joints, env._joint_targets = {}, {}
+        coarse = set(env._collision_check(target))
+        env.rules.collision_subdivisions = 6
+        env._joints, env._joint_targets = {}, {}
+        fine = set(env._collision_check(target))
+        assert bool(fine) >= bool(coarse)
+        coarse_hits += bool(coarse)
+        fine_hits += bool(fine)
+        missed += bool(fine) and not coarse
+        env.rules.collision_subdivisions = 1
+        env.step(target.reshape(-1).astype(np.float32))  # move on, the rule as shipped
+    env.close()
+    assert missed > 0 and fine_hits > coarse_hits

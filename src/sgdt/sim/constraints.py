@@ -23,7 +23,7 @@ from sgdt.errors import InputError
 RULE_KEYS = {"max_step": float, "min_height": float, "min_arm_distance": float, "ik": bool}
 # optional rules and their defaults (rule files written before them stay valid)
 OPTIONAL_KEYS = {"collision": (bool, False), "collision_margin": (float, 0.003),
-                 "collision_lift": (float, 0.05)}
+                 "collision_lift": (float, 0.05), "collision_subdivisions": (int, 1)}
 
 
 @dataclass
@@ -38,6 +38,9 @@ class Rules:
     collision: bool = False
     collision_margin: float = 0.003
     collision_lift: float = 0.05
+    # joint configurations checked per segment of the joint path: 1, the IK waypoints alone;
+    # n > 1, also n - 1 evenly between each waypoint and the next (from where the arm is)
+    collision_subdivisions: int = 1
 
 
 def rules_path(task: str) -> Path:
@@ -83,6 +86,9 @@ def load_rules(task: str, path: str | Path | None = None, robots: tuple[str, ...
                              source=src)
         if kind is bool and not isinstance(value, bool):
             raise InputError(f"rule {key!r} must be true or false, got {value!r}", source=src)
+        if kind is int and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise InputError(f"rule {key!r} must be a whole number of 1 or more, got {value!r}",
+                             source=src)
         values[key] = float(value) if kind is float else value
     boxes = {}
     spaces = data.get("workspace", {})
@@ -101,7 +107,7 @@ def load_rules(task: str, path: str | Path | None = None, robots: tuple[str, ...
         boxes[robot] = np.array(rows, float)
     return Rules(task, values["max_step"], values["min_height"], values["min_arm_distance"],
                  values["ik"], boxes, src, values["collision"], values["collision_margin"],
-                 values["collision_lift"])
+                 values["collision_lift"], values["collision_subdivisions"])
 
 
 def close(a: np.ndarray, b: np.ndarray) -> bool:
