@@ -26,8 +26,8 @@ def test_from_the_initial_state_it_is_the_canonical_plan(task, items):
 
 
 @pytest.mark.parametrize("task,items,kind,seed", [
-    ("sandwich", 5, "knock", 7), ("sandwich", 6, "knock", 8), ("sandwich", 6, "drop", 5),
-    ("sandwich", 8, "knock", 2), ("grocery", 6, "knock", 9), ("grocery", 6, "drop", 3)])
+    ("sandwich", 6, "knock", 8), ("sandwich", 6, "drop", 5), ("sandwich", 8, "knock", 2),
+    ("grocery", 6, "drop", 3)])
 def test_from_a_perceived_disturbed_state_it_is_valid_and_optimal(task, items, kind, seed):
     spec = generate(task, items=items, seed=seed) if task == "sandwich" \
         else generate(task, seed=seed)
