@@ -286,3 +286,30 @@ def test_shipped_adapter_plans_held_out_problems_by_itself(tmp_path, name, seed,
     if name == "sandwich-8":  # the base model alone cannot do this: its first draft fails
         base = plan_with_llm(task, PlannerConfig(decoding="free", max_replans=0, adapter="none"))
         assert base.source == "fallback" and len(base.attempts) == 1
+
+
+def test_execution_replans_ask_the_real_model_then_fall_back_without_a_long_wait():
+    """The closed loop's LLM replanner on a knocked stack, with the shipped adapter: the LLM
+    is asked (its draft judged by the validator), at most one replan follows, and the episode
+    goes on with a valid optimal plan from wherever it came."""
+    from sgdt.monitor.watch import Watcher, llm_replanner
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import run_episode
+
+    asked = []
+    replan = llm_replanner(PlannerConfig())
+
+    def counting(task, feasibility):
+        answer = replan(task, feasibility)
+        asked.append(answer)
+        return answer
+
+    env = CollabEnv(task="sandwich", items=5, disturb="knock")
+    try:
+        report = run_episode(env, seed=20003, watch=Watcher(counting, seed=1))
+    finally:
+        env.close()
+    assert asked and report["success"]
+    answer = asked[0]
+    assert 1 <= answer.attempts <= 2 and answer.source in ("llm", "fallback")
+    assert len(answer.plan) == answer.optimal_length

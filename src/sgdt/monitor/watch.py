@@ -98,10 +98,23 @@ def fast_downward_replanner(task, feasibility) -> Replan:
                   solution.length)
 
 
-def llm_replanner(config=None, guidance: str | None = None) -> Replanner:
+EXECUTION_REPLANS = 1  # the LLM's replans on an execution replan: the arms wait meanwhile
+
+
+def llm_replanner(config=None, guidance: str | None = None,
+                  max_replans: int = EXECUTION_REPLANS) -> Replanner:
     """The LLM planner from the perceived state (drafts, validator, replans with the reason,
     Fast Downward's fallback), with the operator's ``guidance`` if any; ``config``: a
-    :class:`sgdt.planner.loop.PlannerConfig`."""
+    :class:`sgdt.planner.loop.PlannerConfig`, whose ``max_replans`` is capped at
+    ``max_replans`` here: the arms hold still while it plans, and Fast Downward's optimal plan
+    is ready after the first draft's check (the shipped adapter, trained on initial states,
+    rarely writes a plan from a mid-task state: docs/closed-loop.md)."""
+    from dataclasses import replace
+
+    from sgdt.planner.loop import PlannerConfig
+
+    config = config or PlannerConfig()
+    config = replace(config, max_replans=min(config.max_replans, max_replans))
 
     def replan(task, feasibility) -> Replan:
         from sgdt.planner.loop import plan_with_llm
