@@ -15,9 +15,17 @@ from sgdt.eval.table1 import evaluate_planner
 
 def table1(r: Runner) -> dict:
     """The planner on held-out problems: each variant (adapter and prompts) with each decoding,
-    one job per task, keyed by the adapter's and the prompts' hashes (a retrained adapter or an
-    edited template is planned again)."""
+    one job per task, keyed by the adapter's, the prompts' and the task's domain's hashes (a
+    retrained adapter, an edited template or a changed domain, which the prompt shows, is
+    planned again)."""
+    import hashlib
+
+    from sgdt.data import domain_path
     from sgdt.eval.table1 import VARIANTS, variant_path, variant_sha
+
+    def domain_tag(task: str) -> str:
+        name = "grocery-packing" if task.startswith("grocery") else "sandwich-making"
+        return hashlib.sha256(domain_path(name).read_bytes()).hexdigest()[:8]
 
     rows = []
     for variant, cells in r.profile.table1.items():
@@ -33,7 +41,8 @@ def table1(r: Runner) -> dict:
                             "split": report["split"],
                             "content_disjoint": report["content_disjoint"]}
 
-                job = Job(f"planner-{variant}-{tag}-{decoding}-{task}-s{HELD_OUT}-n{problems}",
+                job = Job(f"planner-{variant}-{tag}-{decoding}-{task}-d{domain_tag(task)}-"
+                          f"s{HELD_OUT}-n{problems}",
                           "planner", problems, run)
                 rows.append(r.do(job)["row"])
     return {"paper": paper.TABLE1, "ours": rows}
