@@ -88,6 +88,10 @@ def summary(report: dict) -> dict:
             "false_alarms": sum(bool(r["execution_replans"]) for r in rows
                                 if not r["disturbances"]),
             "stopped": sum(bool(r["stopped"]) for r in rows),
+            # control steps (0.1 s) from the last disturbance to the end of a stopped episode
+            "stopped_within_steps": max((r["steps"] - r["disturbances"][-1]["step"]
+                                         for r in rows if r["stopped"] and r["disturbances"]),
+                                        default=None),
             "median_replan_seconds": column.get("median_replan_seconds"),
             "mean_steps": round(column["mean_steps"], 1)}
 
@@ -99,8 +103,9 @@ def to_markdown(table: dict, args) -> str:
              f"{args.seed + args.episodes - 1}, content-disjoint from training), each "
              "disturbance once per episode at a random step (sgdt.sim.disturb). Closed: the "
              "execution monitor watches and replans with Fast Downward from the perceived "
-             "state (no pose noise); open: the plan runs as planned. Success: the strict "
-             "placement check and no collision; Wilson 95 % intervals. `remove` (and grocery "
+             "state (no pose noise unless the row names it); open: the plan runs as planned. "
+             "Success: the strict placement check and no collision; Wilson 95 % intervals. "
+             "False alarms: execution replans in undisturbed episodes. `remove` (and grocery "
              "`block`: six items, six slots) make the goal unreachable: the figure there is "
              "the share of episodes the monitor ended with that reason.", "",
              f"Rerun: `python benchmarks/closed_loop.py --episodes {args.episodes} --seed "
@@ -120,7 +125,9 @@ def to_markdown(table: dict, args) -> str:
             f"| {family} | {kinds} | {c['success']:.0f} % [{c['success_ci95'][0]:.0f}, "
             f"{c['success_ci95'][1]:.0f}] | {o['success']:.0f} % [{o['success_ci95'][0]:.0f}, "
             f"{o['success_ci95'][1]:.0f}] | {c['placement']:.0f} %, {c['with_collisions']} | "
-            f"{c['execution_replans']} | {c['false_alarms']} | {c['stopped']} | "
+            f"{c['execution_replans']} | {c['false_alarms']} | {c['stopped']}"
+            + (f" (within {c['stopped_within_steps'] / 10:g} s)" if c.get("stopped_within_steps")
+               is not None else "") + " | "
             f"{'-' if c['median_replan_seconds'] is None else c['median_replan_seconds']} | "
             f"{c['mean_steps']} / {o['mean_steps']} |")
     return "\n".join(lines) + "\n"
