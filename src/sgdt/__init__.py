@@ -6,7 +6,7 @@ Data flows one way, through one subpackage per layer:
     planner   the LLM drafts the plan, the validator judges it       sgdt.planner
     sim       plan -> subgoals -> numbers h(.); arms, rules, envs     sgdt.sim
     gcdt      subgoal tokens -> actions (the decision transformer)  sgdt.gcdt
-    monitor   the scene -> the symbolic state it is in (perception)  sgdt.monitor
+    monitor   the scene -> its symbolic state; watch, replan mid-run  sgdt.monitor
     eval      episodes and plans -> reports beside the paper's      sgdt.eval
 
 ``pipeline.plan_and_execute`` and the CLI span them. The light API (loading, validating,

@@ -2,7 +2,9 @@
 
 ``perceive`` grounds every predicate of a task's domain from the scene (item poses, grasps, the
 stack on the cutting board, the bin's slots), ``state`` holds the facts and writes them as a
-PDDL problem from the current state to the task's goal, and ``expect`` steps a plan through
-unified-planning's simulator to say which facts each step should leave. Builds on ``sgdt.sim``
-and ``sgdt.symbolic``.
+PDDL problem from the current state to the task's goal, ``expect`` steps a plan through
+unified-planning's simulator to say which facts each step should leave, ``watch`` is the
+execution monitor that compares the two during an episode and replans from the perceived
+state, and ``midtask`` poses problems from perceived mid-task states for the planner's
+distillation. Builds on ``sgdt.sim``, ``sgdt.planner`` and ``sgdt.symbolic``.
 """

@@ -6,7 +6,8 @@ coal collision model (``collision``), the
 Gymnasium environments (``env``, registered by ``registration``), the encoder h(.) that turns a
 subgoal into numbers (``encoder``), the rule-based constraint checker (``constraints``),
 reachability (``reach``), what counts as placed (``success``), the disturbances a deployment
-meets (``noise``: pose noise, tracking error, latency, varied physics), the scripted expert that
+meets (``noise``: pose noise, tracking error, latency, varied physics; ``disturb``: items
+dropped, knocked, moved, blocked or removed), the scripted expert that
 makes demonstrations (``expert``) and GIF output (``gif``): the paper's Section III-B up to
 the policy. Builds on ``sgdt.symbolic``.
 """

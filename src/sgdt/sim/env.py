@@ -7,7 +7,10 @@ next target xyz (6 float32), vetted by the constraint checker. A subgoal complet
 acting tool is within ``tol`` of its grasp or place point and d_t (both arms against g_t) is
 within the paper's 0.1; a PICK then grasps, a PUT releases. The episode ends after the last
 subgoal or at h·L steps. With ``robustness`` (:mod:`sgdt.sim.noise`), what the policy is told
-and what the arms do depart from the ideal robot: noisy poses, tracking error, latency, physics.
+and what the arms do depart from the ideal robot: noisy poses, tracking error, latency, physics;
+with ``disturb`` (:mod:`sgdt.sim.disturb`) the world itself is disturbed mid-episode. The closed
+loop (:mod:`sgdt.monitor.watch`) reaches in through :meth:`CollabEnv.replace_plan`,
+:meth:`CollabEnv.stop` and :attr:`CollabEnv.guard`.
 """
 
 from __future__ import annotations
