@@ -8,8 +8,8 @@ figure on the same episodes, per task family and disturbance.
 Each cell (family, disturbances, closed or open) is one call of ``sgdt.eval.table2.evaluate``
 on test seeds seed..seed+E-1, written to DIR/cells/<cell>.json (default
 benchmarks/results/closed-loop) and skipped when it is there with the same settings, so a
-rerun resumes. ``none`` is the undisturbed cell: it counts false alarms (execution replans in
-an undisturbed episode). Then DIR/closed-loop.json and closed-loop.md: success with its Wilson
+rerun resumes. ``none`` is the undisturbed cell: it counts the episodes the monitor replanned
+in undisturbed (a false alarm, unless the difference was real). Then DIR/closed-loop.json and closed-loop.md: success with its Wilson
 95 % interval, execution replans, episodes ended as unreachable and the median replan seconds.
 The monitor's settings (look every 5 steps) were chosen on validation seeds (20000 and up).
 """
@@ -85,8 +85,10 @@ def summary(report: dict) -> dict:
             "with_collisions": sum(any(r["collisions"].values()) for r in rows),
             "disturbed": sum(bool(r["disturbances"]) for r in rows),
             "execution_replans": sum(r["execution_replans"] or 0 for r in rows),
-            "false_alarms": sum(bool(r["execution_replans"]) for r in rows
-                                if not r["disturbances"]),
+            # undisturbed episodes the monitor replanned in: without pose noise every
+            # difference it acts on is real (a tall grocery item toppled in its slot)
+            "undisturbed_replanned": sum(bool(r["execution_replans"]) for r in rows
+                                         if not r["disturbances"]),
             "stopped": sum(bool(r["stopped"]) for r in rows),
             # control steps (0.1 s) from the last disturbance to the end of a stopped episode
             "stopped_within_steps": max((r["steps"] - r["disturbances"][-1]["step"]
@@ -105,13 +107,15 @@ def to_markdown(table: dict, args) -> str:
              "execution monitor watches and replans with Fast Downward from the perceived "
              "state (no pose noise unless the row names it); open: the plan runs as planned. "
              "Success: the strict placement check and no collision; Wilson 95 % intervals. "
-             "False alarms: execution replans in undisturbed episodes. `remove` (and grocery "
+             "Undisturbed replanned: undisturbed episodes with an execution replan; without "
+             "pose noise perception is exact, so each is a real deviation (a tall grocery "
+             "item toppled as it was put down), not a false alarm. `remove` (and grocery "
              "`block`: six items, six slots) make the goal unreachable: the figure there is "
              "the share of episodes the monitor ended with that reason.", "",
              f"Rerun: `python benchmarks/closed_loop.py --episodes {args.episodes} --seed "
              f"{args.seed}`. Measured on {describe()}.", "",
              "| family | disturbance | closed: success | open: success | closed: placement, "
-             "collisions | execution replans | false alarms | ended unreachable | median "
+             "collisions | execution replans | undisturbed replanned | ended unreachable | median "
              "replan s | steps closed / open |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for key, cell in table.items():
@@ -125,7 +129,7 @@ def to_markdown(table: dict, args) -> str:
             f"| {family} | {kinds} | {c['success']:.0f} % [{c['success_ci95'][0]:.0f}, "
             f"{c['success_ci95'][1]:.0f}] | {o['success']:.0f} % [{o['success_ci95'][0]:.0f}, "
             f"{o['success_ci95'][1]:.0f}] | {c['placement']:.0f} %, {c['with_collisions']} | "
-            f"{c['execution_replans']} | {c['false_alarms']} | {c['stopped']}"
+            f"{c['execution_replans']} | {c['undisturbed_replanned']} | {c['stopped']}"
             + (f" (within {c['stopped_within_steps'] / 10:g} s)" if c.get("stopped_within_steps")
                is not None else "") + " | "
             f"{'-' if c['median_replan_seconds'] is None else c['median_replan_seconds']} | "
