@@ -9,8 +9,9 @@ Each cell (family, disturbances, closed or open) is one call of ``sgdt.eval.tabl
 on test seeds seed..seed+E-1, written to DIR/cells/<cell>.json (default
 benchmarks/results/closed-loop) and skipped when it is there with the same settings, so a
 rerun resumes. ``none`` is the undisturbed cell: it counts the episodes the monitor replanned
-in undisturbed (a false alarm, unless the difference was real). Then DIR/closed-loop.json and closed-loop.md: success with its Wilson
-95 % interval, execution replans, episodes ended as unreachable and the median replan seconds.
+in (a false alarm, unless the difference was real). Then DIR/closed-loop.json and .md:
+success with its Wilson 95 % interval, execution replans, episodes ended as unreachable and
+the median replan seconds.
 The monitor's settings (look every 5 steps) were chosen on validation seeds (20000 and up).
 """
 
