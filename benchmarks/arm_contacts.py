@@ -31,8 +31,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=10_000)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/arm-contacts.json")
-    parser.add_argument("--subdivisions", type=int, default=None,
-                        help="collision_subdivisions for the rule (default: the rule file's)")
+    parser.add_argument("--resolution", type=float, default=None,
+                        help="collision_resolution (m) for the rule (default: the rule file's)")
     args = parser.parse_args()
 
     from sgdt.io import atomic_write_text
@@ -42,8 +42,8 @@ def main() -> None:
     rows = []
     for task, items in (("sandwich", 5), ("sandwich", 6), ("sandwich", 8), ("grocery", 6)):
         env = CollabEnv(task=task, items=items)
-        if args.subdivisions:
-            env.rules.collision_subdivisions = args.subdivisions
+        if args.resolution is not None:
+            env.rules.collision_resolution = args.resolution
         check = env._collision_check
         spent: list[float] = []
 
@@ -99,7 +99,7 @@ def main() -> None:
     atomic_write_text(args.out, json.dumps({"held_out_seeds_from": args.seed,
                                             "machine": platform.machine(),
                                             "cpu": cpu_model(),
-                                            "subdivisions": env.rules.collision_subdivisions,
+                                            "resolution": env.rules.collision_resolution,
                                             "rows": rows}, indent=1) + "\n")
     print(f"wrote {args.out}")
 

@@ -99,6 +99,12 @@ def summary(report: dict) -> dict:
             "mean_steps": round(column["mean_steps"], 1)}
 
 
+def _rate(o: dict) -> str:
+    if o["success"] is None:
+        return "not run"
+    return f"{o['success']:.0f} % [{o['success_ci95'][0]:.0f}, {o['success_ci95'][1]:.0f}]"
+
+
 def to_markdown(table: dict, args) -> str:
     lines = ["# The closed loop under disturbances", "",
              f"Shipped GCDTs (checkpoints/default for sandwiches, checkpoints/grocery), "
@@ -121,15 +127,16 @@ def to_markdown(table: dict, args) -> str:
              "|---|---|---|---|---|---|---|---|---|---|"]
     for key, cell in table.items():
         c, o = cell.get("closed"), cell.get("open")
-        if c is None or o is None:
+        if c is None:
             continue
+        o = o or {"success": None, "mean_steps": "not run"}
         family, kinds, *noise = key.split(":")
         if noise:
             kinds += f", pose noise {1000 * float(noise[0]):g} mm"
         lines.append(
             f"| {family} | {kinds} | {c['success']:.0f} % [{c['success_ci95'][0]:.0f}, "
-            f"{c['success_ci95'][1]:.0f}] | {o['success']:.0f} % [{o['success_ci95'][0]:.0f}, "
-            f"{o['success_ci95'][1]:.0f}] | {c['placement']:.0f} %, {c['with_collisions']} | "
+            f"{c['success_ci95'][1]:.0f}] | " + _rate(o)
+            + f" | {c['placement']:.0f} %, {c['with_collisions']} | "
             f"{c['execution_replans']} | {c['undisturbed_replanned']} | {c['stopped']}"
             + (f" (within {c['stopped_within_steps'] / 10:g} s)" if c.get("stopped_within_steps")
                is not None else "") + " | "

@@ -132,11 +132,11 @@ def test_collision_rule_does_not_let_a_hand_into_the_item_it_puts_on():
         env.close()
 
 
-def test_subdivisions_check_the_joint_path_between_waypoints_too():
-    """With collision_subdivisions n, the rule also checks n - 1 configurations between each
-    IK waypoint and the next: where the waypoints alone show a hit it finds one (at the first
-    colliding configuration, which may lie before that waypoint), and on sweeps low across
-    the table it finds some that they miss."""
+def test_resolution_checks_the_joint_path_between_waypoints_too():
+    """With collision_resolution r, the rule also checks the joint path from where the arms
+    are through the IK waypoints: where the waypoints alone show a hit it finds one (at the
+    first colliding configuration, which may lie before that waypoint), and on sweeps low
+    across the table it finds some that they miss."""
     env = CollabEnv(task="sandwich", items=8)
     env.reset(seed=20005)
     rng = np.random.default_rng(3)
@@ -149,17 +149,49 @@ def test_subdivisions_check_the_joint_path_between_waypoints_too():
             goal = scene.top(env.task_spec.objects[rng.integers(8)]) + (0, 0, 0.01)
             step = goal - tools[i]
             target[i] = tools[i] + step * min(1.0, 0.25 / max(np.linalg.norm(step), 1e-9))
-        env.rules.collision_subdivisions = 1
+        env.rules.collision_resolution = 0.0
         env._joints, env._joint_targets = {}, {}
         coarse = set(env._collision_check(target))
-        env.rules.collision_subdivisions = 6
+        env.rules.collision_resolution = 0.01
         env._joints, env._joint_targets = {}, {}
         fine = set(env._collision_check(target))
         assert bool(fine) >= bool(coarse)
         coarse_hits += bool(coarse)
         fine_hits += bool(fine)
         missed += bool(fine) and not coarse
-        env.rules.collision_subdivisions = 1
+        env.rules.collision_resolution = 0.0
         env.step(target.reshape(-1).astype(np.float32))  # move on, the rule as shipped
     env.close()
     assert missed > 0 and fine_hits > coarse_hits
+
+
+def test_resolution_prunes_only_where_nothing_is_near():
+    """Leaving out the configurations in between where the swept spheres meet nothing finds
+    every hit that checking every moving segment finds, on the same low sweeps."""
+    import functools
+
+    env = CollabEnv(task="grocery", items=6)
+    env.reset(seed=20011)
+    env.rules.collision_resolution = 0.01
+    rng = np.random.default_rng(5)
+    hits = 0
+    for _ in range(60):
+        tools = env.tools()
+        target = tools.copy()
+        for i in range(2):
+            goal = env.scene.top(env.task_spec.objects[rng.integers(6)]) + (0, 0, 0.01)
+            step = goal - tools[i]
+            target[i] = tools[i] + step * min(1.0, 0.25 / max(np.linalg.norm(step), 1e-9))
+        env._joints, env._joint_targets = {}, {}
+        pruned = set(env._collision_check(target))
+        world = env._world
+        check = world.check_path
+        world.check_path = functools.partial(check, prune=False)
+        env._joints, env._joint_targets = {}, {}
+        every = set(env._collision_check(target))
+        world.check_path = check
+        assert bool(pruned) == bool(every), (pruned, every)
+        hits += bool(every)
+        env.step(target.reshape(-1).astype(np.float32))
+    env.close()
+    assert hits > 0

@@ -94,6 +94,71 @@ class CollisionWorld:
         self.fixture_halves = np.array([h for _, h in fixtures.values()], float)  # (F, 3)
         self.request = coal.CollisionRequest()
 
+    def _densify(self, poses: list[dict], placed: list[dict], hands: list[dict] | None,
+                 resolution: float, items: dict[str, tuple] | None, skip: dict[str, set] | None,
+                 margin: float, prune: bool = True) -> tuple[list, list, list | None]:
+        """``poses`` (with their placements and hands) and the configurations in between that
+        :meth:`check_path`'s ``resolution`` asks for. A segment gets them only for the
+        geometries that move and whose swept sphere (around the chord of their centre, with a
+        quarter more for the arc) meets a fixture, an item or the other arm's swept spheres:
+        in free space an action costs no more than its waypoints."""
+        names = list(poses[0])
+        out_poses, out_placed = [poses[0]], [placed[0]]
+        out_hands = [hands[0]] if hands else None
+        for k in range(1, len(poses)):
+            a, b = poses[k - 1], poses[k]
+            swept = {n: _swept(placed[k - 1][n], placed[k][n], self.arms[n].radii + margin)
+                     for n in names}
+            shift = 0.0
+            for n in names:
+                mid, radius, moved = swept[n]
+                risky = moved > 0.25 * resolution
+                if not risky.any():
+                    continue
+                if not prune:
+                    shift = max(shift, float(moved.max()))
+                    continue
+                gap = np.maximum(np.abs(mid[:, None] - self.fixture_centers[None])
+                                 - self.fixture_halves[None], 0.0)  # (G, F, 3)
+                near_f = (gap ** 2).sum(-1) <= radius[:, None] ** 2  # (G, F)
+                # a geometry sliding along x or y without turning (a carriage on its rail)
+                # keeps its distance to a box that spans the slide: the ends decide that pair
+                d = placed[k][n].centers - placed[k - 1][n].centers  # (G, 3)
+                along = np.abs(d) > 1e-9
+                slides = (along.sum(1) <= 1) & ~along[:, 2] & (moved - np.abs(d).sum(1) < 1e-6)
+                extent = np.abs(mid[:, None, :2] - self.fixture_centers[None, :, :2]) \
+                    + (np.abs(d[:, :2]) / 2 + (self.arms[n].radii + margin)[:, None])[:, None]
+                spans = ((extent <= self.fixture_halves[None, :, :2])  # (G, F)
+                         | ~along[:, None, :2]).all(-1)
+                near = (near_f & ~(slides[:, None] & spans)).any(1)  # (G,)
+                ignored = (skip or {}).get(n, set())
+                others = [v for name, v in (items or {}).items() if name not in ignored]
+                if others:
+                    where = np.array([v[2] for v in others])  # (I, 3)
+                    reach = radius[:, None] + np.array([v[1] for v in others])[None]  # (G, I)
+                    near |= (((mid[:, None] - where[None]) ** 2).sum(-1) <= reach ** 2).any(1)
+                for o in names:
+                    if o != n:
+                        o_mid, o_radius, _ = swept[o]
+                        d2 = ((mid[:, None] - o_mid[None]) ** 2).sum(-1)  # (G, H)
+                        near |= (d2 <= (radius[:, None] + o_radius[None]) ** 2).any(1)
+                if (risky & near).any():
+                    shift = max(shift, float(moved[risky & near].max()))
+            steps = int(np.ceil(shift / resolution))
+            for j in range(1, steps):
+                t = j / steps
+                pose = {n: a[n] + t * (b[n] - a[n]) for n in a}
+                out_poses.append(pose)
+                out_placed.append({n: self.arms[n].place(q) for n, q in pose.items()})
+                if hands:
+                    out_hands.append({n: hands[k - 1].get(n, set()) | hands[k].get(n, set())
+                                      for n in {*hands[k - 1], *hands[k]}})
+            out_poses.append(b)
+            out_placed.append(placed[k])
+            if hands:
+                out_hands.append(hands[k])
+        return out_poses, out_placed, out_hands
+
     @staticmethod
     def item_shape(shape: tuple):
         """The coal shape of an item of :data:`sgdt.sim.layout.SHAPES`."""
@@ -118,15 +183,33 @@ class CollisionWorld:
 
     def check_path(self, poses: list[dict[str, np.ndarray]], items: dict[str, tuple] | None = None,
                    skip: dict[str, set] | None = None, hands: list[dict[str, set]] | None = None,
-                   margin: float = 0.0) -> tuple[int | None, list[Hit]]:
-        """(index, hits) of the first of ``poses`` (each arm -> q) with any pair within
-        ``margin``, or (None, []); ``hands[k]`` is :meth:`check`'s ``hand`` for pose k. The
-        bounding spheres of every pose are tested in one pass; coal's narrow phase then runs,
-        pose by pose, only on the pairs whose spheres meet."""
+                   margin: float = 0.0, resolution: float = 0.0, check_first: bool = True,
+                   prune: bool = True) -> tuple[int | None, list[Hit]]:
+        """(index, hits) of the first pose checked (each arm -> q) with any pair within
+        ``margin``, or (None, []); ``hands[k]`` is :meth:`check`'s ``hand`` for ``poses[k]``.
+
+        ``resolution`` > 0: the joint path through ``poses`` is checked, not only its poses:
+        between two consecutive ones, evenly interpolated configurations are added until no
+        geometry moves more than ``resolution`` (m) from one to the next (its centre's shift
+        plus its bounding radius times its rotation angle, a bound on any of its points' shift
+        for a straight move), with the hands of both ends allowed. ``check_first=False``: the
+        first pose is where the arms are now; only the path from it is checked. ``prune``:
+        leave out the configurations in between where the swept spheres show nothing near
+        (``False`` checks every moving segment, for tests).
+
+        The bounding spheres of every pose are tested in one pass; coal's narrow phase then
+        runs, pose by pose, only on the pairs whose spheres meet."""
         coal = self.coal
         self.request.security_margin = margin
         names = list(poses[0])
         placed = [{n: self.arms[n].place(pose[n]) for n in names} for pose in poses]
+        if resolution > 0:
+            poses, placed, hands = self._densify(poses, placed, hands, resolution, items, skip,
+                                                 margin, prune)
+        if not check_first:
+            poses, placed, hands = poses[1:], placed[1:], hands[1:] if hands else hands
+            if not poses:
+                return None, []
         centers = {n: np.stack([pl[n].centers for pl in placed]) for n in names}  # (W, G, 3)
         radii = {n: self.arms[n].radii + margin for n in names}
         near_fixture, near_arm, near_item = {}, {}, {}
@@ -184,6 +267,16 @@ class CollisionWorld:
             if hits:
                 return w, hits
         return None, []
+
+
+def _swept(a: "_Placed", b: "_Placed", radii: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Each geometry's move from placement ``a`` to ``b``: (centre of its swept sphere (G, 3),
+    that sphere's radius (G,), its shift (G,)): the shift is its centre's plus its bounding
+    radius times the angle it turns through, a bound on any of its points' for a straight move."""
+    chord = np.linalg.norm(b.centers - a.centers, axis=1)  # (G,)
+    cos = (np.einsum("gij,gij->g", a.rots, b.rots) - 1.0) / 2.0  # trace(Ra^T Rb) = 1 + 2 cos
+    turn = radii * np.arccos(np.clip(cos, -1.0, 1.0))
+    return (a.centers + b.centers) / 2, radii + turn + 0.75 * chord, chord + turn
 
 
 HAND_LINKS = {"sgdt_tool", "panda_hand", "panda_leftfinger", "panda_rightfinger",

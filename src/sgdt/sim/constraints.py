@@ -23,7 +23,7 @@ from sgdt.errors import InputError
 RULE_KEYS = {"max_step": float, "min_height": float, "min_arm_distance": float, "ik": bool}
 # optional rules and their defaults (rule files written before them stay valid)
 OPTIONAL_KEYS = {"collision": (bool, False), "collision_margin": (float, 0.003),
-                 "collision_lift": (float, 0.05), "collision_subdivisions": (int, 1)}
+                 "collision_lift": (float, 0.05), "collision_resolution": (float, 0.0)}
 
 
 @dataclass
@@ -38,9 +38,10 @@ class Rules:
     collision: bool = False
     collision_margin: float = 0.003
     collision_lift: float = 0.05
-    # joint configurations checked per segment of the joint path: 1, the IK waypoints alone;
-    # n > 1, also n - 1 evenly between each waypoint and the next (from where the arm is)
-    collision_subdivisions: int = 1
+    # metres: 0 checks the IK waypoints alone; r > 0 checks the joint path from where each arm
+    # is through its waypoints, at configurations close enough that no point of an arm moves
+    # more than about r from one to the next (sgdt.sim.collision.CollisionWorld.check_path)
+    collision_resolution: float = 0.0
 
 
 def rules_path(task: str) -> Path:
@@ -107,7 +108,7 @@ def load_rules(task: str, path: str | Path | None = None, robots: tuple[str, ...
         boxes[robot] = np.array(rows, float)
     return Rules(task, values["max_step"], values["min_height"], values["min_arm_distance"],
                  values["ik"], boxes, src, values["collision"], values["collision_margin"],
-                 values["collision_lift"], values["collision_subdivisions"])
+                 values["collision_lift"], values["collision_resolution"])
 
 
 def close(a: np.ndarray, b: np.ndarray) -> bool:

@@ -244,9 +244,9 @@ class CollabEnv(gym.Env):
             path, ok = scene.solve(robot, target[i])
             self._joints[i], self._joint_targets[i] = path, np.array(target[i], float)
             paths.append(path)
-        n = self.rules.collision_subdivisions
-        if n > 1:  # the joint path between the waypoints too, from where each arm is now
-            paths = [_subdivide([scene.arms[r].q, *p], n)[1:] for r, p in zip(self.robots, paths)]
+        resolution = self.rules.collision_resolution
+        if resolution:  # the joint path from where each arm is now, through its waypoints
+            paths = [[scene.arms[r].q, *p] for r, p in zip(self.robots, paths)]
         c = scene.client
         items = {}
         for name, (shape, radius) in scene.coal_items().items():
@@ -270,7 +270,8 @@ class CollabEnv(gym.Env):
                     now[r].add(item)
             poses.append(configs)
             hands.append(now)
-        _, hits = self._world.check_path(poses, items, skip, hands, self.rules.collision_margin)
+        _, hits = self._world.check_path(poses, items, skip, hands, self.rules.collision_margin,
+                                         resolution, check_first=not resolution)
         return [(h.kind, index[h.arm], h.link, h.other) for h in hits]
 
     def step(self, action):
@@ -449,15 +450,6 @@ class CollabEnv(gym.Env):
         if self.scene is not None:
             self.scene.close()
             self.scene = None
-
-
-def _subdivide(path: list[np.ndarray], n: int) -> list[np.ndarray]:
-    """``path`` with ``n - 1`` configurations evenly between each one and the next."""
-    out = [np.asarray(path[0], float)]
-    for a, b in zip(path, path[1:]):
-        a, b = np.asarray(a, float), np.asarray(b, float)
-        out += [a + (b - a) * (j / n) for j in range(1, n + 1)]
-    return out
 
 
 def collision_summary(runs: list[dict]) -> dict[str, Any]:
