@@ -67,9 +67,24 @@ def run_cell(family: str, kinds: str, closed: bool, episodes: int, seed: int, wo
                       disturb="" if kinds == "none" else kinds.replace("+", ","),
                       monitor=closed, robustness=Robustness(pose_noise=noise))
     report["settings"] = settings
+    report["code"] = code_version()
     report["seconds"] = round(time.perf_counter() - start, 1)
     atomic_write_text(path, json.dumps(report, indent=1))
     return report
+
+
+def code_version() -> str:
+    """The commit the cell was measured at (``+`` if the tree had changes)."""
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, text=True,
+                              capture_output=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=ROOT, text=True, capture_output=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+" if dirty else "")
 
 
 def summary(report: dict) -> dict:
@@ -91,6 +106,7 @@ def summary(report: dict) -> dict:
             "undisturbed_replanned": sum(bool(r["execution_replans"]) for r in rows
                                          if not r["disturbances"]),
             "stopped": sum(bool(r["stopped"]) for r in rows),
+            "code": report.get("code", "<= f77f1fc"),
             # control steps (0.1 s) from the last disturbance to the end of a stopped episode
             "stopped_within_steps": max((r["steps"] - r["disturbances"][-1]["step"]
                                          for r in rows if r["stopped"] and r["disturbances"]),
@@ -123,13 +139,13 @@ def to_markdown(table: dict, args) -> str:
              f"{args.seed}`. Measured on {describe()}.", "",
              "| family | disturbance | closed: success | open: success | closed: placement, "
              "collisions | execution replans | undisturbed replanned | ended unreachable | median "
-             "replan s | steps closed / open |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "replan s | steps closed / open | commit closed / open |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for key, cell in table.items():
         c, o = cell.get("closed"), cell.get("open")
         if c is None:
             continue
-        o = o or {"success": None, "mean_steps": "not run"}
+        o = o or {"success": None, "mean_steps": "not run", "code": "-"}
         family, kinds, *noise = key.split(":")
         if noise:
             kinds += f", pose noise {1000 * float(noise[0]):g} mm"
@@ -141,7 +157,7 @@ def to_markdown(table: dict, args) -> str:
             + (f" (within {c['stopped_within_steps'] / 10:g} s)" if c.get("stopped_within_steps")
                is not None else "") + " | "
             f"{'-' if c['median_replan_seconds'] is None else c['median_replan_seconds']} | "
-            f"{c['mean_steps']} / {o['mean_steps']} |")
+            f"{c['mean_steps']} / {o['mean_steps']} | {c['code']} / {o['code']} |")
     return "\n".join(lines) + "\n"
 
 

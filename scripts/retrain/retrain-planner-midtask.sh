@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Fine-tune the shipped planner adapter for execution replans: stage 3 on top of the shipped
-# adapter's stage 2 (runs/planner-lora-disjoint-guided, made by retrain-planner.sh with
-# OUT=runs/planner-lora-disjoint), on 150 problems from seed 1000 of sandwich-5, -6 and grocery,
+# adapter (checkpoints/planner-lora/adapter.gguf; INIT= may name a distill-planner --out folder
+# instead), on 150 problems from seed 1000 of sandwich-5, -6 and grocery,
 # 60 % of them posed from the state the closed loop perceives after a knock, drop or move
 # (sgdt distill-planner --midtask-share), the rest from their initial states so the first plans
 # stay as they are; 150 steps. Output: checkpoints/planner-lora-midtask (adapter.gguf,
@@ -11,12 +11,12 @@
 # Usage: bash scripts/retrain/retrain-planner-midtask.sh   (SGDT names the CLI)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-INIT=${INIT:-runs/planner-lora-disjoint-guided}
+INIT=${INIT:-checkpoints/planner-lora}
 OUT=${OUT:-runs/planner-lora-midtask}
 DEST=${DEST:-checkpoints/planner-lora-midtask}
 SGDT="${SGDT:-.venv/bin/sgdt}"
 if [ ! -f "$INIT/checkpoint/progress.json" ] && [ ! -f "$INIT/adapter.gguf" ]; then
-  echo "no $INIT: run scripts/retrain/retrain-planner.sh with OUT=${INIT%-guided} first" >&2
+  echo "no $INIT: neither a distill-planner --out folder nor an adapter" >&2
   exit 6
 fi
 resume() { [ -f "$1/checkpoint/progress.json" ] && echo --resume || true; }

@@ -49,3 +49,23 @@ def test_a_state_of_the_expected_facts_writes_the_same_init(pddl):
     lines = state.init_lines()
     assert lines[:2] == ["(gripper-free chad)", "(gripper-free dave)"]
     assert lines[-1].startswith("(next-item ")
+
+
+def test_keep_going_puts_the_subgoal_under_way_first_where_the_plan_allows(pddl):
+    """A replan whose plan has the step under way later: that step is moved first when the
+    reordered plan applies and ends in the same state; otherwise the plan is kept as it is."""
+    from sgdt.monitor.watch import keep_going
+
+    plan = list(canonical_plan(SPEC))
+    owner = {s.args[1]: s.args[0] for s in plan if s.action == "pick"}
+    second = pick(owner["bacon"], "bacon")  # may be picked before the slice is put
+    assert plan.index(second) == 2
+    moved = keep_going(pddl, plan, second)
+    assert moved[0] == second and sorted(map(str, moved)) == sorted(map(str, plan))
+    assert expected_states(pddl, moved)[-1] == expected_states(pddl, plan)[-1]
+    # a put cannot come before its item is picked: kept as planned
+    late = plan[3]
+    assert late.action == "put" and keep_going(pddl, plan, late) == plan
+    assert keep_going(pddl, plan, None) == plan and keep_going(pddl, plan, plan[0]) == plan
+    # a plan the reachability check refuses in that order is kept too
+    assert keep_going(pddl, plan, second, lambda p: "no") == plan

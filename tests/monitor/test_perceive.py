@@ -187,6 +187,23 @@ def test_an_item_beside_the_stack_on_the_board_is_loose_and_keeps_its_owner(sand
     assert state.holds("belongs-to", "tomato", "chad")
 
 
+def test_a_first_slice_at_the_boards_edge_out_of_one_arms_reach_is_loose(sandwich):
+    """A dropped slice that slid to the board's end past dave's workspace is not the
+    stack's base (dave could put nothing on it): it is loose, for an arm that reaches it to
+    pick and put down again; at the board's centre it is the base."""
+    edge = (0.15, BOARD_CENTER[1], BOARD_TOP + half_height("bread_slice1") + 0.001)
+    _place(sandwich, "bread_slice1", edge)
+    sandwich.settle(SETTLE)
+    state = perceive(sandwich)
+    assert state.holds("on-table", "bread_slice1") and state.of("top") == [("cutting_board",)]
+    assert state.holds("belongs-to", "bread_slice1", "chad")  # dave does not reach it there
+    assert "PUT chad bread_slice1 cutting_board" in [
+        s.verb() for s in _plan_from(state, SANDWICH)]
+    _place(sandwich, "bread_slice1", (0.0, *edge[1:]))
+    sandwich.settle(SETTLE)
+    assert perceive(sandwich).of("top") == [("bread_slice1",)]
+
+
 def test_the_next_item_beside_the_stack_at_its_height_is_not_on_it(sandwich):
     """The bacon lies on the board beside the bottom slice, its underside 3 cm below the
     slice's top: within the height band, so the footprint alone says it is not on it."""

@@ -200,6 +200,17 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
         frozen_linears_to_bf16(peft_model)
         assert plan_loss(peft_model, short, n_short, bf16=True).item() == autocast_nll
 
+    # --init from the GGUF (the shipped adapter's only form) gives the trained weights back,
+    # to float16's precision; an adapter of another base is refused
+    from sgdt.errors import ResourceError
+    from sgdt.planner.distill.train import _gguf_weights
+
+    back = _gguf_weights(peft_model, full.adapter, record["base_sha256"])
+    assert back.keys() == a.keys()
+    assert all(torch.allclose(back[k], a[k].float(), rtol=2e-3, atol=1e-5) for k in a)
+    with pytest.raises(ResourceError, match="another base"):
+        _gguf_weights(peft_model, full.adapter, "0" * 64)
+
 
 @pytest.mark.slow
 @pytest.mark.llm

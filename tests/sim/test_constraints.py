@@ -86,13 +86,39 @@ def test_the_arm_that_is_not_acting_yields(acting, holds):
     assert np.allclose(safe[mover], [0.05, 0, 0.4] if mover == 0 else [-0.05, 0, 0.4])
 
 
-def test_both_hold_when_the_mover_alone_comes_too_close():
+def test_the_idle_arm_makes_way_where_the_acting_one_must_go():
+    """The acting arm's target lies too close to where the idle arm stands: holding both
+    would hold for ever (nothing else moves), so the idle arm steps away and up, and the
+    acting arm goes on once the way is clear."""
     tools = np.array([[0.3, 0.0, 0.4], [-0.3, 0.0, 0.4]])  # 0.6 apart
     safe, changes = check([-0.2, 0.0, 0.4, -0.3, 0.0, 0.4], tools=tools, acting=0,
                           max_step=1.0)
     assert changes == ["min_arm_distance: dave holds its position",
+                       "min_arm_distance: dave makes way"]
+    assert np.allclose(safe[0], [-0.2, 0.0, 0.4])  # chad goes where it must
+    assert safe[1][0] < -0.3 and safe[1][2] > 0.4  # dave: away and up
+    assert np.linalg.norm(safe[0] - safe[1]) >= 0.2
+    # a way longer than a step: the idle arm goes a step, the acting one waits, then goes
+    at = np.array([[0.3, 0.0, 0.4], [-0.3, 0.0, 0.4]])
+    for k in range(20):
+        safe, changes = check([-0.3, 0.0, 0.4, -0.3, 0.0, 0.4], tools=at, acting=0,
+                              max_step=0.08)
+        at = safe
+        if np.allclose(at[0], [-0.3, 0.0, 0.4]):
+            break
+    assert np.allclose(at[0], [-0.3, 0.0, 0.4]) and k >= 7  # 0.6 m at 0.08 m a step
+    assert np.linalg.norm(at[0] - at[1]) >= 0.2
+
+
+def test_both_hold_when_the_idle_arm_has_no_way_to_make():
+    tools = np.array([[0.3, 0.0, 0.4], [-0.3, 0.0, 0.4]])
+    r = rules(max_step=1.0)
+    r.workspace["dave"] = np.array([[-0.3, -0.29], [-0.01, 0.01], [0.39, 0.4]])
+    safe, changes = ConstraintChecker(r, ROBOTS).check([-0.2, 0.0, 0.4, -0.3, 0.0, 0.4],
+                                                       tools, 0)
+    assert changes == ["min_arm_distance: dave holds its position",
                        "min_arm_distance: chad holds too"]
-    assert np.array_equal(safe, tools)
+    assert np.array_equal(safe.reshape(2, 3), tools)
 
 
 def test_tools_already_too_close_may_still_move():
@@ -310,7 +336,9 @@ def test_constraint_rules_change_bad_actions_and_say_so():
     safe, changes = checker.check([0.0, 0.5, 0.4, 0.0, 0.55, 0.4],
                                   np.array([[0.1, 0.5, 0.4], [-0.1, 0.6, 0.4]]), 0)
     assert any(c.startswith("min_arm_distance: dave holds") for c in changes)
-    assert np.allclose(safe[3:], [-0.1, 0.6, 0.4])
+    # chad's target is too close to where dave stands: dave makes way, away and up
+    assert "min_arm_distance: dave makes way" in changes
+    assert np.linalg.norm(safe[3:] - [0.0, 0.5, 0.4]) >= rules.min_arm_distance
     with pytest.raises(InputError, match="6 numbers"):
         checker.check([1, 2, 3], tools, 0)
 

@@ -118,6 +118,9 @@ def test_bullet_contacts_are_what_asking_every_pair_finds(task, items, seed):
     c.stepSimulation, scene.contacts.add, scene.contacts.end_substep = step, add, end
     expert, rng, items = Expert(env), np.random.default_rng(seed), list(scene.bodies)
     for t in range(120):
+        if t and t % 16 == 0:  # back to the expert: the plan's points from where items lie now
+            env.replace_plan(list(env.plan)[env.k:], {n: scene.top(n) for n in items},
+                             why={"kind": "reground"})  # (one may have been flung away)
         action = expert.act()
         if (t // 8) % 2:  # each tool towards a point 2 cm inside an item, or low anywhere
             tools = env.tools()

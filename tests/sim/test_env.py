@@ -93,3 +93,26 @@ def test_report_success_requires_no_collision():
     assert after["collisions"]["arm-arm"] == 1
     assert after["collision_events"][0]["other"] == "dave"
     env.close()
+
+
+def test_a_pick_replanned_away_leaves_its_item_as_after_a_release():
+    """The hand about to grasp an item whose pick a replan takes away gets the leave of a
+    hand that let go: its fingers may be round the item as it withdraws. A replan that keeps
+    the pick gives none."""
+    from sgdt.sim.expert import Expert
+
+    env = CollabEnv(task="sandwich", items=5)
+    env.reset(seed=20003)
+    expert = Expert(env)
+    first = env.subgoal
+    assert first.verb == "PICK"
+    for _ in range(2):  # on its way down to the item, not there yet
+        env.step(expert.act())
+    assert env.k == 0 and env.subgoal == first
+    rest = list(env.plan)
+    env.replace_plan(rest, why={"kind": "replan"})  # the same pick first: nothing changes
+    assert first.robot not in env.scene.released
+    env.replace_plan(rest[2:] + rest[:2], why={"kind": "replan"})
+    item, at = env.scene.released[first.robot]
+    assert item == first.obj and np.allclose(at, env.tools()[first.arm_index])
+    env.close()

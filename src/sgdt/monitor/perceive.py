@@ -12,7 +12,8 @@ the :class:`~sgdt.monitor.state.State` the domain describes:
 - sandwich ``on ?f ?s`` and ``top ?s``: the stack read from the board up, in recipe order:
   the next item of the recipe is ``on`` the current top when it *rests on* it (below), and
   the stack's ``top`` is the last item so read (the board if none); an item that is not so
-  stacked, knocked off or never put, is loose;
+  stacked, knocked off or never put, is loose, and so is a first item lying on the board
+  where not every arm reaches it (a dropped slice that slid to one edge);
 - grocery ``in ?i ?s`` and ``packed ?i``: the item lies in the slot (its centre within
   :data:`sgdt.sim.success.SLOT_TOLERANCE` of the slot's, as the strict success check has
   it, and inside the bin); ``slot-free ?s``: neither an item nor a foreign object is in it;
@@ -114,7 +115,11 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
             held[item] = robot
     loose = [i for i in spec.objects if i in look.at and i not in held]
     if spec.task == "sandwich":
-        loose, blocked = _stack(look, spec, loose, facts), ()
+        def everyone_reaches(item: str) -> bool:
+            point = look.at[item] + np.array([0.0, 0.0, half_height(item)])
+            return all(_reaches(rules, spec.task, r, point) for r in robots)
+
+        loose, blocked = _stack(look, spec, loose, facts, everyone_reaches), ()
     else:
         loose, blocked = _bin(look, loose, facts)
     facts |= {("on-table", i) for i in loose}
@@ -195,11 +200,16 @@ class _Look:
         return slot if off[slot] <= SLOT_TOLERANCE else None
 
 
-def _stack(look: _Look, spec: TaskSpec, loose: list[str], facts: set) -> list[str]:
-    """Sandwich: add the stack's ``on`` and ``top`` facts; return the items still loose."""
+def _stack(look: _Look, spec: TaskSpec, loose: list[str], facts: set,
+           base_ok=lambda item: True) -> list[str]:
+    """Sandwich: add the stack's ``on`` and ``top`` facts; return the items still loose. The
+    stack's first item counts as on the board only where ``base_ok`` (every arm reaches its
+    top: the recipe's later items are put on it by either arm); elsewhere on the board it is
+    loose, to be picked and put down again."""
     loose, below = list(loose), BOARD
     for item in spec.order:
-        if item not in loose or not look.rests_on(item, below):
+        if item not in loose or not look.rests_on(item, below) or (
+                below == BOARD and not base_ok(item)):
             break
         facts.add(("on", item, below))
         loose.remove(item)

@@ -127,6 +127,25 @@ def llm_replanner(config=None, guidance: str | None = None,
     return replan
 
 
+def keep_going(task, steps: list, current, feasibility=None) -> list:
+    """``steps`` with ``current`` (the subgoal under way when the replan came) moved to the
+    front when the new plan has it later and the reordered plan applies, reaches the same
+    final state and passes ``feasibility``: an arm about to grasp an item goes on grasping it
+    rather than letting go mid-grasp (same length, so still optimal)."""
+    if current is None or current not in steps or steps[0] == current:
+        return steps
+    k = steps.index(current)
+    moved = [current, *steps[:k], *steps[k + 1:]]
+    try:
+        if expected_states(task, moved)[-1] != expected_states(task, steps)[-1]:
+            return steps
+    except InputError:
+        return steps
+    if feasibility is not None and feasibility(Plan(moved)):
+        return steps
+    return moved
+
+
 class Watcher:
     """The monitor of one episode at a time (:func:`sgdt.gcdt.rollout.run_gcdt`'s ``watch``).
 
@@ -283,16 +302,19 @@ class Watcher:
             task = parse_task(self._domain, state.to_problem(spec), "<domain>",
                               "<perceived state>")
             tops = self._tops(env, state)
+            feasibility = feasibility_check(spec, tops)
             try:
-                answer = self.replanner(task, feasibility_check(spec, tops))
+                answer = self.replanner(task, feasibility)
             except UnsolvableError as exc:
                 reason = f"the goal cannot be reached from the perceived state: {exc}"
             else:
-                env.replace_plan(list(answer.plan), tops, why={"kind": "replan",
-                                                               "source": answer.source})
-                self._expected = expected_states(task, list(answer.plan))
+                current = env.plan[env.k] if env.k < len(env.plan) else None
+                steps = keep_going(task, list(answer.plan), current, feasibility)
+                env.replace_plan(steps, tops, why={"kind": "replan", "source": answer.source})
+                self._expected = expected_states(task, steps)
                 self._base = env.k
-                self.events.append({**event, "plan": answer.plan.verbs(),
+                self.events.append({**event, "plan": Plan(steps).verbs(),
+                                    "kept_going": steps != list(answer.plan),
                                     "source": answer.source,
                                     "seconds": round(answer.seconds, 3),
                                     "attempts": answer.attempts,

@@ -167,8 +167,16 @@ class ConstraintChecker:
             target[yielder] = current[yielder]
             changes.append(f"min_arm_distance: {self.robots[yielder]} holds its position")
             mover = 1 - yielder
-            if np.linalg.norm(target[mover] - target[yielder]) < r.min_arm_distance:
-                if np.linalg.norm(current[mover] - current[yielder]) >= r.min_arm_distance:
+            if (np.linalg.norm(target[mover] - target[yielder]) < r.min_arm_distance
+                    and np.linalg.norm(current[mover] - current[yielder]) >= r.min_arm_distance):
+                # the idle arm stands where the acting one must go: it makes way (both holding
+                # would hold for ever, as nothing else moves either), and the acting arm
+                # waits while the way is not clear yet
+                way = self._make_way(current[yielder], target[mover], yielder)
+                if way is not None:
+                    target[yielder] = way
+                    changes.append(f"min_arm_distance: {self.robots[yielder]} makes way")
+                if np.linalg.norm(target[mover] - target[yielder]) < r.min_arm_distance:
                     target[mover] = current[mover]
                     changes.append(f"min_arm_distance: {self.robots[mover]} holds too")
         if r.ik and self.ik_check is not None:
@@ -179,6 +187,23 @@ class ConstraintChecker:
         if r.collision and self.collision_check is not None:
             self._collisions(target, current, acting, changes)
         return target.reshape(-1), changes
+
+    def _make_way(self, at: np.ndarray, other: np.ndarray, i: int) -> np.ndarray | None:
+        """Where arm ``i`` at ``at`` steps to, away from ``other`` (the acting arm's target)
+        and upwards, by up to max_step, staying in its workspace; ``None`` if that gains no
+        distance."""
+        r = self.rules
+        away = at - other
+        away[2] = max(away[2], 0.0) + 0.5 * float(np.linalg.norm(away[:2]))  # rise as it goes
+        length = float(np.linalg.norm(away))
+        if length < 1e-9:
+            away, length = np.array([0.0, 0.0, 1.0]), 1.0
+        need = r.min_arm_distance - float(np.linalg.norm(at - other)) + 0.01
+        way = at + away * (min(r.max_step, max(need, 0.0)) / length)
+        box = r.workspace[self.robots[i]]
+        way = np.clip(way, box[:, 0], box[:, 1])
+        way[2] = max(way[2], r.min_height)
+        return way if np.linalg.norm(way - other) > np.linalg.norm(at - other) + 1e-6 else None
 
     def _collisions(self, target: np.ndarray, current: np.ndarray, acting: int | None,
                     changes: list[str]) -> None:

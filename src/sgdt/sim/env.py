@@ -349,6 +349,7 @@ class CollabEnv(gym.Env):
         perceived; default: the scene's true ones). The completed subgoals stay in the
         report; the step budget grows with the plan (h per subgoal); ``why`` is recorded."""
         steps = list(steps)
+        was = self.subgoals[self.k] if self.k < len(self.subgoals) else None
         if tops is None:
             tops = {n: self.scene.top(n) for n in self.task_spec.objects
                     if self.scene.top(n)[2] > 0}
@@ -358,6 +359,10 @@ class CollabEnv(gym.Env):
         self.min_d = self.min_d[:self.k] + [np.inf] * len(new)
         self._told = {k: v for k, v in self._told.items() if k < self.k}
         self.subgoal_started = self.t
+        now = self.subgoals[self.k] if self.k < len(self.subgoals) else None
+        if was is not None and was.verb == "PICK" and (
+                now is None or (now.verb, now.robot, now.obj) != ("PICK", was.robot, was.obj)):
+            self.scene.abandon(was.robot, was.obj)
         self._perceive()
         self.replans.append({"step": self.t, "subgoal": self.k, "steps": len(steps),
                              **(why or {})})

@@ -446,6 +446,13 @@ class Scene:
         self.client.resetBaseVelocity(body, (0, 0, 0), (0, 0, 0))
         return item
 
+    def abandon(self, arm: str, item: str) -> None:
+        """The hand about to grasp ``item`` leaves it instead (its subgoal was replanned away):
+        its fingers may be around the item, so it gets the same leave as after a release."""
+        if arm not in self.grasps:
+            self.released[arm] = (item, self.tool(arm))
+            self._keep_apart()
+
     def holding(self, arm: str) -> str | None:
         grasp = self.grasps.get(arm)
         return grasp[0] if grasp else None

@@ -63,7 +63,8 @@ class DistillConfig:
     """bfloat16 autocast for the matrix products: about 2x faster on CPUs with AVX-512 BF16 or
     AMX, about 5x slower on CPUs without (emulated); default: on exactly where the CPU has it."""
     init: Optional[str] = None
-    """Start from the LoRA weights of an earlier distill-planner --out folder (fine-tuning)."""
+    """Start from the LoRA weights of an earlier distill-planner --out folder or of an adapter
+    GGUF such as checkpoints/planner-lora (fine-tuning; same rank)."""
     prompts: Optional[str] = None
     """Prompts folder the training prompts are rendered from (default: the installed prompts/);
     the planner must then be run with the same --prompts."""

@@ -81,25 +81,64 @@ def _save_checkpoint(out: Path, peft_model, opt, step: int, losses: list, record
     atomic_write_text(ck / "progress.json", json.dumps(state) + "\n")
 
 
-def _init_from(peft_model, folder: Path) -> None:
-    """Copy the LoRA weights of an earlier run's checkpoint in; ResourceError if they differ
-    in names or shapes."""
+def _init_from(peft_model, folder: Path, base_sha: str) -> None:
+    """Copy the LoRA weights of an earlier run in: its ``checkpoint/lora.safetensors``, or else
+    an adapter GGUF (the folder's ``adapter.gguf`` or the file itself, such as the shipped
+    ``checkpoints/planner-lora``, float16). ResourceError if they differ in names, shapes or
+    base model."""
     import torch
-    from safetensors.torch import load_file
 
-    path = folder / "checkpoint" / "lora.safetensors"
-    try:
-        weights = load_file(str(path))
-    except Exception as exc:
-        raise ResourceError(f"cannot start from this LoRA ({type(exc).__name__}: {exc})",
-                            source=str(path)) from None
+    ck = folder / "checkpoint" / "lora.safetensors"
+    if ck.is_file() or not (folder.suffix == ".gguf" or (folder / ADAPTER_FILE).is_file()):
+        weights, source = _safetensors_weights(ck), ck
+    else:
+        source = folder if folder.suffix == ".gguf" else folder / ADAPTER_FILE
+        weights = _gguf_weights(peft_model, source, base_sha)
     params = {n: p for n, p in peft_model.named_parameters() if p.requires_grad}
     if set(weights) != set(params) or any(weights[n].shape != p.shape for n, p in params.items()):
         raise ResourceError("the LoRA to start from has other tensors or shapes (rank?)",
-                            source=str(path))
+                            source=str(source))
     with torch.no_grad():
         for n, p in params.items():
             p.copy_(weights[n])
+
+
+def _safetensors_weights(path: Path) -> dict:
+    from safetensors.torch import load_file
+
+    try:
+        return load_file(str(path))
+    except Exception as exc:
+        raise ResourceError(f"cannot start from this LoRA ({type(exc).__name__}: {exc})",
+                            source=str(path)) from None
+
+
+def _gguf_weights(peft_model, path: Path, base_sha: str) -> dict:
+    """{peft parameter name: tensor} read from an sgdt adapter GGUF (see
+    :mod:`sgdt.planner.adapter` for its layout)."""
+    import gguf
+    import torch
+
+    from sgdt.planner.adapter import gguf_name, read_adapter
+
+    info = read_adapter(path)  # ResourceError with the reason if it is not one
+    if info.base_sha256 != base_sha:
+        raise ResourceError("the adapter to start from was trained on another base model",
+                            source=str(path))
+    tensors = {t.name: t for t in gguf.GGUFReader(str(path)).tensors}
+    out = {}
+    for name, p in peft_model.named_parameters():
+        if not p.requires_grad:
+            continue
+        module, _, rest = name.partition(".lora_")
+        key = f"{gguf_name(module)}.lora_{'a' if rest.startswith('A') else 'b'}"
+        t = tensors.get(key)
+        if t is None:
+            raise ResourceError(f"the adapter to start from has no tensor {key}",
+                                source=str(path))
+        data = np.asarray(t.data, dtype=np.float32)
+        out[name] = torch.from_numpy(data.reshape(tuple(int(x) for x in reversed(t.shape))))
+    return out
 
 
 def _load_checkpoint(out: Path, peft_model, opt, record: dict) -> tuple[int, list]:
@@ -169,7 +208,7 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
     if cfg.bf16:
         frozen_linears_to_bf16(peft_model)
     if cfg.init:
-        _init_from(peft_model, Path(cfg.init))
+        _init_from(peft_model, Path(cfg.init), base_sha)
     encoded = [encode(tok, ex) for ex in examples]
     params = [p for p in peft_model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.999))
