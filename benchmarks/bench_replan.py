@@ -2,14 +2,15 @@
 disturbed mid-task state (trained on initial states only), and how fast?
 
     .venv/bin/python benchmarks/bench_replan.py [--episodes 10] [--seed 10000]
-        [--cells sandwich-5:knock,...] [--out DIR]
+        [--cells sandwich-5:knock,...] [--adapter PATH] [--out DIR]
 
 Each episode runs the scripted expert under one disturbance with the execution monitor, whose
-replanner is the LLM planner with the shipped adapter (free decoding; validator, replans with
-the reason, Fast Downward's fallback, as for a first plan). Every execution replan is one row:
-whether the LLM's first draft was valid and optimal, whether the plan came from the LLM or
-the fallback, its seconds. Written to DIR/replans.json and replans.md (default
-benchmarks/results/planner/replans), cell by cell, resuming finished cells.
+replanner is the LLM planner with the shipped adapter or ``--adapter`` (free decoding;
+validator, replans with the reason, Fast Downward's fallback, as for a first plan). Every
+execution replan is one row: whether the LLM's first draft was valid and optimal, whether
+the plan came from the LLM or the fallback, its seconds. Written to DIR/replans.json and
+replans.md (default benchmarks/results/planner/replans), cell by cell, resuming finished
+cells.
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ CELLS = ("sandwich-5:knock,sandwich-5:drop,sandwich-8:knock,sandwich-8:drop,groc
          "grocery:drop")
 
 
-def run_cell(family: str, kind: str, episodes: int, seed: int) -> list[dict]:
+def run_cell(family: str, kind: str, episodes: int, seed: int,
+             adapter: str | None = None) -> list[dict]:
     from sgdt.monitor.watch import Watcher, llm_replanner
     from sgdt.planner.loop import PlannerConfig
     from sgdt.sim.env import CollabEnv
@@ -44,7 +46,7 @@ def run_cell(family: str, kind: str, episodes: int, seed: int) -> list[dict]:
     task, items = FAMILIES[family]
     rows = []
     env = CollabEnv(task=task, items=items, disturb=kind)
-    replan = llm_replanner(PlannerConfig())
+    replan = llm_replanner(PlannerConfig(adapter=adapter))
     try:
         for s in range(seed, seed + episodes):
             report = run_episode(env, seed=s, watch=Watcher(replan, seed=s))
@@ -62,14 +64,18 @@ def run_cell(family: str, kind: str, episodes: int, seed: int) -> list[dict]:
 
 
 def to_markdown(cells: dict, args) -> str:
+    who = (f"The adapter {args.adapter}" if args.adapter else
+           "The shipped adapter (trained on problems' initial states only)")
+    split = "validation" if 20000 <= args.seed < 30000 else "test"
     lines = ["# The LLM planner on execution replans", "",
-             "The shipped adapter (trained on problems' initial states only) planning from the "
-             "perceived state after a disturbance, in expert episodes on test seeds "
+             f"{who} planning from the "
+             f"perceived state after a disturbance, in expert episodes on {split} seeds "
              f"{args.seed}..{args.seed + args.episodes - 1}; free decoding, up to 5 replans, "
              f"then Fast Downward's fallback. {describe()}; "
              "seconds measured beside other jobs on the same cores.", "",
              f"Rerun: `python benchmarks/bench_replan.py --episodes {args.episodes} --seed "
-             f"{args.seed}`.", "",
+             f"{args.seed}" + (f" --adapter {args.adapter}" if args.adapter else "")
+             + (f" --out {args.out.relative_to(ROOT)}" if args.out != OUT else "") + "`.", "",
              "| family | disturbance | execution replans | LLM first attempt valid and optimal "
              "| from the LLM (any attempt) | median s (max) |", "|---|---|---|---|---|---|"]
     for key, rows in cells.items():
@@ -90,18 +96,23 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=10000)
     parser.add_argument("--cells", default=CELLS)
+    parser.add_argument("--adapter", default=None,
+                        help="LoRA adapter GGUF or folder (default: the shipped one)")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
+    args.out = args.out.resolve()
     path = args.out / "replans.json"
     done = json.loads(path.read_text()) if path.is_file() else {}
-    if (done.get("episodes"), done.get("seed")) != (args.episodes, args.seed):
-        done = {"episodes": args.episodes, "seed": args.seed, "cells": {}}
+    if (done.get("episodes"), done.get("seed"), done.get("adapter")) != (
+            args.episodes, args.seed, args.adapter):
+        done = {"episodes": args.episodes, "seed": args.seed, "adapter": args.adapter,
+                "cells": {}}
     for cell in args.cells.split(","):
         if cell in done["cells"]:
             continue
         family, kind = cell.split(":")
         start = time.perf_counter()
-        done["cells"][cell] = run_cell(family, kind, args.episodes, args.seed)
+        done["cells"][cell] = run_cell(family, kind, args.episodes, args.seed, args.adapter)
         print(cell, len(done["cells"][cell]), f"{time.perf_counter() - start:.0f} s", flush=True)
         atomic_write_text(path, json.dumps(done, indent=1))
         atomic_write_text(args.out / "replans.md", to_markdown(done["cells"], args))

@@ -38,6 +38,7 @@ class _ArmGeometry:
         self.gdata = pin.GeometryData(self.geom)
         self.objects = list(self.geom.geometryObjects)
         self.links = [o.name.rsplit("_", 1)[0] for o in self.objects]
+        self.hand = np.array([link in HAND_LINKS for link in self.links])  # (G,)
         self.shapes = [o.geometry for o in self.objects]
         for shape in self.shapes:
             shape.computeLocalAABB()
@@ -105,45 +106,67 @@ class CollisionWorld:
         names = list(poses[0])
         out_poses, out_placed = [poses[0]], [placed[0]]
         out_hands = [hands[0]] if hands else None
+        loose = {}  # arm -> (item names, centres (I, 3), radii (I,)): what it is checked against
+        for n in names:
+            ignored = (skip or {}).get(n, set())
+            names_i = [name for name in (items or {}) if name not in ignored]
+            loose[n] = (names_i, np.array([items[i][2] for i in names_i]).reshape(-1, 3),
+                        np.array([items[i][1] for i in names_i]))
         for k in range(1, len(poses)):
             a, b = poses[k - 1], poses[k]
-            swept = {n: _swept(placed[k - 1][n], placed[k][n], self.arms[n].radii + margin)
-                     for n in names}
+            swept = {}
+            for n in names:
+                if np.array_equal(a[n], b[n]):  # an arm holding still sweeps nothing
+                    here = placed[k][n]
+                    swept[n] = (here.centers, self.arms[n].radii + margin,
+                                np.zeros(len(here.centers)))
+                else:
+                    swept[n] = _swept(placed[k - 1][n], placed[k][n], self.arms[n].radii + margin)
             shift = 0.0
             for n in names:
                 mid, radius, moved = swept[n]
-                risky = moved > 0.25 * resolution
-                if not risky.any():
+                g = np.flatnonzero(moved > 0.25 * resolution)  # the geometries that move
+                if not len(g):
                     continue
                 if not prune:
                     shift = max(shift, float(moved.max()))
                     continue
+                mid, radius, moved = mid[g], radius[g], moved[g]
                 gap = np.maximum(np.abs(mid[:, None] - self.fixture_centers[None])
-                                 - self.fixture_halves[None], 0.0)  # (G, F, 3)
-                near_f = (gap ** 2).sum(-1) <= radius[:, None] ** 2  # (G, F)
-                # a geometry sliding along x or y without turning (a carriage on its rail)
-                # keeps its distance to a box that spans the slide: the ends decide that pair
-                d = placed[k][n].centers - placed[k - 1][n].centers  # (G, 3)
-                along = np.abs(d) > 1e-9
-                slides = (along.sum(1) <= 1) & ~along[:, 2] & (moved - np.abs(d).sum(1) < 1e-6)
-                extent = np.abs(mid[:, None, :2] - self.fixture_centers[None, :, :2]) \
-                    + (np.abs(d[:, :2]) / 2 + (self.arms[n].radii + margin)[:, None])[:, None]
-                spans = ((extent <= self.fixture_halves[None, :, :2])  # (G, F)
-                         | ~along[:, None, :2]).all(-1)
-                near = (near_f & ~(slides[:, None] & spans)).any(1)  # (G,)
-                ignored = (skip or {}).get(n, set())
-                others = [v for name, v in (items or {}).items() if name not in ignored]
-                if others:
-                    where = np.array([v[2] for v in others])  # (I, 3)
-                    reach = radius[:, None] + np.array([v[1] for v in others])[None]  # (G, I)
-                    near |= (((mid[:, None] - where[None]) ** 2).sum(-1) <= reach ** 2).any(1)
+                                 - self.fixture_halves[None], 0.0)  # (R, F, 3)
+                near_f = (gap ** 2).sum(-1) <= radius[:, None] ** 2  # (R, F)
+                if near_f.any():
+                    # a geometry sliding along x or y without turning (a carriage on its
+                    # rail) keeps its distance to a box that spans the slide: the ends decide
+                    d = (placed[k][n].centers - placed[k - 1][n].centers)[g]  # (R, 3)
+                    along = np.abs(d) > 1e-9
+                    slides = (along.sum(1) <= 1) & ~along[:, 2] & (
+                        moved - np.abs(d).sum(1) < 1e-6)
+                    extent = np.abs(mid[:, None, :2] - self.fixture_centers[None, :, :2]) \
+                        + (np.abs(d[:, :2]) / 2 + (self.arms[n].radii[g] + margin)[:, None]
+                           )[:, None]
+                    spans = ((extent <= self.fixture_halves[None, :, :2])  # (R, F)
+                             | ~along[:, None, :2]).all(-1)
+                    near_f &= ~(slides[:, None] & spans)
+                near = near_f.any(1)  # (R,)
+                names_i, where, item_r = loose[n]
+                if len(names_i):
+                    meets = ((mid[:, None] - where[None]) ** 2).sum(-1) \
+                        <= (radius[:, None] + item_r[None]) ** 2  # (R, I)
+                    if hands and meets.any():
+                        # the hand may touch the item it picks or is leaving: no need to
+                        # look closer there
+                        allowed = hands[k - 1].get(n, set()) | hands[k].get(n, set())
+                        meets &= ~(self.arms[n].hand[g][:, None]
+                                   & np.array([i in allowed for i in names_i])[None])
+                    near |= meets.any(1)
                 for o in names:
                     if o != n:
                         o_mid, o_radius, _ = swept[o]
-                        d2 = ((mid[:, None] - o_mid[None]) ** 2).sum(-1)  # (G, H)
+                        d2 = ((mid[:, None] - o_mid[None]) ** 2).sum(-1)  # (R, H)
                         near |= (d2 <= (radius[:, None] + o_radius[None]) ** 2).any(1)
-                if (risky & near).any():
-                    shift = max(shift, float(moved[risky & near].max()))
+                if near.any():
+                    shift = max(shift, float(moved[near].max()))
             steps = int(np.ceil(shift / resolution))
             for j in range(1, steps):
                 t = j / steps
