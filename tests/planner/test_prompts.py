@@ -46,3 +46,23 @@ def test_no_single_chain_gives_an_empty_order():
     text = spec.to_pddl().replace(f"(next-item {third} {second})",
                                   f"(next-item {third} {spec.order[0]})")
     assert order_digest(_task(text)) == ""
+
+
+def test_from_a_state_part_way_the_digest_marks_what_is_in_place_and_held():
+    """An execution replan's problem: the items already stacked or packed are marked in
+    place, a held one says by whom; the rest read as in an initial state."""
+    from sgdt.monitor.expect import expected_states
+    from sgdt.monitor.state import State
+    from sgdt.symbolic.problem import Problem
+    from sgdt.symbolic.problems import canonical_plan
+
+    for task, domain in (("sandwich", "sandwich-making"), ("grocery", "grocery-packing")):
+        spec = generate(task, items=5 if task == "sandwich" else 6, seed=7)
+        plan = canonical_plan(spec)
+        facts = expected_states(Problem.of(spec).pddl, plan)[3]  # one placed, the next held
+        digest = order_digest(_task(State(task, facts).to_problem(spec), domain))
+        first, second, *rest = spec.order
+        assert digest == ", ".join(
+            [f"{spec.owners[first]}: {first} (in place)",
+             f"{spec.owners[second]}: {second} (held by {spec.owners[second]})"]
+            + [f"{spec.owners[i]}: {i}" for i in rest])

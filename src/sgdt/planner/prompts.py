@@ -88,10 +88,17 @@ ORDER_PREDICATES = {"sandwich-making": "next-item", "grocery-packing": "after"}
 
 def order_digest(pddl: "Task") -> str:
     """``robot: item`` pairs in the order the problem's chain facts give, e.g.
-    ``dave: bread_slice1, chad: cheese, ...``; empty when the problem has no such chain."""
+    ``dave: bread_slice1, chad: cheese, ...``; empty when the problem has no such chain.
+
+    From a state part way through the task (an execution replan) an item already where the
+    goal wants it is marked ``(in place)`` and a held one ``(held by ROBOT)``, read from the
+    problem's own facts (stacked ``on``, ``packed``, ``holding``), so the one look-up per item
+    stays one; an initial state has neither, and its digest is as it always was."""
     facts = pddl.initial_facts()
     pairs = facts.get(ORDER_PREDICATES.get(_domain_name(pddl).lower(), ""), [])
     owner = {item: robot for item, robot in facts.get("belongs-to", [])}
+    placed = {a[0] for a in facts.get("on", [])} | {a[0] for a in facts.get("packed", [])}
+    held = {item: robot for robot, item in facts.get("holding", [])}
     successor = {before: item for item, before in pairs}
     starts = set(successor) - {item for item, _ in pairs}
     if len(starts) != 1 or len(successor) != len(pairs):
@@ -99,7 +106,12 @@ def order_digest(pddl: "Task") -> str:
     order, current = [], starts.pop()
     while current in successor and len(order) <= len(pairs):
         current = successor[current]
-        order.append(f"{owner[current]}: {current}" if current in owner else current)
+        entry = f"{owner[current]}: {current}" if current in owner else current
+        if current in held:
+            entry += f" (held by {held[current]})"
+        elif current in placed:
+            entry += " (in place)"
+        order.append(entry)
     return ", ".join(order)
 
 
