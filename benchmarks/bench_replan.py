@@ -64,14 +64,17 @@ def run_cell(family: str, kind: str, episodes: int, seed: int,
 
 
 def to_markdown(cells: dict, args) -> str:
+    from sgdt.monitor.watch import EXECUTION_REPLANS
+
     who = (f"The adapter {args.adapter}" if args.adapter else
            "The shipped adapter (trained on problems' initial states only)")
     split = "validation" if 20000 <= args.seed < 30000 else "test"
     lines = ["# The LLM planner on execution replans", "",
              f"{who} planning from the "
              f"perceived state after a disturbance, in expert episodes on {split} seeds "
-             f"{args.seed}..{args.seed + args.episodes - 1}; free decoding, up to 5 replans, "
-             f"then Fast Downward's fallback. {describe()}; "
+             f"{args.seed}..{args.seed + args.episodes - 1}; free decoding, up to "
+             f"{EXECUTION_REPLANS} replan (the arms wait meanwhile), then Fast Downward's "
+             f"fallback. {describe()}; "
              "seconds measured beside other jobs on the same cores.", "",
              f"Rerun: `python benchmarks/bench_replan.py --episodes {args.episodes} --seed "
              f"{args.seed}" + (f" --adapter {args.adapter}" if args.adapter else "")
