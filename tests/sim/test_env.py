@@ -116,3 +116,25 @@ def test_a_pick_replanned_away_leaves_its_item_as_after_a_release():
     item, at = env.scene.released[first.robot]
     assert item == first.obj and np.allclose(at, env.tools()[first.arm_index])
     env.close()
+
+
+def test_an_arm_that_lost_its_item_holds_still_instead_of_putting_nothing():
+    """A drop takes the item from the hand on its way: the arm does not go on to put
+    nothing down where the item may have fallen; it holds until the plan changes."""
+    from sgdt.sim.expert import Expert
+
+    env = CollabEnv(task="sandwich", items=6, disturb="drop")
+    env.reset(seed=20000)
+    expert = Expert(env)
+    for _ in range(200):
+        *_, info = env.step(expert.act())
+        if info.get("disturbances"):
+            break
+    sg = env.subgoal
+    assert sg.verb == "PUT" and env.scene.holding(sg.robot) is None
+    for _ in range(3):
+        before = env.tools()[sg.arm_index].copy()
+        *_, info = env.step(expert.act())
+        assert f"grasp lost: {sg.robot} holds its position" in info["constraints"]
+        assert np.allclose(env.tools()[sg.arm_index], before, atol=2e-3)
+    env.close()

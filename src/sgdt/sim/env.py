@@ -286,6 +286,13 @@ class CollabEnv(gym.Env):
             action = self._delay(action, tools.reshape(-1))
         self._joints, self._joint_targets = {}, {}
         safe, changes = self.checker.check(action, tools, sg.arm_index)
+        if sg.verb == "PUT" and self.scene.holding(sg.robot) != sg.obj:
+            # its item is gone from its hand (dropped): an empty hand does not go on to put
+            # it down where it may have fallen; it holds still until the plan changes
+            i = sg.arm_index
+            safe = np.array(safe, float)
+            safe[3 * i:3 * i + 3] = tools[i]
+            changes = [*changes, f"grasp lost: {sg.robot} holds its position"]
         aims = self._draws.tracked(safe) if self.robustness.tracking_noise else safe
         joints = {}
         for i, robot in enumerate(self.robots):
