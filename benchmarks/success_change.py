@@ -47,9 +47,11 @@ def main() -> None:
     from sgdt.gcdt.rollout import InferenceReward
     from sgdt.sim.noise import Robustness
 
-    # Table 2's own job arguments: no disturbance, the paper's return-to-go rules
+    # Table 2's own job arguments: no disturbance, the paper's return-to-go rules, open loop
+    from sgdt.sim.disturb import Disturb
+
     shared = (Folder.of(checkpoint, with_files=False), args.task, items, "rules", 0, False, 20,
-              Robustness(), InferenceReward().constants())
+              Robustness(), InferenceReward().constants(), Disturb(), None)
     start = time.perf_counter()
     try:
         runs = run_jobs(gcdt_episode, seeds, shared, Backend(workers=1))

@@ -219,7 +219,8 @@ def test_options_read_from_the_configs_are_the_dataclasses_own():
     configs = {(c.module, c.name): c for m in modules for c in vars(m).values()
                if isinstance(c, Config)}
     assert {name for _, name in configs} == {"PlannerConfig", "DistillConfig", "TrainConfig",
-                                             "Backend", "Robustness", "InferenceReward"}
+                                             "Backend", "Robustness", "InferenceReward", "Disturb",
+                                             "MonitorConfig"}
     for (module, name), config in configs.items():
         cls = getattr(importlib.import_module(module), name)
         defaults = {f.name: f.default for f in dataclasses.fields(cls)

@@ -135,9 +135,18 @@ def test_state_decoding_offers_exactly_the_applicable_actions(task, spec):
     result = plan_with_llm(task, PlannerConfig(decoding="state", max_replans=0), llm=Chooser([]))
     assert result.source == "llm" and result.plan.verbs() == good
     assert len(seen) >= 3
+    from sgdt.monitor.expect import expected_states
+    from sgdt.symbolic.plan import parse_plan
+
     for prefix, options in seen:
         assert prefix == good[:len(prefix)]
-        assert options == _applicable_by_validator(task, prefix), prefix
+        # applicable, less those back to a state already on the path (PUT-DOWN right after
+        # its PICK): the decoder never revisits a state
+        visited = expected_states(task, parse_plan("\n".join(prefix), task, "<prefix>"))
+        fresh = {v for v in _applicable_by_validator(task, prefix)
+                 if expected_states(task, parse_plan("\n".join(prefix + [v]), task,
+                                                     "<next>"))[-1] not in visited}
+        assert options == fresh, prefix
 
 
 def test_unsolvable_problem_reports_without_calling_the_llm(task):
@@ -166,7 +175,15 @@ def _options(grammar: str) -> list[str]:
 def test_state_decoding_backs_out_of_a_dead_end(task, spec):
     """A chooser that first fills both grippers with foods from the top of the recipe: neither
     can be put, a dead end; the decoder pops back, refuses that choice, and still reaches the
-    goal, with every attempt executable."""
+    goal, with every attempt executable. (In the domain without put-down, which would let
+    a gripper be emptied anywhere: there every state has a way on.)"""
+    import re
+
+    domain = re.sub(r"\s*;[^\n]*put-down[^\n]*", "", task.domain_text)
+    domain = re.sub(r"\s*\(:action put-down.*?\(not \(holding \?r \?f\)\)\)\)", "", domain,
+                    flags=re.S)
+    task = parse_task(domain, task.problem_text)
+    assert [a.name for a in task.problem.actions] == ["pick", "put"]
     top = list(reversed(spec.order))
 
     class Greedy(ScriptedLLM):

@@ -85,7 +85,8 @@ def test_the_env_takes_the_plan_as_it_is_and_the_reach_check_shares_its_encoding
     plan = canonical_plan(spec)
     calls = []
     real = encoder._encode
-    monkeypatch.setattr(encoder, "_encode", lambda s, p: calls.append(p) or real(s, p))
+    monkeypatch.setattr(encoder, "_encode",
+                        lambda s, p, *rest: calls.append(p) or real(s, p, *rest))
     for name in ("parse_plan", "split_line"):
         _forbid(monkeypatch, plan_module, name)
     _forbid(monkeypatch, problem_module, "spec_of")
@@ -122,7 +123,8 @@ def test_plan_and_execute_passes_no_plan_through_text(monkeypatch):
 
     calls = []
     real = encoder._encode
-    monkeypatch.setattr(encoder, "_encode", lambda s, p: calls.append(p) or real(s, p))
+    monkeypatch.setattr(encoder, "_encode",
+                        lambda s, p, *rest: calls.append(p) or real(s, p, *rest))
     for name in ("parse_plan", "split_line", "format_plan"):
         _forbid(monkeypatch, plan_module, name)
     _forbid(monkeypatch, problem_module, "spec_of")
