@@ -4,7 +4,8 @@ and expert episode wall time per task.
     .venv/bin/python benchmarks/bench_sim.py [--episodes 5]
 
 Baseline for the env: the physics alone, i.e. the time of the very p.stepSimulation calls
-that each env.step makes (Scene.substeps of them), measured inside the same episodes. Goals: env overhead <= 1.5 x, IK >= 1,000/s.
+that each env.step makes (Scene.substeps of them), measured inside the same episodes.
+Goals: env overhead <= 1.5 x, IK >= 1,000/s.
 """
 
 from __future__ import annotations

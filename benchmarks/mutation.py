@@ -152,7 +152,8 @@ def score(args, repo: Path, here: str, original: str) -> None:
               "sampled": sample or None, "sample_seed": args.seed,
               "seconds": round(seconds), "rows": rows}
     lines = [f"# Mutation score: {args.label} (commit {commit})", "",
-             f"mutmut over the fast unit tests ([tool.mutmut] in pyproject.toml), {seconds / 60:.0f} "
+             "mutmut over the fast unit tests ([tool.mutmut] in pyproject.toml), "
+             f"{seconds / 60:.0f} "
              "min. Killed share = (killed + timeout) / mutants scored"
              + (f"; sampled modules: a seeded random sample (seed {args.seed}), with the 95 % "
                 "Wilson interval of the share among all of that module's mutants" if sample

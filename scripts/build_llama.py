@@ -94,7 +94,8 @@ def build_env(no_flags: list[str]) -> dict[str, str]:
 
 
 def build_key(env: dict[str, str], cc: str = "gcc") -> str:
-    compiler = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout.split("\n")[0]
+    version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout
+    compiler = version.split("\n")[0]
     blob = json.dumps([VERSION, env, compiler, sysconfig.get_platform(),
                        sys.implementation.cache_tag, os.uname().machine])
     return hashlib.sha256(blob.encode()).hexdigest()[:16]

@@ -37,7 +37,8 @@ def ipc_paths():
         pytest.skip("shared/pddl-benchmarks not found beside the checkout")
 
     def paths(domain: str, instance: int) -> tuple[Path, Path]:
-        return BENCHMARKS / domain / "domain.pddl", BENCHMARKS / domain / f"instance-{instance}.pddl"
+        folder = BENCHMARKS / domain
+        return folder / "domain.pddl", folder / f"instance-{instance}.pddl"
 
     return paths
 

@@ -101,7 +101,8 @@ def test_unreachable_plan_is_refused_before_execution():
     text = spec.to_pddl()
     first = spec.order[0]
     other = "chad" if spec.owners[first] == "dave" else "dave"
-    text = text.replace(f"(belongs-to {first} {spec.owners[first]})", f"(belongs-to {first} {other})")
+    text = text.replace(f"(belongs-to {first} {spec.owners[first]})",
+                        f"(belongs-to {first} {other})")
     with pytest.raises(InputError, match="not reachable"):
         sgdt.plan_and_execute(text, planner="fast-downward-opt")
 

@@ -60,12 +60,14 @@ def test_keep_going_puts_the_subgoal_under_way_first_where_the_plan_allows(pddl)
     owner = {s.args[1]: s.args[0] for s in plan if s.action == "pick"}
     second = pick(owner["bacon"], "bacon")  # may be picked before the slice is put
     assert plan.index(second) == 2
-    moved = keep_going(pddl, plan, second)
+    moved, states = keep_going(pddl, plan, second)
     assert moved[0] == second and sorted(map(str, moved)) == sorted(map(str, plan))
-    assert expected_states(pddl, moved)[-1] == expected_states(pddl, plan)[-1]
+    assert states == expected_states(pddl, moved)  # the states of the plan handed back
+    assert states[-1] == expected_states(pddl, plan)[-1]
     # a put cannot come before its item is picked: kept as planned
     late = plan[3]
-    assert late.action == "put" and keep_going(pddl, plan, late) == plan
-    assert keep_going(pddl, plan, None) == plan and keep_going(pddl, plan, plan[0]) == plan
+    assert late.action == "put" and keep_going(pddl, plan, late)[0] == plan
+    assert keep_going(pddl, plan, None) == (plan, expected_states(pddl, plan))
+    assert keep_going(pddl, plan, plan[0])[0] == plan
     # a plan the reachability check refuses in that order is kept too
-    assert keep_going(pddl, plan, second, lambda p: "no") == plan
+    assert keep_going(pddl, plan, second, lambda p: "no") == (plan, expected_states(pddl, plan))

@@ -8,7 +8,7 @@ from sgdt.data import domain_path
 from sgdt.planner.grammar import choice_grammar, plan_grammar
 from sgdt.planner.parse import parse_llm_plan
 from sgdt.symbolic.pddl import parse_task
-from sgdt.symbolic.problems import canonical_plan, generate
+from sgdt.symbolic.problems import generate
 
 
 @pytest.fixture(scope="module")

@@ -197,7 +197,8 @@ def test_generator_options(task, items, change, seed):
         assert main(args) == EXIT_INPUT
         return
     task_ = load_task(None, spec.to_pddl())  # what it writes parses ...
-    _judge_agrees(task_, [s for s in _steps(task_, canonical_plan(spec).verbs())])  # ... and is solvable
+    # ... and is solvable
+    _judge_agrees(task_, [s for s in _steps(task_, canonical_plan(spec).verbs())])
 
 
 def _steps(task, lines):

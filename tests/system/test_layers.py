@@ -95,7 +95,8 @@ def test_imports_follow_the_layers(path: Path):
 def test_checker_sees_function_level_and_relative_imports(tmp_path: Path):
     # The walker itself: an import inside a function body and a relative import are both found.
     fake = SRC / "symbolic" / "_layer_probe.py"
-    fake.write_text("def f():\n    from sgdt.sim.env import CollabEnv\n    from ..gcdt import model\n")
+    fake.write_text("def f():\n    from sgdt.sim.env import CollabEnv\n"
+                    "    from ..gcdt import model\n")
     try:
         found = [t for _, t in imported_modules(fake)]
     finally:

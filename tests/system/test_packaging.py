@@ -15,7 +15,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @pytest.mark.slow
 def test_wheel_carries_data_and_cli_works_from_it(tmp_path):
-    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
+    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
+                            "--no-build-isolation",
                             "-q", "-w", str(tmp_path / "dist"), str(ROOT)],
                            capture_output=True, text=True)
     if build.returncode != 0:  # hatchling not in the venv: build in isolation instead

@@ -51,7 +51,8 @@ def test_layout_lists_every_module_and_package():
         if "__pycache__" in path.parts or path.name == "__main__.py":
             continue
         rel = path.relative_to(ROOT)
-        name = f"`{rel.parent.as_posix()}/`" if path.name == "__init__.py" else f"`{rel.as_posix()}`"
+        name = (f"`{rel.parent.as_posix()}/`" if path.name == "__init__.py"
+                else f"`{rel.as_posix()}`")
         assert name in block, name
     assert "__main__" not in block and "__pycache__" not in block
 

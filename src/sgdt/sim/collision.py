@@ -95,6 +95,12 @@ class CollisionWorld:
         self.fixture_halves = np.array([h for _, h in fixtures.values()], float)  # (F, 3)
         self.request = coal.CollisionRequest()
 
+    def _near_fixtures(self, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """Which spheres (centres (..., 3), radii (...)) meet which fixture boxes: (..., F)."""
+        gap = np.maximum(np.abs(centers[..., None, :] - self.fixture_centers)
+                         - self.fixture_halves, 0.0)  # (..., F, 3)
+        return (gap ** 2).sum(-1) <= radii[..., None] ** 2
+
     def _densify(self, poses: list[dict], placed: list[dict], hands: list[dict] | None,
                  resolution: float, items: dict[str, tuple] | None, skip: dict[str, set] | None,
                  margin: float, prune: bool = True) -> tuple[list, list, list | None]:
@@ -132,9 +138,7 @@ class CollisionWorld:
                     shift = max(shift, float(moved.max()))
                     continue
                 mid, radius, moved = mid[g], radius[g], moved[g]
-                gap = np.maximum(np.abs(mid[:, None] - self.fixture_centers[None])
-                                 - self.fixture_halves[None], 0.0)  # (R, F, 3)
-                near_f = (gap ** 2).sum(-1) <= radius[:, None] ** 2  # (R, F)
+                near_f = self._near_fixtures(mid, radius)  # (R, F)
                 if near_f.any():
                     # a geometry sliding along x or y without turning (a carriage on its
                     # rail) keeps its distance to a box that spans the slide: the ends decide
@@ -238,9 +242,7 @@ class CollisionWorld:
         near_fixture, near_arm, near_item = {}, {}, {}
         for i, name in enumerate(names):
             at, r = centers[name], radii[name]
-            gap = np.maximum(np.abs(at[:, :, None] - self.fixture_centers[None, None])
-                             - self.fixture_halves[None, None], 0.0)  # (W, G, F, 3)
-            near_fixture[name] = (gap ** 2).sum(-1) <= r[None, :, None] ** 2  # (W, G, F)
+            near_fixture[name] = self._near_fixtures(at, np.broadcast_to(r, at.shape[:-1]))
             for other in names[i + 1:]:
                 d2 = ((at[:, :, None] - centers[other][:, None]) ** 2).sum(-1)  # (W, G, H)
                 near_arm[name, other] = d2 <= (r[:, None] + radii[other][None]) ** 2

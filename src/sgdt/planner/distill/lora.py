@@ -37,14 +37,19 @@ def lora_state(peft_model) -> dict:
     return {n: p.detach().clone() for n, p in peft_model.named_parameters() if p.requires_grad}
 
 
+def lora_parameters(peft_model):
+    """(peft parameter name, hf module name, slot 0 for A or 1 for B, parameter) of each
+    trainable LoRA matrix."""
+    for name, p in peft_model.named_parameters():
+        if p.requires_grad:
+            module, _, rest = name.partition(".lora_")
+            yield name, module, 0 if rest.startswith("A") else 1, p
+
+
 def lora_pairs(peft_model) -> dict[str, tuple]:
     """{hf module name: (A, B)} as numpy arrays, for the GGUF writer."""
     pairs: dict[str, list] = {}
-    for name, p in peft_model.named_parameters():
-        if not p.requires_grad:
-            continue
-        module, _, rest = name.partition(".lora_")
-        slot = 0 if rest.startswith("A") else 1
+    for _, module, slot, p in lora_parameters(peft_model):
         pairs.setdefault(module, [None, None])[slot] = p.detach().float().cpu().numpy()
     return {m: (a, b) for m, (a, b) in pairs.items()}
 

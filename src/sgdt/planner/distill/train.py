@@ -25,7 +25,7 @@ from sgdt.planner.distill.base import load_base
 from sgdt.planner.distill.config import DistillConfig, cpu_has_bf16
 from sgdt.planner.distill.data import cached_examples, data_hash, training_problems
 from sgdt.planner.distill.lora import (add_lora, encode, frozen_linears_to_bf16, lora_pairs,
-                                       lora_state, plan_loss)
+                                       lora_parameters, lora_state, plan_loss)
 
 
 def lr_at(step: int, cfg: DistillConfig) -> float:
@@ -127,11 +127,8 @@ def _gguf_weights(peft_model, path: Path, base_sha: str) -> dict:
                             source=str(path))
     tensors = {t.name: t for t in gguf.GGUFReader(str(path)).tensors}
     out = {}
-    for name, p in peft_model.named_parameters():
-        if not p.requires_grad:
-            continue
-        module, _, rest = name.partition(".lora_")
-        key = f"{gguf_name(module)}.lora_{'a' if rest.startswith('A') else 'b'}"
+    for name, module, slot, _ in lora_parameters(peft_model):
+        key = f"{gguf_name(module)}.lora_{'ab'[slot]}"
         t = tensors.get(key)
         if t is None:
             raise ResourceError(f"the adapter to start from has no tensor {key}",
