@@ -1,11 +1,12 @@
-"""The LLM planner on execution replans: does the shipped adapter plan from a perceived,
-disturbed mid-task state (trained on initial states only), and how fast?
+"""The LLM planner on execution replans: does the replan adapter plan from a perceived,
+disturbed mid-task state, and how fast?
 
     .venv/bin/python benchmarks/bench_replan.py [--episodes 10] [--seed 10000]
         [--cells sandwich-5:knock,...] [--adapter PATH] [--out DIR]
 
 Each episode runs the scripted expert under one disturbance with the execution monitor, whose
-replanner is the LLM planner with the shipped adapter or ``--adapter`` (free decoding;
+replanner is the LLM planner with the shipped replan adapter (checkpoints/planner-lora-midtask)
+or ``--adapter`` (``checkpoints/planner-lora`` for the first plans' one; free decoding;
 validator, replans with the reason, Fast Downward's fallback, as for a first plan). Every
 execution replan is one row: whether the LLM's first draft was valid and optimal, whether
 the plan came from the LLM or the fallback, its seconds. Written to DIR/replans.json and
@@ -38,7 +39,8 @@ CELLS = ("sandwich-5:knock,sandwich-5:drop,sandwich-8:knock,sandwich-8:drop,groc
 
 def run_cell(family: str, kind: str, episodes: int, seed: int,
              adapter: str | None = None) -> list[dict]:
-    from sgdt.monitor.watch import Watcher, llm_replanner
+    from sgdt.monitor.watch import Watcher, llm_replanner, replan_adapter
+    from sgdt.planner.backend import load_llm
     from sgdt.planner.loop import PlannerConfig
     from sgdt.sim.env import CollabEnv
     from sgdt.sim.expert import run_episode
@@ -46,7 +48,10 @@ def run_cell(family: str, kind: str, episodes: int, seed: int,
     task, items = FAMILIES[family]
     rows = []
     env = CollabEnv(task=task, items=items, disturb=kind)
-    replan = llm_replanner(PlannerConfig(adapter=adapter))
+    config = PlannerConfig(replan_adapter=adapter)
+    replan = llm_replanner(config)
+    name, default = replan_adapter(config)
+    load_llm(adapter=name, default_adapter=default)  # loaded before, as the pipeline preloads it
     try:
         for s in range(seed, seed + episodes):
             report = run_episode(env, seed=s, watch=Watcher(replan, seed=s))
@@ -67,7 +72,7 @@ def to_markdown(cells: dict, args) -> str:
     from sgdt.monitor.watch import EXECUTION_REPLANS
 
     who = (f"The adapter {args.adapter}" if args.adapter else
-           "The shipped adapter (trained on problems' initial states only)")
+           "The shipped replan adapter (checkpoints/planner-lora-midtask)")
     split = "validation" if 20000 <= args.seed < 30000 else "test"
     lines = ["# The LLM planner on execution replans", "",
              f"{who} planning from the "

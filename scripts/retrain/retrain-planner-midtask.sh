@@ -1,18 +1,22 @@
 #!/usr/bin/env bash
-# Fine-tune the shipped planner adapter for execution replans: stage 3 on top of the shipped
-# adapter (checkpoints/planner-lora/adapter.gguf; INIT= may name a distill-planner --out folder
-# instead), on 150 problems from seed 1000 of sandwich-5, -6 and grocery,
-# 60 % of them posed from the state the closed loop perceives after a knock, drop or move
-# (sgdt distill-planner --midtask-share), the rest from their initial states so the first plans
-# stay as they are; 120 steps. Output: checkpoints/planner-lora-midtask (adapter.gguf,
-# training.json). Resumes: rerun after an interruption.
-# Then: python benchmarks/bench_replan.py --episodes 10 (execution replans) and Table 1's free
-# rows on test problems (sgdt evaluate-planner --adapter checkpoints/planner-lora-midtask).
+# The planner adapter for execution replans, in two fine-tuning stages on top of the shipped
+# adapter (checkpoints/planner-lora/adapter.gguf):
+#   stage 3a: 150 problems from seed 1000 of sandwich-5, -6 and grocery, 60 % of them posed
+#     from the state the closed loop perceives after a knock, drop or move
+#     (sgdt distill-planner --midtask-share), the rest from their initial states; 120 steps;
+#   stage 3b (from 3a): 320 problems from seed 2000 of sandwich-5, -6, -8 and grocery, 80 %
+#     mid-task; 320 steps. sandwich-8 is in: this adapter answers execution replans only, first
+#     plans keep the shipped adapter, whose Table 1 zero-shot column stays zero-shot.
+# Output: checkpoints/planner-lora-midtask (adapter.gguf, training.json of the last stage).
+# Resumes: rerun after an interruption (each stage from its runs/ checkpoint); a stage whose
+# adapter exists is skipped. OMP_NUM_THREADS= sets torch threads (default: all cores).
+# Then: python benchmarks/bench_replan.py --episodes 10 --seed 20000 --adapter ... (validation).
 # Usage: bash scripts/retrain/retrain-planner-midtask.sh   (SGDT names the CLI)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 INIT=${INIT:-checkpoints/planner-lora}
-OUT=${OUT:-runs/planner-lora-midtask}
+OUT_A=${OUT_A:-runs/planner-lora-midtask}
+OUT=${OUT:-runs/planner-lora-midtask-b}
 DEST=${DEST:-checkpoints/planner-lora-midtask}
 SGDT="${SGDT:-.venv/bin/sgdt}"
 if [ ! -f "$INIT/checkpoint/progress.json" ] && [ ! -f "$INIT/adapter.gguf" ]; then
@@ -20,11 +24,18 @@ if [ ! -f "$INIT/checkpoint/progress.json" ] && [ ! -f "$INIT/adapter.gguf" ]; t
   exit 6
 fi
 resume() { [ -f "$1/checkpoint/progress.json" ] && echo --resume || true; }
-if [ ! -f "$OUT/adapter.gguf" ]; then
-  $SGDT distill-planner --out "$OUT" --init "$INIT" --tasks sandwich-5,sandwich-6,grocery \
+if [ ! -f "$OUT_A/adapter.gguf" ]; then
+  $SGDT distill-planner --out "$OUT_A" --init "$INIT" --tasks sandwich-5,sandwich-6,grocery \
     --problems 150 --seed 1000 --steps 120 --rank 16 --alpha 32 --lr 2e-4 --warmup 10 \
     --changed-share 0.3 --guided-share 0.3 --midtask-share 0.6 --targets canonical \
-    --checkpoint-every 25 $(resume "$OUT")
+    --checkpoint-every 25 $(resume "$OUT_A")
+fi
+if [ ! -f "$OUT/adapter.gguf" ]; then
+  $SGDT distill-planner --out "$OUT" --init "$OUT_A" \
+    --tasks sandwich-5,sandwich-6,sandwich-8,grocery \
+    --problems 320 --seed 2000 --steps 320 --rank 16 --alpha 32 --lr 2e-4 --warmup 10 \
+    --changed-share 0.3 --guided-share 0.3 --midtask-share 0.8 --targets canonical \
+    --checkpoint-every 20 $(resume "$OUT")
 fi
 mkdir -p "$DEST"
 cp "$OUT/adapter.gguf" "$OUT/training.json" "$DEST/"

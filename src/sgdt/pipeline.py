@@ -94,7 +94,8 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                      robustness: Optional[Robustness] = None,
                      reward: Optional[InferenceReward] = None,
                      monitor: bool = True, disturb: Union[str, Disturb, None] = None,
-                     monitor_config: Optional[MonitorConfig] = None) -> Result:
+                     monitor_config: Optional[MonitorConfig] = None,
+                     replan_adapter: Optional[str] = None) -> Result:
     """Plan ``problem`` (a PDDL path or text, a TaskSpec from the generator, or a Problem),
     check that every subgoal is reachable (an unreachable one goes back to the LLM as a replan
     reason), then execute the plan with the GCDT in the simulator and report. ``prompts``: a
@@ -104,7 +105,9 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     perceived state when it departs from the plan (the closed loop, :mod:`sgdt.monitor.watch`;
     False: open loop, as before it); ``disturb``: disturbances the episode meets (``"knock"``,
     ``"drop,move"``, see :mod:`sgdt.sim.disturb`); ``monitor_config``: how the monitor
-    watches. Execution replans use the same planner as the first plan."""
+    watches. Execution replans use the same planner as the first plan, with the adapter
+    ``replan_adapter`` (default: the shipped mid-task one where ``adapter`` is the default;
+    see :class:`sgdt.planner.loop.PlannerConfig`)."""
     from sgdt.sim.env import CollabEnv
 
     start = time.perf_counter()
@@ -123,6 +126,7 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
 
         config = PlannerConfig(decoding=decoding, model=model, seed=seed,
                                max_replans=max_replans, adapter=adapter,
+                               replan_adapter=replan_adapter,
                                prompts=str(prompts) if prompts else None)
         replanner = llm_replanner(config, guidance)
         result = plan_with_llm(problem.pddl, config, guidance=guidance,
@@ -151,11 +155,21 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                     render_mode="rgb_array" if render else None, check_plan=False,
                     obs=net.cfg.obs, robustness=robustness, disturb=disturb)
     watch = Watcher(replanner, monitor_config, seed=seed) if monitor else None
+    loading = None
+    if monitor and planner == "llm":  # the replans' model loads while the episode starts
+        from sgdt.monitor.watch import replan_adapter as adapter_of_replans
+        from sgdt.planner.backend import preload_llm
+
+        name, default = adapter_of_replans(config)
+        loading = preload_llm(model=config.model, n_ctx=config.n_ctx, seed=config.seed,
+                              adapter=name, default_adapter=default)
     t_exec = time.perf_counter()
     try:
         report = run_gcdt(env, net, seed=seed, record=render, reward=reward, watch=watch)
     finally:
         env.close()
+        if loading is not None:
+            loading.join()
     return Result(plan, source, replans, attempts, report["outcomes"], report["subgoal_rate"],
                   report["success"], report["steps"], time.perf_counter() - start,
                   {"plan_seconds": round(plan_seconds, 3),

@@ -102,3 +102,20 @@ def test_monitor_config_refuses_bad_values():
         MonitorConfig(look_every=0)
     with pytest.raises(InputError, match="reground"):
         MonitorConfig(reground=-1.0)
+
+
+def test_execution_replans_take_the_mid_task_adapter_unless_told_otherwise():
+    """The first plan's adapter left at its default: replans default to the shipped mid-task
+    adapter; an adapter named for the first plan is kept for replans (it may need its own
+    prompts); "same" and an explicit replan adapter do what they say."""
+    from sgdt.monitor.watch import replan_adapter
+    from sgdt.planner.adapter import DEFAULT_ADAPTER, DEFAULT_REPLAN_ADAPTER
+    from sgdt.planner.loop import PlannerConfig
+
+    assert replan_adapter(PlannerConfig()) == (None, DEFAULT_REPLAN_ADAPTER)
+    assert replan_adapter(PlannerConfig(adapter="default")) == (None, DEFAULT_REPLAN_ADAPTER)
+    assert replan_adapter(PlannerConfig(adapter="x.gguf")) == ("x.gguf", DEFAULT_ADAPTER)
+    assert replan_adapter(PlannerConfig(adapter="none")) == ("none", DEFAULT_ADAPTER)
+    assert replan_adapter(PlannerConfig(replan_adapter="same")) == (None, DEFAULT_ADAPTER)
+    assert replan_adapter(PlannerConfig(adapter="x.gguf", replan_adapter="y.gguf")) == (
+        "y.gguf", DEFAULT_REPLAN_ADAPTER)

@@ -87,6 +87,20 @@ def test_resolve_refuses_another_base_and_honours_none(tmp_path):
     assert resolve_adapter(str(good), model).path == good
 
 
+def test_a_default_names_its_shipped_adapter_and_falls_back_to_the_first_plans(tmp_path):
+    """Execution replans ask for the shipped mid-task adapter by default; an installation
+    without it gets the first plan's shipped adapter, not the base model alone."""
+    from sgdt.planner.adapter import DEFAULT_REPLAN_ADAPTER, default_adapter
+
+    shipped = read_adapter(default_adapter())
+    model = tmp_path / "m.gguf"  # stands for the embedded model: its sha256 is given
+    sha = shipped.base_sha256
+    mid = resolve_adapter(None, model, sha, default=DEFAULT_REPLAN_ADAPTER)
+    assert mid.path == default_adapter(DEFAULT_REPLAN_ADAPTER) and mid.path != shipped.path
+    assert resolve_adapter("default", model, sha, default="no-such-adapter").path == shipped.path
+    assert resolve_adapter(None, model, sha).path == shipped.path
+
+
 def test_folder_form_finds_adapter_gguf(tmp_path):
     write_lora_gguf(tmp_path / "adapter.gguf", _pairs(), 8.0, SHA)
     assert read_adapter(tmp_path).path == tmp_path / "adapter.gguf"

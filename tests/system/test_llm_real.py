@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -313,3 +314,5 @@ def test_execution_replans_ask_the_real_model_then_fall_back_without_a_long_wait
     answer = asked[0]
     assert 1 <= answer.attempts <= 2 and answer.source in ("llm", "fallback")
     assert len(answer.plan) == answer.optimal_length
+    # the shipped mid-task adapter answers execution replans, the first plan's one the rest
+    assert Path(answer.adapter).parent.name == "planner-lora-midtask"

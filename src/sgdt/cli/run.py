@@ -51,6 +51,7 @@ def run(
     decoding: Decoding = PLANNER.option("decoding"),
     model: Optional[str] = PLANNER.option("model"),
     adapter: Optional[str] = PLANNER.option("adapter"),
+    replan_adapter: Optional[str] = PLANNER.option("replan_adapter"),
     guidance: Optional[str] = typer.Option(None, help="Operator guidance for the planner."),
     checkpoint: Optional[Path] = typer.Option(None, help="GCDT checkpoint (default: the shipped "
                                               "one for the problem's task)."),
@@ -81,7 +82,7 @@ def run(
     parsed = Problem.of(text, domain)
     kinds, watching = closed_loop_of(disturb, open_loop, look_every, parsed.family)
     result = plan_and_execute(parsed, model=model, adapter=adapter, checkpoint=checkpoint,
-                              guidance=guidance,
+                              guidance=guidance, replan_adapter=replan_adapter,
                               decoding=decoding.value, planner=planner,
                               render=gif is not None, seed=seed, prompts=prompts,
                               robustness=robustness, reward=reward,

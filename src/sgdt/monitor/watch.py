@@ -78,6 +78,7 @@ class Replan:
     attempts: int = 1
     optimal_length: int | None = None
     first_attempt: bool = True  # the LLM's first draft was valid and optimal
+    adapter: str | None = None  # the LLM's LoRA adapter file, if any
 
 
 # (the perceived state's parsed PDDL task, a reachability hook) -> Replan; raises
@@ -115,35 +116,57 @@ def llm_replanner(config=None, guidance: str | None = None,
 
     config = config or PlannerConfig()
     config = replace(config, max_replans=min(config.max_replans, max_replans))
+    adapter, default = replan_adapter(config)
 
     def replan(task, feasibility) -> Replan:
+        from sgdt.planner.backend import load_llm
         from sgdt.planner.loop import plan_with_llm
 
-        result = plan_with_llm(task, config, guidance=guidance, feasibility=feasibility)
+        llm = load_llm(config.model, n_ctx=config.n_ctx, seed=config.seed, adapter=adapter,
+                       default_adapter=default)
+        result = plan_with_llm(task, config, guidance=guidance, feasibility=feasibility,
+                               llm=llm)
         first = bool(result.attempts) and result.attempts[0].valid and result.source == "llm"
         return Replan(result.plan, result.source, result.seconds, len(result.attempts),
-                      result.optimal_length, first)
+                      result.optimal_length, first, result.adapter)
 
     return replan
 
 
-def keep_going(task, steps: list, current, feasibility=None) -> list:
-    """``steps`` with ``current`` (the subgoal under way when the replan came) moved to the
-    front when the new plan has it later and the reordered plan applies, reaches the same
-    final state and passes ``feasibility``: an arm about to grasp an item goes on grasping it
-    rather than letting go mid-grasp (same length, so still optimal)."""
+def replan_adapter(config) -> tuple[str | None, str]:
+    """(adapter, the shipped default it stands for) of the execution replans of a
+    :class:`~sgdt.planner.loop.PlannerConfig`: its ``replan_adapter``; by default the shipped
+    mid-task adapter unless ``adapter`` names another; "same": ``adapter``."""
+    from sgdt.planner.adapter import DEFAULT_ADAPTER, DEFAULT_REPLAN_ADAPTER
+
+    chosen, first = config.replan_adapter, config.adapter
+    default_first = first is None or str(first).lower() == "default"
+    if chosen is not None and str(chosen).lower() == "same":
+        return first, DEFAULT_ADAPTER
+    if chosen is not None and str(chosen).lower() != "default":
+        return chosen, DEFAULT_REPLAN_ADAPTER
+    return (None, DEFAULT_REPLAN_ADAPTER) if default_first else (first, DEFAULT_ADAPTER)
+
+
+def keep_going(task, steps: list, current, feasibility=None) -> tuple[list, list]:
+    """(plan, the states it predicts): ``steps`` with ``current`` (the subgoal under way when
+    the replan came) moved to the front when the new plan has it later and the reordered plan
+    applies, reaches the same final state and passes ``feasibility``: an arm about to grasp an
+    item goes on grasping it rather than letting go mid-grasp (same length, so still optimal);
+    else ``steps`` as they are. ``steps`` must be a valid plan of ``task``."""
+    states = expected_states(task, steps)
     if current is None or current not in steps or steps[0] == current:
-        return steps
+        return steps, states
     k = steps.index(current)
     moved = [current, *steps[:k], *steps[k + 1:]]
     try:
-        if expected_states(task, moved)[-1] != expected_states(task, steps)[-1]:
-            return steps
+        moved_states = expected_states(task, moved)
     except InputError:
-        return steps
-    if feasibility is not None and feasibility(Plan(moved)):
-        return steps
-    return moved
+        return steps, states
+    if moved_states[-1] != states[-1] or (feasibility is not None
+                                           and feasibility(Plan(moved))):
+        return steps, states
+    return moved, moved_states
 
 
 class Watcher:
@@ -309,9 +332,9 @@ class Watcher:
                 reason = f"the goal cannot be reached from the perceived state: {exc}"
             else:
                 current = env.plan[env.k] if env.k < len(env.plan) else None
-                steps = keep_going(task, list(answer.plan), current, feasibility)
+                steps, self._expected = keep_going(task, list(answer.plan), current,
+                                                   feasibility)
                 env.replace_plan(steps, tops, why={"kind": "replan", "source": answer.source})
-                self._expected = expected_states(task, steps)
                 self._base = env.k
                 self.events.append({**event, "plan": Plan(steps).verbs(),
                                     "kept_going": steps != list(answer.plan),
@@ -319,7 +342,8 @@ class Watcher:
                                     "seconds": round(answer.seconds, 3),
                                     "attempts": answer.attempts,
                                     "optimal_length": answer.optimal_length,
-                                    "first_attempt": answer.first_attempt})
+                                    "first_attempt": answer.first_attempt,
+                                    **({"adapter": answer.adapter} if answer.adapter else {})})
                 return "replanned"
         env.stop(reason)
         self.events.append({**event, "stopped": reason})

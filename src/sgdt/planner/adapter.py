@@ -22,6 +22,8 @@ from sgdt.errors import ResourceError
 from sgdt.io import sha256_file, temp_beside
 
 DEFAULT_ADAPTER = "planner-lora"  # checkpoints/planner-lora/adapter.gguf
+# execution replans from perceived mid-task states: checkpoints/planner-lora-midtask/adapter.gguf
+DEFAULT_REPLAN_ADAPTER = "planner-lora-midtask"
 ADAPTER_FILE = "adapter.gguf"
 # Hugging Face module name -> llama.cpp tensor name, per layer.
 HF_TO_GGUF = {
@@ -144,25 +146,27 @@ def _recorded_sha256(path: Path) -> str | None:
     return value if isinstance(value, str) else None
 
 
-def default_adapter() -> Path | None:
-    """The shipped adapter, if this installation has one."""
+def default_adapter(name: str = DEFAULT_ADAPTER) -> Path | None:
+    """The shipped adapter ``name`` (a folder of checkpoints/), if this installation has it."""
     try:
-        path = data_dir("checkpoints") / DEFAULT_ADAPTER / ADAPTER_FILE
+        path = data_dir("checkpoints") / name / ADAPTER_FILE
     except ResourceError:
         return None
     return path if path.is_file() else None
 
 
 def resolve_adapter(adapter: str | os.PathLike | None, model_path: Path,
-                    embedded_sha256: str | None = None) -> AdapterInfo | None:
-    """The adapter to apply on ``model_path``: ``None``/"default" -> the shipped one when the model
-    is the embedded one (``embedded_sha256`` given; none otherwise), "none" -> no adapter, else a
-    path. An adapter whose recorded base differs from the model's sha256 is refused."""
+                    embedded_sha256: str | None = None,
+                    default: str = DEFAULT_ADAPTER) -> AdapterInfo | None:
+    """The adapter to apply on ``model_path``: ``None``/"default" -> the shipped one (``default``,
+    else :data:`DEFAULT_ADAPTER` if this installation lacks it) when the model is the embedded
+    one (``embedded_sha256`` given; none otherwise), "none" -> no adapter, else a path. An
+    adapter whose recorded base differs from the model's sha256 is refused."""
     if adapter is not None and str(adapter).lower() == "none":
         return None
     explicit = adapter is not None and str(adapter).lower() != "default"
     if not explicit:
-        path = default_adapter()
+        path = default_adapter(default) or default_adapter()
         if path is None or embedded_sha256 is None:
             return None
         info = read_adapter(path)

@@ -21,7 +21,7 @@ from typing import Callable
 from sgdt.data import cache_dir
 from sgdt.errors import InputError, ResourceError
 from sgdt.io import sha256_file, temp_beside
-from sgdt.planner.adapter import resolve_adapter
+from sgdt.planner.adapter import DEFAULT_ADAPTER, resolve_adapter
 from sgdt.planner.probe import ensure_llama_runs
 
 MODEL_ENV = "SGDT_MODEL"
@@ -376,14 +376,16 @@ def default_threads() -> int:
 
 
 def load_llm(model: str | os.PathLike | None = None, n_ctx: int = 8192, seed: int = 0,
-             adapter: str | os.PathLike | None = None, n_threads: int | None = None) -> LLM:
+             adapter: str | os.PathLike | None = None, n_threads: int | None = None,
+             default_adapter: str = DEFAULT_ADAPTER) -> LLM:
     """The LLM for ``model`` (see :func:`resolve_model`) with ``adapter`` (see
-    :func:`sgdt.planner.adapter.resolve_adapter`: by default the shipped LoRA on the embedded
-    model, "none" for the base model alone), loaded once per process."""
+    :func:`sgdt.planner.adapter.resolve_adapter`: by default the shipped LoRA
+    ``default_adapter`` on the embedded model, "none" for the base model alone), loaded once
+    per process."""
     n_threads = n_threads or default_threads()
     with _LOAD_LOCK:  # threads asking at once share one assembly, one check and one load
         path = resolve_model(model)
-        info = resolve_adapter(adapter, path, embedded_sha256(path))
+        info = resolve_adapter(adapter, path, embedded_sha256(path), default_adapter)
         key = (str(path.resolve()), n_ctx, str(info.path.resolve()) if info else None, n_threads)
         return _load(key, path, n_ctx, seed, info, n_threads)
 

@@ -49,6 +49,10 @@ class PlannerConfig:
     adapter: Optional[str] = None
     """LoRA adapter (GGUF path or folder); default the shipped one on the embedded model;
     "none" for the base model alone."""
+    replan_adapter: Optional[str] = None
+    """LoRA adapter (GGUF path or folder) for execution replans from a perceived mid-task
+    state; default the shipped mid-task one (checkpoints/planner-lora-midtask) where --adapter
+    is the default, else --adapter's; "same" for --adapter's."""
     max_replans: int = 5
     """Replans after the first attempt; the paper allows five."""
     seed: int = 0
