@@ -14,7 +14,7 @@ from sgdt.symbolic.splits import (RESERVED, TEST, VALIDATION, evaluation_seeds, 
                                   problem_key, split_of, training_seeds)
 
 # the shipped adapter's two stages (scripts/retrain/retrain-planner.sh) and the execution
-# replans' stage 3 (scripts/retrain/retrain-planner-midtask.sh)
+# replans' stages 3a and 3b (scripts/retrain/retrain-planner-midtask.sh)
 PLANNER_STAGES = (
     DistillConfig(tasks=("sandwich-5", "sandwich-6", "grocery"), problems=450, seed=0,
                   changed_share=0.5, guided_share=0.3),
@@ -22,6 +22,8 @@ PLANNER_STAGES = (
                   seed=600, changed_share=0.5, guided_share=0.8),
     DistillConfig(tasks=("sandwich-5", "sandwich-6", "grocery"), problems=150, seed=1000,
                   changed_share=0.3, guided_share=0.3, midtask_share=0.6),
+    DistillConfig(tasks=("sandwich-5", "sandwich-6", "sandwich-8", "grocery"), problems=320,
+                  seed=2000, changed_share=0.3, guided_share=0.3, midtask_share=0.8),
 )
 # every GCDT training set of scripts/retrain/ and the reproduction's recipes:
 # (task, items, episodes, first seed)
