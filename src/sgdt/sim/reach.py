@@ -35,7 +35,10 @@ def check_reach(spec: TaskSpec, plan: Plan, restarts: int = 6,
                 tops: dict | None = None) -> list[Unreachable]:
     """Every subgoal of ``plan`` that the acting arm cannot reach; ``tops``: where the items'
     top faces are now, for a plan from a perceived mid-episode state (see
-    :func:`sgdt.sim.encoder.encode_plan`)."""
+    :func:`sgdt.sim.encoder.encode_plan`). From perceived tops the box is asked of x and y
+    alone and the height projected into it, as the constraint checker projects a target and
+    perception judges ownership: a thin item's top lies 5 mm above the lowest the tool may go,
+    which pose noise crosses at every other look."""
 
     robots = arm_names(spec.task)
     rules = load_rules(spec.task, None, robots)
@@ -44,6 +47,8 @@ def check_reach(spec: TaskSpec, plan: Plan, restarts: int = 6,
     for k, sg in enumerate(encode_plan(spec, plan, tops)):
         box = rules.workspace[sg.robot]
         point = tuple(float(v) for v in sg.point)
+        if tops is not None:
+            point = (*point[:2], min(max(point[2], float(box[2][0])), float(box[2][1])))
         outside = [f"{axis}={v:.2f} not in [{lo:g}, {hi:g}]"
                    for axis, v, (lo, hi) in zip("xyz", point, box) if not lo <= v <= hi]
         if outside:
