@@ -74,13 +74,15 @@ def run_cell(family: str, kinds: str, closed: bool, episodes: int, seed: int, wo
 
 
 def code_version() -> str:
-    """The commit the cell was measured at (``+`` if the tree had changes)."""
+    """The commit the cell was measured at (``+`` if the tree had changes outside
+    benchmarks/results, which this script's own summaries change between cells)."""
     import subprocess
 
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, text=True,
                               capture_output=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                ".", ":!benchmarks/results"],
                                cwd=ROOT, text=True, capture_output=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
