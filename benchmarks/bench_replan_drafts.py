@@ -2,7 +2,7 @@
 valid and optimal or not, and why not.
 
     .venv/bin/python benchmarks/bench_replan_drafts.py [--episodes 15] [--seed 20000]
-        [--cells sandwich-5:knock,...] [--adapter PATH] [--out DIR]
+        [--cells sandwich-5:knock,...] [--adapter PATH] [--out DIR] [--alone]
 
 Faster than ``bench_replan.py`` (which lets the LLM answer every replan of an episode): per
 episode, the scripted expert meets the disturbance with Fast Downward replanning
@@ -71,10 +71,14 @@ def to_markdown(done: dict, args) -> str:
     lines = ["# The replan adapter's first draft at an episode's first execution replan", "",
              f"Adapter {who}; {split} seeds {args.seed}..{args.seed + args.episodes - 1} "
              "(episodes without a replan left out); free decoding, greedy. "
-             f"{describe()}; seconds measured beside other jobs on the same cores.", "",
+             f"{describe()}; seconds measured "
+             + ("alone on the machine." if args.alone else "beside other jobs on the same cores.")
+             + "", "",
              f"Rerun: `python benchmarks/bench_replan_drafts.py --episodes {args.episodes} "
-             f"--seed {args.seed}" + (f" --adapter {args.adapter}" if args.adapter else "")
-             + f" --out {args.out.relative_to(ROOT)}`.", "",
+             f"--seed {args.seed}" + (f" --cells {args.cells}" if args.cells != CELLS else "")
+             + (f" --adapter {args.adapter}" if args.adapter else "")
+             + f" --out {args.out.relative_to(ROOT)}" + (" --alone" if args.alone else "")
+             + "`.", "",
              "| family | disturbance | first drafts valid and optimal | Wilson 95 % | "
              "misses: a PICK by an arm that holds an item | median s (max) |",
              "|---|---|---|---|---|---|"]
@@ -106,6 +110,8 @@ def main() -> None:
     parser.add_argument("--adapter", default=None,
                         help="LoRA adapter GGUF or folder (default: the shipped replan one)")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--alone", action="store_true",
+                        help="say that nothing else ran on the machine (the seconds' context)")
     args = parser.parse_args()
     split = "validation" if 20000 <= args.seed < 30000 else "test"
     args.out = (args.out or ROOT / f"benchmarks/results/planner/replan-drafts-{split}").resolve()
@@ -123,6 +129,8 @@ def main() -> None:
         rows = done["cells"][cell]
         print(cell, sum(r["valid_optimal"] for r in rows), "/", len(rows), flush=True)
         atomic_write_text(path, json.dumps(done, indent=1))
+        atomic_write_text(args.out / "drafts.md", to_markdown(done, args))
+    if done["cells"]:  # the table again, for a rerun whose cells were all done
         atomic_write_text(args.out / "drafts.md", to_markdown(done, args))
 
 
