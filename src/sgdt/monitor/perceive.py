@@ -54,7 +54,9 @@ of the workspace boxes (15 deviations), and the grasp point's height is projecte
 box, not tested.
 Near a threshold (an item teetering on a footprint's edge, one moved onto the line where an
 arm's workspace ends) a fact can flip from one perception to the next: the closed loop has to
-tell such a state from a disturbance by looking again.
+tell such a state from a disturbance by looking again. The GCDT's placements are not all the
+expert's: at 5 mm of noise a cheese it set on bacon, and a tall grocery item it stood in a
+slot, flipped on two looks in a row in a few of 100 test episodes (docs/closed-loop.md).
 """
 
 from __future__ import annotations
