@@ -19,6 +19,7 @@ from sgdt.sim.expert import Expert
 from sgdt.sim.layout import (BIN_CENTER, BIN_HALF, BOARD_CENTER, BOARD_HALF, TABLE_TOP,
                              half_height, slot_position)
 from sgdt.sim.scene import Scene
+from sgdt.sim.success import SLOT_TOLERANCE
 from sgdt.symbolic.pddl import parse_task
 from sgdt.symbolic.problem import Problem
 from sgdt.symbolic.problems import BIN_SLOTS, canonical_plan, generate
@@ -424,6 +425,86 @@ def test_pose_noise_is_drawn_from_the_rng_and_can_overwhelm_the_margins(sandwich
     rng = np.random.default_rng(0)
     wild = {perceive(sandwich, pose_noise=0.05, rng=rng).facts for _ in range(20)}
     assert len(wild) > 1  # 5 cm of noise is past every margin: the stack flickers
+
+
+# -- hysteresis: a fact the plan expects holds near its threshold ---------------------------------
+
+def _looks(scene, n: int = 100, prior=None, noise: float = 0.005) -> list:
+    rng = np.random.default_rng(3)
+    return [perceive(scene, pose_noise=noise, rng=rng, prior=prior) for _ in range(n)]
+
+
+def _at_tolerance(grocery) -> None:
+    """The milk stands in its slot with its centre 2 mm inside the slot's tolerance."""
+    _in_slot(grocery, "milk", "bin_front_left", dy=SLOT_TOLERANCE - 0.002)
+    grocery.settle(SETTLE)
+
+
+def test_an_item_at_its_slots_tolerance_flickers_without_a_prior(grocery):
+    _at_tolerance(grocery)
+    assert perceive(grocery).holds("in", "milk", "bin_front_left")
+    inside = [s.holds("in", "milk", "bin_front_left") for s in _looks(grocery)]
+    assert 5 < sum(inside) < 95  # one threshold on one perception: at its edge it flips
+
+
+def test_the_slot_the_plan_expects_holds_near_its_tolerance(grocery):
+    _at_tolerance(grocery)
+    prior = perceive(grocery).facts  # what the plan expects: the milk in its slot
+    looks = _looks(grocery, prior=prior)
+    assert all(s.holds("in", "milk", "bin_front_left") for s in looks)
+    assert all(s.facts == prior for s in looks)
+
+
+def test_a_slot_the_plan_does_not_expect_is_read_at_its_own_tolerance(grocery):
+    """The prior widens only what it holds: the milk expected loose is not kept out of its
+    slot, so a disturbance the plan does not foresee is not overlooked."""
+    _at_tolerance(grocery)
+    exact = perceive(grocery)
+    prior = (exact.facts - {("in", "milk", "bin_front_left"), ("packed", "milk")}) \
+        | {("on-table", "milk")}
+    inside = [s.holds("in", "milk", "bin_front_left") for s in _looks(grocery, prior=prior)]
+    assert 5 < sum(inside) < 95
+
+
+def test_cheese_near_the_bacons_edge_stays_on_it_while_the_plan_expects_it(sandwich):
+    # bacon is 35 mm wide each way of its centre: the cheese's centre 31 mm off is 0.6
+    # deviations of the difference of two perceptions inside its edge
+    _stack(sandwich, SANDWICH.order[:3])
+    c = sandwich.client
+    (x, y, z), _ = c.getBasePositionAndOrientation(sandwich.bodies["cheese"])
+    _place(sandwich, "cheese", (x, y + 0.031, z))
+    sandwich.settle(SETTLE)
+    exact = perceive(sandwich)
+    assert exact.holds("on", "cheese", "bacon") and exact.holds("top", "cheese")
+    assert 5 < sum(s.holds("on", "cheese", "bacon") for s in _looks(sandwich)) < 95
+    assert all(s.facts == exact.facts for s in _looks(sandwich, prior=exact.facts))
+
+
+def test_an_owner_the_plan_expects_keeps_an_item_at_its_workspaces_edge(sandwich):
+    """The tomato on the board 2 mm inside its owner's box, where the other arm reaches it
+    too: past the edge it is the other's."""
+    owner = SANDWICH.owners["tomato"]
+    box = load_rules("sandwich", None, ("chad", "dave")).workspace[owner]
+    edge = box[0][0] + 0.002 if owner == "chad" else box[0][1] - 0.002
+    _place(sandwich, "tomato", (edge, 0.35, BOARD_TOP + half_height("tomato") + 0.002))
+    sandwich.settle(SETTLE)
+    exact = perceive(sandwich)
+    assert exact.holds("belongs-to", "tomato", owner) and exact.holds("on-table", "tomato")
+    assert 5 < sum(s.holds("belongs-to", "tomato", owner) for s in _looks(sandwich)) < 95
+    assert all(s.holds("belongs-to", "tomato", owner)
+               for s in _looks(sandwich, prior=exact.facts))
+
+
+def test_without_noise_the_prior_changes_nothing(grocery):
+    _in_slot(grocery, "milk", "bin_front_left", dy=SLOT_TOLERANCE + 0.002)  # just out of it
+    grocery.settle(SETTLE)
+    out = perceive(grocery)
+    assert out.holds("on-table", "milk")
+    inside = (out.facts - {("on-table", "milk")}) \
+        | {("in", "milk", "bin_front_left"), ("packed", "milk")}
+    for prior in (inside, out.facts, frozenset()):
+        assert perceive(grocery, prior=prior) == out
+        assert perceive(grocery, pose_noise=0.0, prior=prior) == out
 
 
 @pytest.mark.parametrize("noise", [-0.001, float("nan"), True, "5mm"])

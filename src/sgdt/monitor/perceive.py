@@ -41,8 +41,8 @@ check's footprint test, :func:`sgdt.sim.success.over`), and the gap from s's top
 underside is within :data:`HEIGHT_BAND` either way. With no noise the stack so read is the
 one the strict success check judges (contact aside).
 
-Stable under noise, without hysteresis: each fact is one threshold on one perception, and
-every threshold lies far from where the tasks put things, in standard deviations of 5 mm of
+Stable under noise: each fact is one threshold on one perception, and every threshold lies
+far from where the expert puts things, in standard deviations of 5 mm of
 noise (7.1 mm for the difference of two perceived items). The expert stacks each item within
 3 mm of the centre of the one below (and every gap within a millimetre), so at least 32 mm
 inside the narrowest footprint (bacon's 35 mm half width: 4.5 deviations), while an item
@@ -52,16 +52,24 @@ slots are fixtures, known exactly: 8 deviations); "fallen off the table" is 10 d
 below the lowest item on it. Ownership: the spec lays items 7.5 cm or more inside the edges
 of the workspace boxes (15 deviations), and the grasp point's height is projected into the
 box, not tested.
-Near a threshold (an item teetering on a footprint's edge, one moved onto the line where an
-arm's workspace ends) a fact can flip from one perception to the next: the closed loop has to
-tell such a state from a disturbance by looking again. The GCDT's placements are not all the
-expert's: at 5 mm of noise a cheese it set on bacon, and a tall grocery item it stood in a
-slot, flipped on two looks in a row in a few of 100 test episodes (docs/closed-loop.md).
+The GCDT's placements are not all the expert's: at 5 mm of noise a cheese it set near the
+edge of the bacon, and a tall grocery item it stood at a slot's tolerance, flipped from look to
+look in a few of 100 test episodes, and the monitor replanned back and forth
+(docs/closed-loop.md). Hysteresis, given the ``prior`` facts (those the plan expects now):
+a threshold moves :data:`HYSTERESIS` deviations of the noise (times the square root of two for
+a difference of two perceived items) in favour of a prior fact. A slot's tolerance, the
+footprint and height band of resting on, and the workspace boxes of the arm the prior gives a
+loose item (that arm keeps it while it reaches it) and of every arm for the stack's first item
+all widen for the facts the prior holds, and only for them: a fact the plan does not expect is
+read at its own threshold, so the monitor overlooks no disturbance; if that one flickers, the
+replan that follows expects it, and from then on it holds. Without noise, or without a prior,
+nothing moves: perception is exact.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -87,15 +95,21 @@ OFF_TABLE = TABLE_TOP - 0.05
 IN_BIN = BIN_CENTER[2]
 BOARD_TOP = BOARD_CENTER[2] + BOARD_HALF[2]
 IK_RESTARTS = 6  # as sgdt.sim.reach.check_reach
+# deviations of the pose noise by which a threshold moves in favour of a prior fact: a fact
+# the plan expects survives a true value up to this far past its threshold less two deviations
+HYSTERESIS = 3.0
 
 
 def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
-             rng: np.random.Generator | None = None) -> State:
+             rng: np.random.Generator | None = None,
+             prior: Iterable[tuple[str, ...]] | None = None) -> State:
     """The :class:`State` of ``source`` (a :class:`~sgdt.sim.scene.Scene`, or a
     :class:`~sgdt.sim.env.CollabEnv` after reset, whose constraint rules then give the
     workspaces), ``spec`` its episode (default: the scene's own). ``pose_noise`` (m): the
     standard deviation of the error on each axis of every item position perceived, drawn
-    from ``rng``. Read a settled scene: an item in mid-fall is wherever it is then."""
+    from ``rng``. ``prior``: the facts the plan expects now, which perception keeps to near a
+    threshold under noise (module docstring). Read a settled scene: an item in mid-fall is
+    wherever it is then."""
     scene = getattr(source, "scene", source)
     if scene is None:
         raise InputError("the env has no scene yet: call reset() before perceiving it")
@@ -105,7 +119,7 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
         raise InputError(f"pose_noise must be a number of 0 or more, not {pose_noise!r}")
     robots = arm_names(spec.task)
     rules = getattr(source, "rules", None) or load_rules(spec.task, None, robots)
-    look = _Look(scene, spec, float(pose_noise), rng or np.random.default_rng())
+    look = _Look(scene, spec, float(pose_noise), rng or np.random.default_rng(), prior)
     facts: set[tuple[str, ...]] = set()
     held = {}
     for robot in robots:
@@ -119,7 +133,8 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
     if spec.task == "sandwich":
         def everyone_reaches(item: str) -> bool:
             point = look.at[item] + np.array([0.0, 0.0, half_height(item)])
-            return all(_reaches(rules, spec.task, r, point) for r in robots)
+            margin = look.band if ("on", item, BOARD) in look.prior else 0.0
+            return all(_reaches(rules, spec.task, r, point, margin) for r in robots)
 
         loose, blocked = _stack(look, spec, loose, facts, everyone_reaches), ()
     else:
@@ -132,8 +147,12 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
         owner = spec.owners[item]
         if item in loose:
             point = look.at[item] + np.array([0.0, 0.0, half_height(item)])
-            reach = [r for r in robots if _reaches(rules, spec.task, r, point)]
-            owner = owner if owner in reach else (reach[0] if reach else None)
+            kept = look.prior_owner(item)
+            if kept and _reaches(rules, spec.task, kept, point, look.band):
+                owner = kept
+            else:
+                reach = [r for r in robots if _reaches(rules, spec.task, r, point)]
+                owner = owner if owner in reach else (reach[0] if reach else None)
         if owner is None:
             unreachable.append(item)
         else:
@@ -146,10 +165,16 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
 
 class _Look:
     """One perception of the scene: each present item's centre (and each foreign object's
-    centre and box), off by a fresh draw of the pose noise."""
+    centre and box), off by a fresh draw of the pose noise; the prior facts and the band by
+    which a threshold moves in their favour (none without noise)."""
 
-    def __init__(self, scene, spec: TaskSpec, noise: float, rng: np.random.Generator):
+    def __init__(self, scene, spec: TaskSpec, noise: float, rng: np.random.Generator,
+                 prior: Iterable[tuple[str, ...]] | None = None):
         self.scene, c = scene, scene.client
+        self.prior = frozenset(tuple(f) for f in prior) if prior is not None and noise \
+            else frozenset()
+        self.band = HYSTERESIS * noise if self.prior else 0.0  # one perceived position
+        self.band2 = math.sqrt(2.0) * self.band  # the difference of two
         self.live = {c.getBodyUniqueId(k) for k in range(c.getNumBodies())}
         self.true: dict[str, np.ndarray] = {}
         self.at: dict[str, np.ndarray] = {}  # perceived centres of the items still on the table
@@ -173,6 +198,13 @@ class _Look:
             lo, hi = (np.array(v) for v in c.getAABB(body))
             self.foreign.append((at, lo + at - true, hi + at - true))
 
+    def prior_owner(self, item: str) -> str | None:
+        """The arm the prior gives ``item``, if a band lets it keep the item."""
+        if self.band:
+            return next((f[2] for f in self.prior if f[0] == "belongs-to" and f[1] == item),
+                        None)
+        return None
+
     def held(self, robot: str) -> str | None:
         """The item ``robot``'s grasp holds (its constraint still in place), if it is there."""
         grasp = self.scene.grasps.get(robot)
@@ -186,18 +218,23 @@ class _Look:
         """Whether ``item`` rests on ``below`` (an item, or the cutting board), as perceived."""
         at = self.at[item]
         if below == BOARD:
-            point, top = at, BOARD_TOP
+            point, top, margin = at, BOARD_TOP, self.band
         else:  # the perceived offset, laid on ``below``'s body as it lies
             point = self.true[below] + (at - self.at[below])
-            top = self.at[below][2] + half_height(below)
+            top, margin = self.at[below][2] + half_height(below), self.band2
+        margin = margin if ("on", item, below) in self.prior else 0.0
         gap = at[2] - half_height(item) - top
-        return abs(gap) <= HEIGHT_BAND and over(self.scene, below, point)
+        return abs(gap) <= HEIGHT_BAND + margin and over(self.scene, below, point, margin)
 
-    def slot_of(self, at: np.ndarray) -> str | None:
-        """The bin slot a perceived centre lies in, if any."""
+    def slot_of(self, at: np.ndarray, item: str | None = None) -> str | None:
+        """The bin slot a perceived centre (of ``item``, if it is one) lies in, if any: the
+        nearest within the tolerance, or the prior's slot of the item within its band."""
         if at[2] <= IN_BIN:
             return None
         off = {s: math.dist(at[:2], slot_position(s)[:2]) for s in BIN_SLOTS}
+        kept = next((s for s in BIN_SLOTS if ("in", item, s) in self.prior), None)
+        if kept and off[kept] <= SLOT_TOLERANCE + self.band:
+            return kept
         slot = min(off, key=off.get)
         return slot if off[slot] <= SLOT_TOLERANCE else None
 
@@ -225,7 +262,7 @@ def _bin(look: _Look, loose: list[str], facts: set) -> tuple[list[str], list[str
     loose and the slots a foreign object occupies."""
     filled, rest = set(), []
     for item in loose:
-        slot = look.slot_of(look.at[item])
+        slot = look.slot_of(look.at[item], item)
         if slot is None:
             rest.append(item)
         else:
@@ -243,18 +280,21 @@ def _bin(look: _Look, loose: list[str], facts: set) -> tuple[list[str], list[str
     return rest, sorted(blocked - filled, key=BIN_SLOTS.index)
 
 
-def _reaches(rules: Rules, task: str, robot: str, point: np.ndarray) -> bool:
-    """Whether ``robot`` reaches ``point``: inside its workspace box and with an IK solution
-    (tool down, within joint limits), the two checks a plan's subgoals pass
-    (:func:`sgdt.sim.reach.check_reach`). The box is asked of x and y alone, and the height
-    projected into it, as the constraint checker projects a target: a thin item's top lies
-    5 mm above the lowest the tool may go, which pose noise would cross at every other look."""
+def _reaches(rules: Rules, task: str, robot: str, point: np.ndarray,
+             margin: float = 0.0) -> bool:
+    """Whether ``robot`` reaches ``point``: inside its workspace box (widened by ``margin`` in
+    x and y) and with an IK solution (tool down, within joint limits), the two checks a plan's
+    subgoals pass (:func:`sgdt.sim.reach.check_reach`). The box is asked of x and y alone, and
+    the height projected into it, as the constraint checker projects a target: a thin item's
+    top lies 5 mm above the lowest the tool may go, which pose noise would cross at every other
+    look. A point in the margin is solved at the box's edge."""
     box = rules.workspace[robot]
-    if not all(lo <= v <= hi for v, (lo, hi) in zip(point[:2], box[:2])):
+    if not all(lo - margin <= v <= hi + margin for v, (lo, hi) in zip(point[:2], box[:2])):
         return False
     z = min(max(float(point[2]), box[2][0]), box[2][1])
     arm = next(a for a in ARMS[task] if a.name == robot)
-    target = np.array([point[0], point[1], z], float)
+    x, y = (min(max(float(point[k]), box[k][0]), box[k][1]) for k in (0, 1))
+    target = np.array([x, y, z], float)
     return bool(ik_for(arm).solve(target, None, restarts=IK_RESTARTS)[1])
 
 

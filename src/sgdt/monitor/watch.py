@@ -2,7 +2,8 @@
 
 After every subgoal completes, whenever a grasp is lost, and every few steps while a subgoal
 runs (its time-out), the :class:`Watcher` perceives the scene (:func:`~sgdt.monitor.perceive.
-perceive`, with the episode's pose noise) and compares the facts with those the validator
+perceive`, with the episode's pose noise, and the facts expected now as its prior: under
+noise it keeps to them near a threshold) and compares the facts with those the validator
 predicts for that point of the plan (:func:`~sgdt.monitor.expect.expected_states`). A
 difference, seen on two looks in a row (so a fact flickering at a threshold is not taken for a
 disturbance), is an execution replan: the planner plans from the perceived state (the state's
@@ -252,7 +253,9 @@ class Watcher:
 
     def _perceive(self, env) -> State:
         start = time.perf_counter()
-        state = perceive(env, pose_noise=env.robustness.pose_noise, rng=self.rng)
+        k = min(env.k - self._base, len(self._expected) - 1)
+        state = perceive(env, pose_noise=env.robustness.pose_noise, rng=self.rng,
+                         prior=self._expected[k])
         self.looks += 1
         self.look_seconds += time.perf_counter() - start
         return state

@@ -69,10 +69,11 @@ def _meet(*intervals) -> bool:
     return max(i[0] for i in intervals) <= min(i[1] for i in intervals)
 
 
-def over(scene, below: str, point) -> bool:
+def over(scene, below: str, point, margin: float = 0.0) -> bool:
     """Whether the vertical line through ``point`` passes through ``below`` (an item, or the
     cutting board), as its shape (:data:`sgdt.sim.layout.SHAPES`) lies in the scene now:
-    ``point`` is over its footprint, tilted or turned as it may be."""
+    ``point`` is over its footprint, tilted or turned as it may be. ``margin`` (m) widens the
+    footprint's radius or half widths (not its height)."""
     c = scene.client
     if below in scene.boxes:
         centre, half = scene.boxes[below]
@@ -80,6 +81,10 @@ def over(scene, below: str, point) -> bool:
     else:
         centre, orn = c.getBasePositionAndOrientation(scene.bodies[below])
         shape = SHAPES[below]
+    if margin and shape[0] in ("sphere", "cylinder"):  # (kind, radius[, half height])
+        shape = (shape[0], shape[1] + margin, *shape[2:])
+    elif margin:  # a box's half extents
+        shape = (shape[0] + margin, shape[1] + margin, shape[2])
     if shape[0] == "sphere":
         return math.hypot(point[0] - centre[0], point[1] - centre[1]) <= shape[1]
     rot = np.array(c.getMatrixFromQuaternion(orn)).reshape(3, 3)  # local -> world
