@@ -4,6 +4,7 @@ figure on the same episodes, per task family and disturbance.
 
     .venv/bin/python benchmarks/closed_loop.py [--episodes 30] [--seed 10000]
         [--cells sandwich-5:knock,grocery:drop,...] [--workers 1] [--out DIR]
+        [--loops closed,open]
 
 Each cell (family, disturbances, closed or open) is one call of ``sgdt.eval.table2.evaluate``
 on test seeds seed..seed+E-1, written to DIR/cells/<cell>.json (default
@@ -170,11 +171,16 @@ def main() -> None:
     parser.add_argument("--cells", default=",".join(DEFAULT_CELLS))
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--loops", default="closed,open",
+                        help="which of closed and open to run (comma-separated)")
     args = parser.parse_args()
+    loops = [loop.strip() for loop in args.loops.split(",") if loop.strip()]
+    if not loops or set(loops) - {"closed", "open"}:
+        parser.error(f"--loops takes closed, open or both, not {args.loops!r}")
 
     for cell in args.cells.split(","):
         family, kinds, *noise = cell.split(":")
-        for closed in (True, False):
+        for closed in [loop == "closed" for loop in loops]:
             report = run_cell(family, kinds, closed, args.episodes, args.seed, args.workers,
                               args.out, float(noise[0]) if noise else 0.0)
             print(cell, "closed" if closed else "open", summary(report), flush=True)

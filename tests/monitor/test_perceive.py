@@ -431,7 +431,8 @@ def test_pose_noise_is_drawn_from_the_rng_and_can_overwhelm_the_margins(sandwich
 
 def _looks(scene, n: int = 100, prior=None, noise: float = 0.005) -> list:
     rng = np.random.default_rng(3)
-    return [perceive(scene, pose_noise=noise, rng=rng, prior=prior) for _ in range(n)]
+    return [perceive(scene, pose_noise=noise, rng=rng, prior=prior, hysteresis=3.0)
+            for _ in range(n)]
 
 
 def _at_tolerance(grocery) -> None:
@@ -503,8 +504,40 @@ def test_without_noise_the_prior_changes_nothing(grocery):
     inside = (out.facts - {("on-table", "milk")}) \
         | {("in", "milk", "bin_front_left"), ("packed", "milk")}
     for prior in (inside, out.facts, frozenset()):
-        assert perceive(grocery, prior=prior) == out
-        assert perceive(grocery, pose_noise=0.0, prior=prior) == out
+        assert perceive(grocery, prior=prior, hysteresis=3.0) == out
+        assert perceive(grocery, pose_noise=0.0, prior=prior, hysteresis=3.0) == out
+
+
+def test_hysteresis_is_off_by_default(grocery):
+    _at_tolerance(grocery)
+    prior = perceive(grocery).facts
+    rng = np.random.default_rng(3)
+    inside = [perceive(grocery, pose_noise=0.005, rng=rng, prior=prior).holds(
+        "in", "milk", "bin_front_left") for _ in range(100)]
+    assert 5 < sum(inside) < 95
+
+
+def test_a_steadier_look_averages_the_noise_away(grocery):
+    """The milk 4 mm inside its slot's tolerance, no prior: one look puts it out about one
+    time in five; the mean of 25 (1 mm of noise) never does."""
+    _in_slot(grocery, "milk", "bin_front_left", dy=SLOT_TOLERANCE - 0.004)
+    grocery.settle(SETTLE)
+    assert perceive(grocery).holds("in", "milk", "bin_front_left")
+    rng = np.random.default_rng(5)
+    one = [perceive(grocery, pose_noise=0.005, rng=rng) for _ in range(100)]
+    steady = [perceive(grocery, pose_noise=0.005, rng=rng, looks=25) for _ in range(100)]
+    assert sum(not s.holds("in", "milk", "bin_front_left") for s in one) > 10
+    assert all(s.holds("in", "milk", "bin_front_left") for s in steady)
+    spread = np.std([s.positions["milk"][0] for s in steady])
+    assert 0.0007 < spread < 0.0013  # 5 mm over the square root of 25
+
+
+@pytest.mark.parametrize("looks,hysteresis,name", [
+    (0, 3.0, "looks"), (1.5, 3.0, "looks"), (True, 3.0, "looks"), (1, -1.0, "hysteresis"),
+    (1, float("inf"), "hysteresis")])
+def test_bad_looks_or_hysteresis_are_refused(sandwich, looks, hysteresis, name):
+    with pytest.raises(InputError, match=name):
+        perceive(sandwich, pose_noise=0.005, looks=looks, hysteresis=hysteresis)
 
 
 @pytest.mark.parametrize("noise", [-0.001, float("nan"), True, "5mm"])

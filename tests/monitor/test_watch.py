@@ -102,6 +102,11 @@ def test_monitor_config_refuses_bad_values():
         MonitorConfig(look_every=0)
     with pytest.raises(InputError, match="reground"):
         MonitorConfig(reground=-1.0)
+    with pytest.raises(InputError, match="confirm_looks"):
+        MonitorConfig(confirm_looks=0)
+    for bad in (-1.0, float("nan"), True):
+        with pytest.raises(InputError, match="hysteresis"):
+            MonitorConfig(hysteresis=bad)
 
 
 def test_execution_replans_take_the_mid_task_adapter_unless_told_otherwise():
@@ -119,3 +124,27 @@ def test_execution_replans_take_the_mid_task_adapter_unless_told_otherwise():
     assert replan_adapter(PlannerConfig(replan_adapter="same")) == (None, DEFAULT_ADAPTER)
     assert replan_adapter(PlannerConfig(adapter="x.gguf", replan_adapter="y.gguf")) == (
         "y.gguf", DEFAULT_REPLAN_ADAPTER)
+
+
+def test_a_difference_is_confirmed_by_a_steadier_look(monkeypatch):
+    """Under pose noise every look is one perception, and the look that confirms a difference
+    averages the config's confirm_looks of them, with the config's hysteresis."""
+    import sgdt.monitor.watch as watch
+
+    calls, real = [], watch.perceive
+
+    def spy(env, **kwargs):
+        calls.append((kwargs["looks"], kwargs["hysteresis"], kwargs["prior"] is not None))
+        return real(env, **kwargs)
+
+    monkeypatch.setattr(watch, "perceive", spy)
+    env = CollabEnv(task="sandwich", items=5, disturb="knock",
+                    robustness=Robustness(pose_noise=0.005))
+    config = MonitorConfig(confirm_looks=6, hysteresis=1.5)
+    try:
+        report = run_episode(env, seed=20000, watch=Watcher(config=config, seed=20000))
+    finally:
+        env.close()
+    assert report["monitor"]["execution_replans"] >= 1
+    assert {looks for looks, _, _ in calls} == {1, 6}
+    assert all(h == 1.5 and prior for _, h, prior in calls)

@@ -55,9 +55,12 @@ box, not tested.
 The GCDT's placements are not all the expert's: at 5 mm of noise a cheese it set near the
 edge of the bacon, and a tall grocery item it stood at a slot's tolerance, flipped from look to
 look in a few of 100 test episodes, and the monitor replanned back and forth
-(docs/closed-loop.md). Hysteresis, given the ``prior`` facts (those the plan expects now):
-a threshold moves :data:`HYSTERESIS` deviations of the noise (times the square root of two for
-a difference of two perceived items) in favour of a prior fact. A slot's tolerance, the
+(docs/closed-loop.md). Two remedies. A steadier look (``looks``): each position's error the
+mean of several draws, the noise over their square root; the monitor confirms a difference
+with one before it acts. Hysteresis, given the ``prior`` facts (those the plan expects now),
+off by default (:data:`HYSTERESIS`): a threshold moves ``hysteresis`` deviations of the noise
+(times the square root of two for a difference of two perceived items) in favour of a prior
+fact. A slot's tolerance, the
 footprint and height band of resting on, and the workspace boxes of the arm the prior gives a
 loose item (that arm keeps it while it reaches it) and of every arm for the stack's first item
 all widen for the facts the prior holds, and only for them: a fact the plan does not expect is
@@ -95,21 +98,26 @@ OFF_TABLE = TABLE_TOP - 0.05
 IN_BIN = BIN_CENTER[2]
 BOARD_TOP = BOARD_CENTER[2] + BOARD_HALF[2]
 IK_RESTARTS = 6  # as sgdt.sim.reach.check_reach
-# deviations of the pose noise by which a threshold moves in favour of a prior fact: a fact
-# the plan expects survives a true value up to this far past its threshold less two deviations
-HYSTERESIS = 3.0
+# deviations of the pose noise by which a threshold moves in favour of a prior fact, by
+# default: none. On validation episodes (grocery drop at 5 mm of noise) 3 deviations hid real
+# misplacements the loop would have mended (89 % success against 92 % without, both with an
+# 8-look confirming look), so steadier looks, not a bias, keep the facts from flickering
+HYSTERESIS = 0.0
 
 
 def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
              rng: np.random.Generator | None = None,
-             prior: Iterable[tuple[str, ...]] | None = None) -> State:
+             prior: Iterable[tuple[str, ...]] | None = None, looks: int = 1,
+             hysteresis: float | None = None) -> State:
     """The :class:`State` of ``source`` (a :class:`~sgdt.sim.scene.Scene`, or a
     :class:`~sgdt.sim.env.CollabEnv` after reset, whose constraint rules then give the
     workspaces), ``spec`` its episode (default: the scene's own). ``pose_noise`` (m): the
     standard deviation of the error on each axis of every item position perceived, drawn
-    from ``rng``. ``prior``: the facts the plan expects now, which perception keeps to near a
-    threshold under noise (module docstring). Read a settled scene: an item in mid-fall is
-    wherever it is then."""
+    from ``rng``; ``looks``: perceptions averaged (the error of each position is the mean of
+    that many draws: a steadier look, the noise over its square root). ``prior``: the facts
+    the plan expects now, which perception keeps to near a threshold under noise, by
+    ``hysteresis`` deviations (default :data:`HYSTERESIS`; module docstring). Read a settled
+    scene: an item in mid-fall is wherever it is then."""
     scene = getattr(source, "scene", source)
     if scene is None:
         raise InputError("the env has no scene yet: call reset() before perceiving it")
@@ -117,9 +125,16 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
     if isinstance(pose_noise, bool) or not isinstance(pose_noise, (int, float)) \
             or not math.isfinite(pose_noise) or pose_noise < 0:
         raise InputError(f"pose_noise must be a number of 0 or more, not {pose_noise!r}")
+    if isinstance(looks, bool) or not isinstance(looks, int) or looks < 1:
+        raise InputError(f"looks must be a whole number of 1 or more, not {looks!r}")
+    hysteresis = HYSTERESIS if hysteresis is None else hysteresis
+    if isinstance(hysteresis, bool) or not isinstance(hysteresis, (int, float)) \
+            or not math.isfinite(hysteresis) or hysteresis < 0:
+        raise InputError(f"hysteresis must be a number of 0 or more, not {hysteresis!r}")
     robots = arm_names(spec.task)
     rules = getattr(source, "rules", None) or load_rules(spec.task, None, robots)
-    look = _Look(scene, spec, float(pose_noise), rng or np.random.default_rng(), prior)
+    look = _Look(scene, spec, float(pose_noise) / math.sqrt(looks),
+                 rng or np.random.default_rng(), prior, float(hysteresis))
     facts: set[tuple[str, ...]] = set()
     held = {}
     for robot in robots:
@@ -169,11 +184,11 @@ class _Look:
     which a threshold moves in their favour (none without noise)."""
 
     def __init__(self, scene, spec: TaskSpec, noise: float, rng: np.random.Generator,
-                 prior: Iterable[tuple[str, ...]] | None = None):
+                 prior: Iterable[tuple[str, ...]] | None = None, hysteresis: float = 0.0):
         self.scene, c = scene, scene.client
         self.prior = frozenset(tuple(f) for f in prior) if prior is not None and noise \
             else frozenset()
-        self.band = HYSTERESIS * noise if self.prior else 0.0  # one perceived position
+        self.band = hysteresis * noise if self.prior else 0.0  # one perceived position
         self.band2 = math.sqrt(2.0) * self.band  # the difference of two
         self.live = {c.getBodyUniqueId(k) for k in range(c.getNumBodies())}
         self.true: dict[str, np.ndarray] = {}

@@ -55,15 +55,29 @@ class MonitorConfig:
     reground: float = 0.03
     """Metres: when the facts agree but the current PICK's item lies this far from its
     encoded grasp point, the remaining subgoals are encoded again from the scene."""
+    confirm_looks: int = 8
+    """Perceptions averaged in the look that confirms a difference before a replan or a held
+    back grasp (under pose noise a fact at its threshold is read from their mean: the noise
+    over the square root; without noise every look is the same). Chosen on validation
+    episodes: grocery drop at 5 mm of noise 92 % with 8, 89 % with 1."""
+    hysteresis: float = 0.0
+    """Deviations of the (averaged) pose noise by which perception keeps to the facts the plan
+    expects near a threshold (sgdt.monitor.perceive; 0: none, the default: 3 measured 89 %
+    against 92 % on the same validation episodes, hiding misplacements the loop mends)."""
 
     def __post_init__(self) -> None:
-        for name in ("look_every", "settle", "max_replans"):
+        for name in ("look_every", "settle", "max_replans", "confirm_looks"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1 - (
-                    name != "look_every"):
+                    name not in ("look_every", "confirm_looks")):
                 raise InputError(f"monitor {name} must be a whole number "
-                                 f"({'1' if name == 'look_every' else '0'} or more), "
+                                 f"({'1' if name in ('look_every', 'confirm_looks') else '0'}"
+                                 " or more), "
                                  f"not {value!r}")
+        if isinstance(self.hysteresis, bool) or not isinstance(self.hysteresis, (int, float)) \
+                or not self.hysteresis >= 0:
+            raise InputError(f"monitor hysteresis must be a number of 0 or more, not "
+                             f"{self.hysteresis!r}")
         if not isinstance(self.reground, (int, float)) or not self.reground > 0:
             raise InputError(f"monitor reground must be a distance above 0, not "
                              f"{self.reground!r}")
@@ -237,6 +251,8 @@ class Watcher:
         the next call looks and replans."""
         state = self._perceive(env)
         added, removed = self._difference(env, state)
+        if added or removed:  # confirmed by a steadier look
+            added, removed = self._difference(env, self._perceive(env, steady=True))
         if not added and not removed:
             return True
         self._held_back = f"before {sg.text}"
@@ -251,11 +267,12 @@ class Watcher:
                 return f"{fact[1]} let go of {fact[2]}"
         return ""
 
-    def _perceive(self, env) -> State:
+    def _perceive(self, env, steady: bool = False) -> State:
         start = time.perf_counter()
         k = min(env.k - self._base, len(self._expected) - 1)
         state = perceive(env, pose_noise=env.robustness.pose_noise, rng=self.rng,
-                         prior=self._expected[k])
+                         prior=self._expected[k], hysteresis=self.config.hysteresis,
+                         looks=self.config.confirm_looks if steady else 1)
         self.looks += 1
         self.look_seconds += time.perf_counter() - start
         return state
@@ -279,7 +296,7 @@ class Watcher:
         state = self._perceive(env)
         added, removed = self._difference(env, state)
         if added or removed:  # look again: a fact at a threshold is not a disturbance
-            again = self._perceive(env)
+            again = self._perceive(env, steady=True)
             if self._difference(env, again) != (added, removed):
                 return None
             state = again
