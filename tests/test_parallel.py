@@ -84,6 +84,15 @@ def local_ray():
     ray.shutdown()
 
 
+def test_local_ray_workers_run_at_the_drivers_niceness(local_ray):
+    """Ray's default niceness (15) would let any busy process starve the job's workers."""
+    @local_ray.remote
+    def nice() -> int:
+        return os.nice(0)
+
+    assert local_ray.get([nice.remote() for _ in range(2)]) == [os.nice(0)] * 2
+
+
 def _episodes(report):
     return [c["episodes"] for c in report["columns"]]
 
@@ -165,7 +174,9 @@ def test_cli_reaches_a_ray_start_cluster_through_address(tmp_path, local_ray):
     local_ray.shutdown()  # the cluster below is the only Ray on the machine
     ray_exe = str(Path(sys.executable).parent / "ray")
     port = _free_port()
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    # workers at the niceness of the suite (Ray's default, 15, lets the suite's other worker
+    # starve them), as sgdt's own local instance runs them
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "RAY_worker_niceness": "0"}
     start = subprocess.run([ray_exe, "start", "--head", f"--port={port}",
                             "--node-ip-address=127.0.0.1", "--num-cpus=2",
                             "--include-dashboard=false", "--disable-usage-stats"],

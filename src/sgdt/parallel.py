@@ -191,8 +191,13 @@ def ray_init(backend: Backend) -> bool:
             kwargs.pop("include_dashboard")
             ray.init(address=backend.address, **kwargs)
         else:
+            # the local instance's workers are the job, at the niceness of the command that
+            # started them: Ray's default (15) lets any other busy process on the machine
+            # starve them (the test suite's other worker made its Ray tests 10 times slower);
+            # a cluster of `ray start` keeps its own setting.
             # "local": a new instance even when `ray start` left a cluster on this machine
-            ray.init(address="local", num_cpus=backend.workers, **kwargs)
+            ray.init(address="local", num_cpus=backend.workers,
+                     _system_config={"worker_niceness": 0}, **kwargs)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         where = backend.address or "a local instance"
         raise ResourceError(f"cannot start or reach Ray ({where}): {str(exc).splitlines()[0]}") \
