@@ -86,6 +86,11 @@ def local_ray():
 
 def test_local_ray_workers_run_at_the_drivers_niceness(local_ray):
     """Ray's default niceness (15) would let any busy process starve the job's workers."""
+    from sgdt.parallel import ray_init
+
+    if not local_ray.is_initialized():  # a test before shut the module's instance down
+        ray_init(Backend(kind="ray", workers=2))
+
     @local_ray.remote
     def nice() -> int:
         return os.nice(0)

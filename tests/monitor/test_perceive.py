@@ -540,6 +540,19 @@ def test_bad_looks_or_hysteresis_are_refused(sandwich, looks, hysteresis, name):
         perceive(sandwich, pose_noise=0.005, looks=looks, hysteresis=hysteresis)
 
 
+@pytest.mark.parametrize("prior", ["on cheese bacon", 3, [("on", 1)], [["on", "cheese"]]])
+def test_a_prior_that_is_not_facts_is_refused_even_without_noise(sandwich, prior):
+    with pytest.raises(InputError, match="prior must be facts"):
+        perceive(sandwich, prior=prior)
+
+
+def test_a_state_serves_as_its_facts_for_a_prior(sandwich):
+    exact = perceive(sandwich)
+    rng_a, rng_b = np.random.default_rng(1), np.random.default_rng(1)
+    assert perceive(sandwich, pose_noise=0.005, rng=rng_a, prior=exact, hysteresis=3.0) == \
+        perceive(sandwich, pose_noise=0.005, rng=rng_b, prior=exact.facts, hysteresis=3.0)
+
+
 @pytest.mark.parametrize("noise", [-0.001, float("nan"), True, "5mm"])
 def test_a_bad_noise_level_is_refused(sandwich, noise):
     with pytest.raises(InputError, match="pose_noise"):

@@ -104,7 +104,7 @@ def test_monitor_config_refuses_bad_values():
         MonitorConfig(reground=-1.0)
     with pytest.raises(InputError, match="confirm_looks"):
         MonitorConfig(confirm_looks=0)
-    for bad in (-1.0, float("nan"), True):
+    for bad in (-1.0, float("nan"), float("inf"), True):
         with pytest.raises(InputError, match="hysteresis"):
             MonitorConfig(hysteresis=bad)
 
@@ -134,7 +134,7 @@ def test_a_difference_is_confirmed_by_a_steadier_look(monkeypatch):
     calls, real = [], watch.perceive
 
     def spy(env, **kwargs):
-        calls.append((kwargs["looks"], kwargs["hysteresis"], kwargs["prior"] is not None))
+        calls.append((kwargs["looks"], kwargs["hysteresis"], bool(kwargs["prior"])))
         return real(env, **kwargs)
 
     monkeypatch.setattr(watch, "perceive", spy)
@@ -148,3 +148,28 @@ def test_a_difference_is_confirmed_by_a_steadier_look(monkeypatch):
     assert report["monitor"]["execution_replans"] >= 1
     assert {looks for looks, _, _ in calls} == {1, 6}
     assert all(h == 1.5 and prior for _, h, prior in calls)
+
+
+def test_without_noise_the_guard_does_not_look_twice(monkeypatch):
+    """Every look is the same without noise: the guard acts on its first look."""
+    import sgdt.monitor.watch as watch
+
+    looks, real = [], watch.perceive
+
+    def spy(env, **kwargs):
+        looks.append(kwargs["looks"])
+        return real(env, **kwargs)
+
+    monkeypatch.setattr(watch, "perceive", spy)
+    env = CollabEnv(task="sandwich", items=5, disturb="knock")
+    try:
+        report = run_episode(env, seed=20000, watch=Watcher(seed=20000))
+    finally:
+        env.close()
+    assert report["monitor"]["execution_replans"] >= 1 and report["success"]
+    assert len(looks) == report["monitor"]["looks"]
+    # only a look that saw a difference confirms it: never more steady looks than replans
+    # and held-back grasps
+    held = sum(e["trigger"].startswith("before") for e in report["monitor"]["events"]
+               if e["kind"] == "replan")
+    assert looks.count(8) <= report["monitor"]["execution_replans"] + held

@@ -55,9 +55,9 @@ box, not tested.
 The GCDT's placements are not all the expert's: at 5 mm of noise a cheese it set near the
 edge of the bacon, and a tall grocery item it stood at a slot's tolerance, flipped from look to
 look in a few of 100 test episodes, and the monitor replanned back and forth
-(docs/closed-loop.md). Two remedies. A steadier look (``looks``): each position's error the
-mean of several draws, the noise over their square root; the monitor confirms a difference
-with one before it acts. Hysteresis, given the ``prior`` facts (those the plan expects now),
+(docs/closed-loop.md). Two remedies. A steadier look (``looks``): each position's error
+drawn with the noise of the mean of several perceptions, the noise over their square root;
+the monitor confirms a difference with one before it acts. Hysteresis, given the ``prior`` facts (those the plan expects now),
 off by default (:data:`HYSTERESIS`): a threshold moves ``hysteresis`` deviations of the noise
 (times the square root of two for a difference of two perceived items) in favour of a prior
 fact. A slot's tolerance, the
@@ -65,8 +65,8 @@ footprint and height band of resting on, and the workspace boxes of the arm the 
 loose item (that arm keeps it while it reaches it) and of every arm for the stack's first item
 all widen for the facts the prior holds, and only for them: a fact the plan does not expect is
 read at its own threshold, so the monitor overlooks no disturbance; if that one flickers, the
-replan that follows expects it, and from then on it holds. Without noise, or without a prior,
-nothing moves: perception is exact.
+replan that follows expects it, and from then on it holds. Without a prior, or a band, no
+threshold moves; without noise perception is exact.
 """
 
 from __future__ import annotations
@@ -113,11 +113,12 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
     :class:`~sgdt.sim.env.CollabEnv` after reset, whose constraint rules then give the
     workspaces), ``spec`` its episode (default: the scene's own). ``pose_noise`` (m): the
     standard deviation of the error on each axis of every item position perceived, drawn
-    from ``rng``; ``looks``: perceptions averaged (the error of each position is the mean of
-    that many draws: a steadier look, the noise over its square root). ``prior``: the facts
-    the plan expects now, which perception keeps to near a threshold under noise, by
-    ``hysteresis`` deviations (default :data:`HYSTERESIS`; module docstring). Read a settled
-    scene: an item in mid-fall is wherever it is then."""
+    from ``rng``; ``looks``: perceptions averaged (each position's error is drawn with the
+    noise of the mean of that many: a steadier look, the noise over its square root).
+    ``prior``: the facts (or a :class:`State`) the plan expects now, which perception keeps
+    to near a threshold under noise, by ``hysteresis`` deviations (default
+    :data:`HYSTERESIS`; module docstring). Read a settled scene: an item in mid-fall is
+    wherever it is then."""
     scene = getattr(source, "scene", source)
     if scene is None:
         raise InputError("the env has no scene yet: call reset() before perceiving it")
@@ -127,6 +128,17 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
         raise InputError(f"pose_noise must be a number of 0 or more, not {pose_noise!r}")
     if isinstance(looks, bool) or not isinstance(looks, int) or looks < 1:
         raise InputError(f"looks must be a whole number of 1 or more, not {looks!r}")
+    if isinstance(prior, State):
+        prior = prior.facts
+    if prior is not None:
+        if isinstance(prior, (str, bytes)) or not isinstance(prior, Iterable):
+            raise InputError(f"prior must be facts (tuples of names), not {prior!r:.60}")
+        prior = list(prior)
+        bad = next((f for f in prior if not isinstance(f, tuple)
+                    or not all(isinstance(x, str) for x in f)), None)
+        if bad is not None:
+            raise InputError(f"prior must be facts (tuples of names), not {bad!r:.60}")
+        prior = frozenset(prior)
     hysteresis = HYSTERESIS if hysteresis is None else hysteresis
     if isinstance(hysteresis, bool) or not isinstance(hysteresis, (int, float)) \
             or not math.isfinite(hysteresis) or hysteresis < 0:
@@ -186,8 +198,7 @@ class _Look:
     def __init__(self, scene, spec: TaskSpec, noise: float, rng: np.random.Generator,
                  prior: Iterable[tuple[str, ...]] | None = None, hysteresis: float = 0.0):
         self.scene, c = scene, scene.client
-        self.prior = frozenset(tuple(f) for f in prior) if prior is not None and noise \
-            else frozenset()
+        self.prior = frozenset(prior) if prior is not None and noise else frozenset()
         self.band = hysteresis * noise if self.prior else 0.0  # one perceived position
         self.band2 = math.sqrt(2.0) * self.band  # the difference of two
         self.live = {c.getBodyUniqueId(k) for k in range(c.getNumBodies())}

@@ -24,6 +24,7 @@ fallback, as the first plan).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -75,7 +76,7 @@ class MonitorConfig:
                                  " or more), "
                                  f"not {value!r}")
         if isinstance(self.hysteresis, bool) or not isinstance(self.hysteresis, (int, float)) \
-                or not self.hysteresis >= 0:
+                or not math.isfinite(self.hysteresis) or self.hysteresis < 0:
             raise InputError(f"monitor hysteresis must be a number of 0 or more, not "
                              f"{self.hysteresis!r}")
         if not isinstance(self.reground, (int, float)) or not self.reground > 0:
@@ -251,7 +252,7 @@ class Watcher:
         the next call looks and replans."""
         state = self._perceive(env)
         added, removed = self._difference(env, state)
-        if added or removed:  # confirmed by a steadier look
+        if (added or removed) and env.robustness.pose_noise:  # confirmed by a steadier look
             added, removed = self._difference(env, self._perceive(env, steady=True))
         if not added and not removed:
             return True
@@ -269,9 +270,9 @@ class Watcher:
 
     def _perceive(self, env, steady: bool = False) -> State:
         start = time.perf_counter()
-        k = min(env.k - self._base, len(self._expected) - 1)
         state = perceive(env, pose_noise=env.robustness.pose_noise, rng=self.rng,
-                         prior=self._expected[k], hysteresis=self.config.hysteresis,
+                         prior=self._expected[env.k - self._base],
+                         hysteresis=self.config.hysteresis,
                          looks=self.config.confirm_looks if steady else 1)
         self.looks += 1
         self.look_seconds += time.perf_counter() - start

@@ -73,7 +73,8 @@ def over(scene, below: str, point, margin: float = 0.0) -> bool:
     """Whether the vertical line through ``point`` passes through ``below`` (an item, or the
     cutting board), as its shape (:data:`sgdt.sim.layout.SHAPES`) lies in the scene now:
     ``point`` is over its footprint, tilted or turned as it may be. ``margin`` (m) widens the
-    footprint's radius or half widths (not its height)."""
+    shape's radius, or a box's half widths along its own x and y (a box lying on its side is
+    widened along those axes as they lie)."""
     c = scene.client
     if below in scene.boxes:
         centre, half = scene.boxes[below]
