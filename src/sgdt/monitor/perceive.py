@@ -57,11 +57,11 @@ edge of the bacon, and a tall grocery item it stood at a slot's tolerance, flipp
 look in a few of 100 test episodes, and the monitor replanned back and forth
 (docs/closed-loop.md). Two remedies. A steadier look (``looks``): each position's error
 drawn with the noise of the mean of several perceptions, the noise over their square root;
-the monitor confirms a difference with one before it acts. Hysteresis, given the ``prior`` facts (those the plan expects now),
-off by default (:data:`HYSTERESIS`): a threshold moves ``hysteresis`` deviations of the noise
-(times the square root of two for a difference of two perceived items) in favour of a prior
-fact. A slot's tolerance, the
-footprint and height band of resting on, and the workspace boxes of the arm the prior gives a
+the monitor confirms a difference with one before it acts. Hysteresis, given the ``prior``
+facts (those the plan expects now), off by default (:data:`HYSTERESIS`): a threshold moves
+``hysteresis`` deviations of the noise (times the square root of two for a difference of two
+perceived items) in favour of a prior fact. A slot's tolerance, the footprint and height band
+of resting on, and the workspace boxes of the arm the prior gives a
 loose item (that arm keeps it while it reaches it) and of every arm for the stack's first item
 all widen for the facts the prior holds, and only for them: a fact the plan does not expect is
 read at its own threshold, so the monitor overlooks no disturbance; if that one flickers, the
