@@ -9,7 +9,7 @@ import pytest
 from sgdt.data import domain_path
 from sgdt.monitor.midtask import perceived_problem
 from sgdt.planner.distill.config import DistillConfig
-from sgdt.planner.distill.data import build_examples, training_problems
+from sgdt.planner.distill.data import MIDTASK_KINDS, build_examples, training_problems
 from sgdt.symbolic.pddl import parse_task
 from sgdt.symbolic.problems import canonical_plan, canonical_plan_from, generate
 from sgdt.symbolic.solve import solve
@@ -61,3 +61,35 @@ def test_the_distillation_poses_a_share_of_problems_from_perceived_states():
     for e in posed:
         assert "-now)" in e.prompt  # the perceived state's problem, not the initial one
         assert e.target.endswith("\n") and e.plan_length == len(e.target.split("\n")) - 1
+
+
+@pytest.mark.parametrize("task,items,kind,seed", [
+    ("sandwich", 5, "knock", 7), ("sandwich", 6, "drop", 5), ("grocery", 6, "knock", 3)])
+def test_a_held_state_is_one_in_which_an_arm_holds_an_item(task, items, kind, seed):
+    spec = generate(task, items=items, seed=seed) if task == "sandwich" \
+        else generate(task, seed=seed)
+    first, held = perceived_problem(spec, kind, seed), perceived_problem(spec, kind, seed, True)
+    assert first is not None
+    if held is not None:
+        assert "(holding " in held
+    if "(holding " in first:
+        assert held == first  # the first state the monitor replanned from already has one
+    else:
+        assert held != first
+
+
+def test_a_share_of_mid_task_problems_asks_for_a_held_item():
+    base = dict(tasks=("sandwich-5", "sandwich-6"), problems=6, seed=0, midtask_share=1.0)
+    without, _ = training_problems(DistillConfig(**base))
+    assert not any(p.held for p in without)
+    every, _ = training_problems(DistillConfig(**base, midtask_held_share=1.0))
+    assert all(p.held for p in every if p.midtask) and any(p.midtask for p in every)
+    cfg = DistillConfig(**{**base, "problems": 2}, midtask_held_share=1.0)
+    problems, _ = training_problems(cfg)
+    examples = build_examples(cfg, midtask=perceived_problem)
+    assert [(e.task, e.seed) for e in examples] == [(p.task, p.seed) for p in problems]
+    for e, p in zip(examples, problems):  # from a held state wherever the episode has one
+        if "(holding " not in e.prompt:
+            assert all(perceived_problem(p.spec(), kind, p.seed, True) is None
+                       for kind in MIDTASK_KINDS), (p, e.midtask)
+    assert any("(holding " in e.prompt for e in examples)

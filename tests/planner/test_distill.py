@@ -79,6 +79,9 @@ def test_config_refuses_held_out_seeds():
         DistillConfig(seed=9990, problems=20).check()
     with pytest.raises(InputError, match="unknown task"):
         DistillConfig(tasks=("sandwich-7",)).check()
+    for name in ("midtask_share", "midtask_held_share"):
+        with pytest.raises(InputError, match=f"--{name.replace('_', '-')} must be a fraction"):
+            DistillConfig(**{name: 1.5}).check()
 
 
 def _nll(llm, prompt: str, target: str) -> list[float]:

@@ -13,10 +13,13 @@ from sgdt.monitor.watch import Watcher, fast_downward_replanner
 from sgdt.symbolic.problems import TaskSpec
 
 
-def perceived_problem(spec: TaskSpec, kind: str, seed: int) -> str | None:
+def perceived_problem(spec: TaskSpec, kind: str, seed: int, held: bool = False) -> str | None:
     """The first perceived problem the monitor replans from in the expert's episode of
     ``spec`` under ``kind`` (episode seed ``seed``); None if it never replanned (a move on
-    the arm's own side is regrounded, not replanned) or the goal became unreachable."""
+    the arm's own side is regrounded, not replanned) or the goal became unreachable. With
+    ``held``, the first in which an arm holds an item (the plan must put it or put it down
+    before that arm picks again: the states the replan adapter most often got wrong); None if
+    the episode has none."""
     from sgdt.sim.env import CollabEnv
     from sgdt.sim.expert import run_episode
     from sgdt.symbolic.problem import Problem
@@ -33,4 +36,6 @@ def perceived_problem(spec: TaskSpec, kind: str, seed: int) -> str | None:
         run_episode(env, seed=seed, watch=Watcher(replan, seed=seed))
     finally:
         env.close()
+    if held:
+        seen = [text for text in seen if "(holding " in text]
     return seen[0] if seen else None

@@ -72,6 +72,9 @@ class DistillConfig:
     """Share of problems posed from a perceived mid-task state instead of their initial one:
     the scene after the expert met a disturbance (knock, drop or move, in turn), as the closed
     loop replans from it; the target is the natural optimal plan from there."""
+    midtask_held_share: float = 0.0
+    """Share of those mid-task problems posed from a state in which an arm holds an item,
+    where the expert's episode reaches one (else from the first state it replans from)."""
 
     def check(self) -> None:
         """InputError (exit 2) for a setting that cannot be trained on."""
@@ -90,7 +93,8 @@ class DistillConfig:
             from sgdt.planner.prompts import prompts_folder
 
             prompts_folder(self.prompts)
-        if not 0.0 <= self.midtask_share <= 1.0:
-            raise InputError("--midtask-share must be a fraction in [0, 1]")
+        for name in ("midtask_share", "midtask_held_share"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise InputError(f"--{name.replace('_', '-')} must be a fraction in [0, 1]")
         if self.targets not in ("canonical", "fd"):
             raise InputError("--targets must be canonical or fd")

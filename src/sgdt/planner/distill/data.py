@@ -99,6 +99,7 @@ class TrainingProblem:
     change: int = 0
     guided: bool = False
     midtask: Optional[str] = None  # pose it from the state this disturbance leaves
+    held: bool = False  # from such a state in which an arm holds an item, where one arises
 
     def spec(self):
         return spec_for(self.task, self.seed, self.change)
@@ -120,7 +121,8 @@ def make_example(problem: TrainingProblem, targets: str, prompts: Path | None = 
     """The example of one problem, its prompt rendered from ``prompts`` (default: the installed
     folder); RuntimeError if its target is not a valid optimal plan. A mid-task problem is
     posed from the state ``midtask`` perceives (the first of the kinds, from its own, that
-    leaves a state to replan from; its initial state if none does)."""
+    leaves a state to replan from, one where an arm holds an item first if the problem asks
+    for it; its initial state if none does)."""
     task, seed = problem.task, problem.seed
     spec = problem.spec()
     domain_text = domain_path(spec.domain).read_text()
@@ -129,8 +131,11 @@ def make_example(problem: TrainingProblem, targets: str, prompts: Path | None = 
         if midtask is None:
             raise InputError("mid-task examples need a source of perceived states")
         k = MIDTASK_KINDS.index(problem.midtask)
-        for kind in MIDTASK_KINDS[k:] + MIDTASK_KINDS[:k]:
-            text = midtask(spec, kind, seed)
+        kinds = MIDTASK_KINDS[k:] + MIDTASK_KINDS[:k]
+        tries = [(kind, True) for kind in kinds if problem.held] \
+            + [(kind, False) for kind in kinds]
+        for kind, held in tries:
+            text = midtask(spec, kind, seed, held=True) if held else midtask(spec, kind, seed)
             if text is not None:
                 return _midtask_example(problem, kind, domain_text, text, prompts)
     pddl = parse_task(domain_text, problem_text)
@@ -198,9 +203,11 @@ def training_problems(cfg: DistillConfig) -> tuple[list[TrainingProblem], list[T
             guided = bool(rng.random() < cfg.guided_share)
         midtask = None
         # drawn only when asked for, so the draws above stay those of a run without any
+        held = False
         if cfg.midtask_share and not guided and rng.random() < cfg.midtask_share:
             midtask = MIDTASK_KINDS[int(rng.integers(len(MIDTASK_KINDS)))]
-        problem = TrainingProblem(task, seed, change, guided, midtask)
+            held = bool(cfg.midtask_held_share and rng.random() < cfg.midtask_held_share)
+        problem = TrainingProblem(task, seed, change, guided, midtask, held)
         spec = problem.spec()
         guidance = problem.guidance(spec)
         (skipped if held_out_problem(spec, guidance and guidance[0]) else kept).append(problem)
