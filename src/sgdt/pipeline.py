@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any, Callable, Optional, Union
 
 from sgdt.data import data_dir
 from sgdt.errors import InputError, ResourceError
@@ -15,6 +15,7 @@ from sgdt.monitor.watch import MonitorConfig, Watcher, fast_downward_replanner, 
 from sgdt.sim.disturb import Disturb
 from sgdt.sim.noise import Robustness
 from sgdt.sim.reach import check_reach, feasibility_check
+from sgdt.symbolic.guidance import violations
 from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problem import Problem
 from sgdt.symbolic.problems import TaskSpec
@@ -48,6 +49,7 @@ class Result:
     disturbances: list = field(default_factory=list)  # what happened to the scene, when
     stopped: Optional[str] = None  # why the episode ended early: the goal became unreachable
     executed_plan: list = field(default_factory=list)  # the subgoals run, replans included
+    guidance: dict = field(default_factory=dict)  # the compiled guidance: its edits, in words
 
     @property
     def execution_replans(self) -> int:
@@ -67,7 +69,7 @@ class Result:
                 "robustness": self.robustness, "rtg_rules": self.rtg_rules,
                 "execution_replans": self.execution_replans, "monitor": self.monitor,
                 "disturbances": self.disturbances, "stopped": self.stopped,
-                "executed_plan": self.executed_plan}
+                "executed_plan": self.executed_plan, "guidance": self.guidance}
 
 
 def default_checkpoint(family: str = "sandwich") -> Path:
@@ -95,7 +97,9 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                      reward: Optional[InferenceReward] = None,
                      monitor: bool = True, disturb: Union[str, Disturb, None] = None,
                      monitor_config: Optional[MonitorConfig] = None,
-                     replan_adapter: Optional[str] = None) -> Result:
+                     replan_adapter: Optional[str] = None,
+                     edits: Optional[str] = None,
+                     confirm: Optional[Callable[[Any], bool]] = None) -> Result:
     """Plan ``problem`` (a PDDL path or text, a TaskSpec from the generator, or a Problem),
     check that every subgoal is reachable (an unreachable one goes back to the LLM as a replan
     reason), then execute the plan with the GCDT in the simulator and report. ``prompts``: a
@@ -107,7 +111,11 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     ``"drop,move"``, see :mod:`sgdt.sim.disturb`); ``monitor_config``: how the monitor
     watches. Execution replans use the same planner as the first plan, with the adapter
     ``replan_adapter`` (default: the shipped mid-task one where ``adapter`` is the default;
-    see :class:`sgdt.planner.loop.PlannerConfig`)."""
+    see :class:`sgdt.planner.loop.PlannerConfig`). ``guidance``: the operator's words,
+    compiled by the LLM into edits of the problem (``edits``: edit lines given as they are,
+    see :mod:`sgdt.symbolic.guidance`), which the first plan, every execution replan and
+    Fast Downward's fallback obey; ``confirm(compiled)`` may refuse them. Guidance that
+    cannot be followed raises GuidanceRefused before anything moves."""
     from sgdt.sim.env import CollabEnv
 
     start = time.perf_counter()
@@ -116,18 +124,26 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     monitor_config = monitor_config or MonitorConfig()
     problem = Problem.of(problem, domain)
     disturb.check_task(problem.family)
-    spec = problem.spec
     checkpoint = Path(checkpoint) if checkpoint else default_checkpoint(problem.family)
     net = load_model(checkpoint)
     t_plan = time.perf_counter()
     attempts: list[dict] = []
-    if planner == "llm":
-        from sgdt.planner.loop import PlannerConfig, plan_with_llm  # at call time: tests stand in
+    from sgdt.planner.loop import PlannerConfig, plan_with_llm  # at call time: tests stand in
 
-        config = PlannerConfig(decoding=decoding, model=model, seed=seed,
-                               max_replans=max_replans, adapter=adapter,
-                               replan_adapter=replan_adapter,
-                               prompts=str(prompts) if prompts else None)
+    config = PlannerConfig(decoding=decoding, model=model, seed=seed,
+                           max_replans=max_replans, adapter=adapter,
+                           replan_adapter=replan_adapter,
+                           prompts=str(prompts) if prompts else None)
+    compiled = None
+    if guidance or edits:
+        from sgdt.planner.compile import guide
+        from sgdt.sim.reach import item_reach
+
+        compiled = guide(problem, guidance, edits, config=config, reaches=item_reach,
+                         confirm=confirm)
+        problem = compiled.problem
+    spec = problem.spec
+    if planner == "llm":
         replanner = llm_replanner(config, guidance)
         result = plan_with_llm(problem.pddl, config, guidance=guidance,
                                feasibility=feasibility_check(spec))
@@ -151,6 +167,10 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     else:
         raise InputError(f"unknown planner {planner!r}; choose llm or fast-downward-opt")
     plan_seconds = time.perf_counter() - t_plan
+    if compiled is not None and (wrong := violations(plan, compiled.edits)):
+        # the changed problem makes this impossible; were it to happen, nothing moves
+        raise RuntimeError("a plan that disobeys the accepted guidance reached execution: "
+                           + "; ".join(wrong))
     env = CollabEnv(task=problem.family, problem=problem, plan=plan,
                     render_mode="rgb_array" if render else None, check_plan=False,
                     obs=net.cfg.obs, robustness=robustness, disturb=disturb)
@@ -180,4 +200,5 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                   contact_success=report["contact_success"], collisions=report["collisions"],
                   robustness=robustness.to_dict(), rtg_rules=reward.constants(),
                   monitor=report.get("monitor", {}), disturbances=report["disturbances"],
-                  stopped=report["stopped"], executed_plan=report["plan_steps"])
+                  stopped=report["stopped"], executed_plan=report["plan_steps"],
+                  guidance=compiled.to_dict() if compiled else {})

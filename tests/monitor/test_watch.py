@@ -173,3 +173,32 @@ def test_without_noise_the_guard_does_not_look_twice(monkeypatch):
     held = sum(e["trigger"].startswith("before") for e in report["monitor"]["events"]
                if e["kind"] == "replan")
     assert looks.count(8) <= report["monitor"]["execution_replans"] + held
+
+
+def test_operator_guidance_holds_in_every_execution_replan():
+    """The guided problem's edits hold in each problem the monitor perceives: an avoided slot
+    stays not free (else every look would see it free and replan), and after a knock the
+    replanned rest of the episode still puts the guided item into its slot, avoids the slot
+    and leaves the omitted item out; the episode ends placed."""
+    from sgdt.symbolic.guidance import Vocabulary, apply, parse_edits, violations
+    from sgdt.symbolic.problem import Problem
+    from sgdt.symbolic.problems import generate
+    from sgdt.symbolic.solve import solve
+
+    spec = generate("grocery", seed=20001)  # the milk is knocked off the bin at step 22
+    last, left_out = spec.order[-1], spec.order[-2]
+    edits = parse_edits(f"PLACE {last} bin_back_left\nOMIT {left_out}\nAVOID bin_front_left",
+                        Vocabulary.of(spec))
+    problem = apply(Problem(spec), edits)
+    env = CollabEnv(task="grocery", problem=problem, plan=solve(problem.pddl).plan,
+                    disturb="knock")
+    try:
+        report = run_episode(env, seed=20001, watch=Watcher(seed=20001))
+    finally:
+        env.close()
+    replans = [e for e in report["monitor"]["events"] if e["kind"] == "replan"]
+    assert len(replans) == 1 and "plan" in replans[0], replans
+    assert "slot-free bin_front_left" not in replans[0]["added"]
+    assert f"PUT {spec.owners[last]} {last} bin_back_left" in replans[0]["plan"]
+    assert violations(env.plan, edits) == []  # the plan as executed, replan included
+    assert report["success"], report["placement_faults"]

@@ -52,7 +52,13 @@ def run(
     model: Optional[str] = PLANNER.option("model"),
     adapter: Optional[str] = PLANNER.option("adapter"),
     replan_adapter: Optional[str] = PLANNER.option("replan_adapter"),
-    guidance: Optional[str] = typer.Option(None, help="Operator guidance for the planner."),
+    guidance: Optional[str] = typer.Option(None, help="Operator guidance in words: compiled by "
+                                           "the LLM into edits of the problem, which every "
+                                           "plan and execution replan then obeys."),
+    edits: Optional[str] = typer.Option(None, help="Edits of the problem as the guidance "
+                                        "compiler writes them, ';'-separated: no model."),
+    interactive: bool = typer.Option(False, help="Confirm the compiled guidance before "
+                                                 "anything moves."),
     checkpoint: Optional[Path] = typer.Option(None, help="GCDT checkpoint (default: the shipped "
                                               "one for the problem's task)."),
     seed: int = typer.Option(0, help="Seed of the LLM's sampling and of the episode."),
@@ -82,7 +88,9 @@ def run(
     parsed = Problem.of(text, domain)
     kinds, watching = closed_loop_of(disturb, open_loop, look_every, parsed.family)
     result = plan_and_execute(parsed, model=model, adapter=adapter, checkpoint=checkpoint,
-                              guidance=guidance, replan_adapter=replan_adapter,
+                              guidance=guidance, edits=(edits or "").replace(";", "\n"),
+                              confirm=_confirm if interactive else None,
+                              replan_adapter=replan_adapter,
                               decoding=decoding.value, planner=planner,
                               render=gif is not None, seed=seed, prompts=prompts,
                               robustness=robustness, reward=reward,
@@ -96,6 +104,12 @@ def run(
     raise typer.Exit(EXIT_OK if result.success else EXIT_INVALID)
 
 
+def _confirm(compiled) -> bool:
+    from sgdt.cli.symbolic import _confirm as ask
+
+    return ask(compiled)
+
+
 def print_result(result, as_json: bool, gif) -> None:
     """A pipeline Result on stdout: one JSON object, or a line per stage and per subgoal."""
     if as_json:
@@ -105,6 +119,8 @@ def print_result(result, as_json: bool, gif) -> None:
         stdout(json.dumps(data))
         return
     stdout(f"problem   {result.problem}")
+    if result.guidance:
+        stdout("guidance  " + "; ".join(result.guidance["words"]))
     how = ""
     if result.planner.get("decoding"):
         adapter = result.planner.get("adapter")

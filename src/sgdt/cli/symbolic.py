@@ -95,40 +95,51 @@ def plan(
     decoding: Decoding = PLANNER.option("decoding"),
     model: Optional[str] = PLANNER.option("model"),
     adapter: Optional[str] = PLANNER.option("adapter"),
-    guidance: Optional[str] = typer.Option(None, help="Operator guidance added to the task "
-                                                      "context."),
+    guidance: Optional[str] = typer.Option(None, help="Operator guidance in words: compiled by "
+                                           "the LLM into edits of the problem, which every "
+                                           "plan then obeys (refused, exit 1, when it cannot "
+                                           "be followed)."),
+    edits: Optional[str] = typer.Option(None, help="Edits of the problem as the guidance "
+                                        "compiler writes them, one a line or ';'-separated "
+                                        "('PLACE milk bin_back_left; FIRST bob'): no model."),
+    guidance_adapter: Optional[str] = PLANNER.option("guidance_adapter"),
     max_replans: int = PLANNER.option("max_replans"),
-    interactive: bool = typer.Option(False, help="Ask the operator for guidance after each "
-                                                 "failed attempt."),
+    interactive: bool = typer.Option(False, help="Confirm the compiled guidance, and ask the "
+                                                 "operator for guidance after each failed "
+                                                 "attempt."),
     seed: int = PLANNER.option("seed"),
     prompts: Optional[str] = PLANNER.option("prompts"),
     speculative: bool = PLANNER.option("speculative"),
 ) -> None:
-    """Plan a problem with Fast Downward or the LLM planner. Exit 0 solved, 3 unsolvable,
-    4 timed out, 5 unsupported."""
+    """Plan a problem with Fast Downward or the LLM planner. Exit 0 solved, 1 guidance
+    refused, 3 unsolvable, 4 timed out, 5 unsupported."""
+    from sgdt.planner.loop import PlannerConfig
+
+    config = PlannerConfig(decoding=decoding.value, model=model, max_replans=max_replans,
+                           seed=seed, timeout=timeout, adapter=adapter, prompts=prompts,
+                           speculative=speculative, guidance_adapter=guidance_adapter)
     if planner == Planner.llm:
         from sgdt.planner.backend import preload_llm
-        from sgdt.planner.loop import PlannerConfig, plan_with_llm
+        from sgdt.planner.loop import plan_with_llm
 
-        config = PlannerConfig(decoding=decoding.value, model=model, max_replans=max_replans,
-                               seed=seed, timeout=timeout, adapter=adapter, prompts=prompts,
-                               speculative=speculative)
         # the model loads while unified-planning is imported and Fast Downward runs
         loading = preload_llm(model=config.model, n_ctx=config.n_ctx, seed=config.seed,
                               adapter=config.adapter)
         try:
-            pddl = _load_task(domain, problem)
+            pddl, compiled = _guided_task(domain, problem, guidance, edits, config, interactive)
             ask = _ask_operator if interactive else None
             result = plan_with_llm(pddl, config, guidance=guidance, ask_guidance=ask)
         finally:
             loading.join()
+        if compiled is not None:
+            result.extra["guidance"] = compiled.to_dict()
         if as_json:
             stdout(json.dumps(result.to_dict()))
         else:
             stdout(result.plan.text(fmt.value))
             stderr(result.summary())
         return
-    pddl = _load_task(domain, problem)
+    pddl, compiled = _guided_task(domain, problem, guidance, edits, config, interactive)
     from sgdt.symbolic.solve import solve
 
     solution = solve(pddl, planner.value, timeout)
@@ -136,9 +147,43 @@ def plan(
         stdout(json.dumps({"plan": solution.plan.verbs(),
                            "length": solution.length, "optimal": solution.optimal,
                            "status": solution.status, "planner": solution.planner,
-                           "seconds": round(solution.seconds, 3)}))
+                           "seconds": round(solution.seconds, 3),
+                           **({"guidance": compiled.to_dict()} if compiled else {})}))
     else:
         stdout(solution.plan.text(fmt.value))
+
+
+def _guided_task(domain: str, problem: str, guidance, edits, config, interactive: bool):
+    """(the parsed task to plan, the compiled guidance or None): the problem as the guidance
+    changes it, its edits said on stderr (asked to confirm with ``--interactive``)."""
+    if not guidance and not edits:
+        return _load_task(domain, problem), None
+    from sgdt.planner.compile import guide
+    from sgdt.symbolic.problem import Problem
+
+    base = Problem.load(problem, domain)
+    compiled = guide(base, guidance, (edits or "").replace(";", "\n"), config=config,
+                     reaches=_reaches, confirm=_confirm if interactive else None,
+                     timeout=config.timeout)
+    if not interactive:
+        stderr(compiled.summary())
+    return compiled.problem.pddl, compiled
+
+
+def _reaches(spec, item: str, robot: str):
+    from sgdt.sim.reach import item_reach  # the arms' kinematics: only for an assignment
+
+    return item_reach(spec, item, robot)
+
+
+def _confirm(compiled) -> bool:
+    stderr("the guidance means:")
+    for line, words in zip(compiled.edits, compiled.words()):
+        stderr(f"  {line.line():<32} {words}")
+    try:
+        return input("follow it? [y/N] ").strip().lower() in ("y", "yes")
+    except EOFError:
+        return False
 
 
 def _load_task(domain: str, problem: str):

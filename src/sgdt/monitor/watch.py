@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -37,6 +37,7 @@ from sgdt.monitor.perceive import perceive
 from sgdt.monitor.state import STATIC, State
 from sgdt.sim.layout import half_height
 from sgdt.sim.reach import feasibility_check
+from sgdt.symbolic.guidance import constrain, constrain_facts
 from sgdt.symbolic.pddl import parse_task
 from sgdt.symbolic.plan import Plan
 
@@ -274,6 +275,8 @@ class Watcher:
                          prior=self._expected[env.k - self._base],
                          hysteresis=self.config.hysteresis,
                          looks=self.config.confirm_looks if steady else 1)
+        if env.problem.edits:  # the operator's guidance: an avoided slot is not free, ...
+            state = replace(state, facts=constrain_facts(state.facts, env.problem.edits))
         self.looks += 1
         self.look_seconds += time.perf_counter() - start
         return state
@@ -343,8 +346,10 @@ class Watcher:
             reason = (f"{replans} execution replans and the scene still differs from the plan "
                       "(the monitor's limit)")
         if reason is None:
-            task = parse_task(self._domain, state.to_problem(spec), "<domain>",
-                              "<perceived state>")
+            text = state.to_problem(spec)
+            if env.problem.edits:  # the operator's guidance holds from here on too
+                text = constrain(text, env.problem.edits)
+            task = parse_task(self._domain, text, "<domain>", "<perceived state>")
             tops = self._tops(env, state)
             feasibility = feasibility_check(spec, tops)
             try:

@@ -53,6 +53,10 @@ class PlannerConfig:
     """LoRA adapter (GGUF path or folder) for execution replans from a perceived mid-task
     state; default the shipped mid-task one (checkpoints/planner-lora-midtask) where --adapter
     is the default, else --adapter's; "same" for --adapter's."""
+    guidance_adapter: Optional[str] = None
+    """LoRA adapter (GGUF path or folder) of the guidance compiler, which writes the
+    operator's guidance as edits of the problem; default the shipped one
+    (checkpoints/guidance-lora)."""
     max_replans: int = 5
     """Replans after the first attempt; the paper allows five."""
     seed: int = 0

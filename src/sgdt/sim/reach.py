@@ -13,7 +13,7 @@ from sgdt.sim.constraints import load_rules
 from sgdt.sim.encoder import arm_names, encode_plan
 from sgdt.sim.layout import ARMS
 from sgdt.sim.robots import ik_for
-from sgdt.symbolic.plan import Plan
+from sgdt.symbolic.plan import Plan, Step
 from sgdt.symbolic.problems import TaskSpec
 
 
@@ -76,3 +76,14 @@ def feasibility_check(spec: TaskSpec, tops: dict | None = None):
 
 def to_dicts(problems: list[Unreachable]) -> list[dict]:
     return [asdict(p) for p in problems]
+
+
+def item_reach(spec: TaskSpec, item: str, robot: str) -> str | None:
+    """Why ``robot`` cannot grasp ``item`` where it lies (workspace box and IK), or None: the
+    guidance language's check of an assignment (:data:`sgdt.symbolic.guidance.ReachCheck`)."""
+    problems = check_reach(spec, Plan([Step("pick", (robot, item))]))
+    if not problems:
+        return None
+    p = problems[0]
+    x, y, z = p.point
+    return f"the {item} lies at ({x:.2f}, {y:.2f}, {z:.2f}), {p.reason}"

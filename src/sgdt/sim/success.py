@@ -8,11 +8,13 @@ Strict (:func:`placement_faults`). No arm holds an item, and
   through that item's body, as its real shape and pose in the scene give it), above it (its
   centre higher than the item below's) and touching it; no food outside the recipe touches
   the board;
-- grocery: each item lies in a bin slot: its centre within :data:`SLOT_TOLERANCE` of the
-  slot's centre (:func:`sgdt.sim.layout.slot_position`, the point the encoder puts it at)
-  and above the bin's floor, with at most one item per slot. Any slot will do, not only the
-  one the plan named: the task's goal (``packed`` for every item, each PUT into a free slot)
-  asks for nothing more.
+- grocery: each item of the packing lies in a bin slot: its centre within
+  :data:`SLOT_TOLERANCE` of the slot's centre (:func:`sgdt.sim.layout.slot_position`, the
+  point the encoder puts it at) and above the bin's floor, with at most one item per slot;
+  an item that guidance leaves out of the packing is not in the bin. Any slot will do, not
+  only the one the plan named: the task's goal (``packed`` for every item, each PUT into a
+  free slot) asks for nothing more (a slot that guidance names is the plan's to obey:
+  :func:`sgdt.symbolic.guidance.violations`).
 
 Contact (:func:`contact_faults`), RoCo's check: each recipe item touches the one before it
 (the first the board) and the other foods do not touch the board; every grocery item's centre
@@ -123,7 +125,7 @@ def placement_faults(scene, spec: TaskSpec, robots) -> list[str]:
         return faults + _others_on_board(scene, spec)
     slots = {s: np.array(slot_position(s)[:2]) for s in SLOT_OFFSETS}
     held: dict[str, list[str]] = {}
-    for item in spec.objects:
+    for item in spec.order:  # the items to pack (guidance may leave some out)
         at = scene.position(item)
         if at[2] <= BIN_FLOOR:
             faults.append(f"{item}: not above the bin's floor")
@@ -135,7 +137,18 @@ def placement_faults(scene, spec: TaskSpec, robots) -> list[str]:
             held.setdefault(slot, []).append(item)
     faults += [f"{slot} holds {', '.join(items)}" for slot, items in held.items()
                if len(items) > 1]
-    return faults
+    return faults + _others_in_bin(scene, spec)
+
+
+def _in_bin(scene, item: str) -> bool:
+    x, y, z = scene.position(item)
+    return (abs(x - BIN_CENTER[0]) <= BIN_HALF[0] and abs(y - BIN_CENTER[1]) <= BIN_HALF[1]
+            and z > BIN_CENTER[2])
+
+
+def _others_in_bin(scene, spec: TaskSpec) -> list[str]:
+    return [f"{i} (left out of the packing) is in the bin" for i in spec.objects
+            if i not in spec.order and _in_bin(scene, i)]
 
 
 def contact_faults(scene, spec: TaskSpec, robots) -> list[str]:
@@ -148,9 +161,5 @@ def contact_faults(scene, spec: TaskSpec, robots) -> list[str]:
                 faults.append(f"{item}: does not touch {below}")
             below = item
         return faults + _others_on_board(scene, spec)
-    for item in spec.objects:
-        x, y, z = scene.position(item)
-        if not (abs(x - BIN_CENTER[0]) <= BIN_HALF[0] and abs(y - BIN_CENTER[1]) <= BIN_HALF[1]
-                and z > BIN_CENTER[2]):
-            faults.append(f"{item}: not in the bin")
-    return faults
+    faults += [f"{item}: not in the bin" for item in spec.order if not _in_bin(scene, item)]
+    return faults + _others_in_bin(scene, spec)

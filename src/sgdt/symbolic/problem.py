@@ -27,11 +27,15 @@ if TYPE_CHECKING:
 @dataclass(frozen=True, eq=False)
 class Problem:
     """A spec and its PDDL task; ``pddl`` is parsed on first use (the shipped domain of the
-    spec's task family unless ``domain`` is given) and kept."""
+    spec's task family unless ``domain`` is given) and kept. A problem changed by guidance
+    (:func:`sgdt.symbolic.guidance.apply`) carries its fact edits."""
 
     spec: TaskSpec
     domain: Optional[TextOrPath] = None
     _parsed: Optional["Task"] = None
+    edits: tuple = ()
+    """Operator guidance's fact edits (:mod:`sgdt.symbolic.guidance`), in the PDDL beside the
+    spec's own facts; the order, owner and recipe edits are in the spec already."""
 
     @classmethod
     def of(cls, problem: Union["Problem", TaskSpec, TextOrPath],
@@ -59,7 +63,10 @@ class Problem:
 
         domain_text, domain_src = read_text(self.domain or domain_path(self.spec.domain),
                                             "domain")
-        return parse_task(domain_text, self.spec.to_pddl(), domain_src, f"<{self.spec.name}>")
+        text = self.spec.to_pddl()
+        for edit in self.edits:  # (guidance's Edit objects; that module imports this one)
+            text = edit.constrain(text)
+        return parse_task(domain_text, text, domain_src, f"<{self.spec.name}>")
 
     @property
     def name(self) -> str:

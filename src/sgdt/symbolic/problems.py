@@ -174,12 +174,14 @@ def grocery(seed: int = 0) -> TaskSpec:
     return TaskSpec("grocery", order, owners, positions, seed, yaw=yaw)
 
 
-def closest_first(positions: dict[str, tuple[float, float]]) -> tuple[tuple[str, ...], dict]:
-    """The paper's grocery rule: Alice and Bob alternate, Alice first, each taking the item
-    closest (in xy) to its own base among those left."""
+def closest_first(positions: dict[str, tuple[float, float]], first: str = "alice"
+                  ) -> tuple[tuple[str, ...], dict]:
+    """The paper's grocery rule: Alice and Bob alternate, Alice first (or ``first``), each
+    taking the item closest (in xy) to its own base among those left."""
     left, order, owners = dict(positions), [], {}
+    turns = GROCERY_ROBOTS if first == GROCERY_ROBOTS[0] else GROCERY_ROBOTS[::-1]
     for turn in range(len(positions)):
-        robot = GROCERY_ROBOTS[turn % 2]
+        robot = turns[turn % 2]
         bx, by, _ = ROCOBENCH_BASES[robot]
         item = min(sorted(left), key=lambda k: math.hypot(left[k][0] - bx, left[k][1] - by))
         order.append(item)
@@ -210,8 +212,8 @@ def _layout_lines(spec: TaskSpec) -> list[str]:
 
 
 def sandwich_pddl(spec: TaskSpec) -> str:
-    chain = [("bread_slice1" if i == 0 else spec.order[i], "cutting_board" if i == 0
-              else spec.order[i - 1]) for i in range(len(spec.order))]
+    chain = [(spec.order[i], "cutting_board" if i == 0 else spec.order[i - 1])
+             for i in range(len(spec.order))]
     init = ["(gripper-free chad)", "(gripper-free dave)", "(top cutting_board)"]
     init += [f"(on-table {f})" for f in spec.objects]
     init += [f"(belongs-to {f} {spec.owners[f]})" for f in spec.objects]
@@ -259,7 +261,7 @@ def grocery_pddl(spec: TaskSpec) -> str:
         *[f"    {a}" for a in init],
         "  )",
         "  (:goal (and",
-        *[f"    (packed {i})" for i in GROCERIES],
+        *[f"    (packed {i})" for i in spec.order],
         "  )))",
         "",
     ])

@@ -76,6 +76,11 @@ class DistillConfig:
     """Share of those mid-task problems posed from a state in which an arm holds an item,
     where the expert's episode reaches one (else from the first state it replans from)."""
 
+    compile_share: float = 0.0
+    """Share of problems that teach the guidance compiler instead of the planner: an
+    operator's sentence about the problem and the edits it means (sgdt.symbolic.guidance);
+    1 trains the compiler's own adapter (checkpoints/guidance-lora)."""
+
     def check(self) -> None:
         """InputError (exit 2) for a setting that cannot be trained on."""
         bad = [t for t in self.tasks if t not in TASK_CHOICES]
@@ -93,7 +98,7 @@ class DistillConfig:
             from sgdt.planner.prompts import prompts_folder
 
             prompts_folder(self.prompts)
-        for name in ("midtask_share", "midtask_held_share"):
+        for name in ("midtask_share", "midtask_held_share", "compile_share"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise InputError(f"--{name.replace('_', '-')} must be a fraction in [0, 1]")
         if self.targets not in ("canonical", "fd"):

@@ -100,6 +100,7 @@ class TrainingProblem:
     guided: bool = False
     midtask: Optional[str] = None  # pose it from the state this disturbance leaves
     held: bool = False  # from such a state in which an arm holds an item, where one arises
+    compile: bool = False  # a guidance sentence and its edits, not a plan
 
     def spec(self):
         return spec_for(self.task, self.seed, self.change)
@@ -108,6 +109,12 @@ class TrainingProblem:
         """(text, item, slot) of its slot guidance, or None."""
         return slot_guidance(spec, np.random.default_rng([self.seed, 7])) if self.guided \
             else None
+
+    def sentence(self, spec):
+        """(an operator's sentence, its edits) of a compile problem."""
+        from sgdt.planner.distill.guidance import guidance_example
+
+        return guidance_example(spec, np.random.default_rng([self.seed, 11]))
 
 
 # (spec, disturbance kind, episode seed) -> the perceived problem text, or None: the closed
@@ -125,6 +132,8 @@ def make_example(problem: TrainingProblem, targets: str, prompts: Path | None = 
     for it; its initial state if none does)."""
     task, seed = problem.task, problem.seed
     spec = problem.spec()
+    if problem.compile:
+        return _compile_example(problem, spec, prompts)
     domain_text = domain_path(spec.domain).read_text()
     problem_text = spec.to_pddl()
     if problem.midtask:
@@ -181,6 +190,23 @@ def _midtask_example(problem: TrainingProblem, kind: str, domain_text: str, text
                    render_plain(system, [first]), "\n".join(lines) + "\n", len(lines), kind)
 
 
+def _compile_example(problem: TrainingProblem, spec, prompts: Path | None) -> Example:
+    """The example of a compile problem: the compiler's prompt for the sentence, the edits
+    as the target (read back by the compiler's own reader: they must parse)."""
+    from sgdt.planner.compile import ANSWER, compile_messages
+    from sgdt.symbolic.guidance import Vocabulary, format_edits, parse_edits
+
+    vocabulary = Vocabulary.of(spec)
+    sentence, edits = problem.sentence(spec)
+    target = format_edits(edits)
+    if parse_edits(target, vocabulary) != edits:
+        raise RuntimeError(f"compile target for {problem.task} seed {problem.seed} does not "
+                           "read back")
+    system, user = compile_messages(vocabulary, sentence, prompts)
+    return Example(problem.task, problem.seed, 0, sentence,
+                   render_plain(system, [user], ANSWER), target, len(edits), "compile")
+
+
 def training_problems(cfg: DistillConfig) -> tuple[list[TrainingProblem], list[TrainingProblem]]:
     """(the training set's problems, the ones passed over): the k-th is of family
     ``tasks[k % len]``, on the next seed from ``cfg.seed``; a problem whose content an
@@ -203,13 +229,16 @@ def training_problems(cfg: DistillConfig) -> tuple[list[TrainingProblem], list[T
             guided = bool(rng.random() < cfg.guided_share)
         midtask = None
         # drawn only when asked for, so the draws above stay those of a run without any
-        held = False
-        if cfg.midtask_share and not guided and rng.random() < cfg.midtask_share:
+        held = compile_ = False
+        if cfg.compile_share and rng.random() < cfg.compile_share:
+            compile_, guided = True, False
+        elif cfg.midtask_share and not guided and rng.random() < cfg.midtask_share:
             midtask = MIDTASK_KINDS[int(rng.integers(len(MIDTASK_KINDS)))]
             held = bool(cfg.midtask_held_share and rng.random() < cfg.midtask_held_share)
-        problem = TrainingProblem(task, seed, change, guided, midtask, held)
+        problem = TrainingProblem(task, seed, change, guided, midtask, held, compile_)
         spec = problem.spec()
-        guidance = problem.guidance(spec)
+        guidance = problem.sentence(spec)[0] if compile_ else problem.guidance(spec)
+        guidance = (guidance,) if compile_ else guidance
         (skipped if held_out_problem(spec, guidance and guidance[0]) else kept).append(problem)
         seed += 1
     return kept, skipped
@@ -246,6 +275,8 @@ def cached_examples(cfg: DistillConfig, out: Path,
     # what else the examples depend on: the templates, and which problems are held out
     wanted["prompts_sha256"] = folder_sha256(Path(cfg.prompts) if cfg.prompts else None)
     wanted["held_out"] = f"content keys of {RESERVED} test and validation seeds per family"
+    if cfg.compile_share:  # (named only then, as the mid-task share below)
+        wanted["compile_share"] = cfg.compile_share
     if cfg.midtask_share:  # (named only then: a cache from before the option stays valid)
         wanted["midtask_share"] = cfg.midtask_share
         wanted["domains_sha256"] = hashlib.sha256(b"".join(
