@@ -11,7 +11,8 @@ from sgdt.data import data_dir
 from sgdt.errors import InputError, ResourceError
 from sgdt.gcdt.rollout import InferenceReward, run_gcdt
 from sgdt.gcdt.train import load_model
-from sgdt.monitor.watch import MonitorConfig, Watcher, fast_downward_replanner, llm_replanner
+from sgdt.monitor.watch import (MonitorConfig, Watcher, fast_downward_replanner,
+                                guidance_source, llm_replanner)
 from sgdt.sim.disturb import Disturb
 from sgdt.sim.noise import Robustness
 from sgdt.sim.reach import check_reach, feasibility_check
@@ -85,11 +86,23 @@ def default_checkpoint(family: str = "sandwich") -> Path:
     return path
 
 
+def _live_compiler(config):
+    """(the problem as it stands, the operator's words) -> the changed problem, for guidance
+    during the episode: the same compiler and checks as before it."""
+    def compile_live(problem: Problem, words: str) -> Problem:
+        from sgdt.planner.compile import guide
+        from sgdt.sim.reach import item_reach
+
+        return guide(problem, words, config=config, reaches=item_reach).problem
+    return compile_live
+
+
 def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                      model: Optional[str] = None,
                      adapter: Optional[str] = None,
                      checkpoint: Optional[Union[str, Path]] = None,
-                     guidance: Optional[str] = None, decoding: str = "free",
+                     guidance: Union[str, Callable[[], Optional[str]], Any, None] = None,
+                     decoding: str = "free",
                      planner: str = "llm", domain: Optional[Union[str, Path]] = None,
                      render: bool = False, seed: int = 0, max_replans: int = 5,
                      prompts: Optional[Union[str, Path]] = None,
@@ -99,6 +112,7 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                      monitor_config: Optional[MonitorConfig] = None,
                      replan_adapter: Optional[str] = None,
                      edits: Optional[str] = None,
+                     guidance_during: Any = None,
                      confirm: Optional[Callable[[Any], bool]] = None) -> Result:
     """Plan ``problem`` (a PDDL path or text, a TaskSpec from the generator, or a Problem),
     check that every subgoal is reachable (an unreachable one goes back to the LLM as a replan
@@ -115,7 +129,11 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     compiled by the LLM into edits of the problem (``edits``: edit lines given as they are,
     see :mod:`sgdt.symbolic.guidance`), which the first plan, every execution replan and
     Fast Downward's fallback obey; ``confirm(compiled)`` may refuse them. Guidance that
-    cannot be followed raises GuidanceRefused before anything moves."""
+    cannot be followed raises GuidanceRefused before anything moves. ``guidance`` may also be
+    a callable (asked at every step for text or None) or a queue: guidance while the arms
+    move, compiled against the problem as it stands and replanned from the perceived state
+    (refused guidance is recorded in the monitor's events and changes nothing);
+    ``guidance_during``: such a source beside guidance text for the start."""
     from sgdt.sim.env import CollabEnv
 
     start = time.perf_counter()
@@ -134,6 +152,15 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                            max_replans=max_replans, adapter=adapter,
                            replan_adapter=replan_adapter,
                            prompts=str(prompts) if prompts else None)
+    live = None
+    if guidance is not None and not isinstance(guidance, str):
+        if guidance_during is not None:
+            raise InputError("guidance during execution comes from one source")
+        guidance, guidance_during = None, guidance
+    if guidance_during is not None:
+        if not monitor:
+            raise InputError("guidance during execution needs the closed loop (monitor=True)")
+        live = guidance_source(guidance_during)
     compiled = None
     if guidance or edits:
         from sgdt.planner.compile import guide
@@ -174,7 +201,9 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     env = CollabEnv(task=problem.family, problem=problem, plan=plan,
                     render_mode="rgb_array" if render else None, check_plan=False,
                     obs=net.cfg.obs, robustness=robustness, disturb=disturb)
-    watch = Watcher(replanner, monitor_config, seed=seed) if monitor else None
+    watch = Watcher(replanner, monitor_config, seed=seed, guidance=live,
+                    compile_guidance=_live_compiler(config) if live else None) \
+        if monitor else None
     loading = None
     if monitor and planner == "llm":  # the replans' model loads while the episode starts
         from sgdt.monitor.watch import replan_adapter as adapter_of_replans

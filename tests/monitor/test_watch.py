@@ -202,3 +202,56 @@ def test_operator_guidance_holds_in_every_execution_replan():
     assert f"PUT {spec.owners[last]} {last} bin_back_left" in replans[0]["plan"]
     assert violations(env.plan, edits) == []  # the plan as executed, replan included
     assert report["success"], report["placement_faults"]
+
+
+def _live(words_at: dict):
+    """A guidance source that says ``words_at[t]`` at the t-th call, and a compiler that reads
+    the words as edit lines (the LLM compiler's job; tests/planner/test_compile.py)."""
+    from sgdt.symbolic.guidance import Vocabulary, apply, check_solvable, parse_edits
+
+    calls = []
+
+    def source():
+        calls.append(1)
+        return words_at.get(len(calls))
+
+    def compile_(problem, words):
+        changed = apply(problem, parse_edits(words, Vocabulary.of(problem.spec)))
+        check_solvable(changed)
+        return changed
+
+    return source, compile_
+
+
+def test_guidance_during_the_episode_is_replanned_and_obeyed_or_refused_without_a_stop():
+    from sgdt.symbolic.guidance import Vocabulary, parse_edits, violations
+
+    env = CollabEnv(task="grocery", seed=20003)
+    try:
+        env.reset(seed=20003)
+        spec = env.task_spec
+        first, last = spec.order[0], spec.order[-1]
+        # at step 30 the first item is packed (into bin_front_left): moving it is refused;
+        # at step 31 the last item is sent to the back left: replanned and obeyed
+        source, compile_ = _live({30: f"PLACE {first} bin_back_right",
+                                  31: f"PLACE {last} bin_back_left", 32: "   "})
+        report = run_episode(env, seed=20003,
+                             watch=Watcher(seed=20003, guidance=source,
+                                           compile_guidance=compile_))
+    finally:
+        env.close()
+    said = [e for e in report["monitor"]["events"] if e["kind"] == "guidance"]
+    assert [e["text"] for e in said] == [f"PLACE {first} bin_back_right",
+                                         f"PLACE {last} bin_back_left"]
+    assert "cannot be reached" in said[0]["refused"] and "edits" not in said[0]
+    assert said[1]["edits"] == [f"PLACE {last} bin_back_left"] and "refused" not in said[1]
+    replans = [e for e in report["monitor"]["events"] if e["kind"] == "replan"]
+    assert [e["trigger"] for e in replans] == ["operator guidance"]
+    edits = parse_edits(f"PLACE {last} bin_back_left", Vocabulary.of(spec))
+    assert violations(env.plan, edits) == []
+    assert report["success"] and report["stopped"] is None, report["placement_faults"]
+
+
+def test_guidance_during_execution_needs_a_compiler():
+    with pytest.raises(InputError, match="compiler"):
+        Watcher(guidance=lambda: None)

@@ -58,7 +58,8 @@ def run(
     edits: Optional[str] = typer.Option(None, help="Edits of the problem as the guidance "
                                         "compiler writes them, ';'-separated: no model."),
     interactive: bool = typer.Option(False, help="Confirm the compiled guidance before "
-                                                 "anything moves."),
+                                     "anything moves, and read more guidance from standard "
+                                     "input while the arms move, a line at a time."),
     checkpoint: Optional[Path] = typer.Option(None, help="GCDT checkpoint (default: the shipped "
                                               "one for the problem's task)."),
     seed: int = typer.Option(0, help="Seed of the LLM's sampling and of the episode."),
@@ -90,6 +91,7 @@ def run(
     result = plan_and_execute(parsed, model=model, adapter=adapter, checkpoint=checkpoint,
                               guidance=guidance, edits=(edits or "").replace(";", "\n"),
                               confirm=_confirm if interactive else None,
+                              guidance_during=_typed_lines() if interactive else None,
                               replan_adapter=replan_adapter,
                               decoding=decoding.value, planner=planner,
                               render=gif is not None, seed=seed, prompts=prompts,
@@ -102,6 +104,34 @@ def run(
         write_gif(gif, result.frames)
     print_result(result, as_json, gif)
     raise typer.Exit(EXIT_OK if result.success else EXIT_INVALID)
+
+
+def _typed_lines():
+    """Guidance typed on standard input while the episode runs, a line at a time: a daemon
+    thread reads the lines once the episode has started (after any confirmation, which reads
+    standard input too)."""
+    import queue
+    import sys
+    import threading
+
+    lines: queue.Queue = queue.Queue()
+    started: list = []
+
+    def read() -> None:
+        for line in sys.stdin:
+            if line.strip():
+                lines.put(line.strip())
+
+    def poll():
+        if not started:
+            started.append(threading.Thread(target=read, name="sgdt-guidance-input",
+                                            daemon=True))
+            started[0].start()
+        try:
+            return lines.get_nowait()
+        except queue.Empty:
+            return None
+    return poll
 
 
 def _confirm(compiled) -> bool:
@@ -128,7 +158,13 @@ def print_result(result, as_json: bool, gif) -> None:
                f"{', adapter ' + Path(adapter).parent.name if adapter else ', no adapter'})")
     stdout(f"plan      {len(result.plan)} subgoals from {result.source}{how}, {result.replans} "
            f"replan(s), {result.timings['plan_seconds']:.1f} s")
-    events = {e["subgoal"]: e for e in result.monitor.get("events", ())}
+    events = {e["subgoal"]: e for e in result.monitor.get("events", ())
+              if e["kind"] != "guidance"}
+    for e in result.monitor.get("events", ()):
+        if e["kind"] == "guidance":
+            stdout(f"guidance  at step {e['step']}: {e['text']!r}: "
+                   + (f"refused: {e['refused']}" if e.get("refused") else
+                      "; ".join(e["edits"])))
     for d in result.disturbances:
         what = d.get("item") or d.get("slot")
         stdout(f"disturbed {d['kind']} {what} at step {d['step']}"

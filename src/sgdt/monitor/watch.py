@@ -28,10 +28,11 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
-from sgdt.errors import InputError, UnsolvableError
+from sgdt.errors import InputError, SgdtError, UnsolvableError
 from sgdt.monitor.expect import expected_states
 from sgdt.monitor.perceive import perceive
 from sgdt.monitor.state import STATIC, State
@@ -40,6 +41,9 @@ from sgdt.sim.reach import feasibility_check
 from sgdt.symbolic.guidance import constrain, constrain_facts
 from sgdt.symbolic.pddl import parse_task
 from sgdt.symbolic.plan import Plan
+
+if TYPE_CHECKING:
+    from sgdt.symbolic.problem import Problem
 
 
 @dataclass(frozen=True)
@@ -98,6 +102,11 @@ class Replan:
     adapter: str | None = None  # the LLM's LoRA adapter file, if any
 
 
+# what the operator says during the episode: asked at every step, text or None
+GuidanceSource = Callable[[], Optional[str]]
+# (the problem as it stands, the operator's words) -> the changed problem; raises
+# GuidanceRefused (an SgdtError) for guidance that cannot be followed
+GuidanceCompiler = Callable[["Problem", str], "Problem"]
 # (the perceived state's parsed PDDL task, a reachability hook) -> Replan; raises
 # UnsolvableError when no plan reaches the goal
 Replanner = Callable[..., Replan]
@@ -150,6 +159,23 @@ def llm_replanner(config=None, guidance: str | None = None,
     return replan
 
 
+def guidance_source(source) -> GuidanceSource:
+    """A :data:`GuidanceSource` from a callable (as it is) or a queue (``get_nowait``: each
+    text put into it is read once, at the next step)."""
+    import queue
+
+    if hasattr(source, "get_nowait"):
+        def poll() -> Optional[str]:
+            try:
+                return source.get_nowait()
+            except queue.Empty:
+                return None
+        return poll
+    if callable(source):
+        return source
+    raise InputError(f"guidance must be text, a callable or a queue, not {type(source).__name__}")
+
+
 def replan_adapter(config) -> tuple[str | None, str]:
     """(adapter, the shipped default it stands for) of the execution replans of a
     :class:`~sgdt.planner.loop.PlannerConfig`: its ``replan_adapter``; by default the shipped
@@ -193,10 +219,14 @@ class Watcher:
     pose noise's draws of the monitor's own looks."""
 
     def __init__(self, replanner: Replanner | None = None, config: MonitorConfig | None = None,
-                 seed: int = 0):
+                 seed: int = 0, guidance: GuidanceSource | None = None,
+                 compile_guidance: GuidanceCompiler | None = None):
         self.replanner = replanner or fast_downward_replanner
         self.config = config or MonitorConfig()
         self.seed = seed
+        if guidance is not None and compile_guidance is None:
+            raise InputError("guidance during execution needs a compiler of it")
+        self.guidance, self.compile_guidance = guidance, compile_guidance
 
     # -- the rollout's hooks ------------------------------------------------------------------
     def start(self, env) -> None:
@@ -218,6 +248,9 @@ class Watcher:
     def __call__(self, env, info: dict, done: bool) -> str | None:
         if env.stopped:
             return "stop"
+        words = self.guidance() if self.guidance is not None and not done else None
+        if words and words.strip():
+            return self._guide(env, words.strip())
         trigger = None
         if env.k != self._k:
             self._k = env.k
@@ -327,7 +360,36 @@ class Watcher:
                             "subgoal": env.k, "item": sg.obj, "offset_m": round(off, 4)})
         return "replanned"
 
-    def _replan(self, env, state: State, trigger: str, added, removed) -> str:
+    def _guide(self, env, words: str) -> str | None:
+        """Guidance while the arms move: compiled against the problem as it stands, then a
+        replan from the perceived state of the changed problem. Refused guidance (it cannot
+        be compiled, or no plan from here obeys it) changes nothing: the episode goes on."""
+        start = time.perf_counter()
+        event = {"kind": "guidance", "text": words, "step": env.t, "subgoal": env.k}
+        try:
+            changed = self.compile_guidance(env.problem, words)
+        except SgdtError as exc:  # GuidanceRefused, or words that are not guidance at all
+            self.events.append({**event, "refused": exc.message,
+                                "seconds": round(time.perf_counter() - start, 3)})
+            return None
+        before = env.problem, env.task_spec
+        env.problem, env.task_spec = changed, changed.spec
+        result = self._replan(env, self._perceive(env, steady=True), "operator guidance", [],
+                              [], refusable=True)
+        if result != "replanned":
+            env.problem, env.task_spec = before
+            self.events.append({**event, "refused": self._refusal,
+                                "seconds": round(time.perf_counter() - start, 3)})
+            return None
+        self.events.append({**event, "edits": [e.line() for e in changed.edits],
+                            "seconds": round(time.perf_counter() - start, 3)})
+        return result
+
+    def _replan(self, env, state: State, trigger: str, added, removed,
+                refusable: bool = False) -> str | None:
+        """Plan from the perceived state and swap the rest of the plan; when no plan reaches
+        the goal, end the episode with the reason (``refusable``: leave it running and keep
+        the reason in ``self._refusal``; operator guidance is refused so, not obeyed)."""
         spec = env.task_spec
         event = {"kind": "replan", "trigger": trigger, "step": env.t, "subgoal": env.k,
                  "added": [" ".join(f) for f in added],
@@ -371,6 +433,9 @@ class Watcher:
                                     "first_attempt": answer.first_attempt,
                                     **({"adapter": answer.adapter} if answer.adapter else {})})
                 return "replanned"
+        if refusable:
+            self._refusal = reason
+            return None
         env.stop(reason)
         self.events.append({**event, "stopped": reason})
         return "stop"

@@ -119,10 +119,19 @@ def write_edits(vocabulary: Vocabulary, guidance: str, llm, *, folder: Path | No
 def compiler_llm(config=None):
     """The compiler's model: the planner config's model with the guidance adapter
     (``config.guidance_adapter``, default the shipped one)."""
+    from sgdt.errors import ResourceError
+    from sgdt.planner.adapter import default_adapter
     from sgdt.planner.backend import load_llm
     from sgdt.planner.loop import PlannerConfig
 
     config = config or PlannerConfig()
+    chosen = config.guidance_adapter
+    if (chosen is None or str(chosen).lower() == "default") and config.model is None \
+            and default_adapter(DEFAULT_COMPILER_ADAPTER) is None:
+        # the planner's adapter would stand in for it and write plans, not edits
+        raise ResourceError(f"no guidance compiler adapter (checkpoints/"
+                            f"{DEFAULT_COMPILER_ADAPTER}); train it with "
+                            "scripts/retrain/retrain-guidance.sh or pass --guidance-adapter")
     return load_llm(config.model, n_ctx=2048, seed=config.seed,
                     adapter=config.guidance_adapter, default_adapter=DEFAULT_COMPILER_ADAPTER)
 

@@ -270,7 +270,9 @@ def apply(problem: "Problem", edits: Iterable[Edit], reaches: ReachCheck | None 
         slot = sorted(avoided & set(placed.values()))[0]
         raise GuidanceRefused(f"the guidance both avoids {slot} and puts an item into it")
     facts = tuple(e for e in edits if e.kind in FACT_KINDS)
-    return replace(problem, spec=changed, _parsed=None, edits=facts)
+    # the facts of earlier guidance stay: guidance given during the episode adds to it
+    return replace(problem, spec=changed, _parsed=None,
+                   edits=tuple(dict.fromkeys(problem.edits + facts)))
 
 
 def _what(spec: "TaskSpec") -> str:
