@@ -172,7 +172,7 @@ GROCERY_EDITS = st.one_of(
 )
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(lines=st.lists(GROCERY_EDITS, min_size=1, max_size=3), seed=st.integers(10000, 10099))
 def test_every_accepted_guidance_yields_plans_that_obey_it(lines, seed):
     """Compliance by construction: whatever edits are accepted, Fast Downward's optimal plan

@@ -316,3 +316,24 @@ def test_execution_replans_ask_the_real_model_then_fall_back_without_a_long_wait
     assert len(answer.plan) == answer.optimal_length
     # the shipped mid-task adapter answers execution replans, the first plan's one the rest
     assert Path(answer.adapter).parent.name == "planner-lora-midtask"
+
+
+def test_the_shipped_compiler_turns_words_into_edits_that_the_plan_obeys(tmp_path):
+    """The issue's own sentence, through the CLI with the real compiler and the real planner:
+    the edits are printed in words and the plan, the LLM's or the fallback's, puts the milk
+    into the back-left slot; impossible guidance exits 1 with its reason, before planning."""
+    spec = generate("grocery", seed=10003)
+    problem = tmp_path / "grocery.pddl"
+    problem.write_text(spec.to_pddl())
+    domain = str(domain_path("grocery-packing"))
+    proc = run_sgdt("plan", domain, str(problem), "--planner", "llm", "--json", "--guidance",
+                    "please put the milk into the back-left slot of the bin")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["guidance"]["edits"] == ["PLACE milk bin_back_left"]
+    assert f"PUT {spec.owners['milk']} milk bin_back_left" in out["plan"]
+    assert "the milk goes into bin_back_left" in proc.stderr
+    refused = run_sgdt("plan", domain, str(problem), "--planner", "llm", "--guidance",
+                       "put the milk in the fridge")
+    assert refused.returncode == 1 and refused.stdout == ""
+    assert "fridge" in refused.stderr and len(refused.stderr.strip().splitlines()) == 1
