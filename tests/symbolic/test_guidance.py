@@ -187,3 +187,15 @@ def test_every_accepted_guidance_yields_plans_that_obey_it(lines, seed):
     plan = solve(changed.pddl).plan
     assert validate_steps(changed.pddl, plan).valid
     assert violations(plan, e) == []
+
+
+def test_guidance_adds_up_over_an_episode():
+    """Edits given later apply to the problem as earlier guidance left it: the facts stay and
+    a left-out item stays out when the turns are recomputed."""
+    p = grocery()
+    once = apply(p, edits(p, "OMIT cereal\nPLACE milk bin_back_left"))
+    twice = apply(once, edits(p, "FIRST bob"))
+    assert "cereal" not in twice.spec.order and twice.spec.owners[twice.spec.order[0]] == "bob"
+    assert twice.edits == once.edits
+    plan = solve(twice.pddl).plan
+    assert violations(plan, edits(p, "OMIT cereal\nPLACE milk bin_back_left\nFIRST bob")) == []

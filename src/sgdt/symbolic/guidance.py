@@ -191,7 +191,9 @@ def apply(problem: "Problem", edits: Iterable[Edit], reaches: ReachCheck | None 
                               "first")
     for robot in firsts:
         if spec.task == "grocery":
-            ranked, owners_now = closest_first(spec.positions, first=robot)
+            # over the items still in the packing (earlier guidance may have left some out)
+            ranked, owners_now = closest_first({i: spec.positions[i] for i in order},
+                                               first=robot)
             order, owners = list(ranked), {**owners, **owners_now}
         elif owners[order[0]] != robot:
             raise GuidanceRefused(f"{robot} cannot go first: the recipe starts with the "
