@@ -195,3 +195,25 @@ def test_an_expert_episode_still_succeeds(task, items, seed):
     assert report["placement_faults"] == []
     summary = collision_summary([report])
     assert summary["placement_success_rate"] == summary["contact_success_rate"] == 1.0
+
+
+def test_an_item_that_guidance_leaves_out_must_stay_out_of_the_bin():
+    """With the cereal left out of the packing (operator guidance), the other five in their
+    slots pass, wherever the cereal lies outside the bin; the cereal in the sixth slot fails
+    both checks."""
+    from sgdt.symbolic.guidance import Edit, apply
+    from sgdt.symbolic.problem import Problem
+
+    spec = generate("grocery", seed=0)
+    guided = apply(Problem(spec), [Edit("OMIT", ("cereal",))])
+    env = CollabEnv(task="grocery", problem=guided)
+    try:
+        five = {n: _slot(s) for n, s in zip(guided.spec.order, BIN_SLOTS)}
+        report = _pack(env, five)
+        assert report["placement_success"] and report["contact_success"], \
+            report["placement_faults"]
+        report = _pack(env, {**five, "cereal": _slot(BIN_SLOTS[5])})
+        assert report["placement_faults"] == ["cereal (left out of the packing) is in the bin"]
+        assert not report["contact_success"]
+    finally:
+        env.close()
