@@ -112,6 +112,7 @@ def test_an_assignment_is_checked_by_the_reach_hook():
     ("sandwich", "FIRST chad", "chad cannot go first: the recipe starts with the bread_slice1"),
     ("sandwich", "REPLACE ham beef_patty", "the ham is not in the recipe"),
     ("sandwich", "BEFORE cheese cheese", "before itself"),
+    ("sandwich", "OMIT bacon\nREPLACE tomato bacon", "both leaves out the bacon and uses it"),
 ])
 def test_guidance_that_cannot_be_followed_is_refused_with_its_reason(family, text, reason):
     p = grocery() if family == "grocery" else sandwich()

@@ -217,6 +217,9 @@ def apply(problem: "Problem", edits: Iterable[Edit], reaches: ReachCheck | None 
             raise GuidanceRefused(f"the {new} cannot take the {old}'s place: it is in the "
                                   f"{_what(spec)} already")
         order[order.index(old)] = new
+    for e in by["OMIT"]:  # a replacement may bring back what the guidance leaves out
+        if e.args[0] in order:
+            raise GuidanceRefused(f"the guidance both leaves out the {e.args[0]} and uses it")
 
     for e in by["BEFORE"]:
         first, second = e.args
