@@ -41,7 +41,8 @@ from machine import describe  # noqa: E402
 from sgdt.io import atomic_write_text  # noqa: E402
 
 FAMILIES = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery")
-PARAPHRASES = ROOT / "benchmarks" / "guidance" / "paraphrases.toml"
+PARAPHRASES = ROOT / "benchmarks" / "guidance" / "paraphrases.toml"  # validation
+TEST_PARAPHRASES = ROOT / "benchmarks" / "guidance" / "paraphrases-test.toml"
 
 
 def load_paraphrases(path: Path = PARAPHRASES) -> list[dict]:
@@ -169,13 +170,16 @@ def to_markdown(done: dict, args) -> str:
     lines = ["# The guidance compiler", "",
              f"Adapter {who}; {split} problems, seeds {args.seed}.."
              f"{args.seed + max(args.problems, args.per_phrase) - 1} of "
-             f"{', '.join(done['families'])}; greedy, under the problem's edit grammar. "
+             f"{', '.join(done['families'])}; paraphrases from "
+             f"benchmarks/guidance/{args.phrases.name}; greedy, under the problem's edit "
+             "grammar. "
              f"{describe()}; seconds measured "
              + ("alone on the machine." if args.alone else "beside other jobs on the same cores."),
              "", f"Rerun: `python benchmarks/bench_guidance.py --seed {args.seed} --problems "
              f"{args.problems} --per-phrase {args.per_phrase}"
              + (f" --adapter {args.adapter}" if args.adapter else "")
-             + f" --out {args.out.relative_to(ROOT)}" + (" --alone" if args.alone else "")
+             + f" --phrases benchmarks/guidance/{args.phrases.name}"
+             + f" --out {_shown(args.out)}" + (" --alone" if args.alone else "")
              + "`. Compiled: the model's edits equal the intended ones (Wilson 95 %).", "",
              "| family | templates compiled | paraphrases compiled | impossible refused | "
              "accepted plans that disobey |", "|---|---|---|---|---|"]
@@ -209,6 +213,13 @@ def to_markdown(done: dict, args) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _shown(path: Path) -> str:
+    try:
+        return str(path.relative_to(ROOT))
+    except ValueError:
+        return str(path)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=20000)
@@ -217,10 +228,15 @@ def main() -> None:
     parser.add_argument("--families", default=",".join(FAMILIES))
     parser.add_argument("--adapter", default=None,
                         help="LoRA adapter GGUF or folder (default: the shipped compiler one)")
+    parser.add_argument("--phrases", type=Path, default=None,
+                        help="paraphrases file (default: the validation one for validation "
+                             "seeds, the test one for test seeds)")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--alone", action="store_true",
                         help="say that nothing else ran on the machine (the seconds' context)")
     args = parser.parse_args()
+    test = 10000 <= args.seed < 20000
+    args.phrases = (args.phrases or (TEST_PARAPHRASES if test else PARAPHRASES)).resolve()
     from sgdt.planner.compile import compiler_llm
     from sgdt.planner.loop import PlannerConfig
 
@@ -229,11 +245,11 @@ def main() -> None:
     path = args.out / "guidance.json"
     done = json.loads(path.read_text()) if path.is_file() else {}
     settings = {"seed": args.seed, "problems": args.problems, "per_phrase": args.per_phrase,
-                "adapter": args.adapter}
+                "adapter": args.adapter, "phrases": args.phrases.name}
     if done.get("settings") != settings:
         done = {"settings": settings, "families": {}}
     llm = compiler_llm(PlannerConfig(guidance_adapter=args.adapter))
-    paraphrases = load_paraphrases()
+    paraphrases = load_paraphrases(args.phrases)
     for family in args.families.split(","):
         if family in done["families"]:
             continue

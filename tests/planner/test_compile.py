@@ -22,7 +22,7 @@ from sgdt.symbolic.solve import solve
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_guidance import fill, load_paraphrases  # noqa: E402
+from bench_guidance import PARAPHRASES, TEST_PARAPHRASES, fill, load_paraphrases  # noqa: E402
 
 
 def grocery(seed=10003):
@@ -114,12 +114,13 @@ def test_no_held_out_paraphrase_is_a_training_sentence():
     """The paraphrases measure phrasings the compiler was not trained on: their templates are
     none of the training ones, and on the same problems no filled paraphrase equals any
     sentence the training templates draw (1,600 draws per family)."""
-    paraphrases = load_paraphrases()
+    paraphrases = load_paraphrases(PARAPHRASES) + load_paraphrases(TEST_PARAPHRASES)
     training_templates = {t.lower() for ts in TEMPLATES.values() for t in ts} | {
         t.lower() for t in UNKNOWN_TEMPLATES}
     assert not {p["text"].lower() for p in paraphrases} & training_templates
-    kinds = {e.split()[0] for p in paraphrases for e in p["edits"]}
-    assert kinds == set(KINDS)  # every kind has held-out phrasings
+    for phrases in (PARAPHRASES, TEST_PARAPHRASES):  # every kind has held-out phrasings
+        assert {e.split()[0] for p in load_paraphrases(phrases) for e in p["edits"]} == \
+            set(KINDS)
     for family in ("grocery", "sandwich"):
         specs = [generate(family, seed=s) for s in range(20000, 20004)]
         drawn = {guidance_example(spec, np.random.default_rng([k, n]))[0].lower().rstrip(".")
