@@ -66,3 +66,23 @@ def test_from_a_state_part_way_the_digest_marks_what_is_in_place_and_held():
             [f"{spec.owners[first]}: {first} (in place)",
              f"{spec.owners[second]}: {second} (held by {spec.owners[second]})"]
             + [f"{spec.owners[i]}: {i}" for i in rest])
+
+
+def test_the_compilers_template_is_not_in_the_planning_prompts_hash(tmp_path):
+    """The hash keys the distillation's example caches and Table 1's jobs: adding or editing
+    the guidance compiler's template must not make them all stale."""
+    import shutil
+
+    from sgdt.data import data_dir
+    from sgdt.planner.prompts import folder_sha256
+
+    folder = tmp_path / "prompts"
+    shutil.copytree(data_dir("prompts"), folder)
+    before = folder_sha256(folder)
+    assert before == folder_sha256()
+    (folder / "compile.txt").write_text("something else\n$guidance\n")
+    assert folder_sha256(folder) == before
+    (folder / "compile.txt").unlink()
+    assert folder_sha256(folder) == before
+    (folder / "plan.txt").write_text((folder / "plan.txt").read_text() + " ")
+    assert folder_sha256(folder) != before

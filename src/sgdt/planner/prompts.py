@@ -32,14 +32,21 @@ def prompts_folder(path: str | Path) -> Path:
     return folder
 
 
+# the guidance compiler's template: no planning prompt reads it, so it is not in their hash
+# (which keys the distillation's example caches and Table 1's jobs)
+COMPILER_TEMPLATE = "compile.txt"
+
+
 def folder_sha256(folder: Path | None = None) -> str:
-    """sha256 over every template file of a prompts folder (default: the installed one), names
-    and contents: what a prompt rendered from it depends on."""
+    """sha256 over every planning template file of a prompts folder (default: the installed
+    one), names and contents: what a planning prompt rendered from it depends on."""
     import hashlib
 
     root = folder or data_dir("prompts")
     digest = hashlib.sha256()
     for path in sorted(root.rglob("*.txt")):
+        if path.relative_to(root).as_posix() == COMPILER_TEMPLATE:
+            continue
         digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()
 

@@ -210,7 +210,8 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
     params = [p for p in peft_model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.999))
     config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()
-              if k not in ("threads", "checkpoint_every")}
+              if k not in ("threads", "checkpoint_every")
+              and not (k == "compile_share" and not v)}  # (a record from before it matches)
     record = {"data_sha256": digest, "base_sha256": base_sha, "config": config}
     step, losses = (_load_checkpoint(out, peft_model, opt, record) if resume else (0, []))
     schedule = order(len(encoded), cfg.steps, cfg.seed)
