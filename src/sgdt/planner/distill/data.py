@@ -276,7 +276,11 @@ def cached_examples(cfg: DistillConfig, out: Path,
     wanted["prompts_sha256"] = folder_sha256(Path(cfg.prompts) if cfg.prompts else None)
     wanted["held_out"] = f"content keys of {RESERVED} test and validation seeds per family"
     if cfg.compile_share:  # (named only then, as the mid-task share below)
+        from sgdt.planner.prompts import COMPILER_TEMPLATE, template
+
         wanted["compile_share"] = cfg.compile_share
+        wanted["compile_sha256"] = hashlib.sha256(template(
+            COMPILER_TEMPLATE, Path(cfg.prompts) if cfg.prompts else None).encode()).hexdigest()
     if cfg.midtask_share:  # (named only then: a cache from before the option stays valid)
         wanted["midtask_share"] = cfg.midtask_share
         wanted["domains_sha256"] = hashlib.sha256(b"".join(
