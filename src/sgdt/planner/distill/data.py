@@ -279,8 +279,10 @@ def cached_examples(cfg: DistillConfig, out: Path,
         from sgdt.planner.prompts import COMPILER_TEMPLATE, template
 
         wanted["compile_share"] = cfg.compile_share
-        wanted["compile_sha256"] = hashlib.sha256(template(
-            COMPILER_TEMPLATE, Path(cfg.prompts) if cfg.prompts else None).encode()).hexdigest()
+        own = Path(cfg.prompts) if cfg.prompts else None  # (as compile_messages reads it)
+        own = own if own is not None and (own / COMPILER_TEMPLATE).is_file() else None
+        wanted["compile_sha256"] = hashlib.sha256(
+            template(COMPILER_TEMPLATE, own).encode()).hexdigest()
     if cfg.midtask_share:  # (named only then: a cache from before the option stays valid)
         wanted["midtask_share"] = cfg.midtask_share
         wanted["domains_sha256"] = hashlib.sha256(b"".join(
