@@ -30,7 +30,7 @@ from machine import describe  # noqa: E402
 from sgdt.io import atomic_write_text  # noqa: E402
 
 
-def run_episode(seed: int, at: int) -> dict:
+def run_episode(seed: int, at: int, adapter: str | None = None) -> dict:
     from sgdt import plan_and_execute
     from sgdt.symbolic.guidance import Edit, violations
     from sgdt.symbolic.problems import generate
@@ -44,7 +44,7 @@ def run_episode(seed: int, at: int) -> dict:
         calls.append(1)
         return words if len(calls) == at else None
 
-    result = plan_and_execute(spec, guidance=source, seed=seed)
+    result = plan_and_execute(spec, guidance=source, seed=seed, guidance_adapter=adapter)
     said = [e for e in result.monitor.get("events", ()) if e["kind"] == "guidance"]
     event = said[0] if said else {}
     return {"seed": seed, "words": words, "edits": event.get("edits"),
@@ -67,18 +67,20 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=10000)
     parser.add_argument("--at", type=int, default=20)
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--adapter", default=None, help="the compiler's adapter (default: "
+                        "the shipped one)")
     parser.add_argument("--alone", action="store_true")
     args = parser.parse_args()
     split = "validation" if 20000 <= args.seed < 30000 else "test"
     out = (args.out or ROOT / f"benchmarks/results/guidance/live-{split}").resolve()
     path = out / "live.json"
     done = json.loads(path.read_text()) if path.is_file() else {}
-    if done.get("settings") != [args.seed, args.at]:
-        done = {"settings": [args.seed, args.at], "rows": []}
+    if done.get("settings") != [args.seed, args.at, args.adapter]:
+        done = {"settings": [args.seed, args.at, args.adapter], "rows": []}
     for s in range(args.seed, args.seed + args.episodes):
         if any(r["seed"] == s for r in done["rows"]):
             continue
-        row = run_episode(s, args.at)
+        row = run_episode(s, args.at, args.adapter)
         print(row, flush=True)
         done["rows"].append(row)
         atomic_write_text(path, json.dumps(done, indent=1))

@@ -87,13 +87,14 @@ def default_checkpoint(family: str = "sandwich") -> Path:
 
 
 def _live_compiler(config):
-    """(the problem as it stands, the operator's words) -> the changed problem, for guidance
-    during the episode: the same compiler and checks as before it."""
-    def compile_live(problem: Problem, words: str) -> Problem:
+    """(the problem as it stands, the operator's words) -> (the changed problem, its edits),
+    for guidance during the episode: the same compiler and checks as before it."""
+    def compile_live(problem: Problem, words: str) -> tuple[Problem, list[str]]:
         from sgdt.planner.compile import guide
         from sgdt.sim.reach import item_reach
 
-        return guide(problem, words, config=config, reaches=item_reach).problem
+        compiled = guide(problem, words, config=config, reaches=item_reach)
+        return compiled.problem, [e.line() for e in compiled.edits]
     return compile_live
 
 
@@ -113,6 +114,7 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                      replan_adapter: Optional[str] = None,
                      edits: Optional[str] = None,
                      guidance_during: Any = None,
+                     guidance_adapter: Optional[str] = None,
                      confirm: Optional[Callable[[Any], bool]] = None) -> Result:
     """Plan ``problem`` (a PDDL path or text, a TaskSpec from the generator, or a Problem),
     check that every subgoal is reachable (an unreachable one goes back to the LLM as a replan
@@ -133,7 +135,8 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     a callable (asked at every step for text or None) or a queue: guidance while the arms
     move, compiled against the problem as it stands and replanned from the perceived state
     (refused guidance is recorded in the monitor's events and changes nothing);
-    ``guidance_during``: such a source beside guidance text for the start."""
+    ``guidance_during``: such a source beside guidance text for the start;
+    ``guidance_adapter``: the compiler's adapter (default the shipped one)."""
     from sgdt.sim.env import CollabEnv
 
     start = time.perf_counter()
@@ -151,7 +154,8 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     config = PlannerConfig(decoding=decoding, model=model, seed=seed,
                            max_replans=max_replans, adapter=adapter,
                            replan_adapter=replan_adapter,
-                           prompts=str(prompts) if prompts else None)
+                           prompts=str(prompts) if prompts else None,
+                           guidance_adapter=guidance_adapter)
     live = None
     if guidance is not None and not isinstance(guidance, str):
         if guidance_during is not None:

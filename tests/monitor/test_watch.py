@@ -216,9 +216,10 @@ def _live(words_at: dict):
         return words_at.get(len(calls))
 
     def compile_(problem, words):
-        changed = apply(problem, parse_edits(words, Vocabulary.of(problem.spec)))
+        edits = parse_edits(words, Vocabulary.of(problem.spec))
+        changed = apply(problem, edits)
         check_solvable(changed)
-        return changed
+        return changed, [e.line() for e in edits]
 
     return source, compile_
 

@@ -57,6 +57,7 @@ def run(
                                            "plan and execution replan then obeys."),
     edits: Optional[str] = typer.Option(None, help="Edits of the problem as the guidance "
                                         "compiler writes them, ';'-separated: no model."),
+    guidance_adapter: Optional[str] = PLANNER.option("guidance_adapter"),
     interactive: bool = typer.Option(False, help="Confirm the compiled guidance before "
                                      "anything moves, and read more guidance from standard "
                                      "input while the arms move, a line at a time."),
@@ -92,6 +93,7 @@ def run(
                               guidance=guidance, edits=(edits or "").replace(";", "\n"),
                               confirm=_confirm if interactive else None,
                               guidance_during=_typed_lines() if interactive else None,
+                              guidance_adapter=guidance_adapter,
                               replan_adapter=replan_adapter,
                               decoding=decoding.value, planner=planner,
                               render=gif is not None, seed=seed, prompts=prompts,

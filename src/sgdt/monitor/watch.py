@@ -104,9 +104,9 @@ class Replan:
 
 # what the operator says during the episode: asked at every step, text or None
 GuidanceSource = Callable[[], Optional[str]]
-# (the problem as it stands, the operator's words) -> the changed problem; raises
-# GuidanceRefused (an SgdtError) for guidance that cannot be followed
-GuidanceCompiler = Callable[["Problem", str], "Problem"]
+# (the problem as it stands, the operator's words) -> (the changed problem, the edits' lines);
+# raises GuidanceRefused (an SgdtError) for guidance that cannot be followed
+GuidanceCompiler = Callable[["Problem", str], tuple["Problem", list[str]]]
 # (the perceived state's parsed PDDL task, a reachability hook) -> Replan; raises
 # UnsolvableError when no plan reaches the goal
 Replanner = Callable[..., Replan]
@@ -367,7 +367,7 @@ class Watcher:
         start = time.perf_counter()
         event = {"kind": "guidance", "text": words, "step": env.t, "subgoal": env.k}
         try:
-            changed = self.compile_guidance(env.problem, words)
+            changed, lines = self.compile_guidance(env.problem, words)
         except SgdtError as exc:  # GuidanceRefused, or words that are not guidance at all
             self.events.append({**event, "refused": exc.message,
                                 "seconds": round(time.perf_counter() - start, 3)})
@@ -381,7 +381,7 @@ class Watcher:
             self.events.append({**event, "refused": self._refusal,
                                 "seconds": round(time.perf_counter() - start, 3)})
             return None
-        self.events.append({**event, "edits": [e.line() for e in changed.edits],
+        self.events.append({**event, "edits": list(lines),
                             "seconds": round(time.perf_counter() - start, 3)})
         return result
 
