@@ -108,13 +108,13 @@ def run_family(family: str, args, llm, paraphrases: list[dict]) -> dict:
         raw, _ = write_edits(vocabulary, text, llm)
         model_s = time.perf_counter() - start
         try:
-            got = sorted(e.line() for e in parse_edits(raw, vocabulary))
+            got = sorted({e.line() for e in parse_edits(raw, vocabulary)})  # a repeat: the same
         except Exception as exc:  # noqa: BLE001 (recorded, not raised)
             got = [f"(unreadable: {exc})"]
         row = {"seed": spec.seed, "set": kind, "text": text, "intended": intended,
                "edits": got, "model_seconds": round(model_s, 3)}
         if intended is not None:
-            row["exact"] = got == sorted(intended)
+            row["exact"] = got == sorted(set(intended))
         problem = Problem(spec)
         start = time.perf_counter()
         try:

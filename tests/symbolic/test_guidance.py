@@ -113,6 +113,7 @@ def test_an_assignment_is_checked_by_the_reach_hook():
     ("sandwich", "REPLACE ham beef_patty", "the ham is not in the recipe"),
     ("sandwich", "BEFORE cheese cheese", "before itself"),
     ("sandwich", "OMIT bacon\nREPLACE tomato bacon", "both leaves out the bacon and uses it"),
+    ("sandwich", "REPLACE tomato ham\nREPLACE ham beef_patty", "the ham both comes in and goes"),
 ])
 def test_guidance_that_cannot_be_followed_is_refused_with_its_reason(family, text, reason):
     p = grocery() if family == "grocery" else sandwich()
@@ -131,6 +132,18 @@ def test_unsolvable_guidance_is_refused_by_fast_downward_with_the_count():
     fewer = apply(p, edits(p, "AVOID bin_back_left\nOMIT cereal"))
     assert check_solvable(fewer) == 10
     assert violations(solve(fewer.pddl).plan, edits(p, "AVOID bin_back_left")) == []
+
+
+def test_edits_that_apply_lets_through_but_no_plan_obeys_are_refused():
+    """The last net: Fast Downward's optimal plan of the changed problem is checked against
+    the edits themselves; were apply ever to miss a contradiction, it is refused here (the
+    changed problem below takes one of the two edits, as a missed contradiction would)."""
+    s = sandwich()
+    bad = edits(s, "REPLACE tomato ham\nREPLACE ham beef_patty")
+    changed = apply(s, bad[:1])
+    with pytest.raises(GuidanceRefused, match="contradict each other: in the best plan"):
+        check_solvable(changed, edits=bad)
+    assert check_solvable(changed) == 10  # without the edits to check, nothing is wrong
 
 
 def test_constrain_is_idempotent_and_applies_to_any_problem_text():

@@ -162,7 +162,7 @@ def compile_guidance(problem: "Problem", guidance: str, *, llm=None, config=None
     if not edits:
         raise GuidanceRefused("the guidance could not be compiled into any edit")
     changed = apply(problem, edits, reaches)
-    length = check_solvable(changed, timeout)
+    length = check_solvable(changed, timeout, edits)
     compiled = Compiled(guidance, edits, changed, length, time.perf_counter() - start, text)
     if confirm is not None:
         compiled.confirmed = bool(confirm(compiled))
@@ -194,7 +194,7 @@ def guide(problem: "Problem", guidance: str | None = None, edits: str | None = N
     else:
         words, text = "", ""
     changed = apply(problem, given, reaches)
-    length = check_solvable(changed, timeout)
+    length = check_solvable(changed, timeout, given)
     out = Compiled(words, tuple(dict.fromkeys(given)), changed, length,
                    time.perf_counter() - start, text)
     if confirm is not None:

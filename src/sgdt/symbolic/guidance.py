@@ -217,6 +217,11 @@ def apply(problem: "Problem", edits: Iterable[Edit], reaches: ReachCheck | None 
             raise GuidanceRefused(f"the {new} cannot take the {old}'s place: it is in the "
                                   f"{_what(spec)} already")
         order[order.index(old)] = new
+    news, olds = {e.args[1] for e in by["REPLACE"]}, {e.args[0] for e in by["REPLACE"]}
+    if news & olds:  # a chain: the one put in is then taken out again
+        item = sorted(news & olds)[0]
+        raise GuidanceRefused(f"the replacements contradict each other: the {item} both "
+                              "comes in and goes out")
     for e in by["OMIT"]:  # a replacement may bring back what the guidance leaves out
         if e.args[0] in order:
             raise GuidanceRefused(f"the guidance both leaves out the {e.args[0]} and uses it")
@@ -284,17 +289,26 @@ def _what(spec: "TaskSpec") -> str:
     return "recipe" if spec.task == "sandwich" else "packing"
 
 
-def check_solvable(problem: "Problem", timeout: float = 60.0) -> int:
+def check_solvable(problem: "Problem", timeout: float = 60.0,
+                   edits: Iterable[Edit] = ()) -> int:
     """Fast Downward's optimal length of a changed problem; GuidanceRefused when no plan
-    meets the guidance (``the bin has 6 slots``: avoiding one leaves 6 items 5)."""
+    meets the guidance (``the bin has 6 slots``: avoiding one leaves 6 items 5), or when the
+    optimal plan still disobeys one of ``edits`` (the independent check of
+    :func:`violations`: edits that :func:`apply` let through but that contradict each
+    other)."""
     from sgdt.errors import UnsolvableError
     from sgdt.symbolic.solve import solve
 
     try:
-        return solve(problem.pddl, "fast-downward-opt", timeout).length
+        solution = solve(problem.pddl, "fast-downward-opt", timeout)
     except UnsolvableError:
         raise GuidanceRefused("no plan meets the guidance: " + _why_unsolvable(problem)
                               ) from None
+    wrong = violations(solution.plan, edits)
+    if wrong:
+        raise GuidanceRefused("the edits contradict each other: in the best plan that meets "
+                              f"them, {wrong[0]}")
+    return solution.length
 
 
 def _why_unsolvable(problem: "Problem") -> str:
