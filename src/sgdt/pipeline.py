@@ -216,13 +216,20 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
         name, default = adapter_of_replans(config)
         loading = preload_llm(model=config.model, n_ctx=config.n_ctx, seed=config.seed,
                               adapter=name, default_adapter=default)
+    compiler_loading = None
+    if live is not None:  # and the compiler's, so the first words need not wait for it
+        from sgdt.planner.backend import preload_llm
+        from sgdt.planner.compile import compiler_llm_settings
+
+        compiler_loading = preload_llm(**compiler_llm_settings(config))
     t_exec = time.perf_counter()
     try:
         report = run_gcdt(env, net, seed=seed, record=render, reward=reward, watch=watch)
     finally:
         env.close()
-        if loading is not None:
-            loading.join()
+        for thread in (loading, compiler_loading):
+            if thread is not None:
+                thread.join()
     return Result(plan, source, replans, attempts, report["outcomes"], report["subgoal_rate"],
                   report["success"], report["steps"], time.perf_counter() - start,
                   {"plan_seconds": round(plan_seconds, 3),

@@ -132,8 +132,14 @@ def compiler_llm(config=None):
         raise ResourceError(f"no guidance compiler adapter (checkpoints/"
                             f"{DEFAULT_COMPILER_ADAPTER}); train it with "
                             "scripts/retrain/retrain-guidance.sh or pass --guidance-adapter")
-    return load_llm(config.model, n_ctx=2048, seed=config.seed,
-                    adapter=config.guidance_adapter, default_adapter=DEFAULT_COMPILER_ADAPTER)
+    return load_llm(**compiler_llm_settings(config))
+
+
+def compiler_llm_settings(config) -> dict:
+    """The keyword arguments of :func:`sgdt.planner.backend.load_llm` for the compiler's
+    model (:func:`compiler_llm`; ``preload_llm`` takes the same)."""
+    return dict(model=config.model, n_ctx=2048, seed=config.seed,
+                adapter=config.guidance_adapter, default_adapter=DEFAULT_COMPILER_ADAPTER)
 
 
 def compile_guidance(problem: "Problem", guidance: str, *, llm=None, config=None,
