@@ -198,7 +198,7 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     else:
         raise InputError(f"unknown planner {planner!r}; choose llm or fast-downward-opt")
     plan_seconds = time.perf_counter() - t_plan
-    if compiled is not None and (wrong := violations(plan, compiled.edits)):
+    if compiled is not None and (wrong := violations(plan, compiled.problem.edits)):
         # the changed problem makes this impossible; were it to happen, nothing moves
         raise RuntimeError("a plan that disobeys the accepted guidance reached execution: "
                            + "; ".join(wrong))
@@ -219,7 +219,9 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     compiler_loading = None
     if live is not None:  # and the compiler's, so the first words need not wait for it
         from sgdt.planner.backend import preload_llm
-        from sgdt.planner.compile import compiler_llm_settings
+        from sgdt.planner.compile import compiler_llm_settings, require_compiler
+
+        require_compiler(config)  # a missing adapter stops here, not at every word
 
         compiler_loading = preload_llm(**compiler_llm_settings(config))
     t_exec = time.perf_counter()

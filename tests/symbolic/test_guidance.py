@@ -109,7 +109,8 @@ def test_an_assignment_is_checked_by_the_reach_hook():
     ("grocery", "FIRST bob\nBEFORE milk apple", "bob cannot go first"),
     ("grocery", "BEFORE milk apple\nBEFORE apple milk", "contradict each other"),
     ("grocery", "ASSIGN milk alice\nASSIGN milk bob", "gives the milk to both"),
-    ("sandwich", "FIRST chad", "chad cannot go first: the recipe starts with the bread_slice1"),
+    ("sandwich", "FIRST chad", "chad cannot go first: the bread_slice1, which dave handles"),
+    ("grocery", "OMIT milk\nASSIGN milk bob", "bob cannot take the milk: it is not in the"),
     ("sandwich", "REPLACE ham beef_patty", "the ham is not in the recipe"),
     ("sandwich", "BEFORE cheese cheese", "before itself"),
     ("sandwich", "OMIT bacon\nREPLACE tomato bacon", "both leaves out the bacon and uses it"),
@@ -165,7 +166,7 @@ def test_violations_catch_each_kind_of_disobedience():
     bad = edits(s, "FIRST chad\nBEFORE tomato bacon\nASSIGN tomato dave\nOMIT cheese\n"
                    "REPLACE bacon ham")
     assert violations(plan, bad) == [
-        "dave picks first, not chad", "the tomato is not placed before the bacon",
+        "dave places first, not chad", "the tomato is not placed before the bacon",
         "the tomato is picked by another arm than dave", "the cheese is used",
         "the ham does not take the bacon's place"]
     g = grocery()
@@ -203,6 +204,51 @@ def test_every_accepted_guidance_yields_plans_that_obey_it(lines, seed):
     assert violations(plan, e) == []
 
 
+def test_order_constraints_are_met_in_any_order_they_are_given():
+    s = sandwich(seed=1, items=8)
+    one = apply(s, edits(s, "BEFORE tomato bacon\nBEFORE bacon ham"))
+    two = apply(s, edits(s, "BEFORE bacon ham\nBEFORE tomato bacon"))
+    assert one.spec.order == two.spec.order
+    order = one.spec.order
+    assert order.index("tomato") < order.index("bacon") < order.index("ham")
+    with pytest.raises(GuidanceRefused, match="contradict each other: the tomato before the "
+                                              "bacon; the bacon before the tomato"):
+        apply(s, edits(s, "BEFORE tomato bacon\nBEFORE bacon tomato\nBEFORE cheese ham"))
+    g = grocery(3)  # leaving an item out, then the turns: the same at once or one by one
+    both = apply(g, edits(g, "OMIT soda_can\nFIRST alice"))
+    apart = apply(apply(g, edits(g, "OMIT soda_can")), edits(g, "FIRST alice"))
+    assert both.spec.order == apart.spec.order
+
+
+def test_a_sandwich_arm_goes_first_by_placing_first():
+    """Either arm may pick at any time, so going first means placing the first food: Fast
+    Downward's optimum may have the other arm pick early, and obeys FIRST all the same."""
+    s = sandwich(seed=0)
+    robot = s.spec.owners[s.spec.order[0]]
+    changed = apply(s, edits(s, f"FIRST {robot}"))
+    assert check_solvable(changed, edits=changed.edits) == len(canonical_plan(s.spec))
+
+
+def test_later_guidance_cannot_silently_undo_earlier_guidance():
+    g = grocery(3)
+    ordered = apply(g, edits(g, "BEFORE banana soda_can"))
+    assert check_solvable(ordered, edits=ordered.edits)
+    turned = apply(ordered, edits(g, "FIRST alice"))  # the turns again would put banana last
+    assert turned.edits == ordered.edits + edits(g, "FIRST alice")
+    assert turned.spec.order.index("banana") > turned.spec.order.index("soda_can")
+    with pytest.raises(GuidanceRefused, match="contradict each other: .* the banana is not "
+                                              "placed before the soda_can"):
+        check_solvable(turned, edits=turned.edits)
+
+
+def test_guidance_on_a_problem_without_its_scene_is_refused():
+    from sgdt.symbolic.problem import strip_layout
+
+    text = strip_layout(generate("grocery", seed=3).to_pddl())
+    with pytest.raises(GuidanceRefused, match="layout lines"):
+        apply(Problem.load(text), edits(grocery(3), "PLACE milk bin_back_left"))
+
+
 def test_guidance_adds_up_over_an_episode():
     """Edits given later apply to the problem as earlier guidance left it: the facts stay and
     a left-out item stays out when the turns are recomputed."""
@@ -210,6 +256,6 @@ def test_guidance_adds_up_over_an_episode():
     once = apply(p, edits(p, "OMIT cereal\nPLACE milk bin_back_left"))
     twice = apply(once, edits(p, "FIRST bob"))
     assert "cereal" not in twice.spec.order and twice.spec.owners[twice.spec.order[0]] == "bob"
-    assert twice.edits == once.edits
+    assert twice.edits == once.edits + edits(p, "FIRST bob")
     plan = solve(twice.pddl).plan
     assert violations(plan, edits(p, "OMIT cereal\nPLACE milk bin_back_left\nFIRST bob")) == []

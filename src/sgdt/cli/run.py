@@ -15,7 +15,7 @@ from sgdt.cli._common import (PLANNER, Decoding, closed_loop_of, collisions_text
                               randomize_physics_option,
                               rtg_alpha_option, rtg_beta_option, rtg_n_option, stdout,
                               tracking_noise_option)
-from sgdt.errors import EXIT_INVALID, EXIT_OK
+from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
 
 
 def demo(
@@ -86,6 +86,9 @@ def run(
 
     robustness, reward = execution_of(pose_noise, tracking_noise, latency, randomize_physics,
                                       rtg_alpha, rtg_beta, rtg_n)
+    if problem == "-" and interactive:
+        raise SgdtError("--interactive reads the operator's answers on standard input, so the "
+                        "problem cannot come from it: pass a file")
     text, _ = read_text(problem, "problem") if problem == "-" else (problem, problem)
     parsed = Problem.of(text, domain)
     kinds, watching = closed_loop_of(disturb, open_loop, look_every, parsed.family)

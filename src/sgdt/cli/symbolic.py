@@ -122,7 +122,8 @@ def plan(
         from sgdt.planner.backend import preload_llm
         from sgdt.planner.loop import plan_with_llm
 
-        # the model loads while unified-planning is imported and Fast Downward runs
+        # the model loads while unified-planning is imported and Fast Downward runs (and the
+        # planner's model while the compiler writes the guidance's edits)
         loading = preload_llm(model=config.model, n_ctx=config.n_ctx, seed=config.seed,
                               adapter=config.adapter)
         try:
@@ -132,6 +133,7 @@ def plan(
         finally:
             loading.join()
         if compiled is not None:
+            _obeys(result.plan, compiled)
             result.extra["guidance"] = compiled.to_dict()
         if as_json:
             stdout(json.dumps(result.to_dict()))
@@ -143,6 +145,8 @@ def plan(
     from sgdt.symbolic.solve import solve
 
     solution = solve(pddl, planner.value, timeout)
+    if compiled is not None:
+        _obeys(solution.plan, compiled)
     if as_json:
         stdout(json.dumps({"plan": solution.plan.verbs(),
                            "length": solution.length, "optimal": solution.optimal,
@@ -170,6 +174,16 @@ def _guided_task(domain: str, problem: str, guidance, edits, config, interactive
     return compiled.problem.pddl, compiled
 
 
+def _obeys(plan, compiled) -> None:
+    """The independent check of a plan against the accepted edits; a plan of the changed
+    problem always passes it, so a failure is a bug (exit 70), never a plan printed."""
+    from sgdt.symbolic.guidance import violations
+
+    wrong = violations(plan, compiled.problem.edits)
+    if wrong:
+        raise RuntimeError("a plan that disobeys the accepted guidance: " + "; ".join(wrong))
+
+
 def _reaches(spec, item: str, robot: str):
     from sgdt.sim.reach import item_reach  # the arms' kinematics: only for an assignment
 
@@ -181,7 +195,8 @@ def _confirm(compiled) -> bool:
     for line, words in zip(compiled.edits, compiled.words()):
         stderr(f"  {line.line():<32} {words}")
     try:
-        return input("follow it? [y/N] ").strip().lower() in ("y", "yes")
+        stderr("follow it? [y/N] ")  # (on stderr: stdout may carry --json)
+        return input().strip().lower() in ("y", "yes")
     except EOFError:
         return False
 
@@ -196,6 +211,7 @@ def _ask_operator(attempt: int, reason: str) -> str | None:
     """The operator's guidance after a failed attempt (``plan --interactive``), or None."""
     stderr(f"attempt {attempt} failed: {reason}")
     try:
-        return input("guidance for the next attempt (empty to keep going): ").strip() or None
+        stderr("guidance for the next attempt (empty to keep going): ")
+        return input().strip() or None
     except EOFError:
         return None

@@ -102,6 +102,7 @@ class Replan:
     adapter: str | None = None  # the LLM's LoRA adapter file, if any
 
 
+GUIDED = "operator guidance"  # the trigger of a replan that guidance asked for
 # what the operator says during the episode: asked at every step, text or None
 GuidanceSource = Callable[[], Optional[str]]
 # (the problem as it stands, the operator's words) -> (the changed problem, the edits' lines);
@@ -173,7 +174,8 @@ def guidance_source(source) -> GuidanceSource:
         return poll
     if callable(source):
         return source
-    raise InputError(f"guidance must be text, a callable or a queue, not {type(source).__name__}")
+    raise InputError(f"guidance during execution comes from a callable or a queue, not "
+                     f"{type(source).__name__}")
 
 
 def replan_adapter(config) -> tuple[str | None, str]:
@@ -374,8 +376,11 @@ class Watcher:
             return None
         before = env.problem, env.task_spec
         env.problem, env.task_spec = changed, changed.spec
-        result = self._replan(env, self._perceive(env, steady=True), "operator guidance", [],
-                              [], refusable=True)
+        try:
+            result = self._replan(env, self._perceive(env, steady=True), GUIDED, [], [],
+                                  refusable=True)
+        except SgdtError as exc:  # a planner that timed out, say: the old problem stands
+            result, self._refusal = None, exc.message
         if result != "replanned":
             env.problem, env.task_spec = before
             self.events.append({**event, "refused": self._refusal,
@@ -397,7 +402,8 @@ class Watcher:
         needed = set(spec.order)
         gone = [i for i in state.missing if i in needed]
         far = [i for i in state.unreachable if i in needed]
-        replans = sum(e["kind"] == "replan" for e in self.events)
+        # (replans the operator's guidance asked for do not count toward the monitor's limit)
+        replans = sum(e["kind"] == "replan" and e["trigger"] != GUIDED for e in self.events)
         reason = None
         if gone:
             reason = (f"the goal cannot be reached: {', '.join(gone)} "

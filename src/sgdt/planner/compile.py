@@ -119,12 +119,20 @@ def write_edits(vocabulary: Vocabulary, guidance: str, llm, *, folder: Path | No
 def compiler_llm(config=None):
     """The compiler's model: the planner config's model with the guidance adapter
     (``config.guidance_adapter``, default the shipped one)."""
-    from sgdt.errors import ResourceError
-    from sgdt.planner.adapter import default_adapter
     from sgdt.planner.backend import load_llm
     from sgdt.planner.loop import PlannerConfig
 
     config = config or PlannerConfig()
+    require_compiler(config)
+    return load_llm(**compiler_llm_settings(config))
+
+
+def require_compiler(config) -> None:
+    """ResourceError (exit 6) when the compiler has no adapter to run with: the embedded
+    model without checkpoints/guidance-lora and no --guidance-adapter."""
+    from sgdt.errors import ResourceError
+    from sgdt.planner.adapter import default_adapter
+
     chosen = config.guidance_adapter
     if (chosen is None or str(chosen).lower() == "default") and config.model is None \
             and default_adapter(DEFAULT_COMPILER_ADAPTER) is None:
@@ -132,7 +140,6 @@ def compiler_llm(config=None):
         raise ResourceError(f"no guidance compiler adapter (checkpoints/"
                             f"{DEFAULT_COMPILER_ADAPTER}); train it with "
                             "scripts/retrain/retrain-guidance.sh or pass --guidance-adapter")
-    return load_llm(**compiler_llm_settings(config))
 
 
 def compiler_llm_settings(config) -> dict:
@@ -168,7 +175,7 @@ def compile_guidance(problem: "Problem", guidance: str, *, llm=None, config=None
     if not edits:
         raise GuidanceRefused("the guidance could not be compiled into any edit")
     changed = apply(problem, edits, reaches)
-    length = check_solvable(changed, timeout, edits)
+    length = check_solvable(changed, timeout, changed.edits)  # earlier guidance's too
     compiled = Compiled(guidance, edits, changed, length, time.perf_counter() - start, text)
     if confirm is not None:
         compiled.confirmed = bool(confirm(compiled))
@@ -200,7 +207,7 @@ def guide(problem: "Problem", guidance: str | None = None, edits: str | None = N
     else:
         words, text = "", ""
     changed = apply(problem, given, reaches)
-    length = check_solvable(changed, timeout, given)
+    length = check_solvable(changed, timeout, changed.edits)
     out = Compiled(words, tuple(dict.fromkeys(given)), changed, length,
                    time.perf_counter() - start, text)
     if confirm is not None:

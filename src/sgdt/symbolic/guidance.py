@@ -38,6 +38,12 @@ from typing import TYPE_CHECKING, Callable, Iterable, Optional
 from sgdt.errors import EXIT_INVALID, InputError, SgdtError
 from sgdt.symbolic.problems import BIN_SLOTS, closest_first
 
+_LAYOUT_LINE = re.compile(r"^;\s*sgdt-spec\s", re.MULTILINE)
+
+
+def _has_layout(text: str) -> bool:
+    return bool(_LAYOUT_LINE.search(text))
+
 if TYPE_CHECKING:
     from sgdt.symbolic.problem import Problem
     from sgdt.symbolic.problems import TaskSpec
@@ -61,9 +67,9 @@ KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "AVOID": (("slot",), ("grocery",)),
     "UNKNOWN": (("word",), ("sandwich", "grocery")),
 }
-# the order :func:`apply` takes them in: who starts, then what is in the order, then where
-# each item stands in it, then who handles it, then the facts
-_STAGES = ("FIRST", "OMIT", "REPLACE", "BEFORE", "ASSIGN", "PLACE", "AVOID")
+# the order :func:`apply` takes them in: what is in the order, who starts, where each item
+# stands in it, who handles it, then the facts
+_STAGES = ("OMIT", "REPLACE", "FIRST", "BEFORE", "ASSIGN", "PLACE", "AVOID")
 FACT_KINDS = ("PLACE", "AVOID", "ASSIGN")
 WORD = re.compile(r"^[a-z][a-z0-9_\-]*$")
 
@@ -171,33 +177,24 @@ ReachCheck = Callable[["TaskSpec", str, str], Optional[str]]
 def apply(problem: "Problem", edits: Iterable[Edit], reaches: ReachCheck | None = None
           ) -> "Problem":
     """The problem changed by ``edits``: a new :class:`Problem` whose spec carries the new
-    order and owners and whose PDDL carries the facts. GuidanceRefused, with the reason in
-    one line, for guidance that cannot be followed: an UNKNOWN edit, an edit of an item the
-    guidance leaves out, two edits that contradict each other, an assignment the robot cannot
-    reach (``reaches``: None skips that check). Whether the changed problem is solvable is
-    :func:`check_solvable`'s."""
+    order and owners and whose PDDL carries the facts; ``problem.edits`` (earlier guidance)
+    stay, so :func:`check_solvable` can check every accepted edit together. GuidanceRefused,
+    with the reason in one line, for guidance that cannot be followed: an UNKNOWN edit, an
+    edit of an item the guidance leaves out, edits that contradict each other, an assignment
+    the robot cannot reach (``reaches``: None skips that check), a problem whose scene sgdt
+    does not know. Whether the changed problem is solvable is :func:`check_solvable`'s."""
     edits = tuple(dict.fromkeys(edits))  # a repeated edit says nothing more
     unknown = [e for e in edits if e.kind == "UNKNOWN"]
     if unknown:
         raise GuidanceRefused("the guidance asks for something no edit of this problem says ("
                               + ", ".join(repr(e.args[0]) for e in unknown) + ")")
+    parsed = problem._parsed  # noqa: SLF001 (a problem read from a file, not from a spec)
+    if parsed is not None and not _has_layout(parsed.problem_text):
+        raise GuidanceRefused("guidance edits problems that sgdt generated (their '; sgdt-' "
+                              "layout lines give the scene); this problem has none")
     spec = problem.spec
     by = {k: [e for e in edits if e.kind == k] for k in _STAGES}
     order, owners = list(spec.order), dict(spec.owners)
-
-    firsts = {e.args[0] for e in by["FIRST"]}
-    if len(firsts) > 1:
-        raise GuidanceRefused(f"the guidance has both {' and '.join(sorted(firsts))} going "
-                              "first")
-    for robot in firsts:
-        if spec.task == "grocery":
-            # over the items still in the packing (earlier guidance may have left some out)
-            ranked, owners_now = closest_first({i: spec.positions[i] for i in order},
-                                               first=robot)
-            order, owners = list(ranked), {**owners, **owners_now}
-        elif owners[order[0]] != robot:
-            raise GuidanceRefused(f"{robot} cannot go first: the recipe starts with the "
-                                  f"{order[0]}, which {owners[order[0]]} handles")
 
     for e in by["OMIT"]:
         item = e.args[0]
@@ -226,36 +223,36 @@ def apply(problem: "Problem", edits: Iterable[Edit], reaches: ReachCheck | None 
         if e.args[0] in order:
             raise GuidanceRefused(f"the guidance both leaves out the {e.args[0]} and uses it")
 
-    for e in by["BEFORE"]:
-        first, second = e.args
-        if first == second:
-            raise GuidanceRefused(f"the {first} cannot be placed before itself")
-        for item in (first, second):
-            if item not in order:
-                raise GuidanceRefused(f"the {item} is not in the {_what(spec)}, so it has "
-                                      "no place in its order")
-        if order.index(first) > order.index(second):
-            order.remove(first)
-            order.insert(order.index(second), first)
-    broken = [e for e in by["BEFORE"] if order.index(e.args[0]) > order.index(e.args[1])]
-    if broken:
-        raise GuidanceRefused("the order constraints contradict each other: " + "; ".join(
-            f"the {e.args[0]} before the {e.args[1]}" for e in by["BEFORE"]))
+    firsts = {e.args[0] for e in by["FIRST"]}
+    if len(firsts) > 1:
+        raise GuidanceRefused(f"the guidance has both {' and '.join(sorted(firsts))} going "
+                              "first")
+    for robot in firsts:
+        if spec.task == "grocery":  # the turns again from that arm, over the items left
+            ranked, owners_now = closest_first({i: spec.positions[i] for i in order},
+                                               first=robot)
+            order, owners = list(ranked), {**owners, **owners_now}
 
-    assigned: dict[str, str] = {}
+    order = _ordered(order, by["BEFORE"], spec)
+
+    assigned = {e.args[0]: e.args[1] for e in problem.edits if e.kind == "ASSIGN"}
+    given: dict[str, str] = {}
     for e in by["ASSIGN"]:
         item, robot = e.args
-        if assigned.get(item, robot) != robot:
-            raise GuidanceRefused(f"the guidance gives the {item} to both {assigned[item]} "
+        if given.get(item, robot) != robot:
+            raise GuidanceRefused(f"the guidance gives the {item} to both {given[item]} "
                                   f"and {robot}")
-        assigned[item] = robot
+        if item not in order:
+            raise GuidanceRefused(f"{robot} cannot take the {item}: it is not in the "
+                                  f"{_what(spec)}")
+        given[item] = robot
+    assigned.update(given)  # later guidance may hand an item to the other arm
     changed = replace(spec, order=tuple(order), owners={**owners, **assigned})
     for robot in firsts:  # the other edits may have put another arm's item first
         if changed.owners[order[0]] != robot:
-            raise GuidanceRefused(f"{robot} cannot go first: with the other edits the "
-                                  f"{order[0]}, which {changed.owners[order[0]]} handles, "
-                                  "comes first")
-    for item, robot in assigned.items():
+            raise GuidanceRefused(f"{robot} cannot go first: the {order[0]}, which "
+                                  f"{changed.owners[order[0]]} handles, comes first")
+    for item, robot in given.items():
         why = reaches(changed, item, robot) if reaches else None
         if why:
             raise GuidanceRefused(f"{robot} cannot take the {item}: {why}")
@@ -279,10 +276,36 @@ def apply(problem: "Problem", edits: Iterable[Edit], reaches: ReachCheck | None 
     if avoided & set(placed.values()):
         slot = sorted(avoided & set(placed.values()))[0]
         raise GuidanceRefused(f"the guidance both avoids {slot} and puts an item into it")
-    facts = tuple(e for e in edits if e.kind in FACT_KINDS)
-    # the facts of earlier guidance stay: guidance given during the episode adds to it
+    # every accepted edit stays with the problem (constrain and constrain_facts read only the
+    # facts' kinds); guidance given during the episode adds to it
     return replace(problem, spec=changed, _parsed=None,
-                   edits=tuple(dict.fromkeys(problem.edits + facts)))
+                   edits=tuple(dict.fromkeys(problem.edits + edits)))
+
+
+def _ordered(order: list[str], befores: list[Edit], spec: "TaskSpec") -> list[str]:
+    """``order`` with each BEFORE's first item ahead of its second, the rest as it was (a
+    stable topological order); GuidanceRefused naming a cycle of them."""
+    for e in befores:
+        first, second = e.args
+        if first == second:
+            raise GuidanceRefused(f"the {first} cannot be placed before itself")
+        for item in (first, second):
+            if item not in order:
+                raise GuidanceRefused(f"the {item} is not in the {_what(spec)}, so it has "
+                                      "no place in its order")
+    if not befores:
+        return order
+    ahead = {i: {e.args[0] for e in befores if e.args[1] == i} for i in order}
+    out, left = [], list(order)
+    while left:
+        ready = next((i for i in left if not ahead[i] - set(out)), None)
+        if ready is None:  # every item left waits for another: a cycle
+            cycle = [e for e in befores if e.args[0] in left and e.args[1] in left]
+            raise GuidanceRefused("the order constraints contradict each other: " + "; ".join(
+                f"the {e.args[0]} before the {e.args[1]}" for e in cycle))
+        out.append(ready)
+        left.remove(ready)
+    return out
 
 
 def _what(spec: "TaskSpec") -> str:
@@ -393,8 +416,9 @@ def violations(plan, edits: Iterable[Edit]) -> list[str]:
             out.append(f"an item is put into {a[0]}")
         elif e.kind == "ASSIGN" and any(args[1] == a[0] and args[0] != a[1] for _, args in picks):
             out.append(f"the {a[0]} is picked by another arm than {a[1]}")
-        elif e.kind == "FIRST" and picks and picks[0][1][0] != a[0]:
-            out.append(f"{picks[0][1][0]} picks first, not {a[0]}")
+        elif e.kind == "FIRST" and puts and puts[0][1][0] != a[0]:
+            # the first item placed is that arm's (the other may pick early and wait)
+            out.append(f"{puts[0][1][0]} places first, not {a[0]}")
         elif e.kind == "BEFORE" and (a[0] not in put_at or a[1] not in put_at
                                      or put_at[a[0]] > put_at[a[1]]):
             out.append(f"the {a[0]} is not placed before the {a[1]}")
