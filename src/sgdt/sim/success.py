@@ -125,7 +125,7 @@ def placement_faults(scene, spec: TaskSpec, robots) -> list[str]:
         return faults + _others_on_board(scene, spec)
     slots = {s: np.array(slot_position(s)[:2]) for s in SLOT_OFFSETS}
     held: dict[str, list[str]] = {}
-    for item in spec.order:  # the items to pack (guidance may leave some out)
+    for item in (i for i in spec.objects if i in spec.order):  # (guidance may leave some out)
         at = scene.position(item)
         if at[2] <= BIN_FLOOR:
             faults.append(f"{item}: not above the bin's floor")
@@ -161,5 +161,6 @@ def contact_faults(scene, spec: TaskSpec, robots) -> list[str]:
                 faults.append(f"{item}: does not touch {below}")
             below = item
         return faults + _others_on_board(scene, spec)
-    faults += [f"{item}: not in the bin" for item in spec.order if not _in_bin(scene, item)]
+    faults += [f"{item}: not in the bin" for item in spec.objects
+               if item in spec.order and not _in_bin(scene, item)]
     return faults + _others_in_bin(scene, spec)
