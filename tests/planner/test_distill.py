@@ -19,8 +19,10 @@ pytestmark = pytest.mark.xdist_group("distill")  # one converted-base cache entr
 
 # two steps, one example each; a small learning rate (3e-3 overshoots on the first step and
 # needs two more to recover) already halves the trained plans' loss under llama.cpp
+# compile examples: the guidance compiler's short prompts make every step of this test a
+# fraction of a planning example's (the training loop is the same for both)
 TINY = dict(tasks=("sandwich-5", "grocery"), problems=2, seed=0, steps=2, lr=5e-4, warmup=1,
-            checkpoint_every=1, guided_share=1.0, changed_share=0.0)
+            checkpoint_every=1, guided_share=1.0, changed_share=0.0, compile_share=1.0)
 
 
 def test_examples_are_the_planner_prompt_with_an_optimal_plan():
@@ -134,7 +136,7 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     cli = [exe, "distill-planner", "--out", str(tmp_path / "cut"), "--tasks",
            ",".join(TINY["tasks"])]
     for key in ("problems", "seed", "steps", "lr", "warmup", "checkpoint_every", "guided_share",
-                "changed_share"):
+                "changed_share", "compile_share"):
         cli += ["--" + key.replace("_", "-"), str(TINY[key])]
     proc = subprocess.Popen(cli, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     progress_file = tmp_path / "cut" / "checkpoint" / "progress.json"
