@@ -156,12 +156,19 @@ def compile_guidance(problem: "Problem", guidance: str, *, llm=None, config=None
     module). ``llm``: any object with ``render`` and ``complete`` (default
     :func:`compiler_llm`); ``reaches``: the reach check of assignments (None: none);
     ``confirm``: asked with the result (``--interactive``); a no is a refusal."""
+    start = time.perf_counter()
+    edits, text = _model_edits(problem, guidance, llm, config)
+    return _checked(problem, guidance, edits, text, start, reaches, confirm, timeout)
+
+
+def _model_edits(problem: "Problem", guidance: str, llm, config) -> tuple[tuple[Edit, ...], str]:
+    """(the edits the model writes for ``guidance``, its text); GuidanceRefused when it
+    writes none that parse."""
     if not isinstance(guidance, str) or not guidance.strip():
         raise InputError("the guidance is empty")
     if len(guidance) > MAX_GUIDANCE_CHARS:
         raise InputError(f"the guidance is {len(guidance)} characters long; at most "
                          f"{MAX_GUIDANCE_CHARS} are read")
-    start = time.perf_counter()
     vocabulary = Vocabulary.of(problem.spec)
     llm = llm or compiler_llm(config)
     folder = Path(config.prompts) if config is not None and config.prompts else None
@@ -174,13 +181,20 @@ def compile_guidance(problem: "Problem", guidance: str, *, llm=None, config=None
         raise GuidanceRefused(f"the guidance could not be compiled ({exc.message})") from None
     if not edits:
         raise GuidanceRefused("the guidance could not be compiled into any edit")
+    return edits, text
+
+
+def _checked(problem: "Problem", words: str, edits: tuple[Edit, ...], text: str, start: float,
+             reaches: ReachCheck | None, confirm: Confirm | None, timeout: float) -> Compiled:
+    """The edits applied, checked (with earlier guidance's) and, when asked, confirmed."""
     changed = apply(problem, edits, reaches)
     length = check_solvable(changed, timeout, changed.edits)  # earlier guidance's too
-    compiled = Compiled(guidance, edits, changed, length, time.perf_counter() - start, text)
+    compiled = Compiled(words, tuple(dict.fromkeys(edits)), changed, length,
+                        time.perf_counter() - start, text)
     if confirm is not None:
         compiled.confirmed = bool(confirm(compiled))
         if not compiled.confirmed:
-            raise GuidanceRefused("the operator did not confirm the compiled guidance: "
+            raise GuidanceRefused("the operator did not confirm the guidance: "
                                   + "; ".join(compiled.words()))
     return compiled
 
@@ -194,25 +208,9 @@ def guide(problem: "Problem", guidance: str | None = None, edits: str | None = N
     if not guidance and not edits:
         return None
     start = time.perf_counter()
-    vocabulary = Vocabulary.of(problem.spec)
-    given = parse_edits(edits, vocabulary, "--edits") if edits else ()
-    if guidance:
-        compiled = compile_guidance(problem, guidance, llm=llm, config=config,
-                                    reaches=reaches, timeout=timeout,
-                                    confirm=None if given else confirm)
-        if not given:
-            return compiled
-        words, text = guidance, compiled.text
-        given = compiled.edits + given
-    else:
-        words, text = "", ""
-    changed = apply(problem, given, reaches)
-    length = check_solvable(changed, timeout, changed.edits)
-    out = Compiled(words, tuple(dict.fromkeys(given)), changed, length,
-                   time.perf_counter() - start, text)
-    if confirm is not None:
-        out.confirmed = bool(confirm(out))
-        if not out.confirmed:
-            raise GuidanceRefused("the operator did not confirm the guidance: "
-                                  + "; ".join(out.words()))
-    return out
+    given = parse_edits(edits, Vocabulary.of(problem.spec), "--edits") if edits else ()
+    words, text = guidance or "", ""
+    if guidance:  # the model's edits first, then the given ones: applied and checked once
+        written, text = _model_edits(problem, guidance, llm, config)
+        given = written + given
+    return _checked(problem, words, given, text, start, reaches, confirm, timeout)
