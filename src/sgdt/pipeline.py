@@ -11,7 +11,7 @@ from sgdt.data import data_dir
 from sgdt.errors import InputError, ResourceError
 from sgdt.gcdt.rollout import InferenceReward, run_gcdt
 from sgdt.gcdt.train import load_model
-from sgdt.monitor.watch import (MonitorConfig, Watcher, fast_downward_replanner,
+from sgdt.monitor.watch import (MonitorConfig, Said, Watcher, fast_downward_replanner,
                                 guidance_source, llm_replanner)
 from sgdt.sim.disturb import Disturb
 from sgdt.sim.noise import Robustness
@@ -89,11 +89,14 @@ def default_checkpoint(family: str = "sandwich") -> Path:
 def _live_compiler(config):
     """(the problem as it stands, the operator's words) -> (the changed problem, its edits),
     for guidance during the episode: the same compiler and checks as before it."""
-    def compile_live(problem: Problem, words: str) -> tuple[Problem, list[str]]:
+    def compile_live(problem: Problem, words) -> tuple[Problem, list[str]]:
         from sgdt.planner.compile import guide
         from sgdt.sim.reach import item_reach
 
-        compiled = guide(problem, words, config=config, reaches=item_reach)
+        if isinstance(words, Said):  # compiled and confirmed already: checked again, no model
+            compiled = guide(problem, None, words.edits, reaches=item_reach)
+        else:
+            compiled = guide(problem, words, config=config, reaches=item_reach)
         return compiled.problem, [e.line() for e in compiled.edits]
     return compile_live
 
@@ -115,7 +118,8 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                      edits: Optional[str] = None,
                      guidance_during: Any = None,
                      guidance_adapter: Optional[str] = None,
-                     confirm: Optional[Callable[[Any], bool]] = None) -> Result:
+                     confirm: Optional[Callable[[Any], bool]] = None,
+                     observer: Any = None) -> Result:
     """Plan ``problem`` (a PDDL path or text, a TaskSpec from the generator, or a Problem),
     check that every subgoal is reachable (an unreachable one goes back to the LLM as a replan
     reason), then execute the plan with the GCDT in the simulator and report. ``prompts``: a
@@ -136,7 +140,10 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     move, compiled against the problem as it stands and replanned from the perceived state
     (refused guidance is recorded in the monitor's events and changes nothing);
     ``guidance_during``: such a source beside guidance text for the start;
-    ``guidance_adapter``: the compiler's adapter (default the shipped one)."""
+    ``guidance_adapter``: the compiler's adapter (default the shipped one). ``observer``:
+    who looks on (the operator's console): ``observer.planned(info)`` once the plan is
+    made (its steps, source, replans and attempts), then the rollout's hooks
+    (:func:`sgdt.gcdt.rollout.run_gcdt`)."""
     from sgdt.sim.env import CollabEnv
 
     start = time.perf_counter()
@@ -202,6 +209,11 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
         # the changed problem makes this impossible; were it to happen, nothing moves
         raise RuntimeError("a plan that disobeys the accepted guidance reached execution: "
                            + "; ".join(wrong))
+    if observer is not None:
+        observer.planned({"plan": plan.verbs(), "source": source, "replans": replans,
+                          "attempts": attempts, "optimal_length": optimum,
+                          "seconds": round(plan_seconds, 3),
+                          "guidance": compiled.to_dict() if compiled else {}})
     env = CollabEnv(task=problem.family, problem=problem, plan=plan,
                     render_mode="rgb_array" if render else None, check_plan=False,
                     obs=net.cfg.obs, robustness=robustness, disturb=disturb)
@@ -226,7 +238,8 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
         compiler_loading = preload_llm(**compiler_llm_settings(config))
     t_exec = time.perf_counter()
     try:
-        report = run_gcdt(env, net, seed=seed, record=render, reward=reward, watch=watch)
+        report = run_gcdt(env, net, seed=seed, record=render, reward=reward, watch=watch,
+                          observer=observer)
     finally:
         env.close()
         for thread in (loading, compiler_loading):

@@ -21,7 +21,9 @@ ALLOWED = {
     "monitor": {"sim", "planner", "symbolic"},
     "eval": {"gcdt", "sim", "planner", "symbolic", "monitor", "pipeline"},
     "pipeline": {"gcdt", "sim", "planner", "symbolic", "monitor"},
-    "cli": {"gcdt", "sim", "planner", "symbolic", "monitor", "pipeline", "eval"},
+    # the operator's console, beside the CLI at the top
+    "console": {"gcdt", "sim", "planner", "symbolic", "monitor", "pipeline"},
+    "cli": {"gcdt", "sim", "planner", "symbolic", "monitor", "pipeline", "eval", "console"},
 }
 
 

@@ -7,6 +7,7 @@
                collect                      and its trajectories as training data
     gcdt       train, evaluate              trajectories -> the policy; scored (Table 2)
     run        run, demo                    problem -> plan -> actions in the simulator
+    console    serve                        the operator's console: a web page of the episode
     reproduce  reproduce                    every study of the paper, one report
 
 ``_options`` reads options off the config dataclasses (TrainConfig, PlannerConfig, ...), so a
@@ -23,7 +24,7 @@ from typing import List
 
 import typer
 
-from sgdt.cli import gcdt, planner, reproduce, run, sim, symbolic
+from sgdt.cli import console, gcdt, planner, reproduce, run, sim, symbolic
 from sgdt.cli._common import stderr
 from sgdt.errors import EXIT_OK, EXIT_RESOURCE, SgdtError
 
@@ -34,7 +35,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
 for _command in (symbolic.problem, symbolic.validate, symbolic.plan, run.demo,
                  planner.evaluate_planner, planner.distill_planner, sim.check_reach,
                  sim.simulate, sim.collect, gcdt.train, gcdt.evaluate, reproduce.reproduce,
-                 run.run):
+                 run.run, console.serve):
     app.command()(_command)
 
 

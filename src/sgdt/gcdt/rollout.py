@@ -91,7 +91,8 @@ def rtg_token(mode: str, left: float, full: float) -> float:
 
 
 def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None = None,
-             record: bool = False, rtg_mode: str = "rules", watch=None) -> dict:
+             record: bool = False, rtg_mode: str = "rules", watch=None,
+             observer=None) -> dict:
     """One episode driven by the model; the env's constraint checker vets every action.
 
     ``rtg_mode`` says what the return-to-go token carries (an ablation): ``rules``, α·L lowered
@@ -106,7 +107,13 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
     reset as ``watch.start(env)`` and after every step as ``watch(env, info, done)``; it
     answers None (carry on), ``"replanned"`` (the env's remaining subgoals were replaced: the
     return-to-go restarts at α times the subgoals left) or ``"stop"`` (the goal cannot be
-    reached: the episode ends now)."""
+    reached: the episode ends now).
+
+    ``observer``: who looks on from outside (the operator's console, :mod:`sgdt.console`):
+    ``observer.begin(env, watch)`` after reset, ``observer.before_step(env)`` before every
+    action (it may block while the operator pauses: no step is taken, so the arms hold still;
+    ``"stop"`` ends the episode before the next action), ``observer.after_step(env, info)``
+    after it."""
     import torch
 
     rtg_mode = rtg_mode_of(rtg_mode)
@@ -120,6 +127,8 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
     obs, info = env.reset(seed=seed)
     if watch is not None:
         watch.start(env)
+    if observer is not None:
+        observer.begin(env, watch)
     L = len(env.subgoals)
     full = reward.alpha * L
     left = full  # the rules' return-to-go, whatever the token carries
@@ -130,6 +139,8 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
     k_prev = info["subgoal_index"]
     t = 0
     while True:
+        if observer is not None and observer.before_step(env) == "stop":
+            break
         R.append([rtg_token(rtg_mode, left, full)])
         S.append(obs)
         G.append(info["g"])
@@ -165,12 +176,14 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
                 k_prev = info["subgoal_index"]
                 terminated = remaining == 0
                 truncated = not terminated and env.t >= env.h * len(env.subgoals)
+        if observer is not None:
+            observer.after_step(env, info)
         if terminated or truncated:
             break
     report = env.report()
     if watch is not None:
         report["monitor"] = watch.report()
-    report.update(seconds=time.perf_counter() - start, inference_ms_per_step=1000 * infer / t,
+    report.update(seconds=time.perf_counter() - start, inference_ms_per_step=1000 * infer / max(t, 1),
                   spec=env.task_spec.name)
     if record:
         report["frames"] = frames + env.frames

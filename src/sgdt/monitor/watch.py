@@ -103,11 +103,23 @@ class Replan:
 
 
 GUIDED = "operator guidance"  # the trigger of a replan that guidance asked for
-# what the operator says during the episode: asked at every step, text or None
-GuidanceSource = Callable[[], Optional[str]]
-# (the problem as it stands, the operator's words) -> (the changed problem, the edits' lines);
-# raises GuidanceRefused (an SgdtError) for guidance that cannot be followed
-GuidanceCompiler = Callable[["Problem", str], tuple["Problem", list[str]]]
+
+
+@dataclass(frozen=True)
+class Said:
+    """Guidance during the episode that was compiled and confirmed already (the operator's
+    console shows the edits before they apply): the words, and the edit lines they mean,
+    which are applied and checked again against the problem as it stands, with no model."""
+
+    words: str
+    edits: str
+
+
+# what the operator says during the episode: asked at every step, text, Said or None
+GuidanceSource = Callable[[], "str | Said | None"]
+# (the problem as it stands, the operator's words or a Said) -> (the changed problem, the
+# edits' lines); raises GuidanceRefused (an SgdtError) for guidance that cannot be followed
+GuidanceCompiler = Callable[["Problem", "str | Said"], tuple["Problem", list[str]]]
 # (the perceived state's parsed PDDL task, a reachability hook) -> Replan; raises
 # UnsolvableError when no plan reaches the goal
 Replanner = Callable[..., Replan]
@@ -250,9 +262,11 @@ class Watcher:
     def __call__(self, env, info: dict, done: bool) -> str | None:
         if env.stopped:
             return "stop"
-        words = self.guidance() if self.guidance is not None and not done else None
-        if words and words.strip():
-            return self._guide(env, words.strip())
+        said = self.guidance() if self.guidance is not None and not done else None
+        if isinstance(said, str):
+            said = said.strip()
+        if said:
+            return self._guide(env, said)
         trigger = None
         if env.k != self._k:
             self._k = env.k
@@ -362,12 +376,13 @@ class Watcher:
                             "subgoal": env.k, "item": sg.obj, "offset_m": round(off, 4)})
         return "replanned"
 
-    def _guide(self, env, words: str) -> str | None:
+    def _guide(self, env, words: "str | Said") -> str | None:
         """Guidance while the arms move: compiled against the problem as it stands, then a
         replan from the perceived state of the changed problem. Refused guidance (it cannot
         be compiled, or no plan from here obeys it) changes nothing: the episode goes on."""
         start = time.perf_counter()
-        event = {"kind": "guidance", "text": words, "step": env.t, "subgoal": env.k}
+        event = {"kind": "guidance", "text": getattr(words, "words", words), "step": env.t,
+                 "subgoal": env.k}
         try:
             changed, lines = self.compile_guidance(env.problem, words)
         except SgdtError as exc:  # GuidanceRefused, or words that are not guidance at all

@@ -106,13 +106,24 @@ class Disturber:
             kind, at = entry
             if env.k < at:
                 continue
-            event = getattr(self, f"_{kind}")(env)
+            event = self.fire(env, kind)
             if event is not None:
-                event = {"kind": kind, "step": env.t, "subgoal": env.k, **event}
                 self.pending.remove(entry)
-                self.events.append(event)
                 fired.append(event)
         return fired
+
+    def fire(self, env, kind: str) -> dict | None:
+        """Apply ``kind`` now if it applies (an item in transport to drop, one placed to knock,
+        ...): its event, also kept in :attr:`events`; None when there is nothing to do it to."""
+        if kind not in KINDS:
+            raise InputError(f"unknown disturbance {kind!r}; choose from {', '.join(KINDS)}")
+        Disturb((kind,)).check_task(env.task)
+        event = getattr(self, f"_{kind}")(env)
+        if event is None:
+            return None
+        event = {"kind": kind, "step": env.t, "subgoal": env.k, **event}
+        self.events.append(event)
+        return event
 
     # -- the kinds ----------------------------------------------------------------------------
     def _drop(self, env) -> dict | None:

@@ -160,6 +160,7 @@ class CollabEnv(gym.Env):
             self._draws.randomize(self.scene)
         if self.checker.rules.collision:
             self._collision_shapes()  # set-up, not a cost of the first step
+        self._scene_seed = scene_seed
         self._disturber = (Disturber(self.disturb, scene_seed, len(self.subgoals))
                            if self.disturb.active else None)
         self.k, self.t, self.flag = 0, 0, False
@@ -374,6 +375,16 @@ class CollabEnv(gym.Env):
         self.replans.append({"step": self.t, "subgoal": self.k, "steps": len(steps),
                              **(why or {})})
 
+    def disturb_now(self, kind: str) -> dict | None:
+        """Apply the disturbance ``kind`` (:mod:`sgdt.sim.disturb`) now, beside any the episode
+        draws itself (an operator's demonstration): its event, or None when it does not apply
+        at this moment (nothing carried to drop, nothing placed to knock, ...)."""
+        if self.scene is None:
+            raise RuntimeError("call reset() before disturb_now()")
+        if self._disturber is None:
+            self._disturber = Disturber(Disturb(), self._scene_seed, len(self.subgoals))
+        return self._disturber.fire(self, kind)
+
     def stop(self, reason: str) -> None:
         """End the episode now, for ``reason`` (the goal can no longer be reached)."""
         self.stopped = reason
@@ -431,11 +442,13 @@ class CollabEnv(gym.Env):
             return self.scene.render()
         return None
 
-    def annotated_frame(self, changes: list[str] = ()) -> np.ndarray | None:
-        """:meth:`render` with the step, the current subgoal and what the constraint checker
-        changed in this step's action written across the top (for episode GIFs)."""
+    def annotated_frame(self, changes: list[str] = (), frame: np.ndarray | None = None
+                        ) -> np.ndarray | None:
+        """:meth:`render` (or ``frame``, rendered already) with the step, the current subgoal
+        and what the constraint checker changed in this step's action written across the top
+        (for episode GIFs and the console's stream)."""
 
-        frame = self.render()
+        frame = self.render() if frame is None else frame
         if frame is None:
             return None
         k = min(self.k, len(self.subgoals) - 1)

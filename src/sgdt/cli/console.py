@@ -1,0 +1,31 @@
+"""``sgdt serve``: the operator's console in a browser (sgdt.console)."""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from sgdt.cli._options import Config
+from sgdt.cli._common import stdout
+
+SERVE = Config("sgdt.console.serve", "ServeConfig")
+
+
+def serve(
+    host: str = SERVE.option("host"),
+    port: int = SERVE.option("port"),
+    max_body: int = SERVE.option("max_body"),
+    max_guidance: int = SERVE.option("max_guidance"),
+    preload: bool = SERVE.option("preload"),
+) -> None:
+    """The operator's console: open the printed address (it carries the access token) to
+    start episodes, watch both arms, follow the plan, give guidance, pause and stop."""
+    from sgdt.console.serve import ServeConfig, serve as run
+
+    def announce(text: str) -> None:  # at once: a script may be waiting for the address
+        stdout(text)
+        sys.stdout.flush()
+
+    run(ServeConfig(host=host, port=port, max_body=max_body, max_guidance=max_guidance,
+                    preload=preload), announce=announce)

@@ -1,0 +1,223 @@
+"use strict";
+// The console's page: one WebSocket for the episode (JSON messages and binary frames), fetch
+// for the operator's requests. The token comes from the address (?token=...), as printed.
+const token = new URLSearchParams(location.search).get("token") || "";
+const $ = (id) => document.getElementById(id);
+const probe = window.__sgdt = {frames: 0, latencies: [], step: -1, states: [], messages: 0};
+let timelineCount = 0, lastFrameUrl = null, pendingId = null, socket = null, frameTimes = [];
+
+function show(message) {
+  const box = $("error");
+  box.textContent = message || "";
+  box.hidden = !message;
+}
+
+async function api(path, body) {
+  const response = await fetch(path, {
+    method: body === undefined ? "GET" : "POST",
+    headers: {"X-Sgdt-Token": token, "Content-Type": "application/json"},
+    body: body === undefined ? undefined : JSON.stringify(body)});
+  let data = {};
+  try { data = await response.json(); } catch (e) { data = {}; }
+  if (!response.ok) {
+    throw new Error(data.error || `${response.status} ${response.statusText}`);
+  }
+  return data;
+}
+
+function setState(state) {
+  const pill = $("state");
+  pill.textContent = state;
+  pill.className = "pill " + state;
+  probe.states.push(state);
+}
+
+function renderPlan(plan) {
+  const list = $("plan");
+  list.replaceChildren(...plan.map((entry) => {
+    const item = document.createElement("li");
+    item.textContent = entry.subgoal;
+    item.className = entry.status;
+    item.dataset.status = entry.status;
+    return item;
+  }));
+}
+
+function describe(e) {
+  const at = e.step !== undefined ? `step ${e.step}: ` : "";
+  switch (e.kind) {
+    case "planning":
+      return `draft ${e.attempt}: ${e.valid ? "valid" : "invalid: " + e.reason}`;
+    case "plan":
+      return `plan of ${e.steps} subgoals from ${e.source} after ${e.replans} replan(s), ` +
+             `${e.seconds.toFixed(1)} s`;
+    case "monitor-replan":
+      return `${at}replan (${e.trigger}): ` + (e.stopped ? `stopped: ${e.stopped}` :
+             `${e.plan.length} subgoals from ${e.source}, ${e.seconds.toFixed(1)} s`);
+    case "monitor-reground":
+      return `${at}regrounded ${e.item} (${(100 * e.offset_m).toFixed(1)} cm off)`;
+    case "monitor-guidance":
+      return `${at}guidance "${e.text}": ` +
+             (e.refused ? `refused: ${e.refused}` : `applied: ${e.edits.join("; ")}`);
+    case "guidance-confirmed":
+      return `guidance confirmed: ${e.edits.join("; ")}`;
+    case "guidance-cancelled":
+      return `guidance cancelled: "${e.text}"`;
+    case "disturbance":
+      return e.skipped ? `${at}${e.disturbance} not applied: ${e.skipped}` :
+             `${at}disturbance: ${e.disturbance} ${e.item || e.slot || ""}` +
+             (e.by ? " (by the operator)" : "");
+    case "stop":
+      return `${at}stopped by the operator`;
+    default:
+      return `${at}${e.kind}`;
+  }
+}
+
+function addTimeline(entry) {
+  if (entry.n !== undefined && entry.n < timelineCount) return;  // in the snapshot already
+  timelineCount = (entry.n !== undefined ? entry.n : timelineCount) + 1;
+  const item = document.createElement("li");
+  item.textContent = describe(entry);
+  item.dataset.kind = entry.kind;
+  if (entry.refused) item.className = "refused";
+  if (entry.stopped) item.className = "stopped";
+  $("timeline").append(item);
+  item.scrollIntoView({block: "nearest"});
+}
+
+function renderReport(report, gif) {
+  const box = $("report");
+  if (!report || Object.keys(report).length === 0) {
+    box.textContent = "none yet";
+    box.className = "muted";
+    return;
+  }
+  const collisions = Object.values(report.collisions || {}).reduce((a, b) => a + b, 0);
+  box.className = "";
+  box.replaceChildren();
+  const line = document.createElement("p");
+  line.dataset.testid = "report-line";
+  line.textContent = `success: ${report.success ? "yes" : "no"} · placement ` +
+    `${report.placement_success ? "right" : "wrong"} · collisions ${collisions} · ` +
+    `${report.steps} steps · planning replans ${report.replans} · execution replans ` +
+    `${report.execution_replans}` + (report.stopped ? ` · stopped: ${report.stopped}` : "");
+  box.append(line);
+  if (gif) {
+    const link = document.createElement("a");
+    link.href = `/api/episode.gif?token=${encodeURIComponent(token)}`;
+    link.textContent = "download the episode's GIF";
+    link.dataset.testid = "gif";
+    box.append(link);
+  }
+}
+
+function applySnapshot(s) {
+  timelineCount = 0;
+  $("timeline").replaceChildren();
+  setState(s.state);
+  renderPlan(s.plan || []);
+  (s.timeline || []).forEach(addTimeline);
+  renderReport(s.report, s.gif);
+  show(s.error);
+  $("arms").textContent = s.robots && s.robots.length ? `arms: ${s.robots.join(" · ")}` : "";
+  const c = s.config || {};
+  $("caption").textContent = s.state === "idle" ? "no episode yet" :
+    `${c.task}${c.task === "sandwich" ? " of " + c.items : ""}, seed ${c.seed}` +
+    (s.recipe && s.recipe.length ? `: ${s.recipe.join(" → ")}` : "");
+}
+
+function onMessage(m) {
+  probe.messages += 1;
+  switch (m.type) {
+    case "snapshot": applySnapshot(m); break;
+    case "state": setState(m.state); if (m.error) show(m.error); break;
+    case "plan": renderPlan(m.plan); break;
+    case "timeline": addTimeline(m.entry); break;
+    case "report": renderReport(m.report, m.gif); break;
+  }
+}
+
+function onFrame(buffer) {
+  const view = new DataView(buffer);
+  const rendered = view.getFloat64(0, true), step = view.getUint32(8, true);
+  const url = URL.createObjectURL(new Blob([buffer.slice(12)], {type: "image/jpeg"}));
+  const img = $("view");
+  img.src = url;
+  img.decode().catch(() => {}).then(() => {
+    probe.latencies.push(Date.now() / 1000 - rendered);
+    if (lastFrameUrl) URL.revokeObjectURL(lastFrameUrl);
+    lastFrameUrl = url;
+  });
+  probe.frames += 1;
+  probe.step = step;
+  const now = performance.now();
+  frameTimes.push(now);
+  frameTimes = frameTimes.filter((t) => now - t < 2000);
+  $("rate").textContent = `step ${step} · ${(frameTimes.length / 2).toFixed(0)} frames/s`;
+}
+
+function connect() {
+  const scheme = location.protocol === "https:" ? "wss" : "ws";
+  socket = new WebSocket(`${scheme}://${location.host}/api/stream?token=` +
+                         encodeURIComponent(token));
+  socket.binaryType = "arraybuffer";
+  socket.onmessage = (event) => {
+    if (typeof event.data === "string") onMessage(JSON.parse(event.data));
+    else onFrame(event.data);
+  };
+  socket.onclose = () => { setState("disconnected"); setTimeout(connect, 1000); };
+}
+
+async function act(path, body) {
+  try { show(""); return await api(path, body); } catch (e) { show(e.message); return null; }
+}
+
+$("start").addEventListener("submit", (event) => {
+  event.preventDefault();
+  act("/api/episodes", {task: $("task").value, items: Number($("items").value),
+                        seed: Number($("seed").value), planner: $("planner").value,
+                        pace: Number($("pace").value), checkpoint: $("checkpoint").value});
+});
+for (const action of ["pause", "resume", "stop"]) {
+  $(action).addEventListener("click", () => act("/api/control", {action}));
+}
+for (const button of document.querySelectorAll(".disturb")) {
+  button.addEventListener("click", () => act("/api/disturb", {kind: button.dataset.kind}));
+}
+$("guidance").addEventListener("submit", async (event) => {
+  event.preventDefault();
+  const text = $("words").value.trim();
+  if (!text) return;
+  const box = $("compiled");
+  $("compiled-text").textContent = "compiling ...";
+  box.className = "";
+  box.hidden = false;
+  const answer = await act("/api/guidance", {text});
+  if (!answer) { box.hidden = true; return; }
+  const yes = $("confirm"), no = $("cancel");
+  if (answer.refused) {
+    pendingId = null;
+    box.className = "refused";
+    box.dataset.state = "refused";
+    $("compiled-text").textContent = `refused: ${answer.refused}`;
+    yes.hidden = true; no.hidden = true;
+    return;
+  }
+  pendingId = answer.id;
+  box.dataset.state = "compiled";
+  $("compiled-text").textContent = answer.summary;
+  yes.hidden = false; no.hidden = false;
+});
+async function answer(confirm) {
+  if (pendingId === null) return;
+  const ident = pendingId;
+  pendingId = null;
+  $("compiled").hidden = true;
+  await act(`/api/guidance/${ident}`, {confirm});
+  if (confirm) $("words").value = "";
+}
+$("confirm").addEventListener("click", () => answer(true));
+$("cancel").addEventListener("click", () => answer(false));
+$("link").textContent = "";
+connect();
