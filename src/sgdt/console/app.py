@@ -75,6 +75,7 @@ class Console:
         self._compile = compile_guidance  # planner.compile.guide unless a test stands in
         self._lock = threading.Lock()
         self._gifs = tempfile.TemporaryDirectory(prefix="sgdt-console-")
+        self.closing_note = ""
 
     # -- episodes -----------------------------------------------------------------------------
     def start(self, config: EpisodeConfig) -> Episode:
@@ -107,13 +108,18 @@ class Console:
                     "robots": [], "recipe": [], "gif": False}
         return self.episode.snapshot()
 
-    def shutdown(self, timeout: float = 10.0) -> None:
-        """Stop the episode (the arms hold still) and wait for its thread."""
-        episode = self.episode
+    def shutdown(self, timeout: float = 10.0) -> str:
+        """Stop the episode (the arms hold still) and wait for its thread; what happened."""
+        episode, note = self.episode, ""
         if episode is not None and episode.running:
             episode.stop()
             episode.thread.join(timeout)
+            step = episode.env.t if episode.env is not None else 0
+            note = (f"the episode was stopped at step {step}" if not episode.running else
+                    f"the episode did not stop within {timeout:.0f} s ({episode.state})")
         self._gifs.cleanup()
+        self.closing_note = note
+        return note
 
     # -- guidance -----------------------------------------------------------------------------
     def compile(self, text: str) -> dict:

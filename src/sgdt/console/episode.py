@@ -31,6 +31,7 @@ from sgdt.errors import InputError, SgdtError
 TASKS = ("sandwich", "grocery")
 PLANNERS = ("llm", "fast-downward-opt")
 STOPPED_BY_OPERATOR = "stopped by the operator"
+DISTURB_PATIENCE = 20  # control steps an operator's disturbance waits for something to act on
 
 
 @dataclass(frozen=True)
@@ -107,16 +108,19 @@ class Episode:
     def __init__(self, config: EpisodeConfig, publish: Callable[[dict], None],
                  publish_frame: Callable[[bytes, float, int], None], *,
                  frame_size: tuple[int, int] = (480, 360), gif_every: int = 2,
-                 gif_limit: int = 900, run: Optional[Callable[..., Any]] = None):
+                 gif_limit: int = 900, run: Optional[Callable[..., Any]] = None,
+                 disturb_patience: int = DISTURB_PATIENCE):
         self.config = config
         self.problem = problem_of(config)
         self._publish, self._publish_frame = publish, publish_frame
         self.frame_size, self.gif_every, self.gif_limit = frame_size, gif_every, gif_limit
-        self._run = run  # plan_and_execute, or a stand-in in tests of the page's own logic
+        self._run = run  # plan_and_execute unless given
+        self.disturb_patience = disturb_patience
         self.guidance: queue.Queue = queue.Queue()  # Said items for the watcher
         self._control = threading.Condition()
         self._paused = self._stop = False
-        self._disturbances: list[str] = []
+        self._disturbances: list[str] = []  # asked for, not yet tried
+        self._waiting: list[tuple[str, int]] = []  # tried, waiting to apply: (kind, since)
         self.state = "planning"
         self.plan: list[dict] = []
         self.timeline: list[dict] = []
@@ -202,7 +206,7 @@ class Episode:
                          disturb=self.config.disturb or None, guidance=self.guidance,
                          observer=self)
         except SgdtError as exc:
-            self._fail(exc.message)
+            self._fail(str(exc))  # with the file it names
         except Exception as exc:  # shown on the page; the server goes on serving
             self._fail(f"internal error: {type(exc).__name__}: {exc}")
         else:
@@ -254,10 +258,7 @@ class Episode:
         self._frame(env)
 
     def before_step(self, env) -> str | None:
-        with self._control:
-            kinds, self._disturbances = self._disturbances, []
-        for kind in kinds:
-            self._inject(env, kind)
+        self._inject_due(env)
         pace = self.config.pace
         with self._control:
             while True:
@@ -274,15 +275,6 @@ class Episode:
                 if self.state == "paused":
                     self._set_state("running", step=env.t)
                     self._next_step = time.perf_counter()
-                if self._disturbances:
-                    kinds, self._disturbances = self._disturbances, []
-                    self._control.release()
-                    try:
-                        for kind in kinds:
-                            self._inject(env, kind)
-                    finally:
-                        self._control.acquire()
-                    continue
                 wait = self._next_step - time.perf_counter() if pace else 0.0
                 if wait <= 0:
                     break
@@ -299,18 +291,28 @@ class Episode:
         self._frame(env, info.get("constraints", ()))
 
     # -- what the hooks say -------------------------------------------------------------------
-    def _inject(self, env, kind: str) -> None:
-        try:
-            event = env.disturb_now(kind)
-        except SgdtError as exc:
-            event, why = None, exc.message
-        else:
-            why = f"nothing to {kind} at step {env.t}"
-        if event is None:
-            self._note({"kind": "disturbance", "disturbance": kind, "step": env.t,
-                        "skipped": why})
-        else:
-            self._note({**_disturbance(event), "by": "operator"})
+    def _inject_due(self, env) -> None:
+        """The operator's disturbances: each applied at the first step it applies to (an item
+        placed a moment ago is knocked once the hand has left it), or said to be skipped
+        after ``disturb_patience`` steps without one."""
+        with self._control:
+            asked, self._disturbances = self._disturbances, []
+        self._waiting += [(kind, env.t) for kind in asked]
+        still = []
+        for kind, since in self._waiting:
+            try:
+                event = env.disturb_now(kind)
+                why = f"nothing to {kind} within {self.disturb_patience} steps"
+            except SgdtError as exc:
+                event, why, since = None, exc.message, -1
+            if event is not None:
+                self._note({**_disturbance(event), "by": "operator"})
+            elif env.t - since >= self.disturb_patience or since < 0:
+                self._note({"kind": "disturbance", "disturbance": kind, "step": env.t,
+                            "skipped": why})
+            else:
+                still.append((kind, since))
+        self._waiting = still
 
     def _watcher_events(self, env) -> None:
         events = self._watch.events if self._watch is not None else []
@@ -336,8 +338,10 @@ class Episode:
         start = time.time()
         width, height = self.frame_size
         pixels = env.annotated_frame(changes, frame=env.scene.render(width, height))
+        image = Image.fromarray(pixels)
+        _label_arms(image, env)
         buffer = io.BytesIO()
-        Image.fromarray(pixels).save(buffer, format="JPEG", quality=80)
+        image.save(buffer, format="JPEG", quality=80)
         jpeg = buffer.getvalue()
         self._publish_frame(jpeg, start, env.t)
         self.frames_sent += 1
@@ -362,3 +366,16 @@ def _disturbance(event: dict) -> dict:
     """A disturbance's event (sgdt.sim.disturb) as a timeline entry."""
     return {"kind": "disturbance", "disturbance": event["kind"],
             **{k: v for k, v in event.items() if k != "kind"}}
+
+
+def _label_arms(image, env) -> None:
+    """Each arm's name written just above its tool, where the arm is in the picture."""
+    from PIL import ImageDraw
+
+    draw = ImageDraw.Draw(image)
+    for robot, tool in zip(env.robots, np.asarray(env.tools()).reshape(-1, 3)):
+        x, y = env.scene.project(tool + np.array([0.0, 0.0, 0.12]), *image.size)
+        if 0 <= x < image.width and 40 <= y < image.height:
+            box = draw.textbbox((x, y), robot, anchor="mb")
+            draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=(25, 25, 30))
+            draw.text((x, y), robot, fill=(255, 230, 120), anchor="mb")

@@ -83,7 +83,12 @@ def serve(config: ServeConfig = ServeConfig(), *, token: Optional[str] = None,
     server = uvicorn.Server(uvicorn.Config(create_app(console, token), log_level="warning",
                                            ws="websockets-sansio", lifespan="on",
                                            timeout_graceful_shutdown=3))
-    server.run(sockets=[sock])
+    try:
+        server.run(sockets=[sock])
+    except KeyboardInterrupt:  # uvicorn raises Ctrl-C again once it has shut down cleanly
+        pass
+    announce("sgdt console: stopped" + (f"; {console.closing_note}" if console.closing_note
+                                        else ""))
 
 
 def _preload() -> None:

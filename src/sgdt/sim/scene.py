@@ -457,12 +457,23 @@ class Scene:
         grasp = self.grasps.get(arm)
         return grasp[0] if grasp else None
 
-    def render(self, width: int = 640, height: int = 480) -> np.ndarray:
-        """An RGB image (height, width, 3) with both arms and the whole table in view."""
+    def _camera(self, width: int, height: int) -> tuple:
         c = self.client
         view = c.computeViewMatrixFromYawPitchRoll((0.0, 0.45, 0.28), 2.8, 0, -45, 0, 2)
-        proj = c.computeProjectionMatrixFOV(50, width / height, 0.05, 8)
-        img = c.getCameraImage(width, height, view, proj, renderer=self.p.ER_TINY_RENDERER)
+        return view, c.computeProjectionMatrixFOV(50, width / height, 0.05, 8)
+
+    def project(self, point, width: int = 640, height: int = 480) -> tuple[float, float]:
+        """The pixel (x, y) of world ``point`` in :meth:`render`'s image of that size."""
+        view, proj = (np.asarray(m, float).reshape(4, 4).T for m in self._camera(width, height))
+        clip = proj @ view @ np.array([*point, 1.0])
+        x, y = clip[:2] / clip[3]
+        return (x + 1) / 2 * width, (1 - y) / 2 * height
+
+    def render(self, width: int = 640, height: int = 480) -> np.ndarray:
+        """An RGB image (height, width, 3) with both arms and the whole table in view."""
+        view, proj = self._camera(width, height)
+        img = self.client.getCameraImage(width, height, view, proj,
+                                         renderer=self.p.ER_TINY_RENDERER)
         return np.reshape(np.asarray(img[2], dtype=np.uint8), (height, width, 4))[:, :, :3]
 
     def close(self) -> None:
