@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+pytest_plugins = ["tests.console.servers"]  # the console's server fixtures
+
 ROOT = Path(__file__).resolve().parents[1]
 BENCHMARKS = ROOT.parent / "shared" / "pddl-benchmarks"
 if not BENCHMARKS.is_dir():  # CI lays shared/ beside the clone; allow an override

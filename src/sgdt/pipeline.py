@@ -51,6 +51,7 @@ class Result:
     stopped: Optional[str] = None  # why the episode ended early: the goal became unreachable
     executed_plan: list = field(default_factory=list)  # the subgoals run, replans included
     guidance: dict = field(default_factory=dict)  # the compiled guidance: its edits, in words
+    placement_faults: list = field(default_factory=list)  # what keeps the placement from right
 
     @property
     def execution_replans(self) -> int:
@@ -70,7 +71,8 @@ class Result:
                 "robustness": self.robustness, "rtg_rules": self.rtg_rules,
                 "execution_replans": self.execution_replans, "monitor": self.monitor,
                 "disturbances": self.disturbances, "stopped": self.stopped,
-                "executed_plan": self.executed_plan, "guidance": self.guidance}
+                "executed_plan": self.executed_plan, "guidance": self.guidance,
+                "placement_faults": self.placement_faults}
 
 
 def default_checkpoint(family: str = "sandwich") -> Path:
@@ -256,4 +258,5 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                   robustness=robustness.to_dict(), rtg_rules=reward.constants(),
                   monitor=report.get("monitor", {}), disturbances=report["disturbances"],
                   stopped=report["stopped"], executed_plan=report["plan_steps"],
-                  guidance=compiled.to_dict() if compiled else {})
+                  guidance=compiled.to_dict() if compiled else {},
+                  placement_faults=report.get("placement_faults", []))

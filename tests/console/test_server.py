@@ -13,7 +13,7 @@ import pytest
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
-from tests.console.conftest import start_server
+from tests.console.servers import start_server
 
 pytestmark = [pytest.mark.sim, pytest.mark.xdist_group("console")]
 

@@ -227,6 +227,26 @@ def test_an_item_out_of_recipe_order_is_not_stacked(sandwich):
     assert state.of("top") == [("bread_slice1",)] and state.holds("on-table", "cheese")
 
 
+def test_an_item_the_recipe_no_longer_has_on_the_stack_is_its_top():
+    """Guidance left the cheese out after it was put on the bacon: it is on the stack (not on
+    the table, which would let a plan put the tomato 'on the bacon', onto the cheese), so no
+    plan from here reaches the changed goal."""
+    from dataclasses import replace
+
+    spec = replace(SANDWICH, order=tuple(i for i in SANDWICH.order if i != "cheese"))
+    scene = Scene(SANDWICH)
+    try:
+        _stack(scene, ["bread_slice1", "bacon", "cheese"])
+        scene.settle(SETTLE)
+        state = perceive(scene, spec)
+    finally:
+        scene.close()
+    assert ("cheese", "bacon") in state.of("on") and state.of("top") == [("cheese",)]
+    assert not state.holds("on-table", "cheese")
+    with pytest.raises(UnsolvableError):
+        _plan_from(state, spec)
+
+
 def test_an_item_in_the_air_over_the_stack_does_not_rest_on_it(sandwich):
     """Over the bacon but farther above it than the height band: caught as it falls."""
     _stack(sandwich, SANDWICH.order[:2])

@@ -13,6 +13,7 @@ from sgdt.symbolic.guidance import (Edit, GuidanceRefused, Vocabulary, apply, ch
                                     constrain, format_edits, parse_edits, violations)
 from sgdt.symbolic.problem import Problem
 from sgdt.symbolic.problems import BIN_SLOTS, canonical_plan, generate
+from sgdt.symbolic.pddl import parse_task
 from sgdt.symbolic.solve import solve
 from sgdt.symbolic.validate import validate_steps
 
@@ -259,3 +260,18 @@ def test_guidance_adds_up_over_an_episode():
     assert twice.edits == once.edits + edits(p, "FIRST bob")
     plan = solve(twice.pddl).plan
     assert violations(plan, edits(p, "OMIT cereal\nPLACE milk bin_back_left\nFIRST bob")) == []
+
+
+def test_an_item_left_out_while_held_is_put_back_on_the_table():
+    # "leave out the cheese" while Dave carries it: the replan from that state puts it down
+    # (without the goal fact it would leave the arm holding it, and the sandwich unfinished)
+    p = sandwich(seed=10000, items=8)
+    item = next(i for i in p.spec.order[1:-1])
+    robot = p.spec.owners[item]
+    held = apply(p, edits(p, f"OMIT {item}")).pddl.problem_text
+    assert held.count(f"(on-table {item})") == 2  # the init's fact and the goal's
+    held = held.replace(f"(on-table {item})", f"(holding {robot} {item})", 1) \
+        .replace(f"(gripper-free {robot})", "", 1)
+    plan = solve(parse_task(p.pddl.domain_text, held)).plan
+    assert ("put-down", (robot, item)) in [(s.action.lower(), s.args) for s in plan]
+    assert not [s for s in plan if s.action.lower() == "put" and s.args[1] == item]

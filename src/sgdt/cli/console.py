@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 
-import typer
 
 from sgdt.cli._options import Config
 from sgdt.cli._common import stdout

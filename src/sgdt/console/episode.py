@@ -222,6 +222,7 @@ class Episode:
         self._mark_end(failed=not result.success)
         self.report = {"success": result.success,
                        "placement_success": result.placement_success,
+                       "placement_faults": result.placement_faults,
                        "collisions": result.collisions, "steps": result.steps,
                        "subgoal_rate": result.subgoal_rate, "replans": result.replans,
                        "execution_replans": result.execution_replans,

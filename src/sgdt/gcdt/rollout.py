@@ -183,8 +183,8 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
     report = env.report()
     if watch is not None:
         report["monitor"] = watch.report()
-    report.update(seconds=time.perf_counter() - start, inference_ms_per_step=1000 * infer / max(t, 1),
-                  spec=env.task_spec.name)
+    report.update(seconds=time.perf_counter() - start,
+                  inference_ms_per_step=1000 * infer / max(t, 1), spec=env.task_spec.name)
     if record:
         report["frames"] = frames + env.frames
     return report

@@ -13,7 +13,8 @@ the :class:`~sgdt.monitor.state.State` the domain describes:
   the next item of the recipe is ``on`` the current top when it *rests on* it (below), and
   the stack's ``top`` is the last item so read (the board if none); an item that is not so
   stacked, knocked off or never put, is loose, and so is a first item lying on the board
-  where not every arm reaches it (a dropped slice that slid to one edge);
+  where not every arm reaches it (a dropped slice that slid to one edge); an item the recipe
+  no longer has (guidance left it out) resting on the top is on it, and the stack's top;
 - grocery ``in ?i ?s`` and ``packed ?i``: the item lies in the slot (its centre within
   :data:`sgdt.sim.success.SLOT_TOLERANCE` of the slot's, as the strict success check has
   it, and inside the bin); ``slot-free ?s``: neither an item nor a foreign object is in it;
@@ -279,6 +280,15 @@ def _stack(look: _Look, spec: TaskSpec, loose: list[str], facts: set,
         facts.add(("on", item, below))
         loose.remove(item)
         below = item
+    # an item the recipe no longer has (left out or replaced by the operator's guidance)
+    # that lies on the stack's top is part of the stack: nothing of the recipe can go on what
+    # it covers, and it is not on the table (an item of the recipe out of order stays loose,
+    # to be picked off and put where it belongs)
+    foreign = [i for i in loose if i not in spec.order and look.rests_on(i, below)]
+    if foreign:
+        facts.add(("on", foreign[0], below))
+        loose.remove(foreign[0])
+        below = foreign[0]
     facts.add(("top", below))
     return loose
 

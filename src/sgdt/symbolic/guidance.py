@@ -86,8 +86,9 @@ class Edit:
         return " ".join((self.kind, *self.args))
 
     def constrain(self, problem_text: str) -> str:
-        """A PDDL problem text with this edit's facts in it (PLACE: a goal fact; AVOID: the
-        slot no longer free; ASSIGN: the owner replaced; any other: the text as it is)."""
+        """A PDDL problem text with this edit's facts in it (PLACE: a goal fact; OMIT: the
+        item on the table as a goal fact, so one held already is put back; AVOID: the slot no
+        longer free; ASSIGN: the owner replaced; any other: the text as it is)."""
         return _constrain(self, problem_text)
 
     def words(self) -> str:
@@ -350,7 +351,7 @@ _INIT = re.compile(r"\(\s*:init\b", re.IGNORECASE)
 
 
 def constrain(problem_text: str, edits: Iterable[Edit]) -> str:
-    """A PDDL problem text with the fact edits (PLACE, AVOID, ASSIGN) applied, each by
+    """A PDDL problem text with the fact edits (PLACE, OMIT, AVOID, ASSIGN) applied, each by
     :meth:`Edit.constrain`. Idempotent, so the closed loop applies it to every problem it
     perceives (where the slot may be taken already: a PLACE fact that holds stays a goal that
     holds)."""
@@ -396,6 +397,11 @@ def _constrain(edit: Edit, text: str) -> str:
         if not re.search(rf"\(\s*in\s+{item}\s+{slot}\s*\)", goal, re.IGNORECASE):
             at = _GOAL.search(goal).end()
             goal = goal[:at] + f"\n    (in {edit.args[0]} {edit.args[1]})" + goal[at:]
+    elif edit.kind == "OMIT":  # left out: it ends on the table, so a held one is put back
+        item = re.escape(edit.args[0])
+        if not re.search(rf"\(\s*on-table\s+{item}\s*\)", goal, re.IGNORECASE):
+            at = _GOAL.search(goal).end()
+            goal = goal[:at] + f"\n    (on-table {edit.args[0]})" + goal[at:]
     return head + init + goal
 
 

@@ -101,7 +101,8 @@ function renderReport(report, gif) {
   line.textContent = `success: ${report.success ? "yes" : "no"} · placement ` +
     `${report.placement_success ? "right" : "wrong"} · collisions ${collisions} · ` +
     `${report.steps} steps · planning replans ${report.replans} · execution replans ` +
-    `${report.execution_replans}` + (report.stopped ? ` · stopped: ${report.stopped}` : "");
+    `${report.execution_replans}` + (report.stopped ? ` · stopped: ${report.stopped}` : "") +
+    ((report.placement_faults || []).length ? ` · ${report.placement_faults.join("; ")}` : "");
   box.append(line);
   if (gif) {
     const link = document.createElement("a");

@@ -1,4 +1,5 @@
-"""A real console server (``sgdt serve`` on a loopback port) for the console's tests."""
+"""A real console server (``sgdt serve`` on a loopback port) for the console's tests: its fixtures
+are imported by the test modules that use them."""
 
 from __future__ import annotations
 
