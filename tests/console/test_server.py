@@ -139,6 +139,12 @@ def test_an_episode_streams_to_two_clients_and_one_at_a_time(server):
                    if isinstance(m, dict))
     state = httpx.get(srv.base + "/api/state", headers=h).json()
     assert state["state"] == "finished" and state["report"]["success"]
+    # pace 0 renders a frame per step, as fast as the machine goes; each tab gets at most 12
+    # a second (the server's default cap), the latest ones
+    seconds, steps = state["report"]["execute_seconds"], state["report"]["steps"]
+    for items in (seen, seen2):
+        frames = [f for f in items if isinstance(f, bytes)]
+        assert len(frames) <= 12 * seconds + 3, (len(frames), seconds, steps)
     assert state["timeline"][-1]["kind"] == "plan" and state["gif"]
     gif = httpx.get(srv.base + "/api/episode.gif", headers=h, timeout=60)
     assert gif.status_code == 200 and gif.content[:6] == b"GIF89a"

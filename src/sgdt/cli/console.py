@@ -16,6 +16,7 @@ def serve(
     port: int = SERVE.option("port"),
     max_body: int = SERVE.option("max_body"),
     max_guidance: int = SERVE.option("max_guidance"),
+    max_fps: float = SERVE.option("max_fps"),
     preload: bool = SERVE.option("preload"),
 ) -> None:
     """The operator's console: open the printed address (it carries the access token) to
@@ -27,4 +28,4 @@ def serve(
         sys.stdout.flush()
 
     run(ServeConfig(host=host, port=port, max_body=max_body, max_guidance=max_guidance,
-                    preload=preload), announce=announce)
+                    max_fps=max_fps, preload=preload), announce=announce)

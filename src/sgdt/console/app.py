@@ -50,6 +50,9 @@ class Limits:
     """Bytes of a request body (the JSON of a form or a sentence)."""
     max_guidance: int = 400
     """Characters of one guidance sentence."""
+    max_fps: float = 12.0
+    """Frames per second sent to each tab at most (the episode renders one per control step:
+    10 a second in real time, more when it runs faster)."""
 
 
 class Refused(Exception):
@@ -329,13 +332,14 @@ def create_app(console: Console, token: str):
             except Exception:
                 pass
             closed.set()
+            sub.closed = True
             sub.wake.set()
 
         reader = asyncio.create_task(read())
         try:
             await websocket.send_text(json.dumps(console.snapshot(), default=str))
             while not closed.is_set():
-                for item in await sub.next():
+                for item in await sub.next(1.0 / limits.max_fps):
                     if closed.is_set():
                         break
                     if isinstance(item, bytes):

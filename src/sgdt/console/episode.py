@@ -123,6 +123,7 @@ class Episode:
         self._waiting: list[tuple[str, int]] = []  # tried, waiting to apply: (kind, since)
         self.state = "planning"
         self.plan: list[dict] = []
+        self.recipe: list[str] = list(self.problem.spec.order)  # as guidance leaves it
         self.timeline: list[dict] = []
         self.report: dict = {}
         self.error = ""
@@ -178,7 +179,7 @@ class Episode:
         return {"type": "snapshot", "config": self.config.to_dict(), "state": self.state,
                 "plan": self.plan, "timeline": self.timeline, "report": self.report,
                 "error": self.error, "robots": list(self.problem.spec.robots),
-                "recipe": list(self.problem.spec.order), "started": self.started,
+                "recipe": self.recipe, "started": self.started,
                 "gif": bool(self.report) and bool(self.gif_frames)}
 
     # -- the episode thread -----------------------------------------------------------------
@@ -228,6 +229,7 @@ class Episode:
                        "execution_replans": result.execution_replans,
                        "source": result.source, "stopped": result.stopped,
                        "seconds": round(result.seconds, 2),
+                       "execute_seconds": result.timings.get("execute_seconds"),
                        "guidance": [e for e in result.monitor.get("events", ())
                                     if e["kind"] == "guidance"]}
         self._say({"type": "report", "report": self.report, "gif": bool(self.gif_frames)})
@@ -288,6 +290,7 @@ class Episode:
         for event in info.get("disturbances", ()):
             self._note(_disturbance(event))
         self._watcher_events(env)
+        self._update_recipe(env)
         self._update_plan(env)
         self._frame(env, info.get("constraints", ()))
 
@@ -320,6 +323,12 @@ class Episode:
         for event in events[self._events_seen:]:
             self._note({**event, "kind": f"monitor-{event['kind']}"})
         self._events_seen = len(events)
+
+    def _update_recipe(self, env) -> None:
+        order = list(env.task_spec.order)
+        if order != self.recipe:  # guidance changed it
+            self.recipe = order
+            self._say({"type": "recipe", "recipe": order})
 
     def _update_plan(self, env) -> None:
         texts = [(sg.text, sg.robot) for sg in env.subgoals]

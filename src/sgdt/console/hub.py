@@ -13,6 +13,7 @@ import collections
 import json
 import struct
 import threading
+import time
 
 FRAME_HEADER = struct.Struct("<dI")  # the render's wall-clock time (s), the control step
 MAX_QUEUED = 10_000  # messages a tab may fall behind by before it is dropped (it reconnects)
@@ -27,17 +28,34 @@ class Subscriber:
         self.wake = asyncio.Event()
         self.frames_dropped = 0
         self.overflowed = False
+        self.closed = False  # the tab went away
+        self.last_frame = float("-inf")
+        self._timer = False  # a wake-up is scheduled for a frame that waits its turn
 
-    async def next(self) -> list[str | bytes]:
-        """Wait for something to send: the queued messages, then the latest frame."""
-        await self.wake.wait()
-        self.wake.clear()
-        out: list[str | bytes] = list(self.messages)
-        self.messages.clear()
-        if self.frame is not None:
-            out.append(self.frame)
-            self.frame = None
-        return out
+    async def next(self, frame_interval: float = 0.0) -> list[str | bytes]:
+        """Wait for something to send: the queued messages, then the latest frame, at most
+        one frame per ``frame_interval`` seconds (a newer frame replaces one that waits for
+        its turn: a tab costs the machine the same whatever the episode's pace). Empty once
+        :attr:`closed`."""
+        while True:
+            await self.wake.wait()
+            self.wake.clear()
+            out: list[str | bytes] = list(self.messages)
+            self.messages.clear()
+            if self.frame is not None:
+                due = self.last_frame + frame_interval - time.monotonic()
+                if due <= 0:
+                    out.append(self.frame)
+                    self.frame, self.last_frame = None, time.monotonic()
+                elif not self._timer:  # come back for it when it is due
+                    self._timer = True
+                    asyncio.get_running_loop().call_later(due, self._due)
+            if out or self.closed:
+                return out
+
+    def _due(self) -> None:
+        self._timer = False
+        self.wake.set()
 
 
 class Hub:

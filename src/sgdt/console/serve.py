@@ -27,6 +27,8 @@ class ServeConfig:
     """Bytes of a request body."""
     max_guidance: int = 400
     """Characters of one guidance sentence."""
+    max_fps: float = 12.0
+    """Frames per second sent to each tab at most."""
     preload: bool = True
     """Load the planner's and the guidance compiler's models at start, so the first episode
     and the first sentence do not wait for them."""
@@ -75,7 +77,9 @@ def serve(config: ServeConfig = ServeConfig(), *, token: Optional[str] = None,
     if not is_loopback(config.host):
         print(f"warning: the console listens on {config.host}, reachable from the network; "
               "anyone with the token can move the robots", file=sys.stderr)
-    console = console or Console(Limits(config.max_body, config.max_guidance))
+    if not config.max_fps > 0:
+        raise InputError(f"max_fps must be above 0, not {config.max_fps!r}")
+    console = console or Console(Limits(config.max_body, config.max_guidance, config.max_fps))
     if config.preload:
         _preload()
     shown = f"[{host}]" if ":" in host else host

@@ -3,8 +3,10 @@
 // for the operator's requests. The token comes from the address (?token=...), as printed.
 const token = new URLSearchParams(location.search).get("token") || "";
 const $ = (id) => document.getElementById(id);
-const probe = window.__sgdt = {frames: 0, latencies: [], step: -1, states: [], messages: 0};
-let timelineCount = 0, lastFrameUrl = null, pendingId = null, socket = null, frameTimes = [];
+// what the page saw, for the browser tests and benchmarks/bench_console.py
+const probe = window.__sgdt = {frames: 0, latencies: [], step: -1, states: [], messages: 0,
+                               stateTimes: []};
+let config = {}, timelineCount = 0, lastFrameUrl = null, pendingId = null, socket = null, frameTimes = [];
 
 function show(message) {
   const box = $("error");
@@ -30,6 +32,7 @@ function setState(state) {
   pill.textContent = state;
   pill.className = "pill " + state;
   probe.states.push(state);
+  probe.stateTimes.push([state, performance.now()]);
 }
 
 function renderPlan(plan) {
@@ -122,10 +125,15 @@ function applySnapshot(s) {
   renderReport(s.report, s.gif);
   show(s.error);
   $("arms").textContent = s.robots && s.robots.length ? `arms: ${s.robots.join(" · ")}` : "";
-  const c = s.config || {};
-  $("caption").textContent = s.state === "idle" ? "no episode yet" :
+  config = s.config || {};
+  showRecipe(s.state === "idle" ? null : s.recipe);
+}
+
+function showRecipe(recipe) {
+  const c = config;
+  $("caption").textContent = recipe === null ? "no episode yet" :
     `${c.task}${c.task === "sandwich" ? " of " + c.items : ""}, seed ${c.seed}` +
-    (s.recipe && s.recipe.length ? `: ${s.recipe.join(" → ")}` : "");
+    (recipe && recipe.length ? `: ${recipe.join(" → ")}` : "");
 }
 
 function onMessage(m) {
@@ -136,6 +144,7 @@ function onMessage(m) {
     case "plan": renderPlan(m.plan); break;
     case "timeline": addTimeline(m.entry); break;
     case "report": renderReport(m.report, m.gif); break;
+    case "recipe": showRecipe(m.recipe); break;
   }
 }
 
