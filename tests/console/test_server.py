@@ -139,12 +139,12 @@ def test_an_episode_streams_to_two_clients_and_one_at_a_time(server):
                    if isinstance(m, dict))
     state = httpx.get(srv.base + "/api/state", headers=h).json()
     assert state["state"] == "finished" and state["report"]["success"]
-    # pace 0 renders a frame per step, as fast as the machine goes; each tab gets at most 12
+    # pace 0 renders a frame per step, as fast as the machine goes; each tab gets at most 15
     # a second (the server's default cap), the latest ones
     seconds, steps = state["report"]["execute_seconds"], state["report"]["steps"]
     for items in (seen, seen2):
         frames = [f for f in items if isinstance(f, bytes)]
-        assert len(frames) <= 12 * seconds + 3, (len(frames), seconds, steps)
+        assert len(frames) <= 15 * seconds + 3, (len(frames), seconds, steps)
     assert state["timeline"][-1]["kind"] == "plan" and state["gif"]
     gif = httpx.get(srv.base + "/api/episode.gif", headers=h, timeout=60)
     assert gif.status_code == 200 and gif.content[:6] == b"GIF89a"
@@ -193,3 +193,24 @@ def test_ctrl_c_stops_the_episode_and_the_server_cleanly():
         assert "Traceback" not in srv.proc.stderr.read().decode()
     finally:
         srv.stop(signal.SIGKILL)
+
+
+def test_a_port_in_use_and_an_open_host_are_said():
+    from conftest import run_sgdt
+
+    srv = start_server()
+    try:
+        port = srv.base.rsplit(":", 1)[1]
+        taken = run_sgdt("serve", "--port", port, "--no-preload", timeout=60)
+        assert taken.returncode == 6 and f"cannot listen on 127.0.0.1:{port}" in taken.stderr
+        assert "--port" in taken.stderr
+    finally:
+        srv.stop()
+    bad = run_sgdt("serve", "--host", "no.such.host.invalid", "--no-preload", timeout=60)
+    assert bad.returncode == 2 and "no.such.host.invalid" in bad.stderr
+    wide = start_server("--host", "0.0.0.0")
+    try:
+        assert httpx.get(wide.base + "/api/state", headers=wide.headers()).status_code == 200
+    finally:
+        wide.stop()
+    assert "reachable from the network" in wide.proc.stderr.read().decode()

@@ -50,7 +50,7 @@ class Limits:
     """Bytes of a request body (the JSON of a form or a sentence)."""
     max_guidance: int = 400
     """Characters of one guidance sentence."""
-    max_fps: float = 12.0
+    max_fps: float = 15.0
     """Frames per second sent to each tab at most (the episode renders one per control step:
     10 a second in real time, more when it runs faster)."""
 

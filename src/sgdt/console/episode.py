@@ -283,7 +283,8 @@ class Episode:
                     break
                 self._control.wait(wait)  # a pause or a stop wakes it at once
         if pace:
-            self._next_step = max(self._next_step + 1.0 / pace, time.perf_counter() - 0.5)
+            # a step late (a replan, a slow render) is not made up for by steps in a burst
+            self._next_step = max(self._next_step + 1.0 / pace, time.perf_counter())
         return None
 
     def after_step(self, env, info: dict) -> None:

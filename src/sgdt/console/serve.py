@@ -27,7 +27,7 @@ class ServeConfig:
     """Bytes of a request body."""
     max_guidance: int = 400
     """Characters of one guidance sentence."""
-    max_fps: float = 12.0
+    max_fps: float = 15.0
     """Frames per second sent to each tab at most."""
     preload: bool = True
     """Load the planner's and the guidance compiler's models at start, so the first episode

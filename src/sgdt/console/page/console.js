@@ -6,7 +6,7 @@ const $ = (id) => document.getElementById(id);
 // what the page saw, for the browser tests and benchmarks/bench_console.py
 const probe = window.__sgdt = {frames: 0, latencies: [], step: -1, states: [], messages: 0,
                                stateTimes: []};
-let config = {}, timelineCount = 0, lastFrameUrl = null, pendingId = null, socket = null, frameTimes = [];
+let config = {}, timelineCount = 0, rateShown = 0, pendingId = null, socket = null, frameTimes = [];
 
 function show(message) {
   const box = $("error");
@@ -149,22 +149,23 @@ function onMessage(m) {
 }
 
 function onFrame(buffer) {
+  // decoded off the page's thread, drawn onto a canvas: no layout, no image element churn
   const view = new DataView(buffer);
   const rendered = view.getFloat64(0, true), step = view.getUint32(8, true);
-  const url = URL.createObjectURL(new Blob([buffer.slice(12)], {type: "image/jpeg"}));
-  const img = $("view");
-  img.src = url;
-  img.decode().catch(() => {}).then(() => {
+  createImageBitmap(new Blob([buffer.slice(12)], {type: "image/jpeg"})).then((bitmap) => {
+    $("view").getContext("2d").drawImage(bitmap, 0, 0);
+    bitmap.close();
     probe.latencies.push(Date.now() / 1000 - rendered);
-    if (lastFrameUrl) URL.revokeObjectURL(lastFrameUrl);
-    lastFrameUrl = url;
-  });
+  }).catch(() => {});
   probe.frames += 1;
   probe.step = step;
   const now = performance.now();
   frameTimes.push(now);
-  frameTimes = frameTimes.filter((t) => now - t < 2000);
-  $("rate").textContent = `step ${step} · ${(frameTimes.length / 2).toFixed(0)} frames/s`;
+  while (frameTimes.length && now - frameTimes[0] > 2000) frameTimes.shift();
+  if (now - rateShown > 500) {  // the counter's text, twice a second
+    rateShown = now;
+    $("rate").textContent = `step ${step} · ${(frameTimes.length / 2).toFixed(0)} frames/s`;
+  }
 }
 
 function connect() {
