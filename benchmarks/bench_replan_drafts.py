@@ -2,13 +2,15 @@
 valid and optimal or not, and why not.
 
     .venv/bin/python benchmarks/bench_replan_drafts.py [--episodes 15] [--seed 20000]
-        [--cells sandwich-5:knock,...] [--adapter PATH] [--out DIR] [--alone]
+        [--cells sandwich-5:knock,...] [--adapter PATH] [--decoding free|grammar|state]
+        [--out DIR] [--alone]
 
 Faster than ``bench_replan.py`` (which lets the LLM answer every replan of an episode): per
 episode, the scripted expert meets the disturbance with Fast Downward replanning
 (:func:`sgdt.monitor.midtask.perceived_problem`); the state of its first execution replan is
-the one any replanner meets first. The LLM (the shipped replan adapter or ``--adapter``, free
-decoding) writes one draft from it; the validator and the optimal length judge it, as an
+the one any replanner meets first. The LLM (the shipped replan adapter or ``--adapter``,
+``--decoding`` free by default; state: only actions that apply in the state reached so far)
+writes one draft from it; the validator and the optimal length judge it, as an
 execution replan's first attempt is judged, but for the reachability check (it needs the
 scene where the items lie; it refuses few drafts). Seconds: the draft and Fast Downward's
 yardstick, the model already loaded. Written to DIR/drafts.json and drafts.md
@@ -35,7 +37,8 @@ CELLS = ("sandwich-5:knock,sandwich-8:knock,sandwich-8:drop,grocery:knock,grocer
          "sandwich-6:move")
 
 
-def run_cell(family: str, kind: str, episodes: int, seed: int, adapter: str | None) -> list:
+def run_cell(family: str, kind: str, episodes: int, seed: int, adapter: str | None,
+             decoding: str = "free") -> list:
     from sgdt.data import domain_path
     from sgdt.monitor.midtask import perceived_problem
     from sgdt.monitor.watch import replan_adapter
@@ -44,7 +47,7 @@ def run_cell(family: str, kind: str, episodes: int, seed: int, adapter: str | No
     from sgdt.planner.loop import PlannerConfig, plan_with_llm
     from sgdt.symbolic.pddl import parse_task
 
-    config = PlannerConfig(replan_adapter=adapter, max_replans=0)
+    config = PlannerConfig(replan_adapter=adapter, max_replans=0, decoding=decoding)
     name, default = replan_adapter(config)
     llm = load_llm(adapter=name, default_adapter=default)
     rows = []
@@ -70,13 +73,14 @@ def to_markdown(done: dict, args) -> str:
     who = args.adapter or "checkpoints/planner-lora-midtask (the shipped replan adapter)"
     lines = ["# The replan adapter's first draft at an episode's first execution replan", "",
              f"Adapter {who}; {split} seeds {args.seed}..{args.seed + args.episodes - 1} "
-             "(episodes without a replan left out); free decoding, greedy. "
+             f"(episodes without a replan left out); {args.decoding} decoding, greedy. "
              f"{describe()}; seconds measured "
              + ("alone on the machine." if args.alone else "beside other jobs on the same cores.")
              + "", "",
              f"Rerun: `python benchmarks/bench_replan_drafts.py --episodes {args.episodes} "
              f"--seed {args.seed}" + (f" --cells {args.cells}" if args.cells != CELLS else "")
              + (f" --adapter {args.adapter}" if args.adapter else "")
+             + (f" --decoding {args.decoding}" if args.decoding != "free" else "")
              + f" --out {args.out.relative_to(ROOT)}" + (" --alone" if args.alone else "")
              + "`.", "",
              "| family | disturbance | first drafts valid and optimal | Wilson 95 % | "
@@ -109,6 +113,7 @@ def main() -> None:
     parser.add_argument("--cells", default=CELLS)
     parser.add_argument("--adapter", default=None,
                         help="LoRA adapter GGUF or folder (default: the shipped replan one)")
+    parser.add_argument("--decoding", default="free", choices=("free", "grammar", "state"))
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--alone", action="store_true",
                         help="say that nothing else ran on the machine (the seconds' context)")
@@ -117,15 +122,17 @@ def main() -> None:
     args.out = (args.out or ROOT / f"benchmarks/results/planner/replan-drafts-{split}").resolve()
     path = args.out / "drafts.json"
     done = json.loads(path.read_text()) if path.is_file() else {}
-    if (done.get("episodes"), done.get("seed"), done.get("adapter")) != (
-            args.episodes, args.seed, args.adapter):
+    if (done.get("episodes"), done.get("seed"), done.get("adapter"),
+            done.get("decoding", "free")) != (args.episodes, args.seed, args.adapter,
+                                              args.decoding):
         done = {"episodes": args.episodes, "seed": args.seed, "adapter": args.adapter,
-                "cells": {}}
+                "decoding": args.decoding, "cells": {}}
     for cell in args.cells.split(","):
         if cell in done["cells"]:
             continue
         family, kind = cell.split(":")
-        done["cells"][cell] = run_cell(family, kind, args.episodes, args.seed, args.adapter)
+        done["cells"][cell] = run_cell(family, kind, args.episodes, args.seed, args.adapter,
+                                       args.decoding)
         rows = done["cells"][cell]
         print(cell, sum(r["valid_optimal"] for r in rows), "/", len(rows), flush=True)
         atomic_write_text(path, json.dumps(done, indent=1))

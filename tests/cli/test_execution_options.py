@@ -28,7 +28,7 @@ def stand_in(seen: list):
     and reports a finished episode without running one."""
 
     def run_gcdt(env, model, seed=None, reward=None, record=False, rtg_mode="rules",
-                 watch=None):
+                 watch=None, observer=None):
         seen.append((env.robustness.to_dict(), reward.constants(), rtg_mode))
         return {"success": True, "placement_success": True, "contact_success": True,
                 "subgoal_rate": 1.0, "steps": 40,

@@ -155,3 +155,36 @@ def test_episode_forms_are_checked():
                       ({"colour": 1}, "'colour'"), ([], "JSON object")):
         with pytest.raises(InputError, match=word):
             EpisodeConfig.from_json(bad)
+
+
+def test_stop_while_moving_ends_before_the_next_action_with_the_item_still_held():
+    ep, rec = episode()
+    stopped = threading.Event()
+    queued = []
+
+    def on(message):  # a PUT under way: its item in the gripper, the arm moving
+        if message["type"] == "plan" and not stopped.is_set():
+            active = [p for p in message["plan"] if p["status"] == "active"]
+            if active and active[0]["subgoal"].startswith("PUT") and message["step"] > 0:
+                queued.append(active[0]["subgoal"].split())
+                ep.disturb("drop")  # pressed just before Stop: it must not open the gripper
+                ep.stop()
+                stopped.set()
+    rec.hook = on
+    ep.start()
+    finish(ep)
+    _, robot, item, _ = queued[0]
+    stop = rec.timeline("stop")[0]
+    assert stop["holding"][robot] == item  # carried still, not let go over the wrong place
+    assert not [e for e in rec.timeline("disturbance") if e.get("by") == "operator"]
+    assert ep.report["steps"] == stop["step"] and ep.report["stopped"] == STOPPED_BY_OPERATOR
+
+
+def test_a_stop_while_planning_moves_nothing():
+    ep, rec = episode()
+    ep.start()
+    ep.stop()  # Fast Downward takes a second or more: the stop is there before the plan
+    finish(ep)
+    assert ep.state == "stopped" and ep.report["steps"] == 0 and not rec.frames
+    assert "before the arms moved" in ep.report["stopped"]
+    assert all(m["episode"] == ep.ident for m in rec.messages)

@@ -86,6 +86,11 @@ def test_bad_requests_are_named_with_their_status(module_server):
 
     r = post("/api/episodes", b"x" * 20_000)
     assert r.status_code == 413
+    r = httpx.post(srv.base + "/api/episodes", headers=h,  # chunked: no length said
+                   content=(b"x" * 4096 for _ in range(8)))
+    assert r.status_code == 413 and "16384" in r.json()["error"]
+    r = post("/api/episodes", {"disturb": "earthquake"})
+    assert r.status_code == 400 and "earthquake" in r.json()["error"]
     r = post("/api/episodes", "{not json")
     assert r.status_code == 400 and "not JSON" in r.json()["error"]
     r = post("/api/episodes", [1, 2])
@@ -214,3 +219,71 @@ def test_a_port_in_use_and_an_open_host_are_said():
     finally:
         wide.stop()
     assert "reachable from the network" in wide.proc.stderr.read().decode()
+
+
+def test_a_tab_opened_mid_episode_shows_each_timeline_entry_once(server):
+    srv, h = server, server.headers()
+    r = httpx.post(srv.base + "/api/episodes", headers=h,
+                   json={**FD, "pace": 30, "disturb": "knock"})
+    assert r.status_code == 200
+    with stream(srv) as early:
+        read_until(early, lambda m: isinstance(m, dict) and m.get("type") == "timeline")
+        with stream(srv) as late:  # opens with a snapshot, then the stream
+            seen = read_until(late, ended)
+        early_seen = read_until(early, ended)
+    snapshot = seen[0]
+    assert snapshot["type"] == "snapshot" and snapshot["timeline"]
+    entries = snapshot["timeline"] + [m["entry"] for m in seen[1:] if isinstance(m, dict)
+                                      and m["type"] == "timeline"]
+    shown = {e["n"]: e for e in entries}  # the page keeps each number once
+    final = httpx.get(srv.base + "/api/state", headers=h).json()["timeline"]
+    assert [shown[n] for n in sorted(shown)] == final
+    assert any(e["kind"] == "disturbance" for e in final)
+    assert all(m["episode"] == snapshot["episode"] for m in seen + early_seen
+               if isinstance(m, dict))
+
+
+@pytest.mark.llm
+def test_guidance_and_controls_over_http_with_the_real_compiler(server):
+    srv, h = server, server.headers()
+
+    def post(path, body):
+        return httpx.post(srv.base + path, headers=h, json=body, timeout=120)
+
+    assert post("/api/episodes", {**FD, "pace": 4}).status_code == 200
+    with stream(srv) as ws:
+        read_until(ws, lambda m: isinstance(m, dict) and m.get("state") == "running")
+        state = httpx.get(srv.base + "/api/state", headers=h).json()
+        item = [p["subgoal"].split()[2] for p in state["plan"]
+                if p["subgoal"].startswith("PICK")
+                and p["subgoal"].split()[2] in state["recipe"][1:-1]][-1]
+        first = post("/api/guidance", {"text": f"Leave out the {item}."}).json()
+        assert first["edits"] == [f"OMIT {item}"] and item in first["summary"]
+        assert post(f"/api/guidance/{first['id']}", {"confirm": False}).json() == {
+            "cancelled": True}
+        assert post(f"/api/guidance/{first['id']}", {"confirm": True}).status_code == 404
+        fridge = post("/api/guidance", {"text": "put the ham in the fridge"}).json()
+        assert "refused" in fridge and "fridge" in fridge["refused"]
+        again = post("/api/guidance", {"text": f"Leave out the {item}."}).json()
+        assert post(f"/api/guidance/{again['id']}", {"confirm": True}).json() == {
+            "confirmed": True}
+        assert post("/api/control", {"action": "pause"}).status_code == 200
+        read_until(ws, lambda m: isinstance(m, dict) and m.get("state") == "paused")
+        assert post("/api/disturb", {"kind": "move"}).json() == {"queued": "move"}
+        assert post("/api/control", {"action": "resume"}).status_code == 200
+        read_until(ws, ended, timeout=180)
+    final = httpx.get(srv.base + "/api/state", headers=h).json()
+    kinds = [e["kind"] for e in final["timeline"]]
+    assert kinds.index("guidance-cancelled") < kinds.index("guidance-confirmed") < \
+        kinds.index("monitor-guidance")
+    assert [e for e in final["timeline"] if e["kind"] == "disturbance"
+            and e["disturbance"] == "move"]
+    applied = [e for e in final["timeline"] if e["kind"] == "monitor-guidance"]
+    assert applied[0]["edits"] == [f"OMIT {item}"], applied
+    assert [e["kind"] for e in final["timeline"]].count("guidance-refused") == 1
+    assert final["report"]["success"], final["report"]
+    assert not [p for p in final["plan"] if p["subgoal"].startswith("PUT ")
+                and p["subgoal"].split()[2] == item]
+    late = post(f"/api/guidance/{again['id']}", {"confirm": True})
+    assert late.status_code == 404
+    assert post("/api/guidance", {"text": "leave out the ham"}).status_code == 409

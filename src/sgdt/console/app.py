@@ -28,6 +28,7 @@ import asyncio
 import hmac
 import itertools
 import json
+import sys
 import tempfile
 import threading
 from dataclasses import dataclass
@@ -77,6 +78,7 @@ class Console:
         self._run = run  # plan_and_execute unless a test stands in for it
         self._compile = compile_guidance  # planner.compile.guide unless a test stands in
         self._lock = threading.Lock()
+        self._compiling = threading.Lock()  # one sentence at a time through the compiler
         self._gifs = tempfile.TemporaryDirectory(prefix="sgdt-console-")
         self.closing_note = ""
 
@@ -127,42 +129,53 @@ class Console:
     # -- guidance -----------------------------------------------------------------------------
     def compile(self, text: str) -> dict:
         """Compile the operator's words against the episode's problem as it stands now
-        (blocking: run it off the event loop). Holds the compiler model's lock only while the
-        model writes; the operator's confirmation is waited for by nobody."""
+        (blocking: run it off the event loop), one sentence at a time. Holds the compiler
+        model's lock only while the model writes; nobody waits for the operator's answer."""
         episode = self.require_running()
-        env = episode.env
-        problem = env.problem if env is not None else episode.problem
-        guide = self._compile
-        if guide is None:
-            from sgdt.planner.compile import guide
-        from sgdt.sim.reach import item_reach
-
+        if not self._compiling.acquire(blocking=False):
+            raise Refused(409, "another guidance sentence is being compiled; wait for it")
         try:
-            compiled = guide(problem, text, config=self._planner_config, reaches=item_reach)
-        except ResourceError as exc:
-            raise Refused(503, exc.message) from None
-        except SgdtError as exc:  # refused guidance, or words that are no edit of the problem
-            return {"refused": exc.message, "text": text}
+            env = episode.env
+            problem = env.problem if env is not None else episode.problem
+            guide = self._compile
+            if guide is None:
+                from sgdt.planner.compile import guide
+            from sgdt.sim.reach import item_reach
+
+            try:
+                compiled = guide(problem, text, config=self._planner_config,
+                                 reaches=item_reach)
+            except ResourceError as exc:
+                raise Refused(503, exc.message) from None
+            except SgdtError as exc:  # refused, or words that are no edit of the problem
+                if episode is self.episode:  # every tab sees it, not only the one that asked
+                    episode.note({"kind": "guidance-refused", "text": text,
+                                  "refused": exc.message})
+                return {"refused": exc.message, "text": text}
+        finally:
+            self._compiling.release()
         ident = str(next(self._ids))
         lines = [e.line() for e in compiled.edits]
-        self.pending[ident] = {"episode": episode, "text": text, "edits": lines}
+        with self._lock:
+            self.pending[ident] = {"episode": episode, "text": text, "edits": lines}
         return {"id": ident, "text": text, "edits": lines, "words": compiled.words(),
                 "summary": compiled.summary(), "seconds": round(compiled.seconds, 3)}
 
     def answer(self, ident: str, confirm: bool) -> dict:
         from sgdt.monitor.watch import Said
 
-        entry = self.pending.pop(ident, None)
+        with self._lock:
+            entry = self.pending.pop(ident, None)
         if entry is None:
             raise Refused(404, f"no guidance {ident!r} waits for an answer")
         episode = entry["episode"]
-        if not confirm:
-            episode._note({"kind": "guidance-cancelled", "text": entry["text"]})
-            return {"cancelled": True}
         if episode is not self.episode or not episode.running:
             raise Refused(409, "the episode that guidance was compiled for has ended")
-        episode._note({"kind": "guidance-confirmed", "text": entry["text"],
-                       "edits": entry["edits"]})
+        if not confirm:
+            episode.note({"kind": "guidance-cancelled", "text": entry["text"]})
+            return {"cancelled": True}
+        episode.note({"kind": "guidance-confirmed", "text": entry["text"],
+                      "edits": entry["edits"]})
         episode.say(Said(entry["text"], "\n".join(entry["edits"])))
         return {"confirmed": True}
 
@@ -207,7 +220,9 @@ class TokenGate:
         if not self._has_token(scope):
             return await _bare(send, 403)
         length = dict(scope.get("headers", ())).get(b"content-length")
-        if length is not None and (not length.isdigit() or int(length) > self.max_body):
+        if length is not None and not length.isdigit():
+            return await _bare(send, 400)
+        if length is not None and int(length) > self.max_body:
             return await _bare(send, 413)
         seen = 0
 
@@ -218,7 +233,11 @@ class TokenGate:
             if seen > self.max_body:
                 raise Refused(413, f"the request body is over {self.max_body} bytes")
             return message
-        return await self.app(scope, capped, send)
+        try:
+            return await self.app(scope, capped, send)
+        except Exception as exc:  # answered already (500 with its one line); log one line too
+            print(f"sgdt console: internal error on {scope.get('path')}: "
+                  f"{type(exc).__name__}: {exc}", file=sys.stderr)
 
 
 async def _bare(send, status: int) -> None:
@@ -227,11 +246,12 @@ async def _bare(send, status: int) -> None:
     await send({"type": "http.response.body", "body": b""})
 
 
-def page_html() -> str:
+def page_html(limits: Limits = Limits()) -> str:
     """The page, its script and style inlined (one request, behind the token like all)."""
     html = (PAGE / "index.html").read_text()
     return (html.replace("/*STYLE*/", (PAGE / "console.css").read_text())
-            .replace("/*SCRIPT*/", (PAGE / "console.js").read_text()))
+            .replace("/*SCRIPT*/", (PAGE / "console.js").read_text())
+            .replace('maxlength="400"', f'maxlength="{limits.max_guidance}"'))
 
 
 def create_app(console: Console, token: str):
@@ -263,7 +283,7 @@ def create_app(console: Console, token: str):
         return value
 
     async def page(request: Request):
-        return HTMLResponse(page_html(), headers={"Cache-Control": "no-store",
+        return HTMLResponse(page_html(limits), headers={"Cache-Control": "no-store",
                                                   "Referrer-Policy": "no-referrer"})
 
     async def state(request: Request):

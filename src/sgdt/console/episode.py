@@ -17,6 +17,7 @@ Everything said goes to ``publish`` as one JSON-able dict (``{"type": ...}``), f
 from __future__ import annotations
 
 import io
+import itertools
 import queue
 import threading
 import time
@@ -29,6 +30,7 @@ import numpy as np
 from sgdt.errors import InputError, SgdtError
 
 TASKS = ("sandwich", "grocery")
+_IDENTS = itertools.count(1)
 PLANNERS = ("llm", "fast-downward-opt")
 STOPPED_BY_OPERATOR = "stopped by the operator"
 DISTURB_PATIENCE = 20  # control steps an operator's disturbance waits for something to act on
@@ -69,6 +71,9 @@ class EpisodeConfig:
                 or not 0 <= self.pace <= 1000:
             raise InputError(f"pace must be a number of steps per second from 0 to 1000, "
                              f"not {self.pace!r}")
+        from sgdt.sim.disturb import Disturb
+
+        Disturb.parse(self.disturb).check_task(self.task)  # a wrong name is refused here
 
     @classmethod
     def from_json(cls, data: Any) -> "EpisodeConfig":
@@ -117,7 +122,9 @@ class Episode:
         self._run = run  # plan_and_execute unless given
         self.disturb_patience = disturb_patience
         self.guidance: queue.Queue = queue.Queue()  # Said items for the watcher
+        self.ident = next(_IDENTS)
         self._control = threading.Condition()
+        self._notes = threading.Lock()  # a timeline entry is numbered, kept and sent at once
         self._paused = self._stop = False
         self._disturbances: list[str] = []  # asked for, not yet tried
         self._waiting: list[tuple[str, int]] = []  # tried, waiting to apply: (kind, since)
@@ -176,7 +183,8 @@ class Episode:
 
     def snapshot(self) -> dict:
         """Everything a tab that opens now needs to show the episode."""
-        return {"type": "snapshot", "config": self.config.to_dict(), "state": self.state,
+        return {"type": "snapshot", "episode": self.ident,
+                "config": self.config.to_dict(), "state": self.state,
                 "plan": self.plan, "timeline": self.timeline, "report": self.report,
                 "error": self.error, "robots": list(self.problem.spec.robots),
                 "recipe": self.recipe, "started": self.started,
@@ -184,17 +192,20 @@ class Episode:
 
     # -- the episode thread -----------------------------------------------------------------
     def _say(self, message: dict) -> None:
-        self._publish(message)
+        self._publish({**message, "episode": self.ident})
 
     def _set_state(self, state: str, **extra) -> None:
         self.state = state
         self._say({"type": "state", "state": state, "time": time.time(), **extra})
 
-    def _note(self, entry: dict) -> None:
-        """A timeline entry: numbered, so a tab that opens mid-episode shows each once."""
-        entry = {"n": len(self.timeline), "time": time.time(), **entry}
-        self.timeline.append(entry)
-        self._say({"type": "timeline", "entry": entry})
+    def note(self, entry: dict) -> None:
+        """A timeline entry (from any thread): numbered, so a tab that opens mid-episode
+        shows each once, in order."""
+        with self._notes:
+            entry = {"n": len(self.timeline), "time": time.time(), **entry}
+            self.timeline.append(entry)
+            self._say({"type": "timeline", "entry": entry})
+
 
     def _main(self) -> None:
         from sgdt.pipeline import plan_and_execute
@@ -202,21 +213,30 @@ class Episode:
         run = self._run or plan_and_execute
         self._set_state("planning")
         try:
-            result = run(self.problem, planner=self.config.planner,
-                         checkpoint=self.config.checkpoint or None, seed=0,
-                         disturb=self.config.disturb or None, guidance=self.guidance,
-                         observer=self)
+            try:
+                result = run(self.problem, planner=self.config.planner,
+                             checkpoint=self.config.checkpoint or None, seed=0,
+                             disturb=self.config.disturb or None, guidance=self.guidance,
+                             observer=self)
+            except _StoppedEarly:
+                self.report = {"success": False, "stopped": STOPPED_BY_OPERATOR + " before the "
+                               "arms moved", "steps": 0}
+                self.note({"kind": "stop", "step": 0})
+                self._say({"type": "report", "report": self.report, "gif": False})
+                self._set_state("stopped")
+            else:
+                self._finish(result)
         except SgdtError as exc:
             self._fail(str(exc))  # with the file it names
         except Exception as exc:  # shown on the page; the server goes on serving
             self._fail(f"internal error: {type(exc).__name__}: {exc}")
-        else:
-            self._finish(result)
 
     def _fail(self, message: str) -> None:
         self.error = message
-        self._mark_end(failed=True)
-        self._set_state("failed", error=message)
+        try:
+            self._mark_end(failed=True)
+        finally:
+            self._set_state("failed", error=message)
 
     def _finish(self, result) -> None:
         stopped = result.stopped == STOPPED_BY_OPERATOR
@@ -246,10 +266,12 @@ class Episode:
 
     # -- the pipeline's observer hooks ------------------------------------------------------
     def planned(self, info: dict) -> None:
+        if self._stop:  # asked while the planner planned: nothing moves
+            raise _StoppedEarly()
         for i, attempt in enumerate(info["attempts"], 1):
-            self._note({"kind": "planning", "attempt": i, "valid": attempt["valid"],
+            self.note({"kind": "planning", "attempt": i, "valid": attempt["valid"],
                         "reason": attempt["reason"], "seconds": attempt["seconds"]})
-        self._note({"kind": "plan", "source": info["source"], "replans": info["replans"],
+        self.note({"kind": "plan", "source": info["source"], "replans": info["replans"],
                     "steps": len(info["plan"]), "seconds": info["seconds"],
                     "optimal_length": info["optimal_length"]})
 
@@ -261,27 +283,34 @@ class Episode:
         self._frame(env)
 
     def before_step(self, env) -> str | None:
-        self._inject_due(env)
         pace = self.config.pace
-        with self._control:
-            while True:
-                if self._stop:
-                    env.stop(STOPPED_BY_OPERATOR)
-                    self._note({"kind": "stop", "step": env.t})
-                    return "stop"
-                if self._paused:
-                    if self.state != "paused":
-                        self._set_state("paused", step=env.t)
-                        self._frame(env)
-                    self._control.wait()
+        while True:
+            with self._control:
+                stop, paused = self._stop, self._paused
+                if paused and self.state == "paused" and not stop:
+                    self._control.wait()  # holding still: no step, no motion
                     continue
-                if self.state == "paused":
-                    self._set_state("running", step=env.t)
-                    self._next_step = time.perf_counter()
-                wait = self._next_step - time.perf_counter() if pace else 0.0
-                if wait <= 0:
-                    break
+            if stop:  # before anything else: a queued drop must not open a gripper now
+                with self._control:
+                    self._disturbances.clear()
+                self._waiting = []
+                env.stop(STOPPED_BY_OPERATOR)
+                self.note({"kind": "stop", "step": env.t,
+                           "holding": {r: env.scene.holding(r) for r in env.robots}})
+                return "stop"
+            if paused:  # the pause begins: said, and the still scene shown, outside the lock
+                self._set_state("paused", step=env.t)
+                self._frame(env)
+                continue
+            if self.state == "paused":
+                self._set_state("running", step=env.t)
+                self._next_step = time.perf_counter()
+            wait = self._next_step - time.perf_counter() if pace else 0.0
+            if wait <= 0:
+                break
+            with self._control:
                 self._control.wait(wait)  # a pause or a stop wakes it at once
+        self._inject_due(env)
         if pace:
             # a step late (a replan, a slow render) is not made up for by steps in a burst
             self._next_step = max(self._next_step + 1.0 / pace, time.perf_counter())
@@ -289,7 +318,7 @@ class Episode:
 
     def after_step(self, env, info: dict) -> None:
         for event in info.get("disturbances", ()):
-            self._note(_disturbance(event))
+            self.note(_disturbance(event))
         self._watcher_events(env)
         self._update_recipe(env)
         self._update_plan(env)
@@ -311,9 +340,9 @@ class Episode:
             except SgdtError as exc:
                 event, why, since = None, exc.message, -1
             if event is not None:
-                self._note({**_disturbance(event), "by": "operator"})
+                self.note({**_disturbance(event), "by": "operator"})
             elif env.t - since >= self.disturb_patience or since < 0:
-                self._note({"kind": "disturbance", "disturbance": kind, "step": env.t,
+                self.note({"kind": "disturbance", "disturbance": kind, "step": env.t,
                             "skipped": why})
             else:
                 still.append((kind, since))
@@ -322,7 +351,7 @@ class Episode:
     def _watcher_events(self, env) -> None:
         events = self._watch.events if self._watch is not None else []
         for event in events[self._events_seen:]:
-            self._note({**event, "kind": f"monitor-{event['kind']}"})
+            self.note({**event, "kind": f"monitor-{event['kind']}"})
         self._events_seen = len(events)
 
     def _update_recipe(self, env) -> None:
@@ -390,3 +419,7 @@ def _label_arms(image, env) -> None:
             box = draw.textbbox((x, y), robot, anchor="mb")
             draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=(25, 25, 30))
             draw.text((x, y), robot, fill=(255, 230, 120), anchor="mb")
+
+
+class _StoppedEarly(Exception):
+    """The operator stopped the episode before its first action."""

@@ -33,6 +33,14 @@ class ServeConfig:
     """Load the planner's and the guidance compiler's models at start, so the first episode
     and the first sentence do not wait for them."""
 
+    def __post_init__(self) -> None:
+        for name in ("max_body", "max_guidance"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InputError(f"{name} must be a whole number above 0, not {value!r}")
+        if not self.max_fps > 0:
+            raise InputError(f"max_fps must be above 0, not {self.max_fps!r}")
+
 
 def is_loopback(host: str) -> bool:
     if host == "localhost":
@@ -66,7 +74,8 @@ def bind(host: str, port: int) -> socket.socket:
 
 def serve(config: ServeConfig = ServeConfig(), *, token: Optional[str] = None,
           announce: Callable[[str], None] = print, console=None) -> None:
-    """Serve the console until Ctrl-C (or SIGTERM), then stop the episode and return."""
+    """Serve the console until Ctrl-C, then stop the episode and return (SIGTERM: the same
+    clean shutdown, then uvicorn ends the process by the signal, exit 143)."""
     import uvicorn
 
     from sgdt.console.app import Console, Limits, create_app
@@ -77,8 +86,6 @@ def serve(config: ServeConfig = ServeConfig(), *, token: Optional[str] = None,
     if not is_loopback(config.host):
         print(f"warning: the console listens on {config.host}, reachable from the network; "
               "anyone with the token can move the robots", file=sys.stderr)
-    if not config.max_fps > 0:
-        raise InputError(f"max_fps must be above 0, not {config.max_fps!r}")
     console = console or Console(Limits(config.max_body, config.max_guidance, config.max_fps))
     if config.preload:
         _preload()

@@ -431,7 +431,9 @@ class Watcher:
         if reason is None:
             text = state.to_problem(spec)
             if env.problem.edits:  # the operator's guidance holds from here on too
-                text = constrain(text, env.problem.edits)
+                # (but for a left-out item that has left the scene: no table to end on)
+                text = constrain(text, [e for e in env.problem.edits if not (
+                    e.kind == "OMIT" and e.args[0] in state.missing)])
             task = parse_task(self._domain, text, "<domain>", "<perceived state>")
             tops = self._tops(env, state)
             feasibility = feasibility_check(spec, tops)

@@ -6,6 +6,7 @@ const $ = (id) => document.getElementById(id);
 // what the page saw, for the browser tests and benchmarks/bench_console.py
 const probe = window.__sgdt = {frames: 0, latencies: [], step: -1, states: [], messages: 0,
                                stateTimes: []};
+let episode = null, drawn = -1;  // the episode shown, and the step of the frame drawn last
 let config = {}, timelineCount = 0, rateShown = 0, pendingId = null, socket = null, frameTimes = [];
 
 function show(message) {
@@ -31,8 +32,10 @@ function setState(state) {
   const pill = $("state");
   pill.textContent = state;
   pill.className = "pill " + state;
-  probe.states.push(state);
-  probe.stateTimes.push([state, performance.now()]);
+  if (probe.states.length < 10000) {
+    probe.states.push(state);
+    probe.stateTimes.push([state, performance.now()]);
+  }
 }
 
 function renderPlan(plan) {
@@ -54,9 +57,15 @@ function describe(e) {
     case "plan":
       return `plan of ${e.steps} subgoals from ${e.source} after ${e.replans} replan(s), ` +
              `${e.seconds.toFixed(1)} s`;
-    case "monitor-replan":
-      return `${at}replan (${e.trigger}): ` + (e.stopped ? `stopped: ${e.stopped}` :
-             `${e.plan.length} subgoals from ${e.source}, ${e.seconds.toFixed(1)} s`);
+    case "monitor-replan": {
+      const seen = [...(e.added || []).map((f) => "+" + f),
+                    ...(e.removed || []).map((f) => "-" + f)];
+      return `${at}replan (${e.trigger}${seen.length ? ": " + seen.join(", ") : ""}): ` +
+             (e.stopped ? `stopped: ${e.stopped}` :
+              `${e.plan.length} subgoals from ${e.source}, ${e.seconds.toFixed(1)} s`);
+    }
+    case "guidance-refused":
+      return `guidance "${e.text}" refused: ${e.refused}`;
     case "monitor-reground":
       return `${at}regrounded ${e.item} (${(100 * e.offset_m).toFixed(1)} cm off)`;
     case "monitor-guidance":
@@ -117,6 +126,8 @@ function renderReport(report, gif) {
 }
 
 function applySnapshot(s) {
+  episode = s.episode === undefined ? null : s.episode;
+  drawn = -1;
   timelineCount = 0;
   $("timeline").replaceChildren();
   setState(s.state);
@@ -138,6 +149,7 @@ function showRecipe(recipe) {
 
 function onMessage(m) {
   probe.messages += 1;
+  if (m.type !== "snapshot" && m.episode !== episode) return;  // an episode no longer shown
   switch (m.type) {
     case "snapshot": applySnapshot(m); break;
     case "state": setState(m.state); if (m.error) show(m.error); break;
@@ -153,9 +165,12 @@ function onFrame(buffer) {
   const view = new DataView(buffer);
   const rendered = view.getFloat64(0, true), step = view.getUint32(8, true);
   createImageBitmap(new Blob([buffer.slice(12)], {type: "image/jpeg"})).then((bitmap) => {
-    $("view").getContext("2d").drawImage(bitmap, 0, 0);
+    if (step >= drawn) {  // decoded out of order: an older frame is not drawn over a newer
+      drawn = step;
+      $("view").getContext("2d").drawImage(bitmap, 0, 0);
+      if (probe.latencies.length < 100000) probe.latencies.push(Date.now() / 1000 - rendered);
+    }
     bitmap.close();
-    probe.latencies.push(Date.now() / 1000 - rendered);
   }).catch(() => {});
   probe.frames += 1;
   probe.step = step;
@@ -184,11 +199,21 @@ async function act(path, body) {
   try { show(""); return await api(path, body); } catch (e) { show(e.message); return null; }
 }
 
+function numberOf(id, name) {
+  const text = $(id).value.trim();
+  if (text === "" || !Number.isFinite(Number(text))) throw new Error(`${name} must be a number`);
+  return Number(text);
+}
+
 $("start").addEventListener("submit", (event) => {
   event.preventDefault();
-  act("/api/episodes", {task: $("task").value, items: Number($("items").value),
-                        seed: Number($("seed").value), planner: $("planner").value,
-                        pace: Number($("pace").value), checkpoint: $("checkpoint").value});
+  let form;
+  try {
+    form = {task: $("task").value, items: Number($("items").value),
+            seed: numberOf("seed", "seed"), planner: $("planner").value,
+            pace: numberOf("pace", "pace"), checkpoint: $("checkpoint").value.trim()};
+  } catch (e) { show(e.message); return; }
+  act("/api/episodes", form);
 });
 for (const action of ["pause", "resume", "stop"]) {
   $(action).addEventListener("click", () => act("/api/control", {action}));
@@ -200,13 +225,15 @@ $("guidance").addEventListener("submit", async (event) => {
   event.preventDefault();
   const text = $("words").value.trim();
   if (!text) return;
-  const box = $("compiled");
+  const box = $("compiled"), yes = $("confirm"), no = $("cancel");
+  pendingId = null;  // a sentence not yet answered is dropped: Confirm is for this one
+  yes.hidden = true; no.hidden = true;
+  box.dataset.state = "compiling";
   $("compiled-text").textContent = "compiling ...";
   box.className = "";
   box.hidden = false;
   const answer = await act("/api/guidance", {text});
   if (!answer) { box.hidden = true; return; }
-  const yes = $("confirm"), no = $("cancel");
   if (answer.refused) {
     pendingId = null;
     box.className = "refused";
