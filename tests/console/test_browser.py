@@ -15,7 +15,7 @@ import pytest
 
 from tests.console.servers import CHROMIUM, CHROMIUM_ARGS
 
-pytestmark = [pytest.mark.slow, pytest.mark.llm, pytest.mark.sim,
+pytestmark = [pytest.mark.slow, pytest.mark.llm, pytest.mark.sim, pytest.mark.browser,
               pytest.mark.xdist_group("console")]
 
 SEED = 10000  # held out (test split)
