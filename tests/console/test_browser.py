@@ -2,8 +2,8 @@
 ``sgdt serve`` on a loopback port, with the real LLM planner, compiler and closed loop.
 
 An operator opens the page with the token, starts a held-out 8-item sandwich, sees frames
-arrive and subgoals turn done, types guidance mid-run, sees the compiled edits in words,
-confirms them, sees the replanned plan obey them and the success report; a second tab watches
+arrive and subgoals turn done, pauses mid-run, types guidance, sees the compiled edits in
+words, confirms them, resumes, sees the replanned plan obey them and the success report; a second tab watches
 the same episode; the page without the token is refused."""
 
 from __future__ import annotations
@@ -15,8 +15,7 @@ import pytest
 
 from tests.console.servers import CHROMIUM, CHROMIUM_ARGS
 
-pytestmark = [pytest.mark.slow, pytest.mark.llm, pytest.mark.sim, pytest.mark.browser,
-              pytest.mark.xdist_group("console")]
+pytestmark = [pytest.mark.slow, pytest.mark.llm, pytest.mark.sim, pytest.mark.browser]
 
 SEED = 10000  # held out (test split)
 
@@ -66,15 +65,27 @@ def test_an_operator_runs_guides_and_watches_an_episode(server, browser):
     assert "arms: chad · dave" in page.inner_text("[data-testid=arms]")
     assert "draft 1" in page.inner_text("[data-testid=timeline]")
 
+    # the operator pauses to think (the arms hold still), types, confirms, resumes: however
+    # loaded the machine, the words come before the item is placed
+    page.click("[data-testid=pause]")
+    page.wait_for_function("document.querySelector('[data-testid=state]').innerText "
+                           "=== 'paused'", timeout=30_000)
+    step = page.evaluate("window.__sgdt.step")
     item = item_picked_late(server)
     page.fill("[data-testid=guidance-input]", f"Leave out the {item}.")
     page.click("[data-testid=guidance-send]")
-    page.wait_for_selector("[data-testid=compiled][data-state=compiled]", timeout=30_000)
+    page.wait_for_selector("[data-testid=compiled][data-state=compiled]", timeout=60_000)
     assert f"the {item} is left out" in page.inner_text("[data-testid=compiled]")
     page.click("[data-testid=guidance-confirm]")
+    page.wait_for_function("document.querySelector('[data-testid=timeline]').innerText"
+                           ".includes('guidance confirmed')", timeout=30_000)
+    assert page.evaluate("window.__sgdt.step") == step  # paused all along: no step taken
+    page.click("[data-testid=resume]")
     applied = f"guidance \"Leave out the {item}.\": applied: OMIT {item}"
-    page.wait_for_function(f"document.querySelector('[data-testid=timeline]').innerText"
-                           f".includes({applied!r})", timeout=60_000)
+    page.wait_for_function("document.querySelector('[data-testid=timeline]').innerText"
+                           ".includes('guidance \"Leave out')", timeout=60_000)
+    timeline = page.inner_text("[data-testid=timeline]")
+    assert applied in timeline, timeline
     page.wait_for_selector("[data-testid=report-line]", timeout=180_000)
     report = page.inner_text("[data-testid=report-line]")
     assert report.startswith("success: yes"), (report, page.inner_text("[data-testid=timeline]"))

@@ -14,7 +14,7 @@ from sgdt.console.episode import STOPPED_BY_OPERATOR, Episode, EpisodeConfig
 from sgdt.errors import InputError
 from sgdt.monitor.watch import Said
 
-pytestmark = [pytest.mark.sim, pytest.mark.xdist_group("console")]
+pytestmark = pytest.mark.sim
 
 
 class Recorder:

@@ -15,7 +15,7 @@ from websockets.sync.client import connect
 
 from tests.console.servers import start_server
 
-pytestmark = [pytest.mark.sim, pytest.mark.xdist_group("console")]
+pytestmark = pytest.mark.sim
 
 FD = {"task": "sandwich", "items": 5, "seed": 10001, "planner": "fast-downward-opt",
       "pace": 0}
