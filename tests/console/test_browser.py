@@ -3,8 +3,8 @@
 
 An operator opens the page with the token, starts a held-out 8-item sandwich, sees frames
 arrive and subgoals turn done, pauses mid-run, types guidance, sees the compiled edits in
-words, confirms them, resumes, sees the replanned plan obey them and the success report; a second tab watches
-the same episode; the page without the token is refused."""
+words, confirms them, resumes, sees the replanned plan obey them and the success report; a
+second tab watches the same episode; the page without the token is refused."""
 
 from __future__ import annotations
 
