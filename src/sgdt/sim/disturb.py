@@ -216,10 +216,7 @@ class Disturber:
         yaw = float(self.rng.uniform(-np.pi, np.pi)) if spec.task == "grocery" else 0.0
         to = (x + dx, y + dy, TABLE_TOP + half_height(item) + 0.002)
         start = _xyz(scene.position(item))
-        c = scene.client
-        c.resetBasePositionAndOrientation(scene.bodies[item], to,
-                                          c.getQuaternionFromEuler((0, 0, yaw)))
-        c.resetBaseVelocity(scene.bodies[item], (0, 0, 0), (0, 0, 0))
+        scene.set_pose(item, to, yaw)
         return {"item": item, "from": start, "to": _xyz(to), "side": side}  # whose side
 
 

@@ -236,6 +236,13 @@ class Scene:
             return np.array([BOARD_CENTER[0], BOARD_CENTER[1], BOARD_CENTER[2] + BOARD_HALF[2]])
         return self.position(name) + np.array([0, 0, half_height(name)])
 
+    def set_pose(self, name: str, xyz, yaw: float = 0.0) -> None:
+        """Put an item there, at rest, turned by ``yaw`` about z."""
+        c = self.client
+        c.resetBasePositionAndOrientation(self.bodies[name], tuple(float(v) for v in xyz),
+                                          c.getQuaternionFromEuler((0.0, 0.0, yaw)))
+        c.resetBaseVelocity(self.bodies[name], (0, 0, 0), (0, 0, 0))
+
     def touching(self, a: str, b: str) -> bool:
         ia = self.bodies.get(a, self.statics.get(a))
         ib = self.bodies.get(b, self.statics.get(b))

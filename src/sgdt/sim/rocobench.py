@@ -1,0 +1,197 @@
+"""RoCoBench's own scenes in MuJoCo: the second simulator backend (:mod:`sgdt.sim.backend`).
+
+The MJCF files come from a RoCo checkout (``rocobench/envs/task_sandwich.xml``,
+``task_pack.xml``; the folder is given, or ``$SGDT_ROCOBENCH``), loaded with
+``mujoco.MjModel.from_xml_path``; RoCo's Python package is not imported (it pins MuJoCo 2.3
+and loads LLM clients). The robots are RoCo's: sandwich making with the UR5e with suction
+(chad) and the humanoid (dave), grocery packing with the UR5e with a Robotiq gripper (alice)
+and the Panda (bob). A grasp is RoCo's: the scene's weld equality between the item and the
+tool (``bacon_suction``, ``bacon_rpalm``, ``apple_top_robotiq``, ``apple_top_panda``)
+switched on, so the item is pulled onto the tool and moves with it; a release switches it off
+and the item falls under MuJoCo's physics.
+
+What this backend has so far: the scene, the items' poses, grasps and releases, settling,
+setting an item's pose, the arms' rail and joint actuators by name, the tools' positions,
+rendering (MuJoCo's renderer, headless through EGL: Debian's libegl1 and libgl1-mesa-dri,
+which scripts/setup installs). Not yet: IK on the MJCF
+arms and driving them to the GCDT's waypoints, RoCo's initial layouts, the success checks
+(issue 31).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sgdt.errors import InputError, ResourceError
+
+ENVS = Path("rocobench") / "envs"
+# headless: no display, software EGL (before mujoco is first imported: it reads it then)
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+@dataclass(frozen=True)
+class RoCoArm:
+    """One of RoCo's robots, by the names its MJCF gives it."""
+
+    robot: str  # the domain's name: chad, dave, alice, bob
+    model: str  # RoCo's: ur5e_suction, humanoid, ur5e_robotiq, panda
+    tool_site: str  # where the tool is
+    weld: str  # the weld equalities' names: item + this suffix
+    actuator_prefix: tuple[str, ...]  # the actuators that move it
+
+
+@dataclass(frozen=True)
+class RoCoTask:
+    xml: str
+    items: tuple[str, ...]
+    fixtures: tuple[str, ...]
+    arms: tuple[RoCoArm, ...]
+    weld_body: str = ""  # the item's body the weld holds ("{item}_top" in packing)
+
+
+TASKS = {
+    "sandwich": RoCoTask(
+        "task_sandwich.xml",
+        ("bread_slice1", "bread_slice2", "bacon", "beef_patty", "cheese", "tomato", "cucumber",
+         "ham"), ("cutting_board",),
+        (RoCoArm("chad", "ur5e_suction", "suction_ee", "_suction", ("ur5e_1_", "adhere_gripper")),
+         RoCoArm("dave", "humanoid", "right_hand_site", "_rpalm",
+                 ("human_base", "thorax", "rclavicle", "rhumerus", "rradius", "rwrist", "rhand",
+                  "rfingers", "rthumb", "adhere_hand")))),
+    "grocery": RoCoTask(
+        "task_pack.xml", ("apple", "banana", "milk", "bread", "cereal", "soda_can"), ("bin",),
+        (RoCoArm("alice", "ur5e_robotiq", "robotiq_ee", "_top_robotiq",
+                 ("ur5e_0_", "robotiq_fingers_actuator")),
+         RoCoArm("bob", "panda", "panda_ee", "_top_panda", ("panda_",))),
+        weld_body="{item}_top"),
+}
+
+
+def rocobench_dir(folder: str | os.PathLike | None = None) -> Path:
+    """A RoCo checkout: ``folder``, else ``$SGDT_ROCOBENCH``; it must hold rocobench/envs."""
+    given = folder or os.environ.get("SGDT_ROCOBENCH")
+    if not given:
+        raise ResourceError("no RoCoBench checkout: pass --rocobench DIR or set "
+                            "SGDT_ROCOBENCH (a clone of the RoCo repository, MIT licence)")
+    path = Path(given).expanduser()
+    if not (path / ENVS / "task_sandwich.xml").is_file():
+        raise ResourceError(f"{path} is not a RoCo checkout (no {ENVS / 'task_sandwich.xml'})",
+                            source=str(path))
+    return path
+
+
+class RoCoScene:
+    """One RoCoBench scene of ``task`` (sandwich or grocery), loaded from a RoCo checkout."""
+
+    def __init__(self, task: str, rocobench: str | os.PathLike | None = None):
+        import mujoco
+
+        if task not in TASKS:
+            raise InputError(f"RoCoBench has no {task!r} scene here; choose from "
+                             f"{', '.join(TASKS)}")
+        self.mj, self.task, self.spec_task = mujoco, TASKS[task], task
+        path = rocobench_dir(rocobench) / ENVS / self.task.xml
+        try:
+            self.model = mujoco.MjModel.from_xml_path(str(path))
+        except ValueError as exc:  # MuJoCo's parse errors
+            raise ResourceError(f"MuJoCo cannot load {path}: {exc}", source=str(path)) from None
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, self.data)
+        self.arms = {a.robot: a for a in self.task.arms}
+        self.grasps: dict[str, str] = {}  # robot -> item
+        self._renderer = None
+
+    # -- names ----------------------------------------------------------------------------
+    def _id(self, kind, name: str) -> int:
+        i = self.mj.mj_name2id(self.model, kind, name)
+        if i < 0:
+            raise InputError(f"the RoCoBench scene has no {kind.name[6:].lower()} {name!r}")
+        return i
+
+    def _weld(self, robot: str, item: str) -> int:
+        return self._id(self.mj.mjtObj.mjOBJ_EQUALITY, item + self.arms[robot].weld)
+
+    def actuators(self, robot: str) -> list[str]:
+        """The names of the actuators that move ``robot`` (its rail first)."""
+        prefixes = self.arms[robot].actuator_prefix
+        names = [self.mj.mj_id2name(self.model, self.mj.mjtObj.mjOBJ_ACTUATOR, i)
+                 for i in range(self.model.nu)]
+        return [n for n in names if n.startswith(prefixes)]
+
+    # -- the backend's operations -----------------------------------------------------------
+    def position(self, name: str) -> np.ndarray:
+        return self.data.body(name).xpos.copy()
+
+    def half_height(self, name: str) -> float:
+        """Half the item's height: its geoms' extent above its centre, as MuJoCo placed them."""
+        body = self._id(self.mj.mjtObj.mjOBJ_BODY, name)
+        top = max((self.data.geom_xpos[g][2] + self.model.geom_rbound[g]
+                   for g in range(self.model.ngeom) if self.model.geom_bodyid[g] == body
+                   and self.model.geom_contype[g]), default=self.data.xpos[body][2])
+        return float(top - self.data.xpos[body][2])
+
+    def top(self, name: str) -> np.ndarray:
+        weld = self.task.weld_body.format(item=name) if self.task.weld_body else ""
+        if weld:
+            return self.position(weld)  # packing: RoCo's own grasp point on the item
+        return self.position(name) + np.array([0.0, 0.0, self.half_height(name)])
+
+    def tool(self, robot: str) -> np.ndarray:
+        return self.data.site(self.arms[robot].tool_site).xpos.copy()
+
+    def holding(self, robot: str) -> str | None:
+        return self.grasps.get(robot)
+
+    def attach(self, robot: str, item: str) -> None:
+        if robot in self.grasps:
+            raise InputError(f"{robot} already holds {self.grasps[robot]}")
+        self.data.eq_active[self._weld(robot, item)] = 1
+        self.grasps[robot] = item
+
+    def release(self, robot: str, square: bool = False) -> str | None:
+        item = self.grasps.pop(robot, None)
+        if item is not None:
+            self.data.eq_active[self._weld(robot, item)] = 0
+        return item
+
+    def set_pose(self, name: str, xyz, yaw: float = 0.0) -> None:
+        body = self.model.body(name)
+        joint = body.jntadr[0]
+        if joint < 0 or self.model.jnt_type[joint] != self.mj.mjtJoint.mjJNT_FREE:
+            raise InputError(f"{name} is not a free body of the RoCoBench scene")
+        adr, vel = self.model.jnt_qposadr[joint], self.model.jnt_dofadr[joint]
+        self.data.qpos[adr:adr + 3] = xyz
+        self.data.qpos[adr + 3:adr + 7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+        self.data.qvel[vel:vel + 6] = 0.0
+        self.mj.mj_forward(self.model, self.data)
+
+    def control(self, robot: str, targets: dict[str, float]) -> None:
+        """Set actuator targets of ``robot`` by actuator name (its rail, its joints)."""
+        own = set(self.actuators(robot))
+        for name, value in targets.items():
+            if name not in own:
+                raise InputError(f"{robot} has no actuator {name!r}")
+            self.data.ctrl[self._id(self.mj.mjtObj.mjOBJ_ACTUATOR, name)] = value
+
+    def settle(self, substeps: int) -> None:
+        self.mj.mj_step(self.model, self.data, nstep=int(substeps))
+
+    def render(self, width: int = 640, height: int = 480, camera: str = "teaser") -> np.ndarray:
+        if self._renderer is None or (self._renderer.width, self._renderer.height) != (
+                width, height):
+            try:
+                self._renderer = self.mj.Renderer(self.model, height, width)
+            except Exception as exc:  # no OpenGL context on this machine
+                raise ResourceError(f"MuJoCo cannot render here ({exc}); set MUJOCO_GL=egl "
+                                    "or osmesa where one of them is installed") from None
+        self._renderer.update_scene(self.data, camera=camera)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

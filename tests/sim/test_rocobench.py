@@ -1,0 +1,108 @@
+"""RoCoBench's own MuJoCo scenes through the second backend (sgdt.sim.rocobench): both scenes
+load from the RoCo checkout beside the clone, their items rest on the table, a grasp is RoCo's
+weld (the item comes onto the tool and moves with the arm), a release lets it fall, an item
+can be set down by hand, and the scene renders headless."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from sgdt.errors import InputError, ResourceError
+from sgdt.sim.backend import SceneBackend, scene_class
+
+pytestmark = pytest.mark.sim
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import, as the module does
+ROCO = ROOT.parent / "shared" / "rocobench"
+if not ROCO.is_dir():
+    ROCO = __import__("pathlib").Path(os.environ.get("SGDT_ROCOBENCH", ROCO))
+
+
+@pytest.fixture(params=["sandwich", "grocery"])
+def scene(request):
+    if not ROCO.is_dir():
+        if os.environ.get("CI"):
+            pytest.fail(f"shared/rocobench not found at {ROCO}")
+        pytest.skip("shared/rocobench not found beside the checkout")
+    pytest.importorskip("mujoco")
+    from sgdt.sim.rocobench import RoCoScene
+
+    s = RoCoScene(request.param, ROCO)
+    yield s
+    s.close()
+
+
+def test_both_scenes_load_with_their_items_resting_on_the_table(scene):
+    scene.settle(500)  # 1 s
+    table = scene.position("table_top")[2]
+    for item in scene.task.items:
+        z = scene.position(item)[2]
+        assert table < z < table + 0.4, (item, z, table)
+    before = {i: scene.position(i) for i in scene.task.items}
+    scene.settle(500)
+    assert all(np.linalg.norm(scene.position(i) - before[i]) < 0.005 for i in before)  # at rest
+    assert set(scene.arms) == ({"chad", "dave"} if scene.spec_task == "sandwich"
+                               else {"alice", "bob"})
+    assert all(scene.actuators(r) for r in scene.arms)
+
+
+def test_a_grasp_is_a_weld_that_carries_the_item_and_a_release_drops_it(scene):
+    robot, item = next(iter(scene.arms)), scene.task.items[2]
+    scene.settle(200)
+    assert scene.holding(robot) is None
+    far = np.linalg.norm(scene.position(item)[:2] - scene.tool(robot)[:2])
+    scene.attach(robot, item)
+    scene.settle(400)
+    assert scene.holding(robot) == item
+    near = np.linalg.norm(scene.position(item)[:2] - scene.tool(robot)[:2])
+    assert near < far / 2, (far, near)  # pulled onto the tool, as RoCo's weld pulls it
+    rail = scene.actuators(robot)[0]
+    start_tool, start_item = scene.tool(robot), scene.position(item)
+    scene.control(robot, {rail: float(scene.data.ctrl[scene.model.actuator(rail).id]) + 0.3})
+    scene.settle(1000)
+    moved = scene.tool(robot) - start_tool
+    assert np.linalg.norm(moved) > 0.02
+    # carried along (a tall carton, welded at its top, swings down a little as it goes)
+    assert np.allclose((scene.position(item) - start_item)[:2], moved[:2], atol=0.03)
+    with pytest.raises(InputError, match="already holds"):
+        scene.attach(robot, scene.task.items[3])
+    held_z = scene.position(item)[2]
+    assert scene.release(robot) == item and scene.holding(robot) is None
+    scene.settle(600)
+    assert scene.position(item)[2] <= held_z + 0.005  # it fell, or lay on what was below it
+    assert not scene.data.eq_active[scene._weld(robot, item)]  # the weld is off
+
+
+def test_an_item_is_set_down_by_hand_and_stays(scene):
+    item = scene.task.items[0]
+    table = scene.position("table_top")[2]
+    scene.set_pose(item, (0.0, 0.35, table + 0.15), yaw=0.5)
+    scene.settle(800)
+    x, y, z = scene.position(item)
+    assert abs(x) < 0.05 and abs(y - 0.35) < 0.05 and table < z < table + 0.15
+    with pytest.raises(InputError, match="not a free body"):
+        scene.set_pose("table_top", (0, 0, 1))
+
+
+def test_the_scene_renders_headless_and_is_a_backend(scene):
+    image = scene.render(160, 120)
+    assert image.shape == (120, 160, 3) and image.std() > 10  # a picture, not a blank
+    assert isinstance(scene, SceneBackend)
+
+
+def test_backends_are_named_and_a_bad_checkout_is_said(tmp_path):
+    from sgdt.sim.scene import Scene
+
+    assert scene_class("pybullet") is Scene and issubclass(Scene, SceneBackend)
+    with pytest.raises(InputError, match="unknown simulator 'gazebo'"):
+        scene_class("gazebo")
+    pytest.importorskip("mujoco")
+    from sgdt.sim.rocobench import RoCoScene
+
+    with pytest.raises(ResourceError, match="is not a RoCo checkout"):
+        RoCoScene("sandwich", tmp_path)
+    with pytest.raises(InputError, match="no 'sort' scene"):
+        RoCoScene("sort", ROCO)
