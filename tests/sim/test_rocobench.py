@@ -106,3 +106,43 @@ def test_backends_are_named_and_a_bad_checkout_is_said(tmp_path):
         RoCoScene("sandwich", tmp_path)
     with pytest.raises(InputError, match="no 'sort' scene"):
         RoCoScene("sort", ROCO)
+
+
+def reach(scene, robot, target, seconds: float = 10.0, within: float = 0.01) -> float:
+    """Drive ``robot``'s tool to ``target`` through its servos; the distance left."""
+    joints, _ = scene.solve(robot, target)
+    for _ in range(int(seconds / 0.1)):
+        scene.drive(robot, joints)
+        if np.linalg.norm(scene.tool(robot) - target) < within:
+            break
+    return float(np.linalg.norm(scene.tool(robot) - target))
+
+
+def test_an_arm_driven_by_its_servos_picks_an_item_and_puts_it_down_elsewhere(scene):
+    """One PICK and one PUT by hand-written waypoints: IK on the MJCF arm, the servos, RoCo's
+    weld, MuJoCo's physics. Sandwich: Chad puts the bottom slice on the cutting board;
+    grocery: Alice puts the banana into the bin's front-left slot."""
+    if scene.spec_task == "sandwich":
+        robot, item = "chad", "bread_slice1"
+        goal = scene.position("cutting_board") + np.array([0.0, 0.0, 0.02])
+    else:
+        robot, item = "alice", "banana"
+        goal = scene.data.site("bin_front_left").xpos.copy()
+    scene.settle(200)
+    up = np.array([0.0, 0.0, 0.12])
+    assert reach(scene, robot, scene.top(item) + up) < 0.01
+    assert reach(scene, robot, scene.top(item) + np.array([0.0, 0.0, 0.01])) < 0.02
+    scene.attach(robot, item)
+    assert reach(scene, robot, scene.tool(robot) + up) < 0.02
+    assert reach(scene, robot, goal + up + np.array([0.0, 0.0, 0.08])) < 0.02
+    assert reach(scene, robot, goal + np.array([0.0, 0.0, 0.08])) < 0.03
+    scene.release(robot)
+    reach(scene, robot, scene.tool(robot) + up, seconds=2)
+    scene.settle(500)
+    at = scene.position(item)
+    if scene.spec_task == "sandwich":  # on the board, as RoCo's check has it: touching it
+        assert scene.touching(item, "cutting_board") and not scene.touching(item, "table")
+        assert np.linalg.norm(at[:2] - goal[:2]) < 0.1, (at, goal)
+    else:  # in the bin, under the slot's site
+        assert np.linalg.norm(at[:2] - goal[:2]) < 0.05 and at[2] < goal[2], (at, goal)
+        assert not scene.touching(item, "table")

@@ -11,7 +11,8 @@ switched on, so the item is pulled onto the tool and moves with it; a release sw
 and the item falls under MuJoCo's physics.
 
 What this backend has so far: the scene, the items' poses, grasps and releases, settling,
-setting an item's pose, the arms' rail and joint actuators by name, the tools' positions,
+setting an item's pose, the arms' rail and joint actuators by name, the tools' positions, IK
+(damped least squares on MuJoCo's own site Jacobians) and driving the arms' position servos,
 rendering (MuJoCo's renderer, headless through EGL: Debian's libegl1 and libgl1-mesa-dri,
 which scripts/setup installs). Not yet: IK on the MJCF
 arms and driving them to the GCDT's waypoints, RoCo's initial layouts, the success checks
@@ -140,6 +141,17 @@ class RoCoScene:
             return self.position(weld)  # packing: RoCo's own grasp point on the item
         return self.position(name) + np.array([0.0, 0.0, self.half_height(name)])
 
+    def touching(self, a: str, b: str) -> bool:
+        """Whether a geom of body ``a`` is in contact with one of body ``b`` (RoCo's success
+        checks are made of such contacts)."""
+        ia, ib = (self._id(self.mj.mjtObj.mjOBJ_BODY, n) for n in (a, b))
+        bodies = self.model.geom_bodyid
+        for c in self.data.contact[:self.data.ncon]:
+            pair = {int(bodies[c.geom1]), int(bodies[c.geom2])}
+            if pair == {ia, ib}:
+                return True
+        return False
+
     def tool(self, robot: str) -> np.ndarray:
         return self.data.site(self.arms[robot].tool_site).xpos.copy()
 
@@ -176,6 +188,58 @@ class RoCoScene:
             if name not in own:
                 raise InputError(f"{robot} has no actuator {name!r}")
             self.data.ctrl[self._id(self.mj.mjtObj.mjOBJ_ACTUATOR, name)] = value
+
+    def joints(self, robot: str) -> list[tuple[int, int]]:
+        """(actuator id, joint id) of each joint the arm's position servos drive (its rail, its
+        arm joints; not the gripper's or the suction's actuators)."""
+        own = set(self.actuators(robot))
+        return [(i, int(self.model.actuator_trnid[i][0])) for i in range(self.model.nu)
+                if self.mj.mj_id2name(self.model, self.mj.mjtObj.mjOBJ_ACTUATOR, i) in own
+                and self.model.actuator_trntype[i] == self.mj.mjtTrn.mjTRN_JOINT]
+
+    def solve(self, robot: str, target, iterations: int = 200, tolerance: float = 0.002,
+              damping: float = 0.05) -> tuple[np.ndarray, float]:
+        """(joint targets of the arm's servos, the tool's remaining distance in metres) for
+        the tool at ``target``: damped least squares on MuJoCo's own site Jacobian
+        (``mj_jacSite``), from the arm's present joints, within the joints' ranges; on a
+        scratch copy of the state, so nothing moves."""
+        mj, m = self.mj, self.model
+        scratch = mj.MjData(m)
+        scratch.qpos[:] = self.data.qpos
+        site = self._id(mj.mjtObj.mjOBJ_SITE, self.arms[robot].tool_site)
+        pairs = self.joints(robot)
+        dofs = [int(m.jnt_dofadr[j]) for _, j in pairs]
+        adrs = [int(m.jnt_qposadr[j]) for _, j in pairs]
+        lo = np.array([m.jnt_range[j][0] if m.jnt_limited[j] else -np.inf for _, j in pairs])
+        hi = np.array([m.jnt_range[j][1] if m.jnt_limited[j] else np.inf for _, j in pairs])
+        jac = np.zeros((3, m.nv))
+        target = np.asarray(target, float)
+        error = np.inf
+        for _ in range(iterations):
+            mj.mj_kinematics(m, scratch)
+            mj.mj_comPos(m, scratch)
+            delta = target - scratch.site_xpos[site]
+            error = float(np.linalg.norm(delta))
+            if error < tolerance:
+                break
+            mj.mj_jacSite(m, scratch, jac, None, site)
+            J = jac[:, dofs]
+            step = J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(3), delta)
+            scratch.qpos[adrs] = np.clip(scratch.qpos[adrs] + step, lo, hi)
+        return scratch.qpos[adrs].copy(), error
+
+    def drive(self, robot: str, joints: np.ndarray, substeps: int = 50) -> None:
+        """Set the arm's servos to ``joints`` (as :meth:`solve` gives them) and let the
+        physics run ``substeps`` (0.1 s: one control step), the arm's gravity and Coriolis
+        forces compensated (the servos are proportional only, as RoCo's MJCF has them)."""
+        pairs = self.joints(robot)
+        for (actuator, _), value in zip(pairs, joints):
+            self.data.ctrl[actuator] = value
+        dofs = [int(self.model.jnt_dofadr[j]) for _, j in pairs]
+        for _ in range(0, int(substeps), 5):  # gravity held off the servos: no sag
+            self.data.qfrc_applied[dofs] = self.data.qfrc_bias[dofs]
+            self.mj.mj_step(self.model, self.data, nstep=5)
+        self.data.qfrc_applied[dofs] = 0.0
 
     def settle(self, substeps: int) -> None:
         self.mj.mj_step(self.model, self.data, nstep=int(substeps))
