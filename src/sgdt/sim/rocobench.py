@@ -128,12 +128,13 @@ class RoCoScene:
         return self.data.body(name).xpos.copy()
 
     def half_height(self, name: str) -> float:
-        """Half the item's height: its geoms' extent above its centre, as MuJoCo placed them."""
+        """Half the item's height: the extent of its colliding geoms above its centre (their
+        bounding boxes, as MuJoCo compiled them)."""
+        m = self.model
         body = self._id(self.mj.mjtObj.mjOBJ_BODY, name)
-        top = max((self.data.geom_xpos[g][2] + self.model.geom_rbound[g]
-                   for g in range(self.model.ngeom) if self.model.geom_bodyid[g] == body
-                   and self.model.geom_contype[g]), default=self.data.xpos[body][2])
-        return float(top - self.data.xpos[body][2])
+        tops = [m.geom_pos[g][2] + m.geom_aabb[g][2] + m.geom_aabb[g][5]
+                for g in range(m.ngeom) if m.geom_bodyid[g] == body and m.geom_contype[g]]
+        return float(max(tops, default=0.0))
 
     def top(self, name: str) -> np.ndarray:
         weld = self.task.weld_body.format(item=name) if self.task.weld_body else ""
