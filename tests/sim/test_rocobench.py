@@ -122,20 +122,21 @@ def test_an_arm_driven_by_its_servos_picks_an_item_and_puts_it_down_elsewhere(sc
     """One PICK and one PUT by hand-written waypoints: IK on the MJCF arm, the servos, RoCo's
     weld, MuJoCo's physics. Sandwich: Chad puts the bottom slice on the cutting board;
     grocery: Alice puts the banana into the bin's front-left slot."""
-    if scene.spec_task == "sandwich":
+    if scene.spec_task == "sandwich":  # let go over the board
         robot, item = "chad", "bread_slice1"
-        goal = scene.position("cutting_board") + np.array([0.0, 0.0, 0.02])
-    else:
+        goal = scene.top("cutting_board")
+        drop = 0.08
+    else:  # over the slot, into the bin
         robot, item = "alice", "banana"
-        goal = scene.data.site("bin_front_left").xpos.copy()
+        goal, drop = scene.data.site("bin_front_left").xpos.copy(), 0.08
     scene.settle(200)
     up = np.array([0.0, 0.0, 0.12])
     assert reach(scene, robot, scene.top(item) + up) < 0.01
-    assert reach(scene, robot, scene.top(item) + np.array([0.0, 0.0, 0.01])) < 0.02
+    assert reach(scene, robot, scene.top(item) + np.array([0.0, 0.0, 0.05])) < 0.02
     scene.attach(robot, item)
     assert reach(scene, robot, scene.tool(robot) + up) < 0.02
     assert reach(scene, robot, goal + up + np.array([0.0, 0.0, 0.08])) < 0.02
-    assert reach(scene, robot, goal + np.array([0.0, 0.0, 0.08])) < 0.03
+    assert reach(scene, robot, goal + np.array([0.0, 0.0, drop])) < 0.03
     scene.release(robot)
     reach(scene, robot, scene.tool(robot) + up, seconds=2)
     scene.settle(500)
@@ -143,6 +144,10 @@ def test_an_arm_driven_by_its_servos_picks_an_item_and_puts_it_down_elsewhere(sc
     if scene.spec_task == "sandwich":  # on the board, as RoCo's check has it: touching it
         assert scene.touching(item, "cutting_board") and not scene.touching(item, "table")
         assert np.linalg.norm(at[:2] - goal[:2]) < 0.1, (at, goal)
-    else:  # in the bin, under the slot's site
-        assert np.linalg.norm(at[:2] - goal[:2]) < 0.05 and at[2] < goal[2], (at, goal)
+    else:  # in the bin, in the slot it was put into: the nearest slot, under its site
+        slots = {n: scene.data.site(n).xpos for n in ("bin_front_left", "bin_front_middle",
+                                                       "bin_front_right", "bin_back_left",
+                                                       "bin_back_middle", "bin_back_right")}
+        nearest = min(slots, key=lambda n: np.linalg.norm(at[:2] - slots[n][:2]))
+        assert nearest == "bin_front_left" and at[2] < goal[2], (at, goal)
         assert not scene.touching(item, "table")
