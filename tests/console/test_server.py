@@ -213,6 +213,11 @@ def test_a_port_in_use_and_an_open_host_are_said():
         srv.stop()
     bad = run_sgdt("serve", "--host", "no.such.host.invalid", "--no-preload", timeout=60)
     assert bad.returncode == 2 and "no.such.host.invalid" in bad.stderr
+    for flag, value, said in (("--max-guidance", "900", "at most 500"),
+                              ("--max-fps", "0", "max_fps must be above 0"),
+                              ("--max-body", "0", "max_body must be a whole number above 0")):
+        bad = run_sgdt("serve", flag, value, "--no-preload", timeout=60)
+        assert bad.returncode == 2 and said in bad.stderr, bad.stderr
     wide = start_server("--host", "0.0.0.0")
     try:
         assert httpx.get(wide.base + "/api/state", headers=wide.headers()).status_code == 200

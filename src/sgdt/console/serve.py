@@ -40,6 +40,11 @@ class ServeConfig:
                 raise InputError(f"{name} must be a whole number above 0, not {value!r}")
         if not self.max_fps > 0:
             raise InputError(f"max_fps must be above 0, not {self.max_fps!r}")
+        from sgdt.planner.compile import MAX_GUIDANCE_CHARS
+
+        if self.max_guidance > MAX_GUIDANCE_CHARS:
+            raise InputError(f"max_guidance is at most {MAX_GUIDANCE_CHARS} (what the guidance "
+                             f"compiler reads), not {self.max_guidance}")
 
 
 def is_loopback(host: str) -> bool:
