@@ -2,8 +2,9 @@
 
 The :class:`Episode` is the pipeline's observer (:func:`sgdt.gcdt.rollout.run_gcdt`): after
 every control step it renders the scene once (a JPEG for every watching tab; every second
-one is kept, compressed, for the episode's GIF) and says what changed (the plan's subgoals and their states, the
-planner's and the monitor's replans, guidance, disturbances); before every step it applies
+one is kept, compressed, for the episode's GIF) and says what changed (the plan's subgoals
+and their states, the planner's and the monitor's replans, guidance, disturbances); before
+every step it applies
 the operator's controls. A pause blocks the episode thread before the next action, so no step
 is taken and the arms hold still where they are, a held item still in the gripper; a stop
 ends the episode the same way (the report says "stopped by the operator"). Guidance reaches
