@@ -4,9 +4,8 @@ The :class:`Episode` is the pipeline's observer (:func:`sgdt.gcdt.rollout.run_gc
 every control step it renders the scene once (a JPEG for every watching tab; every second
 one is kept, compressed, for the episode's GIF) and says what changed (the plan's subgoals
 and their states, the planner's and the monitor's replans, guidance, disturbances); before
-every step it applies
-the operator's controls. A pause blocks the episode thread before the next action, so no step
-is taken and the arms hold still where they are, a held item still in the gripper; a stop
+every step it applies the operator's controls. A pause blocks the episode thread before the
+next action, so no step is taken and the arms hold still where they are, a held item still in the gripper; a stop
 ends the episode the same way (the report says "stopped by the operator"). Guidance reaches
 the episode through the pipeline's live guidance queue as a :class:`~sgdt.monitor.watch.Said`
 (compiled and confirmed by the operator first, so no model runs inside the episode for it).
