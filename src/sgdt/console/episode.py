@@ -5,10 +5,11 @@ every control step it renders the scene once (a JPEG for every watching tab; eve
 one is kept, compressed, for the episode's GIF) and says what changed (the plan's subgoals
 and their states, the planner's and the monitor's replans, guidance, disturbances); before
 every step it applies the operator's controls. A pause blocks the episode thread before the
-next action, so no step is taken and the arms hold still where they are, a held item still in the gripper; a stop
-ends the episode the same way (the report says "stopped by the operator"). Guidance reaches
-the episode through the pipeline's live guidance queue as a :class:`~sgdt.monitor.watch.Said`
-(compiled and confirmed by the operator first, so no model runs inside the episode for it).
+next action, so no step is taken and the arms hold still where they are, a held item still
+in the gripper; a stop ends the episode the same way (the report says "stopped by the
+operator"). Guidance reaches the episode through the pipeline's live guidance queue as a
+:class:`~sgdt.monitor.watch.Said` (compiled and confirmed by the operator first, so no model
+runs inside the episode for it).
 
 Everything said goes to ``publish`` as one JSON-able dict (``{"type": ...}``), frames to
 ``publish_frame``; both are called from the episode thread and must not block.
