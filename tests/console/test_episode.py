@@ -188,3 +188,33 @@ def test_a_stop_while_planning_moves_nothing():
     assert ep.state == "stopped" and ep.report["steps"] == 0 and not rec.frames
     assert "before the arms moved" in ep.report["stopped"]
     assert all(m["episode"] == ep.ident for m in rec.messages)
+
+
+def test_a_left_out_item_that_then_leaves_the_scene_does_not_block_the_episode():
+    """After "leave out X", X falls off the table: the replan that follows has no table for X
+    to end on, and must not make the episode unreachable for its sake. (Whether the episode
+    then succeeds is the GCDT's business: an item far off the table is outside its data.)"""
+    from sgdt.sim.disturb import GONE
+
+    ep, rec = episode()
+    ep.start()
+    while ep.env is None or ep.env.t < 3:
+        assert ep.running, ep.error
+        time.sleep(0.01)
+    steps = [p["subgoal"].split() for p in ep.plan]
+    picked_late = [s[2] for s in steps[3:] if s[0] == "PICK"]
+    item = next(i for i in ep.problem.spec.order[1:-1] if i in picked_late)
+    gone = threading.Event()
+
+    def on(message):  # in the episode thread, once the guidance is in: X leaves the table
+        if message["type"] == "timeline" and message["entry"]["kind"] == "monitor-guidance" \
+                and not gone.is_set():
+            ep.env.scene.set_pose(item, GONE)
+            gone.set()
+    rec.hook = on
+    ep.say(Said(f"leave out the {item}", f"OMIT {item}"))
+    finish(ep)
+    assert gone.is_set() and rec.timeline("monitor-guidance")[0]["edits"] == [f"OMIT {item}"]
+    seen = [e for e in rec.timeline("monitor-replan") if f"on-table {item}" in e["removed"]]
+    assert seen and seen[0]["plan"] and not seen[0].get("stopped"), seen
+    assert ep.report["stopped"] is None, ep.report
