@@ -44,9 +44,18 @@ def test_both_scenes_load_with_their_items_resting_on_the_table(scene):
     before = {i: scene.position(i) for i in scene.task.items}
     scene.settle(500)
     assert all(np.linalg.norm(scene.position(i) - before[i]) < 0.005 for i in before)  # at rest
-    assert set(scene.arms) == ({"chad", "dave"} if scene.spec_task == "sandwich"
-                               else {"alice", "bob"})
-    assert all(scene.actuators(r) for r in scene.arms)
+    sandwich = scene.spec_task == "sandwich"
+    assert set(scene.arms) == ({"chad", "dave"} if sandwich else {"alice", "bob"})
+    assert scene.model.nu == (24 if sandwich else 17)  # as SOURCE.md counts them
+    assert sum(len(scene.actuators(r)) for r in scene.arms) == scene.model.nu
+    ik = {r: [scene.mj.mj_id2name(scene.model, scene.mj.mjtObj.mjOBJ_JOINT, j)
+              for _, j in scene.joints(r)] for r in scene.arms}
+    assert [len(ik[r]) for r in scene.arms] == ([7, 12] if sandwich else [7, 8])
+    assert not [j for r in ik for j in ik[r] if "finger" in j or "thumb" in j]  # RoCo's IK set
+    heights = ({"bread_slice1": 0.015, "bacon": 0.005} if sandwich
+               else {"apple": 0.064, "banana": 0.037, "milk": 0.139})
+    for item, h in heights.items():
+        assert abs(scene.half_height(item) - h) < 0.004, (item, scene.half_height(item))
 
 
 def test_a_grasp_is_a_weld_that_carries_the_item_and_a_release_drops_it(scene):
@@ -77,12 +86,18 @@ def test_a_grasp_is_a_weld_that_carries_the_item_and_a_release_drops_it(scene):
 
 
 def test_an_item_is_set_down_by_hand_and_stays(scene):
-    item = scene.task.items[0]
-    table = scene.position("table_top")[2]
-    scene.set_pose(item, (0.0, 0.35, table + 0.15), yaw=0.5)
+    item = "bread_slice1" if scene.spec_task == "sandwich" else "cereal"  # flat: no rolling
+    scene.settle(300)
+    x0, y0, z0 = scene.position(item)
+    surface = z0 - scene.half_height(item)  # where it rests at load
+    to = (x0, y0 - 0.08, surface + scene.half_height(item) + 0.01)  # 8 cm on, free table
+    scene.set_pose(item, to, yaw=0.5)
+    assert np.allclose(scene.data.xquat[scene.model.body(item).id],
+                       (np.cos(0.25), 0.0, 0.0, np.sin(0.25)), atol=1e-6)
     scene.settle(800)
     x, y, z = scene.position(item)
-    assert abs(x) < 0.05 and abs(y - 0.35) < 0.05 and table < z < table + 0.15
+    assert abs(x - to[0]) < 0.02 and abs(y - to[1]) < 0.02
+    assert abs(z - scene.half_height(item) - surface) < 0.01  # on the table, not in it
     with pytest.raises(InputError, match="not a free body"):
         scene.set_pose("table_top", (0, 0, 1))
 
@@ -137,10 +152,12 @@ def test_an_arm_driven_by_its_servos_picks_an_item_and_puts_it_down_elsewhere(sc
     assert reach(scene, robot, scene.tool(robot) + up) < 0.02
     assert reach(scene, robot, goal + up + np.array([0.0, 0.0, 0.08])) < 0.02
     assert reach(scene, robot, goal + np.array([0.0, 0.0, drop])) < 0.03
+    released = scene.position(item)[2]
     scene.release(robot)
     reach(scene, robot, scene.tool(robot) + up, seconds=2)
     scene.settle(500)
     at = scene.position(item)
+    assert at[2] < released - 0.02  # let go in the air: it fell
     if scene.spec_task == "sandwich":  # on the board, as RoCo's check has it: touching it
         assert scene.touching(item, "cutting_board") and not scene.touching(item, "table")
         assert np.linalg.norm(at[:2] - goal[:2]) < 0.1, (at, goal)
@@ -150,4 +167,4 @@ def test_an_arm_driven_by_its_servos_picks_an_item_and_puts_it_down_elsewhere(sc
                                                        "bin_back_middle", "bin_back_right")}
         nearest = min(slots, key=lambda n: np.linalg.norm(at[:2] - slots[n][:2]))
         assert nearest == "bin_front_left" and at[2] < goal[2], (at, goal)
-        assert not scene.touching(item, "table")
+        assert scene.touching(item, "bin_inside") and not scene.touching(item, "table")

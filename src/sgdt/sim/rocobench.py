@@ -12,10 +12,11 @@ and the item falls under MuJoCo's physics.
 
 What this backend has so far: the scene, the items' poses, grasps and releases, settling,
 setting an item's pose, the arms' rail and joint actuators by name, the tools' positions, IK
-(damped least squares on MuJoCo's own site Jacobians) and driving the arms' position servos,
-rendering (MuJoCo's renderer, headless through EGL: Debian's libegl1 and libgl1-mesa-dri,
-which scripts/setup installs). Not yet: IK on the MJCF
-arms and driving them to the GCDT's waypoints, RoCo's initial layouts, the success checks
+(damped least squares on MuJoCo's own site Jacobians, the tool's position, over RoCo's own
+IK joints) and driving the arms' position servos (the arms' weight held off them while
+driven), contacts, rendering (headless through EGL: Debian's
+libegl1 and libgl1-mesa-dri, which scripts/setup installs). Not yet: the env on this backend
+(the GCDT's waypoints through these servos), RoCo's initial layouts, RoCo's success checks
 (issue 31).
 """
 
@@ -39,10 +40,11 @@ class RoCoArm:
     """One of RoCo's robots, by the names its MJCF gives it."""
 
     robot: str  # the domain's name: chad, dave, alice, bob
-    model: str  # RoCo's: ur5e_suction, humanoid, ur5e_robotiq, panda
+    model: str  # RoCo's: ur5e_suction, humanoid, ur5e_robotiq, panda (its root body)
     tool_site: str  # where the tool is
     weld: str  # the weld equalities' names: item + this suffix
     actuator_prefix: tuple[str, ...]  # the actuators that move it
+    ik_joints: tuple[str, ...] = ()  # the joints IK moves: RoCo's own ik_joint_names
 
 
 @dataclass(frozen=True)
@@ -54,20 +56,30 @@ class RoCoTask:
     weld_body: str = ""  # the item's body the weld holds ("{item}_top" in packing)
 
 
+def _ur5e(k: int) -> tuple[str, ...]:
+    return tuple(f"ur5e_{k}_{j}_joint" for j in ("shoulder_pan", "shoulder_lift", "elbow",
+                                                 "wrist_1", "wrist_2", "wrist_3", "base"))
+
+
 TASKS = {
     "sandwich": RoCoTask(
         "task_sandwich.xml",
         ("bread_slice1", "bread_slice2", "bacon", "beef_patty", "cheese", "tomato", "cucumber",
          "ham"), ("cutting_board",),
-        (RoCoArm("chad", "ur5e_suction", "suction_ee", "_suction", ("ur5e_1_", "adhere_gripper")),
+        (RoCoArm("chad", "ur5e_suction", "suction_ee", "_suction", ("ur5e_1_", "adhere_gripper"),
+                 _ur5e(1)),
          RoCoArm("dave", "humanoid", "right_hand_site", "_rpalm",
                  ("human_base", "thorax", "rclavicle", "rhumerus", "rradius", "rwrist", "rhand",
-                  "rfingers", "rthumb", "adhere_hand")))),
+                  "rfingers", "rthumb", "adhere_hand"),
+                 ("human_base_joint", "thoraxry", "thoraxrx", "rclaviclery", "rclaviclerz",
+                  "rhumerusrx", "rhumerusry", "rhumerusrz", "rradiusrx", "rwristry", "rhandrx",
+                  "rhandrz")))),
     "grocery": RoCoTask(
         "task_pack.xml", ("apple", "banana", "milk", "bread", "cereal", "soda_can"), ("bin",),
         (RoCoArm("alice", "ur5e_robotiq", "robotiq_ee", "_top_robotiq",
-                 ("ur5e_0_", "robotiq_fingers_actuator")),
-         RoCoArm("bob", "panda", "panda_ee", "_top_panda", ("panda_",))),
+                 ("ur5e_0_", "robotiq_fingers_actuator"), _ur5e(0)),
+         RoCoArm("bob", "panda", "panda_ee", "_top_panda", ("panda_",),
+                 tuple(f"panda_joint{i}" for i in range(1, 8)) + ("panda_base_joint",))),
         weld_body="{item}_top"),
 }
 
@@ -100,9 +112,17 @@ class RoCoScene:
             self.model = mujoco.MjModel.from_xml_path(str(path))
         except ValueError as exc:  # MuJoCo's parse errors
             raise ResourceError(f"MuJoCo cannot load {path}: {exc}", source=str(path)) from None
+        self.arms = {a.robot: a for a in self.task.arms}
         self.data = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, self.data)
-        self.arms = {a.robot: a for a in self.task.arms}
+        for arm in self.task.arms:  # the servos hold the arms where they were loaded
+            for actuator, joint in self.joints(arm.robot):
+                self.data.ctrl[actuator] = self.data.qpos[self.model.jnt_qposadr[joint]]
+        self._pointing = {}
+        for arm in self.task.arms:  # each tool's orientation at load (solve's turn)
+            quat = np.zeros(4)
+            mujoco.mju_mat2Quat(quat, self.data.site(arm.tool_site).xmat)
+            self._pointing[arm.robot] = quat
         self.grasps: dict[str, str] = {}  # robot -> item
         self._renderer = None
 
@@ -125,21 +145,27 @@ class RoCoScene:
 
     # -- the backend's operations -----------------------------------------------------------
     def position(self, name: str) -> np.ndarray:
-        return self.data.body(name).xpos.copy()
+        return self.data.xpos[self._id(self.mj.mjtObj.mjOBJ_BODY, name)].copy()
 
     def half_height(self, name: str) -> float:
-        """Half the item's height: the extent of its colliding geoms above its centre (their
-        bounding boxes, as MuJoCo compiled them)."""
-        m = self.model
+        """How far the item reaches above its body's origin: the highest corner of its
+        colliding geoms' bounding boxes, turned as they lie now."""
+        m, d = self.model, self.data
         body = self._id(self.mj.mjtObj.mjOBJ_BODY, name)
-        tops = [m.geom_pos[g][2] + m.geom_aabb[g][2] + m.geom_aabb[g][5]
-                for g in range(m.ngeom) if m.geom_bodyid[g] == body and m.geom_contype[g]]
-        return float(max(tops, default=0.0))
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+        tops = []
+        for g in range(m.ngeom):
+            if m.geom_bodyid[g] != body or not (m.geom_contype[g] or m.geom_conaffinity[g]):
+                continue
+            centre, half = m.geom_aabb[g][:3], m.geom_aabb[g][3:]
+            corners = (centre + signs * half) @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+            tops.append(corners[:, 2].max())
+        return float(max(tops, default=d.xpos[body][2]) - d.xpos[body][2])
 
     def top(self, name: str) -> np.ndarray:
         weld = self.task.weld_body.format(item=name) if self.task.weld_body else ""
         if weld:
-            return self.position(weld)  # packing: RoCo's own grasp point on the item
+            return self.position(weld)  # packing: the body RoCo's weld holds the item by
         return self.position(name) + np.array([0.0, 0.0, self.half_height(name)])
 
     def touching(self, a: str, b: str) -> bool:
@@ -154,6 +180,9 @@ class RoCoScene:
         return False
 
     def tool(self, robot: str) -> np.ndarray:
+        if robot not in self.arms:
+            raise InputError(f"the RoCoBench scene has no arm {robot!r}; it has "
+                             f"{', '.join(self.arms)}")
         return self.data.site(self.arms[robot].tool_site).xpos.copy()
 
     def holding(self, robot: str) -> str | None:
@@ -172,8 +201,7 @@ class RoCoScene:
         return item
 
     def set_pose(self, name: str, xyz, yaw: float = 0.0) -> None:
-        body = self.model.body(name)
-        joint = body.jntadr[0]
+        joint = self.model.body_jntadr[self._id(self.mj.mjtObj.mjOBJ_BODY, name)]
         if joint < 0 or self.model.jnt_type[joint] != self.mj.mjtJoint.mjJNT_FREE:
             raise InputError(f"{name} is not a free body of the RoCoBench scene")
         adr, vel = self.model.jnt_qposadr[joint], self.model.jnt_dofadr[joint]
@@ -191,19 +219,26 @@ class RoCoScene:
             self.data.ctrl[self._id(self.mj.mjtObj.mjOBJ_ACTUATOR, name)] = value
 
     def joints(self, robot: str) -> list[tuple[int, int]]:
-        """(actuator id, joint id) of each joint the arm's position servos drive (its rail, its
-        arm joints; not the gripper's or the suction's actuators)."""
-        own = set(self.actuators(robot))
-        return [(i, int(self.model.actuator_trnid[i][0])) for i in range(self.model.nu)
-                if self.mj.mj_id2name(self.model, self.mj.mjtObj.mjOBJ_ACTUATOR, i) in own
-                and self.model.actuator_trntype[i] == self.mj.mjtTrn.mjTRN_JOINT]
+        """(actuator id, joint id) of each joint IK moves, RoCo's ``ik_joint_names`` (the
+        rail and the arm's joints; never the fingers, the gripper or the suction)."""
+        wanted = self.arms[robot].ik_joints
+        by_joint = {int(self.model.actuator_trnid[i][0]): i for i in range(self.model.nu)
+                    if self.model.actuator_trntype[i] == self.mj.mjtTrn.mjTRN_JOINT}
+        pairs = []
+        for name in wanted:
+            joint = self._id(self.mj.mjtObj.mjOBJ_JOINT, name)
+            pairs.append((by_joint[joint], joint))
+        return pairs
 
     def solve(self, robot: str, target, iterations: int = 200, tolerance: float = 0.002,
-              damping: float = 0.05) -> tuple[np.ndarray, float]:
+              damping: float = 0.05, turn: float = 0.0) -> tuple[np.ndarray, float]:
         """(joint targets of the arm's servos, the tool's remaining distance in metres) for
-        the tool at ``target``: damped least squares on MuJoCo's own site Jacobian
+        the tool at ``target``: damped least squares on MuJoCo's own site Jacobians
         (``mj_jacSite``), from the arm's present joints, within the joints' ranges; on a
-        scratch copy of the state, so nothing moves."""
+        scratch copy of the state, so nothing moves. ``turn`` above 0 also asks the tool to
+        point as it did at load, its rotation error weighted so (0, the default: position
+        only; with the rotation the solver does not yet converge from RoCo's rest poses, and
+        the tool's orientation drifts as the arm moves: issue 31)."""
         mj, m = self.mj, self.model
         scratch = mj.MjData(m)
         scratch.qpos[:] = self.data.qpos
@@ -213,31 +248,37 @@ class RoCoScene:
         adrs = [int(m.jnt_qposadr[j]) for _, j in pairs]
         lo = np.array([m.jnt_range[j][0] if m.jnt_limited[j] else -np.inf for _, j in pairs])
         hi = np.array([m.jnt_range[j][1] if m.jnt_limited[j] else np.inf for _, j in pairs])
-        jac = np.zeros((3, m.nv))
-        target = np.asarray(target, float)
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        target, want = np.asarray(target, float), self._pointing[robot]
+        now, turned = np.zeros(4), np.zeros(3)
         error = np.inf
         for _ in range(iterations):
             mj.mj_kinematics(m, scratch)
             mj.mj_comPos(m, scratch)
             delta = target - scratch.site_xpos[site]
+            mj.mju_mat2Quat(now, scratch.site_xmat[site])
+            mj.mju_subQuat(turned, want, now)  # the rotation from now to the wanted pointing
             error = float(np.linalg.norm(delta))
-            if error < tolerance:
+            if error < tolerance and (not turn or np.linalg.norm(turned) < 0.05):
                 break
-            mj.mj_jacSite(m, scratch, jac, None, site)
-            J = jac[:, dofs]
-            step = J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(3), delta)
+            mj.mj_jacSite(m, scratch, jacp, jacr, site)
+            J = np.vstack([jacp[:, dofs], turn * jacr[:, dofs]])
+            e = np.concatenate([delta, turn * turned])
+            step = J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(6), e)
             scratch.qpos[adrs] = np.clip(scratch.qpos[adrs] + step, lo, hi)
         return scratch.qpos[adrs].copy(), error
 
     def drive(self, robot: str, joints: np.ndarray, substeps: int = 50) -> None:
         """Set the arm's servos to ``joints`` (as :meth:`solve` gives them) and let the
-        physics run ``substeps`` (0.1 s: one control step), the arm's gravity and Coriolis
-        forces compensated (the servos are proportional only, as RoCo's MJCF has them)."""
+        physics run ``substeps`` (0.1 s: one control step; in fives), the arm's gravity and
+        Coriolis forces compensated meanwhile (the servos are proportional only, as RoCo's
+        MJCF has them). Not compensated: a held item's weight, and the arms in :meth:`settle`.
+        (MuJoCo's body_gravcomp instead lifted a resting UR5e by 2.7 cm: not understood yet.)"""
         pairs = self.joints(robot)
         for (actuator, _), value in zip(pairs, joints):
             self.data.ctrl[actuator] = value
         dofs = [int(self.model.jnt_dofadr[j]) for _, j in pairs]
-        for _ in range(0, int(substeps), 5):  # gravity held off the servos: no sag
+        for _ in range(0, int(substeps), 5):  # gravity and Coriolis held off the servos
             self.data.qfrc_applied[dofs] = self.data.qfrc_bias[dofs]
             self.mj.mj_step(self.model, self.data, nstep=5)
         self.data.qfrc_applied[dofs] = 0.0
