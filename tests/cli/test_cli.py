@@ -239,6 +239,8 @@ def test_options_mirroring_a_config_take_its_defaults():
 
     from sgdt.cli import app
     from sgdt.cli._options import read_fields
+    from sgdt.console.app import Limits
+    from sgdt.console.serve import ServeConfig
     from sgdt.gcdt.rollout import InferenceReward
     from sgdt.gcdt.train import TrainConfig
     from sgdt.parallel import Backend
@@ -257,6 +259,8 @@ def test_options_mirroring_a_config_take_its_defaults():
                                              "model", "checkpoint_every", "init", "warmup",
                                              "prompts", "bf16"])],
         "train": [(TrainConfig, ["steps", "batch_size", "lr", "seed", "checkpoint_every"])],
+        "serve": [(ServeConfig, ["host", "port", "preload"]),
+                  (Limits, ["max_body", "max_guidance", "max_fps"])],
     }
     for command in ("evaluate-planner", "collect", "evaluate", "reproduce"):
         mirrored.setdefault(command, []).append((Backend, ["kind", "address"]))

@@ -45,15 +45,28 @@ CONTROLS = ("pause", "resume", "stop")
 
 @dataclass(frozen=True)
 class Limits:
-    """What a request may carry."""
+    """What a request may carry, and what a tab is sent."""
 
-    max_body: int = 16_384
-    """Bytes of a request body (the JSON of a form or a sentence)."""
+    max_body: int = 16384
+    """Bytes of a request body."""
     max_guidance: int = 400
-    """Characters of one guidance sentence."""
+    """Characters of one guidance sentence (at most what the guidance compiler reads)."""
     max_fps: float = 15.0
     """Frames per second sent to each tab at most (the episode renders one per control step:
     10 a second in real time, more when it runs faster)."""
+
+    def __post_init__(self) -> None:
+        for name in ("max_body", "max_guidance"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InputError(f"{name} must be a whole number above 0, not {value!r}")
+        if not self.max_fps > 0:
+            raise InputError(f"max_fps must be above 0, not {self.max_fps!r}")
+        from sgdt.planner.compile import MAX_GUIDANCE_CHARS
+
+        if self.max_guidance > MAX_GUIDANCE_CHARS:
+            raise InputError(f"max_guidance is at most {MAX_GUIDANCE_CHARS} (what the guidance "
+                             f"compiler reads), not {self.max_guidance}")
 
 
 class Refused(Exception):
@@ -67,16 +80,13 @@ class Refused(Exception):
 class Console:
     """The server's one episode at a time, its watchers and the operator's pending guidance."""
 
-    def __init__(self, limits: Limits | None = None, planner_config=None,
-                 run=None, compile_guidance=None):
+    def __init__(self, limits: Limits | None = None, planner_config=None):
         self.limits = limits or Limits()
         self.hub = Hub()
         self.episode: Episode | None = None
         self.pending: dict[str, dict] = {}
         self._ids = itertools.count(1)
         self._planner_config = planner_config
-        self._run = run  # plan_and_execute unless a test stands in for it
-        self._compile = compile_guidance  # planner.compile.guide unless a test stands in
         self._lock = threading.Lock()
         self._compiling = threading.Lock()  # one sentence at a time through the compiler
         self._gifs = tempfile.TemporaryDirectory(prefix="sgdt-console-")
@@ -93,7 +103,7 @@ class Console:
                                           "model.safetensors").is_file():
                 raise Refused(503, f"no GCDT checkpoint at {config.checkpoint} "
                                    "(a folder with model.safetensors)")
-            episode = Episode(config, self.hub.publish, self.hub.publish_frame, run=self._run)
+            episode = Episode(config, self.hub.publish, self.hub.publish_frame)
             self.episode = episode
             self.pending.clear()
         self.hub.publish(episode.snapshot())
@@ -135,12 +145,11 @@ class Console:
         if not self._compiling.acquire(blocking=False):
             raise Refused(409, "another guidance sentence is being compiled; wait for it")
         try:
+            from sgdt.planner.compile import guide
+            from sgdt.sim.reach import item_reach
+
             env = episode.env
             problem = env.problem if env is not None else episode.problem
-            guide = self._compile
-            if guide is None:
-                from sgdt.planner.compile import guide
-            from sgdt.sim.reach import item_reach
 
             try:
                 compiled = guide(problem, text, config=self._planner_config,
@@ -322,7 +331,6 @@ def create_app(console: Console, token: str):
         if len(text) > limits.max_guidance:
             raise Refused(422, f"the guidance is {len(text)} characters; at most "
                                f"{limits.max_guidance}")
-        console.require_running()
         return JSONResponse(await asyncio.to_thread(console.compile, text))
 
     async def answer(request: Request):

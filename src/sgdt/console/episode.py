@@ -24,7 +24,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Callable
 
 import numpy as np
 
@@ -114,13 +114,11 @@ class Episode:
     def __init__(self, config: EpisodeConfig, publish: Callable[[dict], None],
                  publish_frame: Callable[[bytes, float, int], None], *,
                  frame_size: tuple[int, int] = (480, 360), gif_every: int = 2,
-                 gif_limit: int = 900, run: Optional[Callable[..., Any]] = None,
-                 disturb_patience: int = DISTURB_PATIENCE):
+                 gif_limit: int = 900, disturb_patience: int = DISTURB_PATIENCE):
         self.config = config
         self.problem = problem_of(config)
         self._publish, self._publish_frame = publish, publish_frame
         self.frame_size, self.gif_every, self.gif_limit = frame_size, gif_every, gif_limit
-        self._run = run  # plan_and_execute unless given
         self.disturb_patience = disturb_patience
         self.guidance: queue.Queue = queue.Queue()  # Said items for the watcher
         self.ident = next(_IDENTS)
@@ -139,12 +137,10 @@ class Episode:
         self.env = None  # the episode's CollabEnv, once it runs (read by the guidance compiler)
         self._watch = None
         self._events_seen = 0
-        self._replans_seen = 0
-        self._last_plan: list = []
+        self._last_plan: tuple = ()  # (subgoal texts and robots, index) last sent
         self._next_step = 0.0
         self.started = time.time()
         self.thread = threading.Thread(target=self._main, name="sgdt-episode", daemon=True)
-        self.frames_sent = 0
 
     # -- the operator's controls (any thread) -----------------------------------------------
     def start(self) -> None:
@@ -207,18 +203,16 @@ class Episode:
             self.timeline.append(entry)
             self._say({"type": "timeline", "entry": entry})
 
-
     def _main(self) -> None:
         from sgdt.pipeline import plan_and_execute
 
-        run = self._run or plan_and_execute
         self._set_state("planning")
         try:
             try:
-                result = run(self.problem, planner=self.config.planner,
-                             checkpoint=self.config.checkpoint or None, seed=0,
-                             disturb=self.config.disturb or None, guidance=self.guidance,
-                             observer=self)
+                result = plan_and_execute(self.problem, planner=self.config.planner,
+                                          checkpoint=self.config.checkpoint or None, seed=0,
+                                          disturb=self.config.disturb or None,
+                                          guidance=self.guidance, observer=self)
             except _StoppedEarly:
                 self.report = {"success": False, "stopped": STOPPED_BY_OPERATOR + " before the "
                                "arms moved", "steps": 0}
@@ -385,7 +379,6 @@ class Episode:
         image.save(buffer, format="JPEG", quality=80)
         jpeg = buffer.getvalue()
         self._publish_frame(jpeg, start, env.t)
-        self.frames_sent += 1
         if env.t % self.gif_every == 0 and len(self.gif_frames) < self.gif_limit:
             self.gif_frames.append(jpeg)  # compressed: a long episode stays a few MB
 
@@ -400,7 +393,6 @@ class Episode:
         frames = [np.asarray(Image.open(io.BytesIO(jpeg)).convert("RGB"))
                   for jpeg in list(self.gif_frames)]
         return write_gif(path, frames, fps=max(1, round(10 / self.gif_every)))
-
 
 
 def _disturbance(event: dict) -> dict:

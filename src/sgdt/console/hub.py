@@ -12,7 +12,6 @@ import asyncio
 import collections
 import json
 import struct
-import threading
 import time
 
 FRAME_HEADER = struct.Struct("<dI")  # the render's wall-clock time (s), the control step
@@ -64,7 +63,6 @@ class Hub:
     def __init__(self) -> None:
         self.loop: asyncio.AbstractEventLoop | None = None
         self.subscribers: set[Subscriber] = set()
-        self._lock = threading.Lock()
 
     def attach(self, loop: asyncio.AbstractEventLoop) -> None:
         self.loop = loop

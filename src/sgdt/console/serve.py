@@ -6,45 +6,26 @@ import ipaddress
 import secrets
 import socket
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Optional
 
+from sgdt.console.app import Limits
 from sgdt.errors import InputError, ResourceError
-
-LOOPBACK = "127.0.0.1"
 
 
 @dataclass(frozen=True)
 class ServeConfig:
-    """Where the console listens and what it accepts."""
+    """Where the console listens (what requests may carry: :class:`~sgdt.console.app.Limits`)."""
 
     host: str = "127.0.0.1"
     """Address to bind; anything but a loopback address is reachable from the network (a
     warning says so)."""
     port: int = 8765
     """TCP port (0: any free one)."""
-    max_body: int = 16384
-    """Bytes of a request body."""
-    max_guidance: int = 400
-    """Characters of one guidance sentence."""
-    max_fps: float = 15.0
-    """Frames per second sent to each tab at most."""
     preload: bool = True
     """Load the planner's and the guidance compiler's models at start, so the first episode
     and the first sentence do not wait for them."""
-
-    def __post_init__(self) -> None:
-        for name in ("max_body", "max_guidance"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise InputError(f"{name} must be a whole number above 0, not {value!r}")
-        if not self.max_fps > 0:
-            raise InputError(f"max_fps must be above 0, not {self.max_fps!r}")
-        from sgdt.planner.compile import MAX_GUIDANCE_CHARS
-
-        if self.max_guidance > MAX_GUIDANCE_CHARS:
-            raise InputError(f"max_guidance is at most {MAX_GUIDANCE_CHARS} (what the guidance "
-                             f"compiler reads), not {self.max_guidance}")
+    limits: Limits = field(default_factory=Limits)
 
 
 def is_loopback(host: str) -> bool:
@@ -83,7 +64,7 @@ def serve(config: ServeConfig = ServeConfig(), *, token: Optional[str] = None,
     clean shutdown, then uvicorn ends the process by the signal, exit 143)."""
     import uvicorn
 
-    from sgdt.console.app import Console, Limits, create_app
+    from sgdt.console.app import Console, create_app
 
     token = token or secrets.token_urlsafe(24)
     sock = bind(config.host, config.port)
@@ -91,7 +72,7 @@ def serve(config: ServeConfig = ServeConfig(), *, token: Optional[str] = None,
     if not is_loopback(config.host):
         print(f"warning: the console listens on {config.host}, reachable from the network; "
               "anyone with the token can move the robots", file=sys.stderr)
-    console = console or Console(Limits(config.max_body, config.max_guidance, config.max_fps))
+    console = console or Console(config.limits)
     if config.preload:
         _preload()
     shown = f"[{host}]" if ":" in host else host
@@ -117,8 +98,7 @@ def _preload() -> None:
     from sgdt.planner.loop import PlannerConfig
 
     config = PlannerConfig()
-    name, default = replan_adapter(config)
-    for adapter, default in ((config.adapter, DEFAULT_ADAPTER), (name, default)):
+    for adapter, default in ((config.adapter, DEFAULT_ADAPTER), replan_adapter(config)):
         preload_llm(model=config.model, n_ctx=config.n_ctx, seed=config.seed, adapter=adapter,
                     default_adapter=default)
     try:
