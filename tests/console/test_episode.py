@@ -51,6 +51,18 @@ def finish(ep: Episode, timeout: float = 180) -> None:
     assert not ep.error, ep.error
 
 
+def start_and_choose_a_late_item(ep: Episode) -> str:
+    """Start the episode and, once it runs, an item of the recipe (not a bread) that its plan
+    picks after the first three subgoals: still on the table when guidance about it comes."""
+    ep.start()
+    while ep.env is None or ep.env.t < 3:
+        assert ep.running, ep.error
+        time.sleep(0.01)
+    steps = [p["subgoal"].split() for p in ep.plan]
+    picked_late = [s[2] for s in steps[3:] if s[0] == "PICK"]
+    return next(i for i in ep.problem.spec.order[1:-1] if i in picked_late)
+
+
 def test_pause_holds_the_arms_still_and_stop_ends_there_with_the_item_held():
     ep, rec = episode()
     carrying = threading.Event()
@@ -126,13 +138,7 @@ def test_the_operators_disturbances_reach_the_scene_and_the_loop_replans():
 
 def test_confirmed_guidance_is_applied_mid_episode_and_obeyed():
     ep, rec = episode()
-    ep.start()
-    while ep.env is None or ep.env.t < 3:
-        assert ep.running, ep.error
-        time.sleep(0.01)
-    steps = [p["subgoal"].split() for p in ep.plan]
-    picked_late = [s[2] for s in steps[3:] if s[0] == "PICK"]
-    item = next(i for i in ep.problem.spec.order[1:-1] if i in picked_late)
+    item = start_and_choose_a_late_item(ep)
     ep.say(Said(f"leave out the {item}", f"OMIT {item}"))
     ep.say(Said("put the ham on the moon", "OMIT moon"))  # not an item: refused, goes on
     finish(ep)
@@ -197,13 +203,7 @@ def test_a_left_out_item_that_then_leaves_the_scene_does_not_block_the_episode()
     from sgdt.sim.disturb import GONE
 
     ep, rec = episode()
-    ep.start()
-    while ep.env is None or ep.env.t < 3:
-        assert ep.running, ep.error
-        time.sleep(0.01)
-    steps = [p["subgoal"].split() for p in ep.plan]
-    picked_late = [s[2] for s in steps[3:] if s[0] == "PICK"]
-    item = next(i for i in ep.problem.spec.order[1:-1] if i in picked_late)
+    item = start_and_choose_a_late_item(ep)
     gone = threading.Event()
 
     def on(message):  # in the episode thread, once the guidance is in: X leaves the table

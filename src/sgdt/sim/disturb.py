@@ -115,9 +115,7 @@ class Disturber:
     def fire(self, env, kind: str) -> dict | None:
         """Apply ``kind`` now if it applies (an item in transport to drop, one placed to knock,
         ...): its event, also kept in :attr:`events`; None when there is nothing to do it to."""
-        if kind not in KINDS:
-            raise InputError(f"unknown disturbance {kind!r}; choose from {', '.join(KINDS)}")
-        Disturb((kind,)).check_task(env.task)
+        Disturb((kind,)).check_task(env.task)  # an unknown kind is refused by Disturb itself
         event = getattr(self, f"_{kind}")(env)
         if event is None:
             return None

@@ -14,8 +14,8 @@ What this backend has so far: the scene, the items' poses, grasps and releases, 
 setting an item's pose, the arms' rail and joint actuators by name, the tools' positions, IK
 (damped least squares on MuJoCo's own site Jacobians, the tool's position, over RoCo's own
 IK joints) and driving the arms' position servos (the arms' weight held off them while
-driven), contacts, rendering (headless through EGL: Debian's
-libegl1 and libgl1-mesa-dri, which scripts/setup installs). Not yet: the env on this backend
+driven), contacts, rendering (headless through EGL: Debian's libegl1 and libgl1-mesa-dri,
+which scripts/setup installs). Not yet: the env on this backend
 (the GCDT's waypoints through these servos), RoCo's initial layouts, RoCo's success checks
 (issue 31).
 """
@@ -51,7 +51,6 @@ class RoCoArm:
 class RoCoTask:
     xml: str
     items: tuple[str, ...]
-    fixtures: tuple[str, ...]
     arms: tuple[RoCoArm, ...]
     weld_body: str = ""  # the item's body the weld holds ("{item}_top" in packing)
 
@@ -65,7 +64,7 @@ TASKS = {
     "sandwich": RoCoTask(
         "task_sandwich.xml",
         ("bread_slice1", "bread_slice2", "bacon", "beef_patty", "cheese", "tomato", "cucumber",
-         "ham"), ("cutting_board",),
+         "ham"),
         (RoCoArm("chad", "ur5e_suction", "suction_ee", "_suction", ("ur5e_1_", "adhere_gripper"),
                  _ur5e(1)),
          RoCoArm("dave", "humanoid", "right_hand_site", "_rpalm",
@@ -75,7 +74,7 @@ TASKS = {
                   "rhumerusrx", "rhumerusry", "rhumerusrz", "rradiusrx", "rwristry", "rhandrx",
                   "rhandrz")))),
     "grocery": RoCoTask(
-        "task_pack.xml", ("apple", "banana", "milk", "bread", "cereal", "soda_can"), ("bin",),
+        "task_pack.xml", ("apple", "banana", "milk", "bread", "cereal", "soda_can"),
         (RoCoArm("alice", "ur5e_robotiq", "robotiq_ee", "_top_robotiq",
                  ("ur5e_0_", "robotiq_fingers_actuator"), _ur5e(0)),
          RoCoArm("bob", "panda", "panda_ee", "_top_panda", ("panda_",),
@@ -113,16 +112,16 @@ class RoCoScene:
         except ValueError as exc:  # MuJoCo's parse errors
             raise ResourceError(f"MuJoCo cannot load {path}: {exc}", source=str(path)) from None
         self.arms = {a.robot: a for a in self.task.arms}
+        servo = {int(self.model.actuator_trnid[i][0]): i for i in range(self.model.nu)
+                 if self.model.actuator_trntype[i] == mujoco.mjtTrn.mjTRN_JOINT}
+        self._joints = {a.robot: [(servo[j], j) for j in (
+            self._id(mujoco.mjtObj.mjOBJ_JOINT, name) for name in a.ik_joints)]
+            for a in self.task.arms}  # (actuator, joint) of RoCo's IK joints, by arm
         self.data = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, self.data)
         for arm in self.task.arms:  # the servos hold the arms where they were loaded
             for actuator, joint in self.joints(arm.robot):
                 self.data.ctrl[actuator] = self.data.qpos[self.model.jnt_qposadr[joint]]
-        self._pointing = {}
-        for arm in self.task.arms:  # each tool's orientation at load (solve's turn)
-            quat = np.zeros(4)
-            mujoco.mju_mat2Quat(quat, self.data.site(arm.tool_site).xmat)
-            self._pointing[arm.robot] = quat
         self.grasps: dict[str, str] = {}  # robot -> item
         self._renderer = None
 
@@ -221,24 +220,15 @@ class RoCoScene:
     def joints(self, robot: str) -> list[tuple[int, int]]:
         """(actuator id, joint id) of each joint IK moves, RoCo's ``ik_joint_names`` (the
         rail and the arm's joints; never the fingers, the gripper or the suction)."""
-        wanted = self.arms[robot].ik_joints
-        by_joint = {int(self.model.actuator_trnid[i][0]): i for i in range(self.model.nu)
-                    if self.model.actuator_trntype[i] == self.mj.mjtTrn.mjTRN_JOINT}
-        pairs = []
-        for name in wanted:
-            joint = self._id(self.mj.mjtObj.mjOBJ_JOINT, name)
-            pairs.append((by_joint[joint], joint))
-        return pairs
+        return self._joints[robot]
 
     def solve(self, robot: str, target, iterations: int = 200, tolerance: float = 0.002,
-              damping: float = 0.05, turn: float = 0.0) -> tuple[np.ndarray, float]:
+              damping: float = 0.05) -> tuple[np.ndarray, float]:
         """(joint targets of the arm's servos, the tool's remaining distance in metres) for
-        the tool at ``target``: damped least squares on MuJoCo's own site Jacobians
+        the tool at ``target``: damped least squares on MuJoCo's own site Jacobian
         (``mj_jacSite``), from the arm's present joints, within the joints' ranges; on a
-        scratch copy of the state, so nothing moves. ``turn`` above 0 also asks the tool to
-        point as it did at load, its rotation error weighted so (0, the default: position
-        only; with the rotation the solver does not yet converge from RoCo's rest poses, and
-        the tool's orientation drifts as the arm moves: issue 31)."""
+        scratch copy of the state, so nothing moves. The tool's position only: its
+        orientation drifts as the arm moves (RoCo solves the whole pose; issue 31)."""
         mj, m = self.mj, self.model
         scratch = mj.MjData(m)
         scratch.qpos[:] = self.data.qpos
@@ -248,23 +238,19 @@ class RoCoScene:
         adrs = [int(m.jnt_qposadr[j]) for _, j in pairs]
         lo = np.array([m.jnt_range[j][0] if m.jnt_limited[j] else -np.inf for _, j in pairs])
         hi = np.array([m.jnt_range[j][1] if m.jnt_limited[j] else np.inf for _, j in pairs])
-        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-        target, want = np.asarray(target, float), self._pointing[robot]
-        now, turned = np.zeros(4), np.zeros(3)
+        jac = np.zeros((3, m.nv))
+        target = np.asarray(target, float)
         error = np.inf
         for _ in range(iterations):
             mj.mj_kinematics(m, scratch)
             mj.mj_comPos(m, scratch)
             delta = target - scratch.site_xpos[site]
-            mj.mju_mat2Quat(now, scratch.site_xmat[site])
-            mj.mju_subQuat(turned, want, now)  # the rotation from now to the wanted pointing
             error = float(np.linalg.norm(delta))
-            if error < tolerance and (not turn or np.linalg.norm(turned) < 0.05):
+            if error < tolerance:
                 break
-            mj.mj_jacSite(m, scratch, jacp, jacr, site)
-            J = np.vstack([jacp[:, dofs], turn * jacr[:, dofs]])
-            e = np.concatenate([delta, turn * turned])
-            step = J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(6), e)
+            mj.mj_jacSite(m, scratch, jac, None, site)
+            J = jac[:, dofs]
+            step = J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(3), delta)
             scratch.qpos[adrs] = np.clip(scratch.qpos[adrs] + step, lo, hi)
         return scratch.qpos[adrs].copy(), error
 
