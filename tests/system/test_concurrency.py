@@ -1,6 +1,6 @@
-"""Concurrent use of the planner and the whole loop, as a service wrapping them would: several
-threads of one process on different problems, and several processes at once. Each result must
-equal the same call made alone (real model, real Fast Downward, real PyBullet)."""
+"""Concurrent use of the planner by several processes at once, sharing sgdt's cache: each
+result must equal the one recorded by a single process (real model, real Fast Downward). Several
+threads of one process are tested on the same record in tests/system/test_fixed_seeds.py."""
 
 from __future__ import annotations
 
@@ -10,63 +10,34 @@ import signal
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import pytest
 
 from sgdt.data import domain_path
-from sgdt.symbolic.pddl import parse_task
 from sgdt.symbolic.problems import generate
 
 pytestmark = [pytest.mark.llm, pytest.mark.slow]
 
-SPECS = [("sandwich", 5, 10301), ("sandwich", 6, 10302), ("grocery", 6, 10303),
-         ("sandwich", 8, 10304)]
+RECORD = Path(__file__).resolve().parents[1] / "data" / "fixed-seeds.json"
+TWO = [("sandwich", 5, 10000), ("sandwich", 6, 10001)]  # two of the record's planned problems
 
 
-def _spec(task, items, seed):
-    return generate(task, seed=seed, **({"items": items} if task == "sandwich" else {}))
-
-
-def test_plan_and_execute_from_three_threads_equals_each_call_alone():
-    """plan_and_execute (and so plan_with_llm inside it) from 3 threads at once, on three
-    problems of different families, in the reverse order of the calls made alone: every
-    draft the model wrote, the plan and the episode are the same."""
-    from sgdt.planner.backend import load_llm
-    from sgdt.pipeline import plan_and_execute
-
-    specs = [_spec(*x) for x in SPECS[:3]]  # 5- and 6-item sandwiches, grocery
-
-    def key(out):
-        return (out.source, tuple(out.plan), out.success, out.steps, out.subgoal_rate,
-                out.replans, tuple(a["text"] for a in out.attempts))
-
-    alone = []
-    for s in specs:
-        load_llm().llama.reset()  # alone: nothing else ran on the model before it
-        alone.append(key(plan_and_execute(s, seed=3)))
-    with ThreadPoolExecutor(len(specs)) as pool:
-        together = [key(o) for o in pool.map(lambda s: plan_and_execute(s, seed=3), specs[::-1])]
-    assert together == alone[::-1]
-    assert all(k[0] == "llm" and k[2] for k in alone)
-
-
-def test_two_processes_planning_at_once_equal_each_alone(tmp_path, monkeypatch):
+def test_two_processes_planning_at_once_write_the_recorded_plans(tmp_path, monkeypatch):
     """Two processes share sgdt's cache (the assembled model, the saved prompt prefixes):
-    started together, each writes the plan the same call writes alone (here, in-process).
-    One llama.cpp thread on both sides: two processes on this machine's cores, not twice as
-    many spinning threads, and the same arithmetic alone and together."""
-    from sgdt.planner.loop import plan_with_llm
-
+    started together, each writes the plan that one process wrote alone (the record of
+    tests/system/test_fixed_seeds.py). One llama.cpp thread each: two processes on this
+    machine's cores, not twice as many spinning threads."""
     monkeypatch.setenv("SGDT_THREADS", "1")
-
+    record = json.loads(RECORD.read_text())["planned"]
     paths, alone = [], []
-    for task, items, seed in SPECS[:2]:
-        spec = _spec(task, items, seed)
+    for task, items, seed in TWO:
+        spec = generate(task, seed=seed, items=items)
         p = tmp_path / f"{task}-{items}-{seed}.pddl"
         p.write_text(spec.to_pddl())
         paths.append(p)
-        result = plan_with_llm(parse_task(domain_path(spec.domain).read_text(), spec.to_pddl()))
-        alone.append((result.plan.verbs(), result.source, result.replans))
+        r = record[spec.name]
+        alone.append((r["plan"], r["source"], r["replans"]))
     cmd = [sys.executable, "-m", "sgdt", "plan", "--planner", "llm", "--json",
            str(domain_path("sandwich-making"))]
     # a child that hangs dumps its Python stacks (SIGABRT + faulthandler)

@@ -1,6 +1,9 @@
 """The shipped adapter and checkpoints give the same plans and episodes on fixed held-out seeds
 as recorded in ``tests/data/fixed-seeds.json``: a refactoring that changes what the planner
-writes or what the arms do fails here.
+writes or what the arms do fails here. The calls run from several threads of one process at
+once, as a service wrapping the planner would make them, in the reverse order of the record,
+which one process wrote call after call: every draft, plan and episode must still be the one
+recorded (the shared model, its saved prefixes, Fast Downward, PyBullet and torch per call).
 
 The record was written by the code before the plan and problem objects replaced plan strings
 (``python tests/system/test_fixed_seeds.py --write`` rewrites it; do that only for a change
@@ -11,6 +14,7 @@ from __future__ import annotations
 
 import json
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -27,36 +31,48 @@ def _spec(family: str, items: int, seed: int):
     return generate(family, seed=seed, **({"items": items} if family == "sandwich" else {}))
 
 
-def planned() -> dict:
-    """The LLM planner's output (embedded model, shipped adapter, free decoding)."""
+def _plan(problem) -> tuple[str, dict]:
     from sgdt.data import domain_path
     from sgdt.planner.loop import PlannerConfig, plan_with_llm
     from sgdt.symbolic.pddl import parse_task
 
-    out = {}
-    for family, items, seed in PLANNED:
-        spec = _spec(family, items, seed)
-        task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
-        d = plan_with_llm(task, PlannerConfig()).to_dict()
-        out[spec.name] = {"plan": d["plan"], "source": d["source"], "replans": d["replans"],
-                          "attempts": [(a["text"], a["prompt_tokens"], a["completion_tokens"])
-                                       for a in d["attempts"]]}
-    return out
+    spec = _spec(*problem)
+    task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+    d = plan_with_llm(task, PlannerConfig()).to_dict()
+    return spec.name, {"plan": d["plan"], "source": d["source"], "replans": d["replans"],
+                       "attempts": [(a["text"], a["prompt_tokens"], a["completion_tokens"])
+                                    for a in d["attempts"]]}
 
 
-def executed() -> dict:
-    """Fast Downward's plan executed by the shipped GCDT: every subgoal's completion step."""
+def _execute(problem) -> tuple[str, dict]:
     from sgdt.pipeline import plan_and_execute
 
-    out = {}
-    for family, items, seed in EXECUTED:
-        spec = _spec(family, items, seed)
-        d = plan_and_execute(spec, planner="fast-downward-opt", seed=seed).to_dict()
-        out[spec.name] = {key: d[key] for key in ("plan", "success", "placement_success",
-                                                  "collisions", "steps", "subgoal_rate")}
-        out[spec.name]["outcomes"] = [(o["subgoal"], o["completed"], o["step"],
-                                       o["min_distance"]) for o in d["outcomes"]]
-    return out
+    spec = _spec(*problem)
+    d = plan_and_execute(spec, planner="fast-downward-opt", seed=problem[2]).to_dict()
+    out = {key: d[key] for key in ("plan", "success", "placement_success", "collisions",
+                                   "steps", "subgoal_rate")}
+    out["outcomes"] = [(o["subgoal"], o["completed"], o["step"], o["min_distance"])
+                       for o in d["outcomes"]]
+    return spec.name, out
+
+
+def planned(threads: int = 1) -> dict:
+    """The LLM planner's output (embedded model, shipped adapter, free decoding), from
+    ``threads`` threads at once (the last problem first)."""
+    return _calls(_plan, PLANNED, threads)
+
+
+def executed(threads: int = 1) -> dict:
+    """Fast Downward's plan executed by the shipped GCDT through plan_and_execute: every
+    subgoal's completion step."""
+    return _calls(_execute, EXECUTED, threads)
+
+
+def _calls(call, problems, threads: int) -> dict:
+    if threads == 1:
+        return dict(map(call, problems))
+    with ThreadPoolExecutor(threads) as pool:
+        return dict(pool.map(call, problems[::-1]))
 
 
 def _plain(value):
@@ -65,14 +81,18 @@ def _plain(value):
 
 @pytest.mark.slow
 @pytest.mark.llm
-def test_the_shipped_adapter_writes_the_recorded_plans():
-    assert _plain(planned()) == json.loads(RECORD.read_text())["planned"]
+def test_the_shipped_adapter_writes_the_recorded_plans_from_four_threads_at_once():
+    record = json.loads(RECORD.read_text())["planned"]
+    assert all(r["source"] == "llm" and r["replans"] == 0 for r in record.values())
+    assert _plain(planned(threads=len(PLANNED))) == record
 
 
 @pytest.mark.slow
 @pytest.mark.sim
-def test_the_shipped_checkpoints_run_the_recorded_episodes():
-    assert _plain(executed()) == json.loads(RECORD.read_text())["executed"]
+def test_the_shipped_checkpoints_run_the_recorded_episodes_from_three_threads_at_once():
+    record = json.loads(RECORD.read_text())["executed"]
+    assert all(r["success"] for r in record.values())
+    assert _plain(executed(threads=len(EXECUTED))) == record
 
 
 if __name__ == "__main__":
