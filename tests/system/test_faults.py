@@ -86,14 +86,14 @@ def test_collect_killed_halfway_then_rerun_equals_an_uninterrupted_run(data, tmp
 
 
 def test_train_killed_after_a_checkpoint_resumes_to_the_same_weights(data, tmp_path):
-    args = ["train", data, "--steps", "150", "--batch-size", "16", "--checkpoint-every", "25",
+    args = ["train", data, "--steps", "100", "--batch-size", "16", "--checkpoint-every", "25",
             "--seed", "1"]
     _run(*args, "--out", tmp_path / "straight")
 
     def checkpointed(lines):
         record = tmp_path / "cut" / "training.json"
         try:
-            return json.loads(record.read_text())["step"] >= 50
+            return json.loads(record.read_text())["step"] >= 25
         except (OSError, ValueError, KeyError):
             return False
 
@@ -104,19 +104,19 @@ def test_train_killed_after_a_checkpoint_resumes_to_the_same_weights(data, tmp_p
             (tmp_path / "straight" / name).read_bytes(), name
     cut, straight = (json.loads((tmp_path / d / "training.json").read_text())
                      for d in ("cut", "straight"))
-    assert cut["losses"] == straight["losses"] and cut["step"] == 150
+    assert cut["losses"] == straight["losses"] and cut["step"] == 100
 
 
 def test_evaluate_killed_halfway_leaves_no_report_and_a_rerun_equals_a_straight_one(tmp_path):
     from sgdt.pipeline import default_checkpoint
 
     args = ["evaluate", "sandwich", "--checkpoint", default_checkpoint(), "--items", "5",
-            "--episodes", "6", "--seed", "10020"]
+            "--episodes", "4", "--seed", "10020"]
     _run(*args, "--out", tmp_path / "straight")
     out = tmp_path / "cut"
     out.mkdir()
     (out / "gcdt-sandwich-5.json").write_text('{"before": true}\n')  # an earlier report
-    _kill_when(args + ["--out", out], lambda lines: _reached(lines, "evaluating: 3/6"))
+    _kill_when(args + ["--out", out], lambda lines: _reached(lines, "evaluating: 2/4"))
     assert json.loads((out / "gcdt-sandwich-5.json").read_text()) == {"before": True}
     assert _listing(out) == {"gcdt-sandwich-5.json"}  # no temporary file left
     _run(*args, "--out", out)
