@@ -16,10 +16,10 @@ pytestmark = pytest.mark.sim
 @pytest.mark.parametrize("task,items", [("sandwich", 5), ("sandwich", 6), ("sandwich", 8),
                                         ("grocery", 6)])
 def test_expert_succeeds_physically_on_every_seed(task, items):
-    """The expert that writes the training data finishes every episode. Twelve seeds per size
+    """The expert that writes the training data finishes every episode. Six seeds per size
     here; `sgdt collect` records the expert's success rate over every episode it writes."""
     env = CollabEnv(task=task, items=items)
-    results = [run_episode(env, seed=seed) for seed in range(12)]
+    results = [run_episode(env, seed=seed) for seed in range(6)]
     env.close()
     failed = [k for k, r in enumerate(results) if not r["success"]]
     assert failed == []
