@@ -123,48 +123,99 @@ def test_backends_are_named_and_a_bad_checkout_is_said(tmp_path):
         RoCoScene("sort", ROCO)
 
 
-def reach(scene, robot, target, seconds: float = 10.0, within: float = 0.01) -> float:
-    """Drive ``robot``'s tool to ``target`` through its servos; the distance left."""
-    joints, _ = scene.solve(robot, target)
-    for _ in range(int(seconds / 0.1)):
-        scene.drive(robot, joints)
-        if np.linalg.norm(scene.tool(robot) - target) < within:
-            break
-    return float(np.linalg.norm(scene.tool(robot) - target))
+def test_ik_holds_a_grip_upright_turned_as_asked_from_roco_s_keyframe(scene):
+    """The scene starts from RoCo's keyframe 0 (the arms raised over their sides, not the
+    MJCF's zero pose), and IK reaches a point with the grip turned so that a held item stands
+    upright at the yaw asked for (its rotation rows), not only the point."""
+    key = scene.mj.MjData(scene.model)
+    scene.mj.mj_resetDataKeyframe(scene.model, key, 0)
+    assert np.allclose(scene.data.qpos, key.qpos)
+    robot = next(iter(scene.arms))
+    target = scene.tool(robot) + np.array([0.05, 0.05, -0.05])
+    for yaw in (0.0, np.pi / 2):
+        joints, error = scene.solve(robot, target, yaw=yaw)
+        assert error < 0.005, (yaw, error)
+        probe = scene.mj.MjData(scene.model)
+        probe.qpos[:] = scene.data.qpos
+        probe.qpos[[scene.model.jnt_qposadr[j] for _, j in scene.joints(robot)]] = joints
+        scene.mj.mj_kinematics(scene.model, probe)
+        body, relative = scene.grip(robot)
+        held = np.zeros(4)  # the orientation a welded item would have: grip * relative^-1
+        inverse = np.zeros(4)
+        scene.mj.mju_negQuat(inverse, relative)
+        scene.mj.mju_mulQuat(held, probe.xquat[body], inverse)
+        want = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+        assert abs(abs(float(held @ want)) - 1.0) < 1e-3, (yaw, held)
 
 
-def test_an_arm_driven_by_its_servos_picks_an_item_and_puts_it_down_elsewhere(scene):
-    """One PICK and one PUT by hand-written waypoints: IK on the MJCF arm, the servos, RoCo's
-    weld, MuJoCo's physics. Sandwich: Chad puts the bottom slice on the cutting board;
-    grocery: Alice puts the banana into the bin's front-left slot."""
-    if scene.spec_task == "sandwich":  # let go over the board
-        robot, item = "chad", "bread_slice1"
-        goal = scene.top("cutting_board")
-        drop = 0.08
-    else:  # over the slot, into the bin
-        robot, item = "alice", "banana"
-        goal, drop = scene.data.site("bin_front_left").xpos.copy(), 0.08
-    scene.settle(200)
-    up = np.array([0.0, 0.0, 0.12])
-    assert reach(scene, robot, scene.top(item) + up) < 0.01
-    assert reach(scene, robot, scene.top(item) + np.array([0.0, 0.0, 0.05])) < 0.02
-    scene.attach(robot, item)
-    assert reach(scene, robot, scene.tool(robot) + up) < 0.02
-    assert reach(scene, robot, goal + up + np.array([0.0, 0.0, 0.08])) < 0.02
-    assert reach(scene, robot, goal + np.array([0.0, 0.0, drop])) < 0.03
-    released = scene.position(item)[2]
-    scene.release(robot)
-    reach(scene, robot, scene.tool(robot) + up, seconds=2)
-    scene.settle(500)
-    at = scene.position(item)
-    assert at[2] < released - 0.02  # let go in the air: it fell
-    if scene.spec_task == "sandwich":  # on the board, as RoCo's check has it: touching it
-        assert scene.touching(item, "cutting_board") and not scene.touching(item, "table")
-        assert np.linalg.norm(at[:2] - goal[:2]) < 0.1, (at, goal)
-    else:  # in the bin, in the slot it was put into: the nearest slot, under its site
-        slots = {n: scene.data.site(n).xpos for n in ("bin_front_left", "bin_front_middle",
-                                                       "bin_front_right", "bin_back_left",
-                                                       "bin_back_middle", "bin_back_right")}
-        nearest = min(slots, key=lambda n: np.linalg.norm(at[:2] - slots[n][:2]))
-        assert nearest == "bin_front_left" and at[2] < goal[2], (at, goal)
-        assert scene.touching(item, "bin_inside") and not scene.touching(item, "table")
+def _spec(task, seed):
+    from sgdt.symbolic.problems import generate
+
+    return generate(task, seed=seed, **({"items": 5} if task == "sandwich" else {}))
+
+
+def test_a_layout_is_laid_out_where_the_problem_puts_it_and_roco_s_check_judges_it(scene):
+    from sgdt.sim.rocobench_expert import lay_out, success
+
+    spec = _spec(scene.spec_task, 10003)
+    lay_out(scene, spec)
+    for item, (x, y) in spec.positions.items():  # RoCo's drop: it lands where it was put
+        assert np.linalg.norm(scene.position(item)[:2] - (x, y)) < 0.02, item
+    assert not success(scene, spec)  # nothing is stacked or packed yet
+    if scene.spec_task == "sandwich":  # a stack laid by hand, bottom up: RoCo's chain
+        below = "cutting_board"
+        for item in spec.order:
+            scene.set_pose(item, scene.top(below) + np.array([0, 0, 0.03]))
+            scene.settle(300)
+            below = item
+        assert success(scene, spec)
+        scene.set_pose(spec.order[2], (0.6, 0.7, 0.25))  # the middle taken out: no chain
+        scene.settle(300)
+        assert not success(scene, spec)
+    else:  # every item put into the bin: packed
+        for k, item in enumerate(spec.order):
+            x, y, _ = scene.data.site(f"bin_{('front', 'back')[k // 3]}_"
+                                      f"{('left', 'middle', 'right')[k % 3]}").xpos
+            scene.set_pose(item, (x, y, 0.35))
+            scene.settle(300)
+        assert success(scene, spec)
+        scene.set_pose(spec.order[0], (-0.6, 0.4, 0.3))  # one left on the table
+        scene.settle(300)
+        assert not success(scene, spec)
+    with pytest.raises(InputError, match="cannot be laid out"):
+        lay_out(scene, _spec("grocery" if scene.spec_task == "sandwich" else "sandwich", 1))
+
+
+@pytest.mark.slow
+def test_the_expert_packs_the_groceries_as_roco_judges_it_without_a_collision():
+    """The whole canonical plan by the scripted expert in RoCoBench's packing scene (a test
+    seed): every item in the bin by RoCo's check, no contact RoCo forbids."""
+    if not ROCO.is_dir():
+        pytest.skip("shared/rocobench not found beside the checkout")
+    from sgdt.sim.rocobench_expert import run_expert
+
+    episode = run_expert(_spec("grocery", 10001), rocobench=ROCO)
+    assert episode.success and not episode.failed, episode.to_dict()
+    assert episode.collisions == {} and episode.steps > 12
+    assert 0 < episode.physics_seconds < episode.seconds
+
+
+@pytest.mark.slow
+def test_sgdt_simulate_stacks_a_sandwich_in_roco_s_scene(tmp_path):
+    """`sgdt simulate --sim rocobench` as a user runs it: Chad and the humanoid Dave stack a
+    held-out recipe on RoCo's board by RoCo's check, with no collision, and write the GIF."""
+    if not ROCO.is_dir():
+        pytest.skip("shared/rocobench not found beside the checkout")
+    import json
+
+    from conftest import run_sgdt
+
+    gif = tmp_path / "roco.gif"
+    proc = run_sgdt("simulate", "sandwich", "--items", "5", "--seed", "10002", "--sim",
+                    "rocobench", "--rocobench", str(ROCO), "--json", "--gif", str(gif))
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["sim"] == "rocobench" and out["success_rate"] == 1.0, out
+    assert out["episodes_with_collisions"] == 0 and gif.stat().st_size > 10_000
+    bad = run_sgdt("simulate", "sandwich", "--sim", "rocobench", "--rocobench", str(tmp_path))
+    assert bad.returncode != 0 and "is not a RoCo checkout" in bad.stderr

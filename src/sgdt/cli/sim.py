@@ -19,6 +19,11 @@ from sgdt.cli._common import (Family, address_option, backend_of, backend_option
 from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
 
 
+class Sim(str, Enum):
+    pybullet = "pybullet"
+    rocobench = "rocobench"
+
+
 class Obs(str, Enum):
     paper = "paper"
     subgoal = "subgoal"
@@ -62,21 +67,33 @@ def simulate(
     disturb: str = disturb_option(),
     open_loop: bool = open_loop_option(),
     look_every: int = look_every_option(),
+    sim: Sim = typer.Option(Sim.pybullet, help="The simulator: sgdt's PyBullet scene, or "
+                            "RoCoBench's own MuJoCo scene (from --rocobench DIR)."),
+    rocobench: Optional[Path] = typer.Option(
+        None, help="A RoCo checkout (the RoCoBench MJCF scenes); default $SGDT_ROCOBENCH."),
 ) -> None:
-    """Run the scripted expert in the PyBullet simulator and report success; with --disturb,
+    """Run the scripted expert in the simulator and report success; with --disturb,
     under disturbances, watched by the closed loop (Fast Downward replans) unless
-    --open-loop."""
+    --open-loop. With --sim rocobench: in RoCoBench's MuJoCo scene, judged by RoCo's check."""
     import statistics
     import time
-
-    from sgdt.sim.env import CollabEnv, collision_summary
-    from sgdt.sim.expert import run_episode
 
     if not expert:
         raise SgdtError("only --expert is available here; run a trained model with 'sgdt run' "
                         "or 'sgdt evaluate'")
     if episodes < 1:
         raise SgdtError("--episodes must be at least 1")
+    if sim == Sim.rocobench:
+        from sgdt.sim.disturb import Disturb
+
+        if Disturb.parse(disturb).active:
+            raise SgdtError("--disturb is not available on --sim rocobench yet (issue 31)")
+        _simulate_rocobench(task.value, items, seed, episodes, as_json, gif, rocobench)
+        return
+
+    from sgdt.sim.env import CollabEnv, collision_summary
+    from sgdt.sim.expert import run_episode
+
     kinds, watching = closed_loop_of(disturb, open_loop, look_every, task.value)
     start = time.perf_counter()
     env = CollabEnv(task=task.value, items=items, render_mode="rgb_array" if gif else None,
@@ -127,6 +144,42 @@ def simulate(
                    + (f"{summary['execution_replans']} execution replan(s), "
                       f"{len(summary['stopped'])} episode(s) ended as the goal became "
                       "unreachable" if watching else "open loop: no monitor"))
+
+
+def _simulate_rocobench(task: str, items: int, seed: int, episodes: int, as_json: bool,
+                        gif: Optional[Path], rocobench: Optional[Path]) -> None:
+    """``simulate --sim rocobench``: the expert's episodes in RoCoBench's own scene."""
+    import time
+
+    from sgdt.sim.rocobench_expert import run_expert
+    from sgdt.symbolic.problems import generate
+
+    start = time.perf_counter()
+    runs = []
+    for k in range(episodes):
+        spec = generate(task, seed=seed + k, **({"items": items} if task == "sandwich" else {}))
+        episode = run_expert(spec, rocobench=rocobench, record=bool(gif) and k == 0)
+        if gif and k == 0:
+            from sgdt.sim.gif import write_gif
+
+            write_gif(gif, episode.frames)
+        runs.append(episode.to_dict())
+    summary = {"task": task, "items": items if task == "sandwich" else 6, "episodes": episodes,
+               "sim": "rocobench", "success_rate": sum(r["success"] for r in runs) / episodes,
+               "episodes_with_collisions": sum(bool(r["collisions"]) for r in runs),
+               "mean_steps": sum(r["steps"] for r in runs) / episodes,
+               "seconds": round(time.perf_counter() - start, 3),
+               "failed_seeds": [seed + k for k, r in enumerate(runs) if not r["success"]],
+               "collisions": [{"seed": seed + k, **r["collisions"]} for k, r in enumerate(runs)
+                              if r["collisions"]]}
+    if gif:
+        summary["gif"] = str(gif)
+    if as_json:
+        stdout(json.dumps(summary))
+    else:
+        stdout(f"{task} on RoCoBench: {episodes} episode(s), success by RoCo's check "
+               f"{summary['success_rate']:.0%}, {summary['episodes_with_collisions']} with a "
+               f"collision, mean {summary['mean_steps']:.1f} steps, {summary['seconds']:.1f} s")
 
 
 def collect(

@@ -10,14 +10,15 @@ tool (``bacon_suction``, ``bacon_rpalm``, ``apple_top_robotiq``, ``apple_top_pan
 switched on, so the item is pulled onto the tool and moves with it; a release switches it off
 and the item falls under MuJoCo's physics.
 
-What this backend has so far: the scene, the items' poses, grasps and releases, settling,
-setting an item's pose, the arms' rail and joint actuators by name, the tools' positions, IK
-(damped least squares on MuJoCo's own site Jacobians, the tool's position, over RoCo's own
-IK joints) and driving the arms' position servos (the arms' weight held off them while
-driven), contacts, rendering (headless through EGL: Debian's libegl1 and libgl1-mesa-dri,
-which scripts/setup installs). Not yet: the env on this backend
-(the GCDT's waypoints through these servos), RoCo's initial layouts, RoCo's success checks
-(issue 31).
+What this backend has: the scene from RoCo's keyframe 0 (where RoCo starts an episode), the
+items' poses, grasps and releases, settling, setting an item's pose, the arms' rail and joint
+actuators by name, the tools' positions, IK (damped least squares on MuJoCo's own site
+Jacobians over RoCo's own IK joints: the tool's position and the grip's orientation, so that
+a held item stays upright, with a pull back to the keyframe's posture in the null space) and
+driving the arms' position servos (the arms' weight held off them while driven), contacts,
+rendering (headless through EGL: Debian's libegl1 and libgl1-mesa-dri, which scripts/setup
+installs). The scripted expert and RoCo's success check on it: :mod:`sgdt.sim.rocobench_expert`.
+Not yet: the env on this backend (the GCDT's waypoints through these servos; issue 31).
 """
 
 from __future__ import annotations
@@ -117,8 +118,14 @@ class RoCoScene:
         self._joints = {a.robot: [(servo[j], j) for j in (
             self._id(mujoco.mjtObj.mjOBJ_JOINT, name) for name in a.ik_joints)]
             for a in self.task.arms}  # (actuator, joint) of RoCo's IK joints, by arm
+        self._grip = {a.robot: self._grip_of(a) for a in self.task.arms}
         self.data = mujoco.MjData(self.model)
+        if self.model.nkey:  # RoCo starts every episode from the scene's keyframe 0
+            mujoco.mj_resetDataKeyframe(self.model, self.data, 0)
         mujoco.mj_forward(self.model, self.data)
+        self._rest = {a.robot: self.data.qpos[[int(self.model.jnt_qposadr[j])
+                                               for _, j in self._joints[a.robot]]].copy()
+                      for a in self.task.arms}  # the arms' posture there
         for arm in self.task.arms:  # the servos hold the arms where they were loaded
             for actuator, joint in self.joints(arm.robot):
                 self.data.ctrl[actuator] = self.data.qpos[self.model.jnt_qposadr[joint]]
@@ -131,6 +138,15 @@ class RoCoScene:
         if i < 0:
             raise InputError(f"the RoCoBench scene has no {kind.name[6:].lower()} {name!r}")
         return i
+
+    def _grip_of(self, arm: RoCoArm) -> tuple[int, np.ndarray]:
+        m = self.model
+        welds = [i for i in range(m.neq) if m.eq_type[i] == self.mj.mjtEq.mjEQ_WELD
+                 and self.mj.mj_id2name(m, self.mj.mjtObj.mjOBJ_EQUALITY, i).endswith(arm.weld)]
+        if not welds:
+            raise InputError(f"the RoCoBench scene has no weld of {arm.robot} (*{arm.weld})")
+        # eq_data of a weld: anchor (3), relative position (3), relative quaternion (4), ...
+        return int(m.eq_obj2id[welds[0]]), m.eq_data[welds[0]][6:10].copy()
 
     def _weld(self, robot: str, item: str) -> int:
         return self._id(self.mj.mjtObj.mjOBJ_EQUALITY, item + self.arms[robot].weld)
@@ -222,35 +238,74 @@ class RoCoScene:
         rail and the arm's joints; never the fingers, the gripper or the suction)."""
         return self._joints[robot]
 
-    def solve(self, robot: str, target, iterations: int = 200, tolerance: float = 0.002,
-              damping: float = 0.05) -> tuple[np.ndarray, float]:
+    def grip(self, robot: str) -> tuple[int, np.ndarray]:
+        """(the body ``robot``'s welds hold items to, the weld's relative orientation): a held
+        item turns as that body turns, by that quaternion (w, x, y, z)."""
+        return self._grip[robot]
+
+    def grip_quat(self, robot: str, yaw: float = 0.0) -> np.ndarray:
+        """The orientation of ``robot``'s grip body under which a held item stands upright,
+        turned by ``yaw`` about z (the weld's body2 pose is body1's times the relative pose)."""
+        upright = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+        out = np.zeros(4)
+        self.mj.mju_mulQuat(out, upright, self.grip(robot)[1])
+        return out
+
+    def solve(self, robot: str, target, yaw: float | None = 0.0, iterations: int = 300,
+              tolerance: float = 0.002, damping: float = 0.05, turn_weight: float = 0.5,
+              posture: float = 0.1) -> tuple[np.ndarray, float]:
         """(joint targets of the arm's servos, the tool's remaining distance in metres) for
-        the tool at ``target``: damped least squares on MuJoCo's own site Jacobian
-        (``mj_jacSite``), from the arm's present joints, within the joints' ranges; on a
-        scratch copy of the state, so nothing moves. The tool's position only: its
-        orientation drifts as the arm moves (RoCo solves the whole pose; issue 31)."""
+        the tool at ``target`` with a held item upright and turned by ``yaw`` (None: the
+        position alone): damped least squares on MuJoCo's own site Jacobians
+        (``mj_jacSite``, position and rotation rows, the rotation weighted by
+        ``turn_weight`` so that near the edge of the reach the position wins), from the
+        arm's present joints, within the joints' ranges, at most 0.2 rad per iteration
+        (ended early once 25 iterations bring the error no closer by 1 %); in
+        the Jacobian's null space each iteration also moves ``posture`` of the way back to
+        the arm's posture in RoCo's keyframe (elbow up, the forearm off the table). On a
+        scratch copy of the state, so nothing moves."""
         mj, m = self.mj, self.model
         scratch = mj.MjData(m)
         scratch.qpos[:] = self.data.qpos
         site = self._id(mj.mjtObj.mjOBJ_SITE, self.arms[robot].tool_site)
+        body = self.grip(robot)[0]
+        want = None if yaw is None else self.grip_quat(robot, yaw)
         pairs = self.joints(robot)
         dofs = [int(m.jnt_dofadr[j]) for _, j in pairs]
         adrs = [int(m.jnt_qposadr[j]) for _, j in pairs]
         lo = np.array([m.jnt_range[j][0] if m.jnt_limited[j] else -np.inf for _, j in pairs])
         hi = np.array([m.jnt_range[j][1] if m.jnt_limited[j] else np.inf for _, j in pairs])
-        jac = np.zeros((3, m.nv))
+        jacp, jacr, turn = np.zeros((3, m.nv)), np.zeros((3, m.nv)), np.zeros(3)
         target = np.asarray(target, float)
-        error = np.inf
+        error, best, since = np.inf, np.inf, 0
         for _ in range(iterations):
             mj.mj_kinematics(m, scratch)
             mj.mj_comPos(m, scratch)
             delta = target - scratch.site_xpos[site]
             error = float(np.linalg.norm(delta))
-            if error < tolerance:
+            mj.mj_jacSite(m, scratch, jacp, jacr, site)
+            if want is None:
+                if error < tolerance:
+                    break
+                J, e = jacp[:, dofs], delta
+            else:  # the rotation from the grip body to the wanted one, in world axes
+                mj.mju_subQuat(turn, want, scratch.xquat[body])
+                turn = scratch.xmat[body].reshape(3, 3) @ turn
+                if error < tolerance and np.linalg.norm(turn) < 0.02:
+                    break
+                J = np.vstack([jacp[:, dofs], turn_weight * jacr[:, dofs]])
+                e = np.concatenate([delta, turn_weight * turn])
+            # stalled (out of reach at this turn, or at a joint's limit): no better in 25
+            size = float(np.linalg.norm(e))
+            best, since = (size, 0) if size < 0.99 * best else (best, since + 1)
+            if since > 25:
                 break
-            mj.mj_jacSite(m, scratch, jac, None, site)
-            J = jac[:, dofs]
-            step = J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(3), delta)
+            inverse = J.T @ np.linalg.inv(J @ J.T + damping ** 2 * np.eye(len(e)))
+            back = posture * (self._rest[robot] - scratch.qpos[adrs])
+            step = inverse @ e + (np.eye(len(adrs)) - inverse @ J) @ back
+            size = np.linalg.norm(step)
+            if size > 0.2:
+                step *= 0.2 / size
             scratch.qpos[adrs] = np.clip(scratch.qpos[adrs] + step, lo, hi)
         return scratch.qpos[adrs].copy(), error
 
@@ -281,6 +336,8 @@ class RoCoScene:
                 raise ResourceError(f"MuJoCo cannot render here ({exc}); set MUJOCO_GL=egl "
                                     "or osmesa where one of them is installed") from None
         self._renderer.update_scene(self.data, camera=camera)
+        flags = self._renderer.scene.flags  # on a CPU's software GL, 4 times faster without
+        flags[self.mj.mjtRndFlag.mjRND_SHADOW] = flags[self.mj.mjtRndFlag.mjRND_REFLECTION] = 0
         return self._renderer.render()
 
     def close(self) -> None:

@@ -1,0 +1,101 @@
+"""The scripted expert in RoCoBench's own MuJoCo scenes (issue 31): success by RoCo's check,
+collisions by RoCo's allowed pairs, and what an episode costs against MuJoCo's raw physics.
+
+    python benchmarks/bench_rocobench_expert.py --seed 20000 --episodes 10   # validation
+    python benchmarks/bench_rocobench_expert.py --seed 10000 --episodes 20   # test: report
+
+Writes benchmarks/results/rocobench/expert-<split>.json and .md (each episode is kept, so an
+interrupted run resumes where it stopped). The expert's settings were chosen on validation
+seeds (20000 and above); the test seeds only report. ``--rocobench DIR`` (or $SGDT_ROCOBENCH;
+default ../shared/rocobench beside the checkout) names the RoCo checkout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+CELLS = (("sandwich", 5), ("sandwich", 6), ("sandwich", 8), ("grocery", 6))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=10000, help="first seed (10000 test, 20000 "
+                    "validation)")
+    ap.add_argument("--episodes", type=int, default=20, help="episodes per cell")
+    ap.add_argument("--rocobench", default=os.environ.get(
+        "SGDT_ROCOBENCH", str(ROOT.parent / "shared" / "rocobench")))
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "rocobench")
+    args = ap.parse_args()
+
+    from machine import describe
+    from sgdt.eval.table2 import wilson
+    from sgdt.io import atomic_write_text
+    from sgdt.sim.rocobench_expert import run_expert
+    from sgdt.symbolic.problems import generate
+    from sgdt.symbolic.splits import split_of
+
+    split = split_of(args.seed)
+    path = args.out / f"expert-{split}.json"
+    record = json.loads(path.read_text()) if path.is_file() else {}
+    if record.get("first_seed", args.seed) != args.seed:
+        sys.exit(f"{path} holds a run from seed {record['first_seed']}; move it away first")
+    record.update(first_seed=args.seed, split=split, machine=describe())
+    runs = record.setdefault("episodes", {})
+    for task, items in CELLS:
+        cell = f"{task}-{items}"
+        for seed in range(args.seed, args.seed + args.episodes):
+            key = f"{cell}-{seed}"
+            if key in runs:
+                continue
+            spec = generate(task, seed=seed, **({"items": items} if task == "sandwich" else {}))
+            runs[key] = run_expert(spec, rocobench=args.rocobench).to_dict()
+            print(key, runs[key], flush=True)
+            atomic_write_text(path, json.dumps(record, indent=1) + "\n")
+    lines = [f"# The scripted expert in RoCoBench's MuJoCo scenes ({split} seeds from "
+             f"{args.seed})", "",
+             f"Machine: {describe()}. Rerun: `python benchmarks/bench_rocobench_expert.py "
+             f"--seed {args.seed} --episodes {args.episodes}`.", "",
+             "Success by RoCo's check (contacts: the recipe's chain on the board; every item "
+             "touching the bin's inside or within 15 cm of its centre); a collision is a "
+             "contact RoCo does not allow (arm/arm, arm/table). Seconds per episode: the "
+             "whole episode after its layout, and MuJoCo's mj_step alone in it (the rest: IK, "
+             "contact checks); the ratio is the first over the second.",
+             "", "| cell | success [95 % CI] | episodes with a collision | mean control steps "
+             "| s / episode | of which mj_step | ratio |", "|---|---|---|---|---|---|---|"]
+    summary = {}
+    for task, items in CELLS:
+        cell = f"{task}-{items}"
+        rows = [r for k, r in runs.items() if k.rsplit("-", 1)[0] == cell]
+        if not rows:
+            continue
+        n, ok = len(rows), sum(r["success"] for r in rows)
+        rate, lo, hi = wilson(ok, n)
+        seconds = sum(r["seconds"] for r in rows) / n
+        physics = sum(r["physics_seconds"] for r in rows) / n
+        summary[cell] = {"episodes": n, "success": ok, "ci95": [lo, hi],
+                         "with_collisions": sum(bool(r["collisions"]) for r in rows),
+                         "failed": {k: r["failed"] for k, r in runs.items()
+                                    if k.rsplit("-", 1)[0] == cell and not r["success"]},
+                         "seconds": seconds, "physics_seconds": physics}
+        lines.append(f"| {cell} | {ok}/{n} = {rate:.0%} [{lo:.0%}, {hi:.0%}] | "
+                     f"{summary[cell]['with_collisions']} | "
+                     f"{sum(r['steps'] for r in rows) / n:.0f} | {seconds:.1f} | "
+                     f"{physics:.1f} | {seconds / physics:.2f} |")
+    failed = [f"- {k}: {r['failed'] or 'no single step failed'}" for k, r in runs.items()
+              if not r["success"]]
+    lines += ["", "Failed episodes (the first step whose item did not end where it was put):",
+              *(failed or ["- none"]), ""]
+    record["summary"] = summary
+    atomic_write_text(path, json.dumps(record, indent=1) + "\n")
+    atomic_write_text(path.with_suffix(".md"), "\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
