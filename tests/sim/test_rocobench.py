@@ -63,9 +63,16 @@ def test_a_grasp_is_a_weld_that_carries_the_item_and_a_release_drops_it(scene):
     scene.settle(200)
     assert scene.holding(robot) is None
     far = np.linalg.norm(scene.position(item)[:2] - scene.tool(robot)[:2])
+    gripper = scene.arms[robot].gripper  # RoCo's grasp actuator, where the arm has one
+    ctrl = (lambda: float(scene.data.ctrl[scene.model.actuator(gripper[0]).id])) if gripper \
+        else None
+    if gripper:
+        assert ctrl() == gripper[2]  # open at the start
     scene.attach(robot, item)
     scene.settle(400)
     assert scene.holding(robot) == item
+    if gripper:
+        assert ctrl() == gripper[1]  # closed on the item, as RoCo's grasp does
     near = np.linalg.norm(scene.position(item)[:2] - scene.tool(robot)[:2])
     assert near < far / 2, (far, near)  # pulled onto the tool, as RoCo's weld pulls it
     rail = scene.actuators(robot)[0]
@@ -83,6 +90,8 @@ def test_a_grasp_is_a_weld_that_carries_the_item_and_a_release_drops_it(scene):
     scene.settle(600)
     assert scene.position(item)[2] <= held_z + 0.005  # it fell, or lay on what was below it
     assert not scene.data.eq_active[scene._weld(robot, item)]  # the weld is off
+    if gripper:
+        assert ctrl() == gripper[2]  # and the gripper open again
 
 
 def test_an_item_is_set_down_by_hand_and_stays(scene):

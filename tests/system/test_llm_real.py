@@ -326,7 +326,9 @@ def test_the_shipped_compiler_turns_words_into_edits_that_the_plan_obeys(tmp_pat
     problem = tmp_path / "grocery.pddl"
     problem.write_text(spec.to_pddl())
     domain = str(domain_path("grocery-packing"))
-    proc = run_sgdt("plan", domain, str(problem), "--planner", "llm", "--json", "--guidance",
+    # one draft, then the fallback (the guided drafts' own rate is Table 1's to measure)
+    proc = run_sgdt("plan", domain, str(problem), "--planner", "llm", "--json",
+                    "--max-replans", "0", "--guidance",
                     "please put the milk into the back-left slot of the bin")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)

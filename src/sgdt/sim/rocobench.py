@@ -46,6 +46,9 @@ class RoCoArm:
     weld: str  # the weld equalities' names: item + this suffix
     actuator_prefix: tuple[str, ...]  # the actuators that move it
     ik_joints: tuple[str, ...] = ()  # the joints IK moves: RoCo's own ik_joint_names
+    # RoCo's grasp actuator and its targets closed (grasping) and open (released), as its
+    # SimRobot.get_grasp_ctrl_val has them; none for the suction cup and the hand (disabled)
+    gripper: tuple[str, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -77,9 +80,11 @@ TASKS = {
     "grocery": RoCoTask(
         "task_pack.xml", ("apple", "banana", "milk", "bread", "cereal", "soda_can"),
         (RoCoArm("alice", "ur5e_robotiq", "robotiq_ee", "_top_robotiq",
-                 ("ur5e_0_", "robotiq_fingers_actuator"), _ur5e(0)),
+                 ("ur5e_0_", "robotiq_fingers_actuator"), _ur5e(0),
+                 ("robotiq_fingers_actuator", 255.0, 0.0)),
          RoCoArm("bob", "panda", "panda_ee", "_top_panda", ("panda_",),
-                 tuple(f"panda_joint{i}" for i in range(1, 8)) + ("panda_base_joint",))),
+                 tuple(f"panda_joint{i}" for i in range(1, 8)) + ("panda_base_joint",),
+                 ("panda_gripper_actuator", 0.0, 255.0))),
         weld_body="{item}_top"),
 }
 
@@ -129,6 +134,7 @@ class RoCoScene:
         for arm in self.task.arms:  # the servos hold the arms where they were loaded
             for actuator, joint in self.joints(arm.robot):
                 self.data.ctrl[actuator] = self.data.qpos[self.model.jnt_qposadr[joint]]
+            self._grasp_ctrl(arm.robot, closed=False)  # grippers open
         self.grasps: dict[str, str] = {}  # robot -> item
         self._renderer = None
 
@@ -203,16 +209,27 @@ class RoCoScene:
     def holding(self, robot: str) -> str | None:
         return self.grasps.get(robot)
 
+    def _grasp_ctrl(self, robot: str, closed: bool) -> None:
+        gripper = self.arms[robot].gripper
+        if gripper is not None:
+            name, shut, open_ = gripper
+            self.data.ctrl[self._id(self.mj.mjtObj.mjOBJ_ACTUATOR, name)] = shut if closed \
+                else open_
+
     def attach(self, robot: str, item: str) -> None:
+        """RoCo's grasp: the weld on, the gripper (if any) closing."""
         if robot in self.grasps:
             raise InputError(f"{robot} already holds {self.grasps[robot]}")
         self.data.eq_active[self._weld(robot, item)] = 1
+        self._grasp_ctrl(robot, closed=True)
         self.grasps[robot] = item
 
     def release(self, robot: str, square: bool = False) -> str | None:
+        """RoCo's release: the weld off, the gripper (if any) opening."""
         item = self.grasps.pop(robot, None)
         if item is not None:
             self.data.eq_active[self._weld(robot, item)] = 0
+        self._grasp_ctrl(robot, closed=False)
         return item
 
     def set_pose(self, name: str, xyz, yaw: float = 0.0) -> None:

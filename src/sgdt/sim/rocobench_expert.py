@@ -200,15 +200,23 @@ class Expert:
         low = goal + (0.0, 0.0, DROP + below_tool)
         travel = max(s.tool(robot)[2], low[2] + LIFT, s.data.site(target).xpos[2] + below_tool
                      if target in BIN_SLOTS else 0.0)
-        # up, across at that height (a tall carton clears the bin's walls), then down
+        # up, across at that height (a tall carton clears the bin's walls), then down; the
+        # tool aimed so that the item's centre, which the weld holds off the tool's own
+        # point, comes over the goal
         self.reach(robot, (*s.tool(robot)[:2], travel), yaw)
-        self.reach(robot, (*goal[:2], travel), yaw)
-        self.reach(robot, low, yaw)
-        self.reach(robot, low, yaw, within=0.0, limit=HOLD)  # a swinging carton comes to rest
+        self.reach(robot, (*(goal[:2] - self._held_offset(robot, item)), travel), yaw)
+        for _ in range(2):  # the offset measured again where the item hangs over the goal
+            self.reach(robot, (*(goal[:2] - self._held_offset(robot, item)), low[2]), yaw)
+        self.reach(robot, s.tool(robot), yaw, within=0.0, limit=HOLD)  # a swing comes to rest
         s.release(robot)
+        self.reach(robot, s.tool(robot), yaw, within=0.0, limit=HOLD)  # the fingers open
         self.reach(robot, s.tool(robot) + (0.0, 0.0, LIFT), yaw, limit=15)
         s.settle(200)
         self.home(robot)
+
+    def _held_offset(self, robot: str, item: str) -> np.ndarray:
+        """Where the held item's centre lies from the tool's point, in xy."""
+        return self.scene.position(item)[:2] - self.scene.tool(robot)[:2]
 
     def run(self, plan: Plan) -> RoCoEpisode:
         start = time.perf_counter()
