@@ -6,7 +6,9 @@ collisions by RoCo's allowed pairs, and what an episode costs against MuJoCo's r
 
 Writes benchmarks/results/rocobench/expert-<split>.json and .md (each episode is kept, so an
 interrupted run resumes where it stopped). The expert's settings were chosen on validation
-seeds (20000 and above); the test seeds only report. ``--rocobench DIR`` (or $SGDT_ROCOBENCH;
+seeds (20000 and above); the test seeds report (a first test run exposed the Panda's fingers
+carrying the bread away; the fix was checked on validation before the test seeds ran again:
+benchmarks/results/rocobench/expert-*-v1-open-gripper). ``--rocobench DIR`` (or $SGDT_ROCOBENCH;
 default ../shared/rocobench beside the checkout) names the RoCo checkout.
 """
 
@@ -53,7 +55,7 @@ def main() -> None:
             key = f"{cell}-{seed}"
             if key in runs:
                 continue
-            spec = generate(task, seed=seed, **({"items": items} if task == "sandwich" else {}))
+            spec = generate(task, seed=seed, items=items)  # a grocery problem has no size
             runs[key] = run_expert(spec, rocobench=args.rocobench).to_dict()
             print(key, runs[key], flush=True)
             atomic_write_text(path, json.dumps(record, indent=1) + "\n")
@@ -62,16 +64,19 @@ def main() -> None:
              f"Machine: {describe()}. Rerun: `python benchmarks/bench_rocobench_expert.py "
              f"--seed {args.seed} --episodes {args.episodes}`.", "",
              "Success by RoCo's check (contacts: the recipe's chain on the board; every item "
-             "touching the bin's inside or within 15 cm of its centre); a collision is a "
-             "contact RoCo does not allow (arm/arm, arm/table). Seconds per episode: the "
+             "touching the bin's inside or within 6 cm of its centre); a collision: an arm "
+             "touching the other arm, the table (but for the parts RoCo lets touch it), the "
+             "bin, or an item it is not handling, at any control step. Seconds per episode: the "
              "whole episode after its layout, and MuJoCo's mj_step alone in it (the rest: IK, "
              "contact checks); the ratio is the first over the second.",
              "", "| cell | success [95 % CI] | episodes with a collision | mean control steps "
              "| s / episode | of which mj_step | ratio |", "|---|---|---|---|---|---|---|"]
     summary = {}
+    asked = {f"{task}-{items}-{seed}" for task, items in CELLS
+             for seed in range(args.seed, args.seed + args.episodes)}
     for task, items in CELLS:
         cell = f"{task}-{items}"
-        rows = [r for k, r in runs.items() if k.rsplit("-", 1)[0] == cell]
+        rows = [r for k, r in runs.items() if k.rsplit("-", 1)[0] == cell and k in asked]
         if not rows:
             continue
         n, ok = len(rows), sum(r["success"] for r in rows)
@@ -80,15 +85,16 @@ def main() -> None:
         physics = sum(r["physics_seconds"] for r in rows) / n
         summary[cell] = {"episodes": n, "success": ok, "ci95": [lo, hi],
                          "with_collisions": sum(bool(r["collisions"]) for r in rows),
-                         "failed": {k: r["failed"] for k, r in runs.items()
-                                    if k.rsplit("-", 1)[0] == cell and not r["success"]},
+                         "failed": {k: r["failed"] for k, r in runs.items() if k in asked
+                                    and k.rsplit("-", 1)[0] == cell and not r["success"]},
                          "seconds": seconds, "physics_seconds": physics}
         lines.append(f"| {cell} | {ok}/{n} = {rate:.0%} [{lo:.0%}, {hi:.0%}] | "
                      f"{summary[cell]['with_collisions']} | "
                      f"{sum(r['steps'] for r in rows) / n:.0f} | {seconds:.1f} | "
                      f"{physics:.1f} | {seconds / physics:.2f} |")
-    failed = [f"- {k}: {r['failed'] or 'no single step failed'}" for k, r in runs.items()
-              if not r["success"]]
+    failed = [f"- {k}: {r['failed'] or 'no single step failed'}"
+              + (f" (collisions: {r['collisions']})" if r["collisions"] else "")
+              for k, r in runs.items() if k in asked and not r["success"]]
     lines += ["", "Failed episodes (the first step whose item did not end where it was put):",
               *(failed or ["- none"]), ""]
     record["summary"] = summary

@@ -21,13 +21,20 @@ if not ROCO.is_dir():
     ROCO = __import__("pathlib").Path(os.environ.get("SGDT_ROCOBENCH", ROCO))
 
 
-@pytest.fixture(params=["sandwich", "grocery"])
-def scene(request):
+def _need_roco() -> None:
+    """A RoCo checkout and MuJoCo, or (outside CI) a skip; CI must have both."""
     if not ROCO.is_dir():
         if os.environ.get("CI"):
             pytest.fail(f"shared/rocobench not found at {ROCO}")
         pytest.skip("shared/rocobench not found beside the checkout")
+    if os.environ.get("CI"):
+        __import__("mujoco")
     pytest.importorskip("mujoco")
+
+
+@pytest.fixture(params=["sandwich", "grocery"])
+def scene(request):
+    _need_roco()
     from sgdt.sim.rocobench import RoCoScene
 
     s = RoCoScene(request.param, ROCO)
@@ -139,9 +146,8 @@ def test_ik_holds_a_grip_upright_turned_as_asked_from_roco_s_keyframe(scene):
     key = scene.mj.MjData(scene.model)
     scene.mj.mj_resetDataKeyframe(scene.model, key, 0)
     assert np.allclose(scene.data.qpos, key.qpos)
-    robot = next(iter(scene.arms))
-    target = scene.tool(robot) + np.array([0.05, 0.05, -0.05])
-    for yaw in (0.0, np.pi / 2):
+    for robot, yaw in ((r, y) for r in scene.arms for y in (0.0, np.pi / 2)):
+        target = scene.tool(robot) + np.array([0.05, 0.05, -0.05])
         joints, error = scene.solve(robot, target, yaw=yaw)
         assert error < 0.005, (yaw, error)
         probe = scene.mj.MjData(scene.model)
@@ -154,13 +160,13 @@ def test_ik_holds_a_grip_upright_turned_as_asked_from_roco_s_keyframe(scene):
         scene.mj.mju_negQuat(inverse, relative)
         scene.mj.mju_mulQuat(held, probe.xquat[body], inverse)
         want = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
-        assert abs(abs(float(held @ want)) - 1.0) < 1e-3, (yaw, held)
+        assert abs(abs(float(held @ want)) - 1.0) < 1e-3, (robot, yaw, held)
 
 
 def _spec(task, seed):
     from sgdt.symbolic.problems import generate
 
-    return generate(task, seed=seed, **({"items": 5} if task == "sandwich" else {}))
+    return generate(task, seed=seed, items=5)  # a grocery problem has no size
 
 
 def test_a_layout_is_laid_out_where_the_problem_puts_it_and_roco_s_check_judges_it(scene):
@@ -199,8 +205,7 @@ def test_a_layout_is_laid_out_where_the_problem_puts_it_and_roco_s_check_judges_
 def test_the_expert_packs_the_groceries_as_roco_judges_it_without_a_collision():
     """The whole canonical plan by the scripted expert in RoCoBench's packing scene (a test
     seed): every item in the bin by RoCo's check, no contact RoCo forbids."""
-    if not ROCO.is_dir():
-        pytest.skip("shared/rocobench not found beside the checkout")
+    _need_roco()
     from sgdt.sim.rocobench_expert import run_expert
 
     episode = run_expert(_spec("grocery", 10001), rocobench=ROCO)
@@ -213,8 +218,7 @@ def test_the_expert_packs_the_groceries_as_roco_judges_it_without_a_collision():
 def test_sgdt_simulate_stacks_a_sandwich_in_roco_s_scene(tmp_path):
     """`sgdt simulate --sim rocobench` as a user runs it: Chad and the humanoid Dave stack a
     held-out recipe on RoCo's board by RoCo's check, with no collision, and write the GIF."""
-    if not ROCO.is_dir():
-        pytest.skip("shared/rocobench not found beside the checkout")
+    _need_roco()
     import json
 
     from conftest import run_sgdt

@@ -157,7 +157,7 @@ def _simulate_rocobench(task: str, items: int, seed: int, episodes: int, as_json
     start = time.perf_counter()
     runs = []
     for k in range(episodes):
-        spec = generate(task, seed=seed + k, **({"items": items} if task == "sandwich" else {}))
+        spec = generate(task, seed=seed + k, items=items)  # a grocery problem has no size
         episode = run_expert(spec, rocobench=rocobench, record=bool(gif) and k == 0)
         if gif and k == 0:
             from sgdt.sim.gif import write_gif

@@ -49,6 +49,9 @@ class RoCoArm:
     # RoCo's grasp actuator and its targets closed (grasping) and open (released), as its
     # SimRobot.get_grasp_ctrl_val has them; none for the suction cup and the hand (disabled)
     gripper: tuple[str, float, float] | None = None
+    # IK's pull back to the keyframe's posture (kept the UR5e's forearm off the table; the
+    # humanoid, whose joints sit near their limits there, then stopped short of its targets)
+    posture: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -76,7 +79,7 @@ TASKS = {
                   "rfingers", "rthumb", "adhere_hand"),
                  ("human_base_joint", "thoraxry", "thoraxrx", "rclaviclery", "rclaviclerz",
                   "rhumerusrx", "rhumerusry", "rhumerusrz", "rradiusrx", "rwristry", "rhandrx",
-                  "rhandrz")))),
+                  "rhandrz"), posture=0.0))),
     "grocery": RoCoTask(
         "task_pack.xml", ("apple", "banana", "milk", "bread", "cereal", "soda_can"),
         (RoCoArm("alice", "ur5e_robotiq", "robotiq_ee", "_top_robotiq",
@@ -87,6 +90,13 @@ TASKS = {
                  ("panda_gripper_actuator", 0.0, 255.0))),
         weld_body="{item}_top"),
 }
+
+
+def _yaw(quat) -> float:
+    """The rotation about z of a quaternion (w, x, y, z), for a frame whose z points up or
+    down: atan2 of its x axis in the world's xy."""
+    w, x, y, z = (float(v) for v in quat)
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
 def rocobench_dir(folder: str | os.PathLike | None = None) -> Path:
@@ -168,24 +178,51 @@ class RoCoScene:
     def position(self, name: str) -> np.ndarray:
         return self.data.xpos[self._id(self.mj.mjtObj.mjOBJ_BODY, name)].copy()
 
-    def half_height(self, name: str) -> float:
-        """How far the item reaches above its body's origin: the highest corner of its
-        colliding geoms' bounding boxes, turned as they lie now."""
+    def body_id(self, name: str) -> int:
+        """The id of the scene's body ``name`` (an InputError names a missing one)."""
+        return self._id(self.mj.mjtObj.mjOBJ_BODY, name)
+
+    def extent(self, name: str) -> tuple[float, float]:
+        """(how far the item reaches below its body's origin, how far above): the lowest and
+        highest corners of its colliding geoms' bounding boxes, turned as they lie now."""
         m, d = self.model, self.data
-        body = self._id(self.mj.mjtObj.mjOBJ_BODY, name)
+        body = self.body_id(name)
         signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
-        tops = []
+        lows, tops = [], []
         for g in range(m.ngeom):
             if m.geom_bodyid[g] != body or not (m.geom_contype[g] or m.geom_conaffinity[g]):
                 continue
             centre, half = m.geom_aabb[g][:3], m.geom_aabb[g][3:]
             corners = (centre + signs * half) @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+            lows.append(corners[:, 2].min())
             tops.append(corners[:, 2].max())
-        return float(max(tops, default=d.xpos[body][2]) - d.xpos[body][2])
+        z = d.xpos[body][2]
+        return float(z - min(lows, default=z)), float(max(tops, default=z) - z)
+
+    def half_height(self, name: str) -> float:
+        """How far the item reaches above its body's origin (:meth:`extent`'s second)."""
+        return self.extent(name)[1]
+
+    def weld_body(self, item: str) -> str:
+        """The body of ``item`` that RoCo's welds hold it by (``{item}_top`` in packing)."""
+        return self.task.weld_body.format(item=item) if self.task.weld_body else item
+
+    def yaw(self, body: str) -> float:
+        """The turn of body ``body`` about z (for a body standing upright)."""
+        return _yaw(self.data.xquat[self.body_id(body)])
+
+    def grip_yaw(self, robot: str) -> float:
+        """The turn about z a welded item would have now (the grip's orientation times the
+        weld's relative orientation inverted)."""
+        body, relative = self.grip(robot)
+        inverse, held = np.zeros(4), np.zeros(4)
+        self.mj.mju_negQuat(inverse, relative)
+        self.mj.mju_mulQuat(held, self.data.xquat[body], inverse)
+        return _yaw(held)
 
     def top(self, name: str) -> np.ndarray:
-        weld = self.task.weld_body.format(item=name) if self.task.weld_body else ""
-        if weld:
+        weld = self.weld_body(name)
+        if weld != name:
             return self.position(weld)  # packing: the body RoCo's weld holds the item by
         return self.position(name) + np.array([0.0, 0.0, self.half_height(name)])
 
@@ -270,16 +307,18 @@ class RoCoScene:
 
     def solve(self, robot: str, target, yaw: float | None = 0.0, iterations: int = 300,
               tolerance: float = 0.002, damping: float = 0.05, turn_weight: float = 0.5,
-              posture: float = 0.1) -> tuple[np.ndarray, float]:
+              posture: float | None = None) -> tuple[np.ndarray, float]:
         """(joint targets of the arm's servos, the tool's remaining distance in metres) for
         the tool at ``target`` with a held item upright and turned by ``yaw`` (None: the
         position alone): damped least squares on MuJoCo's own site Jacobians
         (``mj_jacSite``, position and rotation rows, the rotation weighted by
         ``turn_weight`` so that near the edge of the reach the position wins), from the
         arm's present joints, within the joints' ranges, at most 0.2 rad per iteration
-        (ended early once 25 iterations bring the error no closer by 1 %); in
-        the Jacobian's null space each iteration also moves ``posture`` of the way back to
-        the arm's posture in RoCo's keyframe (elbow up, the forearm off the table). On a
+        (ended early once 25 iterations bring the error no closer by 1 %, then the best
+        iterate is returned with the distance measured there); in
+        the Jacobian's null space each iteration also moves ``posture`` (default: the arm's
+        own, :attr:`RoCoArm.posture`) of the way back to the arm's posture in RoCo's keyframe
+        (elbow up, the forearm off the table). On a
         scratch copy of the state, so nothing moves."""
         mj, m = self.mj, self.model
         scratch = mj.MjData(m)
@@ -287,6 +326,7 @@ class RoCoScene:
         site = self._id(mj.mjtObj.mjOBJ_SITE, self.arms[robot].tool_site)
         body = self.grip(robot)[0]
         want = None if yaw is None else self.grip_quat(robot, yaw)
+        posture = self.arms[robot].posture if posture is None else posture
         pairs = self.joints(robot)
         dofs = [int(m.jnt_dofadr[j]) for _, j in pairs]
         adrs = [int(m.jnt_qposadr[j]) for _, j in pairs]
@@ -294,7 +334,8 @@ class RoCoScene:
         hi = np.array([m.jnt_range[j][1] if m.jnt_limited[j] else np.inf for _, j in pairs])
         jacp, jacr, turn = np.zeros((3, m.nv)), np.zeros((3, m.nv)), np.zeros(3)
         target = np.asarray(target, float)
-        error, best, since = np.inf, np.inf, 0
+        best, since = np.inf, 0
+        kept = (scratch.qpos[adrs].copy(), np.inf)  # the best iterate: (joints, distance)
         for _ in range(iterations):
             mj.mj_kinematics(m, scratch)
             mj.mj_comPos(m, scratch)
@@ -303,35 +344,40 @@ class RoCoScene:
             mj.mj_jacSite(m, scratch, jacp, jacr, site)
             if want is None:
                 if error < tolerance:
-                    break
+                    return scratch.qpos[adrs].copy(), error
                 J, e = jacp[:, dofs], delta
             else:  # the rotation from the grip body to the wanted one, in world axes
                 mj.mju_subQuat(turn, want, scratch.xquat[body])
                 turn = scratch.xmat[body].reshape(3, 3) @ turn
                 if error < tolerance and np.linalg.norm(turn) < 0.02:
-                    break
+                    return scratch.qpos[adrs].copy(), error
                 J = np.vstack([jacp[:, dofs], turn_weight * jacr[:, dofs]])
                 e = np.concatenate([delta, turn_weight * turn])
             # stalled (out of reach at this turn, or at a joint's limit): no better in 25
             size = float(np.linalg.norm(e))
-            best, since = (size, 0) if size < 0.99 * best else (best, since + 1)
+            if size < best:
+                kept = (scratch.qpos[adrs].copy(), error)
+            best, since = (size, 0) if size < 0.99 * best else (min(best, size), since + 1)
             if since > 25:
-                break
+                return kept
             inverse = J.T @ np.linalg.inv(J @ J.T + damping ** 2 * np.eye(len(e)))
             back = posture * (self._rest[robot] - scratch.qpos[adrs])
-            step = inverse @ e + (np.eye(len(adrs)) - inverse @ J) @ back
+            # the posture's pull projected on the Jacobian's exact null space (the damped
+            # inverse's would leak it into the task: the humanoid then stopped 2 cm short)
+            step = inverse @ e + (np.eye(len(adrs)) - np.linalg.pinv(J) @ J) @ back
             size = np.linalg.norm(step)
             if size > 0.2:
                 step *= 0.2 / size
             scratch.qpos[adrs] = np.clip(scratch.qpos[adrs] + step, lo, hi)
-        return scratch.qpos[adrs].copy(), error
+        return kept  # out of iterations: the best iterate, with the distance measured there
 
     def drive(self, robot: str, joints: np.ndarray, substeps: int = 50) -> None:
         """Set the arm's servos to ``joints`` (as :meth:`solve` gives them) and let the
         physics run ``substeps`` (0.1 s: one control step; in fives), the arm's gravity and
         Coriolis forces compensated meanwhile (the servos are proportional only, as RoCo's
-        MJCF has them). Not compensated: a held item's weight, and the arms in :meth:`settle`.
-        (MuJoCo's body_gravcomp instead lifted a resting UR5e by 2.7 cm: not understood yet.)"""
+        MJCF has them). Not compensated: a held item's weight, the other arm while this one
+        moves, and the arms in :meth:`settle`. (MuJoCo's body_gravcomp instead lifted a
+        resting UR5e by 2.7 cm: not understood yet.)"""
         pairs = self.joints(robot)
         for (actuator, _), value in zip(pairs, joints):
             self.data.ctrl[actuator] = value
@@ -352,10 +398,17 @@ class RoCoScene:
             except Exception as exc:  # no OpenGL context on this machine
                 raise ResourceError(f"MuJoCo cannot render here ({exc}); set MUJOCO_GL=egl "
                                     "or osmesa where one of them is installed") from None
-        self._renderer.update_scene(self.data, camera=camera)
-        flags = self._renderer.scene.flags  # on a CPU's software GL, 4 times faster without
-        flags[self.mj.mjtRndFlag.mjRND_SHADOW] = flags[self.mj.mjtRndFlag.mjRND_REFLECTION] = 0
-        return self._renderer.render()
+        try:
+            self._renderer.update_scene(self.data, camera=camera)
+            flags = self._renderer.scene.flags  # on a CPU's software GL, 4 times faster without
+            flags[self.mj.mjtRndFlag.mjRND_SHADOW] = 0
+            flags[self.mj.mjtRndFlag.mjRND_REFLECTION] = 0
+            return self._renderer.render()
+        except ValueError as exc:  # an unknown camera
+            raise InputError(f"the RoCoBench scene cannot render camera {camera!r}: {exc}"
+                             ) from None
+        except Exception as exc:  # the GL context failed mid-way
+            raise ResourceError(f"MuJoCo cannot render here ({exc})") from None
 
     def close(self) -> None:
         if self._renderer is not None:

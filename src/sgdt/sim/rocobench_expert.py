@@ -6,11 +6,15 @@ draws RoCo's layouts, in RoCo's world coordinates); each PICK and PUT is carried
 waypoints of the tool reached through the arm's servos (:meth:`RoCoScene.solve` and
 :meth:`RoCoScene.drive`), a grasp as RoCo's weld, MuJoCo's physics for the rest.
 
-Success is RoCo's check (``task_sandwich.py``, ``task_pack.py``): a sandwich when the bottom
-slice touches the cutting board and every item touches the next one of the recipe; a packing
-when every item touches the bin's inside or lies within 15 cm of the bin's centre. A collision
-is a contact RoCo does not allow: between the two arms, or between an arm and the table (the
-suction cup, the humanoid's palm and its resting left arm may touch it, as RoCo allows).
+Success is RoCo's check (``get_reward_done`` of ``task_sandwich.py`` and ``task_pack.py``),
+made once the plan is done: a sandwich when the bottom slice touches the cutting board and
+every item touches the next one of the recipe; a packing when every item touches the bin's
+inside or lies within 6 cm (RoCo's ``align_threshold``) of the bin's centre. (RoCo also ends a
+sandwich episode as failed the moment the board touches something before the bottom slice;
+the plans here put the bottom slice first.) A collision, counted at every control step: an arm
+touching the other arm, the table (but for the suction cup, the humanoid's palm and its
+resting left arm, which RoCo lets touch it), the bin, or an item other than the one it is
+handling.
 """
 
 from __future__ import annotations
@@ -29,8 +33,12 @@ HOME = {"chad": (0.6, 0.3, 0.4), "dave": (-0.6, 0.8, 0.4),
         "alice": (0.0, 0.15, 0.45), "bob": (0.0, 0.85, 0.45)}
 """Where each arm's tool waits, over its own side, between its steps (and goes first)."""
 LIFT = 0.08  # m above an item or a target: the approach and the retreat
+GRASP_GAP = 0.015  # m between the tool and the item's top when the weld is switched on (it
+# pulls the item up the rest of the way, as RoCo's does; lower, the humanoid's hand met the table)
+CLEAR = 0.05  # m between a carried item's bottom and the tops of the items it passes over
 DROP = 0.015  # m between a held item's bottom and what it is let go over
 HOLD = 5  # control steps held still over the target before letting go
+OPEN = 12  # control steps a gripper is given to open before the arm lifts
 FRAME_EVERY = 8  # control steps between a recorded episode's frames (0.8 s)
 TURNS = {"sandwich": (0.0, np.pi / 2, np.pi, -np.pi / 2), "grocery": (0.0, np.pi)}
 """Turns of the grip tried at every waypoint (a flat food lies as well turned by any quarter;
@@ -38,7 +46,7 @@ a gripper closes the same way turned by a half), from the item's own yaw."""
 ALLOWED_ON_TABLE = ("suction", "rpalm", "lclavicle", "lhumerus", "lradius", "lwrist", "lhand",
                     "lfingers", "lthumb")
 """Arm bodies (by name prefix) that RoCo lets touch the table."""
-BIN_REACH = 0.15  # RoCo's align_threshold for a packed item
+BIN_REACH = 0.06  # m: RoCo's align_threshold for a packed item (task_pack.py)
 BIN_FLOOR = 0.02  # m from the bin's origin up to its floor (its bottom geom's half height)
 
 
@@ -91,25 +99,27 @@ def packed(scene: RoCoScene, item: str) -> bool:
 
 
 class _Collisions:
-    """The contacts RoCo does not allow, counted per control step."""
+    """The contacts counted as collisions, per control step (see the module's docstring)."""
 
-    def __init__(self, scene: RoCoScene):
-        m, mj = scene.model, scene.mj
+    def __init__(self, scene: RoCoScene, items):
+        m = scene.model
         self.scene, self.owner = scene, {}
-        roots = {mj.mj_name2id(m, mj.mjtObj.mjOBJ_BODY, a.model): a.robot
-                 for a in scene.task.arms}
+        roots = {scene.body_id(a.model): a.robot for a in scene.task.arms}
         for body in range(m.nbody):
             b = body
             while b and b not in roots:
                 b = int(m.body_parentid[b])
             if b in roots:
                 self.owner[body] = roots[b]
-        self.table = mj.mj_name2id(m, mj.mjtObj.mjOBJ_BODY, "table")
-        self.allowed = {b for b in self.owner
-                        if mj.mj_id2name(m, mj.mjtObj.mjOBJ_BODY, b).startswith(ALLOWED_ON_TABLE)}
+        names = {b: m.body(b).name for b in range(m.nbody)}
+        self.fixtures = {scene.body_id(n): n for n in ("table", "bin", "bin_inside")
+                         if n in names.values()}
+        self.items = {scene.body_id(n): n for n in items}
+        self.allowed = {b for b in self.owner if names[b].startswith(ALLOWED_ON_TABLE)}
         self.count: dict[str, int] = {}
 
-    def look(self) -> None:
+    def look(self, handling: dict[str, str]) -> None:
+        """Count this step's collisions; ``handling``: arm -> the item it picks or holds."""
         d, bodies = self.scene.data, self.scene.model.geom_bodyid
         now = set()
         for c in d.contact[:d.ncon]:
@@ -118,9 +128,15 @@ class _Collisions:
             if ra and rb and ra != rb:
                 now.add("/".join(sorted((ra, rb))))
             for arm_body, other in ((a, b), (b, a)):
-                if other == self.table and arm_body in self.owner \
-                        and arm_body not in self.allowed:
-                    now.add(f"{self.owner[arm_body]}/table")
+                arm = self.owner.get(arm_body)
+                if arm is None or self.owner.get(other):
+                    continue
+                if self.fixtures.get(other) == "table" and arm_body not in self.allowed:
+                    now.add(f"{arm}/table")
+                elif self.fixtures.get(other, "table") != "table":
+                    now.add(f"{arm}/bin")
+                elif other in self.items and self.items[other] != handling.get(arm):
+                    now.add(f"{arm}/{self.items[other]}")
         for pair in now:
             self.count[pair] = self.count.get(pair, 0) + 1
 
@@ -133,20 +149,20 @@ class Expert:
         self.scene, self.spec, self.record = scene, spec, record
         self.limit = int(seconds_per_waypoint / 0.1)
         self.steps, self.frames, self.physics = 0, [], 0.0
-        self.collisions = _Collisions(scene)
+        self.collisions = _Collisions(scene, spec.positions)
+        self.handling: dict[str, str] = {}  # arm -> the item it picks or holds now
 
-    def _grip_yaw(self, robot: str, item: str) -> float:
-        s = self.scene
-        q = s.data.xquat[s._id(s.mj.mjtObj.mjOBJ_BODY, item)]
-        return float(2 * np.arctan2(q[3], q[0]))  # about z: the items stand upright
+    def _item_yaw(self, item: str) -> float:
+        """The turn about z of the body RoCo's weld holds ``item`` by (a bread's is its own
+        turned by a quarter): the grip keeps it, so the item is not twisted in the hand."""
+        return self.scene.yaw(self.scene.weld_body(item))
 
     def _solve(self, robot: str, target: np.ndarray, yaw: float):
         """Joint targets for the tool at ``target``: the first grip turn that reaches it,
         nearest the grip's present turn first (the least motion of the wrist); else, out of
         reach upright, the grip leans (the posture's pull halved) to get there."""
         s = self.scene
-        q = s.data.xquat[s.grip(robot)[0]]
-        now = float(2 * np.arctan2(q[3], q[0]))  # the grip's yaw, near enough when upright
+        now = s.grip_yaw(robot)
         turns = sorted(TURNS[s.spec_task],
                        key=lambda t: abs(np.angle(np.exp(1j * (yaw + t - now)))))
         options = []
@@ -154,8 +170,9 @@ class Expert:
             options.append(s.solve(robot, target, yaw=yaw + turn))
             if options[-1][1] < 0.005:
                 return options[-1][0]
-        options += [s.solve(robot, target, yaw=yaw, turn_weight=0.1, posture=0.05),
-                    s.solve(robot, target, yaw=None, posture=0.05)]
+        posture = s.arms[robot].posture / 2
+        options += [s.solve(robot, target, yaw=yaw, turn_weight=0.1, posture=posture),
+                    s.solve(robot, target, yaw=None, posture=posture)]
         return min(options, key=lambda o: o[1])[0]
 
     def reach(self, robot: str, target, yaw: float = 0.0, within: float = 0.01,
@@ -168,7 +185,7 @@ class Expert:
             s.drive(robot, joints)
             self.physics += time.perf_counter() - start
             self.steps += 1
-            self.collisions.look()
+            self.collisions.look(self.handling)
             if self.record and self.steps % FRAME_EVERY == 0:
                 self.frames.append(s.render(320, 240))
             if np.linalg.norm(s.tool(robot) - target) < within:
@@ -180,26 +197,32 @@ class Expert:
 
     def pick(self, robot: str, item: str) -> None:
         s = self.scene
-        yaw = self._grip_yaw(robot, item)
+        self.handling[robot] = item
+        yaw = self._item_yaw(item)
         top = s.top(item)
         self.reach(robot, top + (0.0, 0.0, LIFT), yaw)
-        self.reach(robot, top + (0.0, 0.0, 0.005), yaw)
+        self.reach(robot, top + (0.0, 0.0, GRASP_GAP), yaw)
         s.attach(robot, item)
         self.reach(robot, s.tool(robot) + (0.0, 0.0, LIFT), yaw)
 
     def put(self, robot: str, item: str, target: str) -> None:
         s = self.scene
-        yaw = self._grip_yaw(robot, item)
-        # how far the held item hangs below the tool
-        below_tool = s.tool(robot)[2] - (s.position(item)[2] - s.half_height(item))
+        yaw = self._item_yaw(item)
+        # how far the held item's bottom hangs below the tool
+        below_tool = s.tool(robot)[2] - (s.position(item)[2] - s.extent(item)[0])
         if target in BIN_SLOTS:  # into the bin: over the slot, onto the bin's floor
             goal = s.data.site(target).xpos.copy()
             goal[2] = s.position("bin_inside")[2] + BIN_FLOOR
         else:  # onto the board or the stack: its top face
             goal = s.top(target)
         low = goal + (0.0, 0.0, DROP + below_tool)
+        # high enough that the held item clears the bin's walls and every item standing
+        # there already (the back row is reached over the front row's cartons)
+        tops = [s.position(n)[2] + s.extent(n)[1] for n in self.spec.positions
+                if n != item and s.spec_task == "grocery" and packed(s, n)]
         travel = max(s.tool(robot)[2], low[2] + LIFT, s.data.site(target).xpos[2] + below_tool
-                     if target in BIN_SLOTS else 0.0)
+                     if target in BIN_SLOTS else 0.0, max(tops, default=0.0) + below_tool
+                     + CLEAR)
         # up, across at that height (a tall carton clears the bin's walls), then down; the
         # tool aimed so that the item's centre, which the weld holds off the tool's own
         # point, comes over the goal
@@ -209,10 +232,12 @@ class Expert:
             self.reach(robot, (*(goal[:2] - self._held_offset(robot, item)), low[2]), yaw)
         self.reach(robot, s.tool(robot), yaw, within=0.0, limit=HOLD)  # a swing comes to rest
         s.release(robot)
-        self.reach(robot, s.tool(robot), yaw, within=0.0, limit=HOLD)  # the fingers open
+        if s.arms[robot].gripper:  # the fingers open (the Panda's take a second)
+            self.reach(robot, s.tool(robot), yaw, within=0.0, limit=OPEN)
         self.reach(robot, s.tool(robot) + (0.0, 0.0, LIFT), yaw, limit=15)
-        s.settle(200)
-        self.home(robot)
+        self.reach(robot, s.tool(robot), yaw, within=0.0, limit=4)  # the item comes to rest
+        self.home(robot)  # leaving it: the hand may still brush the item it let go of
+        self.handling.pop(robot, None)
 
     def _held_offset(self, robot: str, item: str) -> np.ndarray:
         """Where the held item's centre lies from the tool's point, in xy."""
@@ -224,14 +249,16 @@ class Expert:
             self.home(robot)
         failed = ""
         for step in plan:
-            if step.action.startswith("pick"):
-                robot, item = step.args[0], step.args[1]
-                self.pick(robot, item)
-            else:
-                robot, item, target = step.args[0], step.args[1], step.args[2]
+            if step.action == "pick" and len(step.args) == 2:
+                self.pick(*step.args)
+            elif step.action == "put" and len(step.args) == 3:
+                robot, item, target = step.args
                 self.put(robot, item, target)
                 if not failed and not self._put_held(item, target):
                     failed = step.verb()
+            else:
+                raise InputError(f"the RoCoBench expert carries out PICK and PUT steps, not "
+                                 f"{step.verb()!r}")
         return RoCoEpisode(success(self.scene, self.spec), self.steps,
                            dict(self.collisions.count), time.perf_counter() - start,
                            self.physics, self.frames, failed)
@@ -249,7 +276,10 @@ def run_expert(spec: TaskSpec, plan: Plan | None = None, rocobench=None,
 
     scene = RoCoScene(spec.task, rocobench)
     try:
+        if record:  # a machine that cannot render says so before the episode, not after
+            scene.render(320, 240)
         lay_out(scene, spec)
-        return Expert(scene, spec, record=record).run(plan or canonical_plan(spec))
+        return Expert(scene, spec, record=record).run(
+            canonical_plan(spec) if plan is None else plan)
     finally:
         scene.close()
