@@ -1,5 +1,6 @@
 """The scripted expert in RoCoBench's own MuJoCo scenes (issue 31): success by RoCo's check,
-collisions by RoCo's allowed pairs, and what an episode costs against MuJoCo's raw physics.
+collisions as sgdt.sim.rocobench_expert counts them, and what an episode costs against
+MuJoCo's raw physics.
 
     python benchmarks/bench_rocobench_expert.py --seed 20000 --episodes 10   # validation
     python benchmarks/bench_rocobench_expert.py --seed 10000 --episodes 20   # test: report
@@ -76,7 +77,8 @@ def main() -> None:
              for seed in range(args.seed, args.seed + args.episodes)}
     for task, items in CELLS:
         cell = f"{task}-{items}"
-        rows = [r for k, r in runs.items() if k.rsplit("-", 1)[0] == cell and k in asked]
+        of_cell = {k: r for k, r in runs.items() if k in asked and k.rsplit("-", 1)[0] == cell}
+        rows = list(of_cell.values())
         if not rows:
             continue
         n, ok = len(rows), sum(r["success"] for r in rows)
@@ -85,8 +87,8 @@ def main() -> None:
         physics = sum(r["physics_seconds"] for r in rows) / n
         summary[cell] = {"episodes": n, "success": ok, "ci95": [lo, hi],
                          "with_collisions": sum(bool(r["collisions"]) for r in rows),
-                         "failed": {k: r["failed"] for k, r in runs.items() if k in asked
-                                    and k.rsplit("-", 1)[0] == cell and not r["success"]},
+                         "failed": {k: r["failed"] for k, r in of_cell.items()
+                                    if not r["success"]},
                          "seconds": seconds, "physics_seconds": physics}
         lines.append(f"| {cell} | {ok}/{n} = {rate:.0%} [{lo:.0%}, {hi:.0%}] | "
                      f"{summary[cell]['with_collisions']} | "

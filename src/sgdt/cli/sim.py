@@ -120,15 +120,11 @@ def simulate(
                "subgoal_rate": statistics.fmean(r["subgoal_rate"] for r in runs),
                "mean_steps": statistics.fmean(r["steps"] for r in runs),
                "seconds": round(time.perf_counter() - start, 3),
-               "failed_seeds": [seed + k for k, r in enumerate(runs) if not r["success"]],
                "disturb": kinds.to_dict(), "monitor": watching is not None,
                "execution_replans": sum(r.get("monitor", {}).get("execution_replans", 0)
                                         for r in runs),
                "stopped": {seed + k: r["stopped"] for k, r in enumerate(runs) if r["stopped"]},
-               "collisions": [{"seed": seed + k, **r["collisions"]} for k, r in enumerate(runs)
-                              if any(r["collisions"].values())]}
-    if gif:
-        summary["gif"] = str(gif)
+               **_episodes(runs, seed, gif)}
     if as_json:
         stdout(json.dumps(summary))
     else:
@@ -144,6 +140,17 @@ def simulate(
                    + (f"{summary['execution_replans']} execution replan(s), "
                       f"{len(summary['stopped'])} episode(s) ended as the goal became "
                       "unreachable" if watching else "open loop: no monitor"))
+
+
+def _episodes(runs: list[dict], seed: int, gif: Optional[Path]) -> dict:
+    """What both simulators' summaries say of their episodes one by one: the seeds that
+    failed, each episode's collisions (by its seed), and the GIF written."""
+    out = {"failed_seeds": [seed + k for k, r in enumerate(runs) if not r["success"]],
+           "collisions": [{"seed": seed + k, **r["collisions"]} for k, r in enumerate(runs)
+                          if any(r["collisions"].values())]}
+    if gif:
+        out["gif"] = str(gif)
+    return out
 
 
 def _simulate_rocobench(task: str, items: int, seed: int, episodes: int, as_json: bool,
@@ -168,12 +175,7 @@ def _simulate_rocobench(task: str, items: int, seed: int, episodes: int, as_json
                "sim": "rocobench", "success_rate": sum(r["success"] for r in runs) / episodes,
                "episodes_with_collisions": sum(bool(r["collisions"]) for r in runs),
                "mean_steps": sum(r["steps"] for r in runs) / episodes,
-               "seconds": round(time.perf_counter() - start, 3),
-               "failed_seeds": [seed + k for k, r in enumerate(runs) if not r["success"]],
-               "collisions": [{"seed": seed + k, **r["collisions"]} for k, r in enumerate(runs)
-                              if r["collisions"]]}
-    if gif:
-        summary["gif"] = str(gif)
+               "seconds": round(time.perf_counter() - start, 3), **_episodes(runs, seed, gif)}
     if as_json:
         stdout(json.dumps(summary))
     else:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -52,6 +53,16 @@ class RoCoArm:
     # IK's pull back to the keyframe's posture (kept the UR5e's forearm off the table; the
     # humanoid, whose joints sit near their limits there, then stopped short of its targets)
     posture: float = 0.1
+
+
+class _ArmIndex(NamedTuple):
+    """Where an arm's IK joints sit in MuJoCo's arrays, and their ranges (read once at load:
+    IK and every control step use them)."""
+
+    dof: list[int]  # in qvel, qfrc_*
+    qpos: list[int]  # in qpos
+    low: np.ndarray  # the joints' ranges (-inf, inf where unlimited)
+    high: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -134,12 +145,12 @@ class RoCoScene:
             self._id(mujoco.mjtObj.mjOBJ_JOINT, name) for name in a.ik_joints)]
             for a in self.task.arms}  # (actuator, joint) of RoCo's IK joints, by arm
         self._grip = {a.robot: self._grip_of(a) for a in self.task.arms}
+        self._index = {a.robot: self._index_of(self._joints[a.robot]) for a in self.task.arms}
         self.data = mujoco.MjData(self.model)
         if self.model.nkey:  # RoCo starts every episode from the scene's keyframe 0
             mujoco.mj_resetDataKeyframe(self.model, self.data, 0)
         mujoco.mj_forward(self.model, self.data)
-        self._rest = {a.robot: self.data.qpos[[int(self.model.jnt_qposadr[j])
-                                               for _, j in self._joints[a.robot]]].copy()
+        self._rest = {a.robot: self.data.qpos[self._index[a.robot].qpos].copy()
                       for a in self.task.arms}  # the arms' posture there
         for arm in self.task.arms:  # the servos hold the arms where they were loaded
             for actuator, joint in self.joints(arm.robot):
@@ -164,6 +175,13 @@ class RoCoScene:
         # eq_data of a weld: anchor (3), relative position (3), relative quaternion (4), ...
         return int(m.eq_obj2id[welds[0]]), m.eq_data[welds[0]][6:10].copy()
 
+    def _index_of(self, pairs: list[tuple[int, int]]) -> "_ArmIndex":
+        m = self.model
+        return _ArmIndex(
+            [int(m.jnt_dofadr[j]) for _, j in pairs], [int(m.jnt_qposadr[j]) for _, j in pairs],
+            np.array([m.jnt_range[j][0] if m.jnt_limited[j] else -np.inf for _, j in pairs]),
+            np.array([m.jnt_range[j][1] if m.jnt_limited[j] else np.inf for _, j in pairs]))
+
     def _weld(self, robot: str, item: str) -> int:
         return self._id(self.mj.mjtObj.mjOBJ_EQUALITY, item + self.arms[robot].weld)
 
@@ -176,7 +194,7 @@ class RoCoScene:
 
     # -- the backend's operations -----------------------------------------------------------
     def position(self, name: str) -> np.ndarray:
-        return self.data.xpos[self._id(self.mj.mjtObj.mjOBJ_BODY, name)].copy()
+        return self.data.xpos[self.body_id(name)].copy()
 
     def body_id(self, name: str) -> int:
         """The id of the scene's body ``name`` (an InputError names a missing one)."""
@@ -327,11 +345,7 @@ class RoCoScene:
         body = self.grip(robot)[0]
         want = None if yaw is None else self.grip_quat(robot, yaw)
         posture = self.arms[robot].posture if posture is None else posture
-        pairs = self.joints(robot)
-        dofs = [int(m.jnt_dofadr[j]) for _, j in pairs]
-        adrs = [int(m.jnt_qposadr[j]) for _, j in pairs]
-        lo = np.array([m.jnt_range[j][0] if m.jnt_limited[j] else -np.inf for _, j in pairs])
-        hi = np.array([m.jnt_range[j][1] if m.jnt_limited[j] else np.inf for _, j in pairs])
+        dofs, adrs, lo, hi = self._index[robot]
         jacp, jacr, turn = np.zeros((3, m.nv)), np.zeros((3, m.nv)), np.zeros(3)
         target = np.asarray(target, float)
         best, since = np.inf, 0
@@ -378,10 +392,9 @@ class RoCoScene:
         MJCF has them). Not compensated: a held item's weight, the other arm while this one
         moves, and the arms in :meth:`settle`. (MuJoCo's body_gravcomp instead lifted a
         resting UR5e by 2.7 cm: not understood yet.)"""
-        pairs = self.joints(robot)
-        for (actuator, _), value in zip(pairs, joints):
+        for (actuator, _), value in zip(self.joints(robot), joints):
             self.data.ctrl[actuator] = value
-        dofs = [int(self.model.jnt_dofadr[j]) for _, j in pairs]
+        dofs = self._index[robot].dof
         for _ in range(0, int(substeps), 5):  # gravity and Coriolis held off the servos
             self.data.qfrc_applied[dofs] = self.data.qfrc_bias[dofs]
             self.mj.mj_step(self.model, self.data, nstep=5)

@@ -92,8 +92,8 @@ def success(scene: RoCoScene, spec: TaskSpec) -> bool:
 
 
 def packed(scene: RoCoScene, item: str) -> bool:
-    """RoCo's check of one grocery item: touching the bin's inside, or within 15 cm of the
-    bin's centre."""
+    """RoCo's check of one grocery item: touching the bin's inside, or within
+    :data:`BIN_REACH` of the bin's centre."""
     return scene.touching(item, "bin_inside") or float(np.linalg.norm(
         scene.position(item)[:2] - scene.position("bin")[:2])) <= BIN_REACH
 
