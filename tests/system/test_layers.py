@@ -35,6 +35,10 @@ def layer_of(module: str) -> str:
         return "facade"  # `sgdt` itself: the public API, which may reach anything
     if parts[1] == "__main__":
         return "cli"  # `python -m sgdt` is the CLI's second entry point
+    if parts[1] == "tasks":
+        # a task plug-in's module sits in the layer it is named after (sgdt.tasks.sort.symbolic:
+        # symbolic); the packages themselves hold only docstrings
+        return parts[3] if len(parts) > 3 else "symbolic"
     return parts[1]
 
 
@@ -92,6 +96,14 @@ def test_imports_follow_the_layers(path: Path):
             continue
         bad.append(f"{path.relative_to(SRC)}:{line} imports {target} ({own} -> {to})")
     assert not bad, "imports against the layering:\n" + "\n".join(bad)
+
+
+def test_task_plugins_sit_in_their_layers():
+    assert layer_of("sgdt.tasks.sort.symbolic") == "symbolic"
+    assert layer_of("sgdt.tasks.sort.sim") == "sim"
+    plugin_modules = [module_name(p) for p in MODULES if "tasks" in p.relative_to(SRC).parts[:1]]
+    assert "sgdt.tasks.sandwich.symbolic" in plugin_modules
+    assert all(layer_of(m) in ALLOWED for m in plugin_modules), plugin_modules
 
 
 def test_checker_sees_function_level_and_relative_imports(tmp_path: Path):

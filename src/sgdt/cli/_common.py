@@ -25,10 +25,20 @@ MONITOR = Config("sgdt.monitor.watch", "MonitorConfig")  # how the closed loop w
 
 
 class Family(str, Enum):
-    """A task family (the CLI's TASK argument)."""
+    """A task family with a simulator scene (the TASK argument of the commands that run one)."""
 
     sandwich = "sandwich"
     grocery = "grocery"
+
+
+def _task_enum() -> type[Enum]:
+    from sgdt.symbolic.tasks import names
+
+    return Enum("Task", {name: name for name in names()}, type=str)
+
+
+Task = _task_enum()
+"""Every registered task family (the TASK argument of the symbolic commands)."""
 
 
 class Decoding(str, Enum):  # sgdt.planner.loop.DECODINGS (a test keeps them equal)
@@ -48,8 +58,8 @@ def stderr(text: str) -> None:
 
 
 # Arguments and options several commands take: a new one per command (typer reads each once).
-def task_argument() -> Any:
-    return typer.Argument(..., help="sandwich or grocery")
+def task_argument(choices: type[Enum] = Family) -> Any:
+    return typer.Argument(..., help=" or ".join(c.value for c in choices))
 
 
 def json_option() -> Any:

@@ -17,11 +17,11 @@ from typing import TYPE_CHECKING, Optional, Union
 from sgdt.data import domain_path
 from sgdt.errors import InputError
 from sgdt.symbolic.pddl import TextOrPath, load_task, parse_task, problem_domain_name, read_text
-from sgdt.symbolic.problems import (FOODS, GROCERIES, LEFT_PANELS, RIGHT_PANELS, UNSEEN_FOODS,
-                                    TaskSpec, closest_first)
+from sgdt.symbolic.tasks import TaskSpec, family, family_of_domain, names
 
 if TYPE_CHECKING:
     from sgdt.symbolic.pddl import Task
+    from sgdt.symbolic.tasks import TaskFamily
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,7 +74,7 @@ class Problem:
 
     @property
     def family(self) -> str:
-        """The task family: ``sandwich`` or ``grocery``."""
+        """The task family's name (``sandwich``, ``grocery``, ``sort``, ...)."""
         return self.spec.task
 
 
@@ -107,60 +107,27 @@ def spec_from_layout(text: str, source: str = "<problem>") -> TaskSpec:
     for name, x, y, w in _LAYOUT.findall(text):
         positions[name] = (float(x), float(y))
         yaw[name] = float(w or 0.0)
-    family = fields.get("task")
-    order = tuple(fields.get("order", "").split(","))
-    if family == "sandwich":
-        owners = {f: ("dave" if positions[f][0] < 0 else "chad") for f in positions}
-    elif family == "grocery":
-        _, owners = closest_first(positions)
-    else:
-        raise InputError(f"unknown task {family!r} in sgdt-spec", source=source)
-    return TaskSpec(family, order, owners, positions, int(fields.get("seed", 0)),
-                    None if fields.get("recipe") == "None" else fields.get("recipe"),
-                    int(fields.get("changed", 0)), yaw)
+    return family_named(fields.get("task", ""), source).from_layout(fields, positions, yaw,
+                                                                     source)
 
 
-def _chain(successor: dict[str, str], start: str, limit: int) -> list[str]:
-    """Follow ``successor`` from ``start``: the recipe's or the packing's order."""
-    order, current = [], start
-    while current in successor and len(order) < limit:
-        current = successor[current]
-        order.append(current)
-    return order
+def family_named(name: str, source: str) -> "TaskFamily":
+    """The family a ``; sgdt-spec`` line names; InputError with the problem's source."""
+    try:
+        return family(name)
+    except InputError as exc:
+        raise InputError(f"sgdt-spec: {exc.message}", source=source) from None
 
 
 def _spec_from_facts(pddl: "Task") -> TaskSpec:
-    facts = pddl.initial_facts()
-    owners = {obj: robot for obj, robot in facts.get("belongs-to", [])}
     name = problem_domain_name(pddl.problem_text) or ""
-    if name == "sandwich-making":
-        after = {f: s for f, s in facts.get("next-item", [])}  # each item's one predecessor
-        order = _chain({s: f for f, s in after.items()}, "cutting_board", len(FOODS))
-        sides = {"dave": list(LEFT_PANELS), "chad": list(RIGHT_PANELS)}
-        positions = {}
-        # the foods the problem declares an owner for (all of them, in generated problems)
-        foods = [f for f in (*FOODS, *UNSEEN_FOODS) if f in owners] or list(FOODS)
-        for food in foods:
-            robot = owners.get(food, "chad")
-            if not sides[robot]:
-                raise InputError(f"too many foods on {robot}'s side of the table",
-                                 source=pddl.problem_source)
-            positions[food] = sides[robot].pop(0)
-        return TaskSpec("sandwich", tuple(order), {f: owners.get(f, "chad") for f in foods},
-                        positions, 0, None, 0, {f: 0.0 for f in foods})
-    if name == "grocery-packing":
-        after = {i: p for i, p in facts.get("after", [])}  # each item's one predecessor
-        order = _chain({p: i for i, p in after.items()}, "bin", len(GROCERIES))
-        xs = {"alice": [-0.25, -0.05, -0.5, -0.75], "bob": [-0.25, -0.05, -0.5, -0.75]}
-        rows = {"alice": 0.4, "bob": 0.6}
-        positions = {}
-        for item in order + [g for g in GROCERIES if g not in order]:
-            robot = owners.get(item, "alice")
-            positions[item] = (xs[robot].pop(0), rows[robot])
-        return TaskSpec("grocery", tuple(order), {g: owners.get(g, "alice") for g in GROCERIES},
-                        positions, 0, None, 0, {g: 0.0 for g in GROCERIES})
-    raise InputError(f"no scene is known for domain {name!r}; sgdt simulates sandwich-making "
-                     "and grocery-packing", source=pddl.problem_source)
+    try:
+        fam = family_of_domain(name)
+    except InputError:
+        known = ", ".join(family(n).domain for n in names())
+        raise InputError(f"no scene is known for domain {name!r}; sgdt simulates {known}",
+                         source=pddl.problem_source) from None
+    return fam.from_facts(pddl.initial_facts(), pddl.problem_source)
 
 
 def strip_layout(problem_text: str) -> str:

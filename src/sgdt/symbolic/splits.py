@@ -15,18 +15,17 @@ problem. Two keys say when two episodes are the same:
   training set excludes the evaluation episodes' layout keys.
 
 The evaluation sets are the first :data:`RESERVED` seeds of the test and the validation split
-in every family an evaluation draws from (:data:`EVALUATION_FAMILIES`); a study that evaluates
+in every family an evaluation draws from (:func:`evaluation_families`); a study that evaluates
 more episodes than that still runs, and its report says which of them are not reserved.
 """
 
 from __future__ import annotations
 
-import math
 from functools import lru_cache
 
 from sgdt.errors import InputError
-from sgdt.symbolic.problems import (BIN_SLOTS, GROCERY_CELLS, LEFT_PANELS, RIGHT_PANELS,
-                                    TaskSpec, generate)
+from sgdt.symbolic.problems import BIN_SLOTS, TaskSpec, generate
+from sgdt.symbolic.tasks import family, names
 
 TRAIN = range(0, 10000)
 TEST = range(10000, 20000)
@@ -37,14 +36,14 @@ RESERVED = 100
 """Evaluation problems per family and split whose content training never draws: the first
 ``RESERVED`` seeds of the test and of the validation split (a Table 2 cell's 100 episodes)."""
 
-# Every generator call an evaluation makes, as ``generate`` keywords: the planner's Table 1
-# families and the GCDT's Table 2, zero-shot and changed-item cells (known and unseen foods).
-EVALUATION_FAMILIES: tuple[dict, ...] = (
-    {"task": "grocery"},
-    *({"task": "sandwich", "items": n, "change": k, "unseen": unseen}
-      for n in (5, 6, 8) for k in (0, 1, 2, 3) for unseen in (False, True)
-      if not (k == 0 and unseen)),
-)
+
+
+def evaluation_families() -> tuple[dict, ...]:
+    """Every generator call an evaluation makes, as ``generate`` keywords, from every registered
+    family's :attr:`~sgdt.symbolic.tasks.TaskFamily.evaluations` (for the two-arm families: the
+    planner's Table 1 families and the GCDT's Table 2, zero-shot and changed-item cells)."""
+    return tuple({"task": name, **options} for name in names()
+                 for options in family(name).evaluations)
 
 
 def split_of(seed: int) -> str:
@@ -66,25 +65,20 @@ def split_label(seed: int) -> str:
 
 
 def problem_key(spec: TaskSpec, guidance: str | None = None) -> tuple:
-    """What the planner's prompt says about ``spec``: equal keys, prompts equal but for the
-    problem's name."""
-    owners = tuple(sorted(spec.owners.items()))
-    return (spec.task, spec.order, owners, " ".join(guidance.split()) if guidance else None)
-
-
-def _cell(task: str, xy: tuple[float, float]) -> int:
-    cells = GROCERY_CELLS if task == "grocery" else LEFT_PANELS + RIGHT_PANELS
-    return min(range(len(cells)), key=lambda i: math.dist(cells[i], xy))
+    """What the planner's prompt says about ``spec`` (its family's
+    :meth:`~sgdt.symbolic.tasks.TaskFamily.prompt_key`) and the operator's guidance: equal keys,
+    prompts equal but for the problem's name."""
+    return (*spec.family.prompt_key(spec), " ".join(guidance.split()) if guidance else None)
 
 
 def layout_key(spec: TaskSpec) -> tuple:
-    """What an episode is beyond its prompt: the cell each object lies in."""
-    cells = tuple(sorted((obj, _cell(spec.task, xy)) for obj, xy in spec.positions.items()))
-    return (*problem_key(spec)[:3], cells)
+    """What an episode is beyond its prompt: the cell each object lies in (its family's
+    :meth:`~sgdt.symbolic.tasks.TaskFamily.layout_key`)."""
+    return spec.family.layout_key(spec)
 
 
-def _family_specs(family: dict, seeds: range):
-    kwargs = dict(family)
+def _family_specs(options: dict, seeds: range):
+    kwargs = dict(options)
     task = kwargs.pop("task")
     for seed in seeds:
         try:
@@ -118,8 +112,8 @@ def reserved_keys() -> tuple[frozenset, frozenset]:
     guided grocery problems' keys with their guidance and without it."""
     problems, layouts = set(), set()
     for split in ("test", "validation"):
-        for family in EVALUATION_FAMILIES:
-            for spec in _family_specs(family, evaluation_seeds(split)):
+        for options in evaluation_families():
+            for spec in _family_specs(options, evaluation_seeds(split)):
                 problems.add(problem_key(spec))
                 layouts.add(layout_key(spec))
                 if spec.task == "grocery":
