@@ -86,3 +86,23 @@ def test_the_compilers_template_is_not_in_the_planning_prompts_hash(tmp_path):
     assert folder_sha256(folder) == before
     (folder / "plan.txt").write_text((folder / "plan.txt").read_text() + " ")
     assert folder_sha256(folder) != before
+
+
+def test_a_new_familys_context_keys_only_its_own_jobs(tmp_path):
+    """A task family added later (cube sorting) brings its own context file: the two-arm
+    families' hash (their adapters' records, Table 1's jobs) stays as it was without it."""
+    import shutil
+
+    from sgdt.data import data_dir
+    from sgdt.planner.prompts import folder_sha256
+
+    folder = tmp_path / "prompts"
+    shutil.copytree(data_dir("prompts"), folder)
+    sorting = folder / "context" / "cube-sorting.txt"
+    assert sorting.is_file()
+    with_it, own = folder_sha256(folder), folder_sha256(folder, ("cube-sorting",))
+    sorting.unlink()
+    assert folder_sha256(folder) == with_it
+    assert folder_sha256(folder, ("cube-sorting",)) != own
+    (folder / "context" / "sandwich-making.txt").write_text("changed\n")
+    assert folder_sha256(folder) != with_it

@@ -10,7 +10,7 @@ from typing import Optional
 
 import typer
 
-from sgdt.cli._common import (PLANNER, Decoding, Family, json_option, stderr, stdout,
+from sgdt.cli._common import (PLANNER, Decoding, Task, json_option, stderr, stdout,
                               task_argument)
 from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
 
@@ -27,26 +27,32 @@ class Planner(str, Enum):
 
 
 def problem(
-    task: Family = task_argument(),
+    task: Task = task_argument(Task),
     items: int = typer.Option(6, "--items", help="Recipe length for sandwich: 5, 6 or 8."),
     recipe: Optional[str] = typer.Option(None, help="bacon, vegetarian, beef_patty, ham, full."),
     change: int = typer.Option(0, help="Replace this many middle items with foods not in the "
                                        "recipe (0-3)."),
     unseen: bool = typer.Option(False, help="Draw the replacements from foods no training "
                                 "episode contains (lettuce, onion rings, fried egg, avocado)."),
+    layout: Optional[str] = typer.Option(None, help="Sorting: 'any' placement of the cubes "
+                                         "(the default) or 'roco' (RoCo's rule: every cube far "
+                                         "from its target; held out for validation and test)."),
     seed: int = typer.Option(0, help="Seed for the layout and the shuffle."),
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="Write here, not stdout."),
 ) -> None:
-    """Generate a PDDL problem for a sandwich or grocery episode."""
+    """Generate a PDDL problem for an episode of a task family."""
     from sgdt.symbolic.problems import generate
 
     kwargs = {"seed": seed}
     if unseen and not change:
         raise SgdtError("--unseen needs --change K: the number of items to swap")
-    if task == Family.sandwich:
+    if task.value == "sandwich":
         kwargs.update(items=items, recipe=recipe, change=change, unseen=unseen)
     elif unseen or change:
-        raise SgdtError("--change and --unseen swap sandwich recipe items; grocery has no recipe")
+        raise SgdtError(f"--change and --unseen swap sandwich recipe items; {task.value} has no "
+                        "recipe")
+    if layout is not None:
+        kwargs["layout"] = layout
     text = generate(task.value, **kwargs).to_pddl()
     if output:
         from sgdt.io import atomic_write_text

@@ -37,17 +37,27 @@ def prompts_folder(path: str | Path) -> Path:
 COMPILER_TEMPLATE = "compile.txt"
 
 
-def folder_sha256(folder: Path | None = None) -> str:
-    """sha256 over every planning template file of a prompts folder (default: the installed
-    one), names and contents: what a planning prompt rendered from it depends on."""
+# the families whose context files every planning hash covers: the shipped adapters' training
+# records and Table 1's jobs were keyed with both; another family's context keys only its own
+TWO_ARM_DOMAINS = ("grocery-packing", "sandwich-making")
+
+
+def folder_sha256(folder: Path | None = None, domains: tuple[str, ...] = TWO_ARM_DOMAINS) -> str:
+    """sha256 over the planning templates of a prompts folder (default: the installed one) that
+    prompts for ``domains`` read, names and contents: the shared templates, the default context
+    and each of those domains' own context file. Another family's context file (a new task's)
+    does not change it, nor does the guidance compiler's template."""
     import hashlib
 
     root = folder or data_dir("prompts")
+    own = {f"context/{d}.txt" for d in (*TWO_ARM_DOMAINS, *domains)}
     digest = hashlib.sha256()
     for path in sorted(root.rglob("*.txt")):
-        if path.relative_to(root).as_posix() == COMPILER_TEMPLATE:
+        name = path.relative_to(root).as_posix()
+        if name == COMPILER_TEMPLATE or (name.startswith("context/") and name not in own
+                                         and name != "context/default.txt"):
             continue
-        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+        digest.update(name.encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()
 
 

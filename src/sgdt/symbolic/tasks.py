@@ -37,6 +37,7 @@ if TYPE_CHECKING:
 BUILTIN = {
     "sandwich": "sgdt.tasks.sandwich.symbolic:Sandwich",
     "grocery": "sgdt.tasks.grocery.symbolic:Grocery",
+    "sort": "sgdt.tasks.sort.symbolic:Sort",
 }
 ENTRY_POINTS = "sgdt.tasks"
 _registered: dict[str, str] = {}

@@ -1,0 +1,246 @@
+"""Cube sorting, symbolically: RoCoBench's sorting task (three arms on a line of seven panels)
+as a problem generator, PDDL problems in ``domains/cube-sorting.pddl``'s terms and exact
+optimal plans.
+
+RoCo's facts (``rocobench/envs/task_sort.py`` and ``task_sort.xml``): panels 1-7 at
+x = -1.12, -0.8, -0.4, 0, 0.4, 0.8, 1.2 (y = 0.5); Alice (UR5e, Robotiq) reaches panels 1-3,
+Bob (Panda) 3-5, Chad (UR5e, suction) 5-7; the blue square goes on panel 2, the pink polygon on
+panel 4, the yellow trapezoid on panel 6. RoCo starts each cube at a panel's centre, turned at
+random, on a panel far from its target (:data:`ROCO_START`), so every RoCo episode needs three
+handovers or more.
+
+Content-disjoint splits by construction: there are only 18 RoCo layouts and 209 unsorted
+layouts in all, so a seed's split (:mod:`sgdt.symbolic.splits`) decides which layouts it may
+draw. RoCo's layouts are never trained on (a third of them validate, two thirds test); every
+other layout belongs to one split by a hash of its content (3 : 1 : 1 train : validation :
+test). Seeds outside the three splits draw from every layout.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import itertools
+import math
+
+
+from sgdt.errors import InputError
+from sgdt.symbolic.plan import Plan, Step
+from sgdt.symbolic.tasks import TaskFamily, TaskSpec, from_fields, layout_lines, seeded
+
+PANELS = tuple(f"panel{i}" for i in range(1, 8))
+PANEL_XY = dict(zip(PANELS, ((-1.12, 0.5), (-0.8, 0.5), (-0.4, 0.5), (0.0, 0.5), (0.4, 0.5),
+                             (0.8, 0.5), (1.2, 0.5))))
+SORT_ROBOTS = ("alice", "bob", "chad")
+REACH = {"alice": PANELS[0:3], "bob": PANELS[2:5], "chad": PANELS[4:7]}
+CUBES = ("blue_square", "pink_polygon", "yellow_trapezoid")
+TARGETS = {"blue_square": "panel2", "pink_polygon": "panel4", "yellow_trapezoid": "panel6"}
+# RoCo's sample_initial_scene: the panels each cube may start on (x > 0.15; x < -0.7 or
+# x > 0.9; x < -0.15), drawn in this order without sharing a panel.
+ROCO_START = {"blue_square": ("panel5", "panel6", "panel7"),
+              "pink_polygon": ("panel1", "panel2", "panel7"),
+              "yellow_trapezoid": ("panel1", "panel2", "panel3")}
+LAYOUTS = ("roco", "any")
+
+
+def roco_layout(start: dict[str, str]) -> bool:
+    """Whether the cubes' start panels are one RoCo's rule draws."""
+    return all(start[c] in ROCO_START[c] for c in CUBES) and len(set(start.values())) == 3
+
+
+def layout_split(start: dict[str, str]) -> str:
+    """The split a layout (cube -> start panel) belongs to, by its content alone."""
+    digest = hashlib.sha256(",".join(start[c] for c in CUBES).encode()).digest()[0]
+    if roco_layout(start):
+        return "validation" if digest % 3 == 0 else "test"
+    return ("train", "train", "train", "validation", "test")[digest % 5]
+
+
+def all_layouts(rule: str) -> list[dict[str, str]]:
+    """Every layout the rule draws (``any``: every placement with at least one cube to move)."""
+    if rule not in LAYOUTS:
+        raise InputError(f"unknown sorting layout {rule!r}; known: {', '.join(LAYOUTS)}")
+    found = []
+    for panels in itertools.permutations(PANELS, len(CUBES)):
+        start = dict(zip(CUBES, panels))
+        if rule == "roco" and not roco_layout(start):
+            continue
+        if all(start[c] == TARGETS[c] for c in CUBES):
+            continue  # nothing to sort
+        found.append(start)
+    return found
+
+
+def _seed_split(seed: int) -> str | None:
+    from sgdt.symbolic.splits import SPLITS  # the splits module reads the families' keys
+
+    return next((name for name, seeds in SPLITS.items() if seed in seeds), None)
+
+
+def sort(seed: int = 0, layout: str = "any") -> TaskSpec:
+    """A sorting episode: the cubes' start panels drawn by ``layout`` (``roco``: RoCo's rule;
+    ``any``: any placement with a cube to move) among the layouts of the seed's split, each
+    cube at its panel's centre, turned at random as RoCo turns it."""
+    rng = seeded(seed)
+    split = _seed_split(seed)
+    choices = [s for s in all_layouts(layout) if split is None or layout_split(s) == split]
+    if not choices:
+        raise InputError(f"no {layout!r} sorting layout belongs to the {split} split: RoCo's "
+                         "layouts are held out for validation and test; training seeds draw "
+                         "--layout any")
+    start = choices[int(rng.integers(len(choices)))]
+    positions = {c: PANEL_XY[start[c]] for c in CUBES}
+    yaw = {c: round(float(rng.uniform(-math.pi, math.pi)), 4) for c in CUBES}
+    return TaskSpec("sort", CUBES, {}, positions, seed, layout, 0, yaw)
+
+
+def panel_at(xy: tuple[float, float]) -> str:
+    """The panel nearest a table point."""
+    return min(PANELS, key=lambda p: math.dist(PANEL_XY[p], xy))
+
+
+def start_panels(spec: TaskSpec) -> dict[str, str]:
+    return {c: panel_at(spec.positions[c]) for c in CUBES}
+
+
+def sort_pddl(spec: TaskSpec) -> str:
+    start = start_panels(spec)
+    init = [f"(gripper-free {r})" for r in SORT_ROBOTS]
+    init += [f"(reaches {r} {p})" for r in SORT_ROBOTS for p in REACH[r]]
+    init += [f"(on {c} {start[c]})" for c in CUBES]
+    init += [f"(clear {p})" for p in PANELS if p not in start.values()]
+    moves = ", ".join(f"{c} {start[c]} -> {TARGETS[c]}" for c in CUBES)
+    return "\n".join([
+        f"; Cube sorting (start -> target): {moves}",
+        *layout_lines(spec),
+        f"(define (problem {spec.name})",
+        "  (:domain cube-sorting)",
+        "  (:objects",
+        f"    {' '.join(SORT_ROBOTS)} - robot",
+        f"    {' '.join(PANELS)} - panel",
+        f"    {' '.join(CUBES)} - cube)",
+        "  (:init",
+        *[f"    {a}" for a in init],
+        "  )",
+        "  (:goal (and",
+        *[f"    (on {c} {TARGETS[c]})" for c in CUBES],
+        "  )))",
+        "",
+    ])
+
+
+# A state: for each cube of CUBES, its panel or ("held", robot)
+State = tuple
+
+
+def _moves(state: State):
+    """(step, next state) for every applicable action, in a fixed order (cube, robot, panel)."""
+    where = dict(zip(CUBES, state))
+    busy = {w[1] for w in state if isinstance(w, tuple)}
+    taken = {w for w in state if isinstance(w, str)}
+    for k, cube in enumerate(CUBES):
+        at = where[cube]
+        for robot in SORT_ROBOTS:
+            if isinstance(at, str):
+                if robot not in busy and at in REACH[robot]:
+                    yield (Step("pick", (robot, cube, at)),
+                           state[:k] + (("held", robot),) + state[k + 1:])
+            elif at[1] == robot:
+                for panel in REACH[robot]:
+                    if panel not in taken:
+                        yield (Step("put", (robot, cube, panel)),
+                               state[:k] + (panel,) + state[k + 1:])
+
+
+def optimal_plan(state: State) -> Plan:
+    """The shortest plan from ``state`` to every cube on its target; among the shortest, the
+    one that switches between cubes least (each cube's journey told in one piece), then the
+    first in action order. InputError when no plan exists (it always does from a state with
+    every panel holding at most one cube)."""
+    goal = tuple(TARGETS[c] for c in CUBES)
+    counter = itertools.count()  # ties broken by discovery order, which follows action order
+    frontier = [((0, 0), next(counter), state, None, ())]
+    seen: set = set()
+    while frontier:
+        cost, _, current, last, steps = heapq.heappop(frontier)
+        if (current, last) in seen:
+            continue
+        seen.add((current, last))
+        if current == goal:
+            return Plan(steps)
+        for step, after in _moves(current):
+            cube = step.args[1]
+            switch = int(last is not None and cube != last)
+            heapq.heappush(frontier, ((cost[0] + 1, cost[1] + switch), next(counter), after,
+                                      cube, steps + (step,)))
+    raise InputError("no plan sorts these cubes from this state")
+
+
+def state_of(facts: dict[str, list[tuple[str, ...]]]) -> State:
+    """The search state of a PDDL state's facts (``on`` and ``holding``)."""
+    on = {c: p for c, p in facts.get("on", [])}
+    held = {c: r for r, c in facts.get("holding", [])}
+    missing = [c for c in CUBES if c not in on and c not in held]
+    if missing:
+        raise InputError(f"the state does not say where {', '.join(missing)} "
+                         f"{'is' if len(missing) == 1 else 'are'}")
+    return tuple(on[c] if c in on else ("held", held[c]) for c in CUBES)
+
+
+def handovers(plan: Plan) -> int:
+    """The plan's handovers: puts of a cube on a panel other than its target."""
+    return sum(1 for s in plan if s.action == "put" and s.args[2] != TARGETS.get(s.args[1]))
+
+
+class Sort(TaskFamily):
+    name = "sort"
+    domain = "cube-sorting"
+    robots = SORT_ROBOTS
+    evaluations = tuple({"layout": rule} for rule in LAYOUTS)
+
+    def generate(self, seed: int = 0, layout: str = "any", **options) -> TaskSpec:
+        unknown = [k for k, v in options.items() if v not in (None, 0, False)]
+        if unknown:
+            raise InputError(f"sorting takes no {', '.join(unknown)} option (it has --layout "
+                             f"{' or '.join(LAYOUTS)})")
+        return sort(seed=seed, layout=layout)
+
+    def objects(self, spec: TaskSpec) -> tuple[str, ...]:
+        return CUBES
+
+    def problem_name(self, spec: TaskSpec) -> str:
+        return f"sort-{spec.recipe or 'any'}-s{spec.seed}"
+
+    def to_pddl(self, spec: TaskSpec) -> str:
+        return sort_pddl(spec)
+
+    def canonical_plan(self, spec: TaskSpec) -> Plan:
+        start = start_panels(spec)
+        return optimal_plan(tuple(start[c] for c in CUBES))
+
+    def plan_from(self, facts: dict[str, list[tuple[str, ...]]]) -> Plan:
+        return optimal_plan(state_of(facts))
+
+    def from_layout(self, fields, positions, yaw, source) -> TaskSpec:
+        missing = [c for c in CUBES if c not in positions]
+        if missing:
+            raise InputError(f"the sorting layout places no {', '.join(missing)}", source=source)
+        spec = from_fields(self.name, fields, {}, positions, yaw)
+        spec.order = CUBES
+        return spec
+
+    def from_facts(self, facts, source) -> TaskSpec:
+        start = state_of(facts)
+        if any(not isinstance(p, str) for p in start):
+            raise InputError("a sorting problem starts with every cube on a panel", source=source)
+        if len(set(start)) != len(start):
+            raise InputError("two cubes start on one panel", source=source)
+        positions = {c: PANEL_XY[p] for c, p in zip(CUBES, start)}
+        return TaskSpec("sort", CUBES, {}, positions, 0, None, 0, {c: 0.0 for c in CUBES})
+
+    def prompt_key(self, spec: TaskSpec) -> tuple:
+        start = start_panels(spec)
+        return (spec.task, tuple(start[c] for c in CUBES))
+
+    def layout_key(self, spec: TaskSpec) -> tuple:
+        return self.prompt_key(spec)  # a cube lies at its panel's centre; only its yaw varies

@@ -1,0 +1,221 @@
+"""Cube sorting as a task plug-in: the family's registry entry, its generator (RoCo's layouts and
+any layout, split by content), its exact optimal plans against Fast Downward's, problems read
+back, and the planner loop on it; and a family registered from outside the package."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sgdt.errors import InputError
+from sgdt.symbolic.plan import Plan, Step
+from sgdt.symbolic.problem import Problem, spec_from_layout
+from sgdt.symbolic.problems import canonical_plan, canonical_plan_from, generate
+from sgdt.symbolic.splits import held_out_problem, problem_key, reserved_keys, split_of
+from sgdt.symbolic.tasks import TaskFamily, TaskSpec, family, family_of_domain, names, register
+from sgdt.symbolic.validate import validate
+from sgdt.tasks.sort.symbolic import (CUBES, PANEL_XY, REACH, ROCO_START, TARGETS, Sort,
+                                      all_layouts, handovers, layout_split, start_panels)
+from conftest import ScriptedLLM, run_sgdt
+
+
+def spec_at(start: dict[str, str], seed: int = 30000) -> TaskSpec:
+    return TaskSpec("sort", CUBES, {}, {c: PANEL_XY[p] for c, p in start.items()}, seed, "any")
+
+
+def test_the_family_is_registered_by_name_and_by_domain():
+    assert "sort" in names() and isinstance(family("sort"), Sort)
+    assert family_of_domain("cube-sorting") is family("sort")
+    assert family("sort").robots == ("alice", "bob", "chad")
+    with pytest.raises(InputError, match="unknown task 'stack'; known: sandwich, grocery, sort"):
+        family("stack")
+
+
+def test_roco_layouts_are_roco_rule_and_need_handovers():
+    layouts = all_layouts("roco")
+    assert len(layouts) == 18
+    for start in layouts:
+        assert all(start[c] in ROCO_START[c] for c in CUBES) and len(set(start.values())) == 3
+        plan = canonical_plan(spec_at(start))
+        # every cube's target is out of reach of the arms at its start: a handover at least each
+        # (more where a cube waits on a shared panel another cube must pass)
+        assert handovers(plan) >= 3, (start, plan.verbs())
+
+
+def test_exact_plans_are_valid_and_as_short_as_fast_downwards():
+    """The family's own search against the yardstick: all 18 RoCo layouts and a spread of the
+    others, each plan valid in unified-planning and of Fast Downward's optimal length."""
+    from sgdt.symbolic.solve import optimal_length
+
+    every = all_layouts("any")
+    sample = all_layouts("roco") + every[:: len(every) // 3]
+    for start in sample:
+        problem = Problem(spec_at(start))
+        plan = canonical_plan(problem.spec)
+        verdict = validate(problem.pddl, plan.text())
+        assert verdict.valid, (start, verdict.explain())
+        assert len(plan) == optimal_length(problem.pddl, 60) == problem.spec.optimal_length
+
+
+def test_a_blocked_shared_panel_is_planned_around():
+    # the pink polygon waits on panel3, the blue square must pass through it to reach panel2:
+    # the plan clears panel3 first, and no put ever lands on a taken panel (the validator says so)
+    start = {"blue_square": "panel5", "pink_polygon": "panel3", "yellow_trapezoid": "panel6"}
+    problem = Problem(spec_at(start))
+    plan = canonical_plan(problem.spec)
+    assert validate(problem.pddl, plan.text()).valid
+    first_pink = plan.verbs().index("PICK bob pink_polygon panel3")
+    assert first_pink < plan.verbs().index("PUT bob blue_square panel3")
+
+
+def test_the_split_decides_the_layouts_a_seed_draws():
+    seen = {"train": set(), "validation": set(), "test": set()}
+    for split, seeds in (("train", range(0, 400)), ("validation", range(20000, 20400)),
+                         ("test", range(10000, 10400))):
+        for seed in seeds:
+            spec = generate("sort", seed=seed)
+            start = start_panels(spec)
+            assert layout_split(start) == split_of(seed)
+            seen[split].add(problem_key(spec))
+    assert not (seen["train"] & seen["validation"] or seen["train"] & seen["test"]
+                or seen["validation"] & seen["test"])
+    # training never draws a RoCo layout; asking for one is refused by name
+    with pytest.raises(InputError, match="held out for validation and test"):
+        generate("sort", seed=5, layout="roco")
+    roco = {tuple(generate("sort", seed=s, layout="roco").positions.items())
+            for s in range(10000, 10100)}
+    assert len(roco) > 5
+    # the splits module sees the same: no training problem shares a reserved key
+    problems, _ = reserved_keys()
+    assert any(k[0] == "sort" for k in problems)
+    assert not any(held_out_problem(generate("sort", seed=s)) for s in range(0, 300))
+
+
+def test_generated_problems_read_back_to_the_same_episode(tmp_path):
+    spec = generate("sort", seed=10003, layout="roco")
+    text = spec.to_pddl()
+    assert spec_from_layout(text).key == spec.key
+    back = Problem.load(text)
+    assert back.spec.key == spec.key and back.family == "sort"
+    # a hand-written problem (no layout lines) lays each cube on its panel
+    bare = "\n".join(line for line in text.splitlines() if "sgdt-" not in line)
+    assert start_panels(Problem.load(bare).spec) == start_panels(spec)
+    with pytest.raises(InputError, match="takes no items option"):
+        generate("sort", seed=1, items=8)
+    with pytest.raises(InputError, match="unknown sorting layout 'nice'"):
+        generate("sort", seed=1, layout="nice")
+
+
+def test_plans_from_a_mid_task_state_put_the_held_cube_first():
+    spec = spec_at({"blue_square": "panel6", "pink_polygon": "panel1",
+                    "yellow_trapezoid": "panel2"})
+    full = canonical_plan(spec)
+    problem = Problem(spec)
+    facts = problem.pddl.initial_facts()
+    # after the first pick, the cube is held: the plan from there is the rest of an optimal plan
+    step = full[0]
+    robot, cube, panel = step.args
+    facts["on"] = [f for f in facts["on"] if f[0] != cube]
+    facts["gripper-free"] = [f for f in facts["gripper-free"] if f[0] != robot]
+    facts["holding"] = [(robot, cube)]
+    facts["clear"] = facts["clear"] + [(panel,)]
+    rest = canonical_plan_from("sort", facts)
+    assert len(rest) == len(full) - 1
+    assert rest[0].action == "put" and rest[0].args[:2] == (robot, cube)
+    with pytest.raises(InputError, match="does not say where blue_square, pink_polygon, "
+                                         "yellow_trapezoid are"):
+        canonical_plan_from("sort", {"on": [], "holding": []})
+
+
+def test_the_planner_loop_sends_a_reach_violation_back_and_accepts_the_repair():
+    from sgdt.planner.loop import PlannerConfig, plan_with_llm
+    from sgdt.planner.prompts import planning_messages
+
+    problem = Problem(generate("sort", seed=10003, layout="roco"))
+    good = canonical_plan(problem.spec).verbs()
+    # alice cannot reach panel5: the draft that has her put the square there is sent back
+    bad = ["PICK chad pink_polygon panel7", "PUT chad pink_polygon panel5",
+           "PICK alice blue_square panel5"]
+    llm = ScriptedLLM(["\n".join(bad), "\n".join(good)])
+    result = plan_with_llm(problem.pddl, PlannerConfig(decoding="free"), llm=llm)
+    assert result.source == "llm" and result.replans == 1 and result.plan.verbs() == good
+    assert "not applicable" in result.attempts[0].reason
+    system, user = planning_messages(problem.pddl)
+    assert "panel3 and panel5 are shared" in user and "(reaches bob panel3)" in user
+    assert "$order" not in user and "PICK <robot> <cube> <panel>" in user
+    # the context states the reach table, never a plan
+    assert not any(line in user for line in good)
+
+
+def test_sgdt_problem_and_plan_on_sorting(tmp_path):
+    out = tmp_path / "sort.pddl"
+    proc = run_sgdt("problem", "sort", "--seed", "10003", "--layout", "roco", "-o", str(out))
+    assert proc.returncode == 0, proc.stderr
+    from sgdt.data import domain_path
+
+    proc = run_sgdt("plan", str(domain_path("cube-sorting")), str(out))
+    assert proc.returncode == 0, proc.stderr
+    from sgdt.symbolic.plan import parse_plan
+
+    problem = Problem.load(out)
+    plan = parse_plan(proc.stdout, problem.pddl)
+    assert validate(problem.pddl, proc.stdout).valid
+    assert len(plan) == problem.spec.optimal_length and handovers(plan) >= 3
+    proc = run_sgdt("problem", "sort", "--seed", "3", "--layout", "roco")
+    assert proc.returncode == 2 and "held out for validation and test" in proc.stderr
+    proc = run_sgdt("problem", "grocery", "--layout", "roco")
+    assert proc.returncode == 2 and "grocery packing takes no layout option" in proc.stderr
+
+
+class Shelve(TaskFamily):
+    """A family from outside sgdt: one arm puts boxes on a shelf, in the sandwich's domain
+    words (so it plans with a shipped domain), to show what a plug-in needs and nothing more."""
+
+    name = "shelve"
+    domain = "shelving"
+    robots = ("dave",)
+
+    def generate(self, seed=0, **options):
+        rng = np.random.default_rng(seed)
+        boxes = ("box_a", "box_b")
+        return TaskSpec("shelve", tuple(rng.permutation(boxes)), {b: "dave" for b in boxes},
+                        {b: (float(i), 0.5) for i, b in enumerate(boxes)}, seed)
+
+    def to_pddl(self, spec):
+        return f"(define (problem shelve-s{spec.seed}) (:domain shelving))"
+
+    def canonical_plan(self, spec):
+        return Plan(Step("put", ("dave", b, "shelf")) for b in spec.order)
+
+
+def test_a_family_registered_from_outside_plans_through_the_core():
+    register("shelve", f"{__name__}:Shelve")
+    try:
+        spec = generate("shelve", seed=2)
+        assert spec.family.name == "shelve" and spec.name == "shelve-s2"
+        assert spec.optimal_length == 2 and canonical_plan(spec)[0].args[2] == "shelf"
+        assert problem_key(spec)[0] == "shelve"
+    finally:
+        from sgdt.symbolic import tasks
+
+        tasks._registered.pop("shelve")
+        tasks.family.cache_clear()
+    with pytest.raises(InputError, match="expected 'module:Class'"):
+        register("broken", "no_colon_here")
+    register("missing", "sgdt.tasks.nowhere:Nothing")
+    try:
+        with pytest.raises(InputError, match="cannot be loaded"):
+            family("missing")
+    finally:
+        from sgdt.symbolic import tasks
+
+        tasks._registered.pop("missing")
+        tasks.family.cache_clear()
+
+
+def test_reach_table_matches_the_domain_problem():
+    problem = Problem(generate("sort", seed=7))
+    reaches = problem.pddl.initial_facts()["reaches"]
+    assert sorted(reaches) == sorted((r, p) for r, ps in REACH.items() for p in ps)
+    goal = {c: TARGETS[c] for c in CUBES}
+    assert f"(on blue_square {goal['blue_square']})" in problem.spec.to_pddl()
