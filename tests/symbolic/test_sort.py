@@ -161,6 +161,16 @@ def test_sgdt_problem_and_plan_on_sorting(tmp_path):
     plan = parse_plan(proc.stdout, problem.pddl)
     assert validate(problem.pddl, proc.stdout).valid
     assert len(plan) == problem.spec.optimal_length and handovers(plan) >= 3
+    plan_file = tmp_path / "sort.plan"
+    plan_file.write_text(proc.stdout)
+    proc = run_sgdt("validate", str(domain_path("cube-sorting")), str(out), str(plan_file),
+                    "--rounds", "--json")
+    assert proc.returncode == 0, proc.stderr
+    import json
+
+    sched = json.loads(proc.stdout)["schedule"]
+    assert sched["length"] == len(plan) and sched["makespan"] < len(plan)
+    assert sum(len(r) for r in sched["rounds"]) == len(plan)
     proc = run_sgdt("problem", "sort", "--seed", "3", "--layout", "roco")
     assert proc.returncode == 2 and "held out for validation and test" in proc.stderr
     proc = run_sgdt("problem", "grocery", "--layout", "roco")
@@ -219,3 +229,16 @@ def test_reach_table_matches_the_domain_problem():
     assert sorted(reaches) == sorted((r, p) for r, ps in REACH.items() for p in ps)
     goal = {c: TARGETS[c] for c in CUBES}
     assert f"(on blue_square {goal['blue_square']})" in problem.spec.to_pddl()
+
+
+def test_sorting_plans_with_its_own_adapter_and_table1_draws_it():
+    from sgdt.eval.table1 import TASKS, problem_for
+    from sgdt.planner.adapter import DEFAULT_ADAPTER, family_adapter
+
+    assert family_adapter(generate("sort", seed=4).to_pddl()) == "planner-lora-sort"
+    assert family_adapter(generate("grocery", seed=4).to_pddl()) == DEFAULT_ADAPTER
+    assert family_adapter("(define (problem p) (:domain elsewhere))") == DEFAULT_ADAPTER
+    assert {"sort", "sort-roco"} <= set(TASKS)
+    roco = problem_for("sort-roco", 10001)
+    assert roco.recipe == "roco" and handovers(canonical_plan(roco)) >= 3
+    assert problem_for("sort", 20001).recipe == "any"

@@ -71,6 +71,9 @@ def validate(
     optimal: bool = typer.Option(False, "--optimal", help="Also compare with Fast Downward's "
                                                           "optimal length."),
     timeout: float = typer.Option(60.0, help="Seconds for the optimal planner."),
+    rounds: bool = typer.Option(False, "--rounds", help="Also say which steps of a valid plan "
+                                "can run at once (rounds of steps of different arms that touch "
+                                "nothing in common) and the makespan."),
 ) -> None:
     """Validate a plan. Exit 0 valid, 1 invalid, 2 unreadable input."""
     from sgdt.symbolic.pddl import load_task, read_text
@@ -86,8 +89,31 @@ def validate(
 
         verdict.optimal_length = optimal_length(pddl, timeout)
         verdict.optimal = verdict.valid and verdict.plan_length == verdict.optimal_length
-    stdout(json.dumps(verdict.to_dict()) if as_json else verdict.explain())
+    report = verdict.to_dict()
+    text = verdict.explain()
+    if rounds and verdict.valid:
+        from sgdt.symbolic.plan import parse_plan
+        from sgdt.symbolic.schedule import schedule
+
+        sched = schedule(parse_plan(plan_text, pddl, plan_src), pddl)
+        report["schedule"] = sched.to_dict()
+        text += f"\n{sched.makespan} round(s) for {len(sched.plan)} step(s):\n" + "\n".join(
+            f"  {k}: " + " | ".join(s.verb() for s in r) for k, r in enumerate(sched.rounds, 1))
+    stdout(json.dumps(report) if as_json else text)
     raise typer.Exit(EXIT_OK if verdict.valid else EXIT_INVALID)
+
+
+def _family_adapter(problem: str) -> str:
+    """The shipped adapter of the problem file's task family (the default one for stdin or an
+    unreadable file: the planner reports what is wrong with it)."""
+    from sgdt.planner.adapter import DEFAULT_ADAPTER, family_adapter
+
+    if problem == "-":
+        return DEFAULT_ADAPTER
+    try:
+        return family_adapter(Path(problem).read_text(encoding="utf-8", errors="replace"))
+    except OSError:
+        return DEFAULT_ADAPTER
 
 
 def plan(
@@ -131,7 +157,7 @@ def plan(
         # the model loads while unified-planning is imported and Fast Downward runs (and the
         # planner's model while the compiler writes the guidance's edits)
         loading = preload_llm(model=config.model, n_ctx=config.n_ctx, seed=config.seed,
-                              adapter=config.adapter)
+                              adapter=config.adapter, default_adapter=_family_adapter(problem))
         try:
             pddl, compiled = _guided_task(domain, problem, guidance, edits, config, interactive)
             ask = _ask_operator if interactive else None

@@ -21,7 +21,7 @@ from sgdt.symbolic.problem import Problem
 from sgdt.symbolic.splits import reserved, split_label
 
 TASKS = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery", "sandwich-changed",
-         "grocery-guided")
+         "grocery-guided", "sort", "sort-roco")
 
 
 VARIANTS: dict[str, tuple[str, Optional[str]]] = {
@@ -67,9 +67,14 @@ def variant_sha(name: str) -> str:
 
 def problem_for(task_name: str, seed: int):
     """The TaskSpec of a task family for a seed: ``sandwich-N``, ``grocery``,
-    ``sandwich-changed`` (5 or 6 items with 1 to 3 changed, by seed) or ``grocery-guided``."""
+    ``sandwich-changed`` (5 or 6 items with 1 to 3 changed, by seed), ``grocery-guided``,
+    ``sort`` (any placement) or ``sort-roco`` (RoCo's layouts)."""
     from sgdt.symbolic.problems import generate
 
+    if task_name == "sort-roco":
+        return generate("sort", seed=seed, layout="roco")
+    if task_name == "sort":
+        return generate("sort", seed=seed)
     if task_name in ("grocery", "grocery-guided"):
         return generate("grocery", seed=seed)
     if task_name == "sandwich-changed":
@@ -102,10 +107,12 @@ def plan_problem(shared: tuple, job: tuple):
     adapter, label, decoding, task_name, seed = job
     if isinstance(adapter, Folder):
         adapter = str(adapter.local())
-    llm = load_llm(model, adapter=adapter, n_threads=n_threads)
+    spec = problem_for(task_name, seed)
+    # "default" is the shipped adapter of the problem's family (sorting has its own)
+    llm = load_llm(model, adapter=adapter, n_threads=n_threads,
+                   default_adapter=spec.family.planner_adapter)
     config = PlannerConfig(decoding=decoding, model=model, max_replans=max_replans,
                            adapter=adapter, prompts=prompts)
-    spec = problem_for(task_name, seed)
     guidance, line = guidance_for(task_name, spec)
     result = plan_with_llm(Problem(spec).pddl, config, llm=llm, guidance=guidance)
     followed = None if line is None else (result.source == "llm" and line in result.plan.verbs())
@@ -129,10 +136,14 @@ def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list
     folder = prompts_folder(prompts) if prompts else None
     adapters = [a.strip() for a in (adapter or "default").split(",") if a.strip()]
     names, jobs = {}, []
+    # "default" means each family's shipped adapter: check every one the tasks ask for
+    defaults = dict.fromkeys(problem_for(t, seed).family.planner_adapter for t in tasks)
     for ad in adapters:
-        llm = load_llm(model, adapter=ad)  # checks model and adapter before any job starts
+        # checks model and adapter before any job starts
+        found = [load_llm(model, adapter=ad, default_adapter=d) for d in defaults]
+        llm = found[0]
         label = "none" if llm.adapter is None else adapter_label(ad)
-        names[label] = llm.name
+        names[label] = "; ".join(dict.fromkeys(f.name for f in found))
         # a user's adapter travels with the jobs (its folder: the GGUF and its training record)
         ship = ad if ad in ("default", "none") or not Path(ad).exists() else Folder.of(
             llm.adapter.path.parent, with_files=backend.kind == "ray")

@@ -18,7 +18,7 @@ from pathlib import Path
 
 
 from sgdt.data import data_dir
-from sgdt.errors import ResourceError
+from sgdt.errors import InputError, ResourceError
 from sgdt.io import sha256_file, temp_beside
 
 DEFAULT_ADAPTER = "planner-lora"  # checkpoints/planner-lora/adapter.gguf
@@ -144,6 +144,20 @@ def _recorded_sha256(path: Path) -> str | None:
         raise ResourceError("unreadable training.json beside the adapter",
                             source=str(record)) from None
     return value if isinstance(value, str) else None
+
+
+def family_adapter(problem_text: str) -> str:
+    """The shipped adapter (a folder of checkpoints/) that a problem's task family plans with:
+    its family's ``planner_adapter`` (:class:`sgdt.symbolic.tasks.TaskFamily`), found by the
+    problem's ``(:domain ...)``; :data:`DEFAULT_ADAPTER` for a domain no family plans in."""
+    from sgdt.symbolic.pddl import problem_domain_name
+    from sgdt.symbolic.tasks import family_of_domain
+
+    name = problem_domain_name(problem_text)
+    try:
+        return family_of_domain(name).planner_adapter if name else DEFAULT_ADAPTER
+    except InputError:
+        return DEFAULT_ADAPTER
 
 
 def default_adapter(name: str = DEFAULT_ADAPTER) -> Path | None:

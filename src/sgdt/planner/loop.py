@@ -254,9 +254,11 @@ def plan_with_llm(pddl: "Task", config: PlannerConfig | None = None, *,
     start = time.perf_counter()
     optimum = solve(pddl, "fast-downward-opt", config.timeout)  # raises if unsolvable
     if llm is None:
+        from sgdt.planner.adapter import family_adapter
         from sgdt.planner.backend import load_llm
 
-        llm = load_llm(config.model, n_ctx=config.n_ctx, seed=config.seed, adapter=config.adapter)
+        llm = load_llm(config.model, n_ctx=config.n_ctx, seed=config.seed, adapter=config.adapter,
+                       default_adapter=family_adapter(pddl.problem_text))
 
     # one session per model, and unified-planning's environment held for the validation
     # (always in this order: the model, then UP_LOCK)

@@ -151,6 +151,9 @@ class TaskFamily:
     """The name of its PDDL domain (``domains/<domain>.pddl``)."""
     robots: tuple[str, ...] = ()
     """Its robots, as the PDDL names them."""
+    planner_adapter: str = "planner-lora"
+    """The shipped planner adapter (a folder of checkpoints/) the embedded model plans this
+    family's problems with by default."""
     evaluations: tuple[dict, ...] = ({},)
     """The generator options of every evaluation drawn from the family's test and validation
     seeds, whose problems' content no training set may have (:mod:`sgdt.symbolic.splits`)."""

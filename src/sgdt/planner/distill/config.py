@@ -10,7 +10,8 @@ from sgdt.errors import InputError
 from sgdt.symbolic.splits import TRAIN
 
 TRAIN_SEED_LIMIT = TRAIN.stop  # seeds from here on are held out for evaluation
-TASK_CHOICES = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery")
+# sandwich by recipe length, and every other family by its name
+TASK_CHOICES = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery", "sort")
 
 
 def cpu_has_bf16() -> bool:
@@ -29,7 +30,8 @@ class DistillConfig:
     """Settings of ``sgdt distill-planner``; each field's docstring is its help text."""
 
     tasks: tuple[str, ...] = ("sandwich-5", "sandwich-6", "grocery")
-    """Problem families to train on (sandwich-8 is left out for a zero-shot column)."""
+    """Problem families to train on (sandwich-8 is left out for a zero-shot column; sort is
+    cube sorting's any-placement layouts, RoCo's own being held out)."""
     problems: int = 1200
     """Training problems, spread over the tasks in turn."""
     seed: int = 0

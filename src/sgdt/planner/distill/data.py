@@ -53,10 +53,11 @@ class Example:
 
 
 def spec_for(task: str, seed: int, change: int = 0):
-    """The generated problem of a task name (``sandwich-N`` or ``grocery``)."""
-    if task == "grocery":
-        return generate("grocery", seed=seed)
-    return generate("sandwich", items=int(task.split("-")[1]), seed=seed, change=change)
+    """The generated problem of a task name (``sandwich-N``, or a family's name: ``grocery``,
+    ``sort``)."""
+    if task.startswith("sandwich-"):
+        return generate("sandwich", items=int(task.split("-")[1]), seed=seed, change=change)
+    return generate(task, seed=seed)
 
 
 def max_change(spec) -> int:

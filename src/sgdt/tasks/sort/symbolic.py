@@ -1,6 +1,6 @@
 """Cube sorting, symbolically: RoCoBench's sorting task (three arms on a line of seven panels)
 as a problem generator, PDDL problems in ``domains/cube-sorting.pddl``'s terms and exact
-optimal plans.
+optimal plans (the shortest, and among them the one whose arms can work at once the most).
 
 RoCo's facts (``rocobench/envs/task_sort.py`` and ``task_sort.xml``): panels 1-7 at
 x = -1.12, -0.8, -0.4, 0, 0.4, 0.8, 1.2 (y = 0.5); Alice (UR5e, Robotiq) reaches panels 1-3,
@@ -19,9 +19,10 @@ test). Seeds outside the three splits draw from every layout.
 from __future__ import annotations
 
 import hashlib
-import heapq
 import itertools
 import math
+from collections import deque
+from functools import lru_cache
 
 
 from sgdt.errors import InputError
@@ -152,28 +153,66 @@ def _moves(state: State):
                                state[:k] + (panel,) + state[k + 1:])
 
 
-def optimal_plan(state: State) -> Plan:
-    """The shortest plan from ``state`` to every cube on its target; among the shortest, the
-    one that switches between cubes least (each cube's journey told in one piece), then the
-    first in action order. InputError when no plan exists (it always does from a state with
-    every panel holding at most one cube)."""
+@lru_cache(maxsize=1)
+def _to_goal() -> dict:
+    """Every state's distance (in actions) to the goal: a backward search over the whole state
+    space (a cube on one of 7 panels or in one of 3 grippers: under a thousand states)."""
+    locations = [*PANELS, *(("held", r) for r in SORT_ROBOTS)]
+    before: dict = {}
+    for state in itertools.product(locations, repeat=len(CUBES)):
+        panels = [w for w in state if isinstance(w, str)]
+        holders = [w[1] for w in state if not isinstance(w, str)]
+        if len(set(panels)) == len(panels) and len(set(holders)) == len(holders):
+            for _, after in _moves(state):
+                before.setdefault(after, []).append(state)
     goal = tuple(TARGETS[c] for c in CUBES)
-    counter = itertools.count()  # ties broken by discovery order, which follows action order
-    frontier = [((0, 0), next(counter), state, None, ())]
-    seen: set = set()
-    while frontier:
-        cost, _, current, last, steps = heapq.heappop(frontier)
-        if (current, last) in seen:
-            continue
-        seen.add((current, last))
-        if current == goal:
-            return Plan(steps)
-        for step, after in _moves(current):
-            cube = step.args[1]
-            switch = int(last is not None and cube != last)
-            heapq.heappush(frontier, ((cost[0] + 1, cost[1] + switch), next(counter), after,
-                                      cube, steps + (step,)))
-    raise InputError("no plan sorts these cubes from this state")
+    dist, queue = {goal: 0}, deque([goal])
+    while queue:
+        state = queue.popleft()
+        for prior in before.get(state, ()):
+            if prior not in dist:
+                dist[prior] = dist[state] + 1
+                queue.append(prior)
+    return dist
+
+
+_ROBOT = {r: i for i, r in enumerate(SORT_ROBOTS)}
+_PANEL = {p: len(SORT_ROBOTS) + i for i, p in enumerate(PANELS)}
+
+
+@lru_cache(maxsize=None)
+def _fastest(state: State, ready: tuple[int, ...], last: str | None) -> tuple:
+    """(makespan, switches, steps) of the best shortest plan from ``state``: ``ready`` is the
+    round from which each robot and each panel is free again (relative to the earliest), as
+    :func:`sgdt.symbolic.schedule.schedule` starts a step once the steps before it that share
+    its arm or its panel are done (what unified-planning's deordering keeps ordered here)."""
+    dist = _to_goal()
+    if dist[state] == 0:
+        return max(ready), 0, ()
+    best = None
+    for step, after in _moves(state):
+        if dist.get(after) != dist[state] - 1:
+            continue  # only steps on a shortest plan: length first, as Fast Downward's optimum
+        robot, cube, panel = step.args
+        i, j = _ROBOT[robot], _PANEL[panel]
+        begin = max(ready[i], ready[j])
+        nxt = list(ready)
+        nxt[i] = nxt[j] = begin + 1
+        low = min(nxt)
+        span, switches, rest = _fastest(after, tuple(r - low for r in nxt), cube)
+        found = (span + low, switches + int(last is not None and cube != last), (step, *rest))
+        if best is None or found[:2] < best[:2]:
+            best = found
+    return best
+
+
+def fastest_plan(state: State) -> Plan:
+    """A shortest plan from ``state`` whose steps of different arms overlap the most: the least
+    makespan among the shortest plans, then the fewest switches between cubes, then the first
+    in action order. InputError when no plan exists."""
+    if state not in _to_goal():
+        raise InputError("no plan sorts these cubes from this state")
+    return Plan(_fastest(state, (0,) * (len(SORT_ROBOTS) + len(PANELS)), None)[2])
 
 
 def state_of(facts: dict[str, list[tuple[str, ...]]]) -> State:
@@ -196,6 +235,7 @@ class Sort(TaskFamily):
     name = "sort"
     domain = "cube-sorting"
     robots = SORT_ROBOTS
+    planner_adapter = "planner-lora-sort"  # scripts/retrain/retrain-planner-sort.sh
     evaluations = tuple({"layout": rule} for rule in LAYOUTS)
 
     def generate(self, seed: int = 0, layout: str = "any", **options) -> TaskSpec:
@@ -215,11 +255,12 @@ class Sort(TaskFamily):
         return sort_pddl(spec)
 
     def canonical_plan(self, spec: TaskSpec) -> Plan:
+        """The shortest plan whose arms overlap the most (:func:`fastest_plan`)."""
         start = start_panels(spec)
-        return optimal_plan(tuple(start[c] for c in CUBES))
+        return fastest_plan(tuple(start[c] for c in CUBES))
 
     def plan_from(self, facts: dict[str, list[tuple[str, ...]]]) -> Plan:
-        return optimal_plan(state_of(facts))
+        return fastest_plan(state_of(facts))
 
     def from_layout(self, fields, positions, yaw, source) -> TaskSpec:
         missing = [c for c in CUBES if c not in positions]

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# The planner adapter for cube sorting (issue 32): fine-tuned from the shipped adapter
+# (checkpoints/planner-lora/adapter.gguf, which already writes PICK/PUT lines) on sorting
+# problems alone: 240 problems from seed 0 of `sort` (any placement; the training split's
+# 113 layouts, RoCo's own 18 held out for validation and test), canonical targets (the
+# family's exact optimal plans, handovers included), 300 steps.
+# Output: checkpoints/planner-lora-sort (adapter.gguf, training.json).
+# Resumes: rerun after an interruption (from the runs/ checkpoint); skipped when its adapter
+# exists. OMP_NUM_THREADS= sets torch threads (default: all cores).
+# Then, on validation: python benchmarks/bench_sort_planner.py --seed 20000 --adapter ...
+# Usage: bash scripts/retrain/retrain-planner-sort.sh   (SGDT names the CLI)
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+INIT=${INIT:-checkpoints/planner-lora}
+OUT=${OUT:-runs/planner-lora-sort}
+DEST=${DEST:-checkpoints/planner-lora-sort}
+SGDT="${SGDT:-.venv/bin/sgdt}"
+PROBLEMS=${PROBLEMS:-240}
+STEPS=${STEPS:-300}
+resume() { [ -f "$1/checkpoint/progress.json" ] && echo --resume || true; }
+if [ ! -f "$OUT/adapter.gguf" ]; then
+  $SGDT distill-planner --out "$OUT" --init "$INIT" --tasks sort \
+    --problems "$PROBLEMS" --seed 0 --steps "$STEPS" --rank 16 --alpha 32 --lr 3e-4 \
+    --warmup 20 --targets canonical --checkpoint-every 25 $(resume "$OUT")
+fi
+[ -n "${NO_COPY:-}" ] && exit 0
+mkdir -p "$DEST"
+cp "$OUT/adapter.gguf" "$OUT/training.json" "$DEST/"
