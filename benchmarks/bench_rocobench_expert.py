@@ -4,6 +4,9 @@ MuJoCo's raw physics.
 
     python benchmarks/bench_rocobench_expert.py --seed 20000 --episodes 10   # validation
     python benchmarks/bench_rocobench_expert.py --seed 10000 --episodes 20   # test: report
+    python benchmarks/bench_rocobench_expert.py --cells sort-roco,sort-any --seed 20000 ...
+
+Cube sorting's cells (three arms, handovers) are kept in expert-sort-<split>.json beside them.
 
 Writes benchmarks/results/rocobench/expert-<split>.json and .md (each episode is kept, so an
 interrupted run resumes where it stopped). The expert's settings were chosen on validation
@@ -23,7 +26,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-CELLS = (("sandwich", 5), ("sandwich", 6), ("sandwich", 8), ("grocery", 6))
+# cell name -> (task, generator options)
+CELLS = {"sandwich-5": ("sandwich", {"items": 5}), "sandwich-6": ("sandwich", {"items": 6}),
+         "sandwich-8": ("sandwich", {"items": 8}), "grocery-6": ("grocery", {}),
+         "sort-roco": ("sort", {"layout": "roco"}), "sort-any": ("sort", {"layout": "any"})}
+TWO_ARM = "sandwich-5,sandwich-6,sandwich-8,grocery-6"
 
 
 def main() -> None:
@@ -34,7 +41,12 @@ def main() -> None:
     ap.add_argument("--rocobench", default=os.environ.get(
         "SGDT_ROCOBENCH", str(ROOT.parent / "shared" / "rocobench")))
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "rocobench")
+    ap.add_argument("--cells", default=TWO_ARM, help=f"comma-separated: {', '.join(CELLS)}")
     args = ap.parse_args()
+    cells = [c.strip() for c in args.cells.split(",") if c.strip()]
+    unknown = [c for c in cells if c not in CELLS]
+    if unknown:
+        sys.exit(f"unknown cell {unknown[0]!r}; known: {', '.join(CELLS)}")
 
     from machine import describe
     from sgdt.eval.table2 import wilson
@@ -44,28 +56,33 @@ def main() -> None:
     from sgdt.symbolic.splits import split_of
 
     split = split_of(args.seed)
-    path = args.out / f"expert-{split}.json"
+    sorting = all(CELLS[c][0] == "sort" for c in cells)
+    if not sorting and any(CELLS[c][0] == "sort" for c in cells):
+        sys.exit("run the sorting cells apart from the two-arm ones (they keep their own file)")
+    path = args.out / (f"expert-sort-{split}.json" if sorting else f"expert-{split}.json")
     record = json.loads(path.read_text()) if path.is_file() else {}
     if record.get("first_seed", args.seed) != args.seed:
         sys.exit(f"{path} holds a run from seed {record['first_seed']}; move it away first")
     record.update(first_seed=args.seed, split=split, machine=describe())
     runs = record.setdefault("episodes", {})
-    for task, items in CELLS:
-        cell = f"{task}-{items}"
+    for cell in cells:
+        task, options = CELLS[cell]
         for seed in range(args.seed, args.seed + args.episodes):
             key = f"{cell}-{seed}"
             if key in runs:
                 continue
-            spec = generate(task, seed=seed, items=items)  # a grocery problem has no size
+            spec = generate(task, seed=seed, **options)
             runs[key] = run_expert(spec, rocobench=args.rocobench).to_dict()
             print(key, runs[key], flush=True)
             atomic_write_text(path, json.dumps(record, indent=1) + "\n")
     lines = [f"# The scripted expert in RoCoBench's MuJoCo scenes ({split} seeds from "
              f"{args.seed})", "",
              f"Machine: {describe()}. Rerun: `python benchmarks/bench_rocobench_expert.py "
-             f"--seed {args.seed} --episodes {args.episodes}`.", "",
+             f"--seed {args.seed} --episodes {args.episodes}"
+             + (f" --cells {args.cells}`." if args.cells != TWO_ARM else "`."), "",
              "Success by RoCo's check (contacts: the recipe's chain on the board; every item "
-             "touching the bin's inside or within 6 cm of its centre); a collision: an arm "
+             "touching the bin's inside or within 6 cm of its centre; every cube touching its "
+             "target panel or within 10 cm of its middle); a collision: an arm "
              "touching the other arm, the table (but for the parts RoCo lets touch it), the "
              "bin, or an item it is not handling, at any control step. Seconds per episode: the "
              "whole episode after its layout, and MuJoCo's mj_step alone in it (the rest: IK, "
@@ -73,10 +90,9 @@ def main() -> None:
              "", "| cell | success [95 % CI] | episodes with a collision | mean control steps "
              "| s / episode | of which mj_step | ratio |", "|---|---|---|---|---|---|---|"]
     summary = {}
-    asked = {f"{task}-{items}-{seed}" for task, items in CELLS
+    asked = {f"{cell}-{seed}" for cell in cells
              for seed in range(args.seed, args.seed + args.episodes)}
-    for task, items in CELLS:
-        cell = f"{task}-{items}"
+    for cell in cells:
         of_cell = {k: r for k, r in runs.items() if k in asked and k.rsplit("-", 1)[0] == cell}
         rows = list(of_cell.values())
         if not rows:

@@ -135,8 +135,8 @@ def test_backends_are_named_and_a_bad_checkout_is_said(tmp_path):
 
     with pytest.raises(ResourceError, match="is not a RoCo checkout"):
         RoCoScene("sandwich", tmp_path)
-    with pytest.raises(InputError, match="no 'sort' scene"):
-        RoCoScene("sort", ROCO)
+    with pytest.raises(InputError, match="no 'stacking' scene"):
+        RoCoScene("stacking", ROCO)
 
 
 def test_ik_holds_a_grip_upright_turned_as_asked_from_roco_s_keyframe(scene):
@@ -232,3 +232,36 @@ def test_sgdt_simulate_stacks_a_sandwich_in_roco_s_scene(tmp_path):
     assert out["episodes_with_collisions"] == 0 and gif.stat().st_size > 10_000
     bad = run_sgdt("simulate", "sandwich", "--sim", "rocobench", "--rocobench", str(tmp_path))
     assert bad.returncode != 0 and "is not a RoCo checkout" in bad.stderr
+
+
+@pytest.mark.slow
+def test_three_arms_sort_cubes_with_a_handover_in_roco_s_sorting_scene():
+    """RoCoBench's sorting scene: RoCo's three robots (alice's UR5e with the Robotiq gripper,
+    bob's Panda, chad's UR5e with suction), each sliding on its rail; a layout whose blue square
+    must pass from bob to alice through the shared panel 3, carried out by the expert from the
+    family's plan and judged by RoCo's check (within 10 cm of the target panel's middle)."""
+    _need_roco()
+    from sgdt.sim.rocobench import RoCoScene
+    from sgdt.sim.rocobench_expert import Expert, lay_out, on_panel, success
+    from sgdt.symbolic.problems import canonical_plan
+    from sgdt.symbolic.tasks import TaskSpec
+    from sgdt.tasks.sort.symbolic import CUBES, PANEL_XY, TARGETS, handovers
+
+    scene = RoCoScene("sort", ROCO)
+    try:
+        assert set(scene.arms) == {"alice", "bob", "chad"} and scene.model.nu == 25
+        start = {"blue_square": "panel5", "pink_polygon": "panel4", "yellow_trapezoid": "panel7"}
+        spec = TaskSpec("sort", CUBES, {}, {c: PANEL_XY[p] for c, p in start.items()}, 30000,
+                        "any", 0, {c: 0.3 for c in CUBES})
+        lay_out(scene, spec)
+        for cube, panel in start.items():  # each cube rests where the problem lays it
+            assert np.linalg.norm(scene.position(cube)[:2] - PANEL_XY[panel]) < 0.02, cube
+        assert on_panel(scene, "pink_polygon", "panel4") and not success(scene, spec)
+        plan = canonical_plan(spec)
+        assert handovers(plan) == 1 and {s.args[0] for s in plan} == {"alice", "bob", "chad"}
+        episode = Expert(scene, spec).run(plan)
+        assert episode.success and not episode.failed, episode.to_dict()
+        assert all(on_panel(scene, c, TARGETS[c]) for c in CUBES)
+        assert episode.collisions == {}, episode.collisions
+    finally:
+        scene.close()

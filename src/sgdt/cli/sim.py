@@ -12,7 +12,7 @@ from typing import Optional
 
 import typer
 
-from sgdt.cli._common import (Family, address_option, backend_of, backend_option,
+from sgdt.cli._common import (Family, Task, address_option, backend_of, backend_option,
                               closed_loop_of, collisions_text, disturb_option, json_option,
                               look_every_option, open_loop_option, progress, stdout,
                               task_argument)
@@ -57,8 +57,10 @@ def check_reach(
 
 
 def simulate(
-    task: Family = task_argument(),
+    task: Task = task_argument(Task),
     items: int = typer.Option(6, help="Sandwich size: 5, 6 or 8."),
+    layout: Optional[str] = typer.Option(None, help="Sorting's layouts: any or roco (see "
+                                         "'sgdt problem')."),
     seed: int = typer.Option(0, help="Seed of the first episode (then seed+1, ...)."),
     episodes: int = typer.Option(1, help="Number of episodes."),
     expert: bool = typer.Option(True, "--expert/--no-expert", help="Run the scripted expert."),
@@ -88,8 +90,13 @@ def simulate(
 
         if Disturb.parse(disturb).active:
             raise SgdtError("--disturb is not available on --sim rocobench yet (issue 31)")
-        _simulate_rocobench(task.value, items, seed, episodes, as_json, gif, rocobench)
+        _simulate_rocobench(task.value, items, seed, episodes, as_json, gif, rocobench, layout)
         return
+    if task.value not in {f.value for f in Family}:
+        raise SgdtError(f"{task.value} has no PyBullet scene yet; run it in RoCoBench's scene "
+                        "with --sim rocobench")
+    if layout is not None:
+        raise SgdtError("--layout draws sorting layouts; this task has none")
 
     from sgdt.sim.env import CollabEnv, collision_summary
     from sgdt.sim.expert import run_episode
@@ -154,7 +161,8 @@ def _episodes(runs: list[dict], seed: int, gif: Optional[Path]) -> dict:
 
 
 def _simulate_rocobench(task: str, items: int, seed: int, episodes: int, as_json: bool,
-                        gif: Optional[Path], rocobench: Optional[Path]) -> None:
+                        gif: Optional[Path], rocobench: Optional[Path],
+                        layout: Optional[str] = None) -> None:
     """``simulate --sim rocobench``: the expert's episodes in RoCoBench's own scene."""
     import time
 
@@ -164,14 +172,18 @@ def _simulate_rocobench(task: str, items: int, seed: int, episodes: int, as_json
     start = time.perf_counter()
     runs = []
     for k in range(episodes):
-        spec = generate(task, seed=seed + k, items=items)  # a grocery problem has no size
+        options = {"items": items} if task in ("sandwich", "grocery") else {}
+        if layout is not None:
+            options["layout"] = layout
+        spec = generate(task, seed=seed + k, **options)  # a grocery problem has no size
         episode = run_expert(spec, rocobench=rocobench, record=bool(gif) and k == 0)
         if gif and k == 0:
             from sgdt.sim.gif import write_gif
 
             write_gif(gif, episode.frames)
         runs.append(episode.to_dict())
-    summary = {"task": task, "items": items if task == "sandwich" else 6, "episodes": episodes,
+    summary = {"task": task, "items": items if task == "sandwich" else len(spec.order),
+               "episodes": episodes,
                "sim": "rocobench", "success_rate": sum(r["success"] for r in runs) / episodes,
                "episodes_with_collisions": sum(bool(r["collisions"]) for r in runs),
                "mean_steps": sum(r["steps"] for r in runs) / episodes,

@@ -1,12 +1,13 @@
 """RoCoBench's own scenes in MuJoCo: the second simulator backend (:mod:`sgdt.sim.backend`).
 
 The MJCF files come from a RoCo checkout (``rocobench/envs/task_sandwich.xml``,
-``task_pack.xml``; the folder is given, or ``$SGDT_ROCOBENCH``), loaded with
+``task_pack.xml``, ``task_sort.xml``; the folder is given, or ``$SGDT_ROCOBENCH``), loaded with
 ``mujoco.MjModel.from_xml_path``; RoCo's Python package is not imported (it pins MuJoCo 2.3
 and loads LLM clients). The robots are RoCo's: sandwich making with the UR5e with suction
 (chad) and the humanoid (dave), grocery packing with the UR5e with a Robotiq gripper (alice)
-and the Panda (bob). A grasp is RoCo's: the scene's weld equality between the item and the
-tool (``bacon_suction``, ``bacon_rpalm``, ``apple_top_robotiq``, ``apple_top_panda``)
+and the Panda (bob), cube sorting with all three of those UR5e and Panda arms (alice, bob, chad)
+on their rails along the table. A grasp is RoCo's: the scene's weld equality between the item
+and the tool (``bacon_suction``, ``bacon_rpalm``, ``apple_top_robotiq``, ``apple_top_panda``)
 switched on, so the item is pulled onto the tool and moves with it; a release switches it off
 and the item falls under MuJoCo's physics.
 
@@ -71,6 +72,9 @@ class RoCoTask:
     items: tuple[str, ...]
     arms: tuple[RoCoArm, ...]
     weld_body: str = ""  # the item's body the weld holds ("{item}_top" in packing)
+    # keep each arm's rail this far (m) from the room's end walls (table_left, table_right):
+    # sorting's arms reach the table's ends, where IK slid a base into the wall
+    rail_clearance: float | None = None
 
 
 def _ur5e(k: int) -> tuple[str, ...]:
@@ -100,6 +104,17 @@ TASKS = {
                  tuple(f"panda_joint{i}" for i in range(1, 8)) + ("panda_base_joint",),
                  ("panda_gripper_actuator", 0.0, 255.0))),
         weld_body="{item}_top"),
+    "sort": RoCoTask(
+        "task_sort.xml", ("blue_square", "pink_polygon", "yellow_trapezoid"),
+        (RoCoArm("alice", "ur5e_robotiq", "robotiq_ee", "_top_robotiq",
+                 ("ur5e_0_", "robotiq_fingers_actuator"), _ur5e(0),
+                 ("robotiq_fingers_actuator", 255.0, 0.0)),
+         RoCoArm("bob", "panda", "panda_ee", "_top_panda", ("panda_",),
+                 tuple(f"panda_joint{i}" for i in range(1, 8)) + ("panda_base_joint",),
+                 ("panda_gripper_actuator", 0.0, 255.0)),
+         RoCoArm("chad", "ur5e_suction", "suction_ee", "_top_suction",
+                 ("ur5e_1_", "adhere_gripper"), _ur5e(1))),
+        weld_body="{item}_weld", rail_clearance=0.3),
 }
 
 
@@ -124,7 +139,8 @@ def rocobench_dir(folder: str | os.PathLike | None = None) -> Path:
 
 
 class RoCoScene:
-    """One RoCoBench scene of ``task`` (sandwich or grocery), loaded from a RoCo checkout."""
+    """One RoCoBench scene of ``task`` (sandwich, grocery or sort), loaded from a RoCo
+    checkout."""
 
     def __init__(self, task: str, rocobench: str | os.PathLike | None = None):
         import mujoco
@@ -177,10 +193,23 @@ class RoCoScene:
 
     def _index_of(self, pairs: list[tuple[int, int]]) -> "_ArmIndex":
         m = self.model
-        return _ArmIndex(
-            [int(m.jnt_dofadr[j]) for _, j in pairs], [int(m.jnt_qposadr[j]) for _, j in pairs],
-            np.array([m.jnt_range[j][0] if m.jnt_limited[j] else -np.inf for _, j in pairs]),
-            np.array([m.jnt_range[j][1] if m.jnt_limited[j] else np.inf for _, j in pairs]))
+        low = np.array([m.jnt_range[j][0] if m.jnt_limited[j] else -np.inf for _, j in pairs])
+        high = np.array([m.jnt_range[j][1] if m.jnt_limited[j] else np.inf for _, j in pairs])
+        if self.task.rail_clearance is not None:
+            zero = self.mj.MjData(m)  # every joint at 0: where each rail's 0 puts its base
+            self.mj.mj_kinematics(m, zero)
+            walls = [float(zero.geom_xpos[g][0]) for g in range(m.ngeom) if m.geom(g).name in
+                     ("table_left", "table_right")]
+            if len(walls) != 2:
+                raise ResourceError(f"RoCoBench's {self.task.xml} has no table_left and "
+                                    "table_right walls to keep the rails from")
+            for k, (_, j) in enumerate(pairs):
+                if m.jnt_type[j] == self.mj.mjtJoint.mjJNT_SLIDE and m.jnt_axis[j][0] == 1.0:
+                    x0 = float(zero.xpos[m.jnt_bodyid[j]][0])
+                    low[k] = max(low[k], min(walls) + self.task.rail_clearance - x0)
+                    high[k] = min(high[k], max(walls) - self.task.rail_clearance - x0)
+        return _ArmIndex([int(m.jnt_dofadr[j]) for _, j in pairs],
+                         [int(m.jnt_qposadr[j]) for _, j in pairs], low, high)
 
     def _weld(self, robot: str, item: str) -> int:
         return self._id(self.mj.mjtObj.mjOBJ_EQUALITY, item + self.arms[robot].weld)

@@ -6,15 +6,18 @@ draws RoCo's layouts, in RoCo's world coordinates); each PICK and PUT is carried
 waypoints of the tool reached through the arm's servos (:meth:`RoCoScene.solve` and
 :meth:`RoCoScene.drive`), a grasp as RoCo's weld, MuJoCo's physics for the rest.
 
-Success is RoCo's check (``get_reward_done`` of ``task_sandwich.py`` and ``task_pack.py``),
-made once the plan is done: a sandwich when the bottom slice touches the cutting board and
-every item touches the next one of the recipe; a packing when every item touches the bin's
-inside or lies within 6 cm (RoCo's ``align_threshold``) of the bin's centre. (RoCo also ends a
-sandwich episode as failed the moment the board touches something before the bottom slice;
-the plans here put the bottom slice first.) A collision, counted at every control step: an arm
-touching the other arm, the table (but for the suction cup, the humanoid's palm and its
-resting left arm, which RoCo lets touch it), the bin, or an item other than the one it is
-handling.
+Success is RoCo's check (``get_reward_done`` of ``task_sandwich.py``, ``task_pack.py`` and
+``task_sort.py``), made once the plan is done: a sandwich when the bottom slice touches the
+cutting board and every item touches the next one of the recipe; a packing when every item
+touches the bin's inside or lies within 6 cm (RoCo's ``align_threshold``) of the bin's centre;
+a sorting when every cube touches its target panel or lies within 10 cm of its middle. A cube
+handed over is put on the shared panel where RoCo's ``get_target_pos`` puts it for that arm.
+(RoCo also ends a sandwich episode as failed the moment the board touches something before the
+bottom slice; the plans here put the bottom slice first.) A collision, counted at every control
+step: an arm touching another arm, the table or sorting's coloured panels (but for the suction
+cup, the humanoid's palm and its resting left arm, which RoCo lets touch it), the bin, or an
+item other than the one it is handling (RoCo's sorting lets every link touch the table and the
+panels; sgdt counts it as in the other tasks).
 """
 
 from __future__ import annotations
@@ -29,8 +32,10 @@ from sgdt.sim.rocobench import RoCoScene
 from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problems import BIN_SLOTS, TaskSpec
 
-HOME = {"chad": (0.6, 0.3, 0.4), "dave": (-0.6, 0.8, 0.4),
-        "alice": (0.0, 0.15, 0.45), "bob": (0.0, 0.85, 0.45)}
+HOME = {"sandwich": {"chad": (0.6, 0.3, 0.4), "dave": (-0.6, 0.8, 0.4)},
+        "grocery": {"alice": (0.0, 0.15, 0.45), "bob": (0.0, 0.85, 0.45)},
+        "sort": {"alice": (-0.75, 0.85, 0.45), "bob": (0.0, 0.15, 0.5),
+                 "chad": (0.75, 0.85, 0.45)}}
 """Where each arm's tool waits, over its own side, between its steps (and goes first)."""
 LIFT = 0.08  # m above an item or a target: the approach and the retreat
 GRASP_GAP = 0.015  # m between the tool and the item's top when the weld is switched on (it
@@ -40,7 +45,8 @@ DROP = 0.015  # m between a held item's bottom and what it is let go over
 HOLD = 5  # control steps held still over the target before letting go
 OPEN = 12  # control steps a gripper is given to open before the arm lifts
 FRAME_EVERY = 8  # control steps between a recorded episode's frames (0.8 s)
-TURNS = {"sandwich": (0.0, np.pi / 2, np.pi, -np.pi / 2), "grocery": (0.0, np.pi)}
+TURNS = {"sandwich": (0.0, np.pi / 2, np.pi, -np.pi / 2), "grocery": (0.0, np.pi),
+         "sort": (0.0, np.pi / 2, np.pi, -np.pi / 2)}
 """Turns of the grip tried at every waypoint (a flat food lies as well turned by any quarter;
 a gripper closes the same way turned by a half), from the item's own yaw."""
 ALLOWED_ON_TABLE = ("suction", "rpalm", "lclavicle", "lhumerus", "lradius", "lwrist", "lhand",
@@ -48,6 +54,12 @@ ALLOWED_ON_TABLE = ("suction", "rpalm", "lclavicle", "lhumerus", "lradius", "lwr
 """Arm bodies (by name prefix) that RoCo lets touch the table."""
 BIN_REACH = 0.06  # m: RoCo's align_threshold for a packed item (task_pack.py)
 BIN_FLOOR = 0.02  # m from the bin's origin up to its floor (its bottom geom's half height)
+PANEL_REACH = 0.1  # m: RoCo's align_threshold for a sorted cube (task_sort.py)
+ACROSS = 0.15  # m: the longest leg of a cube carried along sorting's line
+# RoCo's place targets on the shared panels differ by arm (get_target_pos): the Panda puts a
+# cube down on panel 3's left and panel 5's right, the UR5es on the other sides
+SHARED_OFFSET = {("panel3", "bob"): (-0.12, -0.1), ("panel3", "alice"): (0.12, 0.1),
+                 ("panel5", "bob"): (0.12, -0.1), ("panel5", "chad"): (-0.12, 0.1)}
 
 
 @dataclass
@@ -60,7 +72,8 @@ class RoCoEpisode:
     seconds: float = 0.0
     physics_seconds: float = 0.0  # of which mj_step itself
     frames: list = field(default_factory=list)
-    failed: str = ""  # the first step whose item did not end where the step puts it
+    failed: str = ""  # the first step whose item did not end where the step puts it, or
+    # that moved an item put before it off where it was put
 
     def to_dict(self) -> dict:
         return {"success": self.success, "steps": self.steps, "collisions": self.collisions,
@@ -78,7 +91,8 @@ def lay_out(scene: RoCoScene, spec: TaskSpec) -> None:
     for item, (x, y) in spec.positions.items():
         if item not in scene.task.items:
             raise InputError(f"RoCoBench's {scene.spec_task} scene has no {item!r}")
-        z = 0.2 if spec.task == "sandwich" else float(scene.position(item)[2])
+        z = 0.2 if spec.task == "sandwich" else 0.3 if spec.task == "sort" \
+            else float(scene.position(item)[2])
         scene.set_pose(item, (x, y, z), spec.yaw.get(item, 0.0))
     scene.settle(500)
 
@@ -88,7 +102,26 @@ def success(scene: RoCoScene, spec: TaskSpec) -> bool:
     if spec.task == "sandwich":
         return scene.touching(spec.order[0], "cutting_board") and all(
             scene.touching(a, b) for a, b in zip(spec.order, spec.order[1:]))
+    if spec.task == "sort":
+        from sgdt.tasks.sort.symbolic import TARGETS
+
+        return all(on_panel(scene, cube, TARGETS[cube]) for cube in spec.order)
     return all(packed(scene, item) for item in spec.order)
+
+
+def on_panel(scene: RoCoScene, cube: str, panel: str) -> bool:
+    """Whether ``cube`` lies on ``panel``: for the coloured panels 2, 4, 6, RoCo's check
+    (touching it, or within :data:`PANEL_REACH` of its middle); for the unmarked panels 1, 3,
+    5, 7 (handovers), that panel being the nearest and the cube within 20 cm of its centre
+    (a handover is put down off the centre, at RoCo's place point for the arm)."""
+    from sgdt.tasks.sort.symbolic import PANEL_XY, panel_at
+
+    at = scene.position(cube)[:2]
+    if scene.mj.mj_name2id(scene.model, scene.mj.mjtObj.mjOBJ_BODY, panel) >= 0:
+        return scene.touching(cube, panel) or float(np.linalg.norm(
+            at - scene.data.site(f"{panel}_middle").xpos[:2])) <= PANEL_REACH
+    return panel_at(tuple(at)) == panel and float(np.linalg.norm(
+        at - np.array(PANEL_XY[panel]))) <= 0.2
 
 
 def packed(scene: RoCoScene, item: str) -> bool:
@@ -114,6 +147,9 @@ class _Collisions:
         names = {b: m.body(b).name for b in range(m.nbody)}
         self.fixtures = {scene.body_id(n): n for n in ("table", "bin", "bin_inside")
                          if n in names.values()}
+        # sorting's coloured panels are part of the table's surface
+        self.fixtures.update({scene.body_id(n): "table" for n in ("panel2", "panel4", "panel6")
+                              if n in names.values()})
         self.items = {scene.body_id(n): n for n in items}
         self.allowed = {b for b in self.owner if names[b].startswith(ALLOWED_ON_TABLE)}
         self.count: dict[str, int] = {}
@@ -193,7 +229,7 @@ class Expert:
         return float(np.linalg.norm(s.tool(robot) - target))
 
     def home(self, robot: str) -> None:
-        self.reach(robot, HOME[robot], yaw=0.0, within=0.03, limit=30)
+        self.reach(robot, HOME[self.scene.spec_task][robot], yaw=0.0, within=0.03, limit=30)
 
     def pick(self, robot: str, item: str) -> None:
         s = self.scene
@@ -213,13 +249,18 @@ class Expert:
         if target in BIN_SLOTS:  # into the bin: over the slot, onto the bin's floor
             goal = s.data.site(target).xpos.copy()
             goal[2] = s.position("bin_inside")[2] + BIN_FLOOR
+        elif target.startswith("panel"):  # sorting: onto the panel, or the table where it is
+            goal = self._panel_goal(robot, target)
         else:  # onto the board or the stack: its top face
             goal = s.top(target)
         low = goal + (0.0, 0.0, DROP + below_tool)
         # high enough that the held item clears the bin's walls and every item standing
-        # there already (the back row is reached over the front row's cartons)
+        # there already (the back row is reached over the front row's cartons), and in
+        # sorting every other cube along the line (a cube carried from panel 7 to panel 5
+        # passes over panel 6)
         tops = [s.position(n)[2] + s.extent(n)[1] for n in self.spec.positions
-                if n != item and s.spec_task == "grocery" and packed(s, n)]
+                if n != item and (s.spec_task == "grocery" and packed(s, n)
+                                  or s.spec_task == "sort")]
         travel = max(s.tool(robot)[2], low[2] + LIFT, s.data.site(target).xpos[2] + below_tool
                      if target in BIN_SLOTS else 0.0, max(tops, default=0.0) + below_tool
                      + CLEAR)
@@ -227,6 +268,13 @@ class Expert:
         # tool aimed so that the item's centre, which the weld holds off the tool's own
         # point, comes over the goal
         self.reach(robot, (*s.tool(robot)[:2], travel), yaw)
+        if s.spec_task == "sort":  # along the line in short legs: the servos move in joint
+            # space, and one long move dipped a carried cube into the cubes it passed over
+            start, end = s.tool(robot)[:2], goal[:2] - self._held_offset(robot, item)
+            legs = int(np.ceil(np.linalg.norm(end - start) / ACROSS))
+            for k in range(1, legs):
+                self.reach(robot, (*(start + (end - start) * k / legs), travel), yaw,
+                           within=0.03)
         self.reach(robot, (*(goal[:2] - self._held_offset(robot, item)), travel), yaw)
         for _ in range(2):  # the offset measured again where the item hangs over the goal
             self.reach(robot, (*(goal[:2] - self._held_offset(robot, item)), low[2]), yaw)
@@ -239,6 +287,20 @@ class Expert:
         self.home(robot)  # leaving it: the hand may still brush the item it let go of
         self.handling.pop(robot, None)
 
+    def _panel_goal(self, robot: str, panel: str) -> np.ndarray:
+        """Where a cube is put down on ``panel``: the coloured panels' top, the table's surface
+        at the others (RoCo's place point, moved aside on a shared panel by arm)."""
+        from sgdt.tasks.sort.symbolic import PANEL_XY
+
+        s = self.scene
+        if s.mj.mj_name2id(s.model, s.mj.mjtObj.mjOBJ_BODY, panel) >= 0:
+            goal = s.position(panel)
+            goal[2] += s.extent(panel)[1]
+            return goal
+        dx, dy = SHARED_OFFSET.get((panel, robot), (0.0, 0.0))
+        x, y = PANEL_XY[panel]
+        return np.array([x + dx, y + dy, float(s.data.site("table_top").xpos[2])])
+
     def _held_offset(self, robot: str, item: str) -> np.ndarray:
         """Where the held item's centre lies from the tool's point, in xy."""
         return self.scene.position(item)[:2] - self.scene.tool(robot)[:2]
@@ -248,23 +310,31 @@ class Expert:
         for robot in self.scene.arms:
             self.home(robot)
         failed = ""
+        put: dict[str, str] = {}  # item -> where its last put left it
         for step in plan:
-            if step.action == "pick" and len(step.args) == 2:
-                self.pick(*step.args)
+            if step.action == "pick" and len(step.args) in (2, 3):
+                self.pick(*step.args[:2])  # (sorting's third: the panel it lies on now)
+                put.pop(step.args[1], None)
             elif step.action == "put" and len(step.args) == 3:
                 robot, item, target = step.args
                 self.put(robot, item, target)
                 if not failed and not self._put_held(item, target):
                     failed = step.verb()
+                put[item] = target
             else:
                 raise InputError(f"the RoCoBench expert carries out PICK and PUT steps, not "
                                  f"{step.verb()!r}")
+            moved = [i for i, t in put.items() if i != step.args[1] and not self._put_held(i, t)]
+            if not failed and moved:  # an item put before was moved by this step
+                failed = f"{step.verb()} (moved {moved[0]} off {put[moved[0]]})"
         return RoCoEpisode(success(self.scene, self.spec), self.steps,
                            dict(self.collisions.count), time.perf_counter() - start,
                            self.physics, self.frames, failed)
 
     def _put_held(self, item: str, target: str) -> bool:
         s = self.scene
+        if target.startswith("panel"):
+            return on_panel(s, item, target)
         return packed(s, item) if target in BIN_SLOTS else s.touching(item, target)
 
 
