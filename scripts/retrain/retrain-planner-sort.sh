@@ -7,7 +7,8 @@
 # Output: checkpoints/planner-lora-sort (adapter.gguf, training.json).
 # Resumes: rerun after an interruption (from the runs/ checkpoint); skipped when its adapter
 # exists. OMP_NUM_THREADS= sets torch threads (default: all cores).
-# Then, on validation: python benchmarks/bench_sort_planner.py --seed 20000 --adapter ...
+# Then, on validation: sgdt evaluate-planner --tasks sort,sort-roco --seed 20000 \
+#   --problems 20 --adapter runs/planner-lora-sort --out runs/table1-sort-validation
 # Usage: bash scripts/retrain/retrain-planner-sort.sh   (SGDT names the CLI)
 set -euo pipefail
 cd "$(dirname "$0")/../.."

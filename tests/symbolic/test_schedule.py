@@ -52,3 +52,15 @@ def test_the_sorting_target_overlaps_at_least_as_much_as_fast_downwards_plan():
         assert len(ours.plan) == fd.length and ours.makespan <= theirs.makespan
         gains.append(ours.makespan / len(ours.plan))
     assert min(gains) < 0.8
+
+
+def test_on_roco_s_layouts_the_rounds_are_a_quarter_fewer_than_the_steps():
+    """Issue 32's parallel goal, on the plans themselves: over all 18 RoCo layouts the
+    canonical plans' makespan is at least 25 % below their length on average."""
+    ratios = []
+    for start in all_layouts("roco"):
+        problem = Problem(TaskSpec("sort", CUBES, {}, {c: PANEL_XY[p] for c, p in start.items()},
+                                   30000, "roco"))
+        sched = schedule(canonical_plan(problem.spec), problem.pddl)
+        ratios.append(sched.makespan / len(sched.plan))
+    assert sum(ratios) / len(ratios) <= 0.75, ratios

@@ -102,6 +102,14 @@ def test_generated_problems_read_back_to_the_same_episode(tmp_path):
     assert start_panels(Problem.load(bare).spec) == start_panels(spec)
     with pytest.raises(InputError, match="takes no items option"):
         generate("sort", seed=1, items=8)
+    with pytest.raises(InputError, match="takes no change option"):
+        generate("sort", seed=1, change=0)
+    # a hand-written problem off RoCo's table is refused by name, never a traceback
+    with pytest.raises(InputError, match="no panel named 'panel8'"):
+        Problem.load(bare.replace("(on blue_square panel5)", "(on blue_square panel8)")
+                     .replace("panel7 - panel", "panel7 panel8 - panel"))
+    with pytest.raises(InputError, match="not RoCo's reach table"):
+        Problem.load(bare.replace("(reaches chad panel5)", ""))
     with pytest.raises(InputError, match="unknown sorting layout 'nice'"):
         generate("sort", seed=1, layout="nice")
 
@@ -175,11 +183,14 @@ def test_sgdt_problem_and_plan_on_sorting(tmp_path):
     assert proc.returncode == 2 and "held out for validation and test" in proc.stderr
     proc = run_sgdt("problem", "grocery", "--layout", "roco")
     assert proc.returncode == 2 and "grocery packing takes no layout option" in proc.stderr
+    proc = run_sgdt("simulate", "sort", "--seed", "3")  # no PyBullet scene of it yet
+    assert proc.returncode == 2 and "--sim rocobench" in proc.stderr
 
 
 class Shelve(TaskFamily):
-    """A family from outside sgdt: one arm puts boxes on a shelf, in the sandwich's domain
-    words (so it plans with a shipped domain), to show what a plug-in needs and nothing more."""
+    """A family from outside sgdt: one arm puts boxes on a shelf. It has no domain file, so it
+    goes as far as the generator, its plans and the splits' keys: what the core asks of a
+    family there, and nothing more."""
 
     name = "shelve"
     domain = "shelving"
@@ -198,29 +209,34 @@ class Shelve(TaskFamily):
         return Plan(Step("put", ("dave", b, "shelf")) for b in spec.order)
 
 
-def test_a_family_registered_from_outside_plans_through_the_core():
+def test_a_family_registered_from_outside_reaches_the_generator_plans_and_splits():
+    from sgdt.symbolic.tasks import unregister
+
     register("shelve", f"{__name__}:Shelve")
     try:
         spec = generate("shelve", seed=2)
         assert spec.family.name == "shelve" and spec.name == "shelve-s2"
         assert spec.optimal_length == 2 and canonical_plan(spec)[0].args[2] == "shelf"
         assert problem_key(spec)[0] == "shelve"
+        assert family_of_domain("shelving") is family("shelve")
+        # its evaluation problems join the reserved keys once it is registered
+        assert any(k[0] == "shelve" for k in reserved_keys()[0])
     finally:
-        from sgdt.symbolic import tasks
-
-        tasks._registered.pop("shelve")
-        tasks.family.cache_clear()
+        unregister("shelve")
+    assert not any(k[0] == "shelve" for k in reserved_keys()[0])
     with pytest.raises(InputError, match="expected 'module:Class'"):
         register("broken", "no_colon_here")
+    with pytest.raises(InputError, match="is a built-in task family"):
+        register("sort", f"{__name__}:Shelve")
     register("missing", "sgdt.tasks.nowhere:Nothing")
     try:
-        with pytest.raises(InputError, match="cannot be loaded"):
+        with pytest.raises(InputError, match="cannot be loaded: ModuleNotFoundError"):
             family("missing")
+        # listing every family passes a broken one over, with a warning, and goes on
+        with pytest.warns(RuntimeWarning, match="cannot be loaded"):
+            assert family_of_domain("cube-sorting") is family("sort")
     finally:
-        from sgdt.symbolic import tasks
-
-        tasks._registered.pop("missing")
-        tasks.family.cache_clear()
+        unregister("missing")
 
 
 def test_reach_table_matches_the_domain_problem():
@@ -242,3 +258,14 @@ def test_sorting_plans_with_its_own_adapter_and_table1_draws_it():
     roco = problem_for("sort-roco", 10001)
     assert roco.recipe == "roco" and handovers(canonical_plan(roco)) >= 3
     assert problem_for("sort", 20001).recipe == "any"
+
+
+def test_distillation_takes_sorting_but_not_the_options_it_lacks():
+    from sgdt.planner.distill import DistillConfig
+    from sgdt.planner.distill.data import spec_for
+
+    DistillConfig(tasks=("sort",), problems=10, steps=10).check()
+    assert spec_for("sort", 3).task == "sort"
+    for share in ({"midtask_share": 0.5}, {"compile_share": 0.5}):
+        with pytest.raises(InputError, match="not available for sort"):
+            DistillConfig(tasks=("sort", "grocery"), **share).check()

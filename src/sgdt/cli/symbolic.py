@@ -91,6 +91,8 @@ def validate(
         verdict.optimal = verdict.valid and verdict.plan_length == verdict.optimal_length
     report = verdict.to_dict()
     text = verdict.explain()
+    if rounds and not verdict.valid:
+        text += "\nno rounds: only a valid plan is scheduled"
     if rounds and verdict.valid:
         from sgdt.symbolic.plan import parse_plan
         from sgdt.symbolic.schedule import schedule

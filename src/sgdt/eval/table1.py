@@ -137,7 +137,9 @@ def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list
     adapters = [a.strip() for a in (adapter or "default").split(",") if a.strip()]
     names, jobs = {}, []
     # "default" means each family's shipped adapter: check every one the tasks ask for
-    defaults = dict.fromkeys(problem_for(t, seed).family.planner_adapter for t in tasks)
+    families = [problem_for(t, seed).family for t in tasks]
+    defaults = dict.fromkeys(f.planner_adapter for f in families)
+    defaults_domains = dict.fromkeys(f.domain for f in families)  # whose contexts the hash covers
     for ad in adapters:
         # checks model and adapter before any job starts
         found = [load_llm(model, adapter=ad, default_adapter=d) for d in defaults]
@@ -167,7 +169,7 @@ def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list
             "model_path": str(resolve_model(model)),
             "problems_per_task": problems, "seed": seed, "max_replans": max_replans,
             "prompts": str(folder) if folder else "installed",
-            "prompts_sha256": folder_sha256(folder),
+            "prompts_sha256": folder_sha256(folder, tuple(defaults_domains)),
             "machine": f"{platform.machine()}, {os.cpu_count() or 1} cores, CPU only",
             "created": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": rows, "runs": runs,
             "paper": {task: dict(row) for task, row in paper.TABLE1.items()}}

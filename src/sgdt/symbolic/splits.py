@@ -25,7 +25,7 @@ from functools import lru_cache
 
 from sgdt.errors import InputError
 from sgdt.symbolic.problems import BIN_SLOTS, TaskSpec, generate
-from sgdt.symbolic.tasks import family, names
+from sgdt.symbolic.tasks import loaded, names
 
 TRAIN = range(0, 10000)
 TEST = range(10000, 20000)
@@ -42,8 +42,8 @@ def evaluation_families() -> tuple[dict, ...]:
     """Every generator call an evaluation makes, as ``generate`` keywords, from every registered
     family's :attr:`~sgdt.symbolic.tasks.TaskFamily.evaluations` (for the two-arm families: the
     planner's Table 1 families and the GCDT's Table 2, zero-shot and changed-item cells)."""
-    return tuple({"task": name, **options} for name in names()
-                 for options in family(name).evaluations)
+    return tuple({"task": fam.name, **options} for fam in loaded()
+                 for options in fam.evaluations)
 
 
 def split_of(seed: int) -> str:
@@ -106,10 +106,15 @@ def reserved(seeds: range) -> bool:
     return kept.start <= seeds.start and seeds.stop <= kept.stop
 
 
-@lru_cache(maxsize=1)
 def reserved_keys() -> tuple[frozenset, frozenset]:
     """(problem keys, layout keys) of every reserved evaluation problem of both splits,
-    guided grocery problems' keys with their guidance and without it."""
+    guided grocery problems' keys with their guidance and without it (of the families
+    registered now)."""
+    return _reserved_keys(names())
+
+
+@lru_cache(maxsize=4)
+def _reserved_keys(_families: tuple[str, ...]) -> tuple[frozenset, frozenset]:
     problems, layouts = set(), set()
     for split in ("test", "validation"):
         for options in evaluation_families():

@@ -5,9 +5,10 @@ A task family (sandwich making, grocery packing, cube sorting) is one folder,
 ``sgdt/tasks/<name>/``, with a module per layer it takes part in. Its symbolic side,
 ``sgdt.tasks.<name>.symbolic``, defines a :class:`TaskFamily`: the PDDL domain it plans in, its
 problem generator, its canonical plans, how a problem text is read back into a spec and what
-keeps its splits apart by content. The core (the generator facade, the problem object, the
-splits, the planner) asks this registry for a family by its name or by its domain's name and
-never branches on a family itself.
+keeps its splits apart by content. The generator facade, the problem object and the splits'
+keys ask this registry for a family by its name or by its domain's name instead of branching
+on it (what still branches, in the simulator, the guidance language, distillation's options
+and some commands: docs/tasks.md).
 
 A :class:`TaskSpec` is the single description of an episode (which objects, where they lie,
 who handles what, in what order): the simulator builds its scene from the same spec, so the
@@ -16,7 +17,9 @@ and plans) is its family's.
 
 Families are registered by name and imported when first asked for, as unified-planning
 registers its engines: the built-in ones below, others through :func:`register` or the
-``sgdt.tasks`` entry-point group (``name = "package.module:FamilyClass"``).
+``sgdt.tasks`` entry-point group (``name = "package.module:FamilyClass"``; a built-in name
+is never replaced). A family that cannot be loaded is an InputError when asked for by name and
+is passed over, with a warning, where every family is listed.
 """
 
 from __future__ import annotations
@@ -214,21 +217,36 @@ class TaskFamily:
 
 
 def register(name: str, target: str) -> None:
-    """Register a family: ``target`` is ``"module:Class"``, imported when first asked for."""
+    """Register a family: ``target`` is ``"module:Class"``, imported when first asked for (a
+    built-in family's name is refused)."""
     if ":" not in target:
         raise InputError(f"task family {name!r}: expected 'module:Class', not {target!r}")
+    if name in BUILTIN:
+        raise InputError(f"{name!r} is a built-in task family; register yours by another name")
     _registered[name] = target
     family.cache_clear()
 
 
-def _targets() -> dict[str, str]:
-    found = dict(BUILTIN)
+def unregister(name: str) -> None:
+    """Forget a family :func:`register` added (a no-op for any other name)."""
+    _registered.pop(name, None)
+    family.cache_clear()
+
+
+@lru_cache(maxsize=1)
+def _entry_points() -> tuple[tuple[str, str], ...]:
+    """The ``sgdt.tasks`` entry points of the installed distributions (read once)."""
     try:
         from importlib.metadata import entry_points
 
-        found.update({e.name: e.value for e in entry_points(group=ENTRY_POINTS)})
+        return tuple((e.name, e.value) for e in entry_points(group=ENTRY_POINTS))
     except Exception:  # a broken third-party distribution must not break the built-in tasks
-        pass
+        return ()
+
+
+def _targets() -> dict[str, str]:
+    found = dict(BUILTIN)
+    found.update({k: v for k, v in _entry_points() if k not in BUILTIN})  # never a built-in's
     found.update(_registered)
     return found
 
@@ -247,20 +265,34 @@ def family(name: str) -> TaskFamily:
     module, _, attr = targets[name].partition(":")
     try:
         made = getattr(importlib.import_module(module), attr)()
-    except (ImportError, AttributeError) as exc:
-        raise InputError(f"task family {name!r} ({targets[name]}) cannot be loaded: {exc}"
-                         ) from None
+    except Exception as exc:  # whatever a third-party module raises: said, not a traceback
+        raise InputError(f"task family {name!r} ({targets[name]}) cannot be loaded: "
+                         f"{type(exc).__name__}: {exc}") from None
     if not isinstance(made, TaskFamily) or made.name != name:
         raise InputError(f"task family {name!r} ({targets[name]}) is not a TaskFamily "
                          f"named {name!r}")
     return made
 
 
+def loaded() -> list[TaskFamily]:
+    """Every registered family that loads, built-in ones first; one that cannot be loaded is
+    passed over with a warning (a broken plug-in must not stop the others)."""
+    import warnings
+
+    out = []
+    for name in names():
+        try:
+            out.append(family(name))
+        except InputError as exc:
+            warnings.warn(f"sgdt: {exc.message}; passed over", RuntimeWarning, stacklevel=2)
+    return out
+
+
 def family_of_domain(domain: str) -> TaskFamily:
     """The family whose PDDL domain is named ``domain`` (case as the problem spells it)."""
-    for name in names():
-        fam = family(name)
+    families = loaded()
+    for fam in families:
         if fam.domain == domain.lower():
             return fam
-    known = ", ".join(family(n).domain for n in names())
+    known = ", ".join(f.domain for f in families)
     raise InputError(f"no task family plans in domain {domain!r}; known domains: {known}")

@@ -90,6 +90,9 @@ class DistillConfig:
             raise InputError(f"unknown task {bad[0]!r}; choose from {', '.join(TASK_CHOICES)}")
         if not self.tasks:
             raise InputError("no task to train on")
+        if "sort" in self.tasks and (self.compile_share or self.midtask_share):
+            raise InputError("--compile-share and --midtask-share are not available for sort "
+                             "yet (no guidance language and no PyBullet scene of it)")
         if self.problems < 1 or self.steps < 1 or self.rank < 1:
             raise InputError("--problems, --steps and --rank must be positive")
         if self.seed < 0 or self.seed + self.problems > TRAIN_SEED_LIMIT:

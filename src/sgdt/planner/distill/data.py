@@ -29,12 +29,13 @@ from sgdt.planner.backend import render_plain
 from sgdt.errors import InputError
 from sgdt.planner.distill.config import DistillConfig
 from sgdt.planner.parse import parse_llm_plan
-from sgdt.planner.prompts import folder_sha256, planning_messages
+from sgdt.planner.prompts import TWO_ARM_DOMAINS, folder_sha256, planning_messages
 from sgdt.symbolic.pddl import parse_task
 from sgdt.symbolic.problems import (BIN_SLOTS, FOODS, canonical_plan, canonical_plan_from,
                                     generate)
 from sgdt.symbolic.solve import solve
 from sgdt.symbolic.splits import RESERVED, TRAIN, held_out_problem
+from sgdt.symbolic.tasks import family
 from sgdt.symbolic.validate import validate_steps
 
 
@@ -273,8 +274,16 @@ def cached_examples(cfg: DistillConfig, out: Path,
     keys = ("tasks", "problems", "seed", "changed_share", "guided_share", "targets")
     wanted = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()
               if k in keys}
-    # what else the examples depend on: the templates, and which problems are held out
-    wanted["prompts_sha256"] = folder_sha256(Path(cfg.prompts) if cfg.prompts else None)
+    # what else the examples depend on: the templates (another family's context and domain
+    # where one is trained on: the two-arm families' keys stay as they were), and which
+    # problems are held out
+    others = tuple(sorted({family(t.split("-")[0]).domain for t in cfg.tasks}
+                          - set(TWO_ARM_DOMAINS)))
+    wanted["prompts_sha256"] = folder_sha256(Path(cfg.prompts) if cfg.prompts else None,
+                                             others)
+    if others:
+        wanted["own_domains_sha256"] = hashlib.sha256(b"".join(
+            domain_path(d).read_bytes() for d in others)).hexdigest()
     wanted["held_out"] = f"content keys of {RESERVED} test and validation seeds per family"
     if cfg.compile_share:  # (named only then, as the mid-task share below)
         from sgdt.planner.prompts import COMPILER_TEMPLATE, template

@@ -239,7 +239,7 @@ class Sort(TaskFamily):
     evaluations = tuple({"layout": rule} for rule in LAYOUTS)
 
     def generate(self, seed: int = 0, layout: str = "any", **options) -> TaskSpec:
-        unknown = [k for k, v in options.items() if v not in (None, 0, False)]
+        unknown = sorted(options)
         if unknown:
             raise InputError(f"sorting takes no {', '.join(unknown)} option (it has --layout "
                              f"{' or '.join(LAYOUTS)})")
@@ -271,7 +271,21 @@ class Sort(TaskFamily):
         return spec
 
     def from_facts(self, facts, source) -> TaskSpec:
-        start = state_of(facts)
+        """A hand-written problem of RoCo's sorting: its cubes, panels, reach table and targets
+        (anything else is refused: the scene and the plans are of that table)."""
+        reach = sorted(tuple(f) for f in facts.get("reaches", []))
+        if reach != sorted((r, p) for r in SORT_ROBOTS for p in REACH[r]):
+            raise InputError("the problem's reaches facts are not RoCo's reach table (alice "
+                             "panels 1-3, bob 3-5, chad 5-7), the one sgdt's sorting scene "
+                             "has", source=source)
+        unknown = sorted({p for _, p in facts.get("on", []) if p not in PANEL_XY})
+        if unknown:
+            raise InputError(f"no panel named {unknown[0]!r} on RoCo's sorting table "
+                             f"(panel1 to panel7)", source=source)
+        try:
+            start = state_of(facts)
+        except InputError as exc:
+            raise InputError(exc.message, source=source) from None
         if any(not isinstance(p, str) for p in start):
             raise InputError("a sorting problem starts with every cube on a panel", source=source)
         if len(set(start)) != len(start):
