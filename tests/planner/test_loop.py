@@ -421,7 +421,9 @@ def test_the_configured_model_is_loaded_when_none_is_given(task, spec, monkeypat
                            n_ctx=4096)
     result = plan_with_llm(task, config)
     assert result.source == "llm" and result.model == "scripted"
-    assert asked == [("/m/other.gguf", {"n_ctx": 4096, "seed": 5, "adapter": "none"})]
+    # (with the shipped adapter of the problem's family as the default: sandwich's)
+    assert asked == [("/m/other.gguf", {"n_ctx": 4096, "seed": 5, "adapter": "none",
+                                        "default_adapter": "planner-lora"})]
 
 
 def test_a_prompts_folder_of_the_users_replaces_the_shipped_templates(task, spec, tmp_path):

@@ -1,6 +1,7 @@
-"""Cube sorting as a task plug-in: the family's registry entry, its generator (RoCo's layouts and
-any layout, split by content), its exact optimal plans against Fast Downward's, problems read
-back, and the planner loop on it; and a family registered from outside the package."""
+"""Cube sorting as a task plug-in (sgdt.tasks.sort): the family's registry entry, its generator
+(RoCo's layouts and any layout, split by content), its exact optimal plans against Fast
+Downward's, problems read back, and the planner loop on it; and a family registered from
+outside the package."""
 
 from __future__ import annotations
 
