@@ -225,6 +225,11 @@ class RoCoScene:
     def position(self, name: str) -> np.ndarray:
         return self.data.xpos[self.body_id(name)].copy()
 
+    def has_body(self, name: str) -> bool:
+        """Whether the scene has a body ``name`` (sorting's panels 2, 4, 6 are bodies; 1, 3, 5,
+        7 only marks on the table)."""
+        return self.mj.mj_name2id(self.model, self.mj.mjtObj.mjOBJ_BODY, name) >= 0
+
     def body_id(self, name: str) -> int:
         """The id of the scene's body ``name`` (an InputError names a missing one)."""
         return self._id(self.mj.mjtObj.mjOBJ_BODY, name)

@@ -117,7 +117,7 @@ def on_panel(scene: RoCoScene, cube: str, panel: str) -> bool:
     from sgdt.tasks.sort.symbolic import PANEL_XY, panel_at
 
     at = scene.position(cube)[:2]
-    if scene.mj.mj_name2id(scene.model, scene.mj.mjtObj.mjOBJ_BODY, panel) >= 0:
+    if scene.has_body(panel):
         return scene.touching(cube, panel) or float(np.linalg.norm(
             at - scene.data.site(f"{panel}_middle").xpos[:2])) <= PANEL_REACH
     return panel_at(tuple(at)) == panel and float(np.linalg.norm(
@@ -293,7 +293,7 @@ class Expert:
         from sgdt.tasks.sort.symbolic import PANEL_XY
 
         s = self.scene
-        if s.mj.mj_name2id(s.model, s.mj.mjtObj.mjOBJ_BODY, panel) >= 0:
+        if s.has_body(panel):
             goal = s.position(panel)
             goal[2] += s.extent(panel)[1]
             return goal

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Optional, Union
 from sgdt.data import domain_path
 from sgdt.errors import InputError
 from sgdt.symbolic.pddl import TextOrPath, load_task, parse_task, problem_domain_name, read_text
-from sgdt.symbolic.tasks import TaskSpec, family, family_of_domain, names
+from sgdt.symbolic.tasks import TaskSpec, family, family_of_domain, loaded
 
 if TYPE_CHECKING:
     from sgdt.symbolic.pddl import Task
@@ -124,7 +124,7 @@ def _spec_from_facts(pddl: "Task") -> TaskSpec:
     try:
         fam = family_of_domain(name)
     except InputError:
-        known = ", ".join(family(n).domain for n in names())
+        known = ", ".join(f.domain for f in loaded())  # (a broken plug-in passed over)
         raise InputError(f"no scene is known for domain {name!r}; sgdt simulates {known}",
                          source=pddl.problem_source) from None
     return fam.from_facts(pddl.initial_facts(), pddl.problem_source)
