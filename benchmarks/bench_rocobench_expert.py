@@ -6,7 +6,11 @@ MuJoCo's raw physics.
     python benchmarks/bench_rocobench_expert.py --seed 10000 --episodes 20   # test: report
     python benchmarks/bench_rocobench_expert.py --cells sort-roco,sort-any --seed 20000 ...
 
-Cube sorting's cells (three arms, handovers) are kept in expert-sort-<split>.json beside them.
+Cube sorting's cells (three arms, handovers) are kept in expert-sort-<split>.json beside them;
+with ``--parallel`` (sorting only) the expert runs steps of different arms at once where the
+plan's schedule allows, kept in expert-sort-parallel-<split>.json, and the report sets each
+episode's control steps beside the same seed's one-step-at-a-time episode (the ratio is the
+makespan's: the issue's goal is 0.75 or less) and the plan's rounds beside its length.
 
 Writes benchmarks/results/rocobench/expert-<split>.json and .md (each episode is kept, so an
 interrupted run resumes where it stopped). The expert's settings were chosen on validation
@@ -42,6 +46,8 @@ def main() -> None:
         "SGDT_ROCOBENCH", str(ROOT.parent / "shared" / "rocobench")))
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "rocobench")
     ap.add_argument("--cells", default=TWO_ARM, help=f"comma-separated: {', '.join(CELLS)}")
+    ap.add_argument("--parallel", action="store_true", help="steps of different arms at once "
+                    "(sorting's cells only)")
     args = ap.parse_args()
     cells = [c.strip() for c in args.cells.split(",") if c.strip()]
     unknown = [c for c in cells if c not in CELLS]
@@ -52,14 +58,22 @@ def main() -> None:
     from sgdt.eval.table2 import wilson
     from sgdt.io import atomic_write_text
     from sgdt.sim.rocobench_expert import run_expert
-    from sgdt.symbolic.problems import generate
+    from sgdt.symbolic.problem import Problem
+    from sgdt.symbolic.problems import canonical_plan, generate
+    from sgdt.symbolic.schedule import schedule
     from sgdt.symbolic.splits import split_of
 
     split = split_of(args.seed)
     sorting = all(CELLS[c][0] == "sort" for c in cells)
     if not sorting and any(CELLS[c][0] == "sort" for c in cells):
         sys.exit("run the sorting cells apart from the two-arm ones (they keep their own file)")
+    if args.parallel and not sorting:
+        sys.exit("--parallel runs the sorting cells only")
     path = args.out / (f"expert-sort-{split}.json" if sorting else f"expert-{split}.json")
+    sequential = json.loads(path.read_text()).get("episodes", {}) if args.parallel \
+        and path.is_file() else {}
+    if args.parallel:
+        path = args.out / f"expert-sort-parallel-{split}.json"
     record = json.loads(path.read_text()) if path.is_file() else {}
     if record.get("first_seed", args.seed) != args.seed:
         sys.exit(f"{path} holds a run from seed {record['first_seed']}; move it away first")
@@ -72,14 +86,19 @@ def main() -> None:
             if key in runs:
                 continue
             spec = generate(task, seed=seed, **options)
-            runs[key] = run_expert(spec, rocobench=args.rocobench).to_dict()
+            runs[key] = run_expert(spec, rocobench=args.rocobench,
+                                   parallel=args.parallel).to_dict()
+            if args.parallel:
+                sched = schedule(canonical_plan(spec), Problem(spec).pddl)
+                runs[key].update(length=len(sched.plan), rounds=sched.makespan)
             print(key, runs[key], flush=True)
             atomic_write_text(path, json.dumps(record, indent=1) + "\n")
     lines = [f"# The scripted expert in RoCoBench's MuJoCo scenes ({split} seeds from "
              f"{args.seed})", "",
              f"Machine: {describe()}. Rerun: `python benchmarks/bench_rocobench_expert.py "
              f"--seed {args.seed} --episodes {args.episodes}"
-             + (f" --cells {args.cells}`." if args.cells != TWO_ARM else "`."), "",
+             + (f" --cells {args.cells}" if args.cells != TWO_ARM else "")
+             + (" --parallel`." if args.parallel else "`."), "",
              "Success by RoCo's check (contacts: the recipe's chain on the board; every item "
              "touching the bin's inside or within 6 cm of its centre; every cube touching its "
              "target panel or within 10 cm of its middle); a collision: an arm "
@@ -88,7 +107,15 @@ def main() -> None:
              "whole episode after its layout, and MuJoCo's mj_step alone in it (the rest: IK, "
              "contact checks); the ratio is the first over the second.",
              "", "| cell | success [95 % CI] | episodes with a collision | mean control steps "
-             "| s / episode | of which mj_step | ratio |", "|---|---|---|---|---|---|---|"]
+             "| s / episode | of which mj_step | ratio |"
+             + (" steps / one at a time (same seeds) | rounds / plan length |"
+                if args.parallel else ""),
+             "|---|---|---|---|---|---|---|" + ("---|---|" if args.parallel else "")]
+    if args.parallel:
+        lines[-2:-2] = ["With --parallel: steps of different arms run at once where the plan's "
+                      "schedule (sgdt validate --rounds) allows; the step ratio is the mean of "
+                      "this episode's control steps over the same seed's episode with one step "
+                      "at a time (expert-sort-<split>.json), over the seeds both have.", ""]
     summary = {}
     asked = {f"{cell}-{seed}" for cell in cells
              for seed in range(args.seed, args.seed + args.episodes)}
@@ -109,7 +136,8 @@ def main() -> None:
         lines.append(f"| {cell} | {ok}/{n} = {rate:.0%} [{lo:.0%}, {hi:.0%}] | "
                      f"{summary[cell]['with_collisions']} | "
                      f"{sum(r['steps'] for r in rows) / n:.0f} | {seconds:.1f} | "
-                     f"{physics:.1f} | {seconds / physics:.2f} |")
+                     f"{physics:.1f} | {seconds / physics:.2f} |" + (parallel_cells(
+                         of_cell, sequential, summary[cell]) if args.parallel else ""))
     failed = [f"- {k}: {r['failed'] or 'no single step failed'}"
               + (f" (collisions: {r['collisions']})" if r["collisions"] else "")
               for k, r in runs.items() if k in asked and not r["success"]]
@@ -119,6 +147,19 @@ def main() -> None:
     atomic_write_text(path, json.dumps(record, indent=1) + "\n")
     atomic_write_text(path.with_suffix(".md"), "\n".join(lines))
     print("\n".join(lines))
+
+
+def parallel_cells(of_cell: dict, sequential: dict, summary: dict) -> str:
+    """The two parallel columns of a cell's row (and their figures into ``summary``)."""
+    both = [k for k in of_cell if k in sequential]
+    steps = [of_cell[k]["steps"] / sequential[k]["steps"] for k in both]
+    rounds = [r["rounds"] / r["length"] for r in of_cell.values()]
+    summary.update(step_ratio=sum(steps) / len(steps) if steps else None,
+                   step_ratio_max=max(steps, default=None), paired=len(both),
+                   round_ratio=sum(rounds) / len(rounds))
+    text = (f" {summary['step_ratio']:.2f} (worst {summary['step_ratio_max']:.2f}; "
+            f"{len(both)} seeds) |" if steps else " no one-at-a-time run |")
+    return text + f" {summary['round_ratio']:.2f} |"
 
 
 if __name__ == "__main__":

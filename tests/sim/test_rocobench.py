@@ -232,6 +232,8 @@ def test_sgdt_simulate_stacks_a_sandwich_in_roco_s_scene(tmp_path):
     assert out["episodes_with_collisions"] == 0 and gif.stat().st_size > 10_000
     bad = run_sgdt("simulate", "sandwich", "--sim", "rocobench", "--rocobench", str(tmp_path))
     assert bad.returncode != 0 and "is not a RoCo checkout" in bad.stderr
+    bad = run_sgdt("simulate", "sandwich", "--parallel")  # PyBullet's scene: one arm at a time
+    assert bad.returncode != 0 and "--parallel runs on --sim rocobench only" in bad.stderr
 
 
 @pytest.mark.slow
@@ -263,5 +265,18 @@ def test_three_arms_sort_cubes_with_a_handover_in_roco_s_sorting_scene():
         assert episode.success and not episode.failed, episode.to_dict()
         assert all(on_panel(scene, c, TARGETS[c]) for c in CUBES)
         assert episode.collisions == {}, episode.collisions
+        assert episode.together == 0  # one arm at a time
+    finally:
+        scene.close()
+    # the same plan with arms at once: chad sorts the yellow cube while bob hands the blue
+    # square over, and the episode is shorter for it
+    scene = RoCoScene("sort", ROCO)
+    try:
+        lay_out(scene, spec)
+        together = Expert(scene, spec).run(plan, parallel=True)
+        assert together.success and not together.failed, together.to_dict()
+        assert together.collisions == {}, together.collisions
+        assert together.together > 50 and together.steps < 0.8 * episode.steps, (
+            together.steps, episode.steps)
     finally:
         scene.close()

@@ -73,6 +73,9 @@ def simulate(
                             "RoCoBench's own MuJoCo scene (from --rocobench DIR)."),
     rocobench: Optional[Path] = typer.Option(
         None, help="A RoCo checkout (the RoCoBench MJCF scenes); default $SGDT_ROCOBENCH."),
+    parallel: bool = typer.Option(False, "--parallel", help="Steps of different arms at once "
+                                  "where the plan's schedule allows (see 'sgdt validate "
+                                  "--rounds'); --sim rocobench only."),
 ) -> None:
     """Run the scripted expert in the simulator and report success; with --disturb,
     under disturbances, watched by the closed loop (Fast Downward replans) unless
@@ -90,8 +93,12 @@ def simulate(
 
         if Disturb.parse(disturb).active:
             raise SgdtError("--disturb is not available on --sim rocobench yet (issue 31)")
-        _simulate_rocobench(task.value, items, seed, episodes, as_json, gif, rocobench, layout)
+        _simulate_rocobench(task.value, items, seed, episodes, as_json, gif, rocobench, layout,
+                            parallel)
         return
+    if parallel:
+        raise SgdtError("--parallel runs on --sim rocobench only: sgdt's PyBullet scene moves "
+                        "one arm at a time")
     if task.value not in {f.value for f in Family}:
         raise SgdtError(f"{task.value} has no PyBullet scene yet; run it in RoCoBench's scene "
                         "with --sim rocobench")
@@ -162,7 +169,7 @@ def _episodes(runs: list[dict], seed: int, gif: Optional[Path]) -> dict:
 
 def _simulate_rocobench(task: str, items: int, seed: int, episodes: int, as_json: bool,
                         gif: Optional[Path], rocobench: Optional[Path],
-                        layout: Optional[str] = None) -> None:
+                        layout: Optional[str] = None, parallel: bool = False) -> None:
     """``simulate --sim rocobench``: the expert's episodes in RoCoBench's own scene."""
     import time
 
@@ -176,7 +183,8 @@ def _simulate_rocobench(task: str, items: int, seed: int, episodes: int, as_json
         if layout is not None:
             options["layout"] = layout
         spec = generate(task, seed=seed + k, **options)  # a grocery problem has no size
-        episode = run_expert(spec, rocobench=rocobench, record=bool(gif) and k == 0)
+        episode = run_expert(spec, rocobench=rocobench, record=bool(gif) and k == 0,
+                             parallel=parallel)
         if gif and k == 0:
             from sgdt.sim.gif import write_gif
 
@@ -184,7 +192,8 @@ def _simulate_rocobench(task: str, items: int, seed: int, episodes: int, as_json
         runs.append(episode.to_dict())
     summary = {"task": task, "items": items if task == "sandwich" else len(spec.order),
                "episodes": episodes,
-               "sim": "rocobench", "success_rate": sum(r["success"] for r in runs) / episodes,
+               "sim": "rocobench", "parallel": parallel,
+               "success_rate": sum(r["success"] for r in runs) / episodes,
                "episodes_with_collisions": sum(bool(r["collisions"]) for r in runs),
                "mean_steps": sum(r["steps"] for r in runs) / episodes,
                "seconds": round(time.perf_counter() - start, 3), **_episodes(runs, seed, gif)}
@@ -193,7 +202,8 @@ def _simulate_rocobench(task: str, items: int, seed: int, episodes: int, as_json
     else:
         stdout(f"{task} on RoCoBench: {episodes} episode(s), success by RoCo's check "
                f"{summary['success_rate']:.0%}, {summary['episodes_with_collisions']} with a "
-               f"collision, mean {summary['mean_steps']:.1f} steps, {summary['seconds']:.1f} s")
+               f"collision, mean {summary['mean_steps']:.1f} steps"
+               f"{' (arms at once)' if parallel else ''}, {summary['seconds']:.1f} s")
 
 
 def collect(

@@ -421,14 +421,24 @@ class RoCoScene:
 
     def drive(self, robot: str, joints: np.ndarray, substeps: int = 50) -> None:
         """Set the arm's servos to ``joints`` (as :meth:`solve` gives them) and let the
-        physics run ``substeps`` (0.1 s: one control step; in fives), the arm's gravity and
-        Coriolis forces compensated meanwhile (the servos are proportional only, as RoCo's
-        MJCF has them). Not compensated: a held item's weight, the other arm while this one
-        moves, and the arms in :meth:`settle`. (MuJoCo's body_gravcomp instead lifted a
-        resting UR5e by 2.7 cm: not understood yet.)"""
+        physics run ``substeps`` (0.1 s: one control step; in fives): :meth:`command`, then
+        :meth:`step_arms` for this arm alone."""
+        self.command(robot, joints)
+        self.step_arms((robot,), substeps)
+
+    def command(self, robot: str, joints: np.ndarray) -> None:
+        """Set the arm's servos to ``joints`` (as :meth:`solve` gives them); nothing moves
+        until :meth:`step_arms`."""
         for (actuator, _), value in zip(self.joints(robot), joints):
             self.data.ctrl[actuator] = value
-        dofs = self._index[robot].dof
+
+    def step_arms(self, robots, substeps: int = 50) -> None:
+        """Let the physics run ``substeps`` (in fives) with the gravity and Coriolis forces
+        of the arms in ``robots`` (those moving now, one or several at once) compensated
+        (the servos are proportional only, as RoCo's MJCF has them). Not compensated: a held
+        item's weight, the arms not named, and the arms in :meth:`settle`. (MuJoCo's
+        body_gravcomp instead lifted a resting UR5e by 2.7 cm: not understood yet.)"""
+        dofs = [d for r in robots for d in self._index[r].dof]
         for _ in range(0, int(substeps), 5):  # gravity and Coriolis held off the servos
             self.data.qfrc_applied[dofs] = self.data.qfrc_bias[dofs]
             self.mj.mj_step(self.model, self.data, nstep=5)

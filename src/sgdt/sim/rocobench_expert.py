@@ -23,7 +23,9 @@ panels; sgdt counts it as in the other tasks).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -56,6 +58,9 @@ BIN_REACH = 0.06  # m: RoCo's align_threshold for a packed item (task_pack.py)
 BIN_FLOOR = 0.02  # m from the bin's origin up to its floor (its bottom geom's half height)
 PANEL_REACH = 0.1  # m: RoCo's align_threshold for a sorted cube (task_sort.py)
 ACROSS = 0.15  # m: the longest leg of a cube carried along sorting's line
+Moves = Generator[None, None, Any]
+"""An arm's motion: each ``next`` sets its servos for one control step (then the physics runs
+it); what it returns when done."""
 # RoCo's place targets on the shared panels differ by arm (get_target_pos): the Panda puts a
 # cube down on panel 3's left and panel 5's right, the UR5es on the other sides
 SHARED_OFFSET = {("panel3", "bob"): (-0.12, -0.1), ("panel3", "alice"): (0.12, 0.1),
@@ -74,11 +79,13 @@ class RoCoEpisode:
     frames: list = field(default_factory=list)
     failed: str = ""  # the first step whose item did not end where the step puts it, or
     # that moved an item put before it off where it was put
+    together: int = 0  # control steps in which two or more arms moved (``parallel``)
 
     def to_dict(self) -> dict:
         return {"success": self.success, "steps": self.steps, "collisions": self.collisions,
                 "seconds": round(self.seconds, 3),
-                "physics_seconds": round(self.physics_seconds, 3), "failed": self.failed}
+                "physics_seconds": round(self.physics_seconds, 3), "failed": self.failed,
+                "together": self.together}
 
 
 def lay_out(scene: RoCoScene, spec: TaskSpec) -> None:
@@ -184,7 +191,7 @@ class Expert:
                  seconds_per_waypoint: float = 6.0):
         self.scene, self.spec, self.record = scene, spec, record
         self.limit = int(seconds_per_waypoint / 0.1)
-        self.steps, self.frames, self.physics = 0, [], 0.0
+        self.steps, self.frames, self.physics, self.together = 0, [], 0.0, 0
         self.collisions = _Collisions(scene, spec.positions)
         self.handling: dict[str, str] = {}  # arm -> the item it picks or holds now
 
@@ -212,36 +219,34 @@ class Expert:
         return min(options, key=lambda o: o[1])[0]
 
     def reach(self, robot: str, target, yaw: float = 0.0, within: float = 0.01,
-              limit: int | None = None) -> float:
-        """Drive the tool to ``target``; the distance left when there or out of time."""
+              limit: int | None = None) -> Moves:
+        """Drive the tool to ``target``: each control step sets the arm's servos and yields
+        (the physics then runs the step for every arm moving, see :meth:`run`), until the
+        tool is within ``within`` of it or out of time; returns the distance left."""
         s, target = self.scene, np.asarray(target, float)
         joints = self._solve(robot, target, yaw)
         for _ in range(limit or self.limit):
-            start = time.perf_counter()
-            s.drive(robot, joints)
-            self.physics += time.perf_counter() - start
-            self.steps += 1
-            self.collisions.look(self.handling)
-            if self.record and self.steps % FRAME_EVERY == 0:
-                self.frames.append(s.render(320, 240))
+            s.command(robot, joints)
+            yield
             if np.linalg.norm(s.tool(robot) - target) < within:
                 break
         return float(np.linalg.norm(s.tool(robot) - target))
 
-    def home(self, robot: str) -> None:
-        self.reach(robot, HOME[self.scene.spec_task][robot], yaw=0.0, within=0.03, limit=30)
+    def home(self, robot: str) -> Moves:
+        yield from self.reach(robot, HOME[self.scene.spec_task][robot], yaw=0.0, within=0.03,
+                              limit=30)
 
-    def pick(self, robot: str, item: str) -> None:
+    def pick(self, robot: str, item: str) -> Moves:
         s = self.scene
         self.handling[robot] = item
         yaw = self._item_yaw(item)
         top = s.top(item)
-        self.reach(robot, top + (0.0, 0.0, LIFT), yaw)
-        self.reach(robot, top + (0.0, 0.0, GRASP_GAP), yaw)
+        yield from self.reach(robot, top + (0.0, 0.0, LIFT), yaw)
+        yield from self.reach(robot, top + (0.0, 0.0, GRASP_GAP), yaw)
         s.attach(robot, item)
-        self.reach(robot, s.tool(robot) + (0.0, 0.0, LIFT), yaw)
+        yield from self.reach(robot, s.tool(robot) + (0.0, 0.0, LIFT), yaw)
 
-    def put(self, robot: str, item: str, target: str) -> None:
+    def put(self, robot: str, item: str, target: str) -> Moves:
         s = self.scene
         yaw = self._item_yaw(item)
         # how far the held item's bottom hangs below the tool
@@ -267,24 +272,28 @@ class Expert:
         # up, across at that height (a tall carton clears the bin's walls), then down; the
         # tool aimed so that the item's centre, which the weld holds off the tool's own
         # point, comes over the goal
-        self.reach(robot, (*s.tool(robot)[:2], travel), yaw)
+        yield from self.reach(robot, (*s.tool(robot)[:2], travel), yaw)
         if s.spec_task == "sort":  # along the line in short legs: the servos move in joint
             # space, and one long move dipped a carried cube into the cubes it passed over
             start, end = s.tool(robot)[:2], goal[:2] - self._held_offset(robot, item)
             legs = int(np.ceil(np.linalg.norm(end - start) / ACROSS))
             for k in range(1, legs):
-                self.reach(robot, (*(start + (end - start) * k / legs), travel), yaw,
-                           within=0.03)
-        self.reach(robot, (*(goal[:2] - self._held_offset(robot, item)), travel), yaw)
+                yield from self.reach(robot, (*(start + (end - start) * k / legs), travel),
+                                      yaw, within=0.03)
+        yield from self.reach(robot, (*(goal[:2] - self._held_offset(robot, item)), travel),
+                              yaw)
         for _ in range(2):  # the offset measured again where the item hangs over the goal
-            self.reach(robot, (*(goal[:2] - self._held_offset(robot, item)), low[2]), yaw)
-        self.reach(robot, s.tool(robot), yaw, within=0.0, limit=HOLD)  # a swing comes to rest
+            yield from self.reach(robot, (*(goal[:2] - self._held_offset(robot, item)),
+                                          low[2]), yaw)
+        # a swing comes to rest
+        yield from self.reach(robot, s.tool(robot), yaw, within=0.0, limit=HOLD)
         s.release(robot)
         if s.arms[robot].gripper:  # the fingers open (the Panda's take a second)
-            self.reach(robot, s.tool(robot), yaw, within=0.0, limit=OPEN)
-        self.reach(robot, s.tool(robot) + (0.0, 0.0, LIFT), yaw, limit=15)
-        self.reach(robot, s.tool(robot), yaw, within=0.0, limit=4)  # the item comes to rest
-        self.home(robot)  # leaving it: the hand may still brush the item it let go of
+            yield from self.reach(robot, s.tool(robot), yaw, within=0.0, limit=OPEN)
+        yield from self.reach(robot, s.tool(robot) + (0.0, 0.0, LIFT), yaw, limit=15)
+        # the item comes to rest; then home, leaving it (the hand may still brush it)
+        yield from self.reach(robot, s.tool(robot), yaw, within=0.0, limit=4)
+        yield from self.home(robot)
         self.handling.pop(robot, None)
 
     def _panel_goal(self, robot: str, panel: str) -> np.ndarray:
@@ -305,31 +314,106 @@ class Expert:
         """Where the held item's centre lies from the tool's point, in xy."""
         return self.scene.position(item)[:2] - self.scene.tool(robot)[:2]
 
-    def run(self, plan: Plan) -> RoCoEpisode:
+    def _tick(self, robots: list[str]) -> None:
+        """One control step of the physics for the arms moving now (their servos set)."""
         start = time.perf_counter()
-        for robot in self.scene.arms:
-            self.home(robot)
-        failed = ""
-        put: dict[str, str] = {}  # item -> where its last put left it
-        for step in plan:
-            if step.action == "pick" and len(step.args) in (2, 3):
-                self.pick(*step.args[:2])  # (sorting's third: the panel it lies on now)
-                put.pop(step.args[1], None)
-            elif step.action == "put" and len(step.args) == 3:
-                robot, item, target = step.args
-                self.put(robot, item, target)
-                if not failed and not self._put_held(item, target):
-                    failed = step.verb()
-                put[item] = target
-            else:
+        self.scene.step_arms(robots)
+        self.physics += time.perf_counter() - start
+        self.steps += 1
+        self.together += len(robots) > 1
+        self.collisions.look(self.handling)
+        if self.record and self.steps % FRAME_EVERY == 0:
+            self.frames.append(self.scene.render(320, 240))
+
+    def _execute(self, moves: list[tuple[str, Callable[[], Moves]]],
+                 waits_for: list[tuple[int, ...]], started: Callable[[int], None],
+                 done: Callable[[int], None]) -> None:
+        """Run each arm's moves (robot, a generator's maker) as soon as the moves it waits for
+        are done and its arm is free (an arm's moves in their order), every arm that has
+        one moving in the same control steps; ``started(k)`` and ``done(k)`` when move k
+        starts and ends."""
+        finished: set[int] = set()
+        active: dict[str, tuple[int, Moves]] = {}
+        waiting = list(range(len(moves)))
+        while waiting or active:
+            for k in list(waiting):  # start what may start, in order
+                robot = moves[k][0]
+                if robot in active or any(j not in finished for j in waits_for[k]) or any(
+                        moves[j][0] == robot for j in waiting if j < k):
+                    continue
+                waiting.remove(k)
+                started(k)
+                gen = moves[k][1]()
+                try:
+                    next(gen)  # its servos set for the first control step
+                    active[robot] = (k, gen)
+                except StopIteration:
+                    finished.add(k)
+                    done(k)
+            if not active:
+                if waiting:
+                    raise InputError("the schedule's moves wait for each other in a cycle")
+                return
+            self._tick(list(active))
+            for robot, (k, gen) in list(active.items()):
+                try:
+                    next(gen)
+                except StopIteration:
+                    del active[robot]
+                    finished.add(k)
+                    done(k)
+
+    def run(self, plan: Plan, parallel: bool = False) -> RoCoEpisode:
+        """Carry out ``plan``: one step after another, or with ``parallel`` each step as
+        soon as the steps its schedule (:func:`sgdt.symbolic.schedule.schedule`) makes it
+        wait for are done, steps of different arms moving in the same control steps (and the
+        arms going home at once first)."""
+        start = time.perf_counter()
+        steps = list(plan)
+        for step in steps:
+            if not (step.action == "pick" and len(step.args) in (2, 3)
+                    or step.action == "put" and len(step.args) == 3):
                 raise InputError(f"the RoCoBench expert carries out PICK and PUT steps, not "
                                  f"{step.verb()!r}")
-            moved = [i for i, t in put.items() if i != step.args[1] and not self._put_held(i, t)]
-            if not failed and moved:  # an item put before was moved by this step
+        homes = [(robot, lambda r=robot: self.home(r)) for robot in self.scene.arms]
+        n = len(homes)
+        if parallel:
+            from sgdt.symbolic.problem import Problem
+            from sgdt.symbolic.schedule import schedule
+
+            after = [tuple(n + j for j in w)
+                     for w in schedule(plan, Problem(self.spec).pddl).waits_for]
+            waits = [()] * n + after  # an arm's first step after its own home
+        else:  # each move after the one before it
+            waits = [(k - 1,) if k else () for k in range(n + len(steps))]
+        moves = homes + [(s.args[0], (lambda s=s: self.pick(*s.args[:2])) if s.action == "pick"
+                          else (lambda s=s: self.put(*s.args))) for s in steps]
+        # (sorting's pick has a third argument: the panel the cube lies on now)
+        failed = ""
+        put: dict[str, str] = {}  # item -> where its last put left it
+
+        def started(k: int) -> None:
+            if k >= n and steps[k - n].action == "pick":  # the cube leaves where it was put
+                put.pop(steps[k - n].args[1], None)
+
+        def done(k: int) -> None:
+            nonlocal failed
+            if k < n:
+                return
+            step = steps[k - n]
+            item = step.args[1]
+            if step.action == "put":
+                if not failed and not self._put_held(item, step.args[2]):
+                    failed = step.verb()
+                put[item] = step.args[2]
+            moved = [i for i, t in put.items() if i != item and not self._put_held(i, t)]
+            if not failed and moved:  # an item put before was moved meanwhile
                 failed = f"{step.verb()} (moved {moved[0]} off {put[moved[0]]})"
+
+        self._execute(moves, waits, started, done)
         return RoCoEpisode(success(self.scene, self.spec), self.steps,
                            dict(self.collisions.count), time.perf_counter() - start,
-                           self.physics, self.frames, failed)
+                           self.physics, self.frames, failed, self.together)
 
     def _put_held(self, item: str, target: str) -> bool:
         s = self.scene
@@ -339,9 +423,10 @@ class Expert:
 
 
 def run_expert(spec: TaskSpec, plan: Plan | None = None, rocobench=None,
-               record: bool = False) -> RoCoEpisode:
+               record: bool = False, parallel: bool = False) -> RoCoEpisode:
     """One episode of ``spec`` in RoCoBench's scene: its layout, then ``plan`` (the spec's
-    canonical plan if none) by the scripted expert, judged by RoCo's check."""
+    canonical plan if none) by the scripted expert (with ``parallel``, steps of different
+    arms at once where the plan's schedule allows), judged by RoCo's check."""
     from sgdt.symbolic.problems import canonical_plan
 
     scene = RoCoScene(spec.task, rocobench)
@@ -350,6 +435,6 @@ def run_expert(spec: TaskSpec, plan: Plan | None = None, rocobench=None,
             scene.render(320, 240)
         lay_out(scene, spec)
         return Expert(scene, spec, record=record).run(
-            canonical_plan(spec) if plan is None else plan)
+            canonical_plan(spec) if plan is None else plan, parallel=parallel)
     finally:
         scene.close()
