@@ -312,3 +312,16 @@ def test_evaluate_offers_every_return_to_go_mode_the_rollout_knows():
     from sgdt.gcdt.rollout import RTG_ALIASES, RTG_MODES
 
     assert {m.value for m in Rtg} == set(RTG_MODES) | set(RTG_ALIASES)
+
+
+def test_evaluate_planner_help_names_every_table1_task():
+    """The option's help is written out (the CLI does not import Table 1 to start); every task
+    Table 1 knows must be in it."""
+    import inspect
+    import re
+
+    from sgdt.cli.planner import evaluate_planner
+    from sgdt.eval.table1 import TASKS
+
+    text = inspect.signature(evaluate_planner).parameters["tasks"].default.help
+    assert [t for t in TASKS if t not in re.findall(r"[\w-]+", text)] == []
