@@ -152,13 +152,18 @@ def main() -> None:
 def parallel_cells(of_cell: dict, sequential: dict, summary: dict) -> str:
     """The two parallel columns of a cell's row (and their figures into ``summary``)."""
     both = [k for k in of_cell if k in sequential]
-    steps = [of_cell[k]["steps"] / sequential[k]["steps"] for k in both]
+    steps = {k: of_cell[k]["steps"] / sequential[k]["steps"] for k in both}
+    # the plans with independent steps: their schedule has fewer rounds than steps
+    overlap = [s for k, s in steps.items() if of_cell[k]["rounds"] < of_cell[k]["length"]]
     rounds = [r["rounds"] / r["length"] for r in of_cell.values()]
-    summary.update(step_ratio=sum(steps) / len(steps) if steps else None,
-                   step_ratio_max=max(steps, default=None), paired=len(both),
-                   round_ratio=sum(rounds) / len(rounds))
-    text = (f" {summary['step_ratio']:.2f} (worst {summary['step_ratio_max']:.2f}; "
-            f"{len(both)} seeds) |" if steps else " no one-at-a-time run |")
+    mean = lambda xs: sum(xs) / len(xs) if xs else None  # noqa: E731
+    summary.update(step_ratio=mean(list(steps.values())), paired=len(both),
+                   step_ratio_max=max(steps.values(), default=None),
+                   step_ratio_overlapping=mean(overlap), overlapping=len(overlap),
+                   round_ratio=mean(rounds))
+    text = (f" {summary['step_ratio']:.3f} (worst {summary['step_ratio_max']:.2f}; "
+            f"{len(both)} seeds; {mean(overlap):.3f} on the {len(overlap)} plans with steps "
+            "that can overlap) |" if overlap else " no one-at-a-time run |")
     return text + f" {summary['round_ratio']:.2f} |"
 
 
