@@ -178,7 +178,13 @@ def main() -> None:
     if not loops or set(loops) - {"closed", "open"}:
         parser.error(f"--loops takes closed, open or both, not {args.loops!r}")
 
-    for cell in args.cells.split(","):
+    cells = [c.strip() for c in args.cells.split(",") if c.strip()]
+    for cell in cells:  # every cell's form checked before the first one runs
+        parts = cell.split(":")
+        if len(parts) not in (2, 3) or parts[0] not in FAMILIES:
+            parser.error(f"a cell is FAMILY:KINDS[:POSE_NOISE] (FAMILY one of "
+                         f"{', '.join(FAMILIES)}), not {cell!r}")
+    for cell in cells:
         family, kinds, *noise = cell.split(":")
         for closed in [loop == "closed" for loop in loops]:
             report = run_cell(family, kinds, closed, args.episodes, args.seed, args.workers,
