@@ -83,6 +83,43 @@ def test_drop_lets_the_carried_item_fall_and_the_grasp_is_gone():
         env.close()
 
 
+def test_an_item_dropped_while_lifted_bounces_off_the_still_hand_uncounted(monkeypatch):
+    """Grocery seed 14: the banana's grasp lets go while alice lifts it; thrown upward, it
+    rises into her hand, which holds still, and bounces off: the drop, not the arm running
+    into it, so no collision. Once it lies on the table, her hand pressing into it is one."""
+    from sgdt.sim.contacts import CONTACT_DEPTH
+    from sgdt.sim.scene import Scene
+
+    touched = []
+    substep = Scene._substep
+
+    def watched(scene):  # the hand's deepest overlap with the item it lost, every substep
+        substep(scene)
+        for arm, (item, _) in scene.falling.items():
+            touched.extend(-p[8] for p in scene.client.getClosestPoints(
+                scene.arms[arm].body, scene.bodies[item], 0.0) if p[3] in scene._hand_links[arm])
+
+    monkeypatch.setattr(Scene, "_substep", watched)
+    env = CollabEnv(task="grocery", disturb="drop")
+    try:
+        event = _until_fired(env, 14)
+        arm, item = event["robot"], event["item"]
+        expert = Expert(env)
+        for _ in range(6):  # it falls; the hand holds still (its PUT has nothing to put)
+            env.step(expert.act())
+        assert touched and max(touched) > CONTACT_DEPTH, "it never rose into the hand"
+        assert not env.scene.falling and not [
+            e for e in env.scene.contacts.events if e["other"] == item]
+        _settle(env)
+        scene = env.scene
+        path, ok = scene.solve(arm, scene.top(item) - np.array([0.0, 0.0, 0.015]))
+        assert ok
+        scene.drive({arm: path})
+        assert [e for e in scene.contacts.events if e["other"] == item and e["arm"] == arm]
+    finally:
+        env.close()
+
+
 def test_move_and_remove_and_block_change_the_scene_as_named():
     env = CollabEnv(task="sandwich", items=6, disturb="move")
     try:

@@ -131,9 +131,7 @@ class Disturber:
         scene = env.scene
         if scene.holding(sg.robot) != sg.obj or env.t - env.subgoal_started < 2:
             return None  # in transport: held, and carried for two steps already
-        item, cid, _ = scene.grasps.pop(sg.robot)
-        scene.client.removeConstraint(cid)
-        scene.dropped[sg.robot] = item  # its hand touches it as it falls away: no collision
+        item = scene.lose_grasp(sg.robot)  # its hand touching it as it falls away: no collision
         return {"item": item, "robot": sg.robot, "from": _xyz(scene.position(item))}
 
     def _knock(self, env) -> dict | None:

@@ -114,8 +114,11 @@ class Scene:
             self.arms: dict[str, Arm] = {a.name: self._arm(a) for a in ARMS[spec.task]}
         self.grasps: dict[str, tuple[str, int]] = {}  # arm -> (item, constraint id)
         self.foreign: list[int] = []  # bodies a disturbance brought in (sgdt.sim.disturb)
-        # arm -> the item its grasp lost (a disturbance's drop), until it is clear of the hand
+        # arm -> the item its grasp lost (a disturbance's drop), kept out of the hand's
+        # collisions until it is clear of the hand; and while it falls (it may rise into the
+        # hand first), with the height it was lost at: touching the hand is not counted
         self.dropped: dict[str, str] = {}
+        self.falling: dict[str, tuple[str, float]] = {}
         for _ in range(60):  # let the dropped items settle
             c.stepSimulation()
         self.contacts = Contacts()
@@ -378,23 +381,44 @@ class Scene:
                 for point in c.getClosestPoints(arm.body, body, 0.0):
                     if -point[8] <= CONTACT_DEPTH or (name, point[3], other) in self._filtered:
                         continue  # touching, or the grasp (closest points ignore filters)
+                    if self.falling.get(name, (None,))[0] == other and \
+                            point[3] in self._hand_links[name]:
+                        continue  # the item this hand lost, falling away from it
                     self.contacts.add(kind, name, self._link_names[name].get(point[3], "base"),
                                       other, -point[8])
         if self.released:
             self._leave()
-        if self.dropped:
+        if self.dropped or self.falling:
             self._clear_of_dropped()
         self.contacts.end_substep()
 
+    def lose_grasp(self, arm: str) -> str:
+        """The grasp lets go of its item mid-air (a disturbance's drop): the item falls, with
+        the motion it had. The hand that held it touching it as it falls away is no collision
+        (:meth:`_clear_of_dropped`). The item."""
+        item, cid, _ = self.grasps.pop(arm)
+        self.client.removeConstraint(cid)
+        self.dropped[arm] = item
+        self.falling[arm] = (item, float(self.position(item)[2]))
+        return item
+
     def _clear_of_dropped(self) -> None:
-        """End a hand's exemption for the item it lost once the item is 1 cm clear of it: the
-        item falls away from the hand that held it, and touching it then is no collision."""
+        """The item a hand lost falls away from it. While it is within 1 cm of the hand when
+        lost, the pair is kept out of the physics (the grasp held it there); after, they touch
+        as bodies do. Carried upward when the grasp let go, the item may rise on into the
+        hand, which holds still, and bounce off it: that is the drop, not the arm running into
+        anything, and it is not counted until the item has fallen RELEASE_CLEARANCE below
+        the height it was lost at, or come to rest. Touching it after that is a collision."""
         c = self.client
         for name, item in list(self.dropped.items()):
             near = c.getClosestPoints(self.arms[name].body, self.bodies[item], 0.01)
             if not any(p[3] in self._hand_links[name] for p in near):
                 del self.dropped[name]
                 self._keep_apart()
+        for name, (item, z) in list(self.falling.items()):
+            fallen = float(self.position(item)[2]) < z - RELEASE_CLEARANCE
+            if fallen or float(np.linalg.norm(c.getBaseVelocity(self.bodies[item])[0])) < 0.05:
+                del self.falling[name]
 
     def _leave(self) -> None:
         """End a hand's leave of the item it let go of once it strays (see :func:`leaving`)
