@@ -102,6 +102,9 @@ def summary(report: dict) -> dict:
             "success_ci95": [round(100 * lo, 1), round(100 * hi, 1)],
             "placement": round(100 * sum(r["placement_success"] for r in rows) / n, 1),
             "with_collisions": sum(any(r["collisions"].values()) for r in rows),
+            # episodes where a dropped item bounced off the still hand that lost it, which is
+            # not a collision (sgdt.sim.scene.Scene._clear_of_dropped; not recorded before)
+            "drop_bounces": sum(bool(r.get("drop_bounce_substeps")) for r in rows),
             "disturbed": sum(bool(r["disturbances"]) for r in rows),
             "execution_replans": sum(r["execution_replans"] or 0 for r in rows),
             # undisturbed episodes the monitor replanned in: without pose noise every
@@ -137,7 +140,11 @@ def to_markdown(table: dict, args) -> str:
              "pose noise perception is exact, so each is a real deviation (a tall grocery "
              "item toppled as it was put down), not a false alarm. `remove` (and grocery "
              "`block`: six items, six slots) make the goal unreachable: the figure there is "
-             "the share of episodes the monitor ended with that reason.", "",
+             "the share of episodes the monitor ended with that reason. A dropped item that "
+             "bounces off the still hand that lost it is not a collision (docs/simulator.md); "
+             "the cells measured since that rule (2026-12-23) say in how many episodes it "
+             "happened (\"drop bounces uncounted\"); before it, such a bounce failed the "
+             "episode.", "",
              f"Rerun: `python benchmarks/closed_loop.py --episodes {args.episodes} --seed "
              f"{args.seed}`. Measured on {describe()}.", "",
              "| family | disturbance | closed: success | open: success | closed: placement, "
@@ -155,7 +162,9 @@ def to_markdown(table: dict, args) -> str:
         lines.append(
             f"| {family} | {kinds} | {c['success']:.0f} % [{c['success_ci95'][0]:.0f}, "
             f"{c['success_ci95'][1]:.0f}] | " + _rate(o)
-            + f" | {c['placement']:.0f} %, {c['with_collisions']} | "
+            + f" | {c['placement']:.0f} %, {c['with_collisions']}"
+            + (f" ({c['drop_bounces']} drop bounces uncounted)" if c.get("drop_bounces") else "")
+            + " | "
             f"{c['execution_replans']} | {c['undisturbed_replanned']} | {c['stopped']}"
             + (f" (within {c['stopped_within_steps'] / 10:g} s)" if c.get("stopped_within_steps")
                is not None else "") + " | "

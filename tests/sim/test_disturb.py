@@ -95,7 +95,7 @@ def test_an_item_dropped_while_lifted_bounces_off_the_still_hand_uncounted(monke
 
     def watched(scene):  # the hand's deepest overlap with the item it lost, every substep
         substep(scene)
-        for arm, (item, _) in scene.falling.items():
+        for arm, (item, *_) in scene.falling.items():
             touched.extend(-p[8] for p in scene.client.getClosestPoints(
                 scene.arms[arm].body, scene.bodies[item], 0.0) if p[3] in scene._hand_links[arm])
 
@@ -110,6 +110,7 @@ def test_an_item_dropped_while_lifted_bounces_off_the_still_hand_uncounted(monke
         assert touched and max(touched) > CONTACT_DEPTH, "it never rose into the hand"
         assert not env.scene.falling and not [
             e for e in env.scene.contacts.events if e["other"] == item]
+        assert env.scene.contacts.excused > 0  # said in the report, not silently dropped
         _settle(env)
         scene = env.scene
         path, ok = scene.solve(arm, scene.top(item) - np.array([0.0, 0.0, 0.015]))
@@ -118,6 +119,35 @@ def test_an_item_dropped_while_lifted_bounces_off_the_still_hand_uncounted(monke
         assert [e for e in scene.contacts.events if e["other"] == item and e["arm"] == arm]
     finally:
         env.close()
+
+
+def test_a_hand_that_moves_into_the_item_it_lost_collides():
+    """The exemption holds only while the hand stays where it lost the item: lost 5 mm above
+    the table (it never falls the 1 cm that would end the exemption too), the hand rising
+    and coming back down onto it is a collision."""
+    from sgdt.sim.scene import Scene
+    from sgdt.symbolic.problems import generate
+
+    scene = Scene(generate("sandwich", items=5, seed=0))
+    try:
+        item = scene.spec.order[0]
+        arm = scene.spec.owners[item]
+        scene.picking = {arm: item}
+        for lift in (0.0, 0.005):  # onto its top, grasp, then 5 mm up
+            path, ok = scene.solve(arm, scene.top(item) + np.array([0.0, 0.0, lift]))
+            assert ok
+            scene.drive({arm: path})
+            if not lift:
+                scene.attach(arm, item)
+                scene.picking = {}
+        assert scene.lose_grasp(arm) == item and scene.falling
+        for dz in (0.05, -0.07):
+            path, ok = scene.solve(arm, scene.tool(arm) + np.array([0.0, 0.0, dz]))
+            assert ok
+            scene.drive({arm: path})
+        assert [e for e in scene.contacts.events if e["other"] == item and e["arm"] == arm]
+    finally:
+        scene.close()
 
 
 def test_move_and_remove_and_block_change_the_scene_as_named():

@@ -162,6 +162,10 @@ def _closed_loop(runs: list[dict]) -> dict:
             "episodes_with_execution_replans": sum(m["execution_replans"] > 0
                                                    for m in watched),
             "stopped": sum(bool(r.get("stopped")) for r in runs),
+            # episodes where a dropped item bounced off the still hand that lost it (no
+            # collision: sgdt.sim.scene.Scene._clear_of_dropped)
+            "episodes_with_drop_bounces": sum(bool(r.get("drop_bounce_substeps"))
+                                              for r in runs),
             "median_replan_seconds": seconds[len(seconds) // 2] if seconds else None,
             "look_ms": statistics.fmean(m["look_ms"] for m in watched) if watched else None}
 
@@ -176,6 +180,7 @@ def _episode_row(seed: int, run: dict) -> dict:
             "placement_success": bool(run["placement_success"]),
             "contact_success": bool(run["contact_success"]),
             "collisions": dict(run["collisions"]),
+            "drop_bounce_substeps": int(run.get("drop_bounce_substeps", 0)),
             "subgoal_rate": float(run["subgoal_rate"]), "steps": int(run["steps"])}
 
 

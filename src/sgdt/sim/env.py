@@ -431,6 +431,7 @@ class CollabEnv(gym.Env):
         return {"success": placed and not any(collisions.values()), "placement_success": placed,
                 "contact_success": self.contact_success(), "placement_faults": faults,
                 "collisions": collisions, "collision_events": contacts.events[:20],
+                "drop_bounce_substeps": contacts.excused,
                 "subgoal_rate": reached / len(self.subgoals),
                 "subgoals_completed": self.k, "subgoals": len(self.subgoals), "steps": self.t,
                 "outcomes": outcomes, "stopped": self.stopped,

@@ -30,6 +30,9 @@ import numpy as np
 
 from sgdt.errors import InputError
 from sgdt.sim.contacts import CONTACT_DEPTH, HAND_LINK, RELEASE_CLEARANCE, Contacts, leaving
+
+FALL_SUBSTEPS = 120  # 0.5 s at 240 Hz: the longest a dropped item may bounce off the still
+# hand that lost it uncounted (see Scene._clear_of_dropped)
 from sgdt.sim.layout import (ARMS, BIN_CENTER, BIN_HALF, BIN_WALL, BOARD_CENTER, BOARD_HALF, COLORS,
                              MASSES, SHAPES, SLOT_OFFSETS, TABLE_TOP, half_height, slot_position)
 from sgdt.sim.robots import TOOL_LINK, ArmSpec, ik_for, urdf_path
@@ -115,10 +118,11 @@ class Scene:
         self.grasps: dict[str, tuple[str, int]] = {}  # arm -> (item, constraint id)
         self.foreign: list[int] = []  # bodies a disturbance brought in (sgdt.sim.disturb)
         # arm -> the item its grasp lost (a disturbance's drop), kept out of the hand's
-        # collisions until it is clear of the hand; and while it falls (it may rise into the
-        # hand first), with the height it was lost at: touching the hand is not counted
+        # collisions until it is clear of the hand; and while it falls away from the hand
+        # that holds still (see _clear_of_dropped): (the item, the height it was lost at,
+        # where the tool was then, substeps left)
         self.dropped: dict[str, str] = {}
-        self.falling: dict[str, tuple[str, float]] = {}
+        self.falling: dict[str, tuple[str, float, np.ndarray, int]] = {}
         for _ in range(60):  # let the dropped items settle
             c.stepSimulation()
         self.contacts = Contacts()
@@ -383,7 +387,8 @@ class Scene:
                         continue  # touching, or the grasp (closest points ignore filters)
                     if self.falling.get(name, (None,))[0] == other and \
                             point[3] in self._hand_links[name]:
-                        continue  # the item this hand lost, falling away from it
+                        self.contacts.excused += 1  # the item this hand lost, falling away
+                        continue
                     self.contacts.add(kind, name, self._link_names[name].get(point[3], "base"),
                                       other, -point[8])
         if self.released:
@@ -399,7 +404,8 @@ class Scene:
         item, cid, _ = self.grasps.pop(arm)
         self.client.removeConstraint(cid)
         self.dropped[arm] = item
-        self.falling[arm] = (item, float(self.position(item)[2]))
+        self.falling[arm] = (item, float(self.position(item)[2]), self.tool(arm),
+                             FALL_SUBSTEPS)
         return item
 
     def _clear_of_dropped(self) -> None:
@@ -407,18 +413,25 @@ class Scene:
         lost, the pair is kept out of the physics (the grasp held it there); after, they touch
         as bodies do. Carried upward when the grasp let go, the item may rise on into the
         hand, which holds still, and bounce off it: that is the drop, not the arm running into
-        anything, and it is not counted until the item has fallen RELEASE_CLEARANCE below
-        the height it was lost at, or come to rest. Touching it after that is a collision."""
+        anything, and it is not counted (``contacts.excused`` counts those substeps) while the
+        hand's tool stays within RELEASE_CLEARANCE of where it was when the grasp let go, the
+        item has not fallen RELEASE_CLEARANCE below the height it was lost at, no arm holds
+        it, and for FALL_SUBSTEPS (0.5 s) at most. Touching it after any of those ends is a
+        collision."""
         c = self.client
         for name, item in list(self.dropped.items()):
             near = c.getClosestPoints(self.arms[name].body, self.bodies[item], 0.01)
             if not any(p[3] in self._hand_links[name] for p in near):
                 del self.dropped[name]
                 self._keep_apart()
-        for name, (item, z) in list(self.falling.items()):
+        held = {g[0] for g in self.grasps.values()}
+        for name, (item, z, at, left) in list(self.falling.items()):
+            moved = float(np.linalg.norm(self.tool(name) - at)) > RELEASE_CLEARANCE
             fallen = float(self.position(item)[2]) < z - RELEASE_CLEARANCE
-            if fallen or float(np.linalg.norm(c.getBaseVelocity(self.bodies[item])[0])) < 0.05:
+            if moved or fallen or item in held or left <= 1:
                 del self.falling[name]
+            else:
+                self.falling[name] = (item, z, at, left - 1)
 
     def _leave(self) -> None:
         """End a hand's leave of the item it let go of once it strays (see :func:`leaving`)
