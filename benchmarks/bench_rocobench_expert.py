@@ -161,9 +161,12 @@ def parallel_cells(of_cell: dict, sequential: dict, summary: dict) -> str:
                    step_ratio_max=max(steps.values(), default=None),
                    step_ratio_overlapping=mean(overlap), overlapping=len(overlap),
                    round_ratio=mean(rounds))
+    if not both:
+        return " no one-at-a-time run of these seeds |" + f" {summary['round_ratio']:.2f} |"
     text = (f" {summary['step_ratio']:.3f} (worst {summary['step_ratio_max']:.2f}; "
-            f"{len(both)} seeds; {mean(overlap):.3f} on the {len(overlap)} plans with steps "
-            "that can overlap) |" if overlap else " no one-at-a-time run |")
+            f"{len(both)} seeds; " + (f"{mean(overlap):.3f} on the {len(overlap)} plans with "
+                                      "steps that can overlap) |" if overlap
+                                      else "no plan with steps that can overlap) |"))
     return text + f" {summary['round_ratio']:.2f} |"
 
 

@@ -232,7 +232,9 @@ def test_sgdt_simulate_stacks_a_sandwich_in_roco_s_scene(tmp_path):
     assert out["episodes_with_collisions"] == 0 and gif.stat().st_size > 10_000
     bad = run_sgdt("simulate", "sandwich", "--sim", "rocobench", "--rocobench", str(tmp_path))
     assert bad.returncode != 0 and "is not a RoCo checkout" in bad.stderr
-    bad = run_sgdt("simulate", "sandwich", "--parallel")  # PyBullet's scene: one arm at a time
+    bad = run_sgdt("simulate", "sandwich", "--sim", "rocobench", "--parallel")
+    assert bad.returncode != 0 and "--parallel runs cube sorting's plans" in bad.stderr
+    bad = run_sgdt("simulate", "sort", "--parallel")  # PyBullet's env: a subgoal at a time
     assert bad.returncode != 0 and "--parallel runs on --sim rocobench only" in bad.stderr
 
 

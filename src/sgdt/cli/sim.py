@@ -88,6 +88,9 @@ def simulate(
                         "or 'sgdt evaluate'")
     if episodes < 1:
         raise SgdtError("--episodes must be at least 1")
+    if parallel and task.value != "sort":
+        raise SgdtError("--parallel runs cube sorting's plans (three arms); the two-arm tasks' "
+                        "plans run one step at a time")
     if sim == Sim.rocobench:
         from sgdt.sim.disturb import Disturb
 
@@ -97,8 +100,8 @@ def simulate(
                             parallel)
         return
     if parallel:
-        raise SgdtError("--parallel runs on --sim rocobench only: sgdt's PyBullet scene moves "
-                        "one arm at a time")
+        raise SgdtError("--parallel runs on --sim rocobench only: sgdt's PyBullet env carries "
+                        "out one subgoal at a time")
     if task.value not in {f.value for f in Family}:
         raise SgdtError(f"{task.value} has no PyBullet scene yet; run it in RoCoBench's scene "
                         "with --sim rocobench")

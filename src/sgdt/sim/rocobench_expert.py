@@ -78,7 +78,8 @@ class RoCoEpisode:
     physics_seconds: float = 0.0  # of which mj_step itself
     frames: list = field(default_factory=list)
     failed: str = ""  # the first step whose item did not end where the step puts it, or
-    # that moved an item put before it off where it was put
+    # that moved an item put before it off where it was put (with ``parallel``: the step that
+    # ended first after the item was moved, whichever arm moved it)
     together: int = 0  # control steps in which two or more arms moved (``parallel``)
 
     def to_dict(self) -> dict:
@@ -366,8 +367,8 @@ class Expert:
     def run(self, plan: Plan, parallel: bool = False) -> RoCoEpisode:
         """Carry out ``plan``: one step after another, or with ``parallel`` each step as
         soon as the steps its schedule (:func:`sgdt.symbolic.schedule.schedule`) makes it
-        wait for are done, steps of different arms moving in the same control steps (and the
-        arms going home at once first)."""
+        wait for are done, steps of different arms moving in the same control steps (each
+        arm first goes home, all at once; an arm's first step follows its own home)."""
         start = time.perf_counter()
         steps = list(plan)
         for step in steps:
@@ -382,7 +383,7 @@ class Expert:
             from sgdt.symbolic.schedule import schedule
 
             after = [tuple(n + j for j in w)
-                     for w in schedule(plan, Problem(self.spec).pddl).waits_for]
+                     for w in schedule(Plan(steps), Problem(self.spec).pddl).waits_for]
             waits = [()] * n + after  # an arm's first step after its own home
         else:  # each move after the one before it
             waits = [(k - 1,) if k else () for k in range(n + len(steps))]
