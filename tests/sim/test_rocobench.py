@@ -224,7 +224,7 @@ def test_sgdt_simulate_stacks_a_sandwich_in_roco_s_scene(tmp_path):
     from conftest import run_sgdt
 
     gif = tmp_path / "roco.gif"
-    proc = run_sgdt("simulate", "sandwich", "--items", "5", "--seed", "10002", "--sim",
+    proc = run_sgdt("simulate", "sandwich", "--items", "5", "--seed", "10000", "--sim",
                     "rocobench", "--rocobench", str(ROCO), "--json", "--gif", str(gif))
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)

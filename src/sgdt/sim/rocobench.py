@@ -25,6 +25,7 @@ Not yet: the env on this backend (the GCDT's waypoints through these servos; iss
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -432,17 +433,25 @@ class RoCoScene:
         for (actuator, _), value in zip(self.joints(robot), joints):
             self.data.ctrl[actuator] = value
 
-    def step_arms(self, robots, substeps: int = 50) -> None:
+    def step_arms(self, robots, substeps: int = 50, each=None) -> float:
         """Let the physics run ``substeps`` (in fives) with the gravity and Coriolis forces
         of the arms in ``robots`` (those moving now, one or several at once) compensated
         (the servos are proportional only, as RoCo's MJCF has them). Not compensated: a held
         item's weight, the arms not named, and the arms in :meth:`settle`. (MuJoCo's
-        body_gravcomp instead lifted a resting UR5e by 2.7 cm: not understood yet.)"""
+        body_gravcomp instead lifted a resting UR5e by 2.7 cm: not understood yet.)
+        ``each()`` is called after every five (a look at the contacts). The seconds spent in
+        ``mj_step`` itself."""
         dofs = [d for r in robots for d in self._index[r].dof]
+        physics = 0.0
         for _ in range(0, int(substeps), 5):  # gravity and Coriolis held off the servos
             self.data.qfrc_applied[dofs] = self.data.qfrc_bias[dofs]
+            start = time.perf_counter()
             self.mj.mj_step(self.model, self.data, nstep=5)
+            physics += time.perf_counter() - start
+            if each is not None:
+                each()
         self.data.qfrc_applied[dofs] = 0.0
+        return physics
 
     def settle(self, substeps: int) -> None:
         self.mj.mj_step(self.model, self.data, nstep=int(substeps))

@@ -13,8 +13,9 @@ touches the bin's inside or lies within 6 cm (RoCo's ``align_threshold``) of the
 a sorting when every cube touches its target panel or lies within 10 cm of its middle. A cube
 handed over is put on the shared panel where RoCo's ``get_target_pos`` puts it for that arm.
 (RoCo also ends a sandwich episode as failed the moment the board touches something before the
-bottom slice; the plans here put the bottom slice first.) A collision, counted at every control
-step: an arm touching another arm, the table or sorting's coloured panels (but for the suction
+bottom slice; the plans here put the bottom slice first.) A collision, looked for every 5
+physics steps (10 ms) and counted once per control step (0.1 s) in which it was seen: an arm
+touching another arm, the table or sorting's coloured panels (but for the suction
 cup, the humanoid's palm and its resting left arm, which RoCo lets touch it), the bin, or an
 item other than the one it is handling (RoCo's sorting lets every link touch the table and the
 panels; sgdt counts it as in the other tasks).
@@ -161,11 +162,13 @@ class _Collisions:
         self.items = {scene.body_id(n): n for n in items}
         self.allowed = {b for b in self.owner if names[b].startswith(ALLOWED_ON_TABLE)}
         self.count: dict[str, int] = {}
+        self._now: set[str] = set()  # the pairs seen in contact in this control step
 
     def look(self, handling: dict[str, str]) -> None:
-        """Count this step's collisions; ``handling``: arm -> the item it picks or holds."""
+        """Look at the contacts now (every 5 physics steps, 10 ms, within a control step);
+        ``handling``: arm -> the item it picks or holds."""
         d, bodies = self.scene.data, self.scene.model.geom_bodyid
-        now = set()
+        now = self._now
         for c in d.contact[:d.ncon]:
             a, b = int(bodies[c.geom1]), int(bodies[c.geom2])
             ra, rb = self.owner.get(a), self.owner.get(b)
@@ -181,8 +184,12 @@ class _Collisions:
                     now.add(f"{arm}/bin")
                 elif other in self.items and self.items[other] != handling.get(arm):
                     now.add(f"{arm}/{self.items[other]}")
-        for pair in now:
+
+    def end_step(self) -> None:
+        """Count the control step for every pair seen in contact at one of its looks."""
+        for pair in self._now:
             self.count[pair] = self.count.get(pair, 0) + 1
+        self._now = set()
 
 
 class Expert:
@@ -317,12 +324,11 @@ class Expert:
 
     def _tick(self, robots: list[str]) -> None:
         """One control step of the physics for the arms moving now (their servos set)."""
-        start = time.perf_counter()
-        self.scene.step_arms(robots)
-        self.physics += time.perf_counter() - start
+        self.physics += self.scene.step_arms(robots,
+                                             each=lambda: self.collisions.look(self.handling))
         self.steps += 1
         self.together += len(robots) > 1
-        self.collisions.look(self.handling)
+        self.collisions.end_step()
         if self.record and self.steps % FRAME_EVERY == 0:
             self.frames.append(self.scene.render(320, 240))
 
