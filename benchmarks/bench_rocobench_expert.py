@@ -103,7 +103,7 @@ def main() -> None:
              "touching the bin's inside or within 6 cm of its centre; every cube touching its "
              "target panel or within 10 cm of its middle); a collision: an arm "
              "touching the other arm, the table (but for the parts RoCo lets touch it), the "
-             "bin, or an item it is not handling, at any control step. Seconds per episode: the "
+             "bin, or an item it is not handling, looked for every 10 ms. Seconds per episode: the "
              "whole episode after its layout, and MuJoCo's mj_step alone in it (the rest: IK, "
              "contact checks); the ratio is the first over the second.",
              "", "| cell | success [95 % CI] | episodes with a collision | mean control steps "

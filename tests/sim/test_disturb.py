@@ -88,13 +88,14 @@ def test_an_item_dropped_while_lifted_bounces_off_the_still_hand_uncounted(monke
     rises into her hand, which holds still, and bounces off: the drop, not the arm running
     into it, so no collision. Once it lies on the table, her hand pressing into it is one."""
     from sgdt.sim.contacts import CONTACT_DEPTH
-    from sgdt.sim.scene import Scene
+    from sgdt.sim.scene import FALL_SUBSTEPS, Scene
 
-    touched = []
+    touched, falling = [], []
     substep = Scene._substep
 
     def watched(scene):  # the hand's deepest overlap with the item it lost, every substep
         substep(scene)
+        falling.append(bool(scene.falling))
         for arm, (item, *_) in scene.falling.items():
             touched.extend(-p[8] for p in scene.client.getClosestPoints(
                 scene.arms[arm].body, scene.bodies[item], 0.0) if p[3] in scene._hand_links[arm])
@@ -108,9 +109,10 @@ def test_an_item_dropped_while_lifted_bounces_off_the_still_hand_uncounted(monke
         for _ in range(6):  # it falls; the hand holds still (its PUT has nothing to put)
             env.step(expert.act())
         assert touched and max(touched) > CONTACT_DEPTH, "it never rose into the hand"
-        assert not env.scene.falling and not [
-            e for e in env.scene.contacts.events if e["other"] == item]
-        assert env.scene.contacts.excused > 0  # said in the report, not silently dropped
+        assert not [e for e in env.scene.contacts.events if e["other"] == item]
+        assert 0 < env.scene.contacts.excused  # said in the report, not silently dropped
+        # the exemption ended as the item fell, well before its 0.5 s limit
+        assert 0 < sum(falling) < FALL_SUBSTEPS / 2 and not env.scene.falling
         _settle(env)
         scene = env.scene
         path, ok = scene.solve(arm, scene.top(item) - np.array([0.0, 0.0, 0.015]))
@@ -140,12 +142,16 @@ def test_a_hand_that_moves_into_the_item_it_lost_collides():
             if not lift:
                 scene.attach(arm, item)
                 scene.picking = {}
+        before = len(scene.contacts.events)
         assert scene.lose_grasp(arm) == item and scene.falling
         for dz in (0.05, -0.07):
             path, ok = scene.solve(arm, scene.tool(arm) + np.array([0.0, 0.0, dz]))
             assert ok
             scene.drive({arm: path})
-        assert [e for e in scene.contacts.events if e["other"] == item and e["arm"] == arm]
+        hand = scene._hand_links[arm]
+        names = {scene._link_names[arm][j] for j in hand}
+        assert [e for e in scene.contacts.events[before:] if e["other"] == item
+                and e["arm"] == arm and e["link"] in names]
     finally:
         scene.close()
 

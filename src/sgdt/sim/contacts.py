@@ -48,7 +48,7 @@ class Contacts:
         self._open: dict[tuple, dict] = {}  # pair -> its event, while it lasts
         self._seen: set[tuple] = set()
         self.step = 0  # the control step under way (the env sets it)
-        self.excused = 0  # substeps a dropped item touched the still hand that lost it
+        self.excused = 0  # substeps in which a dropped item touched the still hand that lost it
 
     def add(self, kind: str, arm: str, link: str, other: str, depth: float) -> None:
         pair = (kind, arm, link, other)

@@ -377,6 +377,7 @@ class Scene:
         several times over."""
         c = self.client
         c.stepSimulation()
+        excused = False
         for name, arm in self.arms.items():
             for body in {point[2] for point in c.getContactPoints(bodyA=arm.body)}:
                 kind, other = self._other[body]
@@ -387,12 +388,13 @@ class Scene:
                         continue  # touching, or the grasp (closest points ignore filters)
                     if self.falling.get(name, (None,))[0] == other and \
                             point[3] in self._hand_links[name]:
-                        self.contacts.excused += 1  # the item this hand lost, falling away
+                        excused = True  # the item this hand lost, falling away from it
                         continue
                     self.contacts.add(kind, name, self._link_names[name].get(point[3], "base"),
                                       other, -point[8])
         if self.released:
             self._leave()
+        self.contacts.excused += excused
         if self.dropped or self.falling:
             self._clear_of_dropped()
         self.contacts.end_substep()
@@ -417,7 +419,8 @@ class Scene:
         hand's tool stays within RELEASE_CLEARANCE of where it was when the grasp let go, the
         item has not fallen RELEASE_CLEARANCE below the height it was lost at, no arm holds
         it, and for FALL_SUBSTEPS (0.5 s) at most. Touching it after any of those ends is a
-        collision."""
+        collision (also an item that came to rest pressed into the still hand when the 0.5 s
+        run out: a rest state no drop has shown)."""
         c = self.client
         for name, item in list(self.dropped.items()):
             near = c.getClosestPoints(self.arms[name].body, self.bodies[item], 0.01)
