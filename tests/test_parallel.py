@@ -71,6 +71,54 @@ def _die(shared, job):
     os.kill(os.getpid(), signal.SIGKILL)
 
 
+def test_pool_workers_end_when_their_parent_is_terminated(tmp_path):
+    """A command terminated by SIGTERM (no cleanup runs) takes its pool workers with it: each
+    worker notices its parent is gone and ends, instead of idling on with its model."""
+    (tmp_path / "jobs.py").write_text(  # the job, importable by the spawned workers
+        "import os, time\n"
+        "from pathlib import Path\n\n"
+        "def write_pid_and_wait(folder, job):\n"
+        "    (Path(folder) / f'worker-{os.getpid()}').write_text('')\n"
+        "    time.sleep(300)\n")
+    script = tmp_path / "parent.py"
+    script.write_text(
+        "from sgdt.parallel import Backend, run_jobs\n"
+        "from jobs import write_pid_and_wait\n"
+        "if __name__ == '__main__':  # spawned workers import this file again\n"
+        f"    run_jobs(write_pid_and_wait, [0, 1], {str(tmp_path)!r}, Backend(workers=2))\n")
+    parent = subprocess.Popen([sys.executable, str(script)], cwd=str(tmp_path))
+    pids: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while len(list(tmp_path.glob("worker-*"))) < 2:
+            assert parent.poll() is None and time.monotonic() < deadline, "no workers started"
+            time.sleep(0.2)
+        pids = [int(f.name.split("-")[1]) for f in tmp_path.glob("worker-*")]
+        parent.send_signal(signal.SIGTERM)
+        parent.wait(timeout=30)
+
+        def alive(pid: int) -> bool:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                return False
+            with open(f"/proc/{pid}/stat") as stat:  # a zombie has ended
+                return stat.read().split(")")[-1].split()[0] != "Z"
+
+        deadline = time.monotonic() + 15
+        while any(alive(p) for p in pids) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not [p for p in pids if alive(p)], "pool workers outlived their parent"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        for pid in pids:  # none should be left; if the test failed, do not leave them
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
 # ---- real Ray ----------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")

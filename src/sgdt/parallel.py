@@ -135,6 +135,22 @@ _shared: dict = {}
 def _pool_start(shared: Any) -> None:
     os.environ.update(ONE_THREAD)
     _shared["value"] = shared
+    _exit_with_parent(os.getppid())
+
+
+def _exit_with_parent(parent: int, every: float = 1.0) -> None:
+    """A pool worker ends itself once the process that started it is gone: killed or
+    terminated (SIGTERM runs no cleanup), it would otherwise leave its workers running,
+    each holding its model and scene, with no one to take their results."""
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="sgdt-parent-watch", daemon=True).start()
 
 
 def _pool_call(item: tuple) -> Any:
