@@ -420,13 +420,6 @@ class RoCoScene:
             scratch.qpos[adrs] = np.clip(scratch.qpos[adrs] + step, lo, hi)
         return kept  # out of iterations: the best iterate, with the distance measured there
 
-    def drive(self, robot: str, joints: np.ndarray, substeps: int = 50) -> None:
-        """Set the arm's servos to ``joints`` (as :meth:`solve` gives them) and let the
-        physics run ``substeps`` (0.1 s: one control step; in fives): :meth:`command`, then
-        :meth:`step_arms` for this arm alone."""
-        self.command(robot, joints)
-        self.step_arms((robot,), substeps)
-
     def command(self, robot: str, joints: np.ndarray) -> None:
         """Set the arm's servos to ``joints`` (as :meth:`solve` gives them); nothing moves
         until :meth:`step_arms`."""
@@ -434,13 +427,13 @@ class RoCoScene:
             self.data.ctrl[actuator] = value
 
     def step_arms(self, robots, substeps: int = 50, each=None) -> float:
-        """Let the physics run ``substeps`` (in fives) with the gravity and Coriolis forces
-        of the arms in ``robots`` (those moving now, one or several at once) compensated
-        (the servos are proportional only, as RoCo's MJCF has them). Not compensated: a held
-        item's weight, the arms not named, and the arms in :meth:`settle`. (MuJoCo's
-        body_gravcomp instead lifted a resting UR5e by 2.7 cm: not understood yet.)
-        ``each()`` is called after every five (a look at the contacts). The seconds spent in
-        ``mj_step`` itself."""
+        """Let the physics run ``substeps`` (0.1 s: one control step; in fives) with the
+        gravity and Coriolis forces of the arms in ``robots`` (those moving now, one or
+        several at once) compensated (the servos are proportional only, as RoCo's MJCF has
+        them). Not compensated: a held item's weight, the arms not named, and the arms in
+        :meth:`settle`. (MuJoCo's body_gravcomp instead lifted a resting UR5e by 2.7 cm: not
+        understood yet.) ``each()`` is called after every five (a look at the contacts). The
+        seconds spent in ``mj_step`` itself."""
         dofs = [d for r in robots for d in self._index[r].dof]
         physics = 0.0
         for _ in range(0, int(substeps), 5):  # gravity and Coriolis held off the servos

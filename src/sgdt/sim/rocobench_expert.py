@@ -3,8 +3,9 @@ judges it.
 
 The layout is a :class:`~sgdt.symbolic.problems.TaskSpec`'s (the problem generator already
 draws RoCo's layouts, in RoCo's world coordinates); each PICK and PUT is carried out as
-waypoints of the tool reached through the arm's servos (:meth:`RoCoScene.solve` and
-:meth:`RoCoScene.drive`), a grasp as RoCo's weld, MuJoCo's physics for the rest.
+waypoints of the tool reached through the arm's servos (:meth:`RoCoScene.solve`,
+:meth:`RoCoScene.command` and :meth:`RoCoScene.step_arms`), a grasp as RoCo's weld, MuJoCo's
+physics for the rest.
 
 Success is RoCo's check (``get_reward_done`` of ``task_sandwich.py``, ``task_pack.py`` and
 ``task_sort.py``), made once the plan is done: a sandwich when the bottom slice touches the

@@ -30,9 +30,6 @@ import numpy as np
 
 from sgdt.errors import InputError
 from sgdt.sim.contacts import CONTACT_DEPTH, HAND_LINK, RELEASE_CLEARANCE, Contacts, leaving
-
-FALL_SUBSTEPS = 120  # 0.5 s at 240 Hz: the longest a dropped item may bounce off the still
-# hand that lost it uncounted (see Scene._clear_of_dropped)
 from sgdt.sim.layout import (ARMS, BIN_CENTER, BIN_HALF, BIN_WALL, BOARD_CENTER, BOARD_HALF, COLORS,
                              MASSES, SHAPES, SLOT_OFFSETS, TABLE_TOP, half_height, slot_position)
 from sgdt.sim.robots import TOOL_LINK, ArmSpec, ik_for, urdf_path
@@ -69,6 +66,9 @@ class Arm:
     tool: int  # pybullet link index of the tool
     q: np.ndarray
 
+
+FALL_SUBSTEPS = 120  # 0.5 s at 240 Hz: the longest a dropped item may bounce off the still
+# hand that lost it uncounted (see Scene._clear_of_dropped)
 
 # PyBullet functions called every substep, bound once per client (see Scene.__init__)
 BOUND = ("stepSimulation", "getContactPoints", "getClosestPoints", "resetJointStatesMultiDof",
