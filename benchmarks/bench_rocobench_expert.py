@@ -58,9 +58,7 @@ def main() -> None:
     from sgdt.eval.table2 import wilson
     from sgdt.io import atomic_write_text
     from sgdt.sim.rocobench_expert import run_expert
-    from sgdt.symbolic.problem import Problem
-    from sgdt.symbolic.problems import canonical_plan, generate
-    from sgdt.symbolic.schedule import schedule
+    from sgdt.symbolic.problems import generate
     from sgdt.symbolic.splits import split_of
 
     split = split_of(args.seed)
@@ -86,11 +84,9 @@ def main() -> None:
             if key in runs:
                 continue
             spec = generate(task, seed=seed, **options)
+            # (with --parallel the episode also gives the plan's length and rounds)
             runs[key] = run_expert(spec, rocobench=args.rocobench,
                                    parallel=args.parallel).to_dict()
-            if args.parallel:
-                sched = schedule(canonical_plan(spec), Problem(spec).pddl)
-                runs[key].update(length=len(sched.plan), rounds=sched.makespan)
             print(key, runs[key], flush=True)
             atomic_write_text(path, json.dumps(record, indent=1) + "\n")
     lines = [f"# The scripted expert in RoCoBench's MuJoCo scenes ({split} seeds from "

@@ -280,5 +280,8 @@ def test_three_arms_sort_cubes_with_a_handover_in_roco_s_sorting_scene():
         assert together.collisions == {}, together.collisions
         assert together.together > 50 and together.steps < 0.8 * episode.steps, (
             together.steps, episode.steps)
+        # the episode says its plan's schedule: fewer rounds than steps
+        assert together.length == len(plan) and together.rounds < len(plan)
+        assert "rounds" not in episode.to_dict() and together.to_dict()["rounds"] > 0
     finally:
         scene.close()

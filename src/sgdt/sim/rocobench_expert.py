@@ -83,12 +83,17 @@ class RoCoEpisode:
     # that moved an item put before it off where it was put (with ``parallel``: the step that
     # ended first after the item was moved, whichever arm moved it)
     together: int = 0  # control steps in which two or more arms moved (``parallel``)
+    length: int | None = None  # with ``parallel``: the plan's steps, and the rounds of its
+    rounds: int | None = None  # schedule (sgdt.symbolic.schedule)
 
     def to_dict(self) -> dict:
-        return {"success": self.success, "steps": self.steps, "collisions": self.collisions,
-                "seconds": round(self.seconds, 3),
-                "physics_seconds": round(self.physics_seconds, 3), "failed": self.failed,
-                "together": self.together}
+        out = {"success": self.success, "steps": self.steps, "collisions": self.collisions,
+               "seconds": round(self.seconds, 3),
+               "physics_seconds": round(self.physics_seconds, 3), "failed": self.failed,
+               "together": self.together}
+        if self.rounds is not None:
+            out.update(length=self.length, rounds=self.rounds)
+        return out
 
 
 def lay_out(scene: RoCoScene, spec: TaskSpec) -> None:
@@ -389,10 +394,11 @@ class Expert:
             from sgdt.symbolic.problem import Problem
             from sgdt.symbolic.schedule import schedule
 
-            after = [tuple(n + j for j in w)
-                     for w in schedule(Plan(steps), Problem(self.spec).pddl).waits_for]
-            waits = [()] * n + after  # an arm's first step after its own home
+            sched = schedule(Plan(steps), Problem(self.spec).pddl)
+            waits = [()] * n + [tuple(n + j for j in w)  # an arm's first step after its home
+                                for w in sched.waits_for]
         else:  # each move after the one before it
+            sched = None
             waits = [(k - 1,) if k else () for k in range(n + len(steps))]
         moves = homes + [(s.args[0], (lambda s=s: self.pick(*s.args[:2])) if s.action == "pick"
                           else (lambda s=s: self.put(*s.args))) for s in steps]
@@ -421,7 +427,9 @@ class Expert:
         self._execute(moves, waits, started, done)
         return RoCoEpisode(success(self.scene, self.spec), self.steps,
                            dict(self.collisions.count), time.perf_counter() - start,
-                           self.physics, self.frames, failed, self.together)
+                           self.physics, self.frames, failed, self.together,
+                           length=len(steps) if sched else None,
+                           rounds=sched.makespan if sched else None)
 
     def _put_held(self, item: str, target: str) -> bool:
         s = self.scene
