@@ -133,14 +133,16 @@ def test_problem_written_atomically_and_to_stdout(tmp_path):
 
 def test_help_and_validate_import_no_heavy_module():
     """`sgdt --help` and `sgdt validate` stay fast: torch, pybullet, llama.cpp, Ray and
-    transformers are imported only by the commands that use them."""
+    transformers are imported only by the commands that use them, and SciPy (which
+    unified-planning's engines would bring through ConfigSpace) not at all."""
     ex = ROOT / "examples"
     code = (
         "import sys\nfrom sgdt.cli import main\n"
         f"for args in (['--help'], ['validate', {str(ROOT / 'domains' / 'sandwich-making.pddl')!r},"
         f" {str(ex / 'sandwich-6.pddl')!r}, {str(ex / 'sandwich-6.plan')!r}]):\n"
         "    assert main(args) == 0, args\n"
-        "heavy = ('torch', 'pybullet', 'llama_cpp', 'ray', 'transformers', 'gymnasium', 'peft')\n"
+        "heavy = ('torch', 'pybullet', 'llama_cpp', 'ray', 'transformers', 'gymnasium', 'peft',\n"
+        "         'scipy')\n"
         "print('LOADED', [m for m in heavy if m in sys.modules])\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120)
