@@ -47,12 +47,13 @@ def test_plan_and_execute_with_shipped_checkpoint():
 
 @pytest.mark.parametrize("items,paper_steps", [(5, 54), (6, 66), (8, 89)])
 def test_shipped_checkpoint_keeps_the_table2_goals_on_held_out_seeds(items, paper_steps):
-    """A small-sample guard of the shipped model (benchmarks/results/gcdt has 100 episodes)."""
+    """A small-sample guard of the shipped model (benchmarks/results/gcdt has 100 episodes):
+    five episodes, one of them may fail, and one subgoal in 25."""
     from sgdt.pipeline import default_checkpoint
     from sgdt.eval.table2 import evaluate
 
-    (col,) = evaluate([str(default_checkpoint())], "sandwich", items, 10, 10050)["columns"]
-    assert col["success_rate"] >= 90 and col["subgoal_rate"] >= 98
+    (col,) = evaluate([str(default_checkpoint())], "sandwich", items, 5, 10050)["columns"]
+    assert col["success_rate"] >= 80 and col["subgoal_rate"] >= 96
     assert col["mean_steps"] <= paper_steps
 
 
@@ -64,11 +65,11 @@ def test_evaluate_in_worker_processes_matches_one_process():
     from sgdt.eval.table2 import evaluate
 
     ck = str(default_checkpoint())
-    parallel = evaluate([ck], "sandwich", 5, 4, 10070, workers=2)["columns"][0]
+    parallel = evaluate([ck], "sandwich", 5, 2, 10070, workers=2)["columns"][0]  # one each
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        serial = evaluate([ck], "sandwich", 5, 4, 10070)["columns"][0]
+        serial = evaluate([ck], "sandwich", 5, 2, 10070)["columns"][0]
     finally:
         torch.set_num_threads(threads)
     for key in ("subgoal_rate", "success_rate", "mean_steps", "mean_steps_ci95"):

@@ -126,23 +126,6 @@ def test_grammar_decoding_only_writes_domain_actions():
     assert result.valid  # LLM plan or the optimal fallback, never an invalid plan
 
 
-def test_cli_llm_json_fields(tmp_path):
-    problem = tmp_path / "g.pddl"
-    run_sgdt("problem", "grocery", "--seed", "2", "-o", str(problem))
-    proc = run_sgdt("plan", str(domain_path("grocery-packing")), str(problem), "--planner",
-                    "llm", "--decoding", "state", "--max-replans", "1", "--json")
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout)
-    assert set(out) >= {"plan", "valid", "optimal_length", "source", "replans", "attempts",
-                        "seconds"}
-    assert out["valid"] and out["optimal_length"] == 12 and len(out["plan"]) == 12
-    assert out["source"] == "llm" and out["replans"] == 0 and len(out["attempts"]) == 1
-    (attempt,) = out["attempts"]
-    assert attempt["valid"] and attempt["reason"] == "valid and optimal"
-    assert attempt["text"].split() == " ".join(out["plan"]).split()
-    assert out["adapter"] and out["adapter"].endswith("adapter.gguf")
-
-
 @pytest.mark.parametrize("content,message", [
     (None, "model file not found"), (b"", "not a GGUF"), (b"GGUF" + b"\0" * 64, "could not load"),
 ])
@@ -262,11 +245,12 @@ def test_shared_prefix_is_saved_once_and_loaded_by_a_new_context(tmp_path, monke
         llm.llama.close()
 
 
-@pytest.mark.parametrize("name,seed,cli", [("sandwich-6", 10001, True), ("grocery", 10002, False),
+@pytest.mark.parametrize("name,seed,cli", [("sandwich-6", 10001, True),
                                            ("sandwich-8", 10003, False)])
 def test_shipped_adapter_plans_held_out_problems_by_itself(tmp_path, name, seed, cli):
     """The done-when of the adapter: the LLM's own plan, first try, valid and optimal (once
-    through `sgdt plan` as a user runs it, the other problems in this process)."""
+    through `sgdt plan --json` as a user runs it, the other problem in this process; a grocery
+    problem and three more sandwiches: tests/system/test_fixed_seeds.py)."""
     from sgdt.eval.table1 import problem_for
 
     spec = problem_for(name, seed)
@@ -275,15 +259,21 @@ def test_shipped_adapter_plans_held_out_problems_by_itself(tmp_path, name, seed,
         problem = tmp_path / "p.pddl"
         problem.write_text(spec.to_pddl())
         proc = run_sgdt("plan", str(domain_path(spec.domain)), str(problem), "--planner", "llm",
-                        "--decoding", "free", "--json")
+                        "--decoding", "free", "--max-replans", "1", "--json")
         assert proc.returncode == 0, proc.stderr
         out = json.loads(proc.stdout)
+        assert set(out) >= {"plan", "valid", "optimal_length", "source", "replans", "attempts",
+                            "seconds", "model", "decoding", "tokens_per_second"}
+        (attempt,) = out["attempts"]
+        assert attempt["valid"] and attempt["reason"] == "valid and optimal"
+        assert attempt["text"].split() == " ".join(out["plan"]).split()
+        assert out["valid"] and out["decoding"] == "free" and out["tokens_per_second"] > 0
     else:
         out = plan_with_llm(task, PlannerConfig(decoding="free")).to_dict()
     assert out["source"] == "llm" and out["replans"] == 0, out["attempts"]
     assert out["adapter"].endswith("planner-lora/adapter.gguf")
     assert validate(task, "\n".join(out["plan"])).valid
-    assert len(out["plan"]) == optimal_length(task)
+    assert len(out["plan"]) == out["optimal_length"] == optimal_length(task)
     if name == "sandwich-8":  # the base model alone cannot do this: its first draft fails
         base = plan_with_llm(task, PlannerConfig(decoding="free", max_replans=0, adapter="none"))
         assert base.source == "fallback" and len(base.attempts) == 1
