@@ -237,26 +237,21 @@ def test_cli_reaches_a_ray_start_cluster_through_address(tmp_path, local_ray):
     try:
         assert start.returncode == 0, start.stderr
         address = f"127.0.0.1:{port}"
-        common = ("evaluate", "sandwich", "--checkpoint", str(default_checkpoint()), "--items",
-                  "5", "--episodes", "2", "--seed", "10040")
-        remote = run_sgdt(*common, "--backend", "ray", "--address", address,
-                          "--out", str(tmp_path / "ray"))
-        assert remote.returncode == 0, remote.stderr
+        # one command through the cluster (every command's --address is the same option, and
+        # evaluate on Ray equals one process: test_evaluate_on_ray_with_a_worker_killed_...)
         coll = run_sgdt("collect", "grocery", "--episodes", "2", "--seed", "5", "--backend",
                         "ray", "--address", address, "--out", str(tmp_path / "d-ray"))
         assert coll.returncode == 0, coll.stderr
     finally:
         subprocess.run([ray_exe, "stop", "--force"], capture_output=True, env=env, timeout=120)
-    local = run_sgdt(*common, "--out", str(tmp_path / "local"))
-    assert local.returncode == 0, local.stderr
-    read = lambda d: json.loads((tmp_path / d / "gcdt-sandwich-5.json").read_text())  # noqa: E731
-    assert _episodes(read("ray")) == _episodes(read("local"))
     coll_local = run_sgdt("collect", "grocery", "--episodes", "2", "--seed", "5", "--workers",
                           "1", "--out", str(tmp_path / "d-local"))
     assert coll_local.returncode == 0, coll_local.stderr
     sha = lambda p: json.loads(p.stdout.strip().splitlines()[-1])["sha256"]  # noqa: E731
     assert sha(coll) == sha(coll_local)
     # an address nobody listens on: a clear error, no traceback
+    common = ("evaluate", "sandwich", "--checkpoint", str(default_checkpoint()), "--items",
+              "5", "--episodes", "2", "--seed", "10040")
     bad = run_sgdt(*common, "--backend", "ray", "--address", f"127.0.0.1:{_free_port()}",
                    "--out", str(tmp_path / "bad"), timeout=300)
     assert bad.returncode == 6 and "Traceback" not in bad.stderr  # EXIT_RESOURCE

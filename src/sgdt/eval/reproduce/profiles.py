@@ -67,7 +67,7 @@ class Profile:
 PROFILES = {
     "smoke": Profile("smoke", episodes=2, collect=2, steps=20, finetune_steps=10,
                      samples=(1, 2), finetune_seeds=(0,), steps_per_sample=6,
-                     table1={"default": {"state": 1}}, horizon=1,
+                     table1={"default": {"free": 1}}, horizon=1,
                      planner_tasks=("sandwich-5",)),
     "paper": Profile("paper", episodes=100, collect=150, steps=6000, finetune_steps=3000,
                      samples=(1, 5, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100),
