@@ -63,3 +63,19 @@ def test_draft_monitor_stops_a_draft_once_it_cannot_parse(task):
     assert not keep("PICK dave ham\n" * 5)  # more actions than the cap
     assert keep("Here is the plan:\n\nPICK dave ham\n")
     assert not keep("Sure.\nHere it comes.\nPlan:\n")  # three lines without an action
+
+
+def test_draft_monitor_stops_a_line_that_runs_on_without_an_action(task):
+    """The base model's failure on 8-item sandwiches: two lines, then one that never ends."""
+    from sgdt.planner.parse import _longest_step, draft_monitor
+
+    keep = draft_monitor(task, max_steps=10)
+    window = 2 * _longest_step(task) + 16
+    run_on = "(on-table " * (3 * window // 10 + 2)
+    assert not keep("PICK dave ham\n" + run_on)  # three windows without an action
+    assert keep("PICK dave ham\n" + run_on[:2 * window])  # two: not yet
+    assert not keep("(define (plan)\n  (:goals\n" + run_on[:window + 10])  # 2 lines + 1
+    # a long line that keeps writing actions goes on, and a plan's own lines are never long
+    assert keep("PICK dave ham then PUT dave ham cutting_board then " * 8)
+    assert keep("1. PUT chad bread_slice1 cutting_board")
+    assert len("12. PUT chad bread_slice2 bread_slice1") < window

@@ -258,7 +258,8 @@ class LLM:
                  keep_going: Callable[[str], bool] | None = None,
                  reference: str | None = None) -> Completion:
         """Generate from ``prompt`` (greedy at temperature 0), optionally under a GBNF grammar.
-        ``keep_going(text so far)`` is asked after every new line; False ends the generation.
+        ``keep_going(text so far)`` is asked after every new line and every 16 tokens (a line
+        may run on); False ends the generation.
         ``reference``: text the answer is likely to repeat in parts (a plan of the same
         problem); it speeds up greedy decoding, each drafted token checked against the
         model's choice on a batched evaluation (which can flip a near tie)."""
@@ -284,7 +285,7 @@ class LLM:
                 for chunk in stream:
                     piece = chunk["choices"][0]["text"]
                     text, n = text + piece, n + 1
-                    if "\n" in piece and not keep_going(text):
+                    if ("\n" in piece or n % 16 == 0) and not keep_going(text):
                         break
             finally:
                 stream.close()

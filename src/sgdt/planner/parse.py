@@ -78,15 +78,26 @@ def parse_llm_plan(text: str, pddl: "Task") -> ParsedPlan:
 def draft_monitor(pddl: "Task", max_steps: int, idle_lines: int = 3):
     """A check for a draft being generated: False as soon as it can no longer become a readable
     plan (a finished line with an unreadable action, more than ``max_steps`` actions, or
-    ``idle_lines`` finished lines in a row without any action), so a failing draft stops at
-    once instead of running to its token cap."""
+    ``idle_lines`` lines in a row without any action), so a failing draft stops at once
+    instead of running to its token cap. The line still being written counts one line
+    without an action for every ``stall_chars`` characters at its end that hold none (twice
+    the longest step the problem can spell, with room for numbering): a line that runs on
+    without a newline, such as the base model's ``(on-table (on-table (on-table ...``, would
+    otherwise take every token up to the cap."""
+    stall_chars = 2 * _longest_step(pddl) + 16
 
     def keep_going(text: str) -> bool:
-        finished = text.split("\n")[:-1]  # the last piece is still being written
+        lines = text.split("\n")
+        finished, writing = lines[:-1], lines[-1]  # the last piece is still being written
         parsed = parse_llm_plan("\n".join(finished), pddl)
         if parsed.problems or len(parsed.steps) > max_steps:
             return False
         idle = 0
+        while idle < idle_lines and len(writing) > (idle + 1) * stall_chars and \
+                not parse_llm_plan(writing[-(idle + 1) * stall_chars:], pddl).steps:
+            idle += 1
+        if parse_llm_plan(writing, pddl).steps:  # an action earlier on this line
+            return idle < idle_lines
         for line in reversed(finished):
             if not line.strip():
                 continue
@@ -96,3 +107,10 @@ def draft_monitor(pddl: "Task", max_steps: int, idle_lines: int = 3):
         return idle < idle_lines
 
     return keep_going
+
+
+def _longest_step(pddl: "Task") -> int:
+    """Characters of the longest step this problem's actions and objects can spell."""
+    objects = max((len(o.name) for o in pddl.problem.all_objects), default=0)
+    return max((len(a.name) + len(a.parameters) * (objects + 1)
+                for a in pddl.problem.actions), default=0)
