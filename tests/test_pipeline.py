@@ -89,9 +89,10 @@ def test_grocery_runs_on_the_shipped_grocery_checkpoint(tmp_path):
     out = json.loads(proc.stdout)
     assert out["checkpoint"].endswith("grocery") and out["success"] and proc.returncode == 0
     (tuned,) = evaluate([str(default_checkpoint("grocery"))], "grocery", 6, 5, 10060)["columns"]
-    # one episode of the sandwich model: one that fails runs to h·L = 240 steps
+    # one episode of the sandwich model, open loop (the closed loop would replan each time
+    # an item lands astray; the model's own skill is what is asked): a failure runs to h·L
     (zero_shot,) = evaluate([str(default_checkpoint("sandwich"))], "grocery", 6, 1,
-                            10060)["columns"]
+                            10060, monitor=False)["columns"]
     assert tuned["success_rate"] >= 80 > zero_shot["success_rate"]
 
 
