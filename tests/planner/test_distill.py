@@ -228,6 +228,7 @@ def test_converted_base_is_cached_checked_and_equal_to_the_gguf():
     import gguf
     from llama_cpp import Llama
 
+    from ggml_gguf import tensor_bytes
     from sgdt.io import sha256_file
     from sgdt.planner.distill import base as d
     from sgdt.planner.backend import default_threads, embedded_model_path, embedded_sha256
@@ -243,13 +244,16 @@ def test_converted_base_is_cached_checked_and_equal_to_the_gguf():
     try:
         shutil.copytree(folder, copy, copy_function=os.link)
         tok, model = d._load_converted(copy, sha)
-        tensors = {t.name: t for t in gguf.GGUFReader(str(path)).tensors}
-        for layer in (0, 17):
-            for ours, theirs in (("self_attn.q_proj", "attn_q"), ("mlp.down_proj", "ffn_down")):
-                t = tensors[f"blk.{layer}.{theirs}.weight"]
-                want = gguf.quants.dequantize(t.data, t.tensor_type)
-                got = model.get_submodule(f"model.layers.{layer}.{ours}").weight.detach().numpy()
-                assert got.shape == want.shape and np.array_equal(got, want), (layer, ours)
+        names = (("self_attn.q_proj", "attn_q"), ("mlp.down_proj", "ffn_down"))
+        pairs = [(f"model.layers.{layer}.{ours}", f"blk.{layer}.{theirs}.weight")
+                 for layer in (0, 17) for ours, theirs in names]
+        raw = tensor_bytes(path, [theirs for _, theirs in pairs])
+        for ours, theirs in pairs:
+            got = model.get_submodule(ours).weight.detach().numpy()
+            data, kind = raw[theirs]  # stored row by row: a row is one output's weights
+            want = gguf.quants.dequantize(data.reshape(got.shape[0], -1),
+                                          gguf.GGMLQuantizationType(kind))
+            assert got.shape == want.shape and np.array_equal(got, want), ours
         vocab = Llama(model_path=str(path), vocab_only=True, verbose=False)
         text = "PICK chad bread_slice1\nPUT chad bread_slice1 cutting_board\n(on-table ham)"
         assert tok(text)["input_ids"] == vocab.tokenize(text.encode(), add_bos=True,

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from conftest import run_sgdt
+from ggml_gguf import copy_with_string
 from sgdt.data import domain_path
 from sgdt.errors import ResourceError
 from sgdt.planner.backend import embedded_model_path, load_llm, resolve_model
@@ -186,24 +187,9 @@ GEMMA_CHAT = ("{{ bos_token }}{% for message in messages %}{% set role = 'model'
               "{% if add_generation_prompt %}<start_of_turn>model\n{% endif %}")
 
 
-def _with_chat_template(src, dst, template: str) -> None:
-    """A copy of a GGUF with ``tokenizer.chat_template`` set (the gguf package's own copier)."""
-    import gguf
-    from gguf.scripts.gguf_new_metadata import MetadataDetails, copy_with_new_metadata
-
-    reader = gguf.GGUFReader(str(src))
-    arch = reader.fields[gguf.Keys.General.ARCHITECTURE].contents()
-    writer = gguf.GGUFWriter(str(dst), arch=arch, endianess=reader.endianess)
-    alignment = reader.fields.get(gguf.Keys.General.ALIGNMENT)
-    if alignment is not None:
-        writer.data_alignment = alignment.contents()
-    copy_with_new_metadata(reader, writer, {gguf.Keys.Tokenizer.CHAT_TEMPLATE: MetadataDetails(
-        gguf.GGUFValueType.STRING, template)}, [])
-
-
 def test_a_model_with_a_chat_template_plans_through_it(tmp_path):
     chat = tmp_path / "gemma-chat.gguf"
-    _with_chat_template(embedded_model_path(), chat, GEMMA_CHAT)
+    copy_with_string(embedded_model_path(), chat, "tokenizer.chat_template", GEMMA_CHAT)
     llm = load_llm(chat, adapter="none")
     assert llm.is_chat and llm.adapter is None
     prompt = llm.render("SYSTEM TEXT", ["first turn", "an answer", "second turn"])
