@@ -5,7 +5,8 @@
 
 Each part is a fresh process (the wall time a user waits, and its peak memory): Python with
 sgdt's CLI imported; unified-planning's engines imported (ConfigSpace and SciPy come with
-them); ``sgdt validate`` of Fast Downward's plan; ``sgdt plan`` with Fast Downward;
+them), alone and as sgdt imports them (ConfigSpace deferred: sgdt.symbolic._deferred);
+``sgdt validate`` of Fast Downward's plan; ``sgdt plan`` with Fast Downward;
 ``sgdt plan --planner llm`` with the shipped adapter, with and without ``--speculative``. Problems
 are held-out test problems (seeds from 10000) written to PDDL files. The goal (issue 35): the
 LLM plan of an 8-item problem in 7 s or less of wall time.
@@ -71,6 +72,8 @@ def main() -> None:
             add("python, import sgdt.cli", [py, "-c", "import sgdt.cli"])
             add("python, import unified_planning.engines",
                 [py, "-c", "import unified_planning.engines"])
+            add("python, import sgdt.symbolic, then unified_planning.engines",
+                [py, "-c", "import sgdt.symbolic, unified_planning.engines"])
             plan = add("sgdt plan (Fast Downward)", sgdt + ["plan", domain, str(problem)])
             plan_file = Path(tmp) / "plan.txt"
             plan_file.write_text(plan)
