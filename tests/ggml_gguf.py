@@ -42,7 +42,8 @@ def _lib() -> ctypes.CDLL:
 
 def _open(lib: ctypes.CDLL, path: Path) -> int:
     ctx = lib.gguf_init_from_file(str(path).encode(), _InitParams(True, None))
-    assert ctx, f"ggml could not read {path}"
+    if not ctx:
+        raise OSError(f"ggml could not read {path}")
     return ctx
 
 
@@ -57,7 +58,8 @@ def tensor_bytes(path: Path, names: list[str]) -> dict[str, tuple]:
         base, out = lib.gguf_get_data_offset(ctx), {}
         for name in names:
             i = lib.gguf_find_tensor(ctx, name.encode())
-            assert i >= 0, f"no tensor {name} in {path}"
+            if i < 0:
+                raise KeyError(f"no tensor {name} in {path}")
             start = base + lib.gguf_get_tensor_offset(ctx, i)
             out[name] = (np.array(data[start:start + lib.gguf_get_tensor_size(ctx, i)]),
                          lib.gguf_get_tensor_type(ctx, i))
@@ -74,10 +76,12 @@ def copy_with_string(src: Path, dst: Path, key: str, value: str) -> None:
         data_offset, alignment = lib.gguf_get_data_offset(ctx), lib.gguf_get_alignment(ctx)
         lib.gguf_set_val_str(ctx, key.encode(), value.encode())
         meta = dst.with_name(dst.name + ".meta")
-        assert lib.gguf_write_to_file(ctx, str(meta).encode(), True), "ggml could not write"
+        if not lib.gguf_write_to_file(ctx, str(meta).encode(), True):
+            raise OSError(f"ggml could not write {meta}")
     finally:
         lib.gguf_free(ctx)
-    assert meta.stat().st_size % alignment == 0  # the data section starts right after it
+    if meta.stat().st_size % alignment:  # the data section must start right after it
+        raise OSError(f"{meta}: the metadata does not end on a {alignment}-byte boundary")
     with open(src, "rb") as data, open(meta, "ab") as out:
         data.seek(data_offset)
         shutil.copyfileobj(data, out, 1 << 24)

@@ -48,7 +48,7 @@ def test_plan_and_execute_with_shipped_checkpoint():
 @pytest.mark.parametrize("items,paper_steps", [(5, 54), (6, 66), (8, 89)])
 def test_shipped_checkpoint_keeps_the_table2_goals_on_held_out_seeds(items, paper_steps):
     """A small-sample guard of the shipped model (benchmarks/results/gcdt has 100 episodes):
-    five episodes, one of them may fail, and one subgoal in 25."""
+    five episodes, of which one may fail, and 96 % of their subgoals done."""
     from sgdt.pipeline import default_checkpoint
     from sgdt.eval.table2 import evaluate
 

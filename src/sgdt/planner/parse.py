@@ -83,7 +83,8 @@ def draft_monitor(pddl: "Task", max_steps: int, idle_lines: int = 3):
     without an action for every ``stall_chars`` characters at its end that hold none (twice
     the longest step the problem can spell, with room for numbering): a line that runs on
     without a newline, such as the base model's ``(on-table (on-table (on-table ...``, would
-    otherwise take every token up to the cap."""
+    otherwise take every token up to the cap. (A draft that writes more than three such
+    stretches without an action and only then its plan, on the same line, is cut too.)"""
     stall_chars = 2 * _longest_step(pddl) + 16
 
     def keep_going(text: str) -> bool:

@@ -7,7 +7,3 @@ Downward (``solve``) and generates the benchmark's problems (``problems``). This
 side of the paper's neuro-symbolic planner (Section III-A: the validator and the fallback). It
 imports no other layer of sgdt.
 """
-
-from sgdt.symbolic._deferred import defer_configspace
-
-defer_configspace()  # before any unified-planning engine is imported: see _deferred

@@ -1,13 +1,16 @@
-"""ConfigSpace, loaded when something uses it rather than whenever unified-planning's engines are.
+"""unified-planning's engines, imported without loading ConfigSpace until something uses it.
 
 ``unified_planning.engines.engine`` imports ``ConfigSpace.ConfigurationSpace`` for one return
 annotation and the default of ``Engine.get_configuration_space``, which only hyper-parameter
-tuning calls. ConfigSpace imports SciPy's statistics, which is most of a second of every process
-that validates or solves a plan (1.6 s on a 2.0 GHz Xeon), and sgdt never tunes an engine.
+tuning calls. ConfigSpace imports SciPy's statistics: 1.2 s of the 1.6 s that importing the
+engines takes on a 2-core AMD EPYC (benchmarks/results/planner/cli-epyc.md), paid by every
+process that validates or solves a plan, and sgdt never tunes an engine.
 
-``defer_configspace`` puts a module in ``sys.modules`` whose ``ConfigurationSpace`` builds the
-real class's instances and whose every other attribute loads the real package (after which the
-module mirrors it, and ``import ConfigSpace`` gives the real one). Nothing is deferred when
+:func:`import_engines` imports the engines with a stand-in ConfigSpace module in
+``sys.modules`` and removes it again as soon as they are in, so anyone who imports ConfigSpace
+afterwards (a user, ray.tune) gets the real package. The engines keep the stand-in's
+``ConfigurationSpace``, whose construction imports the real package, returns the real class's
+instance and puts the real class back into the engines' module. Nothing is deferred when
 ConfigSpace is already imported or not installed (then unified-planning fails as it would).
 """
 
@@ -16,46 +19,57 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import sys
+import threading
 import types
 
 NAME = "ConfigSpace"
+ENGINES = "unified_planning.engines"
+_LOCK = threading.RLock()
+
+
+class _ConfigurationSpace:
+    """Stands in for ``ConfigSpace.ConfigurationSpace`` in unified-planning's engine module."""
+
+    def __new__(cls, *args, **kwargs):
+        return load().ConfigurationSpace(*args, **kwargs)
 
 
 class _Deferred(types.ModuleType):
+    """The stand-in module, in ``sys.modules`` only while the engines are imported."""
+
     def __getattr__(self, name: str):
         if name.startswith("__"):  # the import system's probes (__path__, __file__...)
             raise AttributeError(name)
         return getattr(load(), name)
 
 
-class _ConfigurationSpace:
-    """Stands in for ``ConfigSpace.ConfigurationSpace``: constructing one loads the package and
-    returns the real class's instance."""
-
-    def __new__(cls, *args, **kwargs):
-        return load().ConfigurationSpace(*args, **kwargs)
-
-
-def defer_configspace() -> bool:
-    """Install the deferred module; True when it was installed by this call."""
-    if NAME in sys.modules or importlib.util.find_spec(NAME) is None:
-        return False
-    module = _Deferred(NAME, __doc__)
-    module.ConfigurationSpace = _ConfigurationSpace
-    sys.modules[NAME] = module
-    return True
+def import_engines() -> types.ModuleType:
+    """``unified_planning.engines``, imported (once) with ConfigSpace deferred."""
+    engines = sys.modules.get(ENGINES)
+    if engines is not None:
+        return engines
+    with _LOCK:
+        stand_in = None
+        if NAME not in sys.modules and importlib.util.find_spec(NAME) is not None:
+            stand_in = _Deferred(NAME, "A stand-in: see sgdt.symbolic._deferred")
+            stand_in.ConfigurationSpace = _ConfigurationSpace
+            sys.modules[NAME] = stand_in
+        try:
+            return importlib.import_module(ENGINES)
+        finally:
+            if stand_in is not None and sys.modules.get(NAME) is stand_in:
+                del sys.modules[NAME]
 
 
 def load() -> types.ModuleType:
-    """The real ConfigSpace package (imported now if only the deferred module is there)."""
-    current = sys.modules.get(NAME)
-    if not isinstance(current, _Deferred):
-        return current if current is not None else importlib.import_module(NAME)
-    del sys.modules[NAME]
-    try:
+    """The real ConfigSpace package, imported now if need be; unified-planning's engine module
+    gets the real ``ConfigurationSpace`` back."""
+    with _LOCK:
+        if isinstance(sys.modules.get(NAME), _Deferred):
+            del sys.modules[NAME]  # asked for while the engines are being imported
         real = importlib.import_module(NAME)
-    except BaseException:
-        sys.modules[NAME] = current
-        raise
-    vars(current).update(vars(real))  # who holds the deferred module sees the real one
-    return real
+        engine = sys.modules.get(ENGINES + ".engine")
+        if engine is not None and getattr(engine, "ConfigurationSpace", None) is \
+                _ConfigurationSpace:
+            engine.ConfigurationSpace = real.ConfigurationSpace
+        return real

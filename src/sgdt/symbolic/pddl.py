@@ -31,6 +31,10 @@ def quiet_up() -> None:
     """Silence unified-planning's engine credits, once per process."""
     from unified_planning.environment import get_environment
 
+    from sgdt.symbolic._deferred import import_engines
+
+    import_engines()  # the first environment imports the engines: without ConfigSpace
+
     get_environment().credits_stream = None
 
 

@@ -47,7 +47,9 @@ def solve(pddl: "Task", planner: str = "fast-downward-opt", timeout: float | Non
 
 
 def _solve(pddl: "Task", planner: str, timeout: float | None) -> Solution:
-    from unified_planning.engines import PlanGenerationResultStatus as Status
+    from sgdt.symbolic._deferred import import_engines
+
+    Status = import_engines().PlanGenerationResultStatus  # without ConfigSpace
     from unified_planning.model.metrics import MinimizeSequentialPlanLength
     from unified_planning.shortcuts import OneshotPlanner
 

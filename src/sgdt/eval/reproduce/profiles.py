@@ -77,7 +77,8 @@ PROFILES = {
                              "default-no-digest": {"free": 20}},
                      shipped=True),
 }
-"""``smoke`` runs every path on tiny sizes (its numbers mean nothing); ``paper`` uses the
+"""``smoke`` runs every study's path on tiny sizes (its numbers mean nothing; Table 1 is one
+cell: the shipped adapter, free decoding, one problem); ``paper`` uses the
 shipped recipes and 100 held-out episodes per cell, and wrote the committed results."""
 
 
