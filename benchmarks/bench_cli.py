@@ -72,8 +72,9 @@ def main() -> None:
             add("python, import sgdt.cli", [py, "-c", "import sgdt.cli"])
             add("python, import unified_planning.engines",
                 [py, "-c", "import unified_planning.engines"])
-            add("python, import sgdt.symbolic, then unified_planning.engines",
-                [py, "-c", "import sgdt.symbolic, unified_planning.engines"])
+            add("python, unified_planning.engines as sgdt imports them",
+                [py, "-c", "from sgdt.symbolic._deferred import import_engines; "
+                           "import_engines()"])
             plan = add("sgdt plan (Fast Downward)", sgdt + ["plan", domain, str(problem)])
             plan_file = Path(tmp) / "plan.txt"
             plan_file.write_text(plan)
