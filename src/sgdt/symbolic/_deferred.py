@@ -44,11 +44,11 @@ class _Deferred(types.ModuleType):
 
 
 def import_engines() -> types.ModuleType:
-    """``unified_planning.engines``, imported (once) with ConfigSpace deferred."""
-    engines = sys.modules.get(ENGINES)
-    if engines is not None:
-        return engines
+    """``unified_planning.engines``, imported (once) with ConfigSpace deferred. Under the lock
+    always: a thread must not take the module while another is still importing it."""
     with _LOCK:
+        if ENGINES in sys.modules:
+            return importlib.import_module(ENGINES)  # waits for an import under way
         stand_in = None
         if NAME not in sys.modules and importlib.util.find_spec(NAME) is not None:
             stand_in = _Deferred(NAME, "A stand-in: see sgdt.symbolic._deferred")
