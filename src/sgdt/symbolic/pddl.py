@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 import sys
 import threading
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Union
@@ -165,7 +166,7 @@ def _parse_task(domain_text: str, problem_text: str, domain_src: str, problem_sr
     _check_init_ground(problem_text, problem_src)
     reader = PDDLReader()
     try:
-        problem = reader.parse_problem_string(domain_text, problem_text)
+        problem = _read(reader, domain_text, problem_text)
     except InputError:
         raise
     except Exception as exc:  # UP raises many kinds; each becomes a located message
@@ -174,6 +175,38 @@ def _parse_task(domain_text: str, problem_text: str, domain_src: str, problem_sr
     pddl = Task(problem, domain_text, problem_text, domain_src, problem_src)
     check_problem_names(problem, problem_text, problem_src)
     return pddl
+
+
+_DOMAINS: "OrderedDict[str, object]" = OrderedDict()
+"""Lower-cased domain text -> its pyparsing result, for the last few domains read: a task
+family's problems all share one domain, and parsing it is half of every parse (50 ms of
+100 ms for an 8-item sandwich). unified-planning only reads the result."""
+DOMAINS_KEPT = 8
+
+
+def _read(reader, domain_text: str, problem_text: str) -> "upm.Problem":
+    """``reader.parse_problem_string(domain_text, problem_text)``, with the domain's parse
+    reused (caller holds UP_LOCK). The steps are that method's own, in unified-planning 1.3.0
+    (pinned); a reader without them is simply asked."""
+    from unified_planning.io.utils import parse_string
+
+    pp_domain, pp_problem = (getattr(reader, "_pp_domain", None),
+                             getattr(reader, "_pp_problem", None))
+    build = getattr(reader, "_parse_problem", None)
+    if pp_domain is None or pp_problem is None or build is None:
+        return reader.parse_problem_string(domain_text, problem_text)
+    domain_str = domain_text.replace("\t", " ").lower()
+    domain_res = _DOMAINS.get(domain_str)
+    if domain_res is None:
+        domain_res = parse_string(pp_domain, domain_str, parse_all=True)
+        _DOMAINS[domain_str] = domain_res
+        while len(_DOMAINS) > DOMAINS_KEPT:
+            _DOMAINS.popitem(last=False)
+    else:
+        _DOMAINS.move_to_end(domain_str)
+    problem_str = problem_text.replace("\t", " ").lower()
+    problem_res = parse_string(pp_problem, problem_str, parse_all=True)
+    return build(domain_res, domain_str, problem_res, problem_str)
 
 
 def _explain_problem_failure(reader, domain_text: str, problem_text: str, src: str) -> None:
