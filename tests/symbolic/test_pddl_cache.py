@@ -16,11 +16,13 @@ def _up(domain: str, problem: str) -> str:
 
 def test_problems_of_a_kept_domain_read_as_unified_planning_reads_them():
     for family, kw in (("sandwich", {"items": 5}), ("sandwich", {"items": 8}), ("grocery", {})):
+        kept = None
         for seed in (1, 2):  # the second problem of a domain reuses its parse
             spec = generate(family, seed=seed, **kw)
             domain = domain_path(spec.domain).read_text()
             task = pddl.parse_task(domain, spec.to_pddl())
-            assert domain.lower() in pddl._DOMAINS
+            assert kept is None or pddl._DOMAINS[domain.lower()] is kept
+            kept = pddl._DOMAINS[domain.lower()]
             assert str(task.problem) == _up(domain, spec.to_pddl())
 
 
@@ -37,3 +39,6 @@ def test_a_changed_domain_is_parsed_anew_and_few_are_kept():
     for k in range(pddl.DOMAINS_KEPT + 3):
         pddl.parse_task(domain + f"\n; copy {k}\n", spec.to_pddl())
     assert len(pddl._DOMAINS) == pddl.DOMAINS_KEPT
+    large = domain + ";" * pddl.DOMAIN_CHARS_KEPT + "\n"  # read, but not kept
+    assert pddl.parse_task(large, spec.to_pddl()).problem.name == spec.name
+    assert large.lower() not in pddl._DOMAINS

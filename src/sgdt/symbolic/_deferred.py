@@ -50,11 +50,11 @@ def import_engines() -> types.ModuleType:
         if ENGINES in sys.modules:
             return importlib.import_module(ENGINES)  # waits for an import under way
         stand_in = None
-        if NAME not in sys.modules and importlib.util.find_spec(NAME) is not None:
-            stand_in = _Deferred(NAME, "A stand-in: see sgdt.symbolic._deferred")
-            stand_in.ConfigurationSpace = _ConfigurationSpace
-            sys.modules[NAME] = stand_in
         try:
+            if NAME not in sys.modules and importlib.util.find_spec(NAME) is not None:
+                stand_in = _Deferred(NAME, "A stand-in: see sgdt.symbolic._deferred")
+                stand_in.ConfigurationSpace = _ConfigurationSpace
+                sys.modules[NAME] = stand_in
             return importlib.import_module(ENGINES)
         finally:
             if stand_in is not None and sys.modules.get(NAME) is stand_in:

@@ -182,6 +182,7 @@ _DOMAINS: "OrderedDict[str, object]" = OrderedDict()
 family's problems all share one domain, and parsing it is half of every parse (50 ms of
 100 ms for an 8-item sandwich). unified-planning only reads the result."""
 DOMAINS_KEPT = 8
+DOMAIN_CHARS_KEPT = 1 << 20  # a larger domain (a generated one, say) is parsed every time
 
 
 def _read(reader, domain_text: str, problem_text: str) -> "upm.Problem":
@@ -199,7 +200,8 @@ def _read(reader, domain_text: str, problem_text: str) -> "upm.Problem":
     domain_res = _DOMAINS.get(domain_str)
     if domain_res is None:
         domain_res = parse_string(pp_domain, domain_str, parse_all=True)
-        _DOMAINS[domain_str] = domain_res
+        if len(domain_str) <= DOMAIN_CHARS_KEPT:
+            _DOMAINS[domain_str] = domain_res
         while len(_DOMAINS) > DOMAINS_KEPT:
             _DOMAINS.popitem(last=False)
     else:
