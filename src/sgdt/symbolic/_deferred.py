@@ -6,7 +6,8 @@ tuning calls. ConfigSpace imports SciPy's statistics: 1.2 s of the 1.6 s that im
 engines takes on a 2-core AMD EPYC (benchmarks/results/planner/cli-epyc.md), paid by every
 process that validates or solves a plan, and sgdt never tunes an engine.
 
-:func:`import_engines` imports the engines with a stand-in ConfigSpace module in
+:func:`import_engines` (called by :func:`sgdt.symbolic.pddl.quiet_up`, which every parse and
+solve calls first) imports the engines with a stand-in ConfigSpace module in
 ``sys.modules`` and removes it again as soon as they are in, so anyone who imports ConfigSpace
 afterwards (a user, ray.tune) gets the real package. The engines keep the stand-in's
 ``ConfigurationSpace``, whose construction imports the real package, returns the real class's

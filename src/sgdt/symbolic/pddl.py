@@ -29,12 +29,14 @@ without a lock: every parse, solve and validation holds this, so threads can sha
 
 
 def quiet_up() -> None:
-    """Silence unified-planning's engine credits, once per process."""
+    """Import unified-planning's engines without ConfigSpace (see sgdt.symbolic._deferred)
+    and silence their credits. Every use of unified-planning here starts with a parse or a
+    solve, and both call this first: the first environment imports the engines."""
     from unified_planning.environment import get_environment
 
     from sgdt.symbolic._deferred import import_engines
 
-    import_engines()  # the first environment imports the engines: without ConfigSpace
+    import_engines()
 
     get_environment().credits_stream = None
 

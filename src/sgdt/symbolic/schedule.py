@@ -53,9 +53,6 @@ def schedule(plan: Plan, pddl: "Task") -> Schedule:
     grounded as the validator grounds it (InputError for an unknown action or object)."""
     from unified_planning.plans import PlanKind
 
-    from sgdt.symbolic._deferred import import_engines
-
-    import_engines()  # the deordering may import the engines: without ConfigSpace
     steps = list(plan)
     with UP_LOCK:
         sequential = to_up_plan(steps, pddl)

@@ -47,9 +47,7 @@ def solve(pddl: "Task", planner: str = "fast-downward-opt", timeout: float | Non
 
 
 def _solve(pddl: "Task", planner: str, timeout: float | None) -> Solution:
-    from sgdt.symbolic._deferred import import_engines
-
-    Status = import_engines().PlanGenerationResultStatus  # without ConfigSpace
+    from unified_planning.engines import PlanGenerationResultStatus as Status
     from unified_planning.model.metrics import MinimizeSequentialPlanLength
     from unified_planning.shortcuts import OneshotPlanner
 

@@ -76,9 +76,6 @@ def _plain(node) -> str:
 def simulator(pddl: "Task"):
     """unified-planning's sequential simulator for the task (checks skipped: we pre-check).
     A problem it cannot simulate (durative actions, processes, ...) is UnsupportedError."""
-    from sgdt.symbolic._deferred import import_engines
-
-    import_engines()  # without ConfigSpace
     from unified_planning.engines.sequential_simulator import UPSequentialSimulator
 
 
