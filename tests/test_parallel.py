@@ -74,6 +74,8 @@ def _die(shared, job):
 def test_pool_workers_end_when_their_parent_is_terminated(tmp_path):
     """A command terminated by SIGTERM (no cleanup runs) takes its pool workers with it: each
     worker notices its parent is gone and ends, instead of idling on with its model."""
+    from sgdt.io import pid_alive
+
     (tmp_path / "jobs.py").write_text(  # the job, importable by the spawned workers
         "import os, time\n"
         "from pathlib import Path\n\n"
@@ -98,9 +100,7 @@ def test_pool_workers_end_when_their_parent_is_terminated(tmp_path):
         parent.wait(timeout=30)
 
         def alive(pid: int) -> bool:
-            try:
-                os.kill(pid, 0)
-            except ProcessLookupError:
+            if not pid_alive(pid):
                 return False
             with open(f"/proc/{pid}/stat") as stat:  # a zombie has ended
                 return stat.read().split(")")[-1].split()[0] != "Z"
