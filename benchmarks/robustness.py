@@ -1,9 +1,11 @@
 """How the shipped GCDT holds up under what a deployment meets: pose noise on what the policy
 and the encoder see, the arms' tracking error, action latency and randomised item physics,
-each cell a `sgdt evaluate` run (sgdt.eval.table2.evaluate) on validation seeds (20000 up,
-apart from training's below 10000 and Table 2's from 10000), the same seeds in every cell.
+each cell a `sgdt evaluate` run (sgdt.eval.table2.evaluate), the same seeds in every cell:
+validation seeds by default (20000 up, for any choice such as training with randomisation),
+`--seed 10000` for the test split that reports.
 
-    .venv/bin/python benchmarks/robustness.py [--episodes 100] [--cells pose-5mm-track-2mm,...]
+    .venv/bin/python benchmarks/robustness.py [--episodes 100] [--seed 20000]
+        [--cells pose-5mm-track-2mm,...] [--out DIR]
 
 Writes DIR/robustness.json and DIR/robustness.md (default benchmarks/results/gcdt/robustness)
 after every cell, and resumes from them: a cell already there with the same checkpoint, task,
@@ -58,7 +60,9 @@ def main() -> None:
     shown = Path(args.checkpoint).resolve()
     shown = str(shown.relative_to(ROOT)) if shown.is_relative_to(ROOT) else str(shown)
     n_items = args.items if args.task == "sandwich" else 6
-    setting = {"checkpoint": shown,
+    from sgdt.symbolic.splits import split_of
+
+    setting = {"checkpoint": shown, "split": split_of(args.seed),
                "checkpoint_sha256": sha256_file(Path(args.checkpoint) / "model.safetensors"),
                "task": args.task, "items": n_items, "episodes": args.episodes,
                "seeds": [args.seed, args.seed + args.episodes - 1]}
@@ -100,10 +104,14 @@ def to_markdown(report: dict) -> str:
     lines = ["# Robustness of the GCDT", "",
              f"`{s['checkpoint']}` on {s['episodes']} {s['task']} episodes"
              + (f" of {s['items']} items" if s["task"] == "sandwich" else "")
-             + f" per cell (validation seeds {s['seeds'][0]}..{s['seeds'][1]}, the same in "
-             "every cell), with the paper's return-to-go rules. Physical success: the items "
-             "placed as RoCo judges it and no arm in collision, with its 95 % Wilson interval. "
-             f"Goal: {GOAL:g} % or more in `{GOAL_CELL}`. Written by `benchmarks/robustness.py`.",
+             + f" per cell ({s['split']} seeds {s['seeds'][0]}..{s['seeds'][1]}, the same in "
+             "every cell), with the paper's return-to-go rules. Physical success: every item "
+             "placed by the strict check (each sandwich item resting on the one below it, each "
+             "grocery item in a slot) and no arm in collision, with its 95 % Wilson interval. "
+             f"Goal: {GOAL:g} % or more in `{GOAL_CELL}`. Rerun: `.venv/bin/python "
+             f"benchmarks/robustness.py --task {s['task']}"
+             + (f" --items {s['items']}" if s["task"] == "sandwich" else "")
+             + f" --seed {s['seeds'][0]} --episodes {s['episodes']} --out DIR`.",
              "", "| cell | disturbances | physical success | placement alone | paper's metric "
              "| mean steps |", "|---|---|---|---|---|---|"]
     for name in GRID:
