@@ -112,7 +112,7 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(smoke_run):
 
     # an evaluation lost (as if killed before its result was written) is the only job redone,
     # and it comes back the same: episodes are seeded
-    [lost] = (out / "work").glob("eval-default-*-sandwich-5-n2-h1-strict.json")
+    [lost] = (out / "work").glob("eval-model-default-*-sandwich-5-n2-h1-strict.json")
     before = json.loads(lost.read_text())
     lost.unlink()
     third = run_sgdt(*args, "--only", "table2", timeout=300)
@@ -350,6 +350,60 @@ def test_data_are_collected_again_only_for_a_job_that_has_to_run(tmp_path):
     assert ran == ["collect", "collect"] and folder.is_dir()
 
 
+def test_a_trained_models_scores_outlive_its_weights_and_a_shipped_ones_name_its_weights(
+        tmp_path, monkeypatch):
+    from sgdt.data import data_dir
+    from sgdt.eval.reproduce import PROFILES, Job, Runner
+    from sgdt.io import sha256_file
+
+    runner = Runner(tmp_path / "run", PROFILES["smoke"])
+    monkeypatch.setattr(runner, "_held_out", lambda ck, task, items, change=0, unseen=False,
+                        split="test": {"checkpoint": ck, "items": items, "split": split})
+    ran, episodes, weights = [], tmp_path / "episodes", tmp_path / "weights"
+
+    def collect():
+        ran.append("collect")
+        episodes.mkdir(exist_ok=True)
+        return {"path": str(episodes), "sha256": "abc"}
+
+    def train(data):
+        assert Path(data[0]["path"]).is_dir()  # its episodes are there when it trains
+        ran.append("train")
+        weights.mkdir(exist_ok=True)
+        return {"path": str(weights), "reused": False}
+
+    data = Job("data-a", "collect", 1, collect)
+
+    def build(rows):
+        return Job(f"model-m-{rows[0]['sha256']}", "train", 1, lambda: train(rows))
+
+    cells = [dict(task="sandwich", items=5, label="m"),
+             dict(task="sandwich", items=6, label="m", split="validation")]
+    model, scores = runner.scored([data], build, cells)
+    assert ran == ["collect", "train"] and model["path"] == str(weights)
+    assert [s["items"] for s in scores] == [5, 6] and scores[1]["split"] == "validation"
+    assert runner.path("eval-model-m-abc-sandwich-5-n2-h1-strict").is_file()
+    assert runner.path("eval-model-m-abc-sandwich-6-n2-h1-strict-validation").is_file()
+    episodes.rmdir(), weights.rmdir()  # a clone: the records, not the episodes or the weights
+    assert runner.scored([data], build, cells)[1] == scores and ran == ["collect", "train"]
+    # a score to do again: the model is trained again, from episodes collected again
+    runner.path("eval-model-m-abc-sandwich-6-n2-h1-strict-validation").unlink()
+    assert runner.scored([data], build, cells)[1] == scores
+    assert ran == ["collect", "train"] * 2
+    # with its weights at hand, a missing score needs neither episodes nor training
+    runner.path("eval-model-m-abc-sandwich-5-n2-h1-strict").unlink()
+    episodes.rmdir()
+    assert runner.scored([data], build, cells)[1] == scores and ran == ["collect", "train"] * 2
+
+    # a shipped checkpoint standing in: its scores are named by its weights, which every
+    # install has
+    shipped = Job("model-s", "train", 1, lambda: {"reused": True, "shipped": "default"})
+    _, [score] = runner.scored([data], lambda rows: shipped, cells[:1])
+    sha = sha256_file(data_dir("checkpoints") / "default" / "model.safetensors")[:10]
+    assert score["checkpoint"] == str(data_dir("checkpoints") / "default")
+    assert runner.path(f"eval-m-{sha}-sandwich-5-n2-h1-strict").is_file()
+
+
 @pytest.mark.slow
 def test_fine_tunes_in_worker_processes_score_as_in_one_and_scores_outlive_weights(tmp_path):
     import shutil
@@ -394,21 +448,34 @@ def test_fine_tunes_in_worker_processes_score_as_in_one_and_scores_outlive_weigh
 @pytest.mark.slow
 @pytest.mark.llm
 @pytest.mark.xdist_group("smoke")
-def test_a_clone_of_committed_few_shot_scores_collects_and_trains_nothing(tmp_path, smoke_run):
-    """The few-shot study from its results alone (the smoke run's job records, as a clone has
-    them: no episodes, no weights): the base models come back (the smoke profile trains them;
-    seeded, to the same weights), no point's data, fine-tune or evaluation is run again."""
-    from sgdt.eval.reproduce import PROFILES, Runner, cross_task
+def test_a_clone_of_committed_scores_collects_and_trains_nothing(tmp_path, smoke_run):
+    """Every GCDT study from its results alone (the smoke run's job records, as a clone has
+    them: no episodes, no weights). Table 2, zero-shot and changed items run nothing: their
+    models' evaluations are keyed by the training jobs, not by weights a clone lacks. The
+    few-shot study brings back its base models (it fine-tunes from their weights; the smoke
+    profile trains them, seeded, to the same weights) and runs no point's data, fine-tune or
+    evaluation again."""
+    from sgdt.eval.reproduce import PROFILES, Runner, changed_items, cross_task, table2, \
+        zero_shot
 
     out, _ = smoke_run
-    first = json.loads((out / "report.json").read_text())["cross_task"]
+    report = json.loads((out / "report.json").read_text())
     (tmp_path / "work").mkdir()
     for record in (out / "work").glob("*.json"):  # a clone elsewhere: the folders are gone
         text = record.read_text().replace(str(out), str(tmp_path))
         (tmp_path / "work" / record.name).write_text(text)
     ran = []
-    again = cross_task(Runner(tmp_path, PROFILES["smoke"],
-                              progress=lambda job, s: ran.append(job.key) if s else None))
+    runner = Runner(tmp_path, PROFILES["smoke"],
+                    progress=lambda job, s: ran.append(job.key) if s else None)
+    for name, study in (("table2", table2), ("zero_shot", zero_shot),
+                        ("changed_items", changed_items)):
+        again = study(runner)
+        assert not ran, (name, ran)
+        # the same results, naming the clone's folder where a result names its checkpoint
+        assert json.dumps(again, sort_keys=True) == \
+            json.dumps(report[name], sort_keys=True).replace(str(out), str(tmp_path)), name
+    first = report["cross_task"]
+    again = cross_task(runner)
     base = {"data-sandwich-5-n2-s0-paper-x100", "data-sandwich-6-n2-s1000-paper-x100",
             "data-sandwich-8-n2-s2000-paper-x100", "data-grocery-6-n6-s4000-paper-x100"}
     redone = [k for k in ran if k not in base and not k.startswith(("model-default-",

@@ -193,20 +193,55 @@ class Runner:
         rows = [self.do(job) for job in collect]
         return rows, build(rows)
 
-    def score(self, train: Job, task: str, items: int, label: str) -> Job:
-        """The held-out evaluation of what ``train`` trains, keyed by the training job (whose
-        key names everything the weights depend on; training is seeded and deterministic)
-        rather than by the weights: a finished score stands when the weights are gone, so a
-        run's committed results are enough to resume it without its checkpoints."""
+    def score(self, train: Job, task: str, items: int, label: str, change: int = 0,
+              unseen: bool = False, split: str = "test") -> Job:
+        """The evaluation of what ``train`` trains (as :meth:`evaluate`), keyed by the training
+        job (whose key names everything the weights depend on; training is seeded and
+        deterministic) rather than by the weights: a finished score stands when the weights
+        are gone, so a run's committed results are enough to resume it without its
+        checkpoints. ``train`` must have run before the score does."""
         episodes = self.profile.episodes
-        key = (f"eval-{train.key}-{task}-{items}-n{episodes}-h{self.profile.horizon}-"
-               f"{JUDGED_BY}")
+        tag = f"-change{change}{'u' if unseen else ''}" if change else ""
+        key = (f"eval-{train.key}-{task}-{items}{tag}-n{episodes}-h{self.profile.horizon}-"
+               f"{JUDGED_BY}" + ("" if split == "test" else f"-{split}"))
 
         def run():
             checkpoint = self.record(train.key)["path"]
-            return {**self._held_out(checkpoint, task, items), "label": label}
+            return {**self._held_out(checkpoint, task, items, change, unseen, split),
+                    "label": label}
 
         return Job(key, "evaluate", episodes, run)
+
+    def scored(self, collect: list[Job], build: Callable[[list[dict]], Job],
+               cells: list[dict]) -> tuple[dict, list[dict]]:
+        """A model trained (or a shipped one reused) on the ``collect`` jobs' data by the job
+        ``build`` makes of their results, and its evaluations on ``cells`` (each the keyword
+        arguments of :meth:`evaluate` but the checkpoint): (the model's result, the cells'
+        results). A reused shipped checkpoint's evaluations are keyed by its weights, which
+        every install has; those of a model trained here by its training job (:meth:`score`),
+        so that a clone holding the committed records but not the weights neither trains it
+        nor collects its data again to name them."""
+        def evaluations(train: Job, result: dict) -> list[Job]:
+            if result.get("reused"):
+                return [self.evaluate(result["path"], **cell) for cell in cells]
+            return [self.score(train, **cell) for cell in cells]
+
+        rows = [self.record(job.key) for job in collect]
+        if None not in rows:
+            train = build(rows)
+            result = self.record(train.key)
+            if result is not None:
+                jobs = evaluations(train, result)
+                # the weights are at hand, or nothing is left to evaluate with them
+                if not _gone(result) or not any(self.needs(job) for job in jobs):
+                    if self.progress:
+                        for job in [*collect, train]:
+                            self.progress(job, None)
+                    return result, [self.do(job) for job in jobs]
+        rows = [self.do(job) for job in collect]
+        train = build(rows)
+        result = self.do(train)
+        return result, [self.do(job) for job in evaluations(train, result)]
 
     def trained_and_scored_jobs(self, spec: dict) -> tuple[Job, Job]:
         """A spec's training job and its score (see :meth:`trained_and_scored`)."""

@@ -3,7 +3,6 @@ returns its part of the report: ``{"paper": the paper's numbers, "ours": ours}``
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Callable, Optional
 
 from sgdt.errors import InputError
@@ -54,10 +53,15 @@ def _sandwich_data(r: Runner, obs: Optional[str] = None) -> list[Job]:
             for n, seed in ((5, 0), (6, 1000), (8, 2000))]
 
 
+def _default_job(r: Runner) -> Callable[[list[dict]], Job]:
+    """The default checkpoint's training job from its data's results (the shipped checkpoint
+    stands in when it matches the recipe)."""
+    return lambda rows: r.model("default", rows, r.profile.steps, shipped="default")
+
+
 def _default(r: Runner) -> dict:
-    """The default checkpoint (the shipped one when it matches the recipe)."""
-    _, [model] = r.given(_sandwich_data(r), lambda rows: [
-        r.model("default", rows, r.profile.steps, shipped="default")])
+    """The default checkpoint, its weights at hand (to fine-tune from)."""
+    _, [model] = r.given(_sandwich_data(r), lambda rows: [_default_job(r)(rows)])
     return r.do(model)
 
 
@@ -68,35 +72,38 @@ def table2(r: Runner) -> dict:
 
     other = other_obs(DEFAULT_OBS)
     p = r.profile
-    models = {"with": _default(r)}
-    for obs in (DEFAULT_OBS, other):
-        for goals in (True, False):
-            if obs != DEFAULT_OBS or not goals:  # that one is the default checkpoint
-                name = f"{obs}-obs-{'with' if goals else 'without'}-subgoals"
-                _, [model] = r.given(_sandwich_data(r, obs), lambda rows: [
-                    r.model(name, rows, p.steps, use_goals=goals)])
-                models[column(obs, goals, DEFAULT_OBS)] = r.do(model)
-    labels = {k: "default" if k == "with" else Path(ck["path"]).name for k, ck in models.items()}
-    ours = {str(n): {k: r.do(r.evaluate(ck["path"], "sandwich", n, label=labels[k]))
-                     for k, ck in models.items()} for n in (5, 6, 8)}
     # objects the model has never seen (three of the recipe's foods swapped for unseen ones):
     # the case where the two observations could part, for choosing the default
     both = ("with", column(other, True, DEFAULT_OBS))  # the two observations, goal tokens on
-
-    def unseen_cells(split: str) -> dict:
-        return {str(n): {k: r.do(r.evaluate(models[k]["path"], "sandwich", n, change=3,
-                                            unseen=True, label=labels[k], split=split))
-                         for k in both} for n in (5, 6)}
-
-    unseen = unseen_cells("test")
-    # the default observation is chosen on validation episodes; the test split only reports
-    valid = {str(n): {k: r.do(r.evaluate(models[k]["path"], "sandwich", n, label=labels[k],
-                                         split="validation")) for k in both} for n in (5, 6, 8)}
-    valid_unseen = unseen_cells("validation")
+    ours: dict = {str(n): {} for n in (5, 6, 8)}
+    unseen: dict = {split: {str(n): {} for n in (5, 6)} for split in ("test", "validation")}
+    valid: dict = {str(n): {} for n in (5, 6, 8)}
+    for obs in (DEFAULT_OBS, other):
+        for goals in (True, False):
+            key = column(obs, goals, DEFAULT_OBS)
+            name = f"{obs}-obs-{'with' if goals else 'without'}-subgoals"
+            build = _default_job(r) if key == "with" else \
+                (lambda rows, name=name, goals=goals: r.model(name, rows, p.steps,
+                                                              use_goals=goals))
+            label = "default" if key == "with" else name
+            cells = [(ours, str(n), dict(items=n)) for n in (5, 6, 8)]
+            if key in both:
+                # the default observation is chosen on validation episodes; the test split
+                # only reports
+                cells += [(valid, str(n), dict(items=n, split="validation")) for n in (5, 6, 8)]
+                cells += [(unseen[split], str(n), dict(items=n, change=3, unseen=True,
+                                                       split=split))
+                          for split in ("test", "validation") for n in (5, 6)]
+            _, results = r.scored(_sandwich_data(r, obs), build,
+                                  [dict(task="sandwich", label=label, **c) for *_, c in cells])
+            for (table, n, _), result in zip(cells, results):
+                table[n][key] = result
     return {"paper": paper.TABLE2, "default_obs": DEFAULT_OBS, "ours": ours,
-            "unseen_3": unseen, "validation": valid, "validation_unseen_3": valid_unseen,
-            "observation": choose_observation(valid, valid_unseen, DEFAULT_OBS),
-            "observation_if_chosen_on_test": choose_observation(ours, unseen, DEFAULT_OBS)}
+            "unseen_3": unseen["test"], "validation": valid,
+            "validation_unseen_3": unseen["validation"],
+            "observation": choose_observation(valid, unseen["validation"], DEFAULT_OBS),
+            "observation_if_chosen_on_test": choose_observation(ours, unseen["test"],
+                                                                DEFAULT_OBS)}
 
 
 def column(obs: str, goals: bool, default: str) -> str:
@@ -136,14 +143,13 @@ def choose_observation(table: dict, unseen: dict, default: str) -> dict:
 def zero_shot(r: Runner) -> dict:
     """The default's recipe on 5 and 6 items only, evaluated on 8."""
     p = r.profile
-    _, [model] = r.given([r.data("sandwich", n, p.collect, seed)
-                          for n, seed in ((5, 0), (6, 1000))],
-                         lambda rows: [r.model("zero-shot-5-6", rows, p.steps,
-                                               shipped="zero-shot-5-6")])
-    ck = r.do(model)
+    _, [score] = r.scored([r.data("sandwich", n, p.collect, seed)
+                           for n, seed in ((5, 0), (6, 1000))],
+                          lambda rows: r.model("zero-shot-5-6", rows, p.steps,
+                                               shipped="zero-shot-5-6"),
+                          [dict(task="sandwich", items=8, label="zero-shot-5-6")])
     return {"paper": paper.ZERO_SHOT,
-            "ours": {"trained_on": [5, 6], "evaluated_on": 8,
-                     **r.do(r.evaluate(ck["path"], "sandwich", 8, label="zero-shot-5-6"))}}
+            "ours": {"trained_on": [5, 6], "evaluated_on": 8, **score}}
 
 
 def changed_items(r: Runner) -> dict:
@@ -151,8 +157,8 @@ def changed_items(r: Runner) -> dict:
     known foods or for foods no training episode contains."""
     from sgdt.symbolic.problems import generate
 
-    default = _default(r)
     ours: dict = {"known": {}, "unseen": {}}
+    cells = []
     for kind in ("known", "unseen"):
         for n in (5, 6):
             row = ours[kind].setdefault(str(n), {})
@@ -162,8 +168,11 @@ def changed_items(r: Runner) -> dict:
                 except InputError as exc:  # a 6-item recipe has only two known foods outside
                     row[str(k)] = {"impossible": str(exc)}
                     continue
-                row[str(k)] = r.do(r.evaluate(default["path"], "sandwich", n, change=k,
-                                              unseen=kind == "unseen", label="default"))
+                cells.append((row, str(k), dict(task="sandwich", items=n, change=k,
+                                                unseen=kind == "unseen", label="default")))
+    _, results = r.scored(_sandwich_data(r), _default_job(r), [c for *_, c in cells])
+    for (row, k, _), result in zip(cells, results):
+        row[k] = result
     return {"paper": paper.CHANGED_ITEMS, "ours": ours}
 
 
