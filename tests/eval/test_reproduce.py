@@ -100,8 +100,17 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(smoke_run):
     # a rerun finds every job done: nothing is recomputed and the numbers are the same
     work = sorted((out / "work").glob("*.json"))
     stamps = {p: p.stat().st_mtime_ns for p in work}
-    again = run_sgdt(*args, timeout=300)
+    # a superseded result beside them (another success check's record and its episodes)
+    stale = [out / "work" / "eval-default-0123456789-sandwich-5-n2-h1-contact.json",
+             out / "work" / "data-sandwich-5-n2-s0-paper"]
+    stale[0].write_text("{}")
+    stale[1].mkdir()
+    folders = sorted(p for p in (out / "work").iterdir() if p.is_dir() and p not in stale)
+    again = run_sgdt(*args, "--prune", timeout=300)
     assert again.returncode == 0, again.stderr[-2000:]
+    # --prune removes them and nothing that this run names
+    assert not any(p.exists() for p in stale) and "removed 2 superseded results" in again.stdout
+    assert sorted(p for p in (out / "work").iterdir() if p.is_dir()) == folders
     # in a log (no terminal) progress is a line per job: what ran, what was found done
     ran = re.findall(r"^(\S+): took \d+ s; ~\d+ min left$", first.stderr, re.M)
     assert sorted(set(ran)) == sorted(p.stem for p in work), first.stderr[-2000:]
@@ -161,11 +170,39 @@ def test_the_papers_state_is_picked_only_if_it_does_at_least_as_well(default):
 @pytest.mark.parametrize("args,message", [
     (["--profile", "huge"], "unknown profile 'huge'"),
     (["--only", "table2,table9"], "unknown study table9"),
+    (["--only", "table2", "--prune"], "--prune removes every result this run does not name"),
 ])
 def test_reproduce_refuses_unknown_profiles_and_studies(tmp_path, args, message):
     result = run_sgdt("reproduce", "--out", str(tmp_path / "r"), *args)
     assert result.returncode == 2 and message in result.stderr
     assert "Traceback" not in result.stderr and not (tmp_path / "r" / "report.json").exists()
+
+
+def test_prune_removes_the_results_and_folders_this_run_does_not_name(tmp_path):
+    from sgdt.eval.reproduce import PROFILES, Job, Runner
+
+    runner = Runner(tmp_path / "run", PROFILES["smoke"])
+    work = runner.work
+
+    def collect():
+        (work / "data-new").mkdir()
+        return {"path": str(work / "data-new"), "sha256": "a"}
+
+    runner.do(Job("data-new", "collect", 1, collect))
+    runner.do(Job("eval-new", "evaluate", 1, lambda: {"success_rate": 100.0}))
+    # superseded: a record with its folder, and a folder no record names (a killed training)
+    (work / "data-old.json").write_text(json.dumps({"path": str(work / "data-old")}))
+    (work / "data-old").mkdir()
+    (work / "model-half").mkdir()
+    # a record of this run's that was written in another clone: its folder is still its own
+    (work / "model-m.json").write_text(json.dumps({"path": "/elsewhere/work/model-m-ab"}))
+    (work / "model-m-ab").mkdir()
+    assert runner.record("model-m") is not None
+    removed = runner.prune()
+    assert sorted(p.name for p in removed) == ["data-old", "data-old.json", "model-half"]
+    assert sorted(p.name for p in work.iterdir()) == ["data-new", "data-new.json",
+                                                      "eval-new.json", "model-m-ab",
+                                                      "model-m.json"]
 
 
 def test_a_shipped_checkpoint_stands_in_only_for_its_own_data_and_config(tmp_path):

@@ -26,6 +26,9 @@ def reproduce(
     address: Optional[str] = address_option(),
     readme: Optional[Path] = typer.Option(None, help="Then rewrite this README's generated "
                                           "results section from report.json."),
+    prune: bool = typer.Option(False, help="Then remove the results in OUT/work that no job "
+                               "of this run names (superseded by another recipe, success "
+                               "check or split); only with every study (no --only)."),
 ) -> None:
     """Every table and figure of the paper, ours beside the paper's; a rerun resumes."""
     from sgdt.eval.reproduce import plan_jobs, reproduce as run_all
@@ -49,7 +52,9 @@ def reproduce(
             how = "done before" if seconds is None else f"took {seconds:.0f} s"
             bar.line(f"{job.key}: {how}; ~{left / 60:.0f} min left")  # one per job in a log
 
-        report = run_all(out, profile, studies, where, step)
+        report = run_all(out, profile, studies, where, step, prune=prune)
+    if prune:
+        stdout(f"removed {len(report['pruned'])} superseded results from {out / 'work'}")
     if readme is not None:
         from sgdt.eval.reproduce import update_readme
 

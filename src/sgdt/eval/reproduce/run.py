@@ -18,9 +18,11 @@ from sgdt.eval.reproduce.studies import RUNNERS, STUDIES
 
 
 def reproduce(out: Path, profile: str = "smoke", only: Optional[list[str]] = None,
-              backend=None, progress=None) -> dict:
+              backend=None, progress=None, prune: bool = False) -> dict:
     """Run the studies (all, or ``only``) and write DIR/report.json, report.md and
-    cross-task.png; returns the report."""
+    cross-task.png; returns the report. With ``prune`` (a run of every study only), then
+    remove DIR/work's superseded results (:meth:`Runner.prune`); the returned report lists
+    them under ``pruned`` (report.json does not)."""
     if profile not in PROFILES:
         raise InputError(f"unknown profile {profile!r}; choose {' or '.join(PROFILES)}")
     studies = list(only or STUDIES)
@@ -28,6 +30,9 @@ def reproduce(out: Path, profile: str = "smoke", only: Optional[list[str]] = Non
     if unknown:
         raise InputError(f"unknown stud{'ies' if len(unknown) > 1 else 'y'} "
                          f"{', '.join(unknown)}; known: {', '.join(STUDIES)}")
+    if prune and set(studies) != set(STUDIES):
+        raise InputError("--prune removes every result this run does not name, so it needs a "
+                         "run of every study (without --only)")
     out = Path(out).resolve()  # results name absolute paths: a resume may start elsewhere
     runner = Runner(out, PROFILES[profile], backend, progress)
     t0 = time.perf_counter()
@@ -51,6 +56,8 @@ def reproduce(out: Path, profile: str = "smoke", only: Optional[list[str]] = Non
     # the runs that wrote this report, added up (a resumed or --readme run adds its own)
     report["seconds"] = round(before + time.perf_counter() - t0, 1)
     write(out, report)
+    if prune:
+        return {**report, "pruned": [str(p) for p in runner.prune()]}
     return report
 
 

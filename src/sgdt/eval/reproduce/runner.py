@@ -52,9 +52,33 @@ class Runner:
         self.work.mkdir(parents=True, exist_ok=True)
         self.progress = progress  # (job, seconds it took or None if skipped) -> None
         self.spent = {"estimated": 0.0, "actual": 0.0}
+        self.touched: set[str] = set()  # the keys of every job this run has named
 
     def path(self, key: str) -> Path:
+        self.touched.add(key)
         return self.work / f"{key}.json"
+
+    def prune(self) -> list[Path]:
+        """Remove from DIR/work the records of jobs this run never named and the folders no
+        remaining record names: results superseded by another recipe, success check or split
+        (git keeps what was committed). Call it after a run of every study, or the other
+        studies' results go too. Returns what it removed."""
+        named = set()
+        for key in self.touched:
+            path = self.work / f"{key}.json"
+            result = json.loads(path.read_text()) if path.is_file() else None
+            if isinstance(result, dict) and "path" in result:
+                named.add(Path(result["path"]).name)  # its folder, wherever it was recorded
+        removed = []
+        for path in sorted(self.work.iterdir()):
+            if path.is_dir() and path.name not in named:
+                shutil.rmtree(path)
+            elif path.suffix == ".json" and path.is_file() and path.stem not in self.touched:
+                path.unlink()
+            else:
+                continue
+            removed.append(path)
+        return removed
 
     def record(self, key: str) -> Any:
         """A finished job's result as recorded (None before it has run), not reported as
@@ -261,6 +285,7 @@ class Runner:
         keys = [jobs(spec)[0].key for spec in specs]
         if len(set(keys)) < len(keys):
             raise ValueError("two specs share a training job: their workers would both train it")
+        self.touched.update(keys)  # a worker trains some of them: named by this run all the same
         pending = [spec for spec in specs if self.needs(jobs(spec)[1])]
         backend = self.backend
         parallel = (len(pending) > 1 and backend is not None and backend.kind == "local"
