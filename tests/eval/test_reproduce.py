@@ -387,11 +387,10 @@ def test_data_are_collected_again_only_for_a_job_that_has_to_run(tmp_path):
     assert ran == ["collect", "collect"] and folder.is_dir()
 
 
-def test_a_trained_models_scores_outlive_its_weights_and_a_shipped_ones_name_its_weights(
-        tmp_path, monkeypatch):
+def test_a_models_scores_are_named_by_its_training_job_and_outlive_its_weights(tmp_path,
+                                                                              monkeypatch):
     from sgdt.data import data_dir
     from sgdt.eval.reproduce import PROFILES, Job, Runner
-    from sgdt.io import sha256_file
 
     runner = Runner(tmp_path / "run", PROFILES["smoke"])
     monkeypatch.setattr(runner, "_held_out", lambda ck, task, items, change=0, unseen=False,
@@ -432,13 +431,12 @@ def test_a_trained_models_scores_outlive_its_weights_and_a_shipped_ones_name_its
     episodes.rmdir()
     assert runner.scored([data], build, cells)[1] == scores and ran == ["collect", "train"] * 2
 
-    # a shipped checkpoint standing in: its scores are named by its weights, which every
-    # install has
+    # a shipped checkpoint standing in is scored where this install keeps it, its scores
+    # named by the training job it stands in for
     shipped = Job("model-s", "train", 1, lambda: {"reused": True, "shipped": "default"})
     _, [score] = runner.scored([data], lambda rows: shipped, cells[:1])
-    sha = sha256_file(data_dir("checkpoints") / "default" / "model.safetensors")[:10]
     assert score["checkpoint"] == str(data_dir("checkpoints") / "default")
-    assert runner.path(f"eval-m-{sha}-sandwich-5-n2-h1-strict").is_file()
+    assert runner.path("eval-model-s-sandwich-5-n2-h1-strict").is_file()
 
 
 @pytest.mark.slow

@@ -240,22 +240,17 @@ class Runner:
                cells: list[dict]) -> tuple[dict, list[dict]]:
         """A model trained (or a shipped one reused) on the ``collect`` jobs' data by the job
         ``build`` makes of their results, and its evaluations on ``cells`` (each the keyword
-        arguments of :meth:`evaluate` but the checkpoint): (the model's result, the cells'
-        results). A reused shipped checkpoint's evaluations are keyed by its weights, which
-        every install has; those of a model trained here by its training job (:meth:`score`),
-        so that a clone holding the committed records but not the weights neither trains it
-        nor collects its data again to name them."""
-        def evaluations(train: Job, result: dict) -> list[Job]:
-            if result.get("reused"):
-                return [self.evaluate(result["path"], **cell) for cell in cells]
-            return [self.score(train, **cell) for cell in cells]
-
+        arguments of :meth:`score` but the training job): (the model's result, the cells'
+        results). The evaluations are keyed by the training job, so that a clone holding the
+        committed records but not the weights neither trains the model nor collects its data
+        again to name them; and a checkpoint that a run trained and that was shipped after
+        it (so that later runs reuse it) keeps the evaluations it had."""
         rows = [self.record(job.key) for job in collect]
         if None not in rows:
             train = build(rows)
             result = self.record(train.key)
             if result is not None:
-                jobs = evaluations(train, result)
+                jobs = [self.score(train, **cell) for cell in cells]
                 # the weights are at hand, or nothing is left to evaluate with them
                 if not _gone(result) or not any(self.needs(job) for job in jobs):
                     if self.progress:
@@ -265,7 +260,7 @@ class Runner:
         rows = [self.do(job) for job in collect]
         train = build(rows)
         result = self.do(train)
-        return result, [self.do(job) for job in evaluations(train, result)]
+        return result, [self.do(self.score(train, **cell)) for cell in cells]
 
     def trained_and_scored_jobs(self, spec: dict) -> tuple[Job, Job]:
         """A spec's training job and its score (see :meth:`trained_and_scored`)."""
