@@ -209,13 +209,18 @@ def _verdict(wins: float, wins_ci: float, steps: float, steps_ci: float) -> str:
 
 
 def to_markdown(report: dict) -> str:
+    from sgdt.symbolic.splits import split_label
+
     a = report["args"]
     lines = ["# The return-to-go on data of mixed quality", "",
              f"A GCDT (the default config, {a['steps']} steps, seed {a['train_seed']}) trained on "
              f"three sandwich datasets of {a['items']} items, then run on "
-             f"{a['episodes']} validation episodes (seeds {a['eval_seed']}.."
+             f"{a['episodes']} {split_label(a['eval_seed'])} episodes (seeds {a['eval_seed']}.."
              f"{a['eval_seed'] + a['episodes'] - 1}, the same for every mode). Written by "
-             "`benchmarks/rtg_study.py`.", "", "## The data", "",
+             f"`benchmarks/rtg_study.py`; rerun: `.venv/bin/python benchmarks/rtg_study.py "
+             f"--items {a['items']} --expert {a['expert']} --perturbed {a['perturbed']} "
+             f"--failing {a['failing']} --steps {a['steps']} --episodes {a['episodes']} "
+             f"--eval-seed {a['eval_seed']} --out DIR`.", "", "## The data", "",
              "| quality | perturbation (noise, detour, hesitate, miss) | failed kept | episodes "
              "kept / recorded | finished the plan | physical success | mean return | mean "
              "return of the failed | failed with the full return | mean steps |",
