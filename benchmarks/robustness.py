@@ -60,9 +60,9 @@ def main() -> None:
     shown = Path(args.checkpoint).resolve()
     shown = str(shown.relative_to(ROOT)) if shown.is_relative_to(ROOT) else str(shown)
     n_items = args.items if args.task == "sandwich" else 6
-    from sgdt.symbolic.splits import split_of
+    from sgdt.symbolic.splits import split_label
 
-    setting = {"checkpoint": shown, "split": split_of(args.seed),
+    setting = {"checkpoint": shown, "split": split_label(args.seed),
                "checkpoint_sha256": sha256_file(Path(args.checkpoint) / "model.safetensors"),
                "task": args.task, "items": n_items, "episodes": args.episodes,
                "seeds": [args.seed, args.seed + args.episodes - 1]}
@@ -109,9 +109,10 @@ def to_markdown(report: dict) -> str:
              "placed by the strict check (each sandwich item resting on the one below it, each "
              "grocery item in a slot) and no arm in collision, with its 95 % Wilson interval. "
              f"Goal: {GOAL:g} % or more in `{GOAL_CELL}`. Rerun: `.venv/bin/python "
-             f"benchmarks/robustness.py --task {s['task']}"
+             f"benchmarks/robustness.py --checkpoint {s['checkpoint']} --task {s['task']}"
              + (f" --items {s['items']}" if s["task"] == "sandwich" else "")
-             + f" --seed {s['seeds'][0]} --episodes {s['episodes']} --out DIR`.",
+             + f" --seed {s['seeds'][0]} --episodes {s['episodes']} --cells "
+             + ",".join(c for c in GRID if c in report["cells"]) + " --out DIR`.",
              "", "| cell | disturbances | physical success | placement alone | paper's metric "
              "| mean steps |", "|---|---|---|---|---|---|"]
     for name in GRID:

@@ -219,8 +219,10 @@ def to_markdown(report: dict) -> str:
              f"{a['eval_seed'] + a['episodes'] - 1}, the same for every mode). Written by "
              f"`benchmarks/rtg_study.py`; rerun: `.venv/bin/python benchmarks/rtg_study.py "
              f"--items {a['items']} --expert {a['expert']} --perturbed {a['perturbed']} "
-             f"--failing {a['failing']} --steps {a['steps']} --episodes {a['episodes']} "
-             f"--eval-seed {a['eval_seed']} --out DIR`.", "", "## The data", "",
+             f"--failing {a['failing']} --seed {a['seed']} --steps {a['steps']} "
+             f"--train-seed {a['train_seed']} --episodes {a['episodes']} "
+             f"--eval-seed {a['eval_seed']} --modes {','.join(a['modes'])} --out DIR`.", "",
+             "## The data", "",
              "| quality | perturbation (noise, detour, hesitate, miss) | failed kept | episodes "
              "kept / recorded | finished the plan | physical success | mean return | mean "
              "return of the failed | failed with the full return | mean steps |",

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -13,7 +14,7 @@ import pytest
 from conftest import run_sgdt
 from sgdt.eval import paper
 from sgdt.eval.reproduce import STUDIES
-from sgdt.eval.reproduce.runner import _matches
+from sgdt.eval.reproduce.runner import _matches, _weights_sha
 from sgdt.gcdt.train import TrainConfig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -108,9 +109,17 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(smoke_run):
     folders = sorted(p for p in (out / "work").iterdir() if p.is_dir() and p not in stale)
     again = run_sgdt(*args, "--prune", timeout=300)
     assert again.returncode == 0, again.stderr[-2000:]
-    # --prune removes them and nothing that this run names
-    assert not any(p.exists() for p in stale) and "removed 2 superseded results" in again.stdout
+    # --prune moves them out, and nothing that this run names
+    assert not any(p.exists() for p in stale) and "moved 2 superseded results" in again.stdout
+    assert sorted(p.name for p in (out / "superseded").glob("*/*")) == sorted(p.name
+                                                                               for p in stale)
     assert sorted(p for p in (out / "work").iterdir() if p.is_dir()) == folders
+    # a smoke run cannot prune a folder another profile's report names
+    report_json = json.loads((out / "report.json").read_text())
+    (out / "report.json").write_text(json.dumps({**report_json, "profile": {"name": "paper"}}))
+    refused = run_sgdt(*args, "--prune", timeout=300)
+    assert refused.returncode == 2 and "written by the paper profile" in refused.stderr
+    (out / "report.json").write_text(json.dumps(report_json))
     # in a log (no terminal) progress is a line per job: what ran, what was found done
     ran = re.findall(r"^(\S+): took \d+ s; ~\d+ min left$", first.stderr, re.M)
     assert sorted(set(ran)) == sorted(p.stem for p in work), first.stderr[-2000:]
@@ -170,7 +179,7 @@ def test_the_papers_state_is_picked_only_if_it_does_at_least_as_well(default):
 @pytest.mark.parametrize("args,message", [
     (["--profile", "huge"], "unknown profile 'huge'"),
     (["--only", "table2,table9"], "unknown study table9"),
-    (["--only", "table2", "--prune"], "--prune removes every result this run does not name"),
+    (["--only", "table2", "--prune"], "--prune moves out every result this run does not name"),
 ])
 def test_reproduce_refuses_unknown_profiles_and_studies(tmp_path, args, message):
     result = run_sgdt("reproduce", "--out", str(tmp_path / "r"), *args)
@@ -178,7 +187,8 @@ def test_reproduce_refuses_unknown_profiles_and_studies(tmp_path, args, message)
     assert "Traceback" not in result.stderr and not (tmp_path / "r" / "report.json").exists()
 
 
-def test_prune_removes_the_results_and_folders_this_run_does_not_name(tmp_path):
+def test_prune_moves_out_the_results_and_folders_this_run_does_not_name(tmp_path,
+                                                                         monkeypatch):
     from sgdt.eval.reproduce import PROFILES, Job, Runner
 
     runner = Runner(tmp_path / "run", PROFILES["smoke"])
@@ -186,22 +196,39 @@ def test_prune_removes_the_results_and_folders_this_run_does_not_name(tmp_path):
 
     def collect():
         (work / "data-new").mkdir()
+        (work / "data-new" / "episodes.h5").write_text("x")
         return {"path": str(work / "data-new"), "sha256": "a"}
 
     runner.do(Job("data-new", "collect", 1, collect))
     runner.do(Job("eval-new", "evaluate", 1, lambda: {"success_rate": 100.0}))
-    # superseded: a record with its folder, and a folder no record names (a killed training)
+    # superseded: a record with its folder, a folder no record names (a killed training), a
+    # link to a folder elsewhere
     (work / "data-old.json").write_text(json.dumps({"path": str(work / "data-old")}))
     (work / "data-old").mkdir()
+    (work / "data-old" / "episodes.h5").write_text("old")
     (work / "model-half").mkdir()
+    (tmp_path / "elsewhere").mkdir()
+    (work / "linked").symlink_to(tmp_path / "elsewhere")
     # a record of this run's that was written in another clone: its folder is still its own
     (work / "model-m.json").write_text(json.dumps({"path": "/elsewhere/work/model-m-ab"}))
     (work / "model-m-ab").mkdir()
     assert runner.record("model-m") is not None
-    removed = runner.prune()
-    assert sorted(p.name for p in removed) == ["data-old", "data-old.json", "model-half"]
+    # a fine-tune named only through trained_and_scored (a worker may train it): kept
+    train = Job("model-f", "train", 1, lambda: pytest.fail("its score stands: not trained"))
+    score = Job("eval-model-f", "evaluate", 1, lambda: {"success_rate": 50.0})
+    (work / "model-f.json").write_text(json.dumps({"path": str(work / "model-f")}))
+    (work / "eval-model-f.json").write_text(json.dumps({"success_rate": 50.0}))
+    monkeypatch.setattr(runner, "trained_and_scored_jobs", lambda spec: (train, score))
+    assert runner.trained_and_scored([{}]) == [{"success_rate": 50.0}]
+    moved = runner.prune()
+    assert sorted(p.name for p in moved) == ["data-old", "data-old.json", "linked",
+                                            "model-half"]
+    assert {p.parent for p in moved} == {next((tmp_path / "run" / "superseded").iterdir())}
+    assert (moved[0] / "episodes.h5").read_text() == "old"  # moved, not lost
+    assert (tmp_path / "elsewhere").is_dir()  # a link is moved, not what it points to
     assert sorted(p.name for p in work.iterdir()) == ["data-new", "data-new.json",
-                                                      "eval-new.json", "model-m-ab",
+                                                      "eval-model-f.json", "eval-new.json",
+                                                      "model-f.json", "model-m-ab",
                                                       "model-m.json"]
 
 
@@ -392,9 +419,12 @@ def test_a_models_scores_are_named_by_its_training_job_and_outlive_its_weights(t
     from sgdt.data import data_dir
     from sgdt.eval.reproduce import PROFILES, Job, Runner
 
-    runner = Runner(tmp_path / "run", PROFILES["smoke"])
+    seen = []
+    runner = Runner(tmp_path / "run", PROFILES["smoke"],
+                    progress=lambda job, s: seen.append((job.key, s is None)))
     monkeypatch.setattr(runner, "_held_out", lambda ck, task, items, change=0, unseen=False,
-                        split="test": {"checkpoint": ck, "items": items, "split": split})
+                        split="test": {"checkpoint": ck, "items": items, "split": split,
+                                       "weights_sha256": _weights_sha(ck)})
     ran, episodes, weights = [], tmp_path / "episodes", tmp_path / "weights"
 
     def collect():
@@ -406,6 +436,7 @@ def test_a_models_scores_are_named_by_its_training_job_and_outlive_its_weights(t
         assert Path(data[0]["path"]).is_dir()  # its episodes are there when it trains
         ran.append("train")
         weights.mkdir(exist_ok=True)
+        (weights / "model.safetensors").write_bytes(b"w")
         return {"path": str(weights), "reused": False}
 
     data = Job("data-a", "collect", 1, collect)
@@ -420,23 +451,67 @@ def test_a_models_scores_are_named_by_its_training_job_and_outlive_its_weights(t
     assert [s["items"] for s in scores] == [5, 6] and scores[1]["split"] == "validation"
     assert runner.path("eval-model-m-abc-sandwich-5-n2-h1-strict").is_file()
     assert runner.path("eval-model-m-abc-sandwich-6-n2-h1-strict-validation").is_file()
-    episodes.rmdir(), weights.rmdir()  # a clone: the records, not the episodes or the weights
+    shutil.rmtree(episodes), shutil.rmtree(weights)  # a clone: the records, not the files
+    seen.clear()
     assert runner.scored([data], build, cells)[1] == scores and ran == ["collect", "train"]
+    assert [k for k, done in seen if done] == ["data-a", "model-m-abc", *(
+        f"eval-model-m-abc-sandwich-{n}" for n in ("5-n2-h1-strict", "6-n2-h1-strict-validation"))]
+    # without the model's record its scores still stand
+    runner.path("model-m-abc").unlink()
+    model, again = runner.scored([data], build, cells)
+    assert model is None and again == scores and ran == ["collect", "train"]
     # a score to do again: the model is trained again, from episodes collected again
     runner.path("eval-model-m-abc-sandwich-6-n2-h1-strict-validation").unlink()
     assert runner.scored([data], build, cells)[1] == scores
     assert ran == ["collect", "train"] * 2
     # with its weights at hand, a missing score needs neither episodes nor training
     runner.path("eval-model-m-abc-sandwich-5-n2-h1-strict").unlink()
-    episodes.rmdir()
+    shutil.rmtree(episodes)
     assert runner.scored([data], build, cells)[1] == scores and ran == ["collect", "train"] * 2
+    # other weights where the model's are (retrained elsewhere, copied in): scored again
+    (weights / "model.safetensors").write_bytes(b"other")
+    _, rescored = runner.scored([data], build, cells)
+    assert [s["weights_sha256"] for s in rescored] == [_weights_sha(str(weights))] * 2
+    assert rescored != scores and ran == ["collect", "train"] * 2
 
     # a shipped checkpoint standing in is scored where this install keeps it, its scores
     # named by the training job it stands in for
-    shipped = Job("model-s", "train", 1, lambda: {"reused": True, "shipped": "default"})
+    default = data_dir("checkpoints") / "default"
+    stood_in = []
+
+    def stand_in():
+        stood_in.append(1)
+        return {"reused": True, "shipped": "default", "weights_sha256": _weights_sha(default)}
+
+    shipped = Job("model-s", "train", 1, stand_in)
     _, [score] = runner.scored([data], lambda rows: shipped, cells[:1])
-    assert score["checkpoint"] == str(data_dir("checkpoints") / "default")
+    assert score["checkpoint"] == str(default) and stood_in == [1]
     assert runner.path("eval-model-s-sandwich-5-n2-h1-strict").is_file()
+    assert runner.scored([data], lambda rows: shipped, cells[:1])[1] == [score]
+    # the shipped weights replaced: whether they stand in is decided again, and they are
+    # scored again
+    record = json.loads(runner.path("model-s").read_text())
+    runner.path("model-s").write_text(json.dumps({**record, "weights_sha256": "f" * 64}))
+    runner.path("eval-model-s-sandwich-5-n2-h1-strict").write_text(
+        json.dumps({**score, "weights_sha256": "f" * 64, "items": 0}))
+    assert runner.scored([data], lambda rows: shipped, cells[:1])[1] == [score]
+    assert stood_in == [1, 1]
+
+
+def test_a_job_run_again_loses_its_old_record_first(tmp_path):
+    from sgdt.eval.reproduce import PROFILES, Job, Runner
+
+    runner = Runner(tmp_path / "run", PROFILES["smoke"])
+    runner.path("model-x").write_text(json.dumps({"path": str(tmp_path / "gone")}))
+
+    def killed():
+        (tmp_path / "gone").mkdir()  # a training cut short: its first weights saved
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        runner.do(Job("model-x", "train", 1, killed))
+    # the half-trained folder is not taken for the finished job's
+    assert runner.record("model-x") is None and runner.needs(Job("model-x", "train", 1, None))
 
 
 @pytest.mark.slow

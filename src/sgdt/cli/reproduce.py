@@ -26,9 +26,11 @@ def reproduce(
     address: Optional[str] = address_option(),
     readme: Optional[Path] = typer.Option(None, help="Then rewrite this README's generated "
                                           "results section from report.json."),
-    prune: bool = typer.Option(False, help="Then remove the results in OUT/work that no job "
+    prune: bool = typer.Option(False, help="Then move the results in OUT/work that no job "
                                "of this run names (superseded by another recipe, success "
-                               "check or split); only with every study (no --only)."),
+                               "check or split) into OUT/superseded, for you to delete; only "
+                               "with every study (no --only) and the profile that wrote "
+                               "OUT/report.json."),
 ) -> None:
     """Every table and figure of the paper, ours beside the paper's; a rerun resumes."""
     from sgdt.eval.reproduce import plan_jobs, reproduce as run_all
@@ -54,7 +56,9 @@ def reproduce(
 
         report = run_all(out, profile, studies, where, step, prune=prune)
     if prune:
-        stdout(f"removed {len(report['pruned'])} superseded results from {out / 'work'}")
+        moved = report["pruned"]
+        stdout(f"moved {len(moved)} superseded results out of {out / 'work'}"
+               + (f" into {Path(moved[0]).parent}" if moved else ""))
     if readme is not None:
         from sgdt.eval.reproduce import update_readme
 

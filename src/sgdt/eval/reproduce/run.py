@@ -20,9 +20,10 @@ from sgdt.eval.reproduce.studies import RUNNERS, STUDIES
 def reproduce(out: Path, profile: str = "smoke", only: Optional[list[str]] = None,
               backend=None, progress=None, prune: bool = False) -> dict:
     """Run the studies (all, or ``only``) and write DIR/report.json, report.md and
-    cross-task.png; returns the report. With ``prune`` (a run of every study only), then
-    remove DIR/work's superseded results (:meth:`Runner.prune`); the returned report lists
-    them under ``pruned`` (report.json does not)."""
+    cross-task.png; returns the report. With ``prune`` (a run of every study only, by the
+    profile that wrote DIR/report.json), then move DIR/work's superseded results into
+    DIR/superseded (:meth:`Runner.prune`); the returned report lists them under ``pruned``
+    (report.json does not)."""
     if profile not in PROFILES:
         raise InputError(f"unknown profile {profile!r}; choose {' or '.join(PROFILES)}")
     studies = list(only or STUDIES)
@@ -31,7 +32,7 @@ def reproduce(out: Path, profile: str = "smoke", only: Optional[list[str]] = Non
         raise InputError(f"unknown stud{'ies' if len(unknown) > 1 else 'y'} "
                          f"{', '.join(unknown)}; known: {', '.join(STUDIES)}")
     if prune and set(studies) != set(STUDIES):
-        raise InputError("--prune removes every result this run does not name, so it needs a "
+        raise InputError("--prune moves out every result this run does not name, so it needs a "
                          "run of every study (without --only)")
     out = Path(out).resolve()  # results name absolute paths: a resume may start elsewhere
     runner = Runner(out, PROFILES[profile], backend, progress)
@@ -43,6 +44,11 @@ def reproduce(out: Path, profile: str = "smoke", only: Optional[list[str]] = Non
     before = 0.0
     if previous.is_file():  # studies run before (another --only) stay in the report
         old = json.loads(previous.read_text())
+        written_by = old.get("profile", {}).get("name")
+        if prune and written_by != profile:
+            raise InputError(f"--prune with --profile {profile}: {previous} was written by the "
+                             f"{written_by} profile, whose results it would move out; choose "
+                             "that profile or another --out")
         # studies judged by another success check, or drawn before the content exclusion, are
         # not mixed in: they run again
         if old.get("profile", {}).get("name") == profile and \
@@ -72,7 +78,9 @@ def plan_jobs(profile: str, only: Optional[list[str]] = None) -> float:
     if "table2" in studies:
         collect += 3 * p.collect
         train += 3 * p.steps
-        evals += 16 * p.episodes
+        # 4 models on 5, 6 and 8 items; the two with goal tokens also on validation
+        # episodes and on 3 unseen foods in both splits (5 and 6 items)
+        evals += (4 * 3 + 2 * (3 + 2 * 2)) * p.episodes
     if "zero_shot" in studies:
         train += p.steps
         evals += p.episodes

@@ -59,26 +59,25 @@ class Runner:
         return self.work / f"{key}.json"
 
     def prune(self) -> list[Path]:
-        """Remove from DIR/work the records of jobs this run never named and the folders no
-        remaining record names: results superseded by another recipe, success check or split
-        (git keeps what was committed). Call it after a run of every study, or the other
-        studies' results go too. Returns what it removed."""
+        """Move out of DIR/work the records of jobs this run never named and the folders no
+        remaining record names (results superseded by another recipe, success check or
+        split), into DIR/superseded/<time>/, for the user to delete. Call it after a run of
+        every study, or the other studies' results go too. Returns where they went."""
         named = set()
         for key in self.touched:
             path = self.work / f"{key}.json"
             result = json.loads(path.read_text()) if path.is_file() else None
             if isinstance(result, dict) and "path" in result:
                 named.add(Path(result["path"]).name)  # its folder, wherever it was recorded
-        removed = []
+        away = self.out / "superseded" / time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+        moved = []
         for path in sorted(self.work.iterdir()):
-            if path.is_dir() and path.name not in named:
-                shutil.rmtree(path)
-            elif path.suffix == ".json" and path.is_file() and path.stem not in self.touched:
-                path.unlink()
-            else:
-                continue
-            removed.append(path)
-        return removed
+            stale = (path.name not in named if path.is_dir() else
+                     path.suffix == ".json" and path.stem not in self.touched)
+            if stale:
+                away.mkdir(parents=True, exist_ok=True)
+                moved.append(Path(shutil.move(str(path), str(away / path.name))))
+        return moved
 
     def record(self, key: str) -> Any:
         """A finished job's result as recorded (None before it has run), not reported as
@@ -103,7 +102,10 @@ class Runner:
                     self.progress(job, None)
                 return _located(result)
             # its files are gone (a fresh clone of committed results keeps the results, not
-            # the data and weights): run it again, as collection and training are seeded
+            # the data and weights): run it again, as collection and training are seeded. The
+            # record goes first: a run cut short must not leave it naming half-written files
+            # (a training saves its weights every few hundred steps into that folder)
+            path.unlink()
         t0 = time.perf_counter()
         result = job.run()
         seconds = time.perf_counter() - t0
@@ -163,8 +165,9 @@ class Runner:
         def run():
             if shipped and self.profile.shipped:
                 candidate = data_dir("checkpoints") / shipped
-                if _matches(candidate, data, cfg, init):
-                    return {"reused": True, "shipped": shipped}  # located by Runner.do
+                if _matches(candidate, data, cfg, init):  # located by Runner.do
+                    return {"reused": True, "shipped": shipped,
+                            "weights_sha256": _weights_sha(str(candidate))}
             model_cfg = None if init else GCDTConfig(use_goals=use_goals)
             resume = (folder / "training.json").is_file()
             record = train([d["path"] for d in data], folder, cfg, model_cfg, init, resume)
@@ -198,8 +201,9 @@ class Runner:
                                  monitor=False)  # the paper's Table 2: open loop
         column = report["columns"][0]
         column.pop("episodes")
-        return {**column, "task": task, "items": items, "change": change, "unseen": unseen,
-                "episodes": episodes, "split": split, "seeds": report["seeds"],
+        return {**column, "weights_sha256": _weights_sha(checkpoint), "task": task,
+                "items": items, "change": change, "unseen": unseen, "episodes": episodes,
+                "split": split, "seeds": report["seeds"],
                 "content_disjoint": report["content_disjoint"]}
 
     def given(self, collect: list[Job], build: Callable[[list[dict]], list[Job]]
@@ -237,30 +241,59 @@ class Runner:
         return Job(key, "evaluate", episodes, run)
 
     def scored(self, collect: list[Job], build: Callable[[list[dict]], Job],
-               cells: list[dict]) -> tuple[dict, list[dict]]:
+               cells: list[dict]) -> tuple[Optional[dict], list[dict]]:
         """A model trained (or a shipped one reused) on the ``collect`` jobs' data by the job
         ``build`` makes of their results, and its evaluations on ``cells`` (each the keyword
-        arguments of :meth:`score` but the training job): (the model's result, the cells'
-        results). The evaluations are keyed by the training job, so that a clone holding the
-        committed records but not the weights neither trains the model nor collects its data
-        again to name them; and a checkpoint that a run trained and that was shipped after
-        it (so that later runs reuse it) keeps the evaluations it had."""
+        arguments of :meth:`score` but the training job): (the model's result, None when only
+        its scores were needed and it has no record; the cells' results).
+
+        The evaluations are keyed by the training job, so that a clone holding the committed
+        records but not the weights neither trains the model nor collects its data again to
+        name them, and a checkpoint that a run trained and that was shipped after it keeps the
+        evaluations it had. Each records the weights it scored: where the weights are at hand
+        and are other ones (a shipped checkpoint replaced), its evaluations run again, and a
+        shipped checkpoint's standing in is decided again."""
         rows = [self.record(job.key) for job in collect]
         if None not in rows:
             train = build(rows)
-            result = self.record(train.key)
-            if result is not None:
+            if not self._forget_replaced(train):
+                result = self.record(train.key)
                 jobs = [self.score(train, **cell) for cell in cells]
-                # the weights are at hand, or nothing is left to evaluate with them
-                if not _gone(result) or not any(self.needs(job) for job in jobs):
+                at_hand = result is not None and not _gone(result)
+                if at_hand:
+                    self._rescore(jobs, result)
+                if at_hand or not any(self.needs(job) for job in jobs):
                     if self.progress:
-                        for job in [*collect, train]:
+                        for job in [*collect, *([train] if result is not None else [])]:
                             self.progress(job, None)
                     return result, [self.do(job) for job in jobs]
         rows = [self.do(job) for job in collect]
         train = build(rows)
+        self._forget_replaced(train)
         result = self.do(train)
-        return result, [self.do(self.score(train, **cell)) for cell in cells]
+        jobs = [self.score(train, **cell) for cell in cells]
+        self._rescore(jobs, result)
+        return result, [self.do(job) for job in jobs]
+
+    def _forget_replaced(self, train: Job) -> bool:
+        """Remove ``train``'s record when it is a shipped checkpoint's standing in and the
+        shipped weights are no longer the ones it recorded (whether it still stands in is
+        decided again); True if it did."""
+        result = self.record(train.key)
+        if result is not None and result.get("reused") and result.get("weights_sha256") \
+                and result["weights_sha256"] != _weights_sha(result["path"]):
+            self.path(train.key).unlink()
+            return True
+        return False
+
+    def _rescore(self, jobs: list[Job], model: dict) -> None:
+        """Remove the records of the evaluations that scored other weights than ``model``'s
+        (which are at hand), so that they run again."""
+        weights = _weights_sha(model["path"])
+        for job in jobs:
+            result = self.record(job.key)
+            if result is not None and result.get("weights_sha256") not in (None, weights):
+                self.path(job.key).unlink()
 
     def trained_and_scored_jobs(self, spec: dict) -> tuple[Job, Job]:
         """A spec's training job and its score (see :meth:`trained_and_scored`)."""
