@@ -262,6 +262,10 @@ def test_guidance_and_controls_over_http_with_the_real_compiler(server):
         item = [p["subgoal"].split()[2] for p in state["plan"]
                 if p["subgoal"].startswith("PICK")
                 and p["subgoal"].split()[2] in state["recipe"][1:-1]][-1]
+        # paused while the guidance is compiled: under load a compile can outlast the
+        # episode's few seconds of steps
+        assert post("/api/control", {"action": "pause"}).status_code == 200
+        read_until(ws, lambda m: isinstance(m, dict) and m.get("state") == "paused")
         first = post("/api/guidance", {"text": f"Leave out the {item}."}).json()
         assert first["edits"] == [f"OMIT {item}"] and item in first["summary"]
         assert post(f"/api/guidance/{first['id']}", {"confirm": False}).json() == {
@@ -272,8 +276,6 @@ def test_guidance_and_controls_over_http_with_the_real_compiler(server):
         again = post("/api/guidance", {"text": f"Leave out the {item}."}).json()
         assert post(f"/api/guidance/{again['id']}", {"confirm": True}).json() == {
             "confirmed": True}
-        assert post("/api/control", {"action": "pause"}).status_code == 200
-        read_until(ws, lambda m: isinstance(m, dict) and m.get("state") == "paused")
         assert post("/api/disturb", {"kind": "move"}).json() == {"queued": "move"}
         assert post("/api/control", {"action": "resume"}).status_code == 200
         read_until(ws, ended, timeout=180)
