@@ -56,12 +56,11 @@ def main() -> None:
     from sgdt.eval.table2 import evaluate
     from sgdt.io import sha256_file, write_report_files
     from sgdt.sim.noise import Robustness
+    from sgdt.symbolic.splits import split_label
 
     shown = Path(args.checkpoint).resolve()
     shown = str(shown.relative_to(ROOT)) if shown.is_relative_to(ROOT) else str(shown)
     n_items = args.items if args.task == "sandwich" else 6
-    from sgdt.symbolic.splits import split_label
-
     setting = {"checkpoint": shown, "split": split_label(args.seed),
                "checkpoint_sha256": sha256_file(Path(args.checkpoint) / "model.safetensors"),
                "task": args.task, "items": n_items, "episodes": args.episodes,

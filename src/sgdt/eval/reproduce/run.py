@@ -51,7 +51,7 @@ def reproduce(out: Path, profile: str = "smoke", only: Optional[list[str]] = Non
                              "that profile or another --out")
         # studies judged by another success check, or drawn before the content exclusion, are
         # not mixed in: they run again
-        if old.get("profile", {}).get("name") == profile and \
+        if written_by == profile and \
                 old.get("judged_by") == JUDGED_BY and old.get("held_out") == report["held_out"]:
             before = float(old.get("seconds", 0.0))
             # a Table 2 without `default_obs` has another layout of columns: it runs again

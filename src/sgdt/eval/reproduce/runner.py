@@ -280,20 +280,24 @@ class Runner:
         shipped weights are no longer the ones it recorded (whether it still stands in is
         decided again); True if it did."""
         result = self.record(train.key)
-        if result is not None and result.get("reused") and result.get("weights_sha256") \
-                and result["weights_sha256"] != _weights_sha(result["path"]):
-            self.path(train.key).unlink()
-            return True
-        return False
+        return bool(result and result.get("reused")) and \
+            self._forget_other_weights(train.key, _weights_sha(result["path"]))
 
     def _rescore(self, jobs: list[Job], model: dict) -> None:
         """Remove the records of the evaluations that scored other weights than ``model``'s
         (which are at hand), so that they run again."""
         weights = _weights_sha(model["path"])
         for job in jobs:
-            result = self.record(job.key)
-            if result is not None and result.get("weights_sha256") not in (None, weights):
-                self.path(job.key).unlink()
+            self._forget_other_weights(job.key, weights)
+
+    def _forget_other_weights(self, key: str, weights: str) -> bool:
+        """Remove the record of ``key`` when it names weights other than ``weights`` (one that
+        names none stands); True if it did."""
+        result = self.record(key)
+        if result is not None and result.get("weights_sha256") not in (None, weights):
+            self.path(key).unlink()
+            return True
+        return False
 
     def trained_and_scored_jobs(self, spec: dict) -> tuple[Job, Job]:
         """A spec's training job and its score (see :meth:`trained_and_scored`)."""
