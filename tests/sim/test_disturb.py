@@ -12,7 +12,8 @@ from sgdt.monitor.perceive import perceive
 from sgdt.sim.disturb import Disturb
 from sgdt.sim.env import CollabEnv
 from sgdt.sim.expert import Expert
-from sgdt.sim.layout import FREE_RADIUS, TABLE_SPOTS
+from sgdt.sim.layout import FREE_RADIUS
+from sgdt.sim.tasks import scene_task
 
 pytestmark = pytest.mark.sim
 
@@ -58,7 +59,7 @@ def test_knock_puts_the_last_placed_item_back_on_a_free_spot(task, items):
         state = perceive(env)
         assert state.holds("on-table", item)
         at = env.scene.position(item)[:2]
-        spots = TABLE_SPOTS[task][event["side"]]
+        spots = scene_task(task).table_spots[event["side"]]
         assert min(np.hypot(*(at - s)) for s in spots) < 0.05  # on a spot of that side
         others = [env.scene.position(o)[:2] for o in env.task_spec.objects if o != item]
         assert min(np.hypot(*(at - o)) for o in others) > FREE_RADIUS - 0.05

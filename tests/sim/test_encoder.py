@@ -80,7 +80,7 @@ def test_a_plan_from_a_perceived_scene_is_encoded_where_the_items_lie_now():
 
 
 def test_put_down_sets_a_food_back_where_it_lay_or_on_a_free_spot_of_its_side():
-    from sgdt.sim.layout import TABLE_SPOTS
+    from sgdt.sim.tasks import scene_task
     from sgdt.symbolic.problems import pick
 
     spec = generate("sandwich", items=5, seed=3)
@@ -96,6 +96,6 @@ def test_put_down_sets_a_food_back_where_it_lay_or_on_a_free_spot_of_its_side():
     tops[other] = np.array([*spec.positions[food], 0.17])
     tops[food] = np.array([0.0, 0.5, 0.25])  # held above the board
     (_, elsewhere) = encode_plan(spec, Plan([pick(owner, food), down]), tops)
-    spots = TABLE_SPOTS["sandwich"][owner]
+    spots = scene_task("sandwich").table_spots[owner]
     assert tuple(elsewhere.point[:2]) in {tuple(s) for s in spots}
     assert np.hypot(*(elsewhere.point[:2] - np.array(spec.positions[food]))) > 0.1

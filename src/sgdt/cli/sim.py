@@ -102,9 +102,9 @@ def simulate(
     if parallel:
         raise SgdtError("--parallel runs on --sim rocobench only: sgdt's PyBullet env carries "
                         "out one subgoal at a time")
-    if task.value not in {f.value for f in Family}:
-        raise SgdtError(f"{task.value} has no PyBullet scene yet; run it in RoCoBench's scene "
-                        "with --sim rocobench")
+    from sgdt.sim.tasks import scene_task
+
+    scene_task(task.value)  # a family without a PyBullet scene is refused, with the way out
     if layout is not None:
         raise SgdtError("--layout draws sorting layouts; this task has none")
 

@@ -81,10 +81,11 @@ from sgdt.errors import InputError
 from sgdt.monitor.state import State
 from sgdt.sim.constraints import Rules, load_rules
 from sgdt.sim.encoder import arm_names
-from sgdt.sim.layout import (ARMS, BIN_CENTER, BOARD_CENTER, BOARD_HALF, TABLE_TOP, half_height,
-                             slot_position)
+from sgdt.sim.layout import BIN_CENTER, BOARD_CENTER, BOARD_HALF, TABLE_TOP, half_height, \
+    slot_position
 from sgdt.sim.robots import ik_for
 from sgdt.sim.success import BOARD, SLOT_TOLERANCE, over
+from sgdt.sim.tasks import scene_task
 from sgdt.symbolic.problems import BIN_SLOTS, TaskSpec
 
 # m: the gap from the top face of the item below to the underside of the one above, either
@@ -328,7 +329,7 @@ def _reaches(rules: Rules, task: str, robot: str, point: np.ndarray,
     if not all(lo - margin <= v <= hi + margin for v, (lo, hi) in zip(point[:2], box[:2])):
         return False
     z = min(max(float(point[2]), box[2][0]), box[2][1])
-    arm = next(a for a in ARMS[task] if a.name == robot)
+    arm = next(a for a in scene_task(task).arms if a.name == robot)
     x, y = (min(max(float(point[k]), box[k][0]), box[k][1]) for k in (0, 1))
     target = np.array([x, y, z], float)
     return bool(ik_for(arm).solve(target, None, restarts=IK_RESTARTS)[1])

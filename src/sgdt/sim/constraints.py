@@ -17,8 +17,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from sgdt.data import data_dir
 from sgdt.errors import InputError
+from sgdt.sim.tasks import scene_task
 
 RULE_KEYS = {"max_step": float, "min_height": float, "min_arm_distance": float, "ik": bool}
 # optional rules and their defaults (rule files written before them stay valid)
@@ -45,7 +45,8 @@ class Rules:
 
 
 def rules_path(task: str) -> Path:
-    return data_dir("rules") / f"{task}.toml"
+    """The constraint rules a task's scene names (the shipped ``rules/<task>.toml``)."""
+    return scene_task(task).rules_file()
 
 
 def load_rules(task: str, path: str | Path | None = None, robots: tuple[str, ...] = ()) -> Rules:

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sgdt.errors import InputError
-from sgdt.sim.layout import SLOT_OFFSETS, TABLE_SPOTS, TABLE_TOP, free_spots, half_height, \
-    slot_position
+from sgdt.sim.layout import SLOT_OFFSETS, TABLE_TOP, half_height, slot_position
+from sgdt.sim.tasks import scene_task
 from sgdt.symbolic.problems import JITTER
 
 KINDS = ("drop", "knock", "move", "block", "remove")
@@ -75,9 +75,10 @@ class Disturb:
 
     def check_task(self, task: str) -> None:
         """Refuse a kind the task has no such thing for."""
-        if "block" in self.kinds and task != "grocery":
-            raise InputError("block puts a foreign object into a bin slot: a grocery "
-                             "disturbance (the sandwich task has no slots)")
+        refused = scene_task(task).refused_disturbances
+        for kind in self.kinds:
+            if kind in refused:
+                raise InputError(refused[kind])
 
     def to_dict(self) -> dict:
         return {"kinds": list(self.kinds), "window": list(self.window)}
@@ -200,16 +201,17 @@ class Disturber:
         scene, spec = env.scene, env.task_spec
         others = [scene.position(i)[:2] for i in spec.objects if i != item]
         # by the arm whose side it is (the grocery arms share theirs: one side)
-        sides = dict(sorted({spots: robot for robot, spots in TABLE_SPOTS[spec.task].items()
+        task = env.scene_task
+        sides = dict(sorted({spots: robot for robot, spots in task.table_spots.items()
                              }.items(), key=lambda kv: kv[1]))
-        free = {robot: free_spots(spec.task, robot, others) for robot in sides.values()}
+        free = {robot: task.free_spots(robot, others) for robot in sides.values()}
         free = {robot: spots for robot, spots in free.items() if spots}
         if not free:
             return None
         side = sorted(free)[int(self.rng.integers(len(free)))]
         x, y = free[side][int(self.rng.integers(len(free[side])))]
         dx, dy = self.rng.uniform(-JITTER, JITTER, 2)
-        yaw = float(self.rng.uniform(-np.pi, np.pi)) if spec.task == "grocery" else 0.0
+        yaw = float(self.rng.uniform(-np.pi, np.pi)) if task.turn_moved else 0.0
         to = (x + dx, y + dy, TABLE_TOP + half_height(item) + 0.002)
         start = _xyz(scene.position(item))
         scene.set_pose(item, to, yaw)

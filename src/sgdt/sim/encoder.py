@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sgdt.errors import InputError
-from sgdt.sim.layout import (ARMS, BOARD_CENTER, BOARD_HALF, FREE_RADIUS, SLOT_OFFSETS, TABLE_TOP,
-                             free_spots, half_height, slot_position)
+from sgdt.sim.layout import FREE_RADIUS, TABLE_TOP, half_height
+from sgdt.sim.tasks import scene_task
 from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problems import TaskSpec
 
@@ -59,12 +59,14 @@ class Subgoal:
         return " ".join(x for x in (self.verb, self.robot, self.obj, self.target) if x)
 
 
-def arm_names(task: str) -> tuple[str, str]:
-    return tuple(a.name for a in ARMS[task])
+def arm_names(task: str) -> tuple[str, ...]:
+    """The task's arms, in the order of the action's and the subgoal's blocks."""
+    return scene_task(task).robots
 
 
 def rest_poses(task: str) -> np.ndarray:
-    return np.array([a.rest for a in ARMS[task]], float)
+    """The task's arms' rest poses (tool xyz each), shape (arms, 3)."""
+    return scene_task(task).rest
 
 
 _ENCODED: "OrderedDict[tuple, tuple[Subgoal, ...]]" = OrderedDict()
@@ -101,8 +103,9 @@ def encode_plan(spec: TaskSpec, plan: Plan, tops: dict | None = None,
 
 def _encode(spec: TaskSpec, plan: Plan, now: dict | None = None,
             start: int = 0) -> tuple[Subgoal, ...]:
-    arms = arm_names(spec.task)
-    rest = rest_poses(spec.task)
+    task = scene_task(spec.task)
+    arms, rest = task.robots, task.rest
+    places = task.places()
     # predicted top-face centre of every surface, updated as the plan stacks things
     tops: dict[str, np.ndarray] = {}
     for name in spec.objects:
@@ -112,10 +115,8 @@ def _encode(spec: TaskSpec, plan: Plan, now: dict | None = None,
             continue
         x, y = spec.positions[name]
         tops[name] = np.array([x, y, TABLE_TOP + 2 * half_height(name)])
-    tops["cutting_board"] = np.array([BOARD_CENTER[0], BOARD_CENTER[1],
-                                      BOARD_CENTER[2] + BOARD_HALF[2]])
-    for slot in SLOT_OFFSETS:
-        tops[slot] = np.array(slot_position(slot))
+    for name, top in places.items():  # the board, the bin's slots: what a PUT may name
+        tops[name] = np.array(top, float)
     out = []
     for k, step in enumerate(plan):
         verb, args = step.action.upper(), step.args
@@ -129,7 +130,7 @@ def _encode(spec: TaskSpec, plan: Plan, now: dict | None = None,
         if robot not in arms:
             raise InputError(f"step {k + 1} ({step.verb()}): robot {robot!r} is not in this "
                              f"scene (robots: {', '.join(arms)})")
-        if obj not in tops or obj in SLOT_OFFSETS or obj == "cutting_board":
+        if obj not in tops or obj in places:
             raise InputError(f"step {k + 1} ({step.verb()}): {obj!r} is not an item of this "
                              "scene")
         if target is not None and target not in tops:
@@ -157,10 +158,10 @@ def _encode(spec: TaskSpec, plan: Plan, now: dict | None = None,
 def _table_spot(spec: TaskSpec, robot: str, obj: str, tops: dict) -> tuple[float, float]:
     """Where a put-down sets ``obj``: where the spec laid it, if that is free and on
     ``robot``'s side, else the first free spot of that side (the generator's panels or grid
-    cells, :data:`sgdt.sim.layout.TABLE_SPOTS`)."""
+    cells: the family's ``table_spots``)."""
     occupied = [t for name, t in tops.items() if name != obj and name in spec.objects]
     home = spec.positions.get(obj)
-    spots = free_spots(spec.task, robot, occupied)
+    spots = scene_task(spec.task).free_spots(robot, occupied)
     if home is not None and spots and min(
             float(np.hypot(home[0] - x, home[1] - y)) for x, y in spots) < FREE_RADIUS:
         return tuple(home)

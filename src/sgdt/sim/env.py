@@ -31,15 +31,15 @@ from sgdt.sim.disturb import Disturb, Disturber
 from sgdt.sim.encoder import (ACTION_DIM, DEFAULT_OBS, OBS_DIMS, arm_names, distance, encode_plan,
                               numeric_state, paper_state, rest_poses)
 from sgdt.sim.gif import annotate
-from sgdt.sim.layout import ARMS
 from sgdt.sim.noise import Delay, Draws, Robustness
 from sgdt.sim.robots import ik_for
 from sgdt.sim.scene import Scene
 from sgdt.sim.success import contact_faults, placement_faults
+from sgdt.sim.tasks import scene_task
 from sgdt.symbolic.plan import Plan, Step, parse_plan
 from sgdt.symbolic.pddl import read_text
 from sgdt.symbolic.problem import Problem, spec_from_layout
-from sgdt.symbolic.problems import TaskSpec, canonical_plan, generate
+from sgdt.symbolic.problems import TaskSpec, canonical_plan
 from sgdt.symbolic.validate import validate_steps
 
 PAPER_THRESHOLD = 0.1
@@ -65,8 +65,7 @@ class CollabEnv(gym.Env):
                  unseen: bool = False, obs: str = DEFAULT_OBS,
                  robustness: Robustness | None = None,
                  disturb: Disturb | str | None = None):
-        if task not in ("sandwich", "grocery"):
-            raise InputError(f"unknown task {task!r}")
+        self.scene_task = scene_task(task)  # InputError for a task without a PyBullet scene
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise InputError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.task, self.items, self.recipe, self.change = task, items, recipe, change
@@ -137,9 +136,9 @@ class CollabEnv(gym.Env):
             problem = self.fixed_problem
         else:
             pseed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
-            problem = Problem(generate(self.task, items=self.items, recipe=self.recipe,
-                                       change=self.change, seed=pseed, unseen=self.unseen)
-                              if self.task == "sandwich" else generate(self.task, seed=pseed))
+            problem = Problem(self.scene_task.episode(pseed, items=self.items,
+                                                      recipe=self.recipe, change=self.change,
+                                                      unseen=self.unseen))
         spec = problem.spec
         given = options.get("plan", self.fixed_plan)
         plan = self._plan_from(given, problem) if given else canonical_plan(spec)
@@ -228,7 +227,7 @@ class CollabEnv(gym.Env):
         """The scene, with the coal model of the arms and fixtures built (once per env)."""
 
         if self._world is None:
-            self._world = CollisionWorld(ARMS[self.task], self.scene.boxes)
+            self._world = CollisionWorld(self.scene_task.arms, self.scene.boxes)
         return self.scene
 
     def _collision_check(self, target: np.ndarray) -> list[tuple]:
@@ -315,7 +314,7 @@ class CollabEnv(gym.Env):
             if sg.verb == "PICK":
                 self.scene.attach(sg.robot, sg.obj)
             else:
-                self.scene.release(sg.robot, square=self.task == "grocery")
+                self.scene.release(sg.robot, square=self.scene_task.square_release)
                 self.scene.settle(16)
             self.completed_at.append(self.t)
             self.k += 1

@@ -17,7 +17,6 @@ import time
 
 import numpy as np
 
-HOVER = {"sandwich": 0.30, "grocery": 0.55}
 
 
 class Expert:
@@ -45,7 +44,7 @@ class Expert:
         env = self.env
         sg = env.subgoal
         tools = env.tools()
-        hover = max(HOVER[env.task], sg.point[2] + 0.05)
+        hover = max(env.scene_task.hover, sg.point[2] + 0.05)
         step = env.rules.max_step * 0.98
         action = np.empty(6)
         for i in range(2):

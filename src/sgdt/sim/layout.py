@@ -1,7 +1,8 @@
-"""The tasks' table as RoCoBench lays it out (shared/roco-facts.md), in metres: the table, the
-cutting board, the bin and its slots, the items' shapes, masses and colours, and the arms
-(model, base, rail, rest pose, workspace box). The scene, the encoder h(·), the expert, the
-reachability check and the collision model all read it from here.
+"""The two-arm tasks' table as RoCoBench lays it out (shared/roco-facts.md), in metres: the
+table, the cutting board, the bin and its slots, the items' shapes, masses and colours, and the
+arms (model, base, rail, rest pose, workspace box). The families' scene sides
+(``sgdt.tasks.sandwich.sim``, ``sgdt.tasks.grocery.sim``), the scene, the encoder h(·) and
+perception read it from here.
 """
 
 from __future__ import annotations
@@ -9,7 +10,6 @@ from __future__ import annotations
 import math
 
 from sgdt.sim.robots import ArmSpec
-from sgdt.symbolic.problems import GROCERY_CELLS, LEFT_PANELS, RIGHT_PANELS
 
 TABLE_TOP = 0.15
 BOARD_CENTER = (0.0, 0.5, 0.16)
@@ -76,17 +76,7 @@ def slot_position(slot: str) -> tuple[float, float, float]:
     return (BIN_CENTER[0] + dx, BIN_CENTER[1] + dy, BIN_CENTER[2] + BIN_HALF[2])
 
 
-# Where an item can lie on the table, by the arm whose side it is: the problem generator's
-# panels and grid cells (both grocery arms reach every cell). A put-down sets an item there,
-# a knock or a move of a disturbance too.
-TABLE_SPOTS = {
-    "sandwich": {"dave": LEFT_PANELS, "chad": RIGHT_PANELS},
-    "grocery": {"alice": GROCERY_CELLS, "bob": GROCERY_CELLS},
-}
-FREE_RADIUS = 0.12  # m: a spot is free when no other item's centre lies this close (xy)
+# m: a table spot (a family's ``SceneTask.table_spots``) is free when no other item's centre
+# lies this close (xy)
+FREE_RADIUS = 0.12
 
-
-def free_spots(task: str, robot: str, occupied) -> list[tuple[float, float]]:
-    """The spots of ``robot``'s side that no point of ``occupied`` (xy pairs) is near."""
-    return [s for s in TABLE_SPOTS[task][robot]
-            if all(math.dist(s, o[:2]) >= FREE_RADIUS for o in occupied)]

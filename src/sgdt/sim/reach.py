@@ -11,7 +11,7 @@ import numpy as np
 
 from sgdt.sim.constraints import load_rules
 from sgdt.sim.encoder import arm_names, encode_plan
-from sgdt.sim.layout import ARMS
+from sgdt.sim.tasks import scene_task
 from sgdt.sim.robots import ik_for
 from sgdt.symbolic.plan import Plan, Step
 from sgdt.symbolic.problems import TaskSpec
@@ -42,7 +42,7 @@ def check_reach(spec: TaskSpec, plan: Plan, restarts: int = 6,
 
     robots = arm_names(spec.task)
     rules = load_rules(spec.task, None, robots)
-    arms = {a.name: a for a in ARMS[spec.task]}
+    arms = {a.name: a for a in scene_task(spec.task).arms}
     out = []
     for k, sg in enumerate(encode_plan(spec, plan, tops)):
         box = rules.workspace[sg.robot]

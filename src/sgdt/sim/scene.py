@@ -1,4 +1,4 @@
-"""PyBullet scenes of the two tasks, built from a TaskSpec so scene and PDDL always agree.
+"""PyBullet scenes of the task families, built from a TaskSpec so scene and PDDL always agree.
 
 Geometry from RoCoBench (shared/roco-facts.md), metres. Each scene owns its own
 BulletClient (several can run in one process), headless by default. The arms are moved
@@ -30,9 +30,9 @@ import numpy as np
 
 from sgdt.errors import InputError
 from sgdt.sim.contacts import CONTACT_DEPTH, HAND_LINK, RELEASE_CLEARANCE, Contacts, leaving
-from sgdt.sim.layout import (ARMS, BIN_CENTER, BIN_HALF, BIN_WALL, BOARD_CENTER, BOARD_HALF, COLORS,
-                             MASSES, SHAPES, SLOT_OFFSETS, TABLE_TOP, half_height, slot_position)
+from sgdt.sim.layout import COLORS, MASSES, SHAPES, TABLE_TOP, half_height
 from sgdt.sim.robots import TOOL_LINK, ArmSpec, ik_for, urdf_path
+from sgdt.sim.tasks import scene_task
 from sgdt.symbolic.problems import TaskSpec
 
 
@@ -105,16 +105,15 @@ class Scene:
         self.boxes: dict[str, tuple] = {}  # fixture -> (centre, half extents), axis-aligned
         self._coal_items: dict | None = None  # see coal_items()
         self._box("table", (0.0, 0.5, 0.1), (1.6, 0.4, 0.05), (0.55, 0.42, 0.3), static=True)
-        if spec.task == "sandwich":
-            self._box("cutting_board", BOARD_CENTER, BOARD_HALF, (0.6, 0.45, 0.3), static=True)
-        else:
-            self._bin()
+        task = scene_task(spec.task)
+        task.build(self)  # the family's fixtures: the cutting board, the bin, ...
+        self.places = {name: np.array(top, float) for name, top in task.places().items()}
         for name in spec.objects:
             x, y = spec.positions[name]
             z = TABLE_TOP + half_height(name) + 0.002
             self._item(name, (x, y, z), spec.yaw.get(name, 0.0))
         with quiet_native_output():
-            self.arms: dict[str, Arm] = {a.name: self._arm(a) for a in ARMS[spec.task]}
+            self.arms: dict[str, Arm] = {a.name: self._arm(a) for a in task.arms}
         self.grasps: dict[str, tuple[str, int]] = {}  # arm -> (item, constraint id)
         self.foreign: list[int] = []  # bodies a disturbance brought in (sgdt.sim.disturb)
         # arm -> the item its grasp lost (a disturbance's drop), kept out of the hand's
@@ -183,22 +182,10 @@ class Scene:
         self.bodies[name] = body
         return body
 
-    def _bin(self):
-        cx, cy, cz = BIN_CENTER
-        hx, hy, hz = BIN_HALF
-        grey = (0.35, 0.35, 0.4)
-        self._box("bin", BIN_CENTER, BIN_HALF, grey, static=True)
-        top = cz + hz
-        wall_z = top + BIN_WALL / 2
-        t = 0.01
-        self._box("bin_wall_front", (cx, cy - hy - t, wall_z), (hx + 2 * t, t, BIN_WALL / 2), grey,
-                  static=True)
-        self._box("bin_wall_back", (cx, cy + hy + t, wall_z), (hx + 2 * t, t, BIN_WALL / 2), grey,
-                  static=True)
-        self._box("bin_wall_left", (cx - hx - t, cy, wall_z), (t, hy, BIN_WALL / 2), grey,
-                  static=True)
-        self._box("bin_wall_right", (cx + hx + t, cy, wall_z), (t, hy, BIN_WALL / 2), grey,
-                  static=True)
+    def add_fixture(self, name: str, center, half, rgb) -> int:
+        """A static box of the task's furniture (a family's :meth:`SceneTask.build` adds its
+        own): part of ``boxes``, of the collision model and of what an arm may not touch."""
+        return self._box(name, center, half, rgb, static=True)
 
     def _arm(self, spec: ArmSpec) -> Arm:
         c = self.client
@@ -236,11 +223,10 @@ class Scene:
         return np.array(self.client.getBasePositionAndOrientation(body)[0])
 
     def top(self, name: str) -> np.ndarray:
-        """The centre of the top face of an item, the board or a bin slot."""
-        if name in SLOT_OFFSETS:
-            return np.array(slot_position(name))
-        if name == "cutting_board":
-            return np.array([BOARD_CENTER[0], BOARD_CENTER[1], BOARD_CENTER[2] + BOARD_HALF[2]])
+        """The centre of the top face of an item or of a place a PUT may name (the board, a
+        bin slot: the family's ``places``)."""
+        if name in self.places:
+            return self.places[name].copy()
         return self.position(name) + np.array([0, 0, half_height(name)])
 
     def set_pose(self, name: str, xyz, yaw: float = 0.0) -> None:

@@ -1,25 +1,11 @@
 """Whether an episode left its items placed: the strict check, which is what ``success`` and
 ``placement_success`` mean, and the looser contact check beside it (``contact_success``).
 
-Strict (:func:`placement_faults`). No arm holds an item, and
-
-- sandwich: each recipe item, in order, rests on the one before it (the first on the cutting
-  board): its centre lies over the item below (the vertical line through its centre passes
-  through that item's body, as its real shape and pose in the scene give it), above it (its
-  centre higher than the item below's) and touching it; no food outside the recipe touches
-  the board;
-- grocery: each item of the packing lies in a bin slot: its centre within
-  :data:`SLOT_TOLERANCE` of the slot's centre (:func:`sgdt.sim.layout.slot_position`, the
-  point the encoder puts it at) and above the bin's floor, with at most one item per slot;
-  an item that guidance leaves out of the packing is not in the bin. Any slot will do, not
-  only the one the plan named: the task's goal (``packed`` for every item, each PUT into a
-  free slot) asks for nothing more (a slot that guidance names is the plan's to obey:
-  :func:`sgdt.symbolic.guidance.violations`).
-
-Contact (:func:`contact_faults`), RoCo's check: each recipe item touches the one before it
-(the first the board) and the other foods do not touch the board; every grocery item's centre
-is over the bin's footprint, above its base. An item leaning on the side of the one below, or
-lying under it, passes it, and so do two items in one slot.
+No arm may hold an item in either; what placed means beyond that is the task family's
+(:class:`sgdt.sim.tasks.SceneTask`: a sandwich's stack in ``sgdt.tasks.sandwich.sim``, the
+packed bin's slots in ``sgdt.tasks.grocery.sim``). The geometry they share is here: whether an
+item's centre lies over another body as it lies now (:func:`over`), and the bin's floor and
+slot tolerance.
 """
 
 from __future__ import annotations
@@ -30,6 +16,7 @@ import math
 import numpy as np
 
 from sgdt.sim.layout import BIN_CENTER, BIN_HALF, SHAPES, SLOT_OFFSETS, slot_position
+from sgdt.sim.tasks import scene_task
 from sgdt.symbolic.problems import TaskSpec
 
 BOARD = "cutting_board"
@@ -103,64 +90,11 @@ def _held(scene, robots) -> list[str]:
     return [f"{r} holds {scene.holding(r)}" for r in robots if scene.holding(r)]
 
 
-def _others_on_board(scene, spec: TaskSpec) -> list[str]:
-    return [f"{f} (not in the recipe) touches the board" for f in spec.objects
-            if f not in spec.order and scene.touching(f, BOARD)]
-
-
 def placement_faults(scene, spec: TaskSpec, robots) -> list[str]:
     """What keeps the items from being placed, by the strict check (empty: placed)."""
-    faults = _held(scene, robots)
-    if spec.task == "sandwich":
-        below = BOARD
-        for item in spec.order:
-            at, under = scene.position(item), scene.position(below)
-            if not over(scene, below, at):
-                faults.append(f"{item}: its centre is not over {below}")
-            if at[2] <= under[2]:
-                faults.append(f"{item}: not above {below}")
-            if not scene.touching(item, below):
-                faults.append(f"{item}: does not touch {below}")
-            below = item
-        return faults + _others_on_board(scene, spec)
-    slots = {s: np.array(slot_position(s)[:2]) for s in SLOT_OFFSETS}
-    held: dict[str, list[str]] = {}
-    for item in (i for i in spec.objects if i in spec.order):  # (guidance may leave some out)
-        at = scene.position(item)
-        if at[2] <= BIN_FLOOR:
-            faults.append(f"{item}: not above the bin's floor")
-        off = {s: float(np.linalg.norm(at[:2] - xy)) for s, xy in slots.items()}
-        slot = min(off, key=off.get)
-        if off[slot] > SLOT_TOLERANCE:
-            faults.append(f"{item}: in no slot ({100 * off[slot]:.1f} cm from {slot}'s centre)")
-        else:
-            held.setdefault(slot, []).append(item)
-    faults += [f"{slot} holds {', '.join(items)}" for slot, items in held.items()
-               if len(items) > 1]
-    return faults + _others_in_bin(scene, spec)
-
-
-def _in_bin(scene, item: str) -> bool:
-    x, y, z = scene.position(item)
-    return (abs(x - BIN_CENTER[0]) <= BIN_HALF[0] and abs(y - BIN_CENTER[1]) <= BIN_HALF[1]
-            and z > BIN_CENTER[2])
-
-
-def _others_in_bin(scene, spec: TaskSpec) -> list[str]:
-    return [f"{i} (left out of the packing) is in the bin" for i in spec.objects
-            if i not in spec.order and _in_bin(scene, i)]
+    return _held(scene, robots) + scene_task(spec.task).placement_faults(scene, spec)
 
 
 def contact_faults(scene, spec: TaskSpec, robots) -> list[str]:
     """What keeps the items from being placed, by the contact check (empty: placed)."""
-    faults = _held(scene, robots)
-    if spec.task == "sandwich":
-        below = BOARD
-        for item in spec.order:
-            if not scene.touching(item, below):
-                faults.append(f"{item}: does not touch {below}")
-            below = item
-        return faults + _others_on_board(scene, spec)
-    faults += [f"{item}: not in the bin" for item in spec.objects
-               if item in spec.order and not _in_bin(scene, item)]
-    return faults + _others_in_bin(scene, spec)
+    return _held(scene, robots) + scene_task(spec.task).contact_faults(scene, spec)

@@ -7,8 +7,9 @@ A task family (sandwich making, grocery packing, cube sorting) is one folder,
 problem generator, its canonical plans, how a problem text is read back into a spec and what
 keeps its splits apart by content. The generator facade, the problem object and the splits'
 keys ask this registry for a family by its name or by its domain's name instead of branching
-on it (what still branches, in the simulator, the guidance language, distillation's options
-and some commands: docs/tasks.md).
+on it, and the simulator asks the family's ``scene`` (:mod:`sgdt.sim.tasks`); what still
+branches (perception, the guidance language, distillation's options and some commands) is in
+docs/tasks.md.
 
 A :class:`TaskSpec` is the single description of an episode (which objects, where they lie,
 who handles what, in what order): the simulator builds its scene from the same spec, so the
@@ -154,6 +155,10 @@ class TaskFamily:
     """The name of its PDDL domain (``domains/<domain>.pddl``)."""
     robots: tuple[str, ...] = ()
     """Its robots, as the PDDL names them."""
+    scene: str = ""
+    """Its simulator side, ``"module:Class"`` of a :class:`sgdt.sim.tasks.SceneTask` (by
+    convention ``sgdt.tasks.<name>.sim``), imported when the simulator asks; empty: the family
+    has no PyBullet scene."""
     planner_adapter: str = "planner-lora"
     """The shipped planner adapter (a folder of checkpoints/) the embedded model plans this
     family's problems with by default."""

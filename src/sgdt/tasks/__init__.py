@@ -1,3 +1,4 @@
 """Task families, one folder each, with a module per layer the family takes part in
-(``symbolic``: domain, generator, plans; later ``sim``: scene, expert, success). Each module
-sits in the layer it is named after; the registry in :mod:`sgdt.symbolic.tasks` finds them."""
+(``symbolic``: domain, generator, plans; ``sim``: its PyBullet scene, rules and success). Each
+module sits in the layer it is named after; the registries in :mod:`sgdt.symbolic.tasks` and
+:mod:`sgdt.sim.tasks` find them."""

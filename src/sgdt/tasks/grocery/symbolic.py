@@ -88,6 +88,7 @@ class Grocery(TaskFamily):
     name = "grocery"
     domain = "grocery-packing"
     robots = GROCERY_ROBOTS
+    scene = "sgdt.tasks.grocery.sim:GroceryScene"
 
     def generate(self, seed: int = 0, **options) -> TaskSpec:
         """A grocery episode; the sandwich's recipe options are passed over (callers that

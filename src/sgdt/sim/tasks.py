@@ -1,0 +1,114 @@
+"""Task families in the simulator: what a family's PyBullet scene is, asked by name.
+
+A family's symbolic side (:class:`sgdt.symbolic.tasks.TaskFamily`) names its simulator side
+in ``scene`` (``"module:Class"``, by convention ``sgdt.tasks.<name>.sim``): a
+:class:`SceneTask` with its arms, the fixtures it adds to the table, the places a PUT may
+name and their top faces, the table spots items lie on, how the expert travels, how a
+release lands, which disturbances it has, its constraint rules and the success checks. The
+env, the scene, the encoder h(·), the expert, the constraint rules, the reachability check and
+the disturbances ask it instead of branching on the family's name, so a new family with a
+scene edits none of them.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from functools import lru_cache
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sgdt.errors import InputError
+from sgdt.sim.layout import FREE_RADIUS
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from sgdt.sim.robots import ArmSpec
+    from sgdt.symbolic.tasks import TaskSpec
+
+
+class SceneTask:
+    """A task family's PyBullet side. A family overrides what it has."""
+
+    name: str = ""
+    """The family's name (``TaskSpec.task``)."""
+    arms: "tuple[ArmSpec, ...]" = ()
+    """Its arms, in the order the env's action and the encoder's subgoal list them."""
+    table_spots: dict[str, tuple[tuple[float, float], ...]] = {}
+    """Where an item may lie on the table, by the arm whose side it is: a put-down sets an
+    item there, a knock or a move too."""
+    hover: float = 0.30
+    """The expert's travel height (m, world z) between a grasp and a place."""
+    square_release: bool = False
+    """Whether a release turns the held item to yaw 0 first (square in a slot)."""
+    turn_moved: bool = False
+    """Whether an item a disturbance moves lands turned at random (else at yaw 0)."""
+    refused_disturbances: dict[str, str] = {}
+    """Disturbance kinds this family has no such thing for, with the reason."""
+
+    @property
+    def robots(self) -> tuple[str, ...]:
+        return tuple(a.name for a in self.arms)
+
+    @property
+    def rest(self) -> np.ndarray:
+        """The arms' rest poses (tool xyz each), shape (arms, 3)."""
+        return np.array([a.rest for a in self.arms], float)
+
+    def episode(self, seed: int, *, items: int, recipe: str | None, change: int,
+                unseen: bool) -> "TaskSpec":
+        """The env's episode for a seed, from the env's options (those the family has)."""
+        from sgdt.symbolic.problems import generate
+
+        return generate(self.name, seed=seed)
+
+    def rules_file(self) -> "Path":
+        """Its constraint rules (TOML, :mod:`sgdt.sim.constraints`): the shipped
+        ``rules/<name>.toml`` by default."""
+        from sgdt.data import data_dir
+
+        return data_dir("rules") / f"{self.name}.toml"
+
+    def build(self, scene) -> None:
+        """Add the family's fixtures to a scene that holds the table (``scene.add_fixture``)."""
+
+    def places(self) -> dict[str, tuple[float, float, float]]:
+        """Every fixture a PUT may name, with the centre of its top face (world, m)."""
+        return {}
+
+    def free_spots(self, robot: str, occupied) -> list[tuple[float, float]]:
+        """The table spots of ``robot``'s side that no point of ``occupied`` (xy) is near."""
+        return [s for s in self.table_spots[robot]
+                if all(math.dist(s, o[:2]) >= FREE_RADIUS for o in occupied)]
+
+    def placement_faults(self, scene, spec: "TaskSpec") -> list[str]:
+        """What keeps the items from being placed, by the strict check (empty: placed)."""
+        raise NotImplementedError
+
+    def contact_faults(self, scene, spec: "TaskSpec") -> list[str]:
+        """What keeps the items from being placed, by the looser contact check."""
+        raise NotImplementedError
+
+
+@lru_cache(maxsize=None)
+def scene_task(name: str) -> SceneTask:
+    """The simulator side of the family ``name``; InputError for a family without one."""
+    from sgdt.symbolic.tasks import family, loaded
+
+    target = family(name).scene
+    if not target:
+        have = ", ".join(f.name for f in loaded() if f.scene)
+        raise InputError(f"the {name} task has no PyBullet scene (tasks with one: {have}); "
+                         "RoCoBench's MuJoCo scene may have it: --sim rocobench")
+    module, _, attr = target.partition(":")
+    try:
+        made = getattr(importlib.import_module(module), attr)()
+    except Exception as exc:  # whatever a third-party module raises: said, not a traceback
+        raise InputError(f"the scene of task {name!r} ({target}) cannot be loaded: "
+                         f"{type(exc).__name__}: {exc}") from None
+    if not isinstance(made, SceneTask) or made.name != name:
+        raise InputError(f"the scene of task {name!r} ({target}) is not a SceneTask named "
+                         f"{name!r}")
+    return made

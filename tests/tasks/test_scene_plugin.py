@@ -1,0 +1,128 @@
+"""A task family's simulator side as a plug-in (sgdt.sim.tasks): a family registered from
+outside the package, with its own scene, runs in the env, the encoder, the expert, the
+constraint rules, the reachability check and the success check, none of which names it."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sgdt.errors import InputError
+from sgdt.sim.tasks import SceneTask, scene_task
+from sgdt.symbolic.tasks import register, unregister
+
+pytestmark = pytest.mark.sim
+
+NAME = "sandwich-far"
+BOARD_AT = (0.05, 0.56, 0.16)  # the cutting board moved 5 cm along x and 6 cm along y
+RULES: dict = {}  # set by the fixture: the plug-in's own rule file
+
+
+def _families():
+    from sgdt.tasks.sandwich.sim import SandwichScene
+    from sgdt.tasks.sandwich.symbolic import Sandwich
+
+    class FarSandwich(Sandwich):
+        """Sandwich making on a table whose board lies elsewhere: the same PDDL domain."""
+
+        name = NAME
+        scene = f"{__name__}:FarScene"
+
+        def generate(self, seed: int = 0, **options):
+            return dataclasses.replace(super().generate(seed, **options), task=NAME)
+
+    class FarScene(SandwichScene):
+        name = NAME
+
+        def build(self, scene) -> None:
+            from sgdt.sim.layout import BOARD_HALF
+
+            scene.add_fixture("cutting_board", BOARD_AT, BOARD_HALF, (0.3, 0.6, 0.3))
+
+        def places(self):
+            from sgdt.sim.layout import BOARD_HALF
+
+            return {"cutting_board": (BOARD_AT[0], BOARD_AT[1], BOARD_AT[2] + BOARD_HALF[2])}
+
+        def rules_file(self):
+            return RULES["path"]
+
+    return FarSandwich, FarScene
+
+
+FarSandwich, FarScene = _families()
+
+
+@pytest.fixture
+def far(tmp_path):
+    from sgdt.sim.constraints import rules_path
+
+    path = tmp_path / "far.toml"
+    path.write_text(rules_path("sandwich").read_text().replace('task = "sandwich"',
+                                                                f'task = "{NAME}"'))
+    RULES["path"] = path
+    register(NAME, f"{__name__}:FarSandwich")
+    scene_task.cache_clear()
+    yield
+    unregister(NAME)
+    scene_task.cache_clear()
+
+
+def test_a_family_with_its_own_scene_runs_through_the_core_untouched(far):
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import run_episode
+    from sgdt.sim.reach import check_reach
+    from sgdt.symbolic.problems import canonical_plan, generate
+
+    spec = generate(NAME, items=5, seed=4)
+    assert spec.task == NAME and scene_task(NAME).robots == ("chad", "dave")
+    assert check_reach(spec, canonical_plan(spec)) == []
+    env = CollabEnv(task=NAME, items=5)
+    assert env.rules.source == str(RULES["path"])  # the plug-in's own rules
+    report = run_episode(env, seed=4)
+    # the scene built the plug-in's board, and reads its top where the plug-in says
+    assert np.allclose(env.scene.boxes["cutting_board"][0], BOARD_AT)
+    assert np.allclose(env.scene.top("cutting_board"), FarScene().places()["cutting_board"])
+    # the encoder aimed the first PUT at the moved board, and the stack stands on it
+    first_put = next(sg for sg in env.subgoals if sg.verb == "PUT")
+    assert first_put.target == "cutting_board"
+    assert np.allclose(first_put.point[:2], BOARD_AT[:2])
+    assert report["success"] and report["subgoal_rate"] == 1.0
+    bottom = env.scene.position(spec.order[0])
+    assert np.hypot(*(bottom[:2] - np.array(BOARD_AT[:2]))) < 0.03
+    env.close()
+
+
+def test_a_family_without_a_scene_is_refused_with_the_way_out():
+    from sgdt.sim.env import CollabEnv
+
+    with pytest.raises(InputError, match="sort task has no PyBullet scene.*--sim rocobench"):
+        CollabEnv(task="sort")
+    with pytest.raises(InputError, match="unknown task 'stack'"):
+        CollabEnv(task="stack")
+
+
+def test_a_scene_that_cannot_be_loaded_is_named(far):
+    FarSandwich.scene = "sgdt.tasks.nowhere:Nothing"
+    try:
+        scene_task.cache_clear()
+        with pytest.raises(InputError, match="cannot be loaded: ModuleNotFoundError"):
+            scene_task(NAME)
+        FarSandwich.scene = f"{__name__}:SceneTask"  # a SceneTask, but not named for it
+        with pytest.raises(InputError, match="is not a SceneTask named"):
+            scene_task(NAME)
+    finally:
+        FarSandwich.scene = f"{__name__}:FarScene"
+        scene_task.cache_clear()
+
+
+def test_the_built_in_scenes_say_what_the_env_used_to_branch_on():
+    sandwich, grocery = scene_task("sandwich"), scene_task("grocery")
+    assert isinstance(sandwich, SceneTask) and sandwich.robots == ("chad", "dave")
+    assert grocery.robots == ("alice", "bob")
+    assert set(sandwich.places()) == {"cutting_board"}
+    assert len(grocery.places()) == 6 and all(p.startswith("bin_") for p in grocery.places())
+    assert grocery.square_release and not sandwich.square_release
+    assert "block" in sandwich.refused_disturbances and not grocery.refused_disturbances
