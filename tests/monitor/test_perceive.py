@@ -19,7 +19,7 @@ from sgdt.sim.expert import Expert
 from sgdt.sim.layout import (BIN_CENTER, BIN_HALF, BOARD_CENTER, BOARD_HALF, TABLE_TOP,
                              half_height, slot_position)
 from sgdt.sim.scene import Scene
-from sgdt.sim.success import SLOT_TOLERANCE
+from sgdt.sim.layout import SLOT_TOLERANCE
 from sgdt.symbolic.pddl import parse_task
 from sgdt.symbolic.problem import Problem
 from sgdt.symbolic.problems import BIN_SLOTS, canonical_plan, generate

@@ -15,7 +15,8 @@ import pytest
 from sgdt.sim.env import CollabEnv, collision_summary
 from sgdt.sim.expert import run_episode
 from sgdt.sim.layout import BOARD_CENTER, BOARD_HALF, SHAPES, half_height, slot_position
-from sgdt.sim.success import SLOT_TOLERANCE, over
+from sgdt.sim.geometry import over
+from sgdt.sim.layout import SLOT_TOLERANCE
 from sgdt.symbolic.problems import BIN_SLOTS, generate
 
 pytestmark = pytest.mark.sim

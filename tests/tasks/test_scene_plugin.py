@@ -17,7 +17,6 @@ pytestmark = pytest.mark.sim
 
 NAME = "sandwich-far"
 BOARD_AT = (0.05, 0.56, 0.16)  # the cutting board moved 5 cm along x and 6 cm along y
-RULES: dict = {}  # set by the fixture: the plug-in's own rule file
 
 
 def _families():
@@ -35,6 +34,7 @@ def _families():
 
     class FarScene(SandwichScene):
         name = NAME
+        rules = None  # the plug-in's own rule file (the fixture writes it)
 
         def build(self, scene) -> None:
             from sgdt.sim.layout import BOARD_HALF
@@ -47,30 +47,37 @@ def _families():
             return {"cutting_board": (BOARD_AT[0], BOARD_AT[1], BOARD_AT[2] + BOARD_HALF[2])}
 
         def rules_file(self):
-            return RULES["path"]
+            return self.rules
 
-    return FarSandwich, FarScene
+    class PlainScene(SandwichScene):
+        """The same family's scene registered again: the built-in board."""
+
+        name = NAME
+
+        def rules_file(self):
+            return FarScene.rules
+
+    return FarSandwich, FarScene, PlainScene
 
 
-FarSandwich, FarScene = _families()
+FarSandwich, FarScene, PlainScene = _families()
 
 
 @pytest.fixture
-def far(tmp_path):
+def far(tmp_path, monkeypatch):
     from sgdt.sim.constraints import rules_path
 
     path = tmp_path / "far.toml"
     path.write_text(rules_path("sandwich").read_text().replace('task = "sandwich"',
                                                                 f'task = "{NAME}"'))
-    RULES["path"] = path
+    monkeypatch.setattr(FarScene, "rules", path)
     register(NAME, f"{__name__}:FarSandwich")
-    scene_task.cache_clear()
-    yield
+    yield path
     unregister(NAME)
-    scene_task.cache_clear()
 
 
 def test_a_family_with_its_own_scene_runs_through_the_core_untouched(far):
+    from sgdt.monitor.perceive import perceive
     from sgdt.sim.env import CollabEnv
     from sgdt.sim.expert import run_episode
     from sgdt.sim.reach import check_reach
@@ -80,42 +87,60 @@ def test_a_family_with_its_own_scene_runs_through_the_core_untouched(far):
     assert spec.task == NAME and scene_task(NAME).robots == ("chad", "dave")
     assert check_reach(spec, canonical_plan(spec)) == []
     env = CollabEnv(task=NAME, items=5)
-    assert env.rules.source == str(RULES["path"])  # the plug-in's own rules
-    report = run_episode(env, seed=4)
-    # the scene built the plug-in's board, and reads its top where the plug-in says
-    assert np.allclose(env.scene.boxes["cutting_board"][0], BOARD_AT)
-    assert np.allclose(env.scene.top("cutting_board"), FarScene().places()["cutting_board"])
-    # the encoder aimed the first PUT at the moved board, and the stack stands on it
-    first_put = next(sg for sg in env.subgoals if sg.verb == "PUT")
-    assert first_put.target == "cutting_board"
-    assert np.allclose(first_put.point[:2], BOARD_AT[:2])
-    assert report["success"] and report["subgoal_rate"] == 1.0
-    bottom = env.scene.position(spec.order[0])
-    assert np.hypot(*(bottom[:2] - np.array(BOARD_AT[:2]))) < 0.03
-    env.close()
+    try:
+        assert env.rules.source == str(far)  # the plug-in's own rules
+        report = run_episode(env, seed=4)
+        # the scene built the plug-in's board, and reads its top where the plug-in says
+        assert np.allclose(env.scene.boxes["cutting_board"][0], BOARD_AT)
+        assert np.allclose(env.scene.top("cutting_board"), FarScene().places()["cutting_board"])
+        # the encoder aimed the first PUT at the moved board, and the stack stands on it
+        first_put = next(sg for sg in env.subgoals if sg.verb == "PUT")
+        assert first_put.target == "cutting_board"
+        assert np.allclose(first_put.point[:2], BOARD_AT[:2])
+        assert report["success"] and report["subgoal_rate"] == 1.0
+        bottom = env.scene.position(spec.order[0])
+        assert np.hypot(*(bottom[:2] - np.array(BOARD_AT[:2]))) < 0.03
+        # perception has no grounding of a new family yet: it says so, never misreads it
+        with pytest.raises(InputError, match="sandwich-far task has none yet"):
+            perceive(env)
+    finally:
+        env.close()
+
+
+def test_a_family_registered_again_gets_its_new_scene(far, monkeypatch):
+    assert isinstance(scene_task(NAME), FarScene)
+    monkeypatch.setattr(FarSandwich, "scene", f"{__name__}:PlainScene")
+    assert isinstance(scene_task(NAME), PlainScene)  # no stale scene from before
+
+
+def test_block_needs_slots_of_the_family(far, monkeypatch):
+    from sgdt.sim.disturb import Disturb
+
+    with pytest.raises(InputError, match="the sandwich task has no slots"):
+        Disturb.parse("block").check_task(NAME)  # the sandwich scene's own reason
+    monkeypatch.setattr(FarScene, "refused_disturbances", {})
+    with pytest.raises(InputError, match="sandwich-far task has none"):
+        Disturb.parse("block").check_task(NAME)  # no reason given: no slots, no block
+    Disturb.parse("knock,drop").check_task(NAME)
+    Disturb.parse("block").check_task("grocery")
 
 
 def test_a_family_without_a_scene_is_refused_with_the_way_out():
     from sgdt.sim.env import CollabEnv
 
-    with pytest.raises(InputError, match="sort task has no PyBullet scene.*--sim rocobench"):
+    with pytest.raises(InputError, match="sort task has no PyBullet scene.*simulate --sim rocobe"):
         CollabEnv(task="sort")
     with pytest.raises(InputError, match="unknown task 'stack'"):
         CollabEnv(task="stack")
 
 
-def test_a_scene_that_cannot_be_loaded_is_named(far):
-    FarSandwich.scene = "sgdt.tasks.nowhere:Nothing"
-    try:
-        scene_task.cache_clear()
-        with pytest.raises(InputError, match="cannot be loaded: ModuleNotFoundError"):
-            scene_task(NAME)
-        FarSandwich.scene = f"{__name__}:SceneTask"  # a SceneTask, but not named for it
-        with pytest.raises(InputError, match="is not a SceneTask named"):
-            scene_task(NAME)
-    finally:
-        FarSandwich.scene = f"{__name__}:FarScene"
-        scene_task.cache_clear()
+def test_a_scene_that_cannot_be_loaded_is_named(far, monkeypatch):
+    monkeypatch.setattr(FarSandwich, "scene", "sgdt.tasks.nowhere:Nothing")
+    with pytest.raises(InputError, match="cannot be loaded: ModuleNotFoundError"):
+        scene_task(NAME)
+    monkeypatch.setattr(FarSandwich, "scene", f"{__name__}:SceneTask")  # not named for it
+    with pytest.raises(InputError, match="is not a SceneTask named"):
+        scene_task(NAME)
 
 
 def test_the_built_in_scenes_say_what_the_env_used_to_branch_on():

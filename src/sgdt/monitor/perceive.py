@@ -16,7 +16,7 @@ the :class:`~sgdt.monitor.state.State` the domain describes:
   where not every arm reaches it (a dropped slice that slid to one edge); an item the recipe
   no longer has (guidance left it out) resting on the top is on it, and the stack's top;
 - grocery ``in ?i ?s`` and ``packed ?i``: the item lies in the slot (its centre within
-  :data:`sgdt.sim.success.SLOT_TOLERANCE` of the slot's, as the strict success check has
+  :data:`sgdt.sim.layout.SLOT_TOLERANCE` of the slot's, as the strict success check has
   it, and inside the bin); ``slot-free ?s``: neither an item nor a foreign object is in it;
 - ``belongs-to ?i ?r``: for a loose item, the arm that reaches its grasp point (its top)
   where it lies now, by the same workspace box and Pinocchio IK the reachability check asks
@@ -38,7 +38,7 @@ foreign objects are not seen at all.
 
 Resting on: f rests on s when the vertical line through f's perceived centre, shifted by
 the offset of s's perceived centre from its own, passes through s's body (the strict success
-check's footprint test, :func:`sgdt.sim.success.over`), and the gap from s's top face to f's
+check's footprint test, :func:`sgdt.sim.geometry.over`), and the gap from s's top face to f's
 underside is within :data:`HEIGHT_BAND` either way. With no noise the stack so read is the
 one the strict success check judges (contact aside).
 
@@ -78,13 +78,13 @@ from collections.abc import Iterable
 import numpy as np
 
 from sgdt.errors import InputError
-from sgdt.monitor.state import State
+from sgdt.monitor.state import PREDICATES, State
 from sgdt.sim.constraints import Rules, load_rules
 from sgdt.sim.encoder import arm_names
-from sgdt.sim.layout import BIN_CENTER, BOARD_CENTER, BOARD_HALF, TABLE_TOP, half_height, \
-    slot_position
+from sgdt.sim.layout import (BIN_CENTER, BOARD, BOARD_CENTER, BOARD_HALF, SLOT_TOLERANCE, TABLE_TOP,
+                             half_height, slot_position)
 from sgdt.sim.robots import ik_for
-from sgdt.sim.success import BOARD, SLOT_TOLERANCE, over
+from sgdt.sim.geometry import over
 from sgdt.sim.tasks import scene_task
 from sgdt.symbolic.problems import BIN_SLOTS, TaskSpec
 
@@ -125,6 +125,9 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
     if scene is None:
         raise InputError("the env has no scene yet: call reset() before perceiving it")
     spec = spec or getattr(source, "task_spec", None) or scene.spec
+    if spec.task not in PREDICATES:  # its predicates have no grounding here yet
+        raise InputError(f"perception grounds the {' and '.join(PREDICATES)} domains; the "
+                         f"{spec.task} task has none yet (run it with --open-loop)")
     if isinstance(pose_noise, bool) or not isinstance(pose_noise, (int, float)) \
             or not math.isfinite(pose_noise) or pose_noise < 0:
         raise InputError(f"pose_noise must be a number of 0 or more, not {pose_noise!r}")

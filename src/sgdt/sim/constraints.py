@@ -1,6 +1,7 @@
 """The rule-based constraint checker: every action passes it before the simulator runs it.
 
-Rules live in ``rules/<task>.toml`` (one readable file per task). Each rule that changes
+Rules live in ``rules/<task>.toml`` (one readable file per task; a family's scene may name
+another: :meth:`sgdt.sim.tasks.SceneTask.rules_file`). Each rule that changes
 an action says so; the env reports the list in ``info["constraints"]``. Order: finite
 numbers, workspace box, minimum height, maximum step, minimum distance between the arms,
 IK feasibility, collisions of the arms' joint waypoints (:mod:`sgdt.sim.collision`).

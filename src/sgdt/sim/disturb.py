@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sgdt.errors import InputError
-from sgdt.sim.layout import SLOT_OFFSETS, TABLE_TOP, half_height, slot_position
+from sgdt.sim.layout import TABLE_TOP, half_height
 from sgdt.sim.tasks import scene_task
 from sgdt.symbolic.problems import JITTER
 
@@ -74,11 +74,15 @@ class Disturb:
         return bool(self.kinds)
 
     def check_task(self, task: str) -> None:
-        """Refuse a kind the task has no such thing for."""
-        refused = scene_task(task).refused_disturbances
+        """Refuse a kind the task has no such thing for, and a task without a PyBullet scene
+        (where every disturbance is applied)."""
+        scene = scene_task(task)
         for kind in self.kinds:
-            if kind in refused:
-                raise InputError(refused[kind])
+            if kind in scene.refused_disturbances:
+                raise InputError(scene.refused_disturbances[kind])
+            if kind == "block" and not scene.block_slots():
+                raise InputError(f"block puts a foreign object into a slot: the {task} task "
+                                 "has none")
 
     def to_dict(self) -> dict:
         return {"kinds": list(self.kinds), "window": list(self.window)}
@@ -159,15 +163,15 @@ class Disturber:
         return self._to_free_spot(env, loose[int(self.rng.integers(len(loose)))])
 
     def _block(self, env) -> dict | None:
-        scene = env.scene
-        filled = {s for s in SLOT_OFFSETS
-                  if any(np.linalg.norm(scene.position(i)[:2] - slot_position(s)[:2]) < 0.06
+        scene, slots = env.scene, env.scene_task.block_slots()
+        filled = {s for s, at in slots.items()
+                  if any(np.linalg.norm(scene.position(i)[:2] - np.array(at[:2])) < 0.06
                          for i in env.task_spec.objects)}
-        free = [s for s in SLOT_OFFSETS if s not in filled]
+        free = [s for s in slots if s not in filled]
         if not free:
             return None
         slot = free[int(self.rng.integers(len(free)))]
-        x, y, z = slot_position(slot)
+        x, y, z = slots[slot]
         centre = (x, y, z + FOREIGN_HALF[2] + 0.002)
         c, p = scene.client, scene.p
         col = c.createCollisionShape(p.GEOM_BOX, halfExtents=FOREIGN_HALF)

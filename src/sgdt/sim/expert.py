@@ -18,7 +18,6 @@ import time
 import numpy as np
 
 
-
 class Expert:
     def __init__(self, env, noise: float = 0.0, detour: float = 0.0, seed: int = 0,
                  hesitate: float = 0.0, miss: float = 0.0):

@@ -1,12 +1,13 @@
 """The two-arm tasks' table as RoCoBench lays it out (shared/roco-facts.md), in metres: the
 table, the cutting board, the bin and its slots, the items' shapes, masses and colours, and the
 arms (model, base, rail, rest pose, workspace box). The families' scene sides
-(``sgdt.tasks.sandwich.sim``, ``sgdt.tasks.grocery.sim``), the scene, the encoder h(·) and
-perception read it from here.
+(``sgdt.tasks.sandwich.sim``, ``sgdt.tasks.grocery.sim``), the scene, the encoder h(·), the
+geometry of the success checks and perception read it from here.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 
 from sgdt.sim.robots import ArmSpec
@@ -74,6 +75,17 @@ def half_height(name: str) -> float:
 def slot_position(slot: str) -> tuple[float, float, float]:
     dx, dy = SLOT_OFFSETS[slot]
     return (BIN_CENTER[0] + dx, BIN_CENTER[1] + dy, BIN_CENTER[2] + BIN_HALF[2])
+
+
+BOARD = "cutting_board"
+# the top of the bin's base, which the slots' centres lie on
+BIN_FLOOR = BIN_CENTER[2] + BIN_HALF[2]
+# m: an item lies in a slot when its centre is within a quarter of the distance between
+# neighbouring slot centres (0.17 m) of that slot's centre, the inner half of the way to the
+# line halfway between two slots; farther out it lies between them. A PUT completes with the
+# tool within the env's tolerance (2 cm) of the slot's centre, well inside it.
+SLOT_TOLERANCE = min(math.dist(slot_position(a)[:2], slot_position(b)[:2])
+                     for a, b in itertools.combinations(SLOT_OFFSETS, 2)) / 4
 
 
 # m: a table spot (a family's ``SceneTask.table_spots``) is free when no other item's centre

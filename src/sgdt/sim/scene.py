@@ -15,8 +15,8 @@ the tool and the item.
 
 One idea, one file (the only sim module over 400 lines): :class:`Scene` is one PyBullet world
 whose building, arm drive, grasp, release and contact recording share its bodies and client;
-the layout it builds lives in :mod:`sgdt.sim.layout`, what counts as a collision in
-:mod:`sgdt.sim.contacts`.
+the fixtures it builds are the task family's (:class:`sgdt.sim.tasks.SceneTask`), their
+geometry in :mod:`sgdt.sim.layout`, what counts as a collision in :mod:`sgdt.sim.contacts`.
 """
 
 from __future__ import annotations

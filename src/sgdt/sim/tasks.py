@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import importlib
 import math
+from collections.abc import Mapping
 from functools import lru_cache
+from types import MappingProxyType
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -36,7 +38,7 @@ class SceneTask:
     """The family's name (``TaskSpec.task``)."""
     arms: "tuple[ArmSpec, ...]" = ()
     """Its arms, in the order the env's action and the encoder's subgoal list them."""
-    table_spots: dict[str, tuple[tuple[float, float], ...]] = {}
+    table_spots: Mapping[str, tuple[tuple[float, float], ...]] = MappingProxyType({})
     """Where an item may lie on the table, by the arm whose side it is: a put-down sets an
     item there, a knock or a move too."""
     hover: float = 0.30
@@ -45,8 +47,9 @@ class SceneTask:
     """Whether a release turns the held item to yaw 0 first (square in a slot)."""
     turn_moved: bool = False
     """Whether an item a disturbance moves lands turned at random (else at yaw 0)."""
-    refused_disturbances: dict[str, str] = {}
-    """Disturbance kinds this family has no such thing for, with the reason."""
+    refused_disturbances: Mapping[str, str] = MappingProxyType({})
+    """Disturbance kinds this family has no such thing for, with the reason (``block`` is
+    refused as well wherever :meth:`block_slots` is empty)."""
 
     @property
     def robots(self) -> tuple[str, ...]:
@@ -78,6 +81,11 @@ class SceneTask:
         """Every fixture a PUT may name, with the centre of its top face (world, m)."""
         return {}
 
+    def block_slots(self) -> dict[str, tuple[float, float, float]]:
+        """The places a ``block`` disturbance may put a foreign object into (the bin's slots),
+        with the centre of each one's floor; empty: the family has no ``block``."""
+        return {}
+
     def free_spots(self, robot: str, occupied) -> list[tuple[float, float]]:
         """The table spots of ``robot``'s side that no point of ``occupied`` (xy) is near."""
         return [s for s in self.table_spots[robot]
@@ -92,16 +100,25 @@ class SceneTask:
         raise NotImplementedError
 
 
-@lru_cache(maxsize=None)
 def scene_task(name: str) -> SceneTask:
-    """The simulator side of the family ``name``; InputError for a family without one."""
+    """The simulator side of the family ``name`` as it is registered now; InputError for a
+    family without one."""
+    from sgdt.sim.rocobench import TASKS as ROCOBENCH_TASKS
     from sgdt.symbolic.tasks import family, loaded
 
     target = family(name).scene
     if not target:
         have = ", ".join(f.name for f in loaded() if f.scene)
-        raise InputError(f"the {name} task has no PyBullet scene (tasks with one: {have}); "
-                         "RoCoBench's MuJoCo scene may have it: --sim rocobench")
+        raise InputError(f"the {name} task has no PyBullet scene (tasks with one: {have})"
+                         + ("; 'sgdt simulate --sim rocobench' runs it in RoCoBench's MuJoCo "
+                            "scene" if name in ROCOBENCH_TASKS else ""))
+    return _load(name, target)
+
+
+@lru_cache(maxsize=None)
+def _load(name: str, target: str) -> SceneTask:
+    """A scene's class, imported and made once per (family, target): a family registered
+    again with another scene gets that one."""
     module, _, attr = target.partition(":")
     try:
         made = getattr(importlib.import_module(module), attr)()

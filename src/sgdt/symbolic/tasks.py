@@ -8,7 +8,7 @@ problem generator, its canonical plans, how a problem text is read back into a s
 keeps its splits apart by content. The generator facade, the problem object and the splits'
 keys ask this registry for a family by its name or by its domain's name instead of branching
 on it, and the simulator asks the family's ``scene`` (:mod:`sgdt.sim.tasks`); what still
-branches (perception, the guidance language, distillation's options and some commands) is in
+branches (perception, the guidance language, the CLI's task choices) is listed in
 docs/tasks.md.
 
 A :class:`TaskSpec` is the single description of an episode (which objects, where they lie,

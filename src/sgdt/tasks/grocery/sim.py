@@ -2,7 +2,7 @@
 the groceries are packed.
 
 Strict check: no arm holds an item, and each item of the packing lies in a bin slot: its
-centre within :data:`sgdt.sim.success.SLOT_TOLERANCE` of the slot's centre
+centre within :data:`sgdt.sim.layout.SLOT_TOLERANCE` of the slot's centre
 (:func:`sgdt.sim.layout.slot_position`, the point the encoder puts it at) and above the bin's
 floor, with at most one item per slot; an item that guidance leaves out of the packing is not
 in the bin. Any slot will do, not only the one the plan named: the task's goal (``packed`` for
@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sgdt.sim.layout import ARMS, BIN_CENTER, BIN_HALF, BIN_WALL, SLOT_OFFSETS, slot_position
-from sgdt.sim.success import BIN_FLOOR, SLOT_TOLERANCE
+from sgdt.sim.layout import (ARMS, BIN_CENTER, BIN_FLOOR, BIN_HALF, BIN_WALL, SLOT_OFFSETS,
+                             SLOT_TOLERANCE, slot_position)
 from sgdt.sim.tasks import SceneTask
 from sgdt.tasks.grocery.symbolic import GROCERY_CELLS
 
@@ -48,6 +48,9 @@ class GroceryScene(SceneTask):
 
     def places(self):
         return {slot: slot_position(slot) for slot in SLOT_OFFSETS}
+
+    def block_slots(self):
+        return self.places()
 
     def placement_faults(self, scene, spec) -> list[str]:
         faults: list[str] = []

@@ -12,8 +12,8 @@ or lying under it, passes it.
 
 from __future__ import annotations
 
-from sgdt.sim.layout import ARMS, BOARD_CENTER, BOARD_HALF
-from sgdt.sim.success import BOARD, over
+from sgdt.sim.geometry import over
+from sgdt.sim.layout import ARMS, BOARD, BOARD_CENTER, BOARD_HALF
 from sgdt.sim.tasks import SceneTask
 from sgdt.tasks.sandwich.symbolic import LEFT_PANELS, RIGHT_PANELS
 
