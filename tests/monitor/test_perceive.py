@@ -12,7 +12,7 @@ import pytest
 from sgdt.data import domain_path
 from sgdt.errors import InputError, UnsolvableError
 from sgdt.monitor.expect import expected_states
-from sgdt.monitor.perceive import HEIGHT_BAND, _reaches, perceive
+from sgdt.monitor.perceive import _reaches, perceive
 from sgdt.sim.constraints import load_rules
 from sgdt.sim.env import CollabEnv
 from sgdt.sim.expert import Expert
@@ -20,6 +20,7 @@ from sgdt.sim.layout import (BIN_CENTER, BIN_HALF, BOARD_CENTER, BOARD_HALF, TAB
                              half_height, slot_position)
 from sgdt.sim.scene import Scene
 from sgdt.sim.layout import SLOT_TOLERANCE
+from sgdt.tasks.sandwich.monitor import HEIGHT_BAND
 from sgdt.symbolic.pddl import parse_task
 from sgdt.symbolic.problem import Problem
 from sgdt.symbolic.problems import BIN_SLOTS, canonical_plan, generate

@@ -101,6 +101,7 @@ def test_imports_follow_the_layers(path: Path):
 def test_task_plugins_sit_in_their_layers():
     assert layer_of("sgdt.tasks.sort.symbolic") == "symbolic"
     assert layer_of("sgdt.tasks.sort.sim") == "sim"
+    assert layer_of("sgdt.tasks.sandwich.monitor") == "monitor"
     plugin_modules = [module_name(p) for p in MODULES if "tasks" in p.relative_to(SRC).parts[:1]]
     assert "sgdt.tasks.sandwich.symbolic" in plugin_modules
     assert all(layer_of(m) in ALLOWED for m in plugin_modules), plugin_modules

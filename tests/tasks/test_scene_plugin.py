@@ -1,6 +1,7 @@
-"""A task family's simulator side as a plug-in (sgdt.sim.tasks): a family registered from
-outside the package, with its own scene, runs in the env, the encoder, the expert, the
-constraint rules, the reachability check and the success check, none of which names it."""
+"""A task family's simulator and perception sides as plug-ins (sgdt.sim.tasks,
+sgdt.monitor.tasks): a family registered from outside the package, with its own scene, runs in
+the env, the encoder, the expert, the constraint rules, the reachability check, the success
+check and perception, none of which names it."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ BOARD_AT = (0.05, 0.56, 0.16)  # the cutting board moved 5 cm along x and 6 cm a
 
 
 def _families():
+    from sgdt.tasks.sandwich.monitor import SandwichGrounding
     from sgdt.tasks.sandwich.sim import SandwichScene
     from sgdt.tasks.sandwich.symbolic import Sandwich
 
@@ -28,6 +30,7 @@ def _families():
 
         name = NAME
         scene = f"{__name__}:FarScene"
+        perception = f"{__name__}:FarGrounding"
 
         def generate(self, seed: int = 0, **options):
             return dataclasses.replace(super().generate(seed, **options), task=NAME)
@@ -57,10 +60,13 @@ def _families():
         def rules_file(self):
             return FarScene.rules
 
-    return FarSandwich, FarScene, PlainScene
+    class FarGrounding(SandwichGrounding):
+        name = NAME
+
+    return FarSandwich, FarScene, PlainScene, FarGrounding
 
 
-FarSandwich, FarScene, PlainScene = _families()
+FarSandwich, FarScene, PlainScene, FarGrounding = _families()
 
 
 @pytest.fixture
@@ -76,7 +82,7 @@ def far(tmp_path, monkeypatch):
     unregister(NAME)
 
 
-def test_a_family_with_its_own_scene_runs_through_the_core_untouched(far):
+def test_a_family_with_its_own_scene_runs_through_the_core_untouched(far, monkeypatch):
     from sgdt.monitor.perceive import perceive
     from sgdt.sim.env import CollabEnv
     from sgdt.sim.expert import run_episode
@@ -100,7 +106,18 @@ def test_a_family_with_its_own_scene_runs_through_the_core_untouched(far):
         assert report["success"] and report["subgoal_rate"] == 1.0
         bottom = env.scene.position(spec.order[0])
         assert np.hypot(*(bottom[:2] - np.array(BOARD_AT[:2]))) < 0.03
-        # perception has no grounding of a new family yet: it says so, never misreads it
+        # the closed loop reads the family's stack through its perception plug-in, on the
+        # moved board: every item on the one before it, the last one the top
+        state = perceive(env)
+        below = "cutting_board"
+        for item in spec.order:
+            assert state.holds("on", item, below), (item, below)
+            below = item
+        assert state.holds("top", spec.order[-1])
+        assert {f[0] for f in state.of("on-table")} == set(spec.objects) - set(spec.order)
+        assert state.holds("next-item", spec.order[0], "cutting_board")  # its static facts
+        # a family without perception: said, never read as another domain
+        monkeypatch.setattr(FarSandwich, "perception", "")
         with pytest.raises(InputError, match="sandwich-far task has none yet"):
             perceive(env)
     finally:

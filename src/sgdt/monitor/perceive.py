@@ -39,8 +39,10 @@ foreign objects are not seen at all.
 Resting on: f rests on s when the vertical line through f's perceived centre, shifted by
 the offset of s's perceived centre from its own, passes through s's body (the strict success
 check's footprint test, :func:`sgdt.sim.geometry.over`), and the gap from s's top face to f's
-underside is within :data:`HEIGHT_BAND` either way. With no noise the stack so read is the
-one the strict success check judges (contact aside).
+underside is within :data:`sgdt.tasks.sandwich.monitor.HEIGHT_BAND` either way. With no
+noise the stack so read is the one the strict success check judges (contact aside). The
+stack's and the bin's facts are the families' (``sgdt.tasks.sandwich.monitor``,
+``sgdt.tasks.grocery.monitor``: :mod:`sgdt.monitor.tasks`); the rest is read here.
 
 Stable under noise: each fact is one threshold on one perception, and every threshold lies
 far from where the expert puts things, in standard deviations of 5 mm of
@@ -78,27 +80,18 @@ from collections.abc import Iterable
 import numpy as np
 
 from sgdt.errors import InputError
-from sgdt.monitor.state import PREDICATES, State
+from sgdt.monitor.state import State
+from sgdt.monitor.tasks import grounding
 from sgdt.sim.constraints import Rules, load_rules
 from sgdt.sim.encoder import arm_names
-from sgdt.sim.layout import (BIN_CENTER, BOARD, BOARD_CENTER, BOARD_HALF, SLOT_TOLERANCE, TABLE_TOP,
-                             half_height, slot_position)
+from sgdt.sim.layout import TABLE_TOP, half_height
 from sgdt.sim.robots import ik_for
-from sgdt.sim.geometry import over
 from sgdt.sim.tasks import scene_task
-from sgdt.symbolic.problems import BIN_SLOTS, TaskSpec
+from sgdt.symbolic.problems import TaskSpec
 
-# m: the gap from the top face of the item below to the underside of the one above, either
-# way, within which it rests on it: a stacked item's is within a millimetre; 35 mm is 4.9
-# standard deviations of the difference of two perceptions at 5 mm of noise
-HEIGHT_BAND = 0.035
 # m: an item whose centre is this far below the table top has fallen off it (the table's
 # items lie at least 5 mm above it): 10 deviations of 5 mm noise
 OFF_TABLE = TABLE_TOP - 0.05
-# an item or object is inside the bin when its centre is above the bin base's middle plane:
-# lower than any item lying in it by 4 cm (a slot's column holds nothing below its floor)
-IN_BIN = BIN_CENTER[2]
-BOARD_TOP = BOARD_CENTER[2] + BOARD_HALF[2]
 IK_RESTARTS = 6  # as sgdt.sim.reach.check_reach
 # deviations of the pose noise by which a threshold moves in favour of a prior fact, by
 # default: none. On validation episodes (grocery drop at 5 mm of noise) 3 deviations hid real
@@ -125,9 +118,7 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
     if scene is None:
         raise InputError("the env has no scene yet: call reset() before perceiving it")
     spec = spec or getattr(source, "task_spec", None) or scene.spec
-    if spec.task not in PREDICATES:  # its predicates have no grounding here yet
-        raise InputError(f"perception grounds the {' and '.join(PREDICATES)} domains; the "
-                         f"{spec.task} task has none yet (run it with --open-loop)")
+    family = grounding(spec.task)  # InputError for a family perception cannot read
     if isinstance(pose_noise, bool) or not isinstance(pose_noise, (int, float)) \
             or not math.isfinite(pose_noise) or pose_noise < 0:
         raise InputError(f"pose_noise must be a number of 0 or more, not {pose_noise!r}")
@@ -150,7 +141,7 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
         raise InputError(f"hysteresis must be a number of 0 or more, not {hysteresis!r}")
     robots = arm_names(spec.task)
     rules = getattr(source, "rules", None) or load_rules(spec.task, None, robots)
-    look = _Look(scene, spec, float(pose_noise) / math.sqrt(looks),
+    look = Look(scene, spec, float(pose_noise) / math.sqrt(looks),
                  rng or np.random.default_rng(), prior, float(hysteresis))
     facts: set[tuple[str, ...]] = set()
     held = {}
@@ -162,15 +153,10 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
             facts.add(("holding", robot, item))
             held[item] = robot
     loose = [i for i in spec.objects if i in look.at and i not in held]
-    if spec.task == "sandwich":
-        def everyone_reaches(item: str) -> bool:
-            point = look.at[item] + np.array([0.0, 0.0, half_height(item)])
-            margin = look.band if ("on", item, BOARD) in look.prior else 0.0
-            return all(_reaches(rules, spec.task, r, point, margin) for r in robots)
-
-        loose, blocked = _stack(look, spec, loose, facts, everyone_reaches), ()
-    else:
-        loose, blocked = _bin(look, loose, facts)
+    loose, blocked = family.places(
+        look, spec, loose, facts,
+        lambda robot, point, margin=0.0: _reaches(rules, spec.task, robot, point, margin),
+        robots)
     facts |= {("on-table", i) for i in loose}
     unreachable = []
     for item in spec.objects:
@@ -189,13 +175,13 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
             unreachable.append(item)
         else:
             facts.add(("belongs-to", item, owner))
-    facts |= _static(spec)
+    facts |= family.static_facts(spec)
     return State(spec.task, frozenset(facts), tuple(i for i in spec.objects if i not in look.at),
                  tuple(unreachable), tuple(blocked),
                  {n: tuple(float(v) for v in p) for n, p in look.at.items()})
 
 
-class _Look:
+class Look:
     """One perception of the scene: each present item's centre (and each foreign object's
     centre and box), off by a fresh draw of the pose noise; the prior facts and the band by
     which a threshold moves in their favour (none without noise)."""
@@ -245,80 +231,6 @@ class _Look:
         live = {c.getConstraintUniqueId(k) for k in range(c.getNumConstraints())}
         return grasp[0] if grasp[1] in live and grasp[0] in self.at else None
 
-    def rests_on(self, item: str, below: str) -> bool:
-        """Whether ``item`` rests on ``below`` (an item, or the cutting board), as perceived."""
-        at = self.at[item]
-        if below == BOARD:
-            point, top, margin = at, BOARD_TOP, self.band
-        else:  # the perceived offset, laid on ``below``'s body as it lies
-            point = self.true[below] + (at - self.at[below])
-            top, margin = self.at[below][2] + half_height(below), self.band2
-        margin = margin if ("on", item, below) in self.prior else 0.0
-        gap = at[2] - half_height(item) - top
-        return abs(gap) <= HEIGHT_BAND + margin and over(self.scene, below, point, margin)
-
-    def slot_of(self, at: np.ndarray, item: str | None = None) -> str | None:
-        """The bin slot a perceived centre (of ``item``, if it is one) lies in, if any: the
-        nearest within the tolerance, or the prior's slot of the item within its band."""
-        if at[2] <= IN_BIN:
-            return None
-        off = {s: math.dist(at[:2], slot_position(s)[:2]) for s in BIN_SLOTS}
-        kept = next((s for s in BIN_SLOTS if ("in", item, s) in self.prior), None)
-        if kept and off[kept] <= SLOT_TOLERANCE + self.band:
-            return kept
-        slot = min(off, key=off.get)
-        return slot if off[slot] <= SLOT_TOLERANCE else None
-
-
-def _stack(look: _Look, spec: TaskSpec, loose: list[str], facts: set,
-           base_ok=lambda item: True) -> list[str]:
-    """Sandwich: add the stack's ``on`` and ``top`` facts; return the items still loose. The
-    stack's first item counts as on the board only where ``base_ok`` (every arm reaches its
-    top: the recipe's later items are put on it by either arm); elsewhere on the board it is
-    loose, to be picked and put down again."""
-    loose, below = list(loose), BOARD
-    for item in spec.order:
-        if item not in loose or not look.rests_on(item, below) or (
-                below == BOARD and not base_ok(item)):
-            break
-        facts.add(("on", item, below))
-        loose.remove(item)
-        below = item
-    # an item the recipe no longer has (left out or replaced by the operator's guidance)
-    # that lies on the stack's top is part of the stack: nothing of the recipe can go on what
-    # it covers, and it is not on the table (an item of the recipe out of order stays loose,
-    # to be picked off and put where it belongs)
-    foreign = [i for i in loose if i not in spec.order and look.rests_on(i, below)]
-    if foreign:
-        facts.add(("on", foreign[0], below))
-        loose.remove(foreign[0])
-        below = foreign[0]
-    facts.add(("top", below))
-    return loose
-
-
-def _bin(look: _Look, loose: list[str], facts: set) -> tuple[list[str], list[str]]:
-    """Grocery: add the ``in``, ``packed`` and ``slot-free`` facts; return the items still
-    loose and the slots a foreign object occupies."""
-    filled, rest = set(), []
-    for item in loose:
-        slot = look.slot_of(look.at[item], item)
-        if slot is None:
-            rest.append(item)
-        else:
-            facts |= {("in", item, slot), ("packed", item)}
-            filled.add(slot)
-    blocked = set()
-    for at, lo, hi in look.foreign:  # in a slot, or over a slot's centre
-        slot = look.slot_of(at)
-        if slot is not None:
-            blocked.add(slot)
-        if hi[2] > IN_BIN:
-            blocked |= {s for s in BIN_SLOTS
-                        if all(lo[k] <= slot_position(s)[k] <= hi[k] for k in (0, 1))}
-    facts |= {("slot-free", s) for s in BIN_SLOTS if s not in filled | blocked}
-    return rest, sorted(blocked - filled, key=BIN_SLOTS.index)
-
 
 def _reaches(rules: Rules, task: str, robot: str, point: np.ndarray,
              margin: float = 0.0) -> bool:
@@ -336,12 +248,3 @@ def _reaches(rules: Rules, task: str, robot: str, point: np.ndarray,
     x, y = (min(max(float(point[k]), box[k][0]), box[k][1]) for k in (0, 1))
     target = np.array([x, y, z], float)
     return bool(ik_for(arm).solve(target, None, restarts=IK_RESTARTS)[1])
-
-
-def _static(spec: TaskSpec) -> set[tuple[str, ...]]:
-    """The facts no action changes and no scene shows: the recipe or the packing order."""
-    order = spec.order
-    if spec.task == "sandwich":
-        return {("next-item", f, order[k - 1] if k else BOARD) for k, f in enumerate(order)}
-    return {("after", i, order[k - 1] if k else "bin") for k, i in enumerate(order)} \
-        | {("packed", "bin")}

@@ -14,19 +14,11 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from sgdt.monitor.tasks import grounding
 from sgdt.symbolic.problem import strip_layout
 from sgdt.symbolic.problems import TaskSpec
 
 Fact = tuple[str, ...]
-
-# The predicates of each domain in the order a problem's :init lists them; the static ones
-# (no action changes them) last.
-PREDICATES = {
-    "sandwich": ("gripper-free", "holding", "top", "on", "on-table", "belongs-to", "next-item"),
-    "grocery": ("gripper-free", "holding", "packed", "in", "slot-free", "on-table", "belongs-to",
-                "after"),
-}
-STATIC = {"sandwich": frozenset({"next-item"}), "grocery": frozenset({"after"})}
 
 _INIT = re.compile(r"^  \(:init\n.*?^  \)\n(?=  \(:goal)", re.MULTILINE | re.DOTALL)
 _NAME = re.compile(r"^\(define \(problem (\S+)\)", re.MULTILINE)
@@ -64,11 +56,12 @@ class State:
         """The facts of the predicates the perception reads from the scene (every one but
         the recipe's ``next-item`` and the packing order's ``after``, which come from the
         spec)."""
-        return frozenset(f for f in self.facts if f[0] not in STATIC[self.task])
+        static = grounding(self.task).static
+        return frozenset(f for f in self.facts if f[0] not in static)
 
     def init_lines(self) -> list[str]:
         """The facts as PDDL, one a line, in the domain's order of predicates."""
-        rank = {p: k for k, p in enumerate(PREDICATES[self.task])}
+        rank = {p: k for k, p in enumerate(grounding(self.task).predicates)}
         ordered = sorted(self.facts, key=lambda f: (rank.get(f[0], len(rank)), f[1:]))
         return [f"({' '.join(f)})" for f in ordered]
 

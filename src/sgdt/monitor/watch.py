@@ -35,7 +35,8 @@ import numpy as np
 from sgdt.errors import InputError, SgdtError, UnsolvableError
 from sgdt.monitor.expect import expected_states
 from sgdt.monitor.perceive import perceive
-from sgdt.monitor.state import STATIC, State
+from sgdt.monitor.state import State
+from sgdt.monitor.tasks import grounding
 from sgdt.sim.layout import half_height
 from sgdt.sim.reach import feasibility_check
 from sgdt.symbolic.guidance import constrain, constrain_facts
@@ -336,7 +337,7 @@ class Watcher:
         or placed item the spec's owner where a replan's plan may have given it the arm that
         picked it up again."""
         expected = self._expected[env.k - self._base]
-        static = STATIC[env.task_spec.task]
+        static = grounding(env.task_spec.task).static
         want = {f for f in expected if f[0] not in static}
         seen = set(state.dynamic)
         loose = {f[1] for f in want | seen if f[0] == "on-table"}

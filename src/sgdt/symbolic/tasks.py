@@ -7,9 +7,9 @@ A task family (sandwich making, grocery packing, cube sorting) is one folder,
 problem generator, its canonical plans, how a problem text is read back into a spec and what
 keeps its splits apart by content. The generator facade, the problem object and the splits'
 keys ask this registry for a family by its name or by its domain's name instead of branching
-on it, and the simulator asks the family's ``scene`` (:mod:`sgdt.sim.tasks`); what still
-branches (perception, the guidance language, the CLI's task choices) is listed in
-docs/tasks.md.
+on it, the simulator asks the family's ``scene`` (:mod:`sgdt.sim.tasks`) and the closed loop
+its ``perception`` (:mod:`sgdt.monitor.tasks`); what still branches (the guidance language, the
+CLI's task choices) is listed in docs/tasks.md.
 
 A :class:`TaskSpec` is the single description of an episode (which objects, where they lie,
 who handles what, in what order): the simulator builds its scene from the same spec, so the
@@ -159,6 +159,10 @@ class TaskFamily:
     """Its simulator side, ``"module:Class"`` of a :class:`sgdt.sim.tasks.SceneTask` (by
     convention ``sgdt.tasks.<name>.sim``), imported when the simulator asks; empty: the family
     has no PyBullet scene."""
+    perception: str = ""
+    """Its perception for the closed loop, ``"module:Class"`` of a
+    :class:`sgdt.monitor.tasks.Grounding` (by convention ``sgdt.tasks.<name>.monitor``);
+    empty: the closed loop cannot read the family's scene (it runs open loop)."""
     planner_adapter: str = "planner-lora"
     """The shipped planner adapter (a folder of checkpoints/) the embedded model plans this
     family's problems with by default."""

@@ -89,6 +89,7 @@ class Grocery(TaskFamily):
     domain = "grocery-packing"
     robots = GROCERY_ROBOTS
     scene = "sgdt.tasks.grocery.sim:GroceryScene"
+    perception = "sgdt.tasks.grocery.monitor:GroceryGrounding"
 
     def generate(self, seed: int = 0, **options) -> TaskSpec:
         """A grocery episode; the sandwich's recipe options are passed over (callers that

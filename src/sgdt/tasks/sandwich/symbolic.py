@@ -114,6 +114,7 @@ class Sandwich(TaskFamily):
     domain = "sandwich-making"
     robots = SANDWICH_ROBOTS
     scene = "sgdt.tasks.sandwich.sim:SandwichScene"
+    perception = "sgdt.tasks.sandwich.monitor:SandwichGrounding"
     # the Table 2, zero-shot and changed-item cells (known and unseen foods)
     evaluations = tuple({"items": n, "change": k, "unseen": unseen}
                         for n in (5, 6, 8) for k in (0, 1, 2, 3) for unseen in (False, True)

@@ -1,0 +1,82 @@
+"""Task families in the closed loop: how a family's domain is read from the scene, asked by
+name.
+
+A family's symbolic side (:class:`sgdt.symbolic.tasks.TaskFamily`) names its perception in
+``perception`` (``"module:Class"``, by convention ``sgdt.tasks.<name>.monitor``): a
+:class:`Grounding` with the domain's predicates in the order a problem's ``:init`` lists
+them, which of them no action changes, the facts of where placed items lie (a stack, a bin's
+slots) and the static facts from the spec. :func:`sgdt.monitor.perceive.perceive` reads what
+every family shares (grasps, loose items, ownership by reach) and asks the family for the
+rest; the perceived :class:`~sgdt.monitor.state.State` and the execution monitor ask it for
+the predicates.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from functools import lru_cache
+from typing import TYPE_CHECKING
+
+from sgdt.errors import InputError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from sgdt.symbolic.tasks import TaskSpec
+
+Fact = tuple[str, ...]
+# (robot, point, margin) -> whether the robot reaches the point (workspace box widened by the
+# margin in x and y, and IK), as perception judges it
+Reaches = Callable[[str, "np.ndarray", float], bool]
+
+
+class Grounding:
+    """A task family's perception. ``look`` is one perception of the scene
+    (:class:`sgdt.monitor.perceive.Look`): ``at`` (perceived centres), ``true``, ``foreign``
+    objects, the ``prior`` facts and the ``band``/``band2`` a threshold moves for them."""
+
+    name: str = ""
+    """The family's name (``TaskSpec.task``)."""
+    predicates: tuple[str, ...] = ()
+    """The domain's predicates in the order a problem's ``:init`` lists them, static ones last."""
+    static: frozenset[str] = frozenset()
+    """The predicates no action changes: read from the spec, not the scene."""
+
+    def places(self, look, spec: "TaskSpec", loose: list[str], facts: set[Fact],
+               reaches: Reaches, robots: tuple[str, ...] = ()) -> tuple[list[str], list[str]]:
+        """Add the facts of where the placed items lie to ``facts`` (``loose``: the items
+        neither held nor gone; ``robots``: the scene's arms); return the items still loose,
+        and the places a foreign object takes (for ``State.blocked``)."""
+        raise NotImplementedError
+
+    def static_facts(self, spec: "TaskSpec") -> set[Fact]:
+        """The facts no action changes and no scene shows (a recipe, a packing order)."""
+        return set()
+
+
+def grounding(name: str) -> Grounding:
+    """The perception of the family ``name`` as it is registered now; InputError for a family
+    that has none."""
+    from sgdt.symbolic.tasks import family, loaded
+
+    target = family(name).perception
+    if not target:
+        have = ", ".join(f.name for f in loaded() if f.perception)
+        raise InputError(f"perception grounds the domains of {have}; the {name} task has none "
+                         "yet (run it with --open-loop)")
+    return _load(name, target)
+
+
+@lru_cache(maxsize=None)
+def _load(name: str, target: str) -> Grounding:
+    module, _, attr = target.partition(":")
+    try:
+        made = getattr(importlib.import_module(module), attr)()
+    except Exception as exc:  # whatever a third-party module raises: said, not a traceback
+        raise InputError(f"the perception of task {name!r} ({target}) cannot be loaded: "
+                         f"{type(exc).__name__}: {exc}") from None
+    if not isinstance(made, Grounding) or made.name != name:
+        raise InputError(f"the perception of task {name!r} ({target}) is not a Grounding "
+                         f"named {name!r}")
+    return made
