@@ -607,3 +607,33 @@ def test_few_shot_steps_grow_with_the_episodes_up_to_the_cap():
     assert finetune_steps(capped, 10) == 1000 and finetune_steps(capped, 100) == 3000
     flat = replace(paper, steps_per_sample=0)
     assert {finetune_steps(flat, n) for n in paper.samples} == {paper.finetune_steps}
+
+
+def test_a_table1_variant_without_its_adapter_is_said_missing_and_the_rest_runs(tmp_path,
+                                                                                  monkeypatch):
+    """The paper profile's Table 1 has a variant whose adapter is trained, not shipped: until
+    it is, its rows are reported missing with the command that trains it, and the other
+    variants' rows stand (here none is asked, so no job runs at all)."""
+    import dataclasses
+
+    from sgdt.eval import table1 as t1
+    from sgdt.eval.reproduce import PROFILES, Runner
+    from sgdt.eval.reproduce.report import to_markdown
+    from sgdt.eval.reproduce.studies import table1
+
+    monkeypatch.setitem(t1.VARIANTS, "ghost", ("checkpoints/planner-lora-ghost", None))
+    monkeypatch.setitem(t1.TRAIN_HINT, "ghost", "bash scripts/retrain/ghost.sh")
+    profile = dataclasses.replace(PROFILES["smoke"], table1={"ghost": {"free": 1}})
+    ran = []
+    runner = Runner(tmp_path, profile, progress=lambda job, s: ran.append(job.key))
+    part = table1(runner)
+    assert part["ours"] == [] and ran == []
+    [gap] = part["missing"]
+    assert gap["variant"] == "ghost" and gap["decodings"] == ["free"]
+    assert "no adapter at" in gap["reason"] and "bash scripts/retrain/ghost.sh" in gap["reason"]
+    report = {"profile": dataclasses.asdict(profile), "table1": part}
+    assert "Not run: variant `ghost`" in to_markdown(report)
+    assert "missing" not in table1(Runner(tmp_path / "b", dataclasses.replace(
+        PROFILES["smoke"], table1={})))
+    # the paper profile names the adapter trained without the digest
+    assert "no-digest" in PROFILES["paper"].table1

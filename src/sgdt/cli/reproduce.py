@@ -9,7 +9,8 @@ from typing import Optional
 
 import typer
 
-from sgdt.cli._common import address_option, backend_of, backend_option, progress, stdout
+from sgdt.cli._common import (address_option, backend_of, backend_option, progress, stderr,
+                              stdout)
 
 
 def reproduce(
@@ -55,6 +56,8 @@ def reproduce(
             bar.line(f"{job.key}: {how}; ~{left / 60:.0f} min left")  # one per job in a log
 
         report = run_all(out, profile, studies, where, step, prune=prune)
+    for gap in report.get("table1", {}).get("missing", []):  # the rest of the run stands
+        stderr(f"Table 1: variant {gap['variant']} not run: {gap['reason']}")
     if prune:
         moved = report["pruned"]
         stdout(f"moved {len(moved)} superseded results out of {out / 'work'}"

@@ -35,6 +35,12 @@ VARIANTS: dict[str, tuple[str, Optional[str]]] = {
 ``no-digest`` ones leave the order digest out of the prompt (paths from the checkout's root):
 the shipped adapter on prompts it was not trained on, and the adapter trained on them."""
 
+TRAIN_HINT = {
+    "no-digest": "PROMPTS=examples/prompts-no-digest DEST=checkpoints/planner-lora-no-digest "
+                 "OUT=runs/planner-lora-no-digest bash scripts/retrain/retrain-planner.sh",
+}
+"""How a variant's adapter is trained, where it is not shipped."""
+
 
 def variant_path(path: Optional[str]) -> Optional[str]:
     """A variant's folder path, from the checkout's root (None and the names stay)."""

@@ -74,7 +74,8 @@ PROFILES = {
                      finetune_seeds=(0, 1), steps_per_sample=25,
                      table1={"default": {"free": 20, "grammar": 20, "state": 20},
                              "none": {"free": 20, "grammar": 20, "state": 20},
-                             "default-no-digest": {"free": 20}},
+                             "default-no-digest": {"free": 20},
+                             "no-digest": {"free": 20}},
                      shipped=True),
 }
 """``smoke`` runs every study's path on tiny sizes (its numbers mean nothing; Table 1 is one

@@ -149,6 +149,9 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                          f"{row['avg_replans']:.2f} | {_pct(theirs.get('accuracy'))} / "
                          f"{theirs.get('replans', '-')} |")
         lines.append("")
+        for gap in report["table1"].get("missing", []):
+            lines += [f"Not run: variant `{gap['variant']}` ({', '.join(gap['decodings'])} "
+                      f"decoding, {len(gap['tasks'])} tasks): {gap['reason']}.", ""]
     if "table2" in report:
         default = report["table2"]["default_obs"]
         other = other_obs(default)

@@ -20,16 +20,23 @@ def table1(r: Runner) -> dict:
     import hashlib
 
     from sgdt.data import domain_path
-    from sgdt.eval.table1 import VARIANTS, variant_path, variant_sha
+    from sgdt.eval.table1 import TRAIN_HINT, VARIANTS, variant_path, variant_sha
 
     def domain_tag(task: str) -> str:
         name = "grocery-packing" if task.startswith("grocery") else "sandwich-making"
         return hashlib.sha256(domain_path(name).read_bytes()).hexdigest()[:8]
 
-    rows = []
+    rows, missing = [], []
     for variant, cells in r.profile.table1.items():
         adapter, prompts = (variant_path(path) for path in VARIANTS[variant])
-        tag = variant_sha(variant)[:10]
+        try:
+            tag = variant_sha(variant)[:10]
+        except InputError as exc:  # an adapter not trained yet: its rows are said missing
+            hint = TRAIN_HINT.get(variant)
+            reason = exc.message + (f"; train it with: {hint}" if hint else "")
+            missing.append({"variant": variant, "reason": reason,
+                            "decodings": list(cells), "tasks": list(r.profile.planner_tasks)})
+            continue
         for decoding, problems in cells.items():
             for task in r.profile.planner_tasks:
                 def run(d=decoding, t=task, n=problems, a=adapter, p=prompts, v=variant):
@@ -44,7 +51,7 @@ def table1(r: Runner) -> dict:
                           f"s{HELD_OUT}-n{problems}",
                           "planner", problems, run)
                 rows.append(r.do(job)["row"])
-    return {"paper": paper.TABLE1, "ours": rows}
+    return {"paper": paper.TABLE1, "ours": rows, **({"missing": missing} if missing else {})}
 
 
 def _sandwich_data(r: Runner, obs: Optional[str] = None) -> list[Job]:
