@@ -76,11 +76,14 @@ class Result:
 
 
 def default_checkpoint(family: str = "sandwich") -> Path:
-    """The shipped GCDT for a task family: checkpoints/default (sandwich making) or, for
-    grocery packing, checkpoints/grocery (the default fine-tuned on grocery episodes)."""
+    """The shipped GCDT for a task family, the family's ``gcdt_checkpoint``:
+    checkpoints/default (sandwich making) or, for grocery packing, checkpoints/grocery (the
+    default fine-tuned on grocery episodes)."""
+    from sgdt.symbolic.tasks import family as family_of
 
-    name, script = (("grocery", "retrain-grocery.sh") if family == "grocery"
-                    else ("default", "retrain.sh"))
+    name, _, script = family_of(family).gcdt_checkpoint.partition(":")
+    if not name:
+        raise ResourceError(f"no GCDT is shipped for the {family} task; pass --checkpoint")
     path = data_dir("checkpoints") / name
     if not (path / "model.safetensors").is_file():
         raise ResourceError(f"no shipped checkpoint at checkpoints/{name}; train one with "

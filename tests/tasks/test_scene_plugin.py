@@ -17,6 +17,7 @@ from sgdt.symbolic.tasks import register, unregister
 pytestmark = pytest.mark.sim
 
 NAME = "sandwich-far"
+GROUNDED: list = []  # the families FarGrounding.places was asked for
 BOARD_AT = (0.05, 0.56, 0.16)  # the cutting board moved 5 cm along x and 6 cm along y
 
 
@@ -63,6 +64,10 @@ def _families():
     class FarGrounding(SandwichGrounding):
         name = NAME
 
+        def places(self, look, spec, loose, facts, reaches, robots=()):
+            GROUNDED.append(spec.task)  # this family's own grounding was asked
+            return super().places(look, spec, loose, facts, reaches, robots)
+
     return FarSandwich, FarScene, PlainScene, FarGrounding
 
 
@@ -108,7 +113,12 @@ def test_a_family_with_its_own_scene_runs_through_the_core_untouched(far, monkey
         assert np.hypot(*(bottom[:2] - np.array(BOARD_AT[:2]))) < 0.03
         # the closed loop reads the family's stack through its perception plug-in, on the
         # moved board: every item on the one before it, the last one the top
+        GROUNDED.clear()
         state = perceive(env)
+        assert GROUNDED == [NAME]
+        assert state.missing == state.blocked == state.unreachable == ()
+        problem = state.to_problem(spec)  # the replan's problem, in the domain's own terms
+        assert f"(top {spec.order[-1]})" in problem and "(next-item" in problem
         below = "cutting_board"
         for item in spec.order:
             assert state.holds("on", item, below), (item, below)
@@ -168,3 +178,48 @@ def test_the_built_in_scenes_say_what_the_env_used_to_branch_on():
     assert len(grocery.places()) == 6 and all(p.startswith("bin_") for p in grocery.places())
     assert grocery.square_release and not sandwich.square_release
     assert "block" in sandwich.refused_disturbances and not grocery.refused_disturbances
+
+
+def test_a_family_says_which_generator_options_and_checkpoint_it_has():
+    from sgdt.errors import ResourceError
+    from sgdt.pipeline import default_checkpoint
+    from sgdt.symbolic.tasks import family
+
+    given = dict(items=8, recipe=None, change=1, unseen=False, layout="roco")
+    assert family("sandwich").take(**given) == dict(items=8, recipe=None, change=1,
+                                                     unseen=False)
+    assert family("grocery").take(**given) == {} and family("grocery").items_of(5) == 6
+    assert family("sort").take(**given) == {"layout": "roco"} and family("sort").items_of(5) == 3
+    assert family("sandwich").items_of(5) == 5
+    assert default_checkpoint("grocery").name == "grocery"
+    assert default_checkpoint("sandwich").name == "default"
+    with pytest.raises(ResourceError, match="no GCDT is shipped for the sort task"):
+        default_checkpoint("sort")
+
+
+def test_a_grounding_that_cannot_be_loaded_is_named(far, monkeypatch):
+    from sgdt.monitor.tasks import Grounding, grounding
+
+    assert isinstance(grounding(NAME), FarGrounding)
+    monkeypatch.setattr(FarSandwich, "perception", "sgdt.tasks.nowhere:Nothing")
+    with pytest.raises(InputError, match="cannot be loaded: ModuleNotFoundError"):
+        grounding(NAME)
+    monkeypatch.setattr(FarSandwich, "perception", "sgdt.tasks.sandwich.monitor:"
+                        "SandwichGrounding")  # a Grounding, but the sandwich family's
+    with pytest.raises(InputError, match="is not a Grounding named 'sandwich-far'"):
+        grounding(NAME)
+    assert Grounding.name == ""
+
+
+def test_each_shipped_grounding_names_its_domain_s_predicates():
+    from sgdt.data import domain_path
+    from sgdt.monitor.tasks import grounding
+    from sgdt.symbolic.pddl import load_task
+    from sgdt.symbolic.problems import generate
+
+    for name in ("sandwich", "grocery"):
+        spec = generate(name, seed=1)
+        task = load_task(domain_path(spec.domain), spec.to_pddl())
+        declared = {f.name for f in task.problem.fluents}
+        assert set(grounding(name).predicates) == declared, name
+        assert grounding(name).static <= declared

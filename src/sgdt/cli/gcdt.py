@@ -17,6 +17,7 @@ from sgdt.cli._common import (Family, address_option, backend_of, backend_option
                               task_argument, tracking_noise_option)
 from sgdt.cli._options import Config
 from sgdt.errors import SgdtError
+from sgdt.symbolic.tasks import family
 
 TRAIN = Config("sgdt.gcdt.train", "TrainConfig")
 
@@ -100,11 +101,13 @@ def evaluate(
     Downward) unless --open-loop."""
     from sgdt.eval.table2 import evaluate as run, to_markdown, write
 
-    n_items = items if task == Family.sandwich else 6
+    fam = family(task.value)
+    n_items = fam.items_of(items)
     if episodes < 1:
         raise SgdtError("--episodes must be at least 1")
-    if (change or unseen) and task != Family.sandwich:
-        raise SgdtError("--change and --unseen swap sandwich recipe items; grocery has no recipe")
+    if (change or unseen) and "change" not in fam.options:
+        raise SgdtError(f"--change and --unseen swap sandwich recipe items; {task.value} has no "
+                        "recipe")
     if unseen and not change:
         raise SgdtError("--unseen needs --change K: the number of items to swap")
     robustness, reward = execution_of(pose_noise, tracking_noise, latency, randomize_physics,

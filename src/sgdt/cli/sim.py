@@ -17,6 +17,7 @@ from sgdt.cli._common import (Family, Task, address_option, backend_of, backend_
                               look_every_option, open_loop_option, progress, stdout,
                               task_argument)
 from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
+from sgdt.symbolic.tasks import family
 
 
 class Sim(str, Enum):
@@ -130,7 +131,7 @@ def simulate(
         report.pop("frames", None)
         runs.append(report)
     env.close()
-    summary = {"task": task.value, "items": items if task == Family.sandwich else 6,
+    summary = {"task": task.value, "items": family(task.value).items_of(items),
                "episodes": episodes,
                "success_rate": sum(r["success"] for r in runs) / episodes,
                **collision_summary(runs),
@@ -182,7 +183,7 @@ def _simulate_rocobench(task: str, items: int, seed: int, episodes: int, as_json
     start = time.perf_counter()
     runs = []
     for k in range(episodes):
-        options = {"items": items} if task in ("sandwich", "grocery") else {}
+        options = family(task).take(items=items)
         if layout is not None:
             options["layout"] = layout
         spec = generate(task, seed=seed + k, **options)  # a grocery problem has no size
@@ -193,7 +194,7 @@ def _simulate_rocobench(task: str, items: int, seed: int, episodes: int, as_json
 
             write_gif(gif, episode.frames)
         runs.append(episode.to_dict())
-    summary = {"task": task, "items": items if task == "sandwich" else len(spec.order),
+    summary = {"task": task, "items": family(task).items_of(items),
                "episodes": episodes,
                "sim": "rocobench", "parallel": parallel,
                "success_rate": sum(r["success"] for r in runs) / episodes,
@@ -240,7 +241,7 @@ def collect(
     where = backend_of(backend, workers or min(os.cpu_count() or 1, 2), address)
     with progress() as bar:
         job = bar.add_task("collecting", total=episodes)
-        meta = run(task.value, items if task == Family.sandwich else 6, episodes, seed, noise, out,
+        meta = run(task.value, family(task.value).items_of(items), episodes, seed, noise, out,
                    detour, hesitate, miss, progress=lambda: bar.advance(job), backend=where,
                    obs=obs.value, keep_failed=keep_failed)
     stdout(json.dumps(meta))

@@ -13,6 +13,7 @@ import typer
 from sgdt.cli._common import (PLANNER, Decoding, Task, json_option, stderr, stdout,
                               task_argument)
 from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
+from sgdt.symbolic.tasks import family
 
 
 class Format(str, Enum):
@@ -46,9 +47,9 @@ def problem(
     kwargs = {"seed": seed}
     if unseen and not change:
         raise SgdtError("--unseen needs --change K: the number of items to swap")
-    if task.value == "sandwich":
-        kwargs.update(items=items, recipe=recipe, change=change, unseen=unseen)
-    elif unseen or change:
+    fam = family(task.value)
+    kwargs.update(fam.take(items=items, recipe=recipe, change=change, unseen=unseen))
+    if (unseen or change) and "change" not in fam.options:
         raise SgdtError(f"--change and --unseen swap sandwich recipe items; {task.value} has no "
                         "recipe")
     if layout is not None:

@@ -104,8 +104,10 @@ def problem_of(config: EpisodeConfig):
     from sgdt.symbolic.problem import Problem
     from sgdt.symbolic.problems import generate
 
-    kwargs = {"items": config.items} if config.task == "sandwich" else {}
-    return Problem(generate(config.task, seed=config.seed, **kwargs))
+    from sgdt.symbolic.tasks import family
+
+    return Problem(generate(config.task, seed=config.seed,
+                            **family(config.task).take(items=config.items)))
 
 
 class Episode:

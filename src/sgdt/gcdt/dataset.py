@@ -38,6 +38,7 @@ from sgdt.sim.encoder import ACTION_DIM, DEFAULT_OBS, GOAL_DIM, LEGACY_OBS, OBS_
 from sgdt.sim.expert import Expert
 from sgdt.symbolic.problems import generate, random_plan
 from sgdt.symbolic.splits import training_seeds
+from sgdt.symbolic.tasks import family
 
 META = "sgdt-dataset.json"
 
@@ -79,7 +80,7 @@ def expert_episode(shared, args) -> dict:
     from sgdt.sim.env import CollabEnv
 
 
-    spec = generate(task, seed=seed, **({"items": items} if task == "sandwich" else {}))
+    spec = generate(task, seed=seed, **family(task).take(items=items))
     plan = random_plan(spec, np.random.default_rng(seed))  # valid by construction (tested)
     env = CollabEnv(task=task, problem=spec, plan=plan, check_plan=False, obs=obs)
     obs, info = env.reset(seed=seed)
@@ -162,8 +163,7 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
                             source=str(out))
     if obs not in OBS_DIMS:
         raise InputError(f"--obs must be one of {', '.join(OBS_DIMS)}, not {obs!r}")
-    seeds, skipped = training_seeds(task, episodes, seed,
-                                    **({"items": items} if task == "sandwich" else {}))
+    seeds, skipped = training_seeds(task, episodes, seed, **family(task).take(items=items))
     jobs = [(task, items, s, noise, detour, hesitate, miss, obs) for s in seeds]
     backend = backend or Backend(workers=workers or min(os.cpu_count() or 1, 2))
     runs = run_jobs(expert_episode, jobs, None, backend, progress)

@@ -44,17 +44,16 @@ noise the stack so read is the one the strict success check judges (contact asid
 stack's and the bin's facts are the families' (``sgdt.tasks.sandwich.monitor``,
 ``sgdt.tasks.grocery.monitor``: :mod:`sgdt.monitor.tasks`); the rest is read here.
 
-Stable under noise: each fact is one threshold on one perception, and every threshold lies
-far from where the expert puts things, in standard deviations of 5 mm of
-noise (7.1 mm for the difference of two perceived items). The expert stacks each item within
-3 mm of the centre of the one below (and every gap within a millimetre), so at least 32 mm
-inside the narrowest footprint (bacon's 35 mm half width: 4.5 deviations), while an item
-beside the stack lies 7 cm or more outside it; the height band is 4.9 deviations wide; a
-packed item lies within 3 mm of its slot's centre, 40 mm inside :data:`SLOT_TOLERANCE` (the
-slots are fixtures, known exactly: 8 deviations); "fallen off the table" is 10 deviations
-below the lowest item on it. Ownership: the spec lays items 7.5 cm or more inside the edges
-of the workspace boxes (15 deviations), and the grasp point's height is projected into the
-box, not tested.
+Stable under noise: each fact is one threshold on one perception, and every threshold lies far
+from where the expert puts things, in standard deviations of 5 mm of noise (7.1 mm for the
+difference of two perceived items). The expert stacks each item within 3 mm of the centre of
+the one below (and every gap within a millimetre), so at least 32 mm inside the narrowest
+footprint (bacon's 35 mm half width: 4.5 deviations), while an item beside the stack lies 7 cm
+or more outside it; the height band is 4.9 deviations wide; a packed item lies within 3 mm of
+its slot's centre, 40 mm inside :data:`sgdt.sim.layout.SLOT_TOLERANCE` (the slots are fixtures,
+known exactly: 8 deviations); "fallen off the table" is 10 deviations below the lowest item on
+it. Ownership: the spec lays items 7.5 cm or more inside the edges of the workspace boxes (15
+deviations), and the grasp point's height is projected into the box, not tested.
 The GCDT's placements are not all the expert's: at 5 mm of noise a cheese it set near the
 edge of the bacon, and a tall grocery item it stood at a slot's tolerance, flipped from look to
 look in a few of 100 test episodes, and the monitor replanned back and forth
@@ -162,7 +161,7 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
     for item in spec.objects:
         if item not in look.at:
             continue
-        owner = spec.owners[item]
+        owner = spec.owners.get(item)
         if item in loose:
             point = look.at[item] + np.array([0.0, 0.0, half_height(item)])
             kept = look.prior_owner(item)

@@ -31,7 +31,7 @@ class State:
     ``missing``: items of the spec that are no longer in the scene (removed, or fallen off the
     table): no fact names them, so a goal that needs one is unreachable. ``unreachable``: items
     lying loose where neither arm reaches: they have no ``belongs-to``, so no arm may pick
-    them. ``blocked``: bin slots that something other than a task item occupies (no
+    them. ``blocked``: places (bin slots) that something other than a task item occupies (no
     ``slot-free``). ``positions``: each present item's perceived centre, world xyz.
     """
 

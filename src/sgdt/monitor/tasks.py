@@ -33,8 +33,13 @@ Reaches = Callable[[str, "np.ndarray", float], bool]
 
 class Grounding:
     """A task family's perception. ``look`` is one perception of the scene
-    (:class:`sgdt.monitor.perceive.Look`): ``at`` (perceived centres), ``true``, ``foreign``
-    objects, the ``prior`` facts and the ``band``/``band2`` a threshold moves for them."""
+    (:class:`sgdt.monitor.perceive.Look`): its ``scene``, ``at`` (perceived centres), ``true``,
+    ``foreign`` objects, the ``prior`` facts and the ``band``/``band2`` a threshold moves for
+    them. Its ``name`` is the family's (a subclass of a shipped grounding sets its own).
+
+    What :func:`sgdt.monitor.perceive.perceive` reads itself asks four predicates of the
+    domain: ``gripper-free``, ``holding``, ``on-table`` (an item :meth:`places` leaves loose)
+    and ``belongs-to`` (a loose item's arm by reach, another item's from ``spec.owners``)."""
 
     name: str = ""
     """The family's name (``TaskSpec.task``)."""
@@ -62,7 +67,7 @@ def grounding(name: str) -> Grounding:
 
     target = family(name).perception
     if not target:
-        have = ", ".join(f.name for f in loaded() if f.perception)
+        have = ", ".join(f.name for f in loaded() if f.perception) or "no task"
         raise InputError(f"perception grounds the domains of {have}; the {name} task has none "
                          "yet (run it with --open-loop)")
     return _load(name, target)

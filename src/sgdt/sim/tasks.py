@@ -64,8 +64,10 @@ class SceneTask:
                 unseen: bool) -> "TaskSpec":
         """The env's episode for a seed, from the env's options (those the family has)."""
         from sgdt.symbolic.problems import generate
+        from sgdt.symbolic.tasks import family
 
-        return generate(self.name, seed=seed)
+        return generate(self.name, seed=seed, **family(self.name).take(
+            items=items, recipe=recipe, change=change, unseen=unseen))
 
     def rules_file(self) -> "Path":
         """Its constraint rules (TOML, :mod:`sgdt.sim.constraints`): the shipped

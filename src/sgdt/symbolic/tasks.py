@@ -155,6 +155,11 @@ class TaskFamily:
     """The name of its PDDL domain (``domains/<domain>.pddl``)."""
     robots: tuple[str, ...] = ()
     """Its robots, as the PDDL names them."""
+    options: tuple[str, ...] = ()
+    """The generator options it takes beyond the seed (``generate``'s keywords)."""
+    gcdt_checkpoint: str = ""
+    """The shipped GCDT its episodes run with by default (a folder of checkpoints/), and the
+    script that trains it, ``"name:script"`` (empty: none is shipped; pass a checkpoint)."""
     scene: str = ""
     """Its simulator side, ``"module:Class"`` of a :class:`sgdt.sim.tasks.SceneTask` (by
     convention ``sgdt.tasks.<name>.sim``), imported when the simulator asks; empty: the family
@@ -169,6 +174,16 @@ class TaskFamily:
     evaluations: tuple[dict, ...] = ({},)
     """The generator options of every evaluation drawn from the family's test and validation
     seeds, whose problems' content no training set may have (:mod:`sgdt.symbolic.splits`)."""
+
+    def take(self, **given: Any) -> dict[str, Any]:
+        """Of ``given`` generator options, those this family takes (the others are options of
+        other families, which a command that serves several passes alike)."""
+        return {k: v for k, v in given.items() if k in self.options}
+
+    def items_of(self, items: int) -> int:
+        """How many items its episodes hold when ``items`` are asked for (a family without
+        the option always has as many as its generator lays out)."""
+        return items if "items" in self.options else len(self.generate(0).order)
 
     def generate(self, seed: int = 0, **options: Any) -> "TaskSpec":
         """One episode, drawn from ``seed``; an unknown or impossible option is an InputError."""

@@ -88,6 +88,7 @@ class Grocery(TaskFamily):
     name = "grocery"
     domain = "grocery-packing"
     robots = GROCERY_ROBOTS
+    gcdt_checkpoint = "grocery:retrain-grocery.sh"
     scene = "sgdt.tasks.grocery.sim:GroceryScene"
     perception = "sgdt.tasks.grocery.monitor:GroceryGrounding"
 

@@ -14,20 +14,19 @@ import numpy as np
 
 from sgdt.monitor.tasks import Grounding
 from sgdt.sim.geometry import over
-from sgdt.sim.layout import BOARD, BOARD_CENTER, BOARD_HALF, half_height
+from sgdt.sim.layout import BOARD, half_height
 
 # m: the gap from the top face of the item below to the underside of the one above, either
 # way, within which it rests on it: a stacked item's is within a millimetre; 35 mm is 4.9
 # standard deviations of the difference of two perceptions at 5 mm of noise
 HEIGHT_BAND = 0.035
-BOARD_TOP = BOARD_CENTER[2] + BOARD_HALF[2]
 
 
 def rests_on(look, item: str, below: str) -> bool:
     """Whether ``item`` rests on ``below`` (an item, or the cutting board), as perceived."""
     at = look.at[item]
     if below == BOARD:
-        point, top, margin = at, BOARD_TOP, look.band
+        point, top, margin = at, float(look.scene.top(BOARD)[2]), look.band  # as it lies
     else:  # the perceived offset, laid on ``below``'s body as it lies
         point = look.true[below] + (at - look.at[below])
         top, margin = look.at[below][2] + half_height(below), look.band2

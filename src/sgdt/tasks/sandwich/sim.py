@@ -28,12 +28,6 @@ class SandwichScene(SceneTask):
     refused_disturbances = {"block": "block puts a foreign object into a bin slot: a grocery "
                                      "disturbance (the sandwich task has no slots)"}
 
-    def episode(self, seed, *, items, recipe, change, unseen):
-        from sgdt.symbolic.problems import generate
-
-        return generate(self.name, items=items, recipe=recipe, change=change, seed=seed,
-                        unseen=unseen)
-
     def build(self, scene) -> None:
         scene.add_fixture(BOARD, BOARD_CENTER, BOARD_HALF, BOARD_COLOUR)
 

@@ -113,6 +113,8 @@ class Sandwich(TaskFamily):
     name = "sandwich"
     domain = "sandwich-making"
     robots = SANDWICH_ROBOTS
+    options = ("items", "recipe", "change", "unseen")
+    gcdt_checkpoint = "default:retrain.sh"
     scene = "sgdt.tasks.sandwich.sim:SandwichScene"
     perception = "sgdt.tasks.sandwich.monitor:SandwichGrounding"
     # the Table 2, zero-shot and changed-item cells (known and unseen foods)

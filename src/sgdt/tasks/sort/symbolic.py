@@ -235,6 +235,7 @@ class Sort(TaskFamily):
     name = "sort"
     domain = "cube-sorting"
     robots = SORT_ROBOTS
+    options = ("layout",)
     planner_adapter = "planner-lora-sort"  # scripts/retrain/retrain-planner-sort.sh
     evaluations = tuple({"layout": rule} for rule in LAYOUTS)
 
