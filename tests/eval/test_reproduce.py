@@ -630,10 +630,20 @@ def test_a_table1_variant_without_its_adapter_is_said_missing_and_the_rest_runs(
     assert part["ours"] == [] and ran == []
     [gap] = part["missing"]
     assert gap["variant"] == "ghost" and gap["decodings"] == ["free"]
-    assert "no adapter at" in gap["reason"] and "bash scripts/retrain/ghost.sh" in gap["reason"]
+    assert gap["reason"] == ("its adapter checkpoints/planner-lora-ghost is not trained yet; "
+                             "train it with: bash scripts/retrain/ghost.sh")  # no local path
     report = {"profile": dataclasses.asdict(profile), "table1": part}
     assert "Not run: variant `ghost`" in to_markdown(report)
     assert "missing" not in table1(Runner(tmp_path / "b", dataclasses.replace(
         PROFILES["smoke"], table1={})))
     # the paper profile names the adapter trained without the digest
     assert "no-digest" in PROFILES["paper"].table1
+    # a run that cannot run a variant does not prune: its records would look superseded
+    from sgdt.errors import InputError
+    from sgdt.eval.reproduce import run as run_module
+
+    monkeypatch.setitem(run_module.PROFILES, "ghostly", profile)
+    monkeypatch.setattr(run_module, "STUDIES", ("table1",))  # a whole run of Table 1 alone
+    with pytest.raises(InputError, match="--prune is refused while a Table 1 variant"):
+        run_module.reproduce(tmp_path / "c", "ghostly", prune=True)
+    assert (tmp_path / "c" / "report.json").is_file()  # the report is written all the same

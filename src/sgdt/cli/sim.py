@@ -194,7 +194,7 @@ def _simulate_rocobench(task: str, items: int, seed: int, episodes: int, as_json
 
             write_gif(gif, episode.frames)
         runs.append(episode.to_dict())
-    summary = {"task": task, "items": family(task).items_of(items),
+    summary = {"task": task, "items": len(spec.order),
                "episodes": episodes,
                "sim": "rocobench", "parallel": parallel,
                "success_rate": sum(r["success"] for r in runs) / episodes,

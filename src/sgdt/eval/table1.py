@@ -42,6 +42,19 @@ TRAIN_HINT = {
 """How a variant's adapter is trained, where it is not shipped."""
 
 
+def variant_missing(name: str) -> Optional[str]:
+    """Why a variant whose adapter is trained, not shipped (:data:`TRAIN_HINT`), cannot run
+    here: its adapter is not there yet (None: it can run)."""
+    hint = TRAIN_HINT.get(name)
+    adapter = VARIANTS[name][0]
+    if hint is None or adapter in ("default", "none"):
+        return None
+    path = Path(variant_path(adapter))
+    if (path / "adapter.gguf" if path.suffix != ".gguf" else path).is_file():
+        return None
+    return f"its adapter {adapter} is not trained yet; train it with: {hint}"
+
+
 def variant_path(path: Optional[str]) -> Optional[str]:
     """A variant's folder path, from the checkout's root (None and the names stay)."""
     if path is None or path in ("default", "none"):

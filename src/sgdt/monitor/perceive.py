@@ -170,8 +170,9 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
             else:
                 reach = [r for r in robots if _reaches(rules, spec.task, r, point)]
                 owner = owner if owner in reach else (reach[0] if reach else None)
-        if owner is None:
-            unreachable.append(item)
+        if owner is None:  # a loose item no arm reaches (a placed one the spec gives none)
+            if item in loose:
+                unreachable.append(item)
         else:
             facts.add(("belongs-to", item, owner))
     facts |= family.static_facts(spec)

@@ -63,6 +63,11 @@ def reproduce(out: Path, profile: str = "smoke", only: Optional[list[str]] = Non
     report["seconds"] = round(before + time.perf_counter() - t0, 1)
     write(out, report)
     if prune:
+        if report.get("table1", {}).get("missing"):  # its records would look superseded
+            raise InputError("--prune is refused while a Table 1 variant cannot run here ("
+                             + "; ".join(f"{g['variant']}: {g['reason']}"
+                                         for g in report["table1"]["missing"])
+                             + "): its results would be moved out; the report is written")
         return {**report, "pruned": [str(p) for p in runner.prune()]}
     return report
 
@@ -92,7 +97,10 @@ def plan_jobs(profile: str, only: Optional[list[str]] = None) -> float:
                                                             for n in p.samples)
         evals += 2 * (1 + len(p.samples) * len(p.finetune_seeds)) * p.episodes
     if "table1" in studies:
-        planner += len(p.planner_tasks) * sum(n for cells in p.table1.values()
+        from sgdt.eval.table1 import variant_missing
+
+        planner += len(p.planner_tasks) * sum(n for variant, cells in p.table1.items()
+                                              if not variant_missing(variant)
                                               for n in cells.values())
     return (collect * COST["collect"] + train * COST["train"] + evals * COST["evaluate"]
             + planner * COST["planner"])

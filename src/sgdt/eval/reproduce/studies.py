@@ -20,7 +20,7 @@ def table1(r: Runner) -> dict:
     import hashlib
 
     from sgdt.data import domain_path
-    from sgdt.eval.table1 import TRAIN_HINT, VARIANTS, variant_path, variant_sha
+    from sgdt.eval.table1 import VARIANTS, variant_missing, variant_path, variant_sha
 
     def domain_tag(task: str) -> str:
         name = "grocery-packing" if task.startswith("grocery") else "sandwich-making"
@@ -29,14 +29,12 @@ def table1(r: Runner) -> dict:
     rows, missing = [], []
     for variant, cells in r.profile.table1.items():
         adapter, prompts = (variant_path(path) for path in VARIANTS[variant])
-        try:
-            tag = variant_sha(variant)[:10]
-        except InputError as exc:  # an adapter not trained yet: its rows are said missing
-            hint = TRAIN_HINT.get(variant)
-            reason = exc.message + (f"; train it with: {hint}" if hint else "")
+        reason = variant_missing(variant)
+        if reason:  # an adapter trained, not shipped, and not trained yet: said missing
             missing.append({"variant": variant, "reason": reason,
                             "decodings": list(cells), "tasks": list(r.profile.planner_tasks)})
             continue
+        tag = variant_sha(variant)[:10]
         for decoding, problems in cells.items():
             for task in r.profile.planner_tasks:
                 def run(d=decoding, t=task, n=problems, a=adapter, p=prompts, v=variant):
