@@ -10,8 +10,9 @@
 #   choice in 20 % of held-out problems), the rest 5- and 6-item sandwiches; 100 steps.
 # Both stages pass over problems whose content an evaluation problem has (sgdt.symbolic.splits),
 #   so stage 1 draws its 450 from seeds 0-524.
-# PROMPTS names another prompts folder to train on (e.g. examples/prompts-no-digest) and DEST
-#   the checkpoint folder it goes to.
+# PROMPTS names another prompts folder to train on (e.g. examples/prompts-no-digest), DEST
+#   the checkpoint folder it goes to and OUT the run folder (give each recipe its own: a
+#   stage whose OUT holds a finished adapter is not run again).
 # Each stage resumes: rerun the script after an interruption (it passes --resume when a
 # checkpoint is there).
 # Usage: bash scripts/retrain/retrain-planner.sh   (SGDT names the CLI; default: the

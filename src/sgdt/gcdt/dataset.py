@@ -7,9 +7,9 @@ each completed subgoal contributes exactly 1 to the return.
 
 By default an episode that did not finish its plan (cut short at h·L steps) is dropped; with
 ``keep_failed`` it is kept, ending in a truncation rather than a termination, so the data are
-of mixed quality. Its rewards are computed the same way: the unfinished last segment sums to
-1 as well, so a failed episode's return is its completed subgoals plus one, below a finished
-episode's L unless it stalled on the last subgoal.
+of mixed quality. Its rewards are computed the same way for the subgoals it completed; the
+segment of the subgoal it never completed earns nothing (:func:`segment_rewards`), so a failed
+episode's return is the number of subgoals it completed, below a finished episode's L.
 
 A dataset lives at ``PATH/sgdt/<name>-v0`` with ``PATH`` a Minari datasets root; its
 metadata (task, items, seeds, noise, content hashes) is in ``PATH/sgdt-dataset.json``. Loading

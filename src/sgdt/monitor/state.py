@@ -53,9 +53,9 @@ class State:
 
     @property
     def dynamic(self) -> frozenset[Fact]:
-        """The facts of the predicates the perception reads from the scene (every one but
-        the recipe's ``next-item`` and the packing order's ``after``, which come from the
-        spec)."""
+        """The facts of the predicates the perception reads from the scene: every one but
+        the family's static ones (the recipe's ``next-item``, the packing order's ``after``),
+        which come from the spec."""
         static = grounding(self.task).static
         return frozenset(f for f in self.facts if f[0] not in static)
 

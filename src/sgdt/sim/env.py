@@ -396,14 +396,14 @@ class CollabEnv(gym.Env):
 
     # -- judging ------------------------------------------------------------------------------
     def placement_faults(self) -> list[str]:
-        """What keeps the items from being placed, by the strict check of
-        :mod:`sgdt.sim.success` (empty: placed)."""
+        """What keeps the items from being placed, by the strict check (the family's,
+        through :mod:`sgdt.sim.success`; empty: placed)."""
         return placement_faults(self.scene, self.task_spec, self.robots)
 
     def physical_success(self) -> bool:
         """The items placed, by the strict check: each sandwich item resting on the one before
         it (its centre over it, above it, touching it), every grocery item in a slot of its
-        own (see :mod:`sgdt.sim.success`)."""
+        own (the family's ``SceneTask.placement_faults``)."""
         return not self.placement_faults()
 
     def contact_success(self) -> bool:
