@@ -49,10 +49,17 @@ def variant_missing(name: str) -> Optional[str]:
     adapter = VARIANTS[name][0]
     if hint is None or adapter in ("default", "none"):
         return None
-    path = Path(variant_path(adapter))
-    if (path / "adapter.gguf" if path.suffix != ".gguf" else path).is_file():
+    if _adapter_file(variant_path(adapter)).is_file():
         return None
     return f"its adapter {adapter} is not trained yet; train it with: {hint}"
+
+
+def _adapter_file(adapter) -> Path:
+    """A variant's adapter file: a checkpoint folder's ``adapter.gguf``, or the GGUF named."""
+    from sgdt.planner.adapter import ADAPTER_FILE
+
+    path = Path(adapter)
+    return path if path.suffix == ".gguf" else path / ADAPTER_FILE
 
 
 def variant_path(path: Optional[str]) -> Optional[str]:
@@ -74,9 +81,7 @@ def variant_sha(name: str) -> str:
     adapter, prompts = (variant_path(p) for p in VARIANTS[name])
     if adapter == "default":
         adapter = default_adapter()
-    gguf = None if adapter in (None, "none") else Path(adapter)
-    if gguf is not None and gguf.is_dir():
-        gguf = gguf / "adapter.gguf"
+    gguf = None if adapter in (None, "none") else _adapter_file(adapter)
     if gguf is not None and not gguf.is_file():
         raise InputError(f"planner variant {name!r}: no adapter at {gguf}")
     folder = prompts_folder(prompts) if prompts else None

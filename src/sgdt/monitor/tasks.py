@@ -13,7 +13,6 @@ the predicates.
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from functools import lru_cache
 from typing import TYPE_CHECKING
@@ -75,13 +74,7 @@ def grounding(name: str) -> Grounding:
 
 @lru_cache(maxsize=None)
 def _load(name: str, target: str) -> Grounding:
-    module, _, attr = target.partition(":")
-    try:
-        made = getattr(importlib.import_module(module), attr)()
-    except Exception as exc:  # whatever a third-party module raises: said, not a traceback
-        raise InputError(f"the perception of task {name!r} ({target}) cannot be loaded: "
-                         f"{type(exc).__name__}: {exc}") from None
-    if not isinstance(made, Grounding) or made.name != name:
-        raise InputError(f"the perception of task {name!r} ({target}) is not a Grounding "
-                         f"named {name!r}")
-    return made
+    """A grounding, imported and made once per (family, target), as the scenes are."""
+    from sgdt.symbolic.tasks import load_plugin
+
+    return load_plugin(target, Grounding, name, f"the perception of task {name!r}")

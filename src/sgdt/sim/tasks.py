@@ -12,7 +12,6 @@ scene edits none of them.
 
 from __future__ import annotations
 
-import importlib
 import math
 from collections.abc import Mapping
 from functools import lru_cache
@@ -105,11 +104,12 @@ class SceneTask:
 def scene_task(name: str) -> SceneTask:
     """The simulator side of the family ``name`` as it is registered now; InputError for a
     family without one."""
-    from sgdt.sim.rocobench import TASKS as ROCOBENCH_TASKS
     from sgdt.symbolic.tasks import family, loaded
 
     target = family(name).scene
     if not target:
+        from sgdt.sim.rocobench import TASKS as ROCOBENCH_TASKS
+
         have = ", ".join(f.name for f in loaded() if f.scene)
         raise InputError(f"the {name} task has no PyBullet scene (tasks with one: {have})"
                          + ("; 'sgdt simulate --sim rocobench' runs it in RoCoBench's MuJoCo "
@@ -121,13 +121,6 @@ def scene_task(name: str) -> SceneTask:
 def _load(name: str, target: str) -> SceneTask:
     """A scene's class, imported and made once per (family, target): a family registered
     again with another scene gets that one."""
-    module, _, attr = target.partition(":")
-    try:
-        made = getattr(importlib.import_module(module), attr)()
-    except Exception as exc:  # whatever a third-party module raises: said, not a traceback
-        raise InputError(f"the scene of task {name!r} ({target}) cannot be loaded: "
-                         f"{type(exc).__name__}: {exc}") from None
-    if not isinstance(made, SceneTask) or made.name != name:
-        raise InputError(f"the scene of task {name!r} ({target}) is not a SceneTask named "
-                         f"{name!r}")
-    return made
+    from sgdt.symbolic.tasks import load_plugin
+
+    return load_plugin(target, SceneTask, name, f"the scene of task {name!r}")

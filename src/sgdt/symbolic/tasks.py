@@ -280,22 +280,28 @@ def names() -> tuple[str, ...]:
     return tuple(_targets())
 
 
+def load_plugin(target: str, kind: type, name: str, what: str) -> Any:
+    """A plug-in's ``"module:Class"``, imported and made: an instance of ``kind`` whose
+    ``name`` is ``name``; InputError naming ``what`` (e.g. "task family 'sort'") otherwise.
+    The registries of the families' sides (symbolic, sim, monitor) load through it."""
+    module, _, attr = target.partition(":")
+    try:
+        made = getattr(importlib.import_module(module), attr)()
+    except Exception as exc:  # whatever a third-party module raises: said, not a traceback
+        raise InputError(f"{what} ({target}) cannot be loaded: "
+                         f"{type(exc).__name__}: {exc}") from None
+    if not isinstance(made, kind) or made.name != name:
+        raise InputError(f"{what} ({target}) is not a {kind.__name__} named {name!r}")
+    return made
+
+
 @lru_cache(maxsize=None)
 def family(name: str) -> TaskFamily:
     """The family registered as ``name``; InputError naming the known ones otherwise."""
     targets = _targets()
     if name not in targets:
         raise InputError(f"unknown task {name!r}; known: {', '.join(targets)}")
-    module, _, attr = targets[name].partition(":")
-    try:
-        made = getattr(importlib.import_module(module), attr)()
-    except Exception as exc:  # whatever a third-party module raises: said, not a traceback
-        raise InputError(f"task family {name!r} ({targets[name]}) cannot be loaded: "
-                         f"{type(exc).__name__}: {exc}") from None
-    if not isinstance(made, TaskFamily) or made.name != name:
-        raise InputError(f"task family {name!r} ({targets[name]}) is not a TaskFamily "
-                         f"named {name!r}")
-    return made
+    return load_plugin(targets[name], TaskFamily, name, f"task family {name!r}")
 
 
 def loaded() -> list[TaskFamily]:
