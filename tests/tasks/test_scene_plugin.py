@@ -152,9 +152,11 @@ def test_block_needs_slots_of_the_family(far, monkeypatch):
     Disturb.parse("block").check_task("grocery")
 
 
-def test_a_family_without_a_scene_is_refused_with_the_way_out():
+def test_a_family_without_a_scene_is_refused_with_the_way_out(monkeypatch):
     from sgdt.sim.env import CollabEnv
+    from sgdt.tasks.sort.symbolic import Sort
 
+    monkeypatch.setattr(Sort, "scene", "")  # sorting as it was before its PyBullet scene
     with pytest.raises(InputError, match="sort task has no PyBullet scene.*simulate --sim rocobe"):
         CollabEnv(task="sort")
     with pytest.raises(InputError, match="unknown task 'stack'"):

@@ -184,8 +184,10 @@ def test_sgdt_problem_and_plan_on_sorting(tmp_path):
     assert proc.returncode == 2 and "held out for validation and test" in proc.stderr
     proc = run_sgdt("problem", "grocery", "--layout", "roco")
     assert proc.returncode == 2 and "grocery packing takes no layout option" in proc.stderr
-    proc = run_sgdt("simulate", "sort", "--seed", "3")  # no PyBullet scene of it yet
-    assert proc.returncode == 2 and "--sim rocobench" in proc.stderr
+    proc = run_sgdt("simulate", "sort", "--seed", "3", "--layout", "any", "--open-loop")
+    assert proc.returncode == 0 and "physical success 100%" in proc.stdout, proc.stderr
+    proc = run_sgdt("simulate", "grocery", "--layout", "roco")
+    assert proc.returncode == 2 and "--layout draws sorting layouts" in proc.stderr
 
 
 class Shelve(TaskFamily):

@@ -106,7 +106,7 @@ def simulate(
     from sgdt.sim.tasks import scene_task
 
     scene_task(task.value)  # a family without a PyBullet scene is refused, with the way out
-    if layout is not None:
+    if layout is not None and "layout" not in family(task.value).options:
         raise SgdtError("--layout draws sorting layouts; this task has none")
 
     from sgdt.sim.env import CollabEnv, collision_summary
@@ -114,8 +114,9 @@ def simulate(
 
     kinds, watching = closed_loop_of(disturb, open_loop, look_every, task.value)
     start = time.perf_counter()
-    env = CollabEnv(task=task.value, items=items, render_mode="rgb_array" if gif else None,
-                    disturb=kinds)
+    # the family's variant: a sorting layout rule (TaskSpec.recipe)
+    env = CollabEnv(task=task.value, items=items, recipe=layout,
+                    render_mode="rgb_array" if gif else None, disturb=kinds)
     runs = []
     for k in range(episodes):
         watch = None

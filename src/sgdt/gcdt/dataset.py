@@ -34,7 +34,7 @@ import numpy as np
 from sgdt.errors import InputError, ResourceError
 from sgdt.io import atomic_write_text, ensure_room, exclusive, pid_alive
 from sgdt.parallel import Backend, run_jobs
-from sgdt.sim.encoder import ACTION_DIM, DEFAULT_OBS, GOAL_DIM, LEGACY_OBS, OBS_DIMS
+from sgdt.sim.encoder import DEFAULT_OBS, LEGACY_OBS, OBSERVATIONS, goal_dim, obs_dim
 from sgdt.sim.expert import Expert
 from sgdt.symbolic.problems import generate, random_plan
 from sgdt.symbolic.splits import training_seeds
@@ -161,8 +161,11 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
     if (out / name).exists():
         raise ResourceError(f"a dataset already exists at {out / name}; choose another --out",
                             source=str(out))
-    if obs not in OBS_DIMS:
-        raise InputError(f"--obs must be one of {', '.join(OBS_DIMS)}, not {obs!r}")
+    if obs not in OBSERVATIONS:
+        raise InputError(f"--obs must be one of {', '.join(OBSERVATIONS)}, not {obs!r}")
+    from sgdt.sim.tasks import scene_task
+
+    arms = len(scene_task(task).arms)
     seeds, skipped = training_seeds(task, episodes, seed, **family(task).take(items=items))
     jobs = [(task, items, s, noise, detour, hesitate, miss, obs) for s in seeds]
     backend = backend or Backend(workers=workers or min(os.cpu_count() or 1, 2))
@@ -194,8 +197,10 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
             "episode_returns": [round(float(r["rewards"].sum()), 4) for r in runs],
             "episode_finished": [bool(r["terminated"]) for r in runs],
             "episode_success": [bool(r["success"]) for r in runs]}
-    box = spaces.Box(-2.0, 2.0, (OBS_DIMS[obs],), np.float32)
-    act = spaces.Box(-2.0, 2.0, (ACTION_DIM,), np.float32)
+    if arms != 2:  # a two-arm dataset names none, as every one written before three arms
+        meta["arms"] = arms
+    box = spaces.Box(-2.0, 2.0, (obs_dim(obs, arms),), np.float32)
+    act = spaces.Box(-2.0, 2.0, (goal_dim(arms),), np.float32)
 
     # Written in a staging folder and moved into place complete: a run killed or out of disk
     # while writing leaves no dataset that looks whole (a rerun clears stale staging).
@@ -272,14 +277,18 @@ def load(path: str | Path) -> Trajectories:
         raise ResourceError(f"{META} does not belong to the Minari dataset beside it (content "
                             "hashes differ)", source=str(path))
     kind = meta.get("obs", LEGACY_OBS)
-    if kind not in OBS_DIMS:
+    if kind not in OBSERVATIONS:
         raise ResourceError(f"unknown observation kind {kind!r} in {META}", source=str(path))
+    arms = meta.get("arms", 2)  # datasets of the two-arm tasks name none
+    if isinstance(arms, bool) or not isinstance(arms, int) or not 1 <= arms <= 16:
+        raise ResourceError(f"bad number of arms {arms!r} in {META}", source=str(path))
     states, goals, actions, rtg = [], [], [], []
     for ep in episodes:
         obs, act = np.asarray(ep.observations), np.asarray(ep.actions)
         g = np.asarray(ep.infos["g"])
-        if obs.ndim != 2 or obs.shape[1] != OBS_DIMS[kind] or act.shape[1:] != (ACTION_DIM,) \
-                or g.shape[1:] != (GOAL_DIM,) or len(obs) != len(act) + 1 or len(g) != len(act):
+        if obs.ndim != 2 or obs.shape[1] != obs_dim(kind, arms) \
+                or act.shape[1:] != (goal_dim(arms),) or g.shape[1:] != (goal_dim(arms),) \
+                or len(obs) != len(act) + 1 or len(g) != len(act):
             raise ResourceError(f"episode {ep.id}: unexpected shapes obs {obs.shape}, actions "
                                 f"{act.shape}, goals {g.shape}", source=str(path))
         if obs.dtype != np.float32 or act.dtype != np.float32:

@@ -20,7 +20,7 @@ import torch
 import torch.nn as nn
 from torch.nn import functional as F
 
-from sgdt.sim.encoder import ACTION_DIM, DEFAULT_OBS, GOAL_DIM, OBS_DIMS
+from sgdt.sim.encoder import DEFAULT_OBS, OBSERVATIONS, goal_dim, obs_dim
 
 
 @dataclass
@@ -46,10 +46,18 @@ class GCDTConfig:
     obs: str = DEFAULT_OBS
     """The state it reads: paper (tools, every object, flag: the default) or subgoal (tools,
     the subgoal's object and target, flag); the env must give it the same (CollabEnv(obs=...))."""
+    arms: int = 2
+    """Arms it acts for: the subgoal and action tokens hold 3 numbers per arm (taken from the
+    training data)."""
 
     @property
     def state_dim(self) -> int:
-        return OBS_DIMS[self.obs]
+        return obs_dim(self.obs, self.arms)
+
+    @property
+    def goal_dim(self) -> int:
+        """Numbers in g_t, and in a_t: every arm's tool xyz."""
+        return goal_dim(self.arms)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -59,7 +67,7 @@ class GCDTConfig:
         weights would not fit in ``max_bytes`` (default: half this machine's memory), before
         anything is allocated."""
         ints = {"context": (1, 4096), "n_embd": (1, 65536), "n_layer": (1, 1024),
-                "n_head": (1, 4096), "max_timestep": (1, 1 << 20)}
+                "n_head": (1, 4096), "max_timestep": (1, 1 << 20), "arms": (1, 16)}
         for name, (lo, hi) in ints.items():
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
@@ -73,8 +81,8 @@ class GCDTConfig:
             raise ValueError("dropout must be in [0, 1) and action_scale, rtg_scale positive")
         if not isinstance(self.use_goals, bool):
             raise ValueError(f"use_goals must be true or false, not {self.use_goals!r}")
-        if self.obs not in OBS_DIMS:
-            raise ValueError(f"obs must be one of {', '.join(OBS_DIMS)}, not {self.obs!r}")
+        if self.obs not in OBSERVATIONS:
+            raise ValueError(f"obs must be one of {', '.join(OBSERVATIONS)}, not {self.obs!r}")
         if self.n_embd % self.n_head:
             raise ValueError(f"n_embd ({self.n_embd}) must be a multiple of n_head "
                              f"({self.n_head})")
@@ -90,8 +98,9 @@ class GCDTConfig:
         C = self.n_embd
         block = 2 * 2 * C + (3 * C * C + 3 * C) + (C * C + C) + (4 * C * C + 4 * C) \
             + (4 * C * C + C)
-        embed = (1 + self.state_dim + 2 * GOAL_DIM + ACTION_DIM + 4) * C + self.max_timestep * C
-        return embed + self.n_layer * block + 2 * C + (C * C + C) + (C * ACTION_DIM + ACTION_DIM)
+        G = self.goal_dim
+        embed = (1 + self.state_dim + 2 * G + G + 4) * C + self.max_timestep * C
+        return embed + self.n_layer * block + 2 * C + (C * C + C) + (C * G + G)
 
 
 class CausalSelfAttention(nn.Module):
@@ -132,14 +141,14 @@ class GCDT(nn.Module):
         self.cfg = cfg
         self.embed_rtg = nn.Linear(1, cfg.n_embd)
         self.embed_state = nn.Linear(cfg.state_dim, cfg.n_embd)
-        self.embed_goal = nn.Linear(2 * GOAL_DIM, cfg.n_embd)
-        self.embed_action = nn.Linear(ACTION_DIM, cfg.n_embd)
+        self.embed_goal = nn.Linear(2 * cfg.goal_dim, cfg.n_embd)
+        self.embed_action = nn.Linear(cfg.goal_dim, cfg.n_embd)
         self.embed_time = nn.Embedding(cfg.max_timestep, cfg.n_embd)
         self.drop = nn.Dropout(cfg.dropout)
         self.blocks = nn.ModuleList([Block(cfg) for _ in range(cfg.n_layer)])
         self.ln_f = nn.LayerNorm(cfg.n_embd)
         self.head = nn.Sequential(nn.Linear(cfg.n_embd, cfg.n_embd), nn.GELU(),
-                                  nn.Linear(cfg.n_embd, ACTION_DIM))
+                                  nn.Linear(cfg.n_embd, cfg.goal_dim))
         self.apply(self._init)
 
     @staticmethod
@@ -154,12 +163,13 @@ class GCDT(nn.Module):
 
     def forward(self, rtg, states, goals, actions, timesteps, targets=None, mask=None):
         """rtg (B,K,1), states (B,K,S) with S = cfg.state_dim (31 for the paper's state, 13 for
-        the subgoal observation), goals (B,K,6), actions (B,K,6) as displacements in model
-        units, timesteps (B,K). Returns (predicted displacements (B,K,6), loss)."""
+        the subgoal observation, with two arms), goals (B,K,G) with G = cfg.goal_dim (6 with two
+        arms), actions (B,K,G) as displacements in model units, timesteps (B,K). Returns
+        (predicted displacements (B,K,G), loss)."""
         B, K, _ = states.shape
         cfg = self.cfg
         t = self.embed_time(timesteps.clamp(max=cfg.max_timestep - 1))  # (B, K, C)
-        tools = states[..., :6]
+        tools = states[..., :cfg.goal_dim]  # the state begins with every tool's xyz
         parts = [self.embed_rtg(rtg / cfg.rtg_scale) + t, self.embed_state(states) + t]
         if cfg.use_goals:
             parts.append(self.embed_goal(torch.cat([goals, goals - tools], -1)) + t)

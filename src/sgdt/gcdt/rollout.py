@@ -120,6 +120,11 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
     if rtg_mode not in RTG_MODES:
         raise ValueError(f"rtg_mode must be one of {', '.join(RTG_MODES)}, not {rtg_mode!r}")
     cfg = model.cfg
+    robots = getattr(env, "robots", None)  # (a stand-in env in a test may name none)
+    if robots is not None and cfg.arms != len(robots):
+        raise InputError(f"the model acts for {cfg.arms} arms and the {env.task} task has "
+                         f"{len(robots)}: use a checkpoint trained on this task")
+    n = cfg.goal_dim  # 3 numbers per arm: the tools at the head of the state, the action
     reward = reward or InferenceReward()
     reward.new_subgoal()  # a reward given again starts the episode afresh
     start = time.perf_counter()
@@ -144,7 +149,7 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
         R.append([rtg_token(rtg_mode, left, full)])
         S.append(obs)
         G.append(info["g"])
-        A.append(np.zeros(6, np.float32))
+        A.append(np.zeros(n, np.float32))
         T.append(min(t, cfg.max_timestep - 1))
         t0 = time.perf_counter()
         with torch.no_grad():
@@ -156,7 +161,7 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
                             to(np.array(T[-K:], np.int64))[None])
         disp = pred[0, -1].numpy()
         infer += time.perf_counter() - t0
-        action = obs[:6] + disp * cfg.action_scale
+        action = obs[:n] + disp * cfg.action_scale
         A[-1] = disp.astype(np.float32)
         obs, _, terminated, truncated, info = env.step(action.astype(np.float32))
         t += 1

@@ -57,10 +57,11 @@ def _windows(data, K: int, cfg_model, rng, batch: int):
     import torch
 
     eps = rng.integers(len(data.states), size=batch)
+    tools = cfg_model.goal_dim  # 3 numbers per arm, at the head of the state
     R = np.zeros((batch, K, 1), np.float32)
     S = np.zeros((batch, K, cfg_model.state_dim), np.float32)
-    G = np.zeros((batch, K, 6), np.float32)
-    A = np.zeros((batch, K, 6), np.float32)
+    G = np.zeros((batch, K, tools), np.float32)
+    A = np.zeros((batch, K, tools), np.float32)
     T = np.zeros((batch, K), np.int64)
     M = np.zeros((batch, K), np.float32)
     for b, e in enumerate(eps):
@@ -72,7 +73,7 @@ def _windows(data, K: int, cfg_model, rng, batch: int):
         S[b, -m:] = data.states[e][span]
         G[b, -m:] = data.goals[e][span]
         R[b, -m:, 0] = data.rtg[e][span]
-        A[b, -m:] = (data.actions[e][span] - data.states[e][span, :6]) / cfg_model.action_scale
+        A[b, -m:] = (data.actions[e][span] - data.states[e][span, :tools]) / cfg_model.action_scale
         T[b, -m:] = np.arange(lo, t + 1)
         M[b, -m:] = 1.0
     to = torch.from_numpy
@@ -165,6 +166,11 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
         raise InputError(f"the datasets hold different observations ({', '.join(kinds)}): "
                          "train on one kind at a time")
     obs = kinds[0]
+    counts = sorted({int(d.meta.get("arms", 2)) for d in parts})
+    if len(counts) > 1:
+        raise InputError(f"the datasets come from tasks of {' and '.join(map(str, counts))} "
+                         "arms: train on one number of arms at a time")
+    arms = counts[0]
     torch.manual_seed(cfg.seed)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -176,6 +182,9 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
         if model.cfg.obs != obs:
             raise InputError(f"the run in {out} reads the {model.cfg.obs!r} observation and "
                              f"the data hold {obs!r}", source=str(out))
+        if model.cfg.arms != arms:
+            raise InputError(f"the run in {out} acts for {model.cfg.arms} arms and the data "
+                             f"hold {arms}", source=str(out))
         model.train()
         record = json.loads((out / "training.json").read_text())
     elif init:
@@ -184,6 +193,9 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
         if model.cfg.obs != obs:
             raise InputError(f"the --init checkpoint reads the {model.cfg.obs!r} observation "
                              f"and the data hold {obs!r}", source=str(init))
+        if model.cfg.arms != arms:
+            raise InputError(f"the --init checkpoint acts for {model.cfg.arms} arms and the "
+                             f"data hold {arms}", source=str(init))
         if model_cfg is not None and (model_cfg.use_goals, model_cfg.context) != (
                 model.cfg.use_goals, model.cfg.context):
             raise InputError(f"the --init checkpoint has use_goals={model.cfg.use_goals} and "
@@ -193,7 +205,7 @@ def train(data_paths: list[str], out: str | Path, cfg: TrainConfig, model_cfg=No
     else:
         from dataclasses import replace
 
-        model_cfg = replace(model_cfg or GCDTConfig(), obs=obs)
+        model_cfg = replace(model_cfg or GCDTConfig(), obs=obs, arms=arms)
         try:
             model_cfg.check()
         except ValueError as exc:

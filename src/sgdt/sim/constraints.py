@@ -3,12 +3,14 @@
 Rules live in ``rules/<task>.toml`` (one readable file per task; a family's scene may name
 another: :meth:`sgdt.sim.tasks.SceneTask.rules_file`). Each rule that changes
 an action says so; the env reports the list in ``info["constraints"]``. Order: finite
-numbers, workspace box, minimum height, maximum step, minimum distance between the arms,
-IK feasibility, collisions of the arms' joint waypoints (:mod:`sgdt.sim.collision`).
+numbers, workspace box, minimum height, maximum step, minimum distance between the arms (each
+pair of them), IK feasibility, collisions of the arms' joint waypoints
+(:mod:`sgdt.sim.collision`).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 import tomllib
@@ -119,32 +121,43 @@ def close(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 IKCheck = Callable[[int, np.ndarray], bool]
-# targets (2, 3) -> what the arms' joint waypoints towards them would hit: (kind, arm index,
-# link, other) for each pair closer than the margin
+# targets (arms, 3) -> what the arms' joint waypoints towards them would hit: (kind, arm index,
+# link, other) for each pair closer than the margin; for an arm-arm pair, ``other`` is
+# "<other arm>.<link>"
 CollisionCheck = Callable[[np.ndarray], list]
+_COUNT = {1: "one", 2: "two", 3: "three", 4: "four"}
+
+
+def yielder_of(i: int, j: int, acting: int | None) -> int:
+    """Of two arms too close, the one that gives way: the one that is not acting, or the later
+    one when neither acts."""
+    return j if acting == i else i if acting == j else max(i, j)
 
 
 class ConstraintChecker:
-    """Vets an action (both tools' next targets, shape (6,)) given where the tools are."""
+    """Vets an action (every tool's next target, 3 numbers per arm) given where the tools are."""
 
-    def __init__(self, rules: Rules, robots: tuple[str, str], ik_check: Optional[IKCheck] = None,
+    def __init__(self, rules: Rules, robots: tuple[str, ...],
+                 ik_check: Optional[IKCheck] = None,
                  collision_check: Optional[CollisionCheck] = None):
-        self.rules, self.robots, self.ik_check = rules, robots, ik_check
+        self.rules, self.robots, self.ik_check = rules, tuple(robots), ik_check
         self.collision_check = collision_check
 
     def check(self, action, tools: np.ndarray, acting: int | None = None
               ) -> tuple[np.ndarray, list[str]]:
         r = self.rules
-        current = np.asarray(tools, float).reshape(2, 3)
+        n = len(self.robots)
+        size = f"{3 * n} numbers ({_COUNT.get(n, n)} tools' xyz)"
+        current = np.asarray(tools, float).reshape(n, 3)
         try:
             raw = np.asarray(action, float).reshape(-1)
         except (TypeError, ValueError):
-            raise InputError(f"an action is 6 numbers (two tools' xyz), not "
+            raise InputError(f"an action is {size}, not "
                              f"{type(action).__name__} {str(action)[:40]!r}") from None
         changes: list[str] = []
-        if raw.shape != (6,):
-            raise InputError(f"an action has 6 numbers (two tools' xyz), got {raw.size}")
-        target = raw.reshape(2, 3).copy()
+        if raw.shape != (3 * n,):
+            raise InputError(f"an action has {size}, got {raw.size}")
+        target = raw.reshape(n, 3).copy()
         bad = ~np.isfinite(target)
         if bad.any():
             target[bad] = current[bad]
@@ -164,23 +177,8 @@ class ConstraintChecker:
             if length > r.max_step:
                 target[i] = current[i] + step * (r.max_step / length)
                 changes.append(f"max_step: {robot} step {length:.3f} cut to {r.max_step}")
-        if np.linalg.norm(target[0] - target[1]) < r.min_arm_distance:
-            yielder = 1 - acting if acting is not None else 1
-            target[yielder] = current[yielder]
-            changes.append(f"min_arm_distance: {self.robots[yielder]} holds its position")
-            mover = 1 - yielder
-            if (np.linalg.norm(target[mover] - target[yielder]) < r.min_arm_distance
-                    and np.linalg.norm(current[mover] - current[yielder]) >= r.min_arm_distance):
-                # the idle arm stands where the acting one must go: it makes way (both holding
-                # would hold for ever, as nothing else moves either), and the acting arm
-                # waits while the way is not clear yet
-                way = self._make_way(current[yielder], target[mover], yielder)
-                if way is not None:
-                    target[yielder] = way
-                    changes.append(f"min_arm_distance: {self.robots[yielder]} makes way")
-                if np.linalg.norm(target[mover] - target[yielder]) < r.min_arm_distance:
-                    target[mover] = current[mover]
-                    changes.append(f"min_arm_distance: {self.robots[mover]} holds too")
+        for a, b in itertools.combinations(range(n), 2):  # every pair of arms, in order
+            self._keep_apart(target, current, a, b, acting, changes)
         if r.ik and self.ik_check is not None:
             for i, robot in enumerate(self.robots):
                 if not self.ik_check(i, target[i]):
@@ -189,6 +187,31 @@ class ConstraintChecker:
         if r.collision and self.collision_check is not None:
             self._collisions(target, current, acting, changes)
         return target.reshape(-1), changes
+
+    def _keep_apart(self, target: np.ndarray, current: np.ndarray, a: int, b: int,
+                    acting: int | None, changes: list[str]) -> None:
+        """The minimum distance between arms ``a`` and ``b``: the one that yields holds, or
+        makes way when it stands where the other must go (then the other holds while the way
+        is not clear yet). Changes ``target`` in place."""
+        r = self.rules
+        if np.linalg.norm(target[a] - target[b]) >= r.min_arm_distance:
+            return
+        yielder = yielder_of(a, b, acting)
+        mover = b if yielder == a else a
+        target[yielder] = current[yielder]
+        changes.append(f"min_arm_distance: {self.robots[yielder]} holds its position")
+        if (np.linalg.norm(target[mover] - target[yielder]) < r.min_arm_distance
+                and np.linalg.norm(current[mover] - current[yielder]) >= r.min_arm_distance):
+            # the idle arm stands where the acting one must go: it makes way (both holding
+            # would hold for ever, as nothing else moves either), and the acting arm
+            # waits while the way is not clear yet
+            way = self._make_way(current[yielder], target[mover], yielder)
+            if way is not None:
+                target[yielder] = way
+                changes.append(f"min_arm_distance: {self.robots[yielder]} makes way")
+            if np.linalg.norm(target[mover] - target[yielder]) < r.min_arm_distance:
+                target[mover] = current[mover]
+                changes.append(f"min_arm_distance: {self.robots[mover]} holds too")
 
     def _make_way(self, at: np.ndarray, other: np.ndarray, i: int) -> np.ndarray | None:
         """Where arm ``i`` at ``at`` steps to, away from ``other`` (the acting arm's target)
@@ -214,19 +237,24 @@ class ConstraintChecker:
         or an item, the arm's tool rises by ``collision_lift`` from where it is instead (then
         it holds). An arm already touching something when it holds stays as it is."""
         lift = np.array([0.0, 0.0, self.rules.collision_lift])
-        held = [False, False]
-        for _ in range(4):
+        held = [False] * len(self.robots)
+
+        def partner(hit) -> int:  # the other arm of an arm-arm hit
+            return self.robots.index(hit[3].split(".", 1)[0])
+
+        for _ in range(2 * len(self.robots)):
             hits = self.collision_check(target)
             hits = [h for h in hits if not held[h[1]] or h[0] == "arm-arm"
-                    and not held[1 - h[1]]]
+                    and not held[partner(h)]]
             if not hits:
                 return
             kind, i, link, other = hits[0]
             robot = self.robots[i]
             if kind == "arm-arm":
-                yielder = 1 - acting if acting is not None else 1
+                j = partner(hits[0])
+                yielder = yielder_of(i, j, acting)
                 if held[yielder]:
-                    yielder = 1 - yielder
+                    yielder = j if yielder == i else i
                 target[yielder], held[yielder] = current[yielder], True
                 changes.append(f"collision: {robot}'s {link} would hit {other}; "
                                f"{self.robots[yielder]} holds its position")

@@ -1,14 +1,15 @@
 """The symbolic-to-numeric encoder h(·), used by the env, the expert, data collection and
 the model alike.
 
-A plan step (a :class:`~sgdt.symbolic.plan.Step`) becomes a subgoal g (6 numbers): the
-expected tool xyz of both arms, the acting arm at the grasp point (PICK: the item's top) or
-the place point (PUT: on top of the target, one item-height up), the other at its rest pose.
-The scene becomes the numeric state s, in one of two observations: the paper's (the default,
-31 numbers: both tools, every object in a fixed slot, the subgoal-completed flag) or the
-subgoal observation (13: both tools, the subgoal's object, its target (for PICK the object
-itself) and the flag). Both sizes are fixed for every task and recipe length, so one model
-serves 5, 6 and 8 items and both tasks.
+A plan step (a :class:`~sgdt.symbolic.plan.Step`) becomes a subgoal g (3 numbers per arm: 6
+for two arms): the expected tool xyz of every arm, the acting arm at the grasp point (PICK: the
+item's top) or the place point (PUT: on top of the target, one item-height up), the others at
+their rest poses. The scene becomes the numeric state s, in one of two observations: the
+paper's (the default, 31 numbers with two arms: the tools, every object in a fixed slot, the
+subgoal-completed flag) or the subgoal observation (13 with two arms: the tools, the subgoal's
+object, its target (for PICK the object itself) and the flag). Both sizes are fixed for every
+task and recipe length of a number of arms, so one model serves 5, 6 and 8 items and both
+two-arm tasks; a three-arm task (cube sorting) has its own sizes (:func:`obs_dim`).
 """
 
 from __future__ import annotations
@@ -25,19 +26,35 @@ from sgdt.sim.tasks import scene_task
 from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problems import TaskSpec
 
-STATE_DIM = 13
-GOAL_DIM = 6
-# The paper's state instead (``obs="paper"``): both tools, every object's position in fixed
+# The paper's state instead (``obs="paper"``): the tools, every object's position in fixed
 # slots (the scene's objects in order, zero-padded to MAX_OBJECTS) and the flag; nothing in it
 # comes from the subgoal, which reaches the model only through g_t.
 MAX_OBJECTS = 8
-OBS_DIMS = {"subgoal": STATE_DIM, "paper": 6 + 3 * MAX_OBJECTS + 1}
+OBSERVATIONS = ("subgoal", "paper")
+
+
+def obs_dim(obs: str, arms: int = 2) -> int:
+    """Numbers in the observation ``obs`` of a scene with ``arms`` arms: 3 per tool, then the
+    subgoal's object and target and the flag (subgoal), or every object's slot and the flag
+    (paper)."""
+    return 3 * arms + (7 if obs == "subgoal" else 3 * MAX_OBJECTS + 1)
+
+
+def goal_dim(arms: int = 2) -> int:
+    """Numbers in a subgoal g (and in an action): every arm's tool xyz."""
+    return 3 * arms
+
+
+# the sizes of the two-arm tasks, which every shipped checkpoint and dataset has
+STATE_DIM = obs_dim("subgoal")
+GOAL_DIM = goal_dim()
+OBS_DIMS = {o: obs_dim(o) for o in OBSERVATIONS}
 # The paper's state is the default: with goal tokens it does as well as "subgoal" in every
 # cell of Table 2 and of the unseen foods, in fewer steps (sgdt reproduce's rule).
 DEFAULT_OBS = "paper"
 # What a dataset or checkpoint that names no observation holds: it predates the choice
 LEGACY_OBS = "subgoal"
-ACTION_DIM = 6
+ACTION_DIM = goal_dim()
 RELEASE_GAP = 0.008  # the item is let go this far above its resting place
 
 
@@ -50,7 +67,7 @@ class Subgoal:
     robot: str
     obj: str
     target: str | None
-    g: np.ndarray  # (6,) expected tools of arm 0 and arm 1
+    g: np.ndarray  # (3 * arms,) expected tools of arm 0, arm 1, ...
     point: np.ndarray  # (3,) the acting arm's grasp or place point
     arm_index: int
 
@@ -120,10 +137,12 @@ def _encode(spec: TaskSpec, plan: Plan, now: dict | None = None,
     out = []
     for k, step in enumerate(plan):
         verb, args = step.action.upper(), step.args
-        if not (verb in ("PICK", "PUT-DOWN") and len(args) == 2
+        # a PICK may name where the item lies (cube sorting's 'PICK robot obj panel'): the
+        # numbers come from where the plan has put it, so that argument adds nothing
+        if not (verb == "PICK" and len(args) in (2, 3) or verb == "PUT-DOWN" and len(args) == 2
                 or verb == "PUT" and len(args) == 3):
             raise InputError(f"cannot encode step {k + 1} ({step.verb()}): expected "
-                             "'PICK robot obj', 'PUT robot obj target' or "
+                             "'PICK robot obj [place]', 'PUT robot obj target' or "
                              "'PUT-DOWN robot obj'")
         robot, obj = args[0].lower(), args[1].lower()
         target = args[2].lower() if verb == "PUT" else None
@@ -172,30 +191,34 @@ def _table_spot(spec: TaskSpec, robot: str, obj: str, tops: dict) -> tuple[float
 
 def numeric_state(tools: np.ndarray, subgoal: Subgoal | None, positions: dict,
                   done: bool) -> np.ndarray:
-    """s_t: tools (6), the subgoal's object (3), its target (3), completed flag (1)."""
-    s = np.zeros(STATE_DIM, np.float32)
-    s[:6] = np.asarray(tools, np.float32).reshape(-1)
+    """s_t: tools (3 per arm), the subgoal's object (3), its target (3), completed flag (1)."""
+    tools = np.asarray(tools, np.float32).reshape(-1)
+    n = tools.size
+    s = np.zeros(n + 7, np.float32)
+    s[:n] = tools
     if subgoal is not None:
-        s[6:9] = positions[subgoal.obj]
-        s[9:12] = positions[subgoal.target] if subgoal.target else positions[subgoal.obj]
-    s[12] = 1.0 if done else 0.0
+        s[n:n + 3] = positions[subgoal.obj]
+        s[n + 3:n + 6] = positions[subgoal.target] if subgoal.target else positions[subgoal.obj]
+    s[-1] = 1.0 if done else 0.0
     return s
 
 
 def paper_state(tools: np.ndarray, objects: tuple[str, ...], positions: dict,
                 done: bool) -> np.ndarray:
-    """The paper's s_t: tools (6), each object of ``objects`` at its slot (3 each, zero-padded
-    to MAX_OBJECTS), completed flag (1)."""
+    """The paper's s_t: tools (3 per arm), each object of ``objects`` at its slot (3 each,
+    zero-padded to MAX_OBJECTS), completed flag (1)."""
     if len(objects) > MAX_OBJECTS:
         raise InputError(f"the paper's state holds {MAX_OBJECTS} objects, not {len(objects)}")
-    s = np.zeros(OBS_DIMS["paper"], np.float32)
-    s[:6] = np.asarray(tools, np.float32).reshape(-1)
+    tools = np.asarray(tools, np.float32).reshape(-1)
+    n = tools.size
+    s = np.zeros(n + 3 * MAX_OBJECTS + 1, np.float32)
+    s[:n] = tools
     for k, name in enumerate(objects):
-        s[6 + 3 * k:9 + 3 * k] = positions[name]
+        s[n + 3 * k:n + 3 + 3 * k] = positions[name]
     s[-1] = 1.0 if done else 0.0
     return s
 
 
 def distance(tools: np.ndarray, subgoal: Subgoal) -> float:
-    """d_t = || s^r_t - g_t ||: both arms' tools against the numeric subgoal."""
+    """d_t = || s^r_t - g_t ||: every arm's tool against the numeric subgoal."""
     return float(np.linalg.norm(np.asarray(tools).reshape(-1) - subgoal.g))

@@ -1,10 +1,11 @@
 """Gymnasium environments ``sgdt/SandwichMaking-v0`` and ``sgdt/GroceryPacking-v0``.
 
 An episode executes one symbolic plan. Observation: the numeric state s_t of
-:mod:`sgdt.sim.encoder`, by default the paper's (both tools, every object, the flag: 31 float32;
-``obs="subgoal"``: the tools, the subgoal's object and target, the flag). Action: both tools'
-next target xyz (6 float32), vetted by the constraint checker. A subgoal completes when the
-acting tool is within ``tol`` of its grasp or place point and d_t (both arms against g_t) is
+:mod:`sgdt.sim.encoder`, by default the paper's (the tools, every object, the flag: 31 float32
+with two arms; ``obs="subgoal"``: the tools, the subgoal's object and target, the flag).
+Action: every tool's next target xyz (3 float32 per arm: 6 in the two-arm tasks), vetted by the
+constraint checker. A subgoal completes when the
+acting tool is within ``tol`` of its grasp or place point and d_t (all arms against g_t) is
 within the paper's 0.1; a PICK then grasps, a PUT releases. The episode ends after the last
 subgoal or at h·L steps. With ``robustness`` (:mod:`sgdt.sim.noise`), what the policy is told
 and what the arms do depart from the ideal robot: noisy poses, tracking error, latency, physics;
@@ -28,8 +29,8 @@ from sgdt.sim.collision import CollisionWorld
 from sgdt.sim.constraints import ConstraintChecker, close, load_rules
 from sgdt.sim.contacts import Contacts, leaving
 from sgdt.sim.disturb import Disturb, Disturber
-from sgdt.sim.encoder import (ACTION_DIM, DEFAULT_OBS, OBS_DIMS, arm_names, distance, encode_plan,
-                              numeric_state, paper_state, rest_poses)
+from sgdt.sim.encoder import (DEFAULT_OBS, OBSERVATIONS, arm_names, distance, encode_plan, goal_dim,
+                              numeric_state, obs_dim, paper_state, rest_poses)
 from sgdt.sim.gif import annotate
 from sgdt.sim.noise import Delay, Draws, Robustness
 from sgdt.sim.robots import ik_for
@@ -70,8 +71,8 @@ class CollabEnv(gym.Env):
             raise InputError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.task, self.items, self.recipe, self.change = task, items, recipe, change
         self.unseen = unseen  # changed items drawn from the foods no training episode has
-        if obs not in OBS_DIMS:
-            raise InputError(f"obs must be one of {', '.join(OBS_DIMS)}, not {obs!r}")
+        if obs not in OBSERVATIONS:
+            raise InputError(f"obs must be one of {', '.join(OBSERVATIONS)}, not {obs!r}")
         self.obs = obs  # paper: the paper's state (the default); subgoal: the subgoal observation
         self.robustness = robustness or Robustness()  # pose noise, tracking, latency, physics
         self._draws, self._delay = None, None  # this episode's Draws and Delay, made at reset
@@ -97,8 +98,9 @@ class CollabEnv(gym.Env):
         self.checker = ConstraintChecker(self.rules, self.robots, self._ik_check,
                                          self._collision_check)
         self._world = None  # the coal collision model, built at the first reset that needs it
-        self.observation_space = spaces.Box(-2.0, 2.0, (OBS_DIMS[obs],), np.float32)
-        self.action_space = spaces.Box(np.tile(LOW, 2), np.tile(HIGH, 2), (ACTION_DIM,),
+        n = len(self.robots)  # 3 numbers per arm in the action, the subgoal and the state
+        self.observation_space = spaces.Box(-2.0, 2.0, (obs_dim(obs, n),), np.float32)
+        self.action_space = spaces.Box(np.tile(LOW, n), np.tile(HIGH, n), (goal_dim(n),),
                                        np.float32)
         self.scene = None
         self._seed = seed
@@ -231,7 +233,7 @@ class CollabEnv(gym.Env):
         return self.scene
 
     def _collision_check(self, target: np.ndarray) -> list[tuple]:
-        """What each arm's joint waypoints towards ``target`` (2, 3) would hit (see
+        """What each arm's joint waypoints towards ``target`` (arms, 3) would hit (see
         :class:`sgdt.sim.collision.CollisionWorld`), as (kind, arm index, link, other)."""
 
         scene = self._collision_shapes()

@@ -1,7 +1,7 @@
 """The scripted expert: turns the env's current subgoal into waypoint actions.
 
 The acting tool rises to a hover height, crosses over, then descends onto the grasp or
-place point; the other tool rises too and goes to its rest pose. Each action stays within the
+place point; the other tools rise too and go to their rest poses. Each action stays within the
 constraint checker's maximum step, so the expert's own actions pass unchanged. With
 ``noise`` (fading out on the final approach), ``detour`` and ``hesitate`` (shorter steps,
 so subgoals take between n and h steps) and ``miss`` (the step that would land on the
@@ -45,8 +45,8 @@ class Expert:
         tools = env.tools()
         hover = max(env.scene_task.hover, sg.point[2] + 0.05)
         step = env.rules.max_step * 0.98
-        action = np.empty(6)
-        for i in range(2):
+        action = np.empty(tools.size)
+        for i in range(len(tools)):
             if i == sg.arm_index:
                 goal = self.waypoint(tools[i], sg.point, hover)
                 if self.detour and sg.index not in self._detour_for:

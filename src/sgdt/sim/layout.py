@@ -63,6 +63,25 @@ ARMS = {
 }
 
 
+def add_items(shapes: dict, colors: dict, masses: dict, owner: str) -> None:
+    """Make a task family's own items known to the scene, the encoder and the collision model
+    (a family's :attr:`sgdt.sim.tasks.SceneTask.shapes`, added when its scene is loaded). An
+    item already known with another shape or colour is refused: item names are shared by
+    every family."""
+    from sgdt.errors import InputError
+
+    for name, shape in shapes.items():
+        shape = tuple(shape)
+        if name not in colors:
+            raise InputError(f"the {owner} scene gives {name!r} a shape but no colour")
+        if name in SHAPES and (SHAPES[name], COLORS[name]) != (shape, tuple(colors[name])):
+            raise InputError(f"the {owner} scene's item {name!r} differs from the {name!r} "
+                             "another task has: choose another name")
+        SHAPES[name], COLORS[name] = shape, tuple(colors[name])
+        if name in masses:
+            MASSES[name] = float(masses[name])
+
+
 def half_height(name: str) -> float:
     shape = SHAPES[name]
     if shape[0] == "sphere":

@@ -49,6 +49,13 @@ class SceneTask:
     refused_disturbances: Mapping[str, str] = MappingProxyType({})
     """Disturbance kinds this family has no such thing for, with the reason (``block`` is
     refused as well wherever :meth:`block_slots` is empty)."""
+    shapes: Mapping[str, tuple] = MappingProxyType({})
+    """The family's own items (those :data:`sgdt.sim.layout.SHAPES` does not hold yet): half
+    extents (x, y, z) of a box, ``("sphere", r)`` or ``("cylinder", r, half height)``."""
+    colors: Mapping[str, tuple[float, float, float]] = MappingProxyType({})
+    """Their colours (RGB, 0-1)."""
+    masses: Mapping[str, float] = MappingProxyType({})
+    """Their masses (kg; 0.1 where not given)."""
 
     @property
     def robots(self) -> tuple[str, ...]:
@@ -121,6 +128,9 @@ def scene_task(name: str) -> SceneTask:
 def _load(name: str, target: str) -> SceneTask:
     """A scene's class, imported and made once per (family, target): a family registered
     again with another scene gets that one."""
+    from sgdt.sim.layout import add_items
     from sgdt.symbolic.tasks import load_plugin
 
-    return load_plugin(target, SceneTask, name, f"the scene of task {name!r}")
+    task = load_plugin(target, SceneTask, name, f"the scene of task {name!r}")
+    add_items(dict(task.shapes), dict(task.colors), dict(task.masses), name)
+    return task

@@ -236,6 +236,7 @@ class Sort(TaskFamily):
     domain = "cube-sorting"
     robots = SORT_ROBOTS
     options = ("layout",)
+    scene = "sgdt.tasks.sort.sim:SortScene"
     planner_adapter = "planner-lora-sort"  # scripts/retrain/retrain-planner-sort.sh
     evaluations = tuple({"layout": rule} for rule in LAYOUTS)
 
@@ -259,6 +260,20 @@ class Sort(TaskFamily):
         """The shortest plan whose arms overlap the most (:func:`fastest_plan`)."""
         start = start_panels(spec)
         return fastest_plan(tuple(start[c] for c in CUBES))
+
+    def random_plan(self, spec: TaskSpec, rng) -> Plan:
+        """A shortest plan drawn step by step: each step uniformly among the applicable ones
+        that keep the plan shortest (the demonstrations see orders a planner may write)."""
+        dist = _to_goal()
+        start = start_panels(spec)
+        state: State = tuple(start[c] for c in CUBES)
+        steps: list[Step] = []
+        while dist[state]:
+            moves = [(step, after) for step, after in _moves(state)
+                     if dist.get(after) == dist[state] - 1]
+            step, state = moves[int(rng.integers(len(moves)))]
+            steps.append(step)
+        return Plan(steps)
 
     def plan_from(self, facts: dict[str, list[tuple[str, ...]]]) -> Plan:
         return fastest_plan(state_of(facts))

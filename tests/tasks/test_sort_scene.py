@@ -1,0 +1,159 @@
+"""Cube sorting in sgdt's PyBullet scene: three arms on the core that served two (the env's
+sizes, the constraint rules between every pair of arms, the expert, the data, the GCDT), with
+real PyBullet, Pinocchio and coal."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sgdt.errors import InputError
+from sgdt.sim.constraints import ConstraintChecker, load_rules
+from sgdt.sim.encoder import encode_plan, goal_dim, obs_dim
+from sgdt.sim.tasks import scene_task
+from sgdt.symbolic.problems import canonical_plan, generate
+from sgdt.tasks.sort.symbolic import CUBES, PANEL_XY, TARGETS, handovers, start_panels
+
+
+def spec_panel(spec, cube: str) -> str:
+    return start_panels(spec)[cube]
+
+
+def test_three_arms_size_the_env_and_a_sorting_episode_passes_gymnasiums_check():
+    from gymnasium.utils.env_checker import check_env
+
+    from sgdt.sim.env import CollabEnv
+
+    env = CollabEnv(task="sort")
+    assert env.robots == ("alice", "bob", "chad")
+    assert env.action_space.shape == (9,) and env.observation_space.shape == (34,)
+    assert obs_dim("paper", 3) == 34 and obs_dim("subgoal", 3) == 16 and goal_dim(3) == 9
+    obs, info = env.reset(seed=20000)
+    assert obs.shape == (34,) and info["g"].shape == (9,)
+    check_env(env, skip_render_check=True)
+    env.close()
+    sub = CollabEnv(task="sort", obs="subgoal")
+    obs, _ = sub.reset(seed=20000)
+    assert obs.shape == (16,)
+    sub.close()
+
+
+def test_a_pick_that_names_its_panel_is_encoded_at_the_cube_and_a_put_on_the_panel():
+    spec = generate("sort", seed=20001)
+    plan = canonical_plan(spec)
+    subgoals = encode_plan(spec, plan)
+    first = subgoals[0]
+    cube, panel = plan[0].args[1], plan[0].args[2]
+    assert first.verb == "PICK" and first.obj == cube
+    assert np.allclose(first.point[:2], spec.positions[cube])
+    put = subgoals[1]
+    x, y, _ = put.point
+    assert np.allclose((x, y), PANEL_XY[plan[1].args[2]])
+    # the idle arms' blocks of g are their rest poses
+    rest = scene_task("sort").rest
+    for k in range(3):
+        if k != first.arm_index:
+            assert np.allclose(first.g[3 * k:3 * k + 3], rest[k])
+    assert panel == spec_panel(spec, cube)
+
+
+@pytest.mark.parametrize("layout,seeds", [("any", range(20000, 20006)),
+                                          ("roco", range(20000, 20004))])
+def test_the_expert_sorts_every_cube_with_handovers_and_no_collision(layout, seeds):
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import run_episode
+
+    env = CollabEnv(task="sort", recipe=layout)
+    handed = 0
+    for seed in seeds:
+        report = run_episode(env, seed=seed)
+        assert report["success"] and report["contact_success"], (seed, report["placement_faults"])
+        assert not any(report["collisions"].values()), (seed, report["collision_events"])
+        for cube in CUBES:  # on its target panel, as the scene has it
+            at = env.scene.position(cube)
+            assert np.linalg.norm(at[:2] - env.scene.places[TARGETS[cube]][:2]) < 0.05
+        handed += handovers(env.plan)
+    env.close()
+    if layout == "roco":  # RoCo's layouts need three handovers or more each
+        assert handed >= 3 * len(seeds)
+
+
+def test_a_cube_moved_off_its_panel_fails_both_checks():
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import run_episode
+
+    env = CollabEnv(task="sort")
+    run_episode(env, seed=20002)
+    assert env.physical_success()
+    env.scene.set_pose("pink_polygon", (0.2, 0.3, 0.21))
+    env.scene.settle(60)
+    faults = env.placement_faults()
+    assert faults and all("pink_polygon" in f for f in faults)
+    assert not env.contact_success()
+    env.close()
+
+
+def _checker():
+    """The sorting rules with collisions and IK off: the pairwise distance rule alone."""
+    rules = load_rules("sort", None, ("alice", "bob", "chad"))
+    rules.ik = rules.collision = False
+    return ConstraintChecker(rules, ("alice", "bob", "chad"))
+
+
+def test_every_pair_of_the_three_arms_keeps_its_distance_the_idle_one_yielding():
+    checker = _checker()
+    # bob acts towards alice's tool: alice (idle) holds; chad is far from both, unchanged
+    tools = np.array([[-0.6, 0.4, 0.4], [-0.35, 0.55, 0.4], [0.6, 0.4, 0.4]])
+    action = tools.copy()
+    action[1] = [-0.5, 0.45, 0.4]
+    safe, changes = checker.check(action.reshape(-1), tools, acting=1)
+    assert "min_arm_distance: alice holds its position" in changes, changes
+    assert np.allclose(safe.reshape(3, 3)[2], tools[2])
+    # two idle arms closing in on each other while the third acts: the later one yields
+    tools = np.array([[-0.45, 0.4, 0.4], [-0.2, 0.6, 0.4], [0.9, 0.4, 0.4]])
+    action = tools.copy()
+    action[0] = [-0.3, 0.5, 0.4]  # alice, not acting, drifts towards bob
+    safe, changes = checker.check(action.reshape(-1), tools, acting=2)
+    assert changes[0] == "min_arm_distance: bob holds its position", changes
+    # the acting arm's partner yields, whichever index it has
+    tools = np.array([[-0.6, 0.4, 0.4], [-0.3, 0.6, 0.4], [0.6, 0.4, 0.4]])
+    action = tools.copy()
+    action[0] = [-0.45, 0.5, 0.4]
+    safe, changes = checker.check(action.reshape(-1), tools, acting=0)
+    assert changes[0] == "min_arm_distance: bob holds its position", changes
+    safe = safe.reshape(3, 3)
+    assert np.linalg.norm(safe[0] - safe[1]) >= 0.2 or "min_arm_distance: alice holds too" \
+        in changes
+    with pytest.raises(InputError, match="an action has 9 numbers \\(three tools' xyz\\), got 6"):
+        checker.check(np.zeros(6), tools)
+
+
+def test_sorting_data_train_a_three_arm_gcdt_that_drives_the_env(tmp_path):
+    from sgdt.gcdt import dataset
+    from sgdt.gcdt.model import GCDTConfig
+    from sgdt.gcdt.rollout import run_gcdt
+    from sgdt.gcdt.train import TrainConfig, load_model, train
+    from sgdt.sim.env import CollabEnv
+
+    meta = dataset.collect("sort", 3, 2, 0, 0.0, tmp_path / "data", workers=1)
+    assert meta["arms"] == 3 and meta["kept"] == 2
+    data = dataset.load(tmp_path / "data")
+    assert data.states[0].shape[1] == 34 and data.actions[0].shape[1] == 9
+    assert data.goals[0].shape[1] == 9
+    tiny = GCDTConfig(context=3, n_embd=16, n_layer=1, n_head=2, dropout=0.0, max_timestep=256)
+    train([str(tmp_path / "data")], tmp_path / "ckpt", TrainConfig(steps=5, batch_size=8,
+                                                                   warmup=1), tiny)
+    model = load_model(tmp_path / "ckpt")
+    assert model.cfg.arms == 3 and model.cfg.goal_dim == 9
+    env = CollabEnv(task="sort", h=2)
+    report = run_gcdt(env, model, seed=20000)  # an untrained model: it runs, it need not sort
+    assert report["steps"] >= 1 and report["subgoals"] == len(env.subgoals)
+    env.close()
+    # a two-arm checkpoint is refused on three arms, by name, before a step
+    from sgdt.pipeline import default_checkpoint
+
+    two = load_model(default_checkpoint("sandwich"))
+    env = CollabEnv(task="sort")
+    with pytest.raises(InputError, match="acts for 2 arms and the sort task has 3"):
+        run_gcdt(env, two, seed=20000)
+    env.close()
