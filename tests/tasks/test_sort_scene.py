@@ -157,3 +157,64 @@ def test_sorting_data_train_a_three_arm_gcdt_that_drives_the_env(tmp_path):
     with pytest.raises(InputError, match="acts for 2 arms and the sort task has 3"):
         run_gcdt(env, two, seed=20000)
     env.close()
+
+
+def test_perception_reads_panels_grasps_and_a_cube_near_its_target_but_off_it():
+    from sgdt.monitor.perceive import perceive
+    from sgdt.sim.env import CollabEnv
+
+    env = CollabEnv(task="sort")
+    env.reset(seed=20003)
+    state = perceive(env)
+    start = start_panels(env.task_spec)
+    assert set(state.of("on")) == {(c, start[c]) for c in CUBES}
+    assert set(state.of("clear")) == {(p,) for p in PANEL_XY if p not in start.values()}
+    assert set(state.of("gripper-free")) == {("alice",), ("bob",), ("chad",)}
+    assert ("bob", "panel4") in state.of("reaches") and not state.of("belongs-to")
+    assert not state.of("on-table")
+    # the perceived state is the problem's own: the spec's plan is valid from it
+    from sgdt.data import domain_path
+    from sgdt.symbolic.pddl import parse_task
+    from sgdt.symbolic.validate import validate_steps
+
+    text = state.to_problem(env.task_spec)
+    assert "(on-table" not in text and "(belongs-to" not in text
+    task = parse_task(domain_path("cube-sorting").read_text(), text)
+    assert validate_steps(task, canonical_plan(env.task_spec)).valid
+    # a cube over its target's square is sorted; 18 cm off its centre, between two panels, it
+    # is not: it lies on the nearest other free panel, and is picked where it lies
+    env.scene.set_pose("pink_polygon", (0.1, 0.55, 0.21))
+    env.scene.settle(60)
+    assert ("pink_polygon", "panel4") in perceive(env).of("on")
+    env.scene.set_pose("pink_polygon", (0.18, 0.5, 0.21))
+    env.scene.settle(60)
+    on = dict(perceive(env).of("on"))
+    assert on["pink_polygon"] != "panel4" and on["pink_polygon"] in ("panel5", "panel3")
+    assert not env.physical_success()
+    env.close()
+
+
+def test_the_closed_loop_sorts_through_drops_moves_and_knocks():
+    from sgdt.monitor.watch import MonitorConfig, Watcher
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import run_episode
+
+    undisturbed = CollabEnv(task="sort")
+    report = run_episode(undisturbed, seed=20004, watch=Watcher(config=MonitorConfig(),
+                                                                seed=20004))
+    # every look after a subgoal found what the plan expects there: nothing replanned
+    assert report["success"] and report["monitor"]["execution_replans"] == 0
+    undisturbed.close()
+    for kind in ("drop", "move", "knock"):
+        env = CollabEnv(task="sort", disturb=kind)
+        for seed in (20000, 20001):
+            report = run_episode(env, seed=seed, watch=Watcher(config=MonitorConfig(),
+                                                               seed=seed))
+            assert report["disturbances"], (kind, seed)
+            assert report["monitor"]["execution_replans"] >= 1, (kind, seed)
+            assert report["success"], (kind, seed, report["placement_faults"])
+        env.close()
+    env = CollabEnv(task="sort", disturb="remove")
+    report = run_episode(env, seed=20000, watch=Watcher(config=MonitorConfig(), seed=20000))
+    assert report["stopped"] and "no longer in the scene" in report["stopped"]
+    env.close()

@@ -29,6 +29,7 @@ class Family(str, Enum):
 
     sandwich = "sandwich"
     grocery = "grocery"
+    sort = "sort"
 
 
 def _task_enum() -> type[Enum]:

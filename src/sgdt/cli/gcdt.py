@@ -68,6 +68,8 @@ def evaluate(
     task: Family = task_argument(),
     checkpoint: List[Path] = typer.Option(..., help="Checkpoint folder (repeat to compare)."),
     items: int = typer.Option(5, help="Sandwich size."),
+    layout: Optional[str] = typer.Option(None, help="Sorting's layouts: any (the default) or "
+                                         "roco (see 'sgdt problem')."),
     episodes: int = typer.Option(100, help="Episodes per checkpoint."),
     seed: int = typer.Option(10000, help="First seed (held out: training uses lower seeds)."),
     out: Path = typer.Option(Path("runs/eval"), help="Folder for the report."),
@@ -110,6 +112,8 @@ def evaluate(
                         "recipe")
     if unseen and not change:
         raise SgdtError("--unseen needs --change K: the number of items to swap")
+    if layout is not None and "layout" not in fam.options:
+        raise SgdtError("--layout draws sorting layouts; this task has none")
     robustness, reward = execution_of(pose_noise, tracking_noise, latency, randomize_physics,
                                       rtg_alpha, rtg_beta, rtg_n)
     kinds, watching = closed_loop_of(disturb, open_loop, look_every, task.value)
@@ -119,7 +123,8 @@ def evaluate(
         report = run([str(c) for c in checkpoint], task.value, n_items, episodes, seed,
                      progress=lambda: bar.advance(job), backend=where, rtg=rtg.value,
                      change=change, unseen=unseen, robustness=robustness, reward=reward,
-                     disturb=kinds, monitor=watching is not None, monitor_config=watching)
+                     disturb=kinds, monitor=watching is not None, monitor_config=watching,
+                     layout=layout)
     js, md = write(report, out)
     stdout(to_markdown(report))
     stdout(f"wrote {js} and {md}")

@@ -42,16 +42,17 @@ def gcdt_episode(shared: tuple, seed: int) -> dict:
     from sgdt.gcdt.train import load_model
     from sgdt.sim.env import CollabEnv
 
-    folder, task, items, rtg_mode, change, unseen, h, robustness, rules, disturb, monitor = shared
-    key = (folder.sha256, task, items, change, unseen, h, robustness, disturb)
+    (folder, task, items, rtg_mode, change, unseen, h, robustness, rules, disturb, monitor,
+     layout) = shared
+    key = (folder.sha256, task, items, change, unseen, h, robustness, disturb, layout)
     if _worker.get("key") != key:
         if "env" in _worker:
             _worker["env"].close()
         model = load_model(folder.local())
         _worker.update(key=key, model=model,
-                       env=CollabEnv(task=task, items=items, change=change, unseen=unseen,
-                                     h=h, obs=model.cfg.obs, robustness=robustness,
-                                     disturb=disturb))
+                       env=CollabEnv(task=task, items=items, recipe=layout, change=change,
+                                     unseen=unseen, h=h, obs=model.cfg.obs,
+                                     robustness=robustness, disturb=disturb))
     watch = None
     if monitor is not None:  # the closed loop, replanning with Fast Downward
         from sgdt.monitor.watch import Watcher
@@ -71,7 +72,8 @@ def close_worker() -> None:
 def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed: int,
              progress=None, workers: int = 1, backend=None, rtg: str = "rules",
              change: int = 0, unseen: bool = False, h: int = 20, robustness=None,
-             reward=None, disturb=None, monitor: bool = True, monitor_config=None) -> dict:
+             reward=None, disturb=None, monitor: bool = True, monitor_config=None,
+             layout: str | None = None) -> dict:
     """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1), each a job of
     ``backend`` (default: ``workers`` local processes); one torch thread per episode on every
     backend, so the figures do not depend on where the episodes ran. ``rtg``: what the
@@ -85,7 +87,8 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
     :mod:`sgdt.sim.disturb`); ``monitor``: the closed loop watches each episode and replans
     from the perceived state with Fast Downward (this evaluates the GCDT; Table 1 evaluates
     the planner), as :class:`sgdt.monitor.watch.MonitorConfig` ``monitor_config`` says; False:
-    open loop, the paper's setting."""
+    open loop, the paper's setting. ``layout``: cube sorting's layout rule (``any``, ``roco``;
+    default ``any``)."""
     rtg = _rtg(rtg)
     from sgdt.gcdt.rollout import InferenceReward
     from sgdt.sim.noise import Robustness
@@ -104,6 +107,8 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
 
     if change:  # refuse an impossible change before any worker starts
         generate(task, items=items, change=change, seed=seed, unseen=unseen)
+    if layout is not None:  # ... and a layout rule the family does not have
+        generate(task, seed=seed, layout=layout)
     from sgdt.gcdt.train import load_model
     from sgdt.sim.env import collision_summary
 
@@ -116,7 +121,8 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
         try:
             runs = run_jobs(gcdt_episode, seeds, (folder, task, items, rtg, change, unseen, h,
                                                   robustness, rules, disturb,
-                                                  monitor_config if monitor else None),
+                                                  monitor_config if monitor else None,
+                                                  layout),
                             backend, progress)
         finally:
             close_worker()
@@ -140,7 +146,8 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
                         **_closed_loop(runs),
                         "inference_ms_per_step": statistics.fmean(
                             r["inference_ms_per_step"] for r in runs)})
-    return {"task": task, "items": items, "episodes": episodes,
+    return {"task": task, "items": items, **({"layout": layout} if layout else {}),
+            "episodes": episodes,
             "seeds": [seed, seed + episodes - 1], "split": split_label(seed),
             "content_disjoint": reserved(range(seed, seed + episodes)), "rtg": rtg,
             "change": change, "unseen": unseen, "robustness": robustness.to_dict(),
@@ -186,6 +193,8 @@ def _episode_row(seed: int, run: dict) -> dict:
 
 def to_markdown(report: dict) -> str:
     head = f"# GCDT evaluation: {report['task']}, {report['items']} items"
+    if report.get("layout"):
+        head += f", {report['layout']} layouts"
     if report.get("change"):
         head += f", {report['change']} changed" + (" (unseen foods)" if report.get("unseen")
                                                    else "")
@@ -202,6 +211,10 @@ def to_markdown(report: dict) -> str:
              "placement alone | contact check | episodes with collisions | mean steps | "
              "execution replans (episodes) | ended: goal unreachable |",
              "|---|---|---|---|---|---|---|---|---|---|"]
+    if report["task"] == "sort":
+        lines[2:2] = ["Cube sorting: physical success is every cube resting on its target "
+                      "panel's square; RoCo's check, each touching it or within 10 cm of its "
+                      "middle.", ""]
     mode = _rtg(report.get("rtg", "rules"))
     if mode != "rules":
         what = {"constant": "held at α·L (the rules never lower it)", "zero": "zeroed",

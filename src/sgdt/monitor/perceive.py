@@ -157,6 +157,7 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
         lambda robot, point, margin=0.0: _reaches(rules, spec.task, robot, point, margin),
         robots)
     facts |= {("on-table", i) for i in loose}
+    owned = "belongs-to" in family.predicates  # (cube sorting's domain has no owners)
     unreachable = []
     for item in spec.objects:
         if item not in look.at:
@@ -173,7 +174,7 @@ def perceive(source, spec: TaskSpec | None = None, *, pose_noise: float = 0.0,
         if owner is None:  # a loose item no arm reaches (a placed one the spec gives none)
             if item in loose:
                 unreachable.append(item)
-        else:
+        elif owned:
             facts.add(("belongs-to", item, owner))
     facts |= family.static_facts(spec)
     return State(spec.task, frozenset(facts), tuple(i for i in spec.objects if i not in look.at),

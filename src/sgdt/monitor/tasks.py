@@ -37,8 +37,9 @@ class Grounding:
     them. Its ``name`` is the family's (a subclass of a shipped grounding sets its own).
 
     What :func:`sgdt.monitor.perceive.perceive` reads itself asks four predicates of the
-    domain: ``gripper-free``, ``holding``, ``on-table`` (an item :meth:`places` leaves loose)
-    and ``belongs-to`` (a loose item's arm by reach, another item's from ``spec.owners``)."""
+    domain: ``gripper-free``, ``holding``, ``on-table`` (an item :meth:`places` leaves loose;
+    a family whose items always have a place leaves none) and ``belongs-to`` (a loose item's
+    arm by reach, another item's from ``spec.owners``; only if :attr:`predicates` has it)."""
 
     name: str = ""
     """The family's name (``TaskSpec.task``)."""

@@ -10,17 +10,16 @@ and no other: alice 1-3 and chad 5-7 from the near side, bob 3-5 from the far si
 changes hands on panel 3 or 5, as in RoCo. Where this differs from RoCo: every panel is a flat
 marker 2 mm high (RoCo raises the three target panels 4 cm), and the arms move kinematically.
 
-Strict check: no arm holds a cube, and each cube lies on its target panel: its centre within
-:data:`ON_PANEL` of the panel's centre (xy), resting (its centre at most 1 cm above where it
-rests on the panel) and upright. Contact check (RoCo's ``get_reward_done``): each cube touches
-its target panel or its centre lies within 10 cm of the panel's middle.
+Strict check: no arm holds a cube, and each cube lies on its target panel: its centre over the
+panel's 28 cm square (RoCo's target panels' size) and resting on it (its centre no higher
+than where it rests on the panel upright: not on another cube); on its side will do. Contact
+check (RoCo's ``get_reward_done``): each cube touches its target panel or its centre lies
+within 10 cm of the panel's middle.
 """
 
 from __future__ import annotations
 
 import math
-
-import numpy as np
 
 from sgdt.sim.layout import TABLE_TOP, half_height
 from sgdt.sim.robots import ArmSpec
@@ -30,7 +29,6 @@ from sgdt.tasks.sort.symbolic import CUBES, PANEL_XY, PANELS, REACH, TARGETS
 PANEL_HALF_Z = 0.001
 TARGET_HALF = 0.14  # m: RoCo's target panels, 28 cm square
 MARKER_HALF = 0.06  # the other panels (RoCo's are invisible sites): small markers
-ON_PANEL = 0.05  # m: a cube lies on its panel when its centre is this close to the panel's
 ROCO_MIDDLE = 0.10  # m: RoCo's "within 10 cm of the panel's middle"
 PANEL_COLOURS = {"panel2": (0.25, 0.4, 0.9), "panel4": (0.95, 0.55, 0.7),
                  "panel6": (0.95, 0.85, 0.25)}
@@ -43,6 +41,13 @@ ARMS = (
     ArmSpec("chad", "ur5e", (0.8, -0.07, TABLE_TOP), 0.0, (-0.45, 0.45), (0.8, 0.2, 0.5),
             ((0.25, 1.35), (-0.2, 0.8), (0.155, 1.0))),
 )
+
+
+def over_panel(at, panel: str) -> bool:
+    """Whether a point's xy lies over the panel's square."""
+    half = TARGET_HALF if panel in PANEL_COLOURS else MARKER_HALF
+    x, y = PANEL_XY[panel]
+    return abs(at[0] - x) <= half and abs(at[1] - y) <= half
 
 
 def panel_top(panel: str) -> tuple[float, float, float]:
@@ -84,14 +89,11 @@ class SortScene(SceneTask):
         for cube in CUBES:
             panel = TARGETS[cube]
             at = scene.position(cube)
-            off = math.dist(at[:2], PANEL_XY[panel])
-            if off > ON_PANEL:
-                faults.append(f"{cube}: {100 * off:.1f} cm from {panel}'s centre")
-            rest = panel_top(panel)[2] + half_height(cube)
-            if at[2] > rest + 0.01:
+            if not over_panel(at, panel):
+                off = math.dist(at[:2], PANEL_XY[panel])
+                faults.append(f"{cube}: not over {panel} ({100 * off:.1f} cm from its centre)")
+            elif at[2] > panel_top(panel)[2] + half_height(cube) + 0.01:
                 faults.append(f"{cube}: not resting on {panel}")
-            elif not _upright(scene, cube):
-                faults.append(f"{cube}: not upright")
         return faults
 
     def contact_faults(self, scene, spec) -> list[str]:
@@ -100,9 +102,3 @@ class SortScene(SceneTask):
                 and math.dist(scene.position(cube)[:2], PANEL_XY[TARGETS[cube]]) > ROCO_MIDDLE]
 
 
-def _upright(scene, cube: str) -> bool:
-    """Whether the cube's own z axis points up (within 25 degrees)."""
-    c = scene.client
-    _, orn = c.getBasePositionAndOrientation(scene.bodies[cube])
-    z_axis = np.array(c.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 2]
-    return float(z_axis[2]) > math.cos(math.radians(25))

@@ -237,6 +237,7 @@ class Sort(TaskFamily):
     robots = SORT_ROBOTS
     options = ("layout",)
     scene = "sgdt.tasks.sort.sim:SortScene"
+    perception = "sgdt.tasks.sort.monitor:SortGrounding"
     planner_adapter = "planner-lora-sort"  # scripts/retrain/retrain-planner-sort.sh
     evaluations = tuple({"layout": rule} for rule in LAYOUTS)
 

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Trains checkpoints/sort from scratch: the GCDT that acts for cube sorting's three arms (its
+# subgoal and action tokens hold 9 numbers, so no two-arm checkpoint can be its start), on 300
+# perturbed expert episodes of the training split's any-placement layouts (RoCo's own 18
+# layouts are held out for validation and test), each following a random shortest plan.
+# Usage: bash scripts/retrain/retrain-sort.sh [OUT] [EPISODES] [STEPS]
+#        (default: checkpoints/sort 300 6000)
+# Training seeds 0+ (< 10000; evaluation uses >= 10000); the expert's perturbations are every
+# recipe's (sgdt.eval.reproduce.PERTURB). Rerun after an interruption: training resumes from
+# its last checkpoint (the data are collected again only when missing).
+# SGDT and PYTHON name the CLI and the interpreter (default: the repository's .venv);
+# scripts/retrain/_common.sh sets them up.
+set -euo pipefail
+source "$(dirname "$0")/_common.sh"  # to the repository root; SGDT, PYTHON, PERTURB
+OUT="${1:-checkpoints/sort}"
+EPISODES="${2:-300}"
+STEPS="${3:-6000}"
+DATA="${SGDT_RETRAIN_DATA:-runs/retrain-sort-data}/sort-$EPISODES"
+if [ ! -f "$DATA/sgdt-dataset.json" ]; then
+  rm -rf "$DATA"
+  $SGDT collect sort --episodes "$EPISODES" --seed 0 $PERTURB --obs paper --out "$DATA"
+fi
+RESUME=$([ -f "$OUT/training.json" ] && [ -f "$OUT/optimizer.safetensors" ] && echo --resume || true)
+$SGDT train "$DATA" --out "$OUT" --steps "$STEPS" --seed 0 $RESUME
+# the optimizer state only serves --resume; the shipped checkpoint does not carry it
+rm -f "$OUT/optimizer.safetensors"
