@@ -235,7 +235,7 @@ def test_sgdt_simulate_stacks_a_sandwich_in_roco_s_scene(tmp_path):
     bad = run_sgdt("simulate", "sandwich", "--sim", "rocobench", "--parallel")
     assert bad.returncode != 0 and "--parallel runs cube sorting's plans" in bad.stderr
     bad = run_sgdt("simulate", "sort", "--parallel")  # PyBullet's env: a subgoal at a time
-    assert bad.returncode != 0 and "--parallel runs on --sim rocobench only" in bad.stderr
+    assert bad.returncode != 0 and "--parallel runs open loop for now" in bad.stderr
 
 
 @pytest.mark.slow

@@ -218,3 +218,29 @@ def test_the_closed_loop_sorts_through_drops_moves_and_knocks():
     report = run_episode(env, seed=20000, watch=Watcher(config=MonitorConfig(), seed=20000))
     assert report["stopped"] and "no longer in the scene" in report["stopped"]
     env.close()
+
+
+def test_parallel_execution_runs_independent_steps_at_once_in_fewer_steps():
+    from sgdt.monitor.watch import MonitorConfig, Watcher
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import run_episode
+
+    one, many = CollabEnv(task="sort", recipe="roco"), CollabEnv(task="sort", recipe="roco",
+                                                                 parallel=True)
+    for seed in (20000, 20001, 20002):
+        a, b = run_episode(one, seed=seed), run_episode(many, seed=seed)
+        assert a["success"] and b["success"], (seed, b["placement_faults"])
+        assert not any(b["collisions"].values())
+        assert b["parallel"]["steps_with_arms_together"] > 0
+        assert b["parallel"]["rounds"] < len(many.subgoals)  # the schedule overlaps steps
+        assert b["steps"] < a["steps"], seed
+        assert all(o["completed"] for o in b["outcomes"])
+        # every step began only after the steps its schedule makes it wait for
+        for k, waits in enumerate(many.waits):
+            assert all(many.completed_at[j] < many.completed_at[k] for j in waits)
+    with pytest.raises(InputError, match="one subgoal at a time"):
+        run_episode(many, seed=20000, watch=Watcher(config=MonitorConfig(), seed=0))
+    with pytest.raises(InputError, match="parallel execution runs undisturbed"):
+        CollabEnv(task="sort", parallel=True, disturb="drop")
+    one.close()
+    many.close()

@@ -246,6 +246,9 @@ class Watcher:
     # -- the rollout's hooks ------------------------------------------------------------------
     def start(self, env) -> None:
         """A new episode: its plan's expected states, from the problem's initial state."""
+        if getattr(env, "parallel", False):
+            raise InputError("the execution monitor follows one subgoal at a time: parallel "
+                             "execution runs open loop for now")
         self.rng = np.random.default_rng(np.random.SeedSequence([self.seed, env.t, 0x3A7C]))
         self.events: list[dict] = []
         self.looks = 0

@@ -128,10 +128,14 @@ CollisionCheck = Callable[[np.ndarray], list]
 _COUNT = {1: "one", 2: "two", 3: "three", 4: "four"}
 
 
-def yielder_of(i: int, j: int, acting: int | None) -> int:
+def yielder_of(i: int, j: int, acting) -> int:
     """Of two arms too close, the one that gives way: the one that is not acting, or the later
-    one when neither acts."""
-    return j if acting == i else i if acting == j else max(i, j)
+    one when neither acts. ``acting``: the acting arm's index, or the acting arms' indices in
+    order of priority (parallel execution: of two acting arms the later in it yields)."""
+    order = [] if acting is None else [acting] if isinstance(acting, int) else list(acting)
+    if i in order and j in order:
+        return i if order.index(i) > order.index(j) else j
+    return j if i in order else i if j in order else max(i, j)
 
 
 class ConstraintChecker:
@@ -143,8 +147,9 @@ class ConstraintChecker:
         self.rules, self.robots, self.ik_check = rules, tuple(robots), ik_check
         self.collision_check = collision_check
 
-    def check(self, action, tools: np.ndarray, acting: int | None = None
-              ) -> tuple[np.ndarray, list[str]]:
+    def check(self, action, tools: np.ndarray, acting=None) -> tuple[np.ndarray, list[str]]:
+        """The action made safe, and what each rule changed. ``acting``: the acting arm's
+        index (the others yield to it), or the acting arms' indices in order of priority."""
         r = self.rules
         n = len(self.robots)
         size = f"{3 * n} numbers ({_COUNT.get(n, n)} tools' xyz)"
@@ -189,7 +194,7 @@ class ConstraintChecker:
         return target.reshape(-1), changes
 
     def _keep_apart(self, target: np.ndarray, current: np.ndarray, a: int, b: int,
-                    acting: int | None, changes: list[str]) -> None:
+                    acting, changes: list[str]) -> None:
         """The minimum distance between arms ``a`` and ``b``: the one that yields holds, or
         makes way when it stands where the other must go (then the other holds while the way
         is not clear yet). Changes ``target`` in place."""
@@ -230,7 +235,7 @@ class ConstraintChecker:
         way[2] = max(way[2], r.min_height)
         return way if np.linalg.norm(way - other) > np.linalg.norm(at - other) + 1e-6 else None
 
-    def _collisions(self, target: np.ndarray, current: np.ndarray, acting: int | None,
+    def _collisions(self, target: np.ndarray, current: np.ndarray, acting,
                     changes: list[str]) -> None:
         """Change ``target`` in place until the waypoints towards it hit nothing: against the
         other arm, the arm that is not acting holds (then the other too); against a fixture

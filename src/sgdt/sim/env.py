@@ -65,7 +65,7 @@ class CollabEnv(gym.Env):
                  h: int = 20, tol: float = 0.02, check_plan: bool = True,
                  unseen: bool = False, obs: str = DEFAULT_OBS,
                  robustness: Robustness | None = None,
-                 disturb: Disturb | str | None = None):
+                 disturb: Disturb | str | None = None, parallel: bool = False):
         self.scene_task = scene_task(task)  # InputError for a task without a PyBullet scene
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise InputError(f"render_mode must be one of {self.metadata['render_modes']}")
@@ -79,6 +79,13 @@ class CollabEnv(gym.Env):
         self._told: dict = {}  # subgoal index -> the subgoal as encoded from perceived poses
         self.disturb = Disturb.parse(disturb)  # drop, knock, move, block, remove (sim.disturb)
         self.disturb.check_task(task)
+        if parallel and self.disturb.active:
+            raise InputError("parallel execution runs undisturbed for now: the disturbances "
+                             "and the closed loop follow one subgoal at a time")
+        # steps of different arms at once, where the plan's schedule lets them
+        # (sgdt.symbolic.schedule): each arm carries out its next step as soon as the steps
+        # that step waits for are done
+        self.parallel = bool(parallel)
         self._disturber: Disturber | None = None
         # the closed loop's check before a grasp or a release: guard(env, subgoal) -> bool
         self.guard = None
@@ -172,6 +179,16 @@ class CollabEnv(gym.Env):
         self.completed_at: list[int] = []
         self.frames: list[np.ndarray] = []
         self._told = {}
+        self.active: dict[int, int] = {}  # parallel: arm index -> the subgoal it carries out
+        self.done: set[int] = set()  # parallel: the subgoals completed
+        self.together = 0  # parallel: control steps in which two or more arms had a subgoal
+        if self.parallel:
+            from sgdt.symbolic.schedule import schedule
+
+            plan_schedule = schedule(plan, problem.pddl)
+            self.waits, self.rounds = plan_schedule.waits_for, plan_schedule.makespan
+            self.completed_at = [None] * len(self.subgoals)
+            self._start_ready()
         self._perceive()
         obs = self._obs()
         return obs, self._info([], self._d())
@@ -185,9 +202,57 @@ class CollabEnv(gym.Env):
 
     @property
     def subgoal(self):
-        """The current subgoal, as the encoder made it from what it perceived."""
+        """The current subgoal, as the encoder made it from what it perceived (in parallel
+        execution the earliest one under way)."""
+        if self.parallel and self.active:
+            return self.subgoals[min(self.active.values())]
         k = min(self.k, len(self.subgoals) - 1)
         return self._told.get(k, self.subgoals[k])
+
+    def goals(self) -> dict[int, "object"]:
+        """The subgoal each arm is carrying out now, by arm index: one at a time, the current
+        one's arm; in parallel execution every arm with a step under way."""
+        if self.parallel:
+            return {i: self.subgoals[k] for i, k in self.active.items()}
+        return {} if self.k >= len(self.subgoals) else {self.subgoal.arm_index: self.subgoal}
+
+    def _goal_vector(self) -> np.ndarray:
+        """g_t: the current subgoal's; in parallel execution each arm's block is its own
+        step's point, or its rest pose while it has none."""
+        if not self.parallel:
+            return self.subgoal.g
+        g = self.rest.copy()
+        for i, sg in self.goals().items():
+            g[i] = sg.point
+        return g.reshape(-1)
+
+    def _start_ready(self) -> None:
+        """Parallel execution: give every free arm its next step, if the steps that step
+        waits for are done (an arm's own steps wait for each other: its gripper) and its
+        sweep along the row of the table keeps clear of every step under way. An arm's sweep
+        runs from its tool to its step's point in x, widened by the arms' minimum distance
+        (chosen on validation layouts: half of it, plus 2 cm, left arms stuck in a quarter of
+        RoCo's layouts): two arms whose sweeps meet would stand in each other's way, the one
+        that yields perhaps with no way to make, so the later step waits (the schedule's
+        order is kept)."""
+        busy = set(self.active)
+        tools = self.tools()
+        clear = self.rules.min_arm_distance
+
+        def sweep(i: int, sg) -> tuple[float, float]:
+            lo, hi = sorted((float(tools[i][0]), float(sg.point[0])))
+            return lo - clear, hi + clear
+
+        for k, sg in enumerate(self.subgoals):
+            if k in self.done or k in self.active.values() or sg.arm_index in busy:
+                continue
+            busy.add(sg.arm_index)  # its earlier steps come first, started or not
+            if not all(j in self.done for j in self.waits[k]):
+                continue
+            lo, hi = sweep(sg.arm_index, sg)
+            if all(hi < a or b < lo for a, b in (sweep(i, self.subgoals[j])
+                                                 for i, j in self.active.items())):
+                self.active[sg.arm_index] = k
 
     def _perceive(self) -> None:
         """With pose noise, the subgoal beginning now as h(.) encodes it from a fresh look."""
@@ -216,6 +281,8 @@ class CollabEnv(gym.Env):
         return numeric_state(tools, self.subgoal, positions, self.flag)
 
     def _d(self) -> float:
+        if self.parallel:
+            return float(np.linalg.norm(self.tools().reshape(-1) - self._goal_vector()))
         return distance(self.tools(), self.subgoal)
 
     def _ik_check(self, i: int, target: np.ndarray) -> bool:
@@ -281,6 +348,8 @@ class CollabEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self.k >= len(self.subgoals):  # stepping a finished episode changes nothing
             return self._obs(), 0.0, True, False, {**self._info([], self._d()), **self.report()}
+        if self.parallel:
+            return self._step_parallel(action)
         fired = self._disturber.step(self) if self._disturber is not None else []
         sg = self.subgoal
         tools = self.tools()
@@ -295,18 +364,7 @@ class CollabEnv(gym.Env):
             safe = np.array(safe, float)
             safe[3 * i:3 * i + 3] = tools[i]
             changes = [*changes, f"grasp lost: {sg.robot} holds its position"]
-        aims = self._draws.tracked(safe) if self.robustness.tracking_noise else safe
-        joints = {}
-        for i, robot in enumerate(self.robots):
-            path, aim = self._joints.get(i), self._joint_targets.get(i)
-            if path is None or aim is None or not close(aim, aims[3 * i:3 * i + 3]):
-                # IK rule off, or a rule (or the tracking error) moved the target: solve it
-                path, _ = self.scene.solve(robot, aims[3 * i:3 * i + 3])
-            joints[robot] = path
-        self.scene.picking = {sg.robot: sg.obj} if sg.verb == "PICK" else {}
-        self.scene.contacts.step = self.t + 1
-        self.scene.drive(joints)
-        self.t += 1
+        self._drive(safe, {sg.robot: sg.obj} if sg.verb == "PICK" else {})
         tools = self.tools()
         d = distance(tools, sg)
         self.min_d[self.k] = min(self.min_d[self.k], d)
@@ -335,6 +393,78 @@ class CollabEnv(gym.Env):
         if self.render_mode == "rgb_array" and getattr(self, "record", False):
             self.frames.append(self.annotated_frame(changes))
         return self._obs(None if self.flag else tools), reward, terminated, truncated, info
+
+    def _drive(self, safe: np.ndarray, picking: dict[str, str]) -> None:
+        """Move the arms to the vetted targets ``safe`` (off by the tracking error, if any),
+        ``picking``: arm -> the item its hand may touch; one control step."""
+        aims = self._draws.tracked(safe) if self.robustness.tracking_noise else safe
+        joints = {}
+        for i, robot in enumerate(self.robots):
+            path, aim = self._joints.get(i), self._joint_targets.get(i)
+            if path is None or aim is None or not close(aim, aims[3 * i:3 * i + 3]):
+                # IK rule off, or a rule (or the tracking error) moved the target: solve it
+                path, _ = self.scene.solve(robot, aims[3 * i:3 * i + 3])
+            joints[robot] = path
+        self.scene.picking = picking
+        self.scene.contacts.step = self.t + 1
+        self.scene.drive(joints)
+        self.t += 1
+
+    def _step_parallel(self, action):
+        """One control step of parallel execution: every arm with a step under way moves for
+        it, each step completes when its arm's tool is within ``tol`` of its point (the
+        others' need not be at rest), and freed arms take their next steps."""
+        tools = self.tools()
+        if self._delay is not None:
+            action = self._delay(action, tools.reshape(-1))
+        self._joints, self._joint_targets = {}, {}
+        goals = self.goals()
+        # every arm with a step yields to those with earlier steps; the idle ones to all
+        priority = [i for i, _ in sorted(goals.items(), key=lambda kv: kv[1].index)]
+        safe, changes = self.checker.check(action, tools, priority)
+        safe = np.array(safe, float)
+        for i, sg in goals.items():
+            if sg.verb == "PUT" and self.scene.holding(sg.robot) != sg.obj:
+                safe[3 * i:3 * i + 3] = tools[i]
+                changes = [*changes, f"grasp lost: {sg.robot} holds its position"]
+        self._drive(safe, {sg.robot: sg.obj for sg in goals.values() if sg.verb == "PICK"})
+        if len(goals) > 1:
+            self.together += 1
+        tools = self.tools()
+        finished = []
+        for i, sg in sorted(goals.items(), key=lambda kv: kv[1].index):
+            error = float(np.linalg.norm(tools[i] - sg.point))
+            k = self.active[i]
+            self.min_d[k] = min(self.min_d[k], error)
+            if error <= self.tol and self._may_complete(sg):
+                if sg.verb == "PICK":
+                    self.scene.attach(sg.robot, sg.obj)
+                else:
+                    self.scene.release(sg.robot, square=self.scene_task.square_release)
+                finished.append(i)
+        if any(goals[i].verb == "PUT" for i in finished):
+            self.scene.settle(16)
+        for i in finished:
+            k = self.active.pop(i)
+            self.done.add(k)
+            self.completed_at[k] = self.t
+        while self.k < len(self.subgoals) and self.k in self.done:
+            self.k += 1
+        if finished:
+            self.subgoal_started = self.t
+        self._start_ready()  # also a step held back by a sweep that has since cleared
+        self.flag = bool(finished)
+        reward = float(len(finished))
+        terminated = len(self.done) == len(self.subgoals)
+        truncated = not terminated and self.t >= self.h * len(self.subgoals)
+        if terminated:
+            self.scene.settle(60)
+        info = self._info(changes, self._d())
+        if terminated or truncated:
+            info.update(self.report())
+        if self.render_mode == "rgb_array" and getattr(self, "record", False):
+            self.frames.append(self.annotated_frame(changes))
+        return self._obs(), reward, terminated, truncated, info
 
     def _may_complete(self, sg) -> bool:
         """Whether the subgoal the tool has reached may complete: a grasp needs its item at
@@ -392,6 +522,12 @@ class CollabEnv(gym.Env):
 
     def _info(self, changes: list[str], d: float) -> dict[str, Any]:
         sg = self.subgoal
+        if self.parallel:
+            return {"subgoal_index": sg.index if self.active else len(self.subgoals) - 1,
+                    "subgoal": "; ".join(x.text for x in self.goals().values()) or sg.text,
+                    "subgoals_completed": len(self.done),
+                    "g": self._goal_vector().astype(np.float32), "d": d,
+                    "constraints": changes, "t": self.t}
         return {"subgoal_index": min(self.k, len(self.subgoals) - 1), "subgoal": sg.text,
                 "subgoals_completed": self.k,
                 "g": sg.g.astype(np.float32), "d": d, "constraints": changes, "t": self.t}
@@ -424,7 +560,7 @@ class CollabEnv(gym.Env):
         faults = self.placement_faults()
         placed = not faults
         outcomes = [{"subgoal": sg.text, "reached": bool(self.min_d[k] <= PAPER_THRESHOLD),
-                     "completed": k < self.k,
+                     "completed": k in self.done if self.parallel else k < self.k,
                      "step": self.completed_at[k] if k < len(self.completed_at) else None,
                      "min_distance": None if not np.isfinite(self.min_d[k])
                      else round(float(self.min_d[k]), 4)}
@@ -434,7 +570,11 @@ class CollabEnv(gym.Env):
                 "collisions": collisions, "collision_events": contacts.events[:20],
                 "drop_bounce_substeps": contacts.excused,
                 "subgoal_rate": reached / len(self.subgoals),
-                "subgoals_completed": self.k, "subgoals": len(self.subgoals), "steps": self.t,
+                "subgoals_completed": len(self.done) if self.parallel else self.k,
+                "subgoals": len(self.subgoals), "steps": self.t,
+                **({"parallel": {"rounds": self.rounds,
+                                 "steps_with_arms_together": self.together}}
+                   if self.parallel else {}),
                 "outcomes": outcomes, "stopped": self.stopped,
                 "disturbances": list(self._disturber.events) if self._disturber else [],
                 "plan_steps": self.plan.verbs()}

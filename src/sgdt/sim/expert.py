@@ -41,13 +41,15 @@ class Expert:
 
     def act(self) -> np.ndarray:
         env = self.env
-        sg = env.subgoal
+        goals = env.goals()  # arm index -> the subgoal it carries out (one, or in parallel more)
         tools = env.tools()
-        hover = max(env.scene_task.hover, sg.point[2] + 0.05)
         step = env.rules.max_step * 0.98
         action = np.empty(tools.size)
         for i in range(len(tools)):
-            if i == sg.arm_index:
+            sg = goals.get(i)
+            hover = max(env.scene_task.hover, *(g.point[2] + 0.05 for g in goals.values())) \
+                if goals else env.scene_task.hover
+            if sg is not None:
                 goal = self.waypoint(tools[i], sg.point, hover)
                 if self.detour and sg.index not in self._detour_for:
                     self._detour_for[sg.index] = (self.rng.normal(0, 0.08, 3) if
@@ -67,10 +69,10 @@ class Expert:
             length = np.linalg.norm(delta)
             if length > step:
                 delta *= step / length
-            if self.hesitate and i == sg.arm_index and self.rng.random() < self.hesitate:
+            if self.hesitate and sg is not None and self.rng.random() < self.hesitate:
                 delta = delta * self.rng.uniform(0.2, 0.6)  # a shorter step: more steps
             target = tools[i] + delta
-            if (self.miss and i == sg.arm_index and sg.index not in self._missed
+            if (self.miss and sg is not None and sg.index not in self._missed
                     and np.allclose(goal, sg.point) and length <= step):
                 self._missed.add(sg.index)  # one draw per subgoal, at its landing step
                 if self.rng.random() < self.miss:
@@ -80,7 +82,7 @@ class Expert:
                     target = target + u / np.linalg.norm(u) * self.rng.uniform(0.025, 0.05)
             if self.noise:
                 # full noise far away, none on the final approach, so the episode completes
-                near = np.linalg.norm(tools[i] - (sg.point if i == sg.arm_index else env.rest[i]))
+                near = np.linalg.norm(tools[i] - (sg.point if sg is not None else env.rest[i]))
                 target = target + self.rng.normal(0, self.noise, 3) * min(1.0, near / 0.3)
             action[3 * i:3 * i + 3] = target
         return action.astype(np.float32)
