@@ -124,7 +124,7 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                      guidance_during: Any = None,
                      guidance_adapter: Optional[str] = None,
                      confirm: Optional[Callable[[Any], bool]] = None,
-                     observer: Any = None) -> Result:
+                     observer: Any = None, parallel: bool = False) -> Result:
     """Plan ``problem`` (a PDDL path or text, a TaskSpec from the generator, or a Problem),
     check that every subgoal is reachable (an unreachable one goes back to the LLM as a replan
     reason), then execute the plan with the GCDT in the simulator and report. ``prompts``: a
@@ -148,7 +148,8 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     ``guidance_adapter``: the compiler's adapter (default the shipped one). ``observer``:
     who looks on (the operator's console): ``observer.planned(info)`` once the plan is
     made (its steps, source, replans and attempts), then the rollout's hooks
-    (:func:`sgdt.gcdt.rollout.run_gcdt`)."""
+    (:func:`sgdt.gcdt.rollout.run_gcdt`). ``parallel``: steps of different arms at once where
+    the plan's schedule allows (cube sorting; open loop for now, ``monitor=False``)."""
     from sgdt.sim.env import CollabEnv
 
     start = time.perf_counter()
@@ -157,6 +158,9 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     monitor_config = monitor_config or MonitorConfig()
     problem = Problem.of(problem, domain)
     disturb.check_task(problem.family)
+    if parallel and monitor:
+        raise InputError("parallel execution runs open loop for now (the execution monitor "
+                         "follows one subgoal at a time): pass monitor=False")
     checkpoint = Path(checkpoint) if checkpoint else default_checkpoint(problem.family)
     net = load_model(checkpoint)
     t_plan = time.perf_counter()
@@ -221,7 +225,7 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                           "guidance": compiled.to_dict() if compiled else {}})
     env = CollabEnv(task=problem.family, problem=problem, plan=plan,
                     render_mode="rgb_array" if render else None, check_plan=False,
-                    obs=net.cfg.obs, robustness=robustness, disturb=disturb)
+                    obs=net.cfg.obs, robustness=robustness, disturb=disturb, parallel=parallel)
     watch = Watcher(replanner, monitor_config, seed=seed, guidance=live,
                     compile_guidance=_live_compiler(config) if live else None) \
         if monitor else None

@@ -182,7 +182,7 @@ def test_the_built_in_scenes_say_what_the_env_used_to_branch_on():
     assert "block" in sandwich.refused_disturbances and not grocery.refused_disturbances
 
 
-def test_a_family_says_which_generator_options_and_checkpoint_it_has():
+def test_a_family_says_which_generator_options_and_checkpoint_it_has(monkeypatch):
     from sgdt.errors import ResourceError
     from sgdt.pipeline import default_checkpoint
     from sgdt.symbolic.tasks import family
@@ -195,6 +195,10 @@ def test_a_family_says_which_generator_options_and_checkpoint_it_has():
     assert family("sandwich").items_of(5) == 5
     assert default_checkpoint("grocery").name == "grocery"
     assert default_checkpoint("sandwich").name == "default"
+    assert default_checkpoint("sort").name == "sort"
+    from sgdt.tasks.sort.symbolic import Sort
+
+    monkeypatch.setattr(Sort, "gcdt_checkpoint", "")
     with pytest.raises(ResourceError, match="no GCDT is shipped for the sort task"):
         default_checkpoint("sort")
 

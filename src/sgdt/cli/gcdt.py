@@ -71,6 +71,9 @@ def evaluate(
     layout: Optional[str] = typer.Option(None, help="Sorting's layouts: any (the default) or "
                                          "roco (see 'sgdt problem')."),
     episodes: int = typer.Option(100, help="Episodes per checkpoint."),
+    parallel: bool = typer.Option(False, "--parallel", help="Steps of different arms at once "
+                                  "where the plan's schedule allows (cube sorting; with "
+                                  "--open-loop)."),
     seed: int = typer.Option(10000, help="First seed (held out: training uses lower seeds)."),
     out: Path = typer.Option(Path("runs/eval"), help="Folder for the report."),
     workers: int = typer.Option(1, help="Processes or Ray CPUs (0: all cores). Every episode "
@@ -117,6 +120,9 @@ def evaluate(
     robustness, reward = execution_of(pose_noise, tracking_noise, latency, randomize_physics,
                                       rtg_alpha, rtg_beta, rtg_n)
     kinds, watching = closed_loop_of(disturb, open_loop, look_every, task.value)
+    if parallel and (task.value != "sort" or watching is not None):
+        raise SgdtError("--parallel runs cube sorting's plans, open loop for now (the "
+                        "execution monitor follows one subgoal at a time): add --open-loop")
     where = backend_of(backend, workers, address)
     with progress() as bar:
         job = bar.add_task("evaluating", total=episodes * len(checkpoint))
@@ -124,7 +130,7 @@ def evaluate(
                      progress=lambda: bar.advance(job), backend=where, rtg=rtg.value,
                      change=change, unseen=unseen, robustness=robustness, reward=reward,
                      disturb=kinds, monitor=watching is not None, monitor_config=watching,
-                     layout=layout)
+                     layout=layout, parallel=parallel)
     js, md = write(report, out)
     stdout(to_markdown(report))
     stdout(f"wrote {js} and {md}")

@@ -233,16 +233,22 @@ def collect(
                                      "not finish their plan (truncated; they collect less "
                                      "return) instead of dropping them: data of mixed "
                                      "quality. The metadata's kept_failed counts them."),
+    parallel: bool = typer.Option(False, "--parallel", help="The expert carries out steps of "
+                                  "different arms at once where the plan's schedule allows "
+                                  "(cube sorting)."),
 ) -> None:
     """Record perturbed expert trajectories as a Minari dataset."""
     from sgdt.gcdt.dataset import collect as run
 
     if episodes < 1:
         raise SgdtError("--episodes must be at least 1")
+    if parallel and task.value != "sort":
+        raise SgdtError("--parallel runs cube sorting's plans (three arms); the two-arm tasks' "
+                        "plans run one step at a time")
     where = backend_of(backend, workers or min(os.cpu_count() or 1, 2), address)
     with progress() as bar:
         job = bar.add_task("collecting", total=episodes)
         meta = run(task.value, family(task.value).items_of(items), episodes, seed, noise, out,
                    detour, hesitate, miss, progress=lambda: bar.advance(job), backend=where,
-                   obs=obs.value, keep_failed=keep_failed)
+                   obs=obs.value, keep_failed=keep_failed, parallel=parallel)
     stdout(json.dumps(meta))

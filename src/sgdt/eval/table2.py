@@ -43,8 +43,8 @@ def gcdt_episode(shared: tuple, seed: int) -> dict:
     from sgdt.sim.env import CollabEnv
 
     (folder, task, items, rtg_mode, change, unseen, h, robustness, rules, disturb, monitor,
-     layout) = shared
-    key = (folder.sha256, task, items, change, unseen, h, robustness, disturb, layout)
+     layout, parallel) = shared
+    key = (folder.sha256, task, items, change, unseen, h, robustness, disturb, layout, parallel)
     if _worker.get("key") != key:
         if "env" in _worker:
             _worker["env"].close()
@@ -52,7 +52,8 @@ def gcdt_episode(shared: tuple, seed: int) -> dict:
         _worker.update(key=key, model=model,
                        env=CollabEnv(task=task, items=items, recipe=layout, change=change,
                                      unseen=unseen, h=h, obs=model.cfg.obs,
-                                     robustness=robustness, disturb=disturb))
+                                     robustness=robustness, disturb=disturb,
+                                     parallel=parallel))
     watch = None
     if monitor is not None:  # the closed loop, replanning with Fast Downward
         from sgdt.monitor.watch import Watcher
@@ -73,7 +74,7 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
              progress=None, workers: int = 1, backend=None, rtg: str = "rules",
              change: int = 0, unseen: bool = False, h: int = 20, robustness=None,
              reward=None, disturb=None, monitor: bool = True, monitor_config=None,
-             layout: str | None = None) -> dict:
+             layout: str | None = None, parallel: bool = False) -> dict:
     """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1), each a job of
     ``backend`` (default: ``workers`` local processes); one torch thread per episode on every
     backend, so the figures do not depend on where the episodes ran. ``rtg``: what the
@@ -88,7 +89,7 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
     from the perceived state with Fast Downward (this evaluates the GCDT; Table 1 evaluates
     the planner), as :class:`sgdt.monitor.watch.MonitorConfig` ``monitor_config`` says; False:
     open loop, the paper's setting. ``layout``: cube sorting's layout rule (``any``, ``roco``;
-    default ``any``)."""
+    default ``any``); ``parallel``: steps of different arms at once (:class:`CollabEnv`)."""
     rtg = _rtg(rtg)
     from sgdt.gcdt.rollout import InferenceReward
     from sgdt.sim.noise import Robustness
@@ -122,7 +123,7 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
             runs = run_jobs(gcdt_episode, seeds, (folder, task, items, rtg, change, unseen, h,
                                                   robustness, rules, disturb,
                                                   monitor_config if monitor else None,
-                                                  layout),
+                                                  layout, parallel),
                             backend, progress)
         finally:
             close_worker()
@@ -147,6 +148,7 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
                         "inference_ms_per_step": statistics.fmean(
                             r["inference_ms_per_step"] for r in runs)})
     return {"task": task, "items": items, **({"layout": layout} if layout else {}),
+            **({"parallel": True} if parallel else {}),
             "episodes": episodes,
             "seeds": [seed, seed + episodes - 1], "split": split_label(seed),
             "content_disjoint": reserved(range(seed, seed + episodes)), "rtg": rtg,
@@ -195,6 +197,8 @@ def to_markdown(report: dict) -> str:
     head = f"# GCDT evaluation: {report['task']}, {report['items']} items"
     if report.get("layout"):
         head += f", {report['layout']} layouts"
+    if report.get("parallel"):
+        head += ", steps of different arms at once"
     if report.get("change"):
         head += f", {report['change']} changed" + (" (unseen foods)" if report.get("unseen")
                                                    else "")

@@ -76,13 +76,15 @@ def segment_rewards(d: np.ndarray, subgoal: np.ndarray,
 
 def expert_episode(shared, args) -> dict:
     """One perturbed expert episode (a job of :func:`sgdt.parallel.run_jobs`)."""
-    task, items, seed, noise, detour, hesitate, miss, obs = args
+    task, items, seed, noise, detour, hesitate, miss, obs, *rest = args
+    parallel = bool(rest and rest[0])
     from sgdt.sim.env import CollabEnv
 
 
     spec = generate(task, seed=seed, **family(task).take(items=items))
     plan = random_plan(spec, np.random.default_rng(seed))  # valid by construction (tested)
-    env = CollabEnv(task=task, problem=spec, plan=plan, check_plan=False, obs=obs)
+    env = CollabEnv(task=task, problem=spec, plan=plan, check_plan=False, obs=obs,
+                    parallel=parallel)
     obs, info = env.reset(seed=seed)
     expert = Expert(env, noise=noise, detour=detour, seed=seed, hesitate=hesitate, miss=miss)
     observations, actions, goals, dists, index = [obs], [], [], [], []
@@ -112,18 +114,20 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
             detour: float = 0.3, hesitate: float = 0.15, miss: float = 0.3,
             workers: int | None = None,
             progress: Optional[Callable[[], None]] = None, backend=None,
-            obs: str = DEFAULT_OBS, keep_failed: bool = False) -> dict:
+            obs: str = DEFAULT_OBS, keep_failed: bool = False, parallel: bool = False) -> dict:
     """Record ``episodes`` perturbed expert episodes into ``out``: seeds from ``seed`` on,
     passing over any whose layout an evaluation episode has (:mod:`sgdt.symbolic.splits`); the
     episodes run as jobs of ``backend`` (default: ``workers`` local processes) and this
     process writes the dataset, so a cluster's nodes need no shared filesystem. Episodes that
     did not finish their plan are dropped, or with ``keep_failed`` kept (truncated at their
-    end; the metadata's ``kept_failed`` counts them)."""
+    end; the metadata's ``kept_failed`` counts them). ``parallel``: the expert carries out
+    steps of different arms at once where the plan's schedule lets it (cube sorting; the
+    metadata says so)."""
 
     out = Path(out)
     with exclusive(out, "a dataset"):
         return _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss,
-                        workers, progress, backend, obs, keep_failed)
+                        workers, progress, backend, obs, keep_failed, parallel)
 
 
 def content_sha256(episodes: list[dict]) -> str:
@@ -152,7 +156,7 @@ ARRAYS = {"observations": np.float32, "actions": np.float32, "goals": np.float32
 
 
 def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, workers,
-             progress, backend, obs, keep_failed) -> dict:
+             progress, backend, obs, keep_failed, parallel=False) -> dict:
     import minari
     from gymnasium import spaces
     from minari.data_collector import EpisodeBuffer
@@ -167,7 +171,8 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
 
     arms = len(scene_task(task).arms)
     seeds, skipped = training_seeds(task, episodes, seed, **family(task).take(items=items))
-    jobs = [(task, items, s, noise, detour, hesitate, miss, obs) for s in seeds]
+    jobs = [(task, items, s, noise, detour, hesitate, miss, obs, *([True] if parallel else []))
+            for s in seeds]
     backend = backend or Backend(workers=workers or min(os.cpu_count() or 1, 2))
     runs = run_jobs(expert_episode, jobs, None, backend, progress)
     recorded = len(runs)
@@ -199,6 +204,8 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
             "episode_success": [bool(r["success"]) for r in runs]}
     if arms != 2:  # a two-arm dataset names none, as every one written before three arms
         meta["arms"] = arms
+    if parallel:
+        meta["parallel"] = True
     box = spaces.Box(-2.0, 2.0, (obs_dim(obs, arms),), np.float32)
     act = spaces.Box(-2.0, 2.0, (goal_dim(arms),), np.float32)
 

@@ -236,6 +236,7 @@ class Sort(TaskFamily):
     domain = "cube-sorting"
     robots = SORT_ROBOTS
     options = ("layout",)
+    gcdt_checkpoint = "sort:retrain-sort.sh"
     scene = "sgdt.tasks.sort.sim:SortScene"
     perception = "sgdt.tasks.sort.monitor:SortGrounding"
     planner_adapter = "planner-lora-sort"  # scripts/retrain/retrain-planner-sort.sh
