@@ -36,6 +36,12 @@ def test_three_arms_size_the_env_and_a_sorting_episode_passes_gymnasiums_check()
     obs, _ = sub.reset(seed=20000)
     assert obs.shape == (16,)
     sub.close()
+    import gymnasium as gym
+
+    made = gym.make("sgdt/CubeSorting-v0", recipe="roco")  # registered on import
+    obs, _ = made.reset(seed=20000)
+    assert obs.shape == (34,) and made.unwrapped.robots == ("alice", "bob", "chad")
+    made.close()
 
 
 def test_a_pick_that_names_its_panel_is_encoded_at_the_cube_and_a_put_on_the_panel():

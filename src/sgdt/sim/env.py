@@ -1,4 +1,5 @@
-"""Gymnasium environments ``sgdt/SandwichMaking-v0`` and ``sgdt/GroceryPacking-v0``.
+"""Gymnasium environments ``sgdt/SandwichMaking-v0``, ``sgdt/GroceryPacking-v0`` and
+``sgdt/CubeSorting-v0`` (three arms).
 
 An episode executes one symbolic plan. Observation: the numeric state s_t of
 :mod:`sgdt.sim.encoder`, by default the paper's (the tools, every object, the flag: 31 float32

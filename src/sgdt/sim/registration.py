@@ -15,16 +15,18 @@ import sys
 ENV_IDS = {
     "sgdt/SandwichMaking-v0": "sgdt.sim.env:SandwichMakingEnv",
     "sgdt/GroceryPacking-v0": "sgdt.sim.env:GroceryPackingEnv",
+    "sgdt/CubeSorting-v0": "sgdt.sim.env:CollabEnv",  # with ENV_KWARGS' task
 }
+ENV_KWARGS = {"sgdt/CubeSorting-v0": {"task": "sort"}}
 
 
 def register_envs() -> None:
-    """Register both environments with Gymnasium (idempotent)."""
+    """Register the environments with Gymnasium (idempotent)."""
     import gymnasium as gym
 
     for env_id, entry in ENV_IDS.items():
         if env_id not in gym.registry:
-            gym.register(env_id, entry_point=entry)
+            gym.register(env_id, entry_point=entry, kwargs=ENV_KWARGS.get(env_id, {}))
 
 
 class _AfterGymnasiumImport(importlib.abc.MetaPathFinder):
