@@ -9,11 +9,12 @@ from typing import Any, Callable, Optional, Union
 
 from sgdt.data import data_dir
 from sgdt.errors import InputError, ResourceError
-from sgdt.gcdt.rollout import InferenceReward, run_gcdt
+from sgdt.gcdt.rollout import InferenceReward, check_arms, run_gcdt
 from sgdt.gcdt.train import load_model
 from sgdt.monitor.watch import (MonitorConfig, Said, Watcher, fast_downward_replanner,
                                 guidance_source, llm_replanner)
 from sgdt.sim.disturb import Disturb
+from sgdt.sim.encoder import arm_names
 from sgdt.sim.noise import Robustness
 from sgdt.sim.reach import check_reach, feasibility_check
 from sgdt.symbolic.guidance import violations
@@ -163,6 +164,7 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                          "follows one subgoal at a time): pass monitor=False")
     checkpoint = Path(checkpoint) if checkpoint else default_checkpoint(problem.family)
     net = load_model(checkpoint)
+    check_arms(net.cfg, problem.family, len(arm_names(problem.family)))  # before any planning
     t_plan = time.perf_counter()
     attempts: list[dict] = []
     from sgdt.planner.loop import PlannerConfig, plan_with_llm  # at call time: tests stand in

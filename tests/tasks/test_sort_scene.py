@@ -112,24 +112,43 @@ def test_every_pair_of_the_three_arms_keeps_its_distance_the_idle_one_yielding()
     tools = np.array([[-0.6, 0.4, 0.4], [-0.35, 0.55, 0.4], [0.6, 0.4, 0.4]])
     action = tools.copy()
     action[1] = [-0.5, 0.45, 0.4]
+    action[2] = [0.7, 0.45, 0.35]  # chad moves too, far from both: its move stands
     safe, changes = checker.check(action.reshape(-1), tools, acting=1)
     assert "min_arm_distance: alice holds its position" in changes, changes
-    assert np.allclose(safe.reshape(3, 3)[2], tools[2])
+    assert np.allclose(safe.reshape(3, 3)[2], action[2])
+    assert "min_arm_distance: alice makes way" in changes  # bob must go where alice stands
+    assert np.linalg.norm(safe.reshape(3, 3)[0] - action[1]) > np.linalg.norm(tools[0]
+                                                                               - action[1])
     # two idle arms closing in on each other while the third acts: the later one yields
     tools = np.array([[-0.45, 0.4, 0.4], [-0.2, 0.6, 0.4], [0.9, 0.4, 0.4]])
     action = tools.copy()
     action[0] = [-0.3, 0.5, 0.4]  # alice, not acting, drifts towards bob
     safe, changes = checker.check(action.reshape(-1), tools, acting=2)
     assert changes[0] == "min_arm_distance: bob holds its position", changes
-    # the acting arm's partner yields, whichever index it has
+    # the acting arm's partner yields, whichever index it has: bob, standing where alice must
+    # go, makes way (away and up), and alice waits while the way is not clear yet
     tools = np.array([[-0.6, 0.4, 0.4], [-0.3, 0.6, 0.4], [0.6, 0.4, 0.4]])
     action = tools.copy()
     action[0] = [-0.45, 0.5, 0.4]
     safe, changes = checker.check(action.reshape(-1), tools, acting=0)
-    assert changes[0] == "min_arm_distance: bob holds its position", changes
     safe = safe.reshape(3, 3)
-    assert np.linalg.norm(safe[0] - safe[1]) >= 0.2 or "min_arm_distance: alice holds too" \
-        in changes
+    assert changes[:2] == ["min_arm_distance: bob holds its position",
+                           "min_arm_distance: bob makes way"], changes
+    assert np.linalg.norm(safe[1] - tools[1]) > 0 and safe[1][2] > tools[1][2]  # away, up
+    if "min_arm_distance: alice holds too" in changes:
+        assert np.allclose(safe[0], tools[0])
+    else:
+        assert np.allclose(safe[0], action[0])
+    assert np.linalg.norm(safe[0] - safe[1]) >= 0.2 - 1e-9
+    # of two acting arms (parallel execution) the later in priority yields
+    tools = np.array([[-0.45, 0.4, 0.4], [-0.2, 0.6, 0.4], [0.9, 0.4, 0.4]])
+    action = tools.copy()
+    action[0] = [-0.3, 0.5, 0.4]
+    action[1] = [-0.25, 0.55, 0.4]
+    _, changes = checker.check(action.reshape(-1), tools, acting=[1, 0])
+    assert changes[0] == "min_arm_distance: alice holds its position", changes
+    _, changes = checker.check(action.reshape(-1), tools, acting=np.int64(0))
+    assert changes[0] == "min_arm_distance: bob holds its position", changes
     with pytest.raises(InputError, match="an action has 9 numbers \\(three tools' xyz\\), got 6"):
         checker.check(np.zeros(6), tools)
 
@@ -155,7 +174,19 @@ def test_sorting_data_train_a_three_arm_gcdt_that_drives_the_env(tmp_path):
     report = run_gcdt(env, model, seed=20000)  # an untrained model: it runs, it need not sort
     assert report["steps"] >= 1 and report["subgoals"] == len(env.subgoals)
     env.close()
-    # a two-arm checkpoint is refused on three arms, by name, before a step
+    # a two-arm checkpoint is refused on three arms, by name: before a step, and on the command
+    # line before any episode or plan
+    from conftest import run_sgdt
+
+    proc = run_sgdt("evaluate", "sort", "--checkpoint", "checkpoints/default", "--episodes", "1",
+                    "--open-loop", "--out", str(tmp_path / "ev"))
+    assert proc.returncode == 2 and "acts for 2 arms and the sort task has 3" in proc.stderr
+    problem = tmp_path / "s.pddl"
+    assert run_sgdt("problem", "sort", "--seed", "20000", "-o", str(problem)).returncode == 0
+    # before planning: the planner's missing adapter would be the first error after it
+    proc = run_sgdt("run", str(problem), "--checkpoint", "checkpoints/default", "--open-loop",
+                    "--adapter", str(tmp_path / "none.gguf"))
+    assert proc.returncode == 2 and "acts for 2 arms and the sort task has 3" in proc.stderr
     from sgdt.pipeline import default_checkpoint
 
     two = load_model(default_checkpoint("sandwich"))
@@ -196,7 +227,16 @@ def test_perception_reads_panels_grasps_and_a_cube_near_its_target_but_off_it():
     env.scene.settle(60)
     on = dict(perceive(env).of("on"))
     assert on["pink_polygon"] != "panel4" and on["pink_polygon"] in ("panel5", "panel3")
-    assert not env.physical_success()
+    assert any(f.startswith("pink_polygon: not over panel4") for f in env.placement_faults())
+    # over its target's square but lying on another cube: not sorted either (the polygon lies
+    # nearest panel 4's centre, so it is read before the square under it)
+    env.scene.set_pose("blue_square", (0.015, 0.5, 0.2))
+    env.scene.set_pose("pink_polygon", (0.0, 0.5, 0.3))
+    env.scene.settle(30)
+    assert env.scene.position("pink_polygon")[2] > 0.25  # it lies on the blue square
+    on = dict(perceive(env).of("on"))
+    assert on["blue_square"] == "panel4" and on["pink_polygon"] not in ("panel4",)
+    assert "pink_polygon: not resting on panel4" in env.placement_faults()
     env.close()
 
 
@@ -241,12 +281,19 @@ def test_parallel_execution_runs_independent_steps_at_once_in_fewer_steps():
         assert b["parallel"]["rounds"] < len(many.subgoals)  # the schedule overlaps steps
         assert b["steps"] < a["steps"], seed
         assert all(o["completed"] for o in b["outcomes"])
-        # every step began only after the steps its schedule makes it wait for
+        # every step began only after the steps its schedule makes it wait for were done
         for k, waits in enumerate(many.waits):
-            assert all(many.completed_at[j] < many.completed_at[k] for j in waits)
+            assert all(many.started_at[k] >= many.completed_at[j] for j in waits), k
+        # and some step began before an earlier one of the plan was done: at once
+        assert any(many.started_at[k] < many.completed_at[k - 1]
+                   for k in range(1, len(many.subgoals)))
     with pytest.raises(InputError, match="one subgoal at a time"):
         run_episode(many, seed=20000, watch=Watcher(config=MonitorConfig(), seed=0))
     with pytest.raises(InputError, match="parallel execution runs undisturbed"):
         CollabEnv(task="sort", parallel=True, disturb="drop")
+    from sgdt.sim.noise import Robustness
+
+    with pytest.raises(InputError, match="without pose noise"):
+        CollabEnv(task="sort", parallel=True, robustness=Robustness(pose_noise=0.005))
     one.close()
     many.close()

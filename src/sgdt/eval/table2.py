@@ -110,7 +110,9 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
         generate(task, items=items, change=change, seed=seed, unseen=unseen)
     if layout is not None:  # ... and a layout rule the family does not have
         generate(task, seed=seed, layout=layout)
+    from sgdt.gcdt.rollout import check_arms
     from sgdt.gcdt.train import load_model
+    from sgdt.sim.encoder import arm_names
     from sgdt.sim.env import collision_summary
 
     backend = backend or Backend(workers=workers)
@@ -118,6 +120,7 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
     seeds = [seed + k for k in range(episodes)]
     for ck in checkpoints:
         model = load_model(ck)  # checks the checkpoint before any worker starts
+        check_arms(model.cfg, task, len(arm_names(task)))
         folder = Folder.of(ck, with_files=backend.kind == "ray")
         try:
             runs = run_jobs(gcdt_episode, seeds, (folder, task, items, rtg, change, unseen, h,

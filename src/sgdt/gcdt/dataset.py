@@ -87,12 +87,13 @@ def expert_episode(shared, args) -> dict:
                     parallel=parallel)
     obs, info = env.reset(seed=seed)
     expert = Expert(env, noise=noise, detour=detour, seed=seed, hesitate=hesitate, miss=miss)
-    observations, actions, goals, dists, index = [obs], [], [], [], []
+    observations, actions, goals, dists, index, paid = [obs], [], [], [], [], []
     terminated = truncated = False
     while not (terminated or truncated):
         g, k = info["g"], info["subgoal_index"]
         action = expert.act()
-        obs, _, terminated, truncated, info = env.step(action)
+        obs, reward, terminated, truncated, info = env.step(action)
+        paid.append(reward)
         observations.append(obs)
         actions.append(action)
         goals.append(g)
@@ -102,10 +103,13 @@ def expert_episode(shared, args) -> dict:
     env.close()
     d = np.array(dists, np.float32)
     sub = np.array(index, np.int32)
+    # steps at once finish out of plan order, so a subgoal's segment of steps is not a stretch
+    # of the episode: each completed subgoal earns its 1 at the step it completes instead
+    rewards = np.array(paid, np.float32) if parallel else \
+        segment_rewards(d, sub, report["subgoals_completed"])
     return {"seed": seed, "observations": np.array(observations, np.float32),
             "actions": np.array(actions, np.float32), "goals": np.array(goals, np.float32),
-            "d": d, "subgoal": sub,
-            "rewards": segment_rewards(d, sub, report["subgoals_completed"]),
+            "d": d, "subgoal": sub, "rewards": rewards,
             "terminated": bool(terminated), "truncated": bool(truncated),
             "success": bool(report["success"])}
 

@@ -90,6 +90,13 @@ def rtg_token(mode: str, left: float, full: float) -> float:
     return {"rules": left, "constant": full, "zero": 0.0, "inverted": full - left}[mode]
 
 
+def check_arms(cfg, task: str, arms: int) -> None:
+    """InputError unless the model's config acts for ``arms`` arms, the task's number."""
+    if cfg.arms != arms:
+        raise InputError(f"the model acts for {cfg.arms} arms and the {task} task has "
+                         f"{arms}: use a checkpoint trained on this task")
+
+
 def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None = None,
              record: bool = False, rtg_mode: str = "rules", watch=None,
              observer=None) -> dict:
@@ -121,9 +128,8 @@ def run_gcdt(env, model, seed: int | None = None, reward: InferenceReward | None
         raise ValueError(f"rtg_mode must be one of {', '.join(RTG_MODES)}, not {rtg_mode!r}")
     cfg = model.cfg
     robots = getattr(env, "robots", None)  # (a stand-in env in a test may name none)
-    if robots is not None and cfg.arms != len(robots):
-        raise InputError(f"the model acts for {cfg.arms} arms and the {env.task} task has "
-                         f"{len(robots)}: use a checkpoint trained on this task")
+    if robots is not None:
+        check_arms(cfg, env.task, len(robots))
     n = cfg.goal_dim  # 3 numbers per arm: the tools at the head of the state, the action
     reward = reward or InferenceReward()
     reward.new_subgoal()  # a reward given again starts the episode afresh

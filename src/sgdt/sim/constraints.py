@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import numbers
 import re
 import tomllib
 from dataclasses import dataclass
@@ -132,7 +133,8 @@ def yielder_of(i: int, j: int, acting) -> int:
     """Of two arms too close, the one that gives way: the one that is not acting, or the later
     one when neither acts. ``acting``: the acting arm's index, or the acting arms' indices in
     order of priority (parallel execution: of two acting arms the later in it yields)."""
-    order = [] if acting is None else [acting] if isinstance(acting, int) else list(acting)
+    order = [] if acting is None else [acting] if isinstance(acting, numbers.Integral) \
+        else list(acting)
     if i in order and j in order:
         return i if order.index(i) > order.index(j) else j
     return j if i in order else i if j in order else max(i, j)

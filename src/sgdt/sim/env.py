@@ -83,6 +83,9 @@ class CollabEnv(gym.Env):
         if parallel and self.disturb.active:
             raise InputError("parallel execution runs undisturbed for now: the disturbances "
                              "and the closed loop follow one subgoal at a time")
+        if parallel and self.robustness.pose_noise:
+            raise InputError("parallel execution runs without pose noise for now: the noisy "
+                             "look at a subgoal follows one subgoal at a time")
         # steps of different arms at once, where the plan's schedule lets them
         # (sgdt.symbolic.schedule): each arm carries out its next step as soon as the steps
         # that step waits for are done
@@ -189,6 +192,7 @@ class CollabEnv(gym.Env):
             plan_schedule = schedule(plan, problem.pddl)
             self.waits, self.rounds = plan_schedule.waits_for, plan_schedule.makespan
             self.completed_at = [None] * len(self.subgoals)
+            self.started_at: list[int | None] = [None] * len(self.subgoals)
             self._start_ready()
         self._perceive()
         obs = self._obs()
@@ -254,6 +258,7 @@ class CollabEnv(gym.Env):
             if all(hi < a or b < lo for a, b in (sweep(i, self.subgoals[j])
                                                  for i, j in self.active.items())):
                 self.active[sg.arm_index] = k
+                self.started_at[k] = self.t
 
     def _perceive(self) -> None:
         """With pose noise, the subgoal beginning now as h(.) encodes it from a fresh look."""
@@ -328,8 +333,9 @@ class CollabEnv(gym.Env):
         # put down while it is leaving it (a Panda's fingers still enclose it: refusing that
         # contact would pin the arm there); not the item it puts the held one on
         hand = {r: set() for r in self.robots}
-        if sg.verb == "PICK":
-            hand[sg.robot].add(sg.obj)
+        for step in (self.goals().values() if self.parallel else (sg,)):
+            if step.verb == "PICK":
+                hand[step.robot].add(step.obj)
         index = {r: i for i, r in enumerate(self.robots)}
         poses, hands = [], []
         for k in range(max(len(p) for p in paths)):
@@ -414,7 +420,9 @@ class CollabEnv(gym.Env):
     def _step_parallel(self, action):
         """One control step of parallel execution: every arm with a step under way moves for
         it, each step completes when its arm's tool is within ``tol`` of its point (the
-        others' need not be at rest), and freed arms take their next steps."""
+        others' need not be at rest), and freed arms take their next steps. The paper's metric
+        counts a step reached when its own arm came within 0.1 of its point (one at a time:
+        d over every arm against g)."""
         tools = self.tools()
         if self._delay is not None:
             action = self._delay(action, tools.reshape(-1))
@@ -595,9 +603,15 @@ class CollabEnv(gym.Env):
         if frame is None:
             return None
         k = min(self.k, len(self.subgoals) - 1)
-        lines = [f"step {self.t}   subgoal {k + 1}/{len(self.subgoals)}: "
-                 f"{self.subgoals[k].text}" + ("   (done)" if self.k >= len(self.subgoals)
-                                                else "")]
+        if self.parallel:  # every step under way, by its number in the plan
+            under_way = "; ".join(f"{sg.index + 1}: {sg.text}" for sg in sorted(
+                self.goals().values(), key=lambda sg: sg.index))
+            lines = [f"step {self.t}   subgoals {len(self.done)}/{len(self.subgoals)} done"
+                     + (f"   under way {under_way}" if under_way else "")]
+        else:
+            lines = [f"step {self.t}   subgoal {k + 1}/{len(self.subgoals)}: "
+                     f"{self.subgoals[k].text}" + ("   (done)" if self.k >= len(self.subgoals)
+                                                    else "")]
         constraints = [f"constraint: {c}" for c in changes] or ["constraints: action unchanged"]
         recent = self.t - 15  # a disturbance or a replan stays on the frames for 1.5 s
         for d in (self._disturber.events if self._disturber else ()):

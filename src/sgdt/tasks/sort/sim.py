@@ -12,7 +12,8 @@ marker 2 mm high (RoCo raises the three target panels 4 cm), and the arms move k
 
 Strict check: no arm holds a cube, and each cube lies on its target panel: its centre over the
 panel's 28 cm square (RoCo's target panels' size) and resting on it (its centre no higher
-than where it rests on the panel upright: not on another cube); on its side will do. Contact
+than where it would rest on its largest face, give or take 3.5 cm: not on another cube); on
+its side will do. Contact
 check (RoCo's ``get_reward_done``): each cube touches its target panel or its centre lies
 within 10 cm of the panel's middle.
 """
@@ -21,7 +22,7 @@ from __future__ import annotations
 
 import math
 
-from sgdt.sim.layout import TABLE_TOP, half_height
+from sgdt.sim.layout import SHAPES, TABLE_TOP
 from sgdt.sim.robots import ArmSpec
 from sgdt.sim.tasks import SceneTask
 from sgdt.tasks.sort.symbolic import CUBES, PANEL_XY, PANELS, REACH, TARGETS
@@ -48,6 +49,20 @@ def over_panel(at, panel: str) -> bool:
     half = TARGET_HALF if panel in PANEL_COLOURS else MARKER_HALF
     x, y = PANEL_XY[panel]
     return abs(at[0] - x) <= half and abs(at[1] - y) <= half
+
+
+# m: a cube rests on a panel when its centre lies no higher than this above where it would on
+# its largest face; one on another cube lies 7 cm higher or more (the least cube is 7 cm tall)
+RESTING_BAND = 0.035
+
+
+def resting(cube: str, at) -> bool:
+    """Whether a cube's centre at ``at`` lies no higher than it would resting on a panel on
+    any of its faces (on its side will do), give or take :data:`RESTING_BAND`: not on another
+    cube or object."""
+    shape = SHAPES[cube]
+    half = max(shape[1:] if isinstance(shape[0], str) else shape)
+    return float(at[2]) <= TABLE_TOP + 2 * PANEL_HALF_Z + half + RESTING_BAND
 
 
 def panel_top(panel: str) -> tuple[float, float, float]:
@@ -92,7 +107,7 @@ class SortScene(SceneTask):
             if not over_panel(at, panel):
                 off = math.dist(at[:2], PANEL_XY[panel])
                 faults.append(f"{cube}: not over {panel} ({100 * off:.1f} cm from its centre)")
-            elif at[2] > panel_top(panel)[2] + half_height(cube) + 0.01:
+            elif not resting(cube, at):
                 faults.append(f"{cube}: not resting on {panel}")
         return faults
 
