@@ -51,7 +51,7 @@ def main() -> None:
     from sgdt.sim.disturb import Disturb
 
     shared = (Folder.of(checkpoint, with_files=False), args.task, items, "rules", 0, False, 20,
-              Robustness(), InferenceReward().constants(), Disturb(), None)
+              Robustness(), InferenceReward().constants(), Disturb(), None, None, False)
     start = time.perf_counter()
     try:
         runs = run_jobs(gcdt_episode, seeds, shared, Backend(workers=1))

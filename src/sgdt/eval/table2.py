@@ -37,7 +37,9 @@ _worker: dict = {}
 
 def gcdt_episode(shared: tuple, seed: int) -> dict:
     """One held-out episode (a job of :func:`sgdt.parallel.run_jobs`); the model and the env
-    are built once per worker process and reused."""
+    are built once per worker process and reused. ``shared``: (checkpoint folder, task, items,
+    rtg mode, change, unseen, h, robustness, rtg rules, disturb, monitor config or None,
+    sorting layout or None, parallel)."""
     from sgdt.gcdt.rollout import InferenceReward, run_gcdt
     from sgdt.gcdt.train import load_model
     from sgdt.sim.env import CollabEnv
