@@ -1,4 +1,5 @@
-"""The physical layer: two arms, a table and the rules that keep their actions safe.
+"""The physical layer: the arms (two, or three for cube sorting), a table and the rules that keep
+their actions safe.
 
 Rail-mounted arms shared by PyBullet and Pinocchio (``robots``), the table's layout
 (``layout``), the scenes (``scene``) and what counts as a collision in them (``contacts``), the
