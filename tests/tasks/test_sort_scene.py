@@ -50,7 +50,8 @@ def test_a_pick_that_names_its_panel_is_encoded_at_the_cube_and_a_put_on_the_pan
     subgoals = encode_plan(spec, plan)
     first = subgoals[0]
     cube, panel = plan[0].args[1], plan[0].args[2]
-    assert first.verb == "PICK" and first.obj == cube
+    assert first.verb == "PICK" and first.obj == cube and first.target is None
+    assert first.text == plan[0].verb() == f"PICK {first.robot} {cube} {panel}"
     assert np.allclose(first.point[:2], spec.positions[cube])
     put = subgoals[1]
     x, y, _ = put.point

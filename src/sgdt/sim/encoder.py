@@ -70,10 +70,13 @@ class Subgoal:
     g: np.ndarray  # (3 * arms,) expected tools of arm 0, arm 1, ...
     point: np.ndarray  # (3,) the acting arm's grasp or place point
     arm_index: int
+    source: str | None = None  # where a PICK that names it takes the item from (sorting's panel)
 
     @property
     def text(self) -> str:
-        return " ".join(x for x in (self.verb, self.robot, self.obj, self.target) if x)
+        """The step as the plan writes it."""
+        return " ".join(x for x in (self.verb, self.robot, self.obj, self.source, self.target)
+                        if x)
 
 
 def arm_names(task: str) -> tuple[str, ...]:
@@ -170,7 +173,8 @@ def _encode(spec: TaskSpec, plan: Plan, now: dict | None = None,
         g[i] = point
         g = g.reshape(-1)
         g.flags.writeable = point.flags.writeable = False
-        out.append(Subgoal(start + k, verb, robot, obj, target, g, point, i))
+        source = args[2].lower() if verb == "PICK" and len(args) == 3 else None
+        out.append(Subgoal(start + k, verb, robot, obj, target, g, point, i, source))
     return tuple(out)
 
 
