@@ -76,8 +76,7 @@ def segment_rewards(d: np.ndarray, subgoal: np.ndarray,
 
 def expert_episode(shared, args) -> dict:
     """One perturbed expert episode (a job of :func:`sgdt.parallel.run_jobs`)."""
-    task, items, seed, noise, detour, hesitate, miss, obs, *rest = args
-    parallel = bool(rest and rest[0])
+    task, items, seed, noise, detour, hesitate, miss, obs, parallel = args
     from sgdt.sim.env import CollabEnv
 
 
@@ -175,8 +174,7 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
 
     arms = len(scene_task(task).arms)
     seeds, skipped = training_seeds(task, episodes, seed, **family(task).take(items=items))
-    jobs = [(task, items, s, noise, detour, hesitate, miss, obs, *([True] if parallel else []))
-            for s in seeds]
+    jobs = [(task, items, s, noise, detour, hesitate, miss, obs, parallel) for s in seeds]
     backend = backend or Backend(workers=workers or min(os.cpu_count() or 1, 2))
     runs = run_jobs(expert_episode, jobs, None, backend, progress)
     recorded = len(runs)

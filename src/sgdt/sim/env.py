@@ -364,13 +364,7 @@ class CollabEnv(gym.Env):
             action = self._delay(action, tools.reshape(-1))
         self._joints, self._joint_targets = {}, {}
         safe, changes = self.checker.check(action, tools, sg.arm_index)
-        if sg.verb == "PUT" and self.scene.holding(sg.robot) != sg.obj:
-            # its item is gone from its hand (dropped): an empty hand does not go on to put
-            # it down where it may have fallen; it holds still until the plan changes
-            i = sg.arm_index
-            safe = np.array(safe, float)
-            safe[3 * i:3 * i + 3] = tools[i]
-            changes = [*changes, f"grasp lost: {sg.robot} holds its position"]
+        safe, changes = self._hold_lost_grasps(safe, changes, tools, {sg.arm_index: sg})
         self._drive(safe, {sg.robot: sg.obj} if sg.verb == "PICK" else {})
         tools = self.tools()
         d = distance(tools, sg)
@@ -400,6 +394,17 @@ class CollabEnv(gym.Env):
         if self.render_mode == "rgb_array" and getattr(self, "record", False):
             self.frames.append(self.annotated_frame(changes))
         return self._obs(None if self.flag else tools), reward, terminated, truncated, info
+
+    def _hold_lost_grasps(self, safe, changes: list[str], tools: np.ndarray,
+                          goals: dict) -> tuple[np.ndarray, list[str]]:
+        """An arm whose PUT's item is gone from its hand (dropped) does not go on to put it
+        down where it may have fallen: it holds still until the plan changes."""
+        for i, sg in goals.items():
+            if sg.verb == "PUT" and self.scene.holding(sg.robot) != sg.obj:
+                safe = np.array(safe, float)
+                safe[3 * i:3 * i + 3] = tools[i]
+                changes = [*changes, f"grasp lost: {sg.robot} holds its position"]
+        return safe, changes
 
     def _drive(self, safe: np.ndarray, picking: dict[str, str]) -> None:
         """Move the arms to the vetted targets ``safe`` (off by the tracking error, if any),
@@ -431,11 +436,7 @@ class CollabEnv(gym.Env):
         # every arm with a step yields to those with earlier steps; the idle ones to all
         priority = [i for i, _ in sorted(goals.items(), key=lambda kv: kv[1].index)]
         safe, changes = self.checker.check(action, tools, priority)
-        safe = np.array(safe, float)
-        for i, sg in goals.items():
-            if sg.verb == "PUT" and self.scene.holding(sg.robot) != sg.obj:
-                safe[3 * i:3 * i + 3] = tools[i]
-                changes = [*changes, f"grasp lost: {sg.robot} holds its position"]
+        safe, changes = self._hold_lost_grasps(safe, changes, tools, goals)
         self._drive(safe, {sg.robot: sg.obj for sg in goals.values() if sg.verb == "PICK"})
         if len(goals) > 1:
             self.together += 1
