@@ -6,7 +6,8 @@
 # family's exact optimal plans, handovers included), 300 steps.
 # Output: checkpoints/planner-lora-sort (adapter.gguf, training.json).
 # Resumes: rerun after an interruption (from the runs/ checkpoint); skipped when its adapter
-# exists. OMP_NUM_THREADS= sets torch threads (default: all cores).
+# exists. OMP_NUM_THREADS= sets torch threads (default: all cores); PROBLEMS, STEPS and LR
+# override the recipe (the 2026-12-24 retry: PROBLEMS=450 STEPS=450 LR=1e-3).
 # Then, on validation: sgdt evaluate-planner --tasks sort,sort-roco --seed 20000 \
 #   --problems 20 --adapter runs/planner-lora-sort --out runs/table1-sort-validation
 # Usage: bash scripts/retrain/retrain-planner-sort.sh   (SGDT names the CLI)
@@ -18,10 +19,11 @@ DEST=${DEST:-checkpoints/planner-lora-sort}
 SGDT="${SGDT:-.venv/bin/sgdt}"
 PROBLEMS=${PROBLEMS:-240}
 STEPS=${STEPS:-300}
+LR=${LR:-3e-4}
 resume() { [ -f "$1/checkpoint/progress.json" ] && echo --resume || true; }
 if [ ! -f "$OUT/adapter.gguf" ]; then
   $SGDT distill-planner --out "$OUT" --init "$INIT" --tasks sort \
-    --problems "$PROBLEMS" --seed 0 --steps "$STEPS" --rank 16 --alpha 32 --lr 3e-4 \
+    --problems "$PROBLEMS" --seed 0 --steps "$STEPS" --rank 16 --alpha 32 --lr "$LR" \
     --warmup 20 --targets canonical --checkpoint-every 25 $(resume "$OUT")
 fi
 [ -n "${NO_COPY:-}" ] && exit 0
