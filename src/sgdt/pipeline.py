@@ -150,7 +150,9 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     who looks on (the operator's console): ``observer.planned(info)`` once the plan is
     made (its steps, source, replans and attempts), then the rollout's hooks
     (:func:`sgdt.gcdt.rollout.run_gcdt`). ``parallel``: steps of different arms at once where
-    the plan's schedule allows (cube sorting; open loop for now, ``monitor=False``)."""
+    the plan's schedule allows (cube sorting), watched as one step at a time is: the monitor
+    expects the state of the order the steps complete in, and a replan's plan runs with its
+    own schedule."""
     from sgdt.sim.env import CollabEnv
 
     start = time.perf_counter()
@@ -159,9 +161,6 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     monitor_config = monitor_config or MonitorConfig()
     problem = Problem.of(problem, domain)
     disturb.check_task(problem.family)
-    if parallel and monitor:
-        raise InputError("parallel execution runs open loop for now (the execution monitor "
-                         "follows one subgoal at a time): pass monitor=False")
     checkpoint = Path(checkpoint) if checkpoint else default_checkpoint(problem.family)
     net = load_model(checkpoint)
     check_arms(net.cfg, problem.family, len(arm_names(problem.family)))  # before any planning

@@ -268,7 +268,6 @@ def test_the_closed_loop_sorts_through_drops_moves_and_knocks():
 
 
 def test_parallel_execution_runs_independent_steps_at_once_in_fewer_steps():
-    from sgdt.monitor.watch import MonitorConfig, Watcher
     from sgdt.sim.env import CollabEnv
     from sgdt.sim.expert import run_episode
 
@@ -288,13 +287,73 @@ def test_parallel_execution_runs_independent_steps_at_once_in_fewer_steps():
         # and some step began before an earlier one of the plan was done: at once
         assert any(many.started_at[k] < many.completed_at[k - 1]
                    for k in range(1, len(many.subgoals)))
-    with pytest.raises(InputError, match="one subgoal at a time"):
-        run_episode(many, seed=20000, watch=Watcher(config=MonitorConfig(), seed=0))
-    with pytest.raises(InputError, match="parallel execution runs undisturbed"):
-        CollabEnv(task="sort", parallel=True, disturb="drop")
     from sgdt.sim.noise import Robustness
 
     with pytest.raises(InputError, match="without pose noise"):
         CollabEnv(task="sort", parallel=True, robustness=Robustness(pose_noise=0.005))
     one.close()
     many.close()
+
+
+def test_the_closed_loop_watches_steps_at_once_and_replans_through_disturbances():
+    """Steps complete out of plan order: the monitor expects the state of the order they
+    complete in, so an undisturbed episode replans nothing and runs as open loop; a drop, a
+    move and a knock are replanned from the perceived state with the new plan's own schedule,
+    its steps again at once, and the cubes end sorted."""
+    from sgdt.monitor.watch import MonitorConfig, Watcher
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import run_episode
+
+    env = CollabEnv(task="sort", recipe="roco", parallel=True)
+    out_of_order = 0
+    for seed in (20000, 20001):
+        open_loop = run_episode(env, seed=seed)
+        watched = run_episode(env, seed=seed, watch=Watcher(config=MonitorConfig(), seed=seed))
+        assert watched["success"] and watched["monitor"]["execution_replans"] == 0, seed
+        assert watched["monitor"]["looks"] > len(env.subgoals)
+        assert watched["steps"] == open_loop["steps"], seed
+        out_of_order += env.finished != sorted(env.finished)
+    assert out_of_order  # (else this test would not show the order of completion matters)
+
+    def scene_as_done(env, sg) -> bool:
+        # every guard of a control step sees the grasps of the steps completed before it only
+        # (two steps complete together at step 20 of seed 20000)
+        holds = {}
+        for k in env.finished:
+            step = env.subgoals[k]
+            holds[step.robot] = step.obj if step.verb == "PICK" else None
+        seen.append(all(env.scene.holding(r) == holds.get(r) for r in env.robots))
+        return True
+
+    seen: list[bool] = []
+    env.reset(seed=20000)
+    env.guard = scene_as_done
+    from sgdt.sim.expert import Expert
+
+    expert = Expert(env)
+    expert.new_episode()
+    while not any(env.step(expert.act())[2:4]):
+        pass
+    assert seen and all(seen) and len(set(env.completed_at)) < len(env.completed_at)
+    env.close()
+    for kind in ("drop", "move", "knock"):
+        env = CollabEnv(task="sort", parallel=True, disturb=kind)
+        replans = 0
+        for seed in (20000, 20001, 20002):  # (a knock may land a cube on its own panel)
+            report = run_episode(env, seed=seed, watch=Watcher(config=MonitorConfig(),
+                                                               seed=seed))
+            replans += report["monitor"]["execution_replans"]
+            assert report["success"], (kind, seed, report["placement_faults"])
+            assert not any(report["collisions"].values()), (kind, seed)
+            assert all(o["completed"] for o in report["outcomes"])
+            # the steps after the last replan kept their schedule: each began after those it
+            # waits for, and the arms still worked at once
+            for k, waits in enumerate(env.waits):
+                assert all(env.started_at[k] >= env.completed_at[j] for j in waits), (kind, k)
+            assert report["parallel"]["steps_with_arms_together"] > 0
+        assert replans >= 1, kind
+        env.close()
+    env = CollabEnv(task="sort", parallel=True, disturb="remove")
+    report = run_episode(env, seed=20000, watch=Watcher(config=MonitorConfig(), seed=20000))
+    assert report["stopped"] and "no longer in the scene" in report["stopped"]
+    env.close()

@@ -72,8 +72,8 @@ def evaluate(
                                          "roco (see 'sgdt problem')."),
     episodes: int = typer.Option(100, help="Episodes per checkpoint."),
     parallel: bool = typer.Option(False, "--parallel", help="Steps of different arms at once "
-                                  "where the plan's schedule allows (cube sorting; with "
-                                  "--open-loop)."),
+                                  "where the plan's schedule allows (cube sorting), "
+                                  "watched by the closed loop unless --open-loop."),
     seed: int = typer.Option(10000, help="First seed (held out: training uses lower seeds)."),
     out: Path = typer.Option(Path("runs/eval"), help="Folder for the report."),
     workers: int = typer.Option(1, help="Processes or Ray CPUs (0: all cores). Every episode "
@@ -120,9 +120,9 @@ def evaluate(
     robustness, reward = execution_of(pose_noise, tracking_noise, latency, randomize_physics,
                                       rtg_alpha, rtg_beta, rtg_n)
     kinds, watching = closed_loop_of(disturb, open_loop, look_every, task.value)
-    if parallel and (task.value != "sort" or watching is not None):
-        raise SgdtError("--parallel runs cube sorting's plans, open loop for now (the "
-                        "execution monitor follows one subgoal at a time): add --open-loop")
+    if parallel and task.value != "sort":
+        raise SgdtError("--parallel runs cube sorting's plans (three arms); the two-arm tasks' "
+                        "plans run one step at a time")
     where = backend_of(backend, workers, address)
     with progress() as bar:
         job = bar.add_task("evaluating", total=episodes * len(checkpoint))

@@ -78,8 +78,8 @@ def run(
     open_loop: bool = open_loop_option(),
     look_every: int = look_every_option(),
     parallel: bool = typer.Option(False, "--parallel", help="Steps of different arms at once "
-                                  "where the plan's schedule allows (cube sorting; with "
-                                  "--open-loop)."),
+                                  "where the plan's schedule allows (cube sorting), "
+                                  "watched by the closed loop unless --open-loop."),
 ) -> None:
     """Plan and execute: LLM plan (validated, replanned, FD fallback), reachability, GCDT;
     the closed loop watches the scene and replans from it (unless --open-loop)."""
@@ -95,9 +95,9 @@ def run(
     text, _ = read_text(problem, "problem") if problem == "-" else (problem, problem)
     parsed = Problem.of(text, domain)
     kinds, watching = closed_loop_of(disturb, open_loop, look_every, parsed.family)
-    if parallel and (parsed.family != "sort" or watching is not None):
-        raise SgdtError("--parallel runs cube sorting's plans, open loop for now (the "
-                        "execution monitor follows one subgoal at a time): add --open-loop")
+    if parallel and parsed.family != "sort":
+        raise SgdtError("--parallel runs cube sorting's plans (three arms); the two-arm tasks' "
+                        "plans run one step at a time")
     result = plan_and_execute(parsed, model=model, adapter=adapter, checkpoint=checkpoint,
                               guidance=guidance, edits=(edits or "").replace(";", "\n"),
                               confirm=_confirm if interactive else None,

@@ -76,7 +76,8 @@ def simulate(
         None, help="A RoCo checkout (the RoCoBench MJCF scenes); default $SGDT_ROCOBENCH."),
     parallel: bool = typer.Option(False, "--parallel", help="Steps of different arms at once "
                                   "where the plan's schedule allows (see 'sgdt validate "
-                                  "--rounds'); cube sorting; in PyBullet with --open-loop."),
+                                  "--rounds'); cube sorting; in PyBullet, watched by the closed "
+                                  "loop unless --open-loop."),
 ) -> None:
     """Run the scripted expert in the simulator and report success; with --disturb,
     under disturbances, watched by the closed loop (Fast Downward replans) unless
@@ -112,9 +113,6 @@ def simulate(
     kinds, watching = closed_loop_of(disturb, open_loop, look_every, task.value)
     start = time.perf_counter()
     # the family's variant: a sorting layout rule (TaskSpec.recipe)
-    if parallel and watching is not None:
-        raise SgdtError("--parallel runs open loop for now (the execution monitor follows one "
-                        "subgoal at a time): add --open-loop")
     env = CollabEnv(task=task.value, items=items, recipe=layout,
                     render_mode="rgb_array" if gif else None, disturb=kinds, parallel=parallel)
     runs = []

@@ -246,17 +246,15 @@ class Watcher:
     # -- the rollout's hooks ------------------------------------------------------------------
     def start(self, env) -> None:
         """A new episode: its plan's expected states, from the problem's initial state."""
-        if getattr(env, "parallel", False):
-            raise InputError("the execution monitor follows one subgoal at a time: parallel "
-                             "execution runs open loop for now")
         self.rng = np.random.default_rng(np.random.SeedSequence([self.seed, env.t, 0x3A7C]))
         self.events: list[dict] = []
         self.looks = 0
         self.look_seconds = 0.0
-        self._expected = expected_states(env.problem.pddl, list(env.plan))
+        self._task = env.problem.pddl  # the task the current plan starts from
+        self._expected = expected_states(self._task, list(env.plan))
         self._domain = env.problem.pddl.domain_text
-        self._base = 0  # the subgoal index the current plan's expected states start at
-        self._k = env.k
+        self._base = 0  # the subgoals completed when the current plan began
+        self._done = 0  # the subgoals completed at the last call
         self._last_look = env.t
         self._lost_at: int | None = None
         self._lost = ""
@@ -272,9 +270,12 @@ class Watcher:
         if said:
             return self._guide(env, said)
         trigger = None
-        if env.k != self._k:
-            self._k = env.k
+        completed = len(env.completed_steps())
+        if completed != self._done:
+            self._done = completed
             trigger = "subgoal completed"
+            if env.parallel:
+                self._follow(env)
         if self._lost_at is None:
             lost = self._grasp_lost(env)
             if lost:
@@ -313,11 +314,23 @@ class Watcher:
         self._held_back = f"before {sg.text}"
         return False
 
+    # -- where the plan stands ---------------------------------------------------------------
+    def _now(self, env) -> int:
+        """The index into the expected states of now: the steps completed since the plan."""
+        return len(env.completed_steps()) - self._base
+
+    def _follow(self, env) -> None:
+        """Parallel execution: the expected states along the order the steps run in, the
+        steps completed since the plan began in the order they completed, then the rest in
+        plan order (an order of the plan's partial order: it reaches the same state)."""
+        done = env.completed_steps()[self._base:]
+        self._expected = expected_states(self._task, [env.plan[k] for k in done]
+                                         + env.remaining_steps())
+
     # -- looking -----------------------------------------------------------------------------
     def _grasp_lost(self, env) -> str:
         """The arm and item of a grasp the plan expects but the scene no longer has."""
-        k = min(env.k, len(env.subgoals)) - self._base
-        for fact in self._expected[k]:
+        for fact in self._expected[self._now(env)]:
             if fact[0] == "holding" and env.scene.holding(fact[1]) != fact[2]:
                 return f"{fact[1]} let go of {fact[2]}"
         return ""
@@ -325,7 +338,7 @@ class Watcher:
     def _perceive(self, env, steady: bool = False) -> State:
         start = time.perf_counter()
         state = perceive(env, pose_noise=env.robustness.pose_noise, rng=self.rng,
-                         prior=self._expected[env.k - self._base],
+                         prior=self._expected[self._now(env)],
                          hysteresis=self.config.hysteresis,
                          looks=self.config.confirm_looks if steady else 1)
         if env.problem.edits:  # the operator's guidance: an avoided slot is not free, ...
@@ -339,7 +352,7 @@ class Watcher:
         compared for loose items only: only a pick asks for it, and perception gives a held
         or placed item the spec's owner where a replan's plan may have given it the arm that
         picked it up again."""
-        expected = self._expected[env.k - self._base]
+        expected = self._expected[self._now(env)]
         static = grounding(env.task_spec.task).static
         want = {f for f in expected if f[0] not in static}
         seen = set(state.dynamic)
@@ -366,18 +379,27 @@ class Watcher:
                 for n, p in state.positions.items()}
 
     def _reground(self, env, state: State, trigger: str) -> str | None:
-        if env.k >= len(env.subgoals):
+        tops = None
+        for k in env.under_way():
+            sg = env.subgoals[k]
+            if sg.verb != "PICK" or sg.obj not in state.positions:
+                continue
+            tops = tops or self._tops(env, state)
+            off = float(np.linalg.norm(tops[sg.obj] - sg.point))
+            if off >= self.config.reground:
+                break
+        else:
             return None
-        sg = env.subgoals[env.k]
-        if sg.verb != "PICK" or sg.obj not in state.positions:
-            return None
-        tops = self._tops(env, state)
-        off = float(np.linalg.norm(tops[sg.obj] - sg.point))
-        if off < self.config.reground:
-            return None
-        env.replace_plan(list(env.plan)[env.k:], tops, why={"kind": "reground"})
+        steps = env.remaining_steps()
+        if env.parallel:  # the rest of the plan from here, with its own schedule
+            self._task = parse_task(self._domain, state.to_problem(env.task_spec), "<domain>",
+                                    "<perceived state>")
+            env.replace_plan(steps, tops, why={"kind": "reground"}, task=self._task)
+            self._expected, self._base = expected_states(self._task, steps), env.k
+        else:
+            env.replace_plan(steps, tops, why={"kind": "reground"})
         self.events.append({"kind": "reground", "trigger": trigger, "step": env.t,
-                            "subgoal": env.k, "item": sg.obj, "offset_m": round(off, 4)})
+                            "subgoal": k, "item": sg.obj, "offset_m": round(off, 4)})
         return "replanned"
 
     def _guide(self, env, words: "str | Said") -> str | None:
@@ -446,11 +468,17 @@ class Watcher:
             except UnsolvableError as exc:
                 reason = f"the goal cannot be reached from the perceived state: {exc}"
             else:
-                current = env.plan[env.k] if env.k < len(env.plan) else None
-                steps, self._expected = keep_going(task, list(answer.plan), current,
-                                                   feasibility)
-                env.replace_plan(steps, tops, why={"kind": "replan", "source": answer.source})
-                self._base = env.k
+                why = {"kind": "replan", "source": answer.source}
+                if env.parallel:  # every arm drops its step; the new plan's schedule runs
+                    steps = list(answer.plan)
+                    self._expected = expected_states(task, steps)
+                    env.replace_plan(steps, tops, why=why, task=task)
+                else:
+                    current = env.plan[env.k] if env.k < len(env.plan) else None
+                    steps, self._expected = keep_going(task, list(answer.plan), current,
+                                                       feasibility)
+                    env.replace_plan(steps, tops, why=why)
+                self._task, self._base = task, env.k
                 self.events.append({**event, "plan": Plan(steps).verbs(),
                                     "kept_going": steps != list(answer.plan),
                                     "source": answer.source,

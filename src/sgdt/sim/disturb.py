@@ -109,7 +109,7 @@ class Disturber:
         fired = []
         for entry in list(self.pending):
             kind, at = entry
-            if env.k < at:
+            if len(env.completed_steps()) < at:
                 continue
             event = self.fire(env, kind)
             if event is not None:
@@ -130,18 +130,20 @@ class Disturber:
 
     # -- the kinds ----------------------------------------------------------------------------
     def _drop(self, env) -> dict | None:
-        sg = env.subgoal
-        if env.k >= len(env.subgoals) or sg.verb != "PUT":
-            return None
         scene = env.scene
-        if scene.holding(sg.robot) != sg.obj or env.t - env.subgoal_started < 2:
-            return None  # in transport: held, and carried for two steps already
-        item = scene.lose_grasp(sg.robot)  # its hand touching it as it falls away: no collision
-        return {"item": item, "robot": sg.robot, "from": _xyz(scene.position(item))}
+        for k in env.under_way():  # (in parallel execution: the first such PUT in plan order)
+            sg = env.subgoals[k]
+            if sg.verb != "PUT" or scene.holding(sg.robot) != sg.obj \
+                    or env.t - env.step_started(k) < 2:
+                continue  # in transport: held, and carried for two steps already
+            item = scene.lose_grasp(sg.robot)  # its hand touching it as it falls: no collision
+            return {"item": item, "robot": sg.robot, "from": _xyz(scene.position(item))}
+        return None
 
     def _knock(self, env) -> dict | None:
         scene = env.scene
-        placed = [s.obj for s in env.subgoals[:env.k] if s.verb == "PUT"]
+        placed = [env.subgoals[k].obj for k in env.completed_steps()
+                  if env.subgoals[k].verb == "PUT"]
         held = {g[0] for g in scene.grasps.values()}
         leaving = {r[0] for r in scene.released.values()}
         for item in reversed(placed):
@@ -154,7 +156,8 @@ class Disturber:
 
     def _move(self, env) -> dict | None:
         scene = env.scene
-        picked = {s.obj for s in env.subgoals[:env.k] if s.verb == "PICK"}
+        picked = {env.subgoals[k].obj for k in env.completed_steps()
+                  if env.subgoals[k].verb == "PICK"}
         held = {g[0] for g in scene.grasps.values()}
         loose = [i for i in env.task_spec.order if i not in picked | held
                  and not _gone(scene, i)]
@@ -184,7 +187,8 @@ class Disturber:
 
     def _remove(self, env) -> dict | None:
         scene = env.scene
-        placed = {s.obj for s in env.subgoals[:env.k] if s.verb == "PUT"}
+        placed = {env.subgoals[k].obj for k in env.completed_steps()
+                  if env.subgoals[k].verb == "PUT"}
         held = {g[0] for g in scene.grasps.values()}
         leaving = {r[0] for r in scene.released.values()}
         left = [i for i in env.task_spec.order if i not in placed | held | leaving

@@ -18,6 +18,7 @@ loop (:mod:`sgdt.monitor.watch`) reaches in through :meth:`CollabEnv.replace_pla
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
@@ -80,9 +81,6 @@ class CollabEnv(gym.Env):
         self._told: dict = {}  # subgoal index -> the subgoal as encoded from perceived poses
         self.disturb = Disturb.parse(disturb)  # drop, knock, move, block, remove (sim.disturb)
         self.disturb.check_task(task)
-        if parallel and self.disturb.active:
-            raise InputError("parallel execution runs undisturbed for now: the disturbances "
-                             "and the closed loop follow one subgoal at a time")
         if parallel and self.robustness.pose_noise:
             raise InputError("parallel execution runs without pose noise for now: the noisy "
                              "look at a subgoal follows one subgoal at a time")
@@ -176,6 +174,7 @@ class CollabEnv(gym.Env):
         self._disturber = (Disturber(self.disturb, scene_seed, len(self.subgoals))
                            if self.disturb.active else None)
         self.k, self.t, self.flag = 0, 0, False
+        self.guard = None  # an episode's monitor sets its own (Watcher.start), after reset
         self.subgoal_started = 0  # the step the current subgoal began at
         self.stopped: str | None = None  # why the episode was ended early (stop())
         self.replans: list[dict] = []  # the plan replaced mid-episode (replace_plan())
@@ -185,6 +184,7 @@ class CollabEnv(gym.Env):
         self._told = {}
         self.active: dict[int, int] = {}  # parallel: arm index -> the subgoal it carries out
         self.done: set[int] = set()  # parallel: the subgoals completed
+        self.finished: list[int] = []  # parallel: the same, in the order they completed
         self.together = 0  # parallel: control steps in which two or more arms had a subgoal
         if self.parallel:
             from sgdt.symbolic.schedule import schedule
@@ -355,9 +355,9 @@ class CollabEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self.k >= len(self.subgoals):  # stepping a finished episode changes nothing
             return self._obs(), 0.0, True, False, {**self._info([], self._d()), **self.report()}
-        if self.parallel:
-            return self._step_parallel(action)
         fired = self._disturber.step(self) if self._disturber is not None else []
+        if self.parallel:
+            return self._step_parallel(action, fired)
         sg = self.subgoal
         tools = self.tools()
         if self._delay is not None:  # the action arrives K steps late, vetted then; arms hold
@@ -422,7 +422,7 @@ class CollabEnv(gym.Env):
         self.scene.drive(joints)
         self.t += 1
 
-    def _step_parallel(self, action):
+    def _step_parallel(self, action, fired: list[dict]):
         """One control step of parallel execution: every arm with a step under way moves for
         it, each step completes when its arm's tool is within ``tol`` of its point (the
         others' need not be at rest), and freed arms take their next steps. The paper's metric
@@ -446,17 +446,22 @@ class CollabEnv(gym.Env):
             error = float(np.linalg.norm(tools[i] - sg.point))
             k = self.active[i]
             self.min_d[k] = min(self.min_d[k], error)
+            # (every arm's guard looks at the scene before any grasp or release of this step:
+            # the facts it expects do not yet count the steps completing with it)
             if error <= self.tol and self._may_complete(sg):
-                if sg.verb == "PICK":
-                    self.scene.attach(sg.robot, sg.obj)
-                else:
-                    self.scene.release(sg.robot, square=self.scene_task.square_release)
                 finished.append(i)
+        for i in finished:
+            sg = goals[i]
+            if sg.verb == "PICK":
+                self.scene.attach(sg.robot, sg.obj)
+            else:
+                self.scene.release(sg.robot, square=self.scene_task.square_release)
         if any(goals[i].verb == "PUT" for i in finished):
             self.scene.settle(16)
         for i in finished:
             k = self.active.pop(i)
             self.done.add(k)
+            self.finished.append(k)
             self.completed_at[k] = self.t
         while self.k < len(self.subgoals) and self.k in self.done:
             self.k += 1
@@ -470,6 +475,8 @@ class CollabEnv(gym.Env):
         if terminated:
             self.scene.settle(60)
         info = self._info(changes, self._d())
+        if fired:
+            info["disturbances"] = fired
         if terminated or truncated:
             info.update(self.report())
         if self.render_mode == "rgb_array" and getattr(self, "record", False):
@@ -486,22 +493,51 @@ class CollabEnv(gym.Env):
             return False
         return self.guard is None or bool(self.guard(self, sg))
 
+    # -- progress, one step at a time or at once ---------------------------------------------
+    def completed_steps(self) -> list[int]:
+        """The subgoals completed, by index, in the order they completed (one at a time: the
+        plan's first ``k``). Any order a parallel episode completes its steps in is an order
+        of the plan's partial order, so it reaches the state the plan predicts."""
+        return list(self.finished) if self.parallel else list(range(self.k))
+
+    def under_way(self) -> list[int]:
+        """The subgoals being carried out now, by index (one at a time: the current one)."""
+        if self.parallel:
+            return sorted(self.active.values())
+        return [self.k] if self.k < len(self.subgoals) else []
+
+    def remaining_steps(self) -> list[Step]:
+        """The plan's steps not completed yet, in plan order."""
+        done = set(self.completed_steps())
+        return [s for k, s in enumerate(self.plan) if k not in done]
+
+    def step_started(self, k: int) -> int:
+        """The control step at which subgoal ``k`` (one under way) began."""
+        return self.started_at[k] if self.parallel else self.subgoal_started
+
     # -- the closed loop's hooks (sgdt.monitor.watch) -------------------------------------
     def current(self) -> tuple[np.ndarray, dict[str, Any]]:
         """The observation and info of now (after :meth:`replace_plan`, the new subgoal's)."""
         return self._obs(), self._info([], self._d())
 
     def replace_plan(self, steps: Sequence[Step], tops: dict | None = None,
-                     why: dict | None = None) -> None:
+                     why: dict | None = None, task=None) -> None:
         """Replace the subgoals not yet completed with ``steps`` (a plan from the scene as it
         is now), encoded by h(·) from ``tops`` (each present item's top-face centre, as
         perceived; default: the scene's true ones). The completed subgoals stay in the
-        report; the step budget grows with the plan (h per subgoal); ``why`` is recorded."""
+        report; the step budget grows with the plan (h per subgoal); ``why`` is recorded.
+        In parallel execution ``task`` (the parsed PDDL task the steps start from) is needed
+        for their schedule."""
         steps = list(steps)
-        was = self.subgoals[self.k] if self.k < len(self.subgoals) else None
         if tops is None:
             tops = {n: self.scene.top(n) for n in self.task_spec.objects
                     if self.scene.top(n)[2] > 0}
+        if self.parallel:
+            self._replace_parallel(steps, tops, task)
+            self.replans.append({"step": self.t, "subgoal": self.k, "steps": len(steps),
+                                 **(why or {})})
+            return
+        was = self.subgoals[self.k] if self.k < len(self.subgoals) else None
         new = encode_plan(self.task_spec, Plan(steps), tops, start=self.k)
         self.plan = Plan(list(self.plan)[:self.k] + steps)
         self.subgoals = tuple(self.subgoals[:self.k]) + new
@@ -515,6 +551,38 @@ class CollabEnv(gym.Env):
         self._perceive()
         self.replans.append({"step": self.t, "subgoal": self.k, "steps": len(steps),
                              **(why or {})})
+
+    def _replace_parallel(self, steps: list[Step], tops: dict, task) -> None:
+        """Parallel execution's :meth:`replace_plan`: the completed steps first, in the order
+        they completed (renumbered so), then ``steps`` with their own schedule; every arm
+        drops the step it had under way (a hand about to grasp an item the new plan does not
+        grasp first leaves it) and the free arms take their next steps."""
+        from sgdt.symbolic.schedule import schedule
+
+        if task is None:
+            raise InputError("a plan replaced in parallel execution needs the PDDL task its "
+                             "steps start from (their schedule)")
+        kept, n = list(self.finished), len(self.finished)
+        was = {i: self.subgoals[k] for i, k in self.active.items()}
+        new = encode_plan(self.task_spec, Plan(steps), tops, start=n)
+        waits = schedule(Plan(steps), task).waits_for
+        self.subgoals = tuple(replace(self.subgoals[k], index=j)
+                              for j, k in enumerate(kept)) + new
+        self.plan = Plan([self.plan[k] for k in kept] + steps)
+        self.min_d = [self.min_d[k] for k in kept] + [np.inf] * len(new)
+        self.completed_at = [self.completed_at[k] for k in kept] + [None] * len(new)
+        self.started_at = [self.started_at[k] for k in kept] + [None] * len(new)
+        self.waits = tuple(() for _ in kept) + tuple(tuple(n + j for j in w) for w in waits)
+        self.done, self.finished, self.k, self.active = set(range(n)), list(range(n)), n, {}
+        self.subgoal_started = self.t
+        first: dict[int, Any] = {}
+        for sg in new:
+            first.setdefault(sg.arm_index, sg)
+        for i, sg in was.items():
+            now = first.get(i)
+            if sg.verb == "PICK" and (now is None or (now.verb, now.obj) != ("PICK", sg.obj)):
+                self.scene.abandon(sg.robot, sg.obj)
+        self._start_ready()
 
     def disturb_now(self, kind: str) -> dict | None:
         """Apply the disturbance ``kind`` (:mod:`sgdt.sim.disturb`) now, beside any the episode
