@@ -234,12 +234,6 @@ def test_sgdt_simulate_stacks_a_sandwich_in_roco_s_scene(tmp_path):
     assert bad.returncode != 0 and "is not a RoCo checkout" in bad.stderr
     bad = run_sgdt("simulate", "sandwich", "--sim", "rocobench", "--parallel")
     assert bad.returncode != 0 and "--parallel runs cube sorting's plans" in bad.stderr
-    # PyBullet's env: steps at once, watched by the closed loop by default, through a drop
-    proc = run_sgdt("simulate", "sort", "--parallel", "--seed", "20000", "--disturb", "drop",
-                    "--json")
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout)
-    assert out["monitor"] and out["execution_replans"] >= 1 and out["success_rate"] == 1.0
 
 
 @pytest.mark.slow

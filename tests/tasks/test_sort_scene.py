@@ -4,6 +4,8 @@ real PyBullet, Pinocchio and coal."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -11,8 +13,10 @@ from sgdt.errors import InputError
 from sgdt.sim.constraints import ConstraintChecker, load_rules
 from sgdt.sim.encoder import encode_plan, goal_dim, obs_dim
 from sgdt.sim.tasks import scene_task
+from sgdt.symbolic.plan import Plan
 from sgdt.symbolic.problems import canonical_plan, generate
 from sgdt.tasks.sort.symbolic import CUBES, PANEL_XY, TARGETS, handovers, start_panels
+from conftest import run_sgdt
 
 
 def spec_panel(spec, cube: str) -> str:
@@ -336,24 +340,41 @@ def test_the_closed_loop_watches_steps_at_once_and_replans_through_disturbances(
         pass
     assert seen and all(seen) and len(set(env.completed_at)) < len(env.completed_at)
     env.close()
+    from sgdt.symbolic.schedule import schedule
+
     for kind in ("drop", "move", "knock"):
         env = CollabEnv(task="sort", parallel=True, disturb=kind)
-        replans = 0
+        replans = together = 0
         for seed in (20000, 20001, 20002):  # (a knock may land a cube on its own panel)
-            report = run_episode(env, seed=seed, watch=Watcher(config=MonitorConfig(),
-                                                               seed=seed))
+            watch = Watcher(config=MonitorConfig(), seed=seed)
+            report = run_episode(env, seed=seed, watch=watch)
+            assert report["disturbances"], (kind, seed)
             replans += report["monitor"]["execution_replans"]
             assert report["success"], (kind, seed, report["placement_faults"])
             assert not any(report["collisions"].values()), (kind, seed)
             assert all(o["completed"] for o in report["outcomes"])
-            # the steps after the last replan kept their schedule: each began after those it
-            # waits for, and the arms still worked at once
+            if not env.replans:
+                continue
+            # the steps after the last replan run by their own plan's schedule, shifted past
+            # the completed steps kept before them; some of them ran at once
+            n = env.replans[-1]["subgoal"]
+            rest = schedule(Plan(env.plan[n:]), watch._task)
+            assert env.waits[n:] == tuple(tuple(n + j for j in w) for w in rest.waits_for)
+            assert env.replans[-1]["rounds"] == rest.makespan
             for k, waits in enumerate(env.waits):
                 assert all(env.started_at[k] >= env.completed_at[j] for j in waits), (kind, k)
-            assert report["parallel"]["steps_with_arms_together"] > 0
-        assert replans >= 1, kind
+            together += any(env.started_at[k] < env.completed_at[j]
+                            and env.started_at[j] < env.completed_at[k]
+                            for j in range(n, len(env.plan)) for k in range(j + 1, len(env.plan)))
+        assert replans >= 1 and together >= 1, kind
         env.close()
     env = CollabEnv(task="sort", parallel=True, disturb="remove")
     report = run_episode(env, seed=20000, watch=Watcher(config=MonitorConfig(), seed=20000))
     assert report["stopped"] and "no longer in the scene" in report["stopped"]
     env.close()
+    # the command line: steps at once, watched by the closed loop by default, through a drop
+    proc = run_sgdt("simulate", "sort", "--parallel", "--seed", "20000", "--disturb", "drop",
+                    "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["monitor"] and out["execution_replans"] >= 1 and out["success_rate"] == 1.0

@@ -255,6 +255,7 @@ class Watcher:
         self._domain = env.problem.pddl.domain_text
         self._base = 0  # the subgoals completed when the current plan began
         self._done = 0  # the subgoals completed at the last call
+        self._followed = 0  # parallel: the completed subgoals the expected states follow
         self._last_look = env.t
         self._lost_at: int | None = None
         self._lost = ""
@@ -264,6 +265,8 @@ class Watcher:
     def __call__(self, env, info: dict, done: bool) -> str | None:
         if env.stopped:
             return "stop"
+        if env.parallel and len(env.completed_steps()) != self._followed:
+            self._follow(env)  # before anything compares with the expected states
         said = self.guidance() if self.guidance is not None and not done else None
         if isinstance(said, str):
             said = said.strip()
@@ -274,8 +277,6 @@ class Watcher:
         if completed != self._done:
             self._done = completed
             trigger = "subgoal completed"
-            if env.parallel:
-                self._follow(env)
         if self._lost_at is None:
             lost = self._grasp_lost(env)
             if lost:
@@ -323,8 +324,9 @@ class Watcher:
         """Parallel execution: the expected states along the order the steps run in, the
         steps completed since the plan began in the order they completed, then the rest in
         plan order (an order of the plan's partial order: it reaches the same state)."""
-        done = env.completed_steps()[self._base:]
-        self._expected = expected_states(self._task, [env.plan[k] for k in done]
+        done = env.completed_steps()
+        self._followed = len(done)
+        self._expected = expected_states(self._task, [env.plan[k] for k in done[self._base:]]
                                          + env.remaining_steps())
 
     # -- looking -----------------------------------------------------------------------------
@@ -391,16 +393,27 @@ class Watcher:
         else:
             return None
         steps = env.remaining_steps()
+        event = {"kind": "reground", "trigger": trigger, "step": env.t,
+                 "subgoal": len(env.completed_steps()), "text": sg.text, "item": sg.obj,
+                 "offset_m": round(off, 4)}
         if env.parallel:  # the rest of the plan from here, with its own schedule
-            self._task = parse_task(self._domain, state.to_problem(env.task_spec), "<domain>",
-                                    "<perceived state>")
+            self._task = self._state_task(env, state)
             env.replace_plan(steps, tops, why={"kind": "reground"}, task=self._task)
             self._expected, self._base = expected_states(self._task, steps), env.k
         else:
             env.replace_plan(steps, tops, why={"kind": "reground"})
-        self.events.append({"kind": "reground", "trigger": trigger, "step": env.t,
-                            "subgoal": k, "item": sg.obj, "offset_m": round(off, 4)})
+        self.events.append(event)
         return "replanned"
+
+    def _state_task(self, env, state: State):
+        """The parsed PDDL task of the perceived state, with the task's goal and the
+        operator's guidance, which holds from here on too (but for a left-out item that has
+        left the scene: no table to end on)."""
+        text = state.to_problem(env.task_spec)
+        if env.problem.edits:
+            text = constrain(text, [e for e in env.problem.edits if not (
+                e.kind == "OMIT" and e.args[0] in state.missing)])
+        return parse_task(self._domain, text, "<domain>", "<perceived state>")
 
     def _guide(self, env, words: "str | Said") -> str | None:
         """Guidance while the arms move: compiled against the problem as it stands, then a
@@ -437,7 +450,8 @@ class Watcher:
         the goal, end the episode with the reason (``refusable``: leave it running and keep
         the reason in ``self._refusal``; operator guidance is refused so, not obeyed)."""
         spec = env.task_spec
-        event = {"kind": "replan", "trigger": trigger, "step": env.t, "subgoal": env.k,
+        event = {"kind": "replan", "trigger": trigger, "step": env.t,
+                 "subgoal": len(env.completed_steps()),
                  "added": [" ".join(f) for f in added],
                  "removed": [" ".join(f) for f in removed]}
         needed = set(spec.order)
@@ -455,12 +469,7 @@ class Watcher:
             reason = (f"{replans} execution replans and the scene still differs from the plan "
                       "(the monitor's limit)")
         if reason is None:
-            text = state.to_problem(spec)
-            if env.problem.edits:  # the operator's guidance holds from here on too
-                # (but for a left-out item that has left the scene: no table to end on)
-                text = constrain(text, [e for e in env.problem.edits if not (
-                    e.kind == "OMIT" and e.args[0] in state.missing)])
-            task = parse_task(self._domain, text, "<domain>", "<perceived state>")
+            task = self._state_task(env, state)
             tops = self._tops(env, state)
             feasibility = feasibility_check(spec, tops)
             try:

@@ -124,7 +124,7 @@ class Disturber:
         event = getattr(self, f"_{kind}")(env)
         if event is None:
             return None
-        event = {"kind": kind, "step": env.t, "subgoal": env.k, **event}
+        event = {"kind": kind, "step": env.t, "subgoal": len(env.completed_steps()), **event}
         self.events.append(event)
         return event
 

@@ -533,9 +533,9 @@ class CollabEnv(gym.Env):
             tops = {n: self.scene.top(n) for n in self.task_spec.objects
                     if self.scene.top(n)[2] > 0}
         if self.parallel:
-            self._replace_parallel(steps, tops, task)
+            rounds = self._replace_parallel(steps, tops, task)
             self.replans.append({"step": self.t, "subgoal": self.k, "steps": len(steps),
-                                 **(why or {})})
+                                 "rounds": rounds, **(why or {})})
             return
         was = self.subgoals[self.k] if self.k < len(self.subgoals) else None
         new = encode_plan(self.task_spec, Plan(steps), tops, start=self.k)
@@ -552,11 +552,12 @@ class CollabEnv(gym.Env):
         self.replans.append({"step": self.t, "subgoal": self.k, "steps": len(steps),
                              **(why or {})})
 
-    def _replace_parallel(self, steps: list[Step], tops: dict, task) -> None:
+    def _replace_parallel(self, steps: list[Step], tops: dict, task) -> int:
         """Parallel execution's :meth:`replace_plan`: the completed steps first, in the order
         they completed (renumbered so), then ``steps`` with their own schedule; every arm
-        drops the step it had under way (a hand about to grasp an item the new plan does not
-        grasp first leaves it) and the free arms take their next steps."""
+        drops the step it had under way and the free arms take their next steps (a hand
+        about to grasp an item leaves it unless its arm's new step, started now, grasps the
+        same). The new steps' makespan (rounds)."""
         from sgdt.symbolic.schedule import schedule
 
         if task is None:
@@ -565,7 +566,8 @@ class CollabEnv(gym.Env):
         kept, n = list(self.finished), len(self.finished)
         was = {i: self.subgoals[k] for i, k in self.active.items()}
         new = encode_plan(self.task_spec, Plan(steps), tops, start=n)
-        waits = schedule(Plan(steps), task).waits_for
+        plan_schedule = schedule(Plan(steps), task)
+        waits = plan_schedule.waits_for
         self.subgoals = tuple(replace(self.subgoals[k], index=j)
                               for j, k in enumerate(kept)) + new
         self.plan = Plan([self.plan[k] for k in kept] + steps)
@@ -575,14 +577,12 @@ class CollabEnv(gym.Env):
         self.waits = tuple(() for _ in kept) + tuple(tuple(n + j for j in w) for w in waits)
         self.done, self.finished, self.k, self.active = set(range(n)), list(range(n)), n, {}
         self.subgoal_started = self.t
-        first: dict[int, Any] = {}
-        for sg in new:
-            first.setdefault(sg.arm_index, sg)
+        self._start_ready()
         for i, sg in was.items():
-            now = first.get(i)
+            now = self.subgoals[self.active[i]] if i in self.active else None
             if sg.verb == "PICK" and (now is None or (now.verb, now.obj) != ("PICK", sg.obj)):
                 self.scene.abandon(sg.robot, sg.obj)
-        self._start_ready()
+        return plan_schedule.makespan
 
     def disturb_now(self, kind: str) -> dict | None:
         """Apply the disturbance ``kind`` (:mod:`sgdt.sim.disturb`) now, beside any the episode
@@ -650,6 +650,7 @@ class CollabEnv(gym.Env):
                 "subgoal_rate": reached / len(self.subgoals),
                 "subgoals_completed": len(self.done) if self.parallel else self.k,
                 "subgoals": len(self.subgoals), "steps": self.t,
+                # (the first plan's rounds; each replan's are in its entry of self.replans)
                 **({"parallel": {"rounds": self.rounds,
                                  "steps_with_arms_together": self.together}}
                    if self.parallel else {}),
