@@ -46,7 +46,7 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(smoke_run):
     for study in STUDIES:
         assert set(report[study]) == ({"paper", "ours", "unseen_3", "observation", "default_obs",
                                        "validation", "validation_unseen_3",
-                                       "observation_if_chosen_on_test"}
+                                       "observation_if_chosen_on_test", "sort"}
                                       if study == "table2" else {"paper", "ours"}), study
     # what the smoke profile ran, cell by cell (its numbers mean nothing; its shape does)
     assert {r["task"] for r in report["table1"]["ours"]} == {"sandwich-5"}
@@ -60,6 +60,12 @@ def test_smoke_profile_writes_every_study_and_a_rerun_resumes(smoke_run):
     for row in report["table2"]["unseen_3"].values():  # both observations on unseen foods
         assert row["with"]["unseen"] and row["subgoal_obs_with"]["change"] == 3
     assert report["table2"]["observation"]["pick"] in ("paper", "subgoal")
+    # cube sorting's row: its own three-arm GCDT on the test split's layouts of either rule
+    for rule in ("any", "roco"):
+        cell = report["table2"]["sort"][rule]
+        assert cell["task"] == "sort" and cell["layout"] == rule and cell["split"] == "test"
+        assert cell["episodes"] == 2 and cell["seeds"][0] == 10000
+    assert "Cube sorting (three arms" in (out / "report.md").read_text()
     # the observation is chosen on validation episodes, the test split only reports
     for n, row in report["table2"]["validation"].items():
         assert set(row) == {"with", "subgoal_obs_with"}

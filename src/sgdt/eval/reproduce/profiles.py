@@ -58,6 +58,13 @@ class Profile:
     planner_tasks: tuple[str, ...] = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery",
                                       "sandwich-changed", "grocery-guided")
     """Table 1's tasks."""
+    sort_collect: int = 900
+    """Table 2's sorting row: expert episodes of its data (scripts/retrain/retrain-sort.sh)."""
+    sort_steps: int = 8000
+    """Table 2's sorting row: training steps of its GCDT (the same script's)."""
+    table1_sort: tuple[str, ...] = ()
+    """Table 1's variants that also plan sorting (sort, sort-roco): those whose adapter is
+    each family's own (the no-digest ones change the two-arm families' prompts only)."""
     shipped: bool = False
     """Reuse a shipped checkpoint whose recorded data and config match the job's."""
     horizon: int = 20
@@ -68,7 +75,7 @@ PROFILES = {
     "smoke": Profile("smoke", episodes=2, collect=2, steps=20, finetune_steps=10,
                      samples=(1, 2), finetune_seeds=(0,), steps_per_sample=6,
                      table1={"default": {"free": 1}}, horizon=1,
-                     planner_tasks=("sandwich-5",)),
+                     planner_tasks=("sandwich-5",), sort_collect=2, sort_steps=20),
     "paper": Profile("paper", episodes=100, collect=150, steps=6000, finetune_steps=3000,
                      samples=(1, 5, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100),
                      finetune_seeds=(0, 1), steps_per_sample=25,
@@ -76,7 +83,7 @@ PROFILES = {
                              "none": {"free": 20, "grammar": 20, "state": 20},
                              "default-no-digest": {"free": 20},
                              "no-digest": {"free": 20}},
-                     shipped=True),
+                     table1_sort=("default", "none"), shipped=True),
 }
 """``smoke`` runs every study's path on tiny sizes (its numbers mean nothing; Table 1 is one
 cell: the shipped adapter, free decoding, one problem); ``paper`` uses the

@@ -172,6 +172,18 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                              f"{theirs['with']:.2f} % / {theirs['without']:.2f} % | "
                              f"{row[w]['mean_steps']:.1f} / {theirs['length']} |")
         lines.append("")
+        if "sort" in report["table2"]:
+            sort = report["table2"]["sort"]
+            lines += ["Cube sorting (three arms, handovers; sgdt's PyBullet scene; the paper "
+                      "reports no sorting row): the GCDT with subgoals, open loop, one step at "
+                      "a time, on the test split's layouts.", "",
+                      "| layouts | with subgoals | mean steps |", "|---|---|---|"]
+            for rule, label in (("any", "any placement"),
+                                ("roco", "RoCo's (3 handovers or more)")):
+                if rule in sort:
+                    lines.append(f"| {label} | {_cell(sort[rule])} | "
+                                 f"{sort[rule]['mean_steps']:.1f} |")
+            lines.append("")
         if "observation" in report["table2"]:
             lines += _observation_lines(report["table2"])
     if "zero_shot" in report:

@@ -178,33 +178,37 @@ class Runner:
         return Job(f"model-{name}-{tag}", "train", steps, run)
 
     def evaluate(self, checkpoint: str, task: str, items: int, change: int = 0,
-                 unseen: bool = False, label: str = "", split: str = "test") -> Job:
+                 unseen: bool = False, label: str = "", split: str = "test",
+                 layout: Optional[str] = None) -> Job:
         """``checkpoint`` on the profile's episodes of ``split``: the test split to report, the
-        validation split to choose by."""
+        validation split to choose by (``layout``: sorting's layout rule)."""
         episodes = self.profile.episodes
-        tag = f"-change{change}{'u' if unseen else ''}" if change else ""
+        tag = _tag(change, unseen, layout)
         # keyed by the weights it scores: a retrained checkpoint is evaluated again
         key = (f"eval-{label or Path(checkpoint).name}-{_weights_sha(checkpoint)[:10]}-{task}-"
                f"{items}{tag}-n{episodes}-h{self.profile.horizon}-{JUDGED_BY}"
                + ("" if split == "test" else f"-{split}"))
 
         return Job(key, "evaluate", episodes,
-                   lambda: self._held_out(checkpoint, task, items, change, unseen, split))
+                   lambda: self._held_out(checkpoint, task, items, change, unseen, split,
+                                          layout))
 
     def _held_out(self, checkpoint: str, task: str, items: int, change: int = 0,
-                  unseen: bool = False, split: str = "test") -> dict:
+                  unseen: bool = False, split: str = "test",
+                  layout: Optional[str] = None) -> dict:
         """``checkpoint`` on the profile's episodes of ``split``: its Table 2 column."""
         episodes = self.profile.episodes
         report = table2.evaluate([checkpoint], task, items, episodes,
                                  evaluation_seeds(split).start, backend=self.backend,
                                  change=change, unseen=unseen, h=self.profile.horizon,
-                                 monitor=False)  # the paper's Table 2: open loop
+                                 monitor=False, layout=layout)  # the paper's Table 2: open loop
         column = report["columns"][0]
         column.pop("episodes")
         return {**column, "weights_sha256": _weights_sha(checkpoint), "task": task,
                 "items": items, "change": change, "unseen": unseen, "episodes": episodes,
                 "split": split, "seeds": report["seeds"],
-                "content_disjoint": report["content_disjoint"]}
+                "content_disjoint": report["content_disjoint"],
+                **({"layout": layout} if layout else {})}
 
     def given(self, collect: list[Job], build: Callable[[list[dict]], list[Job]]
               ) -> tuple[list[dict], list[Job]]:
@@ -222,20 +226,20 @@ class Runner:
         return rows, build(rows)
 
     def score(self, train: Job, task: str, items: int, label: str, change: int = 0,
-              unseen: bool = False, split: str = "test") -> Job:
+              unseen: bool = False, split: str = "test", layout: Optional[str] = None) -> Job:
         """The evaluation of what ``train`` trains (as :meth:`evaluate`), keyed by the training
         job (whose key names everything the weights depend on; training is seeded and
         deterministic) rather than by the weights: a finished score stands when the weights
         are gone, so a run's committed results are enough to resume it without its
         checkpoints. ``train`` must have run before the score does."""
         episodes = self.profile.episodes
-        tag = f"-change{change}{'u' if unseen else ''}" if change else ""
+        tag = _tag(change, unseen, layout)
         key = (f"eval-{train.key}-{task}-{items}{tag}-n{episodes}-h{self.profile.horizon}-"
                f"{JUDGED_BY}" + ("" if split == "test" else f"-{split}"))
 
         def run():
             checkpoint = self.record(train.key)["path"]
-            return {**self._held_out(checkpoint, task, items, change, unseen, split),
+            return {**self._held_out(checkpoint, task, items, change, unseen, split, layout),
                     "label": label}
 
         return Job(key, "evaluate", episodes, run)
@@ -363,6 +367,13 @@ def _train_and_score(shared: tuple, spec: dict) -> dict:
     if runner.needs(score):
         runner.do(train)
     return runner.do(score)
+
+
+def _tag(change: int, unseen: bool, layout: Optional[str]) -> str:
+    """An evaluation key's part for its changed items and its sorting layout (none: the
+    keys of the records written before either existed)."""
+    return (f"-change{change}{'u' if unseen else ''}" if change else "") \
+        + (f"-{layout}" if layout else "")
 
 
 def _gone(result: Any) -> bool:

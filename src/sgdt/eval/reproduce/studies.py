@@ -23,7 +23,9 @@ def table1(r: Runner) -> dict:
     from sgdt.eval.table1 import VARIANTS, variant_missing, variant_path, variant_sha
 
     def domain_tag(task: str) -> str:
-        name = "grocery-packing" if task.startswith("grocery") else "sandwich-making"
+        from sgdt.eval.table1 import problem_for
+
+        name = problem_for(task, HELD_OUT).family.domain
         return hashlib.sha256(domain_path(name).read_bytes()).hexdigest()[:8]
 
     rows, missing = [], []
@@ -35,8 +37,10 @@ def table1(r: Runner) -> dict:
                             "decodings": list(cells), "tasks": list(r.profile.planner_tasks)})
             continue
         tag = variant_sha(variant)[:10]
+        tasks = r.profile.planner_tasks + (("sort", "sort-roco")
+                                           if variant in r.profile.table1_sort else ())
         for decoding, problems in cells.items():
-            for task in r.profile.planner_tasks:
+            for task in tasks:
                 def run(d=decoding, t=task, n=problems, a=adapter, p=prompts, v=variant):
                     report = evaluate_planner([t], n, HELD_OUT, [d], adapter=a,
                                               backend=r.backend, prompts=p)
@@ -104,11 +108,28 @@ def table2(r: Runner) -> dict:
             for (table, n, _), result in zip(cells, results):
                 table[n][key] = result
     return {"paper": paper.TABLE2, "default_obs": DEFAULT_OBS, "ours": ours,
+            "sort": _sort_row(r),
             "unseen_3": unseen["test"], "validation": valid,
             "validation_unseen_3": unseen["validation"],
             "observation": choose_observation(valid, unseen["validation"], DEFAULT_OBS),
             "observation_if_chosen_on_test": choose_observation(ours, unseen["test"],
                                                                 DEFAULT_OBS)}
+
+
+def _sort_row(r: Runner) -> dict:
+    """Cube sorting's row (three arms; the paper has none): its GCDT (the shipped
+    checkpoints/sort stands in when the recipe is its own), trained on any-placement layouts,
+    on the test split's any-placement layouts and RoCo's own, goal tokens on, open loop, one
+    step at a time."""
+    from sgdt.tasks.sort.symbolic import LAYOUTS
+
+    p = r.profile
+    data = [r.data("sort", 3, p.sort_collect, 0, obs="paper")]
+    _, results = r.scored(data, lambda rows: r.model("sort", rows, p.sort_steps,
+                                                     shipped="sort"),
+                          [dict(task="sort", items=3, label="sort", layout=rule)
+                           for rule in LAYOUTS])
+    return dict(zip(LAYOUTS, results))
 
 
 def column(obs: str, goals: bool, default: str) -> str:
