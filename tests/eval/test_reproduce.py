@@ -429,8 +429,9 @@ def test_a_models_scores_are_named_by_its_training_job_and_outlive_its_weights(t
     runner = Runner(tmp_path / "run", PROFILES["smoke"],
                     progress=lambda job, s: seen.append((job.key, s is None)))
     monkeypatch.setattr(runner, "_held_out", lambda ck, task, items, change=0, unseen=False,
-                        split="test": {"checkpoint": ck, "items": items, "split": split,
-                                       "weights_sha256": _weights_sha(ck)})
+                        split="test", layout=None: {"checkpoint": ck, "items": items,
+                                                    "split": split,
+                                                    "weights_sha256": _weights_sha(ck)})
     ran, episodes, weights = [], tmp_path / "episodes", tmp_path / "weights"
 
     def collect():

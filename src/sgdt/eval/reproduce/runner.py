@@ -191,7 +191,7 @@ class Runner:
 
         return Job(key, "evaluate", episodes,
                    lambda: self._held_out(checkpoint, task, items, change, unseen, split,
-                                          layout))
+                                          layout=layout))
 
     def _held_out(self, checkpoint: str, task: str, items: int, change: int = 0,
                   unseen: bool = False, split: str = "test",
@@ -239,7 +239,8 @@ class Runner:
 
         def run():
             checkpoint = self.record(train.key)["path"]
-            return {**self._held_out(checkpoint, task, items, change, unseen, split, layout),
+            return {**self._held_out(checkpoint, task, items, change, unseen, split,
+                                     layout=layout),
                     "label": label}
 
         return Job(key, "evaluate", episodes, run)
