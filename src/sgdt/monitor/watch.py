@@ -265,7 +265,7 @@ class Watcher:
     def __call__(self, env, info: dict, done: bool) -> str | None:
         if env.stopped:
             return "stop"
-        if env.parallel and len(env.completed_steps()) != self._followed:
+        if env.parallel and env.completed_count() != self._followed:
             self._follow(env)  # before anything compares with the expected states
         said = self.guidance() if self.guidance is not None and not done else None
         if isinstance(said, str):
@@ -273,7 +273,7 @@ class Watcher:
         if said:
             return self._guide(env, said)
         trigger = None
-        completed = len(env.completed_steps())
+        completed = env.completed_count()
         if completed != self._done:
             self._done = completed
             trigger = "subgoal completed"
@@ -318,7 +318,7 @@ class Watcher:
     # -- where the plan stands ---------------------------------------------------------------
     def _now(self, env) -> int:
         """The index into the expected states of now: the steps completed since the plan."""
-        return len(env.completed_steps()) - self._base
+        return env.completed_count() - self._base
 
     def _follow(self, env) -> None:
         """Parallel execution: the expected states along the order the steps run in, the
@@ -394,7 +394,7 @@ class Watcher:
             return None
         steps = env.remaining_steps()
         event = {"kind": "reground", "trigger": trigger, "step": env.t,
-                 "subgoal": len(env.completed_steps()), "text": sg.text, "item": sg.obj,
+                 "subgoal": env.completed_count(), "text": sg.text, "item": sg.obj,
                  "offset_m": round(off, 4)}
         if env.parallel:  # the rest of the plan from here, with its own schedule
             self._task = self._state_task(env, state)
@@ -451,7 +451,7 @@ class Watcher:
         the reason in ``self._refusal``; operator guidance is refused so, not obeyed)."""
         spec = env.task_spec
         event = {"kind": "replan", "trigger": trigger, "step": env.t,
-                 "subgoal": len(env.completed_steps()),
+                 "subgoal": env.completed_count(),
                  "added": [" ".join(f) for f in added],
                  "removed": [" ".join(f) for f in removed]}
         needed = set(spec.order)

@@ -109,7 +109,7 @@ class Disturber:
         fired = []
         for entry in list(self.pending):
             kind, at = entry
-            if len(env.completed_steps()) < at:
+            if env.completed_count() < at:
                 continue
             event = self.fire(env, kind)
             if event is not None:
@@ -124,7 +124,7 @@ class Disturber:
         event = getattr(self, f"_{kind}")(env)
         if event is None:
             return None
-        event = {"kind": kind, "step": env.t, "subgoal": len(env.completed_steps()), **event}
+        event = {"kind": kind, "step": env.t, "subgoal": env.completed_count(), **event}
         self.events.append(event)
         return event
 
@@ -142,8 +142,7 @@ class Disturber:
 
     def _knock(self, env) -> dict | None:
         scene = env.scene
-        placed = [env.subgoals[k].obj for k in env.completed_steps()
-                  if env.subgoals[k].verb == "PUT"]
+        placed = _completed(env, "PUT")
         held = {g[0] for g in scene.grasps.values()}
         leaving = {r[0] for r in scene.released.values()}
         for item in reversed(placed):
@@ -156,8 +155,7 @@ class Disturber:
 
     def _move(self, env) -> dict | None:
         scene = env.scene
-        picked = {env.subgoals[k].obj for k in env.completed_steps()
-                  if env.subgoals[k].verb == "PICK"}
+        picked = set(_completed(env, "PICK"))
         held = {g[0] for g in scene.grasps.values()}
         loose = [i for i in env.task_spec.order if i not in picked | held
                  and not _gone(scene, i)]
@@ -187,8 +185,7 @@ class Disturber:
 
     def _remove(self, env) -> dict | None:
         scene = env.scene
-        placed = {env.subgoals[k].obj for k in env.completed_steps()
-                  if env.subgoals[k].verb == "PUT"}
+        placed = set(_completed(env, "PUT"))
         held = {g[0] for g in scene.grasps.values()}
         leaving = {r[0] for r in scene.released.values()}
         left = [i for i in env.task_spec.order if i not in placed | held | leaving
@@ -224,6 +221,11 @@ class Disturber:
         start = _xyz(scene.position(item))
         scene.set_pose(item, to, yaw)
         return {"item": item, "from": start, "to": _xyz(to), "side": side}  # whose side
+
+
+def _completed(env, verb: str) -> list[str]:
+    """The items of the episode's completed steps of ``verb``, in the order they completed."""
+    return [env.subgoals[k].obj for k in env.completed_steps() if env.subgoals[k].verb == verb]
 
 
 def _gone(scene, item: str) -> bool:

@@ -500,6 +500,10 @@ class CollabEnv(gym.Env):
         of the plan's partial order, so it reaches the state the plan predicts."""
         return list(self.finished) if self.parallel else list(range(self.k))
 
+    def completed_count(self) -> int:
+        """How many subgoals are completed (without copying :meth:`completed_steps`)."""
+        return len(self.finished) if self.parallel else self.k
+
     def under_way(self) -> list[int]:
         """The subgoals being carried out now, by index (one at a time: the current one)."""
         if self.parallel:
