@@ -291,12 +291,42 @@ def test_parallel_execution_runs_independent_steps_at_once_in_fewer_steps():
         # and some step began before an earlier one of the plan was done: at once
         assert any(many.started_at[k] < many.completed_at[k - 1]
                    for k in range(1, len(many.subgoals)))
-    from sgdt.sim.noise import Robustness
-
-    with pytest.raises(InputError, match="without pose noise"):
-        CollabEnv(task="sort", parallel=True, robustness=Robustness(pose_noise=0.005))
     one.close()
     many.close()
+
+
+def test_steps_at_once_under_pose_noise_each_look_as_they_start_and_still_sort():
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import Expert
+    from sgdt.sim.noise import Robustness
+
+    env = CollabEnv(task="sort", recipe="roco", parallel=True,
+                    robustness=Robustness(pose_noise=0.005))
+    expert = Expert(env)
+    for seed in (20000, 20001):
+        env.reset(seed=seed)
+        expert.new_episode()
+        looked, together, told_away = set(), 0, []
+        while True:
+            goals = env.goals()
+            for i, sg in goals.items():
+                k = env.active[i]
+                looked.add(k)
+                # what the arm is sent for is its step's perceived point, not the true one
+                assert np.array_equal(sg.point, env._told[k].point)
+                told_away.append(float(np.linalg.norm(sg.point - env.subgoals[k].point)))
+                assert np.array_equal(env._goal_vector()[3 * i:3 * i + 3], sg.point)
+            together += len(goals) > 1
+            *_, terminated, truncated, info = env.step(expert.act())
+            if terminated or truncated:
+                break
+        report = env.report()
+        assert report["success"], (seed, report["placement_faults"])
+        assert looked == set(range(len(env.subgoals)))  # every step had its own look
+        assert together > 0
+        # 5 mm on each axis: off by about 8 mm in all, never the true point itself
+        assert 0.004 < float(np.mean(told_away)) < 0.015 and min(told_away) > 0
+    env.close()
 
 
 def test_the_closed_loop_watches_steps_at_once_and_replans_through_disturbances():

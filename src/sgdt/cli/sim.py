@@ -14,8 +14,9 @@ import typer
 
 from sgdt.cli._common import (Family, Task, address_option, backend_of, backend_option,
                               closed_loop_of, collisions_text, disturb_option, json_option,
-                              look_every_option, open_loop_option, progress, stdout,
-                              task_argument)
+                              latency_option, look_every_option, open_loop_option,
+                              pose_noise_option, progress, randomize_physics_option, stdout,
+                              task_argument, tracking_noise_option)
 from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
 from sgdt.symbolic.tasks import family
 
@@ -70,6 +71,10 @@ def simulate(
     disturb: str = disturb_option(),
     open_loop: bool = open_loop_option(),
     look_every: int = look_every_option(),
+    pose_noise: float = pose_noise_option(),
+    tracking_noise: float = tracking_noise_option(),
+    latency: int = latency_option(),
+    randomize_physics: float = randomize_physics_option(),
     sim: Sim = typer.Option(Sim.pybullet, help="The simulator: sgdt's PyBullet scene, or "
                             "RoCoBench's own MuJoCo scene (from --rocobench DIR)."),
     rocobench: Optional[Path] = typer.Option(
@@ -93,11 +98,19 @@ def simulate(
     if parallel and task.value != "sort":
         raise SgdtError("--parallel runs cube sorting's plans (three arms); the two-arm tasks' "
                         "plans run one step at a time")
+    from sgdt.sim.noise import Robustness
+
+    robustness = Robustness(pose_noise=pose_noise, tracking_noise=tracking_noise,
+                            latency=latency, randomize_physics=randomize_physics)
     if sim == Sim.rocobench:
         from sgdt.sim.disturb import Disturb
 
         if Disturb.parse(disturb).active:
             raise SgdtError("--disturb is not available on --sim rocobench yet (issue 31)")
+        if robustness.active:
+            raise SgdtError("--pose-noise, --tracking-noise, --latency and "
+                            "--randomize-physics are not available on --sim rocobench yet "
+                            "(issue 31)")
         _simulate_rocobench(task.value, items, seed, episodes, as_json, gif, rocobench, layout,
                             parallel)
         return
@@ -114,7 +127,8 @@ def simulate(
     start = time.perf_counter()
     # the family's variant: a sorting layout rule (TaskSpec.recipe)
     env = CollabEnv(task=task.value, items=items, recipe=layout,
-                    render_mode="rgb_array" if gif else None, disturb=kinds, parallel=parallel)
+                    render_mode="rgb_array" if gif else None, disturb=kinds, parallel=parallel,
+                    robustness=robustness)
     runs = []
     for k in range(episodes):
         watch = None
@@ -137,7 +151,8 @@ def simulate(
                "subgoal_rate": statistics.fmean(r["subgoal_rate"] for r in runs),
                "mean_steps": statistics.fmean(r["steps"] for r in runs),
                "seconds": round(time.perf_counter() - start, 3),
-               "disturb": kinds.to_dict(), "monitor": watching is not None,
+               "disturb": kinds.to_dict(), "robustness": robustness.to_dict(),
+               "monitor": watching is not None,
                "execution_replans": sum(r.get("monitor", {}).get("execution_replans", 0)
                                         for r in runs),
                "stopped": {seed + k: r["stopped"] for k, r in enumerate(runs) if r["stopped"]},
@@ -152,6 +167,8 @@ def simulate(
                f"{collisions_text(summary['collisions_per_episode'])}), subgoals reached "
                f"{summary['subgoal_rate']:.1%}, mean {summary['mean_steps']:.1f} steps, "
                f"{summary['seconds']:.1f} s")
+        if robustness.active:
+            stdout(f"departing from the ideal robot: {robustness.describe()}")
         if kinds.active:
             stdout(f"disturbed by {kinds.describe()}; "
                    + (f"{summary['execution_replans']} execution replan(s), "

@@ -81,9 +81,6 @@ class CollabEnv(gym.Env):
         self._told: dict = {}  # subgoal index -> the subgoal as encoded from perceived poses
         self.disturb = Disturb.parse(disturb)  # drop, knock, move, block, remove (sim.disturb)
         self.disturb.check_task(task)
-        if parallel and self.robustness.pose_noise:
-            raise InputError("parallel execution runs without pose noise for now: the noisy "
-                             "look at a subgoal follows one subgoal at a time")
         # steps of different arms at once, where the plan's schedule lets them
         # (sgdt.symbolic.schedule): each arm carries out its next step as soon as the steps
         # that step waits for are done
@@ -210,7 +207,8 @@ class CollabEnv(gym.Env):
         """The current subgoal, as the encoder made it from what it perceived (in parallel
         execution the earliest one under way)."""
         if self.parallel and self.active:
-            return self.subgoals[min(self.active.values())]
+            k = min(self.active.values())
+            return self._told.get(k, self.subgoals[k])
         k = min(self.k, len(self.subgoals) - 1)
         return self._told.get(k, self.subgoals[k])
 
@@ -218,7 +216,7 @@ class CollabEnv(gym.Env):
         """The subgoal each arm is carrying out now, by arm index: one at a time, the current
         one's arm; in parallel execution every arm with a step under way."""
         if self.parallel:
-            return {i: self.subgoals[k] for i, k in self.active.items()}
+            return {i: self._told.get(k, self.subgoals[k]) for i, k in self.active.items()}
         return {} if self.k >= len(self.subgoals) else {self.subgoal.arm_index: self.subgoal}
 
     def _goal_vector(self) -> np.ndarray:
@@ -259,11 +257,18 @@ class CollabEnv(gym.Env):
                                                  for i, j in self.active.items())):
                 self.active[sg.arm_index] = k
                 self.started_at[k] = self.t
+                self._look(k)
 
     def _perceive(self) -> None:
-        """With pose noise, the subgoal beginning now as h(.) encodes it from a fresh look."""
-        if self.robustness.pose_noise and self.k < len(self.subgoals):
-            self._told[self.k] = self._draws.subgoal(self.subgoals[self.k])
+        """One step at a time: the subgoal beginning now, as h(.) encodes it from a fresh look
+        (with pose noise). In parallel execution each step has its look when it starts."""
+        if not self.parallel and self.k < len(self.subgoals):
+            self._look(self.k)
+
+    def _look(self, k: int) -> None:
+        """With pose noise, subgoal ``k`` as h(.) encodes it from a fresh look at its item."""
+        if self.robustness.pose_noise:
+            self._told[k] = self._draws.subgoal(self.subgoals[k])
 
     def tools(self) -> np.ndarray:
         return np.stack([self.scene.tool(r) for r in self.robots])
@@ -580,6 +585,7 @@ class CollabEnv(gym.Env):
         self.started_at = [self.started_at[k] for k in kept] + [None] * len(new)
         self.waits = tuple(() for _ in kept) + tuple(tuple(n + j for j in w) for w in waits)
         self.done, self.finished, self.k, self.active = set(range(n)), list(range(n)), n, {}
+        self._told = {}  # the steps under way were dropped; each new one looks as it starts
         self.subgoal_started = self.t
         self._start_ready()
         for i, sg in was.items():
