@@ -33,6 +33,18 @@ def test_cli_simulate_json_and_gif(tmp_path):
         assert im.n_frames > 20 and im.size == (640, 480)
 
 
+def test_cli_simulate_departs_from_the_ideal_robot_as_told_and_refuses_a_bad_level():
+    proc = run_sgdt("simulate", "grocery", "--seed", "7", "--pose-noise", "0.005",
+                    "--latency", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert "departing from the ideal robot: pose noise 5 mm, latency 1 step" in proc.stdout
+    bad = run_sgdt("simulate", "grocery", "--tracking-noise", "-0.002")
+    assert bad.returncode == 2 and "tracking_noise (--tracking-noise) must be a number of 0 " \
+        "or more" in bad.stderr and "Traceback" not in bad.stderr
+    roco = run_sgdt("simulate", "sort", "--sim", "rocobench", "--pose-noise", "0.005")
+    assert roco.returncode != 0 and "not available on --sim rocobench" in roco.stderr
+
+
 def test_cli_check_reach(tmp_path):
     problem = tmp_path / "p.pddl"
     run_sgdt("problem", "sandwich", "--items", "5", "--seed", "4", "-o", str(problem))
