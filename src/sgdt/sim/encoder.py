@@ -94,26 +94,62 @@ _ENCODED_MAX = 64  # plans kept encoded: the reachability check and the env shar
 _ENCODED_LOCK = threading.Lock()
 
 
+@dataclass(frozen=True)
+class Geometry:
+    """What h(.) reads of a scene when it is not sgdt's PyBullet re-creation (RoCoBench's
+    MuJoCo scene): each item's grasp point as it lies (``tops``), each place's surface point a
+    PUT sets an item on (``places``: the board, the bin's slots, the panels), each item's
+    height from its bottom to its grasp point (``heights``), the arms' rest poses (``rest``,
+    in the order of the action's blocks) and, where an arm sets an item down elsewhere on a
+    place than its middle, that point by (place, arm) (``place_by_arm``: RoCo's shared
+    sorting panels), and where an arm holds an item lower than its grasp point (RoCo's welds
+    pull it onto the tool each their own way), how far its bottom hangs below the tool by
+    (item, arm) (``held_by_arm``). Plain tuples, so that it keys the encoding's cache."""
+
+    tops: tuple[tuple[str, tuple[float, ...]], ...]
+    places: tuple[tuple[str, tuple[float, ...]], ...]
+    heights: tuple[tuple[str, float], ...]
+    rest: tuple[tuple[float, ...], ...]
+    place_by_arm: tuple[tuple[tuple[str, str], tuple[float, ...]], ...] = ()
+    held_by_arm: tuple[tuple[tuple[str, str], float], ...] = ()
+
+    @classmethod
+    def of(cls, tops: dict, places: dict, heights: dict, rest,
+           place_by_arm: dict | None = None, held_by_arm: dict | None = None) -> "Geometry":
+        def point(v) -> tuple[float, ...]:
+            return tuple(round(float(x), 6) for x in v)
+
+        return cls(tuple(sorted((n, point(v)) for n, v in tops.items())),
+                   tuple(sorted((n, point(v)) for n, v in places.items())),
+                   tuple(sorted((n, round(float(h), 6)) for n, h in heights.items())),
+                   tuple(point(r) for r in rest),
+                   tuple(sorted((k, point(v)) for k, v in (place_by_arm or {}).items())),
+                   tuple(sorted((k, round(float(h), 6))
+                                for k, h in (held_by_arm or {}).items())))
+
+
 def encode_plan(spec: TaskSpec, plan: Plan, tops: dict | None = None,
-                start: int = 0) -> tuple[Subgoal, ...]:
+                start: int = 0, geometry: Geometry | None = None) -> tuple[Subgoal, ...]:
     """h(·) over a whole plan: numeric subgoals predicted from the symbolic state, which
     is rolled forward along the plan (stack heights grow as items are put).
 
     ``tops``: the top-face centre (xyz) of items where they lie now, for a plan that starts
     mid-episode from a perceived scene (the closed loop's replans); by default every item lies
     on the table where the spec put it. ``start``: the index of the plan's first subgoal in the
-    episode. Computed once per spec, plan and tops (the reachability check and the env ask for
-    the same one); the subgoals' arrays are read-only, as they are shared."""
+    episode. ``geometry``: the scene's own points, heights and rest poses (:class:`Geometry`;
+    default: sgdt's PyBullet scene, from the spec); ``tops``, if given too, overrides its items'
+    points. Computed once per spec, plan, tops and geometry (the reachability check and the env
+    ask for the same one); the subgoals' arrays are read-only, as they are shared."""
     frozen = None if tops is None else tuple(sorted(
         (name, tuple(round(float(v), 6) for v in xyz)) for name, xyz in tops.items()))
-    key = (spec.key, plan, frozen, start)
+    key = (spec.key, plan, frozen, start, geometry)
     with _ENCODED_LOCK:
         subgoals = _ENCODED.get(key)
         if subgoals is not None:
             _ENCODED.move_to_end(key)
             return subgoals
     # outside the lock: a bad plan raises, nothing is kept
-    subgoals = _encode(spec, plan, tops, start)
+    subgoals = _encode(spec, plan, tops, start, geometry)
     with _ENCODED_LOCK:
         _ENCODED[key] = subgoals
         if len(_ENCODED) > _ENCODED_MAX:
@@ -122,10 +158,18 @@ def encode_plan(spec: TaskSpec, plan: Plan, tops: dict | None = None,
 
 
 def _encode(spec: TaskSpec, plan: Plan, now: dict | None = None,
-            start: int = 0) -> tuple[Subgoal, ...]:
+            start: int = 0, geometry: Geometry | None = None) -> tuple[Subgoal, ...]:
     task = scene_task(spec.task)
-    arms, rest = task.robots, task.rest
-    places = task.places()
+    arms = task.robots
+    if geometry is not None:
+        rest = np.array(geometry.rest, float)
+        places, heights = dict(geometry.places), dict(geometry.heights)
+        by_arm = {k: np.array(v, float) for k, v in geometry.place_by_arm}
+        held = dict(geometry.held_by_arm)
+        now = dict(geometry.tops) if now is None else now
+    else:
+        rest, places, by_arm, held = task.rest, task.places(), {}, {}
+        heights = {n: 2 * half_height(n) for n in spec.objects}
     # predicted top-face centre of every surface, updated as the plan stacks things
     tops: dict[str, np.ndarray] = {}
     for name in spec.objects:
@@ -134,7 +178,7 @@ def _encode(spec: TaskSpec, plan: Plan, now: dict | None = None,
                 tops[name] = np.array(now[name], float)
             continue
         x, y = spec.positions[name]
-        tops[name] = np.array([x, y, TABLE_TOP + 2 * half_height(name)])
+        tops[name] = np.array([x, y, TABLE_TOP + heights[name]])
     for name, top in places.items():  # the board, the bin's slots: what a PUT may name
         tops[name] = np.array(top, float)
     out = []
@@ -162,13 +206,17 @@ def _encode(spec: TaskSpec, plan: Plan, now: dict | None = None,
         if verb == "PICK":
             point = tops[obj].copy()
         elif verb == "PUT-DOWN":  # on the table, on the arm's own side: see _table_spot
+            if geometry is not None:
+                raise InputError(f"step {k + 1} ({step.verb()}): a put-down on the table is "
+                                 "encoded for sgdt's PyBullet scene only")
             x, y = _table_spot(spec, robot, obj, tops)
             tops[obj] = np.array([x, y, TABLE_TOP + 2 * half_height(obj)])
             point = tops[obj] + np.array([0.0, 0.0, RELEASE_GAP])
         else:
-            base = tops[target]
-            point = np.array([base[0], base[1], base[2] + 2 * half_height(obj) + RELEASE_GAP])
-            tops[obj] = np.array([base[0], base[1], base[2] + 2 * half_height(obj)])
+            base = by_arm.get((target, robot), tops[target])
+            below = held.get((obj, robot), heights[obj])  # the tool above the item's bottom
+            point = np.array([base[0], base[1], base[2] + below + RELEASE_GAP])
+            tops[obj] = np.array([base[0], base[1], base[2] + heights[obj]])
         g = rest.copy()
         g[i] = point
         g = g.reshape(-1)

@@ -19,7 +19,8 @@ a held item stays upright, with a pull back to the keyframe's posture in the nul
 driving the arms' position servos (the arms' weight held off them while driven), contacts,
 rendering (headless through EGL: Debian's libegl1 and libgl1-mesa-dri, which scripts/setup
 installs). The scripted expert and RoCo's success check on it: :mod:`sgdt.sim.rocobench_expert`.
-Not yet: the env on this backend (the GCDT's waypoints through these servos; issue 31).
+The env on this backend (the GCDT's waypoints through these servos):
+:mod:`sgdt.sim.rocobench_env`, cube sorting so far (issue 31).
 """
 
 from __future__ import annotations
@@ -360,7 +361,8 @@ class RoCoScene:
 
     def solve(self, robot: str, target, yaw: float | None = 0.0, iterations: int = 300,
               tolerance: float = 0.002, damping: float = 0.05, turn_weight: float = 0.5,
-              posture: float | None = None) -> tuple[np.ndarray, float]:
+              posture: float | None = None, from_rest: bool = False
+              ) -> tuple[np.ndarray, float]:
         """(joint targets of the arm's servos, the tool's remaining distance in metres) for
         the tool at ``target`` with a held item upright and turned by ``yaw`` (None: the
         position alone): damped least squares on MuJoCo's own site Jacobians
@@ -372,15 +374,18 @@ class RoCoScene:
         the Jacobian's null space each iteration also moves ``posture`` (default: the arm's
         own, :attr:`RoCoArm.posture`) of the way back to the arm's posture in RoCo's keyframe
         (elbow up, the forearm off the table). On a
-        scratch copy of the state, so nothing moves."""
+        scratch copy of the state, so nothing moves. ``from_rest``: start from the keyframe's
+        posture instead of the present joints (out of a local minimum the present one is in)."""
         mj, m = self.mj, self.model
         scratch = mj.MjData(m)
         scratch.qpos[:] = self.data.qpos
+        dofs, adrs, lo, hi = self._index[robot]
+        if from_rest:
+            scratch.qpos[adrs] = self._rest[robot]
         site = self._id(mj.mjtObj.mjOBJ_SITE, self.arms[robot].tool_site)
         body = self.grip(robot)[0]
         want = None if yaw is None else self.grip_quat(robot, yaw)
         posture = self.arms[robot].posture if posture is None else posture
-        dofs, adrs, lo, hi = self._index[robot]
         jacp, jacr, turn = np.zeros((3, m.nv)), np.zeros((3, m.nv)), np.zeros(3)
         target = np.asarray(target, float)
         best, since = np.inf, 0

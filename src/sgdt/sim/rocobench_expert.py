@@ -96,6 +96,30 @@ class RoCoEpisode:
         return out
 
 
+def solve_turned(scene: RoCoScene, robot: str, target, yaw: float,
+                 starts: tuple[bool, ...] = (False,)) -> tuple[np.ndarray, float]:
+    """(joint targets, the distance left) for the tool at ``target`` with a held item upright:
+    the first grip turn of :data:`TURNS` from ``yaw`` that reaches it, nearest the grip's
+    present turn first (the least motion of the wrist), from each of ``starts`` in turn
+    (False: the present joints; True: the keyframe's posture, which gives the same joints for
+    the same target wherever the arm is now); else, out of reach upright, the grip leans (the
+    posture's pull halved) to get there, the best of those."""
+    s, target = scene, np.asarray(target, float)
+    now = s.grip_yaw(robot)
+    turns = sorted(TURNS[s.spec_task],
+                   key=lambda t: abs(np.angle(np.exp(1j * (yaw + t - now)))))
+    options = []
+    for start in starts:
+        for turn in turns:
+            options.append(s.solve(robot, target, yaw=yaw + turn, from_rest=start))
+            if options[-1][1] < 0.005:
+                return options[-1]
+    posture = s.arms[robot].posture / 2
+    options += [s.solve(robot, target, yaw=yaw, turn_weight=0.1, posture=posture),
+                s.solve(robot, target, yaw=None, posture=posture)]
+    return min(options, key=lambda o: o[1])
+
+
 def lay_out(scene: RoCoScene, spec: TaskSpec) -> None:
     """Put the spec's items where it says and let them fall and rest, as RoCo's
     ``sample_initial_scene`` does: foods dropped from 20 cm, groceries at their own height
@@ -170,26 +194,38 @@ class _Collisions:
         self.count: dict[str, int] = {}
         self._now: set[str] = set()  # the pairs seen in contact in this control step
 
-    def look(self, handling: dict[str, str]) -> None:
-        """Look at the contacts now (every 5 physics steps, 10 ms, within a control step);
-        ``handling``: arm -> the item it picks or holds."""
-        d, bodies = self.scene.data, self.scene.model.geom_bodyid
-        now = self._now
+    def pairs(self, handling: dict):
+        """The collisions in the contacts now, each as (kind, arm, its body's name, what it
+        touches: the other arm, ``table``, ``bin`` or an item), kinds as
+        :class:`sgdt.sim.contacts.Contacts` counts them; ``handling``: arm -> the item it
+        picks or holds (or the items: a set), which its links may touch."""
+        m, d = self.scene.model, self.scene.data
+        bodies = m.geom_bodyid
         for c in d.contact[:d.ncon]:
             a, b = int(bodies[c.geom1]), int(bodies[c.geom2])
             ra, rb = self.owner.get(a), self.owner.get(b)
             if ra and rb and ra != rb:
-                now.add("/".join(sorted((ra, rb))))
+                first, second = sorted(((ra, a), (rb, b)))
+                yield "arm-arm", first[0], m.body(first[1]).name, second[0]
             for arm_body, other in ((a, b), (b, a)):
                 arm = self.owner.get(arm_body)
                 if arm is None or self.owner.get(other):
                     continue
+                held = handling.get(arm)
+                held = held if isinstance(held, (set, frozenset)) else {held}
                 if self.fixtures.get(other) == "table" and arm_body not in self.allowed:
-                    now.add(f"{arm}/table")
+                    yield "arm-fixture", arm, m.body(arm_body).name, "table"
                 elif self.fixtures.get(other, "table") != "table":
-                    now.add(f"{arm}/bin")
-                elif other in self.items and self.items[other] != handling.get(arm):
-                    now.add(f"{arm}/{self.items[other]}")
+                    yield "arm-fixture", arm, m.body(arm_body).name, "bin"
+                elif other in self.items and self.items[other] not in held:
+                    yield "arm-item", arm, m.body(arm_body).name, self.items[other]
+
+    def look(self, handling: dict[str, str]) -> None:
+        """Look at the contacts now (every 5 physics steps, 10 ms, within a control step);
+        ``handling``: arm -> the item it picks or holds."""
+        for kind, arm, _, other in self.pairs(handling):
+            self._now.add("/".join(sorted((arm, other))) if kind == "arm-arm"
+                          else f"{arm}/{other}")
 
     def end_step(self) -> None:
         """Count the control step for every pair seen in contact at one of its looks."""
@@ -215,22 +251,7 @@ class Expert:
         return self.scene.yaw(self.scene.weld_body(item))
 
     def _solve(self, robot: str, target: np.ndarray, yaw: float):
-        """Joint targets for the tool at ``target``: the first grip turn that reaches it,
-        nearest the grip's present turn first (the least motion of the wrist); else, out of
-        reach upright, the grip leans (the posture's pull halved) to get there."""
-        s = self.scene
-        now = s.grip_yaw(robot)
-        turns = sorted(TURNS[s.spec_task],
-                       key=lambda t: abs(np.angle(np.exp(1j * (yaw + t - now)))))
-        options = []
-        for turn in turns:
-            options.append(s.solve(robot, target, yaw=yaw + turn))
-            if options[-1][1] < 0.005:
-                return options[-1][0]
-        posture = s.arms[robot].posture / 2
-        options += [s.solve(robot, target, yaw=yaw, turn_weight=0.1, posture=posture),
-                    s.solve(robot, target, yaw=None, posture=posture)]
-        return min(options, key=lambda o: o[1])[0]
+        return solve_turned(self.scene, robot, target, yaw)[0]
 
     def reach(self, robot: str, target, yaw: float = 0.0, within: float = 0.01,
               limit: int | None = None) -> Moves:
