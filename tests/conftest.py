@@ -10,6 +10,24 @@ import pytest
 pytest_plugins = ["tests.console.servers"]  # the console's server fixtures
 
 ROOT = Path(__file__).resolve().parents[1]
+# RoCoBench (the RoCo checkout beside the clone, else $SGDT_ROCOBENCH): the MuJoCo backend's tests
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import, as sgdt does
+ROCO = ROOT.parent / "shared" / "rocobench"
+if not ROCO.is_dir():
+    ROCO = Path(os.environ.get("SGDT_ROCOBENCH", ROCO))
+
+
+def need_roco() -> None:
+    """A RoCo checkout and MuJoCo, or (outside CI) a skip; CI must have both."""
+    if not ROCO.is_dir():
+        if os.environ.get("CI"):
+            pytest.fail(f"shared/rocobench not found at {ROCO}")
+        pytest.skip("shared/rocobench not found beside the checkout")
+    if os.environ.get("CI"):
+        __import__("mujoco")
+    pytest.importorskip("mujoco")
+
+
 BENCHMARKS = ROOT.parent / "shared" / "pddl-benchmarks"
 if not BENCHMARKS.is_dir():  # CI lays shared/ beside the clone; allow an override
     BENCHMARKS = Path(os.environ.get("SGDT_PDDL_BENCHMARKS", BENCHMARKS))

@@ -43,6 +43,8 @@ def test_cli_simulate_departs_from_the_ideal_robot_as_told_and_refuses_a_bad_lev
         "or more" in bad.stderr and "Traceback" not in bad.stderr
     roco = run_sgdt("simulate", "sort", "--sim", "rocobench", "--pose-noise", "0.005")
     assert roco.returncode != 0 and "not available on --sim rocobench" in roco.stderr
+    wrong = run_sgdt("simulate", "sort", "--waypoints")
+    assert wrong.returncode != 0 and "--waypoints is for --sim rocobench" in wrong.stderr
 
 
 def test_cli_check_reach(tmp_path):

@@ -5,31 +5,15 @@ can be set down by hand, and the scene renders headless."""
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from conftest import ROCO
+from conftest import need_roco as _need_roco
 from sgdt.errors import InputError, ResourceError
 from sgdt.sim.backend import SceneBackend, scene_class
 
 pytestmark = pytest.mark.sim
-os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import, as the module does
-ROCO = ROOT.parent / "shared" / "rocobench"
-if not ROCO.is_dir():
-    ROCO = __import__("pathlib").Path(os.environ.get("SGDT_ROCOBENCH", ROCO))
-
-
-def _need_roco() -> None:
-    """A RoCo checkout and MuJoCo, or (outside CI) a skip; CI must have both."""
-    if not ROCO.is_dir():
-        if os.environ.get("CI"):
-            pytest.fail(f"shared/rocobench not found at {ROCO}")
-        pytest.skip("shared/rocobench not found beside the checkout")
-    if os.environ.get("CI"):
-        __import__("mujoco")
-    pytest.importorskip("mujoco")
 
 
 @pytest.fixture(params=["sandwich", "grocery"])

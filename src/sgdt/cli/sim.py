@@ -79,6 +79,10 @@ def simulate(
                             "RoCoBench's own MuJoCo scene (from --rocobench DIR)."),
     rocobench: Optional[Path] = typer.Option(
         None, help="A RoCo checkout (the RoCoBench MJCF scenes); default $SGDT_ROCOBENCH."),
+    waypoints: bool = typer.Option(False, "--waypoints", help="With --sim rocobench: sgdt's "
+                                   "waypoint expert through the env (the way the GCDT's data "
+                                   "and actions go: sorting, one step at a time), instead of "
+                                   "RoCoBench's own tuned expert."),
     parallel: bool = typer.Option(False, "--parallel", help="Steps of different arms at once "
                                   "where the plan's schedule allows (see 'sgdt validate "
                                   "--rounds'); cube sorting; in PyBullet, watched by the closed "
@@ -111,9 +115,16 @@ def simulate(
             raise SgdtError("--pose-noise, --tracking-noise, --latency and "
                             "--randomize-physics are not available on --sim rocobench yet "
                             "(issue 31)")
-        _simulate_rocobench(task.value, items, seed, episodes, as_json, gif, rocobench, layout,
-                            parallel)
-        return
+        if not waypoints:
+            _simulate_rocobench(task.value, items, seed, episodes, as_json, gif, rocobench,
+                                layout, parallel)
+            return
+        if parallel:
+            raise SgdtError("--waypoints runs one step at a time for now (issue 31)")
+        open_loop = True  # the closed loop's perception reads the PyBullet scene only
+    elif waypoints:
+        raise SgdtError("--waypoints is for --sim rocobench: on PyBullet the waypoint expert is "
+                        "the one that runs")
     from sgdt.sim.tasks import scene_task
 
     scene_task(task.value)  # a family without a PyBullet scene is refused, with the way out
@@ -128,7 +139,7 @@ def simulate(
     # the family's variant: a sorting layout rule (TaskSpec.recipe)
     env = CollabEnv(task=task.value, items=items, recipe=layout,
                     render_mode="rgb_array" if gif else None, disturb=kinds, parallel=parallel,
-                    robustness=robustness)
+                    robustness=robustness, sim=sim.value, rocobench=rocobench)
     runs = []
     for k in range(episodes):
         watch = None

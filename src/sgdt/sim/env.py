@@ -64,11 +64,17 @@ class CollabEnv(gym.Env):
                  plan: Plan | Sequence[Step] | Sequence[str] | None = None,
                  seed: int | None = None,
                  render_mode: str | None = None, rules: str | Path | None = None,
-                 h: int = 20, tol: float = 0.02, check_plan: bool = True,
+                 h: int | None = None, tol: float = 0.02, check_plan: bool = True,
                  unseen: bool = False, obs: str = DEFAULT_OBS,
                  robustness: Robustness | None = None,
-                 disturb: Disturb | str | None = None, parallel: bool = False):
+                 disturb: Disturb | str | None = None, parallel: bool = False,
+                 sim: str = "pybullet", rocobench: str | Path | None = None):
         self.scene_task = scene_task(task)  # InputError for a task without a PyBullet scene
+        # the simulator: sgdt's PyBullet scene, or RoCoBench's own MuJoCo scene from a RoCo
+        # checkout (sgdt.sim.rocobench_env; ``rocobench``: its folder, else $SGDT_ROCOBENCH)
+        if sim not in ("pybullet", "rocobench"):
+            raise InputError(f"sim must be pybullet or rocobench, not {sim!r}")
+        self.sim, self.rocobench = sim, rocobench
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise InputError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.task, self.items, self.recipe, self.change = task, items, recipe, change
@@ -81,6 +87,13 @@ class CollabEnv(gym.Env):
         self._told: dict = {}  # subgoal index -> the subgoal as encoded from perceived poses
         self.disturb = Disturb.parse(disturb)  # drop, knock, move, block, remove (sim.disturb)
         self.disturb.check_task(task)
+        if sim == "rocobench":
+            from sgdt.sim.rocobench_env import check_task
+
+            check_task(task)
+            if self.disturb.active or self.robustness.active or render_mode == "human":
+                raise InputError("on RoCoBench's scene the env runs without disturbances, "
+                                 "robustness options and the GUI for now (issue 31)")
         # steps of different arms at once, where the plan's schedule lets them
         # (sgdt.symbolic.schedule): each arm carries out its next step as soon as the steps
         # that step waits for are done
@@ -95,10 +108,28 @@ class CollabEnv(gym.Env):
         # read once here when the problem is known; else at each reset, against its problem
         self.fixed_plan = (self._plan_from(plan, self.fixed_problem)
                            if plan is not None and self.fixed_problem is not None else plan)
+        # the step budget: h control steps per subgoal (default 20; 60 on RoCoBench's scene,
+        # whose servo-driven arms took 24-48 steps a subgoal on validation layouts, where sgdt's
+        # kinematic ones take two or three)
+        if h is None:
+            h = 60 if sim == "rocobench" else 20
         self.render_mode, self.h, self.tol = render_mode, h, tol
         self.robots = arm_names(task)
         self.rest = rest_poses(task)
+        self.hover = self.scene_task.hover  # where the scripted expert crosses over
+        # how far off its point in xy the expert's tool still goes down onto it
+        self.descend_within = 0.03
+        if sim == "rocobench":
+            from sgdt.sim import rocobench_env
+
+            self.rest, self.hover = rocobench_env.rest_poses(task), rocobench_env.HOVER[task]
+            self.descend_within = rocobench_env.DESCEND_WITHIN
+            rules = rules or rocobench_env.rules_path(task)
         self.rules = load_rules(task, rules, self.robots)
+        if sim == "rocobench" and self.rules.collision:
+            raise InputError("the coal collision rule checks sgdt's PyBullet arms; on "
+                             "RoCoBench's scene set collision = false (MuJoCo's contacts "
+                             "count the collisions)", source=str(self.rules.source))
         self._joints: dict[int, list] = {}  # arm index -> joint waypoints for this step
         self._joint_targets: dict[int, np.ndarray] = {}  # ... and the target they reach for
         self.checker = ConstraintChecker(self.rules, self.robots, self._ik_check,
@@ -153,11 +184,18 @@ class CollabEnv(gym.Env):
         if given and self.check_plan:
             self._check_plan(problem, plan)
         self.problem, self.task_spec, self.plan = problem, spec, plan
-        self.subgoals = encode_plan(spec, plan)
         if self.scene is not None:
             self.scene.close()
         scene_seed = int(self.np_random.integers(2**31 - 1))
-        self.scene = Scene(spec, gui=self.render_mode == "human", seed=scene_seed)
+        if self.sim == "rocobench":
+            from sgdt.sim.rocobench_env import RoCoEnvScene
+
+            self.scene = RoCoEnvScene(spec, self.rocobench)
+            self._geometry = self.scene.geometry()  # h(.) reads RoCo's own scene
+        else:
+            self.scene = Scene(spec, gui=self.render_mode == "human", seed=scene_seed)
+            self._geometry = None
+        self.subgoals = encode_plan(spec, plan, geometry=self._geometry)
         # disturbances draw from children of the scene's seed (the problem and scene stay those
         # of the undisturbed episode of this seed); with all of them off, nothing is drawn
         rb = self.robustness
@@ -266,9 +304,29 @@ class CollabEnv(gym.Env):
             self._look(self.k)
 
     def _look(self, k: int) -> None:
-        """With pose noise, subgoal ``k`` as h(.) encodes it from a fresh look at its item."""
+        """With pose noise, subgoal ``k`` as h(.) encodes it from a fresh look at its item. On
+        RoCoBench's scene a PICK's point is where its item lies as the step begins (a put
+        cube there comes to rest where MuJoCo's physics leaves it, not exactly where the plan
+        set it down)."""
         if self.robustness.pose_noise:
             self._told[k] = self._draws.subgoal(self.subgoals[k])
+        elif self.sim == "rocobench" and self.subgoals[k].verb == "PICK":
+            sg = self.subgoals[k]
+            point = np.array(self.scene.grasp_point(sg.obj), float)
+            g = np.array(sg.g)
+            g[3 * sg.arm_index:3 * sg.arm_index + 3] = point
+            g.flags.writeable = point.flags.writeable = False
+            self._told[k] = replace(sg, g=g, point=point)
+
+    def _follow_items(self) -> None:
+        """On RoCoBench's scene: a PICK under way whose item has moved by more than a
+        centimetre since its look (still settling where the last arm let go of it, or nudged)
+        looks again."""
+        for k in self.under_way():
+            sg = self._told.get(k)
+            if sg is not None and sg.verb == "PICK" and float(np.linalg.norm(
+                    self.scene.grasp_point(sg.obj) - sg.point)) > 0.01:
+                self._look(k)
 
     def tools(self) -> np.ndarray:
         return np.stack([self.scene.tool(r) for r in self.robots])
@@ -361,6 +419,8 @@ class CollabEnv(gym.Env):
         if self.k >= len(self.subgoals):  # stepping a finished episode changes nothing
             return self._obs(), 0.0, True, False, {**self._info([], self._d()), **self.report()}
         fired = self._disturber.step(self) if self._disturber is not None else []
+        if self.sim == "rocobench":
+            self._follow_items()
         if self.parallel:
             return self._step_parallel(action, fired)
         sg = self.subgoal
@@ -376,7 +436,8 @@ class CollabEnv(gym.Env):
         self.min_d[self.k] = min(self.min_d[self.k], d)
         acting_error = float(np.linalg.norm(tools[sg.arm_index] - sg.point))
         reward, self.flag = 0.0, False
-        if acting_error <= self.tol and d <= PAPER_THRESHOLD and self._may_complete(sg):
+        if self._at_point(sg, tools, acting_error) and d <= PAPER_THRESHOLD \
+                and self._may_complete(sg):
             if sg.verb == "PICK":
                 self.scene.attach(sg.robot, sg.obj)
             else:
@@ -453,7 +514,7 @@ class CollabEnv(gym.Env):
             self.min_d[k] = min(self.min_d[k], error)
             # (every arm's guard looks at the scene before any grasp or release of this step:
             # the facts it expects do not yet count the steps completing with it)
-            if error <= self.tol and self._may_complete(sg):
+            if self._at_point(sg, tools, error) and self._may_complete(sg):
                 finished.append(i)
         for i in finished:
             sg = goals[i]
@@ -487,6 +548,20 @@ class CollabEnv(gym.Env):
         if self.render_mode == "rgb_array" and getattr(self, "record", False):
             self.frames.append(self.annotated_frame(changes))
         return self._obs(), reward, terminated, truncated, info
+
+    def _at_point(self, sg, tools: np.ndarray, error: float) -> bool:
+        """Whether the acting tool has reached its step's point: within ``tol`` of it. On
+        RoCoBench's scene a PUT's held item may also come to rest on what it is put on a
+        little before the tool gets there (a weld holds it softly, so how far it hangs below
+        the tool varies by a centimetre or two): within ``tol`` in xy and the item touching
+        something other than the arm will do."""
+        if error <= self.tol:
+            return True
+        if self.sim != "rocobench" or sg.verb != "PUT":
+            return False
+        tool = tools[sg.arm_index]
+        return (float(np.linalg.norm(tool[:2] - sg.point[:2])) <= self.tol
+                and float(tool[2] - sg.point[2]) <= 0.05 and self.scene.resting(sg.robot))
 
     def _may_complete(self, sg) -> bool:
         """Whether the subgoal the tool has reached may complete: a grasp needs its item at
@@ -547,7 +622,8 @@ class CollabEnv(gym.Env):
                                  "rounds": rounds, **(why or {})})
             return
         was = self.subgoals[self.k] if self.k < len(self.subgoals) else None
-        new = encode_plan(self.task_spec, Plan(steps), tops, start=self.k)
+        new = encode_plan(self.task_spec, Plan(steps), tops, start=self.k,
+                          geometry=self._geometry)
         self.plan = Plan(list(self.plan)[:self.k] + steps)
         self.subgoals = tuple(self.subgoals[:self.k]) + new
         self.min_d = self.min_d[:self.k] + [np.inf] * len(new)
@@ -574,7 +650,7 @@ class CollabEnv(gym.Env):
                              "steps start from (their schedule)")
         kept, n = list(self.finished), len(self.finished)
         was = {i: self.subgoals[k] for i, k in self.active.items()}
-        new = encode_plan(self.task_spec, Plan(steps), tops, start=n)
+        new = encode_plan(self.task_spec, Plan(steps), tops, start=n, geometry=self._geometry)
         plan_schedule = schedule(Plan(steps), task)
         waits = plan_schedule.waits_for
         self.subgoals = tuple(replace(self.subgoals[k], index=j)

@@ -33,9 +33,10 @@ class Expert:
 
     def waypoint(self, tool: np.ndarray, point: np.ndarray, hover: float) -> np.ndarray:
         flat = np.linalg.norm(tool[:2] - point[:2])
-        if flat <= 0.03:
+        within = getattr(self.env, "descend_within", 0.03)
+        if flat <= within:
             return point.copy()  # down (or up) onto the point, correcting what xy is left
-        if tool[2] < hover - 0.02 and flat > 0.03:
+        if tool[2] < hover - 0.02 and flat > within:
             return np.array([tool[0], tool[1], hover])  # rise first
         return np.array([point[0], point[1], hover])  # cross over at hover height
 
@@ -47,8 +48,8 @@ class Expert:
         action = np.empty(tools.size)
         for i in range(len(tools)):
             sg = goals.get(i)
-            hover = max(env.scene_task.hover, *(g.point[2] + 0.05 for g in goals.values())) \
-                if goals else env.scene_task.hover
+            hover = max(env.hover, *(g.point[2] + 0.05 for g in goals.values())) \
+                if goals else env.hover
             if sg is not None:
                 goal = self.waypoint(tools[i], sg.point, hover)
                 if self.detour and sg.index not in self._detour_for:

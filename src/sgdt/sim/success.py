@@ -18,10 +18,15 @@ def _held(scene, robots) -> list[str]:
 
 
 def placement_faults(scene, spec: TaskSpec, robots) -> list[str]:
-    """What keeps the items from being placed, by the strict check (empty: placed)."""
+    """What keeps the items from being placed, by the strict check (empty: placed); a scene
+    that judges by its benchmark's own rule (RoCoBench's) answers for itself."""
+    if hasattr(scene, "placement_faults"):
+        return _held(scene, robots) + scene.placement_faults(spec)
     return _held(scene, robots) + scene_task(spec.task).placement_faults(scene, spec)
 
 
 def contact_faults(scene, spec: TaskSpec, robots) -> list[str]:
     """What keeps the items from being placed, by the contact check (empty: placed)."""
+    if hasattr(scene, "contact_faults"):
+        return _held(scene, robots) + scene.contact_faults(spec)
     return _held(scene, robots) + scene_task(spec.task).contact_faults(scene, spec)

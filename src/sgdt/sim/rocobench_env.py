@@ -1,0 +1,264 @@
+"""The env's view of a RoCoBench scene: ``CollabEnv(..., sim="rocobench")``.
+
+:class:`RoCoEnvScene` gives :class:`~sgdt.sim.env.CollabEnv` what it asks of sgdt's PyBullet
+scene, on RoCoBench's MuJoCo scene (:class:`~sgdt.sim.rocobench.RoCoScene`, laid out as RoCo
+lays it out): an action's tool targets become joint targets of the arms' servos (MuJoCo's own
+Jacobians, :func:`~sgdt.sim.rocobench_expert.solve_turned`, with a held item kept upright), a
+control step is 0.1 s of MuJoCo's physics (50 steps of 2 ms) with every arm's servos driving,
+a grasp is RoCo's weld, and an episode is judged by RoCo's own check
+(:func:`~sgdt.sim.rocobench_expert.success`). Collisions are MuJoCo's contacts, looked at every
+10 ms as the RoCoBench expert counts them (:class:`~sgdt.sim.rocobench_expert._Collisions`),
+recorded as the PyBullet scene records its own (:class:`~sgdt.sim.contacts.Contacts`).
+
+What h(.) reads here is the scene's own geometry (:class:`~sgdt.sim.encoder.Geometry`): the
+grasp points of RoCo's weld bodies, the panels' surfaces, the items' heights, and the arms'
+rest poses over their own sides (RoCo's arms stand elsewhere than sgdt's PyBullet ones).
+
+Not here yet (refused by the env with a message): cube sorting is the task this runs; the
+two-arm tasks, the closed loop's perception and disturbances, pose noise and the other
+robustness options, and the coal collision rule (its models are the PyBullet arms').
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from sgdt.errors import InputError
+from sgdt.sim.contacts import Contacts, leaving
+from sgdt.sim.encoder import Geometry
+from sgdt.sim.rocobench import RoCoScene
+from sgdt.sim.rocobench_expert import (GRASP_GAP, HOME, SHARED_OFFSET, _Collisions, lay_out,
+                                       on_panel, solve_turned)
+from sgdt.symbolic.problems import TaskSpec
+
+TASKS = ("sort",)
+"""The tasks the env runs on RoCoBench's scene so far."""
+REACHED = 0.01  # m: a target IK brings the tool this close to counts as reachable
+HOVER = {"sort": 0.42}
+"""The height the scripted waypoint expert crosses at (m, world z: RoCo's table top is 0.1):
+a carried cube's bottom clears the tallest cube standing on a panel with some 5 cm."""
+DESCEND_WITHIN = 0.08
+"""m: how far off its point in xy the scripted expert's tool still goes down onto it (the
+servos move in joint space: a step down bows the tool's path sideways by a few centimetres,
+where sgdt's kinematic arms go straight)."""
+HELD_MARGIN = 0.03
+"""m added to a held item's measured hang below the tool: a weld is a soft constraint, and a
+carried item sags and swings (where it comes to rest on its target sooner, the PUT completes
+there: CollabEnv._at_point)."""
+SETTLE = 2  # MuJoCo's 2 ms steps per one of PyBullet's 1/240 s substeps, for settle(n)
+
+
+def check_task(task: str) -> None:
+    """Refuse a task the env does not run on RoCoBench yet."""
+    if task not in TASKS:
+        raise InputError(f"the env runs {', '.join(TASKS)} on RoCoBench's scene so far, not "
+                         f"{task} (issue 31); the scripted expert runs every task there: "
+                         f"'sgdt simulate {task} --sim rocobench'")
+
+
+def rest_poses(task: str) -> np.ndarray:
+    """The arms' rest poses (tool xyz each) over their own sides, in the domain's arm order."""
+    from sgdt.sim.encoder import arm_names
+
+    return np.array([HOME[task][r] for r in arm_names(task)], float)
+
+
+def rules_path(task: str):
+    """The constraint rules of ``task`` on RoCoBench's scene (RoCo's arms and table)."""
+    from sgdt.data import data_dir
+
+    return data_dir("rules") / "rocobench" / f"{task}.toml"
+
+
+_HELD: dict[tuple, dict] = {}
+
+
+def held_offsets(scene: RoCoScene, items) -> dict[tuple[str, str], float]:
+    """How far each item's bottom hangs below each arm's tool once RoCo's weld holds it, by
+    (item, arm): measured once per scene file on a scratch copy of the state (the item put at
+    the tool, the weld switched on and the gripper closing, 0.5 s of physics with the arms held
+    still)."""
+    key = (scene.model.nbody, scene.spec_task, tuple(items))
+    if key in _HELD:
+        return _HELD[key]
+    mj, m = scene.mj, scene.model
+    out = {}
+    for robot in scene.arms:
+        for item in items:
+            scratch = mj.MjData(m)
+            scratch.qpos[:], scratch.ctrl[:] = scene.data.qpos, scene.data.ctrl
+            mj.mj_forward(m, scratch)
+            tool = scratch.site(scene.arms[robot].tool_site).xpos.copy()
+            joint = m.body_jntadr[scene.body_id(item)]
+            adr = m.jnt_qposadr[joint]
+            low, high = scene.extent(item)
+            scratch.qpos[adr:adr + 3] = tool - (0.0, 0.0, high)
+            scratch.eq_active[scene._weld(robot, item)] = 1
+            gripper = scene.arms[robot].gripper
+            if gripper is not None:  # closing on it, as a grasp does
+                scratch.ctrl[scene._id(mj.mjtObj.mjOBJ_ACTUATOR, gripper[0])] = gripper[1]
+            dofs = scene._index[robot].dof
+            for _ in range(50):
+                scratch.qfrc_applied[dofs] = scratch.qfrc_bias[dofs]
+                mj.mj_step(m, scratch, nstep=5)
+            bottom = scratch.xpos[scene.body_id(item)][2] - low
+            out[(item, robot)] = float(scratch.site(scene.arms[robot].tool_site).xpos[2]
+                                       - bottom) + HELD_MARGIN
+    _HELD[key] = out
+    return out
+
+
+class RoCoEnvScene:
+    """One episode's RoCoBench scene, as the env drives it."""
+
+    def __init__(self, spec: TaskSpec, rocobench: str | os.PathLike | None = None):
+        check_task(spec.task)
+        self.spec = spec
+        self.roco = RoCoScene(spec.task, rocobench)
+        lay_out(self.roco, spec)
+        self.arms = self.roco.arms
+        self.contacts = Contacts()
+        self.picking: dict[str, str] = {}  # arm -> the item its hand may touch (its PICK)
+        # arm -> (the item it let go of, where its tool was then), while the hand leaves it
+        self.released: dict[str, tuple[str, np.ndarray]] = {}
+        self._collisions = _Collisions(self.roco, spec.positions)
+
+    # -- what h(.) reads -----------------------------------------------------------------
+    def geometry(self) -> Geometry:
+        """The scene's grasp points, place surfaces, item heights and rest poses now."""
+        r = self.roco
+        tops = {n: self.grasp_point(n) for n in self.spec.objects}
+        heights = {n: float(tops[n][2] - (r.position(n)[2] - r.extent(n)[0]))
+                   for n in self.spec.objects}
+        places = self.places()
+        by_arm = {(panel, robot): places[panel] + (dx, dy, 0.0)
+                  for (panel, robot), (dx, dy) in SHARED_OFFSET.items()}
+        return Geometry.of(tops, places, heights, rest_poses(self.spec.task), by_arm,
+                           held_offsets(self.roco, self.spec.objects))
+
+    def places(self) -> dict[str, np.ndarray]:
+        """Where a PUT sets a cube down: a coloured panel's top, else the table's surface at
+        the panel's middle (on a shared panel each arm puts it aside, where RoCo's
+        ``get_target_pos`` does: :data:`~sgdt.sim.rocobench_expert.SHARED_OFFSET`)."""
+        from sgdt.tasks.sort.symbolic import PANEL_XY
+
+        r, out = self.roco, {}
+        # the table's surface: the top of its collision box (RoCo's table_top site lies 5 cm
+        # below it, inside the table)
+        box = r.mj.mj_name2id(r.model, r.mj.mjtObj.mjOBJ_GEOM, "table_collision")
+        table = float(r.data.geom_xpos[box][2] + r.model.geom_size[box][2])
+        for panel, (x, y) in PANEL_XY.items():
+            z = r.position(panel)[2] + r.extent(panel)[1] if r.has_body(panel) else table
+            out[panel] = np.array([x, y, z])
+        return out
+
+    def grasp_point(self, item: str) -> np.ndarray:
+        """Where the tool grasps ``item``: :data:`GRASP_GAP` above the body RoCo's weld holds
+        it by (the weld pulls it up the rest of the way, as in RoCo's own expert; lower, a
+        gripper's fingers meet the table beside a small cube)."""
+        return self.roco.top(item) + (0.0, 0.0, GRASP_GAP)
+
+    # -- the backend's operations -----------------------------------------------------------
+    def position(self, name: str) -> np.ndarray:
+        return self.roco.position(name)
+
+    def top(self, name: str) -> np.ndarray:
+        return self.roco.top(name)
+
+    def tool(self, robot: str) -> np.ndarray:
+        return self.roco.tool(robot)
+
+    def touching(self, a: str, b: str) -> bool:
+        return self.roco.touching(a, b)
+
+    def holding(self, robot: str) -> str | None:
+        return self.roco.holding(robot)
+
+    def _yaw(self, robot: str) -> float:
+        """The turn a grip keeps: a held item's as it is; for a PICK, its item's (so the
+        weld does not twist it); else the grip's own."""
+        item = self.roco.holding(robot) or self.picking.get(robot)
+        if item is not None:
+            return self.roco.yaw(self.roco.weld_body(item))
+        return self.roco.grip_yaw(robot)
+
+    def solve(self, robot: str, target) -> tuple[list[np.ndarray], bool]:
+        """([the servos' joint targets], whether they bring the tool within REACHED of
+        ``target``), as the PyBullet scene's IK answers."""
+        joints, left = solve_turned(self.roco, robot, target, self._yaw(robot),
+                                    starts=(True, False))
+        return [joints], left <= REACHED
+
+    def drive(self, joints: dict[str, list[np.ndarray]]) -> None:
+        """One control step: each arm's servos set to its joint targets, 0.1 s of physics."""
+        for robot, path in joints.items():
+            self.roco.command(robot, path[-1])
+        handling = {r: {i for i in (self.picking.get(r), self.roco.holding(r),
+                                    self.released.get(r, (None,))[0]) if i}
+                    for r in self.arms}
+
+        def look() -> None:
+            for kind, arm, link, other in self._collisions.pairs(handling):
+                self.contacts.add(kind, arm, link, other, 0.0)
+            self.contacts.end_substep()
+
+        self.roco.step_arms(list(joints), each=look)
+        for robot, (_, at) in list(self.released.items()):
+            if not leaving(self.roco.tool(robot) - at):
+                del self.released[robot]
+
+    def resting(self, robot: str) -> bool:
+        """Whether the item ``robot`` holds touches something other than that arm (the table,
+        a panel, another item): it rests on what it is being put on."""
+        item = self.roco.holding(robot)
+        if item is None:
+            return False
+        r = self.roco
+        m, d, body = r.model, r.data, r.body_id(item)
+        own = {b for b, arm in self._collisions.owner.items() if arm == robot}
+        for c in d.contact[:d.ncon]:
+            a, b = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
+            if body in (a, b) and (b if a == body else a) not in own:
+                return True
+        return False
+
+    def attach(self, robot: str, item: str) -> None:
+        self.roco.attach(robot, item)
+        self.picking.pop(robot, None)
+        self.released.pop(robot, None)
+
+    def release(self, robot: str, square: bool = False) -> str | None:
+        item = self.roco.release(robot)
+        if item is not None:
+            self.released[robot] = (item, self.roco.tool(robot))
+        return item
+
+    def abandon(self, robot: str, item: str) -> None:
+        """The arm gives up the PICK of ``item`` (no grasp was made yet: nothing to undo)."""
+        if self.picking.get(robot) == item:
+            del self.picking[robot]
+
+    def settle(self, substeps: int) -> None:
+        """Physics without new servo targets, for as long as ``substeps`` of PyBullet's."""
+        self.roco.settle(SETTLE * int(substeps))
+
+    def set_pose(self, name: str, xyz, yaw: float = 0.0) -> None:
+        self.roco.set_pose(name, xyz, yaw)
+
+    def render(self, width: int = 640, height: int = 480) -> np.ndarray:
+        return self.roco.render(width, height)
+
+    def close(self) -> None:
+        self.roco.close()
+
+    # -- judging: RoCo's check ------------------------------------------------------------
+    def placement_faults(self, spec: TaskSpec) -> list[str]:
+        """What keeps the cubes from being sorted, by RoCo's check (task_sort.py)."""
+        from sgdt.tasks.sort.symbolic import TARGETS
+
+        return [f"{c} is not on {TARGETS[c]}" for c in spec.order
+                if not on_panel(self.roco, c, TARGETS[c])]
+
+    contact_faults = placement_faults  # RoCo's check is its contact check

@@ -1,0 +1,84 @@
+"""The env on RoCoBench's own MuJoCo scene (CollabEnv(sim="rocobench"), sgdt.sim.rocobench_env):
+h(.) reads RoCo's geometry, the scripted waypoint expert sorts the cubes through the arms'
+servos with a handover and no collision, judged by RoCo's check, and what the backend does not
+do yet is refused with a message."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sgdt.errors import InputError
+from conftest import ROCO
+from conftest import need_roco as _need_roco
+
+pytestmark = pytest.mark.sim
+
+
+def test_the_scripted_expert_sorts_through_the_servos_with_a_handover_and_no_collision():
+    _need_roco()
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import run_episode
+    from sgdt.sim.rocobench_env import rest_poses
+
+    env = CollabEnv(task="sort", recipe="roco", sim="rocobench", rocobench=ROCO)
+    obs, info = env.reset(seed=20000)
+    assert obs.shape == env.observation_space.shape and obs.dtype == np.float32
+    first = env.subgoals[0]
+    # h(.) encodes RoCo's scene: the grasp point of the weld body, the arms' rest over their
+    # own sides (sgdt's PyBullet scene has other heights and arms elsewhere)
+    assert np.allclose(first.point, env.scene.grasp_point(first.obj), atol=1e-3)
+    idle = [i for i in range(3) if i != first.arm_index]
+    assert np.allclose(first.g.reshape(3, 3)[idle], rest_poses("sort")[idle])
+    report = run_episode(env, seed=20000)
+    assert report["success"], report["placement_faults"]
+    assert not any(report["collisions"].values()), report["collision_events"]
+    assert all(o["completed"] for o in report["outcomes"])
+    assert report["steps"] <= env.h * len(env.subgoals)
+    # a cube changed hands: put on a shared panel by one arm, picked from it by another
+    steps = [s.split() for s in report["plan_steps"]]
+    assert any(a[0] == "PUT" and a[3] in ("panel3", "panel5") and any(
+        b[0] == "PICK" and b[2] == a[2] and b[1] != a[1] for b in steps[k + 1:])
+        for k, a in enumerate(steps))
+    env.close()
+
+
+def test_h_reads_the_panels_surfaces_and_how_each_arm_holds_each_cube():
+    _need_roco()
+    from sgdt.sim.rocobench_env import RoCoEnvScene
+    from sgdt.symbolic.problems import generate
+
+    scene = RoCoEnvScene(generate("sort", seed=20000, layout="roco"), ROCO)
+    geometry = scene.geometry()
+    places = dict(geometry.places)
+    # the coloured panels stand 3 cm above the table's surface (z 0.15); the others are marks
+    assert places["panel4"][2] == pytest.approx(0.18, abs=0.002)
+    assert places["panel3"][2] == pytest.approx(0.15, abs=0.002)
+    # on a shared panel each arm sets a cube down on its own side of it, as RoCo does
+    by_arm = dict(geometry.place_by_arm)
+    assert by_arm[("panel3", "alice")][:2] != pytest.approx(by_arm[("panel3", "bob")][:2])
+    held = dict(geometry.held_by_arm)
+    assert set(held) == {(c, r) for c in scene.spec.objects for r in ("alice", "bob", "chad")}
+    assert all(0.05 < h < 0.16 for h in held.values()), held
+    # the Panda's fingers hold a cube higher up than the suction cup does
+    assert held[("blue_square", "bob")] < held[("blue_square", "chad")]
+    scene.close()
+
+
+def test_what_the_rocobench_env_does_not_do_yet_is_refused(tmp_path):
+    _need_roco()
+    from sgdt.sim.env import CollabEnv
+
+    with pytest.raises(InputError, match="runs sort on RoCoBench"):
+        CollabEnv(task="sandwich", sim="rocobench", rocobench=ROCO)
+    with pytest.raises(InputError, match="without disturbances"):
+        CollabEnv(task="sort", sim="rocobench", rocobench=ROCO, disturb="drop")
+    with pytest.raises(InputError, match="sim must be pybullet or rocobench"):
+        CollabEnv(task="sort", sim="gazebo")
+    from sgdt.sim.rocobench_env import rules_path
+
+    rules = tmp_path / "sort.toml"
+    rules.write_text(rules_path("sort").read_text().replace("collision = false",
+                                                            "collision = true"))
+    with pytest.raises(InputError, match="coal collision rule"):
+        CollabEnv(task="sort", sim="rocobench", rocobench=ROCO, rules=rules)
