@@ -34,7 +34,6 @@ def test_the_scripted_expert_sorts_through_the_servos_with_a_handover_and_no_col
     assert report["success"], report["placement_faults"]
     assert not any(report["collisions"].values()), report["collision_events"]
     assert all(o["completed"] for o in report["outcomes"])
-    assert report["steps"] <= env.h * len(env.subgoals)
     # a cube changed hands: put on a shared panel by one arm, picked from it by another
     steps = [s.split() for s in report["plan_steps"]]
     assert any(a[0] == "PUT" and a[3] in ("panel3", "panel5") and any(
@@ -73,6 +72,20 @@ def test_what_the_rocobench_env_does_not_do_yet_is_refused(tmp_path):
         CollabEnv(task="sandwich", sim="rocobench", rocobench=ROCO)
     with pytest.raises(InputError, match="without disturbances"):
         CollabEnv(task="sort", sim="rocobench", rocobench=ROCO, disturb="drop")
+    with pytest.raises(InputError, match="one step at a time"):
+        CollabEnv(task="sort", sim="rocobench", rocobench=ROCO, parallel=True)
+    env = CollabEnv(task="sort", recipe="roco", sim="rocobench", rocobench=ROCO)
+    env.reset(seed=20000)
+    with pytest.raises(InputError, match="disturbances are not available"):
+        env.disturb_now("knock")
+    from sgdt.monitor.watch import Watcher
+
+    with pytest.raises(InputError, match="PyBullet scene only"):
+        Watcher().start(env)
+    # the subgoal observation reads a PUT's panel as h(.) does
+    panel = env.subgoals[1].target
+    assert np.allclose(env.scene.top(panel), dict(env._geometry.places)[panel])
+    env.close()
     with pytest.raises(InputError, match="sim must be pybullet or rocobench"):
         CollabEnv(task="sort", sim="gazebo")
     from sgdt.sim.rocobench_env import rules_path

@@ -155,7 +155,8 @@ def simulate(
         report.pop("frames", None)
         runs.append(report)
     env.close()
-    summary = {"task": task.value, "items": family(task.value).items_of(items),
+    summary = {"task": task.value, "sim": sim.value,
+               "items": family(task.value).items_of(items),
                "episodes": episodes,
                "success_rate": sum(r["success"] for r in runs) / episodes,
                **collision_summary(runs),
@@ -171,10 +172,12 @@ def simulate(
     if as_json:
         stdout(json.dumps(summary))
     else:
+        checks = (f"by RoCo's check {summary['placement_success_rate']:.0%}"
+                  if sim == Sim.rocobench else
+                  f"placement alone {summary['placement_success_rate']:.0%}, by RoCo's looser "
+                  f"contact check {summary['contact_success_rate']:.0%}")
         stdout(f"{task.value}: {episodes} episode(s), physical success "
-               f"{summary['success_rate']:.0%} (placement alone "
-               f"{summary['placement_success_rate']:.0%}, by RoCo's looser contact check "
-               f"{summary['contact_success_rate']:.0%}; "
+               f"{summary['success_rate']:.0%} ({checks}; "
                f"{collisions_text(summary['collisions_per_episode'])}), subgoals reached "
                f"{summary['subgoal_rate']:.1%}, mean {summary['mean_steps']:.1f} steps, "
                f"{summary['seconds']:.1f} s")

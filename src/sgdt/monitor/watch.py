@@ -246,6 +246,9 @@ class Watcher:
     # -- the rollout's hooks ------------------------------------------------------------------
     def start(self, env) -> None:
         """A new episode: its plan's expected states, from the problem's initial state."""
+        if getattr(env, "sim", "pybullet") != "pybullet":
+            raise InputError("the closed loop perceives sgdt's PyBullet scene only; on "
+                             f"{env.sim} run open loop (--open-loop) for now (issue 31)")
         self.rng = np.random.default_rng(np.random.SeedSequence([self.seed, env.t, 0x3A7C]))
         self.events: list[dict] = []
         self.looks = 0

@@ -137,9 +137,10 @@ def encode_plan(spec: TaskSpec, plan: Plan, tops: dict | None = None,
     mid-episode from a perceived scene (the closed loop's replans); by default every item lies
     on the table where the spec put it. ``start``: the index of the plan's first subgoal in the
     episode. ``geometry``: the scene's own points, heights and rest poses (:class:`Geometry`;
-    default: sgdt's PyBullet scene, from the spec); ``tops``, if given too, overrides its items'
-    points. Computed once per spec, plan, tops and geometry (the reachability check and the env
-    ask for the same one); the subgoals' arrays are read-only, as they are shared."""
+    default: sgdt's PyBullet scene, from the spec); ``tops``, if given too, stands for its
+    items' points (a perceived scene's, every item that is still there). Computed once per
+    spec, plan, tops and geometry (the reachability check and the env ask for the same one);
+    the subgoals' arrays are read-only, as they are shared."""
     frozen = None if tops is None else tuple(sorted(
         (name, tuple(round(float(v), 6) for v in xyz)) for name, xyz in tops.items()))
     key = (spec.key, plan, frozen, start, geometry)

@@ -91,9 +91,11 @@ class CollabEnv(gym.Env):
             from sgdt.sim.rocobench_env import check_task
 
             check_task(task)
-            if self.disturb.active or self.robustness.active or render_mode == "human":
-                raise InputError("on RoCoBench's scene the env runs without disturbances, "
-                                 "robustness options and the GUI for now (issue 31)")
+            if self.disturb.active or self.robustness.active or render_mode == "human" \
+                    or parallel:
+                raise InputError("on RoCoBench's scene the env runs one step at a time, "
+                                 "without disturbances, robustness options and the GUI for "
+                                 "now (issue 31)")
         # steps of different arms at once, where the plan's schedule lets them
         # (sgdt.symbolic.schedule): each arm carries out its next step as soon as the steps
         # that step waits for are done
@@ -321,7 +323,10 @@ class CollabEnv(gym.Env):
     def _follow_items(self) -> None:
         """On RoCoBench's scene: a PICK under way whose item has moved by more than a
         centimetre since its look (still settling where the last arm let go of it, or nudged)
-        looks again."""
+        looks again; and the scene knows each arm's PICK before this step's IK (its grip then
+        turns as the item lies)."""
+        self.scene.picking = {sg.robot: sg.obj for sg in self.goals().values()
+                              if sg.verb == "PICK"}
         for k in self.under_way():
             sg = self._told.get(k)
             if sg is not None and sg.verb == "PICK" and float(np.linalg.norm(
@@ -613,9 +618,9 @@ class CollabEnv(gym.Env):
         In parallel execution ``task`` (the parsed PDDL task the steps start from) is needed
         for their schedule."""
         steps = list(steps)
-        if tops is None:
-            tops = {n: self.scene.top(n) for n in self.task_spec.objects
-                    if self.scene.top(n)[2] > 0}
+        if tops is None:  # (h(.)'s own points: on RoCoBench's scene, the grasp points)
+            top = self.scene.grasp_point if self.sim == "rocobench" else self.scene.top
+            tops = {n: top(n) for n in self.task_spec.objects if top(n)[2] > 0}
         if self.parallel:
             rounds = self._replace_parallel(steps, tops, task)
             self.replans.append({"step": self.t, "subgoal": self.k, "steps": len(steps),
@@ -676,6 +681,9 @@ class CollabEnv(gym.Env):
         at this moment (nothing carried to drop, nothing placed to knock, ...)."""
         if self.scene is None:
             raise RuntimeError("call reset() before disturb_now()")
+        if self.sim == "rocobench":
+            raise InputError("disturbances are not available on RoCoBench's scene yet "
+                             "(issue 31)")
         if self._disturber is None:
             self._disturber = Disturber(Disturb(), self._scene_seed, len(self.subgoals))
         return self._disturber.fire(self, kind)

@@ -124,6 +124,7 @@ class RoCoEnvScene:
         # arm -> (the item it let go of, where its tool was then), while the hand leaves it
         self.released: dict[str, tuple[str, np.ndarray]] = {}
         self._collisions = _Collisions(self.roco, spec.positions)
+        self._places = self.places()
 
     # -- what h(.) reads -----------------------------------------------------------------
     def geometry(self) -> Geometry:
@@ -132,7 +133,7 @@ class RoCoEnvScene:
         tops = {n: self.grasp_point(n) for n in self.spec.objects}
         heights = {n: float(tops[n][2] - (r.position(n)[2] - r.extent(n)[0]))
                    for n in self.spec.objects}
-        places = self.places()
+        places = self._places
         by_arm = {(panel, robot): places[panel] + (dx, dy, 0.0)
                   for (panel, robot), (dx, dy) in SHARED_OFFSET.items()}
         return Geometry.of(tops, places, heights, rest_poses(self.spec.task), by_arm,
@@ -165,6 +166,9 @@ class RoCoEnvScene:
         return self.roco.position(name)
 
     def top(self, name: str) -> np.ndarray:
+        """An item's top (the body RoCo's weld holds it by), or a place's surface point."""
+        if name in self._places:
+            return self._places[name].copy()
         return self.roco.top(name)
 
     def tool(self, robot: str) -> np.ndarray:
@@ -195,16 +199,7 @@ class RoCoEnvScene:
         """One control step: each arm's servos set to its joint targets, 0.1 s of physics."""
         for robot, path in joints.items():
             self.roco.command(robot, path[-1])
-        handling = {r: {i for i in (self.picking.get(r), self.roco.holding(r),
-                                    self.released.get(r, (None,))[0]) if i}
-                    for r in self.arms}
-
-        def look() -> None:
-            for kind, arm, link, other in self._collisions.pairs(handling):
-                self.contacts.add(kind, arm, link, other, 0.0)
-            self.contacts.end_substep()
-
-        self.roco.step_arms(list(joints), each=look)
+        self.roco.step_arms(list(joints), each=self._look)
         for robot, (_, at) in list(self.released.items()):
             if not leaving(self.roco.tool(robot) - at):
                 del self.released[robot]
@@ -240,9 +235,20 @@ class RoCoEnvScene:
         if self.picking.get(robot) == item:
             del self.picking[robot]
 
+    def _look(self) -> None:
+        """Look at the contacts now (every 10 ms): an arm may touch the item it picks, holds
+        or has just let go of. (Depths are not recorded here: 0.)"""
+        handling = {r: {i for i in (self.picking.get(r), self.roco.holding(r),
+                                    self.released.get(r, (None,))[0]) if i}
+                    for r in self.arms}
+        for kind, arm, link, other in self._collisions.pairs(handling):
+            self.contacts.add(kind, arm, link, other, 0.0)
+        self.contacts.end_substep()
+
     def settle(self, substeps: int) -> None:
-        """Physics without new servo targets, for as long as ``substeps`` of PyBullet's."""
-        self.roco.settle(SETTLE * int(substeps))
+        """Physics without new servo targets, for as long as ``substeps`` of PyBullet's, the
+        arms held where their servos are and the contacts looked at as in a control step."""
+        self.roco.step_arms(list(self.arms), SETTLE * int(substeps), each=self._look)
 
     def set_pose(self, name: str, xyz, yaw: float = 0.0) -> None:
         self.roco.set_pose(name, xyz, yaw)
