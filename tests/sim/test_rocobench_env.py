@@ -95,3 +95,27 @@ def test_what_the_rocobench_env_does_not_do_yet_is_refused(tmp_path):
                                                             "collision = true"))
     with pytest.raises(InputError, match="coal collision rule"):
         CollabEnv(task="sort", sim="rocobench", rocobench=ROCO, rules=rules)
+
+
+def test_collect_records_the_waypoint_expert_in_rocobenchs_scene(tmp_path):
+    _need_roco()
+    from sgdt.gcdt.dataset import collect
+    from sgdt.sim.encoder import goal_dim, obs_dim
+
+    meta = collect("sort", 3, 1, 0, 0.0, tmp_path / "data", detour=0.0, hesitate=0.0,
+                   miss=0.0, workers=1, sim="rocobench", rocobench=ROCO)
+    assert meta["sim"] == "rocobench" and meta["arms"] == 3 and meta["kept"] == 1
+    assert meta["episode_success"] == [True]
+    import minari
+
+    from sgdt.gcdt.dataset import minari_root
+
+    with minari_root(tmp_path / "data"):
+        episode = next(minari.load_dataset(meta["dataset_id"]).iterate_episodes())
+    assert episode.observations.shape[1] == obs_dim("paper", 3)
+    assert episode.actions.shape[1] == goal_dim(3)
+    # the servo-driven arms: a good hundred control steps or more, not a kinematic dozen
+    assert len(episode.actions) == meta["steps"] > 60
+    with pytest.raises(InputError, match="runs sort on RoCoBench"):
+        collect("grocery", 6, 1, 0, 0.0, tmp_path / "other", workers=1, sim="rocobench",
+                rocobench=ROCO)

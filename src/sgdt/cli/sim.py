@@ -265,6 +265,11 @@ def collect(
     parallel: bool = typer.Option(False, "--parallel", help="The expert carries out steps of "
                                   "different arms at once where the plan's schedule allows "
                                   "(cube sorting)."),
+    sim: Sim = typer.Option(Sim.pybullet, help="The simulator: sgdt's PyBullet scene, or "
+                            "RoCoBench's own MuJoCo scene (from --rocobench DIR; cube "
+                            "sorting so far)."),
+    rocobench: Optional[Path] = typer.Option(
+        None, help="A RoCo checkout (the RoCoBench MJCF scenes); default $SGDT_ROCOBENCH."),
 ) -> None:
     """Record perturbed expert trajectories as a Minari dataset."""
     from sgdt.gcdt.dataset import collect as run
@@ -279,5 +284,6 @@ def collect(
         job = bar.add_task("collecting", total=episodes)
         meta = run(task.value, family(task.value).items_of(items), episodes, seed, noise, out,
                    detour, hesitate, miss, progress=lambda: bar.advance(job), backend=where,
-                   obs=obs.value, keep_failed=keep_failed, parallel=parallel)
+                   obs=obs.value, keep_failed=keep_failed, parallel=parallel, sim=sim.value,
+                   rocobench=rocobench)
     stdout(json.dumps(meta))

@@ -76,14 +76,14 @@ def segment_rewards(d: np.ndarray, subgoal: np.ndarray,
 
 def expert_episode(shared, args) -> dict:
     """One perturbed expert episode (a job of :func:`sgdt.parallel.run_jobs`)."""
-    task, items, seed, noise, detour, hesitate, miss, obs, parallel = args
+    task, items, seed, noise, detour, hesitate, miss, obs, parallel, sim, rocobench = args
     from sgdt.sim.env import CollabEnv
 
 
     spec = generate(task, seed=seed, **family(task).take(items=items))
     plan = random_plan(spec, np.random.default_rng(seed))  # valid by construction (tested)
     env = CollabEnv(task=task, problem=spec, plan=plan, check_plan=False, obs=obs,
-                    parallel=parallel)
+                    parallel=parallel, sim=sim, rocobench=rocobench)
     obs, info = env.reset(seed=seed)
     expert = Expert(env, noise=noise, detour=detour, seed=seed, hesitate=hesitate, miss=miss)
     observations, actions, goals, dists, index, paid = [obs], [], [], [], [], []
@@ -117,7 +117,8 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
             detour: float = 0.3, hesitate: float = 0.15, miss: float = 0.3,
             workers: int | None = None,
             progress: Optional[Callable[[], None]] = None, backend=None,
-            obs: str = DEFAULT_OBS, keep_failed: bool = False, parallel: bool = False) -> dict:
+            obs: str = DEFAULT_OBS, keep_failed: bool = False, parallel: bool = False,
+            sim: str = "pybullet", rocobench: str | None = None) -> dict:
     """Record ``episodes`` perturbed expert episodes into ``out``: seeds from ``seed`` on,
     passing over any whose layout an evaluation episode has (:mod:`sgdt.symbolic.splits`); the
     episodes run as jobs of ``backend`` (default: ``workers`` local processes) and this
@@ -125,12 +126,14 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     did not finish their plan are dropped, or with ``keep_failed`` kept (truncated at their
     end; the metadata's ``kept_failed`` counts them). ``parallel``: the expert carries out
     steps of different arms at once where the plan's schedule lets it (cube sorting; the
-    metadata says so)."""
+    metadata says so). ``sim``: the simulator (``rocobench``: RoCoBench's MuJoCo scene from the
+    RoCo checkout ``rocobench``, cube sorting so far; the metadata says so)."""
 
     out = Path(out)
     with exclusive(out, "a dataset"):
         return _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss,
-                        workers, progress, backend, obs, keep_failed, parallel)
+                        workers, progress, backend, obs, keep_failed, parallel, sim,
+                        None if rocobench is None else str(rocobench))
 
 
 def content_sha256(episodes: list[dict]) -> str:
@@ -159,7 +162,8 @@ ARRAYS = {"observations": np.float32, "actions": np.float32, "goals": np.float32
 
 
 def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, workers,
-             progress, backend, obs, keep_failed, parallel=False) -> dict:
+             progress, backend, obs, keep_failed, parallel=False, sim="pybullet",
+             rocobench=None) -> dict:
     import minari
     from gymnasium import spaces
     from minari.data_collector import EpisodeBuffer
@@ -174,7 +178,16 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
 
     arms = len(scene_task(task).arms)
     seeds, skipped = training_seeds(task, episodes, seed, **family(task).take(items=items))
-    jobs = [(task, items, s, noise, detour, hesitate, miss, obs, parallel) for s in seeds]
+    if sim == "rocobench":  # refused here, before any job, as the env would refuse it
+        from sgdt.sim.rocobench import rocobench_dir
+        from sgdt.sim.rocobench_env import check_task
+
+        check_task(task)
+        rocobench = str(rocobench_dir(rocobench))
+        if parallel:
+            raise InputError("on RoCoBench's scene the env runs one step at a time for now")
+    jobs = [(task, items, s, noise, detour, hesitate, miss, obs, parallel, sim, rocobench)
+            for s in seeds]
     backend = backend or Backend(workers=workers or min(os.cpu_count() or 1, 2))
     runs = run_jobs(expert_episode, jobs, None, backend, progress)
     recorded = len(runs)
@@ -208,6 +221,8 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
         meta["arms"] = arms
     if parallel:
         meta["parallel"] = True
+    if sim != "pybullet":  # a PyBullet dataset names none, as every one written before
+        meta["sim"] = sim
     box = spaces.Box(-2.0, 2.0, (obs_dim(obs, arms),), np.float32)
     act = spaces.Box(-2.0, 2.0, (goal_dim(arms),), np.float32)
 
