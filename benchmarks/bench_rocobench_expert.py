@@ -48,6 +48,9 @@ def main() -> None:
     ap.add_argument("--cells", default=TWO_ARM, help=f"comma-separated: {', '.join(CELLS)}")
     ap.add_argument("--parallel", action="store_true", help="steps of different arms at once "
                     "(sorting's cells only)")
+    ap.add_argument("--waypoints", action="store_true", help="sgdt's waypoint expert through "
+                    "the env (CollabEnv(sim='rocobench'), the GCDT's way) instead of "
+                    "RoCoBench's own expert (sorting's cells, one step at a time)")
     args = ap.parse_args()
     cells = [c.strip() for c in args.cells.split(",") if c.strip()]
     unknown = [c for c in cells if c not in CELLS]
@@ -67,11 +70,15 @@ def main() -> None:
         sys.exit("run the sorting cells apart from the two-arm ones (they keep their own file)")
     if args.parallel and not sorting:
         sys.exit("--parallel runs the sorting cells only")
+    if args.waypoints and (args.parallel or not sorting):
+        sys.exit("--waypoints runs the sorting cells, one step at a time")
     path = args.out / (f"expert-sort-{split}.json" if sorting else f"expert-{split}.json")
     sequential = json.loads(path.read_text()).get("episodes", {}) if args.parallel \
         and path.is_file() else {}
     if args.parallel:
         path = args.out / f"expert-sort-parallel-{split}.json"
+    if args.waypoints:
+        path = args.out / f"env-sort-{split}.json"
     record = json.loads(path.read_text()) if path.is_file() else {}
     if record.get("first_seed", args.seed) != args.seed:
         sys.exit(f"{path} holds a run from seed {record['first_seed']}; move it away first")
@@ -85,16 +92,19 @@ def main() -> None:
                 continue
             spec = generate(task, seed=seed, **options)
             # (with --parallel the episode also gives the plan's length and rounds)
-            runs[key] = run_expert(spec, rocobench=args.rocobench,
-                                   parallel=args.parallel).to_dict()
+            runs[key] = (env_episode(spec, args.rocobench) if args.waypoints else run_expert(
+                spec, rocobench=args.rocobench, parallel=args.parallel).to_dict())
             print(key, runs[key], flush=True)
             atomic_write_text(path, json.dumps(record, indent=1) + "\n")
-    lines = [f"# The scripted expert in RoCoBench's MuJoCo scenes ({split} seeds from "
-             f"{args.seed})", "",
+    lines = [(f"# sgdt's waypoint expert through the env in RoCoBench's MuJoCo scene ({split} "
+              f"seeds from {args.seed})" if args.waypoints else
+              f"# The scripted expert in RoCoBench's MuJoCo scenes ({split} seeds from "
+              f"{args.seed})"), "",
              f"Machine: {describe()}. Rerun: `python benchmarks/bench_rocobench_expert.py "
              f"--seed {args.seed} --episodes {args.episodes}"
              + (f" --cells {args.cells}" if args.cells != TWO_ARM else "")
-             + (" --parallel`." if args.parallel else "`."), "",
+             + (" --parallel`." if args.parallel else " --waypoints`." if args.waypoints
+                else "`."), "",
              "Success by RoCo's check (contacts: the recipe's chain on the board; every item "
              "touching the bin's inside or within 6 cm of its centre; every cube touching its "
              "target panel or within 10 cm of its middle); a collision: an arm "
@@ -143,6 +153,29 @@ def main() -> None:
     atomic_write_text(path, json.dumps(record, indent=1) + "\n")
     atomic_write_text(path.with_suffix(".md"), "\n".join(lines))
     print("\n".join(lines))
+
+
+def env_episode(spec, rocobench: str) -> dict:
+    """One episode of sgdt's waypoint expert (sgdt.sim.expert) through CollabEnv on
+    RoCoBench's scene, in the form of RoCoEpisode.to_dict()."""
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import run_episode
+
+    env = CollabEnv(task=spec.task, problem=spec, sim="rocobench", rocobench=rocobench)
+    try:
+        report = run_episode(env)
+    finally:
+        env.close()
+    pairs: dict[str, int] = {}
+    for event in report["collision_events"]:
+        pair = f"{event['arm']}/{event['other']}"
+        pairs[pair] = pairs.get(pair, 0) + 1
+    undone = [o["subgoal"] for o in report["outcomes"] if not o["completed"]]
+    return {"success": report["success"], "steps": report["steps"], "collisions": pairs,
+            "seconds": round(report["seconds"], 3),
+            "physics_seconds": report["physics_seconds"],
+            "failed": "; ".join(report["placement_faults"])
+            + (f" (first step not completed: {undone[0]})" if undone else "")}
 
 
 def parallel_cells(of_cell: dict, sequential: dict, summary: dict) -> str:

@@ -22,7 +22,9 @@ def test_the_scripted_expert_sorts_through_the_servos_with_a_handover_and_no_col
     from sgdt.sim.rocobench_env import rest_poses
 
     env = CollabEnv(task="sort", recipe="roco", sim="rocobench", rocobench=ROCO)
-    obs, info = env.reset(seed=20000)
+    # (a layout where alice carries the tall polygon to panel 3 and stalls short of its point
+    # under its weight: the PUT lets go there, over the panel)
+    obs, info = env.reset(seed=20025)
     assert obs.shape == env.observation_space.shape and obs.dtype == np.float32
     first = env.subgoals[0]
     # h(.) encodes RoCo's scene: the grasp point of the weld body, the arms' rest over their
@@ -30,10 +32,12 @@ def test_the_scripted_expert_sorts_through_the_servos_with_a_handover_and_no_col
     assert np.allclose(first.point, env.scene.grasp_point(first.obj), atol=1e-3)
     idle = [i for i in range(3) if i != first.arm_index]
     assert np.allclose(first.g.reshape(3, 3)[idle], rest_poses("sort")[idle])
-    report = run_episode(env, seed=20000)
+    report = run_episode(env, seed=20025)
     assert report["success"], report["placement_faults"]
     assert not any(report["collisions"].values()), report["collision_events"]
     assert all(o["completed"] for o in report["outcomes"])
+    # MuJoCo's own share of the episode's seconds (the cost benchmark's denominator)
+    assert 0 < report["physics_seconds"] < report["seconds"]
     # a cube changed hands: put on a shared panel by one arm, picked from it by another
     steps = [s.split() for s in report["plan_steps"]]
     assert any(a[0] == "PUT" and a[3] in ("panel3", "panel5") and any(

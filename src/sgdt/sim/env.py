@@ -46,6 +46,7 @@ from sgdt.symbolic.problems import TaskSpec, canonical_plan
 from sgdt.symbolic.validate import validate_steps
 
 PAPER_THRESHOLD = 0.1
+STALL_REACH = 0.12  # m: (RoCoBench's scene) how far short of its point a stalled PUT lets go
 GRASP_REACH = 0.04  # m: a grasp holds an item whose top is this close to the tool
 LOW = np.array([-1.6, -0.5, 0.0], np.float32)
 HIGH = np.array([1.6, 1.6, 1.2], np.float32)
@@ -559,14 +560,21 @@ class CollabEnv(gym.Env):
         RoCoBench's scene a PUT's held item may also come to rest on what it is put on a
         little before the tool gets there (a weld holds it softly, so how far it hangs below
         the tool varies by a centimetre or two): within ``tol`` in xy and the item touching
-        something other than the arm will do."""
+        something other than the arm will do. And an arm that carries a heavy item far out can
+        stall short of its point (its servos' torque limits; the held weight is not
+        compensated): stalled within ``STALL_REACH`` with its item over the place it is put
+        on, it lets go there, as RoCo's own expert does when a waypoint is out of reach."""
         if error <= self.tol:
             return True
         if self.sim != "rocobench" or sg.verb != "PUT":
             return False
         tool = tools[sg.arm_index]
-        return (float(np.linalg.norm(tool[:2] - sg.point[:2])) <= self.tol
-                and float(tool[2] - sg.point[2]) <= 0.05 and self.scene.resting(sg.robot))
+        flat = float(np.linalg.norm(tool[:2] - sg.point[:2]))
+        if flat <= self.tol and float(tool[2] - sg.point[2]) <= 0.05 \
+                and self.scene.resting(sg.robot):
+            return True
+        return flat <= STALL_REACH and self.scene.stalled(sg.robot) \
+            and self.scene.over(sg.obj, sg.target)
 
     def _may_complete(self, sg) -> bool:
         """Whether the subgoal the tool has reached may complete: a grasp needs its item at
@@ -748,6 +756,8 @@ class CollabEnv(gym.Env):
                 **({"parallel": {"rounds": self.rounds,
                                  "steps_with_arms_together": self.together}}
                    if self.parallel else {}),
+                **({"physics_seconds": round(self.scene.physics_seconds, 3)}
+                   if self.sim == "rocobench" else {}),
                 "outcomes": outcomes, "stopped": self.stopped,
                 "disturbances": list(self._disturber.events) if self._disturber else [],
                 "plan_steps": self.plan.verbs()}

@@ -39,7 +39,7 @@ REACHED = 0.01  # m: a target IK brings the tool this close to counts as reachab
 HOVER = {"sort": 0.42}
 """The height the scripted waypoint expert crosses at (m, world z: RoCo's table top is 0.1):
 a carried cube's bottom clears the tallest cube standing on a panel with some 5 cm."""
-DESCEND_WITHIN = 0.08
+DESCEND_WITHIN = 0.10
 """m: how far off its point in xy the scripted expert's tool still goes down onto it (the
 servos move in joint space: a step down bows the tool's path sideways by a few centimetres,
 where sgdt's kinematic arms go straight)."""
@@ -47,6 +47,7 @@ HELD_MARGIN = 0.03
 """m added to a held item's measured hang below the tool: a weld is a soft constraint, and a
 carried item sags and swings (where it comes to rest on its target sooner, the PUT completes
 there: CollabEnv._at_point)."""
+STALL_STEPS, STALL_MOVE = 8, 0.005  # an arm moved < 5 mm in 8 control steps has stalled
 SETTLE = 2  # MuJoCo's 2 ms steps per one of PyBullet's 1/240 s substeps, for settle(n)
 
 
@@ -125,6 +126,8 @@ class RoCoEnvScene:
         self.released: dict[str, tuple[str, np.ndarray]] = {}
         self._collisions = _Collisions(self.roco, spec.positions)
         self._places = self.places()
+        self.physics_seconds = 0.0  # of MuJoCo's mj_step itself, this episode
+        self._trail: dict[str, list[np.ndarray]] = {}
 
     # -- what h(.) reads -----------------------------------------------------------------
     def geometry(self) -> Geometry:
@@ -199,10 +202,26 @@ class RoCoEnvScene:
         """One control step: each arm's servos set to its joint targets, 0.1 s of physics."""
         for robot, path in joints.items():
             self.roco.command(robot, path[-1])
-        self.roco.step_arms(list(joints), each=self._look)
+        self.physics_seconds += self.roco.step_arms(list(joints), each=self._look)
+        for robot in self.arms:  # the tools' recent positions: has an arm stalled?
+            self._trail.setdefault(robot, []).append(self.roco.tool(robot))
+            del self._trail[robot][:-STALL_STEPS]
         for robot, (_, at) in list(self.released.items()):
             if not leaving(self.roco.tool(robot) - at):
                 del self.released[robot]
+
+    def stalled(self, robot: str) -> bool:
+        """Whether ``robot``'s tool has moved less than :data:`STALL_MOVE` over the last
+        :data:`STALL_STEPS` control steps."""
+        trail = self._trail.get(robot, [])
+        return len(trail) == STALL_STEPS and float(np.linalg.norm(trail[-1] - trail[0])) \
+            < STALL_MOVE
+
+    def over(self, item: str, place: str) -> bool:
+        """Whether ``item`` hangs over ``place``: the panel nearest its centre (sorting)."""
+        from sgdt.tasks.sort.symbolic import panel_at
+
+        return place in self._places and panel_at(tuple(self.roco.position(item)[:2])) == place
 
     def resting(self, robot: str) -> bool:
         """Whether the item ``robot`` holds touches something other than that arm (the table,
@@ -248,7 +267,8 @@ class RoCoEnvScene:
     def settle(self, substeps: int) -> None:
         """Physics without new servo targets, for as long as ``substeps`` of PyBullet's, the
         arms held where their servos are and the contacts looked at as in a control step."""
-        self.roco.step_arms(list(self.arms), SETTLE * int(substeps), each=self._look)
+        self.physics_seconds += self.roco.step_arms(list(self.arms), SETTLE * int(substeps),
+                                                    each=self._look)
 
     def set_pose(self, name: str, xyz, yaw: float = 0.0) -> None:
         self.roco.set_pose(name, xyz, yaw)
