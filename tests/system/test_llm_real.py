@@ -219,10 +219,18 @@ def test_shared_prefix_is_saved_once_and_loaded_by_a_new_context(tmp_path, monke
     assert second.llama.n_tokens == 0
     assert second.warm_prefix(prefix) == n and second.llama.n_tokens == n
     assert list(second.llama.input_ids[:n]) == list(first.llama.input_ids[:n])
-    # ...and generates exactly what a context that evaluated everything itself generates.
+    # ...and generates exactly what a context that evaluated the prefix itself generates.
     assert second.complete(prompt, max_tokens=8).text == warm.text
+    fresh = tmp_path / "fresh"  # no saved state there: the prefix is evaluated, then the rest
+    monkeypatch.setenv("SGDT_CACHE", str(fresh))
     second.llama.reset()
+    assert second.warm_prefix(prefix) == n and list(fresh.glob("kv/prefix-*.bin"))
     assert second.complete(prompt, max_tokens=8).text == warm.text
+    # (Not compared: the whole prompt evaluated in one batch. Batched differently, the logits
+    # differ in their last bits, and on an AVX-512 build of llama.cpp (AMD EPYC, 2026-12-24)
+    # a near tie among the first 8 tokens went the other way; the planner always evaluates the
+    # prefix first, then the problem, with a saved state or without.)
+    monkeypatch.setenv("SGDT_CACHE", str(tmp_path))
     # A torn state file is not trusted: it is replaced.
     saved.write_bytes(saved.read_bytes()[:1000])
     third = LLM(embedded_model_path(), n_ctx=2048)
