@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -71,6 +71,15 @@ class Subgoal:
     point: np.ndarray  # (3,) the acting arm's grasp or place point
     arm_index: int
     source: str | None = None  # where a PICK that names it takes the item from (sorting's panel)
+
+    def at(self, point) -> "Subgoal":
+        """This subgoal with its acting arm's point moved to ``point`` (and g with it), as h(.)
+        encodes it from another look at its item; read-only, as the encoder's own are."""
+        point = np.array(point, float)
+        g = np.array(self.g)
+        g[3 * self.arm_index:3 * self.arm_index + 3] = point
+        g.flags.writeable = point.flags.writeable = False
+        return replace(self, g=g, point=point)
 
     @property
     def text(self) -> str:

@@ -315,11 +315,7 @@ class CollabEnv(gym.Env):
             self._told[k] = self._draws.subgoal(self.subgoals[k])
         elif self.sim == "rocobench" and self.subgoals[k].verb == "PICK":
             sg = self.subgoals[k]
-            point = np.array(self.scene.grasp_point(sg.obj), float)
-            g = np.array(sg.g)
-            g[3 * sg.arm_index:3 * sg.arm_index + 3] = point
-            g.flags.writeable = point.flags.writeable = False
-            self._told[k] = replace(sg, g=g, point=point)
+            self._told[k] = sg.at(self.scene.grasp_point(sg.obj))
 
     def _follow_items(self) -> None:
         """On RoCoBench's scene: a PICK under way whose item has moved by more than a

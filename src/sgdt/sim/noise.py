@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -104,11 +104,7 @@ class Draws:
         """``sg`` as h(.) encodes it from a perception of its item: the point it reads (the
         item's top for a PICK, its place on the target for a PUT) off by a fresh draw of the
         pose noise, and g with it (the acting arm's part of g is that point)."""
-        point = self.perceived(sg.point)
-        g = np.array(sg.g)
-        g[3 * sg.arm_index:3 * sg.arm_index + 3] = point
-        g.flags.writeable = point.flags.writeable = False  # as the encoder's own are
-        return replace(sg, g=g, point=point)
+        return sg.at(self.perceived(sg.point))
 
     def tracked(self, target: np.ndarray) -> np.ndarray:
         """Where the tools end up when sent to ``target`` (6,): off by the tracking error."""
