@@ -141,19 +141,24 @@ def test_the_planner_loop_sends_a_reach_violation_back_and_accepts_the_repair():
     from sgdt.planner.prompts import planning_messages
 
     problem = Problem(generate("sort", seed=10003, layout="roco"))
-    good = canonical_plan(problem.spec).verbs()
-    # alice cannot reach panel5: the draft that has her put the square there is sent back
-    bad = ["PICK chad pink_polygon panel7", "PUT chad pink_polygon panel5",
-           "PICK alice blue_square panel5"]
+    plan = canonical_plan(problem.spec)
+    # the LLM writes cube, panel, robot (prompts/formats/cube-sorting.txt); steps keep the
+    # domain's robot, cube, panel
+    good = [f"{s.action.upper()} {s.args[1]} {s.args[2]} {s.args[0]}" for s in plan]
+    # the square lies on panel5, and alice cannot reach it: the draft is sent back
+    bad = ["PICK blue_square panel5 alice", "PUT blue_square panel3 alice"]
     llm = ScriptedLLM(["\n".join(bad), "\n".join(good)])
     result = plan_with_llm(problem.pddl, PlannerConfig(decoding="free"), llm=llm)
-    assert result.source == "llm" and result.replans == 1 and result.plan.verbs() == good
-    assert "not applicable" in result.attempts[0].reason
+    assert result.source == "llm" and result.replans == 1 and result.plan == plan
+    # the reason quotes the step as the model wrote it
+    assert result.attempts[0].reason.startswith(
+        "step 1 (PICK blue_square panel5 alice) is not applicable: 1 precondition(s) false: "
+        "(reaches alice panel5) is false")
     system, user = planning_messages(problem.pddl)
     assert "panel3 and panel5 are shared" in user and "(reaches bob panel3)" in user
-    assert "$order" not in user and "PICK <robot> <cube> <panel>" in user
+    assert "$order" not in user and "PICK <cube> <panel> <robot>" in user
     # the context states the reach table, never a plan
-    assert not any(line in user for line in good)
+    assert not any(line in user for line in good + plan.verbs())
 
 
 def test_sgdt_problem_and_plan_on_sorting(tmp_path):

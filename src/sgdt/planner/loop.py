@@ -22,6 +22,7 @@ from sgdt.planner.grammar import choice_grammar, plan_grammar
 from sgdt.planner.parse import draft_monitor, parse_llm_plan
 from sgdt.planner.prompts import (planning_messages, prompt_problem, prompts_folder,
                                   replan_message)
+from sgdt.planner.spelling import PLAIN, Spelling, spelling
 from sgdt.symbolic.pddl import UP_LOCK
 from sgdt.symbolic.plan import Plan, Step
 from sgdt.symbolic.solve import solve
@@ -136,11 +137,13 @@ class PlanResult:
 class Drafter:
     """Writes one draft for a conversation; the three decoding modes share the loop."""
 
-    def __init__(self, llm, pddl: "Task", config: PlannerConfig, optimum: Plan):
-        self.llm, self.pddl, self.config = llm, pddl, config
+    def __init__(self, llm, pddl: "Task", config: PlannerConfig, optimum: Plan,
+                 spell: Spelling = PLAIN):
+        self.llm, self.pddl, self.config, self.spell = llm, pddl, config, spell
         self.max_steps = max(2, int(len(optimum) * config.length_factor))
-        self.reference = optimum.text() if config.speculative else None
-        self.grammar = plan_grammar(pddl, self.max_steps) if config.decoding == "grammar" else None
+        self.reference = "\n".join(spell.lines(optimum)) if config.speculative else None
+        self.grammar = (plan_grammar(pddl, self.max_steps, spell)
+                        if config.decoding == "grammar" else None)
 
     def draft(self, prompt: str) -> tuple[str, int, int, Optional[str]]:
         """(text, prompt tokens, completion tokens, failure reason or None)."""
@@ -150,7 +153,8 @@ class Drafter:
         out = self.llm.complete(prompt, max_tokens=14 * self.max_steps + 8, grammar=self.grammar,
                                 stop=["\n\n", "PDDL", "VALIDATOR"],
                                 temperature=self.config.temperature, seed=self.config.seed,
-                                keep_going=draft_monitor(self.pddl, self.max_steps),
+                                keep_going=draft_monitor(self.pddl, self.max_steps,
+                                                         spell=self.spell),
                                 reference=self.reference)
         return out.text, out.prompt_tokens, out.completion_tokens, None
 
@@ -178,7 +182,7 @@ class Drafter:
             if len(lines) < self.max_steps:
                 for action, params in sim.get_applicable_actions(state):
                     nxt = sim.apply(state, action, params)
-                    verb = Step(action.name, tuple(str(p) for p in params)).verb()
+                    verb = self.spell.write(Step(action.name, tuple(str(p) for p in params)))
                     if nxt is not None and _state_key(nxt, self.pddl) not in closed:
                         options[verb] = nxt
             if not options:
@@ -274,16 +278,17 @@ def _plan_session(pddl: "Task", config, llm, optimum, start, guidance, ask_guida
     adapter = str(info.path) if info is not None else None
     folder = prompts_folder(config.prompts) if config.prompts else None
     system, first = planning_messages(pddl, guidance, folder)
+    spell = spelling(pddl, folder)
     turns = [first]
     _warm_shared_prefix(llm, llm.render(system, turns), pddl)
-    drafter = Drafter(llm, pddl, config, optimum.plan)
+    drafter = Drafter(llm, pddl, config, optimum.plan, spell)
     attempts: list[Attempt] = []
     current_guidance = guidance
     for number in range(config.max_replans + 1):
         t0 = time.perf_counter()
         text, p_tok, c_tok, failure = drafter.draft(llm.render(system, turns))
         attempt = Attempt(text, False, "", 0.0, p_tok, c_tok, guidance=current_guidance)
-        parsed = parse_llm_plan(text, pddl)
+        parsed = parse_llm_plan(text, pddl, spell)
         if failure:
             attempt.reason = failure
         elif not parsed.ok:
@@ -292,14 +297,15 @@ def _plan_session(pddl: "Task", config, llm, optimum, start, guidance, ask_guida
             draft = parsed.plan
             verdict = validate_steps(pddl, draft)
             attempt.plan_length = len(draft)
-            if not verdict.valid:
-                attempt.reason = verdict.reason + (": " + "; ".join(verdict.unsatisfied[:4])
-                                                   if verdict.unsatisfied else "")
+            if not verdict.valid:  # told in the model's own spelling of the steps
+                attempt.reason = spell.reword(verdict.reason, draft) + (
+                    ": " + "; ".join(verdict.unsatisfied[:4]) if verdict.unsatisfied else "")
             elif len(draft) > optimum.length:
                 attempt.reason = (f"the plan is valid but has {len(draft)} actions; the "
                                   f"optimal plan has {optimum.length}. Write a shorter plan.")
             else:
                 extra = feasibility(draft) if feasibility else None
+                extra = extra and spell.reword(extra, draft)
                 attempt.valid = extra is None
                 attempt.reason = extra or "valid and optimal"
         attempt.seconds = time.perf_counter() - t0

@@ -8,6 +8,7 @@ import re
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from sgdt.planner.spelling import PLAIN, Spelling
 from sgdt.symbolic.plan import Plan, Step
 
 if TYPE_CHECKING:
@@ -39,8 +40,9 @@ class ParsedPlan:
         return f"cannot read the plan: {shown}{more}"
 
 
-def parse_llm_plan(text: str, pddl: "Task") -> ParsedPlan:
-    """Every action found in ``text``, in order, with the problems met on the way."""
+def parse_llm_plan(text: str, pddl: "Task", spell: Spelling = PLAIN) -> ParsedPlan:
+    """Every action found in ``text``, in order, with the problems met on the way; arguments
+    written in ``spell``'s order, steps in the domain's."""
     out = ParsedPlan()
     for lineno, raw in enumerate(text.splitlines(), 1):
         line = _PREFIX.sub("", raw.replace("`", " "))
@@ -63,19 +65,21 @@ def parse_llm_plan(text: str, pddl: "Task") -> ParsedPlan:
                 out.problems.append(f"line {lineno}: unknown object {unknown[0]!r} in "
                                     f"{raw.strip()!r}")
                 break
-            wrong = [(a, o, p) for a, o, p in zip(args, objects, action.parameters)
+            wrong = [(a, o, p) for a, o, p in zip(args, objects,
+                                                  spell.spoken(action.name, action.parameters))
                      if not p.type.is_compatible(o.type)]
             if wrong:
                 a, o, p = wrong[0]
                 out.problems.append(f"line {lineno}: {a!r} is a {o.type}, but "
                                     f"{action.name.upper()} needs a {p.type} there")
                 break
-            out.steps.append(Step(action.name, tuple(o.name for o in objects), lineno))
+            out.steps.append(Step(action.name, spell.domain(action.name,
+                                                            [o.name for o in objects]), lineno))
             i += 1 + arity
     return out
 
 
-def draft_monitor(pddl: "Task", max_steps: int, idle_lines: int = 3):
+def draft_monitor(pddl: "Task", max_steps: int, idle_lines: int = 3, spell: Spelling = PLAIN):
     """A check for a draft being generated: False as soon as it can no longer become a readable
     plan (a finished line with an unreadable action, more than ``max_steps`` actions, or
     ``idle_lines`` lines in a row without any action), so a failing draft stops at once
@@ -90,19 +94,19 @@ def draft_monitor(pddl: "Task", max_steps: int, idle_lines: int = 3):
     def keep_going(text: str) -> bool:
         lines = text.split("\n")
         finished, writing = lines[:-1], lines[-1]  # the last piece is still being written
-        parsed = parse_llm_plan("\n".join(finished), pddl)
+        parsed = parse_llm_plan("\n".join(finished), pddl, spell)
         if parsed.problems or len(parsed.steps) > max_steps:
             return False
         idle = 0
         while idle < idle_lines and len(writing) > (idle + 1) * stall_chars and \
-                not parse_llm_plan(writing[-(idle + 1) * stall_chars:], pddl).steps:
+                not parse_llm_plan(writing[-(idle + 1) * stall_chars:], pddl, spell).steps:
             idle += 1
-        if parse_llm_plan(writing, pddl).steps:  # an action earlier on this line
+        if parse_llm_plan(writing, pddl, spell).steps:  # an action earlier on this line
             return idle < idle_lines
         for line in reversed(finished):
             if not line.strip():
                 continue
-            if parse_llm_plan(line, pddl).steps:
+            if parse_llm_plan(line, pddl, spell).steps:
                 break
             idle += 1
         return idle < idle_lines

@@ -40,21 +40,24 @@ COMPILER_TEMPLATE = "compile.txt"
 # the families whose context files every planning hash covers: the shipped adapters' training
 # records and Table 1's jobs were keyed with both; another family's context keys only its own
 TWO_ARM_DOMAINS = ("grocery-packing", "sandwich-making")
+# the sub-folders of per-domain files: the task context and the argument order
+# (:mod:`sgdt.planner.spelling`)
+PER_DOMAIN = ("context", "formats")
 
 
 def folder_sha256(folder: Path | None = None, domains: tuple[str, ...] = TWO_ARM_DOMAINS) -> str:
     """sha256 over the planning templates of a prompts folder (default: the installed one) that
     prompts for ``domains`` read, names and contents: the shared templates, the default context
-    and each of those domains' own context file. Another family's context file (a new task's)
-    does not change it, nor does the guidance compiler's template."""
+    and each of those domains' own context and format files. Another family's files (a new
+    task's) do not change it, nor does the guidance compiler's template."""
     import hashlib
 
     root = folder or data_dir("prompts")
-    own = {f"context/{d}.txt" for d in (*TWO_ARM_DOMAINS, *domains)}
+    own = {f"{kind}/{d}.txt" for kind in PER_DOMAIN for d in (*TWO_ARM_DOMAINS, *domains)}
     digest = hashlib.sha256()
     for path in sorted(root.rglob("*.txt")):
         name = path.relative_to(root).as_posix()
-        if name == COMPILER_TEMPLATE or (name.startswith("context/") and name not in own
+        if name == COMPILER_TEMPLATE or (name.split("/")[0] in PER_DOMAIN and name not in own
                                          and name != "context/default.txt"):
             continue
         digest.update(name.encode() + b"\0" + path.read_bytes())
@@ -76,11 +79,15 @@ def render(name: str, folder: Path | None = None, **values: str) -> str:
         raise ResourceError(f"prompt template {name}: bad placeholder {exc}") from None
 
 
-def action_formats(pddl: "Task") -> str:
-    """``PICK <robot> <food>`` lines, one per action of the domain."""
+def action_formats(pddl: "Task", folder: Path | None = None) -> str:
+    """``PICK <robot> <food>`` lines, one per action of the domain, each in the order the
+    LLM writes its arguments (:func:`sgdt.planner.spelling.spelling`)."""
+    from sgdt.planner.spelling import spelling
+
+    spell = spelling(pddl, folder)
     lines = []
     for action in pddl.problem.actions:
-        args = " ".join(f"<{p.type}>" for p in action.parameters)
+        args = " ".join(f"<{p.type}>" for p in spell.spoken(action.name, action.parameters))
         lines.append(f"{action.name.upper()} {args}".strip())
     return "\n".join(lines)
 
@@ -149,7 +156,7 @@ def planning_messages(pddl: "Task", guidance: str | None = None, folder: Path | 
     """(system, user) texts of the first planning prompt."""
     user = render("plan.txt", folder, domain=pddl.domain_text.strip(),
                   problem=prompt_problem(pddl), context=task_context(pddl, folder),
-                  formats=action_formats(pddl),
+                  formats=action_formats(pddl, folder),
                   guidance=f"OPERATOR GUIDANCE: {guidance}\n" if guidance else "")
     return template("system.txt", folder).strip(), user.rstrip() + "\n"
 

@@ -29,6 +29,7 @@ from sgdt.planner.backend import render_plain
 from sgdt.errors import InputError
 from sgdt.planner.distill.config import DistillConfig
 from sgdt.planner.parse import parse_llm_plan
+from sgdt.planner.spelling import spelling
 from sgdt.planner.prompts import TWO_ARM_DOMAINS, folder_sha256, planning_messages
 from sgdt.symbolic.pddl import parse_task
 from sgdt.symbolic.problems import (BIN_SLOTS, FOODS, canonical_plan, canonical_plan_from,
@@ -157,13 +158,14 @@ def make_example(problem: TrainingProblem, targets: str, prompts: Path | None = 
         _, item, slot = guided
         judge = parse_task(domain_text, with_goal(problem_text, f"(in {item} {slot})"))
     optimum = solve(judge, "fast-downward-opt", 60.0)
+    spell = spelling(pddl, prompts)  # the target is written in the model's argument order
     if targets == "fd":
-        lines = optimum.plan.verbs()
+        lines = spell.lines(optimum.plan)
     else:
-        lines = guided_plan(spec, item, slot) if guided else canonical_plan(spec).verbs()
+        lines = guided_plan(spec, item, slot) if guided else spell.lines(canonical_plan(spec))
     # the target is the text the model learns to write: read back with the model's own reader,
     # it must be a valid optimal plan (the one text round trip in sgdt that is the point)
-    parsed = parse_llm_plan("\n".join(lines), judge)
+    parsed = parse_llm_plan("\n".join(lines), judge, spell)
     verdict = validate_steps(judge, parsed.steps)
     if not (parsed.ok and verdict.valid and len(parsed.steps) == optimum.length):
         raise RuntimeError(f"target for {task} seed {seed} is not optimal: {verdict.reason}")
@@ -180,9 +182,9 @@ def _midtask_example(problem: TrainingProblem, kind: str, domain_text: str, text
     optimum = solve(pddl, "fast-downward-opt", 60.0)
     plan = canonical_plan_from(problem.task.split("-")[0], pddl.initial_facts())
     verdict = validate_steps(pddl, plan)
-    lines = plan.verbs() if verdict.valid and len(plan) == optimum.length \
-        else optimum.plan.verbs()
-    parsed = parse_llm_plan("\n".join(lines), pddl)
+    spell = spelling(pddl, prompts)
+    lines = spell.lines(plan if verdict.valid and len(plan) == optimum.length else optimum.plan)
+    parsed = parse_llm_plan("\n".join(lines), pddl, spell)
     if not (parsed.ok and validate_steps(pddl, parsed.steps).valid
             and len(parsed.steps) == optimum.length):
         raise RuntimeError(f"mid-task target for {problem.task} seed {problem.seed} is not "
