@@ -266,6 +266,28 @@ def test_sorting_plans_with_its_own_adapter_and_table1_draws_it():
     roco = problem_for("sort-roco", 10001)
     assert roco.recipe == "roco" and handovers(canonical_plan(roco)) >= 3
     assert problem_for("sort", 20001).recipe == "any"
+    assert problem_for("sort-far", 20001).recipe == "far" and "sort-far" in TASKS
+
+
+def test_the_far_layouts_are_those_with_a_cube_that_needs_two_handovers():
+    from collections import Counter
+
+    from sgdt.tasks.sort.symbolic import CUBES, TARGETS, all_layouts, far_cubes, fastest_plan
+
+    far = all_layouts("far")
+    assert far and all(s in all_layouts("any") for s in far)
+    for start in all_layouts("any"):
+        plan = fastest_plan(tuple(start[c] for c in CUBES))
+        passed = Counter(s.args[1] for s in plan
+                         if s.action == "put" and s.args[2] != TARGETS[s.args[1]])
+        assert all(passed[c] >= 2 for c in far_cubes(start))
+        assert (start in far) == bool(far_cubes(start))
+    assert far_cubes({"blue_square": "panel7", "pink_polygon": "panel1",
+                      "yellow_trapezoid": "panel3"}) == ["blue_square"]
+    # a validation seed draws a validation layout
+    from sgdt.tasks.sort.symbolic import layout_split, start_panels
+
+    assert layout_split(start_panels(generate("sort", seed=20001, layout="far"))) == "validation"
 
 
 def test_distillation_takes_sorting_but_not_the_options_it_lacks():

@@ -68,8 +68,8 @@ def evaluate(
     task: Family = task_argument(),
     checkpoint: List[Path] = typer.Option(..., help="Checkpoint folder (repeat to compare)."),
     items: int = typer.Option(5, help="Sandwich size."),
-    layout: Optional[str] = typer.Option(None, help="Sorting's layouts: any (the default) or "
-                                         "roco (see 'sgdt problem')."),
+    layout: Optional[str] = typer.Option(None, help="Sorting's layouts: any (the default), "
+                                         "roco or far (see 'sgdt problem')."),
     episodes: int = typer.Option(100, help="Episodes per checkpoint."),
     parallel: bool = typer.Option(False, "--parallel", help="Steps of different arms at once "
                                   "where the plan's schedule allows (cube sorting), "

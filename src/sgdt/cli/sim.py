@@ -61,7 +61,7 @@ def check_reach(
 def simulate(
     task: Task = task_argument(Task),
     items: int = typer.Option(6, help="Sandwich size: 5, 6 or 8."),
-    layout: Optional[str] = typer.Option(None, help="Sorting's layouts: any or roco (see "
+    layout: Optional[str] = typer.Option(None, help="Sorting's layouts: any, roco or far (see "
                                          "'sgdt problem')."),
     seed: int = typer.Option(0, help="Seed of the first episode (then seed+1, ...)."),
     episodes: int = typer.Option(1, help="Number of episodes."),

@@ -36,8 +36,9 @@ def problem(
     unseen: bool = typer.Option(False, help="Draw the replacements from foods no training "
                                 "episode contains (lettuce, onion rings, fried egg, avocado)."),
     layout: Optional[str] = typer.Option(None, help="Sorting: 'any' placement of the cubes "
-                                         "(the default) or 'roco' (RoCo's rule: every cube far "
-                                         "from its target; held out for validation and test)."),
+                                         "(the default), 'roco' (RoCo's rule: every cube far "
+                                         "from its target; held out for validation and test) "
+                                         "or 'far' (a cube handed over twice)."),
     seed: int = typer.Option(0, help="Seed for the layout and the shuffle."),
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="Write here, not stdout."),
 ) -> None:

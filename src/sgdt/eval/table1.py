@@ -20,8 +20,11 @@ from sgdt.planner.loop import PlannerConfig, plan_with_llm
 from sgdt.symbolic.problem import Problem
 from sgdt.symbolic.splits import reserved, split_label
 
+# cube sorting's columns: any placement, RoCo's layouts, and those with a cube handed over
+# twice (the layout rule ``far``)
+SORT_TASKS = ("sort", "sort-roco", "sort-far")
 TASKS = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery", "sandwich-changed",
-         "grocery-guided", "sort", "sort-roco")
+         "grocery-guided", *SORT_TASKS)
 
 
 VARIANTS: dict[str, tuple[str, Optional[str]]] = {
@@ -92,13 +95,12 @@ def variant_sha(name: str) -> str:
 def problem_for(task_name: str, seed: int):
     """The TaskSpec of a task family for a seed: ``sandwich-N``, ``grocery``,
     ``sandwich-changed`` (5 or 6 items with 1 to 3 changed, by seed), ``grocery-guided``,
-    ``sort`` (any placement) or ``sort-roco`` (RoCo's layouts)."""
+    ``sort`` (any placement), ``sort-roco`` (RoCo's layouts) or ``sort-far`` (a cube handed
+    over twice)."""
     from sgdt.symbolic.problems import generate
 
-    if task_name == "sort-roco":
-        return generate("sort", seed=seed, layout="roco")
-    if task_name == "sort":
-        return generate("sort", seed=seed)
+    if task_name in SORT_TASKS:
+        return generate("sort", seed=seed, layout=task_name[5:] or "any")
     if task_name in ("grocery", "grocery-guided"):
         return generate("grocery", seed=seed)
     if task_name == "sandwich-changed":

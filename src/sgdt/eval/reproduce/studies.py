@@ -9,7 +9,7 @@ from sgdt.errors import InputError
 from sgdt.eval import paper
 from sgdt.eval.reproduce.profiles import HELD_OUT, finetune_steps
 from sgdt.eval.reproduce.runner import Job, Runner
-from sgdt.eval.table1 import evaluate_planner
+from sgdt.eval.table1 import SORT_TASKS, evaluate_planner
 
 
 def table1(r: Runner) -> dict:
@@ -37,8 +37,8 @@ def table1(r: Runner) -> dict:
                             "decodings": list(cells), "tasks": list(r.profile.planner_tasks)})
             continue
         tag = variant_sha(variant)[:10]
-        tasks = r.profile.planner_tasks + (("sort", "sort-roco")
-                                           if variant in r.profile.table1_sort else ())
+        tasks = r.profile.planner_tasks + (SORT_TASKS if variant in r.profile.table1_sort
+                                           else ())
         for decoding, problems in cells.items():
             for task in tasks:
                 def run(d=decoding, t=task, n=problems, a=adapter, p=prompts, v=variant):
@@ -121,15 +121,16 @@ def _sort_row(r: Runner) -> dict:
     checkpoints/sort stands in when the recipe is its own), trained on any-placement layouts,
     on the test split's any-placement layouts and RoCo's own, goal tokens on, open loop, one
     step at a time."""
-    from sgdt.tasks.sort.symbolic import LAYOUTS
+    from sgdt.symbolic.tasks import family
 
+    rules = [e["layout"] for e in family("sort").evaluations]  # roco, any
     p = r.profile
     data = [r.data("sort", 3, p.sort_collect, 0, obs="paper")]
     _, results = r.scored(data, lambda rows: r.model("sort", rows, p.sort_steps,
                                                      shipped="sort"),
                           [dict(task="sort", items=3, label="sort", layout=rule)
-                           for rule in LAYOUTS])
-    return dict(zip(LAYOUTS, results))
+                           for rule in rules])
+    return dict(zip(rules, results))
 
 
 def column(obs: str, goals: bool, default: str) -> str:

@@ -41,7 +41,9 @@ TARGETS = {"blue_square": "panel2", "pink_polygon": "panel4", "yellow_trapezoid"
 ROCO_START = {"blue_square": ("panel5", "panel6", "panel7"),
               "pink_polygon": ("panel1", "panel2", "panel7"),
               "yellow_trapezoid": ("panel1", "panel2", "panel3")}
-LAYOUTS = ("roco", "any")
+# the layout rules: RoCo's draws; any placement; far (any placement in which some cube starts
+# where only the arm at the other end reaches, so it is handed over twice)
+LAYOUTS = ("roco", "any", "far")
 
 
 def roco_layout(start: dict[str, str]) -> bool:
@@ -57,14 +59,29 @@ def layout_split(start: dict[str, str]) -> str:
     return ("train", "train", "train", "validation", "test")[digest % 5]
 
 
+def far_cubes(start: dict[str, str]) -> list[str]:
+    """The cubes that need two handovers whatever the plan: no arm that shares a panel with an
+    arm reaching the cube's target reaches where it starts (the square on panel 6 or 7, the
+    trapezoid on panel 1 or 2)."""
+    return [c for c in CUBES
+            if not any(start[c] in REACH[r] for r in SORT_ROBOTS
+                       if set(REACH[r]) & _neighbour_reach(TARGETS[c]))]
+
+
+def _neighbour_reach(panel: str) -> set[str]:
+    """The panels of the arms that reach ``panel``."""
+    return {p for r in SORT_ROBOTS if panel in REACH[r] for p in REACH[r]}
+
+
 def all_layouts(rule: str) -> list[dict[str, str]]:
-    """Every layout the rule draws (``any``: every placement with at least one cube to move)."""
+    """Every layout the rule draws (``any``: every placement with at least one cube to move;
+    ``far``: those with a cube handed over twice, :func:`far_cubes`)."""
     if rule not in LAYOUTS:
         raise InputError(f"unknown sorting layout {rule!r}; known: {', '.join(LAYOUTS)}")
     found = []
     for panels in itertools.permutations(PANELS, len(CUBES)):
         start = dict(zip(CUBES, panels))
-        if rule == "roco" and not roco_layout(start):
+        if rule == "roco" and not roco_layout(start) or rule == "far" and not far_cubes(start):
             continue
         if all(start[c] == TARGETS[c] for c in CUBES):
             continue  # nothing to sort
@@ -240,7 +257,7 @@ class Sort(TaskFamily):
     scene = "sgdt.tasks.sort.sim:SortScene"
     perception = "sgdt.tasks.sort.monitor:SortGrounding"
     planner_adapter = "planner-lora-sort"  # scripts/retrain/retrain-planner-sort.sh
-    evaluations = tuple({"layout": rule} for rule in LAYOUTS)
+    evaluations = ({"layout": "roco"}, {"layout": "any"})  # Table 2's rows
 
     def generate(self, seed: int = 0, layout: str = "any", **options) -> TaskSpec:
         unknown = sorted(options)
