@@ -80,7 +80,7 @@ def test_what_the_rocobench_env_does_not_do_yet_is_refused(tmp_path):
         CollabEnv(task="sort", sim="rocobench", rocobench=ROCO, parallel=True)
     env = CollabEnv(task="sort", recipe="roco", sim="rocobench", rocobench=ROCO)
     env.reset(seed=20000)
-    with pytest.raises(InputError, match="disturbances are not available"):
+    with pytest.raises(InputError, match="without disturbances"):
         env.disturb_now("knock")
     from sgdt.monitor.watch import Watcher
 
@@ -123,3 +123,25 @@ def test_collect_records_the_waypoint_expert_in_rocobenchs_scene(tmp_path):
     with pytest.raises(InputError, match="runs sort on RoCoBench"):
         collect("grocery", 6, 1, 0, 0.0, tmp_path / "other", workers=1, sim="rocobench",
                 rocobench=ROCO)
+
+
+def test_each_simulator_gives_the_env_every_part_of_the_interface():
+    import inspect
+
+    from sgdt.sim.backend import ENV_SIMS, EnvSim, env_sim
+
+    fields = [n for n in EnvSim.__annotations__]
+    methods = [n for n, f in inspect.getmembers(EnvSim, inspect.isfunction)]
+    for name in ENV_SIMS:
+        sim = env_sim(name)
+        assert sim.name == name and all(hasattr(sim, f) for f in fields), name
+        for m in ("rest", "hover", "scene"):  # the ones without a default
+            assert getattr(type(sim), m) is not getattr(EnvSim, m), (name, m)
+        assert set(methods) <= set(dir(sim))
+    pb, roco = env_sim("pybullet"), env_sim("rocobench")
+    assert (pb.h, pb.settling, pb.coal_collisions) == (20, False, True)
+    assert (roco.h, roco.settling, roco.coal_collisions) == (60, True, False)
+    assert roco.rest("sort").shape == pb.rest("sort").shape == (3, 3)
+    with pytest.raises(InputError, match="runs sort on RoCoBench's scene so far, not sandwich"):
+        roco.check("sandwich", disturb=False, robustness=False, gui=False, parallel=False)
+    pb.check("sandwich", disturb=True, robustness=True, gui=False, parallel=True)

@@ -8,7 +8,9 @@ equalities). Names are the task's: items and fixtures as the PDDL problem names 
 the domain's robots (chad, dave, alice, bob); positions are world metres, z up.
 
 A backend is chosen by name (:func:`scene_class`), imported when asked for, so a machine
-without MuJoCo runs the PyBullet scene as before.
+without MuJoCo runs the PyBullet scene as before. What the env asks of a backend beyond its
+scene (defaults, what it does not run yet, how its items behave) is an :class:`EnvSim`
+(:func:`env_sim`): :class:`PyBulletSim` here, ``RoCoSim`` in :mod:`sgdt.sim.rocobench_env`.
 """
 
 from __future__ import annotations
@@ -29,7 +31,10 @@ class SceneBackend(Protocol):
         """An item's centre (x, y, z)."""
 
     def top(self, name: str) -> np.ndarray:
-        """The centre of an item's top face: where a grasp point of h(.) lies."""
+        """The centre of an item's top face (or of a place's surface)."""
+
+    def grasp_point(self, name: str) -> np.ndarray:
+        """Where h(.) puts a PICK's point for this item now (PyBullet: its top)."""
 
     def holding(self, robot: str) -> str | None:
         """The item the arm holds, if any."""
@@ -63,3 +68,82 @@ def scene_class(name: str):
         raise InputError(f"unknown simulator {name!r}; choose from {', '.join(BACKENDS)}")
     module, cls = BACKENDS[name]
     return getattr(import_module(module), cls)
+
+
+ENV_SIMS = {"pybullet": ("sgdt.sim.backend", "PyBulletSim"),
+            "rocobench": ("sgdt.sim.rocobench_env", "RoCoSim")}
+
+
+class EnvSim:
+    """What :class:`~sgdt.sim.env.CollabEnv` asks of a simulator beyond its scene object: its
+    defaults, what it does not run yet, and how its items behave."""
+
+    name: str
+    h: int
+    """Control steps per subgoal in the step budget."""
+    descend_within: float
+    """m: how far off its point in xy the scripted expert's tool still goes down onto it."""
+    coal_collisions: bool
+    """Whether the coal collision rule applies (its models are sgdt's PyBullet arms)."""
+    settling: bool
+    """Whether items come to rest where the physics leaves them rather than where the plan set
+    them down: then a PICK's point is read from where its item lies when the step begins (and
+    again if it moves), and a PUT completes when its item rests on its target."""
+
+    def check(self, task: str, *, disturb: bool, robustness: bool, gui: bool,
+              parallel: bool) -> None:
+        """Refuse, with an InputError, what the env does not run on this backend."""
+
+    def rest(self, task: str) -> np.ndarray:
+        """The arms' rest poses (tool xyz each, in the domain's arm order)."""
+        raise NotImplementedError
+
+    def hover(self, task: str) -> float:
+        """The height the scripted waypoint expert crosses at (m)."""
+        raise NotImplementedError
+
+    def rules(self, task: str):
+        """The default constraint rules' path (None: the task's own)."""
+        return None
+
+    def scene(self, spec, *, gui: bool, seed: int, rocobench=None):
+        """(the episode's scene, the geometry h(.) reads: None for the family's own)."""
+        raise NotImplementedError
+
+    def report(self, scene) -> dict:
+        """The backend's own figures in an episode's report."""
+        return {}
+
+
+class PyBulletSim(EnvSim):
+    """sgdt's PyBullet scene: kinematic arms that take two or three control steps a subgoal,
+    and items that stay exactly where they are put."""
+
+    name, h, descend_within, coal_collisions, settling = "pybullet", 20, 0.03, True, False
+
+    def rest(self, task: str) -> np.ndarray:
+        from sgdt.sim.encoder import rest_poses
+
+        return rest_poses(task)
+
+    def hover(self, task: str) -> float:
+        from sgdt.sim.tasks import scene_task
+
+        return scene_task(task).hover
+
+    def scene(self, spec, *, gui: bool, seed: int, rocobench=None):
+        from sgdt.sim.scene import Scene
+
+        return Scene(spec, gui=gui, seed=seed), None
+
+
+def env_sim(name: str) -> EnvSim:
+    """The :class:`EnvSim` of the simulator ``name`` (pybullet or rocobench)."""
+    from importlib import import_module
+
+    from sgdt.errors import InputError
+
+    if name not in ENV_SIMS:
+        raise InputError(f"sim must be {' or '.join(ENV_SIMS)}, not {name!r}")
+    module, cls = ENV_SIMS[name]
+    return getattr(import_module(module), cls)()

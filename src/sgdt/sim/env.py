@@ -29,14 +29,14 @@ from gymnasium import spaces
 from sgdt.errors import InputError
 from sgdt.sim.collision import CollisionWorld
 from sgdt.sim.constraints import ConstraintChecker, close, load_rules
+from sgdt.sim.backend import env_sim
 from sgdt.sim.contacts import Contacts, leaving
 from sgdt.sim.disturb import Disturb, Disturber
 from sgdt.sim.encoder import (DEFAULT_OBS, OBSERVATIONS, arm_names, distance, encode_plan, goal_dim,
-                              numeric_state, obs_dim, paper_state, rest_poses)
+                              numeric_state, obs_dim, paper_state)
 from sgdt.sim.gif import annotate
 from sgdt.sim.noise import Delay, Draws, Robustness
 from sgdt.sim.robots import ik_for
-from sgdt.sim.scene import Scene
 from sgdt.sim.success import contact_faults, placement_faults
 from sgdt.sim.tasks import scene_task
 from sgdt.symbolic.plan import Plan, Step, parse_plan
@@ -72,9 +72,9 @@ class CollabEnv(gym.Env):
                  sim: str = "pybullet", rocobench: str | Path | None = None):
         self.scene_task = scene_task(task)  # InputError for a task without a PyBullet scene
         # the simulator: sgdt's PyBullet scene, or RoCoBench's own MuJoCo scene from a RoCo
-        # checkout (sgdt.sim.rocobench_env; ``rocobench``: its folder, else $SGDT_ROCOBENCH)
-        if sim not in ("pybullet", "rocobench"):
-            raise InputError(f"sim must be pybullet or rocobench, not {sim!r}")
+        # checkout (sgdt.sim.rocobench_env; ``rocobench``: its folder, else $SGDT_ROCOBENCH);
+        # what the env asks of it beyond the scene is its EnvSim (sgdt.sim.backend)
+        self.backend = env_sim(sim)
         self.sim, self.rocobench = sim, rocobench
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise InputError(f"render_mode must be one of {self.metadata['render_modes']}")
@@ -88,15 +88,8 @@ class CollabEnv(gym.Env):
         self._told: dict = {}  # subgoal index -> the subgoal as encoded from perceived poses
         self.disturb = Disturb.parse(disturb)  # drop, knock, move, block, remove (sim.disturb)
         self.disturb.check_task(task)
-        if sim == "rocobench":
-            from sgdt.sim.rocobench_env import check_task
-
-            check_task(task)
-            if self.disturb.active or self.robustness.active or render_mode == "human" \
-                    or parallel:
-                raise InputError("on RoCoBench's scene the env runs one step at a time, "
-                                 "without disturbances, robustness options and the GUI for "
-                                 "now (issue 31)")
+        self.backend.check(task, disturb=self.disturb.active, robustness=self.robustness.active,
+                           gui=render_mode == "human", parallel=bool(parallel))
         # steps of different arms at once, where the plan's schedule lets them
         # (sgdt.symbolic.schedule): each arm carries out its next step as soon as the steps
         # that step waits for are done
@@ -111,28 +104,19 @@ class CollabEnv(gym.Env):
         # read once here when the problem is known; else at each reset, against its problem
         self.fixed_plan = (self._plan_from(plan, self.fixed_problem)
                            if plan is not None and self.fixed_problem is not None else plan)
-        # the step budget: h control steps per subgoal (default 20; 60 on RoCoBench's scene,
-        # whose servo-driven arms took 24-48 steps a subgoal on validation layouts, where sgdt's
-        # kinematic ones take two or three)
-        if h is None:
-            h = 60 if sim == "rocobench" else 20
-        self.render_mode, self.h, self.tol = render_mode, h, tol
+        # the step budget: h control steps per subgoal (the backend's default)
+        self.render_mode, self.tol = render_mode, tol
+        self.h = self.backend.h if h is None else h
         self.robots = arm_names(task)
-        self.rest = rest_poses(task)
-        self.hover = self.scene_task.hover  # where the scripted expert crosses over
+        self.rest = self.backend.rest(task)
+        self.hover = self.backend.hover(task)  # where the scripted expert crosses over
         # how far off its point in xy the expert's tool still goes down onto it
-        self.descend_within = 0.03
-        if sim == "rocobench":
-            from sgdt.sim import rocobench_env
-
-            self.rest, self.hover = rocobench_env.rest_poses(task), rocobench_env.HOVER[task]
-            self.descend_within = rocobench_env.DESCEND_WITHIN
-            rules = rules or rocobench_env.rules_path(task)
-        self.rules = load_rules(task, rules, self.robots)
-        if sim == "rocobench" and self.rules.collision:
-            raise InputError("the coal collision rule checks sgdt's PyBullet arms; on "
-                             "RoCoBench's scene set collision = false (MuJoCo's contacts "
-                             "count the collisions)", source=str(self.rules.source))
+        self.descend_within = self.backend.descend_within
+        self.rules = load_rules(task, rules or self.backend.rules(task), self.robots)
+        if self.rules.collision and not self.backend.coal_collisions:
+            raise InputError(f"the coal collision rule checks sgdt's PyBullet arms; on the "
+                             f"{sim} scene set collision = false (its own contacts count the "
+                             "collisions)", source=str(self.rules.source))
         self._joints: dict[int, list] = {}  # arm index -> joint waypoints for this step
         self._joint_targets: dict[int, np.ndarray] = {}  # ... and the target they reach for
         self.checker = ConstraintChecker(self.rules, self.robots, self._ik_check,
@@ -190,14 +174,8 @@ class CollabEnv(gym.Env):
         if self.scene is not None:
             self.scene.close()
         scene_seed = int(self.np_random.integers(2**31 - 1))
-        if self.sim == "rocobench":
-            from sgdt.sim.rocobench_env import RoCoEnvScene
-
-            self.scene = RoCoEnvScene(spec, self.rocobench)
-            self._geometry = self.scene.geometry()  # h(.) reads RoCo's own scene
-        else:
-            self.scene = Scene(spec, gui=self.render_mode == "human", seed=scene_seed)
-            self._geometry = None
+        self.scene, self._geometry = self.backend.scene(
+            spec, gui=self.render_mode == "human", seed=scene_seed, rocobench=self.rocobench)
         self.subgoals = encode_plan(spec, plan, geometry=self._geometry)
         # disturbances draw from children of the scene's seed (the problem and scene stay those
         # of the undisturbed episode of this seed); with all of them off, nothing is drawn
@@ -313,7 +291,7 @@ class CollabEnv(gym.Env):
         set it down)."""
         if self.robustness.pose_noise:
             self._told[k] = self._draws.subgoal(self.subgoals[k])
-        elif self.sim == "rocobench" and self.subgoals[k].verb == "PICK":
+        elif self.backend.settling and self.subgoals[k].verb == "PICK":
             sg = self.subgoals[k]
             self._told[k] = sg.at(self.scene.grasp_point(sg.obj))
 
@@ -421,7 +399,7 @@ class CollabEnv(gym.Env):
         if self.k >= len(self.subgoals):  # stepping a finished episode changes nothing
             return self._obs(), 0.0, True, False, {**self._info([], self._d()), **self.report()}
         fired = self._disturber.step(self) if self._disturber is not None else []
-        if self.sim == "rocobench":
+        if self.backend.settling:
             self._follow_items()
         if self.parallel:
             return self._step_parallel(action, fired)
@@ -562,7 +540,7 @@ class CollabEnv(gym.Env):
         on, it lets go there, as RoCo's own expert does when a waypoint is out of reach."""
         if error <= self.tol:
             return True
-        if self.sim != "rocobench" or sg.verb != "PUT":
+        if not self.backend.settling or sg.verb != "PUT":
             return False
         tool = tools[sg.arm_index]
         flat = float(np.linalg.norm(tool[:2] - sg.point[:2]))
@@ -622,9 +600,9 @@ class CollabEnv(gym.Env):
         In parallel execution ``task`` (the parsed PDDL task the steps start from) is needed
         for their schedule."""
         steps = list(steps)
-        if tops is None:  # (h(.)'s own points: on RoCoBench's scene, the grasp points)
-            top = self.scene.grasp_point if self.sim == "rocobench" else self.scene.top
-            tops = {n: top(n) for n in self.task_spec.objects if top(n)[2] > 0}
+        if tops is None:  # (h(.)'s own points)
+            tops = {n: p for n in self.task_spec.objects
+                    if (p := self.scene.grasp_point(n))[2] > 0}
         if self.parallel:
             rounds = self._replace_parallel(steps, tops, task)
             self.replans.append({"step": self.t, "subgoal": self.k, "steps": len(steps),
@@ -685,9 +663,7 @@ class CollabEnv(gym.Env):
         at this moment (nothing carried to drop, nothing placed to knock, ...)."""
         if self.scene is None:
             raise RuntimeError("call reset() before disturb_now()")
-        if self.sim == "rocobench":
-            raise InputError("disturbances are not available on RoCoBench's scene yet "
-                             "(issue 31)")
+        self.backend.check(self.task, disturb=True, robustness=False, gui=False, parallel=False)
         if self._disturber is None:
             self._disturber = Disturber(Disturb(), self._scene_seed, len(self.subgoals))
         return self._disturber.fire(self, kind)
@@ -752,8 +728,7 @@ class CollabEnv(gym.Env):
                 **({"parallel": {"rounds": self.rounds,
                                  "steps_with_arms_together": self.together}}
                    if self.parallel else {}),
-                **({"physics_seconds": round(self.scene.physics_seconds, 3)}
-                   if self.sim == "rocobench" else {}),
+                **self.backend.report(self.scene),
                 "outcomes": outcomes, "stopped": self.stopped,
                 "disturbances": list(self._disturber.events) if self._disturber else [],
                 "plan_steps": self.plan.verbs()}

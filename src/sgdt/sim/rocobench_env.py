@@ -26,6 +26,7 @@ import os
 import numpy as np
 
 from sgdt.errors import InputError
+from sgdt.sim.backend import EnvSim
 from sgdt.sim.contacts import Contacts, leaving
 from sgdt.sim.encoder import Geometry
 from sgdt.sim.rocobench import RoCoScene
@@ -71,6 +72,39 @@ def rules_path(task: str):
     from sgdt.data import data_dir
 
     return data_dir("rules") / "rocobench" / f"{task}.toml"
+
+
+class RoCoSim(EnvSim):
+    """What the env asks of RoCoBench's scene beyond the scene object: servo-driven arms that
+    take 24-48 control steps a subgoal on validation layouts (h 60), a bowed path down
+    (:data:`DESCEND_WITHIN`), RoCo's own arms' rest poses and rules, MuJoCo's contacts for
+    the collisions, and cubes that settle where the physics leaves them."""
+
+    name, h, descend_within, coal_collisions, settling = \
+        "rocobench", 60, DESCEND_WITHIN, False, True
+
+    def check(self, task: str, *, disturb: bool, robustness: bool, gui: bool,
+              parallel: bool) -> None:
+        check_task(task)
+        if disturb or robustness or gui or parallel:
+            raise InputError("on RoCoBench's scene the env runs one step at a time, without "
+                             "disturbances, robustness options and the GUI for now (issue 31)")
+
+    def rest(self, task: str) -> np.ndarray:
+        return rest_poses(task)
+
+    def hover(self, task: str) -> float:
+        return HOVER[task]
+
+    def rules(self, task: str):
+        return rules_path(task)
+
+    def scene(self, spec, *, gui: bool, seed: int, rocobench=None):
+        scene = RoCoEnvScene(spec, rocobench)
+        return scene, scene.geometry()  # h(.) reads RoCo's own scene
+
+    def report(self, scene) -> dict:
+        return {"physics_seconds": round(scene.physics_seconds, 3)}
 
 
 _HELD: dict[tuple, dict] = {}

@@ -229,6 +229,10 @@ class Scene:
             return self.places[name].copy()
         return self.position(name) + np.array([0, 0, half_height(name)])
 
+    def grasp_point(self, name: str) -> np.ndarray:
+        """Where h(.) puts a PICK's point for the item: its top (a grasp here is a constraint)."""
+        return self.top(name)
+
     def set_pose(self, name: str, xyz, yaw: float = 0.0) -> None:
         """Put an item there, at rest, turned by ``yaw`` about z."""
         c = self.client
