@@ -654,3 +654,38 @@ def test_a_table1_variant_without_its_adapter_is_said_missing_and_the_rest_runs(
     with pytest.raises(InputError, match="--prune is refused while a Table 1 variant"):
         run_module.reproduce(tmp_path / "c", "ghostly", prune=True)
     assert (tmp_path / "c" / "report.json").is_file()  # the report is written all the same
+
+
+def test_table1_jobs_of_sorting_are_keyed_by_its_own_prompt_files(tmp_path, monkeypatch):
+    """An edit of sorting's context or argument order plans its rows again; the two-arm rows
+    keep their keys (their prompt files are in the variant's tag)."""
+    import dataclasses
+    import shutil
+
+    from sgdt.data import data_dir
+    from sgdt.eval import table1 as t1
+    from sgdt.eval.reproduce import PROFILES, Runner
+    from sgdt.eval.reproduce.studies import table1
+
+    folder = tmp_path / "prompts"
+    shutil.copytree(data_dir("prompts"), folder)
+    monkeypatch.setitem(t1.VARIANTS, "mine", ("none", str(folder)))
+    profile = dataclasses.replace(PROFILES["smoke"], table1={"mine": {"free": 1}},
+                                  table1_sort=("mine",), planner_tasks=("grocery",))
+
+    class Keys(Runner):
+        def do(self, job):
+            self.keys.append(job.key)
+            return {"row": {}}
+
+    def keys():
+        runner = Keys(tmp_path / "w", profile)
+        runner.keys = []
+        table1(runner)
+        return dict(zip(("grocery", *t1.SORT_TASKS), runner.keys))
+
+    before = keys()
+    (folder / "formats" / "cube-sorting.txt").write_text("pick ?r ?c ?p\nput ?r ?c ?p\n")
+    after = keys()
+    assert after["grocery"] == before["grocery"]
+    assert all(after[t] != before[t] for t in t1.SORT_TASKS)

@@ -104,3 +104,15 @@ def test_the_format_files_key_only_their_own_domains_prompt_hash(tmp_path):
     (folder / "formats" / "cube-sorting.txt").write_text("pick ?p ?c ?r\nput ?p ?c ?r\n")
     assert folder_sha256(folder) == two_arm == folder_sha256(None, TWO_ARM_DOMAINS)
     assert folder_sha256(folder, ("cube-sorting",)) != sorting
+
+
+def test_reword_rewrites_whole_steps_once_even_where_a_spelling_is_another_steps_verb():
+    from sgdt.planner.spelling import Spelling
+    from sgdt.symbolic.plan import Step
+
+    swap = Spelling({"move": (1, 0)})
+    there, back = Step("move", ("a", "b")), Step("move", ("b", "a"))
+    reason = "step 1 (MOVE a b) is fine; step 2 (MOVE b a) is not; UNMOVE a b is no step"
+    assert swap.reword(reason, [there, back]) == (
+        "step 1 (MOVE b a) is fine; step 2 (MOVE a b) is not; UNMOVE a b is no step")
+    assert PLAIN.reword(reason, [there, back]) == reason

@@ -61,13 +61,13 @@ class Spelling:
     def reword(self, reason: str, steps: Sequence[Step]) -> str:
         """A validator's reason with every step it quotes in the domain's spelling rewritten
         in the LLM's, so a replan reads its own words back."""
-        if not self.orders:
+        table = {s.verb(): self.write(s) for s in steps if self.write(s) != s.verb()}
+        if not table:
             return reason
-        for step in set(steps):
-            spoken = self.write(step)
-            if spoken != step.verb():
-                reason = re.sub(re.escape(step.verb()) + r"(?![\w\-])", spoken, reason)
-        return reason
+        # one pass, longest first, whole steps only: a step written as another's domain
+        # spelling (two arguments of one type swapped) is not rewritten back
+        pattern = "|".join(re.escape(v) for v in sorted(table, key=len, reverse=True))
+        return re.sub(rf"(?<![\w\-])({pattern})(?![\w\-])", lambda m: table[m[1]], reason)
 
 
 PLAIN = Spelling()

@@ -296,12 +296,9 @@ class CollabEnv(gym.Env):
             self._told[k] = sg.at(self.scene.grasp_point(sg.obj))
 
     def _follow_items(self) -> None:
-        """On RoCoBench's scene: a PICK under way whose item has moved by more than a
-        centimetre since its look (still settling where the last arm let go of it, or nudged)
-        looks again; and the scene knows each arm's PICK before this step's IK (its grip then
-        turns as the item lies)."""
-        self.scene.picking = {sg.robot: sg.obj for sg in self.goals().values()
-                              if sg.verb == "PICK"}
+        """Where items settle (RoCoBench's scene): a PICK under way whose item has moved by
+        more than a centimetre since its look (still settling where the last arm let go of
+        it, or nudged) looks again."""
         for k in self.under_way():
             sg = self._told.get(k)
             if sg is not None and sg.verb == "PICK" and float(np.linalg.norm(
@@ -399,6 +396,9 @@ class CollabEnv(gym.Env):
         if self.k >= len(self.subgoals):  # stepping a finished episode changes nothing
             return self._obs(), 0.0, True, False, {**self._info([], self._d()), **self.report()}
         fired = self._disturber.step(self) if self._disturber is not None else []
+        # the item each arm's hand may touch this step (its PICK), known before any IK
+        self.scene.picking = {sg.robot: sg.obj for sg in self.goals().values()
+                              if sg.verb == "PICK"}
         if self.backend.settling:
             self._follow_items()
         if self.parallel:
@@ -410,7 +410,7 @@ class CollabEnv(gym.Env):
         self._joints, self._joint_targets = {}, {}
         safe, changes = self.checker.check(action, tools, sg.arm_index)
         safe, changes = self._hold_lost_grasps(safe, changes, tools, {sg.arm_index: sg})
-        self._drive(safe, {sg.robot: sg.obj} if sg.verb == "PICK" else {})
+        self._drive(safe)
         tools = self.tools()
         d = distance(tools, sg)
         self.min_d[self.k] = min(self.min_d[self.k], d)
@@ -452,9 +452,9 @@ class CollabEnv(gym.Env):
                 changes = [*changes, f"grasp lost: {sg.robot} holds its position"]
         return safe, changes
 
-    def _drive(self, safe: np.ndarray, picking: dict[str, str]) -> None:
-        """Move the arms to the vetted targets ``safe`` (off by the tracking error, if any),
-        ``picking``: arm -> the item its hand may touch; one control step."""
+    def _drive(self, safe: np.ndarray) -> None:
+        """Move the arms to the vetted targets ``safe`` (off by the tracking error, if any);
+        one control step."""
         aims = self._draws.tracked(safe) if self.robustness.tracking_noise else safe
         joints = {}
         for i, robot in enumerate(self.robots):
@@ -463,7 +463,6 @@ class CollabEnv(gym.Env):
                 # IK rule off, or a rule (or the tracking error) moved the target: solve it
                 path, _ = self.scene.solve(robot, aims[3 * i:3 * i + 3])
             joints[robot] = path
-        self.scene.picking = picking
         self.scene.contacts.step = self.t + 1
         self.scene.drive(joints)
         self.t += 1
@@ -483,7 +482,7 @@ class CollabEnv(gym.Env):
         priority = [i for i, _ in sorted(goals.items(), key=lambda kv: kv[1].index)]
         safe, changes = self.checker.check(action, tools, priority)
         safe, changes = self._hold_lost_grasps(safe, changes, tools, goals)
-        self._drive(safe, {sg.robot: sg.obj for sg in goals.values() if sg.verb == "PICK"})
+        self._drive(safe)
         if len(goals) > 1:
             self.together += 1
         tools = self.tools()

@@ -3,6 +3,7 @@ returns its part of the report: ``{"paper": the paper's numbers, "ours": ours}``
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Callable, Optional
 
 from sgdt.errors import InputError
@@ -22,11 +23,23 @@ def table1(r: Runner) -> dict:
     from sgdt.data import domain_path
     from sgdt.eval.table1 import VARIANTS, variant_missing, variant_path, variant_sha
 
-    def domain_tag(task: str) -> str:
+    def domain_tag(task: str, adapter, prompts) -> str:
+        """The task's domain file; for a family beyond the two-arm ones (whose prompt files
+        and adapter the variant's tag covers) also its own prompt files (context, argument
+        order) and, for the default adapter, the family's own shipped one."""
         from sgdt.eval.table1 import problem_for
+        from sgdt.io import sha256_file
+        from sgdt.planner.adapter import default_adapter
+        from sgdt.planner.prompts import TWO_ARM_DOMAINS, folder_sha256
 
-        name = problem_for(task, HELD_OUT).family.domain
-        return hashlib.sha256(domain_path(name).read_bytes()).hexdigest()[:8]
+        fam = problem_for(task, HELD_OUT).family
+        digest = hashlib.sha256(domain_path(fam.domain).read_bytes())
+        if fam.domain not in TWO_ARM_DOMAINS:
+            digest.update(folder_sha256(Path(prompts) if prompts else None,
+                                        (fam.domain,)).encode())
+            own = default_adapter(fam.planner_adapter) if adapter == "default" else None
+            digest.update(sha256_file(own, remember=True).encode() if own else b"none")
+        return digest.hexdigest()[:8]
 
     rows, missing = [], []
     for variant, cells in r.profile.table1.items():
@@ -49,7 +62,8 @@ def table1(r: Runner) -> dict:
                             "split": report["split"],
                             "content_disjoint": report["content_disjoint"]}
 
-                job = Job(f"planner-{variant}-{tag}-{decoding}-{task}-d{domain_tag(task)}-"
+                own = domain_tag(task, adapter, prompts)
+                job = Job(f"planner-{variant}-{tag}-{decoding}-{task}-d{own}-"
                           f"s{HELD_OUT}-n{problems}",
                           "planner", problems, run)
                 rows.append(r.do(job)["row"])

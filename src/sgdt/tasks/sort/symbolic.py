@@ -97,8 +97,9 @@ def _seed_split(seed: int) -> str | None:
 
 def sort(seed: int = 0, layout: str = "any") -> TaskSpec:
     """A sorting episode: the cubes' start panels drawn by ``layout`` (``roco``: RoCo's rule;
-    ``any``: any placement with a cube to move) among the layouts of the seed's split, each
-    cube at its panel's centre, turned at random as RoCo turns it."""
+    ``any``: any placement with a cube to move; ``far``: a cube handed over twice) among the
+    layouts of the seed's split, each cube at its panel's centre, turned at random as RoCo
+    turns it."""
     rng = seeded(seed)
     split = _seed_split(seed)
     choices = [s for s in all_layouts(layout) if split is None or layout_split(s) == split]
@@ -263,7 +264,7 @@ class Sort(TaskFamily):
         unknown = sorted(options)
         if unknown:
             raise InputError(f"sorting takes no {', '.join(unknown)} option (it has --layout "
-                             f"{' or '.join(LAYOUTS)})")
+                             f"{', '.join(LAYOUTS[:-1])} or {LAYOUTS[-1]})")
         return sort(seed=seed, layout=layout)
 
     def objects(self, spec: TaskSpec) -> tuple[str, ...]:
