@@ -100,7 +100,30 @@ def task_context(pddl: "Task", folder: Path | None = None) -> str:
     text = (path if path.is_file() else root / "default.txt").read_text(encoding="utf-8").strip()
     if "$order" in text:
         text = Template(text).safe_substitute(order=order_digest(pddl))
+    if "$placement" in text:
+        text = Template(text).safe_substitute(placement=placement_digest(pddl))
     return text
+
+
+def placement_digest(pddl: "Task") -> str:
+    """For each goal ``(on ITEM PLACE)``, in the goal's order: where the item is now, where it
+    goes, and what lies there now, e.g. ``blue_square on panel7 goes on panel2 (pink_polygon
+    lies there)``; ``... (in place)`` where it already is, ``held by ROBOT`` for a held item.
+    Facts of the problem's initial state and goal side by side (the joins a small model fails
+    at within one token), never a step of the plan."""
+    facts, goals = pddl.initial_facts(), pddl.goal_facts().get("on", [])
+    where = {item: place for item, place in facts.get("on", [])}
+    lying = {place: item for item, place in facts.get("on", [])}
+    held = {item: robot for robot, item in facts.get("holding", [])}
+    parts = []
+    for item, place in goals:
+        if where.get(item) == place:
+            parts.append(f"{item} on {place} (in place)")
+            continue
+        now = f"held by {held[item]}" if item in held else f"on {where.get(item, 'nowhere')}"
+        there = f"{lying[place]} lies there" if place in lying else "clear"
+        parts.append(f"{item} {now} goes on {place} ({there})")
+    return "; ".join(parts)
 
 
 # The ordering predicate of each domain: (item, predecessor) pairs that chain from a start

@@ -118,6 +118,18 @@ class Task:
                     tuple(str(a) for a in fluent.args))
         return facts
 
+    def goal_facts(self) -> dict[str, list[tuple[str, ...]]]:
+        """The atoms the goal's conjunction asks to be true: predicate -> argument tuples."""
+        facts: dict[str, list[tuple[str, ...]]] = {}
+        todo = list(self.problem.goals)
+        while todo:
+            goal = todo.pop(0)
+            if goal.is_and():
+                todo[:0] = list(goal.args)
+            elif goal.is_fluent_exp():
+                facts.setdefault(goal.fluent().name, []).append(tuple(str(a) for a in goal.args))
+        return facts
+
     def _lookup(self, kind: str, name: str):
         if kind not in self._names:
             items = self.problem.actions if kind == "actions" else self.problem.all_objects
