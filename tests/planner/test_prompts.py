@@ -106,3 +106,32 @@ def test_a_new_familys_context_keys_only_its_own_jobs(tmp_path):
     assert folder_sha256(folder, ("cube-sorting",)) != own
     (folder / "context" / "sandwich-making.txt").write_text("changed\n")
     assert folder_sha256(folder) != with_it
+
+
+def test_sortings_placement_puts_each_cubes_place_target_and_its_occupant_side_by_side():
+    from sgdt.planner.prompts import placement_digest, task_context
+
+    spec = generate("sort", seed=20000, layout="roco")
+    task = _task(spec.to_pddl(), "cube-sorting")
+    start = {c: p for c, p in task.initial_facts()["on"]}
+    assert task.goal_facts() == {"on": [("blue_square", "panel2"), ("pink_polygon", "panel4"),
+                                        ("yellow_trapezoid", "panel6")]}
+    lying = {p: c for c, p in start.items()}
+    expect = "; ".join(f"{c} on {start[c]} goes on {t} "
+                       f"({lying[t] + ' lies there' if t in lying else 'clear'})"
+                       for c, t in task.goal_facts()["on"])
+    assert placement_digest(task) == expect
+    assert "Where each cube is and where it goes: " + expect + "." in task_context(task)
+    # from a state part way through: a held cube and one in place
+    text = spec.to_pddl()
+    cube = "blue_square"
+    text = text.replace(f"(on {cube} {start[cube]})", f"(holding chad {cube})")
+    text = text.replace("(gripper-free chad)", "")
+    placed = "(on yellow_trapezoid panel6)"
+    text = re.sub(r"\(on yellow_trapezoid panel\d\)", placed, text, count=1)
+    digest = placement_digest(_task(text, "cube-sorting"))
+    assert f"{cube} held by chad goes on panel2" in digest
+    assert "yellow_trapezoid on panel6 (in place)" in digest
+    # the sandwich's context has no placement: its digest is the order's alone
+    assert "$placement" not in task_context(_task(generate("sandwich", items=5, seed=1)
+                                                  .to_pddl()))
