@@ -262,6 +262,10 @@ def test_sorting_plans_with_its_own_adapter_and_table1_draws_it():
     assert family_adapter(generate("sort", seed=4).to_pddl()) == "planner-lora-sort"
     assert family_adapter(generate("grocery", seed=4).to_pddl()) == DEFAULT_ADAPTER
     assert family_adapter("(define (problem p) (:domain elsewhere))") == DEFAULT_ADAPTER
+    from sgdt.planner.adapter import DEFAULT_REPLAN_ADAPTER, family_replan_adapter
+
+    assert family_replan_adapter(generate("sort", seed=4).to_pddl()) == "planner-lora-sort"
+    assert family_replan_adapter(generate("grocery", seed=4).to_pddl()) == DEFAULT_REPLAN_ADAPTER
     assert {"sort", "sort-roco"} <= set(TASKS)
     roco = problem_for("sort-roco", 10001)
     assert roco.recipe == "roco" and handovers(canonical_plan(roco)) >= 3

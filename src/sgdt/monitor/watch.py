@@ -159,11 +159,16 @@ def llm_replanner(config=None, guidance: str | None = None,
     adapter, default = replan_adapter(config)
 
     def replan(task, feasibility) -> Replan:
+        from sgdt.planner.adapter import (DEFAULT_ADAPTER, DEFAULT_REPLAN_ADAPTER,
+                                          family_adapter, family_replan_adapter)
         from sgdt.planner.backend import load_llm
         from sgdt.planner.loop import plan_with_llm
 
+        # the shipped defaults stand for the task family's own (sorting has its own adapter)
+        own = {DEFAULT_REPLAN_ADAPTER: family_replan_adapter,
+               DEFAULT_ADAPTER: family_adapter}[default](task.problem_text)
         llm = load_llm(config.model, n_ctx=config.n_ctx, seed=config.seed, adapter=adapter,
-                       default_adapter=default)
+                       default_adapter=own)
         result = plan_with_llm(task, config, guidance=guidance, feasibility=feasibility,
                                llm=llm)
         first = bool(result.attempts) and result.attempts[0].valid and result.source == "llm"

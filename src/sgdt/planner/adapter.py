@@ -160,6 +160,19 @@ def family_adapter(problem_text: str) -> str:
         return DEFAULT_ADAPTER
 
 
+def family_replan_adapter(problem_text: str) -> str:
+    """The shipped adapter of execution replans for a problem's task family (its
+    ``replan_adapter``); :data:`DEFAULT_REPLAN_ADAPTER` for a domain no family plans in."""
+    from sgdt.symbolic.pddl import problem_domain_name
+    from sgdt.symbolic.tasks import family_of_domain
+
+    name = problem_domain_name(problem_text)
+    try:
+        return family_of_domain(name).replan_adapter if name else DEFAULT_REPLAN_ADAPTER
+    except InputError:
+        return DEFAULT_REPLAN_ADAPTER
+
+
 def default_adapter(name: str = DEFAULT_ADAPTER) -> Path | None:
     """The shipped adapter ``name`` (a folder of checkpoints/), if this installation has it."""
     try:

@@ -171,6 +171,8 @@ class TaskFamily:
     planner_adapter: str = "planner-lora"
     """The shipped planner adapter (a folder of checkpoints/) the embedded model plans this
     family's problems with by default."""
+    replan_adapter: str = "planner-lora-midtask"
+    """The shipped adapter of the closed loop's replans from a perceived mid-task state."""
     evaluations: tuple[dict, ...] = ({},)
     """The generator options of every evaluation drawn from the family's test and validation
     seeds, whose problems' content no training set may have (:mod:`sgdt.symbolic.splits`)."""

@@ -258,6 +258,7 @@ class Sort(TaskFamily):
     scene = "sgdt.tasks.sort.sim:SortScene"
     perception = "sgdt.tasks.sort.monitor:SortGrounding"
     planner_adapter = "planner-lora-sort"  # scripts/retrain/retrain-planner-sort.sh
+    replan_adapter = "planner-lora-sort"  # its context reads mid-task states too ($placement)
     evaluations = ({"layout": "roco"}, {"layout": "any"})  # Table 2's rows
 
     def generate(self, seed: int = 0, layout: str = "any", **options) -> TaskSpec:
