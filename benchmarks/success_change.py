@@ -35,23 +35,15 @@ def main() -> None:
     if args.episodes < 1:
         ap.error("--episodes must be at least 1")
 
-    from sgdt.eval.table2 import close_worker, gcdt_episode
+    from sgdt.eval.table2 import Column, close_worker, gcdt_episode
     from sgdt.io import atomic_write_text
     from sgdt.parallel import Backend, Folder, run_jobs
 
     checkpoint = args.checkpoint or SHIPPED[args.task]
     items = args.items if args.task == "sandwich" else 6
     seeds = list(range(args.seed, args.seed + args.episodes))
-    # what sgdt.eval.table2.evaluate passes its workers: the rules' return-to-go, no recipe
-    # change, the env's default of 20 control steps per subgoal
-    from sgdt.gcdt.rollout import InferenceReward
-    from sgdt.sim.noise import Robustness
-
-    # Table 2's own job arguments: no disturbance, the paper's return-to-go rules, open loop
-    from sgdt.sim.disturb import Disturb
-
-    shared = (Folder.of(checkpoint, with_files=False), args.task, items, "rules", 0, False, 20,
-              Robustness(), InferenceReward().constants(), Disturb(), None, None, False)
+    # Table 2's own column: the rules' return-to-go, no change, h 20, no disturbance, open loop
+    shared = Column(Folder.of(checkpoint, with_files=False), args.task, items)
     start = time.perf_counter()
     try:
         runs = run_jobs(gcdt_episode, seeds, shared, Backend(workers=1))

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import math
 import statistics
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any, Optional
 
 from sgdt.eval import paper
 from sgdt.io import write_report_files
@@ -35,34 +36,61 @@ def wilson(successes: int, n: int) -> tuple[float, float, float]:
 _worker: dict = {}
 
 
-def gcdt_episode(shared: tuple, seed: int) -> dict:
+@dataclass(frozen=True)
+class Column:
+    """What every held-out episode of one checkpoint's column shares (the ``shared`` of
+    :func:`gcdt_episode`'s jobs). The defaults are Table 2's: the rules' return-to-go with the
+    paper's constants, no recipe change, 20 control steps per subgoal, no disturbance, open
+    loop, one step at a time."""
+
+    folder: Folder
+    task: str
+    items: int
+    rtg_mode: str = "rules"
+    change: int = 0
+    unseen: bool = False
+    h: int = 20
+    robustness: Any = None
+    """A :class:`sgdt.sim.noise.Robustness` (None: the ideal robot)."""
+    rules: Optional[dict] = None
+    """The return-to-go rules' constants (None: the paper's, InferenceReward's defaults)."""
+    disturb: Any = None
+    """A :class:`sgdt.sim.disturb.Disturb` (None: none)."""
+    monitor: Any = None
+    """A :class:`sgdt.monitor.watch.MonitorConfig`: the closed loop watches (None: open loop)."""
+    layout: Optional[str] = None
+    parallel: bool = False
+
+    def env_key(self) -> tuple:
+        """What the worker's cached env and model depend on."""
+        return (self.folder.sha256, self.task, self.items, self.change, self.unseen, self.h,
+                self.robustness, self.disturb, self.layout, self.parallel)
+
+
+def gcdt_episode(column: Column, seed: int) -> dict:
     """One held-out episode (a job of :func:`sgdt.parallel.run_jobs`); the model and the env
-    are built once per worker process and reused. ``shared``: (checkpoint folder, task, items,
-    rtg mode, change, unseen, h, robustness, rtg rules, disturb, monitor config or None,
-    sorting layout or None, parallel)."""
+    are built once per worker process and reused."""
     from sgdt.gcdt.rollout import InferenceReward, run_gcdt
     from sgdt.gcdt.train import load_model
     from sgdt.sim.env import CollabEnv
 
-    (folder, task, items, rtg_mode, change, unseen, h, robustness, rules, disturb, monitor,
-     layout, parallel) = shared
-    key = (folder.sha256, task, items, change, unseen, h, robustness, disturb, layout, parallel)
-    if _worker.get("key") != key:
+    c = column
+    if _worker.get("key") != c.env_key():
         if "env" in _worker:
             _worker["env"].close()
-        model = load_model(folder.local())
-        _worker.update(key=key, model=model,
-                       env=CollabEnv(task=task, items=items, recipe=layout, change=change,
-                                     unseen=unseen, h=h, obs=model.cfg.obs,
-                                     robustness=robustness, disturb=disturb,
-                                     parallel=parallel))
+        model = load_model(c.folder.local())
+        _worker.update(key=c.env_key(), model=model,
+                       env=CollabEnv(task=c.task, items=c.items, recipe=c.layout,
+                                     change=c.change, unseen=c.unseen, h=c.h, obs=model.cfg.obs,
+                                     robustness=c.robustness, disturb=c.disturb,
+                                     parallel=c.parallel))
     watch = None
-    if monitor is not None:  # the closed loop, replanning with Fast Downward
+    if c.monitor is not None:  # the closed loop, replanning with Fast Downward
         from sgdt.monitor.watch import Watcher
 
-        watch = Watcher(config=monitor, seed=seed)
-    return run_gcdt(_worker["env"], _worker["model"], seed=seed, rtg_mode=rtg_mode,
-                    reward=InferenceReward(**rules), watch=watch)
+        watch = Watcher(config=c.monitor, seed=seed)
+    return run_gcdt(_worker["env"], _worker["model"], seed=seed, rtg_mode=c.rtg_mode,
+                    reward=InferenceReward(**(c.rules or {})), watch=watch)
 
 
 def close_worker() -> None:
@@ -125,11 +153,9 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
         check_arms(model.cfg, task, len(arm_names(task)))
         folder = Folder.of(ck, with_files=backend.kind == "ray")
         try:
-            runs = run_jobs(gcdt_episode, seeds, (folder, task, items, rtg, change, unseen, h,
-                                                  robustness, rules, disturb,
-                                                  monitor_config if monitor else None,
-                                                  layout, parallel),
-                            backend, progress)
+            column = Column(folder, task, items, rtg, change, unseen, h, robustness, rules,
+                            disturb, monitor_config if monitor else None, layout, parallel)
+            runs = run_jobs(gcdt_episode, seeds, column, backend, progress)
         finally:
             close_worker()
         rate, rate_ci = mean_ci([100 * r["subgoal_rate"] for r in runs])

@@ -34,6 +34,7 @@ import numpy as np
 from sgdt.errors import InputError, ResourceError
 from sgdt.io import atomic_write_text, ensure_room, exclusive, pid_alive
 from sgdt.parallel import Backend, run_jobs
+from sgdt.sim.backend import env_sim
 from sgdt.sim.encoder import DEFAULT_OBS, LEGACY_OBS, OBSERVATIONS, goal_dim, obs_dim
 from sgdt.sim.expert import Expert
 from sgdt.symbolic.problems import generate, random_plan
@@ -74,18 +75,36 @@ def segment_rewards(d: np.ndarray, subgoal: np.ndarray,
     return r.astype(np.float32)
 
 
-def expert_episode(shared, args) -> dict:
+@dataclass(frozen=True)
+class Demos:
+    """What every expert episode of one collection shares (the ``shared`` of
+    :func:`expert_episode`'s jobs; each job is a seed)."""
+
+    task: str
+    items: int
+    noise: float
+    detour: float
+    hesitate: float
+    miss: float
+    obs: str
+    parallel: bool = False
+    sim: str = "pybullet"
+    rocobench: Optional[str] = None
+
+
+def expert_episode(demos: Demos, seed: int) -> dict:
     """One perturbed expert episode (a job of :func:`sgdt.parallel.run_jobs`)."""
-    task, items, seed, noise, detour, hesitate, miss, obs, parallel, sim, rocobench = args
     from sgdt.sim.env import CollabEnv
 
+    task, items, obs, parallel = demos.task, demos.items, demos.obs, demos.parallel
 
     spec = generate(task, seed=seed, **family(task).take(items=items))
     plan = random_plan(spec, np.random.default_rng(seed))  # valid by construction (tested)
     env = CollabEnv(task=task, problem=spec, plan=plan, check_plan=False, obs=obs,
-                    parallel=parallel, sim=sim, rocobench=rocobench)
+                    parallel=parallel, sim=demos.sim, rocobench=demos.rocobench)
     obs, info = env.reset(seed=seed)
-    expert = Expert(env, noise=noise, detour=detour, seed=seed, hesitate=hesitate, miss=miss)
+    expert = Expert(env, noise=demos.noise, detour=demos.detour, seed=seed,
+                    hesitate=demos.hesitate, miss=demos.miss)
     observations, actions, goals, dists, index, paid = [obs], [], [], [], [], []
     terminated = truncated = False
     while not (terminated or truncated):
@@ -178,18 +197,15 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
 
     arms = len(scene_task(task).arms)
     seeds, skipped = training_seeds(task, episodes, seed, **family(task).take(items=items))
-    if sim == "rocobench":  # refused here, before any job, as the env would refuse it
+    # refused here, before any job, as the env would refuse it
+    env_sim(sim).check(task, disturb=False, robustness=False, gui=False, parallel=parallel)
+    if sim == "rocobench":
         from sgdt.sim.rocobench import rocobench_dir
-        from sgdt.sim.rocobench_env import check_task
 
-        check_task(task)
-        rocobench = str(rocobench_dir(rocobench))
-        if parallel:
-            raise InputError("on RoCoBench's scene the env runs one step at a time for now")
-    jobs = [(task, items, s, noise, detour, hesitate, miss, obs, parallel, sim, rocobench)
-            for s in seeds]
+        rocobench = str(rocobench_dir(rocobench))  # the folder every worker loads
+    demos = Demos(task, items, noise, detour, hesitate, miss, obs, parallel, sim, rocobench)
     backend = backend or Backend(workers=workers or min(os.cpu_count() or 1, 2))
-    runs = run_jobs(expert_episode, jobs, None, backend, progress)
+    runs = run_jobs(expert_episode, seeds, demos, backend, progress)
     recorded = len(runs)
     if not keep_failed:  # a stalled demonstration teaches stalling, unless its return says so
         runs = [r for r in runs if r["terminated"]]
