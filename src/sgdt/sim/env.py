@@ -418,28 +418,42 @@ class CollabEnv(gym.Env):
         reward, self.flag = 0.0, False
         if self._at_point(sg, tools, acting_error) and d <= PAPER_THRESHOLD \
                 and self._may_complete(sg):
-            if sg.verb == "PICK":
-                self.scene.attach(sg.robot, sg.obj)
-            else:
-                self.scene.release(sg.robot, square=self.scene_task.square_release)
-                self.scene.settle(16)
+            self._grasp_or_release([sg])
             self.completed_at.append(self.t)
             self.k += 1
             self.subgoal_started = self.t
             self._perceive()
             self.flag, reward = True, 1.0
-        terminated = self.k >= len(self.subgoals)
+        return self._end_step(self.k >= len(self.subgoals), reward, d, changes, fired,
+                              None if self.flag else tools)
+
+    def _grasp_or_release(self, subgoals) -> None:
+        """Carry out the subgoals just reached: a PICK grasps, a PUT lets go; after a release
+        the scene settles once."""
+        for sg in subgoals:
+            if sg.verb == "PICK":
+                self.scene.attach(sg.robot, sg.obj)
+            else:
+                self.scene.release(sg.robot, square=self.scene_task.square_release)
+        if any(sg.verb == "PUT" for sg in subgoals):
+            self.scene.settle(16)
+
+    def _end_step(self, terminated: bool, reward: float, d: float | None, changes: list[str],
+                  fired: list[dict], tools: np.ndarray | None = None):
+        """The step's (obs, reward, terminated, truncated, info): out of steps at h per
+        subgoal; a finished episode's scene settles and its info carries the report (``d``:
+        the step's distance, None: measured then)."""
         truncated = not terminated and self.t >= self.h * len(self.subgoals)
         if terminated:
             self.scene.settle(60)
-        info = self._info(changes, d)
+        info = self._info(changes, self._d() if d is None else d)
         if fired:
             info["disturbances"] = fired
         if terminated or truncated:
             info.update(self.report())
         if self.render_mode == "rgb_array" and getattr(self, "record", False):
             self.frames.append(self.annotated_frame(changes))
-        return self._obs(None if self.flag else tools), reward, terminated, truncated, info
+        return self._obs(tools), reward, terminated, truncated, info
 
     def _hold_lost_grasps(self, safe, changes: list[str], tools: np.ndarray,
                           goals: dict) -> tuple[np.ndarray, list[str]]:
@@ -495,14 +509,7 @@ class CollabEnv(gym.Env):
             # the facts it expects do not yet count the steps completing with it)
             if self._at_point(sg, tools, error) and self._may_complete(sg):
                 finished.append(i)
-        for i in finished:
-            sg = goals[i]
-            if sg.verb == "PICK":
-                self.scene.attach(sg.robot, sg.obj)
-            else:
-                self.scene.release(sg.robot, square=self.scene_task.square_release)
-        if any(goals[i].verb == "PUT" for i in finished):
-            self.scene.settle(16)
+        self._grasp_or_release([goals[i] for i in finished])
         for i in finished:
             k = self.active.pop(i)
             self.done.add(k)
@@ -514,19 +521,8 @@ class CollabEnv(gym.Env):
             self.subgoal_started = self.t
         self._start_ready()  # also a step held back by a sweep that has since cleared
         self.flag = bool(finished)
-        reward = float(len(finished))
-        terminated = len(self.done) == len(self.subgoals)
-        truncated = not terminated and self.t >= self.h * len(self.subgoals)
-        if terminated:
-            self.scene.settle(60)
-        info = self._info(changes, self._d())
-        if fired:
-            info["disturbances"] = fired
-        if terminated or truncated:
-            info.update(self.report())
-        if self.render_mode == "rgb_array" and getattr(self, "record", False):
-            self.frames.append(self.annotated_frame(changes))
-        return self._obs(), reward, terminated, truncated, info
+        return self._end_step(len(self.done) == len(self.subgoals), float(len(finished)),
+                              None, changes, fired)
 
     def _at_point(self, sg, tools: np.ndarray, error: float) -> bool:
         """Whether the acting tool has reached its step's point: within ``tol`` of it. On
