@@ -236,6 +236,31 @@ class RoCoScene:
         """The id of the scene's body ``name`` (an InputError names a missing one)."""
         return self._id(self.mj.mjtObj.mjOBJ_BODY, name)
 
+    def hang_when_held(self, robot: str, item: str) -> float:
+        """How far ``item``'s bottom hangs below ``robot``'s tool once RoCo's weld holds it,
+        measured on a scratch copy of the state (the item put at the tool, the weld switched
+        on and the gripper closing, 0.5 s of physics with the arms held still); the scene's
+        own state is untouched."""
+        mj, m = self.mj, self.model
+        scratch = mj.MjData(m)
+        scratch.qpos[:], scratch.ctrl[:] = self.data.qpos, self.data.ctrl
+        mj.mj_forward(m, scratch)
+        site = self.arms[robot].tool_site
+        tool = scratch.site(site).xpos.copy()
+        adr = m.jnt_qposadr[m.body_jntadr[self.body_id(item)]]
+        low, high = self.extent(item)
+        scratch.qpos[adr:adr + 3] = tool - (0.0, 0.0, high)
+        scratch.eq_active[self._weld(robot, item)] = 1
+        gripper = self.arms[robot].gripper
+        if gripper is not None:  # closing on it, as a grasp does
+            scratch.ctrl[self._id(mj.mjtObj.mjOBJ_ACTUATOR, gripper[0])] = gripper[1]
+        dofs = self._index[robot].dof
+        for _ in range(50):
+            scratch.qfrc_applied[dofs] = scratch.qfrc_bias[dofs]
+            mj.mj_step(m, scratch, nstep=5)
+        bottom = scratch.xpos[self.body_id(item)][2] - low
+        return float(scratch.site(site).xpos[2] - bottom)
+
     def extent(self, name: str) -> tuple[float, float]:
         """(how far the item reaches below its body's origin, how far above): the lowest and
         highest corners of its colliding geoms' bounding boxes, turned as they lie now."""

@@ -112,37 +112,13 @@ _HELD: dict[tuple, dict] = {}
 
 def held_offsets(scene: RoCoScene, items) -> dict[tuple[str, str], float]:
     """How far each item's bottom hangs below each arm's tool once RoCo's weld holds it, by
-    (item, arm): measured once per scene file on a scratch copy of the state (the item put at
-    the tool, the weld switched on and the gripper closing, 0.5 s of physics with the arms held
-    still)."""
+    (item, arm), with :data:`HELD_MARGIN`: measured once per scene file
+    (:meth:`~sgdt.sim.rocobench.RoCoScene.hang_when_held`)."""
     key = (scene.model.nbody, scene.spec_task, tuple(items))
-    if key in _HELD:
-        return _HELD[key]
-    mj, m = scene.mj, scene.model
-    out = {}
-    for robot in scene.arms:
-        for item in items:
-            scratch = mj.MjData(m)
-            scratch.qpos[:], scratch.ctrl[:] = scene.data.qpos, scene.data.ctrl
-            mj.mj_forward(m, scratch)
-            tool = scratch.site(scene.arms[robot].tool_site).xpos.copy()
-            joint = m.body_jntadr[scene.body_id(item)]
-            adr = m.jnt_qposadr[joint]
-            low, high = scene.extent(item)
-            scratch.qpos[adr:adr + 3] = tool - (0.0, 0.0, high)
-            scratch.eq_active[scene._weld(robot, item)] = 1
-            gripper = scene.arms[robot].gripper
-            if gripper is not None:  # closing on it, as a grasp does
-                scratch.ctrl[scene._id(mj.mjtObj.mjOBJ_ACTUATOR, gripper[0])] = gripper[1]
-            dofs = scene._index[robot].dof
-            for _ in range(50):
-                scratch.qfrc_applied[dofs] = scratch.qfrc_bias[dofs]
-                mj.mj_step(m, scratch, nstep=5)
-            bottom = scratch.xpos[scene.body_id(item)][2] - low
-            out[(item, robot)] = float(scratch.site(scene.arms[robot].tool_site).xpos[2]
-                                       - bottom) + HELD_MARGIN
-    _HELD[key] = out
-    return out
+    if key not in _HELD:
+        _HELD[key] = {(item, robot): scene.hang_when_held(robot, item) + HELD_MARGIN
+                      for robot in scene.arms for item in items}
+    return _HELD[key]
 
 
 class RoCoEnvScene:
