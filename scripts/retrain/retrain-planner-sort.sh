@@ -1,15 +1,16 @@
 #!/usr/bin/env bash
 # The planner adapter for cube sorting (issue 32): fine-tuned from the shipped adapter
 # (checkpoints/planner-lora/adapter.gguf, which already writes PICK/PUT lines) on sorting
-# problems alone: 240 problems from seed 0 of `sort` (any placement; the training split's
+# problems alone: 450 problems from seed 0 of `sort` (any placement; the training split's
 # 113 layouts, RoCo's own 18 held out for validation and test), canonical targets (the
-# family's exact optimal plans, handovers included), 300 steps.
+# family's exact optimal plans, handovers included) written cube first
+# (prompts/formats/cube-sorting.txt), 450 steps at lr 1e-3.
 # Output: checkpoints/planner-lora-sort (adapter.gguf, training.json).
 # Resumes: rerun after an interruption (from the runs/ checkpoint); skipped when its adapter
 # exists. OMP_NUM_THREADS= sets torch threads (default: all cores); PROBLEMS, STEPS and LR
-# override the recipe (the 2026-12-24 retry: PROBLEMS=450 STEPS=450 LR=1e-3).
-# Then, on validation: sgdt evaluate-planner --tasks sort,sort-roco --seed 20000 \
-#   --problems 20 --adapter runs/planner-lora-sort --out runs/table1-sort-validation
+# override the recipe (the first adapter's: PROBLEMS=240 STEPS=300 LR=3e-4).
+# Then, on validation: sgdt evaluate-planner --tasks sort,sort-roco,sort-far --seed 20000 \
+#   --problems 20 --adapter runs/planner-lora-sort/adapter.gguf --out runs/table1-sort-validation
 # Usage: bash scripts/retrain/retrain-planner-sort.sh   (SGDT names the CLI)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -17,9 +18,9 @@ INIT=${INIT:-checkpoints/planner-lora}
 OUT=${OUT:-runs/planner-lora-sort}
 DEST=${DEST:-checkpoints/planner-lora-sort}
 SGDT="${SGDT:-.venv/bin/sgdt}"
-PROBLEMS=${PROBLEMS:-240}
-STEPS=${STEPS:-300}
-LR=${LR:-3e-4}
+PROBLEMS=${PROBLEMS:-450}
+STEPS=${STEPS:-450}
+LR=${LR:-1e-3}
 resume() { [ -f "$1/checkpoint/progress.json" ] && echo --resume || true; }
 if [ ! -f "$OUT/adapter.gguf" ]; then
   $SGDT distill-planner --out "$OUT" --init "$INIT" --tasks sort \
