@@ -33,9 +33,6 @@ class SceneBackend(Protocol):
     def top(self, name: str) -> np.ndarray:
         """The centre of an item's top face (or of a place's surface)."""
 
-    def grasp_point(self, name: str) -> np.ndarray:
-        """Where h(.) puts a PICK's point for this item now (PyBullet: its top)."""
-
     def holding(self, robot: str) -> str | None:
         """The item the arm holds, if any."""
 
@@ -107,7 +104,9 @@ class EnvSim:
         return None
 
     def scene(self, spec, *, gui: bool, seed: int, rocobench=None):
-        """(the episode's scene, the geometry h(.) reads: None for the family's own)."""
+        """(the episode's scene, the geometry h(.) reads: None for the family's own). The
+        scene also tells the env where h(.) puts a PICK's point for an item now
+        (``grasp_point(name)``)."""
         raise NotImplementedError
 
     def report(self, scene) -> dict:
