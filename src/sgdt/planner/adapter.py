@@ -150,27 +150,25 @@ def family_adapter(problem_text: str) -> str:
     """The shipped adapter (a folder of checkpoints/) that a problem's task family plans with:
     its family's ``planner_adapter`` (:class:`sgdt.symbolic.tasks.TaskFamily`), found by the
     problem's ``(:domain ...)``; :data:`DEFAULT_ADAPTER` for a domain no family plans in."""
-    from sgdt.symbolic.pddl import problem_domain_name
-    from sgdt.symbolic.tasks import family_of_domain
-
-    name = problem_domain_name(problem_text)
-    try:
-        return family_of_domain(name).planner_adapter if name else DEFAULT_ADAPTER
-    except InputError:
-        return DEFAULT_ADAPTER
+    return _of_family(problem_text, "planner_adapter", DEFAULT_ADAPTER)
 
 
 def family_replan_adapter(problem_text: str) -> str:
     """The shipped adapter of execution replans for a problem's task family (its
     ``replan_adapter``); :data:`DEFAULT_REPLAN_ADAPTER` for a domain no family plans in."""
+    return _of_family(problem_text, "replan_adapter", DEFAULT_REPLAN_ADAPTER)
+
+
+def _of_family(problem_text: str, field: str, default: str) -> str:
+    """The ``field`` of the task family whose domain the problem names, else ``default``."""
     from sgdt.symbolic.pddl import problem_domain_name
     from sgdt.symbolic.tasks import family_of_domain
 
     name = problem_domain_name(problem_text)
     try:
-        return family_of_domain(name).replan_adapter if name else DEFAULT_REPLAN_ADAPTER
+        return getattr(family_of_domain(name), field) if name else default
     except InputError:
-        return DEFAULT_REPLAN_ADAPTER
+        return default
 
 
 def default_adapter(name: str = DEFAULT_ADAPTER) -> Path | None:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import re
 from typing import TYPE_CHECKING, Iterable
 
+from sgdt.planner.spelling import PLAIN, Spelling
+
 if TYPE_CHECKING:
-    from sgdt.planner.spelling import Spelling
     from sgdt.symbolic.pddl import Task
 
 
@@ -18,15 +19,14 @@ def _rule(name: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-") or "x"
 
 
-def plan_grammar(pddl: "Task", max_steps: int, spell: "Spelling | None" = None) -> str:
+def plan_grammar(pddl: "Task", max_steps: int, spell: Spelling = PLAIN) -> str:
     """Only the domain's actions, with the right arity, over declared objects of the right
-    types, arguments in ``spell``'s order (default the domain's); at most ``max_steps``
+    types, arguments in ``spell``'s order (default: the domain's); at most ``max_steps``
     lines."""
     rules, type_rules = [], {}
     for action in pddl.problem.actions:
         parts = [_literal(action.name.upper())]
-        params = spell.spoken(action.name, action.parameters) if spell else action.parameters
-        for param in params:
+        for param in spell.spoken(action.name, action.parameters):
             tname = f"t-{_rule(str(param.type))}"
             if tname not in type_rules:
                 objs = [o.name for o in pddl.problem.all_objects

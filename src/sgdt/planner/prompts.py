@@ -94,15 +94,12 @@ def action_formats(pddl: "Task", folder: Path | None = None) -> str:
 
 def task_context(pddl: "Task", folder: Path | None = None) -> str:
     """The task-specific context for the task's domain, or the default one, with ``$order``
-    filled from the problem's facts (see :func:`order_digest`)."""
+    and ``$placement`` filled from the problem's facts (:data:`DIGESTS`)."""
     root = (folder or data_dir("prompts")) / "context"
     path = root / f"{_domain_name(pddl)}.txt"
     text = (path if path.is_file() else root / "default.txt").read_text(encoding="utf-8").strip()
-    if "$order" in text:
-        text = Template(text).safe_substitute(order=order_digest(pddl))
-    if "$placement" in text:
-        text = Template(text).safe_substitute(placement=placement_digest(pddl))
-    return text
+    values = {key: digest(pddl) for key, digest in DIGESTS.items() if f"${key}" in text}
+    return Template(text).safe_substitute(values) if values else text
 
 
 def placement_digest(pddl: "Task") -> str:
@@ -187,3 +184,7 @@ def planning_messages(pddl: "Task", guidance: str | None = None, folder: Path | 
 def replan_message(reason: str, guidance: str | None = None, folder: Path | None = None) -> str:
     return render("replan.txt", folder, reason=reason,
                   guidance=f"OPERATOR GUIDANCE: {guidance}" if guidance else "").rstrip() + "\n"
+
+
+# the context's placeholders, each filled from the problem's facts where the context holds it
+DIGESTS = {"order": order_digest, "placement": placement_digest}

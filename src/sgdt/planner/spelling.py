@@ -61,7 +61,7 @@ class Spelling:
     def reword(self, reason: str, steps: Sequence[Step]) -> str:
         """A validator's reason with every step it quotes in the domain's spelling rewritten
         in the LLM's, so a replan reads its own words back."""
-        table = {s.verb(): self.write(s) for s in steps if self.write(s) != s.verb()}
+        table = {s.verb(): spoken for s in steps if (spoken := self.write(s)) != s.verb()}
         if not table:
             return reason
         # one pass, longest first, whole steps only: a step written as another's domain
