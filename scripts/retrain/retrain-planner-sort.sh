@@ -8,7 +8,7 @@
 # Output: checkpoints/planner-lora-sort (adapter.gguf, training.json).
 # Resumes: rerun after an interruption (from the runs/ checkpoint); skipped when its adapter
 # exists. OMP_NUM_THREADS= sets torch threads (default: all cores); PROBLEMS, STEPS and LR
-# override the recipe (the first adapter's: PROBLEMS=240 STEPS=300 LR=3e-4).
+# and RETARGET override the recipe (the first adapter's: PROBLEMS=240 STEPS=300 LR=3e-4).
 # Then, on validation: sgdt evaluate-planner --tasks sort,sort-roco,sort-far --seed 20000 \
 #   --problems 20 --adapter runs/planner-lora-sort/adapter.gguf --out runs/table1-sort-validation
 # Usage: bash scripts/retrain/retrain-planner-sort.sh   (SGDT names the CLI)
@@ -21,11 +21,13 @@ SGDT="${SGDT:-.venv/bin/sgdt}"
 PROBLEMS=${PROBLEMS:-450}
 STEPS=${STEPS:-450}
 LR=${LR:-1e-3}
+RETARGET=${RETARGET:-0}  # share of problems posed with other target panels (goal_variant)
 resume() { [ -f "$1/checkpoint/progress.json" ] && echo --resume || true; }
 if [ ! -f "$OUT/adapter.gguf" ]; then
   $SGDT distill-planner --out "$OUT" --init "$INIT" --tasks sort \
     --problems "$PROBLEMS" --seed 0 --steps "$STEPS" --rank 16 --alpha 32 --lr "$LR" \
-    --warmup 20 --targets canonical --checkpoint-every 25 $(resume "$OUT")
+    --warmup 20 --targets canonical --retarget-share "$RETARGET" --checkpoint-every 25 \
+    $(resume "$OUT")
 fi
 [ -n "${NO_COPY:-}" ] && exit 0
 mkdir -p "$DEST"

@@ -76,6 +76,45 @@ def test_eight_item_sandwiches_cannot_change_items_and_are_kept_plain():
     assert [e.change for e in examples] == [0, 0] and all(e.plan_length == 16 for e in examples)
 
 
+def test_sorting_goal_variants_pose_other_targets_on_training_layouts():
+    from sgdt.data import domain_path
+    from sgdt.planner.backend import render_plain
+    from sgdt.planner.distill.data import training_problems
+    from sgdt.planner.parse import parse_llm_plan
+    from sgdt.planner.prompts import planning_messages
+    from sgdt.planner.spelling import spelling
+    from sgdt.symbolic.pddl import parse_task
+    from sgdt.symbolic.problems import generate
+    from sgdt.symbolic.solve import solve
+    from sgdt.symbolic.validate import validate_steps
+    from sgdt.tasks.sort.symbolic import CUBES, GOAL, layout_split, start_panels
+
+    cfg = DistillConfig(tasks=("sort",), problems=4, seed=40, retarget_share=1.0)
+    examples = build_examples(cfg)  # (raises where a target is not Fast Downward's length)
+    goals = set()
+    for ex in examples:
+        assert ex.retarget
+        spec = generate("sort", seed=ex.seed)
+        assert layout_split(start_panels(spec)) == "train"  # the table is training content
+        text, _ = spec.family.goal_variant(spec, np.random.default_rng([ex.seed, 13]))
+        task = parse_task(domain_path("cube-sorting").read_text(), text)
+        goal = dict(task.goal_facts()["on"])
+        goals.add(tuple(goal[c] for c in CUBES))
+        system, first = planning_messages(task)
+        assert ex.prompt == render_plain(system, [first])  # the other goal is what it reads
+        # the target, read as the planner reads the model, is an optimal plan of that goal
+        parsed = parse_llm_plan(ex.target, task, spelling(task))
+        assert parsed.ok and validate_steps(task, parsed.steps).valid
+        assert len(parsed.steps) == solve(task).length
+    assert GOAL not in goals and len(goals) > 1
+    # only a family with goal variants is retargeted; without the share, none is
+    kept, _ = training_problems(DistillConfig(tasks=("sandwich-5", "sort"), problems=6,
+                                              retarget_share=1.0))
+    assert [p.retarget for p in kept] == [False, True] * 3
+    plain, _ = training_problems(DistillConfig(tasks=("sort",), problems=6))
+    assert not any(p.retarget for p in plain)
+
+
 def test_config_refuses_held_out_seeds():
     with pytest.raises(InputError, match="below 10000"):
         DistillConfig(seed=9990, problems=20).check()

@@ -222,6 +222,13 @@ class TaskFamily:
         """The canonical optimal plan from a mid-task state (predicate -> argument tuples)."""
         raise NotImplementedError
 
+    def goal_variant(self, spec: "TaskSpec", rng: "np.random.Generator"
+                     ) -> "tuple[str, Plan] | None":
+        """(the episode's problem with another goal, an optimal plan of it), for a planner's
+        training problems that teach it to read the goal; None: the family has no such
+        variant (its goal follows from the episode)."""
+        return None
+
     def from_layout(self, fields: dict[str, str], positions: dict[str, tuple[float, float]],
                     yaw: dict[str, float], source: str) -> "TaskSpec":
         """The spec of a generated problem from its ``; sgdt-`` lines: the ``sgdt-spec`` line's

@@ -77,6 +77,10 @@ class DistillConfig:
     midtask_held_share: float = 0.0
     """Share of those mid-task problems posed from a state in which an arm holds an item,
     where the expert's episode reaches one (else from the first state it replans from)."""
+    retarget_share: float = 0.0
+    """Share of the problems of a family with goal variants (sort) posed with another goal:
+    the same table with other target panels, so the model learns to read the goal and sees
+    plans of every length (RoCo's goal has long plans only on RoCo's held-out layouts)."""
 
     compile_share: float = 0.0
     """Share of problems that teach the guidance compiler instead of the planner: an
@@ -103,7 +107,7 @@ class DistillConfig:
             from sgdt.planner.prompts import prompts_folder
 
             prompts_folder(self.prompts)
-        for name in ("midtask_share", "midtask_held_share", "compile_share"):
+        for name in ("midtask_share", "midtask_held_share", "compile_share", "retarget_share"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise InputError(f"--{name.replace('_', '-')} must be a fraction in [0, 1]")
         if self.targets not in ("canonical", "fd"):

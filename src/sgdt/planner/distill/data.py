@@ -6,6 +6,10 @@ optimal plan (each item picked, then put, in stack or packing order), checked by
 and of Fast Downward's optimal length. FD's own plans interleave the arms by tie-breaking rules
 that the problem text does not show; ``--targets fd`` trains on them verbatim instead.
 
+Goal variants: a share of a family's problems may be posed with another goal where the family
+offers one (sorting's other target panels, ``TaskFamily.goal_variant``); the target is that
+goal's plan, checked the same way.
+
 Guidance: a share of grocery problems carries operator guidance that the domain leaves free
 ("Put the milk in bin_back_left."); its target is optimal under that added goal.
 
@@ -52,6 +56,7 @@ class Example:
     target: str
     plan_length: int
     midtask: Optional[str] = None  # the disturbance whose perceived state the prompt poses
+    retarget: bool = False  # posed with another goal than the episode's (goal_variant)
 
 
 def spec_for(task: str, seed: int, change: int = 0):
@@ -104,6 +109,7 @@ class TrainingProblem:
     midtask: Optional[str] = None  # pose it from the state this disturbance leaves
     held: bool = False  # from such a state in which an arm holds an item, where one arises
     compile: bool = False  # a guidance sentence and its edits, not a plan
+    retarget: bool = False  # posed with another goal (the family's goal_variant)
 
     def spec(self):
         return spec_for(self.task, self.seed, self.change)
@@ -118,6 +124,17 @@ class TrainingProblem:
         from sgdt.planner.distill.guidance import guidance_example
 
         return guidance_example(spec, np.random.default_rng([self.seed, 11]))
+
+    def goal_variant(self, spec):
+        """(problem text, optimal plan) of its other goal."""
+        return spec.family.goal_variant(spec, np.random.default_rng([self.seed, 13]))
+
+
+def offers_goal_variants(task: str) -> bool:
+    """Whether a task name's family poses its problems with other goals too."""
+    from sgdt.symbolic.tasks import TaskFamily
+
+    return type(family(task.split("-")[0])).goal_variant is not TaskFamily.goal_variant
 
 
 # (spec, disturbance kind, episode seed) -> the perceived problem text, or None: the closed
@@ -139,6 +156,9 @@ def make_example(problem: TrainingProblem, targets: str, prompts: Path | None = 
         return _compile_example(problem, spec, prompts)
     domain_text = domain_path(spec.domain).read_text()
     problem_text = spec.to_pddl()
+    variant = None
+    if problem.retarget:
+        problem_text, variant = problem.goal_variant(spec)
     if problem.midtask:
         if midtask is None:
             raise InputError("mid-task examples need a source of perceived states")
@@ -162,7 +182,8 @@ def make_example(problem: TrainingProblem, targets: str, prompts: Path | None = 
     if targets == "fd":
         lines = spell.lines(optimum.plan)
     else:
-        lines = guided_plan(spec, item, slot) if guided else spell.lines(canonical_plan(spec))
+        plan = variant if variant is not None else canonical_plan(spec)
+        lines = guided_plan(spec, item, slot) if guided else spell.lines(plan)
     # the target is the text the model learns to write: read back with the model's own reader,
     # it must be a valid optimal plan (the one text round trip in sgdt that is the point)
     parsed = parse_llm_plan("\n".join(lines), judge, spell)
@@ -171,7 +192,7 @@ def make_example(problem: TrainingProblem, targets: str, prompts: Path | None = 
         raise RuntimeError(f"target for {task} seed {seed} is not optimal: {verdict.reason}")
     system, first = planning_messages(pddl, guidance, prompts)
     return Example(task, seed, problem.change, guidance, render_plain(system, [first]),
-                   "\n".join(lines) + "\n", len(lines))
+                   "\n".join(lines) + "\n", len(lines), retarget=problem.retarget)
 
 
 def _midtask_example(problem: TrainingProblem, kind: str, domain_text: str, text: str,
@@ -239,7 +260,9 @@ def training_problems(cfg: DistillConfig) -> tuple[list[TrainingProblem], list[T
         elif cfg.midtask_share and not guided and rng.random() < cfg.midtask_share:
             midtask = MIDTASK_KINDS[int(rng.integers(len(MIDTASK_KINDS)))]
             held = bool(cfg.midtask_held_share and rng.random() < cfg.midtask_held_share)
-        problem = TrainingProblem(task, seed, change, guided, midtask, held, compile_)
+        retarget = bool(cfg.retarget_share and not (guided or midtask or compile_)
+                        and offers_goal_variants(task) and rng.random() < cfg.retarget_share)
+        problem = TrainingProblem(task, seed, change, guided, midtask, held, compile_, retarget)
         spec = problem.spec()
         guidance = problem.sentence(spec)[0] if compile_ else problem.guidance(spec)
         guidance = (guidance,) if compile_ else guidance
@@ -295,6 +318,8 @@ def cached_examples(cfg: DistillConfig, out: Path,
         own = own if own is not None and (own / COMPILER_TEMPLATE).is_file() else None
         wanted["compile_sha256"] = hashlib.sha256(
             template(COMPILER_TEMPLATE, own).encode()).hexdigest()
+    if cfg.retarget_share:  # (named only then, as the mid-task share below)
+        wanted["retarget_share"] = cfg.retarget_share
     if cfg.midtask_share:  # (named only then: a cache from before the option stays valid)
         wanted["midtask_share"] = cfg.midtask_share
         wanted["domains_sha256"] = hashlib.sha256(b"".join(

@@ -211,7 +211,8 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.999))
     config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()
               if k not in ("threads", "checkpoint_every")
-              and not (k == "compile_share" and not v)}  # (a record from before it matches)
+              and not (k in ("compile_share", "retarget_share") and not v)}  # (a record
+    # from before either option matches)
     record = {"data_sha256": digest, "base_sha256": base_sha, "config": config}
     step, losses = (_load_checkpoint(out, peft_model, opt, record) if resume else (0, []))
     schedule = order(len(encoded), cfg.steps, cfg.seed)
@@ -236,7 +237,8 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
                     name=f"sgdt planner LoRA r{cfg.rank}")
     counts: dict[str, int] = {}
     for ex in examples:
-        key = ex.task + (f"-c{ex.change}" if ex.change else "") + ("-guided" if ex.guidance else "")
+        key = ex.task + (f"-c{ex.change}" if ex.change else "") \
+            + ("-guided" if ex.guidance else "") + ("-retarget" if ex.retarget else "")
         counts[key] = counts.get(key, 0) + 1
     training = {"command": command, **record, "base_model": str(model_path),
                 "adapter_sha256": sha256_file(adapter, remember=True), "steps": cfg.steps,

@@ -36,6 +36,7 @@ SORT_ROBOTS = ("alice", "bob", "chad")
 REACH = {"alice": PANELS[0:3], "bob": PANELS[2:5], "chad": PANELS[4:7]}
 CUBES = ("blue_square", "pink_polygon", "yellow_trapezoid")
 TARGETS = {"blue_square": "panel2", "pink_polygon": "panel4", "yellow_trapezoid": "panel6"}
+GOAL = tuple(TARGETS[c] for c in CUBES)  # RoCo's goal state, in CUBES order
 # RoCo's sample_initial_scene: the panels each cube may start on (x > 0.15; x < -0.7 or
 # x > 0.9; x < -0.15), drawn in this order without sharing a panel.
 ROCO_START = {"blue_square": ("panel5", "panel6", "panel7"),
@@ -122,13 +123,16 @@ def start_panels(spec: TaskSpec) -> dict[str, str]:
     return {c: panel_at(spec.positions[c]) for c in CUBES}
 
 
-def sort_pddl(spec: TaskSpec) -> str:
+def sort_pddl(spec: TaskSpec, targets: dict[str, str] | None = None) -> str:
+    """The episode's problem; ``targets`` (cube -> panel) replaces RoCo's goal (the planner's
+    training problems that teach it to read the goal, :meth:`Sort.goal_variant`)."""
+    targets = targets or TARGETS
     start = start_panels(spec)
     init = [f"(gripper-free {r})" for r in SORT_ROBOTS]
     init += [f"(reaches {r} {p})" for r in SORT_ROBOTS for p in REACH[r]]
     init += [f"(on {c} {start[c]})" for c in CUBES]
     init += [f"(clear {p})" for p in PANELS if p not in start.values()]
-    moves = ", ".join(f"{c} {start[c]} -> {TARGETS[c]}" for c in CUBES)
+    moves = ", ".join(f"{c} {start[c]} -> {targets[c]}" for c in CUBES)
     return "\n".join([
         f"; Cube sorting (start -> target): {moves}",
         *layout_lines(spec),
@@ -142,7 +146,7 @@ def sort_pddl(spec: TaskSpec) -> str:
         *[f"    {a}" for a in init],
         "  )",
         "  (:goal (and",
-        *[f"    (on {c} {TARGETS[c]})" for c in CUBES],
+        *[f"    (on {c} {targets[c]})" for c in CUBES],
         "  )))",
         "",
     ])
@@ -172,9 +176,8 @@ def _moves(state: State):
 
 
 @lru_cache(maxsize=1)
-def _to_goal() -> dict:
-    """Every state's distance (in actions) to the goal: a backward search over the whole state
-    space (a cube on one of 7 panels or in one of 3 grippers: under a thousand states)."""
+def _predecessors() -> dict:
+    """Every state's predecessors (the states one action before it)."""
     locations = [*PANELS, *(("held", r) for r in SORT_ROBOTS)]
     before: dict = {}
     for state in itertools.product(locations, repeat=len(CUBES)):
@@ -183,7 +186,15 @@ def _to_goal() -> dict:
         if len(set(panels)) == len(panels) and len(set(holders)) == len(holders):
             for _, after in _moves(state):
                 before.setdefault(after, []).append(state)
-    goal = tuple(TARGETS[c] for c in CUBES)
+    return before
+
+
+@lru_cache(maxsize=16)
+def _to_goal(goal: State = GOAL) -> dict:
+    """Every state's distance (in actions) to ``goal`` (each cube's panel): a backward search
+    over the whole state space (a cube on one of 7 panels or in one of 3 grippers: under a
+    thousand states)."""
+    before = _predecessors()
     dist, queue = {goal: 0}, deque([goal])
     while queue:
         state = queue.popleft()
@@ -198,13 +209,14 @@ _ROBOT = {r: i for i, r in enumerate(SORT_ROBOTS)}
 _PANEL = {p: len(SORT_ROBOTS) + i for i, p in enumerate(PANELS)}
 
 
-@lru_cache(maxsize=None)
-def _fastest(state: State, ready: tuple[int, ...], last: str | None) -> tuple:
+@lru_cache(maxsize=200_000)
+def _fastest(state: State, ready: tuple[int, ...], last: str | None,
+             goal: State = GOAL) -> tuple:
     """(makespan, switches, steps) of the best shortest plan from ``state``: ``ready`` is the
     round from which each robot and each panel is free again (relative to the earliest), as
     :func:`sgdt.symbolic.schedule.schedule` starts a step once the steps before it that share
     its arm or its panel are done (what unified-planning's deordering keeps ordered here)."""
-    dist = _to_goal()
+    dist = _to_goal(goal)
     if dist[state] == 0:
         return max(ready), 0, ()
     best = None
@@ -217,20 +229,20 @@ def _fastest(state: State, ready: tuple[int, ...], last: str | None) -> tuple:
         nxt = list(ready)
         nxt[i] = nxt[j] = begin + 1
         low = min(nxt)
-        span, switches, rest = _fastest(after, tuple(r - low for r in nxt), cube)
+        span, switches, rest = _fastest(after, tuple(r - low for r in nxt), cube, goal)
         found = (span + low, switches + int(last is not None and cube != last), (step, *rest))
         if best is None or found[:2] < best[:2]:
             best = found
     return best
 
 
-def fastest_plan(state: State) -> Plan:
-    """A shortest plan from ``state`` whose steps of different arms overlap the most: the least
-    makespan among the shortest plans, then the fewest switches between cubes, then the first
-    in action order. InputError when no plan exists."""
-    if state not in _to_goal():
+def fastest_plan(state: State, goal: State = GOAL) -> Plan:
+    """A shortest plan from ``state`` to ``goal`` (default RoCo's) whose steps of different
+    arms overlap the most: the least makespan among the shortest plans, then the fewest
+    switches between cubes, then the first in action order. InputError when no plan exists."""
+    if state not in _to_goal(goal):
         raise InputError("no plan sorts these cubes from this state")
-    return Plan(_fastest(state, (0,) * (len(SORT_ROBOTS) + len(PANELS)), None)[2])
+    return Plan(_fastest(state, (0,) * (len(SORT_ROBOTS) + len(PANELS)), None, goal)[2])
 
 
 def state_of(facts: dict[str, list[tuple[str, ...]]]) -> State:
@@ -298,6 +310,19 @@ class Sort(TaskFamily):
 
     def plan_from(self, facts: dict[str, list[tuple[str, ...]]]) -> Plan:
         return fastest_plan(state_of(facts))
+
+    def goal_variant(self, spec: TaskSpec, rng) -> tuple[str, Plan]:
+        """The episode's table with three other target panels, drawn uniformly among the
+        distinct triples other than RoCo's (2, 4, 6) and the start itself, and its fastest
+        plan: the same reach table and rules, but plans of every length, so a planner learns
+        to read the goal where every training layout of RoCo's goal is short (its long ones
+        are RoCo's own, held out)."""
+        start = start_panels(spec)
+        state = tuple(start[c] for c in CUBES)
+        triples = [t for t in itertools.permutations(PANELS, len(CUBES))
+                   if t != GOAL and t != state]
+        goal = triples[int(rng.integers(len(triples)))]
+        return sort_pddl(spec, dict(zip(CUBES, goal))), fastest_plan(state, goal)
 
     def from_layout(self, fields, positions, yaw, source) -> TaskSpec:
         missing = [c for c in CUBES if c not in positions]
