@@ -123,6 +123,11 @@ def test_collect_records_the_waypoint_expert_in_rocobenchs_scene(tmp_path):
     with pytest.raises(InputError, match="runs sort on RoCoBench"):
         collect("grocery", 6, 1, 0, 0.0, tmp_path / "other", workers=1, sim="rocobench",
                 rocobench=ROCO)
+    from sgdt.errors import ResourceError
+
+    with pytest.raises(ResourceError, match="is not a RoCo checkout"):  # before any worker
+        collect("sort", 3, 1, 0, 0.0, tmp_path / "third", workers=1, sim="rocobench",
+                rocobench=str(tmp_path))
 
 
 def test_each_simulator_gives_the_env_every_part_of_the_interface():

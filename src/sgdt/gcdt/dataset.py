@@ -198,11 +198,9 @@ def _collect(task, items, episodes, seed, noise, out, detour, hesitate, miss, wo
     arms = len(scene_task(task).arms)
     seeds, skipped = training_seeds(task, episodes, seed, **family(task).take(items=items))
     # refused here, before any job, as the env would refuse it
-    env_sim(sim).check(task, disturb=False, robustness=False, gui=False, parallel=parallel)
-    if sim == "rocobench":
-        from sgdt.sim.rocobench import rocobench_dir
-
-        rocobench = str(rocobench_dir(rocobench))  # the folder every worker loads
+    backend_sim = env_sim(sim)
+    backend_sim.check(task, disturb=False, robustness=False, gui=False, parallel=parallel)
+    rocobench = backend_sim.assets(rocobench)  # the folder every worker loads
     demos = Demos(task, items, noise, detour, hesitate, miss, obs, parallel, sim, rocobench)
     backend = backend or Backend(workers=workers or min(os.cpu_count() or 1, 2))
     runs = run_jobs(expert_episode, seeds, demos, backend, progress)

@@ -103,6 +103,11 @@ class EnvSim:
         """The default constraint rules' path (None: the task's own)."""
         return None
 
+    def assets(self, given: str | None) -> str | None:
+        """The folder of the backend's scene files, resolved from what the user gave (the
+        folder every worker process loads); None for a backend whose scenes are installed."""
+        return None
+
     def scene(self, spec, *, gui: bool, seed: int, rocobench=None):
         """(the episode's scene, the geometry h(.) reads: None for the family's own). The
         scene also tells the env where h(.) puts a PICK's point for an item now

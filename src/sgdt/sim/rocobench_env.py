@@ -90,6 +90,13 @@ class RoCoSim(EnvSim):
             raise InputError("on RoCoBench's scene the env runs one step at a time, without "
                              "disturbances, robustness options and the GUI for now (issue 31)")
 
+    def assets(self, given: str | None) -> str | None:
+        """The RoCo checkout: ``given``, else ``$SGDT_ROCOBENCH`` (a ResourceError when
+        neither is one)."""
+        from sgdt.sim.rocobench import rocobench_dir
+
+        return str(rocobench_dir(given))
+
     def rest(self, task: str) -> np.ndarray:
         return rest_poses(task)
 
