@@ -135,3 +135,22 @@ def test_sortings_placement_puts_each_cubes_place_target_and_its_occupant_side_b
     # the sandwich's context has no placement: its digest is the order's alone
     assert "$placement" not in task_context(_task(generate("sandwich", items=5, seed=1)
                                                   .to_pddl()))
+
+
+def test_sortings_system_prompt_names_its_three_arms_and_keys_only_its_own_hash(tmp_path):
+    import shutil
+
+    from sgdt.data import data_dir
+    from sgdt.planner.prompts import TWO_ARM_DOMAINS, folder_sha256
+
+    sort = _task(generate("sort", seed=20000).to_pddl(), "cube-sorting")
+    sandwich = _task(generate("sandwich", items=5, seed=20000).to_pddl())
+    assert planning_messages(sort)[0].startswith("You are the task planner of three robot arms")
+    assert planning_messages(sandwich)[0].startswith("You are the task planner of two robot arms")
+    folder = tmp_path / "prompts"
+    shutil.copytree(data_dir("prompts"), folder)
+    two_arm, own = folder_sha256(folder), folder_sha256(folder, ("cube-sorting",))
+    (folder / "system" / "cube-sorting.txt").unlink()  # then the shared one serves sorting too
+    assert planning_messages(sort, None, folder)[0] == planning_messages(sandwich, None, folder)[0]
+    assert folder_sha256(folder) == two_arm == folder_sha256(None, TWO_ARM_DOMAINS)
+    assert folder_sha256(folder, ("cube-sorting",)) != own

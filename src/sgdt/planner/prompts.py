@@ -40,9 +40,9 @@ COMPILER_TEMPLATE = "compile.txt"
 # the families whose context files every planning hash covers: the shipped adapters' training
 # records and Table 1's jobs were keyed with both; another family's context keys only its own
 TWO_ARM_DOMAINS = ("grocery-packing", "sandwich-making")
-# the sub-folders of per-domain files: the task context and the argument order
-# (:mod:`sgdt.planner.spelling`)
-PER_DOMAIN = ("context", "formats")
+# the sub-folders of per-domain files: the task context, the argument order and the system
+# prompt (a domain without its own file reads the shared one; :mod:`sgdt.planner.spelling`)
+PER_DOMAIN = ("context", "formats", "system")
 
 
 def folder_sha256(folder: Path | None = None, domains: tuple[str, ...] = TWO_ARM_DOMAINS) -> str:
@@ -178,7 +178,14 @@ def planning_messages(pddl: "Task", guidance: str | None = None, folder: Path | 
                   problem=prompt_problem(pddl), context=task_context(pddl, folder),
                   formats=action_formats(pddl, folder),
                   guidance=f"OPERATOR GUIDANCE: {guidance}\n" if guidance else "")
-    return template("system.txt", folder).strip(), user.rstrip() + "\n"
+    return system_text(pddl, folder), user.rstrip() + "\n"
+
+
+def system_text(pddl: "Task", folder: Path | None = None) -> str:
+    """The system prompt: the domain's own (``system/<domain>.txt``, e.g. sorting's three
+    arms) where the folder has one, else the shared ``system.txt``."""
+    own = (folder or data_dir("prompts")) / "system" / f"{_domain_name(pddl)}.txt"
+    return template(f"system/{own.name}" if own.is_file() else "system.txt", folder).strip()
 
 
 def replan_message(reason: str, guidance: str | None = None, folder: Path | None = None) -> str:
