@@ -53,6 +53,7 @@ class Result:
     executed_plan: list = field(default_factory=list)  # the subgoals run, replans included
     guidance: dict = field(default_factory=dict)  # the compiled guidance: its edits, in words
     placement_faults: list = field(default_factory=list)  # what keeps the placement from right
+    sim: str = "pybullet"  # the simulator the plan ran in
 
     @property
     def execution_replans(self) -> int:
@@ -73,7 +74,7 @@ class Result:
                 "execution_replans": self.execution_replans, "monitor": self.monitor,
                 "disturbances": self.disturbances, "stopped": self.stopped,
                 "executed_plan": self.executed_plan, "guidance": self.guidance,
-                "placement_faults": self.placement_faults}
+                "placement_faults": self.placement_faults, "sim": self.sim}
 
 
 def default_checkpoint(family: str = "sandwich") -> Path:
@@ -125,7 +126,8 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                      guidance_during: Any = None,
                      guidance_adapter: Optional[str] = None,
                      confirm: Optional[Callable[[Any], bool]] = None,
-                     observer: Any = None, parallel: bool = False) -> Result:
+                     observer: Any = None, parallel: bool = False, sim: str = "pybullet",
+                     rocobench: Optional[Union[str, Path]] = None) -> Result:
     """Plan ``problem`` (a PDDL path or text, a TaskSpec from the generator, or a Problem),
     check that every subgoal is reachable (an unreachable one goes back to the LLM as a replan
     reason), then execute the plan with the GCDT in the simulator and report. ``prompts``: a
@@ -152,7 +154,8 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     (:func:`sgdt.gcdt.rollout.run_gcdt`). ``parallel``: steps of different arms at once where
     the plan's schedule allows (cube sorting), watched as one step at a time is: the monitor
     expects the state of the order the steps complete in, and a replan's plan runs with its
-    own schedule."""
+    own schedule. ``sim``: the simulator (``rocobench``: RoCoBench's MuJoCo scene from the
+    RoCo checkout ``rocobench``, else ``$SGDT_ROCOBENCH``; open loop, undisturbed so far)."""
     from sgdt.sim.env import CollabEnv
 
     start = time.perf_counter()
@@ -161,6 +164,10 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     monitor_config = monitor_config or MonitorConfig()
     problem = Problem.of(problem, domain)
     disturb.check_task(problem.family)
+    if sim != "pybullet" and monitor:
+        raise InputError(f"on the {sim} scene the closed loop cannot read the scene yet (its "
+                         "perception reads sgdt's PyBullet scene): run open loop "
+                         "(monitor=False, --open-loop)")
     checkpoint = Path(checkpoint) if checkpoint else default_checkpoint(problem.family)
     net = load_model(checkpoint)
     check_arms(net.cfg, problem.family, len(arm_names(problem.family)))  # before any planning
@@ -226,7 +233,8 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                           "guidance": compiled.to_dict() if compiled else {}})
     env = CollabEnv(task=problem.family, problem=problem, plan=plan,
                     render_mode="rgb_array" if render else None, check_plan=False,
-                    obs=net.cfg.obs, robustness=robustness, disturb=disturb, parallel=parallel)
+                    obs=net.cfg.obs, robustness=robustness, disturb=disturb, parallel=parallel,
+                    sim=sim, rocobench=rocobench)
     watch = Watcher(replanner, monitor_config, seed=seed, guidance=live,
                     compile_guidance=_live_compiler(config) if live else None) \
         if monitor else None
@@ -267,4 +275,4 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
                   monitor=report.get("monitor", {}), disturbances=report["disturbances"],
                   stopped=report["stopped"], executed_plan=report["plan_steps"],
                   guidance=compiled.to_dict() if compiled else {},
-                  placement_faults=report.get("placement_faults", []))
+                  placement_faults=report.get("placement_faults", []), sim=sim)

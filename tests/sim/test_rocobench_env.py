@@ -135,6 +135,9 @@ def test_each_simulator_gives_the_env_every_part_of_the_interface():
 
     from sgdt.sim.backend import ENV_SIMS, EnvSim, env_sim
 
+    from sgdt.cli._common import Sim
+
+    assert [s.value for s in Sim] == list(ENV_SIMS)  # the CLI's --sim choices
     fields = [n for n in EnvSim.__annotations__]
     methods = [n for n, f in inspect.getmembers(EnvSim, inspect.isfunction)]
     for name in ENV_SIMS:
@@ -150,3 +153,49 @@ def test_each_simulator_gives_the_env_every_part_of_the_interface():
     with pytest.raises(InputError, match="runs sort on RoCoBench's scene so far, not sandwich"):
         roco.check("sandwich", disturb=False, robustness=False, gui=False, parallel=False)
     pb.check("sandwich", disturb=True, robustness=True, gui=False, parallel=True)
+
+
+def test_a_trained_gcdt_is_evaluated_on_rocobenchs_scene_and_the_closed_loop_is_refused(tmp_path):
+    """`sgdt evaluate --sim rocobench` and `sgdt run --sim rocobench`: the shipped sorting GCDT
+    (trained in PyBullet) drives RoCo's servo arms for a short budget; what the scene cannot do
+    yet is refused before anything runs."""
+    _need_roco()
+    from sgdt.eval.table2 import Column, close_worker, evaluate, gcdt_episode, to_markdown
+    from sgdt.parallel import Folder
+    from sgdt.symbolic.problems import generate
+    from conftest import ROOT, run_sgdt
+
+    ck = str(ROOT / "checkpoints" / "sort")
+    n = generate("sort", seed=20000, layout="roco").optimal_length
+    report = evaluate([ck], "sort", 3, 1, 20000, h=2, monitor=False, layout="roco",
+                      sim="rocobench", rocobench=ROCO)
+    assert report["sim"] == "rocobench" and report["h"] == 2
+    [row] = report["columns"][0]["episodes"]
+    assert row["steps"] <= 2 * n and not row["success"]  # the servos are slower than h=2
+    assert "on the rocobench scene (h 2, open loop)" in to_markdown(report)
+    try:  # the job itself: MuJoCo stepped the arms
+        run = gcdt_episode(Column(Folder.of(ck, False), "sort", 3, h=2, layout="roco",
+                                  sim="rocobench", rocobench=ROCO), 20000)
+    finally:
+        close_worker()
+    assert run["physics_seconds"] > 0 and run["steps"] == row["steps"]
+    with pytest.raises(InputError, match="closed loop cannot read the scene"):
+        evaluate([ck], "sort", 3, 1, 20000, monitor=True, sim="rocobench", rocobench=ROCO)
+    with pytest.raises(InputError, match="without disturbances"):
+        evaluate([ck], "sort", 3, 1, 20000, monitor=False, disturb="knock", sim="rocobench",
+                 rocobench=ROCO)
+    problem = tmp_path / "p.pddl"
+    problem.write_text(generate("sort", seed=20000, layout="roco").to_pddl())
+    for extra, said in ((), "add --open-loop"), (("--open-loop", "--disturb", "drop"),
+                                                 "--disturb is not available"):
+        proc = run_sgdt("run", str(problem), "--planner", "fast-downward-opt", "--sim",
+                        "rocobench", "--rocobench", ROCO, *extra)
+        assert proc.returncode == 2 and said in proc.stderr and "Traceback" not in proc.stderr
+    from sgdt.pipeline import plan_and_execute
+
+    with pytest.raises(InputError, match="closed loop cannot read the scene"):  # before loading
+        plan_and_execute(str(problem), planner="fast-downward-opt", sim="rocobench",
+                         rocobench=ROCO)
+    proc = run_sgdt("evaluate", "sort", "--checkpoint", ck, "--sim", "rocobench",
+                    "--rocobench", ROCO, "--episodes", "1")
+    assert proc.returncode == 2 and "add --open-loop" in proc.stderr

@@ -118,6 +118,40 @@ def look_every_option() -> Any:
     return MONITOR.option("look_every")
 
 
+class Sim(str, Enum):  # sgdt.sim.backend.ENV_SIMS (a test keeps them equal)
+    pybullet = "pybullet"
+    rocobench = "rocobench"
+
+
+def sim_option() -> Any:
+    return typer.Option(Sim.pybullet, help="The simulator: sgdt's PyBullet scene, or "
+                        "RoCoBench's own MuJoCo scene (from --rocobench DIR).")
+
+
+def rocobench_option() -> Any:
+    return typer.Option(None, help="A RoCo checkout (the RoCoBench MJCF scenes); default "
+                        "$SGDT_ROCOBENCH.")
+
+
+def rocobench_refusals(sim: "Sim", disturb: str, robustness: Any,
+                       open_loop: Optional[bool] = None) -> None:
+    """Refuse, before anything runs, what an episode cannot do on RoCoBench's scene yet:
+    disturbances, the robustness options and (where ``open_loop`` is given) the closed loop,
+    whose perception reads the PyBullet scene."""
+    if sim != Sim.rocobench:
+        return
+    from sgdt.sim.disturb import Disturb
+
+    if Disturb.parse(disturb).active:
+        raise SgdtError("--disturb is not available on --sim rocobench yet (issue 31)")
+    if robustness.active:
+        raise SgdtError("--pose-noise, --tracking-noise, --latency and --randomize-physics "
+                        "are not available on --sim rocobench yet (issue 31)")
+    if open_loop is False:
+        raise SgdtError("on --sim rocobench the closed loop cannot read the scene yet (its "
+                        "perception reads sgdt's PyBullet scene; issue 31): add --open-loop")
+
+
 def closed_loop_of(disturb: str, open_loop: bool, look_every: int, task: str):
     """The Disturb and the MonitorConfig (None: open loop) those options give; a bad value is
     an InputError (exit 2), raised before anything runs."""

@@ -9,12 +9,12 @@ from typing import List, Optional
 
 import typer
 
-from sgdt.cli._common import (Family, address_option, backend_of, backend_option,
+from sgdt.cli._common import (Family, Sim, address_option, backend_of, backend_option,
                               closed_loop_of, disturb_option, execution_of, look_every_option,
                               latency_option, open_loop_option, pose_noise_option, progress,
-                              randomize_physics_option,
-                              rtg_alpha_option, rtg_beta_option, rtg_n_option, stdout,
-                              task_argument, tracking_noise_option)
+                              randomize_physics_option, rocobench_option, rocobench_refusals,
+                              rtg_alpha_option, rtg_beta_option, rtg_n_option, sim_option,
+                              stdout, task_argument, tracking_noise_option)
 from sgdt.cli._options import Config
 from sgdt.errors import SgdtError
 from sgdt.symbolic.tasks import family
@@ -100,10 +100,13 @@ def evaluate(
     disturb: str = disturb_option(),
     open_loop: bool = open_loop_option(),
     look_every: int = look_every_option(),
+    sim: Sim = sim_option(),
+    rocobench: Optional[Path] = rocobench_option(),
 ) -> None:
     """Table 2: the paper's metric, physical success, trajectory length, 95 % intervals; with
     --disturb, under disturbances, watched by the closed loop (replanning with Fast
-    Downward) unless --open-loop."""
+    Downward) unless --open-loop. With --sim rocobench: in RoCoBench's MuJoCo scene (cube
+    sorting, open loop)."""
     from sgdt.eval.table2 import evaluate as run, to_markdown, write
 
     fam = family(task.value)
@@ -119,6 +122,7 @@ def evaluate(
         raise SgdtError("--layout draws sorting layouts; this task has none")
     robustness, reward = execution_of(pose_noise, tracking_noise, latency, randomize_physics,
                                       rtg_alpha, rtg_beta, rtg_n)
+    rocobench_refusals(sim, disturb, robustness, open_loop)
     kinds, watching = closed_loop_of(disturb, open_loop, look_every, task.value)
     if parallel and task.value != "sort":
         raise SgdtError("--parallel runs cube sorting's plans (three arms); the two-arm tasks' "
@@ -130,7 +134,8 @@ def evaluate(
                      progress=lambda: bar.advance(job), backend=where, rtg=rtg.value,
                      change=change, unseen=unseen, robustness=robustness, reward=reward,
                      disturb=kinds, monitor=watching is not None, monitor_config=watching,
-                     layout=layout, parallel=parallel)
+                     layout=layout, parallel=parallel, sim=sim.value,
+                     rocobench=str(rocobench) if rocobench else None)
     js, md = write(report, out)
     stdout(to_markdown(report))
     stdout(f"wrote {js} and {md}")

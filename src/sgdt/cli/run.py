@@ -9,12 +9,12 @@ from typing import Optional
 
 import typer
 
-from sgdt.cli._common import (PLANNER, Decoding, closed_loop_of, collisions_text,
+from sgdt.cli._common import (PLANNER, Decoding, Sim, closed_loop_of, collisions_text,
                               disturb_option, execution_of, json_option, look_every_option,
                               latency_option, open_loop_option, pose_noise_option,
-                              randomize_physics_option,
-                              rtg_alpha_option, rtg_beta_option, rtg_n_option, stdout,
-                              tracking_noise_option)
+                              randomize_physics_option, rocobench_option, rocobench_refusals,
+                              rtg_alpha_option, rtg_beta_option, rtg_n_option, sim_option,
+                              stdout, tracking_noise_option)
 from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
 
 
@@ -80,9 +80,12 @@ def run(
     parallel: bool = typer.Option(False, "--parallel", help="Steps of different arms at once "
                                   "where the plan's schedule allows (cube sorting), "
                                   "watched by the closed loop unless --open-loop."),
+    sim: Sim = sim_option(),
+    rocobench: Optional[Path] = rocobench_option(),
 ) -> None:
     """Plan and execute: LLM plan (validated, replanned, FD fallback), reachability, GCDT;
-    the closed loop watches the scene and replans from it (unless --open-loop)."""
+    the closed loop watches the scene and replans from it (unless --open-loop). With --sim
+    rocobench: in RoCoBench's MuJoCo scene (cube sorting, open loop)."""
     from sgdt.symbolic.pddl import read_text
     from sgdt.symbolic.problem import Problem
     from sgdt.pipeline import plan_and_execute
@@ -94,6 +97,10 @@ def run(
                         "problem cannot come from it: pass a file")
     text, _ = read_text(problem, "problem") if problem == "-" else (problem, problem)
     parsed = Problem.of(text, domain)
+    rocobench_refusals(sim, disturb, robustness, open_loop)
+    if interactive and sim != Sim.pybullet:
+        raise SgdtError("--interactive guidance while the arms move needs the closed loop, "
+                        "which --sim rocobench does not have yet")
     kinds, watching = closed_loop_of(disturb, open_loop, look_every, parsed.family)
     if parallel and parsed.family != "sort":
         raise SgdtError("--parallel runs cube sorting's plans (three arms); the two-arm tasks' "
@@ -108,7 +115,8 @@ def run(
                               render=gif is not None, seed=seed, prompts=prompts,
                               robustness=robustness, reward=reward,
                               monitor=watching is not None, disturb=kinds,
-                              monitor_config=watching, parallel=parallel)
+                              monitor_config=watching, parallel=parallel, sim=sim.value,
+                              rocobench=rocobench)
     if gif:
         from sgdt.sim.gif import write_gif
 
@@ -194,7 +202,8 @@ def print_result(result, as_json: bool, gif) -> None:
     tail = events.get(len(result.outcomes))
     if tail is not None and tail.get("stopped"):
         stdout(f"  replan at step {tail['step']} ({tail['trigger']}): stopped: {tail['stopped']}")
-    stdout(f"execute   {result.steps} steps with {result.checkpoint}, "
+    where = "" if result.sim == "pybullet" else f" on the {result.sim} scene"
+    stdout(f"execute   {result.steps} steps{where} with {result.checkpoint}, "
            f"{result.timings['execute_seconds']:.1f} s, "
            f"{result.timings['inference_ms_per_step']:.2f} ms per GCDT step")
     stdout(f"result    subgoals reached {result.subgoal_rate:.0%} (paper's metric), physical "

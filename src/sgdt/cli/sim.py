@@ -12,18 +12,14 @@ from typing import Optional
 
 import typer
 
-from sgdt.cli._common import (Family, Task, address_option, backend_of, backend_option,
+from sgdt.cli._common import (Family, Sim, Task, address_option, backend_of, backend_option,
                               closed_loop_of, collisions_text, disturb_option, json_option,
                               latency_option, look_every_option, open_loop_option,
-                              pose_noise_option, progress, randomize_physics_option, stdout,
+                              pose_noise_option, progress, randomize_physics_option,
+                              rocobench_option, rocobench_refusals, sim_option, stdout,
                               task_argument, tracking_noise_option)
 from sgdt.errors import EXIT_INVALID, EXIT_OK, SgdtError
 from sgdt.symbolic.tasks import family
-
-
-class Sim(str, Enum):
-    pybullet = "pybullet"
-    rocobench = "rocobench"
 
 
 class Obs(str, Enum):
@@ -75,10 +71,8 @@ def simulate(
     tracking_noise: float = tracking_noise_option(),
     latency: int = latency_option(),
     randomize_physics: float = randomize_physics_option(),
-    sim: Sim = typer.Option(Sim.pybullet, help="The simulator: sgdt's PyBullet scene, or "
-                            "RoCoBench's own MuJoCo scene (from --rocobench DIR)."),
-    rocobench: Optional[Path] = typer.Option(
-        None, help="A RoCo checkout (the RoCoBench MJCF scenes); default $SGDT_ROCOBENCH."),
+    sim: Sim = sim_option(),
+    rocobench: Optional[Path] = rocobench_option(),
     waypoints: bool = typer.Option(False, "--waypoints", help="With --sim rocobench: sgdt's "
                                    "waypoint expert through the env (the way the GCDT's data "
                                    "and actions go: sorting, one step at a time), instead of "
@@ -106,15 +100,8 @@ def simulate(
 
     robustness = Robustness(pose_noise=pose_noise, tracking_noise=tracking_noise,
                             latency=latency, randomize_physics=randomize_physics)
+    rocobench_refusals(sim, disturb, robustness)
     if sim == Sim.rocobench:
-        from sgdt.sim.disturb import Disturb
-
-        if Disturb.parse(disturb).active:
-            raise SgdtError("--disturb is not available on --sim rocobench yet (issue 31)")
-        if robustness.active:
-            raise SgdtError("--pose-noise, --tracking-noise, --latency and "
-                            "--randomize-physics are not available on --sim rocobench yet "
-                            "(issue 31)")
         if not waypoints:
             _simulate_rocobench(task.value, items, seed, episodes, as_json, gif, rocobench,
                                 layout, parallel)
@@ -265,13 +252,11 @@ def collect(
     parallel: bool = typer.Option(False, "--parallel", help="The expert carries out steps of "
                                   "different arms at once where the plan's schedule allows "
                                   "(cube sorting)."),
-    sim: Sim = typer.Option(Sim.pybullet, help="The simulator: sgdt's PyBullet scene, or "
-                            "RoCoBench's own MuJoCo scene (from --rocobench DIR; cube "
-                            "sorting so far)."),
-    rocobench: Optional[Path] = typer.Option(
-        None, help="A RoCo checkout (the RoCoBench MJCF scenes); default $SGDT_ROCOBENCH."),
+    sim: Sim = sim_option(),
+    rocobench: Optional[Path] = rocobench_option(),
 ) -> None:
-    """Record perturbed expert trajectories as a Minari dataset."""
+    """Record perturbed expert trajectories as a Minari dataset (on --sim rocobench: cube
+    sorting so far)."""
     from sgdt.gcdt.dataset import collect as run
 
     if episodes < 1:

@@ -9,6 +9,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Optional
 
+from sgdt.errors import InputError
 from sgdt.eval import paper
 from sgdt.io import write_report_files
 from sgdt.parallel import Backend, Folder, run_jobs
@@ -60,11 +61,16 @@ class Column:
     """A :class:`sgdt.monitor.watch.MonitorConfig`: the closed loop watches (None: open loop)."""
     layout: Optional[str] = None
     parallel: bool = False
+    sim: str = "pybullet"
+    """The simulator (:data:`sgdt.sim.backend.ENV_SIMS`)."""
+    rocobench: Optional[str] = None
+    """The RoCo checkout where ``sim`` is rocobench (resolved: every worker loads it)."""
 
     def env_key(self) -> tuple:
         """What the worker's cached env and model depend on."""
         return (self.folder.sha256, self.task, self.items, self.change, self.unseen, self.h,
-                self.robustness, self.disturb, self.layout, self.parallel)
+                self.robustness, self.disturb, self.layout, self.parallel, self.sim,
+                self.rocobench)
 
 
 def gcdt_episode(column: Column, seed: int) -> dict:
@@ -83,7 +89,7 @@ def gcdt_episode(column: Column, seed: int) -> dict:
                        env=CollabEnv(task=c.task, items=c.items, recipe=c.layout,
                                      change=c.change, unseen=c.unseen, h=c.h, obs=model.cfg.obs,
                                      robustness=c.robustness, disturb=c.disturb,
-                                     parallel=c.parallel))
+                                     parallel=c.parallel, sim=c.sim, rocobench=c.rocobench))
     watch = None
     if c.monitor is not None:  # the closed loop, replanning with Fast Downward
         from sgdt.monitor.watch import Watcher
@@ -102,16 +108,18 @@ def close_worker() -> None:
 
 def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed: int,
              progress=None, workers: int = 1, backend=None, rtg: str = "rules",
-             change: int = 0, unseen: bool = False, h: int = 20, robustness=None,
+             change: int = 0, unseen: bool = False, h: int | None = None, robustness=None,
              reward=None, disturb=None, monitor: bool = True, monitor_config=None,
-             layout: str | None = None, parallel: bool = False) -> dict:
+             layout: str | None = None, parallel: bool = False, sim: str = "pybullet",
+             rocobench: str | None = None) -> dict:
     """Run ``episodes`` held-out episodes per checkpoint (seeds seed..seed+E-1), each a job of
     ``backend`` (default: ``workers`` local processes); one torch thread per episode on every
     backend, so the figures do not depend on where the episodes ran. ``rtg``: what the
     return-to-go token carries (see :func:`sgdt.gcdt.rollout.run_gcdt`); ``change``: recipe
     items swapped for foods outside it, as ``sgdt problem --change`` does (with ``unseen``, for
     foods no training episode contains); ``h``: control steps per subgoal before an episode
-    is cut short; ``robustness``: the disturbances every episode meets (a
+    is cut short (default the simulator's: 20 in PyBullet, 60 on RoCoBench's scene);
+    ``robustness``: the disturbances every episode meets (a
     :class:`sgdt.sim.noise.Robustness`; default none); ``reward``: the return-to-go rules'
     constants (a :class:`sgdt.gcdt.rollout.InferenceReward`; default the paper's). The report
     records both. ``disturb``: the named disturbances every episode meets (see
@@ -119,14 +127,26 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
     from the perceived state with Fast Downward (this evaluates the GCDT; Table 1 evaluates
     the planner), as :class:`sgdt.monitor.watch.MonitorConfig` ``monitor_config`` says; False:
     open loop, the paper's setting. ``layout``: cube sorting's layout rule (``any``, ``roco``;
-    default ``any``); ``parallel``: steps of different arms at once (:class:`CollabEnv`)."""
+    default ``any``); ``parallel``: steps of different arms at once (:class:`CollabEnv`).
+    ``sim``: the simulator, ``rocobench`` (RoCoBench's MuJoCo scene from the RoCo checkout
+    ``rocobench``, else ``$SGDT_ROCOBENCH``; open loop, undisturbed) or pybullet."""
     rtg = _rtg(rtg)
     from sgdt.gcdt.rollout import InferenceReward
     from sgdt.sim.noise import Robustness
 
     from sgdt.sim.disturb import Disturb
 
+    from sgdt.sim.backend import env_sim
+
     robustness = robustness or Robustness()
+    simulator = env_sim(sim)
+    h = simulator.h if h is None else h
+    simulator.check(task, disturb=Disturb.parse(disturb).active, robustness=robustness.active,
+                    gui=False, parallel=parallel)  # refused before any worker starts
+    if sim != "pybullet" and monitor:
+        raise InputError(f"on the {sim} scene the closed loop cannot read the scene yet (its "
+                         "perception reads sgdt's PyBullet scene): evaluate open loop")
+    rocobench = simulator.assets(rocobench)
     rules = (reward or InferenceReward()).constants()
     disturb = Disturb.parse(disturb)
     disturb.check_task(task)
@@ -154,7 +174,8 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
         folder = Folder.of(ck, with_files=backend.kind == "ray")
         try:
             column = Column(folder, task, items, rtg, change, unseen, h, robustness, rules,
-                            disturb, monitor_config if monitor else None, layout, parallel)
+                            disturb, monitor_config if monitor else None, layout, parallel,
+                            sim, rocobench)
             runs = run_jobs(gcdt_episode, seeds, column, backend, progress)
         finally:
             close_worker()
@@ -180,6 +201,7 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
                             r["inference_ms_per_step"] for r in runs)})
     return {"task": task, "items": items, **({"layout": layout} if layout else {}),
             **({"parallel": True} if parallel else {}),
+            **({"sim": sim, "h": h} if sim != "pybullet" else {}),
             "episodes": episodes,
             "seeds": [seed, seed + episodes - 1], "split": split_label(seed),
             "content_disjoint": reserved(range(seed, seed + episodes)), "rtg": rtg,
@@ -230,6 +252,8 @@ def to_markdown(report: dict) -> str:
         head += f", {report['layout']} layouts"
     if report.get("parallel"):
         head += ", steps of different arms at once"
+    if report.get("sim"):
+        head += f", on the {report['sim']} scene (h {report['h']}, open loop)"
     if report.get("change"):
         head += f", {report['change']} changed" + (" (unseen foods)" if report.get("unseen")
                                                    else "")
