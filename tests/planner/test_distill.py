@@ -113,6 +113,31 @@ def test_sorting_goal_variants_pose_other_targets_on_training_layouts():
     assert [p.retarget for p in kept] == [False, True] * 3
     plain, _ = training_problems(DistillConfig(tasks=("sort",), problems=6))
     assert not any(p.retarget for p in plain)
+    with pytest.raises(InputError, match="no family of --tasks offers"):
+        DistillConfig(tasks=("sandwich-5",), retarget_share=0.5).check()
+
+
+def test_no_goal_variant_renames_an_evaluation_problem():
+    """RoCo's target panels in another order would pose a held-out problem with the cubes
+    renamed (or mirrored); every variant of every training table draws other panels, and its
+    plan is a shortest one to that goal."""
+    from sgdt.tasks.sort.symbolic import (CUBES, GOAL, PANEL_XY, Sort, _to_goal, all_layouts,
+                                          layout_split)
+    from sgdt.symbolic.tasks import TaskSpec
+
+    family, drawn = Sort(), 0
+    for i, start in enumerate(all_layouts("any")):
+        if layout_split(start) != "train":
+            continue
+        spec = TaskSpec("sort", CUBES, {}, {c: PANEL_XY[start[c]] for c in CUBES}, 0, "any")
+        state = tuple(start[c] for c in CUBES)
+        for k in range(4):
+            text, plan = family.goal_variant(spec, np.random.default_rng([i, k, 13]))
+            goal = tuple(text.split(f"(on {c} ")[-1].split(")")[0] for c in CUBES)
+            assert set(goal) != set(GOAL) and goal != state, (start, goal)
+            assert len(plan) == _to_goal(goal)[state] > 0
+            drawn += 1
+    assert drawn == 4 * 113
 
 
 def test_config_refuses_held_out_seeds():

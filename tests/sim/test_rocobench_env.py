@@ -171,7 +171,7 @@ def test_a_trained_gcdt_is_evaluated_on_rocobenchs_scene_and_the_closed_loop_is_
                       sim="rocobench", rocobench=ROCO)
     assert report["sim"] == "rocobench" and report["h"] == 2
     [row] = report["columns"][0]["episodes"]
-    assert row["steps"] <= 2 * n and not row["success"]  # the servos are slower than h=2
+    assert row["steps"] == 2 * n and not row["success"]  # the servos are slower than h=2
     assert "on the rocobench scene (h 2, open loop)" in to_markdown(report)
     try:  # the job itself: MuJoCo stepped the arms
         run = gcdt_episode(Column(Folder.of(ck, False), "sort", 3, h=2, layout="roco",

@@ -129,7 +129,8 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
     open loop, the paper's setting. ``layout``: cube sorting's layout rule (``any``, ``roco``;
     default ``any``); ``parallel``: steps of different arms at once (:class:`CollabEnv`).
     ``sim``: the simulator, ``rocobench`` (RoCoBench's MuJoCo scene from the RoCo checkout
-    ``rocobench``, else ``$SGDT_ROCOBENCH``; open loop, undisturbed) or pybullet."""
+    ``rocobench``, else ``$SGDT_ROCOBENCH``; open loop, ``monitor=False``, undisturbed) or
+    pybullet."""
     rtg = _rtg(rtg)
     from sgdt.gcdt.rollout import InferenceReward
     from sgdt.sim.noise import Robustness

@@ -229,6 +229,11 @@ class TaskFamily:
         variant (its goal follows from the episode)."""
         return None
 
+    @property
+    def offers_goal_variants(self) -> bool:
+        """Whether the family overrides :meth:`goal_variant`."""
+        return type(self).goal_variant is not TaskFamily.goal_variant
+
     def from_layout(self, fields: dict[str, str], positions: dict[str, tuple[float, float]],
                     yaw: dict[str, float], source: str) -> "TaskSpec":
         """The spec of a generated problem from its ``; sgdt-`` lines: the ``sgdt-spec`` line's

@@ -110,5 +110,11 @@ class DistillConfig:
         for name in ("midtask_share", "midtask_held_share", "compile_share", "retarget_share"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise InputError(f"--{name.replace('_', '-')} must be a fraction in [0, 1]")
+        if self.retarget_share:
+            from sgdt.symbolic.tasks import family
+
+            if not any(family(t.split("-")[0]).offers_goal_variants for t in self.tasks):
+                raise InputError("--retarget-share poses problems with another goal, which no "
+                                 "family of --tasks offers (sort does)")
         if self.targets not in ("canonical", "fd"):
             raise InputError("--targets must be canonical or fd")

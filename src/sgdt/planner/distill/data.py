@@ -132,9 +132,7 @@ class TrainingProblem:
 
 def offers_goal_variants(task: str) -> bool:
     """Whether a task name's family poses its problems with other goals too."""
-    from sgdt.symbolic.tasks import TaskFamily
-
-    return type(family(task.split("-")[0])).goal_variant is not TaskFamily.goal_variant
+    return family(task.split("-")[0]).offers_goal_variants
 
 
 # (spec, disturbance kind, episode seed) -> the perceived problem text, or None: the closed

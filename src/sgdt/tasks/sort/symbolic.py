@@ -297,7 +297,7 @@ class Sort(TaskFamily):
     def random_plan(self, spec: TaskSpec, rng) -> Plan:
         """A shortest plan drawn step by step: each step uniformly among the applicable ones
         that keep the plan shortest (the demonstrations see orders a planner may write)."""
-        dist = _to_goal()
+        dist = _to_goal(GOAL)
         start = start_panels(spec)
         state: State = tuple(start[c] for c in CUBES)
         steps: list[Step] = []
@@ -313,14 +313,16 @@ class Sort(TaskFamily):
 
     def goal_variant(self, spec: TaskSpec, rng) -> tuple[str, Plan]:
         """The episode's table with three other target panels, drawn uniformly among the
-        distinct triples other than RoCo's (2, 4, 6) and the start itself, and its fastest
-        plan: the same reach table and rules, but plans of every length, so a planner learns
-        to read the goal where every training layout of RoCo's goal is short (its long ones
-        are RoCo's own, held out)."""
+        distinct triples whose panels are not RoCo's (2, 4 and 6 in any order) and not the
+        start itself, and its fastest plan: the same reach table and rules, but plans of
+        every length, so a planner learns to read the goal where every training layout of
+        RoCo's goal is short (its long ones are RoCo's own, held out). RoCo's panels in
+        another order would pose an evaluation problem with the cubes renamed (or mirrored,
+        alice for chad and panel i for 8 - i), which the content-disjoint splits forbid."""
         start = start_panels(spec)
         state = tuple(start[c] for c in CUBES)
         triples = [t for t in itertools.permutations(PANELS, len(CUBES))
-                   if t != GOAL and t != state]
+                   if set(t) != set(GOAL) and t != state]
         goal = triples[int(rng.integers(len(triples)))]
         return sort_pddl(spec, dict(zip(CUBES, goal))), fastest_plan(state, goal)
 
