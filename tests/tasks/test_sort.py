@@ -12,11 +12,13 @@ from sgdt.errors import InputError
 from sgdt.symbolic.plan import Plan, Step
 from sgdt.symbolic.problem import Problem, spec_from_layout
 from sgdt.symbolic.problems import canonical_plan, canonical_plan_from, generate
-from sgdt.symbolic.splits import held_out_problem, problem_key, reserved_keys, split_of
+from sgdt.symbolic.splits import (held_out_problem, layout_key, problem_key, reserved_keys,
+                                  split_of)
 from sgdt.symbolic.tasks import TaskFamily, TaskSpec, family, family_of_domain, names, register
 from sgdt.symbolic.validate import validate
 from sgdt.tasks.sort.symbolic import (CUBES, PANEL_XY, REACH, ROCO_START, TARGETS, Sort,
-                                      all_layouts, handovers, layout_split, start_panels)
+                                      all_layouts, handovers, layout_split, mirrored,
+                                      start_panels)
 from conftest import ScriptedLLM, run_sgdt
 
 
@@ -77,7 +79,7 @@ def test_the_split_decides_the_layouts_a_seed_draws():
             spec = generate("sort", seed=seed)
             start = start_panels(spec)
             assert layout_split(start) == split_of(seed)
-            seen[split].add(problem_key(spec))
+            seen[split].add(layout_key(spec))
     assert not (seen["train"] & seen["validation"] or seen["train"] & seen["test"]
                 or seen["validation"] & seen["test"])
     # training never draws a RoCo layout; asking for one is refused by name
@@ -86,10 +88,37 @@ def test_the_split_decides_the_layouts_a_seed_draws():
     roco = {tuple(generate("sort", seed=s, layout="roco").positions.items())
             for s in range(10000, 10100)}
     assert len(roco) > 5
-    # the splits module sees the same: no training problem shares a reserved key
+    # the splits module sees the same: a training problem shares a reserved key only as the
+    # mirror image of an evaluation problem (the same problem renamed), and is passed over
     problems, _ = reserved_keys()
     assert any(k[0] == "sort" for k in problems)
-    assert not any(held_out_problem(generate("sort", seed=s)) for s in range(0, 300))
+    passed_over = 0
+    for s in range(0, 300):
+        spec = generate("sort", seed=s)
+        if held_out_problem(spec):
+            passed_over += 1
+            assert layout_split(mirrored(start_panels(spec))) != "train"
+        assert problem_key(spec) not in problems or held_out_problem(spec)
+    assert 0 < passed_over < 300
+
+
+def test_a_layouts_mirror_image_is_the_same_problem_renamed():
+    """Seen from the table's other end (panel i for 8 - i, alice for chad, the square for the
+    trapezoid), a layout's optimal plans are its mirror image's, renamed: one content key."""
+    flip = {f"panel{i}": f"panel{8 - i}" for i in range(1, 8)}
+    flip.update(alice="chad", chad="alice", bob="bob", blue_square="yellow_trapezoid",
+                yellow_trapezoid="blue_square", pink_polygon="pink_polygon")
+    family_ = Sort()
+    for start in all_layouts("any"):
+        other = mirrored(start)
+        assert mirrored(other) == start
+        a, b = spec_at(start), spec_at(other)
+        assert family_.prompt_key(a) == family_.prompt_key(b)
+        assert (family_.layout_key(a) == family_.layout_key(b)) == (other == start)
+        renamed = Plan([Step(s.action, tuple(flip[x] for x in s.args))
+                        for s in canonical_plan(a)])
+        assert validate(Problem(b).pddl, renamed.text()).valid
+        assert len(renamed) == len(canonical_plan(b))
 
 
 def test_generated_problems_read_back_to_the_same_episode(tmp_path):

@@ -60,6 +60,22 @@ def layout_split(start: dict[str, str]) -> str:
     return ("train", "train", "train", "validation", "test")[digest % 5]
 
 
+def mirrored(start: dict[str, str]) -> dict[str, str]:
+    """The layout seen from the table's other end: panel i for 8 - i, alice for chad, and the
+    square and the trapezoid swapped (their targets, panels 2 and 6, swap too), so its
+    problem is this one with every name changed and its plans this one's, renamed."""
+    flip = {p: PANELS[len(PANELS) - 1 - k] for k, p in enumerate(PANELS)}
+    return {"blue_square": flip[start["yellow_trapezoid"]],
+            "pink_polygon": flip[start["pink_polygon"]],
+            "yellow_trapezoid": flip[start["blue_square"]]}
+
+
+def content_key(start: dict[str, str]) -> tuple[str, ...]:
+    """A layout's planning problem up to renaming: the same for a layout and its mirror
+    (:func:`mirrored`)."""
+    return min(tuple(start[c] for c in CUBES), tuple(mirrored(start)[c] for c in CUBES))
+
+
 def far_cubes(start: dict[str, str]) -> list[str]:
     """The cubes that need two handovers whatever the plan: no arm that shares a panel with an
     arm reaching the cube's target reaches where it starts (the square on panel 6 or 7, the
@@ -358,8 +374,12 @@ class Sort(TaskFamily):
         return TaskSpec("sort", CUBES, {}, positions, 0, None, 0, {c: 0.0 for c in CUBES})
 
     def prompt_key(self, spec: TaskSpec) -> tuple:
-        start = start_panels(spec)
-        return (spec.task, tuple(start[c] for c in CUBES))
+        """The planning problem up to renaming (:func:`content_key`): a training problem whose
+        mirror image is an evaluation problem is passed over as that problem itself is."""
+        return (spec.task, content_key(start_panels(spec)))
 
     def layout_key(self, spec: TaskSpec) -> tuple:
-        return self.prompt_key(spec)  # a cube lies at its panel's centre; only its yaw varies
+        """The scene itself: each cube lies at its panel's centre (only its yaw varies). A
+        mirror image is another scene for the GCDT (other arms, other cubes, other places)."""
+        start = start_panels(spec)
+        return (spec.task, tuple(start[c] for c in CUBES))
