@@ -199,3 +199,24 @@ def test_a_trained_gcdt_is_evaluated_on_rocobenchs_scene_and_the_closed_loop_is_
     proc = run_sgdt("evaluate", "sort", "--checkpoint", ck, "--sim", "rocobench",
                     "--rocobench", ROCO, "--episodes", "1")
     assert proc.returncode == 2 and "add --open-loop" in proc.stderr
+
+
+def test_a_collision_on_rocobenchs_scene_is_recorded_with_its_depth():
+    _need_roco()
+    import mujoco
+
+    from sgdt.sim.env import CollabEnv
+
+    env = CollabEnv(task="sort", recipe="roco", sim="rocobench", rocobench=ROCO)
+    try:
+        env.reset(seed=20025)
+        scene = env.scene
+        # a cube thrust into bob's hand, which does not pick it: an arm-item collision
+        scene.set_pose("pink_polygon", scene.roco.tool("bob"), 0.0)
+        mujoco.mj_forward(scene.roco.model, scene.roco.data)
+        scene._look()
+        hits = [e for e in scene.contacts.events
+                if (e["kind"], e["arm"], e["other"]) == ("arm-item", "bob", "pink_polygon")]
+        assert hits and max(e["depth"] for e in hits) > 0.005  # MuJoCo's penetration, in m
+    finally:
+        env.close()

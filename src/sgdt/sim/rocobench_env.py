@@ -273,12 +273,13 @@ class RoCoEnvScene:
 
     def _look(self) -> None:
         """Look at the contacts now (every 10 ms): an arm may touch the item it picks, holds
-        or has just let go of. (Depths are not recorded here: 0.)"""
+        or has just let go of. Every contact is a collision here; its depth (MuJoCo's
+        penetration) is recorded beside it."""
         handling = {r: {i for i in (self.picking.get(r), self.roco.holding(r),
                                     self.released.get(r, (None,))[0]) if i}
                     for r in self.arms}
-        for kind, arm, link, other in self._collisions.pairs(handling):
-            self.contacts.add(kind, arm, link, other, 0.0)
+        for kind, arm, link, other, depth in self._collisions.pairs(handling):
+            self.contacts.add(kind, arm, link, other, depth)
         self.contacts.end_substep()
 
     def settle(self, substeps: int) -> None:

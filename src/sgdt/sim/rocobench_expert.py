@@ -196,17 +196,19 @@ class _Collisions:
 
     def pairs(self, handling: dict):
         """The collisions in the contacts now, each as (kind, arm, its body's name, what it
-        touches: the other arm, ``table``, ``bin`` or an item), kinds as
+        touches: the other arm, ``table``, ``bin`` or an item, and how deep the geoms overlap
+        in m: MuJoCo's penetration, 0 for a contact within the margin), kinds as
         :class:`sgdt.sim.contacts.Contacts` counts them; ``handling``: arm -> the item it
         picks or holds (or the items: a set), which its links may touch."""
         m, d = self.scene.model, self.scene.data
         bodies = m.geom_bodyid
         for c in d.contact[:d.ncon]:
             a, b = int(bodies[c.geom1]), int(bodies[c.geom2])
+            depth = max(0.0, -float(c.dist))
             ra, rb = self.owner.get(a), self.owner.get(b)
             if ra and rb and ra != rb:
                 first, second = sorted(((ra, a), (rb, b)))
-                yield "arm-arm", first[0], m.body(first[1]).name, second[0]
+                yield "arm-arm", first[0], m.body(first[1]).name, second[0], depth
             for arm_body, other in ((a, b), (b, a)):
                 arm = self.owner.get(arm_body)
                 if arm is None or self.owner.get(other):
@@ -214,16 +216,16 @@ class _Collisions:
                 held = handling.get(arm)
                 held = held if isinstance(held, (set, frozenset)) else {held}
                 if self.fixtures.get(other) == "table" and arm_body not in self.allowed:
-                    yield "arm-fixture", arm, m.body(arm_body).name, "table"
+                    yield "arm-fixture", arm, m.body(arm_body).name, "table", depth
                 elif self.fixtures.get(other, "table") != "table":
-                    yield "arm-fixture", arm, m.body(arm_body).name, "bin"
+                    yield "arm-fixture", arm, m.body(arm_body).name, "bin", depth
                 elif other in self.items and self.items[other] not in held:
-                    yield "arm-item", arm, m.body(arm_body).name, self.items[other]
+                    yield "arm-item", arm, m.body(arm_body).name, self.items[other], depth
 
     def look(self, handling: dict[str, str]) -> None:
         """Look at the contacts now (every 5 physics steps, 10 ms, within a control step);
         ``handling``: arm -> the item it picks or holds."""
-        for kind, arm, _, other in self.pairs(handling):
+        for kind, arm, _, other, _ in self.pairs(handling):
             self._now.add("/".join(sorted((arm, other))) if kind == "arm-arm"
                           else f"{arm}/{other}")
 
