@@ -199,8 +199,7 @@ class CollabEnv(gym.Env):
         self.frames: list[np.ndarray] = []
         self._told = {}
         self.active: dict[int, int] = {}  # parallel: arm index -> the subgoal it carries out
-        self.done: set[int] = set()  # parallel: the subgoals completed
-        self.finished: list[int] = []  # parallel: the same, in the order they completed
+        self.finished: list[int] = []  # parallel: the subgoals completed, in that order
         self.together = 0  # parallel: control steps in which two or more arms had a subgoal
         if self.parallel:
             from sgdt.symbolic.schedule import schedule
@@ -512,7 +511,6 @@ class CollabEnv(gym.Env):
         self._grasp_or_release([goals[i] for i in finished])
         for i in finished:
             k = self.active.pop(i)
-            self.done.add(k)
             self.finished.append(k)
             self.completed_at[k] = self.t
         while self.k < len(self.subgoals) and self.k in self.done:
@@ -556,6 +554,11 @@ class CollabEnv(gym.Env):
         return self.guard is None or bool(self.guard(self, sg))
 
     # -- progress, one step at a time or at once ---------------------------------------------
+    @property
+    def done(self) -> set[int]:
+        """Parallel: the subgoals completed (:attr:`finished` as a set)."""
+        return set(self.finished)
+
     def completed_steps(self) -> list[int]:
         """The subgoals completed, by index, in the order they completed (one at a time: the
         plan's first ``k``). Any order a parallel episode completes its steps in is an order
@@ -642,7 +645,7 @@ class CollabEnv(gym.Env):
         self.completed_at = [self.completed_at[k] for k in kept] + [None] * len(new)
         self.started_at = [self.started_at[k] for k in kept] + [None] * len(new)
         self.waits = tuple(() for _ in kept) + tuple(tuple(n + j for j in w) for w in waits)
-        self.done, self.finished, self.k, self.active = set(range(n)), list(range(n)), n, {}
+        self.finished, self.k, self.active = list(range(n)), n, {}
         self._told = {}  # the steps under way were dropped; each new one looks as it starts
         self.subgoal_started = self.t
         self._start_ready()
