@@ -359,3 +359,21 @@ def test_converted_base_is_cached_checked_and_equal_to_the_gguf():
     finally:
         shutil.rmtree(copy, ignore_errors=True)
         shutil.rmtree(other, ignore_errors=True)
+
+
+def test_the_examples_cache_is_built_again_when_the_held_out_problems_change(tmp_path,
+                                                                           monkeypatch):
+    import sgdt.symbolic.splits as splits
+    from sgdt.planner.distill import cached_examples
+
+    cfg = DistillConfig(tasks=("sandwich-5",), problems=1, seed=5)
+    built = []
+    progress = lambda phase, k, n, info: built.append(phase)  # noqa: E731
+    cached_examples(cfg, tmp_path, progress)
+    cached_examples(cfg, tmp_path, progress)
+    assert built == ["data"]  # built once, then read
+    problems, layouts = splits.reserved_keys()
+    extra = ("sandwich", ("bread_slice1",), (), None)
+    monkeypatch.setattr(splits, "reserved_keys", lambda: (problems | {extra}, layouts))
+    cached_examples(cfg, tmp_path, progress)
+    assert built == ["data", "data"]

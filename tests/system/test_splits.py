@@ -24,6 +24,9 @@ PLANNER_STAGES = (
                   changed_share=0.3, guided_share=0.3, midtask_share=0.6),
     DistillConfig(tasks=("sandwich-5", "sandwich-6", "sandwich-8", "grocery"), problems=320,
                   seed=2000, changed_share=0.3, guided_share=0.3, midtask_share=0.8),
+    # cube sorting's (scripts/retrain/retrain-planner-sort.sh): a problem is its layout up to
+    # renaming, so a training layout whose mirror image is evaluated is passed over too
+    DistillConfig(tasks=("sort",), problems=450, seed=0, retarget_share=0.5),
 )
 # every GCDT training set of scripts/retrain/ and the reproduction's recipes:
 # (task, items, episodes, first seed)

@@ -92,13 +92,18 @@ def test_the_split_decides_the_layouts_a_seed_draws():
     # mirror image of an evaluation problem (the same problem renamed), and is passed over
     problems, _ = reserved_keys()
     assert any(k[0] == "sort" for k in problems)
+    # (the evaluated layouts drawn here directly, as Table 1's three columns draw them)
+    evaluated = {tuple(start_panels(generate("sort", seed=s, layout=rule)).values())
+                 for rule in ("any", "roco", "far") for first in (10000, 20000)
+                 for s in range(first, first + 100)}
     passed_over = 0
     for s in range(0, 300):
         spec = generate("sort", seed=s)
-        if held_out_problem(spec):
-            passed_over += 1
-            assert layout_split(mirrored(start_panels(spec))) != "train"
-        assert problem_key(spec) not in problems or held_out_problem(spec)
+        start = start_panels(spec)
+        mirror = tuple(mirrored(start)[c] for c in CUBES)
+        assert tuple(start.values()) not in evaluated
+        assert held_out_problem(spec) == (mirror in evaluated), s
+        passed_over += held_out_problem(spec)
     assert 0 < passed_over < 300
 
 

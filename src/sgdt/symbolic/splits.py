@@ -8,7 +8,8 @@ problem. Two keys say when two episodes are the same:
 
 - :func:`problem_key`: what the planner's prompt says (the task, the order the items must go
   in, who each object belongs to, the operator's guidance); the problem's name and its layout
-  do not reach the prompt. The planner's training problems exclude the evaluation problems'
+  do not reach the prompt. A family may key a problem up to renaming (cube sorting: a layout
+  and its mirror image). The planner's training problems exclude the evaluation problems'
   keys.
 - :func:`layout_key`: what the GCDT sees of an episode beyond that: which grid cell each object
   was drawn near (the jitter within a cell is continuous and never repeats). Every GCDT
@@ -67,7 +68,8 @@ def split_label(seed: int) -> str:
 def problem_key(spec: TaskSpec, guidance: str | None = None) -> tuple:
     """What the planner's prompt says about ``spec`` (its family's
     :meth:`~sgdt.symbolic.tasks.TaskFamily.prompt_key`) and the operator's guidance: equal keys,
-    prompts equal but for the problem's name."""
+    prompts equal but for the problem's name (or, where the family says so, the same problem
+    with its objects renamed)."""
     return (*spec.family.prompt_key(spec), " ".join(guidance.split()) if guidance else None)
 
 

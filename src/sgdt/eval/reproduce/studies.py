@@ -137,7 +137,7 @@ def _sort_row(r: Runner) -> dict:
     step at a time."""
     from sgdt.symbolic.tasks import family
 
-    rules = [e["layout"] for e in family("sort").evaluations]  # roco, any
+    rules = list(family("sort").table2_layouts)  # roco, any
     p = r.profile
     data = [r.data("sort", 3, p.sort_collect, 0, obs="paper")]
     _, results = r.scored(data, lambda rows: r.model("sort", rows, p.sort_steps,

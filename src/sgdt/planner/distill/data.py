@@ -307,7 +307,14 @@ def cached_examples(cfg: DistillConfig, out: Path,
     if others:
         wanted["own_domains_sha256"] = hashlib.sha256(b"".join(
             domain_path(d).read_bytes() for d in others)).hexdigest()
-    wanted["held_out"] = f"content keys of {RESERVED} test and validation seeds per family"
+    # which problems are held out: the reserved keys of the families trained on (a change of
+    # a family's key, such as sorting's up to renaming, builds the examples again)
+    from sgdt.symbolic.splits import reserved_keys
+
+    trained = {t.split("-")[0] for t in cfg.tasks}
+    keys = sorted(repr(k) for k in reserved_keys()[0] if k[0] in trained)
+    wanted["held_out"] = (f"content keys of {RESERVED} test and validation seeds per family, "
+                          f"sha256 {hashlib.sha256(chr(10).join(keys).encode()).hexdigest()}")
     if cfg.compile_share:  # (named only then, as the mid-task share below)
         from sgdt.planner.prompts import COMPILER_TEMPLATE, template
 

@@ -287,7 +287,10 @@ class Sort(TaskFamily):
     perception = "sgdt.tasks.sort.monitor:SortGrounding"
     planner_adapter = "planner-lora-sort"  # scripts/retrain/retrain-planner-sort.sh
     replan_adapter = "planner-lora-sort"  # its context reads mid-task states too ($placement)
-    evaluations = ({"layout": "roco"}, {"layout": "any"})  # Table 2's rows
+    # every layout rule an evaluation draws (Table 1's three columns), whose problems' content
+    # (up to renaming) training passes over; Table 2's rows are the first two
+    evaluations = ({"layout": "roco"}, {"layout": "any"}, {"layout": "far"})
+    table2_layouts = ("roco", "any")
 
     def generate(self, seed: int = 0, layout: str = "any", **options) -> TaskSpec:
         unknown = sorted(options)
