@@ -137,7 +137,7 @@ def test_sortings_placement_puts_each_cubes_place_target_and_its_occupant_side_b
                                                   .to_pddl()))
 
 
-def test_sortings_system_prompt_names_its_three_arms_and_keys_only_its_own_hash(tmp_path):
+def test_a_domains_own_system_prompt_replaces_the_shared_one_and_keys_only_its_hash(tmp_path):
     import shutil
 
     from sgdt.data import data_dir
@@ -145,12 +145,15 @@ def test_sortings_system_prompt_names_its_three_arms_and_keys_only_its_own_hash(
 
     sort = _task(generate("sort", seed=20000).to_pddl(), "cube-sorting")
     sandwich = _task(generate("sandwich", items=5, seed=20000).to_pddl())
-    assert planning_messages(sort)[0].startswith("You are the task planner of three robot arms")
-    assert planning_messages(sandwich)[0].startswith("You are the task planner of two robot arms")
+    shared = planning_messages(sandwich)[0]
+    assert planning_messages(sort)[0] == shared  # the shipped prompts have none of their own
     folder = tmp_path / "prompts"
     shutil.copytree(data_dir("prompts"), folder)
     two_arm, own = folder_sha256(folder), folder_sha256(folder, ("cube-sorting",))
-    (folder / "system" / "cube-sorting.txt").unlink()  # then the shared one serves sorting too
-    assert planning_messages(sort, None, folder)[0] == planning_messages(sandwich, None, folder)[0]
+    (folder / "system").mkdir()
+    three = shared.replace("two robot arms", "three robot arms")
+    (folder / "system" / "cube-sorting.txt").write_text(three + "\n")
+    assert planning_messages(sort, None, folder)[0] == three
+    assert planning_messages(sandwich, None, folder)[0] == shared
     assert folder_sha256(folder) == two_arm == folder_sha256(None, TWO_ARM_DOMAINS)
     assert folder_sha256(folder, ("cube-sorting",)) != own

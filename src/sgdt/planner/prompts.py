@@ -182,8 +182,8 @@ def planning_messages(pddl: "Task", guidance: str | None = None, folder: Path | 
 
 
 def system_text(pddl: "Task", folder: Path | None = None) -> str:
-    """The system prompt: the domain's own (``system/<domain>.txt``, e.g. sorting's three
-    arms) where the folder has one, else the shared ``system.txt``."""
+    """The system prompt: the domain's own (``system/<domain>.txt``) where the folder has
+    one, else the shared ``system.txt``."""
     own = (folder or data_dir("prompts")) / "system" / f"{_domain_name(pddl)}.txt"
     return template(f"system/{own.name}" if own.is_file() else "system.txt", folder).strip()
 
