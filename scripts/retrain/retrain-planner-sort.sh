@@ -2,7 +2,8 @@
 # The planner adapter for cube sorting (issue 32): fine-tuned from the shipped adapter
 # (checkpoints/planner-lora/adapter.gguf, which already writes PICK/PUT lines) on sorting
 # problems alone: 450 problems from seed 0 of `sort` (any placement; the training split's
-# 113 layouts, RoCo's own 18 held out for validation and test), canonical targets (the
+# 113 layouts, RoCo's own 18 held out for validation and test, and passing over a layout
+# whose mirror image is an evaluation problem: docs/splits.md), canonical targets (the
 # family's exact optimal plans, handovers included) written cube first
 # (prompts/formats/cube-sorting.txt), 450 steps at lr 1e-3.
 # Output: checkpoints/planner-lora-sort (adapter.gguf, training.json).
