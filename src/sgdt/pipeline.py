@@ -164,15 +164,11 @@ def plan_and_execute(problem: Union[str, Path, TaskSpec, Problem], *,
     monitor_config = monitor_config or MonitorConfig()
     problem = Problem.of(problem, domain)
     disturb.check_task(problem.family)
-    if sim != "pybullet" and monitor:
-        raise InputError(f"on the {sim} scene the closed loop cannot read the scene yet (its "
-                         "perception reads sgdt's PyBullet scene): run open loop "
-                         "(monitor=False, --open-loop)")
     from sgdt.sim.backend import env_sim
 
     simulator = env_sim(sim)  # what the scene cannot run is refused before any model loads
     simulator.check(problem.family, disturb=disturb.active, robustness=robustness.active,
-                    gui=False, parallel=parallel)
+                    gui=False, parallel=parallel, monitor=monitor)
     rocobench = simulator.assets(None if rocobench is None else str(rocobench))
     checkpoint = Path(checkpoint) if checkpoint else default_checkpoint(problem.family)
     net = load_model(checkpoint)

@@ -9,7 +9,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Optional
 
-from sgdt.errors import InputError
 from sgdt.eval import paper
 from sgdt.io import write_report_files
 from sgdt.parallel import Backend, Folder, run_jobs
@@ -140,17 +139,14 @@ def evaluate(checkpoints: list[str], task: str, items: int, episodes: int, seed:
     from sgdt.sim.backend import env_sim
 
     robustness = robustness or Robustness()
-    simulator = env_sim(sim)
-    h = simulator.h if h is None else h
-    simulator.check(task, disturb=Disturb.parse(disturb).active, robustness=robustness.active,
-                    gui=False, parallel=parallel)  # refused before any worker starts
-    if sim != "pybullet" and monitor:
-        raise InputError(f"on the {sim} scene the closed loop cannot read the scene yet (its "
-                         "perception reads sgdt's PyBullet scene): evaluate open loop")
-    rocobench = simulator.assets(rocobench)
     rules = (reward or InferenceReward()).constants()
     disturb = Disturb.parse(disturb)
     disturb.check_task(task)
+    simulator = env_sim(sim)
+    h = simulator.h if h is None else h
+    simulator.check(task, disturb=disturb.active, robustness=robustness.active, gui=False,
+                    parallel=parallel, monitor=monitor)  # refused before any worker starts
+    rocobench = simulator.assets(rocobench)
     if monitor:
         from sgdt.monitor.watch import MonitorConfig
 

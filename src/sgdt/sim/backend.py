@@ -88,8 +88,9 @@ class EnvSim:
     again if it moves), and a PUT completes when its item rests on its target."""
 
     def check(self, task: str, *, disturb: bool, robustness: bool, gui: bool,
-              parallel: bool) -> None:
-        """Refuse, with an InputError, what the env does not run on this backend."""
+              parallel: bool, monitor: bool = False) -> None:
+        """Refuse, with an InputError, what the env does not run on this backend (``monitor``:
+        the closed loop's perception, which reads the scene)."""
 
     def rest(self, task: str) -> np.ndarray:
         """The arms' rest poses (tool xyz each, in the domain's arm order)."""

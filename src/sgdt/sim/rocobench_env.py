@@ -84,11 +84,15 @@ class RoCoSim(EnvSim):
         "rocobench", 60, DESCEND_WITHIN, False, True
 
     def check(self, task: str, *, disturb: bool, robustness: bool, gui: bool,
-              parallel: bool) -> None:
+              parallel: bool, monitor: bool = False) -> None:
         check_task(task)
         if disturb or robustness or gui or parallel:
             raise InputError("on RoCoBench's scene the env runs one step at a time, without "
                              "disturbances, robustness options and the GUI for now (issue 31)")
+        if monitor:
+            raise InputError("on RoCoBench's scene the closed loop cannot read the scene yet "
+                             "(its perception reads sgdt's PyBullet scene; issue 31): run open "
+                             "loop (monitor=False, --open-loop)")
 
     def assets(self, given: str | None) -> str | None:
         """The RoCo checkout: ``given``, else ``$SGDT_ROCOBENCH`` (a ResourceError when

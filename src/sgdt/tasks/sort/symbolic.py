@@ -206,7 +206,7 @@ def _predecessors() -> dict:
 
 
 @lru_cache(maxsize=16)
-def _to_goal(goal: State = GOAL) -> dict:
+def _to_goal(goal: State) -> dict:
     """Every state's distance (in actions) to ``goal`` (each cube's panel): a backward search
     over the whole state space (a cube on one of 7 panels or in one of 3 grippers: under a
     thousand states)."""
@@ -227,7 +227,7 @@ _PANEL = {p: len(SORT_ROBOTS) + i for i, p in enumerate(PANELS)}
 
 @lru_cache(maxsize=200_000)
 def _fastest(state: State, ready: tuple[int, ...], last: str | None,
-             goal: State = GOAL) -> tuple:
+             goal: State) -> tuple:
     """(makespan, switches, steps) of the best shortest plan from ``state``: ``ready`` is the
     round from which each robot and each panel is free again (relative to the earliest), as
     :func:`sgdt.symbolic.schedule.schedule` starts a step once the steps before it that share
