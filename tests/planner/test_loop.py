@@ -376,6 +376,37 @@ def test_state_decoding_counts_tokens_and_asks_with_the_config(task, spec):
     assert result.decoding == "state" == result.to_dict()["decoding"]
 
 
+@pytest.mark.parametrize("temperature", [0.0, 0.2])
+def test_greedy_state_decoding_asks_the_backends_choice_and_sampling_the_grammar(
+        task, spec, temperature):
+    """A backend with ``choose`` makes the greedy choice itself (no grammar: the real one
+    walks the options' tokens); sampling keeps the choice grammar."""
+    good = canonical_plan(spec).verbs()
+    asked = {"choose": [], "complete": []}
+
+    def step(prompt):
+        done = [line for line in prompt.rstrip("\n").split("\n")[-len(good):] if line in good]
+        return good[len(done)]
+
+    class Choosing(ScriptedLLM):
+        def choose(self, prompt, options):
+            asked["choose"].append(sorted(options) == list(options))
+            return Completion(step(prompt), 3, 2, 0.0)
+
+        def complete(self, prompt, grammar=None, **kw):
+            asked["complete"].append(grammar)
+            return Completion(step(prompt) + "\n", 3, 2, 0.0)
+
+    config = PlannerConfig(decoding="state", max_replans=0, temperature=temperature)
+    result = plan_with_llm(task, config, llm=Choosing([]))
+    assert result.source == "llm" and result.plan.verbs() == good
+    used, unused = ("choose", "complete") if temperature == 0 else ("complete", "choose")
+    assert len(asked[used]) >= 3 and not asked[unused]
+    if temperature:
+        assert all(g and g.startswith("root ::=") for g in asked["complete"])
+    else:
+        assert all(asked["choose"])  # the options come sorted: a fixed order
+
 def test_the_model_is_held_for_the_whole_session(task, spec):
     import threading
 

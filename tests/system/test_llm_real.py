@@ -51,6 +51,42 @@ def test_choice_grammar_constrains_the_real_model():
     assert forced.strip() in options
 
 
+def test_choose_is_the_grammars_greedy_choice_without_its_cost():
+    """LLM.choose walks the options' own tokens instead of masking the vocabulary with a
+    grammar: the same choice as the choice grammar's greedy decoding, the model's free line
+    where that is an option, one of the options where the model would write none of them,
+    and an option that begins another told apart by the newline's likelihood."""
+    from sgdt.planner.grammar import choice_grammar
+
+    llm = load_llm(adapter="none")
+    prompt = ("Robots: chad, dave. Foods: cheese, ham, bacon.\nPICK chad cheese\n"
+              "PUT chad cheese board\nPICK dave ham\nPUT dave ham cheese\nPICK chad bacon\n")
+    free = llm.complete(prompt, max_tokens=12, stop=["\n"]).text
+    sets = [[free, "PICK dave bacon", "PUT chad bacon board"],
+            ["PUT dave ham cutting_board", "PICK dave bacon"],
+            ["PUT chad bacon ham", "PUT chad bacon ham cheese", "PICK dave cheese"]]
+    for options in sets:
+        chosen = llm.choose(prompt, options)
+        grammar = llm.complete(prompt, max_tokens=24, grammar=choice_grammar(options)).text
+        assert chosen.text in options and chosen.text == grammar.strip(), options
+        assert chosen.completion_tokens >= 2
+    assert llm.choose(prompt, sets[0]).text == free
+    # after other work the cache holds something else: the choice does not depend on it
+    llm.complete("Something else entirely.\n", max_tokens=4)
+    assert [llm.choose(prompt, o).text for o in sets] == [
+        llm.choose(prompt, o).text for o in sets]
+
+
+def test_no_token_of_the_vocabulary_holds_a_newline_beside_other_text():
+    """LLM.choose tokenizes each option as it follows a newline; that is its tokenization in
+    the prompt only if no token spans a newline and other text."""
+    llm = load_llm(adapter="none")
+    mixed = [t for t in range(llm.llama.n_vocab())
+             if "\n" in (s := llm.llama.detokenize([t]).decode("utf-8", "replace"))
+             and s.strip("\n")]
+    assert mixed == []
+
+
 def test_greedy_generation_repeats_and_prefix_cache_is_reused():
     llm = load_llm()
     prompt = llm.render("You plan robot actions.", ["List three fruits."])

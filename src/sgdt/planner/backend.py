@@ -296,6 +296,71 @@ class LLM:
         return Completion(out["choices"][0]["text"], usage.get("prompt_tokens", n_prompt),
                           usage.get("completion_tokens", 0), seconds)
 
+    def choose(self, prompt: str, options: list[str]) -> Completion:
+        """The greedy choice of one of ``options`` (lines without their newline) after
+        ``prompt``, which ends with a newline: token by token, the model's likeliest next
+        token among those that continue an option (each option tokenized as it continues the
+        prompt, newline included, so an option that begins another is told apart by the
+        newline's own likelihood). Where the options agree on the next tokens they are
+        evaluated together. A grammar does the same choice (llama.cpp's ``choice_grammar``
+        path, kept for sampling) but checks every one of the 262k words of the vocabulary at
+        each token: seconds a token here, where this costs a decode and a look-up of a few
+        logits."""
+        import numpy as np
+
+        if not options:
+            raise InputError("nothing to choose from: no options")
+        start = time.perf_counter()
+        self._prompt_mode()
+        llama = self.llama
+        tokens = llama.tokenize(prompt.encode("utf-8"), add_bos=True, special=True)
+        newline = llama.tokenize(b"\n", add_bos=False, special=False)
+        seqs = {}
+        for option in options:
+            # after a newline no token of the vocabulary spans the boundary (tested), so an
+            # option's tokens in context are those of a newline and the option, less the first
+            t = llama.tokenize(("\n" + option + "\n").encode("utf-8"), add_bos=False,
+                               special=False)
+            seqs[option] = t[len(newline):]
+        if len(set(map(tuple, seqs.values()))) < len(seqs):
+            raise InputError("two options have the same tokens")
+        if len(tokens) + max(map(len, seqs.values())) > self.n_ctx:
+            raise ResourceError(f"prompt of {len(tokens)} tokens plus an option exceeds the "
+                                f"context of {self.n_ctx} tokens")
+        # keep the KV cache's longest common prefix, as llama-cpp-python's generate does,
+        # re-evaluating at least the last token for its logits
+        cached = llama.input_ids[:llama.n_tokens]
+        keep = 0
+        for a, b in zip(cached, tokens):
+            if a != b:
+                break
+            keep += 1
+        keep = min(keep, len(tokens) - 1)
+        if keep == 0:
+            llama.reset()
+        llama.n_tokens = keep
+        pending = tokens[keep:]  # to evaluate before the next choice among tokens
+        live, chosen, n_vocab = list(options), [], llama.n_vocab()
+        while True:
+            depth = len(chosen)
+            nexts = sorted({seqs[o][depth] for o in live})
+            if len(nexts) == 1:
+                token = nexts[0]
+            else:
+                llama.eval(pending)
+                pending = []
+                logits = np.ctypeslib.as_array(llama._ctx.get_logits_ith(-1),  # noqa: SLF001
+                                               shape=(n_vocab,))
+                token = max(nexts, key=lambda t: (logits[t], -t))  # greedy: ties to lowest id
+            chosen.append(token)
+            live = [o for o in live if seqs[o][depth] == token]
+            done = [o for o in live if len(seqs[o]) == depth + 1]
+            if done:
+                # the newline stays unevaluated: the next prompt goes on from it
+                llama.eval(pending)
+                return Completion(done[0], len(tokens), len(chosen), time.perf_counter() - start)
+            pending.append(token)
+
 
 class ReferenceDraft:
     """A llama-cpp-python draft model that proposes the continuation of the last few tokens in

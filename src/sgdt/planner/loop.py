@@ -200,10 +200,7 @@ class Drafter:
             if len(options) == 1:
                 choice = next(iter(options))
             else:
-                out = self.llm.complete(text, max_tokens=32,
-                                        grammar=choice_grammar(sorted(options)),
-                                        temperature=self.config.temperature,
-                                        seed=self.config.seed)
+                out = self._choose(text, sorted(options))
                 calls += 1
                 p_tok, c_tok = p_tok + out.prompt_tokens, c_tok + out.completion_tokens
                 choice = out.text.strip()
@@ -212,6 +209,17 @@ class Drafter:
                         f"the model wrote {choice!r}, not one of the applicable actions")
             closed.add(_state_key(options[choice], self.pddl))
             stack.append((options[choice], choice))
+
+    def _choose(self, text: str, options: list[str]):
+        """The model's pick among ``options`` after ``text``: greedy, the backend's own
+        choice where it has one (:meth:`sgdt.planner.backend.LLM.choose`, the same choice
+        without a grammar's cost); sampling, or a backend without it, under the choice
+        grammar."""
+        choose = getattr(self.llm, "choose", None)
+        if choose is not None and self.config.temperature == 0:
+            return choose(text, options)
+        return self.llm.complete(text, max_tokens=32, grammar=choice_grammar(options),
+                                 temperature=self.config.temperature, seed=self.config.seed)
 
 
 def _state_key(state, pddl: "Task") -> frozenset:
