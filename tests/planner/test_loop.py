@@ -407,6 +407,25 @@ def test_greedy_state_decoding_asks_the_backends_choice_and_sampling_the_grammar
     else:
         assert all(asked["choose"])  # the options come sorted: a fixed order
 
+def test_without_a_decoding_the_planner_decodes_as_the_problems_family_says(
+        task, spec, monkeypatch):
+    """``PlannerConfig.decoding`` None (the default) is the family's ``planner_decoding``."""
+    good = canonical_plan(spec).verbs()
+
+    class Either(ScriptedLLM):
+        def choose(self, prompt, options):
+            done = [line for line in prompt.rstrip("\n").split("\n")[-len(good):]
+                    if line in good]
+            return Completion(good[len(done)], 3, 2, 0.0)
+
+    free = plan_with_llm(task, PlannerConfig(), llm=Either(["\n".join(good)]))
+    assert free.decoding == "free" == spec.family.planner_decoding and free.source == "llm"
+    monkeypatch.setattr(type(spec.family), "planner_decoding", "state")
+    state = plan_with_llm(task, PlannerConfig(), llm=Either([]))  # no free text: it chooses
+    assert state.decoding == "state" and state.source == "llm" and state.plan.verbs() == good
+    explicit = plan_with_llm(task, PlannerConfig(decoding="free"), llm=Either(["\n".join(good)]))
+    assert explicit.decoding == "free"
+
 def test_the_model_is_held_for_the_whole_session(task, spec):
     import threading
 

@@ -48,7 +48,7 @@ def run(
     domain: Optional[str] = typer.Option(None, help="PDDL domain (default: the shipped domain "
                                                     "named by the problem)."),
     planner: str = typer.Option("llm", help="llm or fast-downward-opt."),
-    decoding: Decoding = PLANNER.option("decoding"),
+    decoding: Optional[Decoding] = PLANNER.option("decoding"),
     model: Optional[str] = PLANNER.option("model"),
     adapter: Optional[str] = PLANNER.option("adapter"),
     replan_adapter: Optional[str] = PLANNER.option("replan_adapter"),
@@ -111,7 +111,7 @@ def run(
                               guidance_during=_typed_lines() if interactive else None,
                               guidance_adapter=guidance_adapter,
                               replan_adapter=replan_adapter,
-                              decoding=decoding.value, planner=planner,
+                              decoding=decoding and decoding.value, planner=planner,
                               render=gif is not None, seed=seed, prompts=prompts,
                               robustness=robustness, reward=reward,
                               monitor=watching is not None, disturb=kinds,

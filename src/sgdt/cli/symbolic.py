@@ -128,7 +128,7 @@ def plan(
     timeout: float = PLANNER.option("timeout"),
     fmt: Format = typer.Option(Format.verbs, "--format", help="verbs or pddl."),
     as_json: bool = json_option(),
-    decoding: Decoding = PLANNER.option("decoding"),
+    decoding: Optional[Decoding] = PLANNER.option("decoding"),
     model: Optional[str] = PLANNER.option("model"),
     adapter: Optional[str] = PLANNER.option("adapter"),
     guidance: Optional[str] = typer.Option(None, help="Operator guidance in words: compiled by "
@@ -151,8 +151,9 @@ def plan(
     refused, 3 unsolvable, 4 timed out, 5 unsupported."""
     from sgdt.planner.loop import PlannerConfig
 
-    config = PlannerConfig(decoding=decoding.value, model=model, max_replans=max_replans,
-                           seed=seed, timeout=timeout, adapter=adapter, prompts=prompts,
+    config = PlannerConfig(decoding=decoding and decoding.value, model=model,
+                           max_replans=max_replans, seed=seed, timeout=timeout,
+                           adapter=adapter, prompts=prompts,
                            speculative=speculative, guidance_adapter=guidance_adapter)
     if planner == Planner.llm:
         from sgdt.planner.backend import preload_llm

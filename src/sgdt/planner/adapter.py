@@ -153,6 +153,12 @@ def family_adapter(problem_text: str) -> str:
     return _of_family(problem_text, "planner_adapter", DEFAULT_ADAPTER)
 
 
+def family_decoding(problem_text: str) -> str:
+    """The decoding a problem's task family plans with by default (its ``planner_decoding``);
+    ``free`` for a domain no family plans in."""
+    return _of_family(problem_text, "planner_decoding", "free")
+
+
 def family_replan_adapter(problem_text: str) -> str:
     """The shipped adapter of execution replans for a problem's task family (its
     ``replan_adapter``); :data:`DEFAULT_REPLAN_ADAPTER` for a domain no family plans in."""

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import TYPE_CHECKING, Callable, Optional
 
 from sgdt.errors import InputError
@@ -41,10 +41,11 @@ AskGuidance = Callable[[int, str], Optional[str]]
 class PlannerConfig:
     """Settings of the LLM planner; each field's docstring is its help text."""
 
-    decoding: str = "free"
+    decoding: Optional[str] = None
     """free, grammar (only the domain's actions over the problem's objects) or state (only
-    the actions applicable in the current state). Free suits the shipped adapter and any
-    capable model; the base 270M model alone needs state decoding."""
+    the actions applicable in the current state); default: the problem family's (free; state
+    for cube sorting). Free suits the shipped two-arm adapter and any capable model; the
+    base 270M model alone needs state decoding."""
     model: Optional[str] = None
     """GGUF path; default $SGDT_MODEL, else the embedded Gemma 3 270M."""
     adapter: Optional[str] = None
@@ -258,6 +259,10 @@ def plan_with_llm(pddl: "Task", config: PlannerConfig | None = None, *,
     """
 
     config = config or PlannerConfig()
+    if config.decoding is None:
+        from sgdt.planner.adapter import family_decoding
+
+        config = replace(config, decoding=family_decoding(pddl.problem_text))
     if config.decoding not in DECODINGS:
         raise InputError(f"unknown decoding {config.decoding!r}; choose one of "
                          f"{', '.join(DECODINGS)}")

@@ -171,6 +171,9 @@ class TaskFamily:
     planner_adapter: str = "planner-lora"
     """The shipped planner adapter (a folder of checkpoints/) the embedded model plans this
     family's problems with by default."""
+    planner_decoding: str = "free"
+    """How the planner decodes this family's problems by default: ``free``, ``grammar`` or
+    ``state`` (:class:`sgdt.planner.loop.PlannerConfig`), a choice made on validation."""
     replan_adapter: str = "planner-lora-midtask"
     """The shipped adapter of the closed loop's replans from a perceived mid-task state."""
     evaluations: tuple[dict, ...] = ({},)

@@ -286,6 +286,9 @@ class Sort(TaskFamily):
     scene = "sgdt.tasks.sort.sim:SortScene"
     perception = "sgdt.tasks.sort.monitor:SortGrounding"
     planner_adapter = "planner-lora-sort"  # scripts/retrain/retrain-planner-sort.sh
+    # chosen on validation (benchmarks/results/planner/sort-adapter-v5b-state): the shipped
+    # adapter's first attempt 90 / 35 / 40 % (any, RoCo's, far layouts) against free's 30 / 10 / 25
+    planner_decoding = "state"
     replan_adapter = "planner-lora-sort"  # its context reads mid-task states too ($placement)
     # every layout rule an evaluation draws (Table 1's three columns), whose problems' content
     # (up to renaming) training passes over; Table 2's rows are the first two
