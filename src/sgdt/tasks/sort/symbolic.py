@@ -54,10 +54,15 @@ def roco_layout(start: dict[str, str]) -> bool:
 
 def layout_split(start: dict[str, str]) -> str:
     """The split a layout (cube -> start panel) belongs to, by its content alone."""
-    digest = hashlib.sha256(",".join(start[c] for c in CUBES).encode()).digest()[0]
+    digest = hashlib.sha256(",".join(as_state(start)).encode()).digest()[0]
     if roco_layout(start):
         return "validation" if digest % 3 == 0 else "test"
     return ("train", "train", "train", "validation", "test")[digest % 5]
+
+
+def as_state(start: dict[str, str]) -> "State":
+    """A layout (cube -> panel) as the searches' state: each cube's panel, in CUBES order."""
+    return tuple(start[c] for c in CUBES)
 
 
 def mirrored(start: dict[str, str]) -> dict[str, str]:
@@ -73,7 +78,7 @@ def mirrored(start: dict[str, str]) -> dict[str, str]:
 def content_key(start: dict[str, str]) -> tuple[str, ...]:
     """A layout's planning problem up to renaming: the same for a layout and its mirror
     (:func:`mirrored`)."""
-    return min(tuple(start[c] for c in CUBES), tuple(mirrored(start)[c] for c in CUBES))
+    return min(as_state(start), as_state(mirrored(start)))
 
 
 def far_cubes(start: dict[str, str]) -> list[str]:
@@ -313,15 +318,13 @@ class Sort(TaskFamily):
 
     def canonical_plan(self, spec: TaskSpec) -> Plan:
         """The shortest plan whose arms overlap the most (:func:`fastest_plan`)."""
-        start = start_panels(spec)
-        return fastest_plan(tuple(start[c] for c in CUBES))
+        return fastest_plan(as_state(start_panels(spec)))
 
     def random_plan(self, spec: TaskSpec, rng) -> Plan:
         """A shortest plan drawn step by step: each step uniformly among the applicable ones
         that keep the plan shortest (the demonstrations see orders a planner may write)."""
         dist = _to_goal(GOAL)
-        start = start_panels(spec)
-        state: State = tuple(start[c] for c in CUBES)
+        state: State = as_state(start_panels(spec))
         steps: list[Step] = []
         while dist[state]:
             moves = [(step, after) for step, after in _moves(state)
@@ -341,8 +344,7 @@ class Sort(TaskFamily):
         RoCo's goal is short (its long ones are RoCo's own, held out). RoCo's panels in
         another order would pose an evaluation problem with the cubes renamed (or mirrored,
         alice for chad and panel i for 8 - i), which the content-disjoint splits forbid."""
-        start = start_panels(spec)
-        state = tuple(start[c] for c in CUBES)
+        state = as_state(start_panels(spec))
         triples = [t for t in itertools.permutations(PANELS, len(CUBES))
                    if set(t) != set(GOAL) and t != state]
         goal = triples[int(rng.integers(len(triples)))]
@@ -387,5 +389,4 @@ class Sort(TaskFamily):
     def layout_key(self, spec: TaskSpec) -> tuple:
         """The scene itself: each cube lies at its panel's centre (only its yaw varies). A
         mirror image is another scene for the GCDT (other arms, other cubes, other places)."""
-        start = start_panels(spec)
-        return (spec.task, tuple(start[c] for c in CUBES))
+        return (spec.task, as_state(start_panels(spec)))
