@@ -65,16 +65,20 @@ def test_choose_is_the_grammars_greedy_choice_without_its_cost():
     sets = [[free, "PICK dave bacon", "PUT chad bacon board"],
             ["PUT dave ham cutting_board", "PICK dave bacon"],
             ["PUT chad bacon ham", "PUT chad bacon ham cheese", "PICK dave cheese"]]
+    first = []
     for options in sets:
         chosen = llm.choose(prompt, options)
+        # (the grammar could split an option into other tokens; on these prompts it does not)
         grammar = llm.complete(prompt, max_tokens=24, grammar=choice_grammar(options)).text
         assert chosen.text in options and chosen.text == grammar.strip(), options
         assert chosen.completion_tokens >= 2
-    assert llm.choose(prompt, sets[0]).text == free
-    # after other work the cache holds something else: the choice does not depend on it
+        first.append(chosen.text)
+    assert first[0] == free
+    # whatever the cache holds (nothing, or another text), the same choices
+    llm.llama.reset()
+    assert llm.choose(prompt, sets[1]).text == first[1]
     llm.complete("Something else entirely.\n", max_tokens=4)
-    assert [llm.choose(prompt, o).text for o in sets] == [
-        llm.choose(prompt, o).text for o in sets]
+    assert [llm.choose(prompt, o).text for o in sets] == first
 
 
 def test_no_token_of_the_vocabulary_holds_a_newline_beside_other_text():

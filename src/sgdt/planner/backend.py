@@ -302,10 +302,11 @@ class LLM:
         token among those that continue an option (each option tokenized as it continues the
         prompt, newline included, so an option that begins another is told apart by the
         newline's own likelihood). Where the options agree on the next tokens they are
-        evaluated together. A grammar does the same choice (llama.cpp's ``choice_grammar``
-        path, kept for sampling) but checks every one of the 262k words of the vocabulary at
-        each token: seconds a token here, where this costs a decode and a look-up of a few
-        logits."""
+        evaluated together. The choice grammar (``complete(grammar=choice_grammar(...))``)
+        makes nearly always the same choice (it may also split an option into other tokens
+        than the option's own) but checks every one of the 262k words of the vocabulary at
+        each token: seconds a token, where this costs a decode and a look-up of a few logits.
+        A model whose tokens can span a newline and text gets the grammar's choice instead."""
         import numpy as np
 
         if not options:
@@ -317,10 +318,17 @@ class LLM:
         newline = llama.tokenize(b"\n", add_bos=False, special=False)
         seqs = {}
         for option in options:
-            # after a newline no token of the vocabulary spans the boundary (tested), so an
-            # option's tokens in context are those of a newline and the option, less the first
+            # after a newline no token of the embedded model's vocabulary spans the boundary
+            # (tested), so an option's tokens in context are those of a newline and the
+            # option, less the newline's
             t = llama.tokenize(("\n" + option + "\n").encode("utf-8"), add_bos=False,
                                special=False)
+            if t[:len(newline)] != newline or not prompt.endswith("\n"):
+                from sgdt.planner.grammar import choice_grammar
+
+                out = self.complete(prompt, max_tokens=32, grammar=choice_grammar(options))
+                return Completion(out.text.strip(), out.prompt_tokens, out.completion_tokens,
+                                  out.seconds)
             seqs[option] = t[len(newline):]
         if len(set(map(tuple, seqs.values()))) < len(seqs):
             raise InputError("two options have the same tokens")
@@ -336,6 +344,8 @@ class LLM:
                 break
             keep += 1
         keep = min(keep, len(tokens) - 1)
+        if keep > 0 and not llama._ctx.kv_cache_seq_rm(-1, keep, -1):  # noqa: SLF001
+            keep = 0  # a model whose memory cannot be cut (recurrent): from the start
         if keep == 0:
             llama.reset()
         llama.n_tokens = keep

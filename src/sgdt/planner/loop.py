@@ -72,7 +72,8 @@ class PlannerConfig:
     timeout: float = 60.0
     """Seconds for Fast Downward (the yardstick and the fallback)."""
     speculative: bool = False
-    """Speculative decoding from Fast Downward's optimal plan (greedy decoding only): each
+    """Speculative decoding from Fast Downward's optimal plan (greedy free or grammar
+    decoding; state decoding writes one short choice at a time and does not use it): each
     drafted token is checked against the model's own choice, so plans come about 20 % sooner.
     Off by default: llama.cpp evaluates the drafted tokens as one batch, which rounds
     differently from one-token steps, and that flips a near tie in about 1 plan in 20."""
@@ -213,9 +214,9 @@ class Drafter:
 
     def _choose(self, text: str, options: list[str]):
         """The model's pick among ``options`` after ``text``: greedy, the backend's own
-        choice where it has one (:meth:`sgdt.planner.backend.LLM.choose`, the same choice
-        without a grammar's cost); sampling, or a backend without it, under the choice
-        grammar."""
+        choice where it has one (:meth:`sgdt.planner.backend.LLM.choose`, the grammar's
+        choice but for how an option is split into tokens, without the grammar's cost);
+        sampling, or a backend without it, under the choice grammar."""
         choose = getattr(self.llm, "choose", None)
         if choose is not None and self.config.temperature == 0:
             return choose(text, options)
