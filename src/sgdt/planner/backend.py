@@ -316,20 +316,19 @@ class LLM:
         llama = self.llama
         tokens = llama.tokenize(prompt.encode("utf-8"), add_bos=True, special=True)
         newline = llama.tokenize(b"\n", add_bos=False, special=False)
-        seqs = {}
-        for option in options:
-            # after a newline no token of the embedded model's vocabulary spans the boundary
-            # (tested), so an option's tokens in context are those of a newline and the
-            # option, less the newline's
-            t = llama.tokenize(("\n" + option + "\n").encode("utf-8"), add_bos=False,
-                               special=False)
-            if t[:len(newline)] != newline or not prompt.endswith("\n"):
-                from sgdt.planner.grammar import choice_grammar
+        # after a newline no token of the embedded model's vocabulary spans the boundary
+        # (tested), so an option's tokens in context are those of a newline and the option,
+        # less the newline's
+        seqs = {o: llama.tokenize(("\n" + o + "\n").encode("utf-8"), add_bos=False,
+                                  special=False) for o in options}
+        if not prompt.endswith("\n") or any(t[:len(newline)] != newline
+                                             for t in seqs.values()):
+            from sgdt.planner.grammar import choice_grammar
 
-                out = self.complete(prompt, max_tokens=32, grammar=choice_grammar(options))
-                return Completion(out.text.strip(), out.prompt_tokens, out.completion_tokens,
-                                  out.seconds)
-            seqs[option] = t[len(newline):]
+            out = self.complete(prompt, max_tokens=32, grammar=choice_grammar(options))
+            return Completion(out.text.strip(), out.prompt_tokens, out.completion_tokens,
+                              out.seconds)
+        seqs = {o: t[len(newline):] for o, t in seqs.items()}
         if len(set(map(tuple, seqs.values()))) < len(seqs):
             raise InputError("two options have the same tokens")
         if len(tokens) + max(map(len, seqs.values())) > self.n_ctx:
