@@ -41,7 +41,7 @@ def main() -> None:
     from sgdt.planner.loop import PlannerConfig, _warm_shared_prefix, plan_with_llm
     from sgdt.planner.prompts import planning_messages
     from sgdt.symbolic.pddl import parse_task
-    from sgdt.symbolic.solve import solve
+    from sgdt.symbolic.solve import forget_solutions, solve
 
     t = time.perf_counter()
     llm = load_llm()
@@ -64,6 +64,7 @@ def main() -> None:
                "cached_tokens": cached, "prefill_s": prefill_s}
         for name, speculative in (("plain", False), ("speculative", True)):
             before = (llm.draft.proposed, llm.draft.calls) if llm.draft else (0, 0)
+            forget_solutions()  # a cold plan: Fast Downward runs inside it, as in a new process
             r = plan_with_llm(task, PlannerConfig(speculative=speculative), llm=llm)
             a = r.attempts[0]
             row[name] = {"seconds": r.seconds, "first_attempt_s": a.seconds,

@@ -17,6 +17,7 @@ from sgdt.io import write_report_files
 from sgdt.parallel import Backend, Folder, run_jobs
 from sgdt.planner.backend import load_llm, resolve_model, unload_all
 from sgdt.planner.loop import PlannerConfig, plan_with_llm
+from sgdt.symbolic.solve import forget_solutions
 from sgdt.symbolic.problem import Problem
 from sgdt.symbolic.splits import reserved, split_label
 
@@ -140,6 +141,7 @@ def plan_problem(shared: tuple, job: tuple):
     config = PlannerConfig(decoding=decoding, model=model, max_replans=max_replans,
                            adapter=adapter, prompts=prompts)
     guidance, line = guidance_for(task_name, spec)
+    forget_solutions()  # every cell's seconds are a cold plan's, whatever ran before it here
     result = plan_with_llm(Problem(spec).pddl, config, llm=llm, guidance=guidance)
     followed = None if line is None else (result.source == "llm" and line in result.plan.verbs())
     return result, {"task": task_name, "decoding": decoding, "adapter": label, "seed": seed,

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, field
+from collections import OrderedDict
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 from sgdt.errors import PlanningTimeout, UnsolvableError, UnsupportedError
@@ -20,6 +21,11 @@ if TYPE_CHECKING:
     from sgdt.symbolic.pddl import Task
 
 PLANNERS = ("fast-downward", "fast-downward-opt")
+SOLVED_KEPT = 256
+"""Solutions a process keeps, by problem: the same problem asked again (the planner's
+yardstick, a replan from a state seen before, an evaluation's second look) is answered
+without another Fast Downward run."""
+_solved: "OrderedDict[tuple[str, str], Solution]" = OrderedDict()
 
 
 @dataclass
@@ -41,9 +47,28 @@ class Solution:
 def solve(pddl: "Task", planner: str = "fast-downward-opt", timeout: float | None = 60.0
           ) -> Solution:
     """Solve the parsed PDDL task ``pddl``; raise UnsolvableError, PlanningTimeout or
-    UnsupportedError otherwise."""
+    UnsupportedError otherwise. A problem this process has solved before with ``planner`` is
+    answered from memory (``extra["kept"]``; ``seconds`` is then the lookup's): Fast Downward
+    is deterministic, so the plan is the one it would find again."""
     with UP_LOCK:
-        return _solve(pddl, planner, timeout)
+        start = time.perf_counter()
+        key = (planner, str(pddl.problem))  # unified-planning's text of the whole problem
+        kept = _solved.get(key)
+        if kept is not None:
+            _solved.move_to_end(key)
+            return replace(kept, seconds=time.perf_counter() - start,
+                           extra={**kept.extra, "kept": True})
+        solution = _solve(pddl, planner, timeout)
+        _solved[key] = solution
+        while len(_solved) > SOLVED_KEPT:
+            _solved.popitem(last=False)
+        return solution
+
+
+def forget_solutions() -> None:
+    """Empty the solutions kept by :func:`solve` (a benchmark that times cold plans)."""
+    with UP_LOCK:
+        _solved.clear()
 
 
 def _solve(pddl: "Task", planner: str, timeout: float | None) -> Solution:
