@@ -255,7 +255,7 @@ def test_guidance_and_controls_over_http_with_the_real_compiler(server):
     def post(path, body):
         return httpx.post(srv.base + path, headers=h, json=body, timeout=120)
 
-    assert post("/api/episodes", {**FD, "pace": 4}).status_code == 200
+    assert post("/api/episodes", {**FD, "pace": 10}).status_code == 200
     with stream(srv) as ws:
         read_until(ws, lambda m: isinstance(m, dict) and m.get("state") == "running")
         state = httpx.get(srv.base + "/api/state", headers=h).json()

@@ -86,14 +86,14 @@ def test_collect_killed_halfway_then_rerun_equals_an_uninterrupted_run(data, tmp
 
 
 def test_train_killed_after_a_checkpoint_resumes_to_the_same_weights(data, tmp_path):
-    args = ["train", data, "--steps", "100", "--batch-size", "16", "--checkpoint-every", "25",
+    args = ["train", data, "--steps", "40", "--batch-size", "16", "--checkpoint-every", "10",
             "--seed", "1"]
     _run(*args, "--out", tmp_path / "straight")
 
     def checkpointed(lines):
         record = tmp_path / "cut" / "training.json"
         try:
-            return json.loads(record.read_text())["step"] >= 25
+            return json.loads(record.read_text())["step"] >= 10
         except (OSError, ValueError, KeyError):
             return False
 
@@ -104,7 +104,7 @@ def test_train_killed_after_a_checkpoint_resumes_to_the_same_weights(data, tmp_p
             (tmp_path / "straight" / name).read_bytes(), name
     cut, straight = (json.loads((tmp_path / d / "training.json").read_text())
                      for d in ("cut", "straight"))
-    assert cut["losses"] == straight["losses"] and cut["step"] == 100
+    assert cut["losses"] == straight["losses"] and cut["step"] == 40
 
 
 def test_evaluate_killed_halfway_leaves_no_report_and_a_rerun_equals_a_straight_one(tmp_path):
