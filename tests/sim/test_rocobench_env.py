@@ -106,8 +106,13 @@ def test_collect_records_the_waypoint_expert_in_rocobenchs_scene(tmp_path):
     from sgdt.gcdt.dataset import collect
     from sgdt.sim.encoder import goal_dim, obs_dim
 
-    meta = collect("sort", 3, 1, 0, 0.0, tmp_path / "data", detour=0.0, hesitate=0.0,
-                   miss=0.0, workers=1, sim="rocobench", rocobench=ROCO)
+    from sgdt.eval.reproduce.profiles import PERTURB
+
+    # perturbed as every recipe collects (on this seed the Panda's fingers, still shut as it
+    # rose from a release, once dragged the cube it had put 23 cm off its panel)
+    meta = collect("sort", 3, 1, 0, PERTURB["noise"], tmp_path / "data",
+                   detour=PERTURB["detour"], hesitate=PERTURB["hesitate"],
+                   miss=PERTURB["miss"], workers=1, sim="rocobench", rocobench=ROCO)
     assert meta["sim"] == "rocobench" and meta["arms"] == 3 and meta["kept"] == 1
     assert meta["episode_success"] == [True]
     import minari

@@ -30,8 +30,8 @@ from sgdt.sim.backend import EnvSim
 from sgdt.sim.contacts import Contacts, leaving
 from sgdt.sim.encoder import Geometry
 from sgdt.sim.rocobench import RoCoScene
-from sgdt.sim.rocobench_expert import (GRASP_GAP, HOME, SHARED_OFFSET, _Collisions, lay_out,
-                                       on_panel, solve_turned)
+from sgdt.sim.rocobench_expert import (GRASP_GAP, HOME, OPEN, SHARED_OFFSET, _Collisions,
+                                       lay_out, on_panel, solve_turned)
 from sgdt.symbolic.problems import TaskSpec
 
 TASKS = ("sort",)
@@ -265,9 +265,16 @@ class RoCoEnvScene:
         self.released.pop(robot, None)
 
     def release(self, robot: str, square: bool = False) -> str | None:
+        """RoCo's release, and (an arm with a gripper) the arms held still while it opens, as
+        RoCo's expert waits :data:`~sgdt.sim.rocobench_expert.OPEN` control steps before it
+        lifts: fingers still shut on the item as the tool rises drag it along (seen as a cube
+        flung 23 cm off its panel by the Panda's first step away)."""
         item = self.roco.release(robot)
         if item is not None:
             self.released[robot] = (item, self.roco.tool(robot))
+            if self.roco.arms[robot].gripper is not None:
+                self.physics_seconds += self.roco.step_arms(list(self.arms), 50 * OPEN,
+                                                            each=self._look)
         return item
 
     def abandon(self, robot: str, item: str) -> None:
