@@ -5,7 +5,8 @@ prefix cache saves on a replan.
         [--raw-only]
 
 First the raw speed of the llama.cpp build (prompt prefill and generation tokens/s of the model,
-no adapter, the figure to compare between builds), then plan times per decoding mode.
+no adapter, the figure to compare between builds) and the same with the adapter, then plan
+times per decoding mode.
 Baseline for the cache: the same replan prompt evaluated from an empty cache (llm.reset()).
 """
 
@@ -59,6 +60,13 @@ def main() -> None:
     print(f"raw speed of llama-cpp-python {llama_cpp.__version__} ({raw.name}): prefill "
           f"{prefill:.0f} tokens/s ({raw.count_tokens(prompt)}-token prompt), generation "
           f"{gen:.1f} tokens/s (median of 3)")
+    # the same with the LoRA adapter applied (llama.cpp adds its low-rank products to every
+    # adapted matrix at each token): what the adapter costs beside the limit above
+    tuned = load_llm(args.model, adapter=args.adapter)
+    t_prefill, t_gen = raw_rates(tuned, prompt, gen_tokens=96)
+    print(f"with the adapter ({tuned.name}): prefill {t_prefill:.0f} tokens/s "
+          f"({t_prefill / prefill:.2f} of the raw rate), generation {t_gen:.1f} tokens/s "
+          f"({t_gen / gen:.2f})")
     if args.raw_only:
         return
 
