@@ -58,7 +58,7 @@ def test_an_operator_runs_guides_and_watches_an_episode(server, browser):
     page.select_option("[data-testid=items]", "8")
     page.fill("[data-testid=seed]", str(SEED))
     page.select_option("[data-testid=planner]", "llm")
-    page.fill("[data-testid=pace]", "20")  # twice real time (10 a second); paced all the same
+    page.fill("[data-testid=pace]", "10")  # real time: a control step is 0.1 s
     page.click("[data-testid=start]")
     page.wait_for_function("window.__sgdt.frames > 5", timeout=120_000)
     page.wait_for_selector("[data-testid=plan] li[data-status=done]", timeout=60_000)
