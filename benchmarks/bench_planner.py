@@ -47,6 +47,7 @@ def main() -> None:
     from sgdt.planner.loop import PlannerConfig, plan_with_llm
     from sgdt.planner.prompts import planning_messages, replan_message
     from sgdt.symbolic.problems import generate
+    from sgdt.symbolic.solve import forget_solutions
 
     spec = generate("sandwich", items=8, seed=0)
     task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
@@ -95,6 +96,7 @@ def main() -> None:
             for k in range(args.problems):
                 spec = generate(name.split("-")[0], seed=100 + k, **kwargs)
                 task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+                forget_solutions()  # each mode pays for Fast Downward, as a new process does
                 r = plan_with_llm(task, PlannerConfig(decoding=decoding, max_replans=1,
                                                       adapter=args.adapter), llm=llm)
                 secs.append(r.seconds)

@@ -43,7 +43,7 @@ def main() -> None:
     from sgdt.data import domain_path
     from sgdt.symbolic.pddl import parse_task
     from sgdt.symbolic.problems import generate
-    from sgdt.symbolic.solve import solve
+    from sgdt.symbolic.solve import forget_solutions, solve
 
     tmp = Path(tempfile.mkdtemp())
     spec = generate("sandwich", items=8, seed=0)
@@ -79,6 +79,7 @@ def main() -> None:
         for seed in range(3):
             spec = generate(name.split("-")[0], seed=seed, **kwargs)
             task = parse_task(domain_path(spec.domain).read_text(), spec.to_pddl())
+            forget_solutions()  # Fast Downward's own time, not a kept solution's lookup
             sol = solve(task)
             times.append(sol.seconds)
             length = sol.length

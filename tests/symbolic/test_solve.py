@@ -39,11 +39,17 @@ def test_a_problem_solved_before_is_answered_from_memory_and_only_that_problem(m
     assert len(runs) == 5
 
 
-def test_memory_is_bounded(monkeypatch):
+def test_memory_is_bounded_and_forgets_the_least_recently_asked(monkeypatch):
     forget_solutions()
     monkeypatch.setattr(solve_module, "SOLVED_KEPT", 2)
-    for seed in (5, 6, 7):
-        solve(_task(seed))
+    solve(_task(5))
+    solve(_task(6))
+    solve(_task(5))  # asked again: now the most recent
+    solve(_task(7))
     assert len(solve_module._solved) == 2
-    assert "kept" not in solve(_task(5)).extra  # the oldest went first
-    assert solve(_task(7)).extra == {"kept": True}
+    assert solve(_task(5)).extra == {"kept": True}
+    assert "kept" not in solve(_task(6)).extra  # the least recently asked went
+    # what a caller does to its solution does not reach the kept one
+    mine = solve(_task(6))
+    mine.extra["mine"] = 1
+    assert solve(_task(6)).extra == {"kept": True}

@@ -59,7 +59,7 @@ def solve(pddl: "Task", planner: str = "fast-downward-opt", timeout: float | Non
             return replace(kept, seconds=time.perf_counter() - start,
                            extra={**kept.extra, "kept": True})
         solution = _solve(pddl, planner, timeout)
-        _solved[key] = solution
+        _solved[key] = replace(solution, extra=dict(solution.extra))  # the caller's is its own
         while len(_solved) > SOLVED_KEPT:
             _solved.popitem(last=False)
         return solution
