@@ -11,3 +11,24 @@ collect_sandwich() {
   $SGDT collect sandwich --items "$1" --episodes 150 --seed "$2" $PERTURB --obs paper \
     --out "$DATA/sandwich-$1"
 }
+
+# `sgdt collect` with the given arguments into the dataset folder $1, unless a finished dataset
+# is there (a folder left half-written by an interruption is collected again)
+collect_once() {
+  local data="$1"
+  shift
+  if [ ! -f "$data/sgdt-dataset.json" ]; then
+    rm -rf "$data"
+    $SGDT collect "$@" --out "$data"
+  fi
+}
+
+# `sgdt train $1 --out $2 --seed 0` with the other arguments, resuming a run that was cut short
+# in $2; the optimizer state (only --resume reads it) goes once the run is done
+train_resumable() {
+  local data="$1" out="$2" resume=""
+  shift 2
+  if [ -f "$out/training.json" ] && [ -f "$out/optimizer.safetensors" ]; then resume=--resume; fi
+  $SGDT train "$data" --out "$out" --seed 0 "$@" $resume
+  rm -f "$out/optimizer.safetensors"
+}

@@ -16,12 +16,6 @@ EPISODES="${2:-240}"
 STEPS="${3:-3000}"
 ROCO="${SGDT_ROCOBENCH:-../shared/rocobench}"
 DATA="${SGDT_RETRAIN_DATA:-runs/retrain-sort-rocobench-data}/sort-$EPISODES"
-if [ ! -f "$DATA/sgdt-dataset.json" ]; then
-  rm -rf "$DATA"
-  $SGDT collect sort --sim rocobench --rocobench "$ROCO" --episodes "$EPISODES" --seed 0 \
-    $PERTURB --obs paper --workers 2 --out "$DATA"
-fi
-RESUME=$([ -f "$OUT/training.json" ] && [ -f "$OUT/optimizer.safetensors" ] && echo --resume || true)
-$SGDT train "$DATA" --out "$OUT" --steps "$STEPS" --seed 0 --lr 3e-4 --init checkpoints/sort \
-  $RESUME
-rm -f "$OUT/optimizer.safetensors"
+collect_once "$DATA" sort --sim rocobench --rocobench "$ROCO" --episodes "$EPISODES" --seed 0 \
+  $PERTURB --obs paper --workers 2
+train_resumable "$DATA" "$OUT" --steps "$STEPS" --lr 3e-4 --init checkpoints/sort

@@ -16,11 +16,5 @@ OUT="${1:-checkpoints/sort}"
 EPISODES="${2:-900}"
 STEPS="${3:-8000}"
 DATA="${SGDT_RETRAIN_DATA:-runs/retrain-sort-data}/sort-$EPISODES"
-if [ ! -f "$DATA/sgdt-dataset.json" ]; then
-  rm -rf "$DATA"
-  $SGDT collect sort --episodes "$EPISODES" --seed 0 $PERTURB --obs paper --out "$DATA"
-fi
-RESUME=$([ -f "$OUT/training.json" ] && [ -f "$OUT/optimizer.safetensors" ] && echo --resume || true)
-$SGDT train "$DATA" --out "$OUT" --steps "$STEPS" --seed 0 $RESUME
-# the optimizer state only serves --resume; the shipped checkpoint does not carry it
-rm -f "$OUT/optimizer.safetensors"
+collect_once "$DATA" sort --episodes "$EPISODES" --seed 0 $PERTURB --obs paper
+train_resumable "$DATA" "$OUT" --steps "$STEPS"  # the shipped checkpoint carries no optimizer
