@@ -63,17 +63,17 @@ def main() -> None:
           f"{gen:.1f} tokens/s (median of 3)")
     # the same with the LoRA adapter applied (llama.cpp adds its low-rank products to every
     # adapted matrix at each token): what the adapter costs beside the limit above
-    tuned = load_llm(args.model, adapter=args.adapter)
-    t_prefill, t_gen = raw_rates(tuned, prompt, gen_tokens=96)
-    print(f"with the adapter ({tuned.name}): prefill {t_prefill:.0f} tokens/s "
+    t0 = time.perf_counter()
+    llm = load_llm(args.model, adapter=args.adapter)  # kept by load_llm for the plans below
+    load_s = time.perf_counter() - t0
+    t_prefill, t_gen = raw_rates(llm, prompt, gen_tokens=96)
+    print(f"with the adapter ({llm.name}): prefill {t_prefill:.0f} tokens/s "
           f"({t_prefill / prefill:.2f} of the raw rate), generation {t_gen:.1f} tokens/s "
           f"({t_gen / gen:.2f})")
     if args.raw_only:
         return
 
-    t0 = time.perf_counter()
-    llm = load_llm(args.model, adapter=args.adapter)
-    print(f"model {llm.name}: loaded in {time.perf_counter() - t0:.2f} s")
+    print(f"model {llm.name}: loaded in {load_s:.2f} s")
     base = llm.render(system, [first])
     llm.complete(base, max_tokens=1)
     draft = "PICK dave bread_slice1\nPUT dave bread_slice1 cutting_board"
