@@ -689,3 +689,23 @@ def test_table1_jobs_of_sorting_are_keyed_by_its_own_prompt_files(tmp_path, monk
     after = keys()
     assert after["grocery"] == before["grocery"]
     assert all(after[t] != before[t] for t in t1.SORT_TASKS)
+
+
+def test_table1_cells_carry_their_interval_first_attempt_and_seconds():
+    """A Table 1 row of the report gives accuracy and first-attempt accuracy each with its
+    Wilson 95 % interval over the cell's problems, and a plan's mean seconds."""
+    import dataclasses
+
+    from sgdt.eval.reproduce import PROFILES
+    from sgdt.eval.reproduce.report import to_markdown
+
+    row = {"variant": "none", "adapter": "none", "decoding": "state", "task": "sandwich-5",
+           "problems": 20, "accuracy": 95.0, "first_attempt_accuracy": 50.0,
+           "avg_replans": 0.75, "mean_seconds": 6.25}
+    report = {"profile": dataclasses.asdict(PROFILES["paper"]), "held_out": True,
+              "table1": {"ours": [row]}}
+    [line] = [x for x in to_markdown(report).splitlines() if x.startswith("| none | state")]
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[4] == "95.0 % [76, 99] / 0.75"  # 19 of 20: Wilson [76.4, 99.1]
+    assert cells[5] == "50.0 % [30, 70]"  # 10 of 20: [29.9, 70.1]
+    assert cells[6] == "6.2"

@@ -14,6 +14,7 @@ from sgdt.eval.reproduce.plot import plot_cross_task
 from sgdt.eval.reproduce.profiles import HELD_OUT
 from sgdt.eval.reproduce.runner import plain
 from sgdt.eval.reproduce.studies import column, other_obs
+from sgdt.eval.table2 import wilson
 from sgdt.io import atomic_write_text
 
 
@@ -46,6 +47,14 @@ def update_readme(readme: Path, report: dict, figure: str) -> None:
 
 def _pct(x: Optional[float]) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.1f} %"
+
+
+def _rate(percent: Optional[float], n: int) -> str:
+    """A rate over ``n`` problems given in percent, with its Wilson 95 % interval."""
+    if percent is None or not n:
+        return "-"
+    _, lo, hi = wilson(round(percent * n / 100), n)
+    return f"{percent:.1f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
 
 
 def _cell(result: dict) -> str:
@@ -138,16 +147,22 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                   "`no-digest` the adapter trained on those prompts. "
                   + (f"Test problems (seeds from {HELD_OUT}) whose content no training problem "
                      "has." if report.get("held_out") else f"Held-out problems (seeds from "
-                     f"{HELD_OUT}), apart from training by seed only."),
-                  "", "| variant | decoding | task | problems | ours: accuracy / replans | "
-                  "paper |", "|---|---|---|---|---|---|"]
+                     f"{HELD_OUT}), apart from training by seed only.")
+                  + " First attempt: valid and optimal (and followed) with no replan. "
+                  "Intervals are 95 % Wilson intervals over the cell's problems; seconds are "
+                  "a plan's mean, replans included.",
+                  "", "| variant | decoding | task | problems | ours: accuracy [95 %] / "
+                  "replans | first attempt [95 %] | s a plan | paper |",
+                  "|---|---|---|---|---|---|---|---|"]
         for row in report["table1"]["ours"]:
             theirs = paper.TABLE1.get(row["task"], {})
             lines.append(f"| {row.get('variant', row['adapter'])} | {row['decoding']} | "
-                         f"{row['task']} | "
-                         f"{row['problems']} | {_pct(row['accuracy'])} / "
-                         f"{row['avg_replans']:.2f} | {_pct(theirs.get('accuracy'))} / "
-                         f"{theirs.get('replans', '-')} |")
+                         f"{row['task']} | {row['problems']} | "
+                         f"{_rate(row['accuracy'], row['problems'])} / "
+                         f"{row['avg_replans']:.2f} | "
+                         f"{_rate(row.get('first_attempt_accuracy'), row['problems'])} | "
+                         f"{row.get('mean_seconds', float('nan')):.1f} | "
+                         f"{_pct(theirs.get('accuracy'))} / {theirs.get('replans', '-')} |")
         lines.append("")
         for gap in report["table1"].get("missing", []):
             lines += [f"Not run: variant `{gap['variant']}` ({', '.join(gap['decodings'])} "
