@@ -50,7 +50,8 @@ def main() -> None:
                     "(sorting's cells only)")
     ap.add_argument("--waypoints", action="store_true", help="sgdt's waypoint expert through "
                     "the env (CollabEnv(sim='rocobench'), the GCDT's way) instead of "
-                    "RoCoBench's own expert (sorting's cells, one step at a time)")
+                    "RoCoBench's own expert (sorting's and sandwich making's cells, one step "
+                    "at a time)")
     args = ap.parse_args()
     cells = [c.strip() for c in args.cells.split(",") if c.strip()]
     unknown = [c for c in cells if c not in CELLS]
@@ -70,15 +71,16 @@ def main() -> None:
         sys.exit("run the sorting cells apart from the two-arm ones (they keep their own file)")
     if args.parallel and not sorting:
         sys.exit("--parallel runs the sorting cells only")
-    if args.waypoints and (args.parallel or not sorting):
-        sys.exit("--waypoints runs the sorting cells, one step at a time")
+    if args.waypoints and (args.parallel or any(CELLS[c][0] == "grocery" for c in cells)):
+        sys.exit("--waypoints runs the sorting and sandwich cells, one step at a time (the env "
+                 "does not run grocery packing on RoCoBench's scene yet)")
     path = args.out / (f"expert-sort-{split}.json" if sorting else f"expert-{split}.json")
     sequential = json.loads(path.read_text()).get("episodes", {}) if args.parallel \
         and path.is_file() else {}
     if args.parallel:
         path = args.out / f"expert-sort-parallel-{split}.json"
     if args.waypoints:
-        path = args.out / f"env-sort-{split}.json"
+        path = args.out / (f"env-sort-{split}.json" if sorting else f"env-{split}.json")
     record = json.loads(path.read_text()) if path.is_file() else {}
     if record.get("first_seed", args.seed) != args.seed:
         sys.exit(f"{path} holds a run from seed {record['first_seed']}; move it away first")

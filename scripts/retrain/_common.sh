@@ -23,12 +23,15 @@ collect_once() {
   fi
 }
 
-# `sgdt train $1 --out $2 --seed 0` with the other arguments, resuming a run that was cut short
-# in $2; the optimizer state (only --resume reads it) goes once the run is done
+# `sgdt train DATA... --out OUT --seed 0 ARGS...` as `train_resumable OUT DATA... -- ARGS...`,
+# resuming a run that was cut short in OUT; the optimizer state (only --resume reads it) goes
+# once the run is done
 train_resumable() {
-  local data="$1" out="$2" resume=""
-  shift 2
+  local out="$1" resume="" data=()
+  shift
+  while [ "$#" -gt 0 ] && [ "$1" != "--" ]; do data+=("$1"); shift; done
+  [ "$#" -gt 0 ] && shift  # the --
   if [ -f "$out/training.json" ] && [ -f "$out/optimizer.safetensors" ]; then resume=--resume; fi
-  $SGDT train "$data" --out "$out" --seed 0 "$@" $resume
+  $SGDT train "${data[@]}" --out "$out" --seed 0 "$@" $resume
   rm -f "$out/optimizer.safetensors"
 }

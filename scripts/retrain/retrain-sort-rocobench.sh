@@ -18,4 +18,4 @@ ROCO="${SGDT_ROCOBENCH:-../shared/rocobench}"
 DATA="${SGDT_RETRAIN_DATA:-runs/retrain-sort-rocobench-data}/sort-$EPISODES"
 collect_once "$DATA" sort --sim rocobench --rocobench "$ROCO" --episodes "$EPISODES" --seed 0 \
   $PERTURB --obs paper --workers 2
-train_resumable "$DATA" "$OUT" --steps "$STEPS" --lr 3e-4 --init checkpoints/sort
+train_resumable "$OUT" "$DATA" -- --steps "$STEPS" --lr 3e-4 --init checkpoints/sort

@@ -17,4 +17,4 @@ EPISODES="${2:-900}"
 STEPS="${3:-8000}"
 DATA="${SGDT_RETRAIN_DATA:-runs/retrain-sort-data}/sort-$EPISODES"
 collect_once "$DATA" sort --episodes "$EPISODES" --seed 0 $PERTURB --obs paper
-train_resumable "$DATA" "$OUT" --steps "$STEPS"  # the shipped checkpoint carries no optimizer
+train_resumable "$OUT" "$DATA" -- --steps "$STEPS"  # the shipped checkpoint carries no optimizer

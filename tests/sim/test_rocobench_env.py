@@ -1,7 +1,8 @@
 """The env on RoCoBench's own MuJoCo scene (CollabEnv(sim="rocobench"), sgdt.sim.rocobench_env):
 h(.) reads RoCo's geometry, the scripted waypoint expert sorts the cubes through the arms'
-servos with a handover and no collision, judged by RoCo's check, and what the backend does not
-do yet is refused with a message."""
+servos with a handover and stacks a sandwich with the suction cup and the humanoid's hand, each
+with no collision and judged by RoCo's check, and what the backend does not do yet is refused
+with a message."""
 
 from __future__ import annotations
 
@@ -46,6 +47,33 @@ def test_the_scripted_expert_sorts_through_the_servos_with_a_handover_and_no_col
     env.close()
 
 
+def test_the_scripted_expert_stacks_a_sandwich_with_the_suction_cup_and_the_humanoids_hand():
+    _need_roco()
+    from sgdt.sim.env import CollabEnv
+    from sgdt.sim.expert import run_episode
+
+    env = CollabEnv(task="sandwich", items=5, sim="rocobench", rocobench=ROCO)
+    env.reset(seed=20001)
+    # h(.) reads RoCo's board: a PUT onto it sets the bottom slice over its centre, and the
+    # foods' grasp points are their tops as they lie after the layout fell and settled
+    places = dict(env._geometry.places)
+    assert list(places) == ["cutting_board"]
+    assert places["cutting_board"] == pytest.approx((0.0, 0.5, 0.18), abs=0.003)
+    first_put = env.subgoals[1]
+    assert first_put.target == "cutting_board"
+    assert np.allclose(first_put.point[:2], places["cutting_board"][:2], atol=1e-6)
+    assert {sg.robot for sg in env.subgoals} == {"chad", "dave"}
+    report = run_episode(env, seed=20001)
+    assert report["success"] and report["placement_faults"] == [], report["placement_faults"]
+    assert not any(report["collisions"].values()), report["collision_events"]
+    # RoCo's check reads the stack itself: a food taken off it breaks the chain at that food
+    top, below = env.task_spec.order[-1], env.task_spec.order[-2]
+    env.scene.set_pose(top, (0.3, 0.9, 0.25))
+    env.scene.settle(100)
+    assert env.scene.placement_faults(env.task_spec) == [f"{top} does not touch {below}"]
+    env.close()
+
+
 def test_h_reads_the_panels_surfaces_and_how_each_arm_holds_each_cube():
     _need_roco()
     from sgdt.sim.rocobench_env import RoCoEnvScene
@@ -72,8 +100,9 @@ def test_what_the_rocobench_env_does_not_do_yet_is_refused(tmp_path):
     _need_roco()
     from sgdt.sim.env import CollabEnv
 
-    with pytest.raises(InputError, match="runs sort on RoCoBench"):
-        CollabEnv(task="sandwich", sim="rocobench", rocobench=ROCO)
+    with pytest.raises(InputError, match="runs sort, sandwich on RoCoBench's scene so far, not "
+                                         "grocery"):
+        CollabEnv(task="grocery", sim="rocobench", rocobench=ROCO)
     with pytest.raises(InputError, match="without disturbances"):
         CollabEnv(task="sort", sim="rocobench", rocobench=ROCO, disturb="drop")
     with pytest.raises(InputError, match="one step at a time"):
@@ -125,7 +154,7 @@ def test_collect_records_the_waypoint_expert_in_rocobenchs_scene(tmp_path):
     assert episode.actions.shape[1] == goal_dim(3)
     # the servo-driven arms: a good hundred control steps or more, not a kinematic dozen
     assert len(episode.actions) == meta["steps"] > 60
-    with pytest.raises(InputError, match="runs sort on RoCoBench"):
+    with pytest.raises(InputError, match="runs sort, sandwich on RoCoBench"):
         collect("grocery", 6, 1, 0, 0.0, tmp_path / "other", workers=1, sim="rocobench",
                 rocobench=ROCO)
     from sgdt.errors import ResourceError
@@ -155,8 +184,10 @@ def test_each_simulator_gives_the_env_every_part_of_the_interface():
     assert (pb.h, pb.settling, pb.coal_collisions) == (20, False, True)
     assert (roco.h, roco.settling, roco.coal_collisions) == (60, True, False)
     assert roco.rest("sort").shape == pb.rest("sort").shape == (3, 3)
-    with pytest.raises(InputError, match="runs sort on RoCoBench's scene so far, not sandwich"):
-        roco.check("sandwich", disturb=False, robustness=False, gui=False, parallel=False)
+    with pytest.raises(InputError, match="runs sort, sandwich on RoCoBench's scene so far, not "
+                                         "grocery"):
+        roco.check("grocery", disturb=False, robustness=False, gui=False, parallel=False)
+    roco.check("sandwich", disturb=False, robustness=False, gui=False, parallel=False)
     pb.check("sandwich", disturb=True, robustness=True, gui=False, parallel=True)
 
 

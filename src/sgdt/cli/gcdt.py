@@ -106,7 +106,7 @@ def evaluate(
     """Table 2: the paper's metric, physical success, trajectory length, 95 % intervals; with
     --disturb, under disturbances, watched by the closed loop (replanning with Fast
     Downward) unless --open-loop. With --sim rocobench: in RoCoBench's MuJoCo scene (cube
-    sorting, open loop)."""
+    sorting and sandwich making, open loop)."""
     from sgdt.eval.table2 import evaluate as run, to_markdown, write
 
     fam = family(task.value)

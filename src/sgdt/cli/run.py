@@ -85,7 +85,7 @@ def run(
 ) -> None:
     """Plan and execute: LLM plan (validated, replanned, FD fallback), reachability, GCDT;
     the closed loop watches the scene and replans from it (unless --open-loop). With --sim
-    rocobench: in RoCoBench's MuJoCo scene (cube sorting, open loop)."""
+    rocobench: in RoCoBench's MuJoCo scene (cube sorting and sandwich making, open loop)."""
     from sgdt.symbolic.pddl import read_text
     from sgdt.symbolic.problem import Problem
     from sgdt.pipeline import plan_and_execute

@@ -75,7 +75,8 @@ def simulate(
     rocobench: Optional[Path] = rocobench_option(),
     waypoints: bool = typer.Option(False, "--waypoints", help="With --sim rocobench: sgdt's "
                                    "waypoint expert through the env (the way the GCDT's data "
-                                   "and actions go: sorting, one step at a time), instead of "
+                                   "and actions go: sorting and sandwich making, one step at a "
+                                   "time), instead of "
                                    "RoCoBench's own tuned expert."),
     parallel: bool = typer.Option(False, "--parallel", help="Steps of different arms at once "
                                   "where the plan's schedule allows (see 'sgdt validate "
@@ -256,7 +257,7 @@ def collect(
     rocobench: Optional[Path] = rocobench_option(),
 ) -> None:
     """Record perturbed expert trajectories as a Minari dataset (on --sim rocobench: cube
-    sorting so far)."""
+    sorting and sandwich making so far)."""
     from sgdt.gcdt.dataset import collect as run
 
     if episodes < 1:

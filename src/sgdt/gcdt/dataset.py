@@ -146,7 +146,8 @@ def collect(task: str, items: int, episodes: int, seed: int, noise: float, out: 
     end; the metadata's ``kept_failed`` counts them). ``parallel``: the expert carries out
     steps of different arms at once where the plan's schedule lets it (cube sorting; the
     metadata says so). ``sim``: the simulator (``rocobench``: RoCoBench's MuJoCo scene from the
-    RoCo checkout ``rocobench``, cube sorting so far; the metadata says so)."""
+    RoCo checkout ``rocobench``: cube sorting and sandwich making so far; the metadata says
+    so)."""
 
     out = Path(out)
     with exclusive(out, "a dataset"):

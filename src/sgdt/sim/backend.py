@@ -79,13 +79,15 @@ class EnvSim:
     h: int
     """Control steps per subgoal in the step budget."""
     descend_within: float
-    """m: how far off its point in xy the scripted expert's tool still goes down onto it."""
+    """m: how far off its point in xy the scripted expert's tool still goes down onto it
+    (:meth:`descend`'s default)."""
     coal_collisions: bool
     """Whether the coal collision rule applies (its models are sgdt's PyBullet arms)."""
     settling: bool
     """Whether items come to rest where the physics leaves them rather than where the plan set
     them down: then a PICK's point is read from where its item lies when the step begins (and
-    again if it moves), and a PUT completes when its item rests on its target."""
+    again if it moves), a PUT's from the scene's ``put_point(subgoal)`` where it gives one
+    (None: the plan's point stands), and a PUT completes when its item rests on its target."""
 
     def check(self, task: str, *, disturb: bool, robustness: bool, gui: bool,
               parallel: bool, monitor: bool = False) -> None:
@@ -99,6 +101,16 @@ class EnvSim:
     def hover(self, task: str) -> float:
         """The height the scripted waypoint expert crosses at (m)."""
         raise NotImplementedError
+
+    def descend(self, task: str) -> float:
+        """m: how far off its point in xy the scripted expert's tool goes down onto it in
+        ``task``."""
+        return self.descend_within
+
+    def approach(self, task: str) -> float:
+        """m: the height over its point at which the scripted expert's tool stops before it
+        goes down onto it (0: straight down)."""
+        return 0.0
 
     def rules(self, task: str):
         """The default constraint rules' path (None: the task's own)."""

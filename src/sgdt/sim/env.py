@@ -111,7 +111,8 @@ class CollabEnv(gym.Env):
         self.rest = self.backend.rest(task)
         self.hover = self.backend.hover(task)  # where the scripted expert crosses over
         # how far off its point in xy the expert's tool still goes down onto it
-        self.descend_within = self.backend.descend_within
+        self.descend_within = self.backend.descend(task)
+        self.approach = self.backend.approach(task)  # and where it stops over the point first
         self.rules = load_rules(task, rules or self.backend.rules(task), self.robots)
         if self.rules.collision and not self.backend.coal_collisions:
             raise InputError(f"the coal collision rule checks sgdt's PyBullet arms; on the "
@@ -287,21 +288,29 @@ class CollabEnv(gym.Env):
         """With pose noise, subgoal ``k`` as h(.) encodes it from a fresh look at its item. On
         RoCoBench's scene a PICK's point is where its item lies as the step begins (a put
         cube there comes to rest where MuJoCo's physics leaves it, not exactly where the plan
-        set it down)."""
+        set it down), and a PUT's, where the scene re-aims one (``put_point``: a food onto
+        the stack as it stands, the held food's centre over it), is that point."""
         if self.robustness.pose_noise:
             self._told[k] = self._draws.subgoal(self.subgoals[k])
         elif self.backend.settling and self.subgoals[k].verb == "PICK":
             sg = self.subgoals[k]
             self._told[k] = sg.at(self.scene.grasp_point(sg.obj))
+        elif self.backend.settling and (point := self.scene.put_point(self.subgoals[k])) \
+                is not None:
+            self._told[k] = self.subgoals[k].at(point)
 
     def _follow_items(self) -> None:
         """Where items settle (RoCoBench's scene): a PICK under way whose item has moved by
         more than a centimetre since its look (still settling where the last arm let go of
-        it, or nudged) looks again."""
+        it, or nudged) looks again, and so does a re-aimed PUT whose point has moved as much
+        (the held food swings on its soft weld)."""
         for k in self.under_way():
             sg = self._told.get(k)
-            if sg is not None and sg.verb == "PICK" and float(np.linalg.norm(
-                    self.scene.grasp_point(sg.obj) - sg.point)) > 0.01:
+            if sg is None:
+                continue
+            now = self.scene.grasp_point(sg.obj) if sg.verb == "PICK" \
+                else self.scene.put_point(sg)
+            if now is not None and float(np.linalg.norm(now - sg.point)) > 0.01:
                 self._look(k)
 
     def tools(self) -> np.ndarray:

@@ -18,6 +18,14 @@ import time
 import numpy as np
 
 
+APPROACH_XY = 0.01
+"""m: how close over its point in xy the tool comes at the env's approach height before it
+goes down (RoCo's own expert: within a centimetre of each waypoint)."""
+APPROACH_STEP = 0.03
+"""m: the longest move down from the approach height (servo-driven joints move apart in one
+long move, and the humanoid's hand bowed 5 cm aside into the bread behind its food)."""
+
+
 class Expert:
     def __init__(self, env, noise: float = 0.0, detour: float = 0.0, seed: int = 0,
                  hesitate: float = 0.0, miss: float = 0.0):
@@ -31,11 +39,18 @@ class Expert:
         self._detour_steps: dict[int, int] = {}
         self._missed: set[int] = set()  # subgoals whose landing was already perturbed (or not)
 
-    def waypoint(self, tool: np.ndarray, point: np.ndarray, hover: float) -> np.ndarray:
+    def waypoint(self, tool: np.ndarray, point: np.ndarray, hover: float,
+                 approach: float = 0.0) -> np.ndarray:
         flat = np.linalg.norm(tool[:2] - point[:2])
         within = getattr(self.env, "descend_within", 0.03)
         if flat <= within:
-            return point.copy()  # down (or up) onto the point, correcting what xy is left
+            # down (or up) onto the point, correcting what xy is left; with ``approach``, first
+            # to a stop that high over it (servo-driven arms bow aside on a long move)
+            over = point + np.array([0.0, 0.0, approach])
+            if over[2] > point[2] and tool[2] > over[2] - 0.01 \
+                    and (tool[2] > over[2] + 0.02 or flat > APPROACH_XY):
+                return over  # (below the stop, on the way down: on down)
+            return point.copy()
         if tool[2] < hover - 0.02 and flat > within:
             return np.array([tool[0], tool[1], hover])  # rise first
         return np.array([point[0], point[1], hover])  # cross over at hover height
@@ -51,7 +66,10 @@ class Expert:
             hover = max(env.hover, *(g.point[2] + 0.05 for g in goals.values())) \
                 if goals else env.hover
             if sg is not None:
-                goal = self.waypoint(tools[i], sg.point, hover)
+                # a grasp is come down to from the env's approach height (a PUT's own item
+                # hangs over the point: it lands as it comes)
+                goal = self.waypoint(tools[i], sg.point, hover, getattr(env, "approach", 0.0)
+                                     if sg.verb == "PICK" else 0.0)
                 if self.detour and sg.index not in self._detour_for:
                     self._detour_for[sg.index] = (self.rng.normal(0, 0.08, 3) if
                                                   self.rng.random() < self.detour else np.zeros(3))
@@ -66,15 +84,19 @@ class Expert:
                         self._detour_for[sg.index] = np.zeros(3)
             else:  # to rest, also rising first: straight back, it could clip a tall item
                 goal = self.waypoint(tools[i], env.rest[i], hover)
+            limit = step
+            if sg is not None and sg.verb == "PICK" and getattr(env, "approach", 0.0) \
+                    and np.array_equal(goal, sg.point):
+                limit = min(step, APPROACH_STEP)  # from the stop down, in short moves
             delta = goal - tools[i]
             length = np.linalg.norm(delta)
-            if length > step:
-                delta *= step / length
+            if length > limit:
+                delta *= limit / length
             if self.hesitate and sg is not None and self.rng.random() < self.hesitate:
                 delta = delta * self.rng.uniform(0.2, 0.6)  # a shorter step: more steps
             target = tools[i] + delta
             if (self.miss and sg is not None and sg.index not in self._missed
-                    and np.allclose(goal, sg.point) and length <= step):
+                    and np.allclose(goal, sg.point) and length <= limit):
                 self._missed.add(sg.index)  # one draw per subgoal, at its landing step
                 if self.rng.random() < self.miss:
                     # 2.5-5 cm in a uniformly random direction: beyond the env's tolerance,

@@ -14,8 +14,8 @@ What h(.) reads here is the scene's own geometry (:class:`~sgdt.sim.encoder.Geom
 grasp points of RoCo's weld bodies, the panels' surfaces, the items' heights, and the arms'
 rest poses over their own sides (RoCo's arms stand elsewhere than sgdt's PyBullet ones).
 
-Not here yet (refused by the env with a message): cube sorting is the task this runs; the
-two-arm tasks, the closed loop's perception and disturbances, pose noise and the other
+Not here yet (refused by the env with a message): grocery packing (cube sorting and sandwich
+making run), the closed loop's perception and disturbances, pose noise and the other
 robustness options, and the coal collision rule (its models are the PyBullet arms').
 """
 
@@ -30,20 +30,46 @@ from sgdt.sim.backend import EnvSim
 from sgdt.sim.contacts import Contacts, leaving
 from sgdt.sim.encoder import Geometry
 from sgdt.sim.rocobench import RoCoScene
-from sgdt.sim.rocobench_expert import (GRASP_GAP, HOME, OPEN, SHARED_OFFSET, _Collisions,
-                                       lay_out, on_panel, solve_turned)
+from sgdt.sim.rocobench_expert import (GRASP_GAP, HOME, OPEN, SHARED_OFFSET, TURNS,
+                                       _Collisions, lay_out, on_panel, solve_turned)
 from sgdt.symbolic.problems import TaskSpec
 
-TASKS = ("sort",)
+TASKS = ("sort", "sandwich")
 """The tasks the env runs on RoCoBench's scene so far."""
 REACHED = 0.01  # m: a target IK brings the tool this close to counts as reachable
-HOVER = {"sort": 0.42}
-"""The height the scripted waypoint expert crosses at (m, world z: RoCo's table top is 0.1):
-a carried cube's bottom clears the tallest cube standing on a panel with some 5 cm."""
-DESCEND_WITHIN = 0.10
+HOVER = {"sort": 0.42, "sandwich": 0.36}
+"""The height the scripted waypoint expert crosses at (m, world z: the table's surface is at
+0.15): in sorting a carried cube's bottom clears the tallest cube standing on a panel with
+some 5 cm; in sandwich making a carried food clears the foods waiting on the table (the
+expert also crosses 5 cm above every point under way: over a tall stack, higher)."""
+OVER = 0.03
+"""m: a food hangs over what it is put on when its centre is this close to that one's in xy
+(a stalled arm lets go there)."""
+DESCEND_WITHIN = {"sort": 0.10, "sandwich": 0.05}
 """m: how far off its point in xy the scripted expert's tool still goes down onto it (the
 servos move in joint space: a step down bows the tool's path sideways by a few centimetres,
-where sgdt's kinematic arms go straight)."""
+where sgdt's kinematic arms go straight). Closer over a food: the humanoid's fingers, coming
+down 12 cm off, flipped a bread slice off the table."""
+APPROACH = {"sort": 0.0, "sandwich": 0.08}
+"""m over its point where the scripted expert's tool stops before it comes down to grasp a food
+(RoCo's own expert comes down from 8 cm over an item, :data:`~sgdt.sim.rocobench_expert.LIFT`):
+in one move down from the crossing height the humanoid's servos bowed its hand 6 cm aside,
+and its fingers flung the food off the table."""
+GRASP = {"sandwich": 0.03}
+"""m between the tool and a food's top when the weld is switched on, where it is not
+:data:`~sgdt.sim.rocobench_expert.GRASP_GAP` (the weld pulls the food up the rest of the way):
+at 1.5 cm the back of the humanoid's hand, reaching over from its side, brushed the food
+waiting behind the one it picked."""
+CLEARANCE = {"sandwich": 0.05}
+"""m: in these tasks a PICK's grip turn is the one nearest the grip's present turn whose arm,
+posed at the grasp point by IK, keeps this far from every other item (else the turn that keeps
+the farthest): the humanoid's hand turned the nearest way lay 2 cm from the bread slice
+behind the food it picked, and the servos' few centimetres of error closed the gap."""
+KEEP_GRASP_YAW = ("sandwich",)
+"""The tasks in which a grip keeps its held item's yaw as it was when grasped: read from the
+item as it turns in the hand, a soft weld's small twist fed back into the wrist's turn and
+spun a bread slice round and round. (Sorting keeps reading it: with the grasped yaw, 9 of its
+10 validation layouts of any placement sorted, against 10.)"""
 HELD_MARGIN = 0.03
 """m added to a held item's measured hang below the tool: a weld is a soft constraint, and a
 carried item sags and swings (where it comes to rest on its target sooner, the PUT completes
@@ -81,7 +107,7 @@ class RoCoSim(EnvSim):
     the collisions, and cubes that settle where the physics leaves them."""
 
     name, h, descend_within, coal_collisions, settling = \
-        "rocobench", 60, DESCEND_WITHIN, False, True
+        "rocobench", 60, DESCEND_WITHIN["sort"], False, True
 
     def check(self, task: str, *, disturb: bool, robustness: bool, gui: bool,
               parallel: bool, monitor: bool = False) -> None:
@@ -106,6 +132,12 @@ class RoCoSim(EnvSim):
 
     def hover(self, task: str) -> float:
         return HOVER[task]
+
+    def descend(self, task: str) -> float:
+        return DESCEND_WITHIN[task]
+
+    def approach(self, task: str) -> float:
+        return APPROACH[task]
 
     def rules(self, task: str):
         return rules_path(task)
@@ -149,6 +181,8 @@ class RoCoEnvScene:
         self._places = self.places()
         self.physics_seconds = 0.0  # of MuJoCo's mj_step itself, this episode
         self._trail: dict[str, list[np.ndarray]] = {}
+        self._grasped_yaw: dict[str, float] = {}  # arm -> its item's yaw when grasped
+        self._turns: dict[str, tuple[str, tuple[float, ...]]] = {}  # arm -> (item, PICK turns)
 
     # -- what h(.) reads -----------------------------------------------------------------
     def geometry(self) -> Geometry:
@@ -159,17 +193,39 @@ class RoCoEnvScene:
                    for n in self.spec.objects}
         places = self._places
         by_arm = {(panel, robot): places[panel] + (dx, dy, 0.0)
-                  for (panel, robot), (dx, dy) in SHARED_OFFSET.items()}
+                  for (panel, robot), (dx, dy) in SHARED_OFFSET.items() if panel in places}
         return Geometry.of(tops, places, heights, rest_poses(self.spec.task), by_arm,
                            held_offsets(self.roco, self.spec.objects))
 
+    def put_point(self, sg) -> np.ndarray | None:
+        """Where the tool puts ``sg``'s food down now, as h(.) encodes a PUT (what it goes on,
+        plus how far the food hangs below the tool, plus the release gap), from the stack as
+        it stands rather than as the plan predicted it, with the tool aimed so that the held
+        food's centre (a weld holds it off the tool's point) comes over what it goes on, as
+        RoCo's own expert aims; None where the plan's point stands (sorting: the panels)."""
+        from sgdt.sim.encoder import RELEASE_GAP
+
+        if self.spec.task != "sandwich":
+            return None
+        r, robot = self.roco, sg.robot
+        base = self._places[sg.target] if sg.target in self._places \
+            else self.grasp_point(sg.target)
+        below = held_offsets(r, self.spec.objects)[(sg.obj, robot)]
+        off = r.position(sg.obj)[:2] - r.tool(robot)[:2] if r.holding(robot) == sg.obj \
+            else np.zeros(2)
+        return np.array([base[0] - off[0], base[1] - off[1], base[2] + below + RELEASE_GAP])
+
     def places(self) -> dict[str, np.ndarray]:
-        """Where a PUT sets a cube down: a coloured panel's top, else the table's surface at
-        the panel's middle (on a shared panel each arm puts it aside, where RoCo's
-        ``get_target_pos`` does: :data:`~sgdt.sim.rocobench_expert.SHARED_OFFSET`)."""
+        """Where a PUT may set an item down that is not an item: in sandwich making the
+        cutting board's top face at its centre; in sorting a coloured panel's top, else the
+        table's surface at the panel's middle (on a shared panel each arm puts it aside, where
+        RoCo's ``get_target_pos`` does: :data:`~sgdt.sim.rocobench_expert.SHARED_OFFSET`)."""
+        r = self.roco
+        if self.spec.task == "sandwich":
+            return {"cutting_board": r.top("cutting_board")}
         from sgdt.tasks.sort.symbolic import PANEL_XY
 
-        r, out = self.roco, {}
+        out = {}
         # the table's surface: the top of its collision box (RoCo's table_top site lies 5 cm
         # below it, inside the table)
         box = r.mj.mj_name2id(r.model, r.mj.mjtObj.mjOBJ_GEOM, "table_collision")
@@ -183,7 +239,7 @@ class RoCoEnvScene:
         """Where the tool grasps ``item``: :data:`GRASP_GAP` above the body RoCo's weld holds
         it by (the weld pulls it up the rest of the way, as in RoCo's own expert; lower, a
         gripper's fingers meet the table beside a small cube)."""
-        return self.roco.top(item) + (0.0, 0.0, GRASP_GAP)
+        return self.roco.top(item) + (0.0, 0.0, GRASP.get(self.spec.task, GRASP_GAP))
 
     # -- the backend's operations -----------------------------------------------------------
     def position(self, name: str) -> np.ndarray:
@@ -205,8 +261,11 @@ class RoCoEnvScene:
         return self.roco.holding(robot)
 
     def _yaw(self, robot: str) -> float:
-        """The turn a grip keeps: a held item's as it is; for a PICK, its item's (so the
-        weld does not twist it); else the grip's own."""
+        """The turn a grip keeps: a held item's as it is (in :data:`KEEP_GRASP_YAW`'s tasks,
+        as it was when grasped); for a PICK, its item's (so the weld does not twist it); else
+        the grip's own."""
+        if self.roco.holding(robot) is not None and robot in self._grasped_yaw:
+            return self._grasped_yaw[robot]
         item = self.roco.holding(robot) or self.picking.get(robot)
         if item is not None:
             return self.roco.yaw(self.roco.weld_body(item))
@@ -214,10 +273,59 @@ class RoCoEnvScene:
 
     def solve(self, robot: str, target) -> tuple[list[np.ndarray], bool]:
         """([the servos' joint targets], whether they bring the tool within REACHED of
-        ``target``), as the PyBullet scene's IK answers."""
-        joints, left = solve_turned(self.roco, robot, target, self._yaw(robot),
-                                    starts=(True, False))
+        ``target``), as the PyBullet scene's IK answers. IK starts from the keyframe's
+        posture, so that a target gives the same joints wherever the arm is now (from the
+        present joints the servos chased a moving solution); but for an arm without a pull
+        to that posture (the humanoid) from its present joints: from the keyframe its
+        solutions for two targets a few centimetres apart lay far apart in joint space, and
+        the hand swung through the food it came down to."""
+        starts = (True, False) if self.roco.arms[robot].posture else (False, True)
+        item = self.picking.get(robot)
+        turns = self._pick_turns(robot, item, starts[0]) if item is not None \
+            and self.spec.task in CLEARANCE and self.roco.holding(robot) is None else None
+        joints, left = solve_turned(self.roco, robot, target, self._yaw(robot), starts=starts,
+                                    turns=turns)
         return [joints], left <= REACHED
+
+    def _pick_turns(self, robot: str, item: str, from_rest: bool) -> tuple[float, ...]:
+        """The grip turns (from ``item``'s yaw) ``robot``'s PICK of ``item`` tries, in order:
+        first the one nearest the grip's present turn among those whose arm, posed by IK at
+        the grasp point, keeps :data:`CLEARANCE` from every other item (else the one that
+        keeps the farthest), then the rest nearest first. Chosen once per PICK."""
+        if self._turns.get(robot, (None,))[0] == item:
+            return self._turns[robot][1]
+        r = self.roco
+        yaw, now = r.yaw(r.weld_body(item)), r.grip_yaw(robot)
+        order = sorted(TURNS[self.spec.task],
+                       key=lambda t: abs(np.angle(np.exp(1j * (yaw + t - now)))))
+        reached = []
+        for turn in order:
+            joints, left = r.solve(robot, self.grasp_point(item), yaw=yaw + turn,
+                                   from_rest=from_rest)
+            if left < 0.005:
+                reached.append((turn, self._clearance(robot, joints, item)))
+        clear = [t for t, c in reached if c >= CLEARANCE[self.spec.task]]
+        first = clear[0] if clear else max(reached, key=lambda tc: tc[1])[0] if reached \
+            else order[0]
+        turns = (first, *(t for t in order if t != first))
+        self._turns[robot] = (item, turns)
+        return turns
+
+    def _clearance(self, robot: str, joints: np.ndarray, item: str) -> float:
+        """The least distance (m, up to 0.2) between ``robot``'s links posed at ``joints`` and
+        every item of the episode but ``item``, on a scratch copy of the state."""
+        r = self.roco
+        mj, m = r.mj, r.model
+        scratch = mj.MjData(m)
+        scratch.qpos[:] = r.data.qpos
+        scratch.qpos[r._index[robot].qpos] = joints  # noqa: SLF001
+        mj.mj_kinematics(m, scratch)
+        own = {b for b, arm in self._collisions.owner.items() if arm == robot}
+        others = {r.body_id(n) for n in self.spec.objects if n != item}
+        arm_geoms = [g for g in range(m.ngeom) if int(m.geom_bodyid[g]) in own]
+        item_geoms = [g for g in range(m.ngeom) if int(m.geom_bodyid[g]) in others]
+        return min((float(mj.mj_geomDistance(m, scratch, a, b, 0.2, None))
+                    for a in arm_geoms for b in item_geoms), default=0.2)
 
     def drive(self, joints: dict[str, list[np.ndarray]]) -> None:
         """One control step: each arm's servos set to its joint targets, 0.1 s of physics."""
@@ -239,7 +347,11 @@ class RoCoEnvScene:
             < STALL_MOVE
 
     def over(self, item: str, place: str) -> bool:
-        """Whether ``item`` hangs over ``place``: the panel nearest its centre (sorting)."""
+        """Whether ``item`` hangs over ``place``: in sorting the panel nearest its centre; in
+        sandwich making its centre within :data:`OVER` of the board's or the food's below."""
+        if self.spec.task == "sandwich":
+            return float(np.linalg.norm(self.roco.position(item)[:2]
+                                        - self.roco.position(place)[:2])) <= OVER
         from sgdt.tasks.sort.symbolic import panel_at
 
         return place in self._places and panel_at(tuple(self.roco.position(item)[:2])) == place
@@ -260,6 +372,9 @@ class RoCoEnvScene:
         return False
 
     def attach(self, robot: str, item: str) -> None:
+        self._turns.pop(robot, None)
+        if self.spec.task in KEEP_GRASP_YAW:
+            self._grasped_yaw[robot] = self.roco.yaw(self.roco.weld_body(item))
         self.roco.attach(robot, item)
         self.picking.pop(robot, None)
         self.released.pop(robot, None)
@@ -270,6 +385,7 @@ class RoCoEnvScene:
         lifts: fingers still shut on the item as the tool rises drag it along (seen as a cube
         flung 23 cm off its panel by the Panda's first step away)."""
         item = self.roco.release(robot)
+        self._grasped_yaw.pop(robot, None)
         if item is not None:
             self.released[robot] = (item, self.roco.tool(robot))
             if self.roco.arms[robot].gripper is not None:
@@ -310,7 +426,15 @@ class RoCoEnvScene:
 
     # -- judging: RoCo's check ------------------------------------------------------------
     def placement_faults(self, spec: TaskSpec) -> list[str]:
-        """What keeps the cubes from being sorted, by RoCo's check (task_sort.py)."""
+        """What keeps the task from done, by RoCo's check (task_sandwich.py: the bottom slice
+        on the board and each food touching the next of the recipe; task_sort.py: each cube
+        on its target panel)."""
+        if spec.task == "sandwich":
+            r, order = self.roco, spec.order
+            faults = [] if r.touching(order[0], "cutting_board") else [
+                f"{order[0]} does not touch cutting_board"]
+            return faults + [f"{b} does not touch {a}" for a, b in zip(order, order[1:])
+                             if not r.touching(a, b)]
         from sgdt.tasks.sort.symbolic import TARGETS
 
         return [f"{c} is not on {TARGETS[c]}" for c in spec.order

@@ -97,17 +97,19 @@ class RoCoEpisode:
 
 
 def solve_turned(scene: RoCoScene, robot: str, target, yaw: float,
-                 starts: tuple[bool, ...] = (False,)) -> tuple[np.ndarray, float]:
+                 starts: tuple[bool, ...] = (False,), turns: tuple[float, ...] | None = None
+                 ) -> tuple[np.ndarray, float]:
     """(joint targets, the distance left) for the tool at ``target`` with a held item upright:
     the first grip turn of :data:`TURNS` from ``yaw`` that reaches it, nearest the grip's
-    present turn first (the least motion of the wrist), from each of ``starts`` in turn
-    (False: the present joints; True: the keyframe's posture, which gives the same joints for
-    the same target wherever the arm is now); else, out of reach upright, the grip leans (the
-    posture's pull halved) to get there, the best of those."""
+    present turn first (the least motion of the wrist; ``turns``: these, in this order), from
+    each of ``starts`` in turn (False: the present joints; True: the keyframe's posture, which
+    gives the same joints for the same target wherever the arm is now); else, out of reach
+    upright, the grip leans (the posture's pull halved) to get there, the best of those."""
     s, target = scene, np.asarray(target, float)
     now = s.grip_yaw(robot)
-    turns = sorted(TURNS[s.spec_task],
-                   key=lambda t: abs(np.angle(np.exp(1j * (yaw + t - now)))))
+    if turns is None:
+        turns = tuple(sorted(TURNS[s.spec_task],
+                             key=lambda t: abs(np.angle(np.exp(1j * (yaw + t - now))))))
     options = []
     for start in starts:
         for turn in turns:
