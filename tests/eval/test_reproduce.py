@@ -328,9 +328,12 @@ def test_the_retrain_scripts_collect_with_the_one_perturbation_recipe(tmp_path):
         assert lines[-1].startswith("sgdt train ") and f" --out {out} " in lines[-1], lines
     # the recipes that collect once and resume their training (_common.sh's collect_once and
     # train_resumable): every dataset collected is trained on, into OUT, with the seed
-    for name, datasets, sim in (("retrain-sort", 1, ""), ("retrain-sort-rocobench", 1,
-                                                          " --sim rocobench"),
-                                ("retrain-sandwich-rocobench", 3, " --sim rocobench")):
+    for name, datasets, sim, args in (
+            ("retrain-sort", 1, None, ["--steps", "8000"]),
+            ("retrain-sort-rocobench", 1, "rocobench",
+             ["--steps", "3000", "--lr", "3e-4", "--init", "checkpoints/sort"]),
+            ("retrain-sandwich-rocobench", 3, "rocobench",
+             ["--steps", "3000", "--lr", "3e-4", "--init", "checkpoints/default"])):
         out = tmp_path / name
         run = subprocess.run(["bash", str(ROOT / "scripts" / "retrain" / f"{name}.sh"), str(out)],
                              env=env, capture_output=True, text=True, timeout=120)
@@ -338,11 +341,12 @@ def test_the_retrain_scripts_collect_with_the_one_perturbation_recipe(tmp_path):
         lines = run.stdout.splitlines()
         collect = [line for line in lines if line.startswith("sgdt collect ")]
         assert len(collect) == datasets and all(
-            f" {perturb_flags()} --obs paper" in line and sim in line for line in collect), lines
+            f" {perturb_flags()} --obs paper" in line
+            and (f" --sim {sim} " in line if sim else " --sim " not in line)
+            for line in collect), lines
         folders = [line.rsplit(" --out ", 1)[1] for line in collect]
-        train = lines[-1].split()
-        assert train[:2] == ["sgdt", "train"] and train[2:2 + datasets] == folders, lines
-        assert " ".join(train[2 + datasets:]).startswith(f"--out {out} --seed 0"), lines
+        assert lines[-1].split() == ["sgdt", "train", *folders, "--out", str(out), "--seed", "0",
+                                     *args], lines
     for readme in (ROOT / "checkpoints").glob("*/README.md"):  # their recipes, as documented
         text = readme.read_text()
         assert "checkpoints/retrain" not in text, readme

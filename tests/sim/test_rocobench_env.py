@@ -63,6 +63,21 @@ def test_the_scripted_expert_stacks_a_sandwich_with_the_suction_cup_and_the_huma
     assert first_put.target == "cutting_board"
     assert np.allclose(first_put.point[:2], places["cutting_board"][:2], atol=1e-6)
     assert {sg.robot for sg in env.subgoals} == {"chad", "dave"}
+    # once the bottom slice is held, its PUT is aimed at the board as it stands with the
+    # slice's centre (the weld holds it off the tool's point) over the board's
+    from sgdt.sim.expert import Expert
+
+    expert = Expert(env)
+    while env.k == 0:
+        env.step(expert.act())
+    r, robot, item = env.scene.roco, env.subgoal.robot, env.subgoal.obj
+    assert r.holding(robot) == item and env.subgoal.verb == "PUT"
+    held_off = r.position(item)[:2] - r.tool(robot)[:2]
+    assert np.linalg.norm(held_off) > 0.002  # (so the aim below is not the board's own)
+    assert np.allclose(env.subgoal.point[:2] + held_off, places["cutting_board"][:2],
+                       atol=1e-6)
+    env.close()
+    env = CollabEnv(task="sandwich", items=5, sim="rocobench", rocobench=ROCO)
     report = run_episode(env, seed=20001)
     assert report["success"] and report["placement_faults"] == [], report["placement_faults"]
     assert not any(report["collisions"].values()), report["collision_events"]

@@ -21,9 +21,12 @@ import numpy as np
 APPROACH_XY = 0.01
 """m: how close over its point in xy the tool comes at the env's approach height before it
 goes down (RoCo's own expert: within a centimetre of each waypoint)."""
+APPROACH_WAIT = 20
+"""Control steps at the approach stop after which the tool goes down whatever xy is left (a
+grip that leans where no upright one reaches may not settle within APPROACH_XY)."""
 APPROACH_STEP = 0.03
 """m: the longest move down from the approach height (servo-driven joints move apart in one
-long move, and the humanoid's hand bowed 5 cm aside into the bread behind its food)."""
+long move, and the humanoid's hand bowed 4-5 cm aside into the bread behind its food)."""
 
 
 class Expert:
@@ -38,17 +41,19 @@ class Expert:
         self._detour_for: dict[int, np.ndarray] = {}
         self._detour_steps: dict[int, int] = {}
         self._missed: set[int] = set()  # subgoals whose landing was already perturbed (or not)
+        self._at_stop: dict[int, int] = {}  # PICK subgoal -> steps its tool spent at the stop
 
     def waypoint(self, tool: np.ndarray, point: np.ndarray, hover: float,
-                 approach: float = 0.0) -> np.ndarray:
+                 approach: float = 0.0, waited: bool = False) -> np.ndarray:
         flat = np.linalg.norm(tool[:2] - point[:2])
         within = getattr(self.env, "descend_within", 0.03)
         if flat <= within:
             # down (or up) onto the point, correcting what xy is left; with ``approach``, first
-            # to a stop that high over it (servo-driven arms bow aside on a long move)
+            # to a stop that high over it (servo-driven arms bow aside on a long move); once
+            # ``waited`` there, down whatever xy is left
             over = point + np.array([0.0, 0.0, approach])
             if over[2] > point[2] and tool[2] > over[2] - 0.01 \
-                    and (tool[2] > over[2] + 0.02 or flat > APPROACH_XY):
+                    and (tool[2] > over[2] + 0.02 or flat > APPROACH_XY and not waited):
                 return over  # (below the stop, on the way down: on down)
             return point.copy()
         if tool[2] < hover - 0.02 and flat > within:
@@ -68,8 +73,11 @@ class Expert:
             if sg is not None:
                 # a grasp is come down to from the env's approach height (a PUT's own item
                 # hangs over the point: it lands as it comes)
-                goal = self.waypoint(tools[i], sg.point, hover, getattr(env, "approach", 0.0)
-                                     if sg.verb == "PICK" else 0.0)
+                approach = getattr(env, "approach", 0.0) if sg.verb == "PICK" else 0.0
+                if approach and abs(tools[i][2] - sg.point[2] - approach) <= 0.02:
+                    self._at_stop[sg.index] = self._at_stop.get(sg.index, 0) + 1
+                goal = self.waypoint(tools[i], sg.point, hover, approach,
+                                     self._at_stop.get(sg.index, 0) >= APPROACH_WAIT)
                 if self.detour and sg.index not in self._detour_for:
                     self._detour_for[sg.index] = (self.rng.normal(0, 0.08, 3) if
                                                   self.rng.random() < self.detour else np.zeros(3))

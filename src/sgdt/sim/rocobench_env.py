@@ -208,8 +208,10 @@ class RoCoEnvScene:
         if self.spec.task != "sandwich":
             return None
         r, robot = self.roco, sg.robot
+        # what it goes on: the board's top face, or the food's below (its top face, not the
+        # grasp point over it that h(.)'s plan-time prediction chains: 3 cm lower)
         base = self._places[sg.target] if sg.target in self._places \
-            else self.grasp_point(sg.target)
+            else self.roco.top(sg.target)
         below = held_offsets(r, self.spec.objects)[(sg.obj, robot)]
         off = r.position(sg.obj)[:2] - r.tool(robot)[:2] if r.holding(robot) == sg.obj \
             else np.zeros(2)
@@ -394,9 +396,11 @@ class RoCoEnvScene:
         return item
 
     def abandon(self, robot: str, item: str) -> None:
-        """The arm gives up the PICK of ``item`` (no grasp was made yet: nothing to undo)."""
+        """The arm gives up the PICK of ``item`` (no grasp was made yet: nothing to undo but
+        the grip turn chosen for it)."""
         if self.picking.get(robot) == item:
             del self.picking[robot]
+        self._turns.pop(robot, None)
 
     def _look(self) -> None:
         """Look at the contacts now (every 10 ms): an arm may touch the item it picks, holds
