@@ -89,6 +89,35 @@ def test_the_scripted_expert_stacks_a_sandwich_with_the_suction_cup_and_the_huma
     env.close()
 
 
+def test_a_pick_turns_the_humanoids_hand_to_keep_clear_of_the_other_foods():
+    """A PICK's grip turn keeps the arm, posed by IK at the grasp point, 5 cm from every other
+    food where a turn does: on this layout the hand turned a quarter the other way would lie
+    2-3 cm from the bread slice waiting behind the ham (the servos' error then closed it)."""
+    _need_roco()
+    from sgdt.sim.rocobench_env import CLEARANCE, RoCoEnvScene
+    from sgdt.sim.rocobench_expert import TURNS
+    from sgdt.symbolic.problems import generate
+
+    scene = RoCoEnvScene(generate("sandwich", items=8, seed=20004), ROCO)
+    r = scene.roco
+    yaw = r.yaw(r.weld_body("ham"))
+    posed = {}
+    for turn in TURNS["sandwich"]:
+        joints, left = r.solve("dave", scene.grasp_point("ham"), yaw=yaw + turn)
+        if left < 0.005:
+            posed[turn] = scene._clearance("dave", joints, "ham")
+    assert min(posed.values()) < 0.03 < CLEARANCE["sandwich"] <= max(posed.values()), posed
+    turns = scene._pick_turns("dave", "ham", False)
+    assert sorted(turns) == sorted(TURNS["sandwich"])
+    assert posed[turns[0]] >= CLEARANCE["sandwich"]
+    # the choice is kept for the PICK, and made again once it is given up
+    assert scene._pick_turns("dave", "ham", False) is turns
+    scene.picking["dave"] = "ham"
+    scene.abandon("dave", "ham")
+    assert "dave" not in scene._turns
+    scene.close()
+
+
 def test_h_reads_the_panels_surfaces_and_how_each_arm_holds_each_cube():
     _need_roco()
     from sgdt.sim.rocobench_env import RoCoEnvScene
