@@ -94,7 +94,7 @@ def test_a_pick_turns_the_humanoids_hand_to_keep_clear_of_the_other_foods():
     food where a turn does: on this layout the hand turned a quarter the other way would lie
     2-3 cm from the bread slice waiting behind the ham (the servos' error then closed it)."""
     _need_roco()
-    from sgdt.sim.rocobench_env import CLEARANCE, RoCoEnvScene
+    from sgdt.sim.rocobench_env import TUNING, RoCoEnvScene
     from sgdt.sim.rocobench_expert import TURNS
     from sgdt.symbolic.problems import generate
 
@@ -106,10 +106,11 @@ def test_a_pick_turns_the_humanoids_hand_to_keep_clear_of_the_other_foods():
         joints, left = r.solve("dave", scene.grasp_point("ham"), yaw=yaw + turn)
         if left < 0.005:
             posed[turn] = scene._clearance("dave", joints, "ham")
-    assert min(posed.values()) < 0.03 < CLEARANCE["sandwich"] <= max(posed.values()), posed
+    clearance = TUNING["sandwich"].clearance
+    assert min(posed.values()) < 0.03 < clearance <= max(posed.values()), posed
     turns = scene._pick_turns("dave", "ham", False)
     assert sorted(turns) == sorted(TURNS["sandwich"])
-    assert posed[turns[0]] >= CLEARANCE["sandwich"]
+    assert posed[turns[0]] >= clearance
     # the choice is kept for the PICK, and made again once it is given up
     assert scene._pick_turns("dave", "ham", False) is turns
     scene.picking["dave"] = "ham"

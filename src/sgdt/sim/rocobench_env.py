@@ -22,6 +22,7 @@ robustness options, and the coal collision rule (its models are the PyBullet arm
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -34,42 +35,55 @@ from sgdt.sim.rocobench_expert import (GRASP_GAP, HOME, OPEN, SHARED_OFFSET, TUR
                                        _Collisions, lay_out, on_panel, solve_turned)
 from sgdt.symbolic.problems import TaskSpec
 
-TASKS = ("sort", "sandwich")
+@dataclass(frozen=True)
+class Tuning:
+    """How the env drives one task on RoCoBench's scene, where it differs from task to task
+    (each value found on validation or training seeds; why, in each field's note)."""
+
+    hover: float
+    """The height the scripted waypoint expert crosses at (m, world z: the table's surface is
+    at 0.15): in sorting a carried cube's bottom clears the tallest cube standing on a panel
+    with some 5 cm; in sandwich making a carried food clears the foods waiting on the table
+    (the expert also crosses 5 cm above every point under way: over a tall stack, higher)."""
+    descend_within: float = 0.10
+    """m: how far off its point in xy the scripted expert's tool still goes down onto it (the
+    servos move in joint space: a step down bows the tool's path sideways by a few
+    centimetres, where sgdt's kinematic arms go straight). Closer over a food: the humanoid's
+    fingers, coming down 12 cm off, flipped a bread slice off the table."""
+    approach: float = 0.0
+    """m over its point where the scripted expert's tool stops before it comes down to grasp
+    (RoCo's own expert comes down from 8 cm over an item,
+    :data:`~sgdt.sim.rocobench_expert.LIFT`): in one move down from the crossing height the
+    humanoid's servos bowed its hand 6 cm aside, and its fingers flung the food off the
+    table."""
+    grasp_gap: float = GRASP_GAP
+    """m between the tool and an item's top when the weld is switched on (the weld pulls the
+    item up the rest of the way): for the foods 3 cm, since at 1.5 cm the back of the
+    humanoid's hand, reaching over from its side, brushed the food waiting behind the one it
+    picked."""
+    clearance: float | None = None
+    """m: a PICK's grip turn is the one nearest the grip's present turn whose arm, posed at the
+    grasp point by IK, keeps this far from every other item (else the turn that keeps the
+    farthest; None: the nearest turn): the humanoid's hand turned the nearest way lay 2 cm
+    from the bread slice behind the food it picked, and the servos' few centimetres of error
+    closed the gap."""
+    keep_grasp_yaw: bool = False
+    """Whether a grip keeps its held item's yaw as it was when grasped: read from the item as
+    it turns in the hand, a soft weld's small twist fed back into the wrist's turn and spun a
+    bread slice round and round. (Sorting keeps reading it: with the grasped yaw, 9 of its 10
+    validation layouts of any placement sorted, against 10.)"""
+    over: float | None = None
+    """m: an item hangs over what it is put on when its centre is this close to that one's in
+    xy (a stalled arm lets go there); None: the panel nearest its centre (sorting)."""
+
+
+TUNING = {"sort": Tuning(hover=0.42),
+          "sandwich": Tuning(hover=0.36, descend_within=0.05, approach=0.08, grasp_gap=0.03,
+                             clearance=0.05, keep_grasp_yaw=True, over=0.03)}
+"""Each task the env runs on RoCoBench's scene, and how."""
+TASKS = tuple(TUNING)
 """The tasks the env runs on RoCoBench's scene so far."""
 REACHED = 0.01  # m: a target IK brings the tool this close to counts as reachable
-HOVER = {"sort": 0.42, "sandwich": 0.36}
-"""The height the scripted waypoint expert crosses at (m, world z: the table's surface is at
-0.15): in sorting a carried cube's bottom clears the tallest cube standing on a panel with
-some 5 cm; in sandwich making a carried food clears the foods waiting on the table (the
-expert also crosses 5 cm above every point under way: over a tall stack, higher)."""
-OVER = 0.03
-"""m: a food hangs over what it is put on when its centre is this close to that one's in xy
-(a stalled arm lets go there)."""
-DESCEND_WITHIN = {"sort": 0.10, "sandwich": 0.05}
-"""m: how far off its point in xy the scripted expert's tool still goes down onto it (the
-servos move in joint space: a step down bows the tool's path sideways by a few centimetres,
-where sgdt's kinematic arms go straight). Closer over a food: the humanoid's fingers, coming
-down 12 cm off, flipped a bread slice off the table."""
-APPROACH = {"sort": 0.0, "sandwich": 0.08}
-"""m over its point where the scripted expert's tool stops before it comes down to grasp a food
-(RoCo's own expert comes down from 8 cm over an item, :data:`~sgdt.sim.rocobench_expert.LIFT`):
-in one move down from the crossing height the humanoid's servos bowed its hand 6 cm aside,
-and its fingers flung the food off the table."""
-GRASP = {"sandwich": 0.03}
-"""m between the tool and a food's top when the weld is switched on, where it is not
-:data:`~sgdt.sim.rocobench_expert.GRASP_GAP` (the weld pulls the food up the rest of the way):
-at 1.5 cm the back of the humanoid's hand, reaching over from its side, brushed the food
-waiting behind the one it picked."""
-CLEARANCE = {"sandwich": 0.05}
-"""m: in these tasks a PICK's grip turn is the one nearest the grip's present turn whose arm,
-posed at the grasp point by IK, keeps this far from every other item (else the turn that keeps
-the farthest): the humanoid's hand turned the nearest way lay 2 cm from the bread slice
-behind the food it picked, and the servos' few centimetres of error closed the gap."""
-KEEP_GRASP_YAW = ("sandwich",)
-"""The tasks in which a grip keeps its held item's yaw as it was when grasped: read from the
-item as it turns in the hand, a soft weld's small twist fed back into the wrist's turn and
-spun a bread slice round and round. (Sorting keeps reading it: with the grasped yaw, 9 of its
-10 validation layouts of any placement sorted, against 10.)"""
 HELD_MARGIN = 0.03
 """m added to a held item's measured hang below the tool: a weld is a soft constraint, and a
 carried item sags and swings (where it comes to rest on its target sooner, the PUT completes
@@ -103,11 +117,11 @@ def rules_path(task: str):
 class RoCoSim(EnvSim):
     """What the env asks of RoCoBench's scene beyond the scene object: servo-driven arms that
     take 24-48 control steps a subgoal on validation layouts (h 60), a bowed path down
-    (:data:`DESCEND_WITHIN`), RoCo's own arms' rest poses and rules, MuJoCo's contacts for
+    (:class:`Tuning`), RoCo's own arms' rest poses and rules, MuJoCo's contacts for
     the collisions, and cubes that settle where the physics leaves them."""
 
     name, h, descend_within, coal_collisions, settling = \
-        "rocobench", 60, DESCEND_WITHIN["sort"], False, True
+        "rocobench", 60, Tuning.descend_within, False, True
 
     def check(self, task: str, *, disturb: bool, robustness: bool, gui: bool,
               parallel: bool, monitor: bool = False) -> None:
@@ -131,13 +145,13 @@ class RoCoSim(EnvSim):
         return rest_poses(task)
 
     def hover(self, task: str) -> float:
-        return HOVER[task]
+        return TUNING[task].hover
 
     def descend(self, task: str) -> float:
-        return DESCEND_WITHIN[task]
+        return TUNING[task].descend_within
 
     def approach(self, task: str) -> float:
-        return APPROACH[task]
+        return TUNING[task].approach
 
     def rules(self, task: str):
         return rules_path(task)
@@ -169,7 +183,7 @@ class RoCoEnvScene:
 
     def __init__(self, spec: TaskSpec, rocobench: str | os.PathLike | None = None):
         check_task(spec.task)
-        self.spec = spec
+        self.spec, self.tuning = spec, TUNING[spec.task]
         self.roco = RoCoScene(spec.task, rocobench)
         lay_out(self.roco, spec)
         self.arms = self.roco.arms
@@ -241,7 +255,7 @@ class RoCoEnvScene:
         """Where the tool grasps ``item``: :data:`GRASP_GAP` above the body RoCo's weld holds
         it by (the weld pulls it up the rest of the way, as in RoCo's own expert; lower, a
         gripper's fingers meet the table beside a small cube)."""
-        return self.roco.top(item) + (0.0, 0.0, GRASP.get(self.spec.task, GRASP_GAP))
+        return self.roco.top(item) + (0.0, 0.0, self.tuning.grasp_gap)
 
     # -- the backend's operations -----------------------------------------------------------
     def position(self, name: str) -> np.ndarray:
@@ -263,7 +277,7 @@ class RoCoEnvScene:
         return self.roco.holding(robot)
 
     def _yaw(self, robot: str) -> float:
-        """The turn a grip keeps: a held item's as it is (in :data:`KEEP_GRASP_YAW`'s tasks,
+        """The turn a grip keeps: a held item's as it is (with :attr:`Tuning.keep_grasp_yaw`,
         as it was when grasped); for a PICK, its item's (so the weld does not twist it); else
         the grip's own."""
         if self.roco.holding(robot) is not None and robot in self._grasped_yaw:
@@ -284,7 +298,7 @@ class RoCoEnvScene:
         starts = (True, False) if self.roco.arms[robot].posture else (False, True)
         item = self.picking.get(robot)
         turns = self._pick_turns(robot, item, starts[0]) if item is not None \
-            and self.spec.task in CLEARANCE and self.roco.holding(robot) is None else None
+            and self.tuning.clearance is not None and self.roco.holding(robot) is None else None
         joints, left = solve_turned(self.roco, robot, target, self._yaw(robot), starts=starts,
                                     turns=turns)
         return [joints], left <= REACHED
@@ -292,7 +306,7 @@ class RoCoEnvScene:
     def _pick_turns(self, robot: str, item: str, from_rest: bool) -> tuple[float, ...]:
         """The grip turns (from ``item``'s yaw) ``robot``'s PICK of ``item`` tries, in order:
         first the one nearest the grip's present turn among those whose arm, posed by IK at
-        the grasp point, keeps :data:`CLEARANCE` from every other item (else the one that
+        the grasp point, keeps :attr:`Tuning.clearance` from every other item (else the one that
         keeps the farthest), then the rest nearest first. Chosen once per PICK."""
         if self._turns.get(robot, (None,))[0] == item:
             return self._turns[robot][1]
@@ -306,7 +320,7 @@ class RoCoEnvScene:
                                    from_rest=from_rest)
             if left < 0.005:
                 reached.append((turn, self._clearance(robot, joints, item)))
-        clear = [t for t, c in reached if c >= CLEARANCE[self.spec.task]]
+        clear = [t for t, c in reached if c >= self.tuning.clearance]
         first = clear[0] if clear else max(reached, key=lambda tc: tc[1])[0] if reached \
             else order[0]
         turns = (first, *(t for t in order if t != first))
@@ -350,10 +364,11 @@ class RoCoEnvScene:
 
     def over(self, item: str, place: str) -> bool:
         """Whether ``item`` hangs over ``place``: in sorting the panel nearest its centre; in
-        sandwich making its centre within :data:`OVER` of the board's or the food's below."""
-        if self.spec.task == "sandwich":
+        sandwich making its centre within :attr:`Tuning.over` of the board's or the food's
+        below."""
+        if self.tuning.over is not None:
             return float(np.linalg.norm(self.roco.position(item)[:2]
-                                        - self.roco.position(place)[:2])) <= OVER
+                                        - self.roco.position(place)[:2])) <= self.tuning.over
         from sgdt.tasks.sort.symbolic import panel_at
 
         return place in self._places and panel_at(tuple(self.roco.position(item)[:2])) == place
@@ -375,7 +390,7 @@ class RoCoEnvScene:
 
     def attach(self, robot: str, item: str) -> None:
         self._turns.pop(robot, None)
-        if self.spec.task in KEEP_GRASP_YAW:
+        if self.tuning.keep_grasp_yaw:
             self._grasped_yaw[robot] = self.roco.yaw(self.roco.weld_body(item))
         self.roco.attach(robot, item)
         self.picking.pop(robot, None)
