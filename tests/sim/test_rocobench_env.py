@@ -50,7 +50,7 @@ def test_the_scripted_expert_sorts_through_the_servos_with_a_handover_and_no_col
 def test_the_scripted_expert_stacks_a_sandwich_with_the_suction_cup_and_the_humanoids_hand():
     _need_roco()
     from sgdt.sim.env import CollabEnv
-    from sgdt.sim.expert import run_episode
+    from sgdt.sim.expert import Expert
 
     env = CollabEnv(task="sandwich", items=5, sim="rocobench", rocobench=ROCO)
     env.reset(seed=20001)
@@ -65,8 +65,6 @@ def test_the_scripted_expert_stacks_a_sandwich_with_the_suction_cup_and_the_huma
     assert {sg.robot for sg in env.subgoals} == {"chad", "dave"}
     # once the bottom slice is held, its PUT is aimed at the board as it stands with the
     # slice's centre (the weld holds it off the tool's point) over the board's
-    from sgdt.sim.expert import Expert
-
     expert = Expert(env)
     while env.k == 0:
         env.step(expert.act())
@@ -76,9 +74,9 @@ def test_the_scripted_expert_stacks_a_sandwich_with_the_suction_cup_and_the_huma
     assert np.linalg.norm(held_off) > 0.002  # (so the aim below is not the board's own)
     assert np.allclose(env.subgoal.point[:2] + held_off, places["cutting_board"][:2],
                        atol=1e-6)
-    env.close()
-    env = CollabEnv(task="sandwich", items=5, sim="rocobench", rocobench=ROCO)
-    report = run_episode(env, seed=20001)
+    while not any(env.step(expert.act())[2:4]):  # the same episode on to its end
+        pass
+    report = env.report()
     assert report["success"] and report["placement_faults"] == [], report["placement_faults"]
     assert not any(report["collisions"].values()), report["collision_events"]
     # RoCo's check reads the stack itself: a food taken off it breaks the chain at that food
