@@ -315,14 +315,18 @@ def test_the_retrain_scripts_collect_with_the_one_perturbation_recipe(tmp_path):
     assert PERTURB == {"noise": 0.005, "detour": 0.15, "hesitate": 0.08, "miss": 0.3}
     env = {**os.environ, "SGDT": "echo sgdt", "PYTHON": sys.executable,
            "SGDT_RETRAIN_DATA": str(tmp_path / "data")}
-    for name, datasets in (("retrain", 3), ("retrain-grocery", 1),
-                           ("retrain-grocery-pretrained", 1), ("retrain-zero-shot", 2)):
+    def echoed(name: str) -> tuple[Path, list[str], list[str]]:
+        """(OUT, every line the script echoed, its `sgdt collect` lines)."""
         out = tmp_path / name
         run = subprocess.run(["bash", str(ROOT / "scripts" / "retrain" / f"{name}.sh"), str(out)],
                              env=env, capture_output=True, text=True, timeout=120)
         assert run.returncode == 0, run.stderr
         lines = run.stdout.splitlines()
-        collect = [line for line in lines if line.startswith("sgdt collect ")]
+        return out, lines, [line for line in lines if line.startswith("sgdt collect ")]
+
+    for name, datasets in (("retrain", 3), ("retrain-grocery", 1),
+                           ("retrain-grocery-pretrained", 1), ("retrain-zero-shot", 2)):
+        out, lines, collect = echoed(name)
         assert len(collect) == datasets, lines
         assert all(f" {perturb_flags()} --obs paper --out " in line for line in collect), lines
         assert lines[-1].startswith("sgdt train ") and f" --out {out} " in lines[-1], lines
@@ -334,12 +338,7 @@ def test_the_retrain_scripts_collect_with_the_one_perturbation_recipe(tmp_path):
              ["--steps", "3000", "--lr", "3e-4", "--init", "checkpoints/sort"]),
             ("retrain-sandwich-rocobench", 3, "rocobench",
              ["--steps", "3000", "--lr", "3e-4", "--init", "checkpoints/default"])):
-        out = tmp_path / name
-        run = subprocess.run(["bash", str(ROOT / "scripts" / "retrain" / f"{name}.sh"), str(out)],
-                             env=env, capture_output=True, text=True, timeout=120)
-        assert run.returncode == 0, run.stderr
-        lines = run.stdout.splitlines()
-        collect = [line for line in lines if line.startswith("sgdt collect ")]
+        out, lines, collect = echoed(name)
         assert len(collect) == datasets and all(
             f" {perturb_flags()} --obs paper" in line
             and (f" --sim {sim} " in line if sim else " --sim " not in line)

@@ -70,10 +70,11 @@ class Expert:
             sg = goals.get(i)
             hover = max(env.hover, *(g.point[2] + 0.05 for g in goals.values())) \
                 if goals else env.hover
+            # a grasp is come down to from the env's approach height (a PUT's own item hangs
+            # over the point: it lands as it comes)
+            approach = getattr(env, "approach", 0.0) if sg is not None and sg.verb == "PICK" \
+                else 0.0
             if sg is not None:
-                # a grasp is come down to from the env's approach height (a PUT's own item
-                # hangs over the point: it lands as it comes)
-                approach = getattr(env, "approach", 0.0) if sg.verb == "PICK" else 0.0
                 if approach and abs(tools[i][2] - sg.point[2] - approach) <= 0.02:
                     self._at_stop[sg.index] = self._at_stop.get(sg.index, 0) + 1
                 goal = self.waypoint(tools[i], sg.point, hover, approach,
@@ -93,8 +94,7 @@ class Expert:
             else:  # to rest, also rising first: straight back, it could clip a tall item
                 goal = self.waypoint(tools[i], env.rest[i], hover)
             limit = step
-            if sg is not None and sg.verb == "PICK" and getattr(env, "approach", 0.0) \
-                    and np.array_equal(goal, sg.point):
+            if approach and np.array_equal(goal, sg.point):
                 limit = min(step, APPROACH_STEP)  # from the stop down, in short moves
             delta = goal - tools[i]
             length = np.linalg.norm(delta)

@@ -31,8 +31,8 @@ from sgdt.sim.backend import EnvSim
 from sgdt.sim.contacts import Contacts, leaving
 from sgdt.sim.encoder import Geometry
 from sgdt.sim.rocobench import RoCoScene
-from sgdt.sim.rocobench_expert import (GRASP_GAP, HOME, OPEN, SHARED_OFFSET, TURNS,
-                                       _Collisions, lay_out, on_panel, solve_turned)
+from sgdt.sim.rocobench_expert import (GRASP_GAP, HOME, OPEN, SHARED_OFFSET, _Collisions,
+                                       lay_out, nearest_turns, on_panel, solve_turned)
 from sgdt.symbolic.problems import TaskSpec
 
 @dataclass(frozen=True)
@@ -252,8 +252,8 @@ class RoCoEnvScene:
         return out
 
     def grasp_point(self, item: str) -> np.ndarray:
-        """Where the tool grasps ``item``: :data:`GRASP_GAP` above the body RoCo's weld holds
-        it by (the weld pulls it up the rest of the way, as in RoCo's own expert; lower, a
+        """Where the tool grasps ``item``: :attr:`Tuning.grasp_gap` above the body RoCo's weld
+        holds it by (the weld pulls it up the rest of the way, as in RoCo's own expert; lower, a
         gripper's fingers meet the table beside a small cube)."""
         return self.roco.top(item) + (0.0, 0.0, self.tuning.grasp_gap)
 
@@ -311,9 +311,8 @@ class RoCoEnvScene:
         if self._turns.get(robot, (None,))[0] == item:
             return self._turns[robot][1]
         r = self.roco
-        yaw, now = r.yaw(r.weld_body(item)), r.grip_yaw(robot)
-        order = sorted(TURNS[self.spec.task],
-                       key=lambda t: abs(np.angle(np.exp(1j * (yaw + t - now)))))
+        yaw = r.yaw(r.weld_body(item))
+        order = nearest_turns(r, robot, yaw)
         reached = []
         for turn in order:
             joints, left = r.solve(robot, self.grasp_point(item), yaw=yaw + turn,

@@ -96,6 +96,14 @@ class RoCoEpisode:
         return out
 
 
+def nearest_turns(scene: RoCoScene, robot: str, yaw: float) -> tuple[float, ...]:
+    """The grip turns of :data:`TURNS` from ``yaw``, the one nearest the grip's present turn
+    first (the least motion of the wrist)."""
+    now = scene.grip_yaw(robot)
+    return tuple(sorted(TURNS[scene.spec_task],
+                        key=lambda t: abs(np.angle(np.exp(1j * (yaw + t - now))))))
+
+
 def solve_turned(scene: RoCoScene, robot: str, target, yaw: float,
                  starts: tuple[bool, ...] = (False,), turns: tuple[float, ...] | None = None
                  ) -> tuple[np.ndarray, float]:
@@ -106,10 +114,8 @@ def solve_turned(scene: RoCoScene, robot: str, target, yaw: float,
     gives the same joints for the same target wherever the arm is now); else, out of reach
     upright, the grip leans (the posture's pull halved) to get there, the best of those."""
     s, target = scene, np.asarray(target, float)
-    now = s.grip_yaw(robot)
     if turns is None:
-        turns = tuple(sorted(TURNS[s.spec_task],
-                             key=lambda t: abs(np.angle(np.exp(1j * (yaw + t - now))))))
+        turns = nearest_turns(s, robot, yaw)
     options = []
     for start in starts:
         for turn in turns:
