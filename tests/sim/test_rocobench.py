@@ -267,3 +267,88 @@ def test_three_arms_sort_cubes_with_a_handover_in_roco_s_sorting_scene():
         assert "rounds" not in episode.to_dict() and together.to_dict()["rounds"] > 0
     finally:
         scene.close()
+
+
+def _contacts_one_by_one(collisions, handling):
+    """The collisions of the contacts now, read one contact at a time: the definition that
+    :meth:`_Collisions.pairs` computes over arrays."""
+    m, d = collisions.scene.model, collisions.scene.data
+    out = []
+    for c in d.contact[:d.ncon]:
+        a, b = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
+        depth = max(0.0, -float(c.dist))
+        ra, rb = collisions.owner.get(a), collisions.owner.get(b)
+        if ra and rb and ra != rb:
+            first, second = sorted(((ra, a), (rb, b)))
+            out.append(("arm-arm", first[0], m.body(first[1]).name, second[0], depth))
+        for arm_body, other in ((a, b), (b, a)):
+            arm = collisions.owner.get(arm_body)
+            if arm is None or collisions.owner.get(other):
+                continue
+            held = handling.get(arm)
+            held = held if isinstance(held, (set, frozenset)) else {held}
+            kind = collisions.fixtures.get(other)
+            name = m.body(arm_body).name
+            if kind == "table" and arm_body not in collisions.allowed:
+                out.append(("arm-fixture", arm, name, "table", depth))
+            elif kind is not None and kind != "table":
+                out.append(("arm-fixture", arm, name, "bin", depth))
+            elif other in collisions.items and collisions.items[other] not in held:
+                out.append(("arm-item", arm, name, collisions.items[other], depth))
+    return out
+
+
+def test_the_collisions_read_from_the_contact_arrays_are_those_of_each_contact(scene):
+    """Arms posed at random (into the table, the bin, each other) with items thrust into their
+    tools: the collisions picked out of MuJoCo's contact arrays are, one for one, those of
+    each contact read on its own, and a held item is never one."""
+    from sgdt.sim.rocobench_expert import _Collisions
+
+    items = [n for n in scene.task.items][:4]
+    collisions = _Collisions(scene, items)
+    rng = np.random.default_rng(0)
+    kinds = set()
+    for trial in range(40):
+        for robot in scene.arms:
+            _, adrs, lo, hi = scene._index[robot]
+            lo, hi = np.maximum(lo, -3.0), np.minimum(hi, 3.0)
+            scene.data.qpos[adrs] = rng.uniform(lo, hi)
+        robots = list(scene.arms)
+        if trial % 4 == 3:  # both tools sent to one point between the arms: they meet
+            meet = (scene.tool(robots[0]) + scene.tool(robots[1])) / 2
+            for robot in robots:
+                joints, _ = scene.solve(robot, meet, yaw=None)
+                scene.data.qpos[scene._index[robot].qpos] = joints
+        for item, robot in zip(items, robots + robots):
+            scene.set_pose(item, scene.tool(robot) + rng.normal(0, 0.02, 3), 0.0)
+        scene.mj.mj_forward(scene.model, scene.data)
+        handling = {robots[0]: items[0]} if trial % 2 else {}
+        got = list(collisions.pairs(handling))
+        assert got == _contacts_one_by_one(collisions, handling)
+        assert not any(k == "arm-item" and arm == robots[0] and other == items[0]
+                       for k, arm, _, other, _ in got if handling)
+        kinds |= {(k, other if k == "arm-fixture" else "") for k, _, _, other, _ in got}
+    want = {("arm-item", ""), ("arm-fixture", "table"), ("arm-arm", "")}
+    if scene.spec_task == "grocery":
+        want.add(("arm-fixture", "bin"))
+    assert want <= kinds, kinds
+
+
+def test_an_items_extent_is_that_of_its_geoms_box_corners_as_it_lies(scene):
+    """extent(): the lowest and highest corners of the item's colliding geoms' boxes, turned
+    as the item lies (turned at random), each corner computed on its own."""
+    m, d = scene.model, scene.data
+    rng = np.random.default_rng(1)
+    signs = [np.array([x, y, z]) for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]
+    for item in scene.task.items:
+        scene.set_pose(item, np.array([0.0, 0.3, 0.5]), float(rng.uniform(0, 6)))
+        body = scene.body_id(item)
+        d.qpos[m.jnt_qposadr[m.body_jntadr[body]] + 3:][:4] = rng.normal(size=4) / 2
+        scene.mj.mj_forward(m, d)
+        heights = [(d.geom_xmat[g].reshape(3, 3) @ (m.geom_aabb[g][:3] + s * m.geom_aabb[g][3:])
+                    + d.geom_xpos[g])[2] for g in range(m.ngeom) if m.geom_bodyid[g] == body
+                   and (m.geom_contype[g] or m.geom_conaffinity[g]) for s in signs]
+        below, above = scene.extent(item)
+        z = d.xpos[body][2]
+        assert below == pytest.approx(z - min(heights), abs=1e-12)
+        assert above == pytest.approx(max(heights) - z, abs=1e-12)

@@ -25,6 +25,7 @@ The env on this backend (the GCDT's waypoints through these servos):
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from dataclasses import dataclass
@@ -165,6 +166,8 @@ class RoCoScene:
         self._grip = {a.robot: self._grip_of(a) for a in self.task.arms}
         self._index = {a.robot: self._index_of(self._joints[a.robot]) for a in self.task.arms}
         self.data = mujoco.MjData(self.model)
+        self._box_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._ik_scratch = None  # the MjData solve() poses arms on
         if self.model.nkey:  # RoCo starts every episode from the scene's keyframe 0
             mujoco.mj_resetDataKeyframe(self.model, self.data, 0)
         mujoco.mj_forward(self.model, self.data)
@@ -264,19 +267,30 @@ class RoCoScene:
     def extent(self, name: str) -> tuple[float, float]:
         """(how far the item reaches below its body's origin, how far above): the lowest and
         highest corners of its colliding geoms' bounding boxes, turned as they lie now."""
-        m, d = self.model, self.data
+        d = self.data
         body = self.body_id(name)
-        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
-        lows, tops = [], []
-        for g in range(m.ngeom):
-            if m.geom_bodyid[g] != body or not (m.geom_contype[g] or m.geom_conaffinity[g]):
-                continue
-            centre, half = m.geom_aabb[g][:3], m.geom_aabb[g][3:]
-            corners = (centre + signs * half) @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
-            lows.append(corners[:, 2].min())
-            tops.append(corners[:, 2].max())
+        geoms, corners = self._boxes(body)
         z = d.xpos[body][2]
-        return float(z - min(lows, default=z)), float(max(tops, default=z) - z)
+        if not len(geoms):
+            return 0.0, 0.0
+        # each corner's height: the third row of its geom's rotation times the corner, plus
+        # the geom's height
+        heights = (np.einsum("kcj,kj->kc", corners, d.geom_xmat[geoms][:, 6:9])
+                   + d.geom_xpos[geoms][:, 2:3])
+        return float(z - heights.min()), float(heights.max() - z)
+
+    def _boxes(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """(the colliding geoms of ``body``, the 8 corners of each one's bounding box in the
+        geom's own frame: (geoms, 8, 3)), kept: the model does not change."""
+        if body not in self._box_cache:
+            m = self.model
+            geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] == body
+                              and (m.geom_contype[g] or m.geom_conaffinity[g])], dtype=int)
+            signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+            aabb = m.geom_aabb[geoms].reshape(-1, 6)
+            corners = aabb[:, None, :3] + signs[None] * aabb[:, None, 3:]
+            self._box_cache[body] = (geoms, corners)
+        return self._box_cache[body]
 
     def half_height(self, name: str) -> float:
         """How far the item reaches above its body's origin (:meth:`extent`'s second)."""
@@ -402,9 +416,12 @@ class RoCoScene:
         scratch copy of the state, so nothing moves. ``from_rest``: start from the keyframe's
         posture instead of the present joints (out of a local minimum the present one is in)."""
         mj, m = self.mj, self.model
-        scratch = mj.MjData(m)
+        if self._ik_scratch is None:  # kept: kinematics reads qpos alone
+            self._ik_scratch = mj.MjData(m)
+        scratch = self._ik_scratch
         scratch.qpos[:] = self.data.qpos
         dofs, adrs, lo, hi = self._index[robot]
+        dofs, adrs = np.asarray(dofs), np.asarray(adrs)
         if from_rest:
             scratch.qpos[adrs] = self._rest[robot]
         site = self._id(mj.mjtObj.mjOBJ_SITE, self.arms[robot].tool_site)
@@ -412,6 +429,8 @@ class RoCoScene:
         want = None if yaw is None else self.grip_quat(robot, yaw)
         posture = self.arms[robot].posture if posture is None else posture
         jacp, jacr, turn = np.zeros((3, m.nv)), np.zeros((3, m.nv)), np.zeros(3)
+        rest = self._rest[robot]
+        J6, e6 = np.empty((6, len(dofs))), np.empty(6)  # position rows, then the turn's
         target = np.asarray(target, float)
         best, since = np.inf, 0
         kept = (scratch.qpos[adrs].copy(), np.inf)  # the best iterate: (joints, distance)
@@ -419,7 +438,7 @@ class RoCoScene:
             mj.mj_kinematics(m, scratch)
             mj.mj_comPos(m, scratch)
             delta = target - scratch.site_xpos[site]
-            error = float(np.linalg.norm(delta))
+            error = math.sqrt(delta @ delta)
             mj.mj_jacSite(m, scratch, jacp, jacr, site)
             if want is None:
                 if error < tolerance:
@@ -428,26 +447,33 @@ class RoCoScene:
             else:  # the rotation from the grip body to the wanted one, in world axes
                 mj.mju_subQuat(turn, want, scratch.xquat[body])
                 turn = scratch.xmat[body].reshape(3, 3) @ turn
-                if error < tolerance and np.linalg.norm(turn) < 0.02:
+                if error < tolerance and turn @ turn < 0.02 ** 2:
                     return scratch.qpos[adrs].copy(), error
-                J = np.vstack([jacp[:, dofs], turn_weight * jacr[:, dofs]])
-                e = np.concatenate([delta, turn_weight * turn])
+                J, e = J6, e6
+                J[:3], J[3:] = jacp[:, dofs], turn_weight * jacr[:, dofs]
+                e[:3], e[3:] = delta, turn_weight * turn
             # stalled (out of reach at this turn, or at a joint's limit): no better in 25
-            size = float(np.linalg.norm(e))
+            size = math.sqrt(e @ e)
             if size < best:
                 kept = (scratch.qpos[adrs].copy(), error)
             best, since = (size, 0) if size < 0.99 * best else (min(best, size), since + 1)
             if since > 25:
                 return kept
-            inverse = J.T @ np.linalg.inv(J @ J.T + damping ** 2 * np.eye(len(e)))
-            back = posture * (self._rest[robot] - scratch.qpos[adrs])
+            # one SVD J = U S V' gives both the damped inverse J'(JJ' + d^2 I)^-1 =
+            # V S/(S^2 + d^2) U' and the projector on J's exact null space, I - V_r V_r'
+            # over the singular values pinv would keep
+            u, sv, vt = np.linalg.svd(J, full_matrices=False)
+            step = vt.T @ ((sv / (sv ** 2 + damping ** 2)) * (u.T @ e))
+            now = scratch.qpos[adrs]
+            back = posture * (rest - now)
             # the posture's pull projected on the Jacobian's exact null space (the damped
             # inverse's would leak it into the task: the humanoid then stopped 2 cm short)
-            step = inverse @ e + (np.eye(len(adrs)) - np.linalg.pinv(J) @ J) @ back
-            size = np.linalg.norm(step)
+            kept_rows = vt[sv > 1e-15 * sv.max()] if sv.size else vt[:0]
+            step = step + back - kept_rows.T @ (kept_rows @ back)
+            size = math.sqrt(step @ step)
             if size > 0.2:
                 step *= 0.2 / size
-            scratch.qpos[adrs] = np.clip(scratch.qpos[adrs] + step, lo, hi)
+            scratch.qpos[adrs] = np.minimum(np.maximum(now + step, lo), hi)
         return kept  # out of iterations: the best iterate, with the distance measured there
 
     def command(self, robot: str, joints: np.ndarray) -> None:

@@ -201,6 +201,11 @@ class _Collisions:
         self.allowed = {b for b in self.owner if names[b].startswith(ALLOWED_ON_TABLE)}
         self.count: dict[str, int] = {}
         self._now: set[str] = set()  # the pairs seen in contact in this control step
+        # each body's arm as a number (-1: none), for picking out the contacts an arm is in
+        arms = sorted(set(self.owner.values()))
+        self._arm_of = np.full(m.nbody, -1, dtype=np.int64)
+        for body, robot in self.owner.items():
+            self._arm_of[body] = arms.index(robot)
 
     def pairs(self, handling: dict):
         """The collisions in the contacts now, each as (kind, arm, its body's name, what it
@@ -209,26 +214,32 @@ class _Collisions:
         :class:`sgdt.sim.contacts.Contacts` counts them; ``handling``: arm -> the item it
         picks or holds (or the items: a set), which its links may touch."""
         m, d = self.scene.model, self.scene.data
-        bodies = m.geom_bodyid
-        for c in d.contact[:d.ncon]:
-            a, b = int(bodies[c.geom1]), int(bodies[c.geom2])
-            depth = max(0.0, -float(c.dist))
+        if not d.ncon:
+            return
+        # only a contact between bodies of different arms, or of an arm and something else,
+        # can be a collision: the rest (items on the table, an arm's own links) are passed
+        # over in one array operation (this looks at the contacts every 10 ms)
+        bodies = m.geom_bodyid[d.contact.geom[:d.ncon]]
+        arm = self._arm_of[bodies]
+        dist = d.contact.dist[:d.ncon]
+        for i in np.flatnonzero(arm[:, 0] != arm[:, 1]):
+            a, b = int(bodies[i, 0]), int(bodies[i, 1])
+            depth = max(0.0, -float(dist[i]))
             ra, rb = self.owner.get(a), self.owner.get(b)
-            if ra and rb and ra != rb:
+            if ra and rb:
                 first, second = sorted(((ra, a), (rb, b)))
                 yield "arm-arm", first[0], m.body(first[1]).name, second[0], depth
-            for arm_body, other in ((a, b), (b, a)):
-                arm = self.owner.get(arm_body)
-                if arm is None or self.owner.get(other):
-                    continue
-                held = handling.get(arm)
-                held = held if isinstance(held, (set, frozenset)) else {held}
-                if self.fixtures.get(other) == "table" and arm_body not in self.allowed:
-                    yield "arm-fixture", arm, m.body(arm_body).name, "table", depth
-                elif self.fixtures.get(other, "table") != "table":
-                    yield "arm-fixture", arm, m.body(arm_body).name, "bin", depth
-                elif other in self.items and self.items[other] not in held:
-                    yield "arm-item", arm, m.body(arm_body).name, self.items[other], depth
+                continue
+            arm_body, other = (a, b) if ra else (b, a)
+            robot = ra or rb
+            held = handling.get(robot)
+            held = held if isinstance(held, (set, frozenset)) else {held}
+            if self.fixtures.get(other) == "table" and arm_body not in self.allowed:
+                yield "arm-fixture", robot, m.body(arm_body).name, "table", depth
+            elif self.fixtures.get(other, "table") != "table":
+                yield "arm-fixture", robot, m.body(arm_body).name, "bin", depth
+            elif other in self.items and self.items[other] not in held:
+                yield "arm-item", robot, m.body(arm_body).name, self.items[other], depth
 
     def look(self, handling: dict[str, str]) -> None:
         """Look at the contacts now (every 5 physics steps, 10 ms, within a control step);
