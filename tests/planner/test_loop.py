@@ -407,6 +407,55 @@ def test_greedy_state_decoding_asks_the_backends_choice_and_sampling_the_grammar
     else:
         assert all(asked["choose"])  # the options come sorted: a fixed order
 
+@pytest.mark.parametrize("temperature", [0.0, 0.2])
+def test_greedy_grammar_decoding_walks_the_grammars_lines_and_sampling_keeps_the_grammar(
+        task, spec, temperature):
+    """Greedy grammar decoding asks the backend's ``choose`` a line at a time among every line
+    the plan grammar allows (the end allowed once a line is written), stops where the model
+    ends or at the grammar's cap of lines; sampling, or a backend without ``choose``, decodes
+    under the GBNF grammar."""
+    from sgdt.planner.grammar import plan_lines
+    from sgdt.planner.spelling import spelling
+
+    good = canonical_plan(spec).verbs()
+    lines = plan_lines(task, spelling(task))
+    assert set(good) <= set(lines) and len(lines) == len(set(lines))
+    asked = {"choose": [], "complete": []}
+
+    class Choosing(ScriptedLLM):
+        def __init__(self, ends: bool):
+            super().__init__([])
+            self.ends = ends
+
+        def choose(self, prompt, options, end=False):
+            done = [line for line in prompt.rstrip("\n").split("\n")[-len(good):]
+                    if line in good]
+            asked["choose"].append((options == lines, end, len(done)))
+            if len(done) == len(good):  # the plan is written: the model ends, or goes on
+                return Completion("", 3, 0, 0.0, ended=True) if self.ends else \
+                    Completion(good[0], 3, 2, 0.0)
+            return Completion(good[len(done)], 3, 2, 0.0)
+
+        def complete(self, prompt, grammar=None, **kw):
+            asked["complete"].append(grammar)
+            return Completion("\n".join(good), 3, 2, 0.0)
+
+    config = PlannerConfig(decoding="grammar", max_replans=0, temperature=temperature)
+    result = plan_with_llm(task, config, llm=Choosing(ends=True))
+    assert result.source == "llm" and result.plan.verbs() == good
+    if temperature:
+        assert not asked["choose"] and asked["complete"][0].startswith("root ::= step")
+        return
+    assert not asked["complete"]
+    # every line chosen among all of the grammar's lines; the end not before the first line
+    assert asked["choose"] == [(True, k > 0, k) for k in range(len(good) + 1)]
+    # a model that never ends stops at the grammar's cap: twice the optimal length here
+    asked["choose"].clear()
+    longer = plan_with_llm(task, config, llm=Choosing(ends=False))
+    assert len(longer.attempts[0].text.split("\n")) == 2 * len(good)
+    assert longer.source == "fallback" and not asked["complete"]
+
+
 def test_without_a_decoding_the_planner_decodes_as_the_problems_family_says(
         task, spec, monkeypatch):
     """``PlannerConfig.decoding`` None (the default) is the family's ``planner_decoding``."""

@@ -14,7 +14,7 @@ from sgdt.errors import ResourceError
 from sgdt.planner.backend import embedded_model_path, load_llm, resolve_model
 from sgdt.symbolic.pddl import parse_task
 from sgdt.planner.loop import PlannerConfig, plan_with_llm
-from sgdt.symbolic.problems import generate
+from sgdt.symbolic.problems import canonical_plan, generate
 from sgdt.symbolic.solve import optimal_length
 from sgdt.symbolic.validate import validate
 
@@ -155,16 +155,56 @@ def test_state_decoding_gives_executable_drafts_on_grocery():
             assert validate(task, attempt.text).failed_step is None  # every step applies
 
 
-def test_grammar_decoding_only_writes_domain_actions():
+def test_grammar_decoding_walks_the_grammars_lines_as_the_gbnf_grammar_decodes():
+    """Greedy grammar decoding, one ``choose`` a line over the grammar's lines, writes only the
+    domain's actions, and with the shipped adapter the same plan as llama.cpp decoding under
+    the GBNF grammar (the model hidden its ``choose``), its own on the first attempt."""
     from sgdt.planner.parse import parse_llm_plan
 
+    class WithoutChoose:
+        def __init__(self, llm):
+            self._llm = llm
+
+        def __getattr__(self, name):
+            if name == "choose":
+                raise AttributeError(name)
+            return getattr(self._llm, name)
+
     task = _task(generate("sandwich", items=5, seed=3))
-    result = plan_with_llm(task, PlannerConfig(decoding="grammar", max_replans=0))
-    text = result.attempts[0].text
+    config = PlannerConfig(decoding="grammar", max_replans=0)
+    walked = plan_with_llm(task, config)
+    text = walked.attempts[0].text
     parsed = parse_llm_plan(text, task)
     assert parsed.steps and not parsed.problems
     assert all(line.split()[0] in ("PICK", "PUT") for line in text.strip().splitlines())
-    assert result.valid  # LLM plan or the optimal fallback, never an invalid plan
+    assert walked.source == "llm" and walked.first_attempt_correct
+    masked = plan_with_llm(task, config, llm=WithoutChoose(load_llm()))
+    assert masked.attempts[0].text.strip() == text.strip()
+
+
+def test_choose_ends_where_the_grammar_that_may_end_ends():
+    """``choose(end=True)``: the text may end before an option or after one instead of its
+    newline, where an end-of-generation token is likelier, as the choice grammar that may end
+    decodes: the shipped adapter ends a plan that is written, and goes on with one that is
+    not."""
+    from sgdt.planner.grammar import choice_grammar
+    from sgdt.planner.prompts import planning_messages
+
+    spec = generate("sandwich", items=5, seed=3)
+    task = _task(spec)
+    llm = load_llm()
+    system, first = planning_messages(task, None, None)
+    plan = canonical_plan(spec).verbs()
+    ended = []
+    for written in (len(plan), len(plan) - 1, 2):
+        prompt = llm.render(system, [first]) + "".join(line + "\n" for line in plan[:written])
+        options = sorted({plan[min(written, len(plan) - 1)], plan[0], plan[1]})
+        chosen = llm.choose(prompt, options, end=True)
+        grammar = llm.complete(prompt, max_tokens=16, grammar=choice_grammar(options, True))
+        assert chosen.text == grammar.text.strip() and chosen.text in options + [""]
+        assert chosen.ended == (not grammar.text.endswith("\n"))
+        ended.append(chosen.ended)
+    assert ended == [True, False, False]
 
 
 @pytest.mark.parametrize("content,message", [

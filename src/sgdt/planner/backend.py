@@ -105,6 +105,7 @@ class Completion:
     prompt_tokens: int
     completion_tokens: int
     seconds: float
+    ended: bool = False  # LLM.choose(end=True): the text ended there
 
     @property
     def tokens_per_second(self) -> float:
@@ -125,6 +126,7 @@ class LLM:
         self.path = Path(path)
         threads = n_threads or default_threads()
         self.adapter = adapter  # an AdapterInfo or None
+        self._ends: set[int] | None = None  # the end-of-generation tokens (_end_tokens)
         extra = {"lora_path": str(adapter.path)} if adapter is not None else {}
         # Speculative decoding (llama-cpp-python's draft-model hook): ReferenceDraft proposes
         # tokens from a reference text that complete() is given, and every proposed token is
@@ -296,7 +298,7 @@ class LLM:
         return Completion(out["choices"][0]["text"], usage.get("prompt_tokens", n_prompt),
                           usage.get("completion_tokens", 0), seconds)
 
-    def choose(self, prompt: str, options: list[str]) -> Completion:
+    def choose(self, prompt: str, options: list[str], end: bool = False) -> Completion:
         """The greedy choice of one of ``options`` (lines without their newline) after
         ``prompt``, which ends with a newline: token by token, the model's likeliest next
         token among those that continue an option (each option tokenized as it continues the
@@ -306,7 +308,12 @@ class LLM:
         makes nearly always the same choice (it may also split an option into other tokens
         than the option's own) but checks every one of the 262k words of the vocabulary at
         each token: seconds a token, where this costs a decode and a look-up of a few logits.
-        A model whose tokens can span a newline and text gets the grammar's choice instead."""
+        A model whose tokens can span a newline and text gets the grammar's choice instead.
+
+        ``end``: the text may also end here, before any option or after an option instead of
+        its newline, where an end-of-generation token is likelier than every continuation
+        (as a grammar that accepts there lets greedy decoding end); the answer then says
+        ``ended``, with the option's text or an empty one."""
         import numpy as np
 
         if not options:
@@ -325,9 +332,9 @@ class LLM:
                                              for t in seqs.values()):
             from sgdt.planner.grammar import choice_grammar
 
-            out = self.complete(prompt, max_tokens=32, grammar=choice_grammar(options))
+            out = self.complete(prompt, max_tokens=32, grammar=choice_grammar(options, end))
             return Completion(out.text.strip(), out.prompt_tokens, out.completion_tokens,
-                              out.seconds)
+                              out.seconds, ended=end and not out.text.endswith("\n"))
         seqs = {o: t[len(newline):] for o, t in seqs.items()}
         if len(set(map(tuple, seqs.values()))) < len(seqs):
             raise InputError("two options have the same tokens")
@@ -350,17 +357,26 @@ class LLM:
         llama.n_tokens = keep
         pending = tokens[keep:]  # to evaluate before the next choice among tokens
         live, chosen, n_vocab = list(options), [], llama.n_vocab()
+        ends = self._end_tokens() if end else set()
         while True:
             depth = len(chosen)
             nexts = sorted({seqs[o][depth] for o in live})
-            if len(nexts) == 1:
-                token = nexts[0]
+            # the end competes at a line's start and with an option's closing newline
+            closing = [o for o in live if len(seqs[o]) == depth + 1]
+            candidates = nexts + sorted(ends) if ends and (depth == 0 or closing) else nexts
+            if len(candidates) == 1:
+                token = candidates[0]
             else:
                 llama.eval(pending)
                 pending = []
                 logits = np.ctypeslib.as_array(llama._ctx.get_logits_ith(-1),  # noqa: SLF001
                                                shape=(n_vocab,))
-                token = max(nexts, key=lambda t: (logits[t], -t))  # greedy: ties to lowest id
+                token = max(candidates, key=lambda t: (logits[t], -t))  # greedy: ties to lowest id
+            if token in ends:  # not evaluated: the next prompt goes on from here
+                llama.eval(pending)
+                text = closing[0] if depth and closing else ""
+                return Completion(text, len(tokens), len(chosen), time.perf_counter() - start,
+                                  ended=True)
             chosen.append(token)
             live = [o for o in live if seqs[o][depth] == token]
             done = [o for o in live if len(seqs[o]) == depth + 1]
@@ -369,6 +385,16 @@ class LLM:
                 llama.eval(pending)
                 return Completion(done[0], len(tokens), len(chosen), time.perf_counter() - start)
             pending.append(token)
+
+    def _end_tokens(self) -> set[int]:
+        """The vocabulary's end-of-generation tokens (llama.cpp's ``is_eog``), found once."""
+        if self._ends is None:
+            import llama_cpp
+
+            vocab = self.llama._model.vocab  # noqa: SLF001
+            self._ends = {t for t in range(self.llama.n_vocab())
+                          if llama_cpp.llama_vocab_is_eog(vocab, t)}
+        return self._ends
 
 
 class ReferenceDraft:

@@ -19,18 +19,27 @@ def _rule(name: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-") or "x"
 
 
+def _spoken_actions(pddl: "Task", spell: Spelling) -> list[tuple[str, list[list[str]]]]:
+    """Each action as the plan writes it: (its verb, the objects each argument may be, in
+    ``spell``'s order, those declared of a compatible type)."""
+    out = []
+    for action in pddl.problem.actions:
+        out.append((action.name.upper(), [
+            [o.name for o in pddl.problem.all_objects if param.type.is_compatible(o.type)]
+            for param in spell.spoken(action.name, action.parameters)]))
+    return out
+
+
 def plan_grammar(pddl: "Task", max_steps: int, spell: Spelling = PLAIN) -> str:
     """Only the domain's actions, with the right arity, over declared objects of the right
     types, arguments in ``spell``'s order (default: the domain's); at most ``max_steps``
     lines."""
     rules, type_rules = [], {}
-    for action in pddl.problem.actions:
-        parts = [_literal(action.name.upper())]
-        for param in spell.spoken(action.name, action.parameters):
+    for (verb, objects), action in zip(_spoken_actions(pddl, spell), pddl.problem.actions):
+        parts = [_literal(verb)]
+        for param, objs in zip(spell.spoken(action.name, action.parameters), objects):
             tname = f"t-{_rule(str(param.type))}"
             if tname not in type_rules:
-                objs = [o.name for o in pddl.problem.all_objects
-                        if param.type.is_compatible(o.type)]
                 type_rules[tname] = " | ".join(_literal(o) for o in objs) or '"none"'
             parts += ['" "', tname]
         rules.append((f"a-{_rule(action.name)}", " ".join(parts)))
@@ -41,7 +50,23 @@ def plan_grammar(pddl: "Task", max_steps: int, spell: Spelling = PLAIN) -> str:
     return "\n".join(lines) + "\n"
 
 
-def choice_grammar(options: Iterable[str]) -> str:
-    """Exactly one of ``options``, then a newline."""
+def plan_lines(pddl: "Task", spell: Spelling = PLAIN, limit: int = 20000) -> list[str] | None:
+    """Every line :func:`plan_grammar` lets a step be (an action over objects of the right
+    types, written as the grammar spells it), or None when there are more than ``limit``."""
+    import itertools
+    import math
+
+    actions = _spoken_actions(pddl, spell)
+    if sum(math.prod(len(objs) for objs in objects) for _, objects in actions) > limit:
+        return None
+    return [" ".join((verb, *args)) for verb, objects in actions
+            for args in itertools.product(*objects)]
+
+
+def choice_grammar(options: Iterable[str], end: bool = False) -> str:
+    """Exactly one of ``options``, then a newline; with ``end``, also nothing, or an option
+    without its newline (the text may end there)."""
     body = " | ".join(_literal(o) for o in options)
+    if end:
+        return f"root ::= (({body}) \"\\n\"?)?\n"
     return f"root ::= ({body}) \"\\n\"\n"

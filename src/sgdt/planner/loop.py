@@ -4,8 +4,9 @@ Fast Downward's optimal plan is the fallback and the yardstick.
 
 Decoding modes:
   free     plain generation, parsed tolerantly;
-  grammar  a GBNF grammar from the grounded problem: only the domain's actions, with the
-           right arity, over declared objects of the right types;
+  grammar  only the domain's actions, with the right arity, over declared objects of the
+           right types (a GBNF grammar from the grounded problem; greedy, one choice a line
+           among the grammar's lines);
   state    one action at a time, choosing only among the actions applicable in the current
            symbolic state (unified-planning's simulator), so every draft is executable.
 """
@@ -18,7 +19,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import TYPE_CHECKING, Callable, Optional
 
 from sgdt.errors import InputError
-from sgdt.planner.grammar import choice_grammar, plan_grammar
+from sgdt.planner.grammar import choice_grammar, plan_grammar, plan_lines
 from sgdt.planner.parse import draft_monitor, parse_llm_plan
 from sgdt.planner.prompts import (planning_messages, prompt_problem, prompts_folder,
                                   replan_message)
@@ -146,11 +147,16 @@ class Drafter:
         self.reference = "\n".join(spell.lines(optimum)) if config.speculative else None
         self.grammar = (plan_grammar(pddl, self.max_steps, spell)
                         if config.decoding == "grammar" else None)
+        # greedy grammar decoding walks the grammar's lines (LLM.choose) where it can
+        self.lines = (plan_lines(pddl, spell) if config.decoding == "grammar"
+                      and config.temperature == 0 and hasattr(llm, "choose") else None)
 
     def draft(self, prompt: str) -> tuple[str, int, int, Optional[str]]:
         """(text, prompt tokens, completion tokens, failure reason or None)."""
         if self.config.decoding == "state":
             return self._draft_state(prompt)
+        if self.lines is not None and prompt.endswith("\n"):
+            return self._draft_lines(prompt)
 
         out = self.llm.complete(prompt, max_tokens=14 * self.max_steps + 8, grammar=self.grammar,
                                 stop=["\n\n", "PDDL", "VALIDATOR"],
@@ -159,6 +165,25 @@ class Drafter:
                                                          spell=self.spell),
                                 reference=self.reference)
         return out.text, out.prompt_tokens, out.completion_tokens, None
+
+    def _draft_lines(self, prompt: str) -> tuple[str, int, int, Optional[str]]:
+        """Greedy grammar decoding as one choice a line: each line the model's likeliest of
+        the lines the plan grammar allows (:func:`plan_lines`), or the end once a line is
+        written, up to the grammar's ``max_steps`` lines. The grammar's own greedy decoding
+        but for how a line is split into tokens (the grammar may pick another split of the
+        same text), without masking the 262k-word vocabulary at every token."""
+        keep_going = draft_monitor(self.pddl, self.max_steps, spell=self.spell)
+        lines: list[str] = []
+        p_tok = c_tok = 0
+        while len(lines) < self.max_steps:
+            out = self.llm.choose(prompt + "".join(line + "\n" for line in lines), self.lines,
+                                  end=bool(lines))
+            p_tok, c_tok = p_tok or out.prompt_tokens, c_tok + out.completion_tokens
+            if out.text:
+                lines.append(out.text)
+            if out.ended or not keep_going("".join(line + "\n" for line in lines)):
+                break
+        return "\n".join(lines), p_tok, c_tok, None
 
     def _draft_state(self, prompt: str) -> tuple[str, int, int, Optional[str]]:
         """Depth-first over applicable actions, the model choosing at each state.

@@ -63,7 +63,10 @@ def table1(r: Runner) -> dict:
                             "content_disjoint": report["content_disjoint"]}
 
                 own = domain_tag(task, adapter, prompts)
-                job = Job(f"planner-{variant}-{tag}-{decoding}-{task}-d{own}-"
+                # greedy grammar decoding walks the grammar's lines since 2026-12-25: its
+                # records under the plain name were decoded with the GBNF mask
+                how = "grammar-lines" if decoding == "grammar" else decoding
+                job = Job(f"planner-{variant}-{tag}-{how}-{task}-d{own}-"
                           f"s{HELD_OUT}-n{problems}",
                           "planner", problems, run)
                 rows.append(r.do(job)["row"])
