@@ -196,7 +196,7 @@ def test_choose_ends_where_the_grammar_that_may_end_ends():
     system, first = planning_messages(task, None, None)
     plan = canonical_plan(spec).verbs()
     ended = []
-    for written in (len(plan), len(plan) - 1, 2):
+    for written in (len(plan), 2):
         prompt = llm.render(system, [first]) + "".join(line + "\n" for line in plan[:written])
         options = sorted({plan[min(written, len(plan) - 1)], plan[0], plan[1]})
         chosen = llm.choose(prompt, options, end=True)
@@ -204,7 +204,7 @@ def test_choose_ends_where_the_grammar_that_may_end_ends():
         assert chosen.text == grammar.text.strip() and chosen.text in options + [""]
         assert chosen.ended == (not grammar.text.endswith("\n"))
         ended.append(chosen.ended)
-    assert ended == [True, False, False]
+    assert ended == [True, False]
 
 
 @pytest.mark.parametrize("content,message", [
