@@ -144,7 +144,10 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                   "guidance); replans: mean over all problems (a fallback counts five). "
                   "Variants: `default` the shipped adapter, `none` the base model, "
                   "`default-no-digest` the shipped adapter on prompts without the order digest, "
-                  "`no-digest` the adapter trained on those prompts. "
+                  "`no-digest` the adapter trained on those prompts. Decodings: `free` plain "
+                  "text; `grammar` only the domain's actions over typed objects (greedy: one "
+                  "choice a line among the lines the plan grammar allows); `state` only the "
+                  "actions applicable in the current symbolic state. "
                   + (f"Test problems (seeds from {HELD_OUT}) whose content no training problem "
                      "has." if report.get("held_out") else f"Held-out problems (seeds from "
                      f"{HELD_OUT}), apart from training by seed only.")
