@@ -17,6 +17,7 @@ import argparse
 import json
 import statistics
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -65,8 +66,12 @@ def main() -> None:
             config = PlannerConfig(decoding="grammar", adapter=args.adapter,
                                    max_replans=args.max_replans)
             guidance, _ = guidance_for(task, spec)
+            if seed == args.seed:  # the task's shared prefix cached before either is timed
+                plan_with_llm(Problem(spec).pddl, replace(config, max_replans=0), llm=llm,
+                              guidance=guidance)
             runs = {}
-            for way, model in (("gbnf", WithoutChoose(llm)), ("walk", llm)):
+            ways = [("gbnf", WithoutChoose(llm)), ("walk", llm)]
+            for way, model in ways if seed % 2 == 0 else ways[::-1]:  # each first in turn
                 forget_solutions()
                 runs[way] = plan_with_llm(Problem(spec).pddl, config, llm=model,
                                           guidance=guidance)

@@ -15,6 +15,7 @@ from sgdt.symbolic.pddl import parse_task
 from sgdt.planner.loop import PlanResult, PlannerConfig, plan_with_llm
 from sgdt.symbolic.plan import parse_plan
 from sgdt.symbolic.problems import canonical_plan, generate
+from sgdt.symbolic.solve import optimal_length
 
 
 @pytest.fixture(scope="module")
@@ -411,48 +412,53 @@ def test_greedy_state_decoding_asks_the_backends_choice_and_sampling_the_grammar
 def test_greedy_grammar_decoding_walks_the_grammars_lines_and_sampling_keeps_the_grammar(
         task, spec, temperature):
     """Greedy grammar decoding asks the backend's ``choose`` a line at a time among every line
-    the plan grammar allows (the end allowed once a line is written), stops where the model
-    ends or at the grammar's cap of lines; sampling, or a backend without ``choose``, decodes
-    under the GBNF grammar."""
+    the plan grammar allows (the end allowed after every line, and at a line's start once a
+    line is written), stops where the model ends (at a line's start, or in place of a line's
+    newline) or at the grammar's cap of lines; sampling decodes under the GBNF grammar."""
     from sgdt.planner.grammar import plan_lines
     from sgdt.planner.spelling import spelling
 
     good = canonical_plan(spec).verbs()
+    assert len(good) == optimal_length(task)
     lines = plan_lines(task, spelling(task))
     assert set(good) <= set(lines) and len(lines) == len(set(lines))
     asked = {"choose": [], "complete": []}
 
     class Choosing(ScriptedLLM):
-        def __init__(self, ends: bool):
+        def __init__(self, ends: str):
             super().__init__([])
-            self.ends = ends
+            self.ends = ends  # "start": at the next line's start; "after": with the last line
 
-        def choose(self, prompt, options, end=False):
+        def choose(self, prompt, options, end=False, end_after=None):
             done = [line for line in prompt.rstrip("\n").split("\n")[-len(good):]
                     if line in good]
-            asked["choose"].append((options == lines, end, len(done)))
+            asked["choose"].append((options == lines, end, end_after, len(done)))
             if len(done) == len(good):  # the plan is written: the model ends, or goes on
-                return Completion("", 3, 0, 0.0, ended=True) if self.ends else \
+                return Completion("", 3, 0, 0.0, ended=True) if self.ends == "start" else \
                     Completion(good[0], 3, 2, 0.0)
-            return Completion(good[len(done)], 3, 2, 0.0)
+            last = self.ends == "after" and len(done) == len(good) - 1
+            return Completion(good[len(done)], 3, 2, 0.0, ended=last)
 
         def complete(self, prompt, grammar=None, **kw):
             asked["complete"].append(grammar)
             return Completion("\n".join(good), 3, 2, 0.0)
 
     config = PlannerConfig(decoding="grammar", max_replans=0, temperature=temperature)
-    result = plan_with_llm(task, config, llm=Choosing(ends=True))
+    result = plan_with_llm(task, config, llm=Choosing("start"))
     assert result.source == "llm" and result.plan.verbs() == good
     if temperature:
         assert not asked["choose"] and asked["complete"][0].startswith("root ::= step")
         return
     assert not asked["complete"]
-    # every line chosen among all of the grammar's lines; the end not before the first line
-    assert asked["choose"] == [(True, k > 0, k) for k in range(len(good) + 1)]
-    # a model that never ends stops at the grammar's cap: twice the optimal length here
+    # every line chosen among all of the grammar's lines; the end not at the first line's start
+    assert asked["choose"] == [(True, k > 0, True, k) for k in range(len(good) + 1)]
     asked["choose"].clear()
-    longer = plan_with_llm(task, config, llm=Choosing(ends=False))
-    assert len(longer.attempts[0].text.split("\n")) == 2 * len(good)
+    after = plan_with_llm(task, config, llm=Choosing("after"))  # ends in place of a newline
+    assert after.plan.verbs() == good and len(asked["choose"]) == len(good)
+    # a model that never ends stops at the grammar's cap of lines
+    cap = max(2, int(len(good) * config.length_factor))
+    longer = plan_with_llm(task, config, llm=Choosing("never"))
+    assert len(longer.attempts[0].text.split("\n")) == cap
     assert longer.source == "fallback" and not asked["complete"]
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from sgdt.data import domain_path
@@ -79,3 +81,37 @@ def test_draft_monitor_stops_a_line_that_runs_on_without_an_action(task):
     assert keep("PICK dave ham then PUT dave ham cutting_board then " * 8)
     assert keep("1. PUT chad bread_slice1 cutting_board")
     assert len("12. PUT chad bread_slice2 bread_slice1") < window
+
+
+@pytest.mark.parametrize("family,options", [("sandwich", {"items": 8}), ("grocery", {}),
+                                            ("sort", {})])
+def test_plan_lines_are_every_line_the_plan_grammar_allows(family, options):
+    """plan_lines: each line one of the grammar's steps (its verb, then objects of each
+    argument's type in the spelling's order), each readable by the plan parser, as many as the
+    types allow, and the plan's own lines among them."""
+    import math
+
+    from sgdt.planner.grammar import plan_grammar, plan_lines
+    from sgdt.planner.spelling import spelling
+    from sgdt.symbolic.problem import Problem
+    from sgdt.symbolic.problems import canonical_plan
+
+    spec = generate(family, seed=20001, **options)
+    pddl = Problem(spec).pddl
+    spell = spelling(pddl)
+    lines = plan_lines(pddl, spell)
+    grammar = plan_grammar(pddl, 10, spell)
+    rules = dict(line.split(" ::= ", 1) for line in grammar.splitlines())
+    objects = {name: re.findall(r'"([^"]+)"', body) for name, body in rules.items()
+               if name.startswith("t-")}
+    want = 0
+    for action in pddl.problem.actions:
+        body = rules[f"a-{action.name.lower()}"]
+        verb, *types = [part for part in re.findall(r'"[^"]*"|[\w-]+', body) if part != '" "']
+        want += math.prod(len(objects[t]) for t in types)
+        mine = [line.split(" ") for line in lines if line.split(" ")[0] == verb.strip('"')]
+        assert mine and all(len(words) == 1 + len(types) for words in mine)
+        assert all(word in objects[t] for words in mine for word, t in zip(words[1:], types))
+    assert len(lines) == len(set(lines)) == want
+    assert not parse_llm_plan("\n".join(lines), pddl, spell).problems
+    assert set(spell.lines(canonical_plan(spec))) <= set(lines)

@@ -178,7 +178,10 @@ def test_grammar_decoding_walks_the_grammars_lines_as_the_gbnf_grammar_decodes()
     assert parsed.steps and not parsed.problems
     assert all(line.split()[0] in ("PICK", "PUT") for line in text.strip().splitlines())
     assert walked.source == "llm" and walked.first_attempt_correct
-    masked = plan_with_llm(task, config, llm=WithoutChoose(load_llm()))
+    from sgdt.planner.adapter import family_adapter
+
+    llm = load_llm(default_adapter=family_adapter(task.problem_text))  # the one it planned with
+    masked = plan_with_llm(task, config, llm=WithoutChoose(llm))
     assert masked.attempts[0].text.strip() == text.strip()
 
 

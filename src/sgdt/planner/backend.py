@@ -127,6 +127,7 @@ class LLM:
         threads = n_threads or default_threads()
         self.adapter = adapter  # an AdapterInfo or None
         self._ends: set[int] | None = None  # the end-of-generation tokens (_end_tokens)
+        self._options: dict[str, list[int]] = {}  # option -> its tokens (_option_tokens)
         extra = {"lora_path": str(adapter.path)} if adapter is not None else {}
         # Speculative decoding (llama-cpp-python's draft-model hook): ReferenceDraft proposes
         # tokens from a reference text that complete() is given, and every proposed token is
@@ -298,7 +299,8 @@ class LLM:
         return Completion(out["choices"][0]["text"], usage.get("prompt_tokens", n_prompt),
                           usage.get("completion_tokens", 0), seconds)
 
-    def choose(self, prompt: str, options: list[str], end: bool = False) -> Completion:
+    def choose(self, prompt: str, options: list[str], end: bool = False,
+               end_after: bool | None = None) -> Completion:
         """The greedy choice of one of ``options`` (lines without their newline) after
         ``prompt``, which ends with a newline: token by token, the model's likeliest next
         token among those that continue an option (each option tokenized as it continues the
@@ -310,10 +312,11 @@ class LLM:
         each token: seconds a token, where this costs a decode and a look-up of a few logits.
         A model whose tokens can span a newline and text gets the grammar's choice instead.
 
-        ``end``: the text may also end here, before any option or after an option instead of
-        its newline, where an end-of-generation token is likelier than every continuation
-        (as a grammar that accepts there lets greedy decoding end); the answer then says
-        ``ended``, with the option's text or an empty one."""
+        ``end``: the text may also end here, before any option; ``end_after`` (default
+        ``end``): after an option, instead of its newline. It ends where an end-of-generation
+        token is likelier than every continuation (as a grammar that accepts there lets
+        greedy decoding end); the answer then says ``ended``, with the option's text or an
+        empty one."""
         import numpy as np
 
         if not options:
@@ -326,15 +329,21 @@ class LLM:
         # after a newline no token of the embedded model's vocabulary spans the boundary
         # (tested), so an option's tokens in context are those of a newline and the option,
         # less the newline's
-        seqs = {o: llama.tokenize(("\n" + o + "\n").encode("utf-8"), add_bos=False,
-                                  special=False) for o in options}
-        if not prompt.endswith("\n") or any(t[:len(newline)] != newline
-                                             for t in seqs.values()):
+        end_after = end if end_after is None else end_after
+        seqs = {o: self._option_tokens(o) for o in options}
+        # each option its own tokens between two newlines: the newline's first, the closing
+        # newline's last (where an end competes with it)
+        if not prompt.endswith("\n") or any(
+                t[:len(newline)] != newline or t[-len(newline):] != newline
+                or len(t) <= 2 * len(newline) for t in seqs.values()):
             from sgdt.planner.grammar import choice_grammar
 
-            out = self.complete(prompt, max_tokens=32, grammar=choice_grammar(options, end))
-            return Completion(out.text.strip(), out.prompt_tokens, out.completion_tokens,
-                              out.seconds, ended=end and not out.text.endswith("\n"))
+            out = self.complete(prompt, max_tokens=32,
+                                grammar=choice_grammar(options, end, end_after))
+            text = out.text.strip()
+            return Completion(text, out.prompt_tokens, out.completion_tokens, out.seconds,
+                              ended=(end and not text) or (end_after and text in options
+                                                             and not out.text.endswith("\n")))
         seqs = {o: t[len(newline):] for o, t in seqs.items()}
         if len(set(map(tuple, seqs.values()))) < len(seqs):
             raise InputError("two options have the same tokens")
@@ -357,13 +366,14 @@ class LLM:
         llama.n_tokens = keep
         pending = tokens[keep:]  # to evaluate before the next choice among tokens
         live, chosen, n_vocab = list(options), [], llama.n_vocab()
-        ends = self._end_tokens() if end else set()
+        ends = self._end_tokens() if end or end_after else set()
         while True:
             depth = len(chosen)
             nexts = sorted({seqs[o][depth] for o in live})
             # the end competes at a line's start and with an option's closing newline
             closing = [o for o in live if len(seqs[o]) == depth + 1]
-            candidates = nexts + sorted(ends) if ends and (depth == 0 or closing) else nexts
+            may_end = (end and depth == 0) or (end_after and bool(closing))
+            candidates = nexts + sorted(ends) if may_end else nexts
             if len(candidates) == 1:
                 token = candidates[0]
             else:
@@ -385,6 +395,17 @@ class LLM:
                 llama.eval(pending)
                 return Completion(done[0], len(tokens), len(chosen), time.perf_counter() - start)
             pending.append(token)
+
+    def _option_tokens(self, option: str) -> list[int]:
+        """The tokens of a newline, ``option`` and a newline, kept (a walk over a grammar's
+        lines asks the same thousands of options line after line)."""
+        got = self._options.get(option)
+        if got is None:
+            if len(self._options) > 200_000:
+                self._options.clear()
+            got = self._options[option] = self.llama.tokenize(
+                ("\n" + option + "\n").encode("utf-8"), add_bos=False, special=False)
+        return got
 
     def _end_tokens(self) -> set[int]:
         """The vocabulary's end-of-generation tokens (llama.cpp's ``is_eog``), found once."""

@@ -52,7 +52,8 @@ def plan_grammar(pddl: "Task", max_steps: int, spell: Spelling = PLAIN) -> str:
 
 def plan_lines(pddl: "Task", spell: Spelling = PLAIN, limit: int = 20000) -> list[str] | None:
     """Every line :func:`plan_grammar` lets a step be (an action over objects of the right
-    types, written as the grammar spells it), or None when there are more than ``limit``."""
+    types, written as the grammar spells it), or None when there are more than ``limit`` (or
+    none: the grammar's placeholder for an argument without objects is no object)."""
     import itertools
     import math
 
@@ -60,13 +61,15 @@ def plan_lines(pddl: "Task", spell: Spelling = PLAIN, limit: int = 20000) -> lis
     if sum(math.prod(len(objs) for objs in objects) for _, objects in actions) > limit:
         return None
     return [" ".join((verb, *args)) for verb, objects in actions
-            for args in itertools.product(*objects)]
+            for args in itertools.product(*objects)] or None
 
 
-def choice_grammar(options: Iterable[str], end: bool = False) -> str:
-    """Exactly one of ``options``, then a newline; with ``end``, also nothing, or an option
-    without its newline (the text may end there)."""
+def choice_grammar(options: Iterable[str], end: bool = False,
+                   end_after: bool | None = None) -> str:
+    """Exactly one of ``options``, then a newline; with ``end``, also nothing; with
+    ``end_after`` (default ``end``), also an option without its newline (the text may end
+    there)."""
+    end_after = end if end_after is None else end_after
     body = " | ".join(_literal(o) for o in options)
-    if end:
-        return f"root ::= (({body}) \"\\n\"?)?\n"
-    return f"root ::= ({body}) \"\\n\"\n"
+    line = f'({body}) "\\n"' + ("?" if end_after else "")
+    return f"root ::= ({line})?\n" if end else f"root ::= {line}\n"

@@ -168,17 +168,25 @@ class Drafter:
 
     def _draft_lines(self, prompt: str) -> tuple[str, int, int, Optional[str]]:
         """Greedy grammar decoding as one choice a line: each line the model's likeliest of
-        the lines the plan grammar allows (:func:`plan_lines`), or the end once a line is
-        written, up to the grammar's ``max_steps`` lines. The grammar's own greedy decoding
-        but for how a line is split into tokens (the grammar may pick another split of the
-        same text), without masking the 262k-word vocabulary at every token."""
+        the lines the plan grammar allows (:func:`plan_lines`), or the end where the grammar
+        lets the text end (after any line, and at a line's start once a line is written), up
+        to the grammar's ``max_steps`` lines and the token budget of a generated draft (where
+        that cuts a line short, the line is left out). The grammar's own greedy decoding but
+        for how a line is split into tokens (the grammar may pick another split of the same
+        text), without masking the 262k-word vocabulary at every token."""
         keep_going = draft_monitor(self.pddl, self.max_steps, spell=self.spell)
+        budget, allowed = 14 * self.max_steps + 8, set(self.lines)
         lines: list[str] = []
         p_tok = c_tok = 0
         while len(lines) < self.max_steps:
             out = self.llm.choose(prompt + "".join(line + "\n" for line in lines), self.lines,
-                                  end=bool(lines))
+                                  end=bool(lines), end_after=True)
             p_tok, c_tok = p_tok or out.prompt_tokens, c_tok + out.completion_tokens
+            if out.text and out.text not in allowed:  # only a cut-off generation can do this
+                return "\n".join(lines), p_tok, c_tok, (
+                    f"the model wrote {out.text!r}, not one of the grammar's lines")
+            if c_tok > budget:
+                break
             if out.text:
                 lines.append(out.text)
             if out.ended or not keep_going("".join(line + "\n" for line in lines)):
