@@ -298,12 +298,23 @@ def _contacts_one_by_one(collisions, handling):
     return out
 
 
-def test_the_collisions_read_from_the_contact_arrays_are_those_of_each_contact(scene):
-    """Arms posed at random (into the table, the bin, each other) with items thrust into their
-    tools: the collisions picked out of MuJoCo's contact arrays are, one for one, those of
-    each contact read on its own, and a held item is never one."""
+@pytest.fixture(params=["sandwich", "grocery", "sort"])
+def any_scene(request):
+    _need_roco()
+    from sgdt.sim.rocobench import RoCoScene
+
+    s = RoCoScene(request.param, ROCO)
+    yield s
+    s.close()
+
+
+def test_the_collisions_read_from_the_contact_arrays_are_those_of_each_contact(any_scene):
+    """Arms posed at random (into the table, the bin, the panels, each other) with items
+    thrust into their tools: the collisions picked out of MuJoCo's contact arrays are, one for
+    one, those of each contact read on its own, and a held item is never one."""
     from sgdt.sim.rocobench_expert import _Collisions
 
+    scene = any_scene
     items = [n for n in scene.task.items][:4]
     collisions = _Collisions(scene, items)
     rng = np.random.default_rng(0)
@@ -352,3 +363,43 @@ def test_an_items_extent_is_that_of_its_geoms_box_corners_as_it_lies(scene):
         z = d.xpos[body][2]
         assert below == pytest.approx(z - min(heights), abs=1e-12)
         assert above == pytest.approx(max(heights) - z, abs=1e-12)
+
+
+def test_an_ik_step_is_the_damped_inverse_plus_the_pull_in_the_null_space():
+    """ik_step's one SVD gives what the damped inverse and the pseudo-inverse's null-space
+    projector give, for position-only and position-and-turn Jacobians, wide and tall, and a
+    Jacobian of lower rank (an arm at a singularity)."""
+    from sgdt.sim.rocobench import ik_step
+
+    rng = np.random.default_rng(2)
+    for rows, cols in ((3, 7), (6, 7), (6, 6), (6, 4)):
+        for rank_drop in (False, True):
+            J = rng.normal(size=(rows, cols))
+            if rank_drop:
+                J[-1] = J[0]
+            e, back = rng.normal(size=rows), rng.normal(size=cols)
+            damped = J.T @ np.linalg.inv(J @ J.T + 0.05 ** 2 * np.eye(rows))
+            want = damped @ e + (np.eye(cols) - np.linalg.pinv(J) @ J) @ back
+            assert np.allclose(ik_step(J, e, back, 0.05), want, atol=1e-9)
+
+
+def test_how_far_a_held_item_hangs_is_the_scene_files_not_the_layouts():
+    """hang_when_held is measured from the scene's keyframe: the same on two layouts and after
+    the scene has run (the env keeps it per scene file, so an episode must not depend on
+    which episode came first in the process)."""
+    from sgdt.sim.rocobench import RoCoScene
+    from sgdt.sim.rocobench_expert import lay_out
+
+    _need_roco()
+    hangs = []
+    for seed in (10003, 10004):
+        scene = RoCoScene("sandwich", ROCO)
+        try:
+            lay_out(scene, _spec("sandwich", seed))
+            first = {r: scene.hang_when_held(r, "bread_slice1") for r in scene.arms}
+            scene.settle(200)
+            assert {r: scene.hang_when_held(r, "bread_slice1") for r in scene.arms} == first
+            hangs.append(first)
+        finally:
+            scene.close()
+    assert hangs[0] == hangs[1] and all(v > 0 for v in hangs[0].values())

@@ -69,6 +69,18 @@ class _ArmIndex(NamedTuple):
     high: np.ndarray
 
 
+def ik_step(J: np.ndarray, e: np.ndarray, back: np.ndarray, damping: float) -> np.ndarray:
+    """One damped-least-squares step of IK: ``J' (J J' + d^2 I)^-1 e``, plus the posture's
+    pull ``back`` projected on the Jacobian's exact null space, ``(I - pinv(J) J) back`` (the
+    damped inverse's projector would leak it into the task: the humanoid then stopped 2 cm
+    short). One SVD ``J = U S V'`` gives both: the damped inverse is ``V S/(S^2 + d^2) U'``
+    and the projector ``I - V_r V_r'`` over the singular values pinv keeps."""
+    u, sv, vt = np.linalg.svd(J, full_matrices=False)
+    step = vt.T @ ((sv / (sv ** 2 + damping ** 2)) * (u.T @ e))
+    kept = vt[sv > 1e-15 * sv.max()] if sv.size else vt[:0]
+    return step + back - kept.T @ (kept @ back)
+
+
 @dataclass(frozen=True)
 class RoCoTask:
     xml: str
@@ -241,17 +253,19 @@ class RoCoScene:
 
     def hang_when_held(self, robot: str, item: str) -> float:
         """How far ``item``'s bottom hangs below ``robot``'s tool once RoCo's weld holds it,
-        measured on a scratch copy of the state (the item put at the tool, the weld switched
-        on and the gripper closing, 0.5 s of physics with the arms held still); the scene's
-        own state is untouched."""
+        measured on a scratch state from the scene's keyframe (the item put at the tool, the
+        weld switched on and the gripper closing, 0.5 s of physics with the arms held
+        still): a property of the scene file, the same whatever the episode's layout or what
+        ran before (it is kept per scene file); the scene's own state is untouched."""
         mj, m = self.mj, self.model
         scratch = mj.MjData(m)
-        scratch.qpos[:], scratch.ctrl[:] = self.data.qpos, self.data.ctrl
+        if m.nkey:
+            mj.mj_resetDataKeyframe(m, scratch, 0)
         mj.mj_forward(m, scratch)
         site = self.arms[robot].tool_site
         tool = scratch.site(site).xpos.copy()
         adr = m.jnt_qposadr[m.body_jntadr[self.body_id(item)]]
-        low, high = self.extent(item)
+        low, high = self.extent(item, scratch)
         scratch.qpos[adr:adr + 3] = tool - (0.0, 0.0, high)
         scratch.eq_active[self._weld(robot, item)] = 1
         gripper = self.arms[robot].gripper
@@ -264,10 +278,11 @@ class RoCoScene:
         bottom = scratch.xpos[self.body_id(item)][2] - low
         return float(scratch.site(site).xpos[2] - bottom)
 
-    def extent(self, name: str) -> tuple[float, float]:
+    def extent(self, name: str, data=None) -> tuple[float, float]:
         """(how far the item reaches below its body's origin, how far above): the lowest and
-        highest corners of its colliding geoms' bounding boxes, turned as they lie now."""
-        d = self.data
+        highest corners of its colliding geoms' bounding boxes, turned as they lie now (in
+        ``data``, default the scene's own state)."""
+        d = self.data if data is None else data
         body = self.body_id(name)
         geoms, corners = self._boxes(body)
         z = d.xpos[body][2]
@@ -459,17 +474,8 @@ class RoCoScene:
             best, since = (size, 0) if size < 0.99 * best else (min(best, size), since + 1)
             if since > 25:
                 return kept
-            # one SVD J = U S V' gives both the damped inverse J'(JJ' + d^2 I)^-1 =
-            # V S/(S^2 + d^2) U' and the projector on J's exact null space, I - V_r V_r'
-            # over the singular values pinv would keep
-            u, sv, vt = np.linalg.svd(J, full_matrices=False)
-            step = vt.T @ ((sv / (sv ** 2 + damping ** 2)) * (u.T @ e))
             now = scratch.qpos[adrs]
-            back = posture * (rest - now)
-            # the posture's pull projected on the Jacobian's exact null space (the damped
-            # inverse's would leak it into the task: the humanoid then stopped 2 cm short)
-            kept_rows = vt[sv > 1e-15 * sv.max()] if sv.size else vt[:0]
-            step = step + back - kept_rows.T @ (kept_rows @ back)
+            step = ik_step(J, e, posture * (rest - now), damping)
             size = math.sqrt(step @ step)
             if size > 0.2:
                 step *= 0.2 / size
