@@ -147,7 +147,11 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                   "`no-digest` the adapter trained on those prompts. Decodings: `free` plain "
                   "text; `grammar` only the domain's actions over typed objects (greedy: one "
                   "choice a line among the lines the plan grammar allows); `state` only the "
-                  "actions applicable in the current symbolic state. "
+                  "actions applicable in the current symbolic state (in grocery packing "
+                  "every applicable action is an optimal step: a random choice among them "
+                  "plans 100 % of these problems, so that cell says nothing of the model; in "
+                  "sandwich making and sorting a random choice plans none, "
+                  "`benchmarks/state_random_baseline.py`). "
                   + (f"Test problems (seeds from {HELD_OUT}) whose content no training problem "
                      "has." if report.get("held_out") else f"Held-out problems (seeds from "
                      f"{HELD_OUT}), apart from training by seed only.")
