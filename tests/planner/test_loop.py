@@ -461,6 +461,15 @@ def test_greedy_grammar_decoding_walks_the_grammars_lines_and_sampling_keeps_the
     assert len(longer.attempts[0].text.split("\n")) == cap
     assert longer.source == "fallback" and not asked["complete"]
 
+    class Unwalkable(Choosing):  # tokens that span a newline: the GBNF grammar decodes
+        def walks(self, options):
+            return False
+
+    asked["choose"].clear()
+    masked = plan_with_llm(task, config, llm=Unwalkable("start"))
+    assert masked.plan.verbs() == good and not asked["choose"]
+    assert asked["complete"][0].startswith("root ::= step")
+
 
 def test_without_a_decoding_the_planner_decodes_as_the_problems_family_says(
         task, spec, monkeypatch):

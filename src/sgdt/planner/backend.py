@@ -331,11 +331,7 @@ class LLM:
         # less the newline's
         end_after = end if end_after is None else end_after
         seqs = {o: self._option_tokens(o) for o in options}
-        # each option its own tokens between two newlines: the newline's first, the closing
-        # newline's last (where an end competes with it)
-        if not prompt.endswith("\n") or any(
-                t[:len(newline)] != newline or t[-len(newline):] != newline
-                or len(t) <= 2 * len(newline) for t in seqs.values()):
+        if not prompt.endswith("\n") or not self.walks(options):
             from sgdt.planner.grammar import choice_grammar
 
             out = self.complete(prompt, max_tokens=32,
@@ -395,6 +391,15 @@ class LLM:
                 llama.eval(pending)
                 return Completion(done[0], len(tokens), len(chosen), time.perf_counter() - start)
             pending.append(token)
+
+    def walks(self, options: list[str]) -> bool:
+        """Whether :meth:`choose` walks these options' own tokens (else it asks the choice
+        grammar): each option tokenized between two newlines holds the newline's tokens first
+        and last (where an end competes with the closing one) and its own between them."""
+        newline = self.llama.tokenize(b"\n", add_bos=False, special=False)
+        n = len(newline)
+        return all(t[:n] == newline and t[-n:] == newline and len(t) > 2 * n
+                   for t in map(self._option_tokens, options))
 
     def _option_tokens(self, option: str) -> list[int]:
         """The tokens of a newline, ``option`` and a newline, kept (a walk over a grammar's

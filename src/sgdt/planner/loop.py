@@ -147,9 +147,12 @@ class Drafter:
         self.reference = "\n".join(spell.lines(optimum)) if config.speculative else None
         self.grammar = (plan_grammar(pddl, self.max_steps, spell)
                         if config.decoding == "grammar" else None)
-        # greedy grammar decoding walks the grammar's lines (LLM.choose) where it can
+        # greedy grammar decoding walks the grammar's lines (LLM.choose) where the model's
+        # tokens let it (else a choice grammar of every line would be slower than the plan's)
         self.lines = (plan_lines(pddl, spell) if config.decoding == "grammar"
                       and config.temperature == 0 and hasattr(llm, "choose") else None)
+        if self.lines is not None and not getattr(llm, "walks", lambda lines: True)(self.lines):
+            self.lines = None
 
     def draft(self, prompt: str) -> tuple[str, int, int, Optional[str]]:
         """(text, prompt tokens, completion tokens, failure reason or None)."""
