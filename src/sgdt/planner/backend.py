@@ -394,11 +394,13 @@ class LLM:
 
     def walks(self, options: list[str]) -> bool:
         """Whether :meth:`choose` walks these options' own tokens (else it asks the choice
-        grammar): each option tokenized between two newlines holds the newline's tokens first
-        and last (where an end competes with the closing one) and its own between them."""
+        grammar): the newline is one token, and each option tokenized between two newlines
+        holds it first and last (where an end competes with the closing one) and its own
+        tokens between them."""
         newline = self.llama.tokenize(b"\n", add_bos=False, special=False)
-        n = len(newline)
-        return all(t[:n] == newline and t[-n:] == newline and len(t) > 2 * n
+        if len(newline) != 1:  # the end competes with the closing newline as one token
+            return False
+        return all(t[0] == newline[0] and t[-1] == newline[0] and len(t) > 2
                    for t in map(self._option_tokens, options))
 
     def _option_tokens(self, option: str) -> list[int]:

@@ -188,7 +188,8 @@ class Drafter:
             if out.text and out.text not in allowed:  # only a cut-off generation can do this
                 return "\n".join(lines), p_tok, c_tok, (
                     f"the model wrote {out.text!r}, not one of the grammar's lines")
-            if c_tok > budget:
+            # a line whose text fits the budget is kept, as generation cut before its newline
+            if c_tok - (0 if out.ended else 1) > budget:
                 break
             if out.text:
                 lines.append(out.text)

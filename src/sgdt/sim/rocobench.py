@@ -254,9 +254,11 @@ class RoCoScene:
     def hang_when_held(self, robot: str, item: str) -> float:
         """How far ``item``'s bottom hangs below ``robot``'s tool once RoCo's weld holds it,
         measured on a scratch state from the scene's keyframe (the item put at the tool, the
-        weld switched on and the gripper closing, 0.5 s of physics with the arms held
-        still): a property of the scene file, the same whatever the episode's layout or what
-        ran before (it is kept per scene file); the scene's own state is untouched."""
+        weld switched on and the gripper closing, 0.5 s of physics with the arms' servos at
+        the keyframe's targets, their gravity compensated), down to the item's lowest corner
+        as the weld holds it (tilted, it may hang lower than it lay): a property of the
+        scene file, the same whatever the episode's layout or what ran before (it is kept
+        per scene file); the scene's own state is untouched."""
         mj, m = self.mj, self.model
         scratch = mj.MjData(m)
         if m.nkey:
@@ -275,6 +277,7 @@ class RoCoScene:
         for _ in range(50):
             scratch.qfrc_applied[dofs] = scratch.qfrc_bias[dofs]
             mj.mj_step(m, scratch, nstep=5)
+        low, _ = self.extent(item, scratch)  # as the weld holds it: it may hang tilted
         bottom = scratch.xpos[self.body_id(item)][2] - low
         return float(scratch.site(site).xpos[2] - bottom)
 
