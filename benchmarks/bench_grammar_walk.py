@@ -23,19 +23,6 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
-class WithoutChoose:
-    """The model with its ``choose`` hidden, so that the planner decodes with the GBNF
-    grammar (the way it took before the line walk)."""
-
-    def __init__(self, llm):
-        self._llm = llm
-
-    def __getattr__(self, name):
-        if name == "choose":
-            raise AttributeError(name)
-        return getattr(self._llm, name)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", default="sandwich-5,sandwich-8,grocery,grocery-guided,sort")
@@ -52,7 +39,7 @@ def main() -> None:
     from machine import describe
     from sgdt.eval.table1 import guidance_for, problem_for
     from sgdt.io import atomic_write_text
-    from sgdt.planner.backend import load_llm
+    from sgdt.planner.backend import WithoutChoose, load_llm
     from sgdt.planner.loop import PlannerConfig, plan_with_llm
     from sgdt.symbolic.problem import Problem
     from sgdt.symbolic.solve import forget_solutions

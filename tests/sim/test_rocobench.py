@@ -298,23 +298,13 @@ def _contacts_one_by_one(collisions, handling):
     return out
 
 
-@pytest.fixture(params=["sandwich", "grocery", "sort"])
-def any_scene(request):
-    _need_roco()
-    from sgdt.sim.rocobench import RoCoScene
-
-    s = RoCoScene(request.param, ROCO)
-    yield s
-    s.close()
-
-
-def test_the_collisions_read_from_the_contact_arrays_are_those_of_each_contact(any_scene):
+@pytest.mark.parametrize("scene", ["sandwich", "grocery", "sort"], indirect=True)
+def test_the_collisions_read_from_the_contact_arrays_are_those_of_each_contact(scene):
     """Arms posed at random (into the table, the bin, the panels, each other) with items
     thrust into their tools: the collisions picked out of MuJoCo's contact arrays are, one for
     one, those of each contact read on its own, and a held item is never one."""
     from sgdt.sim.rocobench_expert import _Collisions
 
-    scene = any_scene
     items = [n for n in scene.task.items][:4]
     collisions = _Collisions(scene, items)
     rng = np.random.default_rng(0)

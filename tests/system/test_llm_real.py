@@ -159,16 +159,8 @@ def test_grammar_decoding_walks_the_grammars_lines_as_the_gbnf_grammar_decodes()
     """Greedy grammar decoding, one ``choose`` a line over the grammar's lines, writes only the
     domain's actions, and with the shipped adapter the same plan as llama.cpp decoding under
     the GBNF grammar (the model hidden its ``choose``), its own on the first attempt."""
+    from sgdt.planner.backend import WithoutChoose
     from sgdt.planner.parse import parse_llm_plan
-
-    class WithoutChoose:
-        def __init__(self, llm):
-            self._llm = llm
-
-        def __getattr__(self, name):
-            if name == "choose":
-                raise AttributeError(name)
-            return getattr(self._llm, name)
 
     task = _task(generate("sandwich", items=5, seed=3))
     config = PlannerConfig(decoding="grammar", max_replans=0)

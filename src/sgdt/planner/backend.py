@@ -331,7 +331,7 @@ class LLM:
         # less the newline's
         end_after = end if end_after is None else end_after
         seqs = {o: self._option_tokens(o) for o in options}
-        if not prompt.endswith("\n") or not self.walks(options):
+        if not prompt.endswith("\n") or not _walkable(seqs.values(), newline):
             from sgdt.planner.grammar import choice_grammar
 
             out = self.complete(prompt, max_tokens=32,
@@ -398,10 +398,7 @@ class LLM:
         holds it first and last (where an end competes with the closing one) and its own
         tokens between them."""
         newline = self.llama.tokenize(b"\n", add_bos=False, special=False)
-        if len(newline) != 1:  # the end competes with the closing newline as one token
-            return False
-        return all(t[0] == newline[0] and t[-1] == newline[0] and len(t) > 2
-                   for t in map(self._option_tokens, options))
+        return _walkable(map(self._option_tokens, options), newline)
 
     def _option_tokens(self, option: str) -> list[int]:
         """The tokens of a newline, ``option`` and a newline, kept (a walk over a grammar's
@@ -423,6 +420,29 @@ class LLM:
             self._ends = {t for t in range(self.llama.n_vocab())
                           if llama_cpp.llama_vocab_is_eog(vocab, t)}
         return self._ends
+
+
+def _walkable(seqs, newline: list[int]) -> bool:
+    """Whether options tokenized between two newlines (``seqs``) can be walked: the newline is
+    one token (an end competes with the closing one), first and last in each, with the
+    option's own tokens between."""
+    if len(newline) != 1:
+        return False
+    return all(t[0] == newline[0] and t[-1] == newline[0] and len(t) > 2 for t in seqs)
+
+
+class WithoutChoose:
+    """A model with its :meth:`LLM.choose` hidden, so that the planner decodes grammar under
+    llama.cpp's GBNF mask (as before the line walk): the way the walk is compared with
+    (benchmarks/bench_grammar_walk.py and its test)."""
+
+    def __init__(self, llm):
+        self._llm = llm
+
+    def __getattr__(self, name):
+        if name == "choose":
+            raise AttributeError(name)
+        return getattr(self._llm, name)
 
 
 class ReferenceDraft:

@@ -63,8 +63,8 @@ class _ArmIndex(NamedTuple):
     """Where an arm's IK joints sit in MuJoCo's arrays, and their ranges (read once at load:
     IK and every control step use them)."""
 
-    dof: list[int]  # in qvel, qfrc_*
-    qpos: list[int]  # in qpos
+    dof: np.ndarray  # in qvel, qfrc_* (ints)
+    qpos: np.ndarray  # in qpos (ints)
     low: np.ndarray  # the joints' ranges (-inf, inf where unlimited)
     high: np.ndarray
 
@@ -225,8 +225,9 @@ class RoCoScene:
                     x0 = float(zero.xpos[m.jnt_bodyid[j]][0])
                     low[k] = max(low[k], min(walls) + self.task.rail_clearance - x0)
                     high[k] = min(high[k], max(walls) - self.task.rail_clearance - x0)
-        return _ArmIndex([int(m.jnt_dofadr[j]) for _, j in pairs],
-                         [int(m.jnt_qposadr[j]) for _, j in pairs], low, high)
+        return _ArmIndex(np.array([int(m.jnt_dofadr[j]) for _, j in pairs], dtype=int),
+                         np.array([int(m.jnt_qposadr[j]) for _, j in pairs], dtype=int),
+                         low, high)
 
     def _weld(self, robot: str, item: str) -> int:
         return self._id(self.mj.mjtObj.mjOBJ_EQUALITY, item + self.arms[robot].weld)
@@ -267,7 +268,7 @@ class RoCoScene:
         site = self.arms[robot].tool_site
         tool = scratch.site(site).xpos.copy()
         adr = m.jnt_qposadr[m.body_jntadr[self.body_id(item)]]
-        low, high = self.extent(item, scratch)
+        _, high = self.extent(item, scratch)
         scratch.qpos[adr:adr + 3] = tool - (0.0, 0.0, high)
         scratch.eq_active[self._weld(robot, item)] = 1
         gripper = self.arms[robot].gripper
@@ -439,7 +440,6 @@ class RoCoScene:
         scratch = self._ik_scratch
         scratch.qpos[:] = self.data.qpos
         dofs, adrs, lo, hi = self._index[robot]
-        dofs, adrs = np.asarray(dofs), np.asarray(adrs)
         if from_rest:
             scratch.qpos[adrs] = self._rest[robot]
         site = self._id(mj.mjtObj.mjOBJ_SITE, self.arms[robot].tool_site)
