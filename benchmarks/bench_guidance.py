@@ -9,7 +9,7 @@ Three sets on the evaluation problems of sandwich-5, -6, -8 and grocery (seeds f
 
 - templates: sentences drawn from the training templates (sgdt.planner.distill.guidance) on
   ``--problems`` problems per family;
-- paraphrases: the hand-written phrasings of benchmarks/guidance/paraphrases.toml, which no
+- paraphrases: hand-written phrasings (benchmarks/guidance/paraphrases-*-v2.toml), which no
   training sentence has, each on ``--per-phrase`` problems per family it applies to;
 - impossible: guidance that must be refused, each with its reason: an object the problem
   lacks (the paraphrases' UNKNOWN ones), an arm given an item it cannot reach (sandwich), a
@@ -41,8 +41,15 @@ from machine import describe  # noqa: E402
 from sgdt.io import atomic_write_text  # noqa: E402
 
 FAMILIES = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery")
-PARAPHRASES = ROOT / "benchmarks" / "guidance" / "paraphrases.toml"  # validation
-TEST_PARAPHRASES = ROOT / "benchmarks" / "guidance" / "paraphrases-test.toml"
+GUIDANCE = ROOT / "benchmarks" / "guidance"
+# written blind (by someone who had not seen the training frames), one pool split at random:
+# the sets every current figure is measured on
+PARAPHRASES = GUIDANCE / "paraphrases-validation-v2.toml"  # validation
+TEST_PARAPHRASES = GUIDANCE / "paraphrases-test-v2.toml"  # test: reported, never chosen on
+# the first sets: validation v1 chose the second adapter's templates, and test v1's misses
+# were read before the frames were written, so neither is unbiased now (kept to compare)
+HELD_OUT = (PARAPHRASES, TEST_PARAPHRASES, GUIDANCE / "paraphrases.toml",
+            GUIDANCE / "paraphrases-test.toml")
 
 
 def load_paraphrases(path: Path = PARAPHRASES) -> list[dict]:

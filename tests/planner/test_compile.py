@@ -4,6 +4,7 @@ every target reads back, and no held-out paraphrase is a training sentence."""
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from conftest import ScriptedLLM
 from sgdt.errors import InputError
 from sgdt.planner.compile import (ANSWER, compile_guidance, compile_messages, edit_grammar,
                                   guide)
-from sgdt.planner.distill.guidance import TEMPLATES, UNKNOWN_TEMPLATES, guidance_example
+from sgdt.planner.distill.guidance import guidance_example, phrasings
 from sgdt.symbolic.guidance import KINDS, GuidanceRefused, Vocabulary, parse_edits, violations
 from sgdt.symbolic.problem import Problem
 from sgdt.symbolic.problems import generate
@@ -22,7 +23,7 @@ from sgdt.symbolic.solve import solve
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_guidance import PARAPHRASES, TEST_PARAPHRASES, fill, load_paraphrases  # noqa: E402
+from bench_guidance import HELD_OUT, fill, load_paraphrases  # noqa: E402
 
 
 def grocery(seed=10003):
@@ -111,24 +112,59 @@ def test_compile_examples_read_back_and_cover_every_kind():
 
 
 def test_no_held_out_paraphrase_is_a_training_sentence():
-    """The paraphrases measure phrasings the compiler was not trained on: their templates are
-    none of the training ones, and on the same problems no filled paraphrase equals any
-    sentence the training templates draw (1,600 draws per family)."""
-    paraphrases = load_paraphrases(PARAPHRASES) + load_paraphrases(TEST_PARAPHRASES)
-    training_templates = {t.lower() for ts in TEMPLATES.values() for t in ts} | {
-        t.lower() for t in UNKNOWN_TEMPLATES}
-    assert not {p["text"].lower() for p in paraphrases} & training_templates
-    for phrases in (PARAPHRASES, TEST_PARAPHRASES):  # every kind has held-out phrasings
-        assert {e.split()[0] for p in load_paraphrases(phrases) for e in p["edits"]} == \
-            set(KINDS)
+    """The paraphrases measure phrasings the compiler was not trained on: with the held-out
+    files excluded (as the compiler's retrain script trains), no sentence the training
+    examples draw reads as a held-out paraphrase on any problem (1,600 draws a family), and
+    no filled paraphrase is a drawn sentence. (Failures give counts only: the test sentences
+    are not to be read while the compiler is being chosen.)"""
+    from sgdt.planner.distill.guidance import held_out_patterns, normalized
+
+    exclude = held_out_patterns(tuple(str(p) for p in HELD_OUT))
+    assert len(exclude) == sum(len(load_paraphrases(p)) for p in HELD_OUT)
+    for phrases in HELD_OUT:  # every kind has held-out phrasings in every set
+        kinds = {e.split()[0] for p in load_paraphrases(phrases) for e in p["edits"]}
+        assert kinds == set(KINDS), phrases.name
+    paraphrases = [p for path in HELD_OUT for p in load_paraphrases(path)]
     for family in ("grocery", "sandwich"):
         specs = [generate(family, seed=s) for s in range(20000, 20004)]
-        drawn = {guidance_example(spec, np.random.default_rng([k, n]))[0].lower().rstrip(".")
+        drawn = {normalized(guidance_example(spec, np.random.default_rng([k, n]), exclude)[0])
                  for k, spec in enumerate(specs) for n in range(400)}
-        for p, entry in enumerate(paraphrases):
-            if entry["task"] not in ("any", family):
-                continue
-            for spec in specs:
-                filled = fill(entry, spec, np.random.default_rng([spec.seed, 19, p]))
-                if filled:
-                    assert filled[0].lower().rstrip(".") not in drawn, filled[0]
+        matching = sum(any(p.match(d) for p in exclude) for d in drawn)
+        assert matching == 0, f"{matching} drawn {family} sentences read as held-out ones"
+        filled = [fill(entry, spec, np.random.default_rng([spec.seed, 19, p]))
+                  for p, entry in enumerate(paraphrases) if entry["task"] in ("any", family)
+                  for spec in specs]
+        said = sum(normalized(f[0]) in drawn for f in filled if f)
+        assert said == 0, f"{said} filled {family} paraphrases are drawn sentences"
+
+
+def test_the_exclusion_redraws_an_instruction_that_reads_as_a_held_out_one(tmp_path):
+    """Without the exclusion the frames say "Alice starts." and "skip the milk"; with a
+    held-out file holding those two phrasings, never, in no part of a sentence, while the
+    frames still draw other phrasings of the same edits."""
+    from sgdt.planner.distill.guidance import held_out_patterns, normalized
+
+    assert {"{r} starts.", "skip the {i}."} <= phrasings()
+    held = tmp_path / "held.toml"
+    held.write_text('[[paraphrase]]\ntask = "any"\ntext = "{r} starts"\nedits = ["FIRST {r}"]\n'
+                    '[[paraphrase]]\ntask = "any"\ntext = "Skip the {i}!"\nedits = ["OMIT {i}"]\n')
+    exclude = held_out_patterns((str(held),))
+    spec = generate("grocery", seed=20001)
+
+    def held_parts(text: str) -> int:  # the instructions of a sentence that read as held out
+        count = 0
+        for part in re.split(r"[;,.!?:]| and | then | also | plus | & ", normalized(text)):
+            part = re.sub(r"^(please|could you|can you|ok|ok so|now|um|hey|i'd like this|"
+                          r"for this one|this time|note|quick change|one thing) ", "",
+                          part.strip())
+            count += any(p.match(part) for p in exclude)
+        return count
+
+    plain = [guidance_example(spec, np.random.default_rng([7, n])) for n in range(3000)]
+    kept = [guidance_example(spec, np.random.default_rng([7, n]), exclude) for n in range(3000)]
+    assert sum(held_parts(text) for text, _ in plain) >= 5
+    assert sum(held_parts(text) for text, _ in kept) == 0
+    firsts = [sum(e.kind == kind for _, edits in kept for e in edits) for kind in ("FIRST", "OMIT")]
+    assert min(firsts) > 300
+    with pytest.raises(InputError, match="not a paraphrase file"):
+        held_out_patterns((str(tmp_path / "none.toml"),))

@@ -227,8 +227,9 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     b = load_file(str(tmp_path / "cut" / "checkpoint" / "lora.safetensors"))
     assert a.keys() == b.keys() and all(bool((a[k] == b[k]).all()) for k in a)
 
-    # llama.cpp applies the adapter: the trained plan is clearly more likely than under the
-    # base (after two steps about 0.34 times the base's loss; an adapter not applied: 1.0).
+    # llama.cpp applies the adapter: the trained target is clearly more likely than under the
+    # base (after two steps 0.3-0.65 times the base's loss, as the drawn example goes; an
+    # adapter not applied: 1.0).
     rows = (tmp_path / "full" / "examples.jsonl").read_text().splitlines()[1:]
     ex = json.loads(rows[0])
     model = str(embedded_model_path())
@@ -244,7 +245,7 @@ def test_tiny_distillation_adapter_is_applied_by_llama_cpp_and_resumes(tmp_path)
     per_tuned = _nll(tuned, ex["prompt"], ex["target"] + "<eos>")  # the end token is trained too
     assert len(per_tuned) == len(per_base) + 1
     nll_base, nll_tuned = np.mean(per_base), np.mean(per_tuned[:-1])
-    assert nll_tuned < 0.6 * nll_base, (nll_base, nll_tuned)
+    assert nll_tuned < 0.75 * nll_base, (nll_base, nll_tuned)
     # and agrees with the trainer's own loss on that example (the export is the trained model)
     from sgdt.planner.distill import (Example, add_lora, encode, frozen_linears_to_bf16,
                                       load_base, plan_loss)

@@ -90,6 +90,7 @@ def distill_planner(
     midtask_held_share: float = DISTILL.option("midtask_held_share"),
     compile_share: float = DISTILL.option("compile_share"),
     retarget_share: float = DISTILL.option("retarget_share"),
+    exclude_guidance: str = DISTILL.option("exclude_guidance"),
     resume: bool = typer.Option(False, help="Continue the checkpoint in --out."),
 ) -> None:
     """Distil Fast Downward's optimal plans into a LoRA adapter (GGUF) for the LLM planner."""
@@ -101,7 +102,9 @@ def distill_planner(
                         model=model, checkpoint_every=checkpoint_every, warmup=warmup,
                         init=str(init) if init else None, prompts=prompts, bf16=bf16,
                         midtask_share=midtask_share, midtask_held_share=midtask_held_share,
-                        compile_share=compile_share, retarget_share=retarget_share)
+                        compile_share=compile_share, retarget_share=retarget_share,
+                        exclude_guidance=tuple(p.strip() for p in exclude_guidance.split(",")
+                                               if p.strip()))
     midtask = None
     if midtask_share:  # perceived states come from the closed loop, in the simulator
         from sgdt.monitor.midtask import perceived_problem as midtask

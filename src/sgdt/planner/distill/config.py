@@ -86,6 +86,10 @@ class DistillConfig:
     """Share of problems that teach the guidance compiler instead of the planner: an
     operator's sentence about the problem and the edits it means (sgdt.symbolic.guidance);
     1 trains the compiler's own adapter (checkpoints/guidance-lora)."""
+    exclude_guidance: tuple[str, ...] = ()
+    """Held-out paraphrase files (TOML, as benchmarks/guidance/) whose sentences the compile
+    examples never say: an instruction that reads as one of them, any names filled in, is
+    drawn again."""
 
     def check(self) -> None:
         """InputError (exit 2) for a setting that cannot be trained on."""
@@ -116,5 +120,9 @@ class DistillConfig:
             if not any(family(t.split("-")[0]).offers_goal_variants for t in self.tasks):
                 raise InputError("--retarget-share poses problems with another goal, which no "
                                  "family of --tasks offers (sort does)")
+        for path in self.exclude_guidance:
+            from sgdt.planner.distill.guidance import held_out_patterns
+
+            held_out_patterns((path,))  # InputError for a missing or malformed file
         if self.targets not in ("canonical", "fd"):
             raise InputError("--targets must be canonical or fd")

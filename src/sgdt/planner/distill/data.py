@@ -110,6 +110,7 @@ class TrainingProblem:
     held: bool = False  # from such a state in which an arm holds an item, where one arises
     compile: bool = False  # a guidance sentence and its edits, not a plan
     retarget: bool = False  # posed with another goal (the family's goal_variant)
+    exclude: tuple[str, ...] = ()  # held-out paraphrase files a compile sentence never says
 
     def spec(self):
         return spec_for(self.task, self.seed, self.change)
@@ -121,9 +122,10 @@ class TrainingProblem:
 
     def sentence(self, spec):
         """(an operator's sentence, its edits) of a compile problem."""
-        from sgdt.planner.distill.guidance import guidance_example
+        from sgdt.planner.distill.guidance import guidance_example, held_out_patterns
 
-        return guidance_example(spec, np.random.default_rng([self.seed, 11]))
+        return guidance_example(spec, np.random.default_rng([self.seed, 11]),
+                                exclude=held_out_patterns(self.exclude))
 
     def goal_variant(self, spec):
         """(problem text, optimal plan) of its other goal."""
@@ -260,7 +262,8 @@ def training_problems(cfg: DistillConfig) -> tuple[list[TrainingProblem], list[T
             held = bool(cfg.midtask_held_share and rng.random() < cfg.midtask_held_share)
         retarget = bool(cfg.retarget_share and not (guided or midtask or compile_)
                         and offers_goal_variants(task) and rng.random() < cfg.retarget_share)
-        problem = TrainingProblem(task, seed, change, guided, midtask, held, compile_, retarget)
+        problem = TrainingProblem(task, seed, change, guided, midtask, held, compile_, retarget,
+                                  tuple(cfg.exclude_guidance) if compile_ else ())
         spec = problem.spec()
         guidance = problem.sentence(spec)[0] if compile_ else problem.guidance(spec)
         guidance = (guidance,) if compile_ else guidance
@@ -323,6 +326,14 @@ def cached_examples(cfg: DistillConfig, out: Path,
         own = own if own is not None and (own / COMPILER_TEMPLATE).is_file() else None
         wanted["compile_sha256"] = hashlib.sha256(
             template(COMPILER_TEMPLATE, own).encode()).hexdigest()
+        # the phrase grammar the sentences are drawn from, and what they never say
+        from sgdt.planner.distill import guidance
+
+        wanted["phrasings_sha256"] = hashlib.sha256(
+            Path(guidance.__file__).read_bytes()).hexdigest()
+        if cfg.exclude_guidance:
+            wanted["exclude_guidance"] = {str(p): hashlib.sha256(Path(p).read_bytes()).hexdigest()
+                                          for p in cfg.exclude_guidance}
     if cfg.retarget_share:  # (named only then, as the mid-task share below)
         wanted["retarget_share"] = cfg.retarget_share
     if cfg.midtask_share:  # (named only then: a cache from before the option stays valid)

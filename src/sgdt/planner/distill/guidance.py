@@ -1,92 +1,269 @@
 """Training examples of the guidance compiler: an operator's sentence and the edits it means.
 
-Each sentence is drawn from the templates below, with the problem's own names spoken as an
-operator says them (``the soda can``, ``the front left slot``, ``Bob``), one to three
-instructions joined into one sentence; sentences that name something the problem does not
-have (``the fridge``) are written ``UNKNOWN fridge``. These templates are the training
-phrasings only: the held-out paraphrases that measure the compiler are written by hand in
-``benchmarks/guidance/paraphrases.toml`` (validation) and ``paraphrases-test.toml`` (test)
-and never drawn from here (a test checks that no sentence of one is a sentence of the
-other). Around the instructions: what operators add ("please", "could you"), and now and
-then two letters swapped in a word that names nothing of the problem.
+Each instruction is drawn from a small phrase grammar per kind of edit (:data:`FRAMES`): a
+frame whose ``[a|b|c]`` groups each pick one alternative (``[|please ]`` may add nothing),
+so that the training phrasings vary the verb, the word order (active, passive, the item
+first or last, a terse ``the milk -> Bob``), the connective of an order (``before``,
+``after``, ``until``, ``once``) and the words around a name, rather than repeating a few
+fixed sentences. The problem's own names are spoken as an operator says them (``the soda
+can``, ``the front left slot``, ``Bob``); one to three instructions make one sentence;
+sentences that name something the problem does not have (``the fridge``) are written
+``UNKNOWN fridge``. Around the instructions: what operators add ("please", "could you"),
+lower case, dropped articles and punctuation, and now and then a slip of typing in a word
+that names nothing of the problem.
+
+These are the training phrasings only: the held-out paraphrases that measure the compiler
+are written by hand in ``benchmarks/guidance/`` and never drawn from here (a test checks
+that no held-out sentence is one these frames draw).
 """
 
 from __future__ import annotations
 
+import itertools
+import re
+from functools import lru_cache
+from pathlib import Path
+
 import numpy as np
 
+from sgdt.errors import InputError
 from sgdt.symbolic.guidance import Edit, Vocabulary
 
-# kind -> training phrasings; {i}, {j}: items, {r}: a robot, {s}: a slot
-TEMPLATES: dict[str, tuple[str, ...]] = {
-    "PLACE": ("Put the {i} in {s}.", "Place the {i} into {s}.", "The {i} goes in {s}.",
-              "Pack the {i} in {s}.", "{i} in {s}.", "Put the {i} into the bin at {s}.",
-              "The {i} belongs in {s}.", "{s} gets the {i}.", "Store the {i} in {s}."),
-    "ASSIGN": ("{r} takes the {i}.", "Let {r} handle the {i}.", "The {i} is for {r}.",
-               "{r} should pick the {i}.", "Give the {i} to {r}.", "{r}, take the {i}.",
-               "The {i} should go to {r}.", "Have {r} move the {i}.",
-               "{r} will handle the {i}."),
-    "BEFORE": ("The {i} before the {j}.", "Place the {i} before the {j}.",
-               "Do the {i} first, then the {j}.", "The {j} comes after the {i}.",
-               "The {i} prior to the {j}.", "Put the {i} down before the {j}.",
-               "The {i} and then the {j}.", "Handle the {i} before you handle the {j}.",
-               "{i} first, {j} later."),
-    "FIRST": ("{r} goes first.", "{r} starts.", "Start with {r}.", "First {r}.",
-              "{r} moves first.", "Let {r} go first.", "{r} begins.",
-              "The first turn is {r}'s.", "{r} should start.", "Begin with {r}."),
-    "OMIT": ("Leave out the {i}.", "No {i}.", "Without the {i}.", "Do not use the {i}.",
-             "Skip the {i}.", "Drop the {i} from the order.", "We don't want the {i}.",
-             "Leave the {i} on the table."),
-    "REPLACE": ("Use the {j} instead of the {i}.", "Replace the {i} with the {j}.",
-                "The {j} instead of the {i}.", "Swap the {i} for the {j}.",
-                "Put the {j} in place of the {i}.", "Take the {j} rather than the {i}.",
-                "Switch the {i} to the {j}.", "Instead of the {i}, use the {j}.",
-                "Use {j}, not {i}."),
-    "AVOID": ("Do not use {s}.", "Keep {s} empty.", "Nothing in {s}.", "Leave {s} free.",
-              "Don't put anything in {s}.", "{s} stays empty.", "Avoid {s}.",
-              "No item goes into {s}."),
+# {i}, {j}: items (BEFORE: {i} is placed first; REPLACE: {j} takes {i}'s place); {r}: a
+# robot; {s}: a slot. [a|b]: one of the alternatives.
+_PUT = "[put|place|pack|set|stow|store|drop|load|pop|stick|leave]"
+_GOES = "[goes|belongs|should go|must go|needs to go|has to go|is going|should end up|ends up]"
+_IN = "[in|into|at]"
+_HANDLE = "[take|handle|pick|pick up|grab|move|carry|do|place|deal with|get|manage]"
+_HANDLES = "[takes|handles|picks|picks up|grabs|moves|carries|does|places|deals with|gets]"
+_HANDLED = "[handled|picked|picked up|moved|carried|done|placed|taken|grabbed]"
+_PLACE = "[place|put|stack|do|add|put down|set down|handle|lay|pack]"
+_PLACED = "[placed|put down|in place|down|done|stacked|on|packed|set]"
+_EMPTY = "[empty|free|open|clear|unused|vacant]"
+_START = "[goes first|starts|begins|moves first|leads|opens|kicks off|acts first|leads off|" \
+         "starts things off|makes the first move|takes the first turn|is up first]"
+_OMIT = "[leave out|skip|drop|remove|omit|forget|cut|exclude|ditch|hold|forget about]"
+
+FRAMES: dict[str, tuple[str, ...]] = {
+    "PLACE": (
+        f"{_PUT} the {{i}} {_IN} {{s}}.",
+        f"the {{i}} {_GOES} {_IN} {{s}}.",
+        "{s} [gets|holds|takes|is for|should hold|will hold|must hold] the {i}.",
+        "[I want|I'd like|we need|I need|let's have] the {i} [in|at] {s}.",
+        "[make sure|ensure|check that] the {i} [is|ends up|lands|goes] in {s}.",
+        "{i} [->|:|to|into|in] {s}",
+        "{s}[:| ->| -] {i}",
+        "[reserve|keep|save] {s} for the {i}.",
+        "the {i}[,|] {s}[ please|].",
+        f"[can|could|would] you {_PUT} the {{i}} {_IN} {{s}}?",
+        "[the spot|the place|the slot] for the {i} is {s}.",
+        "into {s} [with|goes|for] the {i}.",
+    ),
+    "ASSIGN": (
+        f"{{r}} {_HANDLES} the {{i}}.",
+        "the {i} [is for|goes to|belongs to|is assigned to|is a job for|is] {r}.",
+        "the {i} is {r}'s [job|task|item|one|to handle]",
+        f"[let|have|get|make] {{r}} {_HANDLE} the {{i}}.",
+        f"the {{i}} [should be|must be|is|will be|gets] {_HANDLED} by {{r}}.",
+        f"{{r}}[,|] {_HANDLE} the {{i}}.",
+        "[assign|give|hand|leave] the {i} to {r}.",
+        "{i} [->|:|for|to|by] {r}",
+        "[I want|I'd like|we need] {r} [on|to do|to take|to handle] the {i}.",
+        f"only {{r}} [touches|should touch|may touch|{_HANDLES}] the {{i}}.",
+        f"{{r}} [should|will|must|can|is going to|needs to|has to] {_HANDLE} the {{i}}.",
+        "[use|with] {r} [for|on] the {i}.",
+    ),
+    "BEFORE": (
+        "the {i} [before|prior to|ahead of|earlier than|in front of] the {j}.",
+        f"{_PLACE} the {{i}} [before|prior to|ahead of|earlier than] the {{j}}.",
+        f"{_PLACE} the {{i}} [before|prior to] [you|we] {_PLACE} the {{j}}.",
+        "the {j} [after|following|later than|comes after|goes after|only after] the {i}.",
+        f"{_PLACE} the {{j}} [after|only after|once|when|as soon as] the {{i}} is {_PLACED}.",
+        "the {i} [first|comes first|goes first][,|;| and] then the {j}.",
+        "[first|start with] the {i}[,|;| and] [then|after that|afterwards|later|next] the {j}.",
+        "{i} [then|and then|before|, then|first, then] {j}",
+        f"[don't|do not|never] {_PLACE} the {{j}} [until|before] the {{i}} is {_PLACED}.",
+        "[wait for|hold off on] the {j} [until|till] the {i} is [down|in place|placed|done].",
+        "the {j} [waits for|has to wait for|must wait for|can wait until after] the {i}.",
+        "the {i} [must|should|has to|needs to] [come|go|be placed|be done] [before|ahead of] "
+        "the {j}.",
+        "the {j} [must|should|has to|needs to] [come|go|be placed|be done] after the {i}.",
+        "[I want|I'd like] the {i} [before|ahead of] the {j}.",
+        "the {i} [goes|goes down|is placed] [earlier|sooner] than the {j}.",
+        "[not|never] the {j} before the {i}.",
+    ),
+    "FIRST": (
+        f"{{r}} {_START}.",
+        "[let|have|make] {r} [go first|start|begin|lead|open|move first|make the first move].",
+        "[start|begin|open|lead|kick off] with {r}.",
+        "[the first|the opening] [turn|move|step|pick] is {r}'s.",
+        "{r} [first|goes first|to start|starts].",
+        "[first up|first turn|first move|first|to start]: {r}",
+        "{r} [should|must|will|can|gets to] [go first|start|begin|move first|lead].",
+        "{r} [goes|moves|acts|starts] [before|ahead of] the other [arm|robot].",
+        "[I want|I'd like] {r} to [go first|start|begin|lead].",
+        "[the other arm|the other robot] [waits for|goes after|follows] {r}.",
+        "{r} [takes|has|gets|makes] the first [turn|move|step].",
+    ),
+    "OMIT": (
+        f"{_OMIT} the {{i}}.",
+        "[no|without|minus|hold the|none of the] {i}[ please| this time|].",
+        "[we don't|I don't|we do not] [need|want|use] the {i}[ this time|].",
+        "[don't|do not|never] [use|include|add|pack|put in|touch|move|pick] the {i}.",
+        "the {i} [is not needed|stays out|stays on the table|is not part of this|is out|"
+        "can stay|stays where it is|is left out|isn't needed|is skipped].",
+        "[leave|keep] the {i} [on the table|where it is|alone|out].",
+        "[make it|do it|finish] without the {i}.",
+        "the {i} [should|must|can] [stay on the table|be left out|be skipped|stay out].",
+        "[nix|scrap|lose|strike] the {i}.",
+        "{i}[:| -| ->] [skip|out|none|omit|leave it]",
+    ),
+    "REPLACE": (
+        "[use|take|put|add|go with|pick|choose] the {j} [instead of|rather than|in place of|"
+        "in lieu of] the {i}.",
+        "[replace|swap|switch|exchange|trade|substitute] the {i} [for|with] the {j}.",
+        "[swap|switch|change] out the {i} for the {j}.",
+        "[swap|substitute|sub|put] the {j} in for the {i}.",
+        "the {j} [instead of|rather than|in place of|not] the {i}.",
+        "instead of the {i}[,|] [use|take|put|go with] the {j}.",
+        "[change|turn|make] the {i} [to|into] the {j}.",
+        "[make it|I'd like|we want|give me] the {j}[,| and] not the {i}.",
+        "[no|not] {i}[;|,|.] [the|use|take|] {j} instead.",
+        "the {j} [takes|gets|goes in] the {i}'s [place|spot|slot].",
+        "the {j} [goes|comes|sits] where the {i} [was|goes|would go|should go].",
+        "the {i} is out[,|;| and] the {j} is in.",
+        "{i} out, {j} in",
+        "not the {i} but the {j}.",
+        "[use|put] the {j} in the {i}'s [place|spot].",
+    ),
+    "AVOID": (
+        f"[keep|leave] {{s}} {_EMPTY}.",
+        "[don't|do not|never] [put|place|pack|load|drop] anything [in|into] {s}.",
+        "nothing [goes|should go|may go|must go|is going] [in|into] {s}.",
+        f"{{s}} [stays|must stay|should stay|should remain|remains|has to stay] {_EMPTY}.",
+        "[avoid|skip|don't use|do not use|stay out of|leave alone|keep away from] {s}.",
+        "no [items|item|groceries|products] [in|into|go in] {s}.",
+        "{s} is [off limits|blocked|out of use|broken|not available|reserved|taken|closed].",
+        "[I want|I'd like] {s} [kept |left |]{empty}.".replace("{empty}", _EMPTY),
+        "{s}[:| -] [empty|none|nothing|skip]",
+        "[don't|do not] use {s} [at all|for anything|this time|].",
+    ),
 }
-UNKNOWN_TEMPLATES = ("Put the {i} in the {x}.", "{r} takes the {x}.", "Leave out the {x}.",
-                     "Use the {x}.", "Move the {i} to the {x}.", "Put the {i} on the {x}.",
-                     "Bring the {x}.", "Add the {x}.", "{r} should fetch the {x}.")
+UNKNOWN_FRAMES = (
+    f"{_PUT} the {{i}} [in|into|on] the {{x}}.", "{r} [takes|brings|fetches|gets] the {x}.",
+    f"{_OMIT} the {{x}}.", "[use|add|bring|include|grab] the {x}.",
+    "[move|take] the {i} to the {x}.", "[put|set] the {i} [on|next to|by] the {x}.",
+    "[we need|I want|add some|give me] {x}.", "{r} should [fetch|get|clean] the {x}.",
+    "[stack|pack] it on the {x}.", "the {i} goes [in|on] the {x}.",
+)
 UNKNOWN_WORDS = ("fridge", "shelf", "drawer", "basket", "sink", "oven", "plate", "box",
                  "mustard", "salami", "juice", "eggs", "lettuce_leaf", "napkin", "cupboard",
-                 "ketchup", "spoon", "cup", "tray", "counter", "window")
-# what operators put around an instruction, and the slips of typing
-PREFIXES = ("", "", "", "Please ", "Could you ", "OK, ", "Now ", "I'd like this: ")
-SUFFIXES = ("", "", "", " please", " thanks", "!", " ok?")
-JOINS = (" ", " and ", ", then ", "; ", " Also, ")
+                 "ketchup", "spoon", "cup", "tray", "counter", "window", "freezer", "bowl",
+                 "pantry", "onion", "butter", "knife", "bag", "table_cloth", "mayo", "jam")
+# what operators put around an instruction, and how instructions are joined
+PREFIXES = ("", "", "", "", "Please ", "Could you ", "Can you ", "OK, ", "Ok so ", "Now ",
+            "Um, ", "Hey, ", "I'd like this: ", "For this one, ", "This time, ", "Note: ",
+            "Quick change: ", "One thing: ")
+SUFFIXES = ("", "", "", "", " please", " thanks", "!", " ok?", ", thank you", " if you can",
+            " for me", ", cheers", "?", " this time", " pls")
+JOINS = (" ", " and ", ", then ", "; ", " Also, ", ", and ", ". Oh and ", ", plus ", " also ",
+         ". And ", " & ")
+_GROUP = re.compile(r"\[([^\[\]]*)\]")
+
+
+def expand(frame: str) -> list[str]:
+    """Every phrasing a frame can draw, its ``[a|b]`` groups each taking every alternative."""
+    parts = _GROUP.split(frame)  # text, group, text, group, ...
+    choices = [[p] if k % 2 == 0 else p.split("|") for k, p in enumerate(parts)]
+    return [" ".join("".join(c).split()).replace(" ,", ",").replace(" .", ".")
+            for c in itertools.product(*choices)]
+
+
+def draw(frame: str, rng: np.random.Generator) -> str:
+    """One phrasing of a frame: each group's alternative drawn at random."""
+    parts = _GROUP.split(frame)
+    text = "".join(p if k % 2 == 0 else str(rng.choice(p.split("|")))
+                   for k, p in enumerate(parts))
+    return " ".join(text.split()).replace(" ,", ",").replace(" .", ".")
+
+
+def phrasings() -> set[str]:
+    """Every training phrasing, placeholders unfilled (what the held-out test compares)."""
+    frames = [f for fs in FRAMES.values() for f in fs] + list(UNKNOWN_FRAMES)
+    return {p for f in frames for p in expand(f)}
+
+
+def normalized(text: str) -> str:
+    """A sentence as the held-out comparison reads it: lower case, single spaces, no closing
+    punctuation."""
+    return " ".join(text.lower().split()).rstrip(".!?")
+
+
+@lru_cache(maxsize=None)
+def held_out_patterns(paths: tuple[str, ...]) -> tuple[re.Pattern, ...]:
+    """A pattern per held-out paraphrase of the TOML files ``paths`` (as
+    benchmarks/guidance/ has them): its normalized text with each placeholder matching any
+    words, so that it matches the sentence on every problem."""
+    import tomllib
+
+    patterns = []
+    for path in paths:
+        try:
+            entries = tomllib.loads(Path(path).read_text())["paraphrase"]
+            texts = [normalized(e["text"]) for e in entries]
+        except (OSError, tomllib.TOMLDecodeError, KeyError, TypeError) as exc:
+            raise InputError(f"not a paraphrase file ({type(exc).__name__}: {exc})",
+                             source=str(path)) from None
+        for text in texts:
+            parts = re.split(r"\{[a-z]+\}", text)
+            patterns.append(re.compile("^" + "(.+?)".join(map(re.escape, parts)) + "$"))
+    return tuple(patterns)
 
 
 def spoken_item(name: str, rng: np.random.Generator) -> str:
     if name == "bread_slice1":
         return str(rng.choice(["bread_slice1", "bread slice1", "first bread slice",
-                               "bottom bread"]))
+                               "bottom bread", "bottom slice", "first slice of bread"]))
     if name == "bread_slice2":
         return str(rng.choice(["bread_slice2", "bread slice2", "second bread slice",
-                               "top bread"]))
+                               "top bread", "top slice", "second slice of bread"]))
     return str(rng.choice([name, name.replace("_", " ")]))
 
 
 def spoken_slot(name: str, rng: np.random.Generator) -> str:
     row, col = name.split("_")[1:]
-    return str(rng.choice([name, f"the {row} {col} slot", f"the {row}-{col} slot",
-                           f"{row} {col}"]))
+    place = str(rng.choice(["slot", "spot", "position", "corner", "place", "compartment",
+                            "space", "cell"]))
+    return str(rng.choice([name, f"the {row} {col} {place}", f"the {row}-{col} {place}",
+                           f"{row} {col}", f"{row}-{col}", f"the bin's {row} {col} {place}",
+                           f"the {row} {col} of the bin", f"the {row} {col} {place} of the bin",
+                           f"bin {row} {col}"]))
 
 
 def spoken_robot(name: str, rng: np.random.Generator) -> str:
-    return str(rng.choice([name.capitalize(), name]))
+    return str(rng.choice([name.capitalize(), name.capitalize(), name,
+                           f"robot {name.capitalize()}", f"arm {name.capitalize()}"]))
 
 
-def _one(vocabulary: Vocabulary, order: tuple[str, ...], rng: np.random.Generator
-         ) -> tuple[str, Edit]:
-    """One instruction and its edit."""
+def _one(vocabulary: Vocabulary, order: tuple[str, ...], rng: np.random.Generator,
+         exclude: tuple[re.Pattern, ...] = ()) -> tuple[str, Edit]:
+    """One instruction and its edit, drawn again while it reads as a held-out sentence."""
+    while True:
+        text, edit = _draw_one(vocabulary, order, rng)
+        plain = normalized(text)
+        if not any(p.match(plain) for p in exclude):
+            return text, edit
+
+
+def _draw_one(vocabulary: Vocabulary, order: tuple[str, ...], rng: np.random.Generator
+              ) -> tuple[str, Edit]:
     kinds = [k for k in vocabulary.kinds() if k != "UNKNOWN"]
+    r = str(rng.choice(vocabulary.robots))
     if rng.random() < 0.1:
         x = str(rng.choice(UNKNOWN_WORDS))
-        text = str(rng.choice(UNKNOWN_TEMPLATES)).format(
+        text = draw(str(rng.choice(UNKNOWN_FRAMES)), rng).format(
             i=spoken_item(str(rng.choice(vocabulary.items)), rng), x=x.replace("_", " "),
-            r=spoken_robot(str(rng.choice(vocabulary.robots)), rng))
+            r=spoken_robot(r, rng))
         return text, Edit("UNKNOWN", (x,))
     outside = [x for x in vocabulary.items if x not in order]
     kind = str(rng.choice([k for k in kinds if k != "REPLACE" or outside]))
@@ -94,9 +271,8 @@ def _one(vocabulary: Vocabulary, order: tuple[str, ...], rng: np.random.Generato
     i, j = (str(x) for x in rng.choice(items, 2, replace=False))
     if kind == "REPLACE":
         i, j = str(rng.choice(order)), str(rng.choice(outside))
-    r = str(rng.choice(vocabulary.robots))
     s = str(rng.choice(vocabulary.slots)) if vocabulary.slots else ""
-    text = str(rng.choice(TEMPLATES[kind])).format(
+    text = draw(str(rng.choice(FRAMES[kind])), rng).format(
         i=spoken_item(i, rng), j=spoken_item(j, rng), r=spoken_robot(r, rng),
         s=spoken_slot(s, rng) if s else "")
     args = {"PLACE": (i, s), "ASSIGN": (i, r), "BEFORE": (i, j), "FIRST": (r,), "OMIT": (i,),
@@ -104,48 +280,57 @@ def _one(vocabulary: Vocabulary, order: tuple[str, ...], rng: np.random.Generato
     return text, Edit(kind, args)
 
 
-def guidance_example(spec, rng: np.random.Generator) -> tuple[str, tuple[Edit, ...]]:
+def guidance_example(spec, rng: np.random.Generator, exclude: tuple[re.Pattern, ...] = ()
+                     ) -> tuple[str, tuple[Edit, ...]]:
     """(an operator's sentence, the edits it means) for a problem's spec: one to three
-    instructions, each edit different."""
+    instructions, in the order the sentence says them, no two naming the same item or slot
+    (so that none contradicts another: leave out the tomato and replace it). No instruction
+    and no sentence reads as a pattern of ``exclude`` (:func:`held_out_patterns`)."""
     vocabulary = Vocabulary.of(spec)
     n = int(rng.choice([1, 1, 2, 3]))
     texts, edits = [], []
     while len(edits) < n:
-        text, edit = _one(vocabulary, spec.order, rng)
-        if edit not in edits:
-            texts.append(text)
+        text, edit = _one(vocabulary, spec.order, rng, exclude)
+        named = {a for e in edits for a in e.args if a not in vocabulary.robots}
+        if edit not in edits and not named & set(edit.args):
+            texts.append(text[0].upper() + text[1:] if rng.random() < 0.6 else text)
             edits.append(edit)
     sentence = texts[0]
     for text in texts[1:]:
         join = str(rng.choice(JOINS))
         if join == " ":  # two sentences
             sentence += " " + text
-        elif join == " Also, ":
-            sentence += join + text[0].lower() + text[1:]
-        else:  # one sentence: " and ", ", then ", "; "
-            sentence = sentence.rstrip(".") + join + text[0].lower() + text[1:]
+        else:  # one sentence, or a second one that goes on from the first
+            sentence = sentence.rstrip(".?") + join + text[0].lower() + text[1:]
     prefix, suffix = str(rng.choice(PREFIXES)), str(rng.choice(SUFFIXES))
     if prefix:
         sentence = prefix + sentence[0].lower() + sentence[1:]
     if suffix:
-        sentence = sentence.rstrip(".") + suffix
-    if rng.random() < 0.15:
+        sentence = sentence.rstrip(".?") + suffix
+    if rng.random() < 0.2:
         sentence = _typo(sentence, vocabulary, rng)
+    if rng.random() < 0.2:
+        sentence = sentence.rstrip(".!?")
     if rng.random() < 0.3:
         sentence = sentence[0].lower() + sentence[1:]
+    if any(p.match(normalized(sentence)) for p in exclude):  # the whole reads as one: again
+        return guidance_example(spec, rng, exclude)
     return sentence, tuple(edits)
 
 
 def _typo(sentence: str, vocabulary: Vocabulary, rng: np.random.Generator) -> str:
-    """Two neighbouring letters swapped in one word that names nothing of the problem."""
+    """A slip of typing (two neighbouring letters swapped, one left out or doubled) in one
+    word that names nothing of the problem."""
     names = {w for n in (*vocabulary.items, *vocabulary.robots, *vocabulary.slots)
              for w in (n, *n.split("_"))}
     words = sentence.split(" ")
-    choices = [k for k, w in enumerate(words) if len(w) > 2 and w.isalpha()
+    choices = [k for k, w in enumerate(words) if len(w) > 3 and w.isalpha()
                and w.lower() not in names]
     if not choices:
         return sentence
     k = int(rng.choice(choices))
     w, at = words[k], int(rng.integers(len(words[k]) - 1))
-    words[k] = w[:at] + w[at + 1] + w[at] + w[at + 2:]
+    slip = str(rng.choice(["swap", "drop", "double"]))
+    words[k] = {"swap": w[:at] + w[at + 1] + w[at] + w[at + 2:], "drop": w[:at] + w[at + 1:],
+                "double": w[:at] + w[at] + w[at:]}[slip]
     return " ".join(words)
