@@ -187,9 +187,14 @@ def to_markdown(done: dict, args) -> str:
              + (f" --adapter {args.adapter}" if args.adapter else "")
              + f" --phrases benchmarks/guidance/{args.phrases.name}"
              + f" --out {_shown(args.out)}" + (" --alone" if args.alone else "")
-             + "`. Compiled: the model's edits equal the intended ones (Wilson 95 %).", "",
+             + "`. Compiled: the model's edits equal the intended ones (Wilson 95 %). Wrong "
+             "edits accepted: a paraphrase compiled to other edits than meant and not refused "
+             "(what would reach the robots unless the operator, shown the edits, says no); "
+             "refused as a guess: edits naming what the words do not (sgdt.planner.compile."
+             "unnamed), right or wrong.", "",
              "| family | templates compiled | paraphrases compiled | impossible refused | "
-             "accepted plans that disobey |", "|---|---|---|---|---|"]
+             "wrong edits accepted | refused as a guess | accepted plans that disobey |",
+             "|---|---|---|---|---|---|---|"]
     for family, fam in list(done["families"].items()) + [("all", {"rows": all_rows})]:
         rows = fam["rows"]
         t = [r for r in rows if r["set"] == "templates"]
@@ -197,8 +202,13 @@ def to_markdown(done: dict, args) -> str:
         imp = [r for r in rows if r.get("impossible")]
         accepted = [r for r in rows if r.get("refused") is False]
         bad = sum(bool(r.get("violations")) for r in accepted)
+        meant = [r for r in t + p if not r.get("impossible")]
+        wrong = sum(r.get("exact") is False and r.get("refused") is False for r in meant)
+        guess = [r for r in meant if "does not say which" in r.get("reason", "")]
+        right = sum(bool(r.get("exact")) for r in guess)
         lines.append(f"| {family} | {rate(t, 'exact')} | {rate(p, 'exact')} | "
-                     f"{rate(imp, 'refused')} | {bad} of {len(accepted)} |")
+                     f"{rate(imp, 'refused')} | {wrong} of {len(meant)} | {len(guess)} "
+                     f"({right} right) | {bad} of {len(accepted)} |")
     lines += ["", "By kind of edit (paraphrases):", "", "| kind | compiled |", "|---|---|"]
     kinds = sorted({e.split()[0] for r in all_rows if r["set"] == "paraphrases"
                     for e in r["intended"]})
@@ -213,6 +223,10 @@ def to_markdown(done: dict, args) -> str:
                   f"median ({max(secs):.2f} max); with the edits applied and Fast Downward's "
                   f"check {statistics.median(whole):.2f} median ({max(whole):.2f} max)."]
     misses = [r for r in all_rows if r.get("exact") is False][:12]
+    if split != "validation":  # a test set's sentences stay unread, so it stays held out
+        lines += ["", f"Misses: {sum(r.get('exact') is False for r in all_rows)}, not listed "
+                  "(test sentences are kept unread; rerun with --list-misses to see them)."]
+        misses = misses if args.list_misses else []
     if misses:
         lines += ["", "Misses (first 12):", ""]
         lines += [f"- {r['set']}, seed {r['seed']}: \"{r['text']}\" -> {r['edits']} "
@@ -239,6 +253,8 @@ def main() -> None:
                         help="paraphrases file (default: the validation one for validation "
                              "seeds, the test one for test seeds)")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--list-misses", action="store_true",
+                        help="list misses in a test report too (its sentences are then read)")
     parser.add_argument("--alone", action="store_true",
                         help="say that nothing else ran on the machine (the seconds' context)")
     args = parser.parse_args()

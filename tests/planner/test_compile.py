@@ -73,7 +73,7 @@ def test_a_compiled_guidance_changes_the_problem_and_records_its_edits():
 ])
 def test_the_models_answer_is_refused_with_the_reason(answer, reason):
     with pytest.raises(GuidanceRefused) as info:
-        compile_guidance(grocery(), "some words", llm=ScriptedLLM([answer]))
+        compile_guidance(grocery(), "keep the front left slot empty", llm=ScriptedLLM([answer]))
     assert reason in str(info.value)
 
 
@@ -168,3 +168,27 @@ def test_the_exclusion_redraws_an_instruction_that_reads_as_a_held_out_one(tmp_p
     assert min(firsts) > 300
     with pytest.raises(InputError, match="not a paraphrase file"):
         held_out_patterns((str(tmp_path / "none.toml"),))
+
+
+def test_edits_that_name_what_the_words_do_not_are_refused_as_guesses():
+    """"put it at the back" names neither item nor slot: whatever the model writes for it is a
+    guess, refused with the role it must name; the same edit from words that name both (in
+    any spoken form the training sentences use) is accepted."""
+    from sgdt.planner.compile import unnamed
+
+    p = grocery()
+    with pytest.raises(GuidanceRefused, match="does not say which item.*'PLACE milk"):
+        compile_guidance(p, "put it at the back", llm=ScriptedLLM(["PLACE milk bin_back_left\n"]))
+    with pytest.raises(GuidanceRefused, match="does not say which robot"):
+        compile_guidance(p, "the other arm starts", llm=ScriptedLLM(["FIRST bob\n"]))
+    with pytest.raises(GuidanceRefused, match="does not say which slot"):
+        compile_guidance(p, "the milk goes at the back",
+                         llm=ScriptedLLM(["PLACE milk bin_back_left\n"]))
+    ok = compile_guidance(p, "teh milk -> back-left corner",
+                          llm=ScriptedLLM(["PLACE milk bin_back_left\n"]))
+    assert [e.line() for e in ok.edits] == ["PLACE milk bin_back_left"]
+    for seed in range(300):  # every sentence the training examples draw names its arguments
+        for spec in (generate("grocery", seed=seed), generate("sandwich", items=6, seed=seed)):
+            text, edits = guidance_example(spec, np.random.default_rng([seed, 5]))
+            named = [e for e in edits if e.kind != "UNKNOWN"]
+            assert unnamed(named, text, Vocabulary.of(spec)) == [], text

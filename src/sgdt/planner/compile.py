@@ -2,7 +2,8 @@
 (:mod:`sgdt.symbolic.guidance`), under a grammar generated from the problem's objects so
 that every output parses; the symbolic layer applies them and Fast Downward checks that the
 changed problem is solvable. Unknown, contradictory or unsolvable guidance is refused
-(:class:`~sgdt.symbolic.guidance.GuidanceRefused`, one line) before anything moves.
+(:class:`~sgdt.symbolic.guidance.GuidanceRefused`, one line) before anything moves, and so
+is guidance whose edits name an object the words do not (:func:`unnamed`: the model guessed).
 
 The compiler's model is the embedded Gemma with its own LoRA adapter
 (``checkpoints/guidance-lora``, trained by ``sgdt distill-planner --compile-share 1``); its
@@ -12,6 +13,8 @@ prompt is ``prompts/compile.txt`` (a ``--prompts`` folder may hold its own).
 from __future__ import annotations
 
 import contextlib
+import difflib
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -181,7 +184,70 @@ def _model_edits(problem: "Problem", guidance: str, llm, config) -> tuple[tuple[
         raise GuidanceRefused(f"the guidance could not be compiled ({exc.message})") from None
     if not edits:
         raise GuidanceRefused("the guidance could not be compiled into any edit")
+    guessed = unnamed(edits, guidance, vocabulary)
+    if guessed:
+        edit, arg, role = guessed[0]
+        raise GuidanceRefused(f"the guidance does not say which {role}: the compiler wrote "
+                              f"'{edit.line()}', and the words name no {arg!r}; name the "
+                              f"{role}")
     return edits, text
+
+
+# a word that names no item on its own, though an item's name has it
+_COMMON = {"can", "box", "slice", "the", "and", "bin"}
+_SYNONYMS = {"middle": ("middle", "center", "centre", "mid")}
+
+
+def _words(text: str) -> list[str]:
+    return re.findall(r"[a-z]+|[0-9]+", text.lower().replace("_", " "))
+
+
+def _said(word: str, words: list[str]) -> bool:
+    """Whether ``word`` is one of ``words``, allowing a plural and, for longer words, a slip
+    of one letter or two swapped."""
+    for w in words:
+        if w == word or w.rstrip("s") == word or w.removesuffix("es") == word:
+            return True
+        if len(word) >= 5 and difflib.SequenceMatcher(None, w, word).ratio() >= 0.8:
+            return True
+    return False
+
+
+def unnamed(edits, guidance: str, vocabulary: Vocabulary) -> list[tuple[Edit, str, str]]:
+    """(edit, argument, role) for each argument of the compiled edits that the guidance's
+    words do not name: an item by a word of its name that no other item shares, a robot by
+    its name, a slot by its row and its column. An argument the words do not name is the
+    model's guess ("put it at the back": which slot?), so the compiler refuses rather than
+    acts on it."""
+    words = _words(guidance)
+    shared = {}
+    for item in vocabulary.items:
+        for w in set(_words(item)):
+            shared[w] = shared.get(w, 0) + 1
+    missing = []
+    for edit in edits:
+        for arg, role in zip(edit.args, KINDS[edit.kind][0]):
+            if role == "item":
+                own = [w for w in _words(item_words(arg)) if not w.isdigit()]
+                ok = any(_said(w, words) for w in own
+                         if w not in _COMMON and shared.get(w, 0) == 1) \
+                    or ("bread" in own and ("bread" in words or "slice" in words))
+            elif role == "robot":
+                ok = _said(arg, words)
+            elif role == "slot":
+                row, col = arg.split("_")[1:]
+                ok = _said(row, words) and any(_said(c, words)
+                                                for c in _SYNONYMS.get(col, (col,)))
+            else:  # an UNKNOWN word: refused whatever it says
+                ok = True
+            if not ok:
+                missing.append((edit, arg, role))
+    return missing
+
+
+def item_words(name: str) -> str:
+    """An item's name as words: ``bread_slice1`` -> ``bread slice 1``."""
+    return re.sub(r"([a-z])([0-9])", r"\1 \2", name.replace("_", " "))
 
 
 def _checked(problem: "Problem", words: str, edits: tuple[Edit, ...], text: str, start: float,
