@@ -398,3 +398,19 @@ def test_the_shipped_compiler_turns_words_into_edits_that_the_plan_obeys(tmp_pat
                        "put the milk in the fridge")
     assert refused.returncode == 1 and refused.stdout == ""
     assert "fridge" in refused.stderr and len(refused.stderr.strip().splitlines()) == 1
+
+
+def test_table1s_compiled_column_plans_the_problem_the_compiler_changed():
+    """grocery-compiled: the guidance sentence becomes the goal fact by the real compiler,
+    and the changed problem is planned: even a fallback plan then puts the item in its slot
+    (the guidance is in the problem, not only in the prompt)."""
+    from sgdt.eval.table1 import guidance_for, plan_problem, problem_for
+
+    seed = 10002
+    guidance, line = guidance_for("grocery-compiled", problem_for("grocery-compiled", seed))
+    result, run = plan_problem((None, 1, 1, None),
+                               ("default", "default", "free", "grocery-compiled", seed))
+    _, _, item, slot = line.split()
+    assert run["guidance"] == guidance and run["compiled"] == [f"PLACE {item} {slot}"]
+    assert line in result.plan.verbs() and result.valid
+    assert run["followed"] == (result.source == "llm")

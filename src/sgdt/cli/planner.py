@@ -20,7 +20,8 @@ DISTILL = Config("sgdt.planner.distill.config", "DistillConfig")
 def evaluate_planner(
     tasks: str = typer.Option("sandwich-5,sandwich-6,sandwich-8,grocery",
                               help="Comma-separated: sandwich-5, sandwich-6, sandwich-8, "
-                              "grocery, sandwich-changed, grocery-guided, sort, sort-roco, "
+                              "grocery, sandwich-changed, grocery-guided, grocery-compiled, "
+                              "sort, sort-roco, "
                               "sort-far (a cube handed over twice)."),
     problems: int = typer.Option(10, help="Problems per task."),
     seed: int = typer.Option(1000, help="First problem seed (seeds seed..seed+N-1)."),

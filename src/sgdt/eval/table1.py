@@ -25,7 +25,10 @@ from sgdt.symbolic.splits import reserved, split_label
 # twice (the layout rule ``far``)
 SORT_TASKS = ("sort", "sort-roco", "sort-far")
 TASKS = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery", "sandwich-changed",
-         "grocery-guided", *SORT_TASKS)
+         "grocery-guided", "grocery-compiled", *SORT_TASKS)
+# the guided columns: the operator's sentence as a line of the prompt (the paper's way), or
+# compiled by the guidance compiler into the problem's goal and then planned (sgdt's way)
+GUIDED_TASKS = ("grocery-guided", "grocery-compiled")
 
 
 VARIANTS: dict[str, tuple[str, Optional[str]]] = {
@@ -95,14 +98,15 @@ def variant_sha(name: str) -> str:
 
 def problem_for(task_name: str, seed: int):
     """The TaskSpec of a task family for a seed: ``sandwich-N``, ``grocery``,
-    ``sandwich-changed`` (5 or 6 items with 1 to 3 changed, by seed), ``grocery-guided``,
+    ``sandwich-changed`` (5 or 6 items with 1 to 3 changed, by seed), ``grocery-guided`` and
+    ``grocery-compiled``,
     ``sort`` (any placement), ``sort-roco`` (RoCo's layouts) or ``sort-far`` (a cube handed
     over twice)."""
     from sgdt.symbolic.problems import generate
 
     if task_name in SORT_TASKS:
         return generate("sort", seed=seed, layout=task_name[5:] or "any")
-    if task_name in ("grocery", "grocery-guided"):
+    if task_name in ("grocery", *GUIDED_TASKS):
         return generate("grocery", seed=seed)
     if task_name == "sandwich-changed":
         items = 5 if seed % 2 == 0 else 6
@@ -114,9 +118,9 @@ def problem_for(task_name: str, seed: int):
 
 
 def guidance_for(task_name: str, spec) -> tuple[Optional[str], Optional[str]]:
-    """(operator guidance, the PUT line that follows it) for ``grocery-guided``; else Nones.
+    """(operator guidance, the PUT line that follows it) for the guided columns; else Nones.
     The domain leaves the slots free, so any slot for any item keeps the plan optimal."""
-    if task_name != "grocery-guided":
+    if task_name not in GUIDED_TASKS:
         return None, None
     from sgdt.symbolic.splits import slot_guidance_of
 
@@ -142,11 +146,40 @@ def plan_problem(shared: tuple, job: tuple):
                            adapter=adapter, prompts=prompts)
     guidance, line = guidance_for(task_name, spec)
     forget_solutions()  # every cell's seconds are a cold plan's, whatever ran before it here
-    result = plan_with_llm(Problem(spec).pddl, config, llm=llm, guidance=guidance)
-    followed = None if line is None else (result.source == "llm" and line in result.plan.verbs())
+    if task_name == "grocery-compiled":
+        result, followed, extra = _compiled_plan(spec, guidance, line, config, llm)
+    else:
+        result = plan_with_llm(Problem(spec).pddl, config, llm=llm, guidance=guidance)
+        followed = None if line is None else (result.source == "llm"
+                                              and line in result.plan.verbs())
+        extra = {}
     return result, {"task": task_name, "decoding": decoding, "adapter": label, "seed": seed,
                     "problem": spec.name, "guidance": guidance, "followed": followed,
-                    **result.to_dict()}
+                    **extra, **result.to_dict()}
+
+
+def _compiled_plan(spec, guidance: str, line: str, config, llm):
+    """(PlanResult, followed, record) of a ``grocery-compiled`` problem: the guidance compiled
+    by the shipped compiler (its own model, loaded once per process) into edits of the
+    problem, then the changed problem planned without the guidance in the prompt. Followed:
+    the LLM's own plan, obeying the edits (:func:`~sgdt.symbolic.guidance.violations`) and
+    putting the item in the slot. A refused compilation is not followed; the unchanged
+    problem is planned then, so that the cell's seconds still count a plan."""
+    from sgdt.planner.compile import compile_guidance, compiler_llm
+    from sgdt.symbolic.guidance import GuidanceRefused, violations
+
+    start = time.perf_counter()
+    try:
+        compiled = compile_guidance(Problem(spec), guidance, llm=compiler_llm())
+    except GuidanceRefused as exc:
+        result = plan_with_llm(Problem(spec).pddl, config, llm=llm)
+        return result, False, {"compiled": None, "compile_refused": str(exc)}
+    compile_s = time.perf_counter() - start
+    result = plan_with_llm(compiled.problem.pddl, config, llm=llm)
+    followed = (result.source == "llm" and not violations(result.plan, compiled.edits)
+                and line in result.plan.verbs())
+    return result, followed, {"compiled": [e.line() for e in compiled.edits],
+                              "compile_seconds": round(compile_s, 3)}
 
 
 def evaluate_planner(tasks: list[str], problems: int, seed: int, decodings: list[str],
@@ -247,7 +280,9 @@ def to_markdown(report: dict) -> str:
            "Cells: accuracy (the LLM reached a valid, optimal plan within the replans) / mean "
            "replans (a fallback counts its full budget) / mean seconds per plan. "
            "`sandwich-changed`: 5 or 6 items with 1 to 3 changed; `grocery-guided`: grocery with "
-           "a slot named by operator guidance.", "",
+           "a slot named by operator guidance, as a line of the prompt; `grocery-compiled`: the same "
+           "guidance compiled into the problem's goal by the guidance compiler "
+           "(checkpoints/guidance-lora), then planned.", "",
            "| | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
     theirs = report["paper"]
     out.append("| paper (LLaMA-3.1 8B, A100) | " + " | ".join(

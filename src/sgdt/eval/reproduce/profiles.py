@@ -56,7 +56,8 @@ class Profile:
     """Table 1's cells: planner variant (a name of ``sgdt.eval.table1.VARIANTS``) -> decoding
     -> problems per task."""
     planner_tasks: tuple[str, ...] = ("sandwich-5", "sandwich-6", "sandwich-8", "grocery",
-                                      "sandwich-changed", "grocery-guided")
+                                      "sandwich-changed", "grocery-guided",
+                                      "grocery-compiled")
     """Table 1's tasks."""
     sort_collect: int = 900
     """Table 2's sorting row: expert episodes of its data (scripts/retrain/retrain-sort.sh)."""

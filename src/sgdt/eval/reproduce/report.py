@@ -140,8 +140,9 @@ def to_markdown(report: dict, figure: str = "cross-task.png") -> str:
                 if p["name"] == "smoke" else ""), "", *DIFFERENCES, ""]
     if "table1" in report:
         lines += ["## Table 1: the planner", "", "Accuracy: plans from the LLM that are "
-                  "valid and optimal (in grocery-guided, that also follow the operator's "
-                  "guidance); replans: mean over all problems (a fallback counts five). "
+                  "valid and optimal (in grocery-guided and grocery-compiled, that also follow the "
+                  "operator's guidance: in grocery-compiled it is compiled by the guidance "
+                  "compiler into the problem's goal, then planned); replans: mean over all problems (a fallback counts five). "
                   "Variants: `default` the shipped adapter, `none` the base model, "
                   "`default-no-digest` the shipped adapter on prompts without the order digest, "
                   "`no-digest` the adapter trained on those prompts. Decodings: `free` plain "
