@@ -72,6 +72,7 @@ FRAMES: dict[str, tuple[str, ...]] = {
         f"only {{r}} [touches|should touch|may touch|{_HANDLES}] the {{i}}.",
         f"{{r}} [should|will|must|can|is going to|needs to|has to] {_HANDLE} the {{i}}.",
         "[use|with] {r} [for|on] the {i}.",
+        f"{{r}}, you {_HANDLE} the {{i}}.",
     ),
     "BEFORE": (
         "the {i} [before|prior to|ahead of|earlier than|in front of] the {j}.",
@@ -91,6 +92,10 @@ FRAMES: dict[str, tuple[str, ...]] = {
         "[I want|I'd like] the {i} [before|ahead of] the {j}.",
         "the {i} [goes|goes down|is placed] [earlier|sooner] than the {j}.",
         "[not|never] the {j} before the {i}.",
+        "the {j} [must not|should not|cannot|can't|mustn't|may not|shouldn't] [be placed|go|"
+        "come|be put|go down|be stacked|be packed] [before|ahead of] the {i}.",
+        "the {i} [must not|should not|can't|shouldn't|may not] [come|go|be placed] after the {j}.",
+        "[don't|do not|never] [let|have] the {j} [go|come] before the {i}.",
     ),
     "FIRST": (
         f"{{r}} {_START}.",
@@ -104,6 +109,7 @@ FRAMES: dict[str, tuple[str, ...]] = {
         "[I want|I'd like] {r} to [go first|start|begin|lead].",
         "[the other arm|the other robot] [waits for|goes after|follows] {r}.",
         "{r} [takes|has|gets|makes] the first [turn|move|step].",
+        "{r}, you [start|go first|begin|lead|open|take the first turn|make the first move].",
     ),
     "OMIT": (
         f"{_OMIT} the {{i}}.",
@@ -135,6 +141,7 @@ FRAMES: dict[str, tuple[str, ...]] = {
         "{i} out, {j} in",
         "not the {i} but the {j}.",
         "[use|put] the {j} in the {i}'s [place|spot].",
+        "[out with|away with] the {i}[,|;| and] in with the {j}.",
     ),
     "AVOID": (
         f"[keep|leave] {{s}} {_EMPTY}.",
@@ -149,6 +156,21 @@ FRAMES: dict[str, tuple[str, ...]] = {
         "[don't|do not] use {s} [at all|for anything|this time|].",
     ),
 }
+# two edits in one instruction, the second referring back to the first's robot or item
+# (a subject left out, "it"): (frame, the edits it means, in its placeholders)
+PAIR_FRAMES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    (f"{{r}} {_START} and {_HANDLES} the {{i}}.", ("FIRST {r}", "ASSIGN {i} {r}")),
+    (f"{{r}} {_HANDLES} the {{i}} and [goes first|starts|begins|leads|moves first].",
+     ("ASSIGN {i} {r}", "FIRST {r}")),
+    (f"{{r}}[,| will|] {_HANDLE} the {{i}} and the {{j}}.", ("ASSIGN {i} {r}", "ASSIGN {j} {r}")),
+    ("the {i} and the {j} [are for|go to|are] {r}.", ("ASSIGN {i} {r}", "ASSIGN {j} {r}")),
+    (f"{_PUT} the {{i}} {_IN} {{s}}[,|;| and] [then |]the {{j}} [after it|right after it|"
+     "next|after that].", ("PLACE {i} {s}", "BEFORE {i} {j}")),
+    ("the {i} [in|into|at] {s}[,|;| and] the {j} [after it|right after it|next].",
+     ("PLACE {i} {s}", "BEFORE {i} {j}")),
+    ("[first|start with] the {i}[,|;| and] [put|place] it [in|into|at] {s}.",
+     ("PLACE {i} {s}",)),
+)
 UNKNOWN_FRAMES = (
     f"{_PUT} the {{i}} [in|into|on] the {{x}}.", "{r} [takes|brings|fetches|gets] the {x}.",
     f"{_OMIT} the {{x}}.", "[use|add|bring|include|grab] the {x}.",
@@ -167,7 +189,7 @@ PREFIXES = ("", "", "", "", "Please ", "Could you ", "Can you ", "OK, ", "Ok so 
 SUFFIXES = ("", "", "", "", " please", " thanks", "!", " ok?", ", thank you", " if you can",
             " for me", ", cheers", "?", " this time", " pls")
 JOINS = (" ", " and ", ", then ", "; ", " Also, ", ", and ", ". Oh and ", ", plus ", " also ",
-         ". And ", " & ")
+         ". And ", " & ", ": ", " - ")
 _GROUP = re.compile(r"\[([^\[\]]*)\]")
 
 
@@ -189,7 +211,8 @@ def draw(frame: str, rng: np.random.Generator) -> str:
 
 def phrasings() -> set[str]:
     """Every training phrasing, placeholders unfilled (what the held-out test compares)."""
-    frames = [f for fs in FRAMES.values() for f in fs] + list(UNKNOWN_FRAMES)
+    frames = [f for fs in FRAMES.values() for f in fs] + list(UNKNOWN_FRAMES) + \
+        [f for f, _ in PAIR_FRAMES]
     return {p for f in frames for p in expand(f)}
 
 
@@ -246,25 +269,62 @@ def spoken_robot(name: str, rng: np.random.Generator) -> str:
 
 
 def _one(vocabulary: Vocabulary, order: tuple[str, ...], rng: np.random.Generator,
-         exclude: tuple[re.Pattern, ...] = ()) -> tuple[str, Edit]:
-    """One instruction and its edit, drawn again while it reads as a held-out sentence."""
-    while True:
-        text, edit = _draw_one(vocabulary, order, rng)
-        plain = normalized(text)
-        if not any(p.match(plain) for p in exclude):
-            return text, edit
+         exclude: tuple[re.Pattern, ...] = ()) -> tuple[str, tuple[Edit, ...]]:
+    """One instruction and its edits, drawn again while it reads as a held-out sentence."""
+    for _ in range(10_000):
+        text, edits = _draw_one(vocabulary, order, rng)
+        if not _reads_held_out(text, exclude):
+            return text, edits
+    raise InputError("the held-out paraphrases exclude every training phrasing (a held-out "
+                     "sentence of placeholders alone?)")
+
+
+_CLAUSE = re.compile(r"[;,.!?:]| and | then | also | plus | & ")
+
+
+def _reads_held_out(text: str, exclude: tuple[re.Pattern, ...]) -> bool:
+    """Whether an instruction, or a clause of it ("Bob starts" in "Bob starts and takes the
+    milk"), reads as a held-out sentence."""
+    plain = normalized(text)
+    parts = [plain, *(p.strip() for p in _CLAUSE.split(plain))]
+    return any(p.match(part) for p in exclude for part in parts if part)
+
+
+def _pair(vocabulary: Vocabulary, order: tuple[str, ...], rng: np.random.Generator
+          ) -> tuple[str, tuple[Edit, ...]] | None:
+    """An instruction of :data:`PAIR_FRAMES` (None where the one drawn needs a slot and the
+    task has none)."""
+    frame, meant = PAIR_FRAMES[int(rng.integers(len(PAIR_FRAMES)))]
+    if "{s}" in frame and not vocabulary.slots:
+        return None
+    i, j = (str(x) for x in rng.choice(list(order), 2, replace=False))
+    if not any(m.startswith(("PLACE", "BEFORE")) for m in meant):  # assignments: any item
+        i, j = (str(x) for x in rng.choice(list(vocabulary.items), 2, replace=False))
+    r = str(rng.choice(vocabulary.robots))
+    s = str(rng.choice(vocabulary.slots)) if vocabulary.slots else ""
+    text = draw(frame, rng).format(i=spoken_item(i, rng), j=spoken_item(j, rng),
+                                   r=spoken_robot(r, rng), s=spoken_slot(s, rng) if s else "")
+    edits = []
+    for m in meant:
+        kind, *args = m.format(i=i, j=j, r=r, s=s).split()
+        edits.append(Edit(kind, tuple(args)))
+    return text, tuple(edits)
 
 
 def _draw_one(vocabulary: Vocabulary, order: tuple[str, ...], rng: np.random.Generator
-              ) -> tuple[str, Edit]:
+              ) -> tuple[str, tuple[Edit, ...]]:
     kinds = [k for k in vocabulary.kinds() if k != "UNKNOWN"]
+    if rng.random() < 0.12:
+        pair = _pair(vocabulary, order, rng)
+        if pair is not None:
+            return pair
     r = str(rng.choice(vocabulary.robots))
     if rng.random() < 0.1:
         x = str(rng.choice(UNKNOWN_WORDS))
         text = draw(str(rng.choice(UNKNOWN_FRAMES)), rng).format(
             i=spoken_item(str(rng.choice(vocabulary.items)), rng), x=x.replace("_", " "),
             r=spoken_robot(r, rng))
-        return text, Edit("UNKNOWN", (x,))
+        return text, (Edit("UNKNOWN", (x,)),)
     outside = [x for x in vocabulary.items if x not in order]
     kind = str(rng.choice([k for k in kinds if k != "REPLACE" or outside]))
     items = list(order) if kind in ("BEFORE", "OMIT", "PLACE") else list(vocabulary.items)
@@ -277,24 +337,28 @@ def _draw_one(vocabulary: Vocabulary, order: tuple[str, ...], rng: np.random.Gen
         s=spoken_slot(s, rng) if s else "")
     args = {"PLACE": (i, s), "ASSIGN": (i, r), "BEFORE": (i, j), "FIRST": (r,), "OMIT": (i,),
             "REPLACE": (i, j), "AVOID": (s,)}[kind]
-    return text, Edit(kind, args)
+    return text, (Edit(kind, args),)
 
 
 def guidance_example(spec, rng: np.random.Generator, exclude: tuple[re.Pattern, ...] = ()
                      ) -> tuple[str, tuple[Edit, ...]]:
     """(an operator's sentence, the edits it means) for a problem's spec: one to three
     instructions, in the order the sentence says them, no two naming the same item or slot
-    (so that none contradicts another: leave out the tomato and replace it). No instruction
+    and one arm first at most (so that none contradicts another: leave out the tomato and
+    replace it). No instruction
     and no sentence reads as a pattern of ``exclude`` (:func:`held_out_patterns`)."""
     vocabulary = Vocabulary.of(spec)
     n = int(rng.choice([1, 1, 2, 3]))
     texts, edits = [], []
     while len(edits) < n:
-        text, edit = _one(vocabulary, spec.order, rng, exclude)
+        text, more = _one(vocabulary, spec.order, rng, exclude)
         named = {a for e in edits for a in e.args if a not in vocabulary.robots}
-        if edit not in edits and not named & set(edit.args):
+        new = {a for e in more for a in e.args}
+        firsts = sum(e.kind == "FIRST" for e in (*edits, *more))  # one arm goes first
+        if not set(more) & set(edits) and not named & new and len(edits) + len(more) <= 4 \
+                and firsts <= 1:
             texts.append(text[0].upper() + text[1:] if rng.random() < 0.6 else text)
-            edits.append(edit)
+            edits.extend(more)
     sentence = texts[0]
     for text in texts[1:]:
         join = str(rng.choice(JOINS))
@@ -313,7 +377,7 @@ def guidance_example(spec, rng: np.random.Generator, exclude: tuple[re.Pattern, 
         sentence = sentence.rstrip(".!?")
     if rng.random() < 0.3:
         sentence = sentence[0].lower() + sentence[1:]
-    if any(p.match(normalized(sentence)) for p in exclude):  # the whole reads as one: again
+    if _reads_held_out(sentence, exclude):  # the whole, or a clause, reads as one: again
         return guidance_example(spec, rng, exclude)
     return sentence, tuple(edits)
 

@@ -213,6 +213,8 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
               if k not in ("threads", "checkpoint_every")
               and not (k in ("compile_share", "retarget_share") and not v)}  # (a record
     # from before either option matches)
+    if cfg.exclude_guidance:  # what the compile sentences never say, as the files then were
+        config["exclude_guidance_sha256"] = [sha256_file(p) for p in cfg.exclude_guidance]
     record = {"data_sha256": digest, "base_sha256": base_sha, "config": config}
     step, losses = (_load_checkpoint(out, peft_model, opt, record) if resume else (0, []))
     schedule = order(len(encoded), cfg.steps, cfg.seed)
