@@ -223,7 +223,8 @@ def to_markdown(done: dict, args) -> str:
                   f"median ({max(secs):.2f} max); with the edits applied and Fast Downward's "
                   f"check {statistics.median(whole):.2f} median ({max(whole):.2f} max)."]
     misses = [r for r in all_rows if r.get("exact") is False][:12]
-    if split != "validation":  # a test set's sentences stay unread, so it stays held out
+    if split != "validation" or "test" in args.phrases.name:  # a test set's sentences stay
+        # unread, so that it stays held out
         lines += ["", f"Misses: {sum(r.get('exact') is False for r in all_rows)}, not listed "
                   "(test sentences are kept unread; rerun with --list-misses to see them)."]
         misses = misses if args.list_misses else []

@@ -112,30 +112,51 @@ def test_compile_examples_read_back_and_cover_every_kind():
 
 
 def test_no_held_out_paraphrase_is_a_training_sentence():
-    """The paraphrases measure phrasings the compiler was not trained on: with the held-out
-    files excluded (as the compiler's retrain script trains), no sentence the training
-    examples draw reads as a held-out paraphrase on any problem (1,600 draws a family), and
-    no filled paraphrase is a drawn sentence. (Failures give counts only: the test sentences
-    are not to be read while the compiler is being chosen.)"""
-    from sgdt.planner.distill.guidance import held_out_patterns, normalized
+    """The paraphrases measure phrasings the compiler was not trained on: the compile
+    examples of a training set excluding the held-out files (as the compiler's retrain script
+    trains) never read as a held-out paraphrase, in any clause, nor equal a filled one; the
+    same set without the exclusion does (so the grammar is wide enough to say some). Failures
+    give counts only: the test sentences are not to be read while the compiler is chosen."""
+    from sgdt.planner.distill import DistillConfig
+    from sgdt.planner.distill.data import training_problems
+    from sgdt.planner.distill.guidance import _reads_held_out, held_out_patterns, normalized
 
-    exclude = held_out_patterns(tuple(str(p) for p in HELD_OUT))
-    assert len(exclude) == sum(len(load_paraphrases(p)) for p in HELD_OUT)
+    paths = tuple(str(p) for p in HELD_OUT)
+    patterns = held_out_patterns(paths)
+    assert len(patterns) == sum(len(load_paraphrases(p)) for p in HELD_OUT)
     for phrases in HELD_OUT:  # every kind has held-out phrasings in every set
         kinds = {e.split()[0] for p in load_paraphrases(phrases) for e in p["edits"]}
         assert kinds == set(KINDS), phrases.name
+
+    def sentences(exclude):
+        cfg = DistillConfig(tasks=("sandwich-5", "grocery"), problems=1500, seed=5000,
+                            compile_share=1.0, exclude_guidance=exclude)
+        kept, _ = training_problems(cfg)
+        return [(p, p.sentence(p.spec())[0]) for p in kept]
+
+    def reading(said):  # how many read as a held-out sentence, in a clause of their own
+        return sum(_reads_held_out(t, patterns) for _, t in said)
+
+    assert reading(sentences(())) > 0  # the grammar says some held-out sentences ...
+    said = sentences(paths)
+    assert reading(said) == 0, "training sentences read as held-out ones"  # ... never here
+    drawn = {normalized(t) for _, t in said}
     paraphrases = [p for path in HELD_OUT for p in load_paraphrases(path)]
-    for family in ("grocery", "sandwich"):
-        specs = [generate(family, seed=s) for s in range(20000, 20004)]
-        drawn = {normalized(guidance_example(spec, np.random.default_rng([k, n]), exclude)[0])
-                 for k, spec in enumerate(specs) for n in range(400)}
-        matching = sum(any(p.match(d) for p in exclude) for d in drawn)
-        assert matching == 0, f"{matching} drawn {family} sentences read as held-out ones"
-        filled = [fill(entry, spec, np.random.default_rng([spec.seed, 19, p]))
-                  for p, entry in enumerate(paraphrases) if entry["task"] in ("any", family)
-                  for spec in specs]
-        said = sum(normalized(f[0]) in drawn for f in filled if f)
-        assert said == 0, f"{said} filled {family} paraphrases are drawn sentences"
+    equal = 0
+    for problem, _ in said[:300]:
+        spec = problem.spec()
+        for k, entry in enumerate(paraphrases):
+            if entry["task"] in ("any", spec.task):
+                filled = fill(entry, spec, np.random.default_rng([spec.seed, 19, k]))
+                equal += bool(filled) and normalized(filled[0]) in drawn
+    assert equal == 0, f"{equal} filled paraphrases are training sentences"
+
+
+def test_every_frame_expands_to_plain_words():
+    from sgdt.planner.distill.guidance import phrasings
+
+    said = phrasings()
+    assert len(said) > 3000 and not [p for p in said if set(p) & set("[]|")]
 
 
 def test_the_exclusion_redraws_an_instruction_that_reads_as_a_held_out_one(tmp_path):

@@ -164,7 +164,9 @@ def _compiled_plan(spec, guidance: str, line: str, config, llm):
     problem, then the changed problem planned without the guidance in the prompt. Followed:
     the LLM's own plan, obeying the edits (:func:`~sgdt.symbolic.guidance.violations`) and
     putting the item in the slot. A refused compilation is not followed; the unchanged
-    problem is planned then, so that the cell's seconds still count a plan."""
+    problem is planned then, so that the cell's seconds still count a plan. The cell's
+    seconds are the plan's alone, as in the other columns; the compilation's are recorded
+    beside it (``compile_seconds``)."""
     from sgdt.planner.compile import compile_guidance, compiler_llm
     from sgdt.symbolic.guidance import GuidanceRefused, violations
 
@@ -175,6 +177,7 @@ def _compiled_plan(spec, guidance: str, line: str, config, llm):
         result = plan_with_llm(Problem(spec).pddl, config, llm=llm)
         return result, False, {"compiled": None, "compile_refused": str(exc)}
     compile_s = time.perf_counter() - start
+    forget_solutions()  # the compiler's solvability check solved it: the plan's FD runs cold
     result = plan_with_llm(compiled.problem.pddl, config, llm=llm)
     followed = (result.source == "llm" and not violations(result.plan, compiled.edits)
                 and line in result.plan.verbs())

@@ -195,7 +195,8 @@ def _model_edits(problem: "Problem", guidance: str, llm, config) -> tuple[tuple[
 
 # a word that names no item on its own, though an item's name has it
 _COMMON = {"can", "box", "slice", "the", "and", "bin"}
-_SYNONYMS = {"middle": ("middle", "center", "centre", "mid")}
+_SYNONYMS = {"middle": ("middle", "center", "centre", "central", "mid"),
+             "back": ("back", "rear")}
 
 
 def _words(text: str) -> list[str]:
@@ -203,12 +204,14 @@ def _words(text: str) -> list[str]:
 
 
 def _said(word: str, words: list[str]) -> bool:
-    """Whether ``word`` is one of ``words``, allowing a plural and, for longer words, a slip
-    of one letter or two swapped."""
+    """Whether ``word`` is one of ``words``, allowing a plural and, for words of six letters
+    or more, a slip of one letter or two swapped (shorter ones would take each other: slice,
+    alice)."""
     for w in words:
-        if w == word or w.rstrip("s") == word or w.removesuffix("es") == word:
+        if w == word or w.rstrip("s") == word or w.removesuffix("es") == word \
+                or (w.endswith("ies") and w[:-3] + "y" == word):
             return True
-        if len(word) >= 5 and difflib.SequenceMatcher(None, w, word).ratio() >= 0.8:
+        if len(word) >= 6 and difflib.SequenceMatcher(None, w, word).ratio() >= 0.8:
             return True
     return False
 
@@ -231,13 +234,13 @@ def unnamed(edits, guidance: str, vocabulary: Vocabulary) -> list[tuple[Edit, st
                 own = [w for w in _words(item_words(arg)) if not w.isdigit()]
                 ok = any(_said(w, words) for w in own
                          if w not in _COMMON and shared.get(w, 0) == 1) \
-                    or ("bread" in own and ("bread" in words or "slice" in words))
+                    or ("bread" in own and (_said("bread", words) or _said("slice", words)))
             elif role == "robot":
                 ok = _said(arg, words)
             elif role == "slot":
                 row, col = arg.split("_")[1:]
-                ok = _said(row, words) and any(_said(c, words)
-                                                for c in _SYNONYMS.get(col, (col,)))
+                ok = all(any(_said(w, words) for w in _SYNONYMS.get(part, (part,)))
+                         for part in (row, col))
             else:  # an UNKNOWN word: refused whatever it says
                 ok = True
             if not ok:

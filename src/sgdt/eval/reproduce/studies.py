@@ -39,11 +39,13 @@ def table1(r: Runner) -> dict:
                                         (fam.domain,)).encode())
             own = default_adapter(fam.planner_adapter) if adapter == "default" else None
             digest.update(sha256_file(own, remember=True).encode() if own else b"none")
-        if task == "grocery-compiled":  # the guidance compiler's adapter writes its goal
-            from sgdt.planner.compile import DEFAULT_COMPILER_ADAPTER
+        if task == "grocery-compiled":  # the guidance compiler writes its goal: its adapter
+            from sgdt.planner.compile import DEFAULT_COMPILER_ADAPTER  # and its prompt
+            from sgdt.planner.prompts import COMPILER_TEMPLATE, template
 
             own = default_adapter(DEFAULT_COMPILER_ADAPTER)
             digest.update(sha256_file(own, remember=True).encode() if own else b"none")
+            digest.update(template(COMPILER_TEMPLATE, None).encode())
         return digest.hexdigest()[:8]
 
     rows, missing = [], []

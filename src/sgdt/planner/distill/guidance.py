@@ -9,7 +9,7 @@ fixed sentences. The problem's own names are spoken as an operator says them (``
 can``, ``the front left slot``, ``Bob``); one to three instructions make one sentence;
 sentences that name something the problem does not have (``the fridge``) are written
 ``UNKNOWN fridge``. Around the instructions: what operators add ("please", "could you"),
-lower case, dropped articles and punctuation, and now and then a slip of typing in a word
+lower case, dropped punctuation, and now and then a slip of typing in a word
 that names nothing of the problem.
 
 These are the training phrasings only: the held-out paraphrases that measure the compiler
@@ -61,21 +61,23 @@ FRAMES: dict[str, tuple[str, ...]] = {
     ),
     "ASSIGN": (
         f"{{r}} {_HANDLES} the {{i}}.",
-        "the {i} [is for|goes to|belongs to|is assigned to|is a job for|is] {r}.",
+        "the {i} [is for|goes to|belongs to|is assigned to|is a job for] {r}.",
         "the {i} is {r}'s [job|task|item|one|to handle]",
-        f"[let|have|get|make] {{r}} {_HANDLE} the {{i}}.",
+        f"[let|have|make] {{r}} {_HANDLE} the {{i}}.",
+        f"get {{r}} to {_HANDLE} the {{i}}.",
         f"the {{i}} [should be|must be|is|will be|gets] {_HANDLED} by {{r}}.",
         f"{{r}}[,|] {_HANDLE} the {{i}}.",
         "[assign|give|hand|leave] the {i} to {r}.",
         "{i} [->|:|for|to|by] {r}",
         "[I want|I'd like|we need] {r} [on|to do|to take|to handle] the {i}.",
-        f"only {{r}} [touches|should touch|may touch|{_HANDLES}] the {{i}}.",
+        "only {r} [touches|should touch|may touch] the {i}.",
+        f"only {{r}} {_HANDLES} the {{i}}.",
         f"{{r}} [should|will|must|can|is going to|needs to|has to] {_HANDLE} the {{i}}.",
         "[use|with] {r} [for|on] the {i}.",
         f"{{r}}, you {_HANDLE} the {{i}}.",
     ),
     "BEFORE": (
-        "the {i} [before|prior to|ahead of|earlier than|in front of] the {j}.",
+        "the {i} [before|prior to|ahead of|earlier than] the {j}.",
         f"{_PLACE} the {{i}} [before|prior to|ahead of|earlier than] the {{j}}.",
         f"{_PLACE} the {{i}} [before|prior to] [you|we] {_PLACE} the {{j}}.",
         "the {j} [after|following|later than|comes after|goes after|only after] the {i}.",
@@ -84,7 +86,7 @@ FRAMES: dict[str, tuple[str, ...]] = {
         "[first|start with] the {i}[,|;| and] [then|after that|afterwards|later|next] the {j}.",
         "{i} [then|and then|before|, then|first, then] {j}",
         f"[don't|do not|never] {_PLACE} the {{j}} [until|before] the {{i}} is {_PLACED}.",
-        "[wait for|hold off on] the {j} [until|till] the {i} is [down|in place|placed|done].",
+        "[hold off on|wait with|hold] the {j} [until|till] the {i} is [down|in place|placed|done].",
         "the {j} [waits for|has to wait for|must wait for|can wait until after] the {i}.",
         "the {i} [must|should|has to|needs to] [come|go|be placed|be done] [before|ahead of] "
         "the {j}.",
@@ -127,7 +129,8 @@ FRAMES: dict[str, tuple[str, ...]] = {
     "REPLACE": (
         "[use|take|put|add|go with|pick|choose] the {j} [instead of|rather than|in place of|"
         "in lieu of] the {i}.",
-        "[replace|swap|switch|exchange|trade|substitute] the {i} [for|with] the {j}.",
+        "[replace|swap|switch|exchange|trade] the {i} [for|with] the {j}.",
+        "substitute the {i} with the {j}.",
         "[swap|switch|change] out the {i} for the {j}.",
         "[swap|substitute|sub|put] the {j} in for the {i}.",
         "the {j} [instead of|rather than|in place of|not] the {i}.",
@@ -163,13 +166,12 @@ PAIR_FRAMES: tuple[tuple[str, tuple[str, ...]], ...] = (
     (f"{{r}} {_HANDLES} the {{i}} and [goes first|starts|begins|leads|moves first].",
      ("ASSIGN {i} {r}", "FIRST {r}")),
     (f"{{r}}[,| will|] {_HANDLE} the {{i}} and the {{j}}.", ("ASSIGN {i} {r}", "ASSIGN {j} {r}")),
-    ("the {i} and the {j} [are for|go to|are] {r}.", ("ASSIGN {i} {r}", "ASSIGN {j} {r}")),
+    ("the {i} and the {j} [are for|go to] {r}.", ("ASSIGN {i} {r}", "ASSIGN {j} {r}")),
     (f"{_PUT} the {{i}} {_IN} {{s}}[,|;| and] [then |]the {{j}} [after it|right after it|"
      "next|after that].", ("PLACE {i} {s}", "BEFORE {i} {j}")),
     ("the {i} [in|into|at] {s}[,|;| and] the {j} [after it|right after it|next].",
      ("PLACE {i} {s}", "BEFORE {i} {j}")),
-    ("[first|start with] the {i}[,|;| and] [put|place] it [in|into|at] {s}.",
-     ("PLACE {i} {s}",)),
+    ("[take|grab|pick up] the {i} and [put|place] it [in|into|at] {s}.", ("PLACE {i} {s}",)),
 )
 UNKNOWN_FRAMES = (
     f"{_PUT} the {{i}} [in|into|on] the {{x}}.", "{r} [takes|brings|fetches|gets] the {x}.",
@@ -188,9 +190,15 @@ PREFIXES = ("", "", "", "", "Please ", "Could you ", "Can you ", "OK, ", "Ok so 
             "Quick change: ", "One thing: ")
 SUFFIXES = ("", "", "", "", " please", " thanks", "!", " ok?", ", thank you", " if you can",
             " for me", ", cheers", "?", " this time", " pls")
-JOINS = (" ", " and ", ", then ", "; ", " Also, ", ", and ", ". Oh and ", ", plus ", " also ",
-         ". And ", " & ", ": ", " - ")
+# (no ", then": between two instructions it would say an order that no edit records)
+JOINS = (" ", " and ", "; ", " Also, ", ", and ", ". Oh and ", ", plus ", " also ", ". And ",
+         " & ", ": ", " - ")
 _GROUP = re.compile(r"\[([^\[\]]*)\]")
+# what may come before an instruction without making it another sentence
+_LEAD_INS = "|".join(re.escape(w) for w in sorted(
+    {p.strip().rstrip(",:").lower() for p in PREFIXES if p.strip()}
+    | {"please", "can you", "could you", "would you", "will you", "ok", "so", "and", "also",
+       "then", "oh", "i want you to", "make sure to", "go ahead and"}, key=len, reverse=True))
 
 
 def expand(frame: str) -> list[str]:
@@ -226,7 +234,8 @@ def normalized(text: str) -> str:
 def held_out_patterns(paths: tuple[str, ...]) -> tuple[re.Pattern, ...]:
     """A pattern per held-out paraphrase of the TOML files ``paths`` (as
     benchmarks/guidance/ has them): its normalized text with each placeholder matching any
-    words, so that it matches the sentence on every problem."""
+    words, so that it matches the sentence on every problem, also after the words an
+    operator leads in with ("would you" and a held-out sentence reads as that sentence)."""
     import tomllib
 
     patterns = []
@@ -234,13 +243,44 @@ def held_out_patterns(paths: tuple[str, ...]) -> tuple[re.Pattern, ...]:
         try:
             entries = tomllib.loads(Path(path).read_text())["paraphrase"]
             texts = [normalized(e["text"]) for e in entries]
-        except (OSError, tomllib.TOMLDecodeError, KeyError, TypeError) as exc:
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
             raise InputError(f"not a paraphrase file ({type(exc).__name__}: {exc})",
                              source=str(path)) from None
         for text in texts:
-            parts = re.split(r"\{[a-z]+\}", text)
-            patterns.append(re.compile("^" + "(.+?)".join(map(re.escape, parts)) + "$"))
+            # each placeholder as any name it may be filled with, spoken any way
+            body = re.sub(r"\\\{([a-z]+)\\\}", lambda m: _names(m.group(1)), re.escape(text))
+            # also after the words operators lead in with ("would you " + a held-out one)
+            patterns.append(re.compile(f"^(?:(?:{_LEAD_INS}) )*" + body + "$"))
     return tuple(patterns)
+
+
+# words of the spoken names beyond the names' own (never given a typing slip: a name with a
+# slip in it is one the compiler may rightly refuse as unnamed)
+SPOKEN_WORDS = {"bread", "slice", "top", "bottom", "first", "second", "robot", "arm", "bin",
+                "slot", "spot", "position", "corner", "place", "compartment", "space", "cell",
+                "front", "back", "left", "right", "middle", "of"}
+
+
+@lru_cache(maxsize=None)
+def _names(placeholder: str) -> str:
+    """A regex group of every way a paraphrase's placeholder may be filled: any item, robot
+    or slot of the task families, in any spoken form the training sentences use; any words
+    for a placeholder of another name."""
+    from sgdt.symbolic.problems import (BIN_SLOTS, FOODS, GROCERIES, GROCERY_ROBOTS,
+                                        SANDWICH_ROBOTS, UNSEEN_FOODS)
+
+    items = {f for n in (*FOODS, *GROCERIES, *UNSEEN_FOODS)
+             for f in (n, n.replace("_", " "))}
+    items |= {"first bread slice", "bottom bread", "bottom slice", "first slice of bread",
+              "second bread slice", "top bread", "top slice", "second slice of bread",
+              "bread slice1", "bread slice2"}
+    robots = {f"{w}{r}" for r in (*GROCERY_ROBOTS, *SANDWICH_ROBOTS)
+              for w in ("", "robot ", "arm ")}
+    forms = {"i": items, "j": items, "r": robots, "s": set(BIN_SLOTS),
+             "row": {"front", "back"}, "col": {"left", "middle", "right"}}.get(placeholder)
+    if forms is None:
+        return "(.+?)"
+    return "(?:" + "|".join(re.escape(f) for f in sorted(forms, key=len, reverse=True)) + ")"
 
 
 def spoken_item(name: str, rng: np.random.Generator) -> str:
@@ -364,6 +404,8 @@ def guidance_example(spec, rng: np.random.Generator, exclude: tuple[re.Pattern, 
         join = str(rng.choice(JOINS))
         if join == " ":  # two sentences
             sentence += " " + text
+        elif join == " Also, ":  # a second sentence
+            sentence = sentence.rstrip(".?") + "." + join + text[0].lower() + text[1:]
         else:  # one sentence, or a second one that goes on from the first
             sentence = sentence.rstrip(".?") + join + text[0].lower() + text[1:]
     prefix, suffix = str(rng.choice(PREFIXES)), str(rng.choice(SUFFIXES))
@@ -386,7 +428,7 @@ def _typo(sentence: str, vocabulary: Vocabulary, rng: np.random.Generator) -> st
     """A slip of typing (two neighbouring letters swapped, one left out or doubled) in one
     word that names nothing of the problem."""
     names = {w for n in (*vocabulary.items, *vocabulary.robots, *vocabulary.slots)
-             for w in (n, *n.split("_"))}
+             for w in (n, *n.split("_"))} | SPOKEN_WORDS
     words = sentence.split(" ")
     choices = [k for k, w in enumerate(words) if len(w) > 3 and w.isalpha()
                and w.lower() not in names]

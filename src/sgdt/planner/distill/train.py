@@ -211,7 +211,8 @@ def distill(cfg: DistillConfig, out: Path, *, resume: bool = False,
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.999))
     config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()
               if k not in ("threads", "checkpoint_every")
-              and not (k in ("compile_share", "retarget_share") and not v)}  # (a record
+              and not (k in ("compile_share", "retarget_share", "exclude_guidance")
+                       and not v)}  # (a record
     # from before either option matches)
     if cfg.exclude_guidance:  # what the compile sentences never say, as the files then were
         config["exclude_guidance_sha256"] = [sha256_file(p) for p in cfg.exclude_guidance]
