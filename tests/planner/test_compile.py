@@ -213,3 +213,19 @@ def test_edits_that_name_what_the_words_do_not_are_refused_as_guesses():
             text, edits = guidance_example(spec, np.random.default_rng([seed, 5]))
             named = [e for e in edits if e.kind != "UNKNOWN"]
             assert unnamed(named, text, Vocabulary.of(spec)) == [], text
+
+
+def test_the_shipped_compiler_was_trained_without_any_held_out_sentence():
+    """checkpoints/guidance-lora's training excluded every held-out paraphrase file as it is
+    now (a held-out file edited or added since means retraining, or its figures would not be
+    held out)."""
+    import hashlib
+    import json
+
+    record = json.loads((ROOT / "checkpoints/guidance-lora/training.json").read_text())
+    config = record["config"]
+    excluded = dict(zip((Path(p).name for p in config["exclude_guidance"]),
+                        config["exclude_guidance_sha256"]))
+    for path in HELD_OUT:
+        assert excluded.get(path.name) == hashlib.sha256(path.read_bytes()).hexdigest(), \
+            path.name
