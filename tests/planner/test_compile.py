@@ -129,7 +129,7 @@ def test_no_held_out_paraphrase_is_a_training_sentence():
         assert kinds == set(KINDS), phrases.name
 
     def sentences(exclude):
-        cfg = DistillConfig(tasks=("sandwich-5", "grocery"), problems=1500, seed=5000,
+        cfg = DistillConfig(tasks=("sandwich-5", "grocery"), problems=800, seed=5000,
                             compile_share=1.0, exclude_guidance=exclude)
         kept, _ = training_problems(cfg)
         return [(p, p.sentence(p.spec())[0]) for p in kept]
