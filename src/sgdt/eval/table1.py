@@ -284,7 +284,7 @@ def to_markdown(report: dict) -> str:
            "replans (a fallback counts its full budget) / mean seconds per plan. "
            "`sandwich-changed`: 5 or 6 items with 1 to 3 changed; `grocery-guided`: grocery with "
            "a slot named by operator guidance, as a line of the prompt; `grocery-compiled`: the "
-           "same "           "guidance compiled into the problem's goal by the guidance compiler "
+           "same guidance compiled into the problem's goal by the guidance compiler "
            "(checkpoints/guidance-lora), then planned.", "",
            "| | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
     theirs = report["paper"]

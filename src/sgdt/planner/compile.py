@@ -16,6 +16,7 @@ import contextlib
 import difflib
 import re
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Optional
@@ -223,15 +224,12 @@ def unnamed(edits, guidance: str, vocabulary: Vocabulary) -> list[tuple[Edit, st
     model's guess ("put it at the back": which slot?), so the compiler refuses rather than
     acts on it."""
     words = _words(guidance)
-    shared = {}
-    for item in vocabulary.items:
-        for w in set(_words(item)):
-            shared[w] = shared.get(w, 0) + 1
+    shared = Counter(w for item in vocabulary.items for w in set(_words(item)))
     missing = []
     for edit in edits:
         for arg, role in zip(edit.args, KINDS[edit.kind][0]):
             if role == "item":
-                own = [w for w in _words(item_words(arg)) if not w.isdigit()]
+                own = [w for w in _words(arg) if not w.isdigit()]  # bread_slice1: bread, slice
                 ok = any(_said(w, words) for w in own
                          if w not in _COMMON and shared.get(w, 0) == 1) \
                     or ("bread" in own and (_said("bread", words) or _said("slice", words)))
@@ -246,11 +244,6 @@ def unnamed(edits, guidance: str, vocabulary: Vocabulary) -> list[tuple[Edit, st
             if not ok:
                 missing.append((edit, arg, role))
     return missing
-
-
-def item_words(name: str) -> str:
-    """An item's name as words: ``bread_slice1`` -> ``bread slice 1``."""
-    return re.sub(r"([a-z])([0-9])", r"\1 \2", name.replace("_", " "))
 
 
 def _checked(problem: "Problem", words: str, edits: tuple[Edit, ...], text: str, start: float,

@@ -28,7 +28,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from sgdt.data import domain_path
-from sgdt.io import atomic_write_text
+from sgdt.io import atomic_write_text, sha256_file
 from sgdt.planner.backend import render_plain
 from sgdt.errors import InputError
 from sgdt.planner.distill.config import DistillConfig
@@ -332,8 +332,7 @@ def cached_examples(cfg: DistillConfig, out: Path,
         wanted["phrasings_sha256"] = hashlib.sha256(
             Path(guidance.__file__).read_bytes()).hexdigest()
         if cfg.exclude_guidance:
-            wanted["exclude_guidance"] = {str(p): hashlib.sha256(Path(p).read_bytes()).hexdigest()
-                                          for p in cfg.exclude_guidance}
+            wanted["exclude_guidance"] = {str(p): sha256_file(p) for p in cfg.exclude_guidance}
     if cfg.retarget_share:  # (named only then, as the mid-task share below)
         wanted["retarget_share"] = cfg.retarget_share
     if cfg.midtask_share:  # (named only then: a cache from before the option stays valid)

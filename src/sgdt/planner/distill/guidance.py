@@ -201,20 +201,23 @@ _LEAD_INS = "|".join(re.escape(w) for w in sorted(
        "then", "oh", "i want you to", "make sure to", "go ahead and"}, key=len, reverse=True))
 
 
+def _tidy(text: str) -> str:
+    """Single spaces, none before a comma or a full stop (an empty alternative leaves them)."""
+    return " ".join(text.split()).replace(" ,", ",").replace(" .", ".")
+
+
 def expand(frame: str) -> list[str]:
     """Every phrasing a frame can draw, its ``[a|b]`` groups each taking every alternative."""
     parts = _GROUP.split(frame)  # text, group, text, group, ...
     choices = [[p] if k % 2 == 0 else p.split("|") for k, p in enumerate(parts)]
-    return [" ".join("".join(c).split()).replace(" ,", ",").replace(" .", ".")
-            for c in itertools.product(*choices)]
+    return [_tidy("".join(c)) for c in itertools.product(*choices)]
 
 
 def draw(frame: str, rng: np.random.Generator) -> str:
     """One phrasing of a frame: each group's alternative drawn at random."""
     parts = _GROUP.split(frame)
-    text = "".join(p if k % 2 == 0 else str(rng.choice(p.split("|")))
-                   for k, p in enumerate(parts))
-    return " ".join(text.split()).replace(" ,", ",").replace(" .", ".")
+    return _tidy("".join(p if k % 2 == 0 else str(rng.choice(p.split("|")))
+                         for k, p in enumerate(parts)))
 
 
 def phrasings() -> set[str]:
@@ -254,11 +257,20 @@ def held_out_patterns(paths: tuple[str, ...]) -> tuple[re.Pattern, ...]:
     return tuple(patterns)
 
 
+# how operators say the bread slices, a robot (before its name) and a bin slot (after its
+# row and column)
+SPOKEN_BREAD = {
+    "bread_slice1": ("bread_slice1", "bread slice1", "first bread slice", "bottom bread",
+                     "bottom slice", "first slice of bread"),
+    "bread_slice2": ("bread_slice2", "bread slice2", "second bread slice", "top bread",
+                     "top slice", "second slice of bread"),
+}
+ROBOT_TITLES = ("robot", "arm")
+SLOT_PLACES = ("slot", "spot", "position", "corner", "place", "compartment", "space", "cell")
 # words of the spoken names beyond the names' own (never given a typing slip: a name with a
 # slip in it is one the compiler may rightly refuse as unnamed)
-SPOKEN_WORDS = {"bread", "slice", "top", "bottom", "first", "second", "robot", "arm", "bin",
-                "slot", "spot", "position", "corner", "place", "compartment", "space", "cell",
-                "front", "back", "left", "right", "middle", "of"}
+SPOKEN_WORDS = {w for forms in SPOKEN_BREAD.values() for f in forms for w in f.split()} | \
+    set(ROBOT_TITLES) | set(SLOT_PLACES) | {"bin", "front", "back", "left", "right", "middle"}
 
 
 @lru_cache(maxsize=None)
@@ -271,11 +283,9 @@ def _names(placeholder: str) -> str:
 
     items = {f for n in (*FOODS, *GROCERIES, *UNSEEN_FOODS)
              for f in (n, n.replace("_", " "))}
-    items |= {"first bread slice", "bottom bread", "bottom slice", "first slice of bread",
-              "second bread slice", "top bread", "top slice", "second slice of bread",
-              "bread slice1", "bread slice2"}
+    items |= {f for forms in SPOKEN_BREAD.values() for f in forms}
     robots = {f"{w}{r}" for r in (*GROCERY_ROBOTS, *SANDWICH_ROBOTS)
-              for w in ("", "robot ", "arm ")}
+              for w in ("", *(f"{t} " for t in ROBOT_TITLES))}
     forms = {"i": items, "j": items, "r": robots, "s": set(BIN_SLOTS),
              "row": {"front", "back"}, "col": {"left", "middle", "right"}}.get(placeholder)
     if forms is None:
@@ -284,19 +294,14 @@ def _names(placeholder: str) -> str:
 
 
 def spoken_item(name: str, rng: np.random.Generator) -> str:
-    if name == "bread_slice1":
-        return str(rng.choice(["bread_slice1", "bread slice1", "first bread slice",
-                               "bottom bread", "bottom slice", "first slice of bread"]))
-    if name == "bread_slice2":
-        return str(rng.choice(["bread_slice2", "bread slice2", "second bread slice",
-                               "top bread", "top slice", "second slice of bread"]))
+    if name in SPOKEN_BREAD:
+        return str(rng.choice(list(SPOKEN_BREAD[name])))
     return str(rng.choice([name, name.replace("_", " ")]))
 
 
 def spoken_slot(name: str, rng: np.random.Generator) -> str:
     row, col = name.split("_")[1:]
-    place = str(rng.choice(["slot", "spot", "position", "corner", "place", "compartment",
-                            "space", "cell"]))
+    place = str(rng.choice(list(SLOT_PLACES)))
     return str(rng.choice([name, f"the {row} {col} {place}", f"the {row}-{col} {place}",
                            f"{row} {col}", f"{row}-{col}", f"the bin's {row} {col} {place}",
                            f"the {row} {col} of the bin", f"the {row} {col} {place} of the bin",
@@ -304,8 +309,8 @@ def spoken_slot(name: str, rng: np.random.Generator) -> str:
 
 
 def spoken_robot(name: str, rng: np.random.Generator) -> str:
-    return str(rng.choice([name.capitalize(), name.capitalize(), name,
-                           f"robot {name.capitalize()}", f"arm {name.capitalize()}"]))
+    spoken = name.capitalize()
+    return str(rng.choice([spoken, spoken, name, *(f"{t} {spoken}" for t in ROBOT_TITLES)]))
 
 
 def _one(vocabulary: Vocabulary, order: tuple[str, ...], rng: np.random.Generator,
